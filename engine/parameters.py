@@ -1,0 +1,515 @@
+"""Parameters of a nozzle-flapper pressure servo valve, in SI.
+
+Every parameter set is a tree of frozen, slotted dataclasses. They are never mutated:
+a variant is made with :func:`dataclasses.replace` or :func:`with_overrides`, and
+because they are hashable they key the per-valve-type caches of the engine
+(threshold, erosion-rate table, dynamic erosion rate).
+
+Each field states its unit and its *status*:
+
+- **Table 1**: the paper's Table 1 value, unchanged.
+- **unit-corrected**: a Table 1 value whose printed unit cannot be right.
+- **derived**: computed from other values (the derivation is given).
+- **calibrated**: not in the paper (or wrong there), fitted by
+  :mod:`engine.calibration` to a named target of ``docs/model.md``.
+- **assumed**: not in the paper, a typical value.
+
+References
+----------
+.. [1] Paper: "Research on the Dynamic Erosion Wear Characteristics of a Nozzle Flapper
+   Pressure Servo Valve Used in Aircraft Brake System", Table 1 and eqs 1-27.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+from engine.exceptions import InputRangeError
+from engine.units import MICROMETRE, MILLIAMPERE, MILLILITRE, MEGAPASCAL
+
+__all__ = [
+    "PAPER_VALVE",
+    "PRESETS",
+    "STEEL_VALVE",
+    "BrakeCavity",
+    "Oil",
+    "PilotStage",
+    "Spool",
+    "Supply",
+    "TorqueMotor",
+    "ValveType",
+    "Wear",
+    "fixed_orifice_conductance_from_flow_gain",
+    "get_preset",
+    "override_names",
+    "with_overrides",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueMotor:
+    """Torque motor and armature-flapper assembly (eqs 1-3).
+
+    Attributes
+    ----------
+    torque_constant : float
+        Middle-position electromagnetic torque coefficient, paper :math:`K_t`.
+        Calibrated (Table 1's 1.06 puts the flapper at 34 µm and saturates the output
+        far below 60 mA); fitted so that the static characteristic gives 21 MPa at
+        60 mA. [N m A⁻¹]
+    magnetic_stiffness : float
+        Electromagnetic spring stiffness, paper :math:`K_m`. Calibrated (Table 1: 11.4)
+        together with ``flow_force_sign`` to the 61 µm failure threshold.
+        [N m rad⁻¹]
+    armature_inertia : float
+        Moment of inertia of the armature assembly, paper :math:`J_a`. Table 1.
+        [kg m²]
+    armature_damping : float
+        Viscous damping of the armature assembly, paper :math:`B_a`. Calibrated
+        (Table 1's 7e-5 gives a damping ratio near 0.02); fitted to the flapper
+        response of Fig 12. [N m s rad⁻¹]
+    spring_tube_stiffness : float
+        Stiffness of the spring tube, paper :math:`K_a`. Table 1. [N m rad⁻¹]
+    flow_force_sign : float
+        Sign :math:`s_f` of the flow-force stiffness term of eq 3,
+        :math:`T_L = r A_p P_p - s_f K_f \\theta`: +1 reads eq 3 literally
+        (de-centring), -1 is the centring reading. The paper is ambiguous. [1]
+    """
+
+    torque_constant: float = 0.418
+    magnetic_stiffness: float = 2.9
+    armature_inertia: float = 1.2e-7
+    armature_damping: float = 1.0e-3
+    spring_tube_stiffness: float = 20.85
+    flow_force_sign: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class PilotStage:
+    """Nozzle-flapper amplifier (eqs 4-6, 19-23).
+
+    Attributes
+    ----------
+    flapper_length : float
+        Distance from the flapper tip to its rotation centre, paper :math:`r`.
+        Table 1. [m]
+    nozzle_area : float
+        Area of the nozzle hole, paper :math:`A_p`. Table 1. The nozzle diameter
+        :math:`d_N = \\sqrt{4 A_p / \\pi}` (0.600 mm) is derived from it. [m²]
+    nozzle_discharge_coefficient : float
+        Flow coefficient of the nozzle-flapper curtain, paper :math:`C_p`. Table 1. [1]
+    initial_clearance : float
+        Zero-position nozzle-flapper clearance of a new valve, paper :math:`x'_{d0}`.
+        Table 1. [m]
+    flow_gain : float
+        Flow gain of the linearised amplifier at the initial clearance, paper
+        :math:`k_{qp}` (eq 5). Table 1. [m³ s⁻¹ m⁻¹]
+    fixed_orifice_conductance : float
+        Discharge coefficient times area of each fixed (inlet) orifice,
+        :math:`C_j A_j`. Derived from ``flow_gain`` with the dimensionally correct
+        eq 21 (:func:`fixed_orifice_conductance_from_flow_gain`): 2.51e-8 m², a
+        0.20 mm orifice at :math:`C_j = 0.8`. It does not wear. [m²]
+    end_chamber_volume : float
+        Volume of one spool end chamber at the spool's zero position, paper
+        :math:`V_p`. Table 1. [m³]
+    contact_stiffness : float
+        Stiffness of the penalty that stops the flapper when it touches a nozzle
+        (``|x_d| > x_d0``). Assumed (stiff compared with the spring tube). [N m⁻¹]
+    contact_damping : float
+        Damping of the flapper-nozzle contact penalty. Assumed. [N s m⁻¹]
+    """
+
+    flapper_length: float = 0.017
+    nozzle_area: float = 2.83e-7
+    nozzle_discharge_coefficient: float = 0.7
+    initial_clearance: float = 50.0 * MICROMETRE
+    flow_gain: float = 9.2e-2
+    fixed_orifice_conductance: float = 2.515e-8
+    end_chamber_volume: float = 4.28e-8
+    contact_stiffness: float = 1.0e7
+    contact_damping: float = 50.0
+
+    @property
+    def nozzle_diameter(self) -> float:
+        """Nozzle diameter :math:`d_N = \\sqrt{4 A_p/\\pi}`. Derived. [m]"""
+        return math.sqrt(4.0 * self.nozzle_area / math.pi)
+
+
+@dataclass(frozen=True, slots=True)
+class Spool:
+    """Pressure-control spool (second stage, eqs 6-9).
+
+    Attributes
+    ----------
+    control_area : float
+        Sectional area of each control (end) chamber, paper :math:`A_v`. Table 1. [m²]
+    feedback_area : float
+        Sectional area of the pressure-feedback chamber, paper :math:`A_f`. Table 1.
+        [m²]
+    mass : float
+        Mass of the spool, paper :math:`m_v`. Table 1. [kg]
+    damping : float
+        Viscous damping of spool and load, paper :math:`B_v`. Table 1. [N s m⁻¹]
+    spring_stiffness : float
+        Return-spring stiffness, paper :math:`k_h`. Unit-corrected: Table 1 prints
+        20.6 N/m; only 20.6 N/mm is physical. [N m⁻¹]
+    flow_force_stiffness : float
+        Steady flow-force stiffness, paper :math:`k_s`. Unit-corrected like
+        ``spring_stiffness`` (2.58 N/mm). [N m⁻¹]
+    friction_force : float
+        Friction from contamination stagnation, paper :math:`F_f`. Table 1 (0). [N]
+    friction_velocity : float
+        Velocity scale :math:`v_0` of the smooth friction law
+        :math:`F_f \\tanh(v/v_0)`. Assumed. [m s⁻¹]
+    spring_preload : float
+        Return-spring preload :math:`F_0`, closing the supply edge at zero current.
+        Calibrated to the 3.2 mA dead zone (Table 2). [N]
+    overlap : float
+        Overlap :math:`x_0` of each metering edge (eq 9). Calibrated to the 2 %
+        hysteresis (Table 2): :math:`2 k x_0 / A_f \\approx 2\\,\\%` of 21 MPa. [m]
+    stroke_positive : float
+        Stop on the supply-opening side, :math:`x_v^+`. Calibrated to the 44 ms rise
+        time (Table 2). [m]
+    stroke_negative : float
+        Stop on the return-opening side, :math:`x_v^-` (a positive number).
+        Calibrated to the 45 ms fall time (Table 2). [m]
+    area_gradient : float
+        Area gradient of the metering edges, paper :math:`W`. Table 1. [m]
+    discharge_coefficient : float
+        Flow coefficient of the metering edges, paper :math:`C_v`. Assumed (0.61, not
+        in the paper). [1]
+    stop_stiffness : float
+        Stiffness of the stroke-stop penalty. Assumed. [N m⁻¹]
+    stop_damping : float
+        Damping of the stroke-stop penalty. Assumed. [N s m⁻¹]
+    """
+
+    control_area: float = 2.87e-5
+    feedback_area: float = 3.74e-6
+    mass: float = 0.004
+    damping: float = 50.0
+    spring_stiffness: float = 20.6e3
+    flow_force_stiffness: float = 2.58e3
+    friction_force: float = 0.0
+    friction_velocity: float = 1.0e-4
+    spring_preload: float = 2.51
+    overlap: float = 33.9 * MICROMETRE
+    stroke_positive: float = 114.0 * MICROMETRE
+    stroke_negative: float = 112.0 * MICROMETRE
+    area_gradient: float = 3.5e-3
+    discharge_coefficient: float = 0.61
+    stop_stiffness: float = 1.0e8
+    stop_damping: float = 200.0
+
+
+@dataclass(frozen=True, slots=True)
+class BrakeCavity:
+    """Blind brake cavity, the valve's load (eq 10).
+
+    Attributes
+    ----------
+    volume : float
+        Volume of the brake cavity and its line, paper :math:`V_t`. Table 1
+        (400 mL). [m³]
+    """
+
+    volume: float = 400.0 * MILLILITRE
+
+
+@dataclass(frozen=True, slots=True)
+class Oil:
+    """Hydraulic oil.
+
+    Attributes
+    ----------
+    density : float
+        Oil density, paper :math:`\\rho`. Table 1. [kg m⁻³]
+    bulk_modulus : float
+        Effective bulk modulus, paper :math:`E_y`. Table 1. [Pa]
+    viscosity : float
+        Dynamic viscosity, sec 4.1.2 (0.0123 Pa s). [Pa s]
+    """
+
+    density: float = 1070.0
+    bulk_modulus: float = 7.0e9
+    viscosity: float = 0.0123
+
+
+@dataclass(frozen=True, slots=True)
+class Supply:
+    """Hydraulic supply and the valve's rating.
+
+    Attributes
+    ----------
+    supply_pressure : float
+        Supply pressure :math:`P_h` feeding the pilot stage and the spool's supply
+        edge. Table 1 (21 MPa). [Pa]
+    return_pressure : float
+        Return pressure :math:`P_r`. Table 1 (0.5 MPa). [Pa]
+    rated_current : float
+        Rated coil current, the paper's 60 mA command. [A]
+    rated_pressure : float
+        Desired brake pressure at the rated current (21 MPa), the reference of the
+        steady-state error and the percentages of the static curve. [Pa]
+    """
+
+    supply_pressure: float = 21.0 * MEGAPASCAL
+    return_pressure: float = 0.5 * MEGAPASCAL
+    rated_current: float = 60.0 * MILLIAMPERE
+    rated_pressure: float = 21.0 * MEGAPASCAL
+
+
+@dataclass(frozen=True, slots=True)
+class Wear:
+    """Erosion and service-life settings of a valve type (eqs 19, 25-27).
+
+    Attributes
+    ----------
+    eroded_density : float
+        Density :math:`\\rho_e` of the eroded flapper material, which converts a
+        mass erosion rate into a depth rate. The paper used the oil's 1070 kg/m³
+        (it reproduces Table 4); a steel flapper is 7850 kg/m³. [kg m⁻³]
+    erosion_time_per_flight : float
+        Erosion time :math:`T_0` of one flight cycle. The paper's Table 4 uses 120 s
+        (its text says 20 min). [s]
+    failure_threshold : float or None
+        Fixed failure clearance. ``None`` (default): computed from the dynamics by
+        eq 24 (:mod:`engine.threshold`). [m]
+    erosion_curve_distances : tuple of float or None
+        Nozzle-flapper distances of a user erosion-rate curve (CFD or test data),
+        increasing. ``None``: the calibrated curve of :mod:`engine.erosion`. [m]
+    erosion_curve_rates : tuple of float or None
+        Erosion rates at ``erosion_curve_distances`` at contamination level 6.
+        [kg m⁻² s⁻¹]
+    """
+
+    eroded_density: float = 1070.0
+    erosion_time_per_flight: float = 120.0
+    failure_threshold: float | None = None
+    erosion_curve_distances: tuple[float, ...] | None = None
+    erosion_curve_rates: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ValveType:
+    """A complete, immutable valve-type parameter set.
+
+    Attributes
+    ----------
+    name : str
+        Identifier of the type (``"nfpsv-paper"``).
+    description : str
+        One line for people.
+    torque_motor, pilot, spool, brake, oil, supply, wear
+        The component parameter sets.
+    """
+
+    name: str
+    description: str = ""
+    torque_motor: TorqueMotor = field(default_factory=TorqueMotor)
+    pilot: PilotStage = field(default_factory=PilotStage)
+    spool: Spool = field(default_factory=Spool)
+    brake: BrakeCavity = field(default_factory=BrakeCavity)
+    oil: Oil = field(default_factory=Oil)
+    supply: Supply = field(default_factory=Supply)
+    wear: Wear = field(default_factory=Wear)
+
+
+def fixed_orifice_conductance_from_flow_gain(
+    flow_gain: float,
+    nozzle_diameter: float,
+    discharge_coefficient: float,
+    clearance: float,
+    pressure_drop: float,
+    density: float,
+) -> float:
+    """Fixed-orifice conductance :math:`C_j A_j` implied by a flow gain (eqs 21, 23).
+
+    Parameters
+    ----------
+    flow_gain : float
+        Flow gain :math:`k_{qp}` of the amplifier at ``clearance``. [m³ s⁻¹ m⁻¹]
+    nozzle_diameter : float
+        Nozzle diameter :math:`d_N`. [m]
+    discharge_coefficient : float
+        Nozzle-flapper flow coefficient :math:`C_p`. [1]
+    clearance : float
+        Zero-position clearance :math:`x_{d0}` at which ``flow_gain`` holds. [m]
+    pressure_drop : float
+        Supply minus return pressure, :math:`P_h - P_r`. [Pa]
+    density : float
+        Oil density. [kg m⁻³]
+
+    Returns
+    -------
+    float
+        :math:`C_j A_j`. [m²]
+
+    Raises
+    ------
+    InputRangeError
+        If ``flow_gain`` is not below the gain of an infinitely stiff fixed orifice.
+
+    Notes
+    -----
+    The dimensionally correct eq 21 is
+
+    .. math:: k_{qp} = C_p \\pi d_N \\sqrt{\\frac{2 (P_h - P_r)}{\\rho (1 + a^2)}},
+       \\qquad a = \\frac{C_p \\pi d_N x_{d0}}{C_j A_j} \\quad (23),
+
+    so :math:`a = \\sqrt{(k_{qp,max}/k_{qp})^2 - 1}` and
+    :math:`C_j A_j = C_p \\pi d_N x_{d0} / a`.
+    """
+    gain_max = discharge_coefficient * math.pi * nozzle_diameter
+    gain_max *= math.sqrt(2.0 * pressure_drop / density)
+    if not 0.0 < flow_gain < gain_max:
+        raise InputRangeError("flow_gain", flow_gain, f"0 < flow_gain < {gain_max:.4g}")
+    ratio = math.sqrt((gain_max / flow_gain) ** 2 - 1.0)
+    return discharge_coefficient * math.pi * nozzle_diameter * clearance / ratio
+
+
+PAPER_VALVE = ValveType(
+    name="nfpsv-paper",
+    description=(
+        "The paper's valve (Table 1, unit-corrected and calibrated); wear settings "
+        "reproduce Table 4 (eroded density 1070 kg/m3, 120 s of erosion per flight)."
+    ),
+)
+"""The paper's valve: reproduces Table 2, the 61 µm threshold and Table 4."""
+
+STEEL_VALVE = dataclasses.replace(
+    PAPER_VALVE,
+    name="nfpsv-steel",
+    description=(
+        "The paper's valve with physically consistent wear settings: steel flapper "
+        "(7850 kg/m3) and 20 min of erosion per flight (the mission profile, Fig 18)."
+    ),
+    wear=Wear(eroded_density=7850.0, erosion_time_per_flight=1200.0),
+)
+"""Physically consistent preset: steel flapper, 20 min of erosion per flight."""
+
+PRESETS: Mapping[str, ValveType] = MappingProxyType(
+    {v.name: v for v in (PAPER_VALVE, STEEL_VALVE)}
+)
+"""Read-only mapping of preset name to :class:`ValveType`."""
+
+_COMPONENTS = ("torque_motor", "pilot", "spool", "brake", "oil", "supply", "wear")
+
+
+def get_preset(name: str) -> ValveType:
+    """Return the preset valve type called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Preset name, one of :data:`PRESETS`.
+
+    Returns
+    -------
+    ValveType
+        The preset.
+
+    Raises
+    ------
+    InputRangeError
+        If there is no such preset.
+    """
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise InputRangeError("name", name, f"one of {sorted(PRESETS)}") from None
+
+
+def override_names() -> tuple[str, ...]:
+    """List the dotted parameter names that :func:`with_overrides` accepts.
+
+    Returns
+    -------
+    tuple of str
+        Names such as ``"spool.overlap"``, in declaration order.
+    """
+    names = []
+    for component in _COMPONENTS:
+        cls = ValveType.__dataclass_fields__[component].default_factory  # type: ignore[misc]
+        for f in dataclasses.fields(cls):
+            names.append(f"{component}.{f.name}")
+    return tuple(names)
+
+
+def with_overrides(
+    base: ValveType,
+    overrides: Mapping[str, float | None],
+    *,
+    name: str | None = None,
+    description: str | None = None,
+) -> ValveType:
+    """Make a new valve type from ``base`` with some parameters replaced.
+
+    Parameters
+    ----------
+    base : ValveType
+        The type to start from; it is not modified.
+    overrides : mapping of str to float or None
+        Dotted parameter names (see :func:`override_names`) to new SI values.
+        ``None`` is allowed only for optional fields (``wear.failure_threshold``).
+    name : str, optional
+        Name of the new type (default: the base's name).
+    description : str, optional
+        Description of the new type (default: the base's).
+
+    Returns
+    -------
+    ValveType
+        The new parameter set.
+
+    Raises
+    ------
+    InputRangeError
+        If a name is unknown or a value is not a finite number (positive where the
+        quantity must be positive).
+    """
+    changes: dict[str, dict[str, object]] = {}
+    allowed = override_names()
+    for key, value in overrides.items():
+        if key not in allowed:
+            raise InputRangeError("overrides", key, "a parameter name such as 'spool.overlap'")
+        component, attr = key.split(".", 1)
+        if value is None:
+            if key != "wear.failure_threshold":
+                raise InputRangeError(key, value, "a finite number")
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputRangeError(key, value, "a finite number")
+        elif not math.isfinite(value):
+            raise InputRangeError(key, value, "a finite number")
+        elif key not in _SIGNED and value <= 0.0 and key not in _NON_NEGATIVE:
+            raise InputRangeError(key, value, "a number > 0 (SI units)")
+        elif key in _NON_NEGATIVE and value < 0.0:
+            raise InputRangeError(key, value, "a number >= 0 (SI units)")
+        changes.setdefault(component, {})[attr] = float(value) if value is not None else None
+    new = base
+    for component, attrs in changes.items():
+        new = dataclasses.replace(
+            new, **{component: dataclasses.replace(getattr(new, component), **attrs)}
+        )
+    return dataclasses.replace(
+        new,
+        name=base.name if name is None else name,
+        description=base.description if description is None else description,
+    )
+
+
+_SIGNED = frozenset({"torque_motor.flow_force_sign"})
+_NON_NEGATIVE = frozenset(
+    {
+        "spool.friction_force",
+        "spool.spring_preload",
+        "spool.overlap",
+        "spool.flow_force_stiffness",
+        "torque_motor.magnetic_stiffness",
+        "supply.return_pressure",
+    }
+)
