@@ -1,0 +1,1088 @@
+"""Dynamics of the nozzle-flapper pressure servo valve (eqs 1-10; model.md section 2).
+
+Two model variants share one state vector (:data:`STATE_NAMES`):
+
+``"nonlinear"`` (default)
+    Real orifice equations in the pilot stage (fixed inlet orifices and nozzle
+    curtains, :mod:`engine.orifice`), spool with overlap, preload and stroke stops,
+    blind brake cavity, flapper-nozzle contact.
+``"linearised"``
+    The paper's linearised pilot stage, eqs 5-6 with the dimensionally correct
+    :math:`k_{qp}`, :math:`k_{cp}` of eqs 21-23 evaluated at the clearance; the
+    nozzle pressures move symmetrically about their null value,
+    :math:`P_{1,2} = P_0 \\pm P_p/2`.
+
+The equations, in SI (paper symbols):
+
+.. math::
+
+   J_a \\dot\\omega &= K_t i - (K_a - K_m - s_f K_f)\\theta - B_a \\omega
+       - r A_p (P_1 - P_2) + T_c  \\qquad (1\\text{-}4),
+       \\quad K_f = 8 \\pi r^2 C_p^2 (P_h - P_r) x_{d0}\\\\
+   \\dot P_1 &= \\frac{E_y}{V_p + A_v x_v}(Q_{j1} - Q_{n1} - A_v v_v), \\quad
+   \\dot P_2 = \\frac{E_y}{V_p - A_v x_v}(Q_{j2} - Q_{n2} + A_v v_v)\\\\
+   m_v \\dot v_v &= A_v (P_1 - P_2) - A_f (P_b - P_r) - F_0 - (k_h + k_s) x_v
+       - B_v v_v - F_f \\tanh(v_v / v_0) + F_{stop}  \\qquad (7)\\\\
+   \\dot P_b &= \\frac{E_y}{V_t}(Q_s - Q_r)  \\qquad (9, 10)
+
+with :math:`Q_{n1} \\propto x_{d0} - x_d` (positive :math:`x_d = r\\theta` closes
+nozzle 1), :math:`Q_s = C_v W \\max(x_v - x_0, 0)\\sqrt{2/\\rho}\\,
+\\mathrm{ssqrt}(P_h - P_b)` and :math:`Q_r = C_v W \\max(-x_v - x_0, 0)
+\\sqrt{2/\\rho}\\,\\mathrm{ssqrt}(P_b - P_r)`. Contact and stop forces are stiff
+penalties, :math:`F = -k\\delta - c\\,\\dot\\delta\\,\\min(\\delta/\\delta_c, 1)` for a
+penetration :math:`\\delta > 0` (continuous force, :math:`\\delta_c` = 1 µm).
+
+The integrator is a Rosenbrock method (Shampine's L-stable ode23s pair, orders 2
+and 3) with the analytic Jacobian, on scaled states, stepping exactly onto the
+breakpoints of the piecewise-linear current; output is cubic Hermite
+interpolation between accepted steps. A failed integration raises
+:class:`~engine.exceptions.IntegrationError`; nothing is returned.
+
+References
+----------
+.. [1] Paper: "Research on the Dynamic Erosion Wear Characteristics of a Nozzle
+   Flapper Pressure Servo Valve Used in Aircraft Brake System", eqs 1-10, 21-23.
+.. [2] L. F. Shampine and M. W. Reichelt, "The MATLAB ODE suite," *SIAM J. Sci.
+   Comput.*, vol. 18, no. 1, pp. 1-22, 1997, :doi:`10.1137/S1064827594276424`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, NamedTuple, overload
+
+import numpy as np
+import numpy.typing as npt
+
+from engine.exceptions import InputRangeError, IntegrationError
+from engine.orifice import DEFAULT_SMOOTHING_PRESSURE
+from engine.parameters import ValveType
+
+__all__ = [
+    "MAX_CLEARANCE_FACTOR",
+    "STATE_NAMES",
+    "CurrentCommand",
+    "SettledState",
+    "SimulationResult",
+    "StaticCharacteristic",
+    "check_clearance",
+    "initial_state",
+    "jacobian",
+    "rhs",
+    "settled_state",
+    "simulate",
+    "static_characteristic",
+]
+
+FloatArray = npt.NDArray[np.float64]
+ModelName = Literal["nonlinear", "linearised"]
+
+STATE_NAMES = (
+    "flapper_angle",
+    "flapper_angular_velocity",
+    "nozzle_pressure_1",
+    "nozzle_pressure_2",
+    "spool_position",
+    "spool_velocity",
+    "brake_pressure",
+)
+"""Names of the state vector's components, in order (SI: rad, rad/s, Pa, Pa, m,
+m/s, Pa)."""
+
+MAX_CLEARANCE_FACTOR = 2.0
+"""Largest clearance the model accepts, as a multiple of the valve's initial
+clearance. Beyond about twice the new clearance the nozzle curtain conductance
+exceeds the fixed orifice's by a factor above 5, the pilot's pressure gain has
+fallen below a third of its new value and the valve has long failed (eq 24); the
+paper's erosion curve (Fig 11) also stops at 90 µm."""
+
+_SCALE = np.array([1e-3, 1.0, 1e6, 1e6, 1e-4, 1e-2, 1e6])
+"""Scale of each state for the integrator (a typical magnitude)."""
+
+_CONTACT_RAMP = 1e-6
+"""Penetration over which contact damping builds up, :math:`\\delta_c`. [m]"""
+
+
+# --------------------------------------------------------------------------------------
+# Input: the coil current
+# --------------------------------------------------------------------------------------
+
+
+def _finite(name: str, value: float, allowed: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise InputRangeError(name, value, allowed)
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputRangeError(name, value, allowed)
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class CurrentCommand:
+    """Piecewise-linear coil current :math:`i(t)`, an ideal current source.
+
+    Attributes
+    ----------
+    times : tuple of float
+        Breakpoint times, non-decreasing; a time given twice marks a jump (the
+        current takes the second value from that instant on). [s]
+    currents : tuple of float
+        Current at each breakpoint; held constant before the first and after the
+        last breakpoint. [A]
+
+    Raises
+    ------
+    InputRangeError
+        If the tuples differ in length or are empty, a value is not finite, the
+        times decrease, or a time appears more than twice.
+    """
+
+    times: tuple[float, ...]
+    currents: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        times = tuple(_finite("times", t, "finite times [s]") for t in self.times)
+        currents = tuple(
+            _finite("currents", c, "finite currents [A]") for c in self.currents
+        )
+        if not times or len(times) != len(currents):
+            raise InputRangeError(
+                "currents",
+                len(currents),
+                f"as many currents as times ({len(times)}), at least one",
+            )
+        for k in range(1, len(times)):
+            if times[k] < times[k - 1]:
+                raise InputRangeError(
+                    "times", self.times, "non-decreasing breakpoint times [s]"
+                )
+            if k >= 2 and times[k] == times[k - 2]:
+                raise InputRangeError(
+                    "times", self.times, "each breakpoint time at most twice (a jump)"
+                )
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "currents", currents)
+
+    # constructors -------------------------------------------------------------------
+    @classmethod
+    def step(cls, amplitude: float, start: float = 0.0) -> CurrentCommand:
+        """Step from zero to ``amplitude`` at ``start``.
+
+        Parameters
+        ----------
+        amplitude : float
+            Current after the step. [A]
+        start : float, optional
+            Time of the step. [s]
+
+        Returns
+        -------
+        CurrentCommand
+            The command.
+        """
+        return cls((start, start), (0.0, amplitude))
+
+    @classmethod
+    def square_wave(
+        cls, amplitude: float = 0.06, width: float = 0.2, start: float = 0.0
+    ) -> CurrentCommand:
+        """Single rectangular pulse, the paper's test signal (60 mA, 0.2 s).
+
+        Parameters
+        ----------
+        amplitude : float, optional
+            Pulse current (default 60 mA). [A]
+        width : float, optional
+            Pulse width (default 0.2 s), > 0. [s]
+        start : float, optional
+            Time of the rising edge. [s]
+
+        Returns
+        -------
+        CurrentCommand
+            The command.
+
+        Raises
+        ------
+        InputRangeError
+            If ``width`` is not positive.
+        """
+        w = _finite("width", width, "width > 0 s")
+        if w <= 0.0:
+            raise InputRangeError("width", width, "width > 0 s")
+        end = start + w
+        return cls((start, start, end, end), (0.0, amplitude, amplitude, 0.0))
+
+    @classmethod
+    def triangle(cls, peak: float, rate: float, start: float = 0.0) -> CurrentCommand:
+        """Triangular sweep 0 -> ``peak`` -> 0 at a constant ``rate``.
+
+        Parameters
+        ----------
+        peak : float
+            Peak current, > 0. [A]
+        rate : float
+            Sweep rate, > 0 (the paper's static test: 1.2 mA/s). [A s⁻¹]
+        start : float, optional
+            Start of the sweep. [s]
+
+        Returns
+        -------
+        CurrentCommand
+            The command.
+
+        Raises
+        ------
+        InputRangeError
+            If ``peak`` or ``rate`` is not positive.
+        """
+        p = _finite("peak", peak, "peak > 0 A")
+        r = _finite("rate", rate, "rate > 0 A/s")
+        if p <= 0.0:
+            raise InputRangeError("peak", peak, "peak > 0 A")
+        if r <= 0.0:
+            raise InputRangeError("rate", rate, "rate > 0 A/s")
+        half = p / r
+        return cls((start, start + half, start + 2 * half), (0.0, p, 0.0))
+
+    @classmethod
+    def piecewise_linear(
+        cls, times: Sequence[float], currents: Sequence[float]
+    ) -> CurrentCommand:
+        """Any piecewise-linear current through the given breakpoints.
+
+        Parameters
+        ----------
+        times : sequence of float
+            Non-decreasing breakpoint times (a repeated time is a jump). [s]
+        currents : sequence of float
+            Current at each breakpoint. [A]
+
+        Returns
+        -------
+        CurrentCommand
+            The command.
+        """
+        return cls(tuple(float(t) for t in times), tuple(float(c) for c in currents))
+
+    # evaluation ---------------------------------------------------------------------
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Distinct breakpoint times, increasing; the integrator steps onto each. [s]"""
+        return tuple(sorted(set(self.times)))
+
+    @overload
+    def __call__(self, t: float) -> float: ...
+
+    @overload
+    def __call__(self, t: FloatArray) -> FloatArray: ...
+
+    def __call__(self, t: float | FloatArray) -> float | FloatArray:
+        """Evaluate the current (right-continuous at a jump).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time. [s]
+
+        Returns
+        -------
+        float or ndarray
+            Current. [A]
+        """
+        return self.current(t)
+
+    @overload
+    def current(self, t: float) -> float: ...
+
+    @overload
+    def current(self, t: FloatArray) -> FloatArray: ...
+
+    def current(self, t: float | FloatArray) -> float | FloatArray:
+        """Evaluate the current, vectorised, right-continuous at a jump.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time. [s]
+
+        Returns
+        -------
+        float or ndarray
+            Current. [A]
+        """
+        times = np.asarray(self.times)
+        currents = np.asarray(self.currents)
+        tt = np.asarray(t, dtype=float)
+        k = np.searchsorted(times, tt, side="right")  # times[k-1] <= t < times[k]
+        k0 = np.clip(k - 1, 0, len(times) - 1)
+        k1 = np.clip(k, 0, len(times) - 1)
+        t0 = times[k0]
+        t1 = times[k1]
+        dt = t1 - t0
+        frac = np.where(dt > 0.0, (tt - t0) / np.where(dt > 0.0, dt, 1.0), 0.0)
+        frac = np.clip(frac, 0.0, 1.0)
+        out = currents[k0] + frac * (currents[k1] - currents[k0])
+        out = np.where(k == 0, currents[0], out)
+        if np.ndim(t) == 0:
+            return float(out)
+        return np.asarray(out, dtype=float)
+
+    def segments(self, t0: float, t1: float) -> list[tuple[float, float, float, float]]:
+        """Split ``[t0, t1]`` at the breakpoints into linear pieces.
+
+        Parameters
+        ----------
+        t0, t1 : float
+            Interval, ``t0 < t1``. [s]
+
+        Returns
+        -------
+        list of tuple
+            ``(start, end, current_at_start, slope)`` of each piece, with the
+            current right-continuous at ``start``. [s, s, A, A s⁻¹]
+        """
+        cuts = [t0] + [b for b in self.breakpoints if t0 < b < t1] + [t1]
+        out = []
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            ia = self.current(a)
+            # left limit at b: evaluate just inside the piece
+            mid = 0.5 * (a + b)
+            slope = (self.current(mid) - ia) / (mid - a)
+            out.append((a, b, ia, slope))
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# Model coefficients
+# --------------------------------------------------------------------------------------
+
+
+class _Coefficients(NamedTuple):
+    """Scalars of the right-hand side, precomputed for one valve and clearance."""
+
+    inertia: float
+    torque_constant: float
+    net_stiffness: float
+    armature_damping: float
+    flapper_length: float
+    nozzle_area: float
+    clearance: float
+    perimeter: float  # C_p pi d_N [m]
+    fixed: float  # C_j A_j [m^2]
+    root: float  # sqrt(2/rho)
+    bulk: float
+    chamber: float
+    control_area: float
+    feedback_area: float
+    mass: float
+    spool_damping: float
+    spring: float
+    preload: float
+    friction: float
+    friction_velocity: float
+    overlap: float
+    stop_pos: float
+    stop_neg: float
+    stop_k: float
+    stop_c: float
+    edge: float  # C_v W [m]
+    brake_volume: float
+    supply: float
+    ret: float
+    contact_k: float
+    contact_c: float
+    delta: float
+    linear: bool
+    kqp: float
+    kcp: float
+    null_pressure: float
+
+
+def check_clearance(valve: ValveType, clearance: float | None) -> float:
+    """Validate a nozzle-flapper clearance and return it as a float.
+
+    Parameters
+    ----------
+    valve : ValveType
+        The valve; its ``pilot.initial_clearance`` is the default and sets the
+        upper limit.
+    clearance : float or None
+        Zero-position clearance :math:`x_{d0}`; ``None`` means the initial one. [m]
+
+    Returns
+    -------
+    float
+        The clearance. [m]
+
+    Raises
+    ------
+    InputRangeError
+        If the clearance is not finite or outside
+        ``0 < clearance <= MAX_CLEARANCE_FACTOR * initial_clearance``.
+    """
+    x0 = valve.pilot.initial_clearance
+    upper = MAX_CLEARANCE_FACTOR * x0
+    allowed = f"0 < clearance <= {upper:.4g} m ({MAX_CLEARANCE_FACTOR:g} x initial)"
+    if clearance is None:
+        return float(x0)
+    c = _finite("clearance", clearance, allowed)
+    if not 0.0 < c <= upper * (1 + 1e-12):
+        raise InputRangeError("clearance", clearance, allowed)
+    return c
+
+
+def _coefficients(valve: ValveType, clearance: float, model: str) -> _Coefficients:
+    tm, pi_, sp, su = valve.torque_motor, valve.pilot, valve.spool, valve.supply
+    oil = valve.oil
+    dp = su.supply_pressure - su.return_pressure
+    perimeter = pi_.nozzle_discharge_coefficient * math.pi * pi_.nozzle_diameter
+    flow_force = (
+        8.0
+        * math.pi
+        * pi_.flapper_length**2
+        * pi_.nozzle_discharge_coefficient**2
+        * dp
+        * clearance
+    )
+    net = (
+        tm.spring_tube_stiffness
+        - tm.magnetic_stiffness
+        - tm.flow_force_sign * flow_force
+    )
+    root = math.sqrt(2.0 / oil.density)
+    a = perimeter * clearance / pi_.fixed_orifice_conductance
+    kqp = perimeter * math.sqrt(2.0 * dp / (oil.density * (1.0 + a * a)))
+    kcp = (
+        perimeter
+        * clearance
+        * root
+        * (1.0 + a * a) ** 1.5
+        / (4 * a * a * math.sqrt(dp))
+    )
+    null = su.return_pressure + dp / (1.0 + a * a)
+    return _Coefficients(
+        inertia=tm.armature_inertia,
+        torque_constant=tm.torque_constant,
+        net_stiffness=net,
+        armature_damping=tm.armature_damping,
+        flapper_length=pi_.flapper_length,
+        nozzle_area=pi_.nozzle_area,
+        clearance=clearance,
+        perimeter=perimeter,
+        fixed=pi_.fixed_orifice_conductance,
+        root=root,
+        bulk=oil.bulk_modulus,
+        chamber=pi_.end_chamber_volume,
+        control_area=sp.control_area,
+        feedback_area=sp.feedback_area,
+        mass=sp.mass,
+        spool_damping=sp.damping,
+        spring=sp.spring_stiffness + sp.flow_force_stiffness,
+        preload=sp.spring_preload,
+        friction=sp.friction_force,
+        friction_velocity=sp.friction_velocity,
+        overlap=sp.overlap,
+        stop_pos=sp.stroke_positive,
+        stop_neg=sp.stroke_negative,
+        stop_k=sp.stop_stiffness,
+        stop_c=sp.stop_damping,
+        edge=sp.discharge_coefficient * sp.area_gradient,
+        brake_volume=valve.brake.volume,
+        supply=su.supply_pressure,
+        ret=su.return_pressure,
+        contact_k=pi_.contact_stiffness,
+        contact_c=pi_.contact_damping,
+        delta=DEFAULT_SMOOTHING_PRESSURE,
+        linear=model == "linearised",
+        kqp=kqp,
+        kcp=kcp,
+        null_pressure=null,
+    )
+
+
+def _check_model(model: str) -> str:
+    if model not in ("nonlinear", "linearised"):
+        raise InputRangeError("model", model, "'nonlinear' or 'linearised'")
+    return model
+
+
+# --------------------------------------------------------------------------------------
+# Right-hand side and Jacobian (scalar math: this is the hot path)
+# --------------------------------------------------------------------------------------
+
+
+def _ss(d: float, delta: float) -> float:
+    return d / (d * d + delta * delta) ** 0.25
+
+
+def _dss(d: float, delta: float) -> float:
+    s = d * d + delta * delta
+    return (0.5 * d * d + delta * delta) / s**1.25
+
+
+def _penalty(pen: float, rate: float, k: float, c: float) -> tuple[float, float, float]:
+    """Force of a penalty for penetration ``pen`` > 0 and its derivatives."""
+    if pen <= 0.0:
+        return 0.0, 0.0, 0.0
+    if pen < _CONTACT_RAMP:
+        w = pen / _CONTACT_RAMP
+        f = -k * pen - c * rate * w
+        return f, -k - c * rate / _CONTACT_RAMP, -c * w
+    return -k * pen - c * rate, -k, -c
+
+
+def _rhs_list(y: Sequence[float], i: float, m: _Coefficients) -> list[float]:
+    th, om, p1, p2, xv, vv, pb = y
+    r = m.flapper_length
+    xd = r * th
+    # flapper-nozzle contact (force on the flapper tip, along x_d)
+    fc, _, _ = _penalty(xd - m.clearance, r * om, m.contact_k, m.contact_c)
+    fc2, _, _ = _penalty(-xd - m.clearance, -r * om, m.contact_k, m.contact_c)
+    torque = (
+        m.torque_constant * i
+        - m.net_stiffness * th
+        - m.armature_damping * om
+        - r * m.nozzle_area * (p1 - p2)
+        + r * (fc - fc2)
+    )
+    dom = torque / m.inertia
+    av = m.control_area
+    if m.linear:
+        qp = m.kqp * xd - m.kcp * (p1 - p2)
+        dpp = 2.0 * m.bulk / m.chamber * (qp - av * vv)
+        dp1 = 0.5 * dpp
+        dp2 = -0.5 * dpp
+    else:
+        root, delta = m.root, m.delta
+        qj1 = m.fixed * root * _ss(m.supply - p1, delta)
+        qj2 = m.fixed * root * _ss(m.supply - p2, delta)
+        g1 = m.clearance - xd
+        g2 = m.clearance + xd
+        qn1 = m.perimeter * (g1 if g1 > 0.0 else 0.0) * root * _ss(p1 - m.ret, delta)
+        qn2 = m.perimeter * (g2 if g2 > 0.0 else 0.0) * root * _ss(p2 - m.ret, delta)
+        dp1 = m.bulk / (m.chamber + av * xv) * (qj1 - qn1 - av * vv)
+        dp2 = m.bulk / (m.chamber - av * xv) * (qj2 - qn2 + av * vv)
+    fs, _, _ = _penalty(xv - m.stop_pos, vv, m.stop_k, m.stop_c)
+    fs2, _, _ = _penalty(-xv - m.stop_neg, -vv, m.stop_k, m.stop_c)
+    fric = m.friction * math.tanh(vv / m.friction_velocity) if m.friction else 0.0
+    force = (
+        av * (p1 - p2)
+        - m.feedback_area * (pb - m.ret)
+        - m.preload
+        - m.spring * xv
+        - m.spool_damping * vv
+        - fric
+        + fs
+        - fs2
+    )
+    dvv = force / m.mass
+    qs, qr = _metering(xv, pb, m)
+    dpb = m.bulk / m.brake_volume * (qs - qr)
+    return [om, dom, dp1, dp2, vv, dvv, dpb]
+
+
+def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
+    so = xv - m.overlap
+    ro = -xv - m.overlap
+    qs = m.edge * so * m.root * _ss(m.supply - pb, m.delta) if so > 0.0 else 0.0
+    qr = m.edge * ro * m.root * _ss(pb - m.ret, m.delta) if ro > 0.0 else 0.0
+    return qs, qr
+
+
+def _jac_array(y: Sequence[float], i: float, m: _Coefficients) -> FloatArray:
+    th, om, p1, p2, xv, vv, pb = y
+    jac = np.zeros((7, 7))
+    r = m.flapper_length
+    xd = r * th
+    _, dfx, dfv = _penalty(xd - m.clearance, r * om, m.contact_k, m.contact_c)
+    _, dgx, dgv = _penalty(-xd - m.clearance, -r * om, m.contact_k, m.contact_c)
+    jin = 1.0 / m.inertia
+    jac[0, 1] = 1.0
+    jac[1, 0] = (-m.net_stiffness + r * r * (dfx + dgx)) * jin
+    jac[1, 1] = (-m.armature_damping + r * r * (dfv + dgv)) * jin
+    jac[1, 2] = -r * m.nozzle_area * jin
+    jac[1, 3] = r * m.nozzle_area * jin
+    av = m.control_area
+    if m.linear:
+        c = m.bulk / m.chamber  # 0.5 * 2 E / V_p
+        jac[2, 0] = c * m.kqp * r
+        jac[2, 2] = -c * m.kcp
+        jac[2, 3] = c * m.kcp
+        jac[2, 5] = -c * av
+        jac[3, :] = -jac[2, :]
+    else:
+        root, delta = m.root, m.delta
+        g1 = m.clearance - xd
+        g2 = m.clearance + xd
+        qj1 = m.fixed * root * _ss(m.supply - p1, delta)
+        qj2 = m.fixed * root * _ss(m.supply - p2, delta)
+        s1 = _ss(p1 - m.ret, delta)
+        s2 = _ss(p2 - m.ret, delta)
+        qn1 = m.perimeter * max(g1, 0.0) * root * s1
+        qn2 = m.perimeter * max(g2, 0.0) * root * s2
+        v1 = m.chamber + av * xv
+        v2 = m.chamber - av * xv
+        c1 = m.bulk / v1
+        c2 = m.bulk / v2
+        n1 = qj1 - qn1 - av * vv
+        n2 = qj2 - qn2 + av * vv
+        dqn1_dg = m.perimeter * root * s1 if g1 > 0.0 else 0.0
+        dqn2_dg = m.perimeter * root * s2 if g2 > 0.0 else 0.0
+        jac[2, 0] = c1 * dqn1_dg * r  # dQn1/dth = dQn1/dg * (-r), with a minus sign
+        jac[2, 2] = c1 * (
+            -m.fixed * root * _dss(m.supply - p1, delta)
+            - m.perimeter * max(g1, 0.0) * root * _dss(p1 - m.ret, delta)
+        )
+        jac[2, 4] = -c1 * n1 * av / v1
+        jac[2, 5] = -c1 * av
+        jac[3, 0] = -c2 * dqn2_dg * r
+        jac[3, 3] = c2 * (
+            -m.fixed * root * _dss(m.supply - p2, delta)
+            - m.perimeter * max(g2, 0.0) * root * _dss(p2 - m.ret, delta)
+        )
+        jac[3, 4] = c2 * n2 * av / v2
+        jac[3, 5] = c2 * av
+    jac[4, 5] = 1.0
+    _, dsx, dsv = _penalty(xv - m.stop_pos, vv, m.stop_k, m.stop_c)
+    _, dtx, dtv = _penalty(-xv - m.stop_neg, -vv, m.stop_k, m.stop_c)
+    min_ = 1.0 / m.mass
+    jac[5, 2] = av * min_
+    jac[5, 3] = -av * min_
+    jac[5, 4] = (-m.spring + dsx + dtx) * min_
+    dfric = 0.0
+    if m.friction:
+        ch = math.cosh(vv / m.friction_velocity)
+        dfric = m.friction / (m.friction_velocity * ch * ch)
+    jac[5, 5] = (-m.spool_damping - dfric + dsv + dtv) * min_
+    jac[5, 6] = -m.feedback_area * min_
+    cb = m.bulk / m.brake_volume
+    so = xv - m.overlap
+    ro = -xv - m.overlap
+    if so > 0.0:
+        jac[6, 4] += cb * m.edge * m.root * _ss(m.supply - pb, m.delta)
+        jac[6, 6] += -cb * m.edge * so * m.root * _dss(m.supply - pb, m.delta)
+    if ro > 0.0:
+        jac[6, 4] += cb * m.edge * m.root * _ss(pb - m.ret, m.delta)
+        jac[6, 6] += -cb * m.edge * ro * m.root * _dss(pb - m.ret, m.delta)
+    return jac
+
+
+def _check_state(y: npt.ArrayLike) -> list[float]:
+    arr = np.asarray(y, dtype=float)
+    if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+        raise InputRangeError(
+            "y", y, f"a finite state vector of length 7 ordered as {STATE_NAMES}"
+        )
+    return [float(v) for v in arr]
+
+
+def rhs(
+    t: float,
+    y: npt.ArrayLike,
+    valve: ValveType,
+    clearance: float | None,
+    command: CurrentCommand,
+    *,
+    model: ModelName = "nonlinear",
+) -> FloatArray:
+    """Right-hand side :math:`\\dot y = f(t, y)` of the valve model (eqs 1-10).
+
+    Parameters
+    ----------
+    t : float
+        Time. [s]
+    y : array_like, shape (7,)
+        State, ordered as :data:`STATE_NAMES`. [rad, rad s⁻¹, Pa, Pa, m, m s⁻¹, Pa]
+    valve : ValveType
+        Valve parameters.
+    clearance : float or None
+        Zero-position clearance :math:`x_{d0}`; ``None``: the initial one. [m]
+    command : CurrentCommand
+        Coil current.
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        Time derivative of the state. [SI units per second]
+
+    Raises
+    ------
+    InputRangeError
+        On a bad clearance, state, time or model name.
+    """
+    x = check_clearance(valve, clearance)
+    tt = _finite("t", t, "a finite time [s]")
+    m = _coefficients(valve, x, _check_model(model))
+    return np.array(_rhs_list(_check_state(y), command.current(tt), m))
+
+
+def jacobian(
+    t: float,
+    y: npt.ArrayLike,
+    valve: ValveType,
+    clearance: float | None,
+    command: CurrentCommand,
+    *,
+    model: ModelName = "nonlinear",
+) -> FloatArray:
+    """Analytic Jacobian :math:`\\partial f/\\partial y` of :func:`rhs`.
+
+    Parameters
+    ----------
+    t : float
+        Time. [s]
+    y : array_like, shape (7,)
+        State, ordered as :data:`STATE_NAMES`.
+    valve : ValveType
+        Valve parameters.
+    clearance : float or None
+        Zero-position clearance; ``None``: the initial one. [m]
+    command : CurrentCommand
+        Coil current.
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    ndarray, shape (7, 7)
+        ``J[i, j] = d f_i / d y_j``. [SI]
+
+    Raises
+    ------
+    InputRangeError
+        On a bad clearance, state, time or model name.
+    """
+    x = check_clearance(valve, clearance)
+    tt = _finite("t", t, "a finite time [s]")
+    m = _coefficients(valve, x, _check_model(model))
+    return _jac_array(_check_state(y), command.current(tt), m)
+
+
+def _initial(m: _Coefficients) -> list[float]:
+    if m.linear:
+        p0 = m.null_pressure
+    else:
+        a2 = (m.perimeter * m.clearance / m.fixed) ** 2
+        p0 = m.ret + (m.supply - m.ret) / (1.0 + a2)
+    xv = -m.preload / m.spring
+    if xv < -m.stop_neg:
+        xv = -(m.preload + m.stop_k * m.stop_neg) / (m.spring + m.stop_k)
+    elif xv > m.stop_pos:
+        xv = (-m.preload + m.stop_k * m.stop_pos) / (m.spring + m.stop_k)
+    return [0.0, 0.0, p0, p0, xv, 0.0, m.ret]
+
+
+def initial_state(
+    valve: ValveType,
+    clearance: float | None = None,
+    *,
+    model: ModelName = "nonlinear",
+) -> FloatArray:
+    """Rest state at zero current (model.md section 2).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    clearance : float or None, optional
+        Zero-position clearance; ``None``: the initial one. [m]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        Flapper centred and at rest, :math:`P_1 = P_2` at the blocked null
+        :math:`P_r + (P_h - P_r)/(1 + a^2)`, spool at rest against its preload,
+        :math:`P_b = P_r`.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad clearance or model name.
+    """
+    x = check_clearance(valve, clearance)
+    return np.array(_initial(_coefficients(valve, x, _check_model(model))))
+
+
+# --------------------------------------------------------------------------------------
+# Integrator: Rosenbrock ode23s with analytic Jacobian
+# --------------------------------------------------------------------------------------
+
+_D = 1.0 / (2.0 + math.sqrt(2.0))
+_E32 = 6.0 + math.sqrt(2.0)
+
+
+class _Trajectory(NamedTuple):
+    t: FloatArray
+    y: FloatArray
+    f: FloatArray
+    steps: int
+    rejected: int
+
+
+def _integrate(
+    m: _Coefficients,
+    command: CurrentCommand,
+    y0: list[float],
+    duration: float,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> _Trajectory:
+    scale = _SCALE
+    inv_scale = 1.0 / scale
+    # scaled Jacobian: Jz = D^-1 J D
+    jscale = np.outer(inv_scale, scale)
+    eye = np.eye(7)
+    ts: list[float] = []
+    ys: list[FloatArray] = []
+    fs: list[FloatArray] = []
+    steps = 0
+    rejected = 0
+    z = np.array(y0) * inv_scale
+    h = 1e-6
+    for a, b, ia, slope in command.segments(0.0, duration):
+        t = a
+        fz = np.array(_rhs_list(z * scale, ia, m)) * inv_scale
+        # a knot at each segment start; at a breakpoint it repeats the time of the
+        # previous segment's last knot with the right-limit derivative
+        ts.append(t)
+        ys.append(z)
+        fs.append(fz)
+        tdz = np.zeros(7)
+        tdz[1] = m.torque_constant * slope / m.inertia * inv_scale[1]
+        h = min(max(h, 1e-7), b - a)
+        while t < b:
+            if steps + rejected > max_steps:
+                raise IntegrationError(
+                    f"integration did not finish: more than {max_steps} steps at "
+                    f"t = {t:.6g} s of {duration:g} s (clearance {m.clearance:.4g} m)"
+                )
+            last = False
+            if t + h >= b - 1e-12 * max(1.0, abs(b)):
+                h = b - t
+                last = True
+            i_t = ia + slope * (t - a)
+            jz = _jac_array(z * scale, i_t, m) * jscale
+            w = eye - (h * _D) * jz
+            try:
+                winv = np.linalg.inv(w)
+            except np.linalg.LinAlgError as exc:
+                raise IntegrationError(
+                    f"singular iteration matrix at t = {t:.6g} s"
+                ) from exc
+            k1 = winv @ (fz + (h * _D) * tdz)
+            f1 = np.array(
+                _rhs_list((z + 0.5 * h * k1) * scale, i_t + 0.5 * h * slope, m)
+            )
+            f1 *= inv_scale
+            k2 = winv @ (f1 - k1) + k1
+            znew = z + h * k2
+            f2 = np.array(_rhs_list(znew * scale, i_t + h * slope, m)) * inv_scale
+            k3 = winv @ (f2 - _E32 * (k2 - f1) - 2.0 * (k1 - fz) + (h * _D) * tdz)
+            err_vec = (h / 6.0) * (k1 - 2.0 * k2 + k3)
+            tol = atol + rtol * np.maximum(np.abs(z), np.abs(znew))
+            err = float(np.sqrt(np.mean((err_vec / tol) ** 2)))
+            if not math.isfinite(err):
+                err = 1e10
+            if err <= 1.0:
+                t = b if last else t + h
+                z = znew
+                fz = f2
+                ts.append(t)
+                ys.append(z)
+                fs.append(fz)
+                steps += 1
+                fac = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** (-1.0 / 3.0))
+                h = h * max(fac, 0.2)
+            else:
+                rejected += 1
+                h = h * max(0.2, 0.9 * err ** (-1.0 / 3.0))
+                if h < 1e-14 * max(1.0, abs(t)):
+                    raise IntegrationError(
+                        f"step size underflow at t = {t:.6g} s "
+                        f"(clearance {m.clearance:.4g} m)"
+                    )
+    ta = np.array(ts)
+    ya = np.array(ys) * scale
+    fa = np.array(fs) * scale
+    if not np.all(np.isfinite(ya)):
+        raise IntegrationError("integration produced non-finite states")
+    return _Trajectory(ta, ya, fa, steps, rejected)
+
+
+def _hermite(traj: _Trajectory, t_out: FloatArray) -> FloatArray:
+    """Cubic Hermite interpolation of the accepted steps at ``t_out``."""
+    t, y, f = traj.t, traj.y, traj.f
+    k = np.searchsorted(t, t_out, side="right") - 1
+    k = np.clip(k, 0, len(t) - 2)
+    # at a breakpoint two knots share a time: skip zero-length intervals
+    h = t[k + 1] - t[k]
+    zero = h <= 0.0
+    k = np.where(zero & (k + 2 < len(t)), k + 1, k)
+    h = t[k + 1] - t[k]
+    hs = np.where(h > 0.0, h, 1.0)
+    s = ((t_out - t[k]) / hs)[:, None]
+    hh = hs[:, None]
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    out = h00 * y[k] + h10 * hh * f[k] + h01 * y[k + 1] + h11 * hh * f[k + 1]
+    return np.asarray(out, dtype=float)
+
+
+# --------------------------------------------------------------------------------------
+# Public simulation API
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SimulationResult:
+    """Result of :func:`simulate`, sampled on a uniform time grid (SI).
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample times, from 0 to the duration. [s]
+    current : ndarray
+        Coil current :math:`i`. [A]
+    brake_pressure : ndarray
+        Brake pressure :math:`P_b`. [Pa]
+    flapper_offset : ndarray
+        Flapper offset :math:`x_d = r\\theta`; positive closes nozzle 1, so the
+        approached nozzle distance is ``clearance - flapper_offset``. [m]
+    spool_position : ndarray
+        Spool displacement :math:`x_v`. [m]
+    nozzle_pressure_1, nozzle_pressure_2 : ndarray
+        Nozzle back pressures :math:`P_1, P_2`. [Pa]
+    clearance : float
+        Zero-position clearance :math:`x_{d0}` simulated. [m]
+    model : str
+        ``"nonlinear"`` or ``"linearised"``.
+    command : CurrentCommand
+        The coil current command.
+    states : ndarray, shape (n, 7)
+        Every state at every sample (columns :data:`STATE_NAMES`).
+    steps : int
+        Accepted integrator steps.
+    rejected_steps : int
+        Rejected integrator steps.
+    """
+
+    t: FloatArray
+    current: FloatArray
+    brake_pressure: FloatArray
+    flapper_offset: FloatArray
+    spool_position: FloatArray
+    nozzle_pressure_1: FloatArray
+    nozzle_pressure_2: FloatArray
+    clearance: float
+    model: str
+    command: CurrentCommand
+    states: FloatArray
+    steps: int
+    rejected_steps: int
+
+
+def simulate(
+    valve: ValveType,
+    command: CurrentCommand,
+    duration: float,
+    *,
+    clearance: float | None = None,
+    model: ModelName = "nonlinear",
+    points: int | None = None,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    max_steps: int = 100_000,
+) -> SimulationResult:
+    """Simulate the valve's response to a coil-current command (eqs 1-10).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    command : CurrentCommand
+        Coil current :math:`i(t)`.
+    duration : float
+        Simulated time from the rest state at t = 0, ``0 < duration <= 1e4``. [s]
+    clearance : float or None, optional
+        Zero-position clearance :math:`x_{d0}`; default the valve's initial one,
+        allowed ``0 < clearance <= 2 * initial``. [m]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant (default ``"nonlinear"``).
+    points : int or None, optional
+        Number of uniformly spaced output samples including both ends, >= 2;
+        default one per 0.1 ms (at least 201, at most 20001).
+    rtol : float, optional
+        Relative tolerance of the local error, ``1e-8 <= rtol <= 1e-1``.
+    atol : float, optional
+        Absolute tolerance on the scaled states (1 mrad, 1 rad/s, 1 MPa, 0.1 mm,
+        1 cm/s, 1 MPa per unit), ``1e-10 <= atol <= 1e-1``.
+    max_steps : int, optional
+        Step budget; exceeding it raises :class:`IntegrationError`.
+
+    Returns
+    -------
+    SimulationResult
+        Time histories of current, brake pressure, flapper offset, spool position
+        and both nozzle pressures.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad clearance, duration, points, tolerance or model name.
+    IntegrationError
+        If the integration fails (step budget exceeded, step-size underflow,
+        non-finite states); no partial result is returned.
+
+    Notes
+    -----
+    Implicit Rosenbrock integration (ode23s [2]_) with the analytic Jacobian,
+    stepping exactly onto each breakpoint of ``command``.
+    """
+    x = check_clearance(valve, clearance)
+    _check_model(model)
+    dur = _finite("duration", duration, "0 < duration <= 1e4 s")
+    if not 0.0 < dur <= 1e4:
+        raise InputRangeError("duration", duration, "0 < duration <= 1e4 s")
+    if points is None:
+        n = int(min(20001, max(201, round(dur / 1e-4) + 1)))
+    else:
+        if isinstance(points, bool) or not isinstance(points, int | np.integer):
+            raise InputRangeError("points", points, "an integer >= 2")
+        n = int(points)
+        if n < 2 or n > 10_000_000:
+            raise InputRangeError("points", points, "an integer 2 <= points <= 1e7")
+    rt = _finite("rtol", rtol, "1e-8 <= rtol <= 1e-1")
+    if not 1e-8 <= rt <= 1e-1:
+        raise InputRangeError("rtol", rtol, "1e-8 <= rtol <= 1e-1")
+    at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
+    if not 1e-10 <= at <= 1e-1:
+        raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
+    m = _coefficients(valve, x, model)
+    traj = _integrate(m, command, _initial(m), dur, rt, at, max_steps)
+    t_out = np.linspace(0.0, dur, n)
+    ys = _hermite(traj, t_out)
+    return SimulationResult(
+        t=t_out,
+        current=np.asarray(command.current(t_out), dtype=float),
+        brake_pressure=ys[:, 6].copy(),
+        flapper_offset=ys[:, 0] * m.flapper_length,
+        spool_position=ys[:, 4].copy(),
+        nozzle_pressure_1=ys[:, 2].copy(),
+        nozzle_pressure_2=ys[:, 3].copy(),
+        clearance=x,
+        model=model,
+        command=command,
+        states=ys,
+        steps=traj.steps,
+        rejected_steps=traj.rejected,
+    )
