@@ -48,6 +48,7 @@ References
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -346,7 +347,7 @@ class CurrentCommand:
         """
         cuts = [t0] + [b for b in self.breakpoints if t0 < b < t1] + [t1]
         out = []
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        for a, b in itertools.pairwise(cuts):
             ia = self.current(a)
             # left limit at b: evaluate just inside the piece
             mid = 0.5 * (a + b)
@@ -515,12 +516,12 @@ def _check_model(model: str) -> str:
 
 
 def _ss(d: float, delta: float) -> float:
-    return d / (d * d + delta * delta) ** 0.25
+    return d / math.sqrt(math.sqrt(d * d + delta * delta))
 
 
 def _dss(d: float, delta: float) -> float:
     s = d * d + delta * delta
-    return (0.5 * d * d + delta * delta) / s**1.25
+    return (0.5 * d * d + delta * delta) / (s * math.sqrt(math.sqrt(s)))
 
 
 def _penalty(pen: float, rate: float, k: float, c: float) -> tuple[float, float, float]:
@@ -1151,7 +1152,7 @@ def _equilibrium_angle(currents: FloatArray, m: _Coefficients) -> FloatArray:
         pos = torque(mid) > 0.0
         lo = np.where(pos, mid, lo)
         hi = np.where(pos, hi, mid)
-    return 0.5 * (lo + hi)
+    return np.asarray(0.5 * (lo + hi), dtype=float)
 
 
 def _spool_balance_position(drive: float, pb: float, m: _Coefficients) -> float:

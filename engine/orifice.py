@@ -1,3 +1,5 @@
+# mypy: disable-error-code="no-any-return,redundant-cast"
+# (the functions are generic over float and ndarray; ** on floats types as Any)
 """Orifice and nozzle-flapper flow equations (eqs 5, 9, 21-23; model.md section 2).
 
 Pure, vectorised functions: every argument may be a float or a NumPy array (only
@@ -25,16 +27,16 @@ References
 from __future__ import annotations
 
 import math
-from typing import TypeVar
+from typing import TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
     "DEFAULT_SMOOTHING_PRESSURE",
+    "conductance_ratio",
     "flow_gain",
     "flow_pressure_coefficient",
-    "conductance_ratio",
     "nozzle_flow",
     "nozzle_flow_derivatives",
     "orifice_flow",
@@ -73,9 +75,8 @@ def signed_sqrt(
     Odd, smooth (infinitely differentiable) and monotone increasing; its slope at
     zero is :math:`\\delta^{-1/2}`.
     """
-    return (
-        pressure_drop / (pressure_drop * pressure_drop + smoothing * smoothing) ** 0.25
-    )
+    root4 = (pressure_drop * pressure_drop + smoothing * smoothing) ** 0.25
+    return cast(FloatOrArray, pressure_drop / root4)
 
 
 def signed_sqrt_derivative(
@@ -97,7 +98,10 @@ def signed_sqrt_derivative(
         [Pa^-0.5]
     """
     s = pressure_drop * pressure_drop + smoothing * smoothing
-    return (0.5 * pressure_drop * pressure_drop + smoothing * smoothing) / s**1.25
+    return cast(
+        FloatOrArray,
+        (0.5 * pressure_drop * pressure_drop + smoothing * smoothing) / s**1.25,
+    )
 
 
 def orifice_flow(
@@ -202,7 +206,7 @@ def nozzle_flow(
        \\operatorname{ssqrt}(P - P_r)
     """
     area = discharge_coefficient * math.pi * nozzle_diameter * np.maximum(gap, 0.0)
-    return orifice_flow(area, pressure_drop, density, smoothing)  # type: ignore[no-any-return]
+    return orifice_flow(area, pressure_drop, density, smoothing)
 
 
 def nozzle_flow_derivatives(
@@ -247,7 +251,7 @@ def nozzle_flow_derivatives(
         * root
         * signed_sqrt_derivative(pressure_drop, smoothing)
     )
-    return d_gap, d_pressure  # type: ignore[return-value]
+    return cast(FloatOrArray, d_gap), cast(FloatOrArray, d_pressure)
 
 
 def conductance_ratio(

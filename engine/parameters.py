@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from engine.exceptions import InputRangeError
-from engine.units import MICROMETRE, MILLIAMPERE, MILLILITRE, MEGAPASCAL
+from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLILITRE
 
 __all__ = [
     "PAPER_VALVE",
@@ -80,10 +80,13 @@ class TorqueMotor:
         (de-centring), -1 is the centring reading. The paper is ambiguous. [1]
     """
 
-    torque_constant: float = 0.418
-    magnetic_stiffness: float = 2.9
+    # Calibrated values below: output of `valve-life calibrate` (engine.calibration,
+    # default targets of docs/calibration-targets.toml), started from the spec's
+    # second parameter set; see docs/model.md.
+    torque_constant: float = 0.417596
+    magnetic_stiffness: float = 2.47860
     armature_inertia: float = 1.2e-7
-    armature_damping: float = 1.0e-3
+    armature_damping: float = 1.05841e-3
     spring_tube_stiffness: float = 20.85
     flow_force_sign: float = 1.0
 
@@ -196,10 +199,11 @@ class Spool:
     flow_force_stiffness: float = 2.58e3
     friction_force: float = 0.0
     friction_velocity: float = 1.0e-4
-    spring_preload: float = 2.51
-    overlap: float = 33.9 * MICROMETRE
-    stroke_positive: float = 114.0 * MICROMETRE
-    stroke_negative: float = 112.0 * MICROMETRE
+    # Calibrated values: output of `valve-life calibrate` (see TorqueMotor).
+    spring_preload: float = 2.45190
+    overlap: float = 33.8827 * MICROMETRE
+    stroke_positive: float = 114.023 * MICROMETRE
+    stroke_negative: float = 112.261 * MICROMETRE
     area_gradient: float = 3.5e-3
     discharge_coefficient: float = 0.61
     stop_stiffness: float = 1.0e8
@@ -432,10 +436,18 @@ def override_names() -> tuple[str, ...]:
     tuple of str
         Names such as ``"spool.overlap"``, in declaration order.
     """
+    classes: dict[str, type] = {
+        "torque_motor": TorqueMotor,
+        "pilot": PilotStage,
+        "spool": Spool,
+        "brake": BrakeCavity,
+        "oil": Oil,
+        "supply": Supply,
+        "wear": Wear,
+    }
     names = []
     for component in _COMPONENTS:
-        cls = ValveType.__dataclass_fields__[component].default_factory  # type: ignore[misc]
-        for f in dataclasses.fields(cls):
+        for f in dataclasses.fields(classes[component]):
             names.append(f"{component}.{f.name}")
     return tuple(names)
 
@@ -476,7 +488,9 @@ def with_overrides(
     allowed = override_names()
     for key, value in overrides.items():
         if key not in allowed:
-            raise InputRangeError("overrides", key, "a parameter name such as 'spool.overlap'")
+            raise InputRangeError(
+                "overrides", key, "a parameter name such as 'spool.overlap'"
+            )
         component, attr = key.split(".", 1)
         if value is None:
             if key != "wear.failure_threshold":
@@ -489,7 +503,9 @@ def with_overrides(
             raise InputRangeError(key, value, "a number > 0 (SI units)")
         elif key in _NON_NEGATIVE and value < 0.0:
             raise InputRangeError(key, value, "a number >= 0 (SI units)")
-        changes.setdefault(component, {})[attr] = float(value) if value is not None else None
+        changes.setdefault(component, {})[attr] = (
+            float(value) if value is not None else None
+        )
     new = base
     for component, attrs in changes.items():
         new = dataclasses.replace(

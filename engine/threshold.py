@@ -227,7 +227,7 @@ def failure_threshold(
             lambda m: m.steady_state_error > crit.steady_state_error,
         ),
     }
-    n = int(math.ceil((x_max - x_init) / _SCAN_STEP - 1e-9))
+    n = math.ceil((x_max - x_init) / _SCAN_STEP - 1e-9)
     grid = [x_init + k * (x_max - x_init) / n for k in range(n + 1)]
     found: dict[str, CriterionResult] = {}
     for name in CRITERIA:
