@@ -1,0 +1,1 @@
+"""HTTP layer: parse, call a service, shape the answer. No SQL, no physics."""

@@ -1,0 +1,69 @@
+"""Request dependencies as ``Annotated`` aliases (as the FastAPI template's)."""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from app.core.config import Settings
+from app.core.db import Database
+from app.core.errors import Unauthorized
+from app.services.state import ServiceState
+
+
+def get_state(request: Request) -> ServiceState:
+    """The application's service state (database, caches)."""
+    state: ServiceState = request.app.state.service
+    return state
+
+
+StateDep = Annotated[ServiceState, Depends(get_state)]
+
+
+def get_settings_dep(state: StateDep) -> Settings:
+    """The application's settings."""
+    return state.settings
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
+
+
+def get_db(state: StateDep) -> Database:
+    """The application's database."""
+    return state.db
+
+
+DatabaseDep = Annotated[Database, Depends(get_db)]
+
+
+def get_read_session(db: DatabaseDep) -> Iterator[Session]:
+    """A read session, closed after the request."""
+    with db.read() as session:
+        yield session
+
+
+ReadSessionDep = Annotated[Session, Depends(get_read_session)]
+
+
+def require_writer(request: Request, settings: SettingsDep) -> None:
+    """Check the bearer key of a write (no-op when no keys are configured)."""
+    keys = settings.api_keys
+    if not keys:
+        return
+    header = request.headers.get("authorization", "")
+    scheme, _, token = header.partition(" ")
+    if scheme.lower() != "bearer" or not token:
+        raise Unauthorized(
+            "This write needs 'Authorization: Bearer <key>' with a key from "
+            "VALVE_LIFE_API_KEYS."
+        )
+    given = token.strip().encode()
+    if not any(hmac.compare_digest(given, k.encode()) for k in keys):
+        raise Unauthorized("The bearer key is not valid for this service.")
+
+
+WriterDep = Depends(require_writer)

@@ -1,0 +1,37 @@
+"""Liveness and readiness probes."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse
+
+from app.api.deps import StateDep
+from app.core.errors import envelope
+from app.schemas.errors import ErrorEnvelope
+from app.schemas.health import Health, Live
+from app.services import health as health_service
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health/live", response_model=Live, summary="Liveness (no I/O)")
+async def live() -> dict[str, str]:
+    """Answers as long as the process serves requests; touches nothing."""
+    return {"status": "ok"}
+
+
+@router.get(
+    "/health",
+    response_model=Health,
+    summary="Readiness: the database answers",
+    responses={503: {"model": ErrorEnvelope, "description": "Database unavailable."}},
+)
+def health(state: StateDep) -> object:
+    """Runs ``SELECT 1`` on the database."""
+    ok = health_service.check(state.db)
+    if not ok:
+        return JSONResponse(
+            envelope("DatabaseUnavailable", "The database does not answer."),
+            status_code=503,
+        )
+    return health_service.report(state)

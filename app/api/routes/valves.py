@@ -1,0 +1,180 @@
+"""Valves and their oil samples."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Path, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import ReadSessionDep, StateDep, WriterDep
+from app.core.errors import UnsupportedMediaType, field_error
+from app.schemas.common import ID_PATTERN
+from app.schemas.errors import error_responses
+from app.schemas.oil_sample import (
+    BatchResult,
+    OilSampleBatch,
+    OilSampleCreate,
+    OilSamplePublic,
+    OilSamplesPublic,
+)
+from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdate
+from app.services import samples as sample_service
+from app.services import valves as service
+
+router = APIRouter(tags=["valves"])
+ValveId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
+)
+
+
+@router.post(
+    "/valves",
+    response_model=ValvePublic,
+    status_code=201,
+    dependencies=[WriterDep],
+    summary="Register a valve",
+    responses={200: {"model": ValvePublic, "description": "Identical re-send."}}
+    | error_responses(401, 404, 409, 413, 422),
+)
+def create_valve(body: ValveCreate, state: StateDep, response: Response) -> Any:
+    """Registers a valve; re-sending the same valve is a no-op (200)."""
+    valve, created = service.create(state.db, state.types, body)
+    if not created:
+        response.status_code = 200
+    return valve
+
+
+@router.get(
+    "/valves",
+    response_model=ValvesPublic,
+    summary="List valves",
+    responses=error_responses(422),
+)
+def list_valves(
+    session: ReadSessionDep,
+    aircraft_registration: str | None = Query(
+        default=None, max_length=128, description="Only valves of this aircraft."
+    ),
+    limit: int = Query(default=100, ge=1, le=1000),
+    offset: int = Query(default=0, ge=0, le=1_000_000_000),
+) -> Any:
+    """Ordered by valve id."""
+    return service.list_valves(
+        session, aircraft_registration=aircraft_registration, limit=limit, offset=offset
+    )
+
+
+@router.get(
+    "/valves/{valve_id}",
+    response_model=ValvePublic,
+    summary="One valve",
+    responses=error_responses(404, 422),
+)
+def get_valve(session: ReadSessionDep, valve_id: str = ValveId) -> Any:
+    """The valve's identity and counter."""
+    return service.get(session, valve_id)
+
+
+@router.patch(
+    "/valves/{valve_id}",
+    response_model=ValvePublic,
+    dependencies=[WriterDep],
+    summary="Update a valve (e.g. its flight-cycle counter)",
+    responses=error_responses(401, 404, 409, 413, 422),
+)
+def patch_valve(body: ValveUpdate, state: StateDep, valve_id: str = ValveId) -> Any:
+    """``flight_cycles`` never decreases (409)."""
+    return service.patch(state.db, valve_id, body)
+
+
+@router.post(
+    "/valves/{valve_id}/oil-samples",
+    response_model=OilSamplePublic,
+    status_code=201,
+    dependencies=[WriterDep],
+    summary="Add one oil sample",
+    responses={200: {"model": OilSamplePublic, "description": "Identical re-send."}}
+    | error_responses(401, 404, 409, 413, 422),
+)
+def add_sample(
+    body: OilSampleCreate, state: StateDep, response: Response, valve_id: str = ValveId
+) -> Any:
+    """One lab result for the valve in the path."""
+    prepared = sample_service.prepare(body, valve_id, None)
+    created, _ = sample_service.ingest(state.db, [prepared])
+    if not created:
+        response.status_code = 200
+    with state.db.read() as session:
+        return sample_service.get_sample(session, body.sample_id)
+
+
+@router.get(
+    "/valves/{valve_id}/oil-samples",
+    response_model=OilSamplesPublic,
+    summary="A valve's oil samples, by flight cycles",
+    responses=error_responses(404, 422),
+)
+def list_samples(
+    session: ReadSessionDep,
+    valve_id: str = ValveId,
+    limit: int = Query(default=1000, ge=1, le=50_000),
+    offset: int = Query(default=0, ge=0, le=1_000_000_000),
+) -> Any:
+    """Ordered by flight cycles, then date."""
+    return sample_service.list_samples(session, valve_id, limit=limit, offset=offset)
+
+
+_BATCH_SCHEMA = {"$ref": "#/components/schemas/OilSampleBatch"}
+_CSV_EXAMPLE = (
+    "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
+    "contamination_class\nBV-0001,LAB-1,2026-01-05T10:00:00Z,1200,GJB420B,6\n"
+)
+
+
+@router.post(
+    "/oil-samples/batch",
+    response_model=BatchResult,
+    status_code=201,
+    dependencies=[WriterDep],
+    summary="Add a lab batch (JSON or CSV), all or nothing",
+    responses=error_responses(401, 404, 409, 413, 415, 422),
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": _BATCH_SCHEMA},
+                "text/csv": {
+                    "schema": {"type": "string"},
+                    "example": _CSV_EXAMPLE,
+                },
+            },
+        }
+    },
+)
+async def add_batch(request: Request, state: StateDep) -> Any:
+    """JSON ``{"samples": [...]}`` (each with ``valve_id``) or ``text/csv`` with the
+    same fields as columns (counts as ``particle_counts_per_100ml.<bin>``).
+
+    Stored all or nothing; identical re-sends count as ``unchanged``.
+    """
+    body = await request.body()
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    limit = state.settings.max_batch_samples
+    if content_type in ("text/csv", "application/csv"):
+        parse = sample_service.parse_csv_batch
+    elif content_type in ("application/json", "") or content_type.endswith("+json"):
+        parse = sample_service.parse_json_batch
+    else:
+        raise UnsupportedMediaType(
+            f"Content-Type {content_type!r} is not accepted: send application/json "
+            "or text/csv.",
+            [field_error(["header", "content-type"], "unsupported")],
+        )
+    items = await run_in_threadpool(parse, body, limit)
+    created, unchanged = await run_in_threadpool(sample_service.ingest, state.db, items)
+    return {"created": created, "unchanged": unchanged}
+
+
+# Make the batch schema part of the OpenAPI components.
+BATCH_MODELS = (OilSampleBatch,)

@@ -1,0 +1,1 @@
+"""Cross-cutting service infrastructure: settings, database, errors, limits."""

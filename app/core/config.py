@@ -1,0 +1,87 @@
+"""Service settings, read from environment variables prefixed ``VALVE_LIFE_``.
+
+Nothing is read at import time: :func:`get_settings` builds (and caches) the settings
+the first time it is asked, and :func:`app.main.create_app` accepts explicit settings,
+so tests and the command line never depend on the process environment by accident.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """valve-life service settings.
+
+    Every field is read from ``VALVE_LIFE_<FIELD NAME>`` (for example
+    ``VALVE_LIFE_DATABASE_URL``).
+    """
+
+    model_config = SettingsConfigDict(env_prefix="VALVE_LIFE_", extra="ignore")
+
+    database_url: str = Field(
+        default="sqlite:///./valve-life.db",
+        description=(
+            "SQLAlchemy URL: sqlite:///path.db (embedded default) or "
+            "postgresql+psycopg://user:password@host:port/db (scale-out)."
+        ),
+    )
+    api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
+        default=(),
+        description=(
+            "Comma-separated bearer keys allowed to write. Empty: the service runs "
+            "open (writes need no key) and says so at start-up."
+        ),
+    )
+    max_body_bytes: int = Field(
+        default=16 * 1024 * 1024, gt=0, description="Largest request body. [bytes]"
+    )
+    max_batch_samples: int = Field(
+        default=50_000, gt=0, description="Most oil samples in one batch. [1]"
+    )
+    sqlite_busy_timeout_ms: int = Field(
+        default=30_000, ge=0, description="SQLite busy timeout. [ms]"
+    )
+    db_pool_size: int = Field(
+        default=8, gt=0, description="Connections kept in the pool per process. [1]"
+    )
+    migrations_dir: str | None = Field(
+        default=None,
+        description=(
+            "Directory of the Alembic migrations (holding env.py). Default: the "
+            "repository's top-level migrations/ next to the app package, then "
+            "./migrations."
+        ),
+    )
+    threads: int = Field(
+        default=8,
+        gt=0,
+        description="Threads per worker that run the sync routes (a capped pool). [1]",
+    )
+    result_cache_size: int = Field(
+        default=4096,
+        ge=0,
+        description="Remaining-life and clearance answers memoised per process. [1]",
+    )
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, value: object) -> object:
+        if isinstance(value, str):
+            return tuple(k.strip() for k in value.split(",") if k.strip())
+        return value
+
+    @property
+    def database_backend(self) -> str:
+        """``"sqlite"`` or ``"postgresql"``, from the URL."""
+        return "sqlite" if self.database_url.startswith("sqlite") else "postgresql"
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """Settings from the environment, built once per process."""
+    return Settings()

@@ -1,0 +1,103 @@
+"""The application factory."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+import anyio.to_thread
+from fastapi import FastAPI
+
+import app as app_package
+from app.api.routes import health, simulations, valve_types, valves
+from app.core.config import Settings, get_settings
+from app.core.db import Database, make_engine
+from app.core.errors import add_exception_handlers
+from app.core.limits import BodyLimitMiddleware
+from app.services.state import ServiceState
+
+logger = logging.getLogger("valve_life")
+
+DESCRIPTION = """\
+Wear-out prediction for the nozzle-flapper pressure servo valve of an aircraft brake,
+from each valve's own oil-contamination history.
+
+Field names carry their unit (`clearance_um`, `brake_pressure_mpa`, `flight_cycles`).
+Reads are open; writes need `Authorization: Bearer <key>` when the service has keys.
+Every error body is `{"error", "detail", "fields": [{"loc", "msg"}]}`.
+"""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the FastAPI application.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Default: from ``VALVE_LIFE_*`` environment variables.
+
+    Notes
+    -----
+    The database schema is not created here: run ``valve-life db upgrade`` (or
+    ``valve-life serve``, which migrates first).
+    """
+    settings = settings or get_settings()
+    db = Database(
+        make_engine(
+            settings.database_url,
+            busy_timeout_ms=settings.sqlite_busy_timeout_ms,
+            pool_size=settings.db_pool_size,
+        )
+    )
+    state = ServiceState(settings, db)
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        try:
+            yield
+        finally:
+            db.dispose()
+
+    application = FastAPI(
+        title="valve-life",
+        version=app_package.__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    application.state.service = state
+    add_exception_handlers(application)
+    application.include_router(health.router)
+    application.include_router(valve_types.router)
+    application.include_router(valves.router)
+    application.include_router(simulations.router)
+    application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    _add_batch_schema(application)
+    return application
+
+
+def _add_batch_schema(application: FastAPI) -> None:
+    """Put the models of the hand-parsed batch body into the OpenAPI components."""
+    from pydantic.json_schema import models_json_schema
+
+    from app.api.routes.valves import BATCH_MODELS
+
+    original = application.openapi
+
+    def openapi() -> dict[str, Any]:
+        if application.openapi_schema is not None:
+            return application.openapi_schema
+        schema = original()
+        _, defs = models_json_schema(
+            [(m, "validation") for m in BATCH_MODELS],
+            ref_template="#/components/schemas/{model}",
+        )
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        for name, value in defs.get("$defs", {}).items():
+            components.setdefault(name, value)
+        application.openapi_schema = schema
+        return schema
+
+    application.openapi = openapi  # type: ignore[method-assign]

@@ -1,0 +1,8 @@
+"""ORM models; importing this package registers every table on ``Base.metadata``."""
+
+from app.models.base import Base
+from app.models.oil_sample import OilSample
+from app.models.valve import Valve
+from app.models.valve_type import ValveType
+
+__all__ = ["Base", "OilSample", "Valve", "ValveType"]

@@ -1,0 +1,76 @@
+"""Shared field types: strict where a lax coercion would be a bug.
+
+Counts and flight cycles are strict integers (``true``, ``12.5`` and ``"12"`` are
+422s); numbers are strict floats (integers accepted, booleans and strings not) and
+finite; timestamps are ISO 8601 strings with a time zone (a bare number is not a
+timestamp); identifiers and text are valid Unicode without control characters.
+"""
+
+from datetime import datetime
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, AwareDatetime, BeforeValidator, Field
+
+ID_PATTERN = r"^[^/\x00-\x1f\x7f]+$"
+
+
+def _valid_unicode(value: str) -> str:
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError("must be valid Unicode (no lone surrogates)") from None
+    if "\x00" in value:
+        raise ValueError("must not contain NUL characters")
+    return value
+
+
+def _identifier(value: str) -> str:
+    _valid_unicode(value)
+    if value.strip(".") == "":
+        raise ValueError("must not be '.' or '..' (it would not survive a URL path)")
+    return value
+
+
+def _timestamp_string(value: Any) -> Any:
+    if not isinstance(value, str | datetime):
+        raise ValueError("must be an ISO 8601 date-time string with a time zone")
+    return value
+
+
+Identifier = Annotated[
+    str,
+    Field(strict=True, min_length=1, max_length=128, pattern=ID_PATTERN),
+    AfterValidator(_identifier),
+]
+"""An id chosen by the client: 1-128 characters, no '/', no control characters."""
+
+ShortText = Annotated[
+    str, Field(strict=True, max_length=128), AfterValidator(_valid_unicode)
+]
+LongText = Annotated[
+    str, Field(strict=True, max_length=2000), AfterValidator(_valid_unicode)
+]
+
+FlightCycles = Annotated[int, Field(strict=True, ge=0, le=1_000_000_000)]
+"""A flight-cycle count: a JSON integer, 0 to 1e9."""
+
+Timestamp = Annotated[AwareDatetime, BeforeValidator(_timestamp_string)]
+"""ISO 8601 date-time with a time zone."""
+
+
+def strict_float(**constraints: Any) -> Any:
+    """A finite, strict float field type with the given bounds."""
+    return Annotated[float, Field(strict=True, allow_inf_nan=False, **constraints)]
+
+
+class Units:
+    """Unit strings used in descriptions."""
+
+    UM = "[µm]"
+    MA = "[mA]"
+    MPA = "[MPa]"
+    S = "[s]"
+    MS = "[ms]"
+    PCT = "[%]"
+    RATE = "[kg m⁻² s⁻¹]"
+    CYCLES = "[flight cycles]"

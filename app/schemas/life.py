@@ -1,0 +1,182 @@
+"""Clearance, remaining life, fleet ranking, service life and erosion rate."""
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.schemas.common import Identifier
+
+Scenario = Literal["hold", "schedule"]
+
+
+class LedgerRow(BaseModel):
+    """Erosion over one interval of the history (level linear in cycles)."""
+
+    from_flight_cycles: float = Field(description="[flight cycles]")
+    to_flight_cycles: float = Field(description="[flight cycles]")
+    level_start: float = Field(description="Contamination level at the start. [1]")
+    level_end: float = Field(description="Contamination level at the end. [1]")
+    erosion_um: float = Field(description="Erosion over the interval. [µm]")
+
+
+class ClearancePublic(BaseModel):
+    """The nozzle-flapper clearance estimated from the oil-sample history."""
+
+    valve_id: str
+    as_of_flight_cycles: int = Field(description="[flight cycles]")
+    initial_clearance_um: float = Field(description="[µm]")
+    erosion_um: float = Field(description="Erosion since installation. [µm]")
+    clearance_um: float = Field(description="Initial clearance plus erosion. [µm]")
+    clearance_p05_um: float = Field(description="5th percentile (Monte Carlo). [µm]")
+    clearance_p50_um: float = Field(description="Median (Monte Carlo). [µm]")
+    clearance_p95_um: float = Field(description="95th percentile (Monte Carlo). [µm]")
+    threshold_clearance_um: float = Field(description="Failure threshold (eq 24). [µm]")
+    health: float = Field(
+        description="1 new, 0 at the threshold (clipped to [0, 1]). [1]"
+    )
+    samples: int = Field(description="Samples used.")
+    ledger: list[LedgerRow]
+
+
+class Basis(BaseModel):
+    """What the answer rests on."""
+
+    samples: int
+    last_sample_flight_cycles: int = Field(description="[flight cycles]")
+    last_level: float = Field(description="[1]")
+
+
+class ModelInfo(BaseModel):
+    """Which model answered."""
+
+    valve_type: str
+    version: str
+
+
+class RemainingLifePublic(BaseModel):
+    """Remaining flight cycles to the failure threshold."""
+
+    valve_id: str
+    as_of_flight_cycles: int = Field(description="[flight cycles]")
+    clearance_um: float = Field(description="[µm]")
+    threshold_clearance_um: float = Field(description="[µm]")
+    remaining_flight_cycles: int = Field(
+        description=(
+            "Deterministic answer (erosion factor 1), never negative. [flight cycles]"
+        )
+    )
+    predicted_failure_flight_cycles: int = Field(
+        description="as_of_flight_cycles + remaining_flight_cycles. [flight cycles]"
+    )
+    remaining_flight_cycles_p05: int = Field(description="[flight cycles]")
+    remaining_flight_cycles_p50: int = Field(description="[flight cycles]")
+    remaining_flight_cycles_p95: int = Field(description="[flight cycles]")
+    failed: bool = Field(description="True when the threshold is already passed.")
+    health: float = Field(description="1 new, 0 at the threshold. [1]")
+    scenario: Scenario
+    basis: Basis
+    model: ModelInfo
+
+
+class FleetEntry(BaseModel):
+    """One valve of the fleet ranking."""
+
+    valve_id: str
+    valve_type: str
+    aircraft_registration: str | None
+    position: str | None
+    as_of_flight_cycles: int = Field(description="[flight cycles]")
+    clearance_um: float = Field(description="[µm]")
+    threshold_clearance_um: float = Field(description="[µm]")
+    remaining_flight_cycles: int = Field(description="[flight cycles]")
+    predicted_failure_flight_cycles: int = Field(description="[flight cycles]")
+    failed: bool
+
+
+class FleetPublic(BaseModel):
+    """Valves ranked by remaining flight cycles, fewest first (valves with samples)."""
+
+    data: list[FleetEntry]
+    count: int = Field(description="Valves listed.")
+    valves_without_samples: int = Field(description="Valves left out: no oil samples.")
+    scenario: Scenario
+
+
+class ServiceLifeRequest(BaseModel):
+    """The paper's service-life calculator (eqs 25-27); defaults are Table 4's case."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    valve_type: Identifier = Field(default="nfpsv-paper")
+    start_level: Annotated[int, Field(strict=True, ge=-2, le=12)] = Field(
+        default=6, description="GJB420B level of the first period. [1]"
+    )
+    flights_per_maintenance: Annotated[int, Field(strict=True, ge=1, le=1_000_000)] = (
+        Field(
+            default=500, description="M: flights between maintenances. [flight cycles]"
+        )
+    )
+    maintenances_per_level: Annotated[int, Field(strict=True, ge=1, le=100_000)] = (
+        Field(
+            default=10,
+            description="n_i: maintenances before the level worsens by one. [1]",
+        )
+    )
+    erosion_allowance_um: (
+        Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1000.0)]
+        | Literal["model"]
+    ) = Field(
+        default=11.0,
+        description=(
+            "Erosion the valve may take [µm]; 'model' uses the live threshold minus "
+            "the type's initial clearance."
+        ),
+    )
+
+
+class ServiceLifeLevel(BaseModel):
+    """One row of Table 4."""
+
+    level: int = Field(description="[1]")
+    erosion_rate_kg_m2_s: float = Field(
+        description="Dynamic erosion rate. [kg m⁻² s⁻¹]"
+    )
+    single_level_life_flight_cycles: int = Field(
+        description="Life if this level held throughout (eq 25). [flight cycles]"
+    )
+    flight_cycles: float = Field(
+        description="Cycles spent at this level. [flight cycles]"
+    )
+    erosion_um: float = Field(description="Erosion at this level. [µm]")
+
+
+class ServiceLifePublic(BaseModel):
+    """Service life by the paper's calculator."""
+
+    valve_type: str
+    service_life_flight_cycles: int = Field(description="[flight cycles]")
+    erosion_allowance_um: float = Field(description="[µm]")
+    levels: list[ServiceLifeLevel]
+
+
+class ErosionRateRequest(BaseModel):
+    """Erosion rate at a nozzle-flapper distance and contamination level."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    valve_type: Identifier = Field(default="nfpsv-paper")
+    distance_um: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1000.0)
+    ] = Field(description="Nozzle-flapper distance. [µm]")
+    level: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, ge=-2.0, le=12.0)
+    ] = Field(default=6.0, description="GJB420B contamination level. [1]")
+
+
+class ErosionRatePublic(BaseModel):
+    """An erosion rate."""
+
+    valve_type: str
+    distance_um: float = Field(description="[µm]")
+    level: float = Field(description="[1]")
+    erosion_rate_kg_m2_s: float = Field(description="[kg m⁻² s⁻¹]")

@@ -1,0 +1,103 @@
+"""Oil samples (lab results)."""
+
+from datetime import datetime
+from typing import Annotated, Literal, Self
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.schemas.common import FlightCycles, Identifier, Timestamp
+
+Standard = Literal["GJB420B", "NAS1638", "AS4059", "ISO4406"]
+Count = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1e12)]
+ClassText = Annotated[str, Field(strict=True, min_length=1, max_length=32)]
+Counts = dict[Annotated[str, Field(min_length=1, max_length=16)], Count]
+
+COUNTS_DESCRIPTION = (
+    "Particle counts per 100 mL by size bin [count per 100 mL]: differential bins "
+    "'5-15', '15-25', '25-50', '50-100', '>100' µm (NAS1638, AS4059, GJB420B), "
+    "cumulative sizes '>1' ... '>100' or 'A'-'F' (AS4059, GJB420B), or '>4', '>6', "
+    "'>14' µm(c) (ISO4406). The class is derived from them; a given class that "
+    "disagrees is a 422."
+)
+
+
+class OilSampleBase(BaseModel):
+    """The fields of one lab result."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    sample_id: Identifier = Field(
+        description="The lab's sample id, unique in the fleet."
+    )
+    sampled_at: Timestamp = Field(
+        description="When the oil was drawn (ISO 8601, zoned)."
+    )
+    flight_cycles: FlightCycles = Field(
+        description="The valve's flight-cycle counter when drawn. [flight cycles]"
+    )
+    contamination_standard: Standard = Field(description="Standard of the class.")
+    contamination_class: ClassText | None = Field(
+        default=None,
+        description="Class in that standard: '6', '00', '7B', ISO 4406 '18/16/13'.",
+    )
+    particle_counts_per_100ml: Counts | None = Field(
+        default=None, max_length=16, description=COUNTS_DESCRIPTION
+    )
+
+    @model_validator(mode="after")
+    def _class_or_counts(self) -> Self:
+        if self.contamination_class is None and self.particle_counts_per_100ml is None:
+            raise ValueError(
+                "give contamination_class or particle_counts_per_100ml (or both)"
+            )
+        return self
+
+
+class OilSampleCreate(OilSampleBase):
+    """One oil sample for the valve in the path."""
+
+
+class OilSampleBatchItem(OilSampleBase):
+    """One oil sample of a batch."""
+
+    valve_id: Identifier = Field(description="The valve it was drawn from.")
+
+
+class OilSampleBatch(BaseModel):
+    """A lab batch: stored all or nothing."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    samples: list[OilSampleBatchItem] = Field(
+        min_length=1, description="The samples (at most the configured batch limit)."
+    )
+
+
+class BatchResult(BaseModel):
+    """What a batch did."""
+
+    created: int = Field(description="Samples stored by this request.")
+    unchanged: int = Field(description="Samples already stored with identical content.")
+
+
+class OilSamplePublic(BaseModel):
+    """A stored oil sample."""
+
+    sample_id: str
+    valve_id: str
+    sampled_at: datetime
+    flight_cycles: int = Field(description="[flight cycles]")
+    contamination_standard: str
+    contamination_class: str = Field(description="Given or derived class.")
+    particle_counts_per_100ml: dict[str, float] | None = Field(
+        description="[count per 100 mL]"
+    )
+    level: float = Field(description="Numeric erosion level (GJB420B level). [1]")
+    created_at: datetime
+
+
+class OilSamplesPublic(BaseModel):
+    """A valve's samples, by flight cycles."""
+
+    data: list[OilSamplePublic]
+    count: int

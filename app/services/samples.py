@@ -1,0 +1,604 @@
+"""Oil-sample ingestion: single, JSON batch and CSV batch, all or nothing.
+
+Rules (api.md):
+
+- a batch is stored completely or not at all (one write transaction, which on
+  SQLite starts with BEGIN IMMEDIATE and on PostgreSQL locks the valves touched);
+- re-sending an identical sample (same id, same content) is a no-op
+  (``unchanged``); the same id with other content is a 409;
+- a sample whose date and cycle count contradict another sample of its valve (a
+  later date with fewer cycles) is a 409 naming both; so are two samples at one
+  cycle count with different levels; a late result for earlier cycles is fine;
+- a class is validated against its standard, or derived from particle counts; a
+  given class that disagrees with the counts is a 422.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from pydantic import ValidationError
+from sqlalchemy import insert, select, update
+from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.orm import Session
+
+from app.core.db import Database
+from app.core.errors import (
+    PayloadTooLarge,
+    SampleConflict,
+    UnprocessableInput,
+    ValveNotFound,
+    field_error,
+    validation_detail,
+    validation_fields,
+)
+from app.models import OilSample, Valve
+from app.models.base import utcnow
+from app.schemas.oil_sample import OilSampleBase, OilSampleBatch, OilSampleBatchItem
+from engine import contamination
+from engine.exceptions import InputRangeError
+
+CHUNK = 500
+ISO_COUNT_KEYS = {">4": "count_4um", ">6": "count_6um", ">14": "count_14um"}
+
+
+@dataclass(slots=True)
+class Prepared:
+    """A validated sample, ready to compare and store."""
+
+    index: int | None
+    valve_id: str
+    sample_id: str
+    sampled_at: datetime
+    flight_cycles: int
+    contamination_standard: str
+    contamination_class: str
+    particle_counts_per_100ml: dict[str, float] | None
+    level: float
+
+    def content(self) -> tuple[Any, ...]:
+        """What must match for a re-send to be a no-op."""
+        return (
+            self.valve_id,
+            self.sampled_at,
+            self.flight_cycles,
+            self.contamination_standard,
+            self.contamination_class,
+            _counts_key(self.particle_counts_per_100ml),
+        )
+
+    def row(self, now: datetime) -> dict[str, Any]:
+        """Column values for the insert."""
+        return {
+            "sample_id": self.sample_id,
+            "valve_id": self.valve_id,
+            "sampled_at": self.sampled_at,
+            "flight_cycles": self.flight_cycles,
+            "contamination_standard": self.contamination_standard,
+            "contamination_class": self.contamination_class,
+            "particle_counts_per_100ml": self.particle_counts_per_100ml,
+            "level": self.level,
+            "created_at": now,
+        }
+
+    def label(self) -> str:
+        """How a message names this sample."""
+        where = "" if self.index is None else f" (item {self.index})"
+        return (
+            f"sample {self.sample_id!r}{where}: {self.flight_cycles} flight cycles, "
+            f"sampled {self.sampled_at.isoformat()}"
+        )
+
+
+def _counts_key(counts: dict[str, Any] | None) -> Any:
+    if counts is None:
+        return None
+    return tuple(sorted((k, float(v)) for k, v in counts.items()))
+
+
+def _stored_content(s: OilSample) -> tuple[Any, ...]:
+    return (
+        s.valve_id,
+        s.sampled_at,
+        s.flight_cycles,
+        s.contamination_standard,
+        s.contamination_class,
+        _counts_key(s.particle_counts_per_100ml),
+    )
+
+
+def _stored_label(s: OilSample) -> str:
+    return (
+        f"stored sample {s.sample_id!r}: {s.flight_cycles} flight cycles, "
+        f"sampled {s.sampled_at.isoformat()}"
+    )
+
+
+# ------------------------------------------------------------------ validation
+def _loc(index: int | None, field: str) -> list[str | int]:
+    return [field] if index is None else [index, field]
+
+
+def _bad(index: int | None, field: str, msg: str) -> UnprocessableInput:
+    where = field if index is None else f"item {index} {field}"
+    return UnprocessableInput(f"{where}: {msg}", [field_error(_loc(index, field), msg)])
+
+
+def classify(
+    standard: str,
+    contamination_class: str | None,
+    counts: dict[str, float] | None,
+    index: int | None = None,
+) -> tuple[str, float]:
+    """The class name and erosion level of a sample (422 on bad input)."""
+    derived = None
+    if counts is not None:
+        try:
+            if standard == "ISO4406":
+                unknown = sorted(set(counts) - set(ISO_COUNT_KEYS))
+                if unknown or ">6" not in counts or ">14" not in counts:
+                    raise _bad(
+                        index,
+                        "particle_counts_per_100ml",
+                        "ISO4406 takes cumulative counts per 100 mL at '>4' "
+                        "(optional), '>6' and '>14' µm(c)",
+                    )
+                derived = contamination.iso4406_code(
+                    counts[">4"] / 100.0 if ">4" in counts else None,
+                    counts[">6"] / 100.0,
+                    counts[">14"] / 100.0,
+                )
+            else:
+                derived = contamination.class_from_counts(standard, counts)
+        except InputRangeError as exc:
+            msg = f"{exc.value!r} is not allowed: expected {exc.allowed} (per 100 mL)"
+            raise _bad(index, "particle_counts_per_100ml", msg) from None
+    given = None
+    if contamination_class is not None:
+        try:
+            given = contamination.parse_class(standard, contamination_class)
+        except InputRangeError as exc:
+            raise _bad(
+                index,
+                "contamination_class",
+                f"{contamination_class!r} is not a {standard} class: expected "
+                f"{exc.allowed}",
+            ) from None
+    if given is not None and derived is not None:
+        if given.level != derived.level or (
+            standard == "ISO4406" and given.name != derived.name
+        ):
+            raise _bad(
+                index,
+                "contamination_class",
+                f"class {given.name!r} disagrees with the particle counts, which give "
+                f"class {derived.name!r}",
+            )
+    chosen = given if given is not None else derived
+    assert chosen is not None  # the schema requires one of them
+    return chosen.name, float(chosen.level)
+
+
+def prepare(item: OilSampleBase, valve_id: str, index: int | None) -> Prepared:
+    """Validate one sample's content against the contamination standards."""
+    counts = (
+        None
+        if item.particle_counts_per_100ml is None
+        else {k: float(v) for k, v in item.particle_counts_per_100ml.items()}
+    )
+    name, level = classify(
+        item.contamination_standard, item.contamination_class, counts, index
+    )
+    return Prepared(
+        index=index,
+        valve_id=valve_id,
+        sample_id=item.sample_id,
+        sampled_at=item.sampled_at.astimezone(UTC),
+        flight_cycles=item.flight_cycles,
+        contamination_standard=item.contamination_standard,
+        contamination_class=name,
+        particle_counts_per_100ml=counts,
+        level=level,
+    )
+
+
+# --------------------------------------------------------------------- parsing
+def parse_json_batch(body: bytes, max_samples: int) -> list[Prepared]:
+    """Validate a JSON batch body."""
+    try:
+        batch = OilSampleBatch.model_validate_json(body)
+    except ValidationError as exc:
+        fields = validation_fields(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
+        )
+        raise UnprocessableInput(validation_detail(fields), fields) from None
+    if len(batch.samples) > max_samples:
+        raise _too_many(len(batch.samples), max_samples)
+    return [prepare(s, s.valve_id, i) for i, s in enumerate(batch.samples)]
+
+
+def _too_many(n: int, max_samples: int) -> PayloadTooLarge:
+    return PayloadTooLarge(
+        f"The batch has {n} samples; at most {max_samples} are accepted in one "
+        "request. Split it."
+    )
+
+
+CSV_COLUMNS = (
+    "valve_id",
+    "sample_id",
+    "sampled_at",
+    "flight_cycles",
+    "contamination_standard",
+    "contamination_class",
+)
+COUNT_PREFIX = "particle_counts_per_100ml."
+_INT_RE = re.compile(r"^[0-9]+$")
+_NUMBER_RE = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
+
+
+def parse_csv_batch(body: bytes, max_samples: int) -> list[Prepared]:
+    """Validate a CSV batch: a header with the JSON field names, one sample a row.
+
+    Particle counts go in columns named ``particle_counts_per_100ml.<bin>``
+    (``particle_counts_per_100ml.5-15`` ...); an empty cell is an absent value.
+    Cells are stored literally (no formula evaluation, no trimming of ids).
+    """
+    try:
+        text = body.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise UnprocessableInput(
+            "The CSV body is not UTF-8.", [field_error(["body"], "not UTF-8")]
+        ) from None
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    try:
+        rows = list(reader)
+    except csv.Error as exc:
+        raise UnprocessableInput(
+            f"The CSV body is malformed: {exc}.", [field_error(["body"], str(exc))]
+        ) from None
+    rows = [r for r in rows if r and any(c != "" for c in r)]
+    if not rows:
+        raise UnprocessableInput(
+            "The CSV body has no header row.", [field_error(["body"], "empty")]
+        )
+    header, data = rows[0], rows[1:]
+    unknown = [
+        h for h in header if h not in CSV_COLUMNS and not h.startswith(COUNT_PREFIX)
+    ]
+    missing = [c for c in CSV_COLUMNS if c not in header and c != "contamination_class"]
+    if unknown or missing or len(set(header)) != len(header):
+        problems = []
+        if unknown:
+            problems.append(f"unknown columns {unknown}")
+        if missing:
+            problems.append(f"missing columns {missing}")
+        if len(set(header)) != len(header):
+            problems.append("repeated columns")
+        msg = "; ".join(problems) + (
+            f" (columns: {list(CSV_COLUMNS)} and {COUNT_PREFIX}<bin>)"
+        )
+        raise UnprocessableInput(f"CSV header: {msg}", [field_error(["header"], msg)])
+    if not data:
+        raise UnprocessableInput(
+            "The CSV body has no samples.", [field_error(["body"], "no rows")]
+        )
+    if len(data) > max_samples:
+        raise _too_many(len(data), max_samples)
+    items: list[Prepared] = []
+    errors: list[dict[str, Any]] = []
+    for index, cells in enumerate(data):
+        if len(cells) != len(header):
+            errors.append(
+                field_error(
+                    [index], f"has {len(cells)} cells, the header has {len(header)}"
+                )
+            )
+            continue
+        record: dict[str, Any] = {}
+        counts: dict[str, Any] = {}
+        for name, cell in zip(header, cells, strict=True):
+            if cell == "":
+                continue
+            if name.startswith(COUNT_PREFIX):
+                counts[name[len(COUNT_PREFIX) :]] = _number(cell)
+            elif name == "flight_cycles":
+                record[name] = int(cell) if _INT_RE.match(cell) else cell
+            else:
+                record[name] = cell
+        if counts:
+            record["particle_counts_per_100ml"] = counts
+        try:
+            item = OilSampleBatchItem.model_validate(record)
+        except ValidationError as exc:
+            errors.extend(
+                field_error([index, *e["loc"]], e["msg"]) for e in exc.errors()
+            )
+            continue
+        try:
+            items.append(prepare(item, item.valve_id, index))
+        except UnprocessableInput as exc:
+            errors.extend(exc.fields)
+    if errors:
+        raise UnprocessableInput(validation_detail(errors), errors)
+    return items
+
+
+def _number(cell: str) -> Any:
+    if not _NUMBER_RE.match(cell):
+        return cell  # left as text: the schema reports it
+    value = float(cell)
+    return value if math.isfinite(value) else cell
+
+
+# ------------------------------------------------------------------- ingestion
+def ingest(db: Database, items: Sequence[Prepared]) -> tuple[int, int]:
+    """Store the samples all or nothing. Returns ``(created, unchanged)``."""
+    unique, duplicates = _dedupe(items)
+    for attempt in range(3):
+        try:
+            created = _store(db, unique)
+            return created, len(unique) - created + duplicates
+        except IntegrityError:
+            # A concurrent writer stored one of these ids first (PostgreSQL);
+            # the retry sees it and treats it as a re-send or a conflict.
+            if attempt == 2:
+                raise
+        except OperationalError as exc:  # pragma: no cover - busy beyond timeout
+            if "locked" not in str(exc) or attempt == 2:
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _dedupe(items: Sequence[Prepared]) -> tuple[list[Prepared], int]:
+    seen: dict[str, Prepared] = {}
+    duplicates = 0
+    for p in items:
+        first = seen.get(p.sample_id)
+        if first is None:
+            seen[p.sample_id] = p
+        elif first.content() == p.content():
+            duplicates += 1
+        else:
+            raise SampleConflict(
+                f"The batch sends sample {p.sample_id!r} twice with different "
+                f"content (items {first.index} and {p.index}).",
+                [
+                    field_error(_loc(first.index, "sample_id"), "sent twice"),
+                    field_error(_loc(p.index, "sample_id"), "sent twice"),
+                ],
+            )
+    return list(seen.values()), duplicates
+
+
+def _chunks(values: Sequence[Any]) -> Iterable[Sequence[Any]]:
+    for start in range(0, len(values), CHUNK):
+        yield values[start : start + CHUNK]
+
+
+def _store(db: Database, items: list[Prepared]) -> int:
+    with db.write() as session, session.begin():
+        valve_ids = sorted({p.valve_id for p in items})
+        valves = _lock_valves(session, valve_ids)
+        for p in items:
+            valve = valves.get(p.valve_id)
+            if valve is None:
+                raise ValveNotFound(
+                    f"Valve {p.valve_id!r} does not exist (sample {p.sample_id!r}); "
+                    "register it with POST /valves first. Nothing was stored.",
+                    [field_error(_loc(p.index, "valve_id"), "unknown valve")],
+                )
+            if p.flight_cycles < valve.flight_cycles_at_install:
+                raise _bad(
+                    p.index,
+                    "flight_cycles",
+                    f"{p.flight_cycles} is before the valve's installation at "
+                    f"{valve.flight_cycles_at_install} flight cycles (sample "
+                    f"{p.sample_id!r}); nothing was stored",
+                )
+        stored = _existing_by_id(session, [p.sample_id for p in items])
+        new: list[Prepared] = []
+        for p in items:
+            old = stored.get(p.sample_id)
+            if old is None:
+                new.append(p)
+            elif _stored_content(old) != p.content():
+                raise SampleConflict(
+                    f"Sample {p.sample_id!r} is already stored with other content "
+                    f"({_stored_label(old)}, valve {old.valve_id!r}); a sample id "
+                    "cannot be reused. Nothing was stored.",
+                    [
+                        field_error(
+                            _loc(p.index, "sample_id"), "stored with other content"
+                        )
+                    ],
+                )
+        if not new:
+            return 0
+        _check_histories(session, new)
+        now = utcnow()
+        session.execute(insert(OilSample), [p.row(now) for p in new])
+        touched = sorted({p.valve_id for p in new})
+        for chunk in _chunks(touched):
+            session.execute(
+                update(Valve)
+                .where(Valve.valve_id.in_(chunk))
+                .values(revision=Valve.revision + 1, updated_at=now)
+                .execution_options(synchronize_session=False)
+            )
+        return len(new)
+
+
+def _lock_valves(session: Session, valve_ids: Sequence[str]) -> dict[str, Valve]:
+    out: dict[str, Valve] = {}
+    for chunk in _chunks(valve_ids):
+        query = (
+            select(Valve)
+            .where(Valve.valve_id.in_(chunk))
+            .order_by(Valve.valve_id)
+            .with_for_update()
+        )
+        out.update((v.valve_id, v) for v in session.scalars(query))
+    return out
+
+
+def _existing_by_id(
+    session: Session, sample_ids: Sequence[str]
+) -> dict[str, OilSample]:
+    out: dict[str, OilSample] = {}
+    for chunk in _chunks(sample_ids):
+        query = select(OilSample).where(OilSample.sample_id.in_(chunk))
+        out.update((s.sample_id, s) for s in session.scalars(query))
+    return out
+
+
+@dataclass(slots=True)
+class _Entry:
+    cycles: int
+    at: datetime
+    level: float
+    new: Prepared | None
+    old: Any | None
+
+    def label(self) -> str:
+        if self.new is not None:
+            return self.new.label()
+        return (
+            f"stored sample {self.old.sample_id!r}: {self.cycles} flight cycles, "
+            f"sampled {self.at.isoformat()}"
+        )
+
+    def loc(self) -> list[str | int] | None:
+        if self.new is None:
+            return None
+        return _loc(self.new.index, "flight_cycles")
+
+    def sample_id(self) -> str:
+        return self.new.sample_id if self.new is not None else self.old.sample_id
+
+
+def _check_histories(session: Session, new: list[Prepared]) -> None:
+    by_valve: dict[str, list[_Entry]] = {}
+    for p in new:
+        by_valve.setdefault(p.valve_id, []).append(
+            _Entry(p.flight_cycles, p.sampled_at, p.level, p, None)
+        )
+    for chunk in _chunks(sorted(by_valve)):
+        query = select(
+            OilSample.valve_id,
+            OilSample.sample_id,
+            OilSample.flight_cycles,
+            OilSample.sampled_at,
+            OilSample.level,
+        ).where(OilSample.valve_id.in_(chunk))
+        for row in session.execute(query):
+            at = row.sampled_at
+            if at.tzinfo is None:  # SQLite through a bare column select
+                at = at.replace(tzinfo=UTC)
+            by_valve[row.valve_id].append(
+                _Entry(row.flight_cycles, at, row.level, None, row)
+            )
+    for valve_id, entries in by_valve.items():
+        _check_one(valve_id, entries)
+
+
+def _check_one(valve_id: str, entries: list[_Entry]) -> None:
+    entries.sort(key=lambda e: (e.cycles, e.at))
+    latest: _Entry | None = None  # latest-dated sample at fewer cycles so far
+    i = 0
+    while i < len(entries):
+        j = i
+        while j < len(entries) and entries[j].cycles == entries[i].cycles:
+            j += 1
+        group = entries[i:j]
+        first = group[0]
+        for e in group[1:]:
+            if e.level != first.level:
+                _conflict(
+                    valve_id,
+                    first,
+                    e,
+                    "two samples at one flight-cycle count give different "
+                    f"contamination levels ({first.level:g} and {e.level:g}); resolve "
+                    "which is right",
+                )
+        if latest is not None:
+            for e in group:
+                if e.at < latest.at:
+                    _conflict(
+                        valve_id,
+                        latest,
+                        e,
+                        "the later-dated sample has fewer flight cycles; check the "
+                        "date or the counter of one of them",
+                    )
+        top = max(group, key=lambda e: e.at)
+        if latest is None or top.at > latest.at:
+            latest = top
+        i = j
+
+
+def _conflict(valve_id: str, a: _Entry, b: _Entry, why: str) -> None:
+    fields = [
+        field_error(loc, f"contradicts sample {other.sample_id()!r}")
+        for loc, other in ((a.loc(), b), (b.loc(), a))
+        if loc is not None
+    ]
+    raise SampleConflict(
+        f"Valve {valve_id!r}: {a.label()} and {b.label()} contradict: {why}. "
+        "Nothing was stored.",
+        fields,
+    )
+
+
+def list_samples(
+    session: Session, valve_id: str, *, limit: int, offset: int
+) -> dict[str, Any]:
+    """A valve's samples ordered by flight cycles."""
+    from sqlalchemy import func
+
+    if session.get(Valve, valve_id) is None:
+        raise ValveNotFound(
+            f"Valve {valve_id!r} does not exist; register it with POST /valves."
+        )
+    count = session.scalar(
+        select(func.count())
+        .select_from(OilSample)
+        .where(OilSample.valve_id == valve_id)
+    )
+    rows = session.scalars(
+        select(OilSample)
+        .where(OilSample.valve_id == valve_id)
+        .order_by(OilSample.flight_cycles, OilSample.sampled_at, OilSample.sample_id)
+        .limit(limit)
+        .offset(offset)
+    )
+    return {"data": [public(s) for s in rows], "count": count or 0}
+
+
+def public(s: OilSample) -> dict[str, Any]:
+    """The API view of a sample."""
+    return {
+        "sample_id": s.sample_id,
+        "valve_id": s.valve_id,
+        "sampled_at": s.sampled_at,
+        "flight_cycles": s.flight_cycles,
+        "contamination_standard": s.contamination_standard,
+        "contamination_class": s.contamination_class,
+        "particle_counts_per_100ml": s.particle_counts_per_100ml,
+        "level": s.level,
+        "created_at": s.created_at,
+    }
+
+
+def get_sample(session: Session, sample_id: str) -> dict[str, Any] | None:
+    """One stored sample, or None."""
+    s = session.get(OilSample, sample_id)
+    return None if s is None else public(s)

@@ -1,0 +1,171 @@
+"""Simulated responses: step (pulse) response and the static characteristic."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from app.core.errors import UnprocessableInput, field_error
+from app.services.engine_errors import api_fields
+from app.services.state import ServiceState
+from engine import dynamics, metrics
+from engine.exceptions import InputRangeError, IntegrationError
+from engine.parameters import ValveType
+from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
+
+STEP_FIELDS = {
+    "clearance": "clearance_um",
+    "amplitude": "current_ma",
+    "width": "pulse_width_s",
+    "duration": "duration_s",
+    "points": "points",
+}
+
+
+def _round(values: np.ndarray, scale: float, digits: int = 6) -> list[float]:
+    return [float(v) for v in np.round(values / scale, digits)]
+
+
+def _opt(value: float | None, scale: float) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return float(value / scale)
+
+
+def check_clearance_um(vt: ValveType, clearance_um: float, field: str) -> float:
+    """The clearance in metres, or a 422 in API units."""
+    upper = dynamics.MAX_CLEARANCE_FACTOR * vt.pilot.initial_clearance / MICROMETRE
+    if not 0.0 < clearance_um <= upper:
+        msg = (
+            f"{clearance_um:g} µm is outside the model's range 0 < clearance <= "
+            f"{upper:g} µm ({dynamics.MAX_CLEARANCE_FACTOR:g} x the type's initial "
+            "clearance)"
+        )
+        raise UnprocessableInput(f"{field}: {msg}", [field_error([field], msg)])
+    return clearance_um * MICROMETRE
+
+
+def _integration_failed(exc: IntegrationError) -> UnprocessableInput:
+    return UnprocessableInput(
+        "The simulation did not converge for these inputs "
+        f"({exc}); try fewer points, a shorter duration or a clearance nearer the "
+        "valve's nominal one.",
+        [field_error(["clearance_um"], "simulation failed")],
+    )
+
+
+def step_response(
+    state: ServiceState,
+    vt: ValveType,
+    *,
+    clearance_um: float,
+    current_ma: float,
+    pulse_width_s: float,
+    duration_s: float,
+    points: int,
+) -> dict[str, Any]:
+    """Simulate a square-wave pulse and its metrics (memoised per input)."""
+    key = ("step", vt, clearance_um, current_ma, pulse_width_s, duration_s, points)
+    hit = state.simulations.get(key)
+    if hit is not None:
+        return hit
+    clearance = check_clearance_um(vt, clearance_um, "clearance_um")
+    with api_fields(STEP_FIELDS):
+        command = dynamics.CurrentCommand.square_wave(
+            current_ma * MILLIAMPERE, pulse_width_s
+        )
+        try:
+            res = dynamics.simulate(
+                vt, command, duration_s, clearance=clearance, points=points
+            )
+        except IntegrationError as exc:
+            raise _integration_failed(exc) from None
+    off = min(pulse_width_s, duration_s)
+    try:
+        m = metrics.step_metrics(
+            res, desired_pressure=vt.supply.rated_pressure, on=0.0, off=off
+        )
+        metric_values: dict[str, float | None] = {
+            "rise_time_ms": _opt(m.rise_time, MILLISECOND),
+            "fall_time_ms": _opt(m.fall_time, MILLISECOND),
+            "overshoot_pct": _opt(m.overshoot, 1e-2),
+            "steady_state_error_pct": _opt(m.steady_state_error, 1e-2),
+            "regulation_time_ms": _opt(m.regulation_time, MILLISECOND),
+            "final_pressure_mpa": _opt(m.final_pressure, MEGAPASCAL),
+            "flapper_peak_um": _opt(m.flapper_peak, MICROMETRE),
+            "flapper_steady_um": _opt(m.flapper_steady, MICROMETRE),
+        }
+    except InputRangeError:
+        # No pressure rise (a current inside the dead zone): no step to measure.
+        metric_values = dict.fromkeys(
+            (
+                "rise_time_ms",
+                "fall_time_ms",
+                "overshoot_pct",
+                "steady_state_error_pct",
+                "regulation_time_ms",
+                "final_pressure_mpa",
+                "flapper_peak_um",
+                "flapper_steady_um",
+            )
+        )
+        metric_values["final_pressure_mpa"] = float(
+            np.interp(off, res.t, res.brake_pressure) / MEGAPASCAL
+        )
+    answer = {
+        "valve_type": vt.name,
+        "clearance_um": clearance / MICROMETRE,
+        "t_s": _round(res.t, 1.0, 7),
+        "current_ma": _round(res.current, MILLIAMPERE),
+        "brake_pressure_mpa": _round(res.brake_pressure, MEGAPASCAL),
+        "flapper_offset_um": _round(res.flapper_offset, MICROMETRE, 4),
+        "spool_displacement_um": _round(res.spool_position, MICROMETRE, 4),
+        "metrics": metric_values,
+    }
+    state.simulations.put(key, answer)
+    return answer
+
+
+def pressure_current(
+    state: ServiceState,
+    vt: ValveType,
+    *,
+    clearance_um: float,
+    max_current_ma: float,
+    points: int,
+) -> dict[str, Any]:
+    """The quasi-static pressure-current characteristic and its indices."""
+    key = ("static", vt, clearance_um, max_current_ma, points)
+    hit = state.simulations.get(key)
+    if hit is not None:
+        return hit
+    clearance = check_clearance_um(vt, clearance_um, "clearance_um")
+    currents = np.linspace(0.0, max_current_ma * MILLIAMPERE, points)
+    with api_fields({"clearance": "clearance_um", "currents": "max_current_ma"}):
+        sc = dynamics.static_characteristic(vt, currents, clearance=clearance)
+    try:
+        sm = metrics.static_metrics(
+            sc,
+            desired_pressure=vt.supply.rated_pressure,
+            return_pressure=vt.supply.return_pressure,
+        )
+        indices: dict[str, float | None] = {
+            "dead_zone_ma": _opt(sm.dead_zone, MILLIAMPERE),
+            "hysteresis_pct": _opt(sm.hysteresis, 1e-2),
+            "linearity_pct": _opt(sm.linearity, 1e-2),
+        }
+    except InputRangeError:
+        # The sweep never leaves the dead zone: no indices to report.
+        indices = {"dead_zone_ma": None, "hysteresis_pct": None, "linearity_pct": None}
+    answer = {
+        "valve_type": vt.name,
+        "clearance_um": clearance / MICROMETRE,
+        "current_ma": _round(sc.currents, MILLIAMPERE),
+        "brake_pressure_rising_mpa": _round(sc.rising, MEGAPASCAL),
+        "brake_pressure_falling_mpa": _round(sc.falling, MEGAPASCAL),
+        **indices,
+    }
+    state.simulations.put(key, answer)
+    return answer
