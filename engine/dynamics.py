@@ -770,6 +770,12 @@ def _initial(m: _Coefficients) -> list[float]:
     else:
         a2 = (m.perimeter * m.clearance / m.fixed) ** 2
         p0 = m.ret + (m.supply - m.ret) / (1.0 + a2)
+        # Newton polish on the smoothed flow balance Q_j(P) = Q_n(P)
+        cn = m.perimeter * m.clearance
+        for _ in range(4):
+            g = m.fixed * _ss(m.supply - p0, m.delta) - cn * _ss(p0 - m.ret, m.delta)
+            dg = -m.fixed * _dss(m.supply - p0, m.delta) - cn * _dss(p0 - m.ret, m.delta)
+            p0 -= g / dg
     xv = -m.preload / m.spring
     if xv < -m.stop_neg:
         xv = -(m.preload + m.stop_k * m.stop_neg) / (m.spring + m.stop_k)

@@ -270,6 +270,10 @@ def failure_threshold(
 
 
 @functools.lru_cache(maxsize=256)
+def _cached(valve: ValveType, criteria: FailureCriteria) -> ThresholdResult:
+    return failure_threshold(valve, criteria)
+
+
 def cached_failure_threshold(
     valve: ValveType, criteria: FailureCriteria | None = None
 ) -> ThresholdResult:
@@ -287,7 +291,8 @@ def cached_failure_threshold(
     ThresholdResult
         As :func:`failure_threshold`.
     """
-    return failure_threshold(valve, criteria)
+    _check_valve(valve)
+    return _cached(valve, FailureCriteria() if criteria is None else criteria)
 
 
 def _check_clearance_value(clearance: float) -> float:
