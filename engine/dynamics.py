@@ -774,7 +774,9 @@ def _initial(m: _Coefficients) -> list[float]:
         cn = m.perimeter * m.clearance
         for _ in range(4):
             g = m.fixed * _ss(m.supply - p0, m.delta) - cn * _ss(p0 - m.ret, m.delta)
-            dg = -m.fixed * _dss(m.supply - p0, m.delta) - cn * _dss(p0 - m.ret, m.delta)
+            dg = -m.fixed * _dss(m.supply - p0, m.delta) - cn * _dss(
+                p0 - m.ret, m.delta
+            )
             p0 -= g / dg
     xv = -m.preload / m.spring
     if xv < -m.stop_neg:

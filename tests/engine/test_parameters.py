@@ -42,8 +42,12 @@ def test_nozzle_diameter_derived_from_nozzle_area():
 def test_fixed_orifice_conductance_reproduces_table1_flow_gain():
     p = PAPER_VALVE.pilot
     cja = fixed_orifice_conductance_from_flow_gain(
-        p.flow_gain, p.nozzle_diameter, p.nozzle_discharge_coefficient,
-        p.initial_clearance, 20.5e6, 1070.0,
+        p.flow_gain,
+        p.nozzle_diameter,
+        p.nozzle_discharge_coefficient,
+        p.initial_clearance,
+        20.5e6,
+        1070.0,
     )
     # model.md: a = 2.62 at 50 um, C_jA_j = 2.51e-8 m^2
     assert_allclose(cja, 2.51e-8, rtol=5e-3)
@@ -72,8 +76,13 @@ def test_with_overrides_makes_a_new_type_and_leaves_the_base():
 
 @pytest.mark.parametrize(
     ("key", "value"),
-    [("spool.nope", 1.0), ("spool.overlap", float("nan")), ("spool.mass", -1.0),
-     ("spool.mass", True), ("spool.overlap", -1e-6)],
+    [
+        ("spool.nope", 1.0),
+        ("spool.overlap", float("nan")),
+        ("spool.mass", -1.0),
+        ("spool.mass", True),
+        ("spool.overlap", -1e-6),
+    ],
 )
 def test_with_overrides_rejects_bad_input(key, value):
     with pytest.raises(InputRangeError):
