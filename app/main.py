@@ -11,7 +11,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 import app as app_package
-from app.api.routes import health, simulations, valve_types, valves
+from app.api.routes import health, life, simulations, valve_types, valves
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
 from app.core.errors import add_exception_handlers
@@ -72,6 +72,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(health.router)
     application.include_router(valve_types.router)
     application.include_router(valves.router)
+    application.include_router(life.router)
     application.include_router(simulations.router)
     application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     _add_batch_schema(application)

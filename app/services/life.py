@@ -14,11 +14,16 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.core.errors import UnprocessableInput, field_error
+from app.core.errors import NoSamples, UnprocessableInput, ValveNotFound, field_error
+from app.models import OilSample, Valve
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
+from app.services.valve_types import MODEL_VERSION
+from engine import erosion, life
 from engine import threshold as engine_threshold
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType
@@ -72,3 +77,480 @@ def threshold_public(
     with api_fields({}):
         data = threshold_of(state, type_id, vt)
     return {"type_id": type_id, **data}
+
+
+# ------------------------------------------------------------ per-type wear data
+def _compute_rate6(vt: ValveType) -> dict[str, float]:
+    with api_fields({}):
+        try:
+            rate = erosion.dynamic_erosion_rate(vt)
+        except IntegrationError as exc:
+            raise UnprocessableInput(
+                f"The dynamic erosion rate of valve type {vt.name!r} cannot be "
+                f"computed: {exc}.",
+                [field_error(["valve_type"], "erosion rate not computable")],
+            ) from None
+    return {"rate_kg_m2_s": rate}
+
+
+def _compute_rate_table(vt: ValveType) -> dict[str, list[float]]:
+    try:
+        table = erosion.dynamic_rate_table(vt)
+    except (InputRangeError, IntegrationError) as exc:
+        raise UnprocessableInput(
+            f"The erosion-rate table of valve type {vt.name!r} cannot be computed: "
+            f"{exc}.",
+            [field_error(["valve_type"], "erosion rate not computable")],
+        ) from None
+    return {"clearances_m": list(table.clearances), "rates_kg_m2_s": list(table.rates)}
+
+
+def dynamic_rate6(state: ServiceState, type_id: str, vt: ValveType) -> float:
+    """Level-6 dynamic erosion rate at the type's initial clearance. [kg m⁻² s⁻¹]"""
+    data = state.types.derived(type_id, vt, "rate6", _compute_rate6)
+    return float(data["rate_kg_m2_s"])
+
+
+def depth_per_cycle(
+    state: ServiceState, type_id: str, vt: ValveType, initial_clearance_um: float
+) -> float:
+    """Depth eroded per flight cycle at level 6 for a valve installed at the given
+    clearance (``T_0 E_d / rho_e``). [m]
+
+    The type's own initial clearance uses the simulated rate; another one reads the
+    type's rate table (both computed once per type and persisted).
+    """
+    wear = vt.wear
+    x0 = initial_clearance_um * MICROMETRE
+    if math.isclose(x0, vt.pilot.initial_clearance, rel_tol=1e-12):
+        rate = dynamic_rate6(state, type_id, vt)
+    else:
+        data = state.types.derived(type_id, vt, "rate_table", _compute_rate_table)
+        table = erosion.DynamicRateTable(
+            tuple(data["clearances_m"]), tuple(data["rates_kg_m2_s"])
+        )
+        lo, hi = table.clearances[0], table.clearances[-1]
+        if not lo * (1 - 1e-12) <= x0 <= hi * (1 + 1e-12):
+            msg = (
+                f"{initial_clearance_um:g} µm is outside the range the wear model is "
+                f"tabulated for with this type: {lo / MICROMETRE:g} to "
+                f"{hi / MICROMETRE:g} µm"
+            )
+            raise UnprocessableInput(
+                f"initial_clearance_um: {msg}",
+                [field_error(["initial_clearance_um"], msg)],
+            )
+        rate = float(table(x0))
+    return wear.erosion_time_per_flight * rate / wear.eroded_density
+
+
+def threshold_m(state: ServiceState, type_id: str, vt: ValveType) -> float:
+    """The type's failure threshold. [m]"""
+    return (
+        float(threshold_of(state, type_id, vt)["threshold_clearance_um"]) * MICROMETRE
+    )
+
+
+def check_installable(
+    state: ServiceState, type_id: str, vt: ValveType, initial_clearance_um: float
+) -> None:
+    """422 unless a valve of this type can be installed at this clearance."""
+    depth_per_cycle(state, type_id, vt, initial_clearance_um)
+
+
+# ----------------------------------------------------------------- valve answers
+_INT_CAP = 2_000_000_000
+
+
+def _cycles(value: float) -> int:
+    if not math.isfinite(value):
+        return _INT_CAP
+    return int(min(max(math.floor(value), 0), _INT_CAP))
+
+
+class _History:
+    """A valve and its samples, read once."""
+
+    def __init__(
+        self, valve: Valve, cycles: list[int], levels: list[float], ids: list[str]
+    ):
+        self.valve = valve
+        self.cycles = cycles
+        self.levels = levels
+        self.ids = ids
+
+    @property
+    def latest_counter(self) -> int:
+        last = self.cycles[-1] if self.cycles else 0
+        return max(self.valve.flight_cycles, last)
+
+
+def _load_history(session: Session, valve: Valve) -> _History:
+    rows = session.execute(
+        select(OilSample.flight_cycles, OilSample.level, OilSample.sample_id)
+        .where(OilSample.valve_id == valve.valve_id)
+        .order_by(OilSample.flight_cycles, OilSample.sample_id)
+    ).all()
+    return _History(
+        valve,
+        [r.flight_cycles for r in rows],
+        [float(r.level) for r in rows],
+        [r.sample_id for r in rows],
+    )
+
+
+def _need_samples(valve_id: str) -> NoSamples:
+    return NoSamples(
+        f"Valve {valve_id!r} has no oil samples yet: post at least one sample "
+        f"(POST /valves/{valve_id}/oil-samples or POST /oil-samples/batch) to "
+        "estimate its wear.",
+    )
+
+
+def _as_of(h: _History, at_flight_cycles: int | None) -> int:
+    if at_flight_cycles is None:
+        return h.latest_counter
+    install = h.valve.flight_cycles_at_install
+    if at_flight_cycles < install:
+        msg = f"{at_flight_cycles} is before the valve's installation at {install}"
+        raise UnprocessableInput(
+            f"at_flight_cycles: {msg}",
+            [field_error(["query", "at_flight_cycles"], msg)],
+        )
+    return at_flight_cycles
+
+
+LIFE_FIELDS = {"as_of_cycles": "at_flight_cycles", "cycles": "flight_cycles"}
+
+
+def _engine_inputs(
+    state: ServiceState, session: Session, h: _History
+) -> tuple[ValveType, float, float]:
+    valve = h.valve
+    vt = state.types.resolve(session, valve.valve_type)
+    th = threshold_m(state, valve.valve_type, vt)
+    k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
+    return vt, th, k
+
+
+def _distribution(
+    vt: ValveType,
+    h: _History,
+    as_of: int,
+    scenario: str,
+    th: float,
+    k: float,
+) -> life.LifeDistribution:
+    with api_fields(LIFE_FIELDS, ("query",)):
+        return life.remaining_life_distribution(
+            vt,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            install_cycles=float(h.valve.flight_cycles_at_install),
+            initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(as_of),
+            scenario=scenario,  # type: ignore[arg-type]
+            threshold=th,
+            depth_per_cycle=k,
+            sample_ids=h.ids,
+        )
+
+
+def _read(state: ServiceState, session: Session, valve_id: str) -> Valve:
+    valve = session.get(Valve, valve_id)
+    if valve is None:
+        raise ValveNotFound(
+            f"Valve {valve_id!r} does not exist; register it with POST /valves."
+        )
+    return valve
+
+
+def remaining_life(
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    *,
+    scenario: str = "hold",
+    at_flight_cycles: int | None = None,
+) -> dict[str, Any]:
+    """``GET /valves/{valve_id}/remaining-life``."""
+    valve = _read(state, session, valve_id)
+    key = ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
+    hit = state.answers.get(key)
+    if hit is not None:
+        return hit
+    h = _load_history(session, valve)
+    if not h.cycles:
+        raise _need_samples(valve_id)
+    vt, th, k = _engine_inputs(state, session, h)
+    session.close()
+    as_of = _as_of(h, at_flight_cycles)
+    dist = _distribution(vt, h, as_of, scenario, th, k)
+    det = dist.deterministic
+    remaining = det.remaining_flight_cycles if not det.failed else 0
+    answer = {
+        "valve_id": valve_id,
+        "as_of_flight_cycles": as_of,
+        "clearance_um": det.clearance / MICROMETRE,
+        "threshold_clearance_um": th / MICROMETRE,
+        "remaining_flight_cycles": _cycles(remaining),
+        "predicted_failure_flight_cycles": _cycles(as_of + remaining),
+        "remaining_flight_cycles_p05": _cycles(dist.remaining_p05),
+        "remaining_flight_cycles_p50": _cycles(dist.remaining_p50),
+        "remaining_flight_cycles_p95": _cycles(dist.remaining_p95),
+        "failed": bool(det.failed),
+        "health": float(det.health),
+        "scenario": scenario,
+        "basis": {
+            "samples": det.samples,
+            "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
+            "last_level": det.last_level,
+        },
+        "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
+    }
+    state.answers.put(key, answer)
+    return answer
+
+
+def clearance(
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    *,
+    at_flight_cycles: int | None = None,
+) -> dict[str, Any]:
+    """``GET /valves/{valve_id}/clearance``."""
+    valve = _read(state, session, valve_id)
+    key = ("clearance", valve_id, valve.revision, at_flight_cycles)
+    hit = state.answers.get(key)
+    if hit is not None:
+        return hit
+    h = _load_history(session, valve)
+    if not h.cycles:
+        raise _need_samples(valve_id)
+    vt, th, k = _engine_inputs(state, session, h)
+    session.close()
+    as_of = _as_of(h, at_flight_cycles)
+    with api_fields(LIFE_FIELDS, ("query",)):
+        est = life.clearance_history(
+            vt,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            install_cycles=float(valve.flight_cycles_at_install),
+            initial_clearance=valve.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(as_of),
+            depth_per_cycle=k,
+            sample_ids=h.ids,
+        )
+    dist = _distribution(vt, h, as_of, "hold", th, k)
+    ledger = est.ledger
+    answer = {
+        "valve_id": valve_id,
+        "as_of_flight_cycles": as_of,
+        "initial_clearance_um": valve.initial_clearance_um,
+        "erosion_um": est.erosion / MICROMETRE,
+        "clearance_um": est.clearance / MICROMETRE,
+        "clearance_p05_um": dist.clearance_p05 / MICROMETRE,
+        "clearance_p50_um": dist.clearance_p50 / MICROMETRE,
+        "clearance_p95_um": dist.clearance_p95 / MICROMETRE,
+        "threshold_clearance_um": th / MICROMETRE,
+        "health": float(dist.deterministic.health),
+        "samples": int(est.history.cycles.size),
+        "ledger": [
+            {
+                "from_flight_cycles": float(a),
+                "to_flight_cycles": float(b),
+                "level_start": float(c),
+                "level_end": float(d),
+                "erosion_um": float(e / MICROMETRE),
+            }
+            for a, b, c, d, e in zip(
+                ledger.from_flight_cycles,
+                ledger.to_flight_cycles,
+                ledger.level_start,
+                ledger.level_end,
+                ledger.erosion,
+                strict=True,
+            )
+        ],
+    }
+    state.answers.put(key, answer)
+    return answer
+
+
+def current_clearance_um(state: ServiceState, session: Session, valve_id: str) -> float:
+    """The valve's clearance now (its initial one while it has no samples). [µm]"""
+    valve = _read(state, session, valve_id)
+    h = _load_history(session, valve)
+    if not h.cycles:
+        return float(valve.initial_clearance_um)
+    return float(clearance(state, session, valve_id)["clearance_um"])
+
+
+def valve_type_of(state: ServiceState, session: Session, valve_id: str) -> ValveType:
+    """The engine parameter set of a valve's type."""
+    valve = _read(state, session, valve_id)
+    return state.types.resolve(session, valve.valve_type)
+
+
+# -------------------------------------------------------------------- the fleet
+def fleet(
+    state: ServiceState,
+    session: Session,
+    *,
+    scenario: str = "hold",
+    below_flight_cycles: int | None = None,
+    limit: int = 100,
+) -> dict[str, Any]:
+    """Valves ranked by remaining flight cycles (vectorised per valve type)."""
+    valves = session.scalars(select(Valve).order_by(Valve.valve_id)).all()
+    rows = session.execute(
+        select(OilSample.valve_id, OilSample.flight_cycles, OilSample.level).order_by(
+            OilSample.valve_id, OilSample.flight_cycles
+        )
+    ).all()
+    by_valve: dict[str, tuple[list[float], list[float]]] = {}
+    for r in rows:
+        c, lv = by_valve.setdefault(r.valve_id, ([], []))
+        c.append(float(r.flight_cycles))
+        lv.append(float(r.level))
+    groups: dict[str, list[Valve]] = {}
+    without = 0
+    for v in valves:
+        if v.valve_id in by_valve:
+            groups.setdefault(v.valve_type, []).append(v)
+        else:
+            without += 1
+    inputs = []
+    for type_id, members in groups.items():
+        vt = state.types.resolve(session, type_id)
+        th = threshold_m(state, type_id, vt)
+        ks = [
+            depth_per_cycle(state, type_id, vt, v.initial_clearance_um) for v in members
+        ]
+        inputs.append((type_id, vt, th, ks, members))
+    session.close()
+    entries: list[dict[str, Any]] = []
+    for type_id, vt, th, ks, members in inputs:
+        cycles: list[float] = []
+        levels: list[float] = []
+        offsets = [0]
+        as_of = []
+        for v in members:
+            c, lv = by_valve[v.valve_id]
+            cycles.extend(c)
+            levels.extend(lv)
+            offsets.append(len(cycles))
+            as_of.append(float(max(v.flight_cycles, int(c[-1]))))
+        with api_fields({}):
+            res = life.fleet_remaining_life(
+                vt,
+                np.asarray(cycles),
+                np.asarray(levels),
+                np.asarray(offsets),
+                install_cycles=np.asarray(
+                    [float(v.flight_cycles_at_install) for v in members]
+                ),
+                initial_clearance=np.asarray(
+                    [v.initial_clearance_um * MICROMETRE for v in members]
+                ),
+                as_of_cycles=np.asarray(as_of),
+                scenario=scenario,  # type: ignore[arg-type]
+                threshold=th,
+                depth_per_cycle=np.asarray(ks),
+                valve_ids=[v.valve_id for v in members],
+            )
+        for i, v in enumerate(members):
+            failed = bool(res.failed[i])
+            remaining = (
+                0 if failed else _cycles(float(res.remaining_flight_cycles_exact[i]))
+            )
+            entries.append(
+                {
+                    "valve_id": v.valve_id,
+                    "valve_type": type_id,
+                    "aircraft_registration": v.aircraft_registration,
+                    "position": v.position,
+                    "as_of_flight_cycles": int(as_of[i]),
+                    "clearance_um": float(res.clearance[i] / MICROMETRE),
+                    "threshold_clearance_um": th / MICROMETRE,
+                    "remaining_flight_cycles": remaining,
+                    "predicted_failure_flight_cycles": _cycles(as_of[i] + remaining),
+                    "failed": failed,
+                }
+            )
+    entries.sort(key=lambda e: (e["remaining_flight_cycles"], e["valve_id"]))
+    if below_flight_cycles is not None:
+        entries = [
+            e for e in entries if e["remaining_flight_cycles"] < below_flight_cycles
+        ]
+    data = entries[:limit]
+    return {
+        "data": data,
+        "count": len(data),
+        "valves_without_samples": without,
+        "scenario": scenario,
+    }
+
+
+# --------------------------------------------------- the paper's pure calculators
+def service_life(state: ServiceState, session: Session, body: Any) -> dict[str, Any]:
+    """``POST /service-life``: eqs 25-27 (Table 4 with the defaults)."""
+    vt = state.types.resolve(session, body.valve_type)
+    session.close()
+    rate6 = dynamic_rate6(state, body.valve_type, vt)
+    if body.erosion_allowance_um == "model":
+        allowance = threshold_m(state, body.valve_type, vt) - vt.pilot.initial_clearance
+        if allowance <= 0:
+            raise UnprocessableInput(
+                "erosion_allowance_um: the type's threshold is not above its initial "
+                "clearance, so the model gives no allowance.",
+                [field_error(["erosion_allowance_um"], "no allowance")],
+            )
+    else:
+        allowance = float(body.erosion_allowance_um) * MICROMETRE
+    with api_fields(
+        {
+            "start_level": "start_level",
+            "flights_per_maintenance": "flights_per_maintenance",
+            "maintenances_per_level": "maintenances_per_level",
+            "erosion_allowance": "erosion_allowance_um",
+        }
+    ):
+        res = life.service_life(
+            vt,
+            body.start_level,
+            body.flights_per_maintenance,
+            body.maintenances_per_level,
+            allowance,
+            erosion_rate=rate6,
+        )
+    return {
+        "valve_type": body.valve_type,
+        "service_life_flight_cycles": int(res.service_life_flight_cycles),
+        "erosion_allowance_um": res.erosion_allowance / MICROMETRE,
+        "levels": [
+            {
+                "level": int(r.level),
+                "erosion_rate_kg_m2_s": float(r.erosion_rate),
+                "single_level_life_flight_cycles": _cycles(r.single_level_life),
+                "flight_cycles": float(r.flight_cycles),
+                "erosion_um": float(r.erosion / MICROMETRE),
+            }
+            for r in res.rows
+        ],
+    }
+
+
+def erosion_rate(state: ServiceState, session: Session, body: Any) -> dict[str, Any]:
+    """``POST /erosion-rate``: the static erosion-rate curve (Fig 11, 16)."""
+    vt = state.types.resolve(session, body.valve_type)
+    session.close()
+    with api_fields({"distance": "distance_um", "level": "level"}):
+        rate = erosion.erosion_rate(vt, body.distance_um * MICROMETRE, body.level)
+    return {
+        "valve_type": body.valve_type,
+        "distance_um": body.distance_um,
+        "level": body.level,
+        "erosion_rate_kg_m2_s": float(rate),
+    }

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import logging
 import threading
 from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 import app
@@ -35,6 +37,8 @@ from app.schemas.valve_type import ValveTypeCreate
 from engine import parameters
 from engine.exceptions import InputRangeError
 from engine.units import MICROMETRE
+
+logger = logging.getLogger("valve_life")
 
 NOT_OVERRIDABLE = frozenset(
     {"wear.erosion_curve_distances", "wear.erosion_curve_rates"}
@@ -157,14 +161,19 @@ class TypeRegistry:
         return self._derived.get((parameter_key(vt), name))
 
     def _persist(self, type_id: str, key: str, name: str, value: Any) -> None:
-        with self.db.write() as session, session.begin():
-            row = session.get(ValveTypeRow, type_id)
-            if row is None:
-                return
-            current = dict(row.derived or {}) if row.derived_key == key else {}
-            current[name] = value
-            row.derived = current
-            row.derived_key = key
+        # Best effort: the value is already known in this process; a failed write
+        # only means another replica computes it once more.
+        try:
+            with self.db.write() as session, session.begin():
+                row = session.get(ValveTypeRow, type_id)
+                if row is None:
+                    return
+                current = dict(row.derived or {}) if row.derived_key == key else {}
+                current[name] = value
+                row.derived = current
+                row.derived_key = key
+        except SQLAlchemyError as exc:
+            logger.warning("could not persist %s of %s: %s", name, type_id, exc)
 
 
 def ensure_presets(db: Database) -> None:

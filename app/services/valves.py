@@ -17,6 +17,8 @@ from app.core.errors import (
 from app.models import Valve
 from app.models.base import utcnow
 from app.schemas.valve import ValveCreate, ValveUpdate
+from app.services import life
+from app.services.state import ServiceState
 from app.services.valve_types import TypeRegistry
 from engine.units import MICROMETRE
 
@@ -59,14 +61,26 @@ def load(session: Session, valve_id: str) -> Valve:
 
 
 def create(
-    db: Database, registry: TypeRegistry, body: ValveCreate
+    db: Database,
+    registry: TypeRegistry,
+    body: ValveCreate,
+    state: ServiceState | None = None,
 ) -> tuple[dict[str, Any], bool]:
-    """Register a valve; an identical re-send is a no-op. Returns (valve, created)."""
-    with db.write() as session, session.begin():
+    """Register a valve; an identical re-send is a no-op. Returns (valve, created).
+
+    With ``state``, an initial clearance other than the type's is checked against
+    the range the type's wear model covers (422 otherwise).
+    """
+    with db.read() as session:
         vt = registry.resolve(session, body.valve_type)
-        initial = body.initial_clearance_um
-        if initial is None:
-            initial = vt.pilot.initial_clearance / MICROMETRE
+    initial = body.initial_clearance_um
+    if initial is None:
+        initial = vt.pilot.initial_clearance / MICROMETRE
+    elif state is not None:
+        # Outside the write transaction: it may compute (and persist) the type's
+        # wear table once.
+        life.check_installable(state, body.valve_type, vt, initial)
+    with db.write() as session, session.begin():
         counter = body.flight_cycles
         if counter is None:
             counter = body.flight_cycles_at_install

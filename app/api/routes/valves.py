@@ -39,7 +39,7 @@ ValveId = Path(
 )
 def create_valve(body: ValveCreate, state: StateDep, response: Response) -> Any:
     """Registers a valve; re-sending the same valve is a no-op (200)."""
-    valve, created = service.create(state.db, state.types, body)
+    valve, created = service.create(state.db, state.types, body, state)
     if not created:
         response.status_code = 200
     return valve

@@ -1,0 +1,534 @@
+"""The six charts: plain data in API units (:mod:`app.plots.data`) to SVG or PNG.
+
+Every function takes its dataclass and a format and returns the bytes. Axes are
+labelled with units in brackets; series differ by line style and marker, not by
+colour alone, so they survive a grey print. When there is nothing to draw (a
+valve with no oil samples) the figure says so instead of failing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from app.plots.data import (
+    ClearancePlot,
+    ErosionRatePlot,
+    PressureCurrentPlot,
+    RemainingLifePlot,
+    ServiceLifePlot,
+    StepResponsePlot,
+)
+from app.plots.render import (
+    BAND,
+    INK,
+    LIGHT,
+    MID,
+    Format,
+    message_figure,
+    new_figure,
+    plain,
+    style,
+    to_bytes,
+)
+
+NO_SAMPLES = "No oil samples yet"
+
+
+def _finish(
+    fig: Figure, title: str, fmt: Format, description: str, note: str | None = None
+) -> bytes:
+    if note:
+        fig.suptitle(plain(f"{title}\n{note}"), fontsize=11)
+    else:
+        fig.suptitle(plain(title), fontsize=12)
+    return to_bytes(fig, fmt, title=title, description=description)
+
+
+def _markevery(n: int, marks: int = 12) -> int:
+    return max(1, n // marks)
+
+
+def _no_data(title: str, message: str, fmt: Format) -> bytes:
+    return to_bytes(
+        message_figure(title, message), fmt, title=title, description=message
+    )
+
+
+# ---------------------------------------------------------------- step response
+def step_response(data: StepResponsePlot, fmt: Format = "svg") -> bytes:
+    """Brake pressure and flapper offset of a pulse: the valve now vs new.
+
+    The upper panel shades the band within ``error_band_pct`` of the desired
+    pressure during the pulse: a settled pressure below it is a failure by the
+    steady-state-error criterion of eq 24.
+    """
+    title = f"Step response: {data.subject}"
+    fig, (ax_p, ax_x) = new_figure(2, sharex=True)
+    width_ms = data.pulse_width_s * 1e3
+    p_des = data.desired_pressure_mpa
+    k = data.error_band_pct / 100.0
+    ax_p.axhspan(
+        p_des * (1 - k),
+        p_des * (1 + k),
+        xmin=0.0,
+        xmax=1.0,
+        facecolor=BAND,
+        edgecolor=LIGHT,
+        hatch="..",
+        linewidth=0.0,
+        label=f"±{data.error_band_pct:g} % error band about {p_des:g} MPa",
+    )
+    ax_p.axhline(p_des, color=MID, linewidth=0.8, linestyle=":")
+    traces = [(data.new, 1)]
+    if data.now is not None:
+        traces.append((data.now, 0))
+    for trace, i in traces:
+        t_ms = np.asarray(trace.t_s, dtype=float) * 1e3
+        s = style(i)
+        every = _markevery(len(t_ms))
+        ax_p.plot(
+            t_ms,
+            trace.brake_pressure_mpa,
+            markevery=every,
+            markersize=4,
+            linewidth=1.6 if i == 0 else 1.3,
+            label=plain(trace.label),
+            **s,  # type: ignore[arg-type]
+        )
+        ax_x.plot(
+            t_ms,
+            trace.flapper_offset_um,
+            markevery=every,
+            markersize=4,
+            linewidth=1.6 if i == 0 else 1.3,
+            label=plain(trace.label),
+            **s,  # type: ignore[arg-type]
+        )
+    for ax in (ax_p, ax_x):
+        ax.axvline(width_ms, color=LIGHT, linewidth=0.8, linestyle="--")
+    ax_p.set_ylabel("Brake pressure [MPa]")
+    ax_x.set_ylabel("Flapper offset [µm]")
+    ax_x.set_xlabel("Time [ms]")
+    ax_p.set_ylim(bottom=min(0.0, ax_p.get_ylim()[0]))
+    ax_p.legend(loc="lower center", fontsize=8, framealpha=0.9)
+    ax_x.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax_p.set_title(
+        f"{data.current_ma:g} mA pulse of {width_ms:g} ms (dashed vertical: pulse end)",
+        fontsize=9,
+    )
+    desc = (
+        f"Brake pressure [MPa] and flapper offset [µm] against time [ms] for a "
+        f"{data.current_ma:g} mA, {width_ms:g} ms pulse: "
+        + "; ".join(
+            f"{t.label}"
+            + (
+                f" settles at {t.final_pressure_mpa:.2f} MPa"
+                if t.final_pressure_mpa is not None
+                else ""
+            )
+            for t, _ in traces
+        )
+        + "."
+    )
+    return _finish(fig, title, fmt, desc, data.note)
+
+
+# ------------------------------------------------------------- pressure-current
+def pressure_current(data: PressureCurrentPlot, fmt: Format = "svg") -> bytes:
+    """The static pressure-current curve: rising and falling branch, dead zone."""
+    title = f"Pressure-current curve: {data.subject}"
+    fig, (ax,) = new_figure(1)
+    main = data.curve if data.curve is not None else data.reference
+    ref = data.reference
+    if data.curve is not None:
+        ax.plot(
+            ref.current_ma,
+            ref.rising_mpa,
+            color=LIGHT,
+            linestyle=":",
+            linewidth=1.2,
+            label=plain(f"{ref.label}, rising and falling"),
+        )
+        ax.plot(ref.current_ma, ref.falling_mpa, color=LIGHT, linestyle=":", lw=1.2)
+    every = _markevery(len(main.current_ma), 15)
+    ax.plot(
+        main.current_ma,
+        main.rising_mpa,
+        color=INK,
+        linestyle="-",
+        marker="^",
+        markevery=every,
+        markersize=5,
+        linewidth=1.5,
+        label=plain(f"{main.label}, rising current"),
+    )
+    ax.plot(
+        main.current_ma,
+        main.falling_mpa,
+        color=MID,
+        linestyle="--",
+        marker="v",
+        markevery=(every // 2, every),
+        markersize=5,
+        linewidth=1.5,
+        label=plain(f"{main.label}, falling current"),
+    )
+    if main.dead_zone_ma is not None and math.isfinite(main.dead_zone_ma):
+        ax.axvspan(
+            0.0,
+            main.dead_zone_ma,
+            facecolor=BAND,
+            edgecolor=LIGHT,
+            hatch="//",
+            linewidth=0.0,
+            label=f"dead zone, 0 to {main.dead_zone_ma:.2f} mA",
+        )
+        ax.axvline(main.dead_zone_ma, color=INK, linewidth=0.8, linestyle="-.")
+    ax.set_xlabel("Current [mA]")
+    ax.set_ylabel("Brake pressure [MPa]")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    hyst = (
+        f", hysteresis {main.hysteresis_pct:.2f} %"
+        if main.hysteresis_pct is not None
+        else ""
+    )
+    dz = (
+        f"dead zone {main.dead_zone_ma:.2f} mA"
+        if main.dead_zone_ma is not None
+        else "no pressure rise in the sweep"
+    )
+    ax.set_title(
+        f"Quasi-static sweep at {main.clearance_um:.2f} µm: {dz}{hyst}", fontsize=9
+    )
+    desc = (
+        f"Brake pressure [MPa] against current [mA], rising and falling branches at "
+        f"{main.clearance_um:.2f} µm clearance; {dz}{hyst}."
+    )
+    return _finish(fig, title, fmt, desc, data.note)
+
+
+# -------------------------------------------------------------------- clearance
+def _threshold_line(ax: Axes, threshold_um: float) -> None:
+    ax.axhline(
+        threshold_um,
+        color=INK,
+        linestyle=(0, (6, 2)),
+        linewidth=1.4,
+        label=f"failure threshold {threshold_um:.2f} µm",
+    )
+
+
+def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
+    """Clearance history with each oil sample marked and the threshold line."""
+    title = f"Clearance history: {data.subject}"
+    if not data.samples:
+        return _no_data(
+            title,
+            f"{NO_SAMPLES} for {data.subject}: the clearance is estimated from oil "
+            f"samples, so there is no history to plot. Installed at "
+            f"{data.initial_clearance_um:.2f} µm; failure threshold "
+            f"{data.threshold_clearance_um:.2f} µm.",
+            fmt,
+        )
+    fig, (ax,) = new_figure(1)
+    ax.plot(
+        data.flight_cycles,
+        data.clearance_um,
+        color=INK,
+        linestyle="-",
+        linewidth=1.6,
+        label="estimated clearance",
+    )
+    xs = [s.flight_cycles for s in data.samples]
+    ys = [s.clearance_um for s in data.samples]
+    ax.plot(
+        xs,
+        ys,
+        linestyle="none",
+        marker="o",
+        markersize=6,
+        markerfacecolor="white",
+        markeredgecolor=INK,
+        markeredgewidth=1.3,
+        label=f"oil samples ({len(xs)})",
+    )
+    if len(data.samples) <= 25:
+        for s in data.samples:
+            ax.annotate(
+                plain(f"L{s.level:g}"),
+                (s.flight_cycles, s.clearance_um),
+                textcoords="offset points",
+                xytext=(0, 8),
+                ha="center",
+                fontsize=7,
+                color=MID,
+            )
+    _threshold_line(ax, data.threshold_clearance_um)
+    ax.axhline(
+        data.initial_clearance_um,
+        color=LIGHT,
+        linestyle=":",
+        linewidth=1.0,
+        label=f"installed {data.initial_clearance_um:.2f} µm",
+    )
+    if (
+        data.as_of_flight_cycles is not None
+        and data.clearance_p05_um is not None
+        and data.clearance_p95_um is not None
+    ):
+        now = data.clearance_um[-1] if len(data.clearance_um) else math.nan
+        ax.errorbar(
+            [data.as_of_flight_cycles],
+            [now],
+            yerr=[[now - data.clearance_p05_um], [data.clearance_p95_um - now]],
+            fmt="s",
+            color=INK,
+            markersize=6,
+            capsize=5,
+            label=(
+                f"now: {now:.2f} µm (p05 {data.clearance_p05_um:.2f}, "
+                f"p95 {data.clearance_p95_um:.2f})"
+            ),
+        )
+    lo = min(data.initial_clearance_um, min(data.clearance_um, default=math.inf))
+    hi = max(data.threshold_clearance_um, max(data.clearance_um, default=-math.inf))
+    pad = 0.08 * (hi - lo) if hi > lo else 1.0
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_ylabel("Nozzle-flapper clearance [µm]")
+    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+    ax.set_title(
+        "Markers: oil samples, labelled with their contamination level", fontsize=9
+    )
+    desc = (
+        f"Nozzle-flapper clearance [µm] against flight cycles [cycles] with "
+        f"{len(xs)} oil samples marked; threshold {data.threshold_clearance_um:.2f} µm."
+    )
+    return _finish(fig, title, fmt, desc)
+
+
+# --------------------------------------------------------------- remaining life
+def _polygon(early: Sequence[float], late: Sequence[float]) -> list[float]:
+    return [*early, *reversed(late)]
+
+
+def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
+    """The forecast fan: p05-p95 band and the median path to the threshold."""
+    title = f"Remaining-life forecast ({data.scenario}): {data.subject}"
+    if data.message is not None or data.median is None or data.history is None:
+        return _no_data(
+            title, data.message or f"{NO_SAMPLES}: nothing to forecast.", fmt
+        )
+    fig, (ax,) = new_figure(1)
+    ax.plot(
+        data.history.flight_cycles,
+        data.history.clearance_um,
+        color=INK,
+        linewidth=1.6,
+        label="clearance so far",
+    )
+    if data.early is not None and data.late is not None:
+        ax.fill(
+            _polygon(data.early.flight_cycles, data.late.flight_cycles),
+            _polygon(data.early.clearance_um, data.late.clearance_um),
+            facecolor=BAND,
+            edgecolor=LIGHT,
+            hatch="\\\\",
+            linewidth=0.8,
+            label="p05-p95 of the remaining life",
+        )
+        for path, ls in ((data.early, "-."), (data.late, ":")):
+            ax.plot(
+                path.flight_cycles,
+                path.clearance_um,
+                color=MID,
+                linestyle=ls,
+                linewidth=1.0,
+            )
+    ax.plot(
+        data.median.flight_cycles,
+        data.median.clearance_um,
+        color=INK,
+        linestyle="--",
+        linewidth=1.6,
+        label="median forecast",
+    )
+    _threshold_line(ax, data.threshold_clearance_um)
+    marks = [
+        (data.remaining_p05, "v", "p05"),
+        (data.remaining_p50, "o", "p50"),
+        (data.remaining_p95, "^", "p95"),
+    ]
+    as_of = data.as_of_flight_cycles or 0.0
+    for value, marker, name in marks:
+        if value is None or not math.isfinite(value):
+            continue
+        ax.plot(
+            [as_of + value],
+            [data.threshold_clearance_um],
+            linestyle="none",
+            marker=marker,
+            markersize=7,
+            markerfacecolor="white",
+            markeredgecolor=INK,
+            label=f"{name}: {value:,.0f} cycles left",
+        )
+    ax.axvline(as_of, color=LIGHT, linewidth=0.8, linestyle="-")
+    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_ylabel("Nozzle-flapper clearance [µm]")
+    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+    if data.failed:
+        sub = "The threshold is already passed: 0 cycles left."
+    else:
+        sub = (
+            f"From {as_of:,.0f} cycles: {data.remaining_flight_cycles:,} cycles left "
+            "(deterministic); vertical line: now"
+        )
+    ax.set_title(sub, fontsize=9)
+    desc = (
+        f"Forecast nozzle-flapper clearance [µm] against flight cycles [cycles] under "
+        f"the {data.scenario} scenario: {sub}"
+    )
+    return _finish(fig, title, fmt, desc)
+
+
+# ---------------------------------------------------------------- erosion rate
+def erosion_rate(data: ErosionRatePlot, fmt: Format = "svg") -> bytes:
+    """Erosion rate against nozzle-flapper distance, one line per level (log y)."""
+    title = f"Erosion rate vs distance: {data.subject}"
+    fig, (ax,) = new_figure(1)
+    d = np.asarray(data.distance_um, dtype=float)
+    for i, (level, rates) in enumerate(sorted(data.rates_by_level.items())):
+        s = style(i)
+        ax.plot(
+            d,
+            rates,
+            markevery=_markevery(len(d), 10),
+            markersize=4,
+            linewidth=1.4,
+            label=f"level {level:g}",
+            **s,  # type: ignore[arg-type]
+        )
+    ax.set_yscale("log")
+    ax.axvline(
+        data.initial_clearance_um,
+        color=MID,
+        linestyle="--",
+        linewidth=1.0,
+        label=f"initial clearance {data.initial_clearance_um:.2f} µm",
+    )
+    if data.threshold_clearance_um is not None:
+        ax.axvline(
+            data.threshold_clearance_um,
+            color=INK,
+            linestyle=(0, (6, 2)),
+            linewidth=1.2,
+            label=f"threshold {data.threshold_clearance_um:.2f} µm",
+        )
+    levels = sorted(data.rates_by_level)
+    if data.anchors_um and levels:
+        base = np.asarray(data.rates_by_level[levels[0]], dtype=float)
+        anchors = np.asarray(data.anchors_um, dtype=float)
+        ax.plot(
+            anchors,
+            np.interp(anchors, d, base),
+            linestyle="none",
+            marker="x",
+            markersize=7,
+            color=INK,
+            label=f"curve anchors (level {levels[0]:g})",
+        )
+    ax.set_xlabel("Nozzle-flapper distance [µm]")
+    ax.set_ylabel("Erosion rate [kg/(m²·s)]")
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax.set_title("Rate doubles per contamination level (GJB420B)", fontsize=9)
+    desc = (
+        "Erosion rate [kg/(m²·s)] on a log scale against nozzle-flapper distance [µm] "
+        f"for levels {', '.join(f'{v:g}' for v in levels)}."
+    )
+    return _finish(fig, title, fmt, desc)
+
+
+# ----------------------------------------------------------------- service life
+def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
+    """Table 4 as a chart: clearance against flight cycles, level by level."""
+    title = f"Service life (paper's eqs 25-27): {data.subject}"
+    if not data.levels:
+        return _no_data(title, "The calculator returned no levels.", fmt)
+    fig, (ax,) = new_figure(1)
+    ax_l = ax.twinx()
+    x0 = 0.0
+    c0 = data.initial_clearance_um
+    xs: list[float] = [x0]
+    ys: list[float] = [c0]
+    lx: list[float] = []
+    lv: list[float] = []
+    for row in data.levels:
+        x1 = x0 + row.flight_cycles
+        c1 = c0 + row.erosion_um
+        xs.append(x1)
+        ys.append(c1)
+        lx.append(x0)
+        lv.append(row.level)
+        ax.annotate(
+            f"level {row.level:g}: {row.flight_cycles:,.0f} cycles, "
+            f"{row.erosion_um:.4f} µm",
+            ((x0 + x1) / 2.0, (c0 + c1) / 2.0),
+            textcoords="offset points",
+            xytext=(-6, 10),
+            ha="right",
+            fontsize=7,
+            color=INK,
+        )
+        x0, c0 = x1, c1
+    lx.append(x0)
+    lv.append(data.levels[-1].level)
+    ax.plot(
+        xs, ys, color=INK, marker="o", markersize=5, linewidth=1.8, label="clearance"
+    )
+    ax_l.step(
+        lx,
+        lv,
+        where="post",
+        color=MID,
+        linestyle="--",
+        linewidth=1.2,
+        label="contamination level (right axis)",
+    )
+    limit = data.initial_clearance_um + data.erosion_allowance_um
+    _threshold_line(ax, limit)
+    ax.axvline(
+        data.service_life_flight_cycles,
+        color=MID,
+        linestyle="-.",
+        linewidth=1.0,
+        label=f"service life {data.service_life_flight_cycles:,} cycles",
+    )
+    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_ylabel("Nozzle-flapper clearance [µm]")
+    ax_l.set_ylabel("Contamination level [GJB420B level]")
+    lo, hi = min(lv), max(lv)
+    ax_l.set_ylim(lo - 1.5, hi + 1.5)
+    ax_l.set_yticks(np.arange(math.floor(lo), math.ceil(hi) + 1))
+    ax.set_xlim(left=0.0)
+    handles, labels = ax.get_legend_handles_labels()
+    h2, l2 = ax_l.get_legend_handles_labels()
+    ax.legend(handles + h2, labels + l2, loc="upper left", fontsize=8, framealpha=0.9)
+    ax.set_title(
+        f"One level worse every {data.levels[0].flight_cycles:,.0f} cycles "
+        f"({data.flights_per_maintenance:g} flights per maintenance); "
+        f"allowance {data.erosion_allowance_um:.2f} µm",
+        fontsize=9,
+    )
+    desc = (
+        f"Clearance [µm] against flight cycles [cycles] for the paper's Table 4 "
+        f"schedule: service life {data.service_life_flight_cycles} flight cycles."
+    )
+    return _finish(fig, title, fmt, desc)

@@ -1,0 +1,325 @@
+"""Plot inputs: plain frozen dataclasses of sequences in API units.
+
+The field names carry their unit, as the API's do (``clearance_um``,
+``brake_pressure_mpa``, ``flight_cycles``). Nothing here knows the engine or the
+database; :mod:`app.services.plots` fills them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class StepTrace:
+    """One simulated pulse response.
+
+    Attributes
+    ----------
+    label : str
+        Legend text (e.g. ``"now, 53.9 µm"``).
+    clearance_um : float
+        Nozzle-flapper clearance simulated. [µm]
+    t_s : sequence of float
+        Time. [s]
+    brake_pressure_mpa : sequence of float
+        Brake pressure. [MPa]
+    flapper_offset_um : sequence of float
+        Flapper offset. [µm]
+    final_pressure_mpa : float or None
+        Pressure at the end of the pulse. [MPa]
+    """
+
+    label: str
+    clearance_um: float
+    t_s: Sequence[float]
+    brake_pressure_mpa: Sequence[float]
+    flapper_offset_um: Sequence[float]
+    final_pressure_mpa: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class StepResponsePlot:
+    """The valve's pulse response now against the new valve's.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of (``"valve BV-0001 (nfpsv-paper)"``).
+    now : StepTrace or None
+        The valve at its estimated clearance; None when there is no estimate.
+    new : StepTrace
+        The same valve type at its initial clearance.
+    desired_pressure_mpa : float
+        Desired (rated) brake pressure. [MPa]
+    error_band_pct : float
+        Steady-state error limit of the failure criterion (eq 24). [%]
+    pulse_width_s : float
+        Length of the current pulse. [s]
+    current_ma : float
+        Pulse current. [mA]
+    note : str or None
+        A line under the title (e.g. why ``now`` is missing).
+    """
+
+    subject: str
+    now: StepTrace | None
+    new: StepTrace
+    desired_pressure_mpa: float
+    error_band_pct: float
+    pulse_width_s: float
+    current_ma: float
+    note: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PressureCurve:
+    """A quasi-static pressure-current characteristic.
+
+    Attributes
+    ----------
+    label : str
+        Legend text.
+    clearance_um : float
+        Clearance. [µm]
+    current_ma : sequence of float
+        Current of the sweep. [mA]
+    rising_mpa, falling_mpa : sequence of float
+        Brake pressure on the rising and falling branch. [MPa]
+    dead_zone_ma : float or None
+        Dead zone (current where the pressure first leaves the return pressure by
+        1 % of span). [mA]
+    hysteresis_pct : float or None
+        Hysteresis. [%]
+    """
+
+    label: str
+    clearance_um: float
+    current_ma: Sequence[float]
+    rising_mpa: Sequence[float]
+    falling_mpa: Sequence[float]
+    dead_zone_ma: float | None
+    hysteresis_pct: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class PressureCurrentPlot:
+    """The pressure-current curve of the valve (and the new valve's, dotted).
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of.
+    curve : PressureCurve or None
+        The valve at its estimated clearance; None when there is no estimate.
+    reference : PressureCurve
+        The new valve.
+    note : str or None
+        A line under the title.
+    """
+
+    subject: str
+    curve: PressureCurve | None
+    reference: PressureCurve
+    note: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class SamplePoint:
+    """An oil sample on the clearance history.
+
+    Attributes
+    ----------
+    sample_id : str
+        Lab sample id.
+    flight_cycles : float
+        Count at sampling. [flight cycles]
+    clearance_um : float
+        Estimated clearance at that count. [µm]
+    level : float
+        Erosion-law contamination level (GJB420B). [1]
+    contamination_class : str
+        The class as reported (``"NAS1638 7"``).
+    """
+
+    sample_id: str
+    flight_cycles: float
+    clearance_um: float
+    level: float
+    contamination_class: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ClearancePlot:
+    """A valve's clearance history to its as-of count, with the threshold.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of.
+    flight_cycles : sequence of float
+        Counts of the clearance curve. [flight cycles]
+    clearance_um : sequence of float
+        Clearance at those counts. [µm]
+    samples : sequence of SamplePoint
+        The oil samples (empty: the plot says there are none).
+    threshold_clearance_um : float
+        Failure threshold (eq 24). [µm]
+    initial_clearance_um : float
+        Clearance at install. [µm]
+    as_of_flight_cycles : float or None
+        Count of the estimate. [flight cycles]
+    clearance_p05_um, clearance_p95_um : float or None
+        Uncertainty of the present clearance. [µm]
+    """
+
+    subject: str
+    flight_cycles: Sequence[float]
+    clearance_um: Sequence[float]
+    samples: Sequence[SamplePoint]
+    threshold_clearance_um: float
+    initial_clearance_um: float
+    as_of_flight_cycles: float | None = None
+    clearance_p05_um: float | None = None
+    clearance_p95_um: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ForecastPath:
+    """A forecast clearance path from the as-of count to the threshold.
+
+    Attributes
+    ----------
+    flight_cycles : sequence of float
+        Counts. [flight cycles]
+    clearance_um : sequence of float
+        Clearance. [µm]
+    """
+
+    flight_cycles: Sequence[float]
+    clearance_um: Sequence[float]
+
+
+@dataclass(frozen=True, slots=True)
+class RemainingLifePlot:
+    """The remaining-life forecast fan.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of.
+    scenario : str
+        Forecast scenario (``hold``, ``schedule``).
+    history : ForecastPath or None
+        The clearance so far (install to as-of); None without samples.
+    median : ForecastPath or None
+        Path reaching the threshold at the median remaining life.
+    early, late : ForecastPath or None
+        Paths reaching it at the p05 and p95 remaining life (the band's edges).
+    threshold_clearance_um : float
+        Failure threshold. [µm]
+    as_of_flight_cycles : float or None
+        Count the forecast starts from. [flight cycles]
+    remaining_flight_cycles : int or None
+        Deterministic remaining life. [flight cycles]
+    remaining_p05, remaining_p50, remaining_p95 : float or None
+        Quantiles of the remaining life. [flight cycles]
+    failed : bool
+        The threshold is already passed.
+    message : str or None
+        Set when there is nothing to forecast (no samples): the figure says it.
+    """
+
+    subject: str
+    scenario: str
+    history: ForecastPath | None
+    median: ForecastPath | None
+    early: ForecastPath | None
+    late: ForecastPath | None
+    threshold_clearance_um: float
+    as_of_flight_cycles: float | None = None
+    remaining_flight_cycles: int | None = None
+    remaining_p05: float | None = None
+    remaining_p50: float | None = None
+    remaining_p95: float | None = None
+    failed: bool = False
+    message: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ErosionRatePlot:
+    """Erosion rate against nozzle-flapper distance (Fig 11's counterpart).
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of (the valve type).
+    distance_um : sequence of float
+        Nozzle-flapper distance. [µm]
+    rates_by_level : dict
+        Contamination level to erosion rate at each distance. [kg/(m²·s)]
+    initial_clearance_um : float
+        The type's initial clearance. [µm]
+    threshold_clearance_um : float or None
+        The type's failure threshold. [µm]
+    anchors_um : sequence of float
+        Distances of the curve's anchors (marked). [µm]
+    """
+
+    subject: str
+    distance_um: Sequence[float]
+    rates_by_level: dict[float, Sequence[float]]
+    initial_clearance_um: float
+    threshold_clearance_um: float | None = None
+    anchors_um: Sequence[float] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceLifeLevel:
+    """One row of the paper's Table 4.
+
+    Attributes
+    ----------
+    level : float
+        Contamination level. [1]
+    flight_cycles : float
+        Flight cycles spent at this level. [flight cycles]
+    erosion_um : float
+        Erosion at this level. [µm]
+    single_level_life_flight_cycles : float
+        Life if this level held from new. [flight cycles]
+    """
+
+    level: float
+    flight_cycles: float
+    erosion_um: float
+    single_level_life_flight_cycles: float
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceLifePlot:
+    """The paper's Table 4 as a stepped clearance-vs-cycles chart.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of (the valve type and calculator inputs).
+    initial_clearance_um : float
+        Clearance when new. [µm]
+    erosion_allowance_um : float
+        Erosion allowed before failure. [µm]
+    levels : sequence of ServiceLifeLevel
+        The levels in order.
+    service_life_flight_cycles : int
+        The answer. [flight cycles]
+    flights_per_maintenance : float
+        Flights between maintenances (M). [flight cycles]
+    """
+
+    subject: str
+    initial_clearance_um: float
+    erosion_allowance_um: float
+    levels: Sequence[ServiceLifeLevel]
+    service_life_flight_cycles: int
+    flights_per_maintenance: float

@@ -1,0 +1,146 @@
+"""Figure plumbing: a thread-safe matplotlib figure, grey-print style, SVG/PNG output.
+
+Only the object API is used (:class:`matplotlib.figure.Figure` rendered by the Agg
+or SVG canvas chosen by ``savefig``), never :mod:`matplotlib.pyplot`: pyplot keeps
+global figure state and is not safe under the server's thread pool.
+
+Output is deterministic: SVG ids are salted with a fixed string
+(``svg.hashsalt``), the date is left out of the metadata, and text is written as
+``<text>`` elements (``svg.fonttype = "none"``) so that titles and axis labels are
+searchable and accessible. Each SVG gets a ``<title>`` and a ``<desc>`` element
+as the first children of the root, which screen readers and browsers show.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Iterator
+from typing import Literal
+from xml.sax.saxutils import escape
+
+import matplotlib
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+Format = Literal["svg", "png"]
+FORMATS: tuple[Format, ...] = ("svg", "png")
+MEDIA_TYPES: dict[Format, str] = {"svg": "image/svg+xml", "png": "image/png"}
+
+# Process-wide, idempotent settings read by the SVG backend at save time. They are
+# set once at import, before any thread renders, and never changed afterwards.
+matplotlib.rcParams["svg.hashsalt"] = "valve-life"
+matplotlib.rcParams["svg.fonttype"] = "none"
+
+FIGSIZE = (8.0, 4.8)
+"""Default figure size. [inch]"""
+DPI = 100
+"""Resolution of PNG output. [dot/inch]"""
+
+# Grey-print palette: every series differs by line style and marker as well as
+# by grey level, so a black-and-white print keeps them apart.
+INK = "0.0"
+MID = "0.4"
+LIGHT = "0.6"
+BAND = "0.88"
+STYLES: tuple[dict[str, object], ...] = (
+    {"color": INK, "linestyle": "-", "marker": "o"},
+    {"color": MID, "linestyle": "--", "marker": "s"},
+    {"color": INK, "linestyle": "-.", "marker": "^"},
+    {"color": LIGHT, "linestyle": ":", "marker": "D"},
+    {"color": MID, "linestyle": (0, (5, 1, 1, 1, 1, 1)), "marker": "v"},
+)
+
+
+def style(i: int) -> dict[str, object]:
+    """Line style ``i`` (cycled): colour, linestyle and marker."""
+    return dict(STYLES[i % len(STYLES)])
+
+
+def plain(text: str) -> str:
+    """User text made literal for matplotlib (no mathtext from ``$``)."""
+    return text.replace("\\", "\\\\").replace("$", r"\$")
+
+
+def new_figure(nrows: int = 1, *, sharex: bool = False) -> tuple[Figure, list[Axes]]:
+    """A figure with ``nrows`` stacked axes, constrained layout, light grid."""
+    height = FIGSIZE[1] if nrows == 1 else 2.9 * nrows
+    fig = Figure(figsize=(FIGSIZE[0], height), dpi=DPI, layout="constrained")
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
+    out: list[Axes] = []
+    for ax in axes:
+        ax.grid(True, color="0.85", linewidth=0.6)
+        ax.set_axisbelow(True)
+        out.append(ax)
+    return fig, out
+
+
+def _svg_with_title(svg: bytes, title: str, description: str) -> bytes:
+    text = svg.decode("utf-8")
+    match = re.search(r"<svg\b[^>]*>", text)
+    if match is None:  # pragma: no cover - matplotlib always writes the root
+        raise RuntimeError("matplotlib wrote an SVG without a root element")
+    head = f"\n <title>{escape(title)}</title>\n <desc>{escape(description)}</desc>"
+    return (text[: match.end()] + head + text[match.end() :]).encode("utf-8")
+
+
+def to_bytes(fig: Figure, fmt: Format, *, title: str, description: str = "") -> bytes:
+    """Render ``fig`` as SVG or PNG bytes.
+
+    Parameters
+    ----------
+    fig : Figure
+        The figure (discarded afterwards).
+    fmt : {"svg", "png"}
+        Output format.
+    title : str
+        Accessible title (the SVG ``<title>``; PNG ``Title`` metadata).
+    description : str, optional
+        Accessible description (the SVG ``<desc>``; PNG ``Description``).
+    """
+    buf = io.BytesIO()
+    if fmt == "svg":
+        fig.savefig(buf, format="svg", metadata={"Date": None, "Title": title})
+        return _svg_with_title(buf.getvalue(), title, description)
+    if fmt == "png":
+        fig.savefig(
+            buf,
+            format="png",
+            dpi=DPI,
+            metadata={"Title": title, "Description": description or title},
+        )
+        return buf.getvalue()
+    raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+
+
+def message_figure(title: str, message: str) -> Figure:
+    """A figure that says there is nothing to plot, and why."""
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    ax = fig.subplots()
+    ax.set_axis_off()
+    fig.suptitle(plain(title), fontsize=13)
+    ax.text(
+        0.5,
+        0.5,
+        plain(message),
+        ha="center",
+        va="center",
+        wrap=True,
+        fontsize=12,
+        transform=ax.transAxes,
+        bbox={"boxstyle": "round,pad=0.8", "facecolor": "0.95", "edgecolor": "0.5"},
+    )
+    return fig
+
+
+def iter_lines(text: str, width: int = 90) -> Iterator[str]:
+    """Split ``text`` at spaces into lines of at most ``width`` characters."""
+    line = ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > width:
+            yield line
+            line = word
+        else:
+            line = f"{line} {word}" if line else word
+    if line:
+        yield line
