@@ -847,23 +847,21 @@ def _clip(seg: _Segments, lo: float, hi: float) -> _Segments:
     s = np.maximum(seg.start, lo)
     e = np.minimum(end, hi)
     keep = e > s
-    full = np.where(seg.length > 0.0, seg.length, 1.0)
-    span = np.where(np.isfinite(full), full, 1.0)
-    fs = seg.fs + (seg.fe - seg.fs) * np.where(
-        np.isfinite(full), (s - seg.start) / span, 0.0
-    )
-    fe = seg.fs + (seg.fe - seg.fs) * np.where(
-        np.isfinite(full), (e - seg.start) / span, 0.0
-    )
+    start, length, s, e = seg.start[keep], seg.length[keep], s[keep], e[keep]
+    fs0, fe0 = seg.fs[keep], seg.fe[keep]
+    bounded = np.isfinite(length)
+    span = np.where(bounded, length, 1.0)
+    frac_s = np.where(bounded, np.clip((s - start) / span, 0.0, 1.0), 0.0)
+    frac_e = np.where(bounded, np.clip((e - start) / span, 0.0, 1.0), 0.0)
     return _Segments(
-        s[keep],
-        (e - s)[keep],
+        s,
+        e - s,
         seg.base_a[keep],
         seg.base_b[keep],
         seg.ia[keep],
         seg.ib[keep],
-        fs[keep],
-        fe[keep],
+        fs0 + (fe0 - fs0) * frac_s,
+        fs0 + (fe0 - fs0) * frac_e,
     )
 
 
@@ -1683,9 +1681,12 @@ def remaining_life_distribution(
     i_as_of = int(np.searchsorted(h.cycles, p.as_of, side="right")) - 1
     first = max(0, i_as_of - TAIL_SAMPLES)
     noise = np.zeros((n_draws, m - first + 1))
-    noise[:, :-1] = rng.uniform(
-        -u.level_halfwidth, u.level_halfwidth, size=(n_draws, m - first)
+    # drawn last sample first, one block of draws per sample, so that a sample's
+    # errors do not depend on how many earlier samples are drawn exactly
+    block = rng.uniform(
+        -u.level_halfwidth, u.level_halfwidth, size=(m - first, n_draws)
     )
+    noise[:, :-1] = block[::-1].T
     sub = past
     if first >= 1:
         # intervals up to sample ``first``: a normal with their exact moments
