@@ -71,10 +71,11 @@ class ValveTypesPublic(BaseModel):
 class CriterionPublic(BaseModel):
     """One criterion of eq 24."""
 
-    limit: float = Field(
+    limit: float | None = Field(
         description=(
-            "The criterion's limit: regulation time as a multiple of the new valve's "
-            "[1]; overshoot and steady-state error as a fraction [1]."
+            "The criterion's limit: regulation time [s] (alpha_s times the new "
+            "valve's), overshoot and steady-state error as fractions [1]; null for a "
+            "fixed threshold."
         )
     )
     threshold_clearance_um: float | None = Field(

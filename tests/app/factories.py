@@ -59,7 +59,8 @@ def assert_envelope(r: Any, status: int, error: str | None = None) -> dict[str, 
     assert r.status_code == status, r.text
     body = r.json()
     assert set(body) == {"error", "detail", "fields"}, body
-    assert isinstance(body["detail"], str) and body["detail"]
+    assert isinstance(body["detail"], str)
+    assert body["detail"]
     if error is not None:
         assert body["error"] == error, body
     return dict(body)

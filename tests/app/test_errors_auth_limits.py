@@ -153,5 +153,7 @@ def test_internal_error_shows_no_traceback(make_client, monkeypatch):
     r = c.get("/valves/BV-1")
     body = assert_envelope(r, 500, "InternalServerError")
     text = r.text
-    assert "Traceback" not in text and "secret" not in text and ".py" not in text
+    assert "Traceback" not in text
+    assert "secret" not in text
+    assert ".py" not in text
     assert body["fields"] == []

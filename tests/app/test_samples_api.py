@@ -126,7 +126,8 @@ def test_contradicting_dates_and_cycles_is_409_naming_both(client):
     body = assert_envelope(
         client.post("/valves/BV-1/oil-samples", json=late_fewer), 409, "SampleConflict"
     )
-    assert "EARLY" in body["detail"] and "LATE" in body["detail"]
+    assert "EARLY" in body["detail"]
+    assert "LATE" in body["detail"]
     # In a batch: both items are named with their index.
     batch = [
         sample("A", 2000, 6, day=30, valve_id="BV-1"),
@@ -151,7 +152,8 @@ def test_same_cycles_other_level_is_409(client):
     body = assert_envelope(
         client.post("/valves/BV-1/oil-samples", json=sample("B", 1000, 8)), 409
     )
-    assert "'A'" in body["detail"] and "'B'" in body["detail"]
+    assert "'A'" in body["detail"]
+    assert "'B'" in body["detail"]
     r = client.post("/valves/BV-1/oil-samples", json=sample("C", 1000, 6))
     assert r.status_code == 201
 

@@ -1,0 +1,78 @@
+"""Migrations: upgrade, downgrade, upgrade again; the models match (alembic check)."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import create_engine, event, inspect, pool, text
+
+from app.core import migrations
+from app.core.db import normalise_url
+
+TABLES = {"valve_types", "valves", "oil_samples"}
+
+
+def _tables(url: str) -> set[str]:
+    engine = create_engine(normalise_url(url), poolclass=pool.NullPool)
+    try:
+        return set(inspect(engine).get_table_names())
+    finally:
+        engine.dispose()
+
+
+def test_upgrade_downgrade_upgrade_and_check(empty_db_url):
+    migrations.upgrade(empty_db_url, "head")
+    assert TABLES <= _tables(empty_db_url)
+    migrations.check(empty_db_url)
+    current, head = migrations.current_and_head(empty_db_url)
+    assert current == head
+    migrations.downgrade(empty_db_url, "base")
+    assert not (TABLES & _tables(empty_db_url))
+    migrations.upgrade(empty_db_url, "head")
+    migrations.check(empty_db_url)
+    engine = create_engine(normalise_url(empty_db_url), poolclass=pool.NullPool)
+    try:
+        with engine.connect() as conn:
+            ids = {r[0] for r in conn.execute(text("SELECT type_id FROM valve_types"))}
+    finally:
+        engine.dispose()
+    assert {"nfpsv-paper", "nfpsv-steel"} <= ids
+
+
+def test_sqlite_connection_settings(tmp_path):
+    from app.core.db import Database, make_engine
+
+    url = f"sqlite:///{tmp_path / 'p.db'}"
+    migrations.upgrade(url)
+    db = Database(make_engine(url, busy_timeout_ms=1234))
+    try:
+        with db.engine.connect() as conn:
+            assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+            assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() == 1234
+            assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+            assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        statements: list[str] = []
+
+        @event.listens_for(db.engine, "before_cursor_execute")
+        def _log(_c, _cur, statement, *_a):
+            statements.append(statement)
+
+        with db.write() as session, session.begin():
+            session.execute(text("SELECT 1"))
+        with db.read() as session, session.begin():
+            session.execute(text("SELECT 1"))
+        begins = [s for s in statements if s.startswith("BEGIN")]
+        assert begins == ["BEGIN IMMEDIATE", "BEGIN"]
+    finally:
+        db.dispose()
+
+
+def test_migrations_dir_lookup(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    found = migrations.migrations_dir()
+    assert (found / "env.py").is_file()
+    assert migrations.migrations_dir(str(found)) == found
+    monkeypatch.setattr(
+        migrations, "candidate_dirs", lambda configured=None: [tmp_path]
+    )
+    with pytest.raises(FileNotFoundError, match="VALVE_LIFE_MIGRATIONS_DIR"):
+        migrations.migrations_dir()
