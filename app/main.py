@@ -12,6 +12,8 @@ from fastapi import FastAPI
 
 import app as app_package
 from app.api.routes import health, life, simulations, valve_types, valves
+from app.api.routes import plots as plot_routes
+from app.api.routes import ui as ui_routes
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
 from app.core.errors import add_exception_handlers
@@ -74,6 +76,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(valves.router)
     application.include_router(life.router)
     application.include_router(simulations.router)
+    application.include_router(plot_routes.router)
+    application.include_router(ui_routes.router)
     application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     _add_batch_schema(application)
     return application

@@ -1,0 +1,207 @@
+"""Plot endpoints: SVG by default, PNG with ``?format=png`` (reads: no key needed).
+
+==============================================  =======================================
+Path                                            Picture
+==============================================  =======================================
+``GET /valves/{valve_id}/plots/step-response``  pulse response now vs new (20 % band)
+``GET /valves/{valve_id}/plots/pressure-current``  static curve, dead zone marked
+``GET /valves/{valve_id}/plots/clearance``      clearance history, samples, threshold
+``GET /valves/{valve_id}/plots/remaining-life``  forecast fan (p05-p95, median)
+``GET /valve-types/{type_id}/plots/erosion-rate``  erosion rate vs distance (Fig 11)
+``GET /plots/service-life``                     Table 4 as a clearance-vs-cycles chart
+==============================================  =======================================
+
+A valve without oil samples gets a picture that says so, never an error; an
+unknown valve or type is the usual 404 envelope (JSON).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, Path, Query, Response
+from pydantic import ValidationError
+
+from app.api.deps import ReadSessionDep, StateDep
+from app.core.errors import UnprocessableInput, validation_detail, validation_fields
+from app.plots import MEDIA_TYPES
+from app.schemas.common import ID_PATTERN
+from app.schemas.errors import error_responses
+from app.schemas.life import Scenario, ServiceLifeRequest
+from app.services import plots as service
+
+router = APIRouter(tags=["plots"])
+
+PlotFormat = Literal["svg", "png"]
+ValveId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
+)
+TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Type id.")
+FormatQuery = Query(
+    default="svg",
+    alias="format",
+    description="`svg` (default, image/svg+xml) or `png` (image/png).",
+)
+
+
+class SVGResponse(Response):
+    """An SVG image (the plot endpoints' default)."""
+
+    media_type = "image/svg+xml"
+
+
+def _image_responses(what: str, *codes: int) -> dict[int | str, dict[str, Any]]:
+    return {
+        200: {
+            "description": f"{what}: SVG by default, PNG with `?format=png`.",
+            "content": {
+                "image/svg+xml": {"schema": {"type": "string"}},
+                "image/png": {"schema": {"type": "string", "format": "binary"}},
+            },
+        }
+    } | error_responses(*codes)
+
+
+def _image(body: bytes, fmt: PlotFormat) -> Response:
+    return Response(
+        content=body,
+        media_type=MEDIA_TYPES[fmt],
+        headers={"Cache-Control": "no-cache", "X-Content-Type-Options": "nosniff"},
+    )
+
+
+@router.get(
+    "/valves/{valve_id}/plots/step-response",
+    response_class=SVGResponse,
+    summary="Plot: pulse response of the valve now vs new",
+    responses=_image_responses("Brake pressure and flapper offset", 404, 422),
+)
+def step_response(
+    state: StateDep,
+    session: ReadSessionDep,
+    valve_id: str = ValveId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Brake pressure [MPa] and flapper offset [µm] against time [ms] for the
+    paper's 60 mA, 0.2 s pulse, at the valve's estimated clearance and at its
+    installed clearance, with the ±20 % steady-state error band of eq 24. Without
+    oil samples only the installed clearance is drawn and the picture says so."""
+    return _image(service.step_response_image(state, session, valve_id, fmt), fmt)
+
+
+@router.get(
+    "/valves/{valve_id}/plots/pressure-current",
+    response_class=SVGResponse,
+    summary="Plot: static pressure-current curve with the dead zone",
+    responses=_image_responses("Pressure-current curve", 404, 422),
+)
+def pressure_current(
+    state: StateDep,
+    session: ReadSessionDep,
+    valve_id: str = ValveId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Brake pressure [MPa] against current [mA], rising and falling branches of
+    a 0-60-0 mA quasi-static sweep at the valve's estimated clearance (the new
+    valve's curve dotted), the dead zone shaded."""
+    return _image(service.pressure_current_image(state, session, valve_id, fmt), fmt)
+
+
+@router.get(
+    "/valves/{valve_id}/plots/clearance",
+    response_class=SVGResponse,
+    summary="Plot: clearance history with the oil samples and the threshold",
+    responses=_image_responses("Clearance history", 404, 422),
+)
+def clearance(
+    state: StateDep,
+    session: ReadSessionDep,
+    valve_id: str = ValveId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Nozzle-flapper clearance [µm] against flight cycles, through every entry of
+    ``GET /valves/{valve_id}/clearance``'s ledger, each oil sample marked with its
+    level, the failure threshold as a line and today's p05-p95 as an error bar."""
+    return _image(service.clearance_image(state, session, valve_id, fmt), fmt)
+
+
+@router.get(
+    "/valves/{valve_id}/plots/remaining-life",
+    response_class=SVGResponse,
+    summary="Plot: remaining-life forecast fan to the threshold",
+    responses=_image_responses("Remaining-life forecast", 404, 422),
+)
+def remaining_life(
+    state: StateDep,
+    session: ReadSessionDep,
+    valve_id: str = ValveId,
+    fmt: PlotFormat = FormatQuery,
+    scenario: Scenario = Query(default="hold", description="Forecast scenario."),
+) -> Response:
+    """Clearance [µm] against flight cycles: the history, then the median forecast
+    and a band whose edges reach the threshold at the p05 and p95 remaining life
+    of ``GET /valves/{valve_id}/remaining-life`` (the deterministic path under the
+    scenario, stretched in cycles to each quantile)."""
+    return _image(
+        service.remaining_life_image(state, session, valve_id, fmt, scenario), fmt
+    )
+
+
+@router.get(
+    "/valve-types/{type_id}/plots/erosion-rate",
+    response_class=SVGResponse,
+    summary="Plot: erosion rate against nozzle-flapper distance",
+    responses=_image_responses("Erosion-rate curve", 404, 422),
+)
+def erosion_rate(
+    state: StateDep,
+    session: ReadSessionDep,
+    type_id: str = TypeId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Erosion rate [kg/(m²·s)] on a log scale against distance [µm], 10-90 µm, at
+    levels 6-9, with the type's initial clearance and threshold (Fig 11)."""
+    return _image(service.erosion_rate_image(state, session, type_id, fmt), fmt)
+
+
+@router.get(
+    "/plots/service-life",
+    response_class=SVGResponse,
+    summary="Plot: the paper's Table 4 as a clearance-vs-cycles chart",
+    responses=_image_responses("Service-life chart", 404, 422),
+)
+def service_life(
+    state: StateDep,
+    session: ReadSessionDep,
+    fmt: PlotFormat = FormatQuery,
+    valve_type: str = Query(
+        default="nfpsv-paper", min_length=1, max_length=128, pattern=ID_PATTERN
+    ),
+    start_level: int = Query(default=6, ge=-2, le=12, description="[1]"),
+    flights_per_maintenance: int = Query(
+        default=500, ge=1, le=1_000_000, description="M. [flight cycles]"
+    ),
+    maintenances_per_level: int = Query(
+        default=10, ge=1, le=100_000, description="n_i. [1]"
+    ),
+    erosion_allowance_um: float = Query(
+        default=11.0, gt=0.0, le=1000.0, allow_inf_nan=False, description="[µm]"
+    ),
+) -> Response:
+    """The calculator of ``POST /service-life`` (eqs 25-27) drawn: clearance [µm]
+    against flight cycles, level by level, with the contamination level as steps
+    on the right axis. The defaults are Table 4's case (15091 cycles)."""
+    try:
+        body = ServiceLifeRequest(
+            valve_type=valve_type,
+            start_level=start_level,
+            flights_per_maintenance=flights_per_maintenance,
+            maintenances_per_level=maintenances_per_level,
+            erosion_allowance_um=erosion_allowance_um,
+        )
+    except ValidationError as exc:
+        fields = validation_fields(
+            [{**e, "loc": ("query", *e["loc"])} for e in exc.errors()]
+        )
+        raise UnprocessableInput(validation_detail(fields), fields) from None
+    return _image(service.service_life_image(state, session, body, fmt), fmt)

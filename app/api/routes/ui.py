@@ -1,0 +1,100 @@
+"""Server-rendered pages: ``/ui/valves/{valve_id}`` and ``/ui/fleet``.
+
+Jinja2 templates in ``app/templates`` with autoescaping on, plain CSS from
+``app/static``, no JavaScript. The pages are left out of the OpenAPI schema (the
+JSON API is the contract; these are for people). Every number shown is the JSON
+API's, carried in a ``data-value`` attribute beside its formatted text.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from importlib import resources
+
+from fastapi import APIRouter, Path, Query
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from jinja2 import Environment, PackageLoader, select_autoescape
+
+import app as app_package
+from app.api.deps import ReadSessionDep, StateDep
+from app.core.errors import AppError
+from app.schemas.common import ID_PATTERN
+from app.schemas.life import Scenario
+from app.services import plots as service
+
+router = APIRouter(prefix="/ui", include_in_schema=False)
+
+
+@lru_cache(maxsize=1)
+def _env() -> Environment:
+    env = Environment(
+        loader=PackageLoader("app", "templates"),
+        autoescape=select_autoescape(["html"], default=True),
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.globals["version"] = app_package.__version__
+    return env
+
+
+@lru_cache(maxsize=1)
+def _css() -> bytes:
+    return resources.files("app").joinpath("static/style.css").read_bytes()
+
+
+def _page(template: str, status_code: int = 200, **context: object) -> HTMLResponse:
+    html = _env().get_template(template).render(**context)
+    return HTMLResponse(html, status_code=status_code)
+
+
+def _error_page(exc: AppError) -> HTMLResponse:
+    return _page(
+        "error.html",
+        status_code=exc.status_code,
+        error=exc.error,
+        status_code_text=exc.status_code,
+        detail=exc.detail,
+    )
+
+
+@router.get("", response_class=RedirectResponse)
+def index() -> RedirectResponse:
+    """The fleet page is the start page."""
+    return RedirectResponse("/ui/fleet", status_code=307)
+
+
+@router.get("/static/style.css")
+def stylesheet() -> Response:
+    """The pages' stylesheet."""
+    return Response(
+        _css(), media_type="text/css", headers={"Cache-Control": "max-age=3600"}
+    )
+
+
+@router.get("/fleet", response_class=HTMLResponse)
+def fleet(
+    state: StateDep,
+    session: ReadSessionDep,
+    scenario: Scenario = Query(default="hold"),
+    limit: int = Query(default=100, ge=1, le=10_000),
+) -> HTMLResponse:
+    """Valves ranked by remaining flight cycles, each linked to its page."""
+    try:
+        page = service.fleet_page(state, session, scenario=scenario, limit=limit)
+    except AppError as exc:
+        return _error_page(exc)
+    return _page("fleet.html", **page)
+
+
+@router.get("/valves/{valve_id}", response_class=HTMLResponse)
+def valve(
+    state: StateDep,
+    session: ReadSessionDep,
+    valve_id: str = Path(min_length=1, max_length=128, pattern=ID_PATTERN),
+) -> HTMLResponse:
+    """One valve: identity, latest samples, clearance and remaining life, plots."""
+    try:
+        page = service.valve_page(state, session, valve_id)
+    except AppError as exc:
+        return _error_page(exc)
+    return _page("valve.html", **page)

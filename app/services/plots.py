@@ -1,0 +1,728 @@
+"""Pictures: gather each plot's data from the services, render it with :mod:`app.plots`.
+
+Every number drawn is one the JSON API also answers: the clearance and ledger of
+``GET /valves/{valve_id}/clearance``, the quantiles of ``.../remaining-life``, the
+simulations of ``.../simulated-response`` and ``POST /simulations/*``, the
+calculator of ``POST /service-life``. This module only adds the arithmetic that
+turns those answers into curves:
+
+- the clearance *between* ledger entries, from the ledger's own erosion: with the
+  level linear in cycles over an interval of ``N`` cycles from level ``a`` to
+  ``b``, the erosion after ``n`` cycles is ``E * n*phi(a, l(n)) / (N*phi(a, b))``
+  with ``phi(a, b) = (2^b - 2^a)/((b - a) ln 2)`` (model.md sec 7), so the curve
+  passes exactly through every ledger point;
+- the forecast path: the clearance grows by ``k 2^(l-6)`` per cycle at the
+  scenario's level ``l`` (``hold``: the last level; ``schedule``: one level worse
+  every ``M n_i`` cycles from the last sample, as the engine's scenario), ``k``
+  the type's depth per cycle at level 6. The deterministic path reaches the
+  threshold at the API's ``predicted_failure_flight_cycles``. The fan's edges and
+  median are that path stretched in cycles so that it reaches the threshold at
+  the p05, p50 and p95 remaining life: an illustration of the reported
+  quantiles, not individual Monte Carlo draws.
+
+Caches: what depends only on a valve type and a clearance (the new valve's pulse
+response and static curve, the erosion-rate curve) is kept per parameter set;
+a rendered valve plot is kept per ``(valve_id, revision)``, which grows with every
+change to the valve or its samples, so a cached picture is never stale.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from collections.abc import Callable, Hashable, Sequence
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from app import plots
+from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
+from app.models import Valve
+from app.plots.data import (
+    ClearancePlot,
+    ErosionRatePlot,
+    ForecastPath,
+    PressureCurrentPlot,
+    PressureCurve,
+    RemainingLifePlot,
+    SamplePoint,
+    ServiceLifeLevel,
+    ServiceLifePlot,
+    StepResponsePlot,
+    StepTrace,
+)
+from app.plots.render import Format
+from app.services import life, samples, simulation
+from app.services import valves as valve_service
+from app.services.engine_errors import api_fields
+from app.services.state import LRU, ServiceState
+from app.services.valve_types import parameter_key
+from engine import erosion
+from engine.parameters import ValveType
+from engine.units import MEGAPASCAL, MICROMETRE
+
+PULSE_CURRENT_MA = 60.0
+"""The paper's test pulse (sec 3.2). [mA]"""
+PULSE_WIDTH_S = 0.2
+"""[s]"""
+PULSE_DURATION_S = 0.4
+"""[s]"""
+PULSE_POINTS = 401
+SWEEP_MAX_MA = 60.0
+"""Top of the quasi-static sweep. [mA]"""
+SWEEP_POINTS = 121
+EROSION_DISTANCES_UM = tuple(float(d) for d in np.linspace(10.0, 90.0, 161))
+"""Fig 11's range of nozzle-flapper distance. [µm]"""
+EROSION_LEVELS = (6.0, 7.0, 8.0, 9.0)
+"""Table 4's levels. [1]"""
+SCHEDULE_FLIGHTS_PER_MAINTENANCE = 500
+SCHEDULE_MAINTENANCES_PER_LEVEL = 10
+MAX_LEVEL = 12.0
+CURVE_POINTS_PER_INTERVAL = 24
+MAX_CURVE_INTERVALS = 400
+
+
+class _Caches:
+    def __init__(self) -> None:
+        self.per_type: dict[Hashable, Any] = {}
+        self.per_type_lock = threading.Lock()
+        self.images = LRU(256)
+
+
+_CACHES: weakref.WeakKeyDictionary[ServiceState, _Caches] = weakref.WeakKeyDictionary()
+_CACHES_LOCK = threading.Lock()
+
+
+def _caches(state: ServiceState) -> _Caches:
+    with _CACHES_LOCK:
+        c = _CACHES.get(state)
+        if c is None:
+            c = _CACHES[state] = _Caches()
+        return c
+
+
+def _per_type(state: ServiceState, key: Hashable, compute: Callable[[], Any]) -> Any:
+    """A value computed once per key (a parameter set and its inputs)."""
+    c = _caches(state)
+    hit = c.per_type.get(key)
+    if hit is not None:
+        return hit
+    value = compute()
+    with c.per_type_lock:
+        if len(c.per_type) > 512:
+            c.per_type.clear()
+        c.per_type[key] = value
+    return value
+
+
+def _cached_image(
+    state: ServiceState, key: Hashable, render: Callable[[], bytes]
+) -> bytes:
+    c = _caches(state)
+    hit = c.images.get(key)
+    if hit is not None:
+        return bytes(hit)
+    image = render()
+    c.images.put(key, image)
+    return image
+
+
+# ------------------------------------------------------------------- helpers
+def _valve(state: ServiceState, session: Session, valve_id: str) -> Valve:
+    return valve_service.load(session, valve_id)
+
+
+def _subject(valve: Valve) -> str:
+    return f"valve {valve.valve_id} ({valve.valve_type})"
+
+
+def _has_samples(session: Session, valve_id: str) -> bool:
+    return bool(samples.list_samples(session, valve_id, limit=1, offset=0)["count"])
+
+
+def _phi(a: float, b: float) -> float:
+    """Mean of ``2^(l-6)`` for ``l`` linear from ``a`` to ``b``."""
+    if abs(b - a) < 1e-12:
+        return float(2.0 ** (a - 6.0))
+    return float((2.0 ** (b - 6.0) - 2.0 ** (a - 6.0)) / ((b - a) * math.log(2.0)))
+
+
+def clearance_curve(
+    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+) -> tuple[list[float], list[float]]:
+    """The clearance between the ledger's entries, exact at every entry.
+
+    Parameters
+    ----------
+    initial_clearance_um : float
+        Clearance at install. [µm]
+    ledger : sequence of dict
+        The ``ledger`` of ``GET /valves/{valve_id}/clearance``.
+
+    Returns
+    -------
+    tuple of list
+        Flight cycles [flight cycles] and clearance [µm].
+    """
+    if not ledger:
+        return [], []
+    xs = [float(ledger[0]["from_flight_cycles"])]
+    ys = [float(initial_clearance_um)]
+    c = float(initial_clearance_um)
+    per = CURVE_POINTS_PER_INTERVAL if len(ledger) <= MAX_CURVE_INTERVALS else 1
+    for row in ledger:
+        x0, x1 = float(row["from_flight_cycles"]), float(row["to_flight_cycles"])
+        a, b = float(row["level_start"]), float(row["level_end"])
+        e = float(row["erosion_um"])
+        n_total = x1 - x0
+        if n_total <= 0.0:
+            c += e
+            xs.append(x1)
+            ys.append(c)
+            continue
+        whole = n_total * _phi(a, b)
+        steps = per if abs(b - a) > 1e-12 else 1
+        for j in range(1, steps + 1):
+            n = n_total * j / steps
+            part = n * _phi(a, a + (b - a) * n / n_total)
+            xs.append(x0 + n)
+            ys.append(c + (e * part / whole if whole > 0 else 0.0))
+        c += e
+        ys[-1] = c
+    return xs, ys
+
+
+def _scenario_rate_segments(
+    scenario: str, as_of: float, last_sample: float, last_level: float
+) -> list[tuple[float, float, float]]:
+    """``(start, end, level)`` of the forecast from ``as_of`` (last one open)."""
+    if scenario == "hold":
+        return [(as_of, math.inf, last_level)]
+    period = float(SCHEDULE_FLIGHTS_PER_MAINTENANCE * SCHEDULE_MAINTENANCES_PER_LEVEL)
+    out = []
+    steps = max(0, math.ceil(MAX_LEVEL - last_level))
+    for j in range(steps + 1):
+        start = last_sample + j * period
+        end = start + period if j < steps else math.inf
+        level = min(last_level + j, max(MAX_LEVEL, last_level))
+        if end <= as_of:
+            continue
+        out.append((max(start, as_of), end, level))
+    return out
+
+
+def forecast_path(
+    *,
+    scenario: str,
+    as_of: float,
+    clearance_um: float,
+    threshold_um: float,
+    last_sample: float,
+    last_level: float,
+    depth_per_cycle_um: float,
+) -> ForecastPath:
+    """The deterministic forecast from ``as_of`` until the clearance reaches the
+    threshold (model.md sec 7, no clearance feedback).
+
+    Parameters
+    ----------
+    scenario : {"hold", "schedule"}
+        Forecast scenario.
+    as_of : float
+        Count the forecast starts from. [flight cycles]
+    clearance_um, threshold_um : float
+        Clearance now and the threshold. [µm]
+    last_sample : float
+        Count of the last oil sample. [flight cycles]
+    last_level : float
+        Its level. [1]
+    depth_per_cycle_um : float
+        Depth per cycle at level 6. [µm per flight cycle]
+    """
+    xs, ys = [as_of], [clearance_um]
+    c = clearance_um
+    for start, end, level in _scenario_rate_segments(
+        scenario, as_of, last_sample, last_level
+    ):
+        rate = depth_per_cycle_um * 2.0 ** (level - 6.0)
+        if rate <= 0.0:
+            break
+        reach = start + (threshold_um - c) / rate
+        if reach <= end:
+            xs.append(reach)
+            ys.append(threshold_um)
+            break
+        c += rate * (end - start)
+        xs.append(end)
+        ys.append(c)
+    return ForecastPath(xs, ys)
+
+
+def _stretched(path: ForecastPath, as_of: float, remaining: float) -> ForecastPath:
+    """``path`` stretched in cycles so that it ends ``remaining`` after ``as_of``."""
+    span = path.flight_cycles[-1] - as_of
+    if span <= 0.0 or not math.isfinite(remaining):
+        return path
+    f = remaining / span
+    return ForecastPath(
+        [as_of + (x - as_of) * f for x in path.flight_cycles], list(path.clearance_um)
+    )
+
+
+def _threshold(state: ServiceState, type_id: str, vt: ValveType) -> dict[str, Any]:
+    with api_fields({}):
+        return life.threshold_of(state, type_id, vt)
+
+
+def _error_band_pct(threshold: dict[str, Any]) -> float:
+    limit = threshold.get("criteria", {}).get("steady_state_error", {}).get("limit")
+    return 20.0 if limit is None else float(limit) * 100.0
+
+
+# ---------------------------------------------------------------- simulations
+def _step(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+    result: dict[str, Any] = simulation.step_response(
+        state,
+        vt,
+        clearance_um=clearance_um,
+        current_ma=PULSE_CURRENT_MA,
+        pulse_width_s=PULSE_WIDTH_S,
+        duration_s=PULSE_DURATION_S,
+        points=PULSE_POINTS,
+    )
+    return result
+
+
+def _static(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+    result: dict[str, Any] = simulation.pressure_current(
+        state,
+        vt,
+        clearance_um=clearance_um,
+        max_current_ma=SWEEP_MAX_MA,
+        points=SWEEP_POINTS,
+    )
+    return result
+
+
+def _new_step(
+    state: ServiceState, vt: ValveType, clearance_um: float
+) -> dict[str, Any]:
+    key = ("new-step", parameter_key(vt), clearance_um)
+    result: dict[str, Any] = _per_type(
+        state, key, lambda: _step(state, vt, clearance_um)
+    )
+    return result
+
+
+def _new_static(
+    state: ServiceState, vt: ValveType, clearance_um: float
+) -> dict[str, Any]:
+    key = ("new-static", parameter_key(vt), clearance_um)
+    result: dict[str, Any] = _per_type(
+        state, key, lambda: _static(state, vt, clearance_um)
+    )
+    return result
+
+
+def _trace(label: str, sim: dict[str, Any]) -> StepTrace:
+    return StepTrace(
+        label=label,
+        clearance_um=float(sim["clearance_um"]),
+        t_s=sim["t_s"],
+        brake_pressure_mpa=sim["brake_pressure_mpa"],
+        flapper_offset_um=sim["flapper_offset_um"],
+        final_pressure_mpa=sim["metrics"]["final_pressure_mpa"],
+    )
+
+
+def _curve(label: str, sc: dict[str, Any]) -> PressureCurve:
+    return PressureCurve(
+        label=label,
+        clearance_um=float(sc["clearance_um"]),
+        current_ma=sc["current_ma"],
+        rising_mpa=sc["brake_pressure_rising_mpa"],
+        falling_mpa=sc["brake_pressure_falling_mpa"],
+        dead_zone_ma=sc["dead_zone_ma"],
+        hysteresis_pct=sc["hysteresis_pct"],
+    )
+
+
+_NO_SAMPLES_NOTE = (
+    "No oil samples yet: shown at its installed clearance (no wear known)"
+)
+
+
+def _render_key(kind: str, valve: Valve, fmt: str, *extra: Hashable) -> Hashable:
+    return ("valve", kind, valve.valve_id, valve.revision, fmt, *extra)
+
+
+# ------------------------------------------------------------------ the plots
+def step_response_image(
+    state: ServiceState, session: Session, valve_id: str, fmt: Format
+) -> bytes:
+    """The valve's pulse response now against the new valve's (Figs 3, 12, 17)."""
+    valve = _valve(state, session, valve_id)
+
+    def render() -> bytes:
+        vt = state.types.resolve(session, valve.valve_type)
+        threshold = _threshold(state, valve.valve_type, vt)
+        has = _has_samples(session, valve_id)
+        now_um = life.current_clearance_um(state, session, valve_id)
+        session.close()
+        initial = float(valve.initial_clearance_um)
+        new = _trace(f"new, {initial:.2f} µm", _new_step(state, vt, initial))
+        now = _trace(f"now, {now_um:.2f} µm", _step(state, vt, now_um)) if has else None
+        data = StepResponsePlot(
+            subject=_subject(valve),
+            now=now,
+            new=new,
+            desired_pressure_mpa=vt.supply.rated_pressure / MEGAPASCAL,
+            error_band_pct=_error_band_pct(threshold),
+            pulse_width_s=PULSE_WIDTH_S,
+            current_ma=PULSE_CURRENT_MA,
+            note=None if has else _NO_SAMPLES_NOTE,
+        )
+        return plots.step_response(data, fmt)
+
+    return _cached_image(state, _render_key("step", valve, fmt), render)
+
+
+def pressure_current_image(
+    state: ServiceState, session: Session, valve_id: str, fmt: Format
+) -> bytes:
+    """The valve's static pressure-current curve (Fig 4), the new one dotted."""
+    valve = _valve(state, session, valve_id)
+
+    def render() -> bytes:
+        vt = state.types.resolve(session, valve.valve_type)
+        has = _has_samples(session, valve_id)
+        now_um = life.current_clearance_um(state, session, valve_id)
+        session.close()
+        initial = float(valve.initial_clearance_um)
+        ref = _curve(f"new, {initial:.2f} µm", _new_static(state, vt, initial))
+        curve = (
+            _curve(f"now, {now_um:.2f} µm", _static(state, vt, now_um)) if has else None
+        )
+        data = PressureCurrentPlot(
+            subject=_subject(valve),
+            curve=curve,
+            reference=ref,
+            note=None if has else _NO_SAMPLES_NOTE,
+        )
+        return plots.pressure_current(data, fmt)
+
+    return _cached_image(state, _render_key("static", valve, fmt), render)
+
+
+def _sample_points(
+    session: Session, valve_id: str, xs: list[float], ys: list[float]
+) -> list[SamplePoint]:
+    listed = samples.list_samples(session, valve_id, limit=50_000, offset=0)["data"]
+    out = []
+    for s in listed:
+        c = float(s["flight_cycles"])
+        out.append(
+            SamplePoint(
+                sample_id=s["sample_id"],
+                flight_cycles=c,
+                clearance_um=float(np.interp(c, xs, ys)) if xs else math.nan,
+                level=float(s["level"]),
+                contamination_class=(
+                    f"{s['contamination_standard']} {s['contamination_class']}"
+                ),
+            )
+        )
+    return out
+
+
+def clearance_image(
+    state: ServiceState, session: Session, valve_id: str, fmt: Format
+) -> bytes:
+    """Clearance history with each oil sample marked and the threshold line."""
+    valve = _valve(state, session, valve_id)
+
+    def render() -> bytes:
+        vt = state.types.resolve(session, valve.valve_type)
+        threshold_um = float(
+            _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
+        )
+        if not _has_samples(session, valve_id):
+            session.close()
+            data = ClearancePlot(
+                subject=_subject(valve),
+                flight_cycles=[],
+                clearance_um=[],
+                samples=[],
+                threshold_clearance_um=threshold_um,
+                initial_clearance_um=float(valve.initial_clearance_um),
+            )
+            return plots.clearance(data, fmt)
+        answer = life.clearance(state, session, valve_id)
+        xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
+        points = _sample_points(session, valve_id, xs, ys)
+        session.close()
+        data = ClearancePlot(
+            subject=_subject(valve),
+            flight_cycles=xs,
+            clearance_um=ys,
+            samples=points,
+            threshold_clearance_um=float(answer["threshold_clearance_um"]),
+            initial_clearance_um=float(answer["initial_clearance_um"]),
+            as_of_flight_cycles=float(answer["as_of_flight_cycles"]),
+            clearance_p05_um=float(answer["clearance_p05_um"]),
+            clearance_p95_um=float(answer["clearance_p95_um"]),
+        )
+        return plots.clearance(data, fmt)
+
+    return _cached_image(state, _render_key("clearance", valve, fmt), render)
+
+
+def remaining_life_image(
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    fmt: Format,
+    scenario: str = "hold",
+) -> bytes:
+    """The remaining-life fan: p05-p95 band and median path to the threshold."""
+    valve = _valve(state, session, valve_id)
+
+    def render() -> bytes:
+        vt = state.types.resolve(session, valve.valve_type)
+        subject = _subject(valve)
+        try:
+            rl = life.remaining_life(state, session, valve_id, scenario=scenario)
+        except NoSamples as exc:
+            session.close()
+            threshold_um = float(
+                _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
+            )
+            data = RemainingLifePlot(
+                subject=subject,
+                scenario=scenario,
+                history=None,
+                median=None,
+                early=None,
+                late=None,
+                threshold_clearance_um=threshold_um,
+                message=f"No oil samples yet for {subject}: {exc.detail}",
+            )
+            return plots.remaining_life(data, fmt)
+        cl = life.clearance(state, session, valve_id)
+        k_um = (
+            life.depth_per_cycle(
+                state, valve.valve_type, vt, float(valve.initial_clearance_um)
+            )
+            / MICROMETRE
+        )
+        session.close()
+        xs, ys = clearance_curve(cl["initial_clearance_um"], cl["ledger"])
+        as_of = float(rl["as_of_flight_cycles"])
+        th = float(rl["threshold_clearance_um"])
+        history = ForecastPath(xs, ys)
+        failed = bool(rl.get("failed", False))
+        median = early = late = None
+        if not failed:
+            det = forecast_path(
+                scenario=scenario,
+                as_of=as_of,
+                clearance_um=float(rl["clearance_um"]),
+                threshold_um=th,
+                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
+                last_level=float(rl["basis"]["last_level"]),
+                depth_per_cycle_um=k_um,
+            )
+            median = _stretched(det, as_of, float(rl["remaining_flight_cycles_p50"]))
+            early = _stretched(det, as_of, float(rl["remaining_flight_cycles_p05"]))
+            late = _stretched(det, as_of, float(rl["remaining_flight_cycles_p95"]))
+        else:
+            median = ForecastPath([as_of], [float(rl["clearance_um"])])
+        data = RemainingLifePlot(
+            subject=subject,
+            scenario=scenario,
+            history=history,
+            median=median,
+            early=early,
+            late=late,
+            threshold_clearance_um=th,
+            as_of_flight_cycles=as_of,
+            remaining_flight_cycles=int(rl["remaining_flight_cycles"]),
+            remaining_p05=float(rl["remaining_flight_cycles_p05"]),
+            remaining_p50=float(rl["remaining_flight_cycles_p50"]),
+            remaining_p95=float(rl["remaining_flight_cycles_p95"]),
+            failed=failed,
+        )
+        return plots.remaining_life(data, fmt)
+
+    return _cached_image(state, _render_key("life", valve, fmt, scenario), render)
+
+
+def erosion_rate_image(
+    state: ServiceState, session: Session, type_id: str, fmt: Format
+) -> bytes:
+    """Erosion rate against nozzle-flapper distance for a valve type (Fig 11)."""
+    vt = state.types.resolve(session, type_id)
+    session.close()
+
+    def render() -> bytes:
+        threshold_um: float | None
+        try:
+            threshold_um = float(
+                _threshold(state, type_id, vt)["threshold_clearance_um"]
+            )
+        except AppError:
+            threshold_um = None  # a type whose threshold cannot be computed
+        d = np.asarray(EROSION_DISTANCES_UM) * MICROMETRE
+        with api_fields({}):
+            curve = erosion.erosion_curve(vt)
+            rates = {
+                lv: [float(r) for r in erosion.erosion_rate(vt, d, lv)]
+                for lv in EROSION_LEVELS
+            }
+        lo, hi = EROSION_DISTANCES_UM[0], EROSION_DISTANCES_UM[-1]
+        anchors = [
+            a / MICROMETRE for a in curve.distances if lo <= a / MICROMETRE <= hi
+        ]
+        data = ErosionRatePlot(
+            subject=f"valve type {type_id} ({curve.source} curve)",
+            distance_um=EROSION_DISTANCES_UM,
+            rates_by_level=rates,
+            initial_clearance_um=vt.pilot.initial_clearance / MICROMETRE,
+            threshold_clearance_um=threshold_um,
+            anchors_um=anchors,
+        )
+        return plots.erosion_rate(data, fmt)
+
+    key = ("type", "erosion", parameter_key(vt), fmt)
+    result: bytes = _per_type(state, key, render)
+    return result
+
+
+def service_life_image(
+    state: ServiceState, session: Session, body: Any, fmt: Format
+) -> bytes:
+    """The paper's Table 4 (or the same calculator with other inputs) as a chart.
+
+    ``body`` is a :class:`app.schemas.life.ServiceLifeRequest`.
+    """
+    vt = state.types.resolve(session, body.valve_type)
+    key = (
+        "type",
+        "service-life",
+        parameter_key(vt),
+        body.start_level,
+        body.flights_per_maintenance,
+        body.maintenances_per_level,
+        body.erosion_allowance_um,
+        fmt,
+    )
+
+    def render() -> bytes:
+        answer = life.service_life(state, session, body)
+        levels = [
+            ServiceLifeLevel(
+                level=float(r["level"]),
+                flight_cycles=float(r["flight_cycles"]),
+                erosion_um=float(r["erosion_um"]),
+                single_level_life_flight_cycles=float(
+                    r["single_level_life_flight_cycles"]
+                ),
+            )
+            for r in answer["levels"]
+            if r["flight_cycles"] > 0
+        ]
+        if not levels:
+            raise UnprocessableInput(
+                "The calculator spent no flight cycles at any level for these inputs.",
+                [field_error(["query"], "nothing to plot")],
+            )
+        data = ServiceLifePlot(
+            subject=(
+                f"valve type {body.valve_type}, start level {body.start_level}, "
+                f"M = {body.flights_per_maintenance}, "
+                f"n_i = {body.maintenances_per_level}"
+            ),
+            initial_clearance_um=vt.pilot.initial_clearance / MICROMETRE,
+            erosion_allowance_um=float(answer["erosion_allowance_um"]),
+            levels=levels,
+            service_life_flight_cycles=int(answer["service_life_flight_cycles"]),
+            flights_per_maintenance=float(body.flights_per_maintenance),
+        )
+        return plots.service_life(data, fmt)
+
+    result: bytes = _per_type(state, key, render)
+    return result
+
+
+# ------------------------------------------------------------------- the pages
+LATEST_SAMPLES = 10
+VALVE_PLOTS = (
+    ("step-response", "Pulse response now vs new", 580),
+    ("pressure-current", "Pressure-current curve", 480),
+    ("clearance", "Clearance history", 480),
+    ("remaining-life", "Remaining-life forecast", 480),
+)
+
+
+def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str, Any]:
+    """What ``/ui/valves/{valve_id}`` shows, each number as the JSON API gives it.
+
+    Returns the valve (``GET /valves/{valve_id}``), its latest samples, its
+    clearance and remaining life (``GET .../clearance`` and ``.../remaining-life``;
+    None without samples, with the 409's detail instead) and the plot URLs.
+    """
+    valve = valve_service.get(session, valve_id)
+    listed = samples.list_samples(session, valve_id, limit=1, offset=0)
+    count = int(listed["count"])
+    latest: list[dict[str, Any]] = []
+    if count:
+        offset = max(0, count - LATEST_SAMPLES)
+        latest = samples.list_samples(
+            session, valve_id, limit=LATEST_SAMPLES, offset=offset
+        )["data"]
+        latest.reverse()
+    clearance_answer = remaining = None
+    detail = None
+    try:
+        clearance_answer = life.clearance(state, session, valve_id)
+        remaining = life.remaining_life(state, session, valve_id)
+    except NoSamples as exc:
+        detail = exc.detail
+    session.close()
+    from urllib.parse import quote
+
+    base = f"/valves/{quote(valve_id, safe='')}/plots"
+    plot_list = [
+        {
+            "src": f"{base}/{kind}",
+            "png": f"{base}/{kind}?format=png",
+            "alt": f"{caption} of valve {valve_id}",
+            "caption": caption,
+            "height": height,
+        }
+        for kind, caption, height in VALVE_PLOTS
+    ]
+    return {
+        "valve": valve,
+        "samples": latest,
+        "sample_count": count,
+        "clearance": clearance_answer,
+        "life": remaining,
+        "no_samples_detail": detail,
+        "plots": plot_list,
+    }
+
+
+def fleet_page(
+    state: ServiceState, session: Session, *, scenario: str, limit: int
+) -> dict[str, Any]:
+    """What ``/ui/fleet`` shows: ``GET /fleet/remaining-life``'s ranking."""
+    answer = life.fleet(state, session, scenario=scenario, limit=limit)
+    return {
+        "rows": answer["data"],
+        "without": answer.get("valves_without_samples", 0),
+        "scenario": scenario,
+        "limit": limit,
+    }
