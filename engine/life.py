@@ -97,8 +97,9 @@ _LN2 = math.log(2.0)
 # ----------------------------------------------------------------------- helpers
 def _phi(y: FloatArray) -> FloatArray:
     """expm1(y)/y, 1 at y = 0."""
-    safe = np.where(y == 0.0, 1.0, y)
-    return np.where(y == 0.0, 1.0, np.expm1(safe) / safe)
+    y = np.asarray(y, dtype=np.float64)
+    nonzero = y != 0.0
+    return np.divide(np.expm1(y), y, out=np.ones_like(y), where=nonzero)
 
 
 def _psi(x: FloatArray) -> FloatArray:
@@ -768,17 +769,20 @@ class _Segments:
     def levels(
         self, noise: FloatArray | None, first: int = 0
     ) -> tuple[FloatArray, FloatArray]:
-        """Levels at the segment ends; ``noise[:, j]`` is sample ``first + j``'s
-        error and its last column is zero (samples without noise)."""
+        """Levels at the segment ends, shape (segments,) or (segments, draws);
+        ``noise[j]`` holds sample ``first + j``'s errors, one per draw, and its
+        last row is zero (for samples without noise)."""
         if noise is None:
-            la, lb = self.base_a, self.base_b
-        else:
-            ca = np.where(self.ia >= first, self.ia - first, -1)
-            cb = np.where(self.ib >= first, self.ib - first, -1)
-            la = self.base_a + noise[:, ca]
-            lb = self.base_b + noise[:, cb]
+            d = self.base_b - self.base_a
+            return self.base_a + d * self.fs, self.base_a + d * self.fe
+        last = noise.shape[0] - 1  # the zero row
+        ra = np.where(self.ia >= first, self.ia - first, last)
+        rb = np.where(self.ib >= first, self.ib - first, last)
+        la = self.base_a[:, None] + noise[ra]
+        lb = self.base_b[:, None] + noise[rb]
+        fs, fe = self.fs[:, None], self.fe[:, None]
         d = lb - la
-        return la + d * self.fs, la + d * self.fe
+        return la + d * fs, la + d * fe
 
 
 def _concat(parts: list[_Segments]) -> _Segments:
@@ -979,38 +983,41 @@ def _crossing(
     noise: FloatArray | None,
     first: int = 0,
 ) -> FloatArray:
-    """Cycles along ``future`` until the exposure reaches ``needed`` (per draw)."""
+    """Cycles along ``future`` until the exposure reaches ``needed`` (per draw).
+
+    Levels are laid out segments x draws (``noise`` is samples x draws).
+    """
     a, b = future.levels(noise, first)
-    a = np.atleast_2d(a)
-    b = np.atleast_2d(b)
     draws = needed.shape[0]
-    if a.shape[0] != draws:
-        a = np.broadcast_to(a, (draws, a.shape[1]))
-        b = np.broadcast_to(b, (draws, b.shape[1]))
+    if a.ndim == 1:
+        a = a[:, None]
+        b = b[:, None]
+    a = np.broadcast_to(a, (a.shape[0], draws))
+    b = np.broadcast_to(b, (b.shape[0], draws))
     length = future.length
     finite = length[:-1]
     if finite.size:
-        expo = _exposure(finite, a[:, :-1], b[:, :-1])
-        cum = np.cumsum(expo, axis=1)
-        j = np.sum(cum < needed[:, None], axis=1)
-        before = np.concatenate((np.zeros((draws, 1)), cum), axis=1)
+        expo = _exposure(finite[:, None], a[:-1], b[:-1])
+        cum = np.cumsum(expo, axis=0)
+        j = np.sum(cum < needed[None, :], axis=0)
+        before = np.concatenate((np.zeros((1, draws)), cum), axis=0)
         lengths_before = np.concatenate(([0.0], np.cumsum(finite)))
     else:
         j = np.zeros(draws, dtype=np.intp)
-        before = np.zeros((draws, 1))
+        before = np.zeros((1, draws))
         lengths_before = np.zeros(1)
-    rows = np.arange(draws)
-    residual = needed - before[rows, j]
-    aj = a[rows, j]
+    cols = np.arange(draws)
+    residual = needed - before[j, cols]
+    aj = a[j, cols]
     seg_len = length[j]
+    bounded = np.isfinite(seg_len)
     slope = np.where(
-        np.isfinite(seg_len),
-        (b[rows, j] - aj)
-        / np.where(np.isfinite(seg_len) & (seg_len > 0), seg_len, 1.0),
+        bounded,
+        (b[j, cols] - aj) / np.where(bounded & (seg_len > 0), seg_len, 1.0),
         0.0,
     )
     within = _cycles_for(residual, aj, slope)
-    within = np.where(np.isfinite(seg_len), np.minimum(within, seg_len), within)
+    within = np.where(bounded, np.minimum(within, seg_len), within)
     out = lengths_before[j] + within
     return np.where(needed <= 0.0, 0.0, out)
 
@@ -1566,7 +1573,7 @@ class LifeDistribution:
     uncertainty: Uncertainty
 
 
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(6)
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
 
 
 def _early_moments(
@@ -1586,11 +1593,12 @@ def _early_moments(
     f = _exposure(n[:, None, None], a, b)
     # the pre-install segment depends on the first sample's error only (its end)
     f[0] = n[0] * np.exp2(le[0] + z[None, :] - 6.0)
-    mean = np.einsum("i,jik,k->j", w, f, w)
-    second = np.einsum("i,jik,k->j", w, f * f, w)
-    by_end = np.einsum("i,jik->jk", w, f)  # function of the end sample's error
-    by_start = np.einsum("jik,k->ji", f, w)  # function of the start sample's error
-    cov = np.einsum("k,jk,jk->j", w, by_end[:-1], by_start[1:]) - mean[:-1] * mean[1:]
+    w2 = w[:, None] * w[None, :]
+    mean = (f * w2).sum(axis=(1, 2))
+    second = (f * f * w2).sum(axis=(1, 2))
+    by_end = (f * w[None, :, None]).sum(axis=1)  # a function of the end's error
+    by_start = (f * w[None, None, :]).sum(axis=2)  # a function of the start's error
+    cov = (by_end[:-1] * by_start[1:] * w).sum(axis=1) - mean[:-1] * mean[1:]
     variance = float(np.sum(second - mean * mean) + 2.0 * np.sum(cov))
     return float(np.sum(mean)), max(variance, 0.0)
 
@@ -1680,13 +1688,13 @@ def remaining_life_distribution(
 
     i_as_of = int(np.searchsorted(h.cycles, p.as_of, side="right")) - 1
     first = max(0, i_as_of - TAIL_SAMPLES)
-    noise = np.zeros((n_draws, m - first + 1))
+    noise = np.zeros((m - first + 1, n_draws))
     # drawn last sample first, one block of draws per sample, so that a sample's
     # errors do not depend on how many earlier samples are drawn exactly
     block = rng.uniform(
         -u.level_halfwidth, u.level_halfwidth, size=(m - first, n_draws)
     )
-    noise[:, :-1] = block[::-1].T
+    noise[:-1] = block[::-1]
     sub = past
     if first >= 1:
         # intervals up to sample ``first``: a normal with their exact moments
@@ -1700,15 +1708,12 @@ def remaining_life_distribution(
             )
         )
     la, lb = sub.levels(noise, first)
-    expo = early + np.sum(_exposure(sub.length, la, lb), axis=1)
+    expo = early + np.sum(_exposure(sub.length[:, None], la, lb), axis=0)
     x = wm.clearance_after(x0, factor * expo)
     needed = wm.exposure_between(x, th) / factor
     left = _crossing(p.future, needed, noise, first)
     health = health_index(x, x0, th)
-    q = np.array([0.05, 0.5, 0.95])
-    cq = np.quantile(x, q)
-    rq = np.quantile(left, q)
-    hq = np.quantile(health, q)
+    cq, rq, hq = np.quantile(np.stack((x, left, health)), [0.05, 0.5, 0.95], axis=1).T
     return LifeDistribution(
         deterministic=det,
         clearance_p05=float(cq[0]),
