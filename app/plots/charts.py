@@ -115,7 +115,7 @@ def step_response(data: StepResponsePlot, fmt: Format = "svg") -> bytes:
     ax_x.set_ylabel("Flapper offset [µm]")
     ax_x.set_xlabel("Time [ms]")
     ax_p.set_ylim(bottom=min(0.0, ax_p.get_ylim()[0]))
-    ax_p.legend(loc="lower center", fontsize=8, framealpha=0.9)
+    ax_p.legend(loc="center right", fontsize=8, framealpha=0.9)
     ax_x.legend(loc="upper right", fontsize=8, framealpha=0.9)
     ax_p.set_title(
         f"{data.current_ma:g} mA pulse of {width_ms:g} ms (dashed vertical: pulse end)",
@@ -219,8 +219,8 @@ def _threshold_line(ax: Axes, threshold_um: float) -> None:
     ax.axhline(
         threshold_um,
         color=INK,
-        linestyle=(0, (6, 2)),
-        linewidth=1.4,
+        linestyle=(0, (9, 3, 2, 3)),
+        linewidth=1.8,
         label=f"failure threshold {threshold_um:.2f} µm",
     )
 

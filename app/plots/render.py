@@ -100,7 +100,7 @@ def to_bytes(fig: Figure, fmt: Format, *, title: str, description: str = "") -> 
     """
     buf = io.BytesIO()
     if fmt == "svg":
-        fig.savefig(buf, format="svg", metadata={"Date": None, "Title": title})
+        fig.savefig(buf, format="svg", metadata={"Date": None})
         return _svg_with_title(buf.getvalue(), title, description)
     if fmt == "png":
         fig.savefig(

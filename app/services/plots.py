@@ -17,8 +17,9 @@ turns those answers into curves:
   the type's depth per cycle at level 6. The deterministic path reaches the
   threshold at the API's ``predicted_failure_flight_cycles``. The fan's edges and
   median are that path stretched in cycles so that it reaches the threshold at
-  the p05, p50 and p95 remaining life: an illustration of the reported
-  quantiles, not individual Monte Carlo draws.
+  the p05, p50 and p95 remaining life, the band's edges starting from today's
+  clearance p95 and p05: an illustration of the reported quantiles, not
+  individual Monte Carlo draws.
 
 Caches: what depends only on a valve type and a clearance (the new valve's pulse
 response and static curve, the erosion-rate curve) is kept per parameter set;
@@ -86,13 +87,14 @@ MAX_CURVE_INTERVALS = 400
 
 class _Caches:
     def __init__(self) -> None:
-        self.per_type: dict[Hashable, Any] = {}
-        self.per_type_lock = threading.Lock()
         self.images = LRU(256)
 
 
 _CACHES: weakref.WeakKeyDictionary[ServiceState, _Caches] = weakref.WeakKeyDictionary()
 _CACHES_LOCK = threading.Lock()
+_PER_TYPE = LRU(512)
+"""Process-wide: keys start with :func:`parameter_key` of the type (which covers
+the model version), so an entry is valid for any application and database."""
 
 
 def _caches(state: ServiceState) -> _Caches:
@@ -103,17 +105,13 @@ def _caches(state: ServiceState) -> _Caches:
         return c
 
 
-def _per_type(state: ServiceState, key: Hashable, compute: Callable[[], Any]) -> Any:
+def _per_type(key: Hashable, compute: Callable[[], Any]) -> Any:
     """A value computed once per key (a parameter set and its inputs)."""
-    c = _caches(state)
-    hit = c.per_type.get(key)
+    hit = _PER_TYPE.get(key)
     if hit is not None:
         return hit
     value = compute()
-    with c.per_type_lock:
-        if len(c.per_type) > 512:
-            c.per_type.clear()
-        c.per_type[key] = value
+    _PER_TYPE.put(key, value)
     return value
 
 
@@ -310,9 +308,7 @@ def _new_step(
     state: ServiceState, vt: ValveType, clearance_um: float
 ) -> dict[str, Any]:
     key = ("new-step", parameter_key(vt), clearance_um)
-    result: dict[str, Any] = _per_type(
-        state, key, lambda: _step(state, vt, clearance_um)
-    )
+    result: dict[str, Any] = _per_type(key, lambda: _step(state, vt, clearance_um))
     return result
 
 
@@ -320,9 +316,7 @@ def _new_static(
     state: ServiceState, vt: ValveType, clearance_um: float
 ) -> dict[str, Any]:
     key = ("new-static", parameter_key(vt), clearance_um)
-    result: dict[str, Any] = _per_type(
-        state, key, lambda: _static(state, vt, clearance_um)
-    )
+    result: dict[str, Any] = _per_type(key, lambda: _static(state, vt, clearance_um))
     return result
 
 
@@ -525,18 +519,29 @@ def remaining_life_image(
         failed = bool(rl.get("failed", False))
         median = early = late = None
         if not failed:
-            det = forecast_path(
-                scenario=scenario,
-                as_of=as_of,
-                clearance_um=float(rl["clearance_um"]),
-                threshold_um=th,
-                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
-                last_level=float(rl["basis"]["last_level"]),
-                depth_per_cycle_um=k_um,
+
+            def path(start_um: float, remaining: float) -> ForecastPath:
+                det = forecast_path(
+                    scenario=scenario,
+                    as_of=as_of,
+                    clearance_um=min(start_um, th),
+                    threshold_um=th,
+                    last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
+                    last_level=float(rl["basis"]["last_level"]),
+                    depth_per_cycle_um=k_um,
+                )
+                return _stretched(det, as_of, remaining)
+
+            now_um = float(rl["clearance_um"])
+            median = path(now_um, float(rl["remaining_flight_cycles_p50"]))
+            # The band opens at today's clearance p05-p95: the early edge starts
+            # high, the late edge low.
+            early = path(
+                float(cl["clearance_p95_um"]), float(rl["remaining_flight_cycles_p05"])
             )
-            median = _stretched(det, as_of, float(rl["remaining_flight_cycles_p50"]))
-            early = _stretched(det, as_of, float(rl["remaining_flight_cycles_p05"]))
-            late = _stretched(det, as_of, float(rl["remaining_flight_cycles_p95"]))
+            late = path(
+                float(cl["clearance_p05_um"]), float(rl["remaining_flight_cycles_p95"])
+            )
         else:
             median = ForecastPath([as_of], [float(rl["clearance_um"])])
         data = RemainingLifePlot(
@@ -595,8 +600,8 @@ def erosion_rate_image(
         )
         return plots.erosion_rate(data, fmt)
 
-    key = ("type", "erosion", parameter_key(vt), fmt)
-    result: bytes = _per_type(state, key, render)
+    key = ("type", "erosion", type_id, parameter_key(vt), fmt)
+    result: bytes = _per_type(key, render)
     return result
 
 
@@ -611,6 +616,7 @@ def service_life_image(
     key = (
         "type",
         "service-life",
+        body.valve_type,
         parameter_key(vt),
         body.start_level,
         body.flights_per_maintenance,
@@ -652,7 +658,7 @@ def service_life_image(
         )
         return plots.service_life(data, fmt)
 
-    result: bytes = _per_type(state, key, render)
+    result: bytes = _per_type(key, render)
     return result
 
 
