@@ -85,7 +85,7 @@ MAX_LEVEL = 12.0
 """Dirtiest level of the tables (class 12); forecasts never go above it. [1]"""
 DEFAULT_DRAWS = 4096
 """Default number of Monte Carlo draws."""
-DEFAULT_SEED = 20_240_6
+DEFAULT_SEED = 20_261_213
 """Fixed seed of the Monte Carlo draws (answers are reproducible)."""
 TAIL_SAMPLES = 16
 """Samples before the as-of count whose level noise is drawn exactly (see
