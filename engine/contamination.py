@@ -250,7 +250,6 @@ _ISO_RE = re.compile(r"^\s*(-|\d{1,2})\s*/\s*(\d{1,2})\s*/\s*(\d{1,2})\s*$")
 _AS_RE = re.compile(r"^\s*(000|00|0|[1-9]|1[0-2])\s*([A-F](?:\s*-\s*[A-F])?)?\s*$")
 
 
-@functools.lru_cache(maxsize=4096)
 def parse_class(standard: str, contamination_class: str) -> ContaminationClass:
     """Validate a class string of a standard and return it with its level.
 
@@ -275,6 +274,20 @@ def parse_class(standard: str, contamination_class: str) -> ContaminationClass:
         If the standard is unknown or the class is not one of the standard's
         classes (the message lists the allowed ones).
     """
+    if not isinstance(standard, str):
+        raise InputRangeError("standard", standard, f"one of {list(STANDARDS)}")
+    if not isinstance(contamination_class, str):
+        std = normalize_standard(standard)
+        raise InputRangeError(
+            "contamination_class",
+            contamination_class,
+            f"a {std} class: {', '.join(CLASSES[std])}",
+        )
+    return _parse_class(standard, contamination_class)
+
+
+@functools.lru_cache(maxsize=4096)
+def _parse_class(standard: str, contamination_class: str) -> ContaminationClass:
     std = normalize_standard(standard)
     allowed = ", ".join(CLASSES[std])
     if not isinstance(contamination_class, str):
