@@ -123,6 +123,15 @@ def _cycles_for(exposure: FloatArray, a: FloatArray, slope: FloatArray) -> Float
     return (exposure / rate) * _psi(x)
 
 
+def _array(name: str, value: object) -> FloatArray:
+    """A flat float array, or an InputRangeError naming the argument."""
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputRangeError(name, value, "an array of numbers") from None
+    return arr
+
+
 def _finite(name: str, value: object, allowed: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.number):
         raise InputRangeError(name, value, allowed)
@@ -684,8 +693,8 @@ def validate_history(
         outside -2 to 12, a sample precedes the install count, or two samples at
         the same count disagree on the level; the message names the sample(s).
     """
-    c = np.asarray(cycles, dtype=np.float64).reshape(-1)
-    lv = np.asarray(levels, dtype=np.float64).reshape(-1)
+    c = _array("cycles", cycles)
+    lv = _array("levels", levels)
     install = _finite("install_cycles", install_cycles, "a finite flight-cycle count")
     ids = None if sample_ids is None else [str(s) for s in sample_ids]
     if c.size == 0:
@@ -940,8 +949,8 @@ def _check_future(
             future_levels,
             "future_cycles and future_levels, both given",
         )
-    fc = np.asarray(future_cycles, dtype=np.float64).reshape(-1)
-    fl = np.asarray(future_levels, dtype=np.float64).reshape(-1)
+    fc = _array("future_cycles", future_cycles)
+    fl = _array("future_levels", future_levels)
     if fc.size == 0 or fc.shape != fl.shape:
         raise InputRangeError(
             "future_levels", fl.shape, f"one level per future count ({fc.size}), >= 1"
@@ -1849,8 +1858,8 @@ def fleet_remaining_life(
     scenario_s = _check_scenario(scenario)
     if scenario_s == "future":
         raise InputRangeError("scenario", scenario, "'hold' or 'schedule' for a fleet")
-    c = np.asarray(cycles, dtype=np.float64).reshape(-1)
-    lv = np.asarray(levels, dtype=np.float64).reshape(-1)
+    c = _array("cycles", cycles)
+    lv = _array("levels", levels)
     off = np.asarray(offsets).reshape(-1)
     if off.size < 1 or not np.issubdtype(off.dtype, np.integer):
         raise InputRangeError("offsets", off.dtype, "an integer array of V + 1 offsets")
