@@ -303,7 +303,8 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("Flight cycles [cycles]")
     ax.set_ylabel("Nozzle-flapper clearance [µm]")
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+    # Wear climbs from the lower left to the right: the middle left is free.
+    ax.legend(loc="center left", fontsize=8, framealpha=0.9)
     ax.set_title(
         "Markers: oil samples, labelled with their contamination level", fontsize=9
     )
