@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from app.cli import engine_commands, service_commands
+from app.cli import engine_commands, fleet_commands, service_commands
 
 cli = typer.Typer(
     name="valve-life",
@@ -19,6 +19,7 @@ cli = typer.Typer(
 )
 engine_commands.register(cli)
 service_commands.register(cli)
+fleet_commands.register(cli)
 
 
 def main() -> None:
