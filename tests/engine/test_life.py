@@ -229,25 +229,21 @@ histories = st.lists(
 def test_splitting_an_interval_leaves_erosion_unchanged(
     samples: list[tuple[int, float]], split: float, extra: int
 ) -> None:
+    # a sample placed on the level path (interpolated between samples, the first
+    # level before them, the last after) changes nothing, wherever it falls
     cycles = np.array([c for c, _ in samples], dtype=float)
     levels = np.array([lv for _, lv in samples])
-    as_of = float(max(cycles.max(), 0) + extra)
+    as_of = float(cycles.max() + extra)
+    if split in set(cycles.tolist()):
+        return
     base = ch(cycles, levels, as_of_cycles=as_of)
     order = np.argsort(cycles)
     level_at = float(np.interp(split, cycles[order], levels[order]))
-    if split in set(cycles.tolist()):
-        return
-    more = ch(
-        np.append(cycles, split),
-        np.append(levels, level_at),
-        as_of_cycles=max(as_of, split),
-    )
-    if split > as_of:
-        # a sample after the as-of count holds the same level: no change either
-        assert more.erosion >= base.erosion
-        return
+    more = ch(np.append(cycles, split), np.append(levels, level_at), as_of_cycles=as_of)
     assert more.erosion == pytest.approx(base.erosion, rel=1e-10, abs=1e-20)
     assert float(np.sum(more.ledger.erosion)) == pytest.approx(more.erosion, rel=1e-10)
+    if len(more.ledger):
+        assert more.ledger.to_flight_cycles[-1] == as_of
 
 
 @settings(max_examples=150, deadline=None)
