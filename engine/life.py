@@ -1831,7 +1831,7 @@ def fleet_remaining_life(
         Failure clearance; default the type's. [m]
     depth_per_cycle : array_like or None, optional
         :math:`k` per valve or one; default the type's rate at each valve's
-        initial clearance (:func:`depth_per_cycle`, the table elsewhere).
+        initial clearance (:func:`valve_depth_per_cycle`, the table elsewhere).
         [m per flight cycle]
     valve_ids : sequence of str, optional
         Valve identifiers for error messages.
