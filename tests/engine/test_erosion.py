@@ -34,6 +34,7 @@ from engine.life import (
     fleet_remaining_life,
     paper_depth_per_cycle,
     remaining_life,
+    remaining_life_distribution,
     service_life,
     valve_depth_per_cycle,
 )
@@ -239,3 +240,12 @@ def test_fleet_initial_clearances_use_the_table() -> None:
         assert result.remaining_flight_cycles_exact[v] == pytest.approx(
             one.remaining_flight_cycles_exact, rel=1e-9
         )
+
+
+def test_monte_carlo_with_feedback_and_the_model_threshold() -> None:
+    d = remaining_life_distribution(PAPER_VALVE, [0, 3000], [6, 7], feedback=True)
+    det = d.deterministic
+    assert det.feedback
+    assert det.threshold == pytest.approx(failure_threshold_clearance(PAPER_VALVE))
+    assert d.remaining_p05 <= d.remaining_p50 <= d.remaining_p95
+    assert d.remaining_p50 == pytest.approx(det.remaining_flight_cycles_exact, rel=0.02)

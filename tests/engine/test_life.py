@@ -490,3 +490,11 @@ def test_bad_arguments() -> None:
         rl([0], [6], depth_per_cycle=0.0)
     with pytest.raises(InputRangeError, match="initial_clearance"):
         rl([0], [6], initial_clearance=math.nan)
+
+
+def test_monte_carlo_future_scenario() -> None:
+    d = dist([0], [6], scenario="future", future_cycles=[2000], future_levels=[8])
+    assert d.remaining_p05 <= d.remaining_p50 <= d.remaining_p95
+    assert d.remaining_p50 == pytest.approx(
+        d.deterministic.remaining_flight_cycles_exact, rel=0.02
+    )
