@@ -348,6 +348,12 @@ _NO_SAMPLES_NOTE = (
 )
 
 
+def _beyond_model(now_um: float, exc: UnprocessableInput) -> str:
+    """The note when the valve's clearance cannot be simulated (worn far past
+    its threshold, beyond the model's range): only the new valve is drawn."""
+    return f"Not simulated at {now_um:.2f} µm: {exc.detail.split(': ', 1)[-1]}"
+
+
 def _render_key(kind: str, valve: Valve, fmt: str, *extra: Hashable) -> Hashable:
     return ("valve", kind, valve.valve_id, valve.revision, fmt, *extra)
 
@@ -367,7 +373,12 @@ def step_response_image(
         session.close()
         initial = float(valve.initial_clearance_um)
         new = _trace(f"new, {initial:.2f} µm", _new_step(state, vt, initial))
-        now = _trace(f"now, {now_um:.2f} µm", _step(state, vt, now_um)) if has else None
+        now, note = None, None if has else _NO_SAMPLES_NOTE
+        if has:
+            try:
+                now = _trace(f"now, {now_um:.2f} µm", _step(state, vt, now_um))
+            except UnprocessableInput as exc:
+                note = _beyond_model(now_um, exc)
         data = StepResponsePlot(
             subject=_subject(valve),
             now=now,
@@ -376,7 +387,7 @@ def step_response_image(
             error_band_pct=_error_band_pct(threshold),
             pulse_width_s=PULSE_WIDTH_S,
             current_ma=PULSE_CURRENT_MA,
-            note=None if has else _NO_SAMPLES_NOTE,
+            note=note,
         )
         return plots.step_response(data, fmt)
 
@@ -396,14 +407,17 @@ def pressure_current_image(
         session.close()
         initial = float(valve.initial_clearance_um)
         ref = _curve(f"new, {initial:.2f} µm", _new_static(state, vt, initial))
-        curve = (
-            _curve(f"now, {now_um:.2f} µm", _static(state, vt, now_um)) if has else None
-        )
+        curve, note = None, None if has else _NO_SAMPLES_NOTE
+        if has:
+            try:
+                curve = _curve(f"now, {now_um:.2f} µm", _static(state, vt, now_um))
+            except UnprocessableInput as exc:
+                note = _beyond_model(now_um, exc)
         data = PressureCurrentPlot(
             subject=_subject(valve),
             curve=curve,
             reference=ref,
-            note=None if has else _NO_SAMPLES_NOTE,
+            note=note,
         )
         return plots.pressure_current(data, fmt)
 

@@ -346,3 +346,35 @@ def test_fleet_page_ranks_like_the_api(client: Any) -> None:
     assert "/ui/valves/BV-B" in cells.links
     assert "1 valve without oil samples" in r.text
     assert client.get("/ui/fleet?scenario=schedule").status_code == 200
+
+
+def test_rendering_is_thread_safe_and_deterministic() -> None:
+    """Figures rendered at once from a thread pool equal serial renders."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def data(i: int) -> StepResponsePlot:
+        t = [k / 100 for k in range(41)]
+        trace = StepTrace(
+            f"trace {i}", 50.0 + i, t, [21 * min(1, x * 20) for x in t], t
+        )
+        return StepResponsePlot(f"valve T{i}", trace, trace, 21.0, 20.0, 0.2, 60.0)
+
+    jobs = [(data(i % 4), "svg" if i % 2 else "png") for i in range(16)]
+    serial = [plots.step_response(d, f) for d, f in jobs]
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        parallel = list(pool.map(lambda j: plots.step_response(*j), jobs))
+    assert parallel == serial
+
+
+def test_valve_worn_beyond_the_model_still_gets_pictures(client: Any) -> None:
+    create_valve(client, "BV-OLD", initial_clearance_um=60.0)
+    r = client.post("/valves/BV-OLD/oil-samples", json=sample("S-OLD", 90_000, 12))
+    assert r.status_code == 201, r.text
+    assert client.get("/valves/BV-OLD/remaining-life").json()["failed"] is True
+    for kind in VALVE_PLOTS:
+        r = client.get(f"/valves/BV-OLD/plots/{kind}")
+        assert r.status_code == 200, (kind, r.text)
+        svg_text(r.content)
+    _, _, texts = svg_text(client.get("/valves/BV-OLD/plots/step-response").content)
+    assert any("Not simulated at" in t for t in texts), texts
+    assert client.get("/ui/valves/BV-OLD").status_code == 200
