@@ -96,10 +96,13 @@ _LN2 = math.log(2.0)
 
 # ----------------------------------------------------------------------- helpers
 def _phi(y: FloatArray) -> FloatArray:
-    """expm1(y)/y, 1 at y = 0."""
+    """expm1(y)/y, 1 at y = 0 (a new array)."""
     y = np.asarray(y, dtype=np.float64)
-    nonzero = y != 0.0
-    return np.divide(np.expm1(y), y, out=np.ones_like(y), where=nonzero)
+    out = np.expm1(y)
+    zero = y == 0.0
+    np.divide(out, y, out=out, where=~zero)
+    out[zero] = 1.0
+    return out
 
 
 def _psi(x: FloatArray) -> FloatArray:
@@ -112,8 +115,16 @@ def _exposure(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of n cycles with the level linear from a to b.
 
     :math:`\\int_0^n 2^{l(c) - 6} dc = n\\,2^{a-6}(2^{b-a} - 1)/((b-a)\\ln 2)`.
+    (Written with in-place operations: the Monte Carlo calls it on large arrays.)
     """
-    return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+    y = np.subtract(b, a, dtype=np.float64)
+    y *= _LN2
+    out = _phi(y)
+    rate = np.subtract(a, 6.0, dtype=np.float64)
+    np.exp2(rate, out=rate)
+    out *= rate
+    out *= n
+    return out
 
 
 def _cycles_for(exposure: FloatArray, a: FloatArray, slope: FloatArray) -> FloatArray:
@@ -787,11 +798,23 @@ class _Segments:
         last = noise.shape[0] - 1  # the zero row
         ra = np.where(self.ia >= first, self.ia - first, last)
         rb = np.where(self.ib >= first, self.ib - first, last)
-        la = self.base_a[:, None] + noise[ra]
-        lb = self.base_b[:, None] + noise[rb]
-        fs, fe = self.fs[:, None], self.fe[:, None]
-        d = lb - la
-        return la + d * fs, la + d * fe
+        la = noise[ra]
+        la += self.base_a[:, None]
+        lb = noise[rb]
+        lb += self.base_b[:, None]
+        # whole segments (or constant ones) start at la and end at lb; only the
+        # segments cut by the as-of count need interpolating
+        whole = ((self.fs == 0.0) & (self.fe == 1.0)) | (
+            (self.ia == self.ib) & (self.base_a == self.base_b)
+        )
+        if whole.all():
+            return la, lb
+        cut = ~whole
+        d = lb[cut] - la[cut]
+        start = la.copy()
+        start[cut] = la[cut] + d * self.fs[cut, None]
+        lb[cut] = la[cut] + d * self.fe[cut, None]
+        return start, lb
 
 
 def _concat(parts: list[_Segments]) -> _Segments:
