@@ -44,12 +44,6 @@ FormatQuery = Query(
 )
 
 
-class SVGResponse(Response):
-    """An SVG image (the plot endpoints' default)."""
-
-    media_type = "image/svg+xml"
-
-
 def _image_responses(what: str, *codes: int) -> dict[int | str, dict[str, Any]]:
     return {
         200: {
@@ -72,7 +66,7 @@ def _image(body: bytes, fmt: PlotFormat) -> Response:
 
 @router.get(
     "/valves/{valve_id}/plots/step-response",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: pulse response of the valve now vs new",
     responses=_image_responses("Brake pressure and flapper offset", 404, 422),
 )
@@ -91,7 +85,7 @@ def step_response(
 
 @router.get(
     "/valves/{valve_id}/plots/pressure-current",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: static pressure-current curve with the dead zone",
     responses=_image_responses("Pressure-current curve", 404, 422),
 )
@@ -109,7 +103,7 @@ def pressure_current(
 
 @router.get(
     "/valves/{valve_id}/plots/clearance",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: clearance history with the oil samples and the threshold",
     responses=_image_responses("Clearance history", 404, 422),
 )
@@ -127,7 +121,7 @@ def clearance(
 
 @router.get(
     "/valves/{valve_id}/plots/remaining-life",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: remaining-life forecast fan to the threshold",
     responses=_image_responses("Remaining-life forecast", 404, 422),
 )
@@ -149,7 +143,7 @@ def remaining_life(
 
 @router.get(
     "/valve-types/{type_id}/plots/erosion-rate",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: erosion rate against nozzle-flapper distance",
     responses=_image_responses("Erosion-rate curve", 404, 422),
 )
@@ -166,7 +160,7 @@ def erosion_rate(
 
 @router.get(
     "/plots/service-life",
-    response_class=SVGResponse,
+    response_class=Response,
     summary="Plot: the paper's Table 4 as a clearance-vs-cycles chart",
     responses=_image_responses("Service-life chart", 404, 422),
 )
@@ -185,7 +179,11 @@ def service_life(
         default=10, ge=1, le=100_000, description="n_i. [1]"
     ),
     erosion_allowance_um: float = Query(
-        default=11.0, gt=0.0, le=1000.0, allow_inf_nan=False, description="[µm]"
+        default=11.0,
+        ge=0.001,
+        le=1000.0,
+        allow_inf_nan=False,
+        description="Erosion the valve may take, 0.001 to 1000. [µm]",
     ),
 ) -> Response:
     """The calculator of ``POST /service-life`` (eqs 25-27) drawn: clearance [µm]
