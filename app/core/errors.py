@@ -10,6 +10,7 @@ server; it never shows a traceback, a path or an exception message to the client
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -178,6 +179,19 @@ def validation_detail(fields: Sequence[FieldError]) -> str:
     return f"{n} invalid input{'s' if n != 1 else ''}: " + "; ".join(parts) + more
 
 
+_METHODS = {"get", "put", "post", "delete", "options", "head", "patch", "trace"}
+
+
+def _allowed_methods(request: Request) -> str | None:
+    """The methods the OpenAPI document gives for the request's path."""
+    path = request.url.path
+    for template, operations in request.app.openapi().get("paths", {}).items():
+        pattern = re.sub(r"\\\{[^}]*\\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, path):
+            return ", ".join(sorted(m.upper() for m in operations if m in _METHODS))
+    return None
+
+
 def add_exception_handlers(app: FastAPI) -> None:
     """Install the handlers that turn every error into the envelope."""
 
@@ -194,15 +208,30 @@ def add_exception_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(StarletteHTTPException)
-    def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         name = _HTTP_NAMES.get(exc.status_code, "HTTPError")
         detail = exc.detail if isinstance(exc.detail, str) else name
         if exc.status_code == 404 and detail == "Not Found":
             detail = "No such path; see /docs for the API."
+        if exc.status_code == 400 and detail == "There was an error parsing the body":
+            # A body that is not JSON text (e.g. not UTF-8) is invalid input, as
+            # FastAPI's own json_invalid error is: 422, the documented status.
+            fields = [field_error(["body"], "not a JSON document (or not UTF-8)")]
+            return JSONResponse(
+                envelope("UnprocessableInput", validation_detail(fields), fields),
+                status_code=422,
+            )
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            # Starlette lists only the methods of the first matching route; Allow
+            # must list every method of the resource (RFC 9110 section 15.5.6).
+            allowed = _allowed_methods(request)
+            if allowed:
+                headers["Allow"] = allowed
         return JSONResponse(
             envelope(name, detail),
             status_code=exc.status_code,
-            headers=getattr(exc, "headers", None),
+            headers=headers or None,
         )
 
     @app.exception_handler(Exception)

@@ -1,9 +1,10 @@
 """Shared field types: strict where a lax coercion would be a bug.
 
 Counts and flight cycles are strict integers (``true``, ``12.5`` and ``"12"`` are
-422s); numbers are strict floats (integers accepted, booleans and strings not) and
-finite; timestamps are ISO 8601 strings with a time zone (a bare number is not a
-timestamp); identifiers and text are valid Unicode without control characters.
+422s; ``12.0`` is the JSON integer 12, as JSON Schema says); numbers are strict
+floats (integers accepted, booleans and strings not) and finite; timestamps are
+ISO 8601 strings with a time zone (a bare number is not a timestamp); identifiers
+and text are valid Unicode without control characters.
 """
 
 from datetime import datetime
@@ -51,8 +52,21 @@ LongText = Annotated[
     str, Field(strict=True, max_length=2000), AfterValidator(_valid_unicode)
 ]
 
-FlightCycles = Annotated[int, Field(strict=True, ge=0, le=1_000_000_000)]
-"""A flight-cycle count: a JSON integer, 0 to 1e9."""
+
+def _whole_number(value: Any) -> Any:
+    # JSON (RFC 8259) and JSON Schema (draft 6 on) do not tell 12 from 12.0: both
+    # are the integer 12, so the schema's "integer" admits 12.0 and so must we.
+    # 12.5, booleans, strings and non-finite numbers stay, for strict to reject.
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+WholeNumber = BeforeValidator(_whole_number)
+"""Put after a strict int's Field: accepts a JSON number without a fraction (12.0)."""
+
+FlightCycles = Annotated[int, Field(strict=True, ge=0, le=1_000_000_000), WholeNumber]
+"""A flight-cycle count: a JSON integer (12 or 12.0, not 12.5), 0 to 1e9."""
 
 Timestamp = Annotated[AwareDatetime, BeforeValidator(_timestamp_string)]
 """ISO 8601 date-time with a time zone."""

@@ -4,7 +4,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.schemas.common import Identifier
+from app.schemas.common import Identifier, WholeNumber
 
 Scenario = Literal["hold", "schedule"]
 
@@ -108,19 +108,19 @@ class ServiceLifeRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     valve_type: Identifier = Field(default="nfpsv-paper")
-    start_level: Annotated[int, Field(strict=True, ge=-2, le=12)] = Field(
+    start_level: Annotated[int, Field(strict=True, ge=-2, le=12), WholeNumber] = Field(
         default=6, description="GJB420B level of the first period. [1]"
     )
-    flights_per_maintenance: Annotated[int, Field(strict=True, ge=1, le=1_000_000)] = (
-        Field(
-            default=500, description="M: flights between maintenances. [flight cycles]"
-        )
+    flights_per_maintenance: Annotated[
+        int, Field(strict=True, ge=1, le=1_000_000), WholeNumber
+    ] = Field(
+        default=500, description="M: flights between maintenances. [flight cycles]"
     )
-    maintenances_per_level: Annotated[int, Field(strict=True, ge=1, le=100_000)] = (
-        Field(
-            default=10,
-            description="n_i: maintenances before the level worsens by one. [1]",
-        )
+    maintenances_per_level: Annotated[
+        int, Field(strict=True, ge=1, le=100_000), WholeNumber
+    ] = Field(
+        default=10,
+        description="n_i: maintenances before the level worsens by one. [1]",
     )
     erosion_allowance_um: (
         Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1000.0)]

@@ -4,13 +4,14 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.schemas.common import Identifier
+from app.schemas.common import Identifier, WholeNumber
 
 Clearance = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1000.0)]
 CurrentMa = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=200.0)]
-PulseWidth = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=10.0)]
-Duration = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=10.0)]
-Points = Annotated[int, Field(strict=True, ge=2, le=20_000)]
+# At least 0.1 ms (app.services.simulation.MIN_TIME_S): shorter ones divide by zero.
+PulseWidth = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=1e-4, le=10.0)]
+Duration = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=1e-4, le=10.0)]
+Points = Annotated[int, Field(strict=True, ge=2, le=20_000), WholeNumber]
 
 
 class StepResponseRequest(BaseModel):
@@ -70,9 +71,9 @@ class PressureCurrentRequest(BaseModel):
     valve_type: Identifier = Field(default="nfpsv-paper")
     clearance_um: Clearance = Field(default=50.0, description="[µm]")
     max_current_ma: Annotated[
-        float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=200.0)
-    ] = Field(default=60.0, description="Top of the sweep. [mA]")
-    points: Annotated[int, Field(strict=True, ge=3, le=2001)] = Field(
+        float, Field(strict=True, allow_inf_nan=False, ge=1e-3, le=200.0)
+    ] = Field(default=60.0, description="Top of the sweep (at least 0.001). [mA]")
+    points: Annotated[int, Field(strict=True, ge=3, le=2001), WholeNumber] = Field(
         default=121, description="Currents per branch."
     )
 

@@ -1,7 +1,7 @@
 """Valves."""
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -48,13 +48,20 @@ class ValveCreate(BaseModel):
     )
 
 
+def _no_default(schema: dict[str, Any]) -> None:
+    schema.pop("default", None)
+
+
 class ValveUpdate(BaseModel):
     """Changes to a valve; every field is optional."""
 
     model_config = ConfigDict(extra="forbid")
 
-    flight_cycles: FlightCycles | None = Field(
-        default=None, description="Current counter; never decreases. [flight cycles]"
+    # Not nullable: absent means unchanged, and a counter cannot be cleared.
+    flight_cycles: FlightCycles = Field(
+        default=None,
+        description="Current counter; never decreases. [flight cycles]",
+        json_schema_extra=_no_default,
     )
     part_number: ShortText | None = None
     serial_number: ShortText | None = None

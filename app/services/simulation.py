@@ -15,6 +15,9 @@ from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
 
+MIN_TIME_S = 1e-4
+"""Shortest pulse width and duration simulated. [s]"""
+
 STEP_FIELDS = {
     "clearance": "clearance_um",
     "amplitude": "current_ma",
@@ -72,6 +75,11 @@ def step_response(
     if hit is not None:
         return hit
     clearance = check_clearance_um(vt, clearance_um, "clearance_um")
+    for field, value in (("pulse_width_s", pulse_width_s), ("duration_s", duration_s)):
+        if not value >= MIN_TIME_S:
+            # Sub-denormal widths divide by zero in the command's segments.
+            msg = f"{value:g} s is shorter than the smallest step, {MIN_TIME_S:g} s"
+            raise UnprocessableInput(f"{field}: {msg}", [field_error([field], msg)])
     with api_fields(STEP_FIELDS):
         command = dynamics.CurrentCommand.square_wave(
             current_ma * MILLIAMPERE, pulse_width_s

@@ -80,7 +80,7 @@ def test_strict_types(client):
     for field, value in [
         ("flight_cycles", True),
         ("flight_cycles", "100"),
-        ("flight_cycles", 100.0),
+        ("flight_cycles", 100.5),
         ("sampled_at", 0),
         ("sampled_at", "2026-01-01"),
         ("contamination_standard", "ISO 9999"),
@@ -88,6 +88,7 @@ def test_strict_types(client):
         ("extra", 1),
     ]:
         r = client.post("/valves/BV-1/oil-samples", json={**base, field: value})
+        assert r.status_code == 422, (field, value, r.text)
         assert_envelope(r, 422)
     no_class = {k: v for k, v in base.items() if k != "contamination_class"}
     assert_envelope(client.post("/valves/BV-1/oil-samples", json=no_class), 422)
