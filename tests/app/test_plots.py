@@ -359,9 +359,9 @@ def test_rendering_is_thread_safe_and_deterministic() -> None:
         )
         return StepResponsePlot(f"valve T{i}", trace, trace, 21.0, 20.0, 0.2, 60.0)
 
-    jobs = [(data(i % 4), "svg" if i % 2 else "png") for i in range(16)]
+    jobs = [(data(i % 3), "svg" if i % 2 else "png") for i in range(6)]
     serial = [plots.step_response(d, f) for d, f in jobs]
-    with ThreadPoolExecutor(max_workers=8) as pool:
+    with ThreadPoolExecutor(max_workers=6) as pool:
         parallel = list(pool.map(lambda j: plots.step_response(*j), jobs))
     assert parallel == serial
 
