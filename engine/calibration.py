@@ -75,14 +75,23 @@ DEFAULT_BOUNDS: Mapping[str, tuple[float, float]] = MappingProxyType(
     {
         "torque_motor.torque_constant": (0.1, 1.5),
         "torque_motor.magnetic_stiffness": (0.1, 16.0),
-        "torque_motor.armature_damping": (1e-4, 1e-2),
+        "torque_motor.armature_damping": (1e-4, 2.6e-3),
         "spool.spring_preload": (0.1, 10.0),
         "spool.overlap": (5e-6, 80e-6),
         "spool.stroke_positive": (50e-6, 300e-6),
         "spool.stroke_negative": (50e-6, 300e-6),
     }
 )
-"""Search bounds of the default parameters (SI)."""
+"""Search bounds of the default parameters (SI). The armature damping is capped at
+a damping ratio of about 0.7 of the armature with its pressure-feedback stiffness,
+B_a <= 0.7 * 2 * sqrt(29 N m/rad * 1.2e-7 kg m^2) = 2.6e-3 N m s/rad: Fig 12's
+flapper "fluctuates up and down" before it settles, so it is underdamped."""
+
+_RTOL = 1e-6
+"""Integrator tolerance (rtol = atol) of the calibration's simulations."""
+
+_DIFF_STEP = 5e-3
+"""Relative finite-difference step of the least-squares Jacobian (log space)."""
 
 # file key -> (field name, factor from the file's unit to SI)
 _KEYS: Mapping[str, tuple[str, float]] = MappingProxyType(
@@ -163,7 +172,7 @@ class CalibrationTargets:
     hysteresis: Target = Target(2.0 * PERCENT, 0.05 * PERCENT, 2.0)
     linearity: Target = Target(2.8 * PERCENT, 0.1 * PERCENT, 0.05)
     flapper_steady: Target = Target(14.0 * MICROMETRE, 0.5 * MICROMETRE, 1.0)
-    flapper_peak: Target = Target(24.0 * MICROMETRE, 1.0 * MICROMETRE, 0.1)
+    flapper_peak: Target = Target(24.0 * MICROMETRE, 1.0 * MICROMETRE, 1.0)
     parameters: tuple[str, ...] = DEFAULT_PARAMETERS
 
     def __post_init__(self) -> None:
@@ -345,7 +354,9 @@ def _achieved(
     valve: ValveType, targets: CalibrationTargets, *, full_threshold: bool
 ) -> tuple[dict[str, float], str]:
     """Model values of every target (SI)."""
-    pulse = pulse_metrics(valve, rtol=1e-4, atol=1e-4)
+    # tight tolerances: the finite-difference Jacobian must see the parameters, not
+    # the integrator's noise
+    pulse = pulse_metrics(valve, rtol=_RTOL, atol=_RTOL)
     static = valve_static_metrics(valve)
     crit = FailureCriteria()
     governing = "steady_state_error"
@@ -358,7 +369,7 @@ def _achieved(
         # clearance through the local slope d(error)/dx ~ 0.0175 per um at 61 um:
         # zero exactly when the threshold equals the target
         xt = targets.threshold_clearance.value
-        at = pulse_metrics(valve, xt, duration=0.2, rtol=1e-4, atol=1e-4)
+        at = pulse_metrics(valve, xt, duration=0.2, rtol=_RTOL, atol=_RTOL)
         slope = 0.0175 / MICROMETRE
         x_thr = xt - (at.steady_state_error - crit.steady_state_error) / slope
     values = {
@@ -445,8 +456,9 @@ def calibrate(
     -----
     Parameters are optimised in log space (all are positive; bounds
     :data:`DEFAULT_BOUNDS`) with ``least_squares(method="trf")`` and a 2-point
-    finite-difference Jacobian of relative step 1e-3 (above the integrator's
-    noise at rtol 1e-4).
+    finite-difference Jacobian of relative step 5e-3, the simulations run at
+    rtol = atol = 1e-6 so that the differences are well above the integrator's
+    noise.
     """
     tg = CalibrationTargets() if targets is None else targets
     if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int):
@@ -483,7 +495,7 @@ def calibrate(
         u0,
         bounds=(lo, hi),
         method="trf",
-        diff_step=1e-3,
+        diff_step=_DIFF_STEP,
         x_scale=1.0,
         max_nfev=max_evaluations,
     )

@@ -50,12 +50,15 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from math import sqrt, tanh
 from typing import Literal, NamedTuple, overload
 
 import numpy as np
 import numpy.typing as npt
+from scipy.integrate import odeint
 
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.orifice import DEFAULT_SMOOTHING_PRESSURE
@@ -535,54 +538,128 @@ def _penalty(pen: float, rate: float, k: float, c: float) -> tuple[float, float,
     return -k * pen - c * rate, -k, -c
 
 
-def _rhs_list(y: Sequence[float], i: float, m: _Coefficients) -> list[float]:
+def _rhs_t(
+    y: Sequence[float],
+    t: float,
+    i0: float,
+    slope: float,
+    t0: float,
+    m: _Coefficients,
+) -> list[float]:
+    """Right-hand side at time ``t`` with current ``i0 + slope (t - t0)``.
+
+    The hot path of every integrator: scalar math on local variables only (the
+    argument order suits :func:`scipy.integrate.odeint`'s ``args``).
+    """
+    (
+        inertia,
+        kt,
+        knet,
+        ba,
+        r,
+        ap,
+        x0,
+        perimeter,
+        fixed,
+        root,
+        bulk,
+        chamber,
+        av,
+        af,
+        mass,
+        bv,
+        spring,
+        preload,
+        friction,
+        fric_v,
+        overlap,
+        stop_pos,
+        stop_neg,
+        stop_k,
+        stop_c,
+        edge,
+        vt,
+        ph,
+        pr,
+        ck,
+        cc,
+        delta,
+        linear,
+        kqp,
+        kcp,
+        _null,
+    ) = m
     th, om, p1, p2, xv, vv, pb = y
-    r = m.flapper_length
+    i = i0 + slope * (t - t0)
+    d2 = delta * delta
     xd = r * th
-    # flapper-nozzle contact (force on the flapper tip, along x_d)
-    fc, _, _ = _penalty(xd - m.clearance, r * om, m.contact_k, m.contact_c)
-    fc2, _, _ = _penalty(-xd - m.clearance, -r * om, m.contact_k, m.contact_c)
-    torque = (
-        m.torque_constant * i
-        - m.net_stiffness * th
-        - m.armature_damping * om
-        - r * m.nozzle_area * (p1 - p2)
-        + r * (fc - fc2)
-    )
-    dom = torque / m.inertia
-    av = m.control_area
-    if m.linear:
-        qp = m.kqp * xd - m.kcp * (p1 - p2)
-        dpp = 2.0 * m.bulk / m.chamber * (qp - av * vv)
+    # flapper-nozzle contact penalty (force along x_d on the flapper tip)
+    fc = 0.0
+    pen = xd - x0
+    if pen > 0.0:
+        w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
+        fc = -ck * pen - cc * r * om * w
+    else:
+        pen = -xd - x0
+        if pen > 0.0:
+            w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
+            fc = ck * pen - cc * r * om * w
+    pp = p1 - p2
+    dom = (kt * i - knet * th - ba * om - r * ap * pp + r * fc) / inertia
+    if linear:
+        dpp = 2.0 * bulk / chamber * (kqp * xd - kcp * pp - av * vv)
         dp1 = 0.5 * dpp
         dp2 = -0.5 * dpp
     else:
-        root, delta = m.root, m.delta
-        qj1 = m.fixed * root * _ss(m.supply - p1, delta)
-        qj2 = m.fixed * root * _ss(m.supply - p2, delta)
-        g1 = m.clearance - xd
-        g2 = m.clearance + xd
-        qn1 = m.perimeter * (g1 if g1 > 0.0 else 0.0) * root * _ss(p1 - m.ret, delta)
-        qn2 = m.perimeter * (g2 if g2 > 0.0 else 0.0) * root * _ss(p2 - m.ret, delta)
-        dp1 = m.bulk / (m.chamber + av * xv) * (qj1 - qn1 - av * vv)
-        dp2 = m.bulk / (m.chamber - av * xv) * (qj2 - qn2 + av * vv)
-    fs, _, _ = _penalty(xv - m.stop_pos, vv, m.stop_k, m.stop_c)
-    fs2, _, _ = _penalty(-xv - m.stop_neg, -vv, m.stop_k, m.stop_c)
-    fric = m.friction * math.tanh(vv / m.friction_velocity) if m.friction else 0.0
-    force = (
-        av * (p1 - p2)
-        - m.feedback_area * (pb - m.ret)
-        - m.preload
-        - m.spring * xv
-        - m.spool_damping * vv
-        - fric
-        + fs
-        - fs2
-    )
-    dvv = force / m.mass
-    qs, qr = _metering(xv, pb, m)
-    dpb = m.bulk / m.brake_volume * (qs - qr)
-    return [om, dom, dp1, dp2, vv, dvv, dpb]
+        d = ph - p1
+        qj1 = fixed * root * d / sqrt(sqrt(d * d + d2))
+        d = ph - p2
+        qj2 = fixed * root * d / sqrt(sqrt(d * d + d2))
+        g = x0 - xd
+        if g > 0.0:
+            d = p1 - pr
+            qn1 = perimeter * g * root * d / sqrt(sqrt(d * d + d2))
+        else:
+            qn1 = 0.0
+        g = x0 + xd
+        if g > 0.0:
+            d = p2 - pr
+            qn2 = perimeter * g * root * d / sqrt(sqrt(d * d + d2))
+        else:
+            qn2 = 0.0
+        dp1 = bulk / (chamber + av * xv) * (qj1 - qn1 - av * vv)
+        dp2 = bulk / (chamber - av * xv) * (qj2 - qn2 + av * vv)
+    # spool: stroke-stop penalties, smooth friction
+    fs = 0.0
+    pen = xv - stop_pos
+    if pen > 0.0:
+        w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
+        fs = -stop_k * pen - stop_c * vv * w
+    else:
+        pen = -xv - stop_neg
+        if pen > 0.0:
+            w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
+            fs = stop_k * pen - stop_c * vv * w
+    fric = friction * tanh(vv / fric_v) if friction else 0.0
+    dvv = (
+        av * pp - af * (pb - pr) - preload - spring * xv - bv * vv - fric + fs
+    ) / mass
+    # metering edges with overlap (eq 9) into the blind cavity (eq 10)
+    q = 0.0
+    so = xv - overlap
+    if so > 0.0:
+        d = ph - pb
+        q = edge * so * root * d / sqrt(sqrt(d * d + d2))
+    else:
+        so = -xv - overlap
+        if so > 0.0:
+            d = pb - pr
+            q = -edge * so * root * d / sqrt(sqrt(d * d + d2))
+    return [om, dom, dp1, dp2, vv, dvv, bulk / vt * q]
+
+
+def _rhs_list(y: Sequence[float], i: float, m: _Coefficients) -> list[float]:
+    return _rhs_t(y, 0.0, i, 0.0, 0.0, m)
 
 
 def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
@@ -593,82 +670,175 @@ def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
     return qs, qr
 
 
-def _jac_array(y: Sequence[float], i: float, m: _Coefficients) -> FloatArray:
+def _jac_t(
+    y: Sequence[float],
+    t: float,
+    i0: float,
+    slope: float,
+    t0: float,
+    m: _Coefficients,
+) -> FloatArray:
+    """Analytic Jacobian of :func:`_rhs_t` (same argument order)."""
+    (
+        inertia,
+        _kt,
+        knet,
+        ba,
+        r,
+        ap,
+        x0,
+        perimeter,
+        fixed,
+        root,
+        bulk,
+        chamber,
+        av,
+        af,
+        mass,
+        bv,
+        spring,
+        _preload,
+        friction,
+        fric_v,
+        overlap,
+        stop_pos,
+        stop_neg,
+        stop_k,
+        stop_c,
+        edge,
+        vt,
+        ph,
+        pr,
+        ck,
+        cc,
+        delta,
+        linear,
+        kqp,
+        kcp,
+        _null,
+    ) = m
     th, om, p1, p2, xv, vv, pb = y
+    d2 = delta * delta
     jac = np.zeros((7, 7))
-    r = m.flapper_length
     xd = r * th
-    _, dfx, dfv = _penalty(xd - m.clearance, r * om, m.contact_k, m.contact_c)
-    _, dgx, dgv = _penalty(-xd - m.clearance, -r * om, m.contact_k, m.contact_c)
-    jin = 1.0 / m.inertia
-    jac[0, 1] = 1.0
-    jac[1, 0] = (-m.net_stiffness + r * r * (dfx + dgx)) * jin
-    jac[1, 1] = (-m.armature_damping + r * r * (dfv + dgv)) * jin
-    jac[1, 2] = -r * m.nozzle_area * jin
-    jac[1, 3] = r * m.nozzle_area * jin
-    av = m.control_area
-    if m.linear:
-        c = m.bulk / m.chamber  # 0.5 * 2 E / V_p
-        jac[2, 0] = c * m.kqp * r
-        jac[2, 2] = -c * m.kcp
-        jac[2, 3] = c * m.kcp
-        jac[2, 5] = -c * av
-        jac[3, :] = -jac[2, :]
+    # contact penalty derivatives (d force / d x_d, d force / d v_d)
+    dfx = dfv = 0.0
+    pen = xd - x0
+    if pen <= 0.0:
+        pen = -xd - x0
+        rate = -r * om
     else:
-        root, delta = m.root, m.delta
-        g1 = m.clearance - xd
-        g2 = m.clearance + xd
-        qj1 = m.fixed * root * _ss(m.supply - p1, delta)
-        qj2 = m.fixed * root * _ss(m.supply - p2, delta)
-        s1 = _ss(p1 - m.ret, delta)
-        s2 = _ss(p2 - m.ret, delta)
-        qn1 = m.perimeter * max(g1, 0.0) * root * s1
-        qn2 = m.perimeter * max(g2, 0.0) * root * s2
-        v1 = m.chamber + av * xv
-        v2 = m.chamber - av * xv
-        c1 = m.bulk / v1
-        c2 = m.bulk / v2
+        rate = r * om
+    if pen > 0.0:
+        if pen < _CONTACT_RAMP:
+            dfx = -ck - cc * rate / _CONTACT_RAMP
+            dfv = -cc * pen / _CONTACT_RAMP
+        else:
+            dfx = -ck
+            dfv = -cc
+    jin = 1.0 / inertia
+    jac[0, 1] = 1.0
+    jac[1, 0] = (-knet + r * r * dfx) * jin
+    jac[1, 1] = (-ba + r * r * dfv) * jin
+    jac[1, 2] = -r * ap * jin
+    jac[1, 3] = r * ap * jin
+    if linear:
+        c = bulk / chamber  # 0.5 * 2 E / V_p
+        jac[2, 0] = c * kqp * r
+        jac[2, 2] = -c * kcp
+        jac[2, 3] = c * kcp
+        jac[2, 5] = -c * av
+        jac[3, 0] = -c * kqp * r
+        jac[3, 2] = c * kcp
+        jac[3, 3] = -c * kcp
+        jac[3, 5] = c * av
+    else:
+        g1 = x0 - xd
+        g2 = x0 + xd
+        da = ph - p1
+        sa = da * da + d2
+        ra = sqrt(sqrt(sa))
+        db = ph - p2
+        sb = db * db + d2
+        rb = sqrt(sqrt(sb))
+        d1 = p1 - pr
+        s1 = d1 * d1 + d2
+        r1 = sqrt(sqrt(s1))
+        e2 = p2 - pr
+        s2 = e2 * e2 + d2
+        r2 = sqrt(sqrt(s2))
+        qj1 = fixed * root * da / ra
+        qj2 = fixed * root * db / rb
+        g1p = g1 if g1 > 0.0 else 0.0
+        g2p = g2 if g2 > 0.0 else 0.0
+        qn1 = perimeter * g1p * root * d1 / r1
+        qn2 = perimeter * g2p * root * e2 / r2
+        v1 = chamber + av * xv
+        v2 = chamber - av * xv
+        c1 = bulk / v1
+        c2 = bulk / v2
         n1 = qj1 - qn1 - av * vv
         n2 = qj2 - qn2 + av * vv
-        dqn1_dg = m.perimeter * root * s1 if g1 > 0.0 else 0.0
-        dqn2_dg = m.perimeter * root * s2 if g2 > 0.0 else 0.0
-        jac[2, 0] = c1 * dqn1_dg * r  # dQn1/dth = dQn1/dg * (-r), with a minus sign
-        jac[2, 2] = c1 * (
-            -m.fixed * root * _dss(m.supply - p1, delta)
-            - m.perimeter * max(g1, 0.0) * root * _dss(p1 - m.ret, delta)
-        )
+        if g1 > 0.0:
+            jac[2, 0] = c1 * perimeter * root * d1 / r1 * r
+        if g2 > 0.0:
+            jac[3, 0] = -c2 * perimeter * root * e2 / r2 * r
+        dsa = (0.5 * da * da + d2) / (sa * ra)
+        dsb = (0.5 * db * db + d2) / (sb * rb)
+        ds1 = (0.5 * d1 * d1 + d2) / (s1 * r1)
+        ds2 = (0.5 * e2 * e2 + d2) / (s2 * r2)
+        jac[2, 2] = -c1 * root * (fixed * dsa + perimeter * g1p * ds1)
         jac[2, 4] = -c1 * n1 * av / v1
         jac[2, 5] = -c1 * av
-        jac[3, 0] = -c2 * dqn2_dg * r
-        jac[3, 3] = c2 * (
-            -m.fixed * root * _dss(m.supply - p2, delta)
-            - m.perimeter * max(g2, 0.0) * root * _dss(p2 - m.ret, delta)
-        )
+        jac[3, 3] = -c2 * root * (fixed * dsb + perimeter * g2p * ds2)
         jac[3, 4] = c2 * n2 * av / v2
         jac[3, 5] = c2 * av
     jac[4, 5] = 1.0
-    _, dsx, dsv = _penalty(xv - m.stop_pos, vv, m.stop_k, m.stop_c)
-    _, dtx, dtv = _penalty(-xv - m.stop_neg, -vv, m.stop_k, m.stop_c)
-    min_ = 1.0 / m.mass
+    dsx = dsv = 0.0
+    pen = xv - stop_pos
+    if pen <= 0.0:
+        pen = -xv - stop_neg
+        rate = -vv
+    else:
+        rate = vv
+    if pen > 0.0:
+        if pen < _CONTACT_RAMP:
+            dsx = -stop_k - stop_c * rate / _CONTACT_RAMP
+            dsv = -stop_c * pen / _CONTACT_RAMP
+        else:
+            dsx = -stop_k
+            dsv = -stop_c
+    min_ = 1.0 / mass
     jac[5, 2] = av * min_
     jac[5, 3] = -av * min_
-    jac[5, 4] = (-m.spring + dsx + dtx) * min_
+    jac[5, 4] = (-spring + dsx) * min_
     dfric = 0.0
-    if m.friction:
-        ch = math.cosh(vv / m.friction_velocity)
-        dfric = m.friction / (m.friction_velocity * ch * ch)
-    jac[5, 5] = (-m.spool_damping - dfric + dsv + dtv) * min_
-    jac[5, 6] = -m.feedback_area * min_
-    cb = m.bulk / m.brake_volume
-    so = xv - m.overlap
-    ro = -xv - m.overlap
+    if friction:
+        ch = math.cosh(vv / fric_v)
+        dfric = friction / (fric_v * ch * ch)
+    jac[5, 5] = (-bv - dfric + dsv) * min_
+    jac[5, 6] = -af * min_
+    cb = bulk / vt
+    so = xv - overlap
     if so > 0.0:
-        jac[6, 4] += cb * m.edge * m.root * _ss(m.supply - pb, m.delta)
-        jac[6, 6] += -cb * m.edge * so * m.root * _dss(m.supply - pb, m.delta)
-    if ro > 0.0:
-        jac[6, 4] += cb * m.edge * m.root * _ss(pb - m.ret, m.delta)
-        jac[6, 6] += -cb * m.edge * ro * m.root * _dss(pb - m.ret, m.delta)
+        d = ph - pb
+        sd = d * d + d2
+        rd = sqrt(sqrt(sd))
+        jac[6, 4] = cb * edge * root * d / rd
+        jac[6, 6] = -cb * edge * so * root * (0.5 * d * d + d2) / (sd * rd)
+    else:
+        so = -xv - overlap
+        if so > 0.0:
+            d = pb - pr
+            sd = d * d + d2
+            rd = sqrt(sqrt(sd))
+            jac[6, 4] = cb * edge * root * d / rd
+            jac[6, 6] = -cb * edge * so * root * (0.5 * d * d + d2) / (sd * rd)
     return jac
+
+
+def _jac_array(y: Sequence[float], i: float, m: _Coefficients) -> FloatArray:
+    return _jac_t(y, 0.0, i, 0.0, 0.0, m)
 
 
 def _check_state(y: npt.ArrayLike) -> list[float]:
@@ -926,6 +1096,63 @@ def _integrate(
     return _Trajectory(ta, ya, fa, steps, rejected)
 
 
+def _integrate_odepack(
+    m: _Coefficients,
+    command: CurrentCommand,
+    y0: list[float],
+    t_out: FloatArray,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> tuple[FloatArray, int, int, int]:
+    """Integrate with ODEPACK's LSODA (analytic Jacobian), piece by piece."""
+    out = np.empty((len(t_out), 7))
+    y = np.array(y0)
+    atol_vec = atol * _SCALE
+    steps = nfe = nje = 0
+    duration = float(t_out[-1])
+    filled = 0
+    for a, b, ia, slope in command.segments(0.0, duration):
+        last = b >= duration
+        inside = t_out[filled:]
+        inside = inside[inside <= b] if last else inside[inside < b]
+        times = np.concatenate(([a], inside, [b]))
+        with warnings.catch_warnings():
+            # a failure is reported through infodict and raised below
+            warnings.simplefilter("ignore")
+            sol, info = odeint(
+                _rhs_t,
+                y,
+                times,
+                args=(ia, slope, a, m),
+                Dfun=_jac_t,
+                rtol=rtol,
+                atol=atol_vec,
+                full_output=True,
+                mxstep=max_steps,
+                tcrit=np.array([b]),
+                h0=1e-7,
+            )
+        message = str(info["message"])
+        if message != "Integration successful." or not np.all(np.isfinite(sol)):
+            reached = float(info["tcur"][-1]) if len(info["tcur"]) else a
+            raise IntegrationError(
+                f"integration failed at t = {reached:.6g} s (clearance "
+                f"{m.clearance:.4g} m, step budget {max_steps} steps per piece): "
+                f"{message}"
+            )
+        k = len(inside)
+        out[filled : filled + k] = sol[1 : 1 + k]
+        filled += k
+        y = sol[-1]
+        steps += int(info["nst"][-1])
+        nfe += int(info["nfe"][-1])
+        nje += int(info["nje"][-1])
+    if filled != len(t_out):  # pragma: no cover - guarded by construction
+        raise IntegrationError("output grid not covered by the integration")
+    return out, steps, nfe, nje
+
+
 def _hermite(traj: _Trajectory, t_out: FloatArray) -> FloatArray:
     """Cubic Hermite interpolation of the accepted steps at ``t_out``."""
     t, y, f = traj.t, traj.y, traj.f
@@ -979,10 +1206,14 @@ class SimulationResult:
         The coil current command.
     states : ndarray, shape (n, 7)
         Every state at every sample (columns :data:`STATE_NAMES`).
+    method : str
+        Integrator used (``"bdf"`` or ``"rosenbrock"``).
     steps : int
         Accepted integrator steps.
-    rejected_steps : int
-        Rejected integrator steps.
+    function_evaluations : int
+        Right-hand-side evaluations.
+    jacobian_evaluations : int
+        Analytic Jacobian evaluations.
     """
 
     t: FloatArray
@@ -996,8 +1227,10 @@ class SimulationResult:
     model: str
     command: CurrentCommand
     states: FloatArray
+    method: str
     steps: int
-    rejected_steps: int
+    function_evaluations: int
+    jacobian_evaluations: int
 
 
 def simulate(
@@ -1010,6 +1243,7 @@ def simulate(
     points: int | None = None,
     rtol: float = 1e-4,
     atol: float = 1e-4,
+    method: Literal["bdf", "rosenbrock"] = "bdf",
     max_steps: int = 100_000,
 ) -> SimulationResult:
     """Simulate the valve's response to a coil-current command (eqs 1-10).
@@ -1035,8 +1269,16 @@ def simulate(
     atol : float, optional
         Absolute tolerance on the scaled states (1 mrad, 1 rad/s, 1 MPa, 0.1 mm,
         1 cm/s, 1 MPa per unit), ``1e-10 <= atol <= 1e-1``.
+    method : {"bdf", "rosenbrock"}, optional
+        ``"bdf"`` (default): ODEPACK's LSODA through :func:`scipy.integrate.odeint`
+        with the analytic Jacobian, which runs the implicit BDF formulas (Newton
+        iteration on :func:`jacobian`) while the problem is stiff and Adams
+        formulas where it is not, its step loop compiled. ``"rosenbrock"``: the
+        pure-Python L-stable Rosenbrock pair ode23s [2]_, also with the analytic
+        Jacobian (an independent cross-check, slower).
     max_steps : int, optional
-        Step budget; exceeding it raises :class:`IntegrationError`.
+        Step budget per piece of the command; exceeding it raises
+        :class:`IntegrationError`.
 
     Returns
     -------
@@ -1054,8 +1296,9 @@ def simulate(
 
     Notes
     -----
-    Implicit Rosenbrock integration (ode23s [2]_) with the analytic Jacobian,
-    stepping exactly onto each breakpoint of ``command``.
+    Both integrators step exactly onto each breakpoint of ``command`` (each linear
+    piece is integrated on its own, the next one restarting from the state
+    reached), and both use the analytic Jacobian.
     """
     x = check_clearance(valve, clearance)
     _check_model(model)
@@ -1076,10 +1319,22 @@ def simulate(
     at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
     if not 1e-10 <= at <= 1e-1:
         raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
+    if method not in ("bdf", "rosenbrock"):
+        raise InputRangeError("method", method, "'bdf' or 'rosenbrock'")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise InputRangeError("max_steps", max_steps, "an integer >= 1")
     m = _coefficients(valve, x, model)
-    traj = _integrate(m, command, _initial(m), dur, rt, at, max_steps)
     t_out = np.linspace(0.0, dur, n)
-    ys = _hermite(traj, t_out)
+    if method == "bdf":
+        ys, steps, nfe, nje = _integrate_odepack(
+            m, command, _initial(m), t_out, rt, at, max_steps
+        )
+    else:
+        traj = _integrate(m, command, _initial(m), dur, rt, at, max_steps)
+        ys = _hermite(traj, t_out)
+        steps = traj.steps
+        nfe = 1 + 3 * (traj.steps + traj.rejected)
+        nje = traj.steps + traj.rejected
     return SimulationResult(
         t=t_out,
         current=np.asarray(command.current(t_out), dtype=float),
@@ -1092,8 +1347,10 @@ def simulate(
         model=model,
         command=command,
         states=ys,
-        steps=traj.steps,
-        rejected_steps=traj.rejected,
+        method=method,
+        steps=steps,
+        function_evaluations=nfe,
+        jacobian_evaluations=nje,
     )
 
 

@@ -331,7 +331,11 @@ def pulse_metrics(
     if not (math.isfinite(dur) and dur >= width):
         raise InputRangeError("duration", duration, f"duration >= width ({width:g} s)")
     command = CurrentCommand.square_wave(amp, width)
-    res = simulate(valve, command, dur, clearance=clearance, rtol=rtol, atol=atol)
+    # 20 us output spacing resolves the flapper's first peak (~0.3 ms after the edge)
+    points = round(dur / 2e-5) + 1
+    res = simulate(
+        valve, command, dur, clearance=clearance, rtol=rtol, atol=atol, points=points
+    )
     return step_metrics(
         res, desired_pressure=valve.supply.rated_pressure, on=0.0, off=width
     )

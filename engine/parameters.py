@@ -83,10 +83,10 @@ class TorqueMotor:
     # Calibrated values below: output of `valve-life calibrate` (engine.calibration,
     # default targets of docs/calibration-targets.toml), started from the spec's
     # second parameter set; see docs/model.md.
-    torque_constant: float = 0.417596
-    magnetic_stiffness: float = 2.47860
+    torque_constant: float = 0.457982
+    magnetic_stiffness: float = 0.100000
     armature_inertia: float = 1.2e-7
-    armature_damping: float = 1.05841e-3
+    armature_damping: float = 2.60000e-3
     spring_tube_stiffness: float = 20.85
     flow_force_sign: float = 1.0
 
@@ -200,10 +200,10 @@ class Spool:
     friction_force: float = 0.0
     friction_velocity: float = 1.0e-4
     # Calibrated values: output of `valve-life calibrate` (see TorqueMotor).
-    spring_preload: float = 2.45190
-    overlap: float = 33.8827 * MICROMETRE
-    stroke_positive: float = 114.023 * MICROMETRE
-    stroke_negative: float = 112.261 * MICROMETRE
+    spring_preload: float = 2.51102
+    overlap: float = 33.8724 * MICROMETRE
+    stroke_positive: float = 114.138 * MICROMETRE
+    stroke_negative: float = 112.330 * MICROMETRE
     area_gradient: float = 3.5e-3
     discharge_coefficient: float = 0.61
     stop_stiffness: float = 1.0e8

@@ -57,7 +57,7 @@ CRITERIA = ("regulation_time", "overshoot", "steady_state_error")
 
 _SCAN_STEP = 2.5 * MICROMETRE
 _TOLERANCE = 0.05 * MICROMETRE
-_RTOL = 1e-3
+_RTOL = 1e-4
 
 
 @dataclass(frozen=True, slots=True)

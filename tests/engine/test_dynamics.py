@@ -90,6 +90,36 @@ def test_jacobian_matches_finite_differences(pulse):
         )
 
 
+@pytest.mark.parametrize("model", ["nonlinear", "linearised"])
+@pytest.mark.parametrize(
+    "y",
+    [
+        # flapper pressed into nozzle 1 / nozzle 2 (contact), spool on either stop
+        [52.5e-6 / 0.017, 0.3, 6e6, 2e6, 115.5e-6, 0.01, 10e6],
+        [-52.5e-6 / 0.017, -0.2, 2e6, 6e6, -113.5e-6, -0.02, 5e6],
+        [10e-6 / 0.017, 1.0, 4e6, 3e6, -60e-6, 0.05, 20.9e6],
+    ],
+)
+def test_jacobian_in_contact_and_on_stops(y, model):
+    y = np.array(y)
+    cmd = d.CurrentCommand.step(0.06)
+    jac = d.jacobian(0.1, y, PAPER_VALVE, None, cmd, model=model)
+    num = np.zeros((7, 7))
+    for j in range(7):
+        h = 1e-8 * d._SCALE[j]
+        yp, ym = y.copy(), y.copy()
+        yp[j] += h
+        ym[j] -= h
+        num[:, j] = (
+            d.rhs(0.1, yp, PAPER_VALVE, None, cmd, model=model)
+            - d.rhs(0.1, ym, PAPER_VALVE, None, cmd, model=model)
+        ) / (2 * h)
+    scale = np.outer(1 / d._SCALE, d._SCALE)
+    assert_allclose(
+        jac * scale, num * scale, rtol=1e-4, atol=1e-6 * np.abs(num * scale).max()
+    )
+
+
 def test_integrator_matches_scipy_radau_reference():
     # A tight Radau solution of the same right-hand side is the reference.
     cmd = d.CurrentCommand.square_wave(0.06, 0.05)

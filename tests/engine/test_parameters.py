@@ -70,7 +70,7 @@ def test_with_overrides_makes_a_new_type_and_leaves_the_base():
     new = with_overrides(PAPER_VALVE, {"spool.overlap": 30e-6}, name="custom")
     assert new.spool.overlap == 30e-6
     assert new.name == "custom"
-    assert PAPER_VALVE.spool.overlap == pytest.approx(33.8827e-6)
+    assert PAPER_VALVE.spool.overlap == pytest.approx(33.8724e-6)
     assert "spool.overlap" in override_names()
 
 
