@@ -89,6 +89,7 @@ def test_valve_plot_png(client: Any, worn: dict[str, Any], kind: str) -> None:
     assert r.headers["content-type"] == "image/png"
     assert r.content.startswith(PNG_MAGIC)
     assert len(r.content) > 10_000
+    assert "default-src 'none'" in r.headers["content-security-policy"]
 
 
 def test_plots_show_the_apis_numbers(client: Any, worn: dict[str, Any]) -> None:
@@ -270,6 +271,7 @@ def test_valve_page_shows_the_apis_numbers(client: Any, worn: dict[str, Any]) ->
     r = client.get(f"/ui/valves/{vid}")
     assert r.status_code == 200, r.text
     assert r.headers["content-type"].startswith("text/html")
+    assert "script-src 'none'" in r.headers["content-security-policy"]
     cells = _cells(r.text)
     cl = client.get(f"/valves/{vid}/clearance").json()
     rl = client.get(f"/valves/{vid}/remaining-life").json()

@@ -60,7 +60,12 @@ def _image(body: bytes, fmt: PlotFormat) -> Response:
     return Response(
         content=body,
         media_type=MEDIA_TYPES[fmt],
-        headers={"Cache-Control": "no-cache", "X-Content-Type-Options": "nosniff"},
+        headers={
+            "Cache-Control": "no-cache",
+            "X-Content-Type-Options": "nosniff",
+            # An SVG opened on its own is a document: it may run nothing.
+            "Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'",
+        },
     )
 
 

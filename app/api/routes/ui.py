@@ -24,6 +24,16 @@ from app.services import plots as service
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
+PAGE_HEADERS = {
+    # The pages run no script at all; styles and images come from this service.
+    "Content-Security-Policy": (
+        "default-src 'self'; script-src 'none'; object-src 'none'; "
+        "base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
+    ),
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-cache",
+}
+
 
 @lru_cache(maxsize=1)
 def _env() -> Environment:
@@ -44,7 +54,7 @@ def _css() -> bytes:
 
 def _page(template: str, status_code: int = 200, **context: object) -> HTMLResponse:
     html = _env().get_template(template).render(**context)
-    return HTMLResponse(html, status_code=status_code)
+    return HTMLResponse(html, status_code=status_code, headers=PAGE_HEADERS)
 
 
 def _error_page(exc: AppError) -> HTMLResponse:
