@@ -34,6 +34,7 @@ import threading
 import weakref
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -128,10 +129,6 @@ def _cached_image(
 
 
 # ------------------------------------------------------------------- helpers
-def _valve(state: ServiceState, session: Session, valve_id: str) -> Valve:
-    return valve_service.load(session, valve_id)
-
-
 def _subject(valve: Valve) -> str:
     return f"valve {valve.valve_id} ({valve.valve_type})"
 
@@ -363,7 +360,7 @@ def step_response_image(
     state: ServiceState, session: Session, valve_id: str, fmt: Format
 ) -> bytes:
     """The valve's pulse response now against the new valve's (Figs 3, 12, 17)."""
-    valve = _valve(state, session, valve_id)
+    valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
@@ -398,7 +395,7 @@ def pressure_current_image(
     state: ServiceState, session: Session, valve_id: str, fmt: Format
 ) -> bytes:
     """The valve's static pressure-current curve (Fig 4), the new one dotted."""
-    valve = _valve(state, session, valve_id)
+    valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
@@ -449,7 +446,7 @@ def clearance_image(
     state: ServiceState, session: Session, valve_id: str, fmt: Format
 ) -> bytes:
     """Clearance history with each oil sample marked and the threshold line."""
-    valve = _valve(state, session, valve_id)
+    valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
@@ -495,7 +492,7 @@ def remaining_life_image(
     scenario: str = "hold",
 ) -> bytes:
     """The remaining-life fan: p05-p95 band and median path to the threshold."""
-    valve = _valve(state, session, valve_id)
+    valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
@@ -711,8 +708,6 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
     except NoSamples as exc:
         detail = exc.detail
     session.close()
-    from urllib.parse import quote
-
     base = f"/valves/{quote(valve_id, safe='')}/plots"
     plot_list = [
         {
