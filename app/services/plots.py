@@ -42,6 +42,7 @@ from sqlalchemy.orm import Session
 from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import Valve
+from app.plots.charts import NO_SAMPLES
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
@@ -512,7 +513,10 @@ def remaining_life_image(
                 early=None,
                 late=None,
                 threshold_clearance_um=threshold_um,
-                message=f"No oil samples yet for {subject}: {exc.detail}",
+                message=(
+                    f"{NO_SAMPLES} for {subject}, so there is nothing to "
+                    f"forecast. {exc.detail}"
+                ),
             )
             return plots.remaining_life(data, fmt)
         cl = life.clearance(state, session, valve_id)
