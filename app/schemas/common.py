@@ -7,7 +7,7 @@ ISO 8601 strings with a time zone (a bare number is not a timestamp); identifier
 and text are valid Unicode without control characters.
 """
 
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, AwareDatetime, BeforeValidator, Field
@@ -68,7 +68,22 @@ WholeNumber = BeforeValidator(_whole_number)
 FlightCycles = Annotated[int, Field(strict=True, ge=0, le=1_000_000_000), WholeNumber]
 """A flight-cycle count: a JSON integer (12 or 12.0, not 12.5), 0 to 1e9."""
 
-Timestamp = Annotated[AwareDatetime, BeforeValidator(_timestamp_string)]
+
+def _utc_representable(value: datetime) -> datetime:
+    # 9999-12-31T23:00:00-05:00 is a valid ISO 8601 time whose UTC value is in
+    # year 10000: converting it for storage raised OverflowError (a 500).
+    try:
+        value.astimezone(UTC)
+    except OverflowError:
+        raise ValueError("must lie within the years 1 to 9999 in UTC") from None
+    return value
+
+
+Timestamp = Annotated[
+    AwareDatetime,
+    BeforeValidator(_timestamp_string),
+    AfterValidator(_utc_representable),
+]
 """ISO 8601 date-time with a time zone."""
 
 

@@ -21,10 +21,26 @@ COUNTS_DESCRIPTION = (
 )
 
 
+# The schema states the rule of _class_or_counts, so clients and generated
+# clients know a sample needs a class or counts (or both).
+CLASS_OR_COUNTS = {
+    "anyOf": [
+        {
+            "required": ["contamination_class"],
+            "properties": {"contamination_class": {"type": "string"}},
+        },
+        {
+            "required": ["particle_counts_per_100ml"],
+            "properties": {"particle_counts_per_100ml": {"type": "object"}},
+        },
+    ]
+}
+
+
 class OilSampleBase(BaseModel):
     """The fields of one lab result."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=CLASS_OR_COUNTS)
 
     sample_id: Identifier = Field(
         description="The lab's sample id, unique in the fleet."
