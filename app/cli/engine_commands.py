@@ -143,7 +143,7 @@ def calibrate_command(
             if targets is None
             else CalibrationTargets.from_file(targets)
         )
-        with tqdm(total=max_evaluations, desc="calibrate", disable=as_json) as bar:
+        with tqdm(desc="calibrate (model evaluations)", disable=as_json) as bar:
 
             def progress(n: int, cost: float) -> None:
                 bar.update(1)
