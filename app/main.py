@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -19,6 +20,7 @@ from app.core.db import Database, make_engine
 from app.core.errors import add_exception_handlers
 from app.core.limits import BodyLimitMiddleware
 from app.services.state import ServiceState
+from app.services.warm import warm_up
 
 logger = logging.getLogger("valve_life")
 
@@ -58,6 +60,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        if settings.warm_up:
+            warm_up(state)
+        # Everything imported and built so far lives as long as the process: keep
+        # it out of the cyclic GC's scans, so collections stay short (no p99 spikes).
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -15,7 +15,7 @@ from app.core.errors import Unauthorized
 from app.services.state import ServiceState
 
 
-def get_state(request: Request) -> ServiceState:
+async def get_state(request: Request) -> ServiceState:
     """The application's service state (database, caches)."""
     state: ServiceState = request.app.state.service
     return state
@@ -24,7 +24,7 @@ def get_state(request: Request) -> ServiceState:
 StateDep = Annotated[ServiceState, Depends(get_state)]
 
 
-def get_settings_dep(state: StateDep) -> Settings:
+async def get_settings_dep(state: StateDep) -> Settings:
     """The application's settings."""
     return state.settings
 
@@ -32,7 +32,7 @@ def get_settings_dep(state: StateDep) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 
 
-def get_db(state: StateDep) -> Database:
+async def get_db(state: StateDep) -> Database:
     """The application's database."""
     return state.db
 
@@ -40,16 +40,27 @@ def get_db(state: StateDep) -> Database:
 DatabaseDep = Annotated[Database, Depends(get_db)]
 
 
-def get_read_session(db: DatabaseDep) -> Iterator[Session]:
-    """A read session, closed after the request."""
-    with db.read() as session:
+async def get_read_session(db: DatabaseDep) -> AsyncIterator[Session]:
+    """A read session, closed after the request.
+
+    An async generator on purpose: its setup and teardown run on the event loop,
+    so closing a session never waits for a worker thread. (A sync generator's
+    teardown needs a pool thread; with every thread waiting for a connection held
+    by a finished request, that deadlocks.) Routes of this package open their
+    session inside the route instead (``with state.db.read()``), which returns
+    the connection before the response is sent.
+    """
+    session = db.read()
+    try:
         yield session
+    finally:
+        session.close()
 
 
 ReadSessionDep = Annotated[Session, Depends(get_read_session)]
 
 
-def require_writer(request: Request, settings: SettingsDep) -> None:
+async def require_writer(request: Request, settings: SettingsDep) -> None:
     """Check the bearer key of a write (no-op when no keys are configured)."""
     keys = settings.api_keys
     if not keys:

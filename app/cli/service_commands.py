@@ -97,6 +97,7 @@ def serve(
 
     if threads is not None:
         os.environ["VALVE_LIFE_THREADS"] = str(threads)
+    os.environ.setdefault("VALVE_LIFE_WARM_UP", "true")
     settings = _settings()
     if not settings.api_keys:
         if not is_loopback(host) and not insecure:

@@ -62,6 +62,14 @@ class Settings(BaseSettings):
         gt=0,
         description="Threads per worker that run the sync routes (a capped pool). [1]",
     )
+    warm_up: bool = Field(
+        default=False,
+        description=(
+            "At start-up, compute (or load) every preset's threshold and erosion "
+            "rate in the background, so no request waits for them. `valve-life "
+            "serve` turns it on."
+        ),
+    )
     result_cache_size: int = Field(
         default=4096,
         ge=0,

@@ -23,6 +23,7 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 WRITE_OPTION = "valve_life_write"
+SINGLE_READ_OPTION = "valve_life_single_read"
 
 
 def normalise_url(url: str) -> str:
@@ -73,10 +74,13 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Any) -> None:
-        if connection.get_execution_options().get(WRITE_OPTION):
+        options = connection.get_execution_options()
+        if options.get(WRITE_OPTION):
             connection.exec_driver_sql("BEGIN IMMEDIATE")
-        else:
+        elif not options.get(SINGLE_READ_OPTION):
             connection.exec_driver_sql("BEGIN")
+        # A single-statement read runs in SQLite's autocommit mode: one SELECT
+        # is atomic by itself, and BEGIN/ROLLBACK would only add two statements.
 
 
 class Database:
@@ -94,6 +98,7 @@ class Database:
         self.read_sessions = sessionmaker(bind=engine, expire_on_commit=False)
         write_engine = engine.execution_options(**{WRITE_OPTION: True})
         self.write_sessions = sessionmaker(bind=write_engine, expire_on_commit=False)
+        self.single_read_engine = engine.execution_options(**{SINGLE_READ_OPTION: True})
 
     def read(self) -> Session:
         """A session for reads (deferred BEGIN on SQLite)."""
@@ -102,6 +107,10 @@ class Database:
     def write(self) -> Session:
         """A session whose transactions start with BEGIN IMMEDIATE on SQLite."""
         return self.write_sessions()
+
+    def single_read(self) -> Any:
+        """A connection for ONE read statement (no BEGIN on SQLite)."""
+        return self.single_read_engine.connect()
 
     def dispose(self) -> None:
         """Close every pooled connection."""

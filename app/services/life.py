@@ -12,14 +12,17 @@ whichever replica wrote the change.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 
 from app.core.errors import NoSamples, UnprocessableInput, ValveNotFound, field_error
 from app.models import OilSample, Valve
+from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_types import MODEL_VERSION
@@ -172,8 +175,8 @@ class _History:
     """A valve and its samples, read once."""
 
     def __init__(
-        self, valve: Valve, cycles: list[int], levels: list[float], ids: list[str]
-    ):
+        self, valve: Any, cycles: list[int], levels: list[float], ids: list[str]
+    ) -> None:
         self.valve = valve
         self.cycles = cycles
         self.levels = levels
@@ -182,15 +185,41 @@ class _History:
     @property
     def latest_counter(self) -> int:
         last = self.cycles[-1] if self.cycles else 0
-        return max(self.valve.flight_cycles, last)
+        return int(max(self.valve.flight_cycles, last))
 
 
-def _load_history(session: Session, valve: Valve) -> _History:
-    rows = session.execute(
-        select(OilSample.flight_cycles, OilSample.level, OilSample.sample_id)
-        .where(OilSample.valve_id == valve.valve_id)
-        .order_by(OilSample.flight_cycles, OilSample.sample_id)
-    ).all()
+_VALVES = Valve.__table__
+_SAMPLES = OilSample.__table__
+_VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
+_HISTORY = (
+    select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
+    .where(_SAMPLES.c.valve_id == bindparam("valve_id"))
+    .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
+)
+
+
+@contextmanager
+def _connection(state: ServiceState, session: Session | None) -> Iterator[Connection]:
+    if session is not None:
+        yield session.connection()
+        return
+    with state.db.engine.connect() as conn:
+        yield conn
+
+
+def read_valve(conn: Connection, valve_id: str) -> Any:
+    """The valve row (primary-key read through Core; 404 if unknown)."""
+    row = conn.execute(_VALVE_BY_ID, {"valve_id": valve_id}).first()
+    if row is None:
+        raise ValveNotFound(
+            f"Valve {valve_id!r} does not exist; register it with POST /valves."
+        )
+    return row
+
+
+def _load_history(conn: Connection, valve: Any) -> _History:
+    """The valve's samples: one range read on the (valve_id, flight_cycles) index."""
+    rows = conn.execute(_HISTORY, {"valve_id": valve.valve_id}).all()
     return _History(
         valve,
         [r.flight_cycles for r in rows],
@@ -223,11 +252,9 @@ def _as_of(h: _History, at_flight_cycles: int | None) -> int:
 LIFE_FIELDS = {"as_of_cycles": "at_flight_cycles", "cycles": "flight_cycles"}
 
 
-def _engine_inputs(
-    state: ServiceState, session: Session, h: _History
-) -> tuple[ValveType, float, float]:
+def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, float]:
     valve = h.valve
-    vt = state.types.resolve(session, valve.valve_type)
+    vt = state.types.resolve(None, valve.valve_type)
     th = threshold_m(state, valve.valve_type, vt)
     k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
     return vt, th, k
@@ -256,34 +283,39 @@ def _distribution(
         )
 
 
-def _read(state: ServiceState, session: Session, valve_id: str) -> Valve:
-    valve = session.get(Valve, valve_id)
-    if valve is None:
-        raise ValveNotFound(
-            f"Valve {valve_id!r} does not exist; register it with POST /valves."
-        )
-    return valve
-
-
 def remaining_life(
     state: ServiceState,
-    session: Session,
+    session: Session | None,
     valve_id: str,
     *,
     scenario: str = "hold",
     at_flight_cycles: int | None = None,
 ) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/remaining-life``."""
-    valve = _read(state, session, valve_id)
-    key = ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
-    hit = state.answers.get(key)
-    if hit is not None:
-        return hit
-    h = _load_history(session, valve)
+    """``GET /valves/{valve_id}/remaining-life``.
+
+    ``session``: the caller's read session, or None to read through a pooled
+    connection of its own (the route's hot path).
+    """
+    if session is None:
+        # Hot path: one primary-key read decides whether the memoised answer for
+        # this revision stands.
+        with state.db.single_read() as conn:
+            valve = read_valve(conn, valve_id)
+        hit = state.answers.get(
+            ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
+        )
+        if hit is not None:
+            return hit
+    with _connection(state, session) as conn:
+        valve = read_valve(conn, valve_id)
+        key = ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
+        hit = state.answers.get(key)
+        if hit is not None:
+            return hit
+        h = _load_history(conn, valve)
     if not h.cycles:
         raise _need_samples(valve_id)
-    vt, th, k = _engine_inputs(state, session, h)
-    session.close()
+    vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     dist = _distribution(vt, h, as_of, scenario, th, k)
     det = dist.deterministic
@@ -312,24 +344,50 @@ def remaining_life(
     return answer
 
 
+def remaining_life_json(
+    state: ServiceState,
+    valve_id: str,
+    *,
+    scenario: str = "hold",
+    at_flight_cycles: int | None = None,
+) -> bytes:
+    """The remaining-life answer as JSON bytes, memoised per valve revision.
+
+    The hot read path: one primary-key read of the valve, then the stored bytes
+    (validated by the response schema when first computed).
+    """
+    with state.db.single_read() as conn:
+        valve = read_valve(conn, valve_id)
+    key = ("remaining-life-json", valve_id, valve.revision, scenario, at_flight_cycles)
+    hit: bytes | None = state.answers.get(key)
+    if hit is not None:
+        return hit
+    answer = remaining_life(
+        state, None, valve_id, scenario=scenario, at_flight_cycles=at_flight_cycles
+    )
+    data = RemainingLifePublic.model_validate(answer).model_dump_json().encode()
+    state.answers.put(key, data)
+    return data
+
+
 def clearance(
     state: ServiceState,
-    session: Session,
+    session: Session | None,
     valve_id: str,
     *,
     at_flight_cycles: int | None = None,
 ) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/clearance``."""
-    valve = _read(state, session, valve_id)
-    key = ("clearance", valve_id, valve.revision, at_flight_cycles)
-    hit = state.answers.get(key)
-    if hit is not None:
-        return hit
-    h = _load_history(session, valve)
+    """``GET /valves/{valve_id}/clearance`` (``session`` as for remaining life)."""
+    with _connection(state, session) as conn:
+        valve = read_valve(conn, valve_id)
+        key = ("clearance", valve_id, valve.revision, at_flight_cycles)
+        hit = state.answers.get(key)
+        if hit is not None:
+            return hit
+        h = _load_history(conn, valve)
     if not h.cycles:
         raise _need_samples(valve_id)
-    vt, th, k = _engine_inputs(state, session, h)
-    session.close()
+    vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = life.clearance_history(
@@ -378,18 +436,32 @@ def clearance(
     return answer
 
 
-def current_clearance_um(state: ServiceState, session: Session, valve_id: str) -> float:
+def current_state(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> tuple[ValveType, float]:
+    """A valve's type and its clearance now (the initial one without samples). [µm]"""
+    with _connection(state, session) as conn:
+        valve = read_valve(conn, valve_id)
+        has_samples = bool(_load_history(conn, valve).cycles)
+    vt = state.types.resolve(session, valve.valve_type)
+    if not has_samples:
+        return vt, float(valve.initial_clearance_um)
+    return vt, float(clearance(state, session, valve_id)["clearance_um"])
+
+
+def current_clearance_um(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> float:
     """The valve's clearance now (its initial one while it has no samples). [µm]"""
-    valve = _read(state, session, valve_id)
-    h = _load_history(session, valve)
-    if not h.cycles:
-        return float(valve.initial_clearance_um)
-    return float(clearance(state, session, valve_id)["clearance_um"])
+    return current_state(state, session, valve_id)[1]
 
 
-def valve_type_of(state: ServiceState, session: Session, valve_id: str) -> ValveType:
+def valve_type_of(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> ValveType:
     """The engine parameter set of a valve's type."""
-    valve = _read(state, session, valve_id)
+    with _connection(state, session) as conn:
+        valve = read_valve(conn, valve_id)
     return state.types.resolve(session, valve.valve_type)
 
 

@@ -103,7 +103,7 @@ def _counts_key(counts: dict[str, Any] | None) -> Any:
     return tuple(sorted((k, float(v)) for k, v in counts.items()))
 
 
-def _stored_content(s: OilSample) -> tuple[Any, ...]:
+def _stored_content(s: Any) -> tuple[Any, ...]:
     return (
         s.valve_id,
         s.sampled_at,
@@ -114,7 +114,7 @@ def _stored_content(s: OilSample) -> tuple[Any, ...]:
     )
 
 
-def _stored_label(s: OilSample) -> str:
+def _stored_label(s: Any) -> str:
     return (
         f"stored sample {s.sample_id!r}: {s.flight_cycles} flight cycles, "
         f"sampled {s.sampled_at.isoformat()}"
@@ -424,7 +424,7 @@ def _store(db: Database, items: list[Prepared]) -> int:
             return 0
         _check_histories(session, new)
         now = utcnow()
-        session.execute(insert(OilSample), [p.row(now) for p in new])
+        session.execute(insert(OilSample.__table__), [p.row(now) for p in new])
         touched = sorted({p.valve_id for p in new})
         for chunk in _chunks(touched):
             session.execute(
@@ -449,13 +449,13 @@ def _lock_valves(session: Session, valve_ids: Sequence[str]) -> dict[str, Valve]
     return out
 
 
-def _existing_by_id(
-    session: Session, sample_ids: Sequence[str]
-) -> dict[str, OilSample]:
-    out: dict[str, OilSample] = {}
+def _existing_by_id(session: Session, sample_ids: Sequence[str]) -> dict[str, Any]:
+    # Core rows, not ORM objects: a 10,000-sample re-send compares 10,000 rows.
+    table = OilSample.__table__
+    out: dict[str, Any] = {}
     for chunk in _chunks(sample_ids):
-        query = select(OilSample).where(OilSample.sample_id.in_(chunk))
-        out.update((s.sample_id, s) for s in session.scalars(query))
+        query = select(table).where(table.c.sample_id.in_(chunk))
+        out.update((r.sample_id, r) for r in session.execute(query))
     return out
 
 

@@ -83,11 +83,17 @@ class TypeRegistry:
         self._guard = threading.Lock()
 
     # ----------------------------------------------------------------- types
-    def resolve(self, session: Session, type_id: str) -> parameters.ValveType:
-        """The engine parameter set of ``type_id`` (404 if unknown)."""
+    def resolve(self, session: Session | None, type_id: str) -> parameters.ValveType:
+        """The engine parameter set of ``type_id`` (404 if unknown).
+
+        ``session`` may be None: a miss then opens its own read session.
+        """
         cached = self._types.get(type_id)
         if cached is not None:
             return cached
+        if session is None:
+            with self.db.read() as own:
+                return self.resolve(own, type_id)
         row = session.get(ValveTypeRow, type_id)
         if row is None:
             raise ValveTypeNotFound(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import bindparam, func, select, update
 from sqlalchemy.orm import Session
 
 from app.core.db import Database
@@ -16,7 +16,7 @@ from app.core.errors import (
 )
 from app.models import Valve
 from app.models.base import utcnow
-from app.schemas.valve import ValveCreate, ValveUpdate
+from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
 from app.services import life
 from app.services.state import ServiceState
 from app.services.valve_types import TypeRegistry
@@ -127,9 +127,27 @@ def create(
     return public(valve), True
 
 
+_BY_ID = select(Valve.__table__).where(Valve.__table__.c.valve_id == bindparam("id"))
+
+
 def get(session: Session, valve_id: str) -> dict[str, Any]:
     """One valve."""
     return public(load(session, valve_id))
+
+
+def get_fast(db: Database, valve_id: str) -> dict[str, Any]:
+    """One valve (a primary-key read through Core: the hot read path)."""
+    with db.single_read() as conn:
+        row = conn.execute(_BY_ID, {"id": valve_id}).first()
+    if row is None:
+        raise not_found(valve_id)
+    m = row._mapping
+    return {f: m[f] for f in PUBLIC_FIELDS}
+
+
+def get_json(db: Database, valve_id: str) -> bytes:
+    """One valve as JSON bytes, validated by the response schema (hot path)."""
+    return ValvePublic.model_validate(get_fast(db, valve_id)).model_dump_json().encode()
 
 
 def list_valves(

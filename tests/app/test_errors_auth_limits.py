@@ -148,7 +148,7 @@ def test_internal_error_shows_no_traceback(make_client, monkeypatch):
     def boom(*_args, **_kwargs):
         raise RuntimeError("secret /srv/app/file.py detail")
 
-    monkeypatch.setattr(valves, "get", boom)
+    monkeypatch.setattr(valves, "get_json", boom)
     c = make_client(raise_server_exceptions=False)
     r = c.get("/valves/BV-1")
     body = assert_envelope(r, 500, "InternalServerError")

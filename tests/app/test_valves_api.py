@@ -100,7 +100,9 @@ def test_counter_never_decreases(client):
     assert same.status_code == 200
     assert same.json()["revision"] == 1
     assert_envelope(client.patch("/valves/BV-1", json={"flight_cycles": None}), 422)
-    assert_envelope(client.patch("/valves/BV-1", json={"flight_cycles": 9e3 + 0.5}), 422)
+    assert_envelope(
+        client.patch("/valves/BV-1", json={"flight_cycles": 9e3 + 0.5}), 422
+    )
     assert_envelope(client.patch("/valves/BV-1", json={"valve_type": "x"}), 422)
     r = client.patch("/valves/BV-1", json={"aircraft_registration": "B-9"})
     assert r.json()["aircraft_registration"] == "B-9"

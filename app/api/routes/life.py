@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Response
 
-from app.api.deps import ReadSessionDep, StateDep
+from app.api.deps import StateDep
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.life import (
@@ -45,13 +45,12 @@ AtCycles = Query(
 )
 def clearance(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     at_flight_cycles: int | None = AtCycles,
 ) -> Any:
     """Erosion integrated exactly over the samples, with the ledger per interval
     and Monte Carlo quantiles. 409 when the valve has no samples."""
-    return life.clearance(state, session, valve_id, at_flight_cycles=at_flight_cycles)
+    return life.clearance(state, None, valve_id, at_flight_cycles=at_flight_cycles)
 
 
 @router.get(
@@ -62,7 +61,6 @@ def clearance(
 )
 def remaining_life(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     scenario: Scenario = Query(
         default="hold",
@@ -74,9 +72,10 @@ def remaining_life(
     at_flight_cycles: int | None = AtCycles,
 ) -> Any:
     """Deterministic answer plus p05/p50/p95. 409 when the valve has no samples."""
-    return life.remaining_life(
-        state, session, valve_id, scenario=scenario, at_flight_cycles=at_flight_cycles
+    data = life.remaining_life_json(
+        state, valve_id, scenario=scenario, at_flight_cycles=at_flight_cycles
     )
+    return Response(content=data, media_type="application/json")
 
 
 @router.get(
@@ -87,7 +86,6 @@ def remaining_life(
 )
 def simulated_response(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     current_ma: float = Query(
         default=60.0, ge=0.0, le=200.0, allow_inf_nan=False, description="[mA]"
@@ -101,9 +99,7 @@ def simulated_response(
     points: int = Query(default=401, ge=2, le=20_000, description="Output samples."),
 ) -> Any:
     """The clearance is the valve's estimate now (its initial one without samples)."""
-    vt = life.valve_type_of(state, session, valve_id)
-    clearance_um = life.current_clearance_um(state, session, valve_id)
-    session.close()
+    vt, clearance_um = life.current_state(state, None, valve_id)
     return simulation.step_response(
         state,
         vt,
@@ -123,7 +119,6 @@ def simulated_response(
 )
 def fleet(
     state: StateDep,
-    session: ReadSessionDep,
     below_flight_cycles: int | None = Query(
         default=None, ge=0, le=2_000_000_000, description="Only valves with fewer left."
     ),
@@ -131,13 +126,14 @@ def fleet(
     scenario: Scenario = Query(default="hold"),
 ) -> Any:
     """Fewest remaining cycles first; valves without samples are counted apart."""
-    return life.fleet(
-        state,
-        session,
-        scenario=scenario,
-        below_flight_cycles=below_flight_cycles,
-        limit=limit,
-    )
+    with state.db.read() as session:
+        return life.fleet(
+            state,
+            session,
+            scenario=scenario,
+            below_flight_cycles=below_flight_cycles,
+            limit=limit,
+        )
 
 
 @router.post(
@@ -146,11 +142,10 @@ def fleet(
     summary="The paper's service-life calculator (eqs 25-27, Table 4)",
     responses=error_responses(404, 413, 422),
 )
-def service_life(
-    state: StateDep, session: ReadSessionDep, body: ServiceLifeRequest | None = None
-) -> Any:
+def service_life(state: StateDep, body: ServiceLifeRequest | None = None) -> Any:
     """Every field optional; the defaults are Table 4's case (15091 cycles)."""
-    return life.service_life(state, session, body or ServiceLifeRequest())
+    with state.db.read() as session:
+        return life.service_life(state, session, body or ServiceLifeRequest())
 
 
 @router.post(
@@ -159,8 +154,7 @@ def service_life(
     summary="Erosion rate at a distance and level",
     responses=error_responses(404, 413, 422),
 )
-def erosion_rate(
-    state: StateDep, session: ReadSessionDep, body: ErosionRateRequest
-) -> Any:
+def erosion_rate(state: StateDep, body: ErosionRateRequest) -> Any:
     """The calibrated curve (or the type's own), doubled per level."""
-    return life.erosion_rate(state, session, body)
+    with state.db.read() as session:
+        return life.erosion_rate(state, session, body)

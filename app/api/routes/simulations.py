@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter
 
-from app.api.deps import ReadSessionDep, StateDep
+from app.api.deps import StateDep
 from app.schemas.errors import error_responses
 from app.schemas.simulation import (
     PressureCurrentPublic,
@@ -25,12 +25,10 @@ router = APIRouter(prefix="/simulations", tags=["simulations"])
     summary="Simulate the pulse response at a clearance",
     responses=error_responses(404, 413, 422),
 )
-def step_response(
-    body: StepResponseRequest, state: StateDep, session: ReadSessionDep
-) -> Any:
+def step_response(body: StepResponseRequest, state: StateDep) -> Any:
     """Brake pressure, flapper offset and spool displacement, with the metrics."""
-    vt = state.types.resolve(session, body.valve_type)
-    session.close()
+    with state.db.read() as session:
+        vt = state.types.resolve(session, body.valve_type)
     return simulation.step_response(
         state,
         vt,
@@ -48,12 +46,10 @@ def step_response(
     summary="Static pressure-current characteristic",
     responses=error_responses(404, 413, 422),
 )
-def pressure_current(
-    body: PressureCurrentRequest, state: StateDep, session: ReadSessionDep
-) -> Any:
+def pressure_current(body: PressureCurrentRequest, state: StateDep) -> Any:
     """Rising and falling branches, dead zone, hysteresis, linearity."""
-    vt = state.types.resolve(session, body.valve_type)
-    session.close()
+    with state.db.read() as session:
+        vt = state.types.resolve(session, body.valve_type)
     return simulation.pressure_current(
         state,
         vt,

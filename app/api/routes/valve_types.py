@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Response
 
-from app.api.deps import ReadSessionDep, StateDep, WriterDep
+from app.api.deps import StateDep, WriterDep
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.valve_type import (
@@ -23,9 +23,10 @@ TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Typ
 
 
 @router.get("", response_model=ValveTypesPublic, summary="List valve types")
-def list_types(state: StateDep, session: ReadSessionDep) -> dict[str, Any]:
+def list_types(state: StateDep) -> dict[str, Any]:
     """The seeded presets, then custom types."""
-    data = service.list_types(state.types, session)
+    with state.db.read() as session:
+        data = service.list_types(state.types, session)
     return {"data": data, "count": len(data)}
 
 
@@ -53,9 +54,10 @@ def create_type(body: ValveTypeCreate, state: StateDep, response: Response) -> A
     summary="One valve type",
     responses=error_responses(404, 422),
 )
-def get_type(state: StateDep, session: ReadSessionDep, type_id: str = TypeId) -> Any:
+def get_type(state: StateDep, type_id: str = TypeId) -> Any:
     """Every parameter in SI, and the threshold if computed."""
-    return service.get_type(state.types, session, type_id)
+    with state.db.read() as session:
+        return service.get_type(state.types, session, type_id)
 
 
 @router.get(
@@ -64,6 +66,7 @@ def get_type(state: StateDep, session: ReadSessionDep, type_id: str = TypeId) ->
     summary="Failure threshold (eq 24)",
     responses=error_responses(404, 422),
 )
-def threshold(state: StateDep, session: ReadSessionDep, type_id: str = TypeId) -> Any:
+def threshold(state: StateDep, type_id: str = TypeId) -> Any:
     """Computed once per parameter set (about a second), then cached and stored."""
-    return life.threshold_public(state, session, type_id)
+    with state.db.read() as session:
+        return life.threshold_public(state, session, type_id)

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import ReadSessionDep, StateDep, WriterDep
+from app.api.deps import StateDep, WriterDep
 from app.core.errors import UnsupportedMediaType, field_error
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
@@ -52,7 +52,7 @@ def create_valve(body: ValveCreate, state: StateDep, response: Response) -> Any:
     responses=error_responses(422),
 )
 def list_valves(
-    session: ReadSessionDep,
+    state: StateDep,
     aircraft_registration: str | None = Query(
         default=None, max_length=128, description="Only valves of this aircraft."
     ),
@@ -60,9 +60,13 @@ def list_valves(
     offset: int = Query(default=0, ge=0, le=1_000_000_000),
 ) -> Any:
     """Ordered by valve id."""
-    return service.list_valves(
-        session, aircraft_registration=aircraft_registration, limit=limit, offset=offset
-    )
+    with state.db.read() as session:
+        return service.list_valves(
+            session,
+            aircraft_registration=aircraft_registration,
+            limit=limit,
+            offset=offset,
+        )
 
 
 @router.get(
@@ -71,9 +75,9 @@ def list_valves(
     summary="One valve",
     responses=error_responses(404, 422),
 )
-def get_valve(session: ReadSessionDep, valve_id: str = ValveId) -> Any:
+def get_valve(state: StateDep, valve_id: str = ValveId) -> Any:
     """The valve's identity and counter."""
-    return service.get(session, valve_id)
+    return Response(service.get_json(state.db, valve_id), media_type="application/json")
 
 
 @router.patch(
@@ -116,13 +120,16 @@ def add_sample(
     responses=error_responses(404, 422),
 )
 def list_samples(
-    session: ReadSessionDep,
+    state: StateDep,
     valve_id: str = ValveId,
     limit: int = Query(default=1000, ge=1, le=50_000),
     offset: int = Query(default=0, ge=0, le=1_000_000_000),
 ) -> Any:
     """Ordered by flight cycles, then date."""
-    return sample_service.list_samples(session, valve_id, limit=limit, offset=offset)
+    with state.db.read() as session:
+        return sample_service.list_samples(
+            session, valve_id, limit=limit, offset=offset
+        )
 
 
 _BATCH_SCHEMA = {"$ref": "#/components/schemas/OilSampleBatch"}

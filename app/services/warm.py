@@ -1,0 +1,34 @@
+"""Start-up warm-up: per-type results of the presets, off the request path."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from app.core.errors import AppError
+from app.services import life
+from app.services.state import ServiceState
+from engine import parameters
+
+logger = logging.getLogger("valve_life")
+
+
+def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread | None:
+    """Load (or compute once and persist) each preset's threshold and erosion rate."""
+
+    def run() -> None:
+        for type_id in parameters.PRESETS:
+            try:
+                vt = state.types.resolve(None, type_id)
+                life.threshold_of(state, type_id, vt)
+                life.dynamic_rate6(state, type_id, vt)
+            except (AppError, Exception) as exc:
+                logger.warning("warm-up of %s failed: %s", type_id, exc)
+        logger.info("warm-up done")
+
+    if not background:
+        run()
+        return None
+    thread = threading.Thread(target=run, name="valve-life-warm-up", daemon=True)
+    thread.start()
+    return thread
