@@ -62,10 +62,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
         if settings.warm_up:
             warm_up(state)
-        # Everything imported and built so far lives as long as the process: keep
-        # it out of the cyclic GC's scans, so collections stay short (no p99 spikes).
-        gc.collect()
-        gc.freeze()
+            # A served process: everything imported and built so far lives as long
+            # as it does; keep it out of the cyclic GC's scans, so collections stay
+            # short under load (p99 latency).
+            gc.collect()
+            gc.freeze()
         try:
             yield
         finally:

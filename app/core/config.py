@@ -65,8 +65,9 @@ class Settings(BaseSettings):
     warm_up: bool = Field(
         default=False,
         description=(
-            "At start-up, compute (or load) every preset's threshold and erosion "
-            "rate in the background, so no request waits for them. `valve-life "
+            "Serving tune-up: at start-up compute (or load) every preset's "
+            "threshold and erosion rate in the background, so no request waits "
+            "for them, and freeze the start-up heap out of the GC. `valve-life "
             "serve` turns it on."
         ),
     )
