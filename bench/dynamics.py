@@ -35,12 +35,12 @@ def ours(rtol: float, atol: float) -> d.SimulationResult:
 
 def lsoda(rtol: float, atol: float, t_out: np.ndarray) -> np.ndarray:
     m = d._coefficients(PAPER_VALVE, PAPER_VALVE.pilot.initial_clearance, "nonlinear")
-    rhs = d._rhs_list  # the scalar right-hand side our integrators call
+    rhs = d._compile_rhs(m)  # the very function our integrators call
     y = d._initial(m)
     out = []
     for a, b, current in ((0.0, 0.2, 0.06), (0.2, 0.4, 0.0)):
         sol = solve_ivp(
-            lambda t, yy, c=current: rhs(yy, c, m),
+            lambda t, yy, c=current: rhs(yy, t, c, 0.0, 0.0),
             (a, b),
             y,
             method="LSODA",

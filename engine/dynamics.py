@@ -48,10 +48,11 @@ References
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import sqrt, tanh
 from typing import Literal, NamedTuple, overload
@@ -538,128 +539,131 @@ def _penalty(pen: float, rate: float, k: float, c: float) -> tuple[float, float,
     return -k * pen - c * rate, -k, -c
 
 
+RhsFunction = Callable[[FloatArray, float, float, float, float], list[float]]
+
+
+@functools.lru_cache(maxsize=128)
+def _compile_rhs(m: _Coefficients) -> RhsFunction:
+    r"""Build the right-hand side for one coefficient set (eqs 1-10).
+
+    The returned ``f(y, t, i0, slope, t0)`` evaluates :math:`\dot y` at time ``t``
+    with the coil current ``i0 + slope (t - t0)``. It is the hot path of every
+    integrator, so the constants are folded once here and the body is scalar math
+    on closure variables (about 1 µs a call); the argument order suits
+    :func:`scipy.integrate.odeint`'s ``args``.
+    """
+    inv_j = 1.0 / m.inertia
+    kt = m.torque_constant * inv_j
+    kn = m.net_stiffness * inv_j
+    ba = m.armature_damping * inv_j
+    rap = m.flapper_length * m.nozzle_area * inv_j
+    r = m.flapper_length
+    rj = r * inv_j  # contact force on the tip -> angular acceleration
+    x0 = m.clearance
+    ck, cc = m.contact_k, m.contact_c
+    cj = m.fixed * m.root
+    cn = m.perimeter * m.root
+    bulk, chamber, av = m.bulk, m.chamber, m.control_area
+    d2 = m.delta * m.delta
+    ph, pr = m.supply, m.ret
+    im = 1.0 / m.mass
+    avm = av * im
+    afm = m.feedback_area * im
+    f0 = m.preload * im
+    km = m.spring * im
+    bvm = m.spool_damping * im
+    fr = m.friction * im
+    fv = m.friction_velocity
+    ov = m.overlap
+    sp, sn = m.stop_pos, m.stop_neg
+    sk, sc = m.stop_k, m.stop_c
+    qe = m.edge * m.root * m.bulk / m.brake_volume
+    linear = m.linear
+    lq = 2.0 * bulk / chamber * m.kqp * r  # linearised: dP_p/dt per unit theta
+    lc = 2.0 * bulk / chamber * m.kcp
+    la = 2.0 * bulk / chamber * av
+    ramp = _CONTACT_RAMP
+
+    def f(y: FloatArray, t: float, i0: float, slope: float, t0: float) -> list[float]:
+        # Python floats: arithmetic on NumPy scalars would be three times slower
+        th, om, p1, p2, xv, vv, pb = y.tolist()
+        xd = r * th
+        pp = p1 - p2
+        dom = kt * (i0 + slope * (t - t0)) - kn * th - ba * om - rap * pp
+        # flapper-nozzle contact: penalty on the tip, continuous at first touch
+        pen = xd - x0
+        if pen > 0.0:
+            w = pen / ramp if pen < ramp else 1.0
+            dom -= rj * (ck * pen + cc * r * om * w)
+        else:
+            pen = -xd - x0
+            if pen > 0.0:
+                w = pen / ramp if pen < ramp else 1.0
+                dom += rj * (ck * pen - cc * r * om * w)
+        if linear:
+            dpp = lq * th - lc * pp - la * vv
+            dp1 = 0.5 * dpp
+            dp2 = -0.5 * dpp
+        else:
+            a = ph - p1
+            q1 = cj * a / sqrt(sqrt(a * a + d2))
+            a = ph - p2
+            q2 = cj * a / sqrt(sqrt(a * a + d2))
+            g = x0 - xd
+            if g > 0.0:
+                a = p1 - pr
+                q1 -= cn * g * a / sqrt(sqrt(a * a + d2))
+            g = x0 + xd
+            if g > 0.0:
+                a = p2 - pr
+                q2 -= cn * g * a / sqrt(sqrt(a * a + d2))
+            avv = av * vv
+            avx = av * xv
+            dp1 = bulk / (chamber + avx) * (q1 - avv)
+            dp2 = bulk / (chamber - avx) * (q2 + avv)
+        dvv = avm * pp - afm * (pb - pr) - f0 - km * xv - bvm * vv
+        if fr:
+            dvv -= fr * tanh(vv / fv)
+        # stroke stops
+        pen = xv - sp
+        if pen > 0.0:
+            w = pen / ramp if pen < ramp else 1.0
+            dvv -= im * (sk * pen + sc * vv * w)
+        else:
+            pen = -xv - sn
+            if pen > 0.0:
+                w = pen / ramp if pen < ramp else 1.0
+                dvv += im * (sk * pen - sc * vv * w)
+        # metering edges with overlap (eq 9) into the blind cavity (eq 10)
+        q = 0.0
+        a = xv - ov
+        if a > 0.0:
+            b = ph - pb
+            q = qe * a * b / sqrt(sqrt(b * b + d2))
+        else:
+            a = -xv - ov
+            if a > 0.0:
+                b = pb - pr
+                q = -qe * a * b / sqrt(sqrt(b * b + d2))
+        return [om, dom, dp1, dp2, vv, dvv, q]
+
+    return f
+
+
 def _rhs_t(
-    y: Sequence[float],
+    y: FloatArray,
     t: float,
     i0: float,
     slope: float,
     t0: float,
     m: _Coefficients,
 ) -> list[float]:
-    """Right-hand side at time ``t`` with current ``i0 + slope (t - t0)``.
-
-    The hot path of every integrator: scalar math on local variables only (the
-    argument order suits :func:`scipy.integrate.odeint`'s ``args``).
-    """
-    (
-        inertia,
-        kt,
-        knet,
-        ba,
-        r,
-        ap,
-        x0,
-        perimeter,
-        fixed,
-        root,
-        bulk,
-        chamber,
-        av,
-        af,
-        mass,
-        bv,
-        spring,
-        preload,
-        friction,
-        fric_v,
-        overlap,
-        stop_pos,
-        stop_neg,
-        stop_k,
-        stop_c,
-        edge,
-        vt,
-        ph,
-        pr,
-        ck,
-        cc,
-        delta,
-        linear,
-        kqp,
-        kcp,
-        _null,
-    ) = m
-    th, om, p1, p2, xv, vv, pb = y
-    i = i0 + slope * (t - t0)
-    d2 = delta * delta
-    xd = r * th
-    # flapper-nozzle contact penalty (force along x_d on the flapper tip)
-    fc = 0.0
-    pen = xd - x0
-    if pen > 0.0:
-        w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
-        fc = -ck * pen - cc * r * om * w
-    else:
-        pen = -xd - x0
-        if pen > 0.0:
-            w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
-            fc = ck * pen - cc * r * om * w
-    pp = p1 - p2
-    dom = (kt * i - knet * th - ba * om - r * ap * pp + r * fc) / inertia
-    if linear:
-        dpp = 2.0 * bulk / chamber * (kqp * xd - kcp * pp - av * vv)
-        dp1 = 0.5 * dpp
-        dp2 = -0.5 * dpp
-    else:
-        d = ph - p1
-        qj1 = fixed * root * d / sqrt(sqrt(d * d + d2))
-        d = ph - p2
-        qj2 = fixed * root * d / sqrt(sqrt(d * d + d2))
-        g = x0 - xd
-        if g > 0.0:
-            d = p1 - pr
-            qn1 = perimeter * g * root * d / sqrt(sqrt(d * d + d2))
-        else:
-            qn1 = 0.0
-        g = x0 + xd
-        if g > 0.0:
-            d = p2 - pr
-            qn2 = perimeter * g * root * d / sqrt(sqrt(d * d + d2))
-        else:
-            qn2 = 0.0
-        dp1 = bulk / (chamber + av * xv) * (qj1 - qn1 - av * vv)
-        dp2 = bulk / (chamber - av * xv) * (qj2 - qn2 + av * vv)
-    # spool: stroke-stop penalties, smooth friction
-    fs = 0.0
-    pen = xv - stop_pos
-    if pen > 0.0:
-        w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
-        fs = -stop_k * pen - stop_c * vv * w
-    else:
-        pen = -xv - stop_neg
-        if pen > 0.0:
-            w = pen / _CONTACT_RAMP if pen < _CONTACT_RAMP else 1.0
-            fs = stop_k * pen - stop_c * vv * w
-    fric = friction * tanh(vv / fric_v) if friction else 0.0
-    dvv = (
-        av * pp - af * (pb - pr) - preload - spring * xv - bv * vv - fric + fs
-    ) / mass
-    # metering edges with overlap (eq 9) into the blind cavity (eq 10)
-    q = 0.0
-    so = xv - overlap
-    if so > 0.0:
-        d = ph - pb
-        q = edge * so * root * d / sqrt(sqrt(d * d + d2))
-    else:
-        so = -xv - overlap
-        if so > 0.0:
-            d = pb - pr
-            q = -edge * so * root * d / sqrt(sqrt(d * d + d2))
-    return [om, dom, dp1, dp2, vv, dvv, bulk / vt * q]
+    """Right-hand side at ``t`` with current ``i0 + slope (t - t0)``."""
+    return _compile_rhs(m)(y, t, i0, slope, t0)
 
 
-def _rhs_list(y: Sequence[float], i: float, m: _Coefficients) -> list[float]:
-    return _rhs_t(y, 0.0, i, 0.0, 0.0, m)
+def _rhs_list(y: npt.ArrayLike, i: float, m: _Coefficients) -> list[float]:
+    return _compile_rhs(m)(np.asarray(y, dtype=float), 0.0, i, 0.0, 0.0)
 
 
 def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
@@ -717,7 +721,7 @@ def _jac_t(
         kcp,
         _null,
     ) = m
-    th, om, p1, p2, xv, vv, pb = y
+    th, om, p1, p2, xv, vv, pb = np.asarray(y, dtype=float).tolist()
     d2 = delta * delta
     jac = np.zeros((7, 7))
     xd = r * th
@@ -1026,9 +1030,10 @@ def _integrate(
     rejected = 0
     z = np.array(y0) * inv_scale
     h = 1e-6
+    fun = _compile_rhs(m)
     for a, b, ia, slope in command.segments(0.0, duration):
         t = a
-        fz = np.array(_rhs_list(z * scale, ia, m)) * inv_scale
+        fz = np.array(fun(z * scale, a, ia, slope, a)) * inv_scale
         # a knot at each segment start; at a breakpoint it repeats the time of the
         # previous segment's last knot with the right-limit derivative
         ts.append(t)
@@ -1057,13 +1062,11 @@ def _integrate(
                     f"singular iteration matrix at t = {t:.6g} s"
                 ) from exc
             k1 = winv @ (fz + (h * _D) * tdz)
-            f1 = np.array(
-                _rhs_list((z + 0.5 * h * k1) * scale, i_t + 0.5 * h * slope, m)
-            )
+            f1 = np.array(fun((z + 0.5 * h * k1) * scale, t + 0.5 * h, ia, slope, a))
             f1 *= inv_scale
             k2 = winv @ (f1 - k1) + k1
             znew = z + h * k2
-            f2 = np.array(_rhs_list(znew * scale, i_t + h * slope, m)) * inv_scale
+            f2 = np.array(fun(znew * scale, t + h, ia, slope, a)) * inv_scale
             k3 = winv @ (f2 - _E32 * (k2 - f1) - 2.0 * (k1 - fz) + (h * _D) * tdz)
             err_vec = (h / 6.0) * (k1 - 2.0 * k2 + k3)
             tol = atol + rtol * np.maximum(np.abs(z), np.abs(znew))
@@ -1112,6 +1115,13 @@ def _integrate_odepack(
     steps = nfe = nje = 0
     duration = float(t_out[-1])
     filled = 0
+    fun = _compile_rhs(m)
+
+    def jac(
+        yy: Sequence[float], t: float, i0: float, slope: float, t0: float
+    ) -> FloatArray:
+        return _jac_t(yy, t, i0, slope, t0, m)
+
     for a, b, ia, slope in command.segments(0.0, duration):
         last = b >= duration
         inside = t_out[filled:]
@@ -1121,11 +1131,11 @@ def _integrate_odepack(
             # a failure is reported through infodict and raised below
             warnings.simplefilter("ignore")
             sol, info = odeint(
-                _rhs_t,
+                fun,
                 y,
                 times,
-                args=(ia, slope, a, m),
-                Dfun=_jac_t,
+                args=(ia, slope, a),
+                Dfun=jac,
                 rtol=rtol,
                 atol=atol_vec,
                 full_output=True,
