@@ -3,21 +3,43 @@
 No database, no engine, no HTTP: :mod:`app.services.plots` gathers the data and
 calls these. See :mod:`app.plots.render` for the thread-safety and determinism
 rules and :mod:`app.plots.charts` for the charts.
+
+matplotlib is imported on the first render, not with the service (it costs
+about 0.5 s and 30 MB that a process serving no picture need not pay): the chart
+functions are loaded lazily (PEP 562).
 """
 
-from app.plots.charts import (
-    clearance,
-    erosion_rate,
-    pressure_current,
-    remaining_life,
-    service_life,
-    step_response,
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from app.plots.formats import FORMATS, MEDIA_TYPES, NO_SAMPLES, Format
+
+if TYPE_CHECKING:
+    from app.plots.charts import (
+        clearance,
+        erosion_rate,
+        pressure_current,
+        remaining_life,
+        service_life,
+        step_response,
+    )
+
+_CHARTS = frozenset(
+    {
+        "clearance",
+        "erosion_rate",
+        "pressure_current",
+        "remaining_life",
+        "service_life",
+        "step_response",
+    }
 )
-from app.plots.render import FORMATS, MEDIA_TYPES, Format
 
 __all__ = [
     "FORMATS",
     "MEDIA_TYPES",
+    "NO_SAMPLES",
     "Format",
     "clearance",
     "erosion_rate",
@@ -26,3 +48,11 @@ __all__ = [
     "service_life",
     "step_response",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _CHARTS:
+        from app.plots import charts
+
+        return getattr(charts, name)
+    raise AttributeError(f"module 'app.plots' has no attribute {name!r}")

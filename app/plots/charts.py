@@ -23,6 +23,7 @@ from app.plots.data import (
     ServiceLifePlot,
     StepResponsePlot,
 )
+from app.plots.formats import NO_SAMPLES
 from app.plots.render import (
     BAND,
     INK,
@@ -35,8 +36,6 @@ from app.plots.render import (
     style,
     to_bytes,
 )
-
-NO_SAMPLES = "No oil samples yet"
 
 
 def _finish(

@@ -16,16 +16,13 @@ from __future__ import annotations
 import io
 import re
 from collections.abc import Iterator
-from typing import Literal
 from xml.sax.saxutils import escape
 
 import matplotlib
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-Format = Literal["svg", "png"]
-FORMATS: tuple[Format, ...] = ("svg", "png")
-MEDIA_TYPES: dict[Format, str] = {"svg": "image/svg+xml", "png": "image/png"}
+from app.plots.formats import FORMATS, Format
 
 # Process-wide, idempotent settings read by the SVG backend at save time. They are
 # set once at import, before any thread renders, and never changed afterwards.

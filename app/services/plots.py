@@ -42,7 +42,6 @@ from sqlalchemy.orm import Session
 from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import Valve
-from app.plots.charts import NO_SAMPLES
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
@@ -56,7 +55,7 @@ from app.plots.data import (
     StepResponsePlot,
     StepTrace,
 )
-from app.plots.render import Format
+from app.plots.formats import NO_SAMPLES, Format
 from app.services import life, samples, simulation
 from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
