@@ -380,3 +380,17 @@ def test_valve_worn_beyond_the_model_still_gets_pictures(client: Any) -> None:
     _, _, texts = svg_text(client.get("/valves/BV-OLD/plots/step-response").content)
     assert any("Not simulated at" in t for t in texts), texts
     assert client.get("/ui/valves/BV-OLD").status_code == 200
+
+
+def test_the_service_starts_without_matplotlib() -> None:
+    """matplotlib is imported on the first render, not with the app."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, app.main; "
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported at start'; "
+        "from app import plots; plots.step_response; "
+        "assert 'matplotlib' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
