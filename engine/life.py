@@ -87,7 +87,7 @@ DEFAULT_DRAWS = 4096
 """Default number of Monte Carlo draws."""
 DEFAULT_SEED = 20_261_213
 """Fixed seed of the Monte Carlo draws (answers are reproducible)."""
-TAIL_SAMPLES = 16
+TAIL_SAMPLES = 8
 """Samples before the as-of count whose level noise is drawn exactly (see
 :func:`remaining_life_distribution`)."""
 
@@ -1682,11 +1682,11 @@ def remaining_life_distribution(
     -----
     Each draw takes an erosion-rate factor :math:`f` (multiplying the rate in the
     past and the future), a threshold, and an error for each sample's level. The
-    level errors of the ``TAIL_SAMPLES`` (16) samples before the as-of count and of
+    level errors of the ``TAIL_SAMPLES`` (8) samples before the as-of count and of
     every later one are drawn exactly; the exposure of the earlier intervals,
     a sum of many independent bounded terms, is drawn from a normal distribution
     with its exact mean and variance under the uniform errors (Gauss-Legendre
-    quadrature, neighbour covariances included). With 17 samples or fewer every
+    quadrature, neighbour covariances included). With 9 samples or fewer every
     error is drawn exactly. This keeps a 1000-sample history at a few
     milliseconds; the one neglected covariance (between the last early interval and
     the first drawn one) is below the Monte Carlo noise.

@@ -498,3 +498,23 @@ def test_monte_carlo_future_scenario() -> None:
     assert d.remaining_p50 == pytest.approx(
         d.deterministic.remaining_flight_cycles_exact, rel=0.02
     )
+
+
+def test_early_block_moments_match_sampling() -> None:
+    # the exact mean and variance of the exposure of the older intervals under
+    # independent uniform +-0.5 level errors, against 200,000 sampled histories
+    rng = np.random.default_rng(11)
+    cycles = np.cumsum(rng.integers(50, 400, 12)).astype(float)
+    levels = np.array([6, 6, 7, 7.5, 8, 6, 5, 5, 9, 7, 6, 6], dtype=float)
+    h = validate_history(cycles, levels, install_cycles=10.0)
+    end = 9
+    mean, var = life._early_moments(h, end, 0.5)
+    u = rng.uniform(-0.5, 0.5, size=(200_000, end + 1))
+    lv = levels[: end + 1] + u
+    n = np.diff(cycles[: end + 1])
+    pre = (cycles[0] - 10.0) * np.exp2(lv[:, 0] - 6.0)
+    a, b = lv[:, :-1], lv[:, 1:]
+    inner = n * (np.exp2(b - 6.0) - np.exp2(a - 6.0)) / ((b - a) * LN2)
+    total = pre + inner.sum(axis=1)
+    assert mean == pytest.approx(total.mean(), rel=2e-3)
+    assert var == pytest.approx(total.var(), rel=2e-2)
