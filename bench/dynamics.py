@@ -24,7 +24,7 @@ from engine import dynamics as d
 from engine.parameters import PAPER_VALVE
 from engine.threshold import failure_threshold
 
-REPEATS = 15
+REPEATS = 21
 
 
 def ours(rtol: float, atol: float) -> d.SimulationResult:
@@ -56,13 +56,23 @@ def lsoda(rtol: float, atol: float, t_out: np.ndarray) -> np.ndarray:
     return np.vstack(out)
 
 
-def median_time(fn, repeats: int = REPEATS) -> float:
-    times = []
+def paired_times(fa, fb, repeats: int = REPEATS) -> tuple[float, float, float]:
+    """Median times of ``fa`` and ``fb`` and the median of their per-pair ratio.
+
+    The two are timed alternately, so that a load from other processes on this
+    shared machine falls on both alike.
+    """
+    ta, tb = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        fa()
+        t1 = time.perf_counter()
+        fb()
+        t2 = time.perf_counter()
+        ta.append(t1 - t0)
+        tb.append(t2 - t1)
+    ratios = [b / a for a, b in zip(ta, tb, strict=True)]
+    return statistics.median(ta), statistics.median(tb), statistics.median(ratios)
 
 
 def main() -> None:
@@ -71,13 +81,16 @@ def main() -> None:
         PAPER_VALVE, d.CurrentCommand.square_wave(), 0.4, rtol=1e-7, atol=1e-7
     ).states
     print(
-        "one 0.4 s square-wave simulation (60 mA, 0.2 s pulse, 50 um), median of",
+        "one 0.4 s square-wave simulation (60 mA, 0.2 s pulse, 50 um); medians of",
         REPEATS,
+        "alternating runs",
     )
     for tol in (1e-3, 1e-4):
         ours(tol, tol)
-        t_ours = median_time(lambda tol=tol: ours(tol, tol))
-        t_ls = median_time(lambda tol=tol: lsoda(tol, tol, t_out), repeats=7)
+        lsoda(tol, tol, t_out)
+        t_ours, t_ls, ratio = paired_times(
+            lambda tol=tol: ours(tol, tol), lambda tol=tol: lsoda(tol, tol, t_out)
+        )
         r = ours(tol, tol)
         e_ours = np.abs(r.brake_pressure - ref[:, 6]).max() / 1e6
         e_ls = np.abs(lsoda(tol, tol, t_out)[:, 6] - ref[:, 6]).max() / 1e6
@@ -88,7 +101,8 @@ def main() -> None:
         )
         print(
             f"  {'':14s} LSODA+FD  {t_ls * 1e3:6.1f} ms, max |dPb| {e_ls:.4f} MPa;"
-            f" ratio LSODA/valve-life = {t_ls / t_ours:.2f}x"
+            f" LSODA/valve-life: {t_ls / t_ours:.2f}x (median of pair ratios "
+            f"{ratio:.2f}x)"
         )
     t0 = time.perf_counter()
     thr = failure_threshold(PAPER_VALVE)

@@ -48,6 +48,7 @@ References
 
 from __future__ import annotations
 
+import bisect
 import functools
 import itertools
 import math
@@ -318,6 +319,8 @@ class CurrentCommand:
         float or ndarray
             Current. [A]
         """
+        if isinstance(t, int | float):
+            return self._scalar(float(t))
         times = np.asarray(self.times)
         currents = np.asarray(self.currents)
         tt = np.asarray(t, dtype=float)
@@ -334,6 +337,19 @@ class CurrentCommand:
         if np.ndim(t) == 0:
             return float(out)
         return np.asarray(out, dtype=float)
+
+    def _scalar(self, t: float) -> float:
+        times, currents = self.times, self.currents
+        k = bisect.bisect_right(times, t)  # times[k-1] <= t < times[k]
+        if k == 0:
+            return currents[0]
+        if k == len(times):
+            return currents[-1]
+        t0, t1 = times[k - 1], times[k]
+        c0, c1 = currents[k - 1], currents[k]
+        if t1 <= t0:
+            return c0
+        return c0 + (t - t0) / (t1 - t0) * (c1 - c0)
 
     def segments(self, t0: float, t1: float) -> list[tuple[float, float, float, float]]:
         """Split ``[t0, t1]`` at the breakpoints into linear pieces.

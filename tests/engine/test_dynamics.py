@@ -283,3 +283,16 @@ def test_clearance_limit_follows_the_valve():
     assert d.check_clearance(big, 150e-6) == 150e-6
     with pytest.raises(InputRangeError):
         d.check_clearance(PAPER_VALVE, 150e-6)
+
+
+def test_current_scalar_and_vector_paths_agree():
+    commands = (
+        d.CurrentCommand.square_wave(),
+        d.CurrentCommand.triangle(0.06, 1.2e-3),
+        d.CurrentCommand.step(0.03, 0.01),
+        d.CurrentCommand.piecewise_linear([0, 1, 1, 2], [0, 1, 2, 0]),
+    )
+    for c in commands:
+        ts = np.concatenate([np.linspace(-1, 120, 2001), np.array(c.times)])
+        scalar = np.array([c.current(float(x)) for x in ts])
+        assert_allclose(c.current(ts), scalar, atol=1e-15)
