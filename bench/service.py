@@ -240,8 +240,8 @@ def main() -> int:
                 )
 
         print(
-            f"\nwrk -t1 -c{args.connections} -d{args.duration:g}s, {args.rounds} rounds "
-            f"alternated, one worker, {args.threads} threads (median of rounds):"
+            f"\nwrk -t1 -c{args.connections} -d{args.duration:g}s, {args.rounds} "
+            f"rounds alternated, one worker, {args.threads} threads (median of rounds):"
         )
         summary = {}
         for name, runs in results.items():

@@ -22,7 +22,11 @@ def _migrate(revision: str = "head") -> None:
     from app.services.valve_types import ensure_presets
 
     settings = _settings()
-    migrations.upgrade(settings.database_url, revision, settings.migrations_dir)
+    try:
+        migrations.upgrade(settings.database_url, revision, settings.migrations_dir)
+    except FileNotFoundError as exc:
+        typer.echo(f"valve-life: {exc}", err=True)
+        raise typer.Exit(1) from None
     if revision == "head":
         db = Database(make_engine(settings.database_url))
         try:

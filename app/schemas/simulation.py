@@ -6,7 +6,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.schemas.common import Identifier, WholeNumber
 
-Clearance = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1000.0)]
+# At least 0.01 µm (MIN_CLEARANCE_UM): a denormal in µm is 0 m, a division by 0.
+Clearance = Annotated[
+    float, Field(strict=True, allow_inf_nan=False, ge=0.01, le=1000.0)
+]
 CurrentMa = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=200.0)]
 # At least 0.1 ms (app.services.simulation.MIN_TIME_S): shorter ones divide by zero.
 PulseWidth = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=1e-4, le=10.0)]

@@ -15,6 +15,9 @@ from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
 
+MIN_CLEARANCE_UM = 0.01
+"""Smallest clearance simulated; a denormal one is 0 m in SI, a division by 0. [µm]"""
+
 MIN_TIME_S = 1e-4
 """Shortest pulse width and duration simulated. [s]"""
 
@@ -40,9 +43,10 @@ def _opt(value: float | None, scale: float) -> float | None:
 def check_clearance_um(vt: ValveType, clearance_um: float, field: str) -> float:
     """The clearance in metres, or a 422 in API units."""
     upper = dynamics.MAX_CLEARANCE_FACTOR * vt.pilot.initial_clearance / MICROMETRE
-    if not 0.0 < clearance_um <= upper:
+    if not MIN_CLEARANCE_UM <= clearance_um <= upper:
         msg = (
-            f"{clearance_um:g} µm is outside the model's range 0 < clearance <= "
+            f"{clearance_um:g} µm is outside the model's range {MIN_CLEARANCE_UM:g} "
+            "<= clearance <= "
             f"{upper:g} µm ({dynamics.MAX_CLEARANCE_FACTOR:g} x the type's initial "
             "clearance)"
         )

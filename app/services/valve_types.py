@@ -34,6 +34,7 @@ from app.core.errors import (
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
 from app.schemas.valve_type import ValveTypeCreate
+from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
 from engine.units import MICROMETRE
@@ -215,48 +216,54 @@ def create_type(
                 f"parameter_overrides_si[{key!r}]: {msg}",
                 [field_error(["parameter_overrides_si", key], msg)],
             )
-    with db.write() as session, session.begin():
-        base = registry.resolve(session, body.base_type)
-        try:
-            parameters.with_overrides(base, overrides, name=body.type_id)
-        except InputRangeError as exc:
-            key = exc.name if exc.name in overrides else str(exc.value)
-            msg = f"{exc.value!r} is not allowed: expected {exc.allowed} (SI units)"
-            raise UnprocessableInput(
-                f"parameter_overrides_si[{key!r}]: {msg}; GET /valve-types/"
-                f"{body.base_type} lists the parameter names.",
-                [field_error(["parameter_overrides_si", key], msg)],
-            ) from None
-        description = (
-            body.description
-            if body.description is not None
-            else (f"{body.base_type} with {len(overrides)} override(s)")
-        )
-        existing = session.get(ValveTypeRow, body.type_id)
-        if existing is not None:
-            same = (
-                not existing.is_preset
-                and existing.base_type == body.base_type
-                and dict(existing.parameter_overrides_si) == overrides
-                and (body.description is None or existing.description == description)
+
+    def attempt() -> tuple[ValveTypeRow, bool]:
+        with db.write() as session, session.begin():
+            base = registry.resolve(session, body.base_type)
+            try:
+                parameters.with_overrides(base, overrides, name=body.type_id)
+            except InputRangeError as exc:
+                key = exc.name if exc.name in overrides else str(exc.value)
+                msg = f"{exc.value!r} is not allowed: expected {exc.allowed} (SI units)"
+                raise UnprocessableInput(
+                    f"parameter_overrides_si[{key!r}]: {msg}; GET /valve-types/"
+                    f"{body.base_type} lists the parameter names.",
+                    [field_error(["parameter_overrides_si", key], msg)],
+                ) from None
+            description = (
+                body.description
+                if body.description is not None
+                else (f"{body.base_type} with {len(overrides)} override(s)")
             )
-            if same:
-                return existing, False
-            raise ValveTypeConflict(
-                f"Valve type {body.type_id!r} already exists with other parameters; "
-                "types are immutable, choose a new type_id.",
-                [field_error(["type_id"], "already exists")],
+            existing = session.get(ValveTypeRow, body.type_id)
+            if existing is not None:
+                same = (
+                    not existing.is_preset
+                    and existing.base_type == body.base_type
+                    and dict(existing.parameter_overrides_si) == overrides
+                    and (
+                        body.description is None or existing.description == description
+                    )
+                )
+                if same:
+                    return existing, False
+                raise ValveTypeConflict(
+                    f"Valve type {body.type_id!r} already exists with other "
+                    "parameters; types are immutable, choose a new type_id.",
+                    [field_error(["type_id"], "already exists")],
+                )
+            row = ValveTypeRow(
+                type_id=body.type_id,
+                base_type=body.base_type,
+                description=description,
+                is_preset=False,
+                parameter_overrides_si=overrides,
+                created_at=utcnow(),
             )
-        row = ValveTypeRow(
-            type_id=body.type_id,
-            base_type=body.base_type,
-            description=description,
-            is_preset=False,
-            parameter_overrides_si=overrides,
-            created_at=utcnow(),
-        )
-        session.add(row)
-    return row, True
+            session.add(row)
+        return row, True
+
+    return retry_on_integrity_error(attempt)
 
 
 def public(

@@ -18,6 +18,7 @@ from app.models import Valve
 from app.models.base import utcnow
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
 from app.services import life
+from app.services.retry import retry_on_integrity_error
 from app.services.state import ServiceState
 from app.services.valve_types import TypeRegistry
 from engine.units import MICROMETRE
@@ -80,51 +81,55 @@ def create(
         # Outside the write transaction: it may compute (and persist) the type's
         # wear table once.
         life.check_installable(state, body.valve_type, vt, initial)
-    with db.write() as session, session.begin():
-        counter = body.flight_cycles
-        if counter is None:
-            counter = body.flight_cycles_at_install
-        if counter < body.flight_cycles_at_install:
-            raise UnprocessableInput(
-                "flight_cycles must be at least flight_cycles_at_install "
-                f"({body.flight_cycles_at_install}).",
-                [field_error(["flight_cycles"], "below flight_cycles_at_install")],
-            )
-        values = {
-            "valve_type": body.valve_type,
-            "part_number": body.part_number,
-            "serial_number": body.serial_number,
-            "aircraft_registration": body.aircraft_registration,
-            "position": body.position,
-            "installed_at": body.installed_at,
-            "flight_cycles_at_install": body.flight_cycles_at_install,
-            "initial_clearance_um": float(initial),
-        }
-        existing = session.get(Valve, body.valve_id, with_for_update=True)
-        if existing is not None:
-            differing = [k for k, v in values.items() if getattr(existing, k) != v]
-            if differing:
-                raise ValveConflict(
-                    f"Valve {body.valve_id!r} already exists with other "
-                    f"{', '.join(differing)}; use PATCH /valves/{{valve_id}} to change "
-                    "the counter or identity fields.",
-                    [
-                        field_error([k], "differs from the stored valve")
-                        for k in differing
-                    ],
+
+    def attempt() -> tuple[dict[str, Any], bool]:
+        with db.write() as session, session.begin():
+            counter = body.flight_cycles
+            if counter is None:
+                counter = body.flight_cycles_at_install
+            if counter < body.flight_cycles_at_install:
+                raise UnprocessableInput(
+                    "flight_cycles must be at least flight_cycles_at_install "
+                    f"({body.flight_cycles_at_install}).",
+                    [field_error(["flight_cycles"], "below flight_cycles_at_install")],
                 )
-            return public(existing), False
-        now = utcnow()
-        valve = Valve(
-            valve_id=body.valve_id,
-            flight_cycles=counter,
-            revision=0,
-            created_at=now,
-            updated_at=now,
-            **values,
-        )
-        session.add(valve)
-    return public(valve), True
+            values = {
+                "valve_type": body.valve_type,
+                "part_number": body.part_number,
+                "serial_number": body.serial_number,
+                "aircraft_registration": body.aircraft_registration,
+                "position": body.position,
+                "installed_at": body.installed_at,
+                "flight_cycles_at_install": body.flight_cycles_at_install,
+                "initial_clearance_um": float(initial),
+            }
+            existing = session.get(Valve, body.valve_id, with_for_update=True)
+            if existing is not None:
+                differing = [k for k, v in values.items() if getattr(existing, k) != v]
+                if differing:
+                    raise ValveConflict(
+                        f"Valve {body.valve_id!r} already exists with other "
+                        f"{', '.join(differing)}; use PATCH /valves/{{valve_id}} to "
+                        "change the counter or identity fields.",
+                        [
+                            field_error([k], "differs from the stored valve")
+                            for k in differing
+                        ],
+                    )
+                return public(existing), False
+            now = utcnow()
+            valve = Valve(
+                valve_id=body.valve_id,
+                flight_cycles=counter,
+                revision=0,
+                created_at=now,
+                updated_at=now,
+                **values,
+            )
+            session.add(valve)
+        return public(valve), True
+
+    return retry_on_integrity_error(attempt)
 
 
 _BY_ID = select(Valve.__table__).where(Valve.__table__.c.valve_id == bindparam("id"))

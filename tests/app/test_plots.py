@@ -289,6 +289,9 @@ def test_valve_page_shows_the_apis_numbers(client: Any, worn: dict[str, Any]) ->
     assert f"{rl['remaining_flight_cycles']:,}" in r.text
     assert "LAB-3" in r.text
     assert len(cells.images) == 4
+    for href in cells.links:  # every link of the page resolves
+        if href.startswith("/") and not href.startswith("/docs"):
+            assert client.get(href).status_code == 200, href
     for src in cells.images:
         img = client.get(src)
         assert img.status_code == 200

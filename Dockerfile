@@ -1,0 +1,45 @@
+# valve-life service image: python:3.11-slim, non-root, migrations then serve.
+#
+#   docker build -t valve-life .
+#   docker run -p 8000:8000 -e VALVE_LIFE_API_KEYS=change-me -v valve-life:/data valve-life
+#
+# Without VALVE_LIFE_API_KEYS the service refuses to bind 0.0.0.0 (writes would be
+# open to anyone); pass `valve-life serve --host 0.0.0.0 --insecure` as the command
+# to run it open on purpose. For PostgreSQL set VALVE_LIFE_DATABASE_URL to
+# postgresql+psycopg://user:password@host:5432/db (several replicas may share it).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin valvelife \
+    && mkdir -p /data \
+    && chown valvelife:valvelife /data
+
+WORKDIR /app
+
+# Dependencies and the package (engine + app) first, for the layer cache.
+COPY pyproject.toml README.md ./
+COPY engine ./engine
+COPY app ./app
+RUN pip install .
+
+# The wheel carries engine/ and app/ only; the Alembic migrations stay a top-level
+# directory (the project's layout) and are found through VALVE_LIFE_MIGRATIONS_DIR.
+COPY alembic.ini ./
+COPY migrations ./migrations
+
+ENV VALVE_LIFE_DATABASE_URL=sqlite:////data/valve-life.db \
+    VALVE_LIFE_MIGRATIONS_DIR=/app/migrations
+
+USER valvelife
+VOLUME ["/data"]
+EXPOSE 8000
+
+HEALTHCHECK --interval=30s --timeout=3s --start-period=30s --retries=3 \
+    CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health/live', timeout=2).status == 200 else 1)"]
+
+# Migrate, then serve (serve would migrate too; --no-migrate avoids doing it twice).
+CMD ["sh", "-c", "valve-life db upgrade && exec valve-life serve --host 0.0.0.0 --port 8000 --no-migrate"]
