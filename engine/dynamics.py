@@ -368,11 +368,16 @@ class CurrentCommand:
         cuts = [t0] + [b for b in self.breakpoints if t0 < b < t1] + [t1]
         out = []
         for a, b in itertools.pairwise(cuts):
-            ia = self.current(a)
-            # left limit at b: evaluate just inside the piece
-            mid = 0.5 * (a + b)
-            slope = (self.current(mid) - ia) / (mid - a)
-            out.append((a, b, ia, slope))
+            if not b > a:
+                continue
+            ia = self._scalar(a)
+            # left limit at b: the first current listed at b, else interpolated
+            k = bisect.bisect_left(self.times, b)
+            if k < len(self.times) and self.times[k] == b:
+                ib = self.currents[k]
+            else:
+                ib = self._scalar(b)
+            out.append((a, b, ia, (ib - ia) / (b - a)))
         return out
 
 
@@ -1281,7 +1286,8 @@ def simulate(
     command : CurrentCommand
         Coil current :math:`i(t)`.
     duration : float
-        Simulated time from the rest state at t = 0, ``0 < duration <= 1e4``. [s]
+        Simulated time from the rest state at t = 0, ``1e-9 <= duration <= 1e4``.
+        [s]
     clearance : float or None, optional
         Zero-position clearance :math:`x_{d0}`; default the valve's initial one,
         allowed ``0 < clearance <= 2 * initial``. [m]
@@ -1328,9 +1334,9 @@ def simulate(
     """
     x = check_clearance(valve, clearance)
     _check_model(model)
-    dur = _finite("duration", duration, "0 < duration <= 1e4 s")
-    if not 0.0 < dur <= 1e4:
-        raise InputRangeError("duration", duration, "0 < duration <= 1e4 s")
+    dur = _finite("duration", duration, "1e-9 s <= duration <= 1e4 s")
+    if not 1e-9 <= dur <= 1e4:
+        raise InputRangeError("duration", duration, "1e-9 s <= duration <= 1e4 s")
     if points is None:
         n = int(min(20001, max(201, round(dur / 1e-4) + 1)))
     else:

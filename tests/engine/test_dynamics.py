@@ -296,3 +296,13 @@ def test_current_scalar_and_vector_paths_agree():
         ts = np.concatenate([np.linspace(-1, 120, 2001), np.array(c.times)])
         scalar = np.array([c.current(float(x)) for x in ts])
         assert_allclose(c.current(ts), scalar, atol=1e-15)
+
+
+def test_tiny_pulse_width_is_handled():
+    # a sub-denormal pulse is a valid (if useless) command: no division by zero
+    cmd = d.CurrentCommand.square_wave(0.06, 1e-320)
+    assert cmd.segments(0.0, 0.01)[-1][3] == 0.0
+    r = d.simulate(PAPER_VALVE, cmd, 0.01, points=11)
+    assert_allclose(r.brake_pressure, PAPER_VALVE.supply.return_pressure, atol=1.0)
+    with pytest.raises(InputRangeError, match="duration"):
+        d.simulate(PAPER_VALVE, cmd, 1e-12)
