@@ -200,16 +200,28 @@ def test_settled_state_matches_long_dynamic_hold():
 
 
 def test_static_solver_matches_slow_sweep():
-    # the algebraic quasi-static solver against a 12 mA/s dynamic sweep (10x the
-    # paper's rate, to keep the test fast) on the rising branch
-    cur = np.linspace(0.0, 0.06, 241)
+    # the algebraic quasi-static solver against the paper's 1.2 mA/s dynamic sweep
+    # 0 -> 60 -> 0 mA (100 s simulated)
+    from engine.metrics import static_metrics
+
+    cur = np.linspace(0.0, 0.06, 1201)
     sc = d.static_characteristic(PAPER_VALVE, cur)
     r = d.simulate(
-        PAPER_VALVE, d.CurrentCommand.triangle(0.06, 12e-3), 10.0, points=2001
+        PAPER_VALVE, d.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001
     )
-    up = r.t <= 5.0
-    dyn = np.interp(cur[40:200], r.current[up], r.brake_pressure[up])
-    assert_allclose(dyn, sc.rising[40:200], atol=0.02 * 21e6)
+    up, down = r.t <= 50.0, r.t >= 50.0
+    rising = np.interp(cur, r.current[up], r.brake_pressure[up])
+    falling = np.interp(cur, r.current[down][::-1], r.brake_pressure[down][::-1])
+    assert_allclose(rising[80:1100], sc.rising[80:1100], atol=0.01 * 21e6)
+    assert_allclose(falling[80:1100], sc.falling[80:1100], atol=0.01 * 21e6)
+    dyn = d.StaticCharacteristic(
+        cur, rising, falling, cur * 0, cur * 0, cur * 0, sc.clearance, "nonlinear"
+    )
+    kw = {"desired_pressure": 21e6, "return_pressure": 0.5e6}
+    a, b = static_metrics(sc, **kw), static_metrics(dyn, **kw)
+    assert a.dead_zone == pytest.approx(b.dead_zone, abs=0.02e-3)
+    assert a.hysteresis == pytest.approx(b.hysteresis, abs=0.002)
+    assert a.linearity == pytest.approx(b.linearity, abs=0.002)
 
 
 def test_integration_failure_raises_not_garbage():
