@@ -16,6 +16,7 @@ from __future__ import annotations
 import io
 import re
 from collections.abc import Iterator
+from functools import lru_cache
 from xml.sax.saxutils import escape
 
 import matplotlib
@@ -54,9 +55,40 @@ def style(i: int) -> dict[str, object]:
     return dict(STYLES[i % len(STYLES)])
 
 
+REPLACEMENT = "\ufffd"
+_XML_INVALID = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_safe(text: str) -> str:
+    """``text`` with every character XML 1.0 forbids replaced by U+FFFD."""
+    return _XML_INVALID.sub(REPLACEMENT, text)
+
+
+@lru_cache(maxsize=1)
+def _glyphs() -> frozenset[int]:
+    """Code points the default font draws (DejaVu Sans, shipped with matplotlib)."""
+    from matplotlib import font_manager
+    from matplotlib.ft2font import FT2Font
+
+    path = font_manager.findfont(
+        font_manager.FontProperties(), fallback_to_default=True
+    )
+    return frozenset(FT2Font(path).get_charmap())
+
+
 def plain(text: str) -> str:
-    """User text made literal for matplotlib (no mathtext from ``$``)."""
-    return text.replace("\\", "\\\\").replace("$", r"\$")
+    """User text made safe and literal for matplotlib.
+
+    No mathtext from ``$``; a character the font cannot draw becomes U+FFFD, so
+    matplotlib never warns about a missing glyph (``warnings.catch_warnings`` is
+    not thread-safe, so the warning is avoided rather than silenced); and the
+    result is valid in XML, for the SVG.
+    """
+    glyphs = _glyphs()
+    safe = "".join(
+        c if ord(c) in glyphs or c in "\n " else REPLACEMENT for c in xml_safe(text)
+    )
+    return safe.replace("\\", "\\\\").replace("$", r"\$")
 
 
 def new_figure(nrows: int = 1, *, sharex: bool = False) -> tuple[Figure, list[Axes]]:
@@ -77,6 +109,7 @@ def _svg_with_title(svg: bytes, title: str, description: str) -> bytes:
     match = re.search(r"<svg\b[^>]*>", text)
     if match is None:  # pragma: no cover - matplotlib always writes the root
         raise RuntimeError("matplotlib wrote an SVG without a root element")
+    title, description = xml_safe(title), xml_safe(description)
     head = f"\n <title>{escape(title)}</title>\n <desc>{escape(description)}</desc>"
     return (text[: match.end()] + head + text[match.end() :]).encode("utf-8")
 

@@ -397,3 +397,24 @@ def test_the_service_starts_without_matplotlib() -> None:
         "assert 'matplotlib' in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_text_the_font_cannot_draw_is_replaced_not_warned(client: Any) -> None:
+    """Fuzzed ids (CJK, non-characters, C1 controls) render without a warning
+    (pytest turns warnings into errors) and the SVG stays valid XML."""
+    from urllib.parse import quote
+
+    odd = "BV-\u4e2d\u6587-\ufffe-\u0085-\U0001d11e"
+    create_valve(client, odd)
+    r = client.post(
+        f"/valves/{quote(odd, safe='')}/oil-samples", json=sample("S-\u4e2d", 10, 6)
+    )
+    assert r.status_code == 201, r.text
+    for kind in VALVE_PLOTS:
+        for fmt in ("svg", "png"):
+            r = client.get(f"/valves/{quote(odd, safe='')}/plots/{kind}?format={fmt}")
+            assert r.status_code == 200, (kind, fmt, r.text)
+        title, _, _ = svg_text(
+            client.get(f"/valves/{quote(odd, safe='')}/plots/{kind}").content
+        )
+        assert "BV-\u4e2d\u6587" in title  # the accessible title keeps the id
