@@ -637,7 +637,7 @@ TABLE_BELOW = 6.0 * MICROMETRE
 """Clearance-table span below the valve's initial clearance. [m]"""
 TABLE_ABOVE = 30.0 * MICROMETRE
 """Clearance-table span above the valve's initial clearance. [m]"""
-TABLE_STEP = 2.0 * MICROMETRE
+TABLE_STEP = 1.0 * MICROMETRE
 """Clearance-table node spacing. [m]"""
 
 
@@ -709,8 +709,8 @@ def dynamic_rate_table(valve: ValveType) -> DynamicRateTable:
     Returns
     -------
     DynamicRateTable
-        Nodes every 2 µm from 6 µm below to 30 µm above the initial clearance
-        (19 simulations, cached); used by the clearance-feedback mode (eq 19) and
+        Nodes every 1 µm from 6 µm below to 30 µm above the initial clearance
+        (37 simulations, cached); used by the clearance-feedback mode (eq 19) and
         for initial clearances other than the type's own.
 
     Raises

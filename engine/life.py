@@ -1608,6 +1608,19 @@ class LifeDistribution:
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
 
 
+def _quantiles(rows: FloatArray, qs: tuple[float, ...]) -> FloatArray:
+    """Quantiles of each row by numpy's default ("linear") definition, shaped
+    (rows, quantiles); one sort is faster than numpy.quantile's selection here."""
+    ordered = np.sort(rows, axis=1)
+    n = ordered.shape[1]
+    pos = np.asarray(qs) * (n - 1)
+    lo = np.floor(pos).astype(np.intp)
+    hi = np.minimum(lo + 1, n - 1)
+    w = pos - lo
+    out: FloatArray = ordered[:, lo] * (1.0 - w) + ordered[:, hi] * w
+    return out
+
+
 def _early_moments(
     h: OilHistory, end_sample: int, halfwidth: float
 ) -> tuple[float, float]:
@@ -1745,7 +1758,7 @@ def remaining_life_distribution(
     needed = wm.exposure_between(x, th) / factor
     left = _crossing(p.future, needed, noise, first)
     health = health_index(x, x0, th)
-    cq, rq, hq = np.quantile(np.stack((x, left, health)), [0.05, 0.5, 0.95], axis=1).T
+    cq, rq, hq = _quantiles(np.stack((x, left, health)), (0.05, 0.5, 0.95))
     return LifeDistribution(
         deterministic=det,
         clearance_p05=float(cq[0]),
