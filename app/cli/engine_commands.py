@@ -117,7 +117,9 @@ def threshold_command(
         "initial_regulation_time_ms": _scaled(r.initial_regulation_time, MILLISECOND),
         "criteria": {
             name: {
-                "limit": c.limit,
+                ("limit_ms" if name == "regulation_time" else "limit_pct"): (
+                    c.limit / (MILLISECOND if name == "regulation_time" else PERCENT)
+                ),
                 "clearance_um": _scaled(c.clearance, MICROMETRE),
             }
             for name, c in r.criteria.items()
