@@ -14,7 +14,7 @@ from app.core.errors import (
     ValveNotFound,
     field_error,
 )
-from app.models import Valve
+from app.models import OilSample, Valve
 from app.models.base import utcnow
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
 from app.services import life
@@ -194,6 +194,22 @@ def patch(db: Database, valve_id: str, body: ValveUpdate) -> dict[str, Any]:
                 f"counter never goes back (got {new_count}).",
                 [field_error(["flight_cycles"], "below the stored counter")],
             )
+        if new_count is not None:
+            # The latest known counter is also its last sample's (api.md): a
+            # counter below a sample already drawn would move it backwards.
+            last = session.execute(
+                select(OilSample.sample_id, OilSample.flight_cycles)
+                .where(OilSample.valve_id == valve_id)
+                .order_by(OilSample.flight_cycles.desc())
+                .limit(1)
+            ).first()
+            if last is not None and new_count < last.flight_cycles:
+                raise ValveConflict(
+                    f"Valve {valve_id!r} has sample {last.sample_id!r} drawn at "
+                    f"{last.flight_cycles} flight cycles; the counter never goes "
+                    f"back (got {new_count}).",
+                    [field_error(["flight_cycles"], "below the last sample's cycles")],
+                )
         changed = {k: v for k, v in changes.items() if getattr(valve, k) != v}
         if changed:
             if new_count is not None:
