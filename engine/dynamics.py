@@ -32,11 +32,14 @@ nozzle 1), :math:`Q_s = C_v W \\max(x_v - x_0, 0)\\sqrt{2/\\rho}\\,
 penalties, :math:`F = -k\\delta - c\\,\\dot\\delta\\,\\min(\\delta/\\delta_c, 1)` for a
 penetration :math:`\\delta > 0` (continuous force, :math:`\\delta_c` = 1 µm).
 
-The integrator is a Rosenbrock method (Shampine's L-stable ode23s pair, orders 2
-and 3) with the analytic Jacobian, on scaled states, stepping exactly onto the
-breakpoints of the piecewise-linear current; output is cubic Hermite
-interpolation between accepted steps. A failed integration raises
-:class:`~engine.exceptions.IntegrationError`; nothing is returned.
+Integration (:func:`simulate`): by default ODEPACK's LSODA [3]_ through
+:func:`scipy.integrate.odeint` with the analytic Jacobian (:func:`jacobian`),
+which runs implicit BDF formulas with Newton iteration while the problem is stiff;
+or (``method="rosenbrock"``) a pure-Python Rosenbrock method, Shampine's L-stable
+ode23s pair [2]_, with the same Jacobian on scaled states and cubic Hermite output.
+Both step exactly onto the breakpoints of the piecewise-linear current. A failed
+integration raises :class:`~engine.exceptions.IntegrationError`; nothing is
+returned.
 
 References
 ----------
@@ -44,6 +47,9 @@ References
    Flapper Pressure Servo Valve Used in Aircraft Brake System", eqs 1-10, 21-23.
 .. [2] L. F. Shampine and M. W. Reichelt, "The MATLAB ODE suite," *SIAM J. Sci.
    Comput.*, vol. 18, no. 1, pp. 1-22, 1997, :doi:`10.1137/S1064827594276424`.
+.. [3] L. R. Petzold, "Automatic selection of methods for solving stiff and nonstiff
+   systems of ordinary differential equations," *SIAM J. Sci. Stat. Comput.*,
+   vol. 4, no. 1, pp. 136-148, 1983, :doi:`10.1137/0904010`.
 """
 
 from __future__ import annotations
