@@ -1,0 +1,72 @@
+"""`valve-life db upgrade` and the start-up checks of `valve-life serve`."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from app.cli import cli
+from app.cli.service_commands import is_loopback
+from app.core.config import get_settings
+
+
+@pytest.fixture
+def env(monkeypatch, tmp_path):
+    monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", f"sqlite:///{tmp_path / 'cli.db'}")
+    monkeypatch.delenv("VALVE_LIFE_API_KEYS", raising=False)
+    # serve sets these for its server process; keep them out of this one's env.
+    monkeypatch.setenv("VALVE_LIFE_WARM_UP", "false")
+    monkeypatch.setenv("VALVE_LIFE_THREADS", "8")
+    get_settings.cache_clear()
+    yield monkeypatch
+    get_settings.cache_clear()
+
+
+def test_db_upgrade_and_current(env):
+    runner = CliRunner()
+    r = runner.invoke(cli, ["db", "upgrade"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["db", "current"])
+    assert r.exit_code == 0, r.output
+    current, head = r.output.split("current:")[1].split("head:")
+    assert current.strip() == head.strip() != "None"
+
+
+def test_serve_refuses_open_public_bind(env):
+    r = CliRunner().invoke(cli, ["serve", "--host", "0.0.0.0"])
+    assert r.exit_code == 2
+    assert "refusing to bind 0.0.0.0" in r.output
+    assert "VALVE_LIFE_API_KEYS" in r.output
+
+
+def test_serve_says_it_runs_open(env, monkeypatch):
+    import uvicorn
+
+    calls = []
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **k: calls.append(k))
+    r = CliRunner().invoke(cli, ["serve", "--port", "8999", "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    assert "runs OPEN" in r.output
+    assert calls[0]["workers"] == 2
+    assert calls[0]["host"] == "127.0.0.1"
+    assert calls[0]["factory"] is True
+    env.setenv("VALVE_LIFE_API_KEYS", "k1")
+    get_settings.cache_clear()
+    r = CliRunner().invoke(cli, ["serve", "--host", "0.0.0.0", "--no-migrate"])
+    assert r.exit_code == 0, r.output
+    assert "bearer key" in r.output
+
+
+@pytest.mark.parametrize(
+    ("host", "loopback"),
+    [
+        ("127.0.0.1", True),
+        ("localhost", True),
+        ("::1", True),
+        ("0.0.0.0", False),
+        ("10.0.0.5", False),
+        ("example.org", False),
+    ],
+)
+def test_is_loopback(host, loopback):
+    assert is_loopback(host) is loopback
