@@ -22,7 +22,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, Path, Query, Response
 from pydantic import ValidationError
 
-from app.api.deps import ReadSessionDep, StateDep
+from app.api.deps import StateDep
 from app.core.errors import UnprocessableInput, validation_detail, validation_fields
 from app.plots import MEDIA_TYPES
 from app.schemas.common import ID_PATTERN
@@ -77,7 +77,6 @@ def _image(body: bytes, fmt: PlotFormat) -> Response:
 )
 def step_response(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
 ) -> Response:
@@ -85,7 +84,9 @@ def step_response(
     paper's 60 mA, 0.2 s pulse, at the valve's estimated clearance and at its
     installed clearance, with the ±20 % steady-state error band of eq 24. Without
     oil samples only the installed clearance is drawn and the picture says so."""
-    return _image(service.step_response_image(state, session, valve_id, fmt), fmt)
+    with state.db.read() as session:
+        image = service.step_response_image(state, session, valve_id, fmt)
+    return _image(image, fmt)
 
 
 @router.get(
@@ -96,14 +97,15 @@ def step_response(
 )
 def pressure_current(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
 ) -> Response:
     """Brake pressure [MPa] against current [mA], rising and falling branches of
     a 0-60-0 mA quasi-static sweep at the valve's estimated clearance (the new
     valve's curve dotted), the dead zone shaded."""
-    return _image(service.pressure_current_image(state, session, valve_id, fmt), fmt)
+    with state.db.read() as session:
+        image = service.pressure_current_image(state, session, valve_id, fmt)
+    return _image(image, fmt)
 
 
 @router.get(
@@ -114,14 +116,15 @@ def pressure_current(
 )
 def clearance(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
 ) -> Response:
     """Nozzle-flapper clearance [µm] against flight cycles, through every entry of
     ``GET /valves/{valve_id}/clearance``'s ledger, each oil sample marked with its
     level, the failure threshold as a line and today's p05-p95 as an error bar."""
-    return _image(service.clearance_image(state, session, valve_id, fmt), fmt)
+    with state.db.read() as session:
+        image = service.clearance_image(state, session, valve_id, fmt)
+    return _image(image, fmt)
 
 
 @router.get(
@@ -132,7 +135,6 @@ def clearance(
 )
 def remaining_life(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
     scenario: Scenario = Query(default="hold", description="Forecast scenario."),
@@ -141,9 +143,9 @@ def remaining_life(
     and a band whose edges reach the threshold at the p05 and p95 remaining life
     of ``GET /valves/{valve_id}/remaining-life`` (the deterministic path under the
     scenario, stretched in cycles to each quantile)."""
-    return _image(
-        service.remaining_life_image(state, session, valve_id, fmt, scenario), fmt
-    )
+    with state.db.read() as session:
+        image = service.remaining_life_image(state, session, valve_id, fmt, scenario)
+    return _image(image, fmt)
 
 
 @router.get(
@@ -154,13 +156,14 @@ def remaining_life(
 )
 def erosion_rate(
     state: StateDep,
-    session: ReadSessionDep,
     type_id: str = TypeId,
     fmt: PlotFormat = FormatQuery,
 ) -> Response:
     """Erosion rate [kg/(m²·s)] on a log scale against distance [µm], 10-90 µm, at
     levels 6-9, with the type's initial clearance and threshold (Fig 11)."""
-    return _image(service.erosion_rate_image(state, session, type_id, fmt), fmt)
+    with state.db.read() as session:
+        image = service.erosion_rate_image(state, session, type_id, fmt)
+    return _image(image, fmt)
 
 
 @router.get(
@@ -171,7 +174,6 @@ def erosion_rate(
 )
 def service_life(
     state: StateDep,
-    session: ReadSessionDep,
     fmt: PlotFormat = FormatQuery,
     valve_type: str = Query(
         default="nfpsv-paper", min_length=1, max_length=128, pattern=ID_PATTERN
@@ -207,4 +209,6 @@ def service_life(
             [{**e, "loc": ("query", *e["loc"])} for e in exc.errors()]
         )
         raise UnprocessableInput(validation_detail(fields), fields) from None
-    return _image(service.service_life_image(state, session, body, fmt), fmt)
+    with state.db.read() as session:
+        image = service.service_life_image(state, session, body, fmt)
+    return _image(image, fmt)

@@ -16,7 +16,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 import app as app_package
-from app.api.deps import ReadSessionDep, StateDep
+from app.api.deps import StateDep
 from app.core.errors import AppError
 from app.schemas.common import ID_PATTERN
 from app.schemas.life import Scenario
@@ -84,13 +84,13 @@ def stylesheet() -> Response:
 @router.get("/fleet", response_class=HTMLResponse)
 def fleet(
     state: StateDep,
-    session: ReadSessionDep,
     scenario: Scenario = Query(default="hold"),
     limit: int = Query(default=100, ge=1, le=10_000),
 ) -> HTMLResponse:
     """Valves ranked by remaining flight cycles, each linked to its page."""
     try:
-        page = service.fleet_page(state, session, scenario=scenario, limit=limit)
+        with state.db.read() as session:
+            page = service.fleet_page(state, session, scenario=scenario, limit=limit)
     except AppError as exc:
         return _error_page(exc)
     return _page("fleet.html", **page)
@@ -99,12 +99,12 @@ def fleet(
 @router.get("/valves/{valve_id}", response_class=HTMLResponse)
 def valve(
     state: StateDep,
-    session: ReadSessionDep,
     valve_id: str = Path(min_length=1, max_length=128, pattern=ID_PATTERN),
 ) -> HTMLResponse:
     """One valve: identity, latest samples, clearance and remaining life, plots."""
     try:
-        page = service.valve_page(state, session, valve_id)
+        with state.db.read() as session:
+            page = service.valve_page(state, session, valve_id)
     except AppError as exc:
         return _error_page(exc)
     return _page("valve.html", **page)
