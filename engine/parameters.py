@@ -81,8 +81,10 @@ class TorqueMotor:
     """
 
     # Calibrated values below: output of `valve-life calibrate` (engine.calibration,
-    # default targets of docs/calibration-targets.toml), started from the spec's
-    # second parameter set; see docs/model.md.
+    # default targets = docs/calibration-targets.toml), run from the preset of the
+    # time (itself fitted from the spec's second parameter set); `valve-life
+    # calibrate` from these values returns them unchanged (tests/engine/
+    # test_calibration.py). See docs/model.md section 5.
     torque_constant: float = 0.457982
     magnetic_stiffness: float = 0.100000
     armature_inertia: float = 1.2e-7
