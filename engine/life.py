@@ -1608,6 +1608,42 @@ class LifeDistribution:
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
 
 
+def _standard_draws(
+    seed: int, n_draws: int, width: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The standard draws, cached when small (at most 35 MB held)."""
+    if width <= 32 and n_draws <= 8192:
+        return _cached_draws(seed, n_draws, width)
+    return _make_draws(seed, n_draws, width)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_draws(
+    seed: int, n_draws: int, width: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    return _make_draws(seed, n_draws, width)
+
+
+def _make_draws(
+    seed: int, n_draws: int, width: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The Monte Carlo's standard draws for a seed (the same on every call, so
+    they are cached): normals for the erosion factor and the threshold, uniform
+    level errors on [-1, 1) for ``width`` samples (rows, the last sample first in
+    the stream, then reversed into sample order; a final zero row), and normals for
+    the early block."""
+    rng = np.random.default_rng(seed)
+    z_factor = rng.standard_normal(n_draws)
+    z_threshold = rng.standard_normal(n_draws)
+    block = rng.uniform(-1.0, 1.0, size=(width, n_draws))
+    unit_noise = np.zeros((width + 1, n_draws))
+    unit_noise[:-1] = block[::-1]
+    z_early = rng.standard_normal(n_draws)
+    for arr in (z_factor, z_threshold, unit_noise, z_early):
+        arr.setflags(write=False)
+    return z_factor, z_threshold, unit_noise, z_early
+
+
 def _quantiles(rows: FloatArray, qs: tuple[float, ...]) -> FloatArray:
     """Quantiles of each row by numpy's default ("linear") definition, shaped
     (rows, quantiles); one sort is faster than numpy.quantile's selection here."""
@@ -1726,25 +1762,20 @@ def remaining_life_distribution(
     h, past, x0, wm = p.history, p.past, p.initial_clearance, p.wear
     m = h.cycles.size
     n_draws = u.draws
-    rng = np.random.default_rng(u.seed)
-    factor = np.exp(u.erosion_sigma_ln * rng.standard_normal(n_draws))
-    th = p.threshold + u.threshold_sigma * rng.standard_normal(n_draws)
-    early = np.zeros(n_draws)
-
     i_as_of = int(np.searchsorted(h.cycles, p.as_of, side="right")) - 1
     first = max(0, i_as_of - TAIL_SAMPLES)
-    noise = np.zeros((m - first + 1, n_draws))
-    # drawn last sample first, one block of draws per sample, so that a sample's
-    # errors do not depend on how many earlier samples are drawn exactly
-    block = rng.uniform(
-        -u.level_halfwidth, u.level_halfwidth, size=(m - first, n_draws)
+    z_factor, z_threshold, unit_noise, z_early = _standard_draws(
+        u.seed, n_draws, m - first
     )
-    noise[:-1] = block[::-1]
+    factor = np.exp(u.erosion_sigma_ln * z_factor)
+    th = p.threshold + u.threshold_sigma * z_threshold
+    early = np.zeros(n_draws)
+    noise = unit_noise * u.level_halfwidth
     sub = past
     if first >= 1:
         # intervals up to sample ``first``: a normal with their exact moments
         mean, var = _early_moments(h, first, u.level_halfwidth)
-        early = np.maximum(mean + math.sqrt(var) * rng.standard_normal(n_draws), 0.0)
+        early = np.maximum(mean + math.sqrt(var) * z_early, 0.0)
         exact = past.start + past.length > h.cycles[first]
         sub = _Segments(
             *(
