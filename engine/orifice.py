@@ -17,6 +17,9 @@ brake cavity reaching supply pressure):
 which equals :math:`\\operatorname{sign}(\\Delta p)\\sqrt{|\\Delta p|}` to a relative
 :math:`\\delta^2/(4 \\Delta p^2)` for :math:`|\\Delta p| \\gg \\delta`.
 
+:mod:`engine.dynamics` inlines these same formulas in its compiled right-hand side
+(a function call per flow would double its cost); a test checks that the two agree.
+
 References
 ----------
 .. [1] Paper: "Research on the Dynamic Erosion Wear Characteristics of a Nozzle

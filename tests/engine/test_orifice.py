@@ -78,3 +78,35 @@ def test_orifice_flow_vectorised():
     q = o.orifice_flow(np.array([1e-8, 2e-8]), np.array([1e6, 1e6]), 1070.0)
     assert_allclose(q[1], 2 * q[0])
     assert o.orifice_flow_derivative(1e-8, 0.0, 1070.0) > 0
+
+
+def test_dynamics_rhs_uses_these_flows():
+    # the right-hand side inlines the orifice formulas for speed: cross-check them
+    from engine import dynamics as d
+
+    rng = np.random.default_rng(7)
+    m = _coefficients(PAPER_VALVE, 50e-6, "nonlinear")
+    cmd = d.CurrentCommand.step(0.03)
+    for _ in range(50):
+        y = np.array(
+            [
+                rng.uniform(-45e-6, 45e-6) / 0.017,
+                rng.uniform(-5, 5),
+                rng.uniform(0.6e6, 20e6),
+                rng.uniform(0.6e6, 20e6),
+                rng.uniform(-100e-6, 100e-6),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(0.6e6, 20.9e6),
+            ]
+        )
+        f = d.rhs(0.1, y, PAPER_VALVE, None, cmd)
+        xd = 0.017 * y[0]
+        q1 = o.orifice_flow(m.fixed, m.supply - y[2], 1070.0) - o.nozzle_flow(
+            50e-6 - xd, y[2] - m.ret, P.nozzle_diameter, 0.7, 1070.0
+        )
+        expect = 7e9 / (P.end_chamber_volume + 2.87e-5 * y[4]) * (q1 - 2.87e-5 * y[5])
+        assert_allclose(f[2], expect, rtol=1e-9)
+        edge = PAPER_VALVE.spool.discharge_coefficient * PAPER_VALVE.spool.area_gradient
+        qs = o.orifice_flow(edge * max(y[4] - m.overlap, 0.0), m.supply - y[6], 1070.0)
+        qr = o.orifice_flow(edge * max(-y[4] - m.overlap, 0.0), y[6] - m.ret, 1070.0)
+        assert_allclose(f[6], 7e9 / 4e-4 * (qs - qr), rtol=1e-9, atol=1e-6)
