@@ -425,7 +425,7 @@ def calibrate(
     valve: ValveType,
     targets: CalibrationTargets | None = None,
     *,
-    max_evaluations: int = 200,
+    max_evaluations: int = 2000,
     callback: Callable[[int, float], None] | None = None,
 ) -> CalibrationReport:
     """Fit the calibrated parameters to the targets by least squares.

@@ -133,7 +133,9 @@ def calibrate_command(
         Path | None, typer.Option(help="Targets file (.toml or .json).")
     ] = None,
     valve_type: Annotated[str, typer.Option(help="Starting preset.")] = "nfpsv-paper",
-    max_evaluations: Annotated[int, typer.Option(help="Model evaluations.")] = 200,
+    max_evaluations: Annotated[
+        int, typer.Option(help="Budget of model evaluations.")
+    ] = 2000,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Fit the calibrated parameters to the targets and print the report."""
