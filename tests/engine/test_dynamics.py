@@ -318,3 +318,17 @@ def test_tiny_pulse_width_is_handled():
     assert_allclose(r.brake_pressure, PAPER_VALVE.supply.return_pressure, atol=1.0)
     with pytest.raises(InputRangeError, match="duration"):
         d.simulate(PAPER_VALVE, cmd, 1e-12)
+
+
+def test_rosenbrock_and_bdf_agree():
+    cmd = d.CurrentCommand.square_wave(0.06, 0.05)
+    a = d.simulate(PAPER_VALVE, cmd, 0.1, points=201)
+    b = d.simulate(PAPER_VALVE, cmd, 0.1, points=201, method="rosenbrock")
+    assert a.method == "bdf"
+    assert b.method == "rosenbrock"
+    assert_allclose(b.brake_pressure, a.brake_pressure, atol=0.03e6)
+    assert_allclose(b.flapper_offset, a.flapper_offset, atol=0.3e-6)
+    with pytest.raises(IntegrationError, match="steps"):
+        d.simulate(PAPER_VALVE, cmd, 0.1, method="rosenbrock", max_steps=20)
+    with pytest.raises(InputRangeError, match="method"):
+        d.simulate(PAPER_VALVE, cmd, 0.1, method="euler")
