@@ -27,7 +27,7 @@ def _valid_unicode(value: str) -> str:
 
 def _identifier(value: str) -> str:
     _valid_unicode(value)
-    if value.strip(".") == "":
+    if value in (".", ".."):  # "..." and longer are ordinary path segments
         raise ValueError("must not be '.' or '..' (it would not survive a URL path)")
     return value
 

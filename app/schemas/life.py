@@ -93,12 +93,24 @@ class FleetEntry(BaseModel):
     failed: bool
 
 
+class TypeNotEvaluated(BaseModel):
+    """A valve type the fleet ranking had to leave out."""
+
+    valve_type: str
+    valves: int = Field(description="Valves of this type left out.")
+    detail: str = Field(description="Why the model cannot evaluate the type.")
+
+
 class FleetPublic(BaseModel):
     """Valves ranked by remaining flight cycles, fewest first (valves with samples)."""
 
     data: list[FleetEntry]
     count: int = Field(description="Valves listed.")
     valves_without_samples: int = Field(description="Valves left out: no oil samples.")
+    types_not_evaluated: list[TypeNotEvaluated] = Field(
+        default_factory=list,
+        description="Valve types whose valves are left out: the model fails on them.",
+    )
     scenario: Scenario
 
 

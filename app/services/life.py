@@ -20,7 +20,13 @@ import numpy as np
 from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 
-from app.core.errors import NoSamples, UnprocessableInput, ValveNotFound, field_error
+from app.core.errors import (
+    AppError,
+    NoSamples,
+    UnprocessableInput,
+    ValveNotFound,
+    field_error,
+)
 from app.models import OilSample, Valve
 from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
@@ -61,6 +67,29 @@ def _compute_threshold(vt: ValveType) -> dict[str, Any]:
         },
         "brake_pressure_mpa": _finite_or_none(res.brake_pressure, MEGAPASCAL),
     }
+
+
+def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
+    """Per-type results of a new custom type, or a 422 if the model cannot give them.
+
+    Run once when the type is created (``POST /valve-types``); stored with it.
+    """
+    try:
+        return {"threshold": _compute_threshold(vt), "rate6": _compute_rate6(vt)}
+    except UnprocessableInput as exc:
+        raise _unusable(vt, exc.detail) from None
+    except (ArithmeticError, ValueError, RuntimeError) as exc:
+        # Parameters far outside the model's range can fail anywhere in the
+        # numerics; at creation that means "this parameter set is unusable".
+        raise _unusable(vt, f"{type(exc).__name__}: {exc}") from None
+
+
+def _unusable(vt: ValveType, why: str) -> UnprocessableInput:
+    msg = f"the model cannot evaluate this parameter set ({why})"
+    return UnprocessableInput(
+        f"parameter_overrides_si: {msg}; valve type {vt.name!r} was not created.",
+        [field_error(["parameter_overrides_si"], msg)],
+    )
 
 
 def threshold_of(state: ServiceState, type_id: str, vt: ValveType) -> dict[str, Any]:
@@ -442,11 +471,24 @@ def current_state(
     """A valve's type and its clearance now (the initial one without samples). [µm]"""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        has_samples = bool(_load_history(conn, valve).cycles)
+        h = _load_history(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
-    if not has_samples:
+    if not h.cycles:
         return vt, float(valve.initial_clearance_um)
-    return vt, float(clearance(state, session, valve_id)["clearance_um"])
+    # The clearance needs the erosion rate only, not the failure threshold.
+    k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
+    with api_fields(LIFE_FIELDS, ("query",)):
+        est = life.clearance_history(
+            vt,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            install_cycles=float(valve.flight_cycles_at_install),
+            initial_clearance=valve.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(h.latest_counter),
+            depth_per_cycle=k,
+            sample_ids=h.ids,
+        )
+    return vt, est.clearance / MICROMETRE
 
 
 def current_clearance_um(
@@ -494,12 +536,21 @@ def fleet(
         else:
             without += 1
     inputs = []
+    not_evaluated: list[dict[str, Any]] = []
     for type_id, members in groups.items():
-        vt = state.types.resolve(session, type_id)
-        th = threshold_m(state, type_id, vt)
-        ks = [
-            depth_per_cycle(state, type_id, vt, v.initial_clearance_um) for v in members
-        ]
+        try:
+            vt = state.types.resolve(session, type_id)
+            th = threshold_m(state, type_id, vt)
+            ks = [
+                depth_per_cycle(state, type_id, vt, v.initial_clearance_um)
+                for v in members
+            ]
+        except AppError as exc:
+            # One unusable type must not hide the rest of the fleet.
+            not_evaluated.append(
+                {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
+            )
+            continue
         inputs.append((type_id, vt, th, ks, members))
     session.close()
     entries: list[dict[str, Any]] = []
@@ -561,6 +612,7 @@ def fleet(
         "data": data,
         "count": len(data),
         "valves_without_samples": without,
+        "types_not_evaluated": not_evaluated,
         "scenario": scenario,
     }
 

@@ -202,11 +202,18 @@ def ensure_presets(db: Database) -> None:
 
 
 def create_type(
-    db: Database, registry: TypeRegistry, body: ValveTypeCreate
+    db: Database,
+    registry: TypeRegistry,
+    body: ValveTypeCreate,
+    evaluate: Callable[[parameters.ValveType], dict[str, Any]] | None = None,
 ) -> tuple[ValveTypeRow, bool]:
     """Create a custom type; an identical re-send returns the stored one.
 
-    Returns the row and whether it was created.
+    ``evaluate`` computes the new parameter set's per-type results (threshold,
+    erosion rate) before anything is stored: a type the model cannot evaluate is
+    a 422 now rather than on every later request, and the results are stored with
+    the row, so no replica computes them again. Returns the row and whether it was
+    created.
     """
     overrides = dict(body.parameter_overrides_si)
     for key in overrides:
@@ -216,48 +223,59 @@ def create_type(
                 f"parameter_overrides_si[{key!r}]: {msg}",
                 [field_error(["parameter_overrides_si", key], msg)],
             )
+    description = (
+        body.description
+        if body.description is not None
+        else f"{body.base_type} with {len(overrides)} override(s)"
+    )
+
+    def same_as(existing: ValveTypeRow) -> ValveTypeRow:
+        same = (
+            not existing.is_preset
+            and existing.base_type == body.base_type
+            and dict(existing.parameter_overrides_si) == overrides
+            and (body.description is None or existing.description == description)
+        )
+        if not same:
+            raise ValveTypeConflict(
+                f"Valve type {body.type_id!r} already exists with other "
+                "parameters; types are immutable, choose a new type_id.",
+                [field_error(["type_id"], "already exists")],
+            )
+        return existing
+
+    with db.read() as session:
+        existing = session.get(ValveTypeRow, body.type_id)
+        if existing is not None:
+            return same_as(existing), False
+        base = registry.resolve(session, body.base_type)
+    try:
+        candidate = parameters.with_overrides(
+            base, overrides, name=body.type_id, description=description
+        )
+    except InputRangeError as exc:
+        key = exc.name if exc.name in overrides else str(exc.value)
+        msg = f"{exc.value!r} is not allowed: expected {exc.allowed} (SI units)"
+        raise UnprocessableInput(
+            f"parameter_overrides_si[{key!r}]: {msg}; GET /valve-types/"
+            f"{body.base_type} lists the parameter names.",
+            [field_error(["parameter_overrides_si", key], msg)],
+        ) from None
+    derived = evaluate(candidate) if evaluate is not None else None
 
     def attempt() -> tuple[ValveTypeRow, bool]:
         with db.write() as session, session.begin():
-            base = registry.resolve(session, body.base_type)
-            try:
-                parameters.with_overrides(base, overrides, name=body.type_id)
-            except InputRangeError as exc:
-                key = exc.name if exc.name in overrides else str(exc.value)
-                msg = f"{exc.value!r} is not allowed: expected {exc.allowed} (SI units)"
-                raise UnprocessableInput(
-                    f"parameter_overrides_si[{key!r}]: {msg}; GET /valve-types/"
-                    f"{body.base_type} lists the parameter names.",
-                    [field_error(["parameter_overrides_si", key], msg)],
-                ) from None
-            description = (
-                body.description
-                if body.description is not None
-                else (f"{body.base_type} with {len(overrides)} override(s)")
-            )
             existing = session.get(ValveTypeRow, body.type_id)
             if existing is not None:
-                same = (
-                    not existing.is_preset
-                    and existing.base_type == body.base_type
-                    and dict(existing.parameter_overrides_si) == overrides
-                    and (
-                        body.description is None or existing.description == description
-                    )
-                )
-                if same:
-                    return existing, False
-                raise ValveTypeConflict(
-                    f"Valve type {body.type_id!r} already exists with other "
-                    "parameters; types are immutable, choose a new type_id.",
-                    [field_error(["type_id"], "already exists")],
-                )
+                return same_as(existing), False
             row = ValveTypeRow(
                 type_id=body.type_id,
                 base_type=body.base_type,
                 description=description,
                 is_preset=False,
                 parameter_overrides_si=overrides,
+                derived=derived,
+                derived_key=parameter_key(candidate) if derived is not None else None,
                 created_at=utcnow(),
             )
             session.add(row)

@@ -311,3 +311,33 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
     assert_envelope(
         replica.get("/valve-types/nope/threshold"), 404, "ValveTypeNotFound"
     )
+
+
+def test_unusable_custom_type_is_rejected_at_creation(client):
+    body = {"type_id": "broken", "parameter_overrides_si": {"spool.overlap": 1e300}}
+    err = assert_envelope(client.post("/valve-types", json=body), 422)
+    assert err["fields"][0]["loc"] == ["parameter_overrides_si"]
+    assert_envelope(client.get("/valve-types/broken"), 404)
+
+
+def test_fleet_leaves_out_a_type_the_model_cannot_evaluate(client, monkeypatch):
+    from app.core.errors import UnprocessableInput
+    from app.services import life
+
+    create_valve(client, "OK")
+    _post_batch(client, [sample("OK-0", 0, 6, valve_id="OK")])
+    real = life.threshold_m
+
+    def failing(state, type_id, vt):
+        if type_id == "nfpsv-steel":
+            raise UnprocessableInput("cannot compute")
+        return real(state, type_id, vt)
+
+    monkeypatch.setattr(life, "threshold_m", failing)
+    create_valve(client, "STEEL", valve_type="nfpsv-steel")
+    _post_batch(client, [sample("ST-0", 0, 6, valve_id="STEEL")])
+    body = client.get("/fleet/remaining-life").json()
+    assert [e["valve_id"] for e in body["data"]] == ["OK"]
+    assert body["types_not_evaluated"] == [
+        {"valve_type": "nfpsv-steel", "valves": 1, "detail": "cannot compute"}
+    ]

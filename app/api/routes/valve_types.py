@@ -40,8 +40,14 @@ def list_types(state: StateDep) -> dict[str, Any]:
     | error_responses(401, 404, 409, 413, 422),
 )
 def create_type(body: ValveTypeCreate, state: StateDep, response: Response) -> Any:
-    """A base type plus parameter overrides (SI). Types are immutable."""
-    row, created = service.create_type(state.db, state.types, body)
+    """A base type plus parameter overrides (SI). Types are immutable.
+
+    The new type's failure threshold (eq 24) and erosion rate are computed here,
+    once (about a second), and stored with it; a parameter set the model cannot
+    evaluate is a 422 and nothing is stored."""
+    row, created = service.create_type(
+        state.db, state.types, body, evaluate=life.evaluate_new_type
+    )
     if not created:
         response.status_code = 200
     with state.db.read() as session:

@@ -54,7 +54,10 @@ def create_valve(body: ValveCreate, state: StateDep, response: Response) -> Any:
 def list_valves(
     state: StateDep,
     aircraft_registration: str | None = Query(
-        default=None, max_length=128, description="Only valves of this aircraft."
+        default=None,
+        max_length=128,
+        pattern=r"^[^\x00]*$",
+        description="Only valves of this aircraft.",
     ),
     limit: int = Query(default=100, ge=1, le=1000),
     offset: int = Query(default=0, ge=0, le=1_000_000_000),
