@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import httpx
 import pytest
 import schemathesis
 
@@ -59,3 +60,23 @@ def test_fuzz_in_process(fresh_db: Any, figures: Any) -> None:
     )
     assert report.operations >= _operations(app)
     assert report.clean, report.describe()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_fuzz_live_server(fresh_db: Any, live_server: Any, figures: Any) -> None:
+    server = live_server(fresh_db("sqlite"))
+    schema = schemathesis.openapi.from_url(
+        server.url + "/openapi.json", config=fuzzing.config(AUTH, 50, 60)
+    )
+    report = fuzzing.run(schema)
+    figures(
+        f"schemathesis live (valve-life serve): {report.cases} cases over "
+        f"{len(report.operations)} operations ({report.stop_reason})"
+    )
+    paths = httpx.get(server.url + "/openapi.json").json()["paths"]
+    assert report.operations >= {f"{m.upper()} {p}" for p in paths for m in paths[p]}
+    log = server.log_text()
+    tracebacks = log[log.find("Traceback") :][:6000] if "Traceback" in log else ""
+    assert report.clean, report.describe() + "\n" + tracebacks
+    assert not tracebacks, tracebacks
