@@ -98,6 +98,9 @@ def _ms(text: str) -> float:
     return float(m.group(1)) * _UNIT[m.group(2)]
 
 
+_OFFSET = [5200]
+
+
 def run_wrk(url: str, duration: float, connections: int, script: str | None) -> dict:
     cmd = [
         "wrk",
@@ -108,9 +111,15 @@ def run_wrk(url: str, duration: float, connections: int, script: str | None) -> 
         "--timeout",
         "10s",
     ]
+    tail: list[str] = []
     if script:
+        # A fresh range of as-of counts per run: every request is a cache miss.
         cmd += ["-s", script]
-    out = subprocess.run([*cmd, url], capture_output=True, text=True, check=True).stdout
+        tail = ["--", str(_OFFSET[0])]
+        _OFFSET[0] += 100_000
+    out = subprocess.run(
+        [*cmd, url, *tail], capture_output=True, text=True, check=True
+    ).stdout
     rps = float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1))
     p50 = _ms(re.search(r"\s50%\s+(\S+)", out).group(1))
     p99 = _ms(re.search(r"\s99%\s+(\S+)", out).group(1))
@@ -216,11 +225,11 @@ def main() -> int:
         lua = tmp / "vary.lua"
         lua.write_text(
             "counter = 0\n"
+            "init = function(args) counter = tonumber(args[1]) end\n"
             "request = function()\n"
             "  counter = counter + 1\n"
             '  return wrk.format("GET", '
-            '"/valves/BV-BENCH/remaining-life?at_flight_cycles=" '
-            ".. (5200 + counter % 1000000))\n"
+            '"/valves/BV-BENCH/remaining-life?at_flight_cycles=" .. counter)\n'
             "end\n"
         )
         arms = [
