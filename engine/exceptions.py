@@ -7,6 +7,8 @@ failure), as python-control does. This module imports nothing.
 
 from __future__ import annotations
 
+__all__ = ["EngineError", "InputRangeError", "IntegrationError"]
+
 
 class EngineError(Exception):
     """Base class of every error raised by :mod:`engine`."""

@@ -10,6 +10,17 @@ factors at exactly one place (``app/services``)::
 This module imports nothing.
 """
 
+__all__ = [
+    "MEGAPASCAL",
+    "MICROMETRE",
+    "MILLIAMPERE",
+    "MILLILITRE",
+    "MILLIMETRE",
+    "MILLISECOND",
+    "MINUTE",
+    "PERCENT",
+]
+
 MICROMETRE = 1e-6
 """One micrometre. [m]"""
 
