@@ -82,10 +82,13 @@ DEFAULT_BOUNDS: Mapping[str, tuple[float, float]] = MappingProxyType(
         "spool.stroke_negative": (50e-6, 300e-6),
     }
 )
-"""Search bounds of the default parameters (SI). The armature damping is capped at
-a damping ratio of about 0.7 of the armature with its pressure-feedback stiffness,
+"""Search bounds of the default parameters, by dotted name (SI).
+
+The armature damping is capped at a damping ratio of about 0.7 of the armature with
+its pressure-feedback stiffness,
 B_a <= 0.7 * 2 * sqrt(29 N m/rad * 1.2e-7 kg m^2) = 2.6e-3 N m s/rad: Fig 12's
-flapper "fluctuates up and down" before it settles, so it is underdamped."""
+flapper "fluctuates up and down" before it settles, so it is underdamped.
+"""
 
 _RTOL = 1e-6
 """Integrator tolerance (rtol = atol) of the calibration's simulations."""

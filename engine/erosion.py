@@ -89,8 +89,11 @@ RATE_RATIO_90_TO_70 = 1.1
 """Assumed ratio E(90 µm)/E(70 µm): Fig 11 rises slightly past its minimum. [1]"""
 
 DUTY_DURATION = 0.2
-"""Default duty cycle: the rated 60 mA step held for 0.2 s (the paper's pulse
-width; Figs 12-13 show the step response settling within it). [s]"""
+"""Default duty cycle: the rated 60 mA step held for 0.2 s. [s]
+
+This is the paper's pulse width; Figs 12-13 show the step response settling within
+it.
+"""
 
 
 # --------------------------------------------------------------------------- curve
@@ -225,7 +228,7 @@ def level_factor(level: float | FloatArray) -> float | FloatArray:
 def default_curve(
     first_anchor_distance: float, first_anchor_rate: float
 ) -> ErosionCurve:
-    """valve-life's curve shape with a given first anchor (model.md sec 5).
+    """Build valve-life's curve shape with a given first anchor (model.md sec 5).
 
     Parameters
     ----------
@@ -347,7 +350,7 @@ def _wear_key(valve: ValveType) -> ValveType:
 
 @functools.cache
 def calibrated_curve() -> ErosionCurve:
-    """valve-life's calibrated erosion-rate curve (model.md sec 5), computed once.
+    """Return valve-life's calibrated erosion-rate curve (model.md sec 5), computed once.
 
     Returns
     -------

@@ -420,8 +420,9 @@ def health_index(
     initial_clearance: FloatArray | float,
     threshold: FloatArray | float,
 ) -> FloatArray:
-    """Health index, 1 at the initial clearance, 0 at the threshold (progpy's
-    ``event_state``).
+    """Health index: 1 at the initial clearance, 0 at the threshold.
+
+    This is progpy's ``event_state``.
 
     Parameters
     ----------
@@ -1705,12 +1706,41 @@ def remaining_life_distribution(
 ) -> LifeDistribution:
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
+    The arguments before ``uncertainty`` are those of :func:`remaining_life`, which
+    gives the deterministic answer.
+
     Parameters
     ----------
-    valve, cycles, levels, install_cycles, initial_clearance, as_of_cycles,
-    scenario, future_cycles, future_levels, flights_per_maintenance,
-    maintenances_per_level, feedback, threshold, depth_per_cycle, sample_ids
-        As :func:`remaining_life`.
+    valve : ValveType or None
+        Valve type (may be ``None`` with ``depth_per_cycle``, ``threshold`` and
+        ``initial_clearance`` given).
+    cycles, levels : array_like
+        Oil samples: flight-cycle counts and levels (see :func:`clearance_history`).
+    install_cycles : float, optional
+        Count at install (default 0). [flight cycles]
+    initial_clearance : float or None, optional
+        Clearance at install; default the type's. [m]
+    as_of_cycles : float or None, optional
+        Count to forecast from; default the last sample's. [flight cycles]
+    scenario : {"hold", "schedule", "future"}, optional
+        Levels after the last sample: ``"hold"`` (default) keeps the last level;
+        ``"schedule"`` is the paper's, one level worse every
+        ``flights_per_maintenance * maintenances_per_level`` cycles counted from
+        the last sample (at most level 12); ``"future"`` follows
+        ``future_cycles``/``future_levels`` (linear between, the last held).
+    future_cycles, future_levels : array_like, optional
+        Forecast levels at counts after the last sample (scenario ``"future"``).
+    flights_per_maintenance, maintenances_per_level : float, optional
+        :math:`M` and :math:`n_i` of the schedule (default 500 and 10).
+    feedback : bool, optional
+        Clearance feedback (eq 19): the dynamic rate follows the clearance
+        (default False, the paper's mode).
+    threshold : float or None, optional
+        Failure clearance; default the type's (eq 24, cached). [m]
+    depth_per_cycle : float or None, optional
+        :math:`k` at level 6; default the valve's. [m per flight cycle]
+    sample_ids : sequence of str, optional
+        Sample identifiers for error messages.
     uncertainty : Uncertainty, optional
         Draws, seed and spreads (default :class:`Uncertainty()`: 4096 draws,
         erosion factor lognormal sigma_ln 0.35, threshold sigma 1 µm, levels

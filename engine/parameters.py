@@ -310,8 +310,20 @@ class ValveType:
         Identifier of the type (``"nfpsv-paper"``).
     description : str
         One line for people.
-    torque_motor, pilot, spool, brake, oil, supply, wear
-        The component parameter sets.
+    torque_motor : TorqueMotor
+        Torque motor and armature-flapper assembly (eqs 1-3).
+    pilot : PilotStage
+        Nozzle-flapper amplifier (eqs 4-6, 19-23).
+    spool : Spool
+        Pressure-control spool (eqs 6-9).
+    brake : BrakeCavity
+        Brake cavity, the valve's load (eq 10).
+    oil : Oil
+        Hydraulic oil.
+    supply : Supply
+        Hydraulic supply and the valve's rating.
+    wear : Wear
+        Erosion and service-life settings (eqs 19, 25-27).
     """
 
     name: str
