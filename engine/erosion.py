@@ -350,7 +350,9 @@ def _wear_key(valve: ValveType) -> ValveType:
 
 @functools.cache
 def calibrated_curve() -> ErosionCurve:
-    """Return valve-life's calibrated erosion-rate curve (model.md sec 5), computed once.
+    """Return valve-life's calibrated erosion-rate curve (model.md sec 5).
+
+    It is computed on the first call and cached.
 
     Returns
     -------
