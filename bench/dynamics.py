@@ -1,116 +1,225 @@
 """Benchmark of the valve dynamics (issue 2): prints figures, asserts nothing.
 
-1. Median wall time of one 0.4 s simulation of the paper's square wave (60 mA,
-   0.2 s) at 50 um with valve-life's integrator (Rosenbrock, analytic Jacobian).
-2. The same problem with scipy's LSODA on the same right-hand side (the same
-   scalar function the Rosenbrock integrator calls, current evaluated inline),
-   with LSODA's own finite-difference Jacobian, at the same rtol and atol, each
-   pulse edge integrated as its own segment as ours does.
-3. The ratio, and both errors against a tight reference solution.
-4. The cold eq 24 threshold search (fresh process state: cache cleared).
+One 0.4 s simulation of the paper's square wave (60 mA, 0.2 s pulse) at 50 um,
+output on the default grid (4001 points), three arms on the very same right-hand
+side (``engine.dynamics._compile_rhs``, the function our integrator calls), each
+pulse edge integrated as its own piece from the state reached, all at the same
+``rtol`` and the same scaled ``atol`` vector:
 
-Run:  .venv/bin/python bench/dynamics.py
+``valve-life``
+    ``simulate`` as shipped: ODEPACK LSODA through ``odeint`` with the analytic
+    Jacobian.
+``odeint+FD``
+    The strict baseline: the same Fortran code with the same options (output
+    grid, ``tcrit``, ``h0``, ``mxstep``); only the Jacobian differs, LSODA's own
+    finite differences (no ``Dfun``).
+``solve_ivp``
+    The literal reading of "scipy's LSODA with a finite-difference Jacobian":
+    ``scipy.integrate.solve_ivp(method="LSODA")`` without ``jac``, its default
+    first step (faster for it than ours), dense output evaluated on the grid.
+
+The arms are timed in rounds, the order rotated each round so that a load from
+other processes on this shared 2-core machine falls on all alike; the figures are
+medians over the rounds and the median of the per-round ratios. Every arm's
+accuracy is printed as max |dP_b| against a tight reference (valve-life at
+rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to < 1e-4 MPa, printed).
+Last, the cold eq 24 threshold search (caches cleared).
+
+Run:  .venv/bin/python bench/dynamics.py [repeats]
 """
 
 from __future__ import annotations
 
+import os
 import statistics
+import subprocess
+import sys
 import time
+import warnings
+from collections.abc import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import odeint, solve_ivp
 
 from engine import dynamics as d
+from engine import threshold
 from engine.parameters import PAPER_VALVE
-from engine.threshold import failure_threshold
 
-REPEATS = 21
+REPEATS = 31
+DURATION = 0.4
+CLEARANCE = PAPER_VALVE.pilot.initial_clearance
+COMMAND = d.CurrentCommand.square_wave()
+M = d._coefficients(PAPER_VALVE, CLEARANCE, "nonlinear")
+RHS = d._compile_rhs(M)
+T_OUT = np.linspace(0.0, DURATION, 4001)
+PIECES = COMMAND.segments(0.0, DURATION)
+
+Counts = tuple[int, int, int]  # steps, f evaluations, Jacobian evaluations
 
 
-def ours(rtol: float, atol: float) -> d.SimulationResult:
-    return d.simulate(
-        PAPER_VALVE, d.CurrentCommand.square_wave(), 0.4, rtol=rtol, atol=atol
-    )
+def ours(tol: float) -> tuple[np.ndarray, Counts]:
+    r = d.simulate(PAPER_VALVE, COMMAND, DURATION, rtol=tol, atol=tol)
+    return r.brake_pressure, (r.steps, r.function_evaluations, r.jacobian_evaluations)
 
 
-def lsoda(rtol: float, atol: float, t_out: np.ndarray) -> np.ndarray:
-    m = d._coefficients(PAPER_VALVE, PAPER_VALVE.pilot.initial_clearance, "nonlinear")
-    rhs = d._compile_rhs(m)  # the very function our integrators call
-    y = d._initial(m)
+def odeint_fd(tol: float) -> tuple[np.ndarray, Counts]:
+    """Same calls as ``engine.dynamics._integrate_odepack``, without ``Dfun``."""
+    y = np.array(d._initial(M))
     out = []
-    for a, b, current in ((0.0, 0.2, 0.06), (0.2, 0.4, 0.0)):
+    steps = nfe = nje = 0
+    for a, b, ia, slope in PIECES:
+        last = b >= DURATION
+        inside = T_OUT[(T_OUT >= a) & ((T_OUT <= b) if last else (T_OUT < b))]
+        times = np.concatenate(([a], inside, [b]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol, info = odeint(
+                RHS,
+                y,
+                times,
+                args=(ia, slope, a),
+                rtol=tol,
+                atol=tol * d._SCALE,
+                full_output=True,
+                mxstep=100_000,
+                tcrit=np.array([b]),
+                h0=1e-7,
+            )
+        if info["message"] != "Integration successful.":
+            raise RuntimeError(info["message"])
+        out.append(sol[1 : 1 + len(inside)])
+        y = sol[-1]
+        steps += int(info["nst"][-1])
+        nfe += int(info["nfe"][-1])
+        nje += int(info["nje"][-1])
+    return np.vstack(out)[:, 6], (steps, nfe, nje)
+
+
+def ivp_lsoda(tol: float) -> tuple[np.ndarray, Counts]:
+    y = np.array(d._initial(M))
+    out = []
+    steps = nfe = nje = 0
+    for a, b, ia, slope in PIECES:
+        last = b >= DURATION
+        inside = T_OUT[(T_OUT >= a) & ((T_OUT <= b) if last else (T_OUT < b))]
         sol = solve_ivp(
-            lambda t, yy, c=current: rhs(yy, t, c, 0.0, 0.0),
+            lambda t, yy, ia=ia, slope=slope, a=a: RHS(yy, t, ia, slope, a),
             (a, b),
             y,
             method="LSODA",
-            rtol=rtol,
-            atol=atol * d._SCALE,
+            rtol=tol,
+            atol=tol * d._SCALE,
             dense_output=True,
         )
         if not sol.success:
             raise RuntimeError(sol.message)
-        sel = (t_out >= a) & ((t_out < b) if b < 0.4 else (t_out <= b))
-        out.append(sol.sol(t_out[sel]).T)
+        out.append(sol.sol(inside).T)
         y = sol.y[:, -1]
-    return np.vstack(out)
+        steps += len(sol.t) - 1
+        nfe += sol.nfev
+        nje += sol.njev
+    return np.vstack(out)[:, 6], (steps, nfe, nje)
 
 
-def paired_times(fa, fb, repeats: int = REPEATS) -> tuple[float, float, float]:
-    """Median times of ``fa`` and ``fb`` and the median of their per-pair ratio.
+ARMS: dict[str, Callable[[float], tuple[np.ndarray, Counts]]] = {
+    "valve-life": ours,
+    "odeint+FD": odeint_fd,
+    "solve_ivp": ivp_lsoda,
+}
 
-    The two are timed alternately, so that a load from other processes on this
-    shared machine falls on both alike.
-    """
-    ta, tb = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fa()
-        t1 = time.perf_counter()
-        fb()
-        t2 = time.perf_counter()
-        ta.append(t1 - t0)
-        tb.append(t2 - t1)
-    ratios = [b / a for a, b in zip(ta, tb, strict=True)]
-    return statistics.median(ta), statistics.median(tb), statistics.median(ratios)
+
+def timed_rounds(tol: float, repeats: int) -> dict[str, list[float]]:
+    names = list(ARMS)
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for k in range(repeats):
+        order = names[k % len(names) :] + names[: k % len(names)]
+        for n in order:
+            t0 = time.perf_counter()
+            ARMS[n](tol)
+            times[n].append(time.perf_counter() - t0)
+    return times
+
+
+def radau_reference(tol: float) -> np.ndarray:
+    y = np.array(d._initial(M))
+    out = []
+    for a, b, ia, slope in PIECES:
+        last = b >= DURATION
+        inside = T_OUT[(T_OUT >= a) & ((T_OUT <= b) if last else (T_OUT < b))]
+        sol = solve_ivp(
+            lambda t, yy, ia=ia, slope=slope, a=a: RHS(yy, t, ia, slope, a),
+            (a, b),
+            y,
+            method="Radau",
+            jac=lambda t, yy, ia=ia, slope=slope, a=a: d._jac_t(yy, t, ia, slope, a, M),
+            rtol=tol,
+            atol=tol * d._SCALE,
+            dense_output=True,
+        )
+        out.append(sol.sol(inside).T)
+        y = sol.y[:, -1]
+    return np.vstack(out)[:, 6]
 
 
 def main() -> None:
-    t_out = np.linspace(0.0, 0.4, 4001)
-    ref = d.simulate(
-        PAPER_VALVE, d.CurrentCommand.square_wave(), 0.4, rtol=1e-7, atol=1e-7
-    ).states
+    repeats = int(sys.argv[1]) if len(sys.argv) > 1 else REPEATS
+    ref, _ = ours(1e-8)
+    radau = radau_reference(1e-8)
     print(
-        "one 0.4 s square-wave simulation (60 mA, 0.2 s pulse, 50 um); medians of",
-        REPEATS,
-        "alternating runs",
+        f"one {DURATION:g} s square-wave simulation (60 mA, 0.2 s pulse, "
+        f"{CLEARANCE * 1e6:g} um, 4001 output points); medians of {repeats} rounds, "
+        f"arm order rotated; load average {os.getloadavg()[0]:.1f} on "
+        f"{os.cpu_count()} cores"
+    )
+    print(
+        "reference: valve-life at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
+        f"max |dPb| {np.abs(ref - radau).max() / 1e6:.5f} MPa"
     )
     for tol in (1e-3, 1e-4):
-        ours(tol, tol)
-        lsoda(tol, tol, t_out)
-        t_ours, t_ls, ratio = paired_times(
-            lambda tol=tol: ours(tol, tol), lambda tol=tol: lsoda(tol, tol, t_out)
-        )
-        r = ours(tol, tol)
-        e_ours = np.abs(r.brake_pressure - ref[:, 6]).max() / 1e6
-        e_ls = np.abs(lsoda(tol, tol, t_out)[:, 6] - ref[:, 6]).max() / 1e6
-        print(
-            f"  rtol=atol={tol:g}: valve-life {t_ours * 1e3:6.1f} ms ({r.steps} steps, "
-            f"{r.function_evaluations} f, {r.jacobian_evaluations} J), "
-            f"max |dPb| {e_ours:.4f} MPa"
-        )
-        print(
-            f"  {'':14s} LSODA+FD  {t_ls * 1e3:6.1f} ms, max |dPb| {e_ls:.4f} MPa;"
-            f" LSODA/valve-life: {t_ls / t_ours:.2f}x (median of pair ratios "
-            f"{ratio:.2f}x)"
-        )
+        results = {n: f(tol) for n, f in ARMS.items()}  # warm-up and accuracy
+        times = timed_rounds(tol, repeats)
+        med = {n: statistics.median(v) for n, v in times.items()}
+        print(f"rtol = atol = {tol:g}")
+        for n, (pb, (st, nf, nj)) in results.items():
+            err = np.abs(pb - ref).max() / 1e6
+            line = (
+                f"  {n:11s} {med[n] * 1e3:6.2f} ms  ({st:4d} steps, {nf:5d} f, "
+                f"{nj:3d} J)  max |dPb| {err:.4f} MPa"
+            )
+            if n != "valve-life":
+                pair = statistics.median(
+                    b / a for a, b in zip(times["valve-life"], times[n], strict=True)
+                )
+                line += (
+                    f"  {n}/valve-life {med[n] / med['valve-life']:.2f}x "
+                    f"(median of round ratios {pair:.2f}x)"
+                )
+            print(line)
+    d._compile_rhs.cache_clear()
+    d._compile_jac.cache_clear()
+    for name in dir(threshold):
+        cached = getattr(threshold, name)
+        if hasattr(cached, "cache_clear"):
+            cached.cache_clear()
     t0 = time.perf_counter()
-    thr = failure_threshold(PAPER_VALVE)
+    thr = threshold.failure_threshold(PAPER_VALVE)
     cold = time.perf_counter() - t0
     print(
         f"cold eq 24 threshold search: {cold:.3f} s -> {thr.clearance * 1e6:.2f} um "
         f"({thr.governing_criterion})"
     )
+    code = (
+        "import time; t0 = time.perf_counter(); "
+        "from engine.parameters import PAPER_VALVE; "
+        "from engine.threshold import failure_threshold; "
+        "t1 = time.perf_counter(); r = failure_threshold(PAPER_VALVE); "
+        "t2 = time.perf_counter(); "
+        "print(f'{t1 - t0:.3f} {t2 - t1:.3f} {r.clearance * 1e6:.2f}')"
+    )
+    imp, search, um = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
+    print(f"fresh process: imports {imp} s + threshold search {search} s -> {um} um")
 
 
 if __name__ == "__main__":

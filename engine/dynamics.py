@@ -100,12 +100,15 @@ STATE_NAMES = (
     "spool_velocity",
     "brake_pressure",
 )
-"""Names of the state vector's components, in order (SI: rad, rad/s, Pa, Pa, m,
-m/s, Pa)."""
+"""Names of the state vector's components, in order.
+
+Units (SI): rad, rad s⁻¹, Pa, Pa, m, m s⁻¹, Pa.
+"""
 
 MAX_CLEARANCE_FACTOR = 2.0
-"""Largest clearance the model accepts, as a multiple of the valve's initial
-clearance. Beyond about twice the new clearance the nozzle curtain conductance
+"""Largest clearance the model accepts, as a multiple of the initial one. [1]
+
+Beyond about twice the new clearance the nozzle curtain conductance
 exceeds the fixed orifice's by a factor above 5, the pilot's pressure gain has
 fallen below a third of its new value and the valve has long failed (eq 24); the
 paper's erosion curve (Fig 11) also stops at 90 µm."""
@@ -701,171 +704,175 @@ def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
     return qs, qr
 
 
+JacFunction = Callable[[FloatArray, float, float, float, float], FloatArray]
+
+
+@functools.lru_cache(maxsize=128)
+def _compile_jac(m: _Coefficients) -> JacFunction:
+    r"""Build the analytic Jacobian of :func:`_compile_rhs`'s function.
+
+    The returned ``jac(y, t, i0, slope, t0)`` fills and returns one preallocated
+    7x7 array (``J[i, j] = d f_i / d y_j``), the same object at every call: the
+    entries that do not depend on the state (the kinematic ones, the armature's
+    pressure torque, the spool's pressure forces) are written once here, and a
+    call writes only the 14 entries that move with the state. Callers that keep
+    the matrix must copy it (:func:`_jac_t` does); ODEPACK copies it into its
+    own work array.
+    """
+    inv_j = 1.0 / m.inertia
+    r = m.flapper_length
+    x0 = m.clearance
+    ck, cc = m.contact_k, m.contact_c
+    knj = m.net_stiffness * inv_j
+    baj = m.armature_damping * inv_j
+    rrj = r * r * inv_j
+    cj = m.fixed * m.root
+    cn = m.perimeter * m.root
+    bulk, chamber, av = m.bulk, m.chamber, m.control_area
+    d2 = m.delta * m.delta
+    ph, pr = m.supply, m.ret
+    im = 1.0 / m.mass
+    kmm = m.spring * im
+    bvm = m.spool_damping * im
+    fr = m.friction
+    fv = m.friction_velocity
+    ov = m.overlap
+    sp, sn = m.stop_pos, m.stop_neg
+    sk, sc = m.stop_k, m.stop_c
+    qe = m.edge * m.root * m.bulk / m.brake_volume
+    linear = m.linear
+    ramp = _CONTACT_RAMP
+    jac = np.zeros((7, 7))
+    jac[0, 1] = 1.0
+    jac[1, 2] = -r * m.nozzle_area * inv_j
+    jac[1, 3] = r * m.nozzle_area * inv_j
+    jac[4, 5] = 1.0
+    jac[5, 2] = av * im
+    jac[5, 3] = -av * im
+    jac[5, 6] = -m.feedback_area * im
+    if linear:
+        c = bulk / chamber  # 0.5 * 2 E / V_p
+        jac[2, 0] = c * m.kqp * r
+        jac[2, 2] = -c * m.kcp
+        jac[2, 3] = c * m.kcp
+        jac[2, 5] = -c * av
+        jac[3, 0] = -c * m.kqp * r
+        jac[3, 2] = c * m.kcp
+        jac[3, 3] = -c * m.kcp
+        jac[3, 5] = c * av
+
+    def jf(y: FloatArray, t: float, i0: float, slope: float, t0: float) -> FloatArray:
+        th, om, p1, p2, xv, vv, pb = y.tolist()
+        xd = r * th
+        # flapper-nozzle contact: d force / d x_d and d force / d v_d
+        pen = xd - x0
+        if pen > 0.0:
+            rate = r * om
+        else:
+            pen = -xd - x0
+            rate = -r * om
+        if pen > 0.0:
+            if pen < ramp:
+                jac[1, 0] = -knj - rrj * (ck + cc * rate / ramp)
+                jac[1, 1] = -baj - rrj * cc * pen / ramp
+            else:
+                jac[1, 0] = -knj - rrj * ck
+                jac[1, 1] = -baj - rrj * cc
+        else:
+            jac[1, 0] = -knj
+            jac[1, 1] = -baj
+        if not linear:
+            g1 = x0 - xd
+            g2 = x0 + xd
+            da = ph - p1
+            sa = da * da + d2
+            ra = sqrt(sqrt(sa))
+            db = ph - p2
+            sb = db * db + d2
+            rb = sqrt(sqrt(sb))
+            d1 = p1 - pr
+            s1 = d1 * d1 + d2
+            r1 = sqrt(sqrt(s1))
+            e2 = p2 - pr
+            s2 = e2 * e2 + d2
+            r2 = sqrt(sqrt(s2))
+            n1 = cj * da / ra - av * vv
+            n2 = cj * db / rb + av * vv
+            dsa = cj * (0.5 * da * da + d2) / (sa * ra)
+            dsb = cj * (0.5 * db * db + d2) / (sb * rb)
+            v1 = chamber + av * xv
+            v2 = chamber - av * xv
+            c1 = bulk / v1
+            c2 = bulk / v2
+            if g1 > 0.0:
+                n1 -= cn * g1 * d1 / r1
+                jac[2, 0] = c1 * cn * d1 / r1 * r
+                jac[2, 2] = -c1 * (dsa + cn * g1 * (0.5 * d1 * d1 + d2) / (s1 * r1))
+            else:
+                jac[2, 0] = 0.0
+                jac[2, 2] = -c1 * dsa
+            if g2 > 0.0:
+                n2 -= cn * g2 * e2 / r2
+                jac[3, 0] = -c2 * cn * e2 / r2 * r
+                jac[3, 3] = -c2 * (dsb + cn * g2 * (0.5 * e2 * e2 + d2) / (s2 * r2))
+            else:
+                jac[3, 0] = 0.0
+                jac[3, 3] = -c2 * dsb
+            jac[2, 4] = -c1 * n1 * av / v1
+            jac[2, 5] = -c1 * av
+            jac[3, 4] = c2 * n2 * av / v2
+            jac[3, 5] = c2 * av
+        # stroke stops
+        pen = xv - sp
+        if pen > 0.0:
+            rate = vv
+        else:
+            pen = -xv - sn
+            rate = -vv
+        dvv = -bvm
+        if fr:
+            ch = math.cosh(vv / fv)
+            dvv -= fr * im / (fv * ch * ch)
+        if pen > 0.0:
+            if pen < ramp:
+                jac[5, 4] = -kmm - im * (sk + sc * rate / ramp)
+                jac[5, 5] = dvv - im * sc * pen / ramp
+            else:
+                jac[5, 4] = -kmm - im * sk
+                jac[5, 5] = dvv - im * sc
+        else:
+            jac[5, 4] = -kmm
+            jac[5, 5] = dvv
+        # metering edges (eq 9) into the blind cavity (eq 10)
+        so = xv - ov
+        if so > 0.0:
+            b = ph - pb
+        else:
+            so = -xv - ov
+            b = pb - pr
+        if so > 0.0:
+            sd = b * b + d2
+            rd = sqrt(sqrt(sd))
+            jac[6, 4] = qe * b / rd
+            jac[6, 6] = -qe * so * (0.5 * b * b + d2) / (sd * rd)
+        else:
+            jac[6, 4] = 0.0
+            jac[6, 6] = 0.0
+        return jac
+
+    return jf
+
+
 def _jac_t(
-    y: Sequence[float],
+    y: npt.ArrayLike,
     t: float,
     i0: float,
     slope: float,
     t0: float,
     m: _Coefficients,
 ) -> FloatArray:
-    """Analytic Jacobian of :func:`_rhs_t` (same argument order)."""
-    (
-        inertia,
-        _kt,
-        knet,
-        ba,
-        r,
-        ap,
-        x0,
-        perimeter,
-        fixed,
-        root,
-        bulk,
-        chamber,
-        av,
-        af,
-        mass,
-        bv,
-        spring,
-        _preload,
-        friction,
-        fric_v,
-        overlap,
-        stop_pos,
-        stop_neg,
-        stop_k,
-        stop_c,
-        edge,
-        vt,
-        ph,
-        pr,
-        ck,
-        cc,
-        delta,
-        linear,
-        kqp,
-        kcp,
-        _null,
-    ) = m
-    th, om, p1, p2, xv, vv, pb = np.asarray(y, dtype=float).tolist()
-    d2 = delta * delta
-    jac = np.zeros((7, 7))
-    xd = r * th
-    # contact penalty derivatives (d force / d x_d, d force / d v_d)
-    dfx = dfv = 0.0
-    pen = xd - x0
-    if pen <= 0.0:
-        pen = -xd - x0
-        rate = -r * om
-    else:
-        rate = r * om
-    if pen > 0.0:
-        if pen < _CONTACT_RAMP:
-            dfx = -ck - cc * rate / _CONTACT_RAMP
-            dfv = -cc * pen / _CONTACT_RAMP
-        else:
-            dfx = -ck
-            dfv = -cc
-    jin = 1.0 / inertia
-    jac[0, 1] = 1.0
-    jac[1, 0] = (-knet + r * r * dfx) * jin
-    jac[1, 1] = (-ba + r * r * dfv) * jin
-    jac[1, 2] = -r * ap * jin
-    jac[1, 3] = r * ap * jin
-    if linear:
-        c = bulk / chamber  # 0.5 * 2 E / V_p
-        jac[2, 0] = c * kqp * r
-        jac[2, 2] = -c * kcp
-        jac[2, 3] = c * kcp
-        jac[2, 5] = -c * av
-        jac[3, 0] = -c * kqp * r
-        jac[3, 2] = c * kcp
-        jac[3, 3] = -c * kcp
-        jac[3, 5] = c * av
-    else:
-        g1 = x0 - xd
-        g2 = x0 + xd
-        da = ph - p1
-        sa = da * da + d2
-        ra = sqrt(sqrt(sa))
-        db = ph - p2
-        sb = db * db + d2
-        rb = sqrt(sqrt(sb))
-        d1 = p1 - pr
-        s1 = d1 * d1 + d2
-        r1 = sqrt(sqrt(s1))
-        e2 = p2 - pr
-        s2 = e2 * e2 + d2
-        r2 = sqrt(sqrt(s2))
-        qj1 = fixed * root * da / ra
-        qj2 = fixed * root * db / rb
-        g1p = g1 if g1 > 0.0 else 0.0
-        g2p = g2 if g2 > 0.0 else 0.0
-        qn1 = perimeter * g1p * root * d1 / r1
-        qn2 = perimeter * g2p * root * e2 / r2
-        v1 = chamber + av * xv
-        v2 = chamber - av * xv
-        c1 = bulk / v1
-        c2 = bulk / v2
-        n1 = qj1 - qn1 - av * vv
-        n2 = qj2 - qn2 + av * vv
-        if g1 > 0.0:
-            jac[2, 0] = c1 * perimeter * root * d1 / r1 * r
-        if g2 > 0.0:
-            jac[3, 0] = -c2 * perimeter * root * e2 / r2 * r
-        dsa = (0.5 * da * da + d2) / (sa * ra)
-        dsb = (0.5 * db * db + d2) / (sb * rb)
-        ds1 = (0.5 * d1 * d1 + d2) / (s1 * r1)
-        ds2 = (0.5 * e2 * e2 + d2) / (s2 * r2)
-        jac[2, 2] = -c1 * root * (fixed * dsa + perimeter * g1p * ds1)
-        jac[2, 4] = -c1 * n1 * av / v1
-        jac[2, 5] = -c1 * av
-        jac[3, 3] = -c2 * root * (fixed * dsb + perimeter * g2p * ds2)
-        jac[3, 4] = c2 * n2 * av / v2
-        jac[3, 5] = c2 * av
-    jac[4, 5] = 1.0
-    dsx = dsv = 0.0
-    pen = xv - stop_pos
-    if pen <= 0.0:
-        pen = -xv - stop_neg
-        rate = -vv
-    else:
-        rate = vv
-    if pen > 0.0:
-        if pen < _CONTACT_RAMP:
-            dsx = -stop_k - stop_c * rate / _CONTACT_RAMP
-            dsv = -stop_c * pen / _CONTACT_RAMP
-        else:
-            dsx = -stop_k
-            dsv = -stop_c
-    min_ = 1.0 / mass
-    jac[5, 2] = av * min_
-    jac[5, 3] = -av * min_
-    jac[5, 4] = (-spring + dsx) * min_
-    dfric = 0.0
-    if friction:
-        ch = math.cosh(vv / fric_v)
-        dfric = friction / (fric_v * ch * ch)
-    jac[5, 5] = (-bv - dfric + dsv) * min_
-    jac[5, 6] = -af * min_
-    cb = bulk / vt
-    so = xv - overlap
-    if so > 0.0:
-        d = ph - pb
-        sd = d * d + d2
-        rd = sqrt(sqrt(sd))
-        jac[6, 4] = cb * edge * root * d / rd
-        jac[6, 6] = -cb * edge * so * root * (0.5 * d * d + d2) / (sd * rd)
-    else:
-        so = -xv - overlap
-        if so > 0.0:
-            d = pb - pr
-            sd = d * d + d2
-            rd = sqrt(sqrt(sd))
-            jac[6, 4] = cb * edge * root * d / rd
-            jac[6, 6] = -cb * edge * so * root * (0.5 * d * d + d2) / (sd * rd)
-    return jac
+    """Analytic Jacobian of :func:`_rhs_t` (same argument order), a new array."""
+    return _compile_jac(m)(np.asarray(y, dtype=float), t, i0, slope, t0).copy()
 
 
 def _jac_array(y: Sequence[float], i: float, m: _Coefficients) -> FloatArray:
@@ -1143,11 +1150,7 @@ def _integrate_odepack(
     duration = float(t_out[-1])
     filled = 0
     fun = _compile_rhs(m)
-
-    def jac(
-        yy: Sequence[float], t: float, i0: float, slope: float, t0: float
-    ) -> FloatArray:
-        return _jac_t(yy, t, i0, slope, t0, m)
+    jac = _compile_jac(m)  # fills one array in place; odeint copies it
 
     for a, b, ia, slope in command.segments(0.0, duration):
         last = b >= duration
