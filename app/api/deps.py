@@ -7,6 +7,7 @@ from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from app.core.config import Settings
@@ -60,7 +61,21 @@ async def get_read_session(db: DatabaseDep) -> AsyncIterator[Session]:
 ReadSessionDep = Annotated[Session, Depends(get_read_session)]
 
 
-async def require_writer(request: Request, settings: SettingsDep) -> None:
+# Declares the bearer scheme in the OpenAPI document (securitySchemes, and
+# "security" on every write), so clients and fuzzers know writes need a key; the
+# check itself is below (auto_error=False: our 401 and envelope, not FastAPI's).
+BEARER = HTTPBearer(
+    auto_error=False,
+    scheme_name="bearer",
+    description="A key from VALVE_LIFE_API_KEYS; writes only, when keys are set.",
+)
+
+
+async def require_writer(
+    request: Request,
+    settings: SettingsDep,
+    _documented: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+) -> None:
     """Check the bearer key of a write (no-op when no keys are configured)."""
     keys = settings.api_keys
     if not keys:

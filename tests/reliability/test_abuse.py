@@ -109,6 +109,13 @@ def _write_routes(client: Any) -> set[tuple[str, str]]:
 def test_every_write_needs_a_valid_key(make_client: Callable[..., Any]) -> None:
     client = make_client(api_keys=(API_KEY,))
     assert _write_routes(client) == set(WRITES), "cover every write route here"
+    # The document says so: the bearer scheme on every write, on nothing else.
+    spec = client.get("/openapi.json").json()
+    assert spec["components"]["securitySchemes"]["bearer"]["scheme"] == "bearer"
+    for path, ops in spec["paths"].items():
+        for method, op in ops.items():
+            secured = op.get("security") == [{"bearer": []}]
+            assert secured == ((method.upper(), path) in WRITES), (method, path)
     r = client.post("/valves", json={"valve_id": "AUTH-1"}, headers=AUTH)
     assert r.status_code == 201, r.text
     before = _snapshot(client)
