@@ -1,12 +1,13 @@
 """Crash safety: SIGKILL the server at random (seeded) moments during batch posts.
 
 Ten times: start ``valve-life serve`` on one SQLite file, re-send the batches
-whose fate the last crash left unknown, post new batches back to back, and kill
-the whole process group at a random moment. After every kill, with the server
-dead, the file is opened directly: ``PRAGMA integrity_check`` is ``ok``, every
-batch is stored completely or not at all, and every acknowledged batch is
-complete. Re-sending completes each batch exactly once: at the end every batch
-has all of its rows, and the ``created`` counts of all posts add up to the rows.
+whose fate the last crash left unknown, post new batches (50 or 1000 samples)
+back to back, and kill the whole process group at a random moment. After every
+kill, with the server dead, the file is opened directly: ``PRAGMA
+integrity_check`` is ``ok``, every batch is stored completely or not at all, and
+every acknowledged batch is complete. Re-sending completes each batch exactly
+once: at the end every batch has all of its rows, and the ``created`` counts of
+all posts add up to the rows.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from tests.reliability.clients import sample
 from tests.reliability.conftest import AUTH, sqlite_path
 
 KILLS = 10
-SIZE = 50
+SIZES = (50, 50, 50, 1000)
 VALVES = [f"K-{i}" for i in range(5)]
 
 pytestmark = pytest.mark.timeout(240)
@@ -44,7 +45,10 @@ class Poster:
         self.errors: list[str] = []
 
     def new_batch(self) -> tuple[str, list[dict[str, Any]]]:
-        bid = f"B{self.ordinal // SIZE}"
+        bid = f"B{len(self.batches)}"
+        # Mostly 50 samples; some of 1000, whose longer transaction a kill is
+        # likelier to land in.
+        size = self.rng.choice(SIZES)
         items = [
             sample(
                 self.rng.choice(VALVES),
@@ -52,9 +56,9 @@ class Poster:
                 self.ordinal + i,
                 self.rng.randint(3, 9),
             )
-            for i in range(SIZE)
+            for i in range(size)
         ]
-        self.ordinal += SIZE
+        self.ordinal += size
         self.batches[bid] = items
         return bid, items
 
@@ -99,7 +103,7 @@ def test_kill_9_during_batch_posts(fresh_db: Any, live_server: Any, figures: Any
             r = http.post("/valves", json={"valve_id": v})
             assert r.status_code == 201, r.text
     poster = Poster(server.url, rng, 0)
-    resent = committed_unacked = 0
+    resent = committed_unacked = committed_rows = 0
     started = time.monotonic()
     for round_ in range(KILLS + 1):
         if round_:
@@ -112,8 +116,9 @@ def test_kill_9_during_batch_posts(fresh_db: Any, live_server: Any, figures: Any
                 r = http.post("/oil-samples/batch", json=body)
                 assert r.status_code == 201, r.text
                 body = r.json()
-                assert body["created"] + body["unchanged"] == SIZE
-                assert body["created"] in (0, SIZE), body  # all or nothing
+                size = len(poster.batches[bid])
+                assert body["created"] + body["unchanged"] == size
+                assert body["created"] in (0, size), body  # all or nothing
                 poster.created += body["created"]
                 poster.acked.add(bid)
                 resent += 1
@@ -133,25 +138,30 @@ def test_kill_9_during_batch_posts(fresh_db: Any, live_server: Any, figures: Any
         assert check == "ok", f"integrity check after kill {round_ + 1}: {check}"
         for bid, batch in poster.batches.items():
             n = _rows_of(batch, ids)
-            assert n in (0, SIZE), f"batch {bid} half stored: {n} of {SIZE} rows"
+            size = len(batch)
+            assert n in (0, size), f"batch {bid} half stored: {n} of {size} rows"
             if bid in poster.acked:
-                assert n == SIZE, f"acknowledged batch {bid} lost rows: {n}"
-        committed_unacked += sum(
-            1 for bid in poster.unknown if _rows_of(poster.batches[bid], ids) == SIZE
-        )
+                assert n == size, f"acknowledged batch {bid} lost rows: {n}"
+        for bid in poster.unknown:
+            batch = poster.batches[bid]
+            if _rows_of(batch, ids) == len(batch):
+                committed_unacked += 1
+                committed_rows += len(batch)
     server.stop()
+    # The kills cut batch posts in flight (not only idle moments between them).
+    assert resent >= KILLS // 2, resent
 
     check, ids = _stored(path)
     assert check == "ok"
-    assert len(ids) == SIZE * len(poster.batches)
+    assert len(ids) == sum(len(b) for b in poster.batches.values())
     for bid, batch in poster.batches.items():
-        assert _rows_of(batch, ids) == SIZE, bid
+        assert _rows_of(batch, ids) == len(batch), bid
     # Rows = what acknowledged posts created + what died unacknowledged after
     # committing (their re-send said "unchanged"): each batch created once.
-    assert poster.created + SIZE * committed_unacked == len(ids)
+    assert poster.created + committed_rows == len(ids)
     figures(
         f"crash safety [sqlite]: {KILLS} kill -9 survived, {len(poster.batches)} "
-        f"batches of {SIZE} posted, {len(poster.acked) - resent} acknowledged "
+        f"batches of 50 or 1000 posted, {len(poster.acked) - resent} acknowledged "
         f"before a kill, {resent} re-sent after a restart "
         f"({committed_unacked} had committed unacknowledged), "
         f"{len(ids)} rows, integrity ok, {time.monotonic() - started:.1f} s"
