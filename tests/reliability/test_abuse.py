@@ -543,3 +543,52 @@ def test_internal_error_shows_no_traceback_or_path(
         ):
             assert leak not in r.text, (leak, r.text)
         assert env["fields"] == []
+
+
+@pytest.mark.parametrize("backend", ["sqlite"])
+def test_no_lax_coercions(make_client: Any) -> None:
+    """``true`` is no count, ``0`` no timestamp, ``12.5`` no cycle count; ``12.0``
+    is the JSON integer 12 (JSON Schema says so) and is stored as 12."""
+    client = make_client(api_keys=(API_KEY,))
+    assert client.post("/valves", json={"valve_id": "L-1"}, headers=AUTH).is_success
+    bad = [
+        ("flight_cycles", True),
+        ("flight_cycles", False),
+        ("flight_cycles", "12"),
+        ("flight_cycles", 12.5),
+        ("flight_cycles", [12]),
+        ("flight_cycles", None),
+        ("sampled_at", 0),
+        ("sampled_at", 1735689600),
+        ("sampled_at", True),
+        ("sampled_at", "2025-01-01"),
+        ("sampled_at", "2025-01-01T10:00:00"),
+        ("contamination_class", 6),
+        ("contamination_class", True),
+        ("contamination_standard", "gjb420b"),
+        ("sample_id", 12),
+    ]
+    for field, value in bad:
+        r = client.post(
+            "/valves/L-1/oil-samples",
+            json={**_sample("L-S", 12), field: value},
+            headers=AUTH,
+        )
+        env = assert_envelope(r, 422, "UnprocessableInput")
+        assert any(f["loc"][-1] == field for f in env["fields"]), (field, env)
+        batch = {"samples": [{**_sample("L-S", 12, valve_id="L-1"), field: value}]}
+        r = client.post("/oil-samples/batch", json=batch, headers=AUTH)
+        env = assert_envelope(r, 422, "UnprocessableInput")
+        assert env["fields"][0]["loc"][0] == 0, env
+    for value in (True, "9000", 9000.5):
+        r = client.patch("/valves/L-1", json={"flight_cycles": value}, headers=AUTH)
+        assert_envelope(r, 422, "UnprocessableInput")
+    for body in ({"points": True}, {"points": 401.5}, {"current_ma": True}):
+        r = client.post("/simulations/step-response", json=body)
+        assert_envelope(r, 422, "UnprocessableInput")
+    assert client.get("/valves/L-1/oil-samples").json()["count"] == 0
+    r = client.post("/valves/L-1/oil-samples", json=_sample("L-S", 12.0), headers=AUTH)
+    assert r.status_code == 201, r.text
+    stored = client.get("/valves/L-1/oil-samples").json()["data"][0]
+    assert stored["flight_cycles"] == 12
+    assert isinstance(stored["flight_cycles"], int)
