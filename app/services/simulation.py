@@ -21,6 +21,9 @@ MIN_CLEARANCE_UM = 0.01
 MIN_TIME_S = 1e-4
 """Shortest pulse width and duration simulated. [s]"""
 
+MEMO_MAX_POINTS = 2001
+"""Answers with more output points are not memoised (they would crowd memory)."""
+
 STEP_FIELDS = {
     "clearance": "clearance_um",
     "amplitude": "current_ma",
@@ -136,7 +139,8 @@ def step_response(
         "spool_displacement_um": _round(res.spool_position, MICROMETRE, 4),
         "metrics": metric_values,
     }
-    state.simulations.put(key, answer)
+    if points <= MEMO_MAX_POINTS:
+        state.simulations.put(key, answer)
     return answer
 
 

@@ -55,4 +55,4 @@ class ServiceState:
         self.db = db
         self.types = TypeRegistry(db)
         self.answers = LRU(settings.result_cache_size)
-        self.simulations = LRU(64)
+        self.simulations = LRU(32)
