@@ -278,6 +278,9 @@ def _as_of(h: _History, at_flight_cycles: int | None) -> int:
     return at_flight_cycles
 
 
+LEDGER_MEMO_MAX = 500
+"""Clearance answers with longer ledgers are not memoised (bounded memory)."""
+
 LIFE_FIELDS = {"as_of_cycles": "at_flight_cycles", "cycles": "flight_cycles"}
 
 
@@ -461,7 +464,8 @@ def clearance(
             )
         ],
     }
-    state.answers.put(key, answer)
+    if len(answer["ledger"]) <= LEDGER_MEMO_MAX:
+        state.answers.put(key, answer)
     return answer
 
 
