@@ -183,7 +183,7 @@ class CurrentCommand:
     # constructors -------------------------------------------------------------------
     @classmethod
     def step(cls, amplitude: float, start: float = 0.0) -> CurrentCommand:
-        """Step from zero to ``amplitude`` at ``start``.
+        """Build a step from zero to ``amplitude`` at ``start``.
 
         Parameters
         ----------
@@ -203,7 +203,7 @@ class CurrentCommand:
     def square_wave(
         cls, amplitude: float = 0.06, width: float = 0.2, start: float = 0.0
     ) -> CurrentCommand:
-        """Single rectangular pulse, the paper's test signal (60 mA, 0.2 s).
+        """Build a single rectangular pulse, the paper's test signal (60 mA, 0.2 s).
 
         Parameters
         ----------
@@ -232,7 +232,7 @@ class CurrentCommand:
 
     @classmethod
     def triangle(cls, peak: float, rate: float, start: float = 0.0) -> CurrentCommand:
-        """Triangular sweep 0 -> ``peak`` -> 0 at a constant ``rate``.
+        """Build a triangular sweep 0 -> ``peak`` -> 0 at a constant ``rate``.
 
         Parameters
         ----------
@@ -266,7 +266,7 @@ class CurrentCommand:
     def piecewise_linear(
         cls, times: Sequence[float], currents: Sequence[float]
     ) -> CurrentCommand:
-        """Any piecewise-linear current through the given breakpoints.
+        """Build a piecewise-linear current through the given breakpoints.
 
         Parameters
         ----------
@@ -279,6 +279,12 @@ class CurrentCommand:
         -------
         CurrentCommand
             The command.
+
+        Raises
+        ------
+        InputRangeError
+            If the sequences differ in length or are empty, a value is not finite,
+            the times decrease, or a time appears more than twice.
         """
         return cls(tuple(float(t) for t in times), tuple(float(c) for c in currents))
 
@@ -327,6 +333,16 @@ class CurrentCommand:
         -------
         float or ndarray
             Current. [A]
+
+        Notes
+        -----
+        For :math:`t_k \\le t < t_{k+1}`,
+
+        .. math:: i(t) = i_k + \\frac{t - t_k}{t_{k+1} - t_k}(i_{k+1} - i_k),
+
+        :math:`i_k` taken as the second value at a repeated time (a jump), and
+        :math:`i(t) = i_0` before the first, the last current after the last
+        breakpoint.
         """
         if isinstance(t, int | float):
             return self._scalar(float(t))
@@ -558,17 +574,6 @@ def _dss(d: float, delta: float) -> float:
     return (0.5 * d * d + delta * delta) / (s * math.sqrt(math.sqrt(s)))
 
 
-def _penalty(pen: float, rate: float, k: float, c: float) -> tuple[float, float, float]:
-    """Force of a penalty for penetration ``pen`` > 0 and its derivatives."""
-    if pen <= 0.0:
-        return 0.0, 0.0, 0.0
-    if pen < _CONTACT_RAMP:
-        w = pen / _CONTACT_RAMP
-        f = -k * pen - c * rate * w
-        return f, -k - c * rate / _CONTACT_RAMP, -c * w
-    return -k * pen - c * rate, -k, -c
-
-
 RhsFunction = Callable[[FloatArray, float, float, float, float], list[float]]
 
 
@@ -694,14 +699,6 @@ def _rhs_t(
 
 def _rhs_list(y: npt.ArrayLike, i: float, m: _Coefficients) -> list[float]:
     return _compile_rhs(m)(np.asarray(y, dtype=float), 0.0, i, 0.0, 0.0)
-
-
-def _metering(xv: float, pb: float, m: _Coefficients) -> tuple[float, float]:
-    so = xv - m.overlap
-    ro = -xv - m.overlap
-    qs = m.edge * so * m.root * _ss(m.supply - pb, m.delta) if so > 0.0 else 0.0
-    qr = m.edge * ro * m.root * _ss(pb - m.ret, m.delta) if ro > 0.0 else 0.0
-    return qs, qr
 
 
 JacFunction = Callable[[FloatArray, float, float, float, float], FloatArray]
@@ -897,7 +894,7 @@ def rhs(
     *,
     model: ModelName = "nonlinear",
 ) -> FloatArray:
-    """Right-hand side :math:`\\dot y = f(t, y)` of the valve model (eqs 1-10).
+    """Evaluate the right-hand side :math:`\\dot y = f(t, y)` (eqs 1-10).
 
     Parameters
     ----------
@@ -923,6 +920,30 @@ def rhs(
     ------
     InputRangeError
         On a bad clearance, state, time or model name.
+
+    Notes
+    -----
+    With :math:`y = (\\theta, \\omega, P_1, P_2, x_v, v_v, P_b)` and
+    :math:`x_d = r\\theta` (model.md section 2):
+
+    .. math::
+
+       \\dot\\theta &= \\omega, \\qquad
+       J_a \\dot\\omega = K_t i - K_{net}\\theta - B_a\\omega - r A_p (P_1 - P_2)
+           + T_c \\qquad (1\\text{-}4)\\\\
+       \\dot P_{1,2} &= \\frac{E_y}{V_p \\pm A_v x_v}
+           (Q_{j1,2} - Q_{n1,2} \\mp A_v v_v)\\\\
+       \\dot x_v &= v_v, \\qquad
+       m_v \\dot v_v = A_v (P_1 - P_2) - A_f (P_b - P_r) - F_0 - (k_h + k_s) x_v
+           - B_v v_v - F_f \\tanh(v_v/v_0) + F_{stop} \\qquad (7)\\\\
+       \\dot P_b &= \\frac{E_y}{V_t} (Q_s - Q_r) \\qquad (9, 10)
+
+    with the orifice flows of :mod:`engine.orifice`
+    (:math:`Q_{n1,2} \\propto \\max(x_{d0} \\mp x_d, 0)`, eq 20) and the penalty
+    forces :math:`T_c`, :math:`F_{stop}` of the module docstring. The linearised
+    variant replaces the pilot rows by eqs 5-6,
+    :math:`\\dot P_{1,2} = \\pm\\frac{E_y}{V_p}(k_{qp} x_d - k_{cp} P_p - A_v v_v)`
+    with :math:`P_p = P_1 - P_2` (eqs 21-23).
     """
     x = check_clearance(valve, clearance)
     tt = _finite("t", t, "a finite time [s]")
@@ -939,14 +960,14 @@ def jacobian(
     *,
     model: ModelName = "nonlinear",
 ) -> FloatArray:
-    """Analytic Jacobian :math:`\\partial f/\\partial y` of :func:`rhs`.
+    """Evaluate the analytic Jacobian :math:`\\partial f/\\partial y` of :func:`rhs`.
 
     Parameters
     ----------
     t : float
         Time. [s]
     y : array_like, shape (7,)
-        State, ordered as :data:`STATE_NAMES`.
+        State, ordered as :data:`STATE_NAMES`. [rad, rad s⁻¹, Pa, Pa, m, m s⁻¹, Pa]
     valve : ValveType
         Valve parameters.
     clearance : float or None
@@ -959,12 +980,28 @@ def jacobian(
     Returns
     -------
     ndarray, shape (7, 7)
-        ``J[i, j] = d f_i / d y_j``. [SI]
+        ``J[i, j] = d f_i / d y_j``, a new array. [SI: unit of f_i per unit of y_j]
 
     Raises
     ------
     InputRangeError
         On a bad clearance, state, time or model name.
+
+    Notes
+    -----
+    Sparse: 21 of the 49 entries can be non-zero, and 7 of those are constant for
+    a valve and clearance (:math:`\\partial\\dot\\theta/\\partial\\omega =
+    \\partial\\dot x_v/\\partial v_v = 1`, :math:`\\mp r A_p/J_a`,
+    :math:`\\pm A_v/m_v`, :math:`-A_f/m_v`). The state-dependent ones differentiate
+    eqs 1-10 through :func:`engine.orifice.signed_sqrt_derivative`, e.g.
+
+    .. math:: \\frac{\\partial \\dot P_1}{\\partial P_1} = -\\frac{E_y}{V_p + A_v x_v}
+       \\sqrt{2/\\rho}\\,\\bigl(C_j A_j\\,\\operatorname{ssqrt}'(P_h - P_1)
+       + C_p \\pi d_N \\max(x_{d0} - x_d, 0)\\,\\operatorname{ssqrt}'(P_1 - P_r)\\bigr),
+
+    the penalties with their one-sided slopes (:math:`-k` and the damping ramp).
+    The tests check every entry against central differences, in contact and on
+    both stops.
     """
     x = check_clearance(valve, clearance)
     tt = _finite("t", t, "a finite time [s]")
@@ -1000,7 +1037,7 @@ def initial_state(
     *,
     model: ModelName = "nonlinear",
 ) -> FloatArray:
-    """Rest state at zero current (model.md section 2).
+    """Compute the rest state at zero current (model.md section 2).
 
     Parameters
     ----------
@@ -1022,6 +1059,15 @@ def initial_state(
     ------
     InputRangeError
         On a bad clearance or model name.
+
+    Notes
+    -----
+    The nozzle pressure solves the smoothed blocked-load balance
+    :math:`Q_j(P_h - P_0) = Q_n(P_0 - P_r)` (Newton from the unsmoothed
+    :math:`P_0 = P_r + (P_h - P_r)/(1 + a^2)`, eq 23); the linearised model uses the
+    unsmoothed null. The spool rests where eq 7 balances with :math:`P_p = 0`,
+    :math:`P_b = P_r`: :math:`x_v = -F_0/(k_h + k_s)`, or on a stop's penalty if
+    that is beyond the stroke.
     """
     x = check_clearance(valve, clearance)
     return np.array(_initial(_coefficients(valve, x, _check_model(model))))
@@ -1312,9 +1358,10 @@ def simulate(
         1 cm/s, 1 MPa per unit), ``1e-10 <= atol <= 1e-1``.
     method : {"bdf", "rosenbrock"}, optional
         ``"bdf"`` (default): ODEPACK's LSODA through :func:`scipy.integrate.odeint`
-        with the analytic Jacobian, which runs the implicit BDF formulas (Newton
-        iteration on :func:`jacobian`) while the problem is stiff and Adams
-        formulas where it is not, its step loop compiled. ``"rosenbrock"``: the
+        with the analytic Jacobian (compiled per coefficient set, filled in
+        place), which runs the implicit BDF formulas (Newton iteration on
+        :func:`jacobian`) while the problem is stiff and Adams formulas where it
+        is not, its step loop compiled. ``"rosenbrock"``: the
         pure-Python L-stable Rosenbrock pair ode23s [2]_, also with the analytic
         Jacobian (an independent cross-check, slower).
     max_steps : int, optional
@@ -1337,9 +1384,18 @@ def simulate(
 
     Notes
     -----
-    Both integrators step exactly onto each breakpoint of ``command`` (each linear
-    piece is integrated on its own, the next one restarting from the state
-    reached), and both use the analytic Jacobian.
+    Integrates eqs 1-10 (:func:`rhs`; model.md section 2) from
+    :func:`initial_state`. Both integrators step exactly onto each breakpoint of
+    ``command`` (each linear piece is integrated on its own, the next one
+    restarting from the state reached), and both use the analytic Jacobian
+    (:func:`jacobian`). The local error test is, per component,
+
+    .. math:: |e_k| \\le \\mathrm{rtol}\\,|y_k| + \\mathrm{atol}\\,s_k
+
+    with the state scales :math:`s = (10^{-3}, 1, 10^6, 10^6, 10^{-4}, 10^{-2},
+    10^6)` in SI; at the default ``rtol = atol = 1e-4`` the brake pressure of the
+    paper's pulse is within 0.003 MPa of a converged solution (model.md
+    section 3).
     """
     x = check_clearance(valve, clearance)
     _check_model(model)
@@ -1547,7 +1603,7 @@ def static_characteristic(
     clearance: float | None = None,
     model: ModelName = "nonlinear",
 ) -> StaticCharacteristic:
-    """Quasi-static brake pressure against current, both sweep directions.
+    """Compute the quasi-static brake pressure against current, both directions.
 
     Parameters
     ----------
@@ -1645,7 +1701,7 @@ def settled_state(
     branch: Literal["rising", "falling"] = "rising",
     model: ModelName = "nonlinear",
 ) -> SettledState:
-    """Equilibrium reached when ``current`` is approached slowly.
+    """Compute the equilibrium reached when ``current`` is approached slowly.
 
     Parameters
     ----------
@@ -1674,7 +1730,11 @@ def settled_state(
     Notes
     -----
     Uses the quasi-static solver of :func:`static_characteristic` on a sweep of
-    401 points ending at ``current``.
+    401 points ending at ``current`` (801 for the falling branch): the armature
+    torque balance (eqs 1-4 with :math:`\\omega = 0`), the blocked-load nozzle
+    pressures :math:`P_{1,2} = P_r + (P_h - P_r)\\,C_j^2 A_j^2/(C_j^2 A_j^2 +
+    (C_p \\pi d_N L_{d1,2})^2)`, and the spool force balance (eq 7) with the
+    overlap band holding :math:`P_b` (eq 10).
     """
     rated = valve.supply.rated_current
     c = _finite("current", current, f"0 <= current <= {10 * rated:g} A")

@@ -58,7 +58,7 @@ DEFAULT_SMOOTHING_PRESSURE = 2.0e3
 def signed_sqrt(
     pressure_drop: FloatOrArray, smoothing: float = DEFAULT_SMOOTHING_PRESSURE
 ) -> FloatOrArray:
-    """Smooth signed square root of a pressure drop.
+    """Compute the smooth signed square root of a pressure drop.
 
     Parameters
     ----------
@@ -75,8 +75,14 @@ def signed_sqrt(
 
     Notes
     -----
+    .. math:: \\operatorname{ssqrt}(\\Delta p) = \\frac{\\Delta p}
+       {(\\Delta p^2 + \\delta^2)^{1/4}}
+
     Odd, smooth (infinitely differentiable) and monotone increasing; its slope at
-    zero is :math:`\\delta^{-1/2}`.
+    zero is :math:`\\delta^{-1/2}`, and it equals
+    :math:`\\operatorname{sign}(\\Delta p)\\sqrt{|\\Delta p|}` to a relative
+    :math:`\\delta^2/(4 \\Delta p^2)` for :math:`|\\Delta p| \\gg \\delta`. It
+    replaces the square root of every orifice law (eqs 5, 9; model.md section 2).
     """
     root4 = (pressure_drop * pressure_drop + smoothing * smoothing) ** 0.25
     return cast(FloatOrArray, pressure_drop / root4)
@@ -85,7 +91,7 @@ def signed_sqrt(
 def signed_sqrt_derivative(
     pressure_drop: FloatOrArray, smoothing: float = DEFAULT_SMOOTHING_PRESSURE
 ) -> FloatOrArray:
-    """Derivative of :func:`signed_sqrt` with respect to the pressure drop.
+    """Compute the derivative of :func:`signed_sqrt` with respect to the drop.
 
     Parameters
     ----------
@@ -99,6 +105,14 @@ def signed_sqrt_derivative(
     float or ndarray
         :math:`(\\Delta p^2/2 + \\delta^2)(\\Delta p^2 + \\delta^2)^{-5/4}`.
         [Pa^-0.5]
+
+    Notes
+    -----
+    .. math:: \\frac{d}{d\\Delta p}\\operatorname{ssqrt}(\\Delta p) =
+       \\frac{\\Delta p^2/2 + \\delta^2}{(\\Delta p^2 + \\delta^2)^{5/4}}
+
+    Positive everywhere, :math:`\\delta^{-1/2}` at zero; the analytic Jacobian of
+    :mod:`engine.dynamics` uses it for every orifice.
     """
     s = pressure_drop * pressure_drop + smoothing * smoothing
     return cast(
@@ -113,7 +127,7 @@ def orifice_flow(
     density: float,
     smoothing: float = DEFAULT_SMOOTHING_PRESSURE,
 ) -> FloatOrArray:
-    """Turbulent orifice flow (fixed pilot orifices, eq 9 metering edges).
+    """Compute a turbulent orifice flow (fixed pilot orifices, eq 9 edges).
 
     Parameters
     ----------
@@ -135,6 +149,12 @@ def orifice_flow(
     Notes
     -----
     .. math:: Q = C A \\sqrt{2/\\rho}\\,\\operatorname{ssqrt}(\\Delta p)
+
+    The fixed inlet orifices :math:`Q_{j1,2} = C_j A_j \\sqrt{2/\\rho}\\,
+    \\operatorname{ssqrt}(P_h - P_{1,2})` and the spool's metering edges (eq 9)
+    :math:`Q_s = C_v W \\max(x_v - x_0, 0)\\sqrt{2/\\rho}\\,
+    \\operatorname{ssqrt}(P_h - P_b)`, :math:`Q_r = C_v W \\max(-x_v - x_0, 0)
+    \\sqrt{2/\\rho}\\,\\operatorname{ssqrt}(P_b - P_r)` are all this law [2]_.
     """
     return (
         conductance * math.sqrt(2.0 / density) * signed_sqrt(pressure_drop, smoothing)
@@ -147,7 +167,7 @@ def orifice_flow_derivative(
     density: float,
     smoothing: float = DEFAULT_SMOOTHING_PRESSURE,
 ) -> FloatOrArray:
-    """Derivative of :func:`orifice_flow` with respect to the pressure drop.
+    """Compute the derivative of :func:`orifice_flow` with respect to the drop.
 
     Parameters
     ----------
@@ -164,6 +184,11 @@ def orifice_flow_derivative(
     -------
     float or ndarray
         :math:`\\partial Q/\\partial \\Delta p`. [m³ s⁻¹ Pa⁻¹]
+
+    Notes
+    -----
+    .. math:: \\frac{\\partial Q}{\\partial \\Delta p} = C A \\sqrt{2/\\rho}\\,
+       \\frac{\\Delta p^2/2 + \\delta^2}{(\\Delta p^2 + \\delta^2)^{5/4}}
     """
     return (
         conductance
@@ -180,7 +205,7 @@ def nozzle_flow(
     density: float,
     smoothing: float = DEFAULT_SMOOTHING_PRESSURE,
 ) -> FloatOrArray:
-    """Flow through a nozzle-flapper curtain (model.md section 2).
+    """Compute the flow through a nozzle-flapper curtain (model.md section 2).
 
     Parameters
     ----------
@@ -207,6 +232,10 @@ def nozzle_flow(
     -----
     .. math:: Q_n = C_p \\pi d_N \\max(L_d, 0) \\sqrt{2/\\rho}\\,
        \\operatorname{ssqrt}(P - P_r)
+
+    The curtain area :math:`\\pi d_N L_d` with :math:`L_d = x_{d0} \\mp x_d`
+    (eq 20); this nonlinear law replaces the paper's linearised eq 5, whose
+    coefficients (eqs 21-22) are its slopes at the null.
     """
     area = discharge_coefficient * math.pi * nozzle_diameter * np.maximum(gap, 0.0)
     return orifice_flow(area, pressure_drop, density, smoothing)
@@ -220,7 +249,7 @@ def nozzle_flow_derivatives(
     density: float,
     smoothing: float = DEFAULT_SMOOTHING_PRESSURE,
 ) -> tuple[FloatOrArray, FloatOrArray]:
-    """Partial derivatives of :func:`nozzle_flow`.
+    """Compute the partial derivatives of :func:`nozzle_flow`.
 
     Parameters
     ----------
@@ -243,6 +272,13 @@ def nozzle_flow_derivatives(
         :math:`\\partial Q_n/\\partial L_d` (zero for a closed gap). [m² s⁻¹]
     d_pressure : float or ndarray
         :math:`\\partial Q_n/\\partial (P - P_r)`. [m³ s⁻¹ Pa⁻¹]
+
+    Notes
+    -----
+    .. math:: \\frac{\\partial Q_n}{\\partial L_d} = C_p \\pi d_N \\sqrt{2/\\rho}\\,
+       \\operatorname{ssqrt}(P - P_r)\\,[L_d > 0], \\qquad
+       \\frac{\\partial Q_n}{\\partial (P - P_r)} = C_p \\pi d_N \\max(L_d, 0)
+       \\sqrt{2/\\rho}\\,\\operatorname{ssqrt}'(P - P_r)
     """
     perimeter = discharge_coefficient * math.pi * nozzle_diameter
     root = math.sqrt(2.0 / density)
@@ -263,7 +299,7 @@ def conductance_ratio(
     discharge_coefficient: float,
     fixed_orifice_conductance: float,
 ) -> FloatOrArray:
-    """Conductance ratio of nozzle curtain to fixed orifice (eq 23, corrected).
+    """Compute the curtain-to-fixed-orifice conductance ratio (eq 23, corrected).
 
     Parameters
     ----------
@@ -280,6 +316,13 @@ def conductance_ratio(
     -------
     float or ndarray
         :math:`a = C_p \\pi d_N x_{d0} / (C_j A_j)`. [1]
+
+    Notes
+    -----
+    .. math:: a = \\frac{C_p \\pi d_N x_{d0}}{C_j A_j}
+
+    The ratio of the curtain's conductance at the null to the fixed orifice's; at
+    the null :math:`P_{1,2} = P_r + (P_h - P_r)/(1 + a^2)` (model.md section 2).
     """
     return (
         discharge_coefficient
@@ -298,7 +341,7 @@ def flow_gain(
     pressure_drop: float,
     density: float,
 ) -> FloatOrArray:
-    """Flow gain :math:`k_{qp}` of the linearised amplifier (eq 21, corrected).
+    """Compute the flow gain :math:`k_{qp}` of the linearised pilot (eq 21).
 
     Parameters
     ----------
@@ -345,7 +388,7 @@ def flow_pressure_coefficient(
     pressure_drop: float,
     density: float,
 ) -> FloatOrArray:
-    """Flow-pressure coefficient :math:`k_{cp}` (eq 22, corrected).
+    """Compute the flow-pressure coefficient :math:`k_{cp}` (eq 22, corrected).
 
     Parameters
     ----------
@@ -371,6 +414,11 @@ def flow_pressure_coefficient(
     -----
     .. math:: k_{cp} = \\frac{C_p \\pi d_N x_{d0} \\sqrt{2/\\rho}\\,(1 + a^2)^{3/2}}
        {4 a^2 \\sqrt{P_h - P_r}}
+
+    The slope :math:`-\\partial Q_L/\\partial P_L` of eq 5 at the null, with
+    :math:`a` of eq 23 (:func:`conductance_ratio`). The paper prints
+    :math:`\\sqrt{P_s}`, which lacks :math:`2/\\rho`: as printed it is not a
+    flow coefficient.
     """
     a = conductance_ratio(
         clearance, nozzle_diameter, discharge_coefficient, fixed_orifice_conductance
@@ -393,7 +441,7 @@ def pressure_gain(
     fixed_orifice_conductance: float,
     pressure_drop: float,
 ) -> FloatOrArray:
-    """Blocked-load pressure gain :math:`K_p = k_{qp}/k_{cp}` at the null.
+    """Compute the blocked-load pressure gain :math:`K_p = k_{qp}/k_{cp}`.
 
     Parameters
     ----------
@@ -412,6 +460,15 @@ def pressure_gain(
     -------
     float or ndarray
         :math:`K_p = 4 a^2 (P_h - P_r)/(x_{d0}(1 + a^2)^2)`. [Pa m⁻¹]
+
+    Notes
+    -----
+    .. math:: K_p = \\frac{k_{qp}}{k_{cp}} = \\frac{4 a^2 (P_h - P_r)}
+       {x_{d0} (1 + a^2)^2}
+
+    The ratio of eqs 21 and 22 (blocked load, :math:`Q_L = 0` in eq 5), at the
+    null. At a fixed valve it peaks at :math:`a = 1/\\sqrt{3}` and falls as the
+    clearance erodes beyond it (the paper's valve is new at :math:`a = 2.62`).
     """
     a = conductance_ratio(
         clearance, nozzle_diameter, discharge_coefficient, fixed_orifice_conductance
