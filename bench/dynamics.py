@@ -22,7 +22,7 @@ The arms are timed in rounds, the order rotated each round so that a load from
 other processes on this shared 2-core machine falls on all alike; the figures are
 medians over the rounds and the median of the per-round ratios. Every arm's
 accuracy is printed as max |dP_b| against a tight reference (valve-life at
-rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to < 1e-4 MPa, printed).
+rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to about 1 Pa, printed).
 Last, the cold eq 24 threshold search (caches cleared).
 
 Run:  .venv/bin/python bench/dynamics.py [repeats]
@@ -173,7 +173,7 @@ def main() -> None:
     )
     print(
         "reference: valve-life at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
-        f"max |dPb| {np.abs(ref - radau).max() / 1e6:.5f} MPa"
+        f"max |dPb| {np.abs(ref - radau).max():.2f} Pa"
     )
     for tol in (1e-3, 1e-4):
         results = {n: f(tol) for n, f in ARMS.items()}  # warm-up and accuracy
@@ -195,6 +195,12 @@ def main() -> None:
                     f"(median of round ratios {pair:.2f}x)"
                 )
             print(line)
+        nf_ours = results["valve-life"][1][1]
+        nf_fd = results["odeint+FD"][1][1]
+        print(
+            f"  bound on odeint+FD/valve-life with the same LSODA: {nf_fd}/{nf_ours} "
+            f"f = {nf_fd / nf_ours:.2f}x (if our Jacobian and all overhead were free)"
+        )
     d._compile_rhs.cache_clear()
     d._compile_jac.cache_clear()
     for name in dir(threshold):
