@@ -62,7 +62,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import sqrt, tanh
-from typing import Literal, NamedTuple, overload
+from typing import Literal, NamedTuple, cast, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -712,7 +712,8 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
     7x7 array (``J[i, j] = d f_i / d y_j``), the same object at every call: the
     entries that do not depend on the state (the kinematic ones, the armature's
     pressure torque, the spool's pressure forces) are written once here, and a
-    call writes only the 14 entries that move with the state. Callers that keep
+    call writes only the 14 entries that move with the state (through a
+    memoryview: half the cost of ndarray item assignment). Callers that keep
     the matrix must copy it (:func:`_jac_t` does); ODEPACK copies it into its
     own work array.
     """
@@ -757,6 +758,8 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
         jac[3, 2] = c * m.kcp
         jac[3, 3] = -c * m.kcp
         jac[3, 5] = c * av
+    # item assignment through a memoryview costs half of ndarray.__setitem__
+    jm = cast("memoryview[float]", jac.data)
 
     def jf(y: FloatArray, t: float, i0: float, slope: float, t0: float) -> FloatArray:
         th, om, p1, p2, xv, vv, pb = y.tolist()
@@ -770,14 +773,14 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
             rate = -r * om
         if pen > 0.0:
             if pen < ramp:
-                jac[1, 0] = -knj - rrj * (ck + cc * rate / ramp)
-                jac[1, 1] = -baj - rrj * cc * pen / ramp
+                jm[1, 0] = -knj - rrj * (ck + cc * rate / ramp)
+                jm[1, 1] = -baj - rrj * cc * pen / ramp
             else:
-                jac[1, 0] = -knj - rrj * ck
-                jac[1, 1] = -baj - rrj * cc
+                jm[1, 0] = -knj - rrj * ck
+                jm[1, 1] = -baj - rrj * cc
         else:
-            jac[1, 0] = -knj
-            jac[1, 1] = -baj
+            jm[1, 0] = -knj
+            jm[1, 1] = -baj
         if not linear:
             g1 = x0 - xd
             g2 = x0 + xd
@@ -803,22 +806,22 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
             c2 = bulk / v2
             if g1 > 0.0:
                 n1 -= cn * g1 * d1 / r1
-                jac[2, 0] = c1 * cn * d1 / r1 * r
-                jac[2, 2] = -c1 * (dsa + cn * g1 * (0.5 * d1 * d1 + d2) / (s1 * r1))
+                jm[2, 0] = c1 * cn * d1 / r1 * r
+                jm[2, 2] = -c1 * (dsa + cn * g1 * (0.5 * d1 * d1 + d2) / (s1 * r1))
             else:
-                jac[2, 0] = 0.0
-                jac[2, 2] = -c1 * dsa
+                jm[2, 0] = 0.0
+                jm[2, 2] = -c1 * dsa
             if g2 > 0.0:
                 n2 -= cn * g2 * e2 / r2
-                jac[3, 0] = -c2 * cn * e2 / r2 * r
-                jac[3, 3] = -c2 * (dsb + cn * g2 * (0.5 * e2 * e2 + d2) / (s2 * r2))
+                jm[3, 0] = -c2 * cn * e2 / r2 * r
+                jm[3, 3] = -c2 * (dsb + cn * g2 * (0.5 * e2 * e2 + d2) / (s2 * r2))
             else:
-                jac[3, 0] = 0.0
-                jac[3, 3] = -c2 * dsb
-            jac[2, 4] = -c1 * n1 * av / v1
-            jac[2, 5] = -c1 * av
-            jac[3, 4] = c2 * n2 * av / v2
-            jac[3, 5] = c2 * av
+                jm[3, 0] = 0.0
+                jm[3, 3] = -c2 * dsb
+            jm[2, 4] = -c1 * n1 * av / v1
+            jm[2, 5] = -c1 * av
+            jm[3, 4] = c2 * n2 * av / v2
+            jm[3, 5] = c2 * av
         # stroke stops
         pen = xv - sp
         if pen > 0.0:
@@ -832,14 +835,14 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
             dvv -= fr * im / (fv * ch * ch)
         if pen > 0.0:
             if pen < ramp:
-                jac[5, 4] = -kmm - im * (sk + sc * rate / ramp)
-                jac[5, 5] = dvv - im * sc * pen / ramp
+                jm[5, 4] = -kmm - im * (sk + sc * rate / ramp)
+                jm[5, 5] = dvv - im * sc * pen / ramp
             else:
-                jac[5, 4] = -kmm - im * sk
-                jac[5, 5] = dvv - im * sc
+                jm[5, 4] = -kmm - im * sk
+                jm[5, 5] = dvv - im * sc
         else:
-            jac[5, 4] = -kmm
-            jac[5, 5] = dvv
+            jm[5, 4] = -kmm
+            jm[5, 5] = dvv
         # metering edges (eq 9) into the blind cavity (eq 10)
         so = xv - ov
         if so > 0.0:
@@ -850,11 +853,11 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
         if so > 0.0:
             sd = b * b + d2
             rd = sqrt(sqrt(sd))
-            jac[6, 4] = qe * b / rd
-            jac[6, 6] = -qe * so * (0.5 * b * b + d2) / (sd * rd)
+            jm[6, 4] = qe * b / rd
+            jm[6, 6] = -qe * so * (0.5 * b * b + d2) / (sd * rd)
         else:
-            jac[6, 4] = 0.0
-            jac[6, 6] = 0.0
+            jm[6, 4] = 0.0
+            jm[6, 6] = 0.0
         return jac
 
     return jf
