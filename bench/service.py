@@ -99,6 +99,7 @@ def _ms(text: str) -> float:
 
 
 _OFFSET = [5200]
+DRAIN_S = 1.5
 
 
 def run_wrk(url: str, duration: float, connections: int, script: str | None) -> dict:
@@ -120,6 +121,9 @@ def run_wrk(url: str, duration: float, connections: int, script: str | None) -> 
     out = subprocess.run(
         [*cmd, url, *tail], capture_output=True, text=True, check=True
     ).stdout
+    # wrk stops with requests still queued in the server (up to one per
+    # connection); let them drain so they do not land in the next arm's latencies.
+    time.sleep(DRAIN_S)
     rps = float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1))
     p50 = _ms(re.search(r"\s50%\s+(\S+)", out).group(1))
     p99 = _ms(re.search(r"\s99%\s+(\S+)", out).group(1))
