@@ -220,6 +220,9 @@ class _History:
 _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
 _VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
+_REVISION_BY_ID = select(_VALVES.c.revision).where(
+    _VALVES.c.valve_id == bindparam("valve_id")
+)
 _HISTORY = (
     select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
     .where(_SAMPLES.c.valve_id == bindparam("valve_id"))
@@ -389,8 +392,12 @@ def remaining_life_json(
     (validated by the response schema when first computed).
     """
     with state.db.single_read() as conn:
-        valve = read_valve(conn, valve_id)
-    key = ("remaining-life-json", valve_id, valve.revision, scenario, at_flight_cycles)
+        revision = conn.execute(_REVISION_BY_ID, {"valve_id": valve_id}).scalar()
+    if revision is None:
+        raise ValveNotFound(
+            f"Valve {valve_id!r} does not exist; register it with POST /valves."
+        )
+    key = ("remaining-life-json", valve_id, revision, scenario, at_flight_cycles)
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
         return hit
