@@ -20,17 +20,6 @@ import schemathesis
 from tests.reliability import fuzzing
 from tests.reliability.conftest import AUTH
 
-pytestmark = [
-    # schemathesis' engine runs hypothesis outside @given; its own notices only.
-    pytest.mark.filterwarnings(
-        "ignore::hypothesis.errors.NonInteractiveExampleWarning"
-    ),
-    # matplotlib warns when a plot title (a fuzzed valve id) has a character the
-    # font lacks; the plot still renders (a box), and it is a warning in the
-    # service, but filterwarnings=error would turn it into a 500 in-process.
-    pytest.mark.filterwarnings("ignore:Glyph .* missing from font:UserWarning"),
-]
-
 
 def _operations(app: Any) -> set[str]:
     paths = app.openapi()["paths"]
