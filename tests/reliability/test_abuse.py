@@ -592,3 +592,46 @@ def test_no_lax_coercions(make_client: Any) -> None:
     stored = client.get("/valves/L-1/oil-samples").json()["data"][0]
     assert stored["flight_cycles"] == 12
     assert isinstance(stored["flight_cycles"], int)
+
+
+def test_open_service_refuses_a_non_loopback_address(tmp_path: Any) -> None:
+    """Without keys, ``serve`` will not bind a non-loopback address (192.0.2.1,
+    TEST-NET-1: never an address of this machine, so a regression cannot expose
+    anything either) unless told --insecure."""
+    import os
+    import subprocess
+
+    from tests.reliability.conftest import VALVE_LIFE
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VALVE_LIFE_")}
+    env["VALVE_LIFE_DATABASE_URL"] = f"sqlite:///{tmp_path / 'never.db'}"
+    run = subprocess.run(
+        [VALVE_LIFE, "serve", "--host", "192.0.2.1", "--port", "9"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2, (run.returncode, run.stdout, run.stderr)
+    assert "refusing to bind 192.0.2.1" in run.stderr
+    assert not (tmp_path / "never.db").exists(), "it migrated before refusing"
+
+
+@pytest.mark.slow
+def test_open_service_says_so_and_keys_never_reach_the_log(
+    fresh_db: Any, live_server: Any
+) -> None:
+    import httpx
+
+    open_server = live_server(fresh_db("sqlite"), env={"VALVE_LIFE_API_KEYS": ""})
+    assert "runs OPEN" in open_server.log_text()
+    r = httpx.post(open_server.url + "/valves", json={"valve_id": "OPEN-1"})
+    assert r.status_code == 201, r.text
+    keyed = live_server(fresh_db("sqlite"))
+    for headers in (AUTH, {"Authorization": "Bearer not-the-key"}):
+        httpx.post(keyed.url + "/valves", json={"valve_id": "K-1"}, headers=headers)
+    keyed.stop()
+    log = keyed.log_text()
+    assert "writes need a bearer key" in log
+    assert API_KEY not in log
+    assert "not-the-key" not in log
