@@ -252,8 +252,10 @@ def main() -> int:
                     run_wrk(url, args.duration, args.connections, script)
                 )
 
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        print(f"\nmachine load average after the arms (1, 5, 15 min): {load}")
         print(
-            f"\nwrk -t1 -c{args.connections} -d{args.duration:g}s, {args.rounds} "
+            f"wrk -t1 -c{args.connections} -d{args.duration:g}s, {args.rounds} "
             f"rounds alternated, one worker, {args.threads} threads (median of rounds):"
         )
         summary = {}
