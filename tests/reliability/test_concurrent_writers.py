@@ -5,7 +5,8 @@ earlier batches and of batches another client may be posting at that moment), on
 SQLite and on PostgreSQL. Every post must succeed (no "database is locked"), and
 what is stored must be exactly what was acknowledged: no sample lost, none stored
 twice, the sum of ``created`` equal to the row count. Meanwhile threads move one
-valve's counter up and down and a reader checks it never goes backwards.
+valve's counter up and down and a reader checks it never goes backwards. Then
+16 writers at once on the same ids (``races.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from sqlalchemy import create_engine, text
 
 from tests.reliability.clients import plan_batches, run_client
 from tests.reliability.conftest import AUTH
+from tests.reliability.races import check_simultaneous_writers
 
 CLIENTS = 4
 BATCHES = 55  # per client: 220 batches in all
@@ -148,6 +150,9 @@ def test_concurrent_batches_lose_and_duplicate_nothing(
     if counter["accepted"]:
         final = httpx.get(f"{base}/valves/COUNTER").json()["flight_cycles"]
         assert final == max(counter["accepted"])
+
+    # Then many writers at the same instant on the same ids (races.py).
+    check_simultaneous_writers(base)
 
     log = server.log_text()
     assert "database is locked" not in log
