@@ -162,7 +162,7 @@ def fresh_db(
     request: pytest.FixtureRequest, tmp_path: Path
 ) -> Iterator[Callable[[str], str]]:
     """``fresh_db("sqlite" | "postgresql")``: the URL of a new migrated database."""
-    created: list[str] = []
+    created: list[tuple[PostgresServer, str]] = []
 
     def make(backend: str) -> str:
         if backend == "sqlite":
@@ -175,14 +175,12 @@ def fresh_db(
         tmpl: str = request.getfixturevalue("postgres_template")
         name = f"rel_{os.getpid()}_{next(_names)}"
         server.admin(f"CREATE DATABASE {name} TEMPLATE {tmpl}")
-        created.append(name)
+        created.append((server, name))
         return server.url(name)
 
     yield make
-    if created:
-        server = request.getfixturevalue("postgres_server")
-        for name in created:
-            server.admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+    for server, name in created:
+        server.admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
 def sqlite_path(url: str) -> str:
