@@ -40,7 +40,7 @@ def test_fuzz_in_process(fresh_db: Any, figures: Any) -> None:
     db.dispose()
     app = create_app(Settings(database_url=url, api_keys=(AUTH["Authorization"][7:],)))
     schema = schemathesis.openapi.from_asgi(
-        "/openapi.json", app, config=fuzzing.config(AUTH, 30, 40)
+        "/openapi.json", app, config=fuzzing.config(AUTH, 25, 40)
     )
     report = fuzzing.run(schema)
     figures(

@@ -91,10 +91,10 @@ def simulated_response(
         default=60.0, ge=0.0, le=200.0, allow_inf_nan=False, description="[mA]"
     ),
     pulse_width_s: float = Query(
-        default=0.2, gt=0.0, le=10.0, allow_inf_nan=False, description="[s]"
+        default=0.2, ge=1e-4, le=10.0, allow_inf_nan=False, description="[s]"
     ),
     duration_s: float = Query(
-        default=0.4, gt=0.0, le=10.0, allow_inf_nan=False, description="[s]"
+        default=0.4, ge=1e-4, le=10.0, allow_inf_nan=False, description="[s]"
     ),
     points: int = Query(default=401, ge=2, le=20_000, description="Output samples."),
 ) -> Any:
