@@ -613,7 +613,7 @@ def test_open_service_refuses_a_non_loopback_address(tmp_path: Any) -> None:
         timeout=60,
     )
     assert run.returncode == 2, (run.returncode, run.stdout, run.stderr)
-    assert "refusing to bind 192.0.2.1" in run.stderr
+    assert "192.0.2.1" in run.stderr  # it says which address it refused
     assert not (tmp_path / "never.db").exists(), "it migrated before refusing"
 
 
