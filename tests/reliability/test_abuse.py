@@ -635,3 +635,27 @@ def test_open_service_says_so_and_keys_never_reach_the_log(
     assert "writes need a bearer key" in log
     assert API_KEY not in log
     assert "not-the-key" not in log
+
+
+@pytest.mark.parametrize("backend", ["sqlite"])
+def test_batch_one_sample_over_the_limit(make_client: Any) -> None:
+    client = make_client(api_keys=(API_KEY,), max_batch_samples=5)
+    assert client.post("/valves", json={"valve_id": "M-1"}, headers=AUTH).is_success
+    items = [_sample(f"M-S{i}", 10 * i, valve_id="M-1") for i in range(6)]
+    r = client.post("/oil-samples/batch", json={"samples": items}, headers=AUTH)
+    assert_envelope(r, 413, "PayloadTooLarge")
+    header = (
+        "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
+        "contamination_class\n"
+    )
+    rows = "".join(f"M-1,M-C{i},{TS},{10 * i},GJB420B,6\n" for i in range(6))
+    r = client.post(
+        "/oil-samples/batch",
+        content=header + rows,
+        headers={**AUTH, "Content-Type": "text/csv"},
+    )
+    assert_envelope(r, 413, "PayloadTooLarge")
+    assert client.get("/valves/M-1/oil-samples").json()["count"] == 0
+    r = client.post("/oil-samples/batch", json={"samples": items[:5]}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    assert client.get("/valves/M-1/oil-samples").json()["count"] == 5
