@@ -45,6 +45,7 @@ import numpy.typing as npt
 from engine.erosion import TABLE4_DYNAMIC_RATE, dynamic_erosion_rate, dynamic_rate_table
 from engine.exceptions import InputRangeError
 from engine.parameters import ValveType
+from engine.threshold import cached_failure_threshold, health_index
 from engine.units import MICROMETRE
 
 __all__ = [
@@ -66,7 +67,6 @@ __all__ = [
     "clearance_history",
     "failure_threshold_clearance",
     "fleet_remaining_life",
-    "health_index",
     "paper_depth_per_cycle",
     "remaining_life",
     "remaining_life_distribution",
@@ -251,8 +251,6 @@ def failure_threshold_clearance(valve: ValveType) -> float:
     """
     if valve.wear.failure_threshold is not None:
         return float(valve.wear.failure_threshold)
-    from engine.threshold import cached_failure_threshold
-
     return float(cached_failure_threshold(valve).clearance)
 
 
@@ -413,38 +411,6 @@ def _feedback_map(valve: ValveType) -> WearMap:
     grid.setflags(write=False)
     potential.setflags(write=False)
     return WearMap(grid=grid, potential=potential)
-
-
-def health_index(
-    clearance: FloatArray | float,
-    initial_clearance: FloatArray | float,
-    threshold: FloatArray | float,
-) -> FloatArray:
-    """Health index: 1 at the initial clearance, 0 at the threshold.
-
-    This is progpy's ``event_state``.
-
-    Parameters
-    ----------
-    clearance : float or ndarray
-        Present clearance. [m]
-    initial_clearance : float or ndarray
-        Clearance when new (at install). [m]
-    threshold : float or ndarray
-        Failure clearance. [m]
-
-    Returns
-    -------
-    ndarray
-        :math:`(x_{fail} - x)/(x_{fail} - x_0)` clipped to [0, 1]. [1]
-    """
-    x = np.asarray(clearance, dtype=np.float64)
-    th = np.asarray(threshold, dtype=np.float64)
-    x0 = np.asarray(initial_clearance, dtype=np.float64)
-    positive = th > x0
-    span = np.where(positive, th - x0, 1.0)
-    h = np.where(positive, (th - x) / span, np.where(x < th, 1.0, 0.0))
-    return np.asarray(np.clip(h, 0.0, 1.0))
 
 
 # ----------------------------------------------------------------- service life

@@ -15,8 +15,9 @@ Each is found by a scan from the initial clearance to the largest allowed
 clearance (``engine.dynamics.MAX_CLEARANCE_FACTOR`` times the initial) in steps of
 2.5 µm, then bisection to 0.05 µm; a criterion never failing in that range has
 clearance ``None``. The test is the 60 mA, 0.2 s pulse, simulated to the end of
-the pulse. Also here: the prognostics contract (progpy style), :func:`health`
-(1 new, 0 at the threshold) and :func:`threshold_met`.
+the pulse. Also here: the prognostics contract (progpy style), the health index
+(:func:`health_index`, and :func:`health` for a valve type: 1 new, 0 at the
+threshold) and :func:`threshold_met`.
 
 References
 ----------
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
+import numpy.typing as npt
 
 from engine.dynamics import MAX_CLEARANCE_FACTOR, check_clearance
 from engine.exceptions import InputRangeError
@@ -49,6 +51,7 @@ __all__ = [
     "cached_failure_threshold",
     "failure_threshold",
     "health",
+    "health_index",
     "threshold_met",
 ]
 
@@ -331,8 +334,42 @@ def health(
     x = _check_clearance_value(clearance)
     _check_valve(valve)
     x_fail = cached_failure_threshold(valve, criteria).clearance
-    x_init = valve.pilot.initial_clearance
-    return float(min(1.0, max(0.0, (x_fail - x) / (x_fail - x_init))))
+    return float(health_index(x, valve.pilot.initial_clearance, x_fail))
+
+
+def health_index(
+    clearance: npt.NDArray[np.float64] | float,
+    initial_clearance: npt.NDArray[np.float64] | float,
+    threshold: npt.NDArray[np.float64] | float,
+) -> npt.NDArray[np.float64]:
+    """Health index: 1 at the initial clearance, 0 at the threshold.
+
+    This is progpy's ``event_state``, vectorised; :func:`health` is its value for
+    a valve type's own threshold.
+
+    Parameters
+    ----------
+    clearance : float or ndarray
+        Present clearance. [m]
+    initial_clearance : float or ndarray
+        Clearance when new (at install). [m]
+    threshold : float or ndarray
+        Failure clearance. [m]
+
+    Returns
+    -------
+    ndarray
+        :math:`(x_{fail} - x)/(x_{fail} - x_0)` clipped to [0, 1]; where the
+        threshold is not above the initial clearance, 1 below it and 0 at or past
+        it. [1]
+    """
+    x = np.asarray(clearance, dtype=np.float64)
+    th = np.asarray(threshold, dtype=np.float64)
+    x0 = np.asarray(initial_clearance, dtype=np.float64)
+    positive = th > x0
+    span = np.where(positive, th - x0, 1.0)
+    h = np.where(positive, (th - x) / span, np.where(x < th, 1.0, 0.0))
+    return np.asarray(np.clip(h, 0.0, 1.0))
 
 
 def threshold_met(

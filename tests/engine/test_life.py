@@ -21,7 +21,6 @@ from engine.life import (
     Uncertainty,
     clearance_history,
     fleet_remaining_life,
-    health_index,
     paper_depth_per_cycle,
     remaining_life,
     remaining_life_distribution,
@@ -29,6 +28,7 @@ from engine.life import (
     validate_history,
 )
 from engine.parameters import PAPER_VALVE, STEEL_VALVE
+from engine.threshold import health_index
 
 UM = 1e-6
 K = paper_depth_per_cycle()  # 120 s * 2.7452e-9 / 1070 = 3.07873e-10 m per cycle
