@@ -23,12 +23,10 @@ import tracemalloc
 
 import numpy as np
 
-from engine.life import (
-    failure_threshold_clearance,
-    fleet_remaining_life,
-    remaining_life_distribution,
-)
+from engine.fleet import fleet_remaining_life
+from engine.life import failure_threshold_clearance
 from engine.parameters import PAPER_VALVE
+from engine.uncertainty import remaining_life_distribution
 
 
 def history(

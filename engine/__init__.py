@@ -14,8 +14,12 @@ Everything inside is SI (m, Pa, A, s, kg). One module a concept:
 - :mod:`engine.contamination`: oil cleanliness classes and codes;
 - :mod:`engine.erosion`: erosion rate against distance and contamination
   (eqs 18-20, Figs 10-16);
-- :mod:`engine.life`: service life (eqs 25-27, Table 4), a valve's own oil-sample
-  history, remaining life and its uncertainty.
+- :mod:`engine.life`: service life (eqs 25-27, Table 4), depth per cycle and the
+  exposure-clearance wear map;
+- :mod:`engine.history`: a valve's own oil-sample history and its clearance;
+- :mod:`engine.forecast`: remaining life under a forecast of the oil;
+- :mod:`engine.uncertainty`: Monte Carlo uncertainty of the remaining life;
+- :mod:`engine.fleet`: remaining life of many valves at once, vectorised.
 
 See ``docs/model.md`` for the model and its sources. The names below are the
 everyday entry points; each module's ``__all__`` lists the rest.
@@ -25,16 +29,14 @@ from engine.contamination import class_from_counts, erosion_level, parse_class
 from engine.dynamics import CurrentCommand, simulate, static_characteristic
 from engine.erosion import dynamic_erosion_rate, erosion_rate
 from engine.exceptions import EngineError, InputRangeError, IntegrationError
-from engine.life import (
-    clearance_history,
-    fleet_remaining_life,
-    remaining_life,
-    remaining_life_distribution,
-    service_life,
-)
+from engine.fleet import fleet_remaining_life
+from engine.forecast import remaining_life
+from engine.history import clearance_history
+from engine.life import service_life
 from engine.metrics import step_metrics, valve_static_metrics
 from engine.parameters import PAPER_VALVE, PRESETS, STEEL_VALVE, ValveType, get_preset
 from engine.threshold import failure_threshold, health
+from engine.uncertainty import remaining_life_distribution
 
 __all__ = [
     "PAPER_VALVE",

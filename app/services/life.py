@@ -32,7 +32,8 @@ from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_types import MODEL_VERSION
-from engine import erosion, life
+from engine import erosion, history, life, uncertainty
+from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType
@@ -302,9 +303,9 @@ def _distribution(
     scenario: str,
     th: float,
     k: float,
-) -> life.LifeDistribution:
+) -> uncertainty.LifeDistribution:
     with api_fields(LIFE_FIELDS, ("query",)):
-        return life.remaining_life_distribution(
+        return uncertainty.remaining_life_distribution(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
@@ -429,7 +430,7 @@ def clearance(
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     with api_fields(LIFE_FIELDS, ("query",)):
-        est = life.clearance_history(
+        est = history.clearance_history(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
@@ -489,7 +490,7 @@ def current_state(
     # The clearance needs the erosion rate only, not the failure threshold.
     k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
     with api_fields(LIFE_FIELDS, ("query",)):
-        est = life.clearance_history(
+        est = history.clearance_history(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
@@ -577,7 +578,7 @@ def fleet(
             offsets.append(len(cycles))
             as_of.append(float(max(v.flight_cycles, int(c[-1]))))
         with api_fields({}):
-            res = life.fleet_remaining_life(
+            res = engine_fleet.fleet_remaining_life(
                 vt,
                 np.asarray(cycles),
                 np.asarray(levels),

@@ -10,6 +10,7 @@ import pytest
 
 from engine import life as engine_life
 from engine import parameters
+from engine import uncertainty as engine_uncertainty
 from engine.threshold import cached_failure_threshold
 from engine.units import MICROMETRE
 from tests.app.factories import assert_envelope, create_valve, sample
@@ -86,7 +87,7 @@ def test_worsening_history_equals_engine(client):
     )
     client.patch("/valves/BV-W", json={"flight_cycles": 6500})
     got = client.get("/valves/BV-W/remaining-life").json()
-    expected = engine_life.remaining_life_distribution(
+    expected = engine_uncertainty.remaining_life_distribution(
         PAPER,
         [c for c, _ in history],
         [float(lv) for _, lv in history],

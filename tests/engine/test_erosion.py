@@ -29,16 +29,16 @@ from engine.erosion import (
     time_average_rate,
 )
 from engine.exceptions import InputRangeError
+from engine.fleet import fleet_remaining_life
+from engine.forecast import remaining_life
 from engine.life import (
     failure_threshold_clearance,
-    fleet_remaining_life,
     paper_depth_per_cycle,
-    remaining_life,
-    remaining_life_distribution,
     service_life,
     valve_depth_per_cycle,
 )
 from engine.parameters import PAPER_VALVE, STEEL_VALVE, Wear
+from engine.uncertainty import remaining_life_distribution
 
 UM = 1e-6
 

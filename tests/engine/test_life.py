@@ -14,21 +14,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import engine.life as life
+import engine.uncertainty as uncertainty
 from engine.erosion import TABLE4_DYNAMIC_RATE
 from engine.exceptions import InputRangeError
-from engine.life import (
-    Uncertainty,
-    clearance_history,
-    fleet_remaining_life,
-    paper_depth_per_cycle,
-    remaining_life,
-    remaining_life_distribution,
-    service_life,
-    validate_history,
-)
+from engine.fleet import fleet_remaining_life
+from engine.forecast import remaining_life
+from engine.history import clearance_history, validate_history
+from engine.life import paper_depth_per_cycle, service_life
 from engine.parameters import PAPER_VALVE, STEEL_VALVE
 from engine.threshold import health_index
+from engine.uncertainty import Uncertainty, remaining_life_distribution
 
 UM = 1e-6
 K = paper_depth_per_cycle()  # 120 s * 2.7452e-9 / 1070 = 3.07873e-10 m per cycle
@@ -331,7 +326,7 @@ def test_long_history_moment_block_matches_brute_force(
     cycles = np.cumsum(rng.integers(5, 40, n)).astype(float)
     levels = np.clip(np.round(7 + np.cumsum(rng.normal(0, 0.3, n))), 4, 10)
     hybrid = dist(cycles, levels, threshold=90 * UM)
-    monkeypatch.setattr(life, "TAIL_SAMPLES", 10**6)
+    monkeypatch.setattr(uncertainty, "TAIL_SAMPLES", 10**6)
     brute = dist(cycles, levels, threshold=90 * UM)
     for q in ("remaining_p05", "remaining_p50", "remaining_p95", "clearance_p50"):
         assert getattr(hybrid, q) == pytest.approx(getattr(brute, q), rel=0.01), q
@@ -508,7 +503,7 @@ def test_early_block_moments_match_sampling() -> None:
     levels = np.array([6, 6, 7, 7.5, 8, 6, 5, 5, 9, 7, 6, 6], dtype=float)
     h = validate_history(cycles, levels, install_cycles=10.0)
     end = 9
-    mean, var = life._early_moments(h, end, 0.5)
+    mean, var = uncertainty._early_moments(h, end, 0.5)
     u = rng.uniform(-0.5, 0.5, size=(200_000, end + 1))
     lv = levels[: end + 1] + u
     n = np.diff(cycles[: end + 1])
