@@ -24,6 +24,7 @@ import tracemalloc
 import numpy as np
 
 from engine.fleet import fleet_remaining_life
+from engine.forecast import Forecast
 from engine.life import failure_threshold_clearance
 from engine.parameters import PAPER_VALVE
 from engine.uncertainty import remaining_life_distribution
@@ -93,7 +94,7 @@ def main() -> None:
             install_cycles=install,
             initial_clearance=x0,
             as_of_cycles=as_of,
-            scenario=scenario,  # type: ignore[arg-type]
+            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
         )
         return res.ranking
 

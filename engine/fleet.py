@@ -10,14 +10,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from engine.erosion import dynamic_rate_table
 from engine.exceptions import InputRangeError
-from engine.forecast import _check_scenario, _period, _threshold
+from engine.forecast import HOLD, Forecast, _threshold
 from engine.life import (
     MAX_LEVEL,
     MIN_LEVEL,
@@ -90,9 +89,7 @@ def fleet_remaining_life(
     install_cycles: npt.ArrayLike = 0.0,
     initial_clearance: npt.ArrayLike | None = None,
     as_of_cycles: npt.ArrayLike | None = None,
-    scenario: Literal["hold", "schedule"] = "hold",
-    flights_per_maintenance: float = 500,
-    maintenances_per_level: float = 10,
+    forecast: Forecast = HOLD,
     feedback: bool = False,
     threshold: float | None = None,
     depth_per_cycle: npt.ArrayLike | None = None,
@@ -118,10 +115,9 @@ def fleet_remaining_life(
     as_of_cycles : array_like or None, optional
         Count to forecast from, per valve, at or after the valve's last sample;
         default each valve's last sample. [flight cycles]
-    scenario : {"hold", "schedule"}, optional
-        As :func:`engine.forecast.remaining_life` (default ``"hold"``).
-    flights_per_maintenance, maintenances_per_level : float, optional
-        :math:`M`, :math:`n_i` of the schedule.
+    forecast : Forecast, optional
+        Scenario ``"hold"`` (default, :data:`engine.forecast.HOLD`) or
+        ``"schedule"``, as :func:`engine.forecast.remaining_life`.
     feedback : bool, optional
         Clearance feedback (eq 19), default False.
     threshold : float or None, optional
@@ -141,10 +137,10 @@ def fleet_remaining_life(
     Raises
     ------
     InputRangeError
-        For malformed offsets, non-finite values, levels out of range, a sample
-        before its valve's install count, two samples of a valve at one count with
-        different levels, or an as-of count before a valve's last sample; the
-        message names the valve and sample.
+        For a ``"future"`` forecast, malformed offsets, non-finite values, levels
+        out of range, a sample before its valve's install count, two samples of a
+        valve at one count with different levels, or an as-of count before a
+        valve's last sample; the message names the valve and sample.
 
     Notes
     -----
@@ -152,8 +148,8 @@ def fleet_remaining_life(
     samples with array operations (a sort, segment sums by ``np.add.reduceat`` and a
     valves-by-steps matrix for the schedule).
     """
-    scenario_s = _check_scenario(scenario)
-    if scenario_s == "future":
+    scenario = forecast.scenario
+    if scenario == "future":
         raise InputRangeError("scenario", scenario, "'hold' or 'schedule' for a fleet")
     c = _array("cycles", cycles)
     lv = _array("levels", levels)
@@ -244,7 +240,7 @@ def fleet_remaining_life(
     else:
         x0 = _per_valve("initial_clearance", initial_clearance, n_valves)
     th = _threshold(valve, threshold)
-    period = _period(flights_per_maintenance, maintenances_per_level)
+    period = forecast.period
 
     # exposure: between consecutive samples of a valve, before the first, after last
     pair = np.zeros(c.size)
@@ -283,7 +279,7 @@ def fleet_remaining_life(
         x = x0 + k * expo
         needed = (th - x) / k
 
-    if scenario_s == "hold":
+    if scenario == "hold":
         left = needed / onesl
     else:
         steps = int(max(1, math.ceil(MAX_LEVEL - MIN_LEVEL))) + 1

@@ -43,6 +43,8 @@ from engine.parameters import ValveType
 from engine.threshold import health_index
 
 __all__ = [
+    "HOLD",
+    "Forecast",
     "RemainingLife",
     "remaining_life",
 ]
@@ -54,6 +56,118 @@ def _check_scenario(scenario: str) -> str:
     if scenario not in ("hold", "schedule", "future"):
         raise InputRangeError("scenario", scenario, "'hold', 'schedule' or 'future'")
     return scenario
+
+
+def _period(flights_per_maintenance: float, maintenances_per_level: float) -> float:
+    m = _positive("flights_per_maintenance", flights_per_maintenance, "flight cycles")
+    n = _positive("maintenances_per_level", maintenances_per_level, "1")
+    return m * n
+
+
+def _check_future(
+    scenario: str,
+    future_cycles: npt.ArrayLike | None,
+    future_levels: npt.ArrayLike | None,
+) -> tuple[FloatArray | None, FloatArray | None]:
+    if scenario != "future":
+        if future_cycles is not None or future_levels is not None:
+            raise InputRangeError(
+                "scenario",
+                scenario,
+                "'future' when future_cycles/future_levels are given",
+            )
+        return None, None
+    if future_cycles is None or future_levels is None:
+        raise InputRangeError(
+            "future_levels",
+            future_levels,
+            "future_cycles and future_levels, both given",
+        )
+    fc = _array("future_cycles", future_cycles)
+    fl = _array("future_levels", future_levels)
+    if fc.size == 0 or fc.shape != fl.shape:
+        raise InputRangeError(
+            "future_levels", fl.shape, f"one level per future count ({fc.size}), >= 1"
+        )
+    if not np.all(np.isfinite(fc)) or np.any(np.diff(fc) <= 0):
+        raise InputRangeError(
+            "future_cycles", fc.tolist(), "strictly increasing flight-cycle counts"
+        )
+    if not np.all(np.isfinite(fl)) or np.any(fl < MIN_LEVEL) or np.any(fl > MAX_LEVEL):
+        raise InputRangeError("future_levels", fl.tolist(), "levels from -2 to 12")
+    return fc, fl
+
+
+@dataclass(frozen=True, slots=True)
+class Forecast:
+    """How the oil's contamination goes on after the last sample (the scenario).
+
+    Attributes
+    ----------
+    scenario : {"hold", "schedule", "future"}
+        Levels after the last sample: ``"hold"`` (default) keeps the last level;
+        ``"schedule"`` is the paper's, one level worse every
+        ``flights_per_maintenance * maintenances_per_level`` cycles counted from
+        the last sample (at most level 12); ``"future"`` follows
+        ``future_cycles``/``future_levels`` (linear between, the last held).
+    future_cycles : array_like or None
+        Scenario ``"future"`` only: strictly increasing flight-cycle counts, all
+        after the last sample (checked against the history when it is used);
+        stored as a tuple of float. [flight cycles]
+    future_levels : array_like or None
+        Scenario ``"future"`` only: the level at each of ``future_cycles``, -2 to
+        12; stored as a tuple of float. [1]
+    flights_per_maintenance : float
+        :math:`M` of the schedule, > 0 (default 500). [flight cycles]
+    maintenances_per_level : float
+        :math:`n_i` of the schedule, > 0 (default 10). [1]
+
+    Raises
+    ------
+    InputRangeError
+        On an unknown scenario, future levels without scenario ``"future"`` (or
+        the reverse), malformed future counts or levels, or a schedule period
+        that is not a finite positive number; the message names the field.
+    """
+
+    scenario: Scenario = "hold"
+    future_cycles: npt.ArrayLike | None = None
+    future_levels: npt.ArrayLike | None = None
+    flights_per_maintenance: float = 500
+    maintenances_per_level: float = 10
+
+    def __post_init__(self) -> None:
+        _check_scenario(self.scenario)
+        fc, fl = _check_future(self.scenario, self.future_cycles, self.future_levels)
+        if fc is not None and fl is not None:
+            object.__setattr__(self, "future_cycles", tuple(fc.tolist()))
+            object.__setattr__(self, "future_levels", tuple(fl.tolist()))
+        _period(self.flights_per_maintenance, self.maintenances_per_level)
+
+    @property
+    def period(self) -> float:
+        """Flight cycles between two steps of the schedule, M n_i. [flight cycles]"""
+        return _period(self.flights_per_maintenance, self.maintenances_per_level)
+
+
+HOLD = Forecast()
+"""The default forecast: the last sample's level holds."""
+
+
+def _future_after(
+    h: OilHistory, forecast: Forecast
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """The future counts and levels, checked to come after the last sample."""
+    if forecast.future_cycles is None or forecast.future_levels is None:
+        return None, None
+    fc = np.asarray(forecast.future_cycles, dtype=np.float64)
+    if fc[0] <= h.cycles[-1]:
+        raise InputRangeError(
+            "future_cycles",
+            fc.tolist(),
+            f"strictly increasing counts after the last sample ({h.cycles[-1]:g})",
+        )
+    return fc, np.asarray(forecast.future_levels, dtype=np.float64)
 
 
 def _scenario_segments(
@@ -99,43 +213,6 @@ def _scenario_segments(
     fe = np.ones(k)
     fe[-1] = 0.0
     return _make(fc, length, fl, base_b, ia, ib, np.zeros(k), fe)
-
-
-def _check_future(
-    h: OilHistory,
-    scenario: str,
-    future_cycles: npt.ArrayLike | None,
-    future_levels: npt.ArrayLike | None,
-) -> tuple[FloatArray | None, FloatArray | None]:
-    if scenario != "future":
-        if future_cycles is not None or future_levels is not None:
-            raise InputRangeError(
-                "scenario",
-                scenario,
-                "'future' when future_cycles/future_levels are given",
-            )
-        return None, None
-    if future_cycles is None or future_levels is None:
-        raise InputRangeError(
-            "future_levels",
-            future_levels,
-            "future_cycles and future_levels, both given",
-        )
-    fc = _array("future_cycles", future_cycles)
-    fl = _array("future_levels", future_levels)
-    if fc.size == 0 or fc.shape != fl.shape:
-        raise InputRangeError(
-            "future_levels", fl.shape, f"one level per future count ({fc.size}), >= 1"
-        )
-    if not np.all(np.isfinite(fc)) or np.any(np.diff(fc) <= 0) or fc[0] <= h.cycles[-1]:
-        raise InputRangeError(
-            "future_cycles",
-            fc.tolist(),
-            f"strictly increasing counts after the last sample ({h.cycles[-1]:g})",
-        )
-    if not np.all(np.isfinite(fl)) or np.any(fl < MIN_LEVEL) or np.any(fl > MAX_LEVEL):
-        raise InputRangeError("future_levels", fl.tolist(), "levels from -2 to 12")
-    return fc, fl
 
 
 def _paths(
@@ -264,12 +341,6 @@ def _threshold(valve: ValveType | None, threshold: float | None) -> float:
     return failure_threshold_clearance(valve)
 
 
-def _period(flights_per_maintenance: float, maintenances_per_level: float) -> float:
-    m = _positive("flights_per_maintenance", flights_per_maintenance, "flight cycles")
-    n = _positive("maintenances_per_level", maintenances_per_level, "1")
-    return m * n
-
-
 def remaining_life(
     valve: ValveType | None,
     cycles: npt.ArrayLike,
@@ -278,11 +349,7 @@ def remaining_life(
     install_cycles: float = 0.0,
     initial_clearance: float | None = None,
     as_of_cycles: float | None = None,
-    scenario: Scenario = "hold",
-    future_cycles: npt.ArrayLike | None = None,
-    future_levels: npt.ArrayLike | None = None,
-    flights_per_maintenance: float = 500,
-    maintenances_per_level: float = 10,
+    forecast: Forecast = HOLD,
     feedback: bool = False,
     threshold: float | None = None,
     depth_per_cycle: float | None = None,
@@ -304,16 +371,8 @@ def remaining_life(
         Clearance at install; default the type's. [m]
     as_of_cycles : float or None, optional
         Count to forecast from; default the last sample's. [flight cycles]
-    scenario : {"hold", "schedule", "future"}, optional
-        Levels after the last sample: ``"hold"`` (default) keeps the last level;
-        ``"schedule"`` is the paper's, one level worse every
-        ``flights_per_maintenance * maintenances_per_level`` cycles counted from
-        the last sample (at most level 12); ``"future"`` follows
-        ``future_cycles``/``future_levels`` (linear between, the last held).
-    future_cycles, future_levels : array_like, optional
-        Forecast levels at counts after the last sample (scenario ``"future"``).
-    flights_per_maintenance, maintenances_per_level : float, optional
-        :math:`M` and :math:`n_i` of the schedule (default 500 and 10).
+    forecast : Forecast, optional
+        Levels after the last sample (default :data:`HOLD`, the last level held).
     feedback : bool, optional
         Clearance feedback (eq 19): the dynamic rate follows the clearance
         (default False, the paper's mode).
@@ -350,11 +409,7 @@ def remaining_life(
         install_cycles,
         initial_clearance,
         as_of_cycles,
-        scenario,
-        future_cycles,
-        future_levels,
-        flights_per_maintenance,
-        maintenances_per_level,
+        forecast,
         feedback,
         threshold,
         depth_per_cycle,
@@ -383,17 +438,12 @@ def _prepare(
     install_cycles: float,
     initial_clearance: float | None,
     as_of_cycles: float | None,
-    scenario: str,
-    future_cycles: npt.ArrayLike | None,
-    future_levels: npt.ArrayLike | None,
-    flights_per_maintenance: float,
-    maintenances_per_level: float,
+    forecast: Forecast,
     feedback: bool,
     threshold: float | None,
     depth_per_cycle: float | None,
     sample_ids: Sequence[str] | None,
 ) -> _Prepared:
-    scenario = _check_scenario(scenario)
     h, a, x0, wm = _setup(
         valve,
         cycles,
@@ -406,10 +456,9 @@ def _prepare(
         depth_per_cycle,
     )
     th = _threshold(valve, threshold)
-    period = _period(flights_per_maintenance, maintenances_per_level)
-    fc, fl = _check_future(h, scenario, future_cycles, future_levels)
-    past, future = _paths(h, a, scenario, period, fc, fl)
-    return _Prepared(h, a, x0, wm, th, scenario, feedback, past, future)
+    fc, fl = _future_after(h, forecast)
+    past, future = _paths(h, a, forecast.scenario, forecast.period, fc, fl)
+    return _Prepared(h, a, x0, wm, th, forecast.scenario, feedback, past, future)
 
 
 def _deterministic(p: _Prepared) -> RemainingLife:

@@ -18,8 +18,9 @@ import numpy.typing as npt
 
 from engine.exceptions import InputRangeError
 from engine.forecast import (
+    HOLD,
+    Forecast,
     RemainingLife,
-    Scenario,
     _crossing,
     _deterministic,
     _prepare,
@@ -219,11 +220,7 @@ def remaining_life_distribution(
     install_cycles: float = 0.0,
     initial_clearance: float | None = None,
     as_of_cycles: float | None = None,
-    scenario: Scenario = "hold",
-    future_cycles: npt.ArrayLike | None = None,
-    future_levels: npt.ArrayLike | None = None,
-    flights_per_maintenance: float = 500,
-    maintenances_per_level: float = 10,
+    forecast: Forecast = HOLD,
     feedback: bool = False,
     threshold: float | None = None,
     depth_per_cycle: float | None = None,
@@ -249,16 +246,9 @@ def remaining_life_distribution(
         Clearance at install; default the type's. [m]
     as_of_cycles : float or None, optional
         Count to forecast from; default the last sample's. [flight cycles]
-    scenario : {"hold", "schedule", "future"}, optional
-        Levels after the last sample: ``"hold"`` (default) keeps the last level;
-        ``"schedule"`` is the paper's, one level worse every
-        ``flights_per_maintenance * maintenances_per_level`` cycles counted from
-        the last sample (at most level 12); ``"future"`` follows
-        ``future_cycles``/``future_levels`` (linear between, the last held).
-    future_cycles, future_levels : array_like, optional
-        Forecast levels at counts after the last sample (scenario ``"future"``).
-    flights_per_maintenance, maintenances_per_level : float, optional
-        :math:`M` and :math:`n_i` of the schedule (default 500 and 10).
+    forecast : Forecast, optional
+        Levels after the last sample (default :data:`engine.forecast.HOLD`, the
+        last level held).
     feedback : bool, optional
         Clearance feedback (eq 19): the dynamic rate follows the clearance
         (default False, the paper's mode).
@@ -305,11 +295,7 @@ def remaining_life_distribution(
         install_cycles,
         initial_clearance,
         as_of_cycles,
-        scenario,
-        future_cycles,
-        future_levels,
-        flights_per_maintenance,
-        maintenances_per_level,
+        forecast,
         feedback,
         threshold,
         depth_per_cycle,

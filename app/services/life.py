@@ -36,6 +36,7 @@ from engine import erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
 from engine.exceptions import InputRangeError, IntegrationError
+from engine.forecast import Forecast
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE
 
@@ -312,7 +313,7 @@ def _distribution(
             install_cycles=float(h.valve.flight_cycles_at_install),
             initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
             as_of_cycles=float(as_of),
-            scenario=scenario,  # type: ignore[arg-type]
+            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
             threshold=th,
             depth_per_cycle=k,
             sample_ids=h.ids,
@@ -590,7 +591,7 @@ def fleet(
                     [v.initial_clearance_um * MICROMETRE for v in members]
                 ),
                 as_of_cycles=np.asarray(as_of),
-                scenario=scenario,  # type: ignore[arg-type]
+                forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
                 threshold=th,
                 depth_per_cycle=np.asarray(ks),
                 valve_ids=[v.valve_id for v in members],

@@ -84,11 +84,15 @@ EXPECTED_MODULES = frozenset(
         "dynamics",
         "erosion",
         "exceptions",
+        "fleet",
+        "forecast",
+        "history",
         "life",
         "metrics",
         "orifice",
         "parameters",
         "threshold",
+        "uncertainty",
         "units",
     }
 )

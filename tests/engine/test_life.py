@@ -18,7 +18,7 @@ import engine.uncertainty as uncertainty
 from engine.erosion import TABLE4_DYNAMIC_RATE
 from engine.exceptions import InputRangeError
 from engine.fleet import fleet_remaining_life
-from engine.forecast import remaining_life
+from engine.forecast import Forecast, remaining_life
 from engine.history import clearance_history, validate_history
 from engine.life import paper_depth_per_cycle, service_life
 from engine.parameters import PAPER_VALVE, STEEL_VALVE
@@ -120,7 +120,9 @@ def test_worked_example_model_md_section_7() -> None:
     assert hold.remaining_flight_cycles_exact == pytest.approx(expected, rel=REL)
     assert hold.remaining_flight_cycles == 5768
 
-    sched = rl([0, 4000], [6, 8], as_of_cycles=5000, scenario="schedule")
+    sched = rl(
+        [0, 4000], [6, 8], as_of_cycles=5000, forecast=Forecast(scenario="schedule")
+    )
     x9000 = X0 + first + second + 4000 * 4 * K
     expected = 4000 + (TH - x9000) / (8 * K)
     assert sched.remaining_flight_cycles_exact == pytest.approx(expected, rel=REL)
@@ -170,14 +172,22 @@ def test_sample_at_install_count_only() -> None:
 
 def test_future_levels_scenario() -> None:
     # after the last sample (level 6 at 0): linear to 8 at 2000, then held
-    r = rl([0], [6], scenario="future", future_cycles=[2000], future_levels=[8])
+    r = rl(
+        [0],
+        [6],
+        forecast=Forecast(scenario="future", future_cycles=[2000], future_levels=[8]),
+    )
     first = 2000 * (4 - 1) / (2 * LN2)
     expected = 2000 + ((TH - X0) / K - first) / 4
     assert r.remaining_flight_cycles_exact == pytest.approx(expected, rel=REL)
     with pytest.raises(InputRangeError, match="future_cycles"):
-        rl([0, 100], [6, 6], scenario="future", future_cycles=[50], future_levels=[7])
+        rl(
+            [0, 100],
+            [6, 6],
+            forecast=Forecast(scenario="future", future_cycles=[50], future_levels=[7]),
+        )
     with pytest.raises(InputRangeError, match="future"):
-        rl([0], [6], future_cycles=[50], future_levels=[7])
+        rl([0], [6], forecast=Forecast(future_cycles=[50], future_levels=[7]))
 
 
 def test_as_of_inside_the_history_uses_later_samples_for_the_path() -> None:
@@ -259,15 +269,17 @@ def test_remaining_never_increases(
     cycles = np.array([c for c, _ in samples], dtype=float)
     levels = np.array([lv for _, lv in samples])
     as_of = float(cycles.max())
-    base = rl(cycles, levels, as_of_cycles=as_of, scenario=scenario)
+    base = rl(cycles, levels, as_of_cycles=as_of, forecast=Forecast(scenario=scenario))
     worse = levels.copy()
     worse[which % len(worse)] = min(12.0, worse[which % len(worse)] + rise)
-    raised = rl(cycles, worse, as_of_cycles=as_of, scenario=scenario)
+    raised = rl(cycles, worse, as_of_cycles=as_of, forecast=Forecast(scenario=scenario))
     assert (
         raised.remaining_flight_cycles_exact
         <= base.remaining_flight_cycles_exact * (1 + 1e-12)
     )
-    passed = rl(cycles, levels, as_of_cycles=as_of + later, scenario=scenario)
+    passed = rl(
+        cycles, levels, as_of_cycles=as_of + later, forecast=Forecast(scenario=scenario)
+    )
     assert passed.remaining_flight_cycles_exact <= base.remaining_flight_cycles_exact
     if not base.failed:
         assert passed.remaining_flight_cycles_exact < base.remaining_flight_cycles_exact
@@ -277,7 +289,7 @@ def test_schedule_never_longer_than_hold() -> None:
     for levels in ([6], [9], [6, 7.5], [12]):
         cycles = list(range(0, 1000 * len(levels), 1000))
         hold = rl(cycles, levels)
-        sched = rl(cycles, levels, scenario="schedule")
+        sched = rl(cycles, levels, forecast=Forecast(scenario="schedule"))
         assert sched.remaining_flight_cycles_exact <= hold.remaining_flight_cycles_exact
 
 
@@ -298,7 +310,7 @@ def dist(cycles, levels, **kw):  # type: ignore[no-untyped-def]
 
 @pytest.mark.parametrize("scenario", ["hold", "schedule"])
 def test_monte_carlo_quantiles(scenario: str) -> None:
-    d = dist([0, 4000], [6, 8], as_of_cycles=5000, scenario=scenario)
+    d = dist([0, 4000], [6, 8], as_of_cycles=5000, forecast=Forecast(scenario=scenario))
     det = d.deterministic
     assert d.remaining_p05 <= d.remaining_p50 <= d.remaining_p95
     assert d.clearance_p05 <= d.clearance_p50 <= d.clearance_p95
@@ -306,7 +318,9 @@ def test_monte_carlo_quantiles(scenario: str) -> None:
     assert d.remaining_p50 == pytest.approx(det.remaining_flight_cycles_exact, rel=0.02)
     assert d.clearance_p50 == pytest.approx(det.clearance, rel=0.02)
     assert d.uncertainty.draws == 4096
-    again = dist([0, 4000], [6, 8], as_of_cycles=5000, scenario=scenario)
+    again = dist(
+        [0, 4000], [6, 8], as_of_cycles=5000, forecast=Forecast(scenario=scenario)
+    )
     assert again == d  # fixed seed: reproducible
 
 
@@ -380,7 +394,7 @@ def test_fleet_matches_single_valve(scenario: str) -> None:
         install_cycles=f["install"],
         initial_clearance=f["x0"],
         as_of_cycles=f["as_of"],
-        scenario=scenario,  # type: ignore[arg-type]
+        forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
         threshold=TH,
         depth_per_cycle=K,
     )
@@ -393,7 +407,7 @@ def test_fleet_matches_single_valve(scenario: str) -> None:
             install_cycles=f["install"][v],
             initial_clearance=f["x0"][v],
             as_of_cycles=f["as_of"][v],
-            scenario=scenario,  # type: ignore[arg-type]
+            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
             threshold=TH,
             depth_per_cycle=K,
         )
@@ -478,7 +492,7 @@ def test_bad_arguments() -> None:
     with pytest.raises(InputRangeError, match="as_of_cycles"):
         rl([10], [6], install_cycles=10, as_of_cycles=5)
     with pytest.raises(InputRangeError, match="scenario"):
-        rl([0], [6], scenario="worst")
+        rl([0], [6], forecast=Forecast(scenario="worst"))
     with pytest.raises(InputRangeError, match="threshold"):
         rl([0], [6], threshold=-1.0)
     with pytest.raises(InputRangeError, match="depth_per_cycle"):
@@ -488,7 +502,11 @@ def test_bad_arguments() -> None:
 
 
 def test_monte_carlo_future_scenario() -> None:
-    d = dist([0], [6], scenario="future", future_cycles=[2000], future_levels=[8])
+    d = dist(
+        [0],
+        [6],
+        forecast=Forecast(scenario="future", future_cycles=[2000], future_levels=[8]),
+    )
     assert d.remaining_p05 <= d.remaining_p50 <= d.remaining_p95
     assert d.remaining_p50 == pytest.approx(
         d.deterministic.remaining_flight_cycles_exact, rel=0.02
@@ -513,3 +531,49 @@ def test_early_block_moments_match_sampling() -> None:
     total = pre + inner.sum(axis=1)
     assert mean == pytest.approx(total.mean(), rel=2e-3)
     assert var == pytest.approx(total.var(), rel=2e-2)
+
+
+def test_forecast_settings_are_checked_when_made() -> None:
+    assert Forecast() == Forecast(scenario="hold")
+    f = Forecast(
+        scenario="future", future_cycles=np.array([10, 20]), future_levels=[7, 8]
+    )
+    assert f.future_cycles == (10.0, 20.0)
+    assert f.future_levels == (7.0, 8.0)
+    assert hash(f) == hash(Forecast("future", (10, 20), (7, 8)))
+    assert (
+        Forecast(flights_per_maintenance=400, maintenances_per_level=5).period == 2000
+    )
+    for kwargs, name in [
+        ({"scenario": "worst"}, "scenario"),
+        ({"future_cycles": [10], "future_levels": [7]}, "scenario"),
+        ({"scenario": "future", "future_cycles": [10]}, "future_levels"),
+        (
+            {"scenario": "future", "future_cycles": [10, 5], "future_levels": [7, 7]},
+            "future_cycles",
+        ),
+        (
+            {"scenario": "future", "future_cycles": [10], "future_levels": [13]},
+            "future_levels",
+        ),
+        ({"flights_per_maintenance": 0}, "flights_per_maintenance"),
+        ({"maintenances_per_level": math.inf}, "maintenances_per_level"),
+    ]:
+        with pytest.raises(InputRangeError) as info:
+            Forecast(**kwargs)  # type: ignore[arg-type]
+        assert info.value.name == name
+
+
+def test_fleet_refuses_a_future_forecast() -> None:
+    forecast = Forecast(scenario="future", future_cycles=[10], future_levels=[7])
+    with pytest.raises(InputRangeError, match="scenario"):
+        fleet_remaining_life(
+            None,
+            [0.0],
+            [6.0],
+            [0, 1],
+            forecast=forecast,
+            threshold=TH,
+            initial_clearance=X0,
+            depth_per_cycle=K,
+        )
