@@ -230,32 +230,29 @@ def remaining_life_distribution(
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
     The arguments before ``uncertainty`` are those of
-    :func:`engine.forecast.remaining_life`, which gives the deterministic answer.
+    :func:`engine.forecast.remaining_life` (described there), which gives the
+    deterministic answer.
 
     Parameters
     ----------
     valve : ValveType or None
-        Valve type (may be ``None`` with ``depth_per_cycle``, ``threshold`` and
-        ``initial_clearance`` given).
+        Valve type.
     cycles, levels : array_like
-        Oil samples: flight-cycle counts and levels (see
-        :func:`engine.history.clearance_history`).
+        Oil samples: flight-cycle counts and levels. [flight cycles], [1]
     install_cycles : float, optional
-        Count at install (default 0). [flight cycles]
+        Count at install. [flight cycles]
     initial_clearance : float or None, optional
-        Clearance at install; default the type's. [m]
+        Clearance at install. [m]
     as_of_cycles : float or None, optional
-        Count to forecast from; default the last sample's. [flight cycles]
+        Count to forecast from. [flight cycles]
     forecast : Forecast, optional
-        Levels after the last sample (default :data:`engine.forecast.HOLD`, the
-        last level held).
+        Levels after the last sample.
     feedback : bool, optional
-        Clearance feedback (eq 19): the dynamic rate follows the clearance
-        (default False, the paper's mode).
+        Clearance feedback (eq 19).
     threshold : float or None, optional
-        Failure clearance; default the type's (eq 24, cached). [m]
+        Failure clearance. [m]
     depth_per_cycle : float or None, optional
-        :math:`k` at level 6; default the valve's. [m per flight cycle]
+        :math:`k` at level 6. [m per flight cycle]
     sample_ids : sequence of str, optional
         Sample identifiers for error messages.
     uncertainty : Uncertainty, optional
