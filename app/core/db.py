@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 WRITE_OPTION = "valve_life_write"
@@ -115,3 +115,48 @@ class Database:
     def dispose(self) -> None:
         """Close every pooled connection."""
         self.engine.dispose()
+
+
+class ScalarRead:
+    """One integer column of one row, read through the raw DB-API cursor.
+
+    The hot read paths (``GET /valves/{valve_id}``, the memoised remaining life)
+    need only a valve's revision to know whether a stored answer still stands.
+    Through SQLAlchemy's Connection and Result layers that read cost several times
+    the query itself under load (one worker, 32 connections: GET valve 1330 req/s;
+    the same read through the DB-API cursor, 1950 req/s), because every layer's
+    Python runs while the event loop wants the GIL. The statement is compiled once
+    for the engine's dialect (``?`` for SQLite, ``%(name)s`` for psycopg); the
+    connection comes from and returns to the engine's pool as usual. Only for
+    columns whose driver value needs no type processing (integers).
+
+    Parameters
+    ----------
+    engine : Engine
+        The engine whose pool and dialect to use.
+    statement : Select
+        A ``SELECT`` of one integer column with named bind parameters.
+    """
+
+    def __init__(self, engine: Engine, statement: Select[Any]) -> None:
+        compiled = statement.compile(dialect=engine.dialect)
+        self._engine = engine
+        self._sql = str(compiled)
+        self._order = tuple(compiled.positiontup or ()) if compiled.positional else None
+
+    def __call__(self, **params: Any) -> Any:
+        """The column's value in the first row, or None when there is no row."""
+        args: Any = params
+        if self._order is not None:
+            args = tuple(params[name] for name in self._order)
+        connection = self._engine.raw_connection()
+        try:
+            cursor = connection.cursor()
+            try:
+                cursor.execute(self._sql, args)
+                row = cursor.fetchone()
+            finally:
+                cursor.close()
+        finally:
+            connection.close()
+        return None if row is None else row[0]

@@ -222,9 +222,6 @@ class _History:
 _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
 _VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
-_REVISION_BY_ID = select(_VALVES.c.revision).where(
-    _VALVES.c.valve_id == bindparam("valve_id")
-)
 _HISTORY = (
     select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
     .where(_SAMPLES.c.valve_id == bindparam("valve_id"))
@@ -393,8 +390,7 @@ def remaining_life_json(
     The hot read path: one primary-key read of the valve, then the stored bytes
     (validated by the response schema when first computed).
     """
-    with state.db.single_read() as conn:
-        revision = conn.execute(_REVISION_BY_ID, {"valve_id": valve_id}).scalar()
+    revision = state.valve_revision(valve_id=valve_id)
     if revision is None:
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."

@@ -7,8 +7,11 @@ from collections import OrderedDict
 from collections.abc import Hashable
 from typing import Any
 
+from sqlalchemy import bindparam, select
+
 from app.core.config import Settings
-from app.core.db import Database
+from app.core.db import Database, ScalarRead
+from app.models import Valve
 from app.services.valve_types import TypeRegistry
 
 
@@ -55,4 +58,12 @@ class ServiceState:
         self.db = db
         self.types = TypeRegistry(db)
         self.answers = LRU(settings.result_cache_size)
+        # Every change to a valve or its samples raises its revision, so a stored
+        # answer keyed by (valve_id, revision) is current when the revision is.
+        self.valve_revision = ScalarRead(
+            db.engine,
+            select(Valve.__table__.c.revision).where(
+                Valve.__table__.c.valve_id == bindparam("valve_id")
+            ),
+        )
         self.simulations = LRU(32)

@@ -150,9 +150,22 @@ def get_fast(db: Database, valve_id: str) -> dict[str, Any]:
     return {f: m[f] for f in PUBLIC_FIELDS}
 
 
-def get_json(db: Database, valve_id: str) -> bytes:
-    """One valve as JSON bytes, validated by the response schema (hot path)."""
-    return ValvePublic.model_validate(get_fast(db, valve_id)).model_dump_json().encode()
+def get_json(state: ServiceState, valve_id: str) -> bytes:
+    """One valve as JSON bytes, validated by the response schema (hot path).
+
+    The bytes are memoised per ``(valve_id, revision)``: a request that finds them
+    costs one read of the revision (every change to the valve raises it).
+    """
+    revision = state.valve_revision(valve_id=valve_id)
+    if revision is None:
+        raise not_found(valve_id)
+    hit: bytes | None = state.answers.get(("valve-json", valve_id, revision))
+    if hit is not None:
+        return hit
+    row = get_fast(state.db, valve_id)
+    data = ValvePublic.model_validate(row).model_dump_json().encode()
+    state.answers.put(("valve-json", valve_id, row["revision"]), data)
+    return data
 
 
 def list_valves(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.app.factories import assert_envelope, create_valve, valve
+from tests.app.factories import assert_envelope, create_valve, sample, valve
 
 
 def test_create_get_and_resend(client):
@@ -118,3 +118,22 @@ def test_injection_strings_are_literal(client):
     assert got.json()["position"] == "<script>alert(1)</script>"
     listed = client.get("/valves", params={"aircraft_registration": "' OR 1=1 --"})
     assert listed.json()["count"] == 0
+
+
+def test_memoised_valve_read_follows_every_change(client):
+    """GET /valves/{id} is memoised per revision: each change shows at once."""
+    create_valve(client, "BV-1")
+    first = client.get("/valves/BV-1").json()  # now memoised
+    assert (first["position"], first["revision"]) == ("left main gear", 0)
+    r = client.patch("/valves/BV-1", json={"position": "right main gear"})
+    assert r.status_code == 200, r.text
+    got = client.get("/valves/BV-1").json()
+    assert (got["position"], got["revision"]) == ("right main gear", 1)
+    r = client.patch("/valves/BV-1", json={"flight_cycles": 700})
+    assert r.status_code == 200, r.text
+    got = client.get("/valves/BV-1").json()
+    assert (got["flight_cycles"], got["revision"]) == (700, 2)
+    r = client.post("/valves/BV-1/oil-samples", json=sample("S-1", 800))
+    assert r.status_code == 201, r.text
+    assert client.get("/valves/BV-1").json()["revision"] == 3
+    assert client.get("/valves/BV-2").status_code == 404

@@ -80,7 +80,7 @@ def list_valves(
 )
 def get_valve(state: StateDep, valve_id: str = ValveId) -> Any:
     """The valve's identity and counter."""
-    return Response(service.get_json(state.db, valve_id), media_type="application/json")
+    return Response(service.get_json(state, valve_id), media_type="application/json")
 
 
 @router.patch(
