@@ -33,7 +33,7 @@ import math
 import threading
 import weakref
 from collections.abc import Callable, Hashable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import quote
 
 import numpy as np
@@ -64,6 +64,8 @@ from app.services.valve_types import parameter_key
 from engine import erosion
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE
+
+_T = TypeVar("_T")
 
 PULSE_CURRENT_MA = 60.0
 """The paper's test pulse (sec 3.2). [mA]"""
@@ -351,6 +353,31 @@ def _beyond_model(now_um: float, exc: UnprocessableInput) -> str:
     return f"Not simulated at {now_um:.2f} µm: {exc.detail.split(': ', 1)[-1]}"
 
 
+def _new_and_now(
+    state: ServiceState,
+    session: Session,
+    valve: Valve,
+    draw: Callable[[str, bool, float], _T],
+) -> tuple[_T, _T | None, str | None]:
+    """The new valve's trace and, when the valve has samples, its trace now.
+
+    ``draw(label, is_new, clearance_um)`` computes one trace. The session is closed
+    once the reads are done (the simulations need none). Without samples, or at a
+    clearance beyond the model's range, there is no trace now and a note says why.
+    """
+    has = _has_samples(session, valve.valve_id)
+    now_um = life.current_clearance_um(state, session, valve.valve_id)
+    session.close()
+    initial = float(valve.initial_clearance_um)
+    new = draw(f"new, {initial:.2f} µm", True, initial)
+    if not has:
+        return new, None, _NO_SAMPLES_NOTE
+    try:
+        return new, draw(f"now, {now_um:.2f} µm", False, now_um), None
+    except UnprocessableInput as exc:
+        return new, None, _beyond_model(now_um, exc)
+
+
 def _render_key(kind: str, valve: Valve, fmt: str, *extra: Hashable) -> Hashable:
     return ("valve", kind, valve.valve_id, valve.revision, fmt, *extra)
 
@@ -365,17 +392,14 @@ def step_response_image(
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
         threshold = _threshold(state, valve.valve_type, vt)
-        has = _has_samples(session, valve_id)
-        now_um = life.current_clearance_um(state, session, valve_id)
-        session.close()
-        initial = float(valve.initial_clearance_um)
-        new = _trace(f"new, {initial:.2f} µm", _new_step(state, vt, initial))
-        now, note = None, None if has else _NO_SAMPLES_NOTE
-        if has:
-            try:
-                now = _trace(f"now, {now_um:.2f} µm", _step(state, vt, now_um))
-            except UnprocessableInput as exc:
-                note = _beyond_model(now_um, exc)
+        new, now, note = _new_and_now(
+            state,
+            session,
+            valve,
+            lambda label, is_new, um: _trace(
+                label, (_new_step if is_new else _step)(state, vt, um)
+            ),
+        )
         data = StepResponsePlot(
             subject=_subject(valve),
             now=now,
@@ -399,17 +423,14 @@ def pressure_current_image(
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
-        has = _has_samples(session, valve_id)
-        now_um = life.current_clearance_um(state, session, valve_id)
-        session.close()
-        initial = float(valve.initial_clearance_um)
-        ref = _curve(f"new, {initial:.2f} µm", _new_static(state, vt, initial))
-        curve, note = None, None if has else _NO_SAMPLES_NOTE
-        if has:
-            try:
-                curve = _curve(f"now, {now_um:.2f} µm", _static(state, vt, now_um))
-            except UnprocessableInput as exc:
-                note = _beyond_model(now_um, exc)
+        ref, curve, note = _new_and_now(
+            state,
+            session,
+            valve,
+            lambda label, is_new, um: _curve(
+                label, (_new_static if is_new else _static)(state, vt, um)
+            ),
+        )
         data = PressureCurrentPlot(
             subject=_subject(valve),
             curve=curve,
