@@ -17,6 +17,7 @@ write touches) serialise writers per valve.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 from sqlalchemy import Engine, Select, create_engine, event
@@ -124,11 +125,14 @@ class ScalarRead:
     need only a valve's revision to know whether a stored answer still stands.
     Through SQLAlchemy's Connection and Result layers that read cost several times
     the query itself under load (one worker, 32 connections: GET valve 1330 req/s;
-    the same read through the DB-API cursor, 1950 req/s), because every layer's
-    Python runs while the event loop wants the GIL. The statement is compiled once
-    for the engine's dialect (``?`` for SQLite, ``%(name)s`` for psycopg); the
-    connection comes from and returns to the engine's pool as usual. Only for
-    columns whose driver value needs no type processing (integers).
+    through the DB-API cursor of a pooled connection, 1579 req/s), because every
+    layer's Python runs while the event loop wants the GIL. The statement is
+    compiled once for the engine's dialect (``?`` for SQLite, ``%(name)s`` for
+    psycopg). On SQLite each thread keeps one connection of its own, detached from
+    the pool (made by the pool, so with the same pragmas; in autocommit mode, so it
+    holds no snapshot between reads); on PostgreSQL the connection comes from and
+    returns to the pool. Only for columns whose driver value needs no type
+    processing (integers).
 
     Parameters
     ----------
@@ -143,12 +147,27 @@ class ScalarRead:
         self._engine = engine
         self._sql = str(compiled)
         self._order = tuple(compiled.positiontup or ()) if compiled.positional else None
+        self._per_thread = engine.dialect.name == "sqlite"
+        self._local = threading.local()
 
     def __call__(self, **params: Any) -> Any:
         """The column's value in the first row, or None when there is no row."""
         args: Any = params
         if self._order is not None:
             args = tuple(params[name] for name in self._order)
+        if self._per_thread:
+            connection = getattr(self._local, "connection", None)
+            if connection is None:
+                fairy = self._engine.raw_connection()
+                fairy.detach()
+                connection = self._local.connection = fairy
+            cursor = connection.cursor()
+            try:
+                cursor.execute(self._sql, args)
+                row = cursor.fetchone()
+            finally:
+                cursor.close()
+            return None if row is None else row[0]
         connection = self._engine.raw_connection()
         try:
             cursor = connection.cursor()
