@@ -12,7 +12,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 import app as app_package
-from app.api.routes import health, life, simulations, valve_types, valves
+from app.api.routes import health, life, records, simulations, valve_types, valves
 from app.api.routes import plots as plot_routes
 from app.api.routes import ui as ui_routes
 from app.core.config import Settings, get_settings
@@ -84,6 +84,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(valve_types.router)
     application.include_router(valves.router)
     application.include_router(life.router)
+    application.include_router(records.router)
     application.include_router(simulations.router)
     application.include_router(plot_routes.router)
     application.include_router(ui_routes.router)
@@ -96,6 +97,7 @@ def _add_batch_schema(application: FastAPI) -> None:
     """Put the models of the hand-parsed batch body into the OpenAPI components."""
     from pydantic.json_schema import models_json_schema
 
+    from app.api.routes.records import BODY_MODELS
     from app.api.routes.valves import BATCH_MODELS
 
     original = application.openapi
@@ -105,7 +107,7 @@ def _add_batch_schema(application: FastAPI) -> None:
             return application.openapi_schema
         schema = original()
         _, defs = models_json_schema(
-            [(m, "validation") for m in BATCH_MODELS],
+            [(m, "validation") for m in (*BATCH_MODELS, *BODY_MODELS)],
             ref_template="#/components/schemas/{model}",
         )
         components = schema.setdefault("components", {}).setdefault("schemas", {})

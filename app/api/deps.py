@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import hmac
+import uuid
 from collections.abc import AsyncIterator
-from typing import Annotated
+from dataclasses import dataclass
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -12,7 +13,8 @@ from sqlalchemy.orm import Session
 
 from app.core.config import Settings
 from app.core.db import Database
-from app.core.errors import Unauthorized
+from app.core.errors import Forbidden, Unauthorized
+from app.core.security import ROLES, authenticate
 from app.services.state import ServiceState
 
 
@@ -71,25 +73,98 @@ BEARER = HTTPBearer(
 )
 
 
+@dataclass(frozen=True, slots=True)
+class Actor:
+    """Who makes a write: the key's name and roles, and the request id.
+
+    Without configured keys the service runs open and the actor is ``open``
+    with every role.
+    """
+
+    name: str
+    roles: frozenset[str]
+    request_id: str
+
+    def allows(self, role: str) -> bool:
+        """Whether the actor may do what ``role`` may (admin: everything)."""
+        return role in self.roles or "admin" in self.roles
+
+
+OPEN_ROLES = frozenset(ROLES)
+
+
+def _request_id(request: Request) -> str:
+    given = request.headers.get("x-request-id", "")
+    if given and len(given) <= 128 and given.isprintable():
+        return given
+    return uuid.uuid4().hex
+
+
+def actor_of(request: Request, settings: Settings) -> Actor:
+    """The request's actor (401 without a valid key when keys are configured)."""
+    cached = getattr(request.state, "actor", None)
+    if isinstance(cached, Actor):
+        return cached
+    rid = _request_id(request)
+    if not settings.api_keys:
+        actor = Actor("open", OPEN_ROLES, rid)
+    else:
+        header = request.headers.get("authorization", "")
+        scheme, _, token = header.partition(" ")
+        if scheme.lower() != "bearer" or not token.strip():
+            raise Unauthorized(
+                "This write needs 'Authorization: Bearer <key>' with a key from "
+                "VALVE_LIFE_API_KEYS."
+            )
+        key = authenticate(header, settings)
+        if key is None:
+            raise Unauthorized("The bearer key is not valid for this service.")
+        actor = Actor(key.name, key.roles, rid)
+    request.state.actor = actor
+    return actor
+
+
+def require(*roles: str) -> Any:
+    """A dependency: the actor, who must hold one of ``roles`` (else a 403 naming
+    the role needed; admin holds every role)."""
+
+    async def dependency(
+        request: Request,
+        settings: SettingsDep,
+        _documented: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+    ) -> Actor:
+        actor = actor_of(request, settings)
+        if not any(actor.allows(r) for r in roles):
+            needed = " or ".join(repr(r) for r in roles)
+            raise Forbidden(
+                f"Key {actor.name!r} has roles {sorted(actor.roles)}; this write "
+                f"needs the {needed} role (or 'admin')."
+            )
+        return actor
+
+    return dependency
+
+
+def roles_doc(*roles: str) -> dict[str, Any]:
+    """OpenAPI extension naming the roles a write needs (``x-required-roles``)."""
+    return {
+        "x-required-roles": [*roles, "admin"] if "admin" not in roles else ["admin"]
+    }
+
+
 async def require_writer(
     request: Request,
     settings: SettingsDep,
     _documented: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
 ) -> None:
     """Check the bearer key of a write (no-op when no keys are configured)."""
-    keys = settings.api_keys
-    if not keys:
-        return
-    header = request.headers.get("authorization", "")
-    scheme, _, token = header.partition(" ")
-    if scheme.lower() != "bearer" or not token:
-        raise Unauthorized(
-            "This write needs 'Authorization: Bearer <key>' with a key from "
-            "VALVE_LIFE_API_KEYS."
-        )
-    given = token.strip().encode()
-    if not any(hmac.compare_digest(given, k.encode()) for k in keys):
-        raise Unauthorized("The bearer key is not valid for this service.")
+    actor_of(request, settings)
 
 
 WriterDep = Depends(require_writer)
+
+LabActor = Annotated[Actor, Depends(require("lab"))]
+ShopActor = Annotated[Actor, Depends(require("shop"))]
+RecordsActor = Annotated[Actor, Depends(require("records"))]
+AdminActor = Annotated[Actor, Depends(require("admin"))]
+VoidActor = Annotated[Actor, Depends(require("lab", "shop"))]

@@ -7,11 +7,13 @@ so tests and the command line never depend on the process environment by acciden
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Annotated
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from app.core.security import ApiKey, parse_keys
 
 
 class Settings(BaseSettings):
@@ -33,8 +35,10 @@ class Settings(BaseSettings):
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
         default=(),
         description=(
-            "Comma-separated bearer keys allowed to write. Empty: the service runs "
-            "open (writes need no key) and says so at start-up."
+            "Comma-separated bearer keys allowed to write: 'name:roles:secret' "
+            "(roles lab, shop, records, admin joined by '+') or a bare secret (an "
+            "admin key). Empty: the service runs open (writes need no key) and "
+            "says so at start-up."
         ),
     )
     max_body_bytes: int = Field(
@@ -83,6 +87,17 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return tuple(k.strip() for k in value.split(",") if k.strip())
         return value
+
+    @field_validator("api_keys")
+    @classmethod
+    def _check_keys(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        parse_keys(value)  # a bad entry fails at start-up, naming the entry
+        return value
+
+    @cached_property
+    def keys(self) -> tuple[ApiKey, ...]:
+        """The configured keys with their names and roles (app.core.security)."""
+        return parse_keys(self.api_keys)
 
     @property
     def database_backend(self) -> str:

@@ -107,6 +107,20 @@ class Unauthorized(AppError):
     status_code = 401
 
 
+class Forbidden(AppError):
+    """A write the key's roles do not allow (403, naming the role needed)."""
+
+    status_code = 403
+
+
+class NotFoundRecord(NotFound):
+    """An unknown aircraft, sample, installation or other record (404)."""
+
+
+class RecordConflict(Conflict):
+    """A record write that contradicts the stored records (409)."""
+
+
 class PayloadTooLarge(AppError):
     """A request body or batch over the configured limit (413)."""
 

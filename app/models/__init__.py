@@ -2,7 +2,28 @@
 
 from app.models.base import Base
 from app.models.oil_sample import OilSample
+from app.models.records import (
+    Aircraft,
+    AircraftOilSample,
+    AuditEvent,
+    CounterReading,
+    FluidEvent,
+    Installation,
+    ShopVisit,
+)
 from app.models.valve import Valve
 from app.models.valve_type import ValveType
 
-__all__ = ["Base", "OilSample", "Valve", "ValveType"]
+__all__ = [
+    "Aircraft",
+    "AircraftOilSample",
+    "AuditEvent",
+    "Base",
+    "CounterReading",
+    "FluidEvent",
+    "Installation",
+    "OilSample",
+    "ShopVisit",
+    "Valve",
+    "ValveType",
+]

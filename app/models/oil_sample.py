@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import JSON, Float, ForeignKey, Index, Integer, String
+from sqlalchemy import JSON, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.models.base import Base, UTCDateTime, utcnow
@@ -16,7 +16,9 @@ class OilSample(Base):
 
     ``sample_id`` is the lab's id, unique across the fleet. ``contamination_class``
     is the given or derived class in ``contamination_standard``; ``level`` is the
-    numeric erosion level the engine uses (GJB420B level). The history index
+    numeric erosion level the engine uses (GJB420B level). A voided sample
+    (``voided_at`` set, with its reason) is kept and excluded from every answer;
+    ``supersedes`` names the sample a correction replaced. The history index
     ``(valve_id, flight_cycles)`` makes a valve's history one indexed range read.
     """
 
@@ -37,4 +39,9 @@ class OilSample(Base):
         JSON, nullable=True
     )
     level: Mapped[float] = mapped_column(Float)
+    supersedes: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    voided_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    void_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    voided_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    created_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

@@ -28,7 +28,8 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, object]]:
     """``responses=`` for a route: the envelope for each status code."""
     text = {
         401: "Missing or wrong bearer key (writes only, when keys are configured).",
-        404: "Unknown valve or valve type.",
+        403: "The key's roles do not allow this write (the detail names the role).",
+        404: "Unknown valve, valve type, aircraft or record.",
         409: "Conflicts with stored data.",
         413: "Request body or batch too large.",
         422: "Invalid input.",

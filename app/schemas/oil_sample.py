@@ -59,6 +59,13 @@ class OilSampleBase(BaseModel):
     particle_counts_per_100ml: Counts | None = Field(
         default=None, max_length=16, description=COUNTS_DESCRIPTION
     )
+    supersedes: Identifier | None = Field(
+        default=None,
+        description=(
+            "The id of a stored sample this one corrects: that sample is voided "
+            "(kept, listed with the reason, excluded from every answer)."
+        ),
+    )
 
     @model_validator(mode="after")
     def _class_or_counts(self) -> Self:
@@ -109,6 +116,9 @@ class OilSamplePublic(BaseModel):
         description="[count per 100 mL]"
     )
     level: float = Field(description="Numeric erosion level (GJB420B level). [1]")
+    supersedes: str | None = Field(default=None, description="Sample it corrects.")
+    voided: bool = Field(default=False, description="Excluded from every answer.")
+    void_reason: str | None = None
     created_at: datetime
 
 

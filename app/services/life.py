@@ -31,6 +31,8 @@ from app.models import OilSample, Valve
 from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
+from app.services import valve_history
+from app.services.valve_history import History as _History
 from app.services.valve_types import MODEL_VERSION
 from engine import erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
@@ -202,31 +204,8 @@ def _cycles(value: float) -> int:
     return int(min(max(math.floor(value), 0), _INT_CAP))
 
 
-class _History:
-    """A valve and its samples, read once."""
-
-    def __init__(
-        self, valve: Any, cycles: list[int], levels: list[float], ids: list[str]
-    ) -> None:
-        self.valve = valve
-        self.cycles = cycles
-        self.levels = levels
-        self.ids = ids
-
-    @property
-    def latest_counter(self) -> int:
-        last = self.cycles[-1] if self.cycles else 0
-        return int(max(self.valve.flight_cycles, last))
-
-
 _VALVES = Valve.__table__
-_SAMPLES = OilSample.__table__
 _VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
-_HISTORY = (
-    select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
-    .where(_SAMPLES.c.valve_id == bindparam("valve_id"))
-    .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
-)
 
 
 @contextmanager
@@ -248,14 +227,22 @@ def read_valve(conn: Connection, valve_id: str) -> Any:
     return row
 
 
-def _load_history(conn: Connection, valve: Any) -> _History:
-    """The valve's samples: one range read on the (valve_id, flight_cycles) index."""
-    rows = conn.execute(_HISTORY, {"valve_id": valve.valve_id}).all()
-    return _History(
-        valve,
-        [r.flight_cycles for r in rows],
-        [float(r.level) for r in rows],
-        [r.sample_id for r in rows],
+def _load_records(conn: Connection, valve: Any) -> valve_history.ValveRecords:
+    """The valve's samples (own and its systems'), installations and restarts."""
+    return valve_history.load(conn, valve)
+
+
+def _view(
+    state: ServiceState,
+    records: valve_history.ValveRecords,
+    at_flight_cycles: int | None,
+    as_known: bool,
+) -> _History:
+    vt = state.types.resolve(None, records.valve.valve_type)
+    return records.view(
+        at_flight_cycles,
+        vt.pilot.initial_clearance / MICROMETRE,
+        as_known=as_known,
     )
 
 
@@ -290,7 +277,7 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
     valve = h.valve
     vt = state.types.resolve(None, valve.valve_type)
     th = threshold_m(state, valve.valve_type, vt)
-    k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
+    k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
     return vt, th, k
 
 
@@ -307,8 +294,8 @@ def _distribution(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(h.valve.flight_cycles_at_install),
-            initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
+            install_cycles=float(h.install_cycles),
+            initial_clearance=h.initial_clearance_um * MICROMETRE,
             as_of_cycles=float(as_of),
             forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
             threshold=th,
@@ -324,29 +311,31 @@ def remaining_life(
     *,
     scenario: str = "hold",
     at_flight_cycles: int | None = None,
+    as_known: bool = False,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/remaining-life``.
 
     ``session``: the caller's read session, or None to read through a pooled
-    connection of its own (the route's hot path).
+    connection of its own (the route's hot path). ``as_known``: only the
+    samples and events at or before ``at_flight_cycles``.
     """
+    tail = (scenario, at_flight_cycles, as_known)
     if session is None:
         # Hot path: one primary-key read decides whether the memoised answer for
         # this revision stands.
         with state.db.single_read() as conn:
             valve = read_valve(conn, valve_id)
-        hit = state.answers.get(
-            ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
-        )
+        hit = state.answers.get(("remaining-life", valve_id, valve.revision, *tail))
         if hit is not None:
             return hit
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("remaining-life", valve_id, valve.revision, scenario, at_flight_cycles)
+        key = ("remaining-life", valve_id, valve.revision, *tail)
         hit = state.answers.get(key)
         if hit is not None:
             return hit
-        h = _load_history(conn, valve)
+        records = _load_records(conn, valve)
+    h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
@@ -384,6 +373,7 @@ def remaining_life_json(
     *,
     scenario: str = "hold",
     at_flight_cycles: int | None = None,
+    as_known: bool = False,
 ) -> bytes:
     """The remaining-life answer as JSON bytes, memoised per valve revision.
 
@@ -395,12 +385,24 @@ def remaining_life_json(
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
         )
-    key = ("remaining-life-json", valve_id, revision, scenario, at_flight_cycles)
+    key = (
+        "remaining-life-json",
+        valve_id,
+        revision,
+        scenario,
+        at_flight_cycles,
+        as_known,
+    )
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
         return hit
     answer = remaining_life(
-        state, None, valve_id, scenario=scenario, at_flight_cycles=at_flight_cycles
+        state,
+        None,
+        valve_id,
+        scenario=scenario,
+        at_flight_cycles=at_flight_cycles,
+        as_known=as_known,
     )
     data = RemainingLifePublic.model_validate(answer).model_dump_json().encode()
     state.answers.put(key, data)
@@ -413,15 +415,18 @@ def clearance(
     valve_id: str,
     *,
     at_flight_cycles: int | None = None,
+    as_known: bool = False,
 ) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/clearance`` (``session`` as for remaining life)."""
+    """``GET /valves/{valve_id}/clearance`` (``session`` and ``as_known`` as for
+    remaining life)."""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("clearance", valve_id, valve.revision, at_flight_cycles)
+        key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
         hit = state.answers.get(key)
         if hit is not None:
             return hit
-        h = _load_history(conn, valve)
+        records = _load_records(conn, valve)
+    h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
@@ -431,8 +436,8 @@ def clearance(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(valve.flight_cycles_at_install),
-            initial_clearance=valve.initial_clearance_um * MICROMETRE,
+            install_cycles=float(h.install_cycles),
+            initial_clearance=h.initial_clearance_um * MICROMETRE,
             as_of_cycles=float(as_of),
             depth_per_cycle=k,
             sample_ids=h.ids,
@@ -442,7 +447,7 @@ def clearance(
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
-        "initial_clearance_um": valve.initial_clearance_um,
+        "initial_clearance_um": h.initial_clearance_um,
         "erosion_um": est.erosion / MICROMETRE,
         "clearance_um": est.clearance / MICROMETRE,
         "clearance_p05_um": dist.clearance_p05 / MICROMETRE,
@@ -480,19 +485,20 @@ def current_state(
     """A valve's type and its clearance now (the initial one without samples). [µm]"""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        h = _load_history(conn, valve)
+        records = _load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
+    h = _view(state, records, None, False)
     if not h.cycles:
-        return vt, float(valve.initial_clearance_um)
+        return vt, float(h.initial_clearance_um)
     # The clearance needs the erosion rate only, not the failure threshold.
-    k = depth_per_cycle(state, valve.valve_type, vt, valve.initial_clearance_um)
+    k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
             np.asarray(h.cycles, dtype=np.float64),
             np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(valve.flight_cycles_at_install),
-            initial_clearance=valve.initial_clearance_um * MICROMETRE,
+            install_cycles=float(h.install_cycles),
+            initial_clearance=h.initial_clearance_um * MICROMETRE,
             as_of_cycles=float(h.latest_counter),
             depth_per_cycle=k,
             sample_ids=h.ids,
@@ -528,9 +534,9 @@ def fleet(
     """Valves ranked by remaining flight cycles (vectorised per valve type)."""
     valves = session.scalars(select(Valve).order_by(Valve.valve_id)).all()
     rows = session.execute(
-        select(OilSample.valve_id, OilSample.flight_cycles, OilSample.level).order_by(
-            OilSample.valve_id, OilSample.flight_cycles
-        )
+        select(OilSample.valve_id, OilSample.flight_cycles, OilSample.level)
+        .where(OilSample.voided_at.is_(None))
+        .order_by(OilSample.valve_id, OilSample.flight_cycles)
     ).all()
     by_valve: dict[str, tuple[list[float], list[float]]] = {}
     for r in rows:

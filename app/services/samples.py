@@ -39,9 +39,12 @@ from app.core.errors import (
     validation_detail,
     validation_fields,
 )
-from app.models import OilSample, Valve
+from app.models import AircraftOilSample, OilSample, Valve
 from app.models.base import utcnow
 from app.schemas.oil_sample import OilSampleBase, OilSampleBatch, OilSampleBatchItem
+from app.services import audit
+from app.services.audit import Who
+from app.services.records import check_not_future, void_superseded
 from engine import contamination
 from engine.exceptions import InputRangeError
 
@@ -62,6 +65,7 @@ class Prepared:
     contamination_class: str
     particle_counts_per_100ml: dict[str, float] | None
     level: float
+    supersedes: str | None = None
 
     def content(self) -> tuple[Any, ...]:
         """What must match for a re-send to be a no-op."""
@@ -85,6 +89,8 @@ class Prepared:
             "contamination_class": self.contamination_class,
             "particle_counts_per_100ml": self.particle_counts_per_100ml,
             "level": self.level,
+            "supersedes": self.supersedes,
+            "created_by": None,
             "created_at": now,
         }
 
@@ -206,6 +212,7 @@ def prepare(item: OilSampleBase, valve_id: str, index: int | None) -> Prepared:
         contamination_class=name,
         particle_counts_per_100ml=counts,
         level=level,
+        supersedes=item.supersedes,
     )
 
 
@@ -339,12 +346,17 @@ def _number(cell: str) -> Any:
 
 
 # ------------------------------------------------------------------- ingestion
-def ingest(db: Database, items: Sequence[Prepared]) -> tuple[int, int]:
-    """Store the samples all or nothing. Returns ``(created, unchanged)``."""
+def ingest(
+    db: Database, items: Sequence[Prepared], who: Who | None = None
+) -> tuple[int, int]:
+    """Store the samples all or nothing. Returns ``(created, unchanged)``.
+
+    ``who`` (the key) is recorded as the samples' author and in the audit trail.
+    """
     unique, duplicates = _dedupe(items)
     for attempt in range(3):
         try:
-            created = _store(db, unique)
+            created = _store(db, unique, who)
             return created, len(unique) - created + duplicates
         except IntegrityError:
             # A concurrent writer stored one of these ids first (PostgreSQL);
@@ -383,7 +395,7 @@ def _chunks(values: Sequence[Any]) -> Iterable[Sequence[Any]]:
         yield values[start : start + CHUNK]
 
 
-def _store(db: Database, items: list[Prepared]) -> int:
+def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
     with db.write() as session, session.begin():
         valve_ids = sorted({p.valve_id for p in items})
         valves = _lock_valves(session, valve_ids)
@@ -395,6 +407,7 @@ def _store(db: Database, items: list[Prepared]) -> int:
                     "register it with POST /valves first. Nothing was stored.",
                     [field_error(_loc(p.index, "valve_id"), "unknown valve")],
                 )
+            check_not_future(p.sampled_at, "sampled_at", _loc(p.index, "sampled_at"))
             if p.flight_cycles < valve.flight_cycles_at_install:
                 raise _bad(
                     p.index,
@@ -422,9 +435,40 @@ def _store(db: Database, items: list[Prepared]) -> int:
                 )
         if not new:
             return 0
-        _check_histories(session, new)
+        _check_aircraft_ids(session, new)
+        replaced = {p.supersedes for p in new if p.supersedes is not None}
+        _check_histories(session, new, replaced)
         now = utcnow()
-        session.execute(insert(OilSample.__table__), [p.row(now) for p in new])
+        author = None if who is None else who.name
+        session.execute(
+            insert(OilSample.__table__),
+            [{**p.row(now), "created_by": author} for p in new],
+        )
+        for p in new:
+            if p.supersedes is not None:
+                void_superseded(session, p.supersedes, p.sample_id, who, now)
+        if len(new) == 1:
+            audit.record(
+                session,
+                who,
+                "oil_sample.create",
+                "oil_sample",
+                new[0].sample_id,
+                valve_id=new[0].valve_id,
+                changes={"level": new[0].level, "flight_cycles": new[0].flight_cycles},
+            )
+        else:
+            audit.record(
+                session,
+                who,
+                "oil_sample.batch",
+                "oil_sample",
+                "batch",
+                changes={
+                    "created": len(new),
+                    "sample_ids": [p.sample_id for p in new],
+                },
+            )
         touched = sorted({p.valve_id for p in new})
         for chunk in _chunks(touched):
             session.execute(
@@ -484,7 +528,24 @@ class _Entry:
         return self.new.sample_id if self.new is not None else self.old.sample_id
 
 
-def _check_histories(session: Session, new: list[Prepared]) -> None:
+def _check_aircraft_ids(session: Session, new: Sequence[Prepared]) -> None:
+    """A sample id is unique across valve and aircraft samples."""
+    table = AircraftOilSample.__table__
+    for chunk in _chunks([p.sample_id for p in new]):
+        hit = session.execute(
+            select(table.c.sample_id).where(table.c.sample_id.in_(chunk)).limit(1)
+        ).first()
+        if hit is not None:
+            raise SampleConflict(
+                f"Sample id {hit.sample_id!r} is already an aircraft's oil sample; "
+                "a sample id cannot be reused. Nothing was stored.",
+                [field_error(["sample_id"], "already used")],
+            )
+
+
+def _check_histories(
+    session: Session, new: list[Prepared], replaced: set[str] | None = None
+) -> None:
     by_valve: dict[str, list[_Entry]] = {}
     for p in new:
         by_valve.setdefault(p.valve_id, []).append(
@@ -497,8 +558,10 @@ def _check_histories(session: Session, new: list[Prepared]) -> None:
             OilSample.flight_cycles,
             OilSample.sampled_at,
             OilSample.level,
-        ).where(OilSample.valve_id.in_(chunk))
+        ).where(OilSample.valve_id.in_(chunk), OilSample.voided_at.is_(None))
         for row in session.execute(query):
+            if replaced and row.sample_id in replaced:
+                continue
             at = row.sampled_at
             if at.tzinfo is None:  # SQLite through a bare column select
                 at = at.replace(tzinfo=UTC)
@@ -594,6 +657,9 @@ def public(s: OilSample) -> dict[str, Any]:
         "contamination_class": s.contamination_class,
         "particle_counts_per_100ml": s.particle_counts_per_100ml,
         "level": s.level,
+        "supersedes": s.supersedes,
+        "voided": s.voided_at is not None,
+        "void_reason": s.void_reason,
         "created_at": s.created_at,
     }
 

@@ -14,10 +14,11 @@ from app.core.errors import (
     ValveNotFound,
     field_error,
 )
-from app.models import OilSample, Valve
+from app.models import Aircraft, OilSample, Valve
 from app.models.base import utcnow
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
-from app.services import life
+from app.services import audit, life, records
+from app.services.audit import Who
 from app.services.retry import retry_on_integrity_error
 from app.services.state import ServiceState
 from app.services.valve_types import TypeRegistry
@@ -66,11 +67,16 @@ def create(
     registry: TypeRegistry,
     body: ValveCreate,
     state: ServiceState | None = None,
+    who: Who | None = None,
 ) -> tuple[dict[str, Any], bool]:
     """Register a valve; an identical re-send is a no-op. Returns (valve, created).
 
     With ``state``, an initial clearance other than the type's is checked against
-    the range the type's wear model covers (422 otherwise).
+    the range the type's wear model covers (422 otherwise). A valve with an
+    ``aircraft_registration`` gets an open installation on that aircraft (created,
+    with the valve's counter, when unknown) keeping the valve's offset (its
+    counter minus the aircraft's); one without gets an open placeholder
+    installation.
     """
     with db.read() as session:
         vt = registry.resolve(session, body.valve_type)
@@ -127,9 +133,41 @@ def create(
                 **values,
             )
             session.add(valve)
+            session.flush()
+            _first_installation(session, valve, body)
+            audit.record(
+                session,
+                who,
+                "valve.create",
+                "valve",
+                body.valve_id,
+                valve_id=body.valve_id,
+                changes={**values, "flight_cycles": counter},
+            )
         return public(valve), True
 
     return retry_on_integrity_error(attempt)
+
+
+def _first_installation(session: Session, valve: Valve, body: ValveCreate) -> None:
+    reg = body.aircraft_registration
+    if reg is None:
+        records.add_placeholder(session, valve)
+        return
+    ac = session.get(Aircraft, reg, with_for_update=True)
+    if ac is None:
+        ac = records.new_aircraft(session, reg, valve.flight_cycles)
+    offset = valve.flight_cycles - ac.flight_cycles
+    records.add_installation(
+        session,
+        valve,
+        ac,
+        position=valve.position,
+        system="brake" if "brake" in ac.systems else ac.systems[0],
+        aircraft_flight_cycles=valve.flight_cycles_at_install - offset,
+        installed_at=valve.installed_at,
+        offset_counter=valve.flight_cycles_at_install,
+    )
 
 
 _BY_ID = select(Valve.__table__).where(Valve.__table__.c.valve_id == bindparam("id"))
@@ -188,8 +226,16 @@ def list_valves(
     }
 
 
-def patch(db: Database, valve_id: str, body: ValveUpdate) -> dict[str, Any]:
-    """Update identity fields and/or the counter (which never decreases)."""
+def patch(
+    db: Database, valve_id: str, body: ValveUpdate, who: Who | None = None
+) -> dict[str, Any]:
+    """Update identity fields and/or the counter (which never decreases).
+
+    On a valve installed on an aircraft, ``flight_cycles`` is a counter reading
+    for that aircraft through the valve's offset (every valve installed on it
+    moves), and a changed ``aircraft_registration`` is a 409 pointing to
+    removals and installations; a removed valve's counter does not advance.
+    """
     changes = body.model_dump(exclude_unset=True)
     if "flight_cycles" in changes and changes["flight_cycles"] is None:
         raise UnprocessableInput(
@@ -212,7 +258,7 @@ def patch(db: Database, valve_id: str, body: ValveUpdate) -> dict[str, Any]:
             # counter below a sample already drawn would move it backwards.
             last = session.execute(
                 select(OilSample.sample_id, OilSample.flight_cycles)
-                .where(OilSample.valve_id == valve_id)
+                .where(OilSample.valve_id == valve_id, OilSample.voided_at.is_(None))
                 .order_by(OilSample.flight_cycles.desc())
                 .limit(1)
             ).first()
@@ -224,27 +270,63 @@ def patch(db: Database, valve_id: str, body: ValveUpdate) -> dict[str, Any]:
                     [field_error(["flight_cycles"], "below the last sample's cycles")],
                 )
         changed = {k: v for k, v in changes.items() if getattr(valve, k) != v}
-        if changed:
-            if new_count is not None:
-                # Guarded update: a concurrent writer can never move it backwards.
-                result = session.execute(
-                    update(Valve)
-                    .where(Valve.valve_id == valve_id, Valve.flight_cycles <= new_count)
-                    .values(
-                        **changed,
-                        revision=Valve.revision + 1,
-                        updated_at=utcnow(),
-                    )
-                    .execution_options(synchronize_session=False)
-                )
-                if result.rowcount != 1:  # pragma: no cover - serialised above
-                    raise ValveConflict("the counter moved concurrently; retry")
-                session.expire(valve)
-            else:
-                for k, v in changed.items():
-                    setattr(valve, k, v)
+        inst = records.open_installation(session, valve_id)
+        installed = inst is not None and inst.aircraft_registration is not None
+        if "aircraft_registration" in changed and installed:
+            assert inst is not None
+            raise ValveConflict(
+                f"Valve {valve_id!r} is installed on {inst.aircraft_registration!r}; "
+                "to move it, record its removal (POST /valves/{valve_id}/removals) "
+                "and its new installation (POST /valves/{valve_id}/installations).",
+                [field_error(["aircraft_registration"], "valve installed elsewhere")],
+            )
+        if "flight_cycles" in changed and inst is None:
+            raise ValveConflict(
+                f"Valve {valve_id!r} is removed; its counter advances only while "
+                "installed (POST /valves/{valve_id}/installations).",
+                [field_error(["flight_cycles"], "valve removed")],
+            )
+        if not changed:
+            return public(valve)
+        now = utcnow()
+        if "flight_cycles" in changed and installed:
+            assert inst is not None and inst.aircraft_registration is not None
+            assert inst.aircraft_flight_cycles_at_install is not None
+            ac = records.load_aircraft(session, inst.aircraft_registration, lock=True)
+            offset = (
+                inst.flight_cycles_at_install - inst.aircraft_flight_cycles_at_install
+            )
+            records.reading(session, ac, changed.pop("flight_cycles") - offset, None)
+            session.flush()
+            session.refresh(valve)
+        if "flight_cycles" in changed:
+            # Guarded update: a concurrent writer can never move it backwards.
+            result = session.execute(
+                update(Valve)
+                .where(Valve.valve_id == valve_id, Valve.flight_cycles <= new_count)
+                .values(**changed, revision=Valve.revision + 1, updated_at=now)
+                .execution_options(synchronize_session=False)
+            )
+            if result.rowcount != 1:  # pragma: no cover - serialised above
+                raise ValveConflict("the counter moved concurrently; retry")
+            session.expire(valve)
+        elif changed:
+            for k, v in changed.items():
+                setattr(valve, k, v)
+            if "flight_cycles" not in changes or not installed:
                 valve.revision += 1
-                valve.updated_at = utcnow()
+            valve.updated_at = now
+        if inst is not None and "position" in changed:
+            inst.position = changed["position"]
+        audit.record(
+            session,
+            who,
+            "valve.update",
+            "valve",
+            valve_id,
+            valve_id=valve_id,
+            changes=changes,
+        )
         session.flush()
         session.refresh(valve)
         return public(valve)

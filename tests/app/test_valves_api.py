@@ -104,8 +104,14 @@ def test_counter_never_decreases(client):
         client.patch("/valves/BV-1", json={"flight_cycles": 9e3 + 0.5}), 422
     )
     assert_envelope(client.patch("/valves/BV-1", json={"valve_type": "x"}), 422)
-    r = client.patch("/valves/BV-1", json={"aircraft_registration": "B-9"})
-    assert r.json()["aircraft_registration"] == "B-9"
+    # An installed valve moves by a removal and an installation (issue 12).
+    body = assert_envelope(
+        client.patch("/valves/BV-1", json={"aircraft_registration": "B-9"}),
+        409,
+        "ValveConflict",
+    )
+    assert "/removals" in body["detail"]
+    assert "/installations" in body["detail"]
     assert client.get("/valves/BV-1").json()["flight_cycles"] == 8200
 
 

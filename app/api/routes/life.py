@@ -35,6 +35,14 @@ AtCycles = Query(
         "counter, its flight_cycles or its last sample, whichever is larger)."
     ),
 )
+AsKnown = Query(
+    default=False,
+    description=(
+        "false (default): hindsight, every sample shapes the answer; true: only "
+        "the samples and events at or before at_flight_cycles (as known then, "
+        "with today's corrections applied)."
+    ),
+)
 
 
 @router.get(
@@ -47,10 +55,13 @@ def clearance(
     state: StateDep,
     valve_id: str = ValveId,
     at_flight_cycles: int | None = AtCycles,
+    as_known: bool = AsKnown,
 ) -> Any:
     """Erosion integrated exactly over the samples, with the ledger per interval
     and Monte Carlo quantiles. 409 when the valve has no samples."""
-    return life.clearance(state, None, valve_id, at_flight_cycles=at_flight_cycles)
+    return life.clearance(
+        state, None, valve_id, at_flight_cycles=at_flight_cycles, as_known=as_known
+    )
 
 
 @router.get(
@@ -70,10 +81,15 @@ def remaining_life(
         ),
     ),
     at_flight_cycles: int | None = AtCycles,
+    as_known: bool = AsKnown,
 ) -> Any:
     """Deterministic answer plus p05/p50/p95. 409 when the valve has no samples."""
     data = life.remaining_life_json(
-        state, valve_id, scenario=scenario, at_flight_cycles=at_flight_cycles
+        state,
+        valve_id,
+        scenario=scenario,
+        at_flight_cycles=at_flight_cycles,
+        as_known=as_known,
     )
     return Response(content=data, media_type="application/json")
 

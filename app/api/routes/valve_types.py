@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Response
 
-from app.api.deps import StateDep, WriterDep
+from app.api.deps import AdminActor, StateDep, roles_doc
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.valve_type import (
@@ -15,6 +15,7 @@ from app.schemas.valve_type import (
     ValveTypePublic,
     ValveTypesPublic,
 )
+from app.services import audit
 from app.services import life
 from app.services import valve_types as service
 
@@ -34,12 +35,14 @@ def list_types(state: StateDep) -> dict[str, Any]:
     "",
     response_model=ValveTypePublic,
     status_code=201,
-    dependencies=[WriterDep],
     summary="Create a custom valve type",
+    openapi_extra=roles_doc("admin"),
     responses={200: {"model": ValveTypePublic, "description": "Identical re-send."}}
-    | error_responses(401, 404, 409, 413, 422),
+    | error_responses(401, 403, 404, 409, 413, 422),
 )
-def create_type(body: ValveTypeCreate, state: StateDep, response: Response) -> Any:
+def create_type(
+    body: ValveTypeCreate, state: StateDep, response: Response, who: AdminActor
+) -> Any:
     """A base type plus parameter overrides (SI). Types are immutable.
 
     The new type's failure threshold (eq 24) and erosion rate are computed here,
@@ -48,6 +51,16 @@ def create_type(body: ValveTypeCreate, state: StateDep, response: Response) -> A
     row, created = service.create_type(
         state.db, state.types, body, evaluate=life.evaluate_new_type
     )
+    if created:
+        with state.db.write() as session, session.begin():
+            audit.record(
+                session,
+                who,
+                "valve_type.create",
+                "valve_type",
+                row.type_id,
+                changes=body.model_dump(),
+            )
     if not created:
         response.status_code = 200
     with state.db.read() as session:

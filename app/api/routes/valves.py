@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import StateDep, WriterDep
+from app.api.deps import LabActor, RecordsActor, StateDep, roles_doc
 from app.core.errors import UnsupportedMediaType, field_error
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
@@ -32,14 +32,17 @@ ValveId = Path(
     "/valves",
     response_model=ValvePublic,
     status_code=201,
-    dependencies=[WriterDep],
     summary="Register a valve",
+    openapi_extra=roles_doc("records"),
     responses={200: {"model": ValvePublic, "description": "Identical re-send."}}
-    | error_responses(401, 404, 409, 413, 422),
+    | error_responses(401, 403, 404, 409, 413, 422),
 )
-def create_valve(body: ValveCreate, state: StateDep, response: Response) -> Any:
-    """Registers a valve; re-sending the same valve is a no-op (200)."""
-    valve, created = service.create(state.db, state.types, body, state)
+def create_valve(
+    body: ValveCreate, state: StateDep, response: Response, who: RecordsActor
+) -> Any:
+    """Registers a valve; re-sending the same valve is a no-op (200). Needs the
+    'records' role."""
+    valve, created = service.create(state.db, state.types, body, state, who)
     if not created:
         response.status_code = 200
     return valve
@@ -86,30 +89,37 @@ def get_valve(state: StateDep, valve_id: str = ValveId) -> Any:
 @router.patch(
     "/valves/{valve_id}",
     response_model=ValvePublic,
-    dependencies=[WriterDep],
     summary="Update a valve (e.g. its flight-cycle counter)",
-    responses=error_responses(401, 404, 409, 413, 422),
+    openapi_extra=roles_doc("records"),
+    responses=error_responses(401, 403, 404, 409, 413, 422),
 )
-def patch_valve(body: ValveUpdate, state: StateDep, valve_id: str = ValveId) -> Any:
-    """``flight_cycles`` never decreases (409)."""
-    return service.patch(state.db, valve_id, body)
+def patch_valve(
+    body: ValveUpdate, state: StateDep, who: RecordsActor, valve_id: str = ValveId
+) -> Any:
+    """``flight_cycles`` never decreases (409); on an installed valve it is a
+    reading of its aircraft's counter. Needs the 'records' role."""
+    return service.patch(state.db, valve_id, body, who)
 
 
 @router.post(
     "/valves/{valve_id}/oil-samples",
     response_model=OilSamplePublic,
     status_code=201,
-    dependencies=[WriterDep],
     summary="Add one oil sample",
+    openapi_extra=roles_doc("lab"),
     responses={200: {"model": OilSamplePublic, "description": "Identical re-send."}}
-    | error_responses(401, 404, 409, 413, 422),
+    | error_responses(401, 403, 404, 409, 413, 422),
 )
 def add_sample(
-    body: OilSampleCreate, state: StateDep, response: Response, valve_id: str = ValveId
+    body: OilSampleCreate,
+    state: StateDep,
+    response: Response,
+    who: LabActor,
+    valve_id: str = ValveId,
 ) -> Any:
-    """One lab result for the valve in the path."""
+    """One lab result for the valve in the path. Needs the 'lab' role."""
     prepared = sample_service.prepare(body, valve_id, None)
-    created, _ = sample_service.ingest(state.db, [prepared])
+    created, _ = sample_service.ingest(state.db, [prepared], who)
     if not created:
         response.status_code = 200
     with state.db.read() as session:
@@ -146,10 +156,10 @@ _CSV_EXAMPLE = (
     "/oil-samples/batch",
     response_model=BatchResult,
     status_code=201,
-    dependencies=[WriterDep],
     summary="Add a lab batch (JSON or CSV), all or nothing",
-    responses=error_responses(401, 404, 409, 413, 415, 422),
-    openapi_extra={
+    responses=error_responses(401, 403, 404, 409, 413, 415, 422),
+    openapi_extra=roles_doc("lab")
+    | {
         "requestBody": {
             "required": True,
             "content": {
@@ -162,7 +172,7 @@ _CSV_EXAMPLE = (
         }
     },
 )
-async def add_batch(request: Request, state: StateDep) -> Any:
+async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
     """JSON ``{"samples": [...]}`` (each with ``valve_id``) or ``text/csv`` with the
     same fields as columns (counts as ``particle_counts_per_100ml.<bin>``).
 
@@ -182,7 +192,9 @@ async def add_batch(request: Request, state: StateDep) -> Any:
             [field_error(["header", "content-type"], "unsupported")],
         )
     items = await run_in_threadpool(parse, body, limit)
-    created, unchanged = await run_in_threadpool(sample_service.ingest, state.db, items)
+    created, unchanged = await run_in_threadpool(
+        sample_service.ingest, state.db, items, who
+    )
     return {"created": created, "unchanged": unchanged}
 
 

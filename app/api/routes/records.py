@@ -1,0 +1,402 @@
+"""Fleet records: aircraft, counters, installations, removals, shop visits,
+fluid events, voids, a valve's history and the audit trail."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from fastapi import APIRouter, Path, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import (
+    LabActor,
+    RecordsActor,
+    SettingsDep,
+    ShopActor,
+    StateDep,
+    VoidActor,
+    actor_of,
+    roles_doc,
+)
+from app.core.errors import Forbidden, UnsupportedMediaType, field_error
+from app.models import FluidEvent, ShopVisit
+from app.schemas.common import ID_PATTERN
+from app.schemas.errors import error_responses
+from app.schemas.records import (
+    AircraftCounter,
+    AircraftCreate,
+    AircraftOilSampleCreate,
+    AircraftOilSamplePublic,
+    AircraftPublic,
+    AuditPublic,
+    CounterImport,
+    CounterImportResult,
+    FluidEventCreate,
+    FluidEventPublic,
+    InstallationCreate,
+    InstallationPublic,
+    InstallationsPublic,
+    RemovalCreate,
+    ShopVisitCreate,
+    ShopVisitPublic,
+    ValveHistoryPublic,
+    VoidRequest,
+    VoidResult,
+)
+from app.services import audit, records, timeline
+
+router = APIRouter(tags=["records"])
+Registration = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Registration."
+)
+ValveId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
+)
+RecordId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Id.")
+WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422)
+
+
+def _status(response: Response, created: bool) -> None:
+    if not created:
+        response.status_code = 200
+
+
+# ------------------------------------------------------------------ aircraft
+@router.post(
+    "/aircraft",
+    response_model=AircraftPublic,
+    status_code=201,
+    summary="Register an aircraft",
+    openapi_extra=roles_doc("records"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def create_aircraft(
+    body: AircraftCreate, state: StateDep, response: Response, who: RecordsActor
+) -> Any:
+    """Its hydraulic systems (default ``["brake"]``) and counter. Needs the
+    'records' role; an identical re-send is a no-op (200)."""
+    data, created = records.create_aircraft(state.db, body, who)
+    _status(response, created)
+    return data
+
+
+@router.get(
+    "/aircraft/{registration}",
+    response_model=AircraftPublic,
+    summary="One aircraft, its counter readings and installed valves",
+    responses=error_responses(404, 422),
+)
+def get_aircraft(state: StateDep, registration: str = Registration) -> Any:
+    """The counter is the aircraft's own ``flight_cycles``."""
+    with state.db.read() as session:
+        return records.aircraft_public(session, registration)
+
+
+@router.patch(
+    "/aircraft/{registration}",
+    response_model=AircraftPublic,
+    summary="A reading of the aircraft's counter",
+    openapi_extra=roles_doc("records"),
+    responses=WRITE_ERRORS,
+)
+def patch_aircraft(
+    body: AircraftCounter,
+    state: StateDep,
+    who: RecordsActor,
+    registration: str = Registration,
+) -> Any:
+    """Moves every valve installed on it. A counter never goes back; a reading
+    below it with a ``read_at`` consistent with the other readings is stored in
+    its place."""
+    return records.patch_aircraft(state.db, registration, body, who)
+
+
+_IMPORT_CSV = "registration,flight_cycles,read_at\nB-1234,8200,2026-03-01T00:00:00Z\n"
+
+
+@router.post(
+    "/aircraft/counters",
+    response_model=CounterImportResult,
+    summary="Import counter readings (JSON or CSV), all or nothing",
+    openapi_extra=roles_doc("records")
+    | {
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {
+                    "schema": {"$ref": "#/components/schemas/CounterImport"}
+                },
+                "text/csv": {"schema": {"type": "string"}, "example": _IMPORT_CSV},
+            },
+        }
+    },
+    responses=WRITE_ERRORS | error_responses(415),
+)
+async def import_counters(request: Request, state: StateDep, who: RecordsActor) -> Any:
+    """JSON ``{"readings": [{"registration", "flight_cycles", "read_at"?}]}`` or
+    ``text/csv`` with those columns, as a flight-log export gives them."""
+    body = await request.body()
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if content_type not in ("text/csv", "application/csv", "application/json", ""):
+        raise UnsupportedMediaType(
+            f"Content-Type {content_type!r} is not accepted: send application/json "
+            "or text/csv.",
+            [field_error(["header", "content-type"], "unsupported")],
+        )
+    batch = await run_in_threadpool(records.parse_counter_import, body, content_type)
+    return await run_in_threadpool(records.import_counters, state.db, batch, who)
+
+
+@router.post(
+    "/aircraft/{registration}/oil-samples",
+    response_model=AircraftOilSamplePublic,
+    status_code=201,
+    summary="An oil sample of an aircraft's system (applies to every valve on it)",
+    openapi_extra=roles_doc("lab"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def add_aircraft_sample(
+    body: AircraftOilSampleCreate,
+    state: StateDep,
+    response: Response,
+    who: LabActor,
+    registration: str = Registration,
+) -> Any:
+    """Post it once: every valve installed on that system at that count uses it.
+    Needs the 'lab' role."""
+    data, created = records.add_aircraft_sample(state.db, registration, body, who)
+    _status(response, created)
+    return data
+
+
+@router.post(
+    "/aircraft/{registration}/fluid-events",
+    response_model=FluidEventPublic,
+    status_code=201,
+    summary="A flush, fluid change or filter change on a system",
+    openapi_extra=roles_doc("records"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def add_fluid_event(
+    body: FluidEventCreate,
+    state: StateDep,
+    response: Response,
+    who: RecordsActor,
+    registration: str = Registration,
+) -> Any:
+    """Stored with its class after (if given). Needs the 'records' role."""
+    data, created = records.add_fluid_event(state.db, registration, body, who)
+    _status(response, created)
+    return data
+
+
+# ----------------------------------------------------- installations, removals
+@router.post(
+    "/valves/{valve_id}/installations",
+    response_model=InstallationPublic,
+    status_code=201,
+    summary="Install a valve on an aircraft's system",
+    openapi_extra=roles_doc("records"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def install(
+    body: InstallationCreate,
+    state: StateDep,
+    response: Response,
+    who: RecordsActor,
+    valve_id: str = ValveId,
+) -> Any:
+    """The valve's counter continues from where it stopped; it advances with the
+    aircraft's from here. A placeholder installation ends here. Needs 'records'."""
+    data, created = records.install(state.db, valve_id, body, who)
+    _status(response, created)
+    return data
+
+
+@router.post(
+    "/valves/{valve_id}/removals",
+    response_model=InstallationPublic,
+    status_code=201,
+    summary="Remove a valve from its aircraft",
+    openapi_extra=roles_doc("records"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def removal(
+    body: RemovalCreate,
+    state: StateDep,
+    response: Response,
+    who: RecordsActor,
+    valve_id: str = ValveId,
+) -> Any:
+    """The valve's counter stops (it erodes only while installed). Needs
+    'records'."""
+    data, created = records.remove(state.db, valve_id, body, who)
+    _status(response, created)
+    return data
+
+
+@router.get(
+    "/valves/{valve_id}/installations",
+    response_model=InstallationsPublic,
+    summary="A valve's installations",
+    responses=error_responses(404, 422),
+)
+def list_installations(state: StateDep, valve_id: str = ValveId) -> Any:
+    """In order of the valve's counter."""
+    with state.db.read() as session:
+        return records.list_installations(session, valve_id)
+
+
+@router.post(
+    "/valves/{valve_id}/shop-visits",
+    response_model=ShopVisitPublic,
+    status_code=201,
+    summary="A shop visit of a removed valve",
+    openapi_extra=roles_doc("shop"),
+    responses={200: {"description": "Identical re-send."}} | WRITE_ERRORS,
+)
+def add_shop_visit(
+    body: ShopVisitCreate,
+    state: StateDep,
+    response: Response,
+    who: ShopActor,
+    valve_id: str = ValveId,
+) -> Any:
+    """An overhaul restarts the wear state from ``clearance_after_um``; a new
+    pilot stage from it or the type's initial clearance; an inspection keeps it.
+    Needs the 'shop' role."""
+    data, created = records.add_shop_visit(state.db, valve_id, body, who)
+    _status(response, created)
+    return data
+
+
+# ------------------------------------------------------------------- voids
+@router.post(
+    "/oil-samples/{sample_id}/void",
+    response_model=VoidResult,
+    status_code=201,
+    summary="Void an oil sample (kept, excluded from every answer)",
+    openapi_extra=roles_doc("lab", "shop"),
+    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+)
+def void_sample(
+    body: VoidRequest,
+    state: StateDep,
+    response: Response,
+    who: VoidActor,
+    sample_id: str = RecordId,
+) -> Any:
+    """A 'lab' key voids only the samples it posted; 'shop' any."""
+    data, created = records.void_sample(state.db, sample_id, body.reason, who)
+    _status(response, created)
+    return data
+
+
+@router.post(
+    "/shop-visits/{visit_id}/void",
+    response_model=VoidResult,
+    status_code=201,
+    summary="Void a shop visit",
+    openapi_extra=roles_doc("shop"),
+    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+)
+def void_visit(
+    body: VoidRequest,
+    state: StateDep,
+    response: Response,
+    who: ShopActor,
+    visit_id: str = RecordId,
+) -> Any:
+    """Needs the 'shop' role."""
+    data, created = records.void_record(
+        state.db, ShopVisit, "shop_visit", visit_id, body.reason, who
+    )
+    _status(response, created)
+    return data
+
+
+@router.post(
+    "/fluid-events/{event_id}/void",
+    response_model=VoidResult,
+    status_code=201,
+    summary="Void a fluid event",
+    openapi_extra=roles_doc("shop"),
+    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+)
+def void_event(
+    body: VoidRequest,
+    state: StateDep,
+    response: Response,
+    who: ShopActor,
+    event_id: str = RecordId,
+) -> Any:
+    """Needs the 'shop' role."""
+    data, created = records.void_record(
+        state.db, FluidEvent, "fluid_event", event_id, body.reason, who
+    )
+    _status(response, created)
+    return data
+
+
+# ---------------------------------------------------------- history, audit
+@router.get(
+    "/valves/{valve_id}/history",
+    response_model=ValveHistoryPublic,
+    summary="The valve's timeline",
+    responses=error_responses(404, 422),
+)
+def valve_history(state: StateDep, valve_id: str = ValveId) -> Any:
+    """Installations, removals, shop visits, samples (its own and its systems'
+    while installed), fluid events and voids, by the valve's counter."""
+    with state.db.read() as session:
+        return timeline.valve_timeline(session, valve_id)
+
+
+@router.get(
+    "/audit",
+    response_model=AuditPublic,
+    summary="The audit trail (admin key when keys are configured)",
+    openapi_extra=roles_doc("admin"),
+    responses=error_responses(401, 403, 422),
+)
+def get_audit(
+    request: Request,
+    state: StateDep,
+    settings: SettingsDep,
+    resource_type: str | None = Query(default=None, max_length=64),
+    resource_id: str | None = Query(default=None, max_length=128),
+    valve_id: str | None = Query(default=None, max_length=128),
+    since: datetime | None = Query(default=None),
+    until: datetime | None = Query(default=None),
+    limit: int = Query(default=100, ge=1, le=1000),
+    offset: int = Query(default=0, ge=0, le=1_000_000_000),
+) -> Any:
+    """Every write: who (the key's name), when, the request id and what changed;
+    oldest first."""
+    if settings.api_keys:
+        who = actor_of(request, settings)
+        if not who.allows("admin"):
+            raise Forbidden(
+                f"Key {who.name!r} cannot read the audit trail: it needs the "
+                "'admin' role."
+            )
+    since, until = (
+        None if t is None else t if t.tzinfo is not None else t.replace(tzinfo=UTC)
+        for t in (since, until)
+    )
+    with state.db.read() as session:
+        return audit.list_events(
+            session,
+            resource_type=resource_type,
+            resource_id=resource_id,
+            valve_id=valve_id,
+            since=since,
+            until=until,
+            limit=limit,
+            offset=offset,
+        )
+
+
+# Models of hand-parsed bodies, for the OpenAPI components.
+BODY_MODELS = (CounterImport,)

@@ -1,0 +1,1162 @@
+"""Fleet records: aircraft and their counters, installations and removals,
+aircraft oil samples, shop visits, fluid events, voids and the valve's timeline.
+
+Counters (docs/service.md, the records model): a valve's ``flight_cycles`` is
+its own counter, which advances only while it is installed: on an open
+installation, ``valve count = aircraft count + offset`` with ``offset =
+flight_cycles_at_install - aircraft_flight_cycles_at_install``. A new aircraft
+reading moves every valve installed on it (and raises their revision, so every
+memoised answer is recomputed).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+from pydantic import ValidationError
+from sqlalchemy import insert, or_, select, update
+from sqlalchemy.orm import Session
+
+from app.core.db import Database
+from app.core.errors import (
+    NotFoundRecord,
+    RecordConflict,
+    UnprocessableInput,
+    field_error,
+    validation_detail,
+    validation_fields,
+)
+from app.models import (
+    Aircraft,
+    AircraftOilSample,
+    CounterReading,
+    FluidEvent,
+    Installation,
+    OilSample,
+    ShopVisit,
+    Valve,
+)
+from app.models.base import utcnow
+from app.schemas.records import (
+    AircraftCounter,
+    AircraftCreate,
+    AircraftOilSampleCreate,
+    CounterImport,
+    FluidEventCreate,
+    InstallationCreate,
+    RemovalCreate,
+    ShopVisitCreate,
+)
+from app.services import audit
+from app.services.audit import Who
+
+CLOCK_TOLERANCE = timedelta(minutes=10)
+"""How far in the future a sample or event date may be (clock skew)."""
+
+
+def check_not_future(at: datetime, field: str, loc: Sequence[str | int]) -> None:
+    """422 for a date beyond now plus :data:`CLOCK_TOLERANCE`."""
+    if at > utcnow() + CLOCK_TOLERANCE:
+        msg = (
+            f"{at.isoformat()} is in the future (more than "
+            f"{int(CLOCK_TOLERANCE.total_seconds() // 60)} minutes ahead of the "
+            "service's clock); check the date"
+        )
+        raise UnprocessableInput(f"{field}: {msg}", [field_error(list(loc), msg)])
+
+
+# --------------------------------------------------------------------- aircraft
+def _aircraft_not_found(registration: str) -> NotFoundRecord:
+    return NotFoundRecord(
+        f"Aircraft {registration!r} does not exist; register it with POST /aircraft."
+    )
+
+
+def load_aircraft(session: Session, registration: str, lock: bool = False) -> Aircraft:
+    """The aircraft row (404 if unknown)."""
+    ac = session.get(Aircraft, registration, with_for_update=lock)
+    if ac is None:
+        raise _aircraft_not_found(registration)
+    return ac
+
+
+def open_installation(session: Session, valve_id: str) -> Installation | None:
+    """The valve's open installation (real or placeholder), if any."""
+    return session.scalars(
+        select(Installation)
+        .where(
+            Installation.valve_id == valve_id,
+            Installation.flight_cycles_at_removal.is_(None),
+        )
+        .order_by(Installation.id.desc())
+        .limit(1)
+    ).first()
+
+
+def aircraft_public(session: Session, registration: str) -> dict[str, Any]:
+    """``GET /aircraft/{registration}``."""
+    ac = load_aircraft(session, registration)
+    readings = session.scalars(
+        select(CounterReading)
+        .where(CounterReading.registration == registration)
+        .order_by(CounterReading.flight_cycles, CounterReading.id)
+    )
+    installed = session.scalars(
+        select(Installation)
+        .where(
+            Installation.aircraft_registration == registration,
+            Installation.flight_cycles_at_removal.is_(None),
+        )
+        .order_by(Installation.valve_id)
+    )
+    return {
+        "registration": ac.registration,
+        "aircraft_type": ac.aircraft_type,
+        "systems": list(ac.systems),
+        "flight_cycles": ac.flight_cycles,
+        "readings": [
+            {"flight_cycles": r.flight_cycles, "read_at": r.read_at} for r in readings
+        ],
+        "installed_valves": [
+            {"valve_id": i.valve_id, "position": i.position, "system": i.system}
+            for i in installed
+        ],
+        "created_at": ac.created_at,
+        "updated_at": ac.updated_at,
+    }
+
+
+def new_aircraft(
+    session: Session,
+    registration: str,
+    flight_cycles: int,
+    *,
+    aircraft_type: str | None = None,
+    systems: Sequence[str] = ("brake",),
+) -> Aircraft:
+    """Add an aircraft row and its first counter reading (in the caller's txn)."""
+    now = utcnow()
+    ac = Aircraft(
+        registration=registration,
+        aircraft_type=aircraft_type,
+        systems=list(systems),
+        flight_cycles=flight_cycles,
+        revision=0,
+        created_at=now,
+        updated_at=now,
+    )
+    session.add(ac)
+    session.add(
+        CounterReading(
+            registration=registration,
+            flight_cycles=flight_cycles,
+            read_at=None,
+            created_at=now,
+        )
+    )
+    session.flush()
+    return ac
+
+
+def create_aircraft(
+    db: Database, body: AircraftCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """Register an aircraft; an identical re-send is a no-op (200)."""
+    if len(set(body.systems)) != len(body.systems):
+        raise UnprocessableInput(
+            "systems: a system is named twice.",
+            [field_error(["systems"], "repeated system")],
+        )
+    with db.write() as session, session.begin():
+        existing = session.get(Aircraft, body.registration, with_for_update=True)
+        if existing is not None:
+            differing = [
+                k
+                for k, v in (
+                    ("aircraft_type", body.aircraft_type),
+                    ("systems", body.systems),
+                    ("flight_cycles", body.flight_cycles),
+                )
+                if getattr(existing, k) != v
+            ]
+            if differing:
+                raise RecordConflict(
+                    f"Aircraft {body.registration!r} already exists with other "
+                    f"{', '.join(differing)}; a new counter reading is PATCH "
+                    "/aircraft/{registration}.",
+                    [
+                        field_error([k], "differs from the stored aircraft")
+                        for k in differing
+                    ],
+                )
+            return aircraft_public(session, body.registration), False
+        new_aircraft(
+            session,
+            body.registration,
+            body.flight_cycles,
+            aircraft_type=body.aircraft_type,
+            systems=body.systems,
+        )
+        audit.record(
+            session,
+            who,
+            "aircraft.create",
+            "aircraft",
+            body.registration,
+            changes=body.model_dump(),
+        )
+        return aircraft_public(session, body.registration), True
+
+
+def _move_counter(
+    session: Session, ac: Aircraft, flight_cycles: int, now: datetime
+) -> None:
+    """Set the aircraft's counter and move every valve installed on it."""
+    ac.flight_cycles = flight_cycles
+    ac.revision += 1
+    ac.updated_at = now
+    rows = session.execute(
+        select(
+            Installation.valve_id,
+            Installation.flight_cycles_at_install,
+            Installation.aircraft_flight_cycles_at_install,
+        ).where(
+            Installation.aircraft_registration == ac.registration,
+            Installation.flight_cycles_at_removal.is_(None),
+        )
+    ).all()
+    for r in rows:
+        count = r.flight_cycles_at_install + (
+            flight_cycles - r.aircraft_flight_cycles_at_install
+        )
+        session.execute(
+            update(Valve)
+            .where(Valve.valve_id == r.valve_id, Valve.flight_cycles < count)
+            .values(flight_cycles=count, revision=Valve.revision + 1, updated_at=now)
+            .execution_options(synchronize_session=False)
+        )
+
+
+def reading(
+    session: Session,
+    ac: Aircraft,
+    flight_cycles: int,
+    read_at: datetime | None,
+    loc: Sequence[str | int] = ("flight_cycles",),
+) -> str:
+    """Store one counter reading: ``"moved"``, ``"stored"`` (out of order, in its
+    place) or ``"unchanged"`` (already stored); 409 if it contradicts."""
+    same = session.scalars(
+        select(CounterReading).where(
+            CounterReading.registration == ac.registration,
+            CounterReading.flight_cycles == flight_cycles,
+        )
+    ).first()
+    if same is not None and (read_at is None or same.read_at in (None, read_at)):
+        return "unchanged"
+    now = utcnow()
+    if flight_cycles < ac.flight_cycles:
+        if read_at is None:
+            raise RecordConflict(
+                f"Aircraft {ac.registration!r} is at {ac.flight_cycles} flight cycles; "
+                f"the counter never goes back (got {flight_cycles}). Give read_at to "
+                "store an older reading in its place.",
+                [field_error(list(loc), "below the aircraft's counter")],
+            )
+        clash = session.scalars(
+            select(CounterReading).where(
+                CounterReading.registration == ac.registration,
+                CounterReading.read_at.is_not(None),
+                or_(
+                    (CounterReading.read_at <= read_at)
+                    & (CounterReading.flight_cycles > flight_cycles),
+                    (CounterReading.read_at >= read_at)
+                    & (CounterReading.flight_cycles < flight_cycles),
+                ),
+            )
+        ).first()
+        if clash is not None:
+            raise RecordConflict(
+                f"Aircraft {ac.registration!r}: a reading of {flight_cycles} flight "
+                f"cycles at {read_at.isoformat()} contradicts the stored reading of "
+                f"{clash.flight_cycles} at {clash.read_at.isoformat() if clash.read_at else '?'}.",
+                [field_error(list(loc), "contradicts a stored reading")],
+            )
+        session.add(
+            CounterReading(
+                registration=ac.registration,
+                flight_cycles=flight_cycles,
+                read_at=read_at,
+                created_at=now,
+            )
+        )
+        return "stored"
+    session.add(
+        CounterReading(
+            registration=ac.registration,
+            flight_cycles=flight_cycles,
+            read_at=read_at,
+            created_at=now,
+        )
+    )
+    if flight_cycles > ac.flight_cycles:
+        _move_counter(session, ac, flight_cycles, now)
+        return "moved"
+    return "stored"
+
+
+def patch_aircraft(
+    db: Database, registration: str, body: AircraftCounter, who: Who | None
+) -> dict[str, Any]:
+    """``PATCH /aircraft/{registration}``: a counter reading."""
+    with db.write() as session, session.begin():
+        ac = load_aircraft(session, registration, lock=True)
+        before = ac.flight_cycles
+        outcome = reading(session, ac, body.flight_cycles, body.read_at)
+        if outcome != "unchanged":
+            audit.record(
+                session,
+                who,
+                "aircraft.counter",
+                "aircraft",
+                registration,
+                changes={
+                    "flight_cycles": [before, ac.flight_cycles],
+                    "reading": body.flight_cycles,
+                    "read_at": body.read_at,
+                    "outcome": outcome,
+                },
+            )
+        session.flush()
+        return aircraft_public(session, registration)
+
+
+COUNTER_CSV_COLUMNS = ("registration", "flight_cycles", "read_at")
+
+
+def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
+    """A counter import from JSON ``{"readings": [...]}`` or CSV
+    (``registration,flight_cycles[,read_at]``)."""
+    if content_type in ("text/csv", "application/csv"):
+        try:
+            text = body.decode("utf-8-sig")
+            rows = [r for r in csv.reader(io.StringIO(text, newline=""), strict=True)]
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise UnprocessableInput(
+                f"The CSV body is not readable: {exc}.",
+                [field_error(["body"], str(exc))],
+            ) from None
+        rows = [r for r in rows if r and any(c != "" for c in r)]
+        if not rows:
+            raise UnprocessableInput(
+                "The CSV body has no header row.", [field_error(["body"], "empty")]
+            )
+        header = rows[0]
+        bad = [h for h in header if h not in COUNTER_CSV_COLUMNS]
+        if bad or "registration" not in header or "flight_cycles" not in header:
+            msg = f"columns must be {list(COUNTER_CSV_COLUMNS)} (read_at optional)"
+            raise UnprocessableInput(
+                f"CSV header: {msg}", [field_error(["header"], msg)]
+            )
+        items: list[dict[str, Any]] = []
+        for cells in rows[1:]:
+            rec: dict[str, Any] = {}
+            for name, cell in zip(header, cells, strict=False):
+                if cell == "":
+                    continue
+                rec[name] = (
+                    int(cell) if name == "flight_cycles" and cell.isdigit() else cell
+                )
+            items.append(rec)
+        data: Any = {"readings": items}
+        try:
+            return CounterImport.model_validate(data)
+        except ValidationError as exc:
+            fields = validation_fields(
+                [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
+            )
+            raise UnprocessableInput(validation_detail(fields), fields) from None
+    try:
+        return CounterImport.model_validate_json(body)
+    except ValidationError as exc:
+        fields = validation_fields(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
+        )
+        raise UnprocessableInput(validation_detail(fields), fields) from None
+
+
+def import_counters(
+    db: Database, batch: CounterImport, who: Who | None
+) -> dict[str, Any]:
+    """Store a counter import all or nothing."""
+    regs = sorted({r.registration for r in batch.readings})
+    with db.write() as session, session.begin():
+        found: dict[str, Aircraft] = {}
+        for start in range(0, len(regs), 500):
+            chunk = regs[start : start + 500]
+            found.update(
+                (a.registration, a)
+                for a in session.scalars(
+                    select(Aircraft)
+                    .where(Aircraft.registration.in_(chunk))
+                    .order_by(Aircraft.registration)
+                    .with_for_update()
+                )
+            )
+        missing = [
+            i for i, r in enumerate(batch.readings) if r.registration not in found
+        ]
+        if missing:
+            raise NotFoundRecord(
+                f"Aircraft {batch.readings[missing[0]].registration!r} (item "
+                f"{missing[0]}) does not exist; register it with POST /aircraft. "
+                "Nothing was stored.",
+                [
+                    field_error([i, "registration"], "unknown aircraft")
+                    for i in missing[:20]
+                ],
+            )
+        # Readings of one aircraft in count order, so a later row moves it further.
+        order = sorted(
+            range(len(batch.readings)),
+            key=lambda i: (
+                batch.readings[i].registration,
+                batch.readings[i].flight_cycles,
+            ),
+        )
+        moved: set[str] = set()
+        stored = unchanged = 0
+        for i in order:
+            r = batch.readings[i]
+            outcome = reading(
+                session,
+                found[r.registration],
+                r.flight_cycles,
+                r.read_at,
+                (i, "flight_cycles"),
+            )
+            if outcome == "unchanged":
+                unchanged += 1
+            else:
+                stored += 1
+                if outcome == "moved":
+                    moved.add(r.registration)
+        if stored:
+            audit.record(
+                session,
+                who,
+                "aircraft.counter_import",
+                "aircraft",
+                "import",
+                changes={
+                    "readings": stored,
+                    "unchanged": unchanged,
+                    "aircraft": {k: found[k].flight_cycles for k in sorted(moved)},
+                },
+            )
+    return {"aircraft": len(moved), "readings": stored, "unchanged": unchanged}
+
+
+# ------------------------------------------------------------ installations
+def installation_public(i: Installation) -> dict[str, Any]:
+    """The API view of an installation."""
+    return {
+        "id": i.id,
+        "valve_id": i.valve_id,
+        "placeholder": i.aircraft_registration is None,
+        "aircraft_registration": i.aircraft_registration,
+        "position": i.position,
+        "system": i.system,
+        "installed_at": i.installed_at,
+        "aircraft_flight_cycles_at_install": i.aircraft_flight_cycles_at_install,
+        "flight_cycles_at_install": i.flight_cycles_at_install,
+        "removed_at": i.removed_at,
+        "aircraft_flight_cycles_at_removal": i.aircraft_flight_cycles_at_removal,
+        "flight_cycles_at_removal": i.flight_cycles_at_removal,
+        "removal_reason": i.removal_reason,
+    }
+
+
+def list_installations(session: Session, valve_id: str) -> dict[str, Any]:
+    """A valve's installations in order."""
+    _load_valve(session, valve_id)
+    rows = session.scalars(
+        select(Installation)
+        .where(Installation.valve_id == valve_id)
+        .order_by(Installation.flight_cycles_at_install, Installation.id)
+    ).all()
+    return {"data": [installation_public(i) for i in rows], "count": len(rows)}
+
+
+def _load_valve(session: Session, valve_id: str, lock: bool = False) -> Valve:
+    from app.services.valves import not_found
+
+    valve = session.get(Valve, valve_id, with_for_update=lock)
+    if valve is None:
+        raise not_found(valve_id)
+    return valve
+
+
+def _system_of(ac: Aircraft, system: str | None, loc: str = "system") -> str:
+    systems = list(ac.systems)
+    if system is None:
+        return "brake" if "brake" in systems else systems[0]
+    if system not in systems:
+        msg = f"aircraft {ac.registration!r} has systems {systems}, not {system!r}"
+        raise UnprocessableInput(f"{loc}: {msg}", [field_error([loc], msg)])
+    return system
+
+
+def add_installation(
+    session: Session,
+    valve: Valve,
+    ac: Aircraft,
+    *,
+    position: str | None,
+    system: str,
+    aircraft_flight_cycles: int,
+    installed_at: datetime | None,
+    offset_counter: int | None = None,
+) -> Installation:
+    """Open an installation at the valve's counter now (in the caller's txn)."""
+    start = valve.flight_cycles if offset_counter is None else offset_counter
+    inst = Installation(
+        valve_id=valve.valve_id,
+        aircraft_registration=ac.registration,
+        position=position,
+        system=system,
+        installed_at=installed_at,
+        aircraft_flight_cycles_at_install=aircraft_flight_cycles,
+        flight_cycles_at_install=start,
+        created_at=utcnow(),
+    )
+    session.add(inst)
+    return inst
+
+
+def add_placeholder(session: Session, valve: Valve) -> Installation:
+    """The open placeholder installation of a valve registered without aircraft."""
+    inst = Installation(
+        valve_id=valve.valve_id,
+        aircraft_registration=None,
+        position=valve.position,
+        system=None,
+        installed_at=valve.installed_at,
+        aircraft_flight_cycles_at_install=None,
+        flight_cycles_at_install=valve.flight_cycles_at_install,
+        created_at=utcnow(),
+    )
+    session.add(inst)
+    return inst
+
+
+def install(
+    db: Database, valve_id: str, body: InstallationCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """``POST /valves/{valve_id}/installations``."""
+    check_not_future(body.installed_at, "installed_at", ["installed_at"])
+    with db.write() as session, session.begin():
+        valve = _load_valve(session, valve_id, lock=True)
+        ac = load_aircraft(session, body.aircraft_registration, lock=True)
+        system = _system_of(ac, body.system)
+        current = open_installation(session, valve_id)
+        if current is not None and current.aircraft_registration is not None:
+            if (
+                current.aircraft_registration == ac.registration
+                and current.aircraft_flight_cycles_at_install
+                == body.aircraft_flight_cycles
+                and current.system == system
+                and current.position == body.position
+            ):
+                return installation_public(current), False
+            raise RecordConflict(
+                f"Valve {valve_id!r} is installed on {current.aircraft_registration!r} "
+                f"since {current.aircraft_flight_cycles_at_install} aircraft flight "
+                "cycles; record its removal first (POST /valves/{valve_id}/removals).",
+                [field_error(["aircraft_registration"], "valve already installed")],
+            )
+        now = utcnow()
+        if current is not None:  # the placeholder ends here
+            current.flight_cycles_at_removal = valve.flight_cycles
+            current.removed_at = body.installed_at
+            current.removal_reason = "replaced by a real installation"
+        if body.aircraft_flight_cycles > ac.flight_cycles:
+            reading(session, ac, body.aircraft_flight_cycles, body.installed_at)
+        inst = add_installation(
+            session,
+            valve,
+            ac,
+            position=body.position,
+            system=system,
+            aircraft_flight_cycles=body.aircraft_flight_cycles,
+            installed_at=body.installed_at,
+        )
+        session.flush()
+        count = inst.flight_cycles_at_install + (
+            ac.flight_cycles - body.aircraft_flight_cycles
+        )
+        valve.flight_cycles = max(valve.flight_cycles, count)
+        valve.aircraft_registration = ac.registration
+        valve.position = body.position
+        valve.revision += 1
+        valve.updated_at = now
+        audit.record(
+            session,
+            who,
+            "valve.install",
+            "installation",
+            str(inst.id),
+            valve_id=valve_id,
+            changes={**body.model_dump(), "system": system},
+        )
+        session.flush()
+        return installation_public(inst), True
+
+
+def remove(
+    db: Database, valve_id: str, body: RemovalCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """``POST /valves/{valve_id}/removals``."""
+    check_not_future(body.removed_at, "removed_at", ["removed_at"])
+    with db.write() as session, session.begin():
+        valve = _load_valve(session, valve_id, lock=True)
+        current = open_installation(session, valve_id)
+        if current is None or current.aircraft_registration is None:
+            last = session.scalars(
+                select(Installation)
+                .where(
+                    Installation.valve_id == valve_id,
+                    Installation.aircraft_registration.is_not(None),
+                )
+                .order_by(Installation.id.desc())
+                .limit(1)
+            ).first()
+            if (
+                last is not None
+                and last.aircraft_flight_cycles_at_removal
+                == body.aircraft_flight_cycles
+                and last.removed_at == body.removed_at
+            ):
+                return installation_public(last), False
+            raise RecordConflict(
+                f"Valve {valve_id!r} is not installed on an aircraft; record an "
+                "installation first (POST /valves/{valve_id}/installations).",
+                [field_error(["aircraft_flight_cycles"], "valve not installed")],
+            )
+        assert current.aircraft_flight_cycles_at_install is not None
+        assert current.aircraft_registration is not None
+        if body.aircraft_flight_cycles < current.aircraft_flight_cycles_at_install:
+            msg = (
+                f"{body.aircraft_flight_cycles} is before the installation at "
+                f"{current.aircraft_flight_cycles_at_install} aircraft flight cycles"
+            )
+            raise UnprocessableInput(
+                f"aircraft_flight_cycles: {msg}",
+                [field_error(["aircraft_flight_cycles"], msg)],
+            )
+        ac = load_aircraft(session, current.aircraft_registration, lock=True)
+        if body.aircraft_flight_cycles > ac.flight_cycles:
+            reading(session, ac, body.aircraft_flight_cycles, body.removed_at)
+        count = current.flight_cycles_at_install + (
+            body.aircraft_flight_cycles - current.aircraft_flight_cycles_at_install
+        )
+        later = session.execute(
+            select(OilSample.sample_id, OilSample.flight_cycles)
+            .where(
+                OilSample.valve_id == valve_id,
+                OilSample.flight_cycles > count,
+                OilSample.voided_at.is_(None),
+            )
+            .limit(1)
+        ).first()
+        if later is not None:
+            raise RecordConflict(
+                f"Valve {valve_id!r} has sample {later.sample_id!r} at "
+                f"{later.flight_cycles} flight cycles, after this removal (the "
+                f"valve's count {count}); check the removal count or void the sample.",
+                [
+                    field_error(
+                        ["aircraft_flight_cycles"], "before a sample of the valve"
+                    )
+                ],
+            )
+        current.aircraft_flight_cycles_at_removal = body.aircraft_flight_cycles
+        current.flight_cycles_at_removal = count
+        current.removed_at = body.removed_at
+        current.removal_reason = body.reason
+        valve.flight_cycles = max(count, valve.flight_cycles_at_install)
+        valve.aircraft_registration = None
+        valve.position = None
+        valve.revision += 1
+        valve.updated_at = utcnow()
+        audit.record(
+            session,
+            who,
+            "valve.remove",
+            "installation",
+            str(current.id),
+            valve_id=valve_id,
+            changes={**body.model_dump(), "flight_cycles_at_removal": count},
+        )
+        session.flush()
+        return installation_public(current), True
+
+
+# ------------------------------------------------------- aircraft oil samples
+def aircraft_sample_public(s: AircraftOilSample) -> dict[str, Any]:
+    """The API view of an aircraft oil sample."""
+    return {
+        "sample_id": s.sample_id,
+        "aircraft_registration": s.registration,
+        "system": s.system,
+        "sampled_at": s.sampled_at,
+        "aircraft_flight_cycles": s.aircraft_flight_cycles,
+        "contamination_standard": s.contamination_standard,
+        "contamination_class": s.contamination_class,
+        "particle_counts_per_100ml": s.particle_counts_per_100ml,
+        "level": s.level,
+        "supersedes": s.supersedes,
+        "voided": s.voided_at is not None,
+        "void_reason": s.void_reason,
+        "created_at": s.created_at,
+    }
+
+
+def _bump_system(
+    session: Session, registration: str, system: str, now: datetime
+) -> None:
+    """Raise the revision of every valve ever installed on the system."""
+    ids = select(Installation.valve_id).where(
+        Installation.aircraft_registration == registration,
+        Installation.system == system,
+    )
+    session.execute(
+        update(Valve)
+        .where(Valve.valve_id.in_(ids))
+        .values(revision=Valve.revision + 1, updated_at=now)
+        .execution_options(synchronize_session=False)
+    )
+
+
+def add_aircraft_sample(
+    db: Database, registration: str, body: AircraftOilSampleCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """``POST /aircraft/{registration}/oil-samples``."""
+    from app.services.samples import classify
+
+    check_not_future(body.sampled_at, "sampled_at", ["sampled_at"])
+    counts = (
+        None
+        if body.particle_counts_per_100ml is None
+        else {k: float(v) for k, v in body.particle_counts_per_100ml.items()}
+    )
+    name, level = classify(
+        body.contamination_standard, body.contamination_class, counts, None
+    )
+    sampled_at = body.sampled_at.astimezone(UTC)
+    with db.write() as session, session.begin():
+        ac = load_aircraft(session, registration, lock=True)
+        system = _system_of(ac, body.system)
+        content = (
+            registration,
+            system,
+            sampled_at,
+            body.aircraft_flight_cycles,
+            body.contamination_standard,
+            name,
+            None if counts is None else sorted(counts.items()),
+        )
+        old = session.get(AircraftOilSample, body.sample_id)
+        if old is not None:
+            stored = (
+                old.registration,
+                old.system,
+                old.sampled_at,
+                old.aircraft_flight_cycles,
+                old.contamination_standard,
+                old.contamination_class,
+                None
+                if old.particle_counts_per_100ml is None
+                else sorted(
+                    (k, float(v)) for k, v in old.particle_counts_per_100ml.items()
+                ),
+            )
+            if stored == content:
+                return aircraft_sample_public(old), False
+            raise RecordConflict(
+                f"Sample {body.sample_id!r} is already stored with other content; a "
+                "sample id cannot be reused (void it and post a correction that "
+                "names it in supersedes).",
+                [field_error(["sample_id"], "stored with other content")],
+            )
+        if session.get(OilSample, body.sample_id) is not None:
+            raise RecordConflict(
+                f"Sample id {body.sample_id!r} is already a valve's sample.",
+                [field_error(["sample_id"], "already used")],
+            )
+        same = session.scalars(
+            select(AircraftOilSample).where(
+                AircraftOilSample.registration == registration,
+                AircraftOilSample.system == system,
+                AircraftOilSample.aircraft_flight_cycles == body.aircraft_flight_cycles,
+                AircraftOilSample.voided_at.is_(None),
+                AircraftOilSample.level != level,
+                AircraftOilSample.sample_id != (body.supersedes or ""),
+            )
+        ).first()
+        if same is not None:
+            raise RecordConflict(
+                f"Aircraft {registration!r} {system}: sample {same.sample_id!r} at "
+                f"{same.aircraft_flight_cycles} aircraft flight cycles gives level "
+                f"{same.level:g}, this one {level:g}; void the wrong one.",
+                [
+                    field_error(
+                        ["aircraft_flight_cycles"], "contradicts a stored sample"
+                    )
+                ],
+            )
+        now = utcnow()
+        row = AircraftOilSample(
+            sample_id=body.sample_id,
+            registration=registration,
+            system=system,
+            sampled_at=sampled_at,
+            aircraft_flight_cycles=body.aircraft_flight_cycles,
+            contamination_standard=body.contamination_standard,
+            contamination_class=name,
+            particle_counts_per_100ml=counts,
+            level=level,
+            supersedes=body.supersedes,
+            created_by=None if who is None else who.name,
+            created_at=now,
+        )
+        session.add(row)
+        if body.supersedes is not None:
+            _void_sample_rows(
+                session, body.supersedes, f"superseded by {body.sample_id}", who, now
+            )
+        _bump_system(session, registration, system, now)
+        audit.record(
+            session,
+            who,
+            "aircraft_oil_sample.create",
+            "oil_sample",
+            body.sample_id,
+            changes={**body.model_dump(), "system": system, "level": level},
+        )
+        session.flush()
+        return aircraft_sample_public(row), True
+
+
+# -------------------------------------------------------------------- voids
+def _void_sample_rows(
+    session: Session, sample_id: str, reason: str, who: Who | None, now: datetime
+) -> tuple[str, Any]:
+    """Void a valve or aircraft sample (404 if unknown). Returns (kind, row)."""
+    row: Any = session.get(OilSample, sample_id, with_for_update=True)
+    kind = "valve"
+    if row is None:
+        row = session.get(AircraftOilSample, sample_id, with_for_update=True)
+        kind = "aircraft"
+    if row is None:
+        raise NotFoundRecord(f"Oil sample {sample_id!r} does not exist.")
+    if row.voided_at is None:
+        row.voided_at = now
+        row.void_reason = reason
+        row.voided_by = None if who is None else who.name
+        if kind == "valve":
+            session.execute(
+                update(Valve)
+                .where(Valve.valve_id == row.valve_id)
+                .values(revision=Valve.revision + 1, updated_at=now)
+                .execution_options(synchronize_session=False)
+            )
+        else:
+            _bump_system(session, row.registration, row.system, now)
+    return kind, row
+
+
+def void_superseded(
+    session: Session, sample_id: str, by: str, who: Who | None, now: datetime
+) -> None:
+    """Void the sample a correction names (404 if unknown, 409 if already voided)."""
+    row: Any = session.get(OilSample, sample_id) or session.get(
+        AircraftOilSample, sample_id
+    )
+    if row is None:
+        raise NotFoundRecord(
+            f"Sample {by!r} supersedes {sample_id!r}, which does not exist. "
+            "Nothing was stored.",
+            [field_error(["supersedes"], "unknown sample")],
+        )
+    if row.voided_at is not None:
+        raise RecordConflict(
+            f"Sample {by!r} supersedes {sample_id!r}, which is already voided "
+            f"({row.void_reason!r}). Nothing was stored.",
+            [field_error(["supersedes"], "already voided")],
+        )
+    _void_sample_rows(session, sample_id, f"superseded by {by}", who, now)
+    audit.record(
+        session,
+        who,
+        "oil_sample.void",
+        "oil_sample",
+        sample_id,
+        valve_id=getattr(row, "valve_id", None),
+        changes={"reason": f"superseded by {by}"},
+    )
+
+
+def _void_public(resource_type: str, resource_id: str, row: Any) -> dict[str, Any]:
+    return {
+        "resource_type": resource_type,
+        "resource_id": resource_id,
+        "voided": True,
+        "void_reason": row.void_reason,
+        "voided_by": row.voided_by,
+        "voided_at": row.voided_at,
+    }
+
+
+def void_sample(
+    db: Database, sample_id: str, reason: str, who: Any
+) -> tuple[dict[str, Any], bool]:
+    """``POST /oil-samples/{sample_id}/void``: a lab key may void only the
+    samples it posted; shop and admin keys any."""
+    from app.core.errors import Forbidden
+
+    with db.write() as session, session.begin():
+        row: Any = session.get(OilSample, sample_id) or session.get(
+            AircraftOilSample, sample_id
+        )
+        if row is None:
+            raise NotFoundRecord(f"Oil sample {sample_id!r} does not exist.")
+        if not who.allows("shop") and row.created_by != who.name:
+            raise Forbidden(
+                f"Key {who.name!r} may void only the samples it posted; voiding "
+                f"sample {sample_id!r} needs the 'shop' role (or 'admin')."
+            )
+        if row.voided_at is not None:
+            if row.void_reason == reason:
+                return _void_public("oil_sample", sample_id, row), False
+            raise RecordConflict(
+                f"Sample {sample_id!r} was already voided ({row.void_reason!r}).",
+                [field_error(["reason"], "already voided")],
+            )
+        now = utcnow()
+        _kind, row = _void_sample_rows(session, sample_id, reason, who, now)
+        audit.record(
+            session,
+            who,
+            "oil_sample.void",
+            "oil_sample",
+            sample_id,
+            valve_id=getattr(row, "valve_id", None),
+            changes={"reason": reason},
+        )
+        session.flush()
+        return _void_public("oil_sample", sample_id, row), True
+
+
+def void_record(
+    db: Database,
+    model: Any,
+    resource_type: str,
+    record_id: str,
+    reason: str,
+    who: Who | None,
+) -> tuple[dict[str, Any], bool]:
+    """Void a shop visit or fluid event (kept, excluded from every answer)."""
+    with db.write() as session, session.begin():
+        row = session.get(model, record_id, with_for_update=True)
+        if row is None:
+            raise NotFoundRecord(
+                f"{resource_type.replace('_', ' ').capitalize()} {record_id!r} does not exist."
+            )
+        if row.voided_at is not None:
+            if row.void_reason == reason:
+                return _void_public(resource_type, record_id, row), False
+            raise RecordConflict(
+                f"{record_id!r} was already voided ({row.void_reason!r}).",
+                [field_error(["reason"], "already voided")],
+            )
+        now = utcnow()
+        row.voided_at = now
+        row.void_reason = reason
+        row.voided_by = None if who is None else who.name
+        valve_id = getattr(row, "valve_id", None)
+        if valve_id is not None:
+            session.execute(
+                update(Valve)
+                .where(Valve.valve_id == valve_id)
+                .values(revision=Valve.revision + 1, updated_at=now)
+                .execution_options(synchronize_session=False)
+            )
+        else:
+            _bump_system(session, row.registration, row.system, now)
+        audit.record(
+            session,
+            who,
+            f"{resource_type}.void",
+            resource_type,
+            record_id,
+            valve_id=valve_id,
+            changes={"reason": reason},
+        )
+        session.flush()
+        return _void_public(resource_type, record_id, row), True
+
+
+# ---------------------------------------------------------------- shop visits
+def shop_visit_public(v: ShopVisit) -> dict[str, Any]:
+    """The API view of a shop visit."""
+    return {
+        "visit_id": v.visit_id,
+        "valve_id": v.valve_id,
+        "performed_at": v.performed_at,
+        "work": v.work,
+        "flight_cycles": v.flight_cycles,
+        "clearance_found_um": v.clearance_found_um,
+        "clearance_after_um": v.clearance_after_um,
+        "findings": v.findings,
+        "voided": v.voided_at is not None,
+        "void_reason": v.void_reason,
+    }
+
+
+def add_shop_visit(
+    db: Database, valve_id: str, body: ShopVisitCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """``POST /valves/{valve_id}/shop-visits`` (the valve must be removed)."""
+    check_not_future(body.performed_at, "performed_at", ["performed_at"])
+    with db.write() as session, session.begin():
+        valve = _load_valve(session, valve_id, lock=True)
+        old = session.get(ShopVisit, body.visit_id)
+        if old is not None:
+            same = (
+                old.valve_id == valve_id
+                and old.performed_at == body.performed_at
+                and old.work == body.work
+                and old.clearance_found_um == body.clearance_found_um
+                and old.clearance_after_um == body.clearance_after_um
+                and old.findings == body.findings
+            )
+            if same:
+                return shop_visit_public(old), False
+            raise RecordConflict(
+                f"Shop visit {body.visit_id!r} is already stored with other content.",
+                [field_error(["visit_id"], "stored with other content")],
+            )
+        current = open_installation(session, valve_id)
+        if current is not None and current.aircraft_registration is not None:
+            raise RecordConflict(
+                f"Valve {valve_id!r} is installed on {current.aircraft_registration!r}; "
+                "a shop visit needs it removed first (POST /valves/{valve_id}/removals).",
+                [field_error(["visit_id"], "valve installed")],
+            )
+        row = ShopVisit(
+            visit_id=body.visit_id,
+            valve_id=valve_id,
+            performed_at=body.performed_at,
+            work=body.work,
+            flight_cycles=valve.flight_cycles,
+            clearance_found_um=body.clearance_found_um,
+            clearance_after_um=body.clearance_after_um,
+            findings=body.findings,
+            created_at=utcnow(),
+        )
+        session.add(row)
+        valve.revision += 1
+        valve.updated_at = utcnow()
+        audit.record(
+            session,
+            who,
+            "shop_visit.create",
+            "shop_visit",
+            body.visit_id,
+            valve_id=valve_id,
+            changes={**body.model_dump(), "flight_cycles": valve.flight_cycles},
+        )
+        session.flush()
+        return shop_visit_public(row), True
+
+
+# ---------------------------------------------------------------- fluid events
+def fluid_event_public(e: FluidEvent) -> dict[str, Any]:
+    """The API view of a fluid event."""
+    return {
+        "event_id": e.event_id,
+        "aircraft_registration": e.registration,
+        "system": e.system,
+        "kind": e.kind,
+        "aircraft_flight_cycles": e.aircraft_flight_cycles,
+        "performed_at": e.performed_at,
+        "contamination_standard": e.contamination_standard,
+        "contamination_class_after": e.contamination_class_after,
+        "level_after": e.level_after,
+        "voided": e.voided_at is not None,
+        "void_reason": e.void_reason,
+    }
+
+
+def add_fluid_event(
+    db: Database, registration: str, body: FluidEventCreate, who: Who | None
+) -> tuple[dict[str, Any], bool]:
+    """``POST /aircraft/{registration}/fluid-events``."""
+    from app.services.samples import classify
+
+    check_not_future(body.performed_at, "performed_at", ["performed_at"])
+    level = None
+    name = None
+    if body.contamination_standard is not None:
+        name, level = classify(
+            body.contamination_standard, body.contamination_class_after, None, None
+        )
+    with db.write() as session, session.begin():
+        ac = load_aircraft(session, registration, lock=True)
+        system = _system_of(ac, body.system)
+        old = session.get(FluidEvent, body.event_id)
+        if old is not None:
+            same = (
+                old.registration == registration
+                and old.system == system
+                and old.kind == body.kind
+                and old.aircraft_flight_cycles == body.aircraft_flight_cycles
+                and old.performed_at == body.performed_at
+                and old.level_after == level
+            )
+            if same:
+                return fluid_event_public(old), False
+            raise RecordConflict(
+                f"Fluid event {body.event_id!r} is already stored with other content.",
+                [field_error(["event_id"], "stored with other content")],
+            )
+        now = utcnow()
+        row = FluidEvent(
+            event_id=body.event_id,
+            registration=registration,
+            system=system,
+            kind=body.kind,
+            aircraft_flight_cycles=body.aircraft_flight_cycles,
+            performed_at=body.performed_at,
+            contamination_standard=body.contamination_standard,
+            contamination_class_after=name,
+            level_after=level,
+            created_at=now,
+        )
+        session.add(row)
+        _bump_system(session, registration, system, now)
+        audit.record(
+            session,
+            who,
+            "fluid_event.create",
+            "fluid_event",
+            body.event_id,
+            changes={**body.model_dump(), "system": system},
+        )
+        session.flush()
+        return fluid_event_public(row), True

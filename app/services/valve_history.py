@@ -1,0 +1,214 @@
+"""A valve's level path and wear restarts, built from its records for the engine.
+
+The engine (:mod:`engine.history`) integrates a level path over the valve's own
+counter; this module builds that path for one valve (docs/service.md, the
+records model):
+
+- the valve's own oil samples (not voided), at its own counter;
+- the samples of each aircraft system it was installed on, while installed
+  there (aircraft count in ``[installed, removed]``), mapped to the valve's
+  counter through that installation's offset; at one count the valve's own
+  sample wins;
+- the overhauls and pilot-stage replacements of its shop visits (not voided):
+  each restarts the wear state at the valve's count then, from the clearance
+  after (or the type's initial one for a new pilot stage).
+
+:meth:`ValveRecords.view` cuts the part the engine needs for one as-of count:
+from the last restart at or before it (or the first installation), with the
+samples of that stretch (``as_known``: only those at or before the count).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import Connection, and_, bindparam, or_, select
+
+from app.models import AircraftOilSample, Installation, OilSample, ShopVisit
+
+_SAMPLES = OilSample.__table__
+_INSTALLS = Installation.__table__
+_VISITS = ShopVisit.__table__
+_SYSTEM = AircraftOilSample.__table__
+
+OWN = (
+    select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
+    .where(_SAMPLES.c.valve_id == bindparam("valve_id"), _SAMPLES.c.voided_at.is_(None))
+    .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
+)
+REAL_INSTALLS = (
+    select(
+        _INSTALLS.c.aircraft_registration,
+        _INSTALLS.c.system,
+        _INSTALLS.c.aircraft_flight_cycles_at_install,
+        _INSTALLS.c.aircraft_flight_cycles_at_removal,
+        _INSTALLS.c.flight_cycles_at_install,
+    )
+    .where(
+        _INSTALLS.c.valve_id == bindparam("valve_id"),
+        _INSTALLS.c.aircraft_registration.is_not(None),
+    )
+    .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
+)
+RESTARTS = (
+    select(
+        _VISITS.c.flight_cycles,
+        _VISITS.c.clearance_after_um,
+        _VISITS.c.visit_id,
+        _VISITS.c.work,
+    )
+    .where(
+        _VISITS.c.valve_id == bindparam("valve_id"),
+        _VISITS.c.voided_at.is_(None),
+        _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
+    )
+    .order_by(_VISITS.c.flight_cycles, _VISITS.c.performed_at)
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Restart:
+    """A wear restart: an overhaul or a new pilot stage at the valve's count."""
+
+    flight_cycles: int
+    clearance_um: float | None
+    visit_id: str
+
+
+@dataclass(slots=True)
+class History:
+    """What the engine needs for one answer: the valve row, the stretch's start
+    and initial clearance, and its samples in the valve's counter."""
+
+    valve: Any
+    cycles: list[int]
+    levels: list[float]
+    ids: list[str]
+    install_cycles: int
+    initial_clearance_um: float
+    latest: int
+
+    @property
+    def latest_counter(self) -> int:
+        """The valve's latest known counter (its counter or its last sample)."""
+        return self.latest
+
+
+@dataclass(slots=True)
+class ValveRecords:
+    """All of a valve's path records, read once."""
+
+    valve: Any
+    cycles: list[int]
+    levels: list[float]
+    ids: list[str]
+    restarts: list[Restart] = field(default_factory=list)
+
+    @property
+    def latest_counter(self) -> int:
+        """The valve's counter or its last sample's count, whichever is larger."""
+        last = self.cycles[-1] if self.cycles else 0
+        return int(max(self.valve.flight_cycles, last))
+
+    def view(
+        self, as_of: int | None, type_initial_um: float, *, as_known: bool = False
+    ) -> History:
+        """The stretch the engine integrates for an answer at ``as_of`` (default
+        the latest counter)."""
+        at = self.latest_counter if as_of is None else as_of
+        start = int(self.valve.flight_cycles_at_install)
+        x0 = float(self.valve.initial_clearance_um)
+        end: int | None = None
+        restarted = False
+        for r in self.restarts:
+            if r.flight_cycles <= at:
+                start, restarted = r.flight_cycles, True
+                x0 = r.clearance_um if r.clearance_um is not None else type_initial_um
+            elif end is None:
+                end = r.flight_cycles
+        keep = [
+            i
+            for i, c in enumerate(self.cycles)
+            if (c > start if restarted else c >= start)
+            and (end is None or c <= end)
+            and (not as_known or c <= at)
+        ]
+        cycles = [self.cycles[i] for i in keep]
+        levels = [self.levels[i] for i in keep]
+        ids = [self.ids[i] for i in keep]
+        if restarted and not cycles:
+            # No sample since the restart yet: the oil last seen holds.
+            before = [i for i, c in enumerate(self.cycles) if c <= start]
+            if before:
+                j = before[-1]
+                cycles, levels, ids = [start], [self.levels[j]], [self.ids[j]]
+        latest = self.latest_counter
+        if as_known:
+            latest = min(latest, at)
+        return History(self.valve, cycles, levels, ids, start, x0, latest)
+
+
+def load(conn: Connection, valve: Any) -> ValveRecords:
+    """Read a valve's samples, its systems' samples while installed and its
+    restarts (one indexed range read each)."""
+    vid = valve.valve_id
+    by_cycles: dict[int, tuple[float, str]] = {}
+    installs = conn.execute(REAL_INSTALLS, {"valve_id": vid}).all()
+    if installs:
+        windows = []
+        for inst in installs:
+            cond = and_(
+                _SYSTEM.c.registration == inst.aircraft_registration,
+                _SYSTEM.c.system == inst.system,
+                _SYSTEM.c.aircraft_flight_cycles
+                >= inst.aircraft_flight_cycles_at_install,
+            )
+            if inst.aircraft_flight_cycles_at_removal is not None:
+                cond = and_(
+                    cond,
+                    _SYSTEM.c.aircraft_flight_cycles
+                    <= inst.aircraft_flight_cycles_at_removal,
+                )
+            windows.append(cond)
+        rows = conn.execute(
+            select(
+                _SYSTEM.c.registration,
+                _SYSTEM.c.system,
+                _SYSTEM.c.aircraft_flight_cycles,
+                _SYSTEM.c.level,
+                _SYSTEM.c.sample_id,
+            ).where(_SYSTEM.c.voided_at.is_(None), or_(*windows))
+        ).all()
+        for r in rows:
+            for inst in installs:  # later installations win at a shared count
+                lo = inst.aircraft_flight_cycles_at_install
+                hi = inst.aircraft_flight_cycles_at_removal
+                if (
+                    r.registration == inst.aircraft_registration
+                    and r.system == inst.system
+                    and lo <= r.aircraft_flight_cycles
+                    and (hi is None or r.aircraft_flight_cycles <= hi)
+                ):
+                    count = inst.flight_cycles_at_install + (
+                        r.aircraft_flight_cycles - lo
+                    )
+                    by_cycles[int(count)] = (float(r.level), r.sample_id)
+    own = conn.execute(OWN, {"valve_id": vid}).all()
+    if not by_cycles:
+        cycles = [r.flight_cycles for r in own]
+        levels = [float(r.level) for r in own]
+        ids = [r.sample_id for r in own]
+    else:
+        merged: dict[int, tuple[float, str]] = dict(by_cycles)
+        for r in own:
+            merged[int(r.flight_cycles)] = (float(r.level), r.sample_id)
+        keys = sorted(merged)
+        cycles = keys
+        levels = [merged[k][0] for k in keys]
+        ids = [merged[k][1] for k in keys]
+    restarts = [
+        Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
+        for r in conn.execute(RESTARTS, {"valve_id": vid})
+    ]
+    return ValveRecords(valve, cycles, levels, ids, restarts)
