@@ -64,6 +64,68 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         {"type_id": "auth-type", "parameter_overrides_si": {}},
         "json",
     ),
+    # Fleet records (issue 12); AUTH-AC, AUTH-SV0 and AUTH-FE0 exist beforehand.
+    ("PATCH", "/aircraft/{registration}"): (
+        "/aircraft/AUTH-AC",
+        {"flight_cycles": 10},
+        "json",
+    ),
+    ("POST", "/aircraft"): ("/aircraft", {"registration": "AUTH-AC2"}, "json"),
+    ("POST", "/aircraft/counters"): (
+        "/aircraft/counters",
+        {"readings": [{"registration": "AUTH-AC", "flight_cycles": 20}]},
+        "json",
+    ),
+    ("POST", "/aircraft/{registration}/fluid-events"): (
+        "/aircraft/AUTH-AC/fluid-events",
+        {
+            "event_id": "AUTH-FE1",
+            "kind": "flush",
+            "aircraft_flight_cycles": 20,
+            "performed_at": TS,
+        },
+        "json",
+    ),
+    ("POST", "/aircraft/{registration}/oil-samples"): (
+        "/aircraft/AUTH-AC/oil-samples",
+        {**_sample("AUTH-AS1", 0), "aircraft_flight_cycles": 20}
+        | {"flight_cycles": None},
+        "json",
+    ),
+    ("POST", "/fluid-events/{event_id}/void"): (
+        "/fluid-events/AUTH-FE0/void",
+        {"reason": "entered twice"},
+        "json",
+    ),
+    ("POST", "/oil-samples/{sample_id}/void"): (
+        "/oil-samples/AUTH-S2/void",
+        {"reason": "lab mix-up"},
+        "json",
+    ),
+    ("POST", "/shop-visits/{visit_id}/void"): (
+        "/shop-visits/AUTH-SV0/void",
+        {"reason": "wrong valve"},
+        "json",
+    ),
+    ("POST", "/valves/{valve_id}/installations"): (
+        "/valves/AUTH-1/installations",
+        {
+            "aircraft_registration": "AUTH-AC",
+            "aircraft_flight_cycles": 20,
+            "installed_at": TS,
+        },
+        "json",
+    ),
+    ("POST", "/valves/{valve_id}/removals"): (
+        "/valves/AUTH-1/removals",
+        {"aircraft_flight_cycles": 20, "removed_at": TS},
+        "json",
+    ),
+    ("POST", "/valves/{valve_id}/shop-visits"): (
+        "/valves/AUTH-1/shop-visits",
+        {"visit_id": "AUTH-SV1", "performed_at": TS, "work": "inspection"},
+        "json",
+    ),
 }
 CSV_WRITE = (
     "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
@@ -118,6 +180,24 @@ def test_every_write_needs_a_valid_key(make_client: Callable[..., Any]) -> None:
             assert secured == ((method.upper(), path) in WRITES), (method, path)
     r = client.post("/valves", json={"valve_id": "AUTH-1"}, headers=AUTH)
     assert r.status_code == 201, r.text
+    for path, body in [
+        ("/aircraft", {"registration": "AUTH-AC"}),
+        (
+            "/valves/AUTH-1/shop-visits",
+            {"visit_id": "AUTH-SV0", "performed_at": TS, "work": "inspection"},
+        ),
+        (
+            "/aircraft/AUTH-AC/fluid-events",
+            {
+                "event_id": "AUTH-FE0",
+                "kind": "filter_change",
+                "aircraft_flight_cycles": 0,
+                "performed_at": TS,
+            },
+        ),
+    ]:
+        r = client.post(path, json=body, headers=AUTH)
+        assert r.status_code == 201, r.text
     before = _snapshot(client)
     requests = [(m, *WRITES[(m, p)]) for m, p in sorted(WRITES)]
     requests.append(("POST", "/oil-samples/batch", CSV_WRITE, "csv"))

@@ -53,7 +53,15 @@ Registration = Path(
 ValveId = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
 )
-RecordId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Id.")
+SampleId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Sample id."
+)
+VisitId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Shop visit id."
+)
+EventId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Fluid event id."
+)
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422)
 
 
@@ -285,7 +293,7 @@ def void_sample(
     state: StateDep,
     response: Response,
     who: VoidActor,
-    sample_id: str = RecordId,
+    sample_id: str = SampleId,
 ) -> Any:
     """A 'lab' key voids only the samples it posted; 'shop' any."""
     data, created = records.void_sample(state.db, sample_id, body.reason, who)
@@ -306,7 +314,7 @@ def void_visit(
     state: StateDep,
     response: Response,
     who: ShopActor,
-    visit_id: str = RecordId,
+    visit_id: str = VisitId,
 ) -> Any:
     """Needs the 'shop' role."""
     data, created = records.void_record(
@@ -329,7 +337,7 @@ def void_event(
     state: StateDep,
     response: Response,
     who: ShopActor,
-    event_id: str = RecordId,
+    event_id: str = EventId,
 ) -> Any:
     """Needs the 'shop' role."""
     data, created = records.void_record(
