@@ -354,6 +354,7 @@ def remaining_life(
     threshold: float | None = None,
     depth_per_cycle: float | None = None,
     sample_ids: Sequence[str] | None = None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> RemainingLife:
     """Flight cycles left until the clearance reaches the failure threshold.
 
@@ -382,6 +383,9 @@ def remaining_life(
         :math:`k` at level 6; default the valve's. [m per flight cycle]
     sample_ids : sequence of str, optional
         Sample identifiers for error messages.
+    level_steps : array_like, optional
+        Counts where the level steps (flush, fluid change): see
+        :func:`engine.history.validate_history`. [flight cycles]
 
     Returns
     -------
@@ -414,6 +418,7 @@ def remaining_life(
         threshold,
         depth_per_cycle,
         sample_ids,
+        level_steps,
     )
     return _deterministic(prep)
 
@@ -443,6 +448,7 @@ def _prepare(
     threshold: float | None,
     depth_per_cycle: float | None,
     sample_ids: Sequence[str] | None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> _Prepared:
     h, a, x0, wm = _setup(
         valve,
@@ -454,6 +460,7 @@ def _prepare(
         sample_ids,
         feedback,
         depth_per_cycle,
+        level_steps,
     )
     th = _threshold(valve, threshold)
     fc, fl = _future_after(h, forecast)

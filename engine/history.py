@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -59,6 +59,10 @@ class OilHistory:
         Position in the input of each sample kept (identical repeats are merged).
     input_ids : tuple of str or None
         The identifiers given with the input, in input order.
+    level_steps : ndarray
+        Counts where the level path steps (a flush, a fluid change), strictly
+        increasing: no interpolation across them (:func:`validate_history`).
+        [flight cycles]
     """
 
     cycles: FloatArray
@@ -66,6 +70,7 @@ class OilHistory:
     install_cycles: float
     order: npt.NDArray[np.intp]
     input_ids: tuple[str, ...] | None = None
+    level_steps: FloatArray = field(default_factory=lambda: np.empty(0))
 
     @property
     def sample_ids(self) -> tuple[str, ...]:
@@ -84,6 +89,7 @@ def validate_history(
     levels: npt.ArrayLike,
     install_cycles: float = 0.0,
     sample_ids: Sequence[str] | None = None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> OilHistory:
     """Check and order an oil-sample history.
 
@@ -98,6 +104,12 @@ def validate_history(
         Flight-cycle count at install (default 0). [flight cycles]
     sample_ids : sequence of str, optional
         Sample identifiers, used in error messages.
+    level_steps : array_like, optional
+        Counts where the level steps (a flush or fluid change), any order: the
+        level is not interpolated across a step. Between samples at ``c_j`` and
+        ``c_{j+1}`` with a step ``s``, ``c_j < s <= c_{j+1}``, the level of
+        sample ``j`` holds to ``s`` and that of sample ``j + 1`` (which is taken
+        after the event) holds back to ``s``. [flight cycles]
 
     Returns
     -------
@@ -163,6 +175,7 @@ def validate_history(
             )
         keep = np.concatenate(([True], ~same))
         c, lv, order = c[keep], lv[keep], order[keep]
+    steps = _steps(level_steps)
     c.setflags(write=False)
     lv.setflags(write=False)
     return OilHistory(
@@ -171,7 +184,22 @@ def validate_history(
         install_cycles=install,
         order=order,
         input_ids=None if ids is None else tuple(ids),
+        level_steps=steps,
     )
+
+
+def _steps(level_steps: npt.ArrayLike | None) -> FloatArray:
+    if level_steps is None:
+        return np.empty(0)
+    s = np.asarray(level_steps, dtype=np.float64).ravel()
+    bad = ~np.isfinite(s)
+    if bad.any():
+        raise InputRangeError(
+            "level_steps", float(s[np.flatnonzero(bad)[0]]), "finite counts"
+        )
+    s = np.unique(s)
+    s.setflags(write=False)
+    return s
 
 
 # ---------------------------------------------------------------- level paths
@@ -257,10 +285,19 @@ def _make(
 
 
 def _known_segments(h: OilHistory) -> _Segments:
-    """Install -> first sample (first level held), then sample to sample (linear)."""
+    """Install -> first sample (first level held), then sample to sample (linear;
+    an interval with a level step holds its two ends' levels either side of the
+    first step in it)."""
     c, lv = h.cycles, h.levels
     m = c.size
     idx = np.arange(m - 1, dtype=np.intp)
+    if h.level_steps.size and m > 1:
+        pos = np.searchsorted(h.level_steps, c[:-1], side="right")
+        has = pos < h.level_steps.size
+        s = np.where(has, h.level_steps[np.minimum(pos, h.level_steps.size - 1)], 0.0)
+        split = has & (s <= c[1:])
+        if split.any():
+            return _stepped_segments(h, split, s)
     pre = _make(
         [h.install_cycles],
         [c[0] - h.install_cycles],
@@ -282,6 +319,39 @@ def _known_segments(h: OilHistory) -> _Segments:
         np.ones(m - 1),
     )
     return _concat([pre, between])
+
+
+def _stepped_segments(
+    h: OilHistory, split: npt.NDArray[np.bool_], s: FloatArray
+) -> _Segments:
+    """:func:`_known_segments` with the intervals ``split`` cut at ``s``: the
+    start's level held before the step, the end's level held from it."""
+    c, lv = h.cycles, h.levels
+    m = c.size
+    starts, lengths, base_a, base_b, ia, ib, fs, fe = (
+        [h.install_cycles],
+        [c[0] - h.install_cycles],
+        [lv[0]],
+        [lv[0]],
+        [0],
+        [0],
+        [0.0],
+        [0.0],
+    )
+    for j in range(m - 1):
+        if not split[j]:
+            pieces = [(c[j], c[j + 1] - c[j], lv[j], lv[j + 1], j, j + 1, 0.0, 1.0)]
+        else:
+            pieces = [(c[j], s[j] - c[j], lv[j], lv[j], j, j, 0.0, 0.0)]
+            if c[j + 1] > s[j]:
+                after = (s[j], c[j + 1] - s[j], lv[j + 1], lv[j + 1], j + 1, j + 1)
+                pieces.append((*after, 0.0, 0.0))
+        for p in pieces:
+            for seq, v in zip(
+                (starts, lengths, base_a, base_b, ia, ib, fs, fe), p, strict=True
+            ):
+                seq.append(v)  # type: ignore[attr-defined]
+    return _make(starts, lengths, base_a, base_b, ia, ib, fs, fe)
 
 
 def _clip(seg: _Segments, lo: float, hi: float) -> _Segments:
@@ -437,8 +507,9 @@ def _setup(
     sample_ids: Sequence[str] | None,
     feedback: bool,
     depth_per_cycle: float | None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> tuple[OilHistory, float, float, WearMap]:
-    h = validate_history(cycles, levels, install_cycles, sample_ids)
+    h = validate_history(cycles, levels, install_cycles, sample_ids, level_steps)
     a = _as_of(h, as_of_cycles)
     if initial_clearance is None:
         if valve is None:
@@ -463,6 +534,7 @@ def clearance_history(
     sample_ids: Sequence[str] | None = None,
     feedback: bool = False,
     depth_per_cycle: float | None = None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> ClearanceEstimate:
     """Clearance of a valve from its own oil-sample history (model.md sec 7).
 
@@ -488,6 +560,9 @@ def clearance_history(
     depth_per_cycle : float or None, optional
         :math:`k`, the depth per cycle at level 6; default the valve's.
         [m per flight cycle]
+    level_steps : array_like, optional
+        Counts where the level steps (flush, fluid change); see
+        :func:`validate_history`. [flight cycles]
 
     Returns
     -------
@@ -519,6 +594,7 @@ def clearance_history(
         sample_ids,
         feedback,
         depth_per_cycle,
+        level_steps,
     )
     past = _past(h, _known_segments(h), a)
     la, lb = past.levels(None)

@@ -226,6 +226,7 @@ def remaining_life_distribution(
     depth_per_cycle: float | None = None,
     sample_ids: Sequence[str] | None = None,
     uncertainty: Uncertainty | None = None,
+    level_steps: npt.ArrayLike | None = None,
 ) -> LifeDistribution:
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
@@ -259,6 +260,9 @@ def remaining_life_distribution(
         Draws, seed and spreads (default :class:`Uncertainty()`: 4096 draws,
         erosion factor lognormal sigma_ln 0.35, threshold sigma 1 µm, levels
         +-0.5 uniform).
+    level_steps : array_like, optional
+        Counts where the level steps (flush, fluid change); see
+        :func:`engine.history.validate_history`. [flight cycles]
 
     Returns
     -------
@@ -297,6 +301,7 @@ def remaining_life_distribution(
         threshold,
         depth_per_cycle,
         sample_ids,
+        level_steps,
     )
     det = _deterministic(p)
     h, past, x0, wm = p.history, p.past, p.initial_clearance, p.wear
@@ -304,6 +309,8 @@ def remaining_life_distribution(
     n_draws = u.draws
     i_as_of = int(np.searchsorted(h.cycles, p.as_of, side="right")) - 1
     first = max(0, i_as_of - TAIL_SAMPLES)
+    if h.level_steps.size and h.level_steps[0] <= h.cycles[first]:
+        first = 0  # the early moments assume no level step: draw every error
     z_factor, z_threshold, unit_noise, z_early = _standard_draws(
         u.seed, n_draws, m - first
     )

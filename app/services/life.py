@@ -301,6 +301,7 @@ def _distribution(
             threshold=th,
             depth_per_cycle=k,
             sample_ids=h.ids,
+            level_steps=h.level_steps or None,
         )
 
 
@@ -441,6 +442,7 @@ def clearance(
             as_of_cycles=float(as_of),
             depth_per_cycle=k,
             sample_ids=h.ids,
+            level_steps=h.level_steps or None,
         )
     dist = _distribution(vt, h, as_of, "hold", th, k)
     ledger = est.ledger
@@ -502,6 +504,7 @@ def current_state(
             as_of_cycles=float(h.latest_counter),
             depth_per_cycle=k,
             sample_ids=h.ids,
+            level_steps=h.level_steps or None,
         )
     return vt, est.clearance / MICROMETRE
 

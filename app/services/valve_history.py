@@ -25,12 +25,19 @@ from typing import Any
 
 from sqlalchemy import Connection, and_, bindparam, or_, select
 
-from app.models import AircraftOilSample, Installation, OilSample, ShopVisit
+from app.models import (
+    AircraftOilSample,
+    FluidEvent,
+    Installation,
+    OilSample,
+    ShopVisit,
+)
 
 _SAMPLES = OilSample.__table__
 _INSTALLS = Installation.__table__
 _VISITS = ShopVisit.__table__
 _SYSTEM = AircraftOilSample.__table__
+_EVENTS = FluidEvent.__table__
 
 OWN = (
     select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
@@ -88,6 +95,7 @@ class History:
     install_cycles: int
     initial_clearance_um: float
     latest: int
+    level_steps: list[int] = field(default_factory=list)
 
     @property
     def latest_counter(self) -> int:
@@ -104,6 +112,7 @@ class ValveRecords:
     levels: list[float]
     ids: list[str]
     restarts: list[Restart] = field(default_factory=list)
+    level_steps: list[int] = field(default_factory=list)
 
     @property
     def latest_counter(self) -> int:
@@ -146,7 +155,8 @@ class ValveRecords:
         latest = self.latest_counter
         if as_known:
             latest = min(latest, at)
-        return History(self.valve, cycles, levels, ids, start, x0, latest)
+        steps = [c for c in self.level_steps if c > start and (end is None or c <= end)]
+        return History(self.valve, cycles, levels, ids, start, x0, latest, steps)
 
 
 def load(conn: Connection, valve: Any) -> ValveRecords:
@@ -195,6 +205,14 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
                     )
                     by_cycles[int(count)] = (float(r.level), r.sample_id)
     own = conn.execute(OWN, {"valve_id": vid}).all()
+    steps: set[int] = set()
+    if installs:
+        anchors = _fluid_events(conn, installs, steps)
+        own_counts = {int(r.flight_cycles) for r in own}
+        for count, value in anchors.items():
+            # A real sample at the event's count is taken after it: it wins.
+            if count not in own_counts and count not in by_cycles:
+                by_cycles[count] = value
     if not by_cycles:
         cycles = [r.flight_cycles for r in own]
         levels = [float(r.level) for r in own]
@@ -211,4 +229,35 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
         Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
         for r in conn.execute(RESTARTS, {"valve_id": vid})
     ]
-    return ValveRecords(valve, cycles, levels, ids, restarts)
+    return ValveRecords(valve, cycles, levels, ids, restarts, sorted(steps))
+
+
+def _fluid_events(
+    conn: Connection, installs: list[Any], steps: set[int]
+) -> dict[int, tuple[float, str]]:
+    """Level steps (valve counts) at the fluid events of the systems while the
+    valve was installed there, and the stated levels after them (anchors)."""
+    anchors: dict[int, tuple[float, str]] = {}
+    for inst in installs:
+        query = select(
+            _EVENTS.c.aircraft_flight_cycles, _EVENTS.c.level_after, _EVENTS.c.event_id
+        ).where(
+            _EVENTS.c.registration == inst.aircraft_registration,
+            _EVENTS.c.system == inst.system,
+            _EVENTS.c.voided_at.is_(None),
+            _EVENTS.c.aircraft_flight_cycles >= inst.aircraft_flight_cycles_at_install,
+        )
+        if inst.aircraft_flight_cycles_at_removal is not None:
+            query = query.where(
+                _EVENTS.c.aircraft_flight_cycles
+                <= inst.aircraft_flight_cycles_at_removal
+            )
+        for e in conn.execute(query):
+            count = int(
+                inst.flight_cycles_at_install
+                + (e.aircraft_flight_cycles - inst.aircraft_flight_cycles_at_install)
+            )
+            steps.add(count)
+            if e.level_after is not None:
+                anchors[count] = (float(e.level_after), f"{e.event_id} (class after)")
+    return anchors

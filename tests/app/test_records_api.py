@@ -518,3 +518,55 @@ def test_audit_is_append_only(client, db_url):
         assert names == ["open"]
     finally:
         engine.dispose()
+
+
+def test_flush_steps_the_level_and_keeps_the_wear_before_it(client):
+    """Dirty oil (level 9) to 2000 cycles, a flush at 3000, a clean sample (5) at
+    4000: the wear to 3000 is what it was before the clean sample arrived, and
+    3000-4000 erodes at the clean level (no interpolation across the flush)."""
+    create_valve(client, "F-1", aircraft_registration="B-F")
+    client.post("/valves/F-1/oil-samples", json=sample("F-S1", 0, 9))
+    client.post("/valves/F-1/oil-samples", json=sample("F-S2", 2000, 9))
+    client.patch("/aircraft/B-F", json={"flight_cycles": 3000})
+    flush = {
+        "event_id": "FL-1",
+        "kind": "flush",
+        "aircraft_flight_cycles": 3000,
+        "performed_at": "2026-05-01T00:00:00Z",
+    }
+    r = client.post("/aircraft/B-F/fluid-events", json=flush)
+    assert r.status_code == 201, r.text
+    assert client.post("/aircraft/B-F/fluid-events", json=flush).status_code == 200
+    before = _clearance(client, "F-1", at_flight_cycles=3000)
+    r = client.post(
+        "/valves/F-1/oil-samples",
+        json=sample("F-S3", 4000, 5) | {"sampled_at": "2026-06-01T00:00:00Z"},
+    )
+    assert r.status_code == 201, r.text
+    after = _clearance(client, "F-1", at_flight_cycles=3000)
+    assert after["erosion_um"] == before["erosion_um"]
+    k = before["erosion_um"] / (3000 * 8)  # level 9 is 2^3 = 8 times level 6
+    full = _clearance(client, "F-1", at_flight_cycles=4000)
+    assert full["erosion_um"] == pytest.approx(3000 * 8 * k + 1000 * 0.5 * k, rel=1e-12)
+    assert [r["level_start"] for r in full["ledger"]] == [9.0, 9.0, 5.0]
+    # A stated class after a fluid change steps the level to it at once.
+    change = {
+        "event_id": "FC-1",
+        "kind": "fluid_change",
+        "aircraft_flight_cycles": 4500,
+        "performed_at": "2026-06-10T00:00:00Z",
+        "contamination_standard": "GJB420B",
+        "contamination_class_after": "3",
+    }
+    client.patch("/aircraft/B-F", json={"flight_cycles": 5000})
+    assert client.post("/aircraft/B-F/fluid-events", json=change).status_code == 201
+    later = _clearance(client, "F-1")
+    assert later["ledger"][-1]["level_start"] == 3.0
+    assert later["erosion_um"] == pytest.approx(
+        full["erosion_um"] + 500 * 0.5 * k + 500 * 0.125 * k, rel=1e-12
+    )
+    # Voiding the fluid change gives back the answer without it.
+    client.post("/fluid-events/FC-1/void", json={"reason": "wrong aircraft"})
+    assert _clearance(client, "F-1")["erosion_um"] == pytest.approx(
+        full["erosion_um"] + 1000 * 0.5 * k, rel=1e-12
+    )
