@@ -14,7 +14,7 @@ from app.services.records import _load_valve
 
 
 def _entry(
-    kind: str, cycles: int | None, at: Any, rid: str, **detail: Any
+    kind: str, cycles: int | None, at: Any, rid: str, /, **detail: Any
 ) -> dict[str, Any]:
     return {
         "kind": kind,

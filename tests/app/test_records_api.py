@@ -356,7 +356,7 @@ def test_counter_readings_and_import(client):
     )
     assert_envelope(client.patch("/aircraft/B-10", json={"flight_cycles": 400}), 409)
     r = client.post(
-        "/aircraft/counters",
+        "/aircraft-counters",
         json={
             "readings": [
                 {"registration": "B-10", "flight_cycles": 800},
@@ -367,13 +367,13 @@ def test_counter_readings_and_import(client):
     assert r.json() == {"aircraft": 2, "readings": 2, "unchanged": 0}, r.text
     assert client.get("/valves/C-1").json()["flight_cycles"] == 800
     r = client.post(
-        "/aircraft/counters",
+        "/aircraft-counters",
         content="registration,flight_cycles\nB-10,800\nB-11,1000\n",
         headers={"Content-Type": "text/csv"},
     )
     assert r.json() == {"aircraft": 1, "readings": 1, "unchanged": 1}, r.text
     r = client.post(
-        "/aircraft/counters",
+        "/aircraft-counters",
         json={
             "readings": [
                 {"registration": "B-11", "flight_cycles": 2000},

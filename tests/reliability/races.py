@@ -16,11 +16,12 @@ import threading
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from datetime import timedelta
 from typing import Any
 
 import httpx
 
-from tests.reliability.clients import sample
+from tests.reliability.clients import BASE_TIME, sample
 from tests.reliability.conftest import AUTH
 
 N = 16
@@ -73,7 +74,7 @@ def check_simultaneous_writers(base: str) -> None:
     def contradicting(i: int) -> tuple[str, str, Any]:
         # More cycles, earlier date: every pair contradicts.
         body = sample("RACE-V", f"RACE-C{i}", 1000 + i, 6)
-        body["sampled_at"] = f"{2090 - i}-01-01T00:00:00+00:00"
+        body["sampled_at"] = (BASE_TIME + timedelta(days=300 - i)).isoformat()
         return "POST", "/oil-samples/batch", {"samples": [body]}
 
     history = _at_once(base, contradicting)

@@ -71,8 +71,8 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         "json",
     ),
     ("POST", "/aircraft"): ("/aircraft", {"registration": "AUTH-AC2"}, "json"),
-    ("POST", "/aircraft/counters"): (
-        "/aircraft/counters",
+    ("POST", "/aircraft-counters"): (
+        "/aircraft-counters",
         {"readings": [{"registration": "AUTH-AC", "flight_cycles": 20}]},
         "json",
     ),

@@ -123,7 +123,7 @@ def test_contradicting_sample_is_a_409_naming_both(make_client: Any) -> None:
         r = client.post("/valves/C-1/oil-samples", json=s, headers=AUTH)
         assert r.status_code == 201, r.text
     later_fewer = {**_item("C", 1500, 6), "sample_id": "LATE-FEWER"}
-    later_fewer["sampled_at"] = "2031-01-01T00:00:00Z"  # after s2, fewer cycles
+    later_fewer["sampled_at"] = "2024-01-01T00:00:00Z"  # after s2, fewer cycles
     earlier_more = {**_item("C", 3000, 6), "sample_id": "EARLY-MORE"}
     earlier_more["sampled_at"] = "2020-01-02T00:00:00Z"  # before s1, more cycles
     for bad in (later_fewer, earlier_more):
@@ -145,7 +145,7 @@ def test_contradicting_sample_is_a_409_naming_both(make_client: Any) -> None:
     # Two new samples contradicting each other in one batch: both named.
     a = {**_item("C", 4000, 6), "valve_id": "C-1", "sample_id": "PAIR-A"}
     b = {**_item("C", 3500, 6), "valve_id": "C-1", "sample_id": "PAIR-B"}
-    b["sampled_at"] = "2032-01-01T00:00:00Z"
+    b["sampled_at"] = "2025-01-01T00:00:00Z"
     env = assert_envelope(
         client.post("/oil-samples/batch", json={"samples": [a, b]}, headers=AUTH),
         409,

@@ -19,7 +19,12 @@ from app.api.deps import (
     actor_of,
     roles_doc,
 )
-from app.core.errors import Forbidden, UnsupportedMediaType, field_error
+from app.core.errors import (
+    Forbidden,
+    UnprocessableInput,
+    UnsupportedMediaType,
+    field_error,
+)
 from app.models import FluidEvent, ShopVisit
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
@@ -62,6 +67,7 @@ VisitId = Path(
 EventId = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Fluid event id."
 )
+ISO_PATTERN = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}([T ][0-9]{2}:[0-9]{2}.*)?$"
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422)
 
 
@@ -124,7 +130,7 @@ _IMPORT_CSV = "registration,flight_cycles,read_at\nB-1234,8200,2026-03-01T00:00:
 
 
 @router.post(
-    "/aircraft/counters",
+    "/aircraft-counters",
     response_model=CounterImportResult,
     summary="Import counter readings (JSON or CSV), all or nothing",
     openapi_extra=roles_doc("records")
@@ -375,8 +381,16 @@ def get_audit(
     resource_type: str | None = Query(default=None, max_length=64),
     resource_id: str | None = Query(default=None, max_length=128),
     valve_id: str | None = Query(default=None, max_length=128),
-    since: datetime | None = Query(default=None),
-    until: datetime | None = Query(default=None),
+    since: str | None = Query(
+        default=None,
+        description="ISO 8601 date-time; a naive one is UTC.",
+        pattern=ISO_PATTERN,
+    ),
+    until: str | None = Query(
+        default=None,
+        description="ISO 8601 date-time; a naive one is UTC.",
+        pattern=ISO_PATTERN,
+    ),
     limit: int = Query(default=100, ge=1, le=1000),
     offset: int = Query(default=0, ge=0, le=1_000_000_000),
 ) -> Any:
@@ -389,21 +403,32 @@ def get_audit(
                 f"Key {who.name!r} cannot read the audit trail: it needs the "
                 "'admin' role."
             )
-    since, until = (
-        None if t is None else t if t.tzinfo is not None else t.replace(tzinfo=UTC)
-        for t in (since, until)
-    )
+    since_at, until_at = _when("since", since), _when("until", until)
     with state.db.read() as session:
         return audit.list_events(
             session,
             resource_type=resource_type,
             resource_id=resource_id,
             valve_id=valve_id,
-            since=since,
-            until=until,
+            since=since_at,
+            until=until_at,
             limit=limit,
             offset=offset,
         )
+
+
+def _when(name: str, value: str | None) -> datetime | None:
+    if value is None:
+        return None
+    try:
+        at = datetime.fromisoformat(value)
+        at = at.astimezone(UTC) if at.tzinfo is not None else at.replace(tzinfo=UTC)
+    except (ValueError, OverflowError):
+        msg = f"{value!r} is not an ISO 8601 date-time"
+        raise UnprocessableInput(
+            f"{name}: {msg}", [field_error(["query", name], msg)]
+        ) from None
+    return at
 
 
 # Models of hand-parsed bodies, for the OpenAPI components.
