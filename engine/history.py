@@ -350,7 +350,7 @@ def _stepped_segments(
             for seq, v in zip(
                 (starts, lengths, base_a, base_b, ia, ib, fs, fe), p, strict=True
             ):
-                seq.append(v)  # type: ignore[attr-defined]
+                seq.append(v)
     return _make(starts, lengths, base_a, base_b, ia, ib, fs, fe)
 
 

@@ -29,9 +29,9 @@ from app.core.errors import (
 )
 from app.models import OilSample, Valve
 from app.schemas.life import RemainingLifePublic
+from app.services import valve_history
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
-from app.services import valve_history
 from app.services.valve_history import History as _History
 from app.services.valve_types import MODEL_VERSION
 from engine import erosion, history, life, uncertainty

@@ -18,7 +18,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import insert, or_, select, update
+from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
 
 from app.core.db import Database
@@ -283,7 +283,7 @@ def reading(
             raise RecordConflict(
                 f"Aircraft {ac.registration!r}: a reading of {flight_cycles} flight "
                 f"cycles at {read_at.isoformat()} contradicts the stored reading of "
-                f"{clash.flight_cycles} at {clash.read_at.isoformat() if clash.read_at else '?'}.",
+                f"{clash.flight_cycles} at {_iso(clash.read_at)}.",
                 [field_error(list(loc), "contradicts a stored reading")],
             )
         session.add(
@@ -307,6 +307,10 @@ def reading(
         _move_counter(session, ac, flight_cycles, now)
         return "moved"
     return "stored"
+
+
+def _iso(at: datetime | None) -> str:
+    return "an unknown date" if at is None else at.isoformat()
 
 
 def patch_aircraft(
@@ -344,7 +348,7 @@ def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
     if content_type in ("text/csv", "application/csv"):
         try:
             text = body.decode("utf-8-sig")
-            rows = [r for r in csv.reader(io.StringIO(text, newline=""), strict=True)]
+            rows = list(csv.reader(io.StringIO(text, newline=""), strict=True))
         except (UnicodeDecodeError, csv.Error) as exc:
             raise UnprocessableInput(
                 f"The CSV body is not readable: {exc}.",
@@ -975,7 +979,8 @@ def void_record(
         row = session.get(model, record_id, with_for_update=True)
         if row is None:
             raise NotFoundRecord(
-                f"{resource_type.replace('_', ' ').capitalize()} {record_id!r} does not exist."
+                f"{resource_type.replace('_', ' ').capitalize()} {record_id!r} "
+                "does not exist."
             )
         if row.voided_at is not None:
             if row.void_reason == reason:
@@ -1054,8 +1059,9 @@ def add_shop_visit(
         current = open_installation(session, valve_id)
         if current is not None and current.aircraft_registration is not None:
             raise RecordConflict(
-                f"Valve {valve_id!r} is installed on {current.aircraft_registration!r}; "
-                "a shop visit needs it removed first (POST /valves/{valve_id}/removals).",
+                f"Valve {valve_id!r} is installed on "
+                f"{current.aircraft_registration!r}; a shop visit needs it removed "
+                "first (POST /valves/{valve_id}/removals).",
                 [field_error(["visit_id"], "valve installed")],
             )
         row = ShopVisit(

@@ -185,14 +185,16 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     void_reason=e.void_reason,
                 )
             )
+    # At one count: a removal, then a shop visit, then the next installation,
+    # then the samples and events, then the voids.
     order = {
-        "installed": 0,
-        "oil_sample": 1,
-        "system_oil_sample": 1,
-        "fluid_event": 1,
-        "void": 2,
-        "removed": 3,
-        "shop_visit": 4,
+        "removed": 0,
+        "shop_visit": 1,
+        "installed": 2,
+        "oil_sample": 3,
+        "system_oil_sample": 3,
+        "fluid_event": 3,
+        "void": 4,
     }
     out.sort(
         key=lambda e: (

@@ -290,7 +290,8 @@ def patch(
             return public(valve)
         now = utcnow()
         if "flight_cycles" in changed and installed:
-            assert inst is not None and inst.aircraft_registration is not None
+            assert inst is not None
+            assert inst.aircraft_registration is not None
             assert inst.aircraft_flight_cycles_at_install is not None
             ac = records.load_aircraft(session, inst.aircraft_registration, lock=True)
             offset = (

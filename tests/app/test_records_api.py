@@ -58,7 +58,7 @@ def test_moved_valve_keeps_its_erosion(client):
     )
     assert client.get("/valves/BV-0042").json()["flight_cycles"] == 4000
     before = _clearance(client, "BV-0042")
-    # Hand check: level linear in cycles, erosion n k (2^(b-6) - 2^(a-6)) / ((b-a) ln 2):
+    # Hand check: level linear in cycles, erosion n k (2^(b-6) - 2^(a-6))/((b-a) ln 2):
     # 0-2000 (6 -> 7) is 2000 k / ln 2, 2000-4000 (7 -> 8) is 2 x that.
     first, second = (row["erosion_um"] for row in before["ledger"])
     assert second == pytest.approx(2 * first, rel=1e-12)
@@ -483,9 +483,12 @@ def test_bare_key_is_admin_and_bad_entries_fail(make_client):
 
     settings = Settings(api_keys="plain-secret,lims:lab:S1")
     key = authenticate("Bearer plain-secret", settings)
-    assert key is not None and key.name == "key1" and key.roles == {"admin"}
+    assert key is not None
+    assert key.name == "key1"
+    assert key.roles == {"admin"}
     lab = authenticate("Bearer S1", settings)
-    assert lab is not None and (lab.name, set(lab.roles)) == ("lims", {"lab"})
+    assert lab is not None
+    assert (lab.name, set(lab.roles)) == ("lims", {"lab"})
     assert authenticate("Bearer S2", settings) is None
     assert authenticate("Basic S1", settings) is None
     assert "S1" not in repr(lab)

@@ -52,7 +52,7 @@ def test_step_holds_each_side_and_matches_closed_form():
 
 
 def test_steps_reach_the_forecast_and_the_distribution():
-    args = dict(initial_clearance=X0, depth_per_cycle=K, threshold=X0 + 10e-6)
+    args = {"initial_clearance": X0, "depth_per_cycle": K, "threshold": X0 + 10e-6}
     plain = forecast.remaining_life(
         None, [0, 2000, 4000], [9, 9, 5], as_of_cycles=4000, **args
     )

@@ -15,8 +15,7 @@ from app.schemas.valve_type import (
     ValveTypePublic,
     ValveTypesPublic,
 )
-from app.services import audit
-from app.services import life
+from app.services import audit, life
 from app.services import valve_types as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
