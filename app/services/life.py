@@ -548,8 +548,14 @@ def fleet(
         lv.append(float(r.level))
     groups: dict[str, list[Valve]] = {}
     without = 0
+    # Valves whose path has more than their own samples (their systems' samples,
+    # fluid events, overhauls) take the per-valve path.
+    special = valve_history.with_records(session)
+    singles: list[Valve] = []
     for v in valves:
-        if v.valve_id in by_valve:
+        if v.valve_id in special:
+            singles.append(v)
+        elif v.valve_id in by_valve:
             groups.setdefault(v.valve_type, []).append(v)
         else:
             without += 1
@@ -620,6 +626,36 @@ def fleet(
                     "failed": failed,
                 }
             )
+    for v in singles:
+        try:
+            one = remaining_life(state, None, v.valve_id, scenario=scenario)
+        except NoSamples:
+            without += 1
+            continue
+        except AppError as exc:
+            not_evaluated.append(
+                {"valve_type": v.valve_type, "valves": 1, "detail": exc.detail}
+            )
+            continue
+        entries.append(
+            {
+                "valve_id": v.valve_id,
+                "valve_type": v.valve_type,
+                "aircraft_registration": v.aircraft_registration,
+                "position": v.position,
+                **{
+                    k: one[k]
+                    for k in (
+                        "as_of_flight_cycles",
+                        "clearance_um",
+                        "threshold_clearance_um",
+                        "remaining_flight_cycles",
+                        "predicted_failure_flight_cycles",
+                        "failed",
+                    )
+                },
+            }
+        )
     entries.sort(key=lambda e: (e["remaining_flight_cycles"], e["valve_id"]))
     if below_flight_cycles is not None:
         entries = [

@@ -261,3 +261,30 @@ def _fluid_events(
             if e.level_after is not None:
                 anchors[count] = (float(e.level_after), f"{e.event_id} (class after)")
     return anchors
+
+
+def with_records(session: Any) -> set[str]:
+    """Ids of the valves whose path has more than their own samples: installed
+    (now or before) on a system with samples or fluid events, or restarted."""
+    systems = (
+        select(_SYSTEM.c.registration, _SYSTEM.c.system)
+        .where(_SYSTEM.c.voided_at.is_(None))
+        .union(
+            select(_EVENTS.c.registration, _EVENTS.c.system).where(
+                _EVENTS.c.voided_at.is_(None)
+            )
+        )
+        .subquery()
+    )
+    on_systems = select(_INSTALLS.c.valve_id).join(
+        systems,
+        and_(
+            _INSTALLS.c.aircraft_registration == systems.c.registration,
+            _INSTALLS.c.system == systems.c.system,
+        ),
+    )
+    restarted = select(_VISITS.c.valve_id).where(
+        _VISITS.c.voided_at.is_(None),
+        _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
+    )
+    return {r[0] for r in session.execute(on_systems.union(restarted))}

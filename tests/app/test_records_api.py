@@ -573,3 +573,36 @@ def test_flush_steps_the_level_and_keeps_the_wear_before_it(client):
     assert _clearance(client, "F-1")["erosion_um"] == pytest.approx(
         full["erosion_um"] + 1000 * 0.5 * k, rel=1e-12
     )
+
+
+def test_fleet_ranking_uses_the_records(client):
+    """The fleet ranking gives a valve's own answer, system samples included."""
+    _aircraft(client, "B-FL", 0)
+    create_valve(client, "FL-1", aircraft_registration="B-FL")
+    create_valve(client, "FL-2", aircraft_registration="B-OTHER")
+    for vid in ("FL-1", "FL-2"):
+        client.post(f"/valves/{vid}/oil-samples", json=sample(f"{vid}-S", 0, 6))
+    client.patch("/aircraft/B-FL", json={"flight_cycles": 1000})
+    client.post(
+        "/aircraft/B-FL/oil-samples",
+        json={
+            "sample_id": "FL-SYS",
+            "sampled_at": "2026-03-01T00:00:00Z",
+            "aircraft_flight_cycles": 1000,
+            "contamination_standard": "GJB420B",
+            "contamination_class": "9",
+        },
+    )
+    ranked = {
+        e["valve_id"]: e for e in client.get("/fleet/remaining-life").json()["data"]
+    }
+    for vid in ("FL-1", "FL-2"):
+        own = client.get(f"/valves/{vid}/remaining-life").json()
+        assert ranked[vid]["remaining_flight_cycles"] == own["remaining_flight_cycles"]
+        assert ranked[vid]["clearance_um"] == pytest.approx(
+            own["clearance_um"], rel=1e-12
+        )
+    assert (
+        ranked["FL-1"]["remaining_flight_cycles"]
+        < ranked["FL-2"]["remaining_flight_cycles"]
+    )
