@@ -12,11 +12,20 @@ connections, alternating the arms in rounds within one run:
   the history read plus the 4096-draw Monte Carlo on every request; reported for
   honesty, not a target).
 
+- ``GET /valves/{valve_id}/remaining-life`` of a valve with a full record (5
+  installations on 5 aircraft, 2 overhauls, 1000 samples; issue 12).
+
 Then a 10,000-sample JSON batch POST and its identical re-send (timed with a
-plain HTTP client), and the server's peak RSS over the whole run.
+plain HTTP client), a counter import of 1,000 aircraft (each with a valve
+installed; JSON, then CSV), the audit trail's cost on a 10,000-sample batch
+(in process: ``samples.ingest`` with and without the audit row), and the
+server's peak RSS over the whole run.
 
 Targets (issue 4): remaining-life >= 0.8x GET valve >= 0.2x /health/live
 throughput; p99 <= 5x p50; batch <= 2 s; re-send no slower; RSS <= 300 MB.
+Issue 12: remaining-life of the recorded valve >= 0.8x GET valve; a counter
+import of 1,000 aircraft <= 1 s; the audit trail costs a 10,000-sample batch at
+most 20 % more time.
 
 Usage::
 
@@ -156,6 +165,158 @@ class RssWatcher(threading.Thread):
             time.sleep(0.1)
 
 
+def seed_records_valve(base: str) -> None:
+    """BV-REC: 5 installations on 5 aircraft, 2 overhauls, 1000 samples."""
+    status, body = request(
+        "POST", f"{base}/valves", {"valve_id": "BV-REC", "aircraft_registration": "R-1"}
+    )
+    assert status == 201, body
+    n = 0
+    for k in range(5):
+        reg = f"R-{k + 1}"
+        start = 2000 * k  # the valve's count at this installation
+        at_install = 10_000 * k  # the aircraft's
+        if k > 0:
+            status, body = request(
+                "POST",
+                f"{base}/aircraft",
+                {"registration": reg, "flight_cycles": at_install},
+            )
+            assert status == 201, body
+            status, body = request(
+                "POST",
+                f"{base}/valves/BV-REC/installations",
+                {
+                    "aircraft_registration": reg,
+                    "aircraft_flight_cycles": at_install,
+                    "installed_at": (EPOCH + timedelta(hours=n + 1)).isoformat(),
+                },
+            )
+            assert status == 201, body
+        items = []
+        for i in range(200):
+            items.append(sample(f"R-{n}", "BV-REC", start + 10 * i, 6 + i % 3, n))
+            n += 1
+        status, body = request("POST", f"{base}/oil-samples/batch", {"samples": items})
+        assert status == 201, body
+        if k < 4:
+            status, body = request(
+                "POST",
+                f"{base}/valves/BV-REC/removals",
+                {
+                    "aircraft_flight_cycles": at_install + 2000,
+                    "removed_at": (EPOCH + timedelta(hours=n)).isoformat(),
+                },
+            )
+            assert status == 201, body
+        if k in (1, 3):
+            status, body = request(
+                "POST",
+                f"{base}/valves/BV-REC/shop-visits",
+                {
+                    "visit_id": f"SV-{k}",
+                    "performed_at": (EPOCH + timedelta(hours=n)).isoformat(),
+                    "work": "overhaul",
+                    "clearance_after_um": 50.0,
+                },
+            )
+            assert status == 201, body
+    status, body = request("GET", f"{base}/valves/BV-REC/remaining-life")
+    assert status == 200, body
+
+
+def counter_import(base: str) -> dict[str, float]:
+    """1,000 aircraft with a valve each; time a counter import of all of them."""
+    for i in range(1000):
+        status, body = request(
+            "POST",
+            f"{base}/valves",
+            {"valve_id": f"IMP-{i}", "aircraft_registration": f"IMP-AC-{i}"},
+        )
+        assert status == 201, body
+    out: dict[str, float] = {}
+    readings = [
+        {"registration": f"IMP-AC-{i}", "flight_cycles": 500} for i in range(1000)
+    ]
+    payload = json.dumps({"readings": readings}).encode()
+    t0 = time.perf_counter()
+    status, body = request("POST", f"{base}/aircraft-counters", content=payload)
+    out["JSON"] = time.perf_counter() - t0
+    assert status == 200, body
+    csv_text = "registration,flight_cycles\n" + "".join(
+        f"IMP-AC-{i},900\n" for i in range(1000)
+    )
+    req = urllib.request.Request(
+        f"{base}/aircraft-counters", data=csv_text.encode(), method="POST"
+    )
+    req.add_header("content-type", "text/csv")
+    t0 = time.perf_counter()
+    with urllib.request.urlopen(req, timeout=120) as r:
+        csv_body = json.loads(r.read())
+    out["CSV"] = time.perf_counter() - t0
+    print(
+        f"\ncounter import of 1000 aircraft (a valve on each): JSON "
+        f"{out['JSON']:.2f} s {body}; CSV {out['CSV']:.2f} s {csv_body}"
+    )
+    status, valve = request("GET", f"{base}/valves/IMP-999")
+    assert valve["flight_cycles"] == 900, valve  # type: ignore[index]
+    return out
+
+
+def audit_cost(n: int, repeats: int = 3) -> tuple[float, float]:
+    """Seconds to ingest an n-sample batch without and with the audit row (median
+    of ``repeats``, alternated, each on a fresh SQLite database)."""
+    sys.path.insert(0, str(ROOT))
+    from app.core import migrations
+    from app.core.db import Database, make_engine
+    from app.schemas.oil_sample import OilSampleBatch
+    from app.services import audit, samples
+
+    original = audit.record
+    times: dict[bool, list[float]] = {False: [], True: []}
+    for r in range(repeats):
+        for with_audit in (False, True) if r % 2 == 0 else (True, False):
+            tmp = Path(tempfile.mkdtemp(prefix="valve-life-audit-"))
+            url = f"sqlite:///{tmp / 'a.db'}"
+            migrations.upgrade(url)
+            db = Database(make_engine(url))
+            try:
+                with db.write() as session, session.begin():
+                    from app.models import Valve
+
+                    session.add(
+                        Valve(
+                            valve_id="A-1",
+                            valve_type="nfpsv-paper",
+                            flight_cycles_at_install=0,
+                            initial_clearance_um=50.0,
+                            flight_cycles=0,
+                            revision=0,
+                        )
+                    )
+                batch = OilSampleBatch.model_validate(
+                    {
+                        "samples": [
+                            sample(f"A-{i}", "A-1", 3 * i, 6, i) for i in range(n)
+                        ]
+                    }
+                )
+                items = [
+                    samples.prepare(s, s.valve_id, i)
+                    for i, s in enumerate(batch.samples)
+                ]
+                audit.record = original if with_audit else (lambda *a, **k: None)  # type: ignore[assignment]
+                samples.audit.record = audit.record  # type: ignore[attr-defined]
+                t0 = time.perf_counter()
+                samples.ingest(db, items)
+                times[with_audit].append(time.perf_counter() - t0)
+            finally:
+                audit.record = original  # type: ignore[assignment]
+                db.dispose()
+                shutil.rmtree(tmp, ignore_errors=True)
+    return statistics.median(times[False]), statistics.median(times[True])
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=int, default=5, help="Seconds per arm.")
@@ -226,6 +387,7 @@ def main() -> int:
         assert status == 200, body
         print(f"first remaining-life of the seeded valve (cold): {cold * 1e3:.0f} ms")
 
+        seed_records_valve(base)
         lua = tmp / "vary.lua"
         lua.write_text(
             "counter = 0\n"
@@ -241,6 +403,11 @@ def main() -> int:
             ("GET valve", f"{base}/valves/BV-BENCH", None),
             ("remaining-life", f"{base}/valves/BV-BENCH/remaining-life", None),
             ("remaining-life uncached", f"{base}/", str(lua)),
+            (
+                "remaining-life records",
+                f"{base}/valves/BV-REC/remaining-life",
+                None,
+            ),
         ]
         for _, url, script in arms:  # warm-up
             run_wrk(url, 1, args.connections, script)
@@ -302,16 +469,36 @@ def main() -> int:
             f"remaining-life of the {args.batch}-sample valve: "
             f"{(time.perf_counter() - t0) * 1e3:.1f} ms (status {status})"
         )
+        imports = counter_import(base)
         watcher.stop.set()
         watcher.join()
         peak = watcher.peak / 2**20
+        audit_off, audit_on = audit_cost(args.batch)
+        print(
+            f"audit trail, in process, {args.batch}-sample batch on SQLite: "
+            f"without {audit_off:.2f} s, with {audit_on:.2f} s "
+            f"(+{(audit_on / audit_off - 1) * 100:.0f} %)"
+        )
         print(f"server peak RSS over the run: {peak:.0f} MB")
 
         rl, gv, hl = (
             summary[k][0] for k in ("remaining-life", "GET valve", "health/live")
         )
+        rr = summary["remaining-life records"][0]
         checks = [
             (f"remaining-life / GET valve = {rl / gv:.2f} >= 0.8", rl >= 0.8 * gv),
+            (
+                f"remaining-life records / GET valve = {rr / gv:.2f} >= 0.8",
+                rr >= 0.8 * gv,
+            ),
+            *(
+                (f"counter import of 1000 aircraft ({k}) {t:.2f} s <= 1 s", t <= 1.0)
+                for k, t in imports.items()
+            ),
+            (
+                f"audit +{(audit_on / audit_off - 1) * 100:.0f} % <= 20 %",
+                audit_on <= 1.2 * audit_off,
+            ),
             (f"GET valve / health/live = {gv / hl:.2f} >= 0.2", gv >= 0.2 * hl),
             *(
                 (f"{k}: p99/p50 = {v[2] / v[1]:.1f} <= 5", v[2] <= 5 * v[1])

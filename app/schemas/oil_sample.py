@@ -81,9 +81,51 @@ class OilSampleCreate(OilSampleBase):
 
 
 class OilSampleBatchItem(OilSampleBase):
-    """One oil sample of a batch."""
+    """One oil sample of a batch: of a valve (``valve_id``, ``flight_cycles``) or
+    of an aircraft's system (``aircraft_registration``, ``aircraft_flight_cycles``,
+    ``system``?), which applies to every valve installed on that system."""
 
-    valve_id: Identifier = Field(description="The valve it was drawn from.")
+    valve_id: Identifier | None = Field(
+        default=None, description="The valve it was drawn from."
+    )
+    flight_cycles: FlightCycles | None = Field(  # type: ignore[assignment]
+        default=None,
+        description=(
+            "The valve's flight-cycle counter when drawn (valve samples). "
+            "[flight cycles]"
+        ),
+    )
+    aircraft_registration: Identifier | None = Field(
+        default=None, description="The aircraft it was drawn from (instead of a valve)."
+    )
+    aircraft_flight_cycles: FlightCycles | None = Field(
+        default=None,
+        description="The aircraft's count when drawn (aircraft samples). [flight cycles]",
+    )
+    system: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
+        default=None, description="The aircraft's hydraulic system (default 'brake')."
+    )
+
+    @model_validator(mode="after")
+    def _valve_or_aircraft(self) -> Self:
+        if (self.valve_id is None) == (self.aircraft_registration is None):
+            raise ValueError("give valve_id or aircraft_registration (one of them)")
+        if self.valve_id is not None:
+            if self.flight_cycles is None:
+                raise ValueError("a valve's sample needs flight_cycles")
+            if self.aircraft_flight_cycles is not None or self.system is not None:
+                raise ValueError(
+                    "aircraft_flight_cycles and system are for aircraft samples"
+                )
+        else:
+            if self.aircraft_flight_cycles is None:
+                raise ValueError("an aircraft's sample needs aircraft_flight_cycles")
+            if self.flight_cycles is not None:
+                raise ValueError(
+                    "an aircraft's sample gives aircraft_flight_cycles, not "
+                    "flight_cycles"
+                )
+        return self
 
 
 class OilSampleBatch(BaseModel):

@@ -763,97 +763,140 @@ def add_aircraft_sample(
     )
     sampled_at = body.sampled_at.astimezone(UTC)
     with db.write() as session, session.begin():
-        ac = load_aircraft(session, registration, lock=True)
-        system = _system_of(ac, body.system)
-        content = (
-            registration,
-            system,
-            sampled_at,
-            body.aircraft_flight_cycles,
-            body.contamination_standard,
-            name,
-            None if counts is None else sorted(counts.items()),
-        )
-        old = session.get(AircraftOilSample, body.sample_id)
-        if old is not None:
-            stored = (
-                old.registration,
-                old.system,
-                old.sampled_at,
-                old.aircraft_flight_cycles,
-                old.contamination_standard,
-                old.contamination_class,
-                None
-                if old.particle_counts_per_100ml is None
-                else sorted(
-                    (k, float(v)) for k, v in old.particle_counts_per_100ml.items()
-                ),
-            )
-            if stored == content:
-                return aircraft_sample_public(old), False
-            raise RecordConflict(
-                f"Sample {body.sample_id!r} is already stored with other content; a "
-                "sample id cannot be reused (void it and post a correction that "
-                "names it in supersedes).",
-                [field_error(["sample_id"], "stored with other content")],
-            )
-        if session.get(OilSample, body.sample_id) is not None:
-            raise RecordConflict(
-                f"Sample id {body.sample_id!r} is already a valve's sample.",
-                [field_error(["sample_id"], "already used")],
-            )
-        same = session.scalars(
-            select(AircraftOilSample).where(
-                AircraftOilSample.registration == registration,
-                AircraftOilSample.system == system,
-                AircraftOilSample.aircraft_flight_cycles == body.aircraft_flight_cycles,
-                AircraftOilSample.voided_at.is_(None),
-                AircraftOilSample.level != level,
-                AircraftOilSample.sample_id != (body.supersedes or ""),
-            )
-        ).first()
-        if same is not None:
-            raise RecordConflict(
-                f"Aircraft {registration!r} {system}: sample {same.sample_id!r} at "
-                f"{same.aircraft_flight_cycles} aircraft flight cycles gives level "
-                f"{same.level:g}, this one {level:g}; void the wrong one.",
-                [
-                    field_error(
-                        ["aircraft_flight_cycles"], "contradicts a stored sample"
-                    )
-                ],
-            )
-        now = utcnow()
-        row = AircraftOilSample(
+        row, created = store_aircraft_sample(
+            session,
             sample_id=body.sample_id,
             registration=registration,
-            system=system,
+            system=body.system,
             sampled_at=sampled_at,
             aircraft_flight_cycles=body.aircraft_flight_cycles,
-            contamination_standard=body.contamination_standard,
+            standard=body.contamination_standard,
             contamination_class=name,
-            particle_counts_per_100ml=counts,
+            counts=counts,
             level=level,
             supersedes=body.supersedes,
-            created_by=None if who is None else who.name,
-            created_at=now,
+            who=who,
+            index=None,
         )
-        session.add(row)
-        if body.supersedes is not None:
-            _void_sample_rows(
-                session, body.supersedes, f"superseded by {body.sample_id}", who, now
+        if created:
+            audit.record(
+                session,
+                who,
+                "aircraft_oil_sample.create",
+                "oil_sample",
+                body.sample_id,
+                changes={**body.model_dump(), "system": row.system, "level": level},
             )
-        _bump_system(session, registration, system, now)
-        audit.record(
-            session,
-            who,
-            "aircraft_oil_sample.create",
-            "oil_sample",
-            body.sample_id,
-            changes={**body.model_dump(), "system": system, "level": level},
-        )
         session.flush()
-        return aircraft_sample_public(row), True
+        return aircraft_sample_public(row), created
+
+
+def store_aircraft_sample(
+    session: Session,
+    *,
+    sample_id: str,
+    registration: str,
+    system: str | None,
+    sampled_at: datetime,
+    aircraft_flight_cycles: int,
+    standard: str,
+    contamination_class: str,
+    counts: dict[str, float] | None,
+    level: float,
+    supersedes: str | None,
+    who: Who | None,
+    index: int | None,
+) -> tuple[AircraftOilSample, bool]:
+    """Store one aircraft-system sample in the caller's transaction (a re-send
+    is a no-op). Returns (row, created)."""
+
+    def loc(field: str) -> list[str | int]:
+        return [field] if index is None else [index, field]
+
+    check_not_future(sampled_at, "sampled_at", loc("sampled_at"))
+    ac = session.get(Aircraft, registration, with_for_update=True)
+    if ac is None:
+        raise NotFoundRecord(
+            f"Aircraft {registration!r} (sample {sample_id!r}) does not exist; "
+            "register it with POST /aircraft. Nothing was stored.",
+            [field_error(loc("aircraft_registration"), "unknown aircraft")],
+        )
+    name = _system_of(ac, system)
+    content = (
+        registration,
+        name,
+        sampled_at,
+        aircraft_flight_cycles,
+        standard,
+        contamination_class,
+        None if counts is None else sorted(counts.items()),
+    )
+    old = session.get(AircraftOilSample, sample_id)
+    if old is not None:
+        stored = (
+            old.registration,
+            old.system,
+            old.sampled_at,
+            old.aircraft_flight_cycles,
+            old.contamination_standard,
+            old.contamination_class,
+            None
+            if old.particle_counts_per_100ml is None
+            else sorted(
+                (k, float(v)) for k, v in old.particle_counts_per_100ml.items()
+            ),
+        )
+        if stored == content:
+            return old, False
+        raise RecordConflict(
+            f"Sample {sample_id!r} is already stored with other content; a "
+            "sample id cannot be reused (void it and post a correction that "
+            "names it in supersedes).",
+            [field_error(loc("sample_id"), "stored with other content")],
+        )
+    if session.get(OilSample, sample_id) is not None:
+        raise RecordConflict(
+            f"Sample id {sample_id!r} is already a valve's sample.",
+            [field_error(loc("sample_id"), "already used")],
+        )
+    same = session.scalars(
+        select(AircraftOilSample).where(
+            AircraftOilSample.registration == registration,
+            AircraftOilSample.system == name,
+            AircraftOilSample.aircraft_flight_cycles == aircraft_flight_cycles,
+            AircraftOilSample.voided_at.is_(None),
+            AircraftOilSample.level != level,
+            AircraftOilSample.sample_id != (supersedes or ""),
+        )
+    ).first()
+    if same is not None:
+        raise RecordConflict(
+            f"Aircraft {registration!r} {name}: sample {same.sample_id!r} at "
+            f"{same.aircraft_flight_cycles} aircraft flight cycles gives level "
+            f"{same.level:g}, {sample_id!r} {level:g}; void the wrong one.",
+            [field_error(loc("aircraft_flight_cycles"), "contradicts a stored sample")],
+        )
+    now = utcnow()
+    row = AircraftOilSample(
+        sample_id=sample_id,
+        registration=registration,
+        system=name,
+        sampled_at=sampled_at,
+        aircraft_flight_cycles=aircraft_flight_cycles,
+        contamination_standard=standard,
+        contamination_class=contamination_class,
+        particle_counts_per_100ml=counts,
+        level=level,
+        supersedes=supersedes,
+        created_by=None if who is None else who.name,
+        created_at=now,
+    )
+    session.add(row)
+    session.flush()
+    if supersedes is not None:
+        void_superseded(session, supersedes, sample_id, who, now)
+    _bump_system(session, registration, name, now)
+    return row, True
 
 
 # -------------------------------------------------------------------- voids

@@ -44,7 +44,11 @@ from app.models.base import utcnow
 from app.schemas.oil_sample import OilSampleBase, OilSampleBatch, OilSampleBatchItem
 from app.services import audit
 from app.services.audit import Who
-from app.services.records import check_not_future, void_superseded
+from app.services.records import (
+    check_not_future,
+    store_aircraft_sample,
+    void_superseded,
+)
 from engine import contamination
 from engine.exceptions import InputRangeError
 
@@ -66,6 +70,8 @@ class Prepared:
     particle_counts_per_100ml: dict[str, float] | None
     level: float
     supersedes: str | None = None
+    aircraft_registration: str | None = None
+    system: str | None = None
 
     def content(self) -> tuple[Any, ...]:
         """What must match for a re-send to be a no-op."""
@@ -217,6 +223,38 @@ def prepare(item: OilSampleBase, valve_id: str, index: int | None) -> Prepared:
 
 
 # --------------------------------------------------------------------- parsing
+def prepare_item(item: OilSampleBatchItem, index: int) -> Prepared:
+    """A batch item (of a valve, or of an aircraft's system) as a Prepared."""
+    if item.aircraft_registration is None:
+        assert item.valve_id is not None
+        return prepare(item, item.valve_id, index)
+    counts = (
+        None
+        if item.particle_counts_per_100ml is None
+        else {k: float(v) for k, v in item.particle_counts_per_100ml.items()}
+    )
+    name, level = classify(
+        item.contamination_standard, item.contamination_class, counts, index
+    )
+    assert item.aircraft_flight_cycles is not None
+    return Prepared(
+        index=index,
+        # Not a valve: a key no valve id can be (ids have no control characters),
+        # so a batch's repeats compare by aircraft and system too.
+        valve_id=f"{item.aircraft_registration}\x00{item.system or ''}",
+        sample_id=item.sample_id,
+        sampled_at=item.sampled_at.astimezone(UTC),
+        flight_cycles=item.aircraft_flight_cycles,
+        contamination_standard=item.contamination_standard,
+        contamination_class=name,
+        particle_counts_per_100ml=counts,
+        level=level,
+        supersedes=item.supersedes,
+        aircraft_registration=item.aircraft_registration,
+        system=item.system,
+    )
+
+
 def parse_json_batch(body: bytes, max_samples: int) -> list[Prepared]:
     """Validate a JSON batch body."""
     try:
@@ -228,7 +266,7 @@ def parse_json_batch(body: bytes, max_samples: int) -> list[Prepared]:
         raise UnprocessableInput(validation_detail(fields), fields) from None
     if len(batch.samples) > max_samples:
         raise _too_many(len(batch.samples), max_samples)
-    return [prepare(s, s.valve_id, i) for i, s in enumerate(batch.samples)]
+    return [prepare_item(s, i) for i, s in enumerate(batch.samples)]
 
 
 def _too_many(n: int, max_samples: int) -> PayloadTooLarge:
@@ -246,6 +284,8 @@ CSV_COLUMNS = (
     "contamination_standard",
     "contamination_class",
 )
+AIRCRAFT_CSV_COLUMNS = ("aircraft_registration", "aircraft_flight_cycles", "system")
+EXTRA_CSV_COLUMNS = (*AIRCRAFT_CSV_COLUMNS, "supersedes")
 COUNT_PREFIX = "particle_counts_per_100ml."
 _INT_RE = re.compile(r"^[0-9]+$")
 _NUMBER_RE = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
@@ -278,9 +318,16 @@ def parse_csv_batch(body: bytes, max_samples: int) -> list[Prepared]:
         )
     header, data = rows[0], rows[1:]
     unknown = [
-        h for h in header if h not in CSV_COLUMNS and not h.startswith(COUNT_PREFIX)
+        h
+        for h in header
+        if h not in CSV_COLUMNS
+        and h not in EXTRA_CSV_COLUMNS
+        and not h.startswith(COUNT_PREFIX)
     ]
-    missing = [c for c in CSV_COLUMNS if c not in header and c != "contamination_class"]
+    optional = {"contamination_class"}
+    if "aircraft_registration" in header:  # valve and aircraft rows may mix
+        optional |= {"valve_id", "flight_cycles"}
+    missing = [c for c in CSV_COLUMNS if c not in header and c not in optional]
     if unknown or missing or len(set(header)) != len(header):
         problems = []
         if unknown:
@@ -316,7 +363,7 @@ def parse_csv_batch(body: bytes, max_samples: int) -> list[Prepared]:
                 continue
             if name.startswith(COUNT_PREFIX):
                 counts[name[len(COUNT_PREFIX) :]] = _number(cell)
-            elif name == "flight_cycles":
+            elif name in ("flight_cycles", "aircraft_flight_cycles"):
                 record[name] = int(cell) if _INT_RE.match(cell) else cell
             else:
                 record[name] = cell
@@ -330,7 +377,7 @@ def parse_csv_batch(body: bytes, max_samples: int) -> list[Prepared]:
             )
             continue
         try:
-            items.append(prepare(item, item.valve_id, index))
+            items.append(prepare_item(item, index))
         except UnprocessableInput as exc:
             errors.extend(exc.fields)
     if errors:
@@ -397,6 +444,11 @@ def _chunks(values: Sequence[Any]) -> Iterable[Sequence[Any]]:
 
 def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
     with db.write() as session, session.begin():
+        on_aircraft = [p for p in items if p.aircraft_registration is not None]
+        items = [p for p in items if p.aircraft_registration is None]
+        done = _store_aircraft(session, on_aircraft, who)
+        if not items:
+            return done
         valve_ids = sorted({p.valve_id for p in items})
         valves = _lock_valves(session, valve_ids)
         for p in items:
@@ -434,7 +486,7 @@ def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
                     ],
                 )
         if not new:
-            return 0
+            return done
         _check_aircraft_ids(session, new)
         replaced = {p.supersedes for p in new if p.supersedes is not None}
         _check_histories(session, new, replaced)
@@ -477,7 +529,43 @@ def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
                 .values(revision=Valve.revision + 1, updated_at=now)
                 .execution_options(synchronize_session=False)
             )
-        return len(new)
+        return len(new) + done
+
+
+def _store_aircraft(
+    session: Session, items: Sequence[Prepared], who: Who | None
+) -> int:
+    """Aircraft-system samples of a batch (in its transaction)."""
+    created = []
+    for p in sorted(items, key=lambda p: (p.aircraft_registration or "", p.index or 0)):
+        assert p.aircraft_registration is not None
+        _row, new = store_aircraft_sample(
+            session,
+            sample_id=p.sample_id,
+            registration=p.aircraft_registration,
+            system=p.system,
+            sampled_at=p.sampled_at,
+            aircraft_flight_cycles=p.flight_cycles,
+            standard=p.contamination_standard,
+            contamination_class=p.contamination_class,
+            counts=p.particle_counts_per_100ml,
+            level=p.level,
+            supersedes=p.supersedes,
+            who=who,
+            index=p.index,
+        )
+        if new:
+            created.append(p.sample_id)
+    if created:
+        audit.record(
+            session,
+            who,
+            "aircraft_oil_sample.batch",
+            "oil_sample",
+            "batch",
+            changes={"created": len(created), "sample_ids": created},
+        )
+    return len(created)
 
 
 def _lock_valves(session: Session, valve_ids: Sequence[str]) -> dict[str, Valve]:

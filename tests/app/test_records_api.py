@@ -606,3 +606,55 @@ def test_fleet_ranking_uses_the_records(client):
         ranked["FL-1"]["remaining_flight_cycles"]
         < ranked["FL-2"]["remaining_flight_cycles"]
     )
+
+
+def test_batch_items_of_aircraft_json_and_csv(client):
+    _aircraft(client, "B-BA", 0)
+    create_valve(client, "BA-1", aircraft_registration="B-BA")
+    client.patch("/aircraft/B-BA", json={"flight_cycles": 1000})
+    aircraft_item = {
+        "sample_id": "BA-SYS-1",
+        "aircraft_registration": "B-BA",
+        "aircraft_flight_cycles": 1000,
+        "sampled_at": "2026-02-01T00:00:00Z",
+        "contamination_standard": "GJB420B",
+        "contamination_class": "8",
+    }
+    valve_item = sample("BA-OWN-1", 0, 6, valve_id="BA-1")
+    r = client.post("/oil-samples/batch", json={"samples": [valve_item, aircraft_item]})
+    assert r.json() == {"created": 2, "unchanged": 0}, r.text
+    again = client.post(
+        "/oil-samples/batch", json={"samples": [valve_item, aircraft_item]}
+    )
+    assert again.json() == {"created": 0, "unchanged": 2}, again.text
+    got = _clearance(client, "BA-1")
+    assert (got["samples"], got["ledger"][-1]["level_end"]) == (2, 8.0)
+    # An item with both, or an aircraft item with flight_cycles, is a 422.
+    for bad in (
+        {**aircraft_item, "valve_id": "BA-1"},
+        {**aircraft_item, "flight_cycles": 10},
+        {**valve_item, "flight_cycles": None},
+    ):
+        assert_envelope(client.post("/oil-samples/batch", json={"samples": [bad]}), 422)
+    # Unknown aircraft: nothing of the batch is stored.
+    r = client.post(
+        "/oil-samples/batch",
+        json={
+            "samples": [
+                sample("BA-OWN-2", 500, 6, valve_id="BA-1"),
+                {**aircraft_item, "sample_id": "X", "aircraft_registration": "NOPE"},
+            ]
+        },
+    )
+    assert_envelope(r, 404)
+    assert client.get("/valves/BA-1/oil-samples").json()["count"] == 1
+    csv_text = (
+        "sample_id,aircraft_registration,aircraft_flight_cycles,system,sampled_at,"
+        "contamination_standard,contamination_class,valve_id,flight_cycles\n"
+        "BA-SYS-2,B-BA,1000,brake,2026-02-02T00:00:00Z,GJB420B,8,,\n"
+        "BA-OWN-3,,,,2026-02-03T00:00:00Z,GJB420B,8,BA-1,1000\n"
+    )
+    r = client.post(
+        "/oil-samples/batch", content=csv_text, headers={"Content-Type": "text/csv"}
+    )
+    assert r.json() == {"created": 2, "unchanged": 0}, r.text
