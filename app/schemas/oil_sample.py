@@ -100,7 +100,9 @@ class OilSampleBatchItem(OilSampleBase):
     )
     aircraft_flight_cycles: FlightCycles | None = Field(
         default=None,
-        description="The aircraft's count when drawn (aircraft samples). [flight cycles]",
+        description=(
+            "The aircraft's count when drawn (aircraft samples). [flight cycles]"
+        ),
     )
     system: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
         default=None, description="The aircraft's hydraulic system (default 'brake')."

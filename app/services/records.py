@@ -18,7 +18,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import or_, select, update
+from sqlalchemy import bindparam, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.core.db import Database
@@ -393,6 +393,118 @@ def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
         raise UnprocessableInput(validation_detail(fields), fields) from None
 
 
+def _bulk_readings(
+    session: Session, batch: CounterImport, found: dict[str, Aircraft]
+) -> tuple[dict[str, int], int, int]:
+    """Store an import's readings with a few set-wise statements: readings that
+    move a counter forward or repeat a stored one are the common case; a reading
+    below its aircraft's counter takes :func:`reading`'s checks one by one."""
+    now = utcnow()
+    regs = sorted(found)
+    known: set[tuple[str, int]] = set()
+    for start in range(0, len(regs), 500):
+        chunk = regs[start : start + 500]
+        known.update(
+            (r.registration, r.flight_cycles)
+            for r in session.execute(
+                select(CounterReading.registration, CounterReading.flight_cycles).where(
+                    CounterReading.registration.in_(chunk)
+                )
+            )
+        )
+    order = sorted(
+        range(len(batch.readings)),
+        key=lambda i: (batch.readings[i].registration, batch.readings[i].flight_cycles),
+    )
+    counters = {reg: ac.flight_cycles for reg, ac in found.items()}
+    rows: list[dict[str, Any]] = []
+    stored = unchanged = 0
+    for i in order:
+        r = batch.readings[i]
+        key = (r.registration, r.flight_cycles)
+        if key in known:
+            unchanged += 1
+            continue
+        if r.flight_cycles < counters[r.registration]:
+            outcome = reading(
+                session,
+                found[r.registration],
+                r.flight_cycles,
+                r.read_at,
+                (i, "flight_cycles"),
+            )
+            if outcome == "unchanged":
+                unchanged += 1
+            else:
+                stored += 1
+            continue
+        known.add(key)
+        counters[r.registration] = r.flight_cycles
+        rows.append(
+            {
+                "registration": r.registration,
+                "flight_cycles": r.flight_cycles,
+                "read_at": r.read_at,
+                "created_at": now,
+            }
+        )
+        stored += 1
+    if rows:
+        session.execute(insert(CounterReading.__table__), rows)
+    moved = {reg: fc for reg, fc in counters.items() if fc > found[reg].flight_cycles}
+    if not moved:
+        return moved, stored, unchanged
+    table = Aircraft.__table__
+    session.execute(
+        update(table)
+        .where(table.c.registration == bindparam("reg"))
+        .values(
+            flight_cycles=bindparam("fc"),
+            revision=table.c.revision + 1,
+            updated_at=now,
+        ),
+        [{"reg": reg, "fc": counters[reg]} for reg in sorted(moved)],
+    )
+    for reg in moved:
+        session.expire(found[reg])
+    valves: list[dict[str, Any]] = []
+    names = sorted(moved)
+    for start in range(0, len(names), 500):
+        chunk = names[start : start + 500]
+        for inst in session.execute(
+            select(
+                Installation.valve_id,
+                Installation.aircraft_registration,
+                Installation.flight_cycles_at_install,
+                Installation.aircraft_flight_cycles_at_install,
+            ).where(
+                Installation.aircraft_registration.in_(chunk),
+                Installation.flight_cycles_at_removal.is_(None),
+            )
+        ):
+            count = inst.flight_cycles_at_install + (
+                counters[inst.aircraft_registration]
+                - inst.aircraft_flight_cycles_at_install
+            )
+            valves.append({"vid": inst.valve_id, "count": count})
+    if valves:
+        vt = Valve.__table__
+        session.execute(
+            update(vt)
+            .where(
+                vt.c.valve_id == bindparam("vid"),
+                vt.c.flight_cycles < bindparam("count"),
+            )
+            .values(
+                flight_cycles=bindparam("count"),
+                revision=vt.c.revision + 1,
+                updated_at=now,
+            ),
+            valves,
+        )
+    return moved, stored, unchanged
+
+
 def import_counters(
     db: Database, batch: CounterImport, who: Who | None
 ) -> dict[str, Any]:
@@ -424,31 +536,7 @@ def import_counters(
                     for i in missing[:20]
                 ],
             )
-        # Readings of one aircraft in count order, so a later row moves it further.
-        order = sorted(
-            range(len(batch.readings)),
-            key=lambda i: (
-                batch.readings[i].registration,
-                batch.readings[i].flight_cycles,
-            ),
-        )
-        moved: set[str] = set()
-        stored = unchanged = 0
-        for i in order:
-            r = batch.readings[i]
-            outcome = reading(
-                session,
-                found[r.registration],
-                r.flight_cycles,
-                r.read_at,
-                (i, "flight_cycles"),
-            )
-            if outcome == "unchanged":
-                unchanged += 1
-            else:
-                stored += 1
-                if outcome == "moved":
-                    moved.add(r.registration)
+        moved, stored, unchanged = _bulk_readings(session, batch, found)
         if stored:
             audit.record(
                 session,
@@ -459,7 +547,7 @@ def import_counters(
                 changes={
                     "readings": stored,
                     "unchanged": unchanged,
-                    "aircraft": {k: found[k].flight_cycles for k in sorted(moved)},
+                    "aircraft": dict(sorted(moved.items())),
                 },
             )
     return {"aircraft": len(moved), "readings": stored, "unchanged": unchanged}
