@@ -207,16 +207,26 @@ def get_json(state: ServiceState, valve_id: str) -> bytes:
 
 
 def list_valves(
-    session: Session, *, aircraft_registration: str | None, limit: int, offset: int
+    session: Session,
+    *,
+    aircraft_registration: str | None,
+    limit: int,
+    offset: int,
+    part_number: str | None = None,
+    serial_number: str | None = None,
 ) -> dict[str, Any]:
-    """A page of valves, ordered by id, optionally of one aircraft."""
+    """A page of valves, ordered by id, optionally of one aircraft (installed on
+    it now) and/or with a part and serial number."""
     query = select(Valve)
     count_query = select(func.count()).select_from(Valve)
-    if aircraft_registration is not None:
-        query = query.where(Valve.aircraft_registration == aircraft_registration)
-        count_query = count_query.where(
-            Valve.aircraft_registration == aircraft_registration
-        )
+    for column, value in (
+        (Valve.aircraft_registration, aircraft_registration),
+        (Valve.part_number, part_number),
+        (Valve.serial_number, serial_number),
+    ):
+        if value is not None:
+            query = query.where(column == value)
+            count_query = count_query.where(column == value)
     rows = session.scalars(query.order_by(Valve.valve_id).limit(limit).offset(offset))
     return {
         "data": [public(v) for v in rows],

@@ -658,3 +658,13 @@ def test_batch_items_of_aircraft_json_and_csv(client):
         "/oil-samples/batch", content=csv_text, headers={"Content-Type": "text/csv"}
     )
     assert r.json() == {"created": 2, "unchanged": 0}, r.text
+
+
+def test_valve_found_by_part_and_serial_number(client):
+    create_valve(client, "PN-1", part_number="PN-7731", serial_number="SN-1")
+    create_valve(client, "PN-2", part_number="PN-7731", serial_number="SN-2")
+    got = client.get(
+        "/valves", params={"part_number": "PN-7731", "serial_number": "SN-2"}
+    ).json()
+    assert [v["valve_id"] for v in got["data"]] == ["PN-2"]
+    assert client.get("/valves", params={"part_number": "PN-7731"}).json()["count"] == 2

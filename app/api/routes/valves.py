@@ -62,16 +62,31 @@ def list_valves(
         pattern=r"^[^\x00]*$",
         description="Only valves of this aircraft.",
     ),
+    part_number: str | None = Query(
+        default=None,
+        max_length=128,
+        pattern=r"^[^\x00]*$",
+        description="Only valves of this part number.",
+    ),
+    serial_number: str | None = Query(
+        default=None,
+        max_length=128,
+        pattern=r"^[^\x00]*$",
+        description="Only valves of this serial number.",
+    ),
     limit: int = Query(default=100, ge=1, le=1000),
     offset: int = Query(default=0, ge=0, le=1_000_000_000),
 ) -> Any:
-    """Ordered by valve id."""
+    """Ordered by valve id. A valve is found by its part and serial number as well
+    as by its id."""
     with state.db.read() as session:
         return service.list_valves(
             session,
             aircraft_registration=aircraft_registration,
             limit=limit,
             offset=offset,
+            part_number=part_number,
+            serial_number=serial_number,
         )
 
 
