@@ -469,6 +469,20 @@ def main() -> int:
             f"remaining-life of the {args.batch}-sample valve: "
             f"{(time.perf_counter() - t0) * 1e3:.1f} ms (status {status})"
         )
+        uncached = []
+        for i in range(21):  # a new as-of count each time: nothing memoised
+            t0 = time.perf_counter()
+            status, body = request(
+                "GET",
+                f"{base}/valves/BV-REC/remaining-life?at_flight_cycles={9000 + i}",
+            )
+            uncached.append(time.perf_counter() - t0)
+            assert status == 200, body
+        print(
+            "remaining-life of BV-REC uncached (5 installations, 2 overhauls, "
+            f"1000 samples; median of 21 sequential): "
+            f"{statistics.median(uncached) * 1e3:.1f} ms"
+        )
         imports = counter_import(base)
         watcher.stop.set()
         watcher.join()
