@@ -491,7 +491,7 @@ def main() -> int:
         print(
             f"audit trail, in process, {args.batch}-sample batch on SQLite: "
             f"without {audit_off:.2f} s, with {audit_on:.2f} s "
-            f"(+{(audit_on / audit_off - 1) * 100:.0f} %)"
+            f"({(audit_on / audit_off - 1) * 100:+.0f} %)"
         )
         print(f"server peak RSS over the run: {peak:.0f} MB")
 
@@ -510,7 +510,7 @@ def main() -> int:
                 for k, t in imports.items()
             ),
             (
-                f"audit +{(audit_on / audit_off - 1) * 100:.0f} % <= 20 %",
+                f"audit {(audit_on / audit_off - 1) * 100:+.0f} % <= +20 %",
                 audit_on <= 1.2 * audit_off,
             ),
             (f"GET valve / health/live = {gv / hl:.2f} >= 0.2", gv >= 0.2 * hl),
