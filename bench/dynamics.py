@@ -2,7 +2,7 @@
 
 One 0.4 s simulation of the paper's square wave (60 mA, 0.2 s pulse) at 50 um,
 output on the default grid (4001 points), three arms on the very same right-hand
-side (``engine.dynamics._compile_rhs``, the function our integrator calls), each
+side (``engine.model._compile_rhs``, the function our integrator calls), each
 pulse edge integrated as its own piece from the state reached, all at the same
 ``rtol`` and the same scaled ``atol`` vector:
 
@@ -41,16 +41,20 @@ from collections.abc import Callable
 import numpy as np
 from scipy.integrate import odeint, solve_ivp
 
+from engine import commands as cm
 from engine import dynamics as d
+from engine import integrators as ig
+from engine import jacobian as ja
+from engine import model as mo
 from engine import threshold
 from engine.parameters import PAPER_VALVE
 
 REPEATS = 31
 DURATION = 0.4
 CLEARANCE = PAPER_VALVE.pilot.initial_clearance
-COMMAND = d.CurrentCommand.square_wave()
-M = d._coefficients(PAPER_VALVE, CLEARANCE, "nonlinear")
-RHS = d._compile_rhs(M)
+COMMAND = cm.CurrentCommand.square_wave()
+M = mo._coefficients(PAPER_VALVE, CLEARANCE, "nonlinear")
+RHS = mo._compile_rhs(M)
 T_OUT = np.linspace(0.0, DURATION, 4001)
 PIECES = COMMAND.segments(0.0, DURATION)
 
@@ -63,8 +67,8 @@ def ours(tol: float) -> tuple[np.ndarray, Counts]:
 
 
 def odeint_fd(tol: float) -> tuple[np.ndarray, Counts]:
-    """Same calls as ``engine.dynamics._integrate_odepack``, without ``Dfun``."""
-    y = np.array(d._initial(M))
+    """Same calls as ``engine.integrators._integrate_odepack``, without ``Dfun``."""
+    y = np.array(mo._initial(M))
     out = []
     steps = nfe = nje = 0
     for a, b, ia, slope in PIECES:
@@ -79,7 +83,7 @@ def odeint_fd(tol: float) -> tuple[np.ndarray, Counts]:
                 times,
                 args=(ia, slope, a),
                 rtol=tol,
-                atol=tol * d._SCALE,
+                atol=tol * ig._SCALE,
                 full_output=True,
                 mxstep=100_000,
                 tcrit=np.array([b]),
@@ -96,7 +100,7 @@ def odeint_fd(tol: float) -> tuple[np.ndarray, Counts]:
 
 
 def ivp_lsoda(tol: float) -> tuple[np.ndarray, Counts]:
-    y = np.array(d._initial(M))
+    y = np.array(mo._initial(M))
     out = []
     steps = nfe = nje = 0
     for a, b, ia, slope in PIECES:
@@ -108,7 +112,7 @@ def ivp_lsoda(tol: float) -> tuple[np.ndarray, Counts]:
             y,
             method="LSODA",
             rtol=tol,
-            atol=tol * d._SCALE,
+            atol=tol * ig._SCALE,
             dense_output=True,
         )
         if not sol.success:
@@ -141,7 +145,7 @@ def timed_rounds(tol: float, repeats: int) -> dict[str, list[float]]:
 
 
 def radau_reference(tol: float) -> np.ndarray:
-    y = np.array(d._initial(M))
+    y = np.array(mo._initial(M))
     out = []
     for a, b, ia, slope in PIECES:
         last = b >= DURATION
@@ -151,9 +155,11 @@ def radau_reference(tol: float) -> np.ndarray:
             (a, b),
             y,
             method="Radau",
-            jac=lambda t, yy, ia=ia, slope=slope, a=a: d._jac_t(yy, t, ia, slope, a, M),
+            jac=lambda t, yy, ia=ia, slope=slope, a=a: ja._jac_t(
+                yy, t, ia, slope, a, M
+            ),
             rtol=tol,
-            atol=tol * d._SCALE,
+            atol=tol * ig._SCALE,
             dense_output=True,
         )
         out.append(sol.sol(inside).T)
@@ -201,8 +207,8 @@ def main() -> None:
             f"  bound on odeint+FD/valve-life with the same LSODA: {nf_fd}/{nf_ours} "
             f"f = {nf_fd / nf_ours:.2f}x (if our Jacobian and all overhead were free)"
         )
-    d._compile_rhs.cache_clear()
-    d._compile_jac.cache_clear()
+    mo._compile_rhs.cache_clear()
+    ja._compile_jac.cache_clear()
     for name in dir(threshold):
         cached = getattr(threshold, name)
         if hasattr(cached, "cache_clear"):

@@ -5,8 +5,14 @@ Everything inside is SI (m, Pa, A, s, kg). One module a concept:
 
 - :mod:`engine.parameters`: frozen valve-type parameter sets and the presets;
 - :mod:`engine.orifice`: orifice and nozzle-flapper flow equations (eqs 9, 21-23);
-- :mod:`engine.dynamics`: the valve's nonlinear dynamics and quasi-static curve
-  (eqs 1-10);
+- :mod:`engine.commands`: the coil-current command;
+- :mod:`engine.model`: the valve's equations (eqs 1-10, 21-23), their coefficients
+  and right-hand side; :mod:`engine.contact`: contact and stop penalties;
+- :mod:`engine.jacobian`: their analytic Jacobian;
+- :mod:`engine.integrators`: LSODA and Rosenbrock integration;
+- :mod:`engine.dynamics`: :func:`~engine.dynamics.simulate`, the front door of the
+  dynamics;
+- :mod:`engine.quasi_static`: the quasi-static curve and settled states;
 - :mod:`engine.metrics`: rise and fall time, overshoot, errors, dead zone,
   hysteresis, linearity;
 - :mod:`engine.threshold`: the failure threshold clearance (eq 24), health;
@@ -25,8 +31,9 @@ See ``docs/model.md`` for the model and its sources. The names below are the
 everyday entry points; each module's ``__all__`` lists the rest.
 """
 
+from engine.commands import CurrentCommand
 from engine.contamination import class_from_counts, erosion_level, parse_class
-from engine.dynamics import CurrentCommand, simulate, static_characteristic
+from engine.dynamics import simulate
 from engine.erosion import dynamic_erosion_rate, erosion_rate
 from engine.exceptions import EngineError, InputRangeError, IntegrationError
 from engine.fleet import fleet_remaining_life
@@ -35,6 +42,7 @@ from engine.history import clearance_history
 from engine.life import service_life
 from engine.metrics import step_metrics, valve_static_metrics
 from engine.parameters import PAPER_VALVE, PRESETS, STEEL_VALVE, ValveType, get_preset
+from engine.quasi_static import static_characteristic
 from engine.threshold import failure_threshold, health
 from engine.uncertainty import remaining_life_distribution
 

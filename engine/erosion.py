@@ -314,7 +314,8 @@ def time_average_rate(
 def _flapper_motion(
     valve: ValveType, clearance: float, current: float, duration: float
 ) -> tuple[FloatArray, FloatArray]:
-    from engine.dynamics import CurrentCommand, simulate
+    from engine.commands import CurrentCommand
+    from engine.dynamics import simulate
 
     points = max(2001, round(duration / 1e-4) + 1)
     result = simulate(
@@ -546,7 +547,7 @@ def dynamic_erosion_rate(
     exactly. The far nozzle (:math:`x_{d0} + x_d`) erodes less and is not
     counted, as in the paper.
     """
-    from engine.dynamics import check_clearance
+    from engine.model import check_clearance
 
     x0 = check_clearance(valve, clearance)
     i, T = _duty(valve, current, duration)
@@ -620,7 +621,7 @@ def dynamic_erosion_response(
     IntegrationError
         If the dynamics fail.
     """
-    from engine.dynamics import check_clearance
+    from engine.model import check_clearance
 
     x0 = check_clearance(valve, clearance)
     i, T = _duty(valve, current, duration)
@@ -723,7 +724,7 @@ def dynamic_rate_table(valve: ValveType) -> DynamicRateTable:
     IntegrationError
         If the dynamics fail at a node.
     """
-    from engine.dynamics import MAX_CLEARANCE_FACTOR
+    from engine.model import MAX_CLEARANCE_FACTOR
 
     x0 = valve.pilot.initial_clearance
     below = round(TABLE_BELOW / TABLE_STEP)

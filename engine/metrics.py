@@ -2,7 +2,7 @@
 
 Step metrics come from a simulated pulse (:func:`engine.dynamics.simulate`), static
 metrics from the quasi-static characteristic
-(:func:`engine.dynamics.static_characteristic`). The definitions, exactly:
+(:func:`engine.quasi_static.static_characteristic`). The definitions, exactly:
 
 - **Desired output** :math:`P_{des}`: 21 MPa at the rated 60 mA
   (``valve.supply.rated_pressure``).
@@ -47,15 +47,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from engine.dynamics import (
-    CurrentCommand,
-    SimulationResult,
-    StaticCharacteristic,
-    simulate,
-    static_characteristic,
-)
+from engine.commands import CurrentCommand
+from engine.dynamics import SimulationResult, simulate
 from engine.exceptions import InputRangeError
 from engine.parameters import ValveType
+from engine.quasi_static import StaticCharacteristic, static_characteristic
 
 __all__ = [
     "StaticMetrics",
@@ -352,7 +348,7 @@ def static_metrics(
     Parameters
     ----------
     characteristic : StaticCharacteristic
-        Rising and falling branches (:func:`engine.dynamics.static_characteristic`).
+        Rising and falling branches (:func:`engine.quasi_static.static_characteristic`).
     desired_pressure : float
         :math:`P_{des}`, the reference of the percentages. [Pa]
     return_pressure : float

@@ -12,7 +12,7 @@ The clearance :math:`x_{d0}` grows while the flapper erodes, so eq 24 takes the
   :math:`(P_{des} - P_b(t_{off}))/P_{des}` exceeds :math:`\\gamma_E` (20 %).
 
 Each is found by a scan from the initial clearance to the largest allowed
-clearance (``engine.dynamics.MAX_CLEARANCE_FACTOR`` times the initial) in steps of
+clearance (``engine.model.MAX_CLEARANCE_FACTOR`` times the initial) in steps of
 2.5 µm, then bisection to 0.05 µm; a criterion never failing in that range has
 clearance ``None``. The test is the 60 mA, 0.2 s pulse, simulated to the end of
 the pulse. Also here: the prognostics contract (progpy style), the health index
@@ -37,9 +37,9 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
-from engine.dynamics import MAX_CLEARANCE_FACTOR, check_clearance
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, pulse_metrics
+from engine.model import MAX_CLEARANCE_FACTOR, check_clearance
 from engine.parameters import ValveType
 from engine.units import MICROMETRE
 

@@ -10,7 +10,7 @@ import numpy as np
 from app.core.errors import UnprocessableInput, field_error
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
-from engine import dynamics, metrics
+from engine import commands, dynamics, metrics, model, quasi_static
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
@@ -45,12 +45,12 @@ def _opt(value: float | None, scale: float) -> float | None:
 
 def check_clearance_um(vt: ValveType, clearance_um: float, field: str) -> float:
     """The clearance in metres, or a 422 in API units."""
-    upper = dynamics.MAX_CLEARANCE_FACTOR * vt.pilot.initial_clearance / MICROMETRE
+    upper = model.MAX_CLEARANCE_FACTOR * vt.pilot.initial_clearance / MICROMETRE
     if not MIN_CLEARANCE_UM <= clearance_um <= upper:
         msg = (
             f"{clearance_um:g} µm is outside the model's range {MIN_CLEARANCE_UM:g} "
             "<= clearance <= "
-            f"{upper:g} µm ({dynamics.MAX_CLEARANCE_FACTOR:g} x the type's initial "
+            f"{upper:g} µm ({model.MAX_CLEARANCE_FACTOR:g} x the type's initial "
             "clearance)"
         )
         raise UnprocessableInput(f"{field}: {msg}", [field_error([field], msg)])
@@ -88,7 +88,7 @@ def step_response(
             msg = f"{value:g} s is shorter than the smallest step, {MIN_TIME_S:g} s"
             raise UnprocessableInput(f"{field}: {msg}", [field_error([field], msg)])
     with api_fields(STEP_FIELDS):
-        command = dynamics.CurrentCommand.square_wave(
+        command = commands.CurrentCommand.square_wave(
             current_ma * MILLIAMPERE, pulse_width_s
         )
         try:
@@ -160,7 +160,7 @@ def pressure_current(
     clearance = check_clearance_um(vt, clearance_um, "clearance_um")
     currents = np.linspace(0.0, max_current_ma * MILLIAMPERE, points)
     with api_fields({"clearance": "clearance_um", "currents": "max_current_ma"}):
-        sc = dynamics.static_characteristic(vt, currents, clearance=clearance)
+        sc = quasi_static.static_characteristic(vt, currents, clearance=clearance)
     try:
         sm = metrics.static_metrics(
             sc,

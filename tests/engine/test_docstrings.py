@@ -80,6 +80,8 @@ QUANTITY_REPLACED = frozenset({"SS03"})
 EXPECTED_MODULES = frozenset(
     {
         "calibration",
+        "commands",
+        "contact",
         "contamination",
         "dynamics",
         "erosion",
@@ -87,10 +89,14 @@ EXPECTED_MODULES = frozenset(
         "fleet",
         "forecast",
         "history",
+        "integrators",
+        "jacobian",
         "life",
         "metrics",
+        "model",
         "orifice",
         "parameters",
+        "quasi_static",
         "threshold",
         "uncertainty",
         "units",

@@ -7,7 +7,12 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
+from engine import commands as cm
 from engine import dynamics as d
+from engine import integrators as ig
+from engine import jacobian as ja
+from engine import model as mo
+from engine import quasi_static as qs
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.orifice import orifice_flow
 from engine.parameters import PAPER_VALVE, with_overrides
@@ -17,11 +22,11 @@ X0 = PAPER_VALVE.pilot.initial_clearance
 
 @pytest.fixture(scope="module")
 def pulse():
-    return d.simulate(PAPER_VALVE, d.CurrentCommand.square_wave(), 0.4)
+    return d.simulate(PAPER_VALVE, cm.CurrentCommand.square_wave(), 0.4)
 
 
 def test_state_names_contract():
-    assert d.STATE_NAMES == (
+    assert mo.STATE_NAMES == (
         "flapper_angle",
         "flapper_angular_velocity",
         "nozzle_pressure_1",
@@ -33,20 +38,20 @@ def test_state_names_contract():
 
 
 def test_current_command_constructors_and_evaluation():
-    sq = d.CurrentCommand.square_wave()
+    sq = cm.CurrentCommand.square_wave()
     assert sq.breakpoints == (0.0, 0.2)
     assert sq(-1.0) == 0.0
     assert sq(0.0) == pytest.approx(0.06)  # right-continuous at the edge
     assert sq(0.1) == pytest.approx(0.06)
     assert sq(0.2) == 0.0
     assert_allclose(sq.current(np.array([0.05, 0.25])), [0.06, 0.0])
-    tri = d.CurrentCommand.triangle(0.06, 1.2e-3)
+    tri = cm.CurrentCommand.triangle(0.06, 1.2e-3)
     assert tri.breakpoints == (0.0, 50.0, 100.0)
     assert tri(25.0) == pytest.approx(0.03)
-    st = d.CurrentCommand.step(0.03, start=0.01)
+    st = cm.CurrentCommand.step(0.03, start=0.01)
     assert st(0.005) == 0.0
     assert st(0.02) == pytest.approx(0.03)
-    pwl = d.CurrentCommand.piecewise_linear([0, 1, 2], [0, 0.01, 0.0])
+    pwl = cm.CurrentCommand.piecewise_linear([0, 1, 2], [0, 0.01, 0.0])
     assert pwl(1.5) == pytest.approx(0.005)
 
 
@@ -65,7 +70,7 @@ def test_simulation_result_fields(pulse):
     assert pulse.clearance == X0
     assert pulse.model == "nonlinear"
     assert_allclose(pulse.flapper_offset, pulse.states[:, 0] * 0.017)
-    r = d.simulate(PAPER_VALVE, d.CurrentCommand.step(0.03), 0.01, points=11)
+    r = d.simulate(PAPER_VALVE, cm.CurrentCommand.step(0.03), 0.01, points=11)
     assert len(r.t) == 11
 
 
@@ -74,17 +79,17 @@ def test_jacobian_matches_finite_differences(pulse):
     for k in (5, 30, 120, 600, 2005, 2300):
         y = pulse.states[k]
         t = float(pulse.t[k])
-        jac = d.jacobian(t, y, PAPER_VALVE, None, cmd)
+        jac = ja.jacobian(t, y, PAPER_VALVE, None, cmd)
         num = np.zeros((7, 7))
         for j in range(7):
-            h = 1e-7 * d._SCALE[j]
+            h = 1e-7 * ig._SCALE[j]
             yp, ym = y.copy(), y.copy()
             yp[j] += h
             ym[j] -= h
-            fp = d.rhs(t, yp, PAPER_VALVE, None, cmd)
-            fm = d.rhs(t, ym, PAPER_VALVE, None, cmd)
+            fp = mo.rhs(t, yp, PAPER_VALVE, None, cmd)
+            fm = mo.rhs(t, ym, PAPER_VALVE, None, cmd)
             num[:, j] = (fp - fm) / (2 * h)
-        scale = np.outer(1 / d._SCALE, d._SCALE)
+        scale = np.outer(1 / ig._SCALE, ig._SCALE)
         assert_allclose(
             jac * scale, num * scale, rtol=1e-4, atol=1e-3 * np.abs(num * scale).max()
         )
@@ -102,19 +107,19 @@ def test_jacobian_matches_finite_differences(pulse):
 )
 def test_jacobian_in_contact_and_on_stops(y, model):
     y = np.array(y)
-    cmd = d.CurrentCommand.step(0.06)
-    jac = d.jacobian(0.1, y, PAPER_VALVE, None, cmd, model=model)
+    cmd = cm.CurrentCommand.step(0.06)
+    jac = ja.jacobian(0.1, y, PAPER_VALVE, None, cmd, model=model)
     num = np.zeros((7, 7))
     for j in range(7):
-        h = 1e-8 * d._SCALE[j]
+        h = 1e-8 * ig._SCALE[j]
         yp, ym = y.copy(), y.copy()
         yp[j] += h
         ym[j] -= h
         num[:, j] = (
-            d.rhs(0.1, yp, PAPER_VALVE, None, cmd, model=model)
-            - d.rhs(0.1, ym, PAPER_VALVE, None, cmd, model=model)
+            mo.rhs(0.1, yp, PAPER_VALVE, None, cmd, model=model)
+            - mo.rhs(0.1, ym, PAPER_VALVE, None, cmd, model=model)
         ) / (2 * h)
-    scale = np.outer(1 / d._SCALE, d._SCALE)
+    scale = np.outer(1 / ig._SCALE, ig._SCALE)
     assert_allclose(
         jac * scale, num * scale, rtol=1e-4, atol=1e-6 * np.abs(num * scale).max()
     )
@@ -122,20 +127,20 @@ def test_jacobian_in_contact_and_on_stops(y, model):
 
 def test_integrator_matches_scipy_radau_reference():
     # A tight Radau solution of the same right-hand side is the reference.
-    cmd = d.CurrentCommand.square_wave(0.06, 0.05)
+    cmd = cm.CurrentCommand.square_wave(0.06, 0.05)
     ours = d.simulate(PAPER_VALVE, cmd, 0.1, points=101)
-    m = d._coefficients(PAPER_VALVE, X0, "nonlinear")
-    y = d._initial(m)
+    m = mo._coefficients(PAPER_VALVE, X0, "nonlinear")
+    y = mo._initial(m)
     out = []
     for a, b, ia, _slope in cmd.segments(0.0, 0.1):
         sol = solve_ivp(
-            lambda t, yy, ia=ia: d._rhs_list(yy, ia, m),
+            lambda t, yy, ia=ia: mo._rhs_list(yy, ia, m),
             (a, b),
             y,
             method="Radau",
-            jac=lambda t, yy, ia=ia: d._jac_array(yy, ia, m),
+            jac=lambda t, yy, ia=ia: ja._jac_array(yy, ia, m),
             rtol=1e-8,
-            atol=1e-8 * d._SCALE,
+            atol=1e-8 * ig._SCALE,
             dense_output=True,
         )
         assert sol.success
@@ -152,13 +157,13 @@ def test_brake_cavity_conserves_volume():
     # V_t/E_y * (P_b(T) - P_b(0)) equals the integrated net metering flow.
     res = d.simulate(
         PAPER_VALVE,
-        d.CurrentCommand.step(0.06),
+        cm.CurrentCommand.step(0.06),
         0.08,
         points=80001,
         rtol=1e-6,
         atol=1e-6,
     )
-    m = d._coefficients(PAPER_VALVE, X0, "nonlinear")
+    m = mo._coefficients(PAPER_VALVE, X0, "nonlinear")
     xv, pb = res.spool_position, res.brake_pressure
     edge = m.edge
     qs = orifice_flow(edge * np.maximum(xv - m.overlap, 0), m.supply - pb, 1070.0)
@@ -170,15 +175,15 @@ def test_brake_cavity_conserves_volume():
 
 
 def test_initial_state_is_an_equilibrium():
-    y0 = d.initial_state(PAPER_VALVE)
-    f = d.rhs(0.0, y0, PAPER_VALVE, None, d.CurrentCommand.step(0.0))
-    assert_allclose(f / d._SCALE, 0.0, atol=1e-6)
+    y0 = mo.initial_state(PAPER_VALVE)
+    f = mo.rhs(0.0, y0, PAPER_VALVE, None, cm.CurrentCommand.step(0.0))
+    assert_allclose(f / ig._SCALE, 0.0, atol=1e-6)
     assert y0[4] == pytest.approx(-PAPER_VALVE.spool.spring_preload / 23.18e3)
 
 
 def test_linearised_model_runs_and_agrees_near_null():
     # small current: the linearised pilot matches the orifice model closely
-    cmd = d.CurrentCommand.step(0.01)
+    cmd = cm.CurrentCommand.step(0.01)
     a = d.simulate(PAPER_VALVE, cmd, 0.05, points=51)
     b = d.simulate(PAPER_VALVE, cmd, 0.05, points=51, model="linearised")
     assert b.model == "linearised"
@@ -187,16 +192,16 @@ def test_linearised_model_runs_and_agrees_near_null():
 
 def test_settled_state_matches_long_dynamic_hold():
     # a step settles inside the hysteresis band between the two quasi-static branches
-    up = d.settled_state(PAPER_VALVE, 0.04)
-    down = d.settled_state(PAPER_VALVE, 0.04, branch="falling")
+    up = qs.settled_state(PAPER_VALVE, 0.04)
+    down = qs.settled_state(PAPER_VALVE, 0.04, branch="falling")
     assert down.brake_pressure - up.brake_pressure == pytest.approx(
         2 * 23.18e3 * PAPER_VALVE.spool.overlap / 3.74e-6, rel=1e-3
     )
-    r = d.simulate(PAPER_VALVE, d.CurrentCommand.step(0.04), 0.5, points=11)
+    r = d.simulate(PAPER_VALVE, cm.CurrentCommand.step(0.04), 0.5, points=11)
     assert up.brake_pressure - 1e4 <= r.brake_pressure[-1] <= down.brake_pressure + 1e4
     assert_allclose(r.flapper_offset[-1], up.flapper_offset, rtol=0.01)
-    f = d.rhs(0.5, up.state, PAPER_VALVE, None, d.CurrentCommand.step(0.04))
-    assert_allclose(f[[0, 1, 4, 5, 6]] / d._SCALE[[0, 1, 4, 5, 6]], 0.0, atol=1e-3)
+    f = mo.rhs(0.5, up.state, PAPER_VALVE, None, cm.CurrentCommand.step(0.04))
+    assert_allclose(f[[0, 1, 4, 5, 6]] / ig._SCALE[[0, 1, 4, 5, 6]], 0.0, atol=1e-3)
 
 
 def test_static_solver_matches_slow_sweep():
@@ -205,16 +210,16 @@ def test_static_solver_matches_slow_sweep():
     from engine.metrics import static_metrics
 
     cur = np.linspace(0.0, 0.06, 1201)
-    sc = d.static_characteristic(PAPER_VALVE, cur)
+    sc = qs.static_characteristic(PAPER_VALVE, cur)
     r = d.simulate(
-        PAPER_VALVE, d.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001
+        PAPER_VALVE, cm.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001
     )
     up, down = r.t <= 50.0, r.t >= 50.0
     rising = np.interp(cur, r.current[up], r.brake_pressure[up])
     falling = np.interp(cur, r.current[down][::-1], r.brake_pressure[down][::-1])
     assert_allclose(rising[80:1100], sc.rising[80:1100], atol=0.01 * 21e6)
     assert_allclose(falling[80:1100], sc.falling[80:1100], atol=0.01 * 21e6)
-    dyn = d.StaticCharacteristic(
+    dyn = qs.StaticCharacteristic(
         cur, rising, falling, cur * 0, cur * 0, cur * 0, sc.clearance, "nonlinear"
     )
     kw = {"desired_pressure": 21e6, "return_pressure": 0.5e6}
@@ -226,28 +231,28 @@ def test_static_solver_matches_slow_sweep():
 
 def test_integration_failure_raises_not_garbage():
     with pytest.raises(IntegrationError, match="steps"):
-        d.simulate(PAPER_VALVE, d.CurrentCommand.square_wave(), 0.4, max_steps=20)
+        d.simulate(PAPER_VALVE, cm.CurrentCommand.square_wave(), 0.4, max_steps=20)
 
 
 def test_flapper_contact_bounded():
     # a huge current drives the flapper onto nozzle 1; contact keeps it there
-    r = d.simulate(PAPER_VALVE, d.CurrentCommand.step(0.3), 0.02, points=201)
+    r = d.simulate(PAPER_VALVE, cm.CurrentCommand.step(0.3), 0.02, points=201)
     assert r.flapper_offset.max() < X0 + 5e-6  # penalty contact: a few um of give
     assert r.flapper_offset[-1] < X0 + 1e-6
 
 
 @pytest.mark.parametrize("bad", [0.0, -1e-6, 1.01e-4, math.nan, math.inf])
 def test_bad_clearance_raises(bad):
-    cmd = d.CurrentCommand.square_wave()
+    cmd = cm.CurrentCommand.square_wave()
     with pytest.raises(InputRangeError, match="clearance") as info:
         d.simulate(PAPER_VALVE, cmd, 0.4, clearance=bad)
     assert "clearance" in info.value.allowed
     with pytest.raises(InputRangeError, match="clearance"):
-        d.static_characteristic(PAPER_VALVE, [0.0, 0.01], clearance=bad)
+        qs.static_characteristic(PAPER_VALVE, [0.0, 0.01], clearance=bad)
     with pytest.raises(InputRangeError, match="clearance"):
-        d.settled_state(PAPER_VALVE, 0.06, bad)
+        qs.settled_state(PAPER_VALVE, 0.06, bad)
     with pytest.raises(InputRangeError, match="clearance"):
-        d.rhs(0.0, d.initial_state(PAPER_VALVE), PAPER_VALVE, bad, cmd)
+        mo.rhs(0.0, mo.initial_state(PAPER_VALVE), PAPER_VALVE, bad, cmd)
 
 
 @pytest.mark.parametrize(
@@ -263,46 +268,46 @@ def test_bad_clearance_raises(bad):
 def test_bad_simulate_arguments_raise(kwargs, name):
     args = {"duration": 0.1, **kwargs}
     with pytest.raises(InputRangeError) as info:
-        d.simulate(PAPER_VALVE, d.CurrentCommand.step(0.06), **args)
+        d.simulate(PAPER_VALVE, cm.CurrentCommand.step(0.06), **args)
     assert info.value.name == name
 
 
 def test_bad_commands_and_grids_raise():
     with pytest.raises(InputRangeError, match="times"):
-        d.CurrentCommand.piecewise_linear([0.0, 0.2, 0.1], [0, 1, 2])
+        cm.CurrentCommand.piecewise_linear([0.0, 0.2, 0.1], [0, 1, 2])
     with pytest.raises(InputRangeError, match="times"):
-        d.CurrentCommand((0.0, 0.1, 0.1, 0.1), (0, 1, 2, 3))
+        cm.CurrentCommand((0.0, 0.1, 0.1, 0.1), (0, 1, 2, 3))
     with pytest.raises(InputRangeError, match="currents"):
-        d.CurrentCommand((0.0, 0.1), (0.0,))
+        cm.CurrentCommand((0.0, 0.1), (0.0,))
     with pytest.raises(InputRangeError, match="currents"):
-        d.CurrentCommand((0.0,), (math.nan,))
+        cm.CurrentCommand((0.0,), (math.nan,))
     with pytest.raises(InputRangeError, match="width"):
-        d.CurrentCommand.square_wave(width=0.0)
+        cm.CurrentCommand.square_wave(width=0.0)
     with pytest.raises(InputRangeError, match="rate"):
-        d.CurrentCommand.triangle(0.06, -1.0)
+        cm.CurrentCommand.triangle(0.06, -1.0)
     with pytest.raises(InputRangeError, match="currents"):
-        d.static_characteristic(PAPER_VALVE, [0.0, 0.02, 0.01])
+        qs.static_characteristic(PAPER_VALVE, [0.0, 0.02, 0.01])
     with pytest.raises(InputRangeError, match="currents"):
-        d.static_characteristic(PAPER_VALVE, [0.0, math.nan])
+        qs.static_characteristic(PAPER_VALVE, [0.0, math.nan])
     with pytest.raises(InputRangeError, match="current"):
-        d.settled_state(PAPER_VALVE, -0.01)
+        qs.settled_state(PAPER_VALVE, -0.01)
     with pytest.raises(InputRangeError, match="y"):
-        d.rhs(0.0, [0.0] * 6, PAPER_VALVE, None, d.CurrentCommand.step(0.0))
+        mo.rhs(0.0, [0.0] * 6, PAPER_VALVE, None, cm.CurrentCommand.step(0.0))
 
 
 def test_clearance_limit_follows_the_valve():
     big = with_overrides(PAPER_VALVE, {"pilot.initial_clearance": 80e-6})
-    assert d.check_clearance(big, 150e-6) == 150e-6
+    assert mo.check_clearance(big, 150e-6) == 150e-6
     with pytest.raises(InputRangeError):
-        d.check_clearance(PAPER_VALVE, 150e-6)
+        mo.check_clearance(PAPER_VALVE, 150e-6)
 
 
 def test_current_scalar_and_vector_paths_agree():
     commands = (
-        d.CurrentCommand.square_wave(),
-        d.CurrentCommand.triangle(0.06, 1.2e-3),
-        d.CurrentCommand.step(0.03, 0.01),
-        d.CurrentCommand.piecewise_linear([0, 1, 1, 2], [0, 1, 2, 0]),
+        cm.CurrentCommand.square_wave(),
+        cm.CurrentCommand.triangle(0.06, 1.2e-3),
+        cm.CurrentCommand.step(0.03, 0.01),
+        cm.CurrentCommand.piecewise_linear([0, 1, 1, 2], [0, 1, 2, 0]),
     )
     for c in commands:
         ts = np.concatenate([np.linspace(-1, 120, 2001), np.array(c.times)])
@@ -312,7 +317,7 @@ def test_current_scalar_and_vector_paths_agree():
 
 def test_tiny_pulse_width_is_handled():
     # a sub-denormal pulse is a valid (if useless) command: no division by zero
-    cmd = d.CurrentCommand.square_wave(0.06, 1e-320)
+    cmd = cm.CurrentCommand.square_wave(0.06, 1e-320)
     assert cmd.segments(0.0, 0.01)[-1][3] == 0.0
     r = d.simulate(PAPER_VALVE, cmd, 0.01, points=11)
     assert_allclose(r.brake_pressure, PAPER_VALVE.supply.return_pressure, atol=1.0)
@@ -321,7 +326,7 @@ def test_tiny_pulse_width_is_handled():
 
 
 def test_rosenbrock_and_bdf_agree():
-    cmd = d.CurrentCommand.square_wave(0.06, 0.05)
+    cmd = cm.CurrentCommand.square_wave(0.06, 0.05)
     a = d.simulate(PAPER_VALVE, cmd, 0.1, points=201)
     b = d.simulate(PAPER_VALVE, cmd, 0.1, points=201, method="rosenbrock")
     assert a.method == "bdf"
@@ -332,3 +337,22 @@ def test_rosenbrock_and_bdf_agree():
         d.simulate(PAPER_VALVE, cmd, 0.1, method="rosenbrock", max_steps=20)
     with pytest.raises(InputRangeError, match="method"):
         d.simulate(PAPER_VALVE, cmd, 0.1, method="euler")
+
+
+def test_rhs_contact_torque_is_the_penalty_law():
+    # engine.contact.penalty_force is the law the compiled rhs inlines: on the ramp
+    # and past it, the flapper's acceleration carries r * F / J_a of the contact.
+    from engine.contact import CONTACT_RAMP, penalty_force
+
+    m = mo._coefficients(PAPER_VALVE, X0, "nonlinear")
+    r = m.flapper_length
+    for pen in (0.3 * CONTACT_RAMP, 4.0 * CONTACT_RAMP):
+        th, om = (X0 + pen) / r, 0.2
+        y = np.array([th, om, 9e6, 3e6, 0.0, 0.0, 0.0])
+        f = mo.rhs(0.0, y, PAPER_VALVE, None, cm.CurrentCommand.step(0.0))
+        free = -m.net_stiffness * th - m.armature_damping * om
+        free -= r * m.nozzle_area * (y[2] - y[3])
+        force = penalty_force(pen, r * om, m.contact_k, m.contact_c)
+        assert force < 0.0
+        assert_allclose(f[1], (free + r * force) / m.inertia, rtol=1e-9)
+    assert penalty_force(-1e-6, 1.0, 1e6, 1.0) == 0.0

@@ -7,8 +7,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from engine import orifice as o
-from engine.dynamics import _coefficients, _pilot_pressure_difference
+from engine.model import _coefficients
 from engine.parameters import PAPER_VALVE
+from engine.quasi_static import _pilot_pressure_difference
 
 P = PAPER_VALVE.pilot
 DP = 20.5e6
@@ -82,11 +83,12 @@ def test_orifice_flow_vectorised():
 
 def test_dynamics_rhs_uses_these_flows():
     # the right-hand side inlines the orifice formulas for speed: cross-check them
-    from engine import dynamics as d
+    from engine import commands as cm
+    from engine import model as mo
 
     rng = np.random.default_rng(7)
     m = _coefficients(PAPER_VALVE, 50e-6, "nonlinear")
-    cmd = d.CurrentCommand.step(0.03)
+    cmd = cm.CurrentCommand.step(0.03)
     for _ in range(50):
         y = np.array(
             [
@@ -99,7 +101,7 @@ def test_dynamics_rhs_uses_these_flows():
                 rng.uniform(0.6e6, 20.9e6),
             ]
         )
-        f = d.rhs(0.1, y, PAPER_VALVE, None, cmd)
+        f = mo.rhs(0.1, y, PAPER_VALVE, None, cmd)
         xd = 0.017 * y[0]
         q1 = o.orifice_flow(m.fixed, m.supply - y[2], 1070.0) - o.nozzle_flow(
             50e-6 - xd, y[2] - m.ret, P.nozzle_diameter, 0.7, 1070.0

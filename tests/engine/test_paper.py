@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from engine import commands as cm
 from engine import dynamics as d
+from engine import quasi_static as qs
 from engine.exceptions import InputRangeError
 from engine.metrics import (
     pulse_metrics,
@@ -66,7 +68,7 @@ def test_hysteresis_closed_form():
     sp = PAPER_VALVE.spool
     band = 2 * (sp.spring_stiffness + sp.flow_force_stiffness) * sp.overlap
     band /= sp.feedback_area
-    sc = d.static_characteristic(PAPER_VALVE, np.linspace(0, 0.06, 601))
+    sc = qs.static_characteristic(PAPER_VALVE, np.linspace(0, 0.06, 601))
     mid = (sc.rising > 2e6) & (sc.rising < 19e6)
     np.testing.assert_allclose((sc.falling - sc.rising)[mid], band, rtol=1e-9)
 
@@ -86,7 +88,7 @@ def test_threshold_61um_governed_by_steady_state_error(threshold):
 def test_brake_pressure_at_61um():
     m = pulse_metrics(PAPER_VALVE, 61 * UM, duration=0.2)
     assert m.final_pressure == pytest.approx(16.8e6, abs=1e6)
-    s = d.settled_state(PAPER_VALVE, 0.06, 61 * UM)
+    s = qs.settled_state(PAPER_VALVE, 0.06, 61 * UM)
     assert s.brake_pressure == pytest.approx(16.8e6, abs=1e6)
 
 
@@ -126,7 +128,7 @@ def test_health_and_threshold_met(threshold):
 
 def test_settled_pressure_rises_with_current_above_dead_zone():
     cur = np.linspace(0, 0.06, 1201)
-    sc = d.static_characteristic(PAPER_VALVE, cur)
+    sc = qs.static_characteristic(PAPER_VALVE, cur)
     dead = valve_static_metrics(PAPER_VALVE).dead_zone
     above = (cur > dead) & (sc.rising < PAPER_VALVE.supply.supply_pressure - 1.0)
     assert np.all(np.diff(sc.rising[above]) > 0)
@@ -136,7 +138,8 @@ def test_settled_pressure_rises_with_current_above_dead_zone():
 def test_settled_error_grows_with_clearance():
     xs = np.arange(50, 71, 2.5) * UM
     static_err = [
-        (21e6 - d.settled_state(PAPER_VALVE, 0.06, x).brake_pressure) / 21e6 for x in xs
+        (21e6 - qs.settled_state(PAPER_VALVE, 0.06, x).brake_pressure) / 21e6
+        for x in xs
     ]
     assert np.all(np.diff(static_err) > 0)
     dyn = [
@@ -146,7 +149,7 @@ def test_settled_error_grows_with_clearance():
 
 
 def test_step_metrics_of_a_plain_step_and_bad_input():
-    r = d.simulate(PAPER_VALVE, d.CurrentCommand.step(0.06), 0.2)
+    r = d.simulate(PAPER_VALVE, cm.CurrentCommand.step(0.06), 0.2)
     m = step_metrics(r, desired_pressure=21e6)
     assert m.fall_time is None
     assert m.final_pressure == pytest.approx(21e6, abs=0.2e6)
@@ -156,7 +159,7 @@ def test_step_metrics_of_a_plain_step_and_bad_input():
         step_metrics(r, desired_pressure=21e6, off=1.0)
     with pytest.raises(InputRangeError, match="duration"):
         pulse_metrics(PAPER_VALVE, duration=0.1)
-    sc = d.static_characteristic(PAPER_VALVE, [0.0, 0.001])
+    sc = qs.static_characteristic(PAPER_VALVE, [0.0, 0.001])
     with pytest.raises(InputRangeError, match="characteristic"):
         static_metrics(sc, desired_pressure=21e6, return_pressure=0.5e6)
     with pytest.raises(InputRangeError, match="points"):

@@ -1,0 +1,353 @@
+"""Quasi-static (algebraic) limit of the valve model (eqs 1-4, 7, 10; Fig 4).
+
+For a current swept slowly against every time constant the valve passes through
+equilibria: the armature torque balance with blocked-load pilot pressures, the
+spool force balance, and the blind brake cavity holding its pressure inside the
+spool overlap. :func:`static_characteristic` gives the pressure-current curve of
+both sweep directions, :func:`settled_state` one equilibrium.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from engine.commands import _finite
+from engine.exceptions import InputRangeError
+from engine.model import (
+    ModelName,
+    _check_model,
+    _Coefficients,
+    _coefficients,
+    _initial,
+    check_clearance,
+)
+from engine.parameters import ValveType
+
+__all__ = [
+    "SettledState",
+    "StaticCharacteristic",
+    "settled_state",
+    "static_characteristic",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _pilot_pressure_difference(theta: FloatArray, m: _Coefficients) -> FloatArray:
+    """Blocked-load :math:`P_1 - P_2` at flapper angle ``theta`` (flows balanced)."""
+    r = m.flapper_length
+    if m.linear:
+        return np.asarray(m.kqp / m.kcp * r * theta, dtype=float)
+    cj2 = m.fixed * m.fixed
+    g1 = np.maximum(m.clearance - r * theta, 0.0)
+    g2 = np.maximum(m.clearance + r * theta, 0.0)
+    c1 = (m.perimeter * g1) ** 2
+    c2 = (m.perimeter * g2) ** 2
+    dp = m.supply - m.ret
+    return np.asarray(dp * (cj2 / (cj2 + c1) - cj2 / (cj2 + c2)), dtype=float)
+
+
+def _nozzle_pressures(
+    theta: FloatArray, m: _Coefficients
+) -> tuple[FloatArray, FloatArray]:
+    r = m.flapper_length
+    if m.linear:
+        pp = _pilot_pressure_difference(theta, m)
+        return m.null_pressure + 0.5 * pp, m.null_pressure - 0.5 * pp
+    cj2 = m.fixed * m.fixed
+    g1 = np.maximum(m.clearance - r * theta, 0.0)
+    g2 = np.maximum(m.clearance + r * theta, 0.0)
+    dp = m.supply - m.ret
+    p1 = m.ret + dp * cj2 / (cj2 + (m.perimeter * g1) ** 2)
+    p2 = m.ret + dp * cj2 / (cj2 + (m.perimeter * g2) ** 2)
+    return p1, p2
+
+
+def _equilibrium_angle(currents: FloatArray, m: _Coefficients) -> FloatArray:
+    """Flapper angle where the armature torques balance (eqs 1-4, omega = 0).
+
+    Vectorised bisection on the monotone torque balance
+    :math:`K_t i - K_{net}\\theta - r A_p P_p(\\theta) + T_c(\\theta) = 0`.
+    """
+    r = m.flapper_length
+    limit = 4.0 * m.clearance / r
+    lo = np.full(currents.shape, -limit)
+    hi = np.full(currents.shape, limit)
+
+    def torque(th: FloatArray) -> FloatArray:
+        xd = r * th
+        contact = -m.contact_k * np.maximum(xd - m.clearance, 0.0)
+        contact += m.contact_k * np.maximum(-xd - m.clearance, 0.0)
+        out = (
+            m.torque_constant * currents
+            - m.net_stiffness * th
+            - r * m.nozzle_area * _pilot_pressure_difference(th, m)
+            + r * contact
+        )
+        return np.asarray(out, dtype=float)
+
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        pos = torque(mid) > 0.0
+        lo = np.where(pos, mid, lo)
+        hi = np.where(pos, hi, mid)
+    return np.asarray(0.5 * (lo + hi), dtype=float)
+
+
+def _spool_balance_position(drive: float, pb: float, m: _Coefficients) -> float:
+    """Spool position where forces balance at brake pressure ``pb`` (with stops)."""
+    net = drive - m.feedback_area * (pb - m.ret)
+    xv = net / m.spring
+    if xv > m.stop_pos:
+        xv = (net + m.stop_k * m.stop_pos) / (m.spring + m.stop_k)
+    elif xv < -m.stop_neg:
+        xv = (net - m.stop_k * m.stop_neg) / (m.spring + m.stop_k)
+    return xv
+
+
+def _quasi_static_sweep(
+    drive: FloatArray, m: _Coefficients, pb0: float
+) -> tuple[FloatArray, FloatArray]:
+    """Brake pressure and spool position along a slow sweep of spool drive force.
+
+    With both metering edges closed (|x_v| <= x_0) the blind cavity holds its
+    pressure; otherwise the open edge fills or drains it until the spool returns to
+    that edge (or the pressure reaches P_h or P_r).
+    """
+    pb = pb0
+    pbs = np.empty_like(drive)
+    xvs = np.empty_like(drive)
+    k, af, x0 = m.spring, m.feedback_area, m.overlap
+    for n, g in enumerate(drive.tolist()):
+        xv = _spool_balance_position(g, pb, m)
+        if xv > x0:
+            pb = min(m.ret + (g - k * x0) / af, m.supply)
+            xv = _spool_balance_position(g, pb, m)
+        elif xv < -x0:
+            pb = max(m.ret + (g + k * x0) / af, m.ret)
+            xv = _spool_balance_position(g, pb, m)
+        pbs[n] = pb
+        xvs[n] = xv
+    return pbs, xvs
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StaticCharacteristic:
+    """Quasi-static pressure-current characteristic (Fig 4; model.md section 3).
+
+    Attributes
+    ----------
+    currents : ndarray
+        Increasing coil currents of the sweep. [A]
+    rising : ndarray
+        Brake pressure on the rising branch (sweep up from rest). [Pa]
+    falling : ndarray
+        Brake pressure on the falling branch (sweep back down from the top). [Pa]
+    spool_rising, spool_falling : ndarray
+        Spool position on each branch. [m]
+    flapper_offset : ndarray
+        Settled flapper offset (the same on both branches). [m]
+    clearance : float
+        Zero-position clearance. [m]
+    model : str
+        Model variant.
+    """
+
+    currents: FloatArray
+    rising: FloatArray
+    falling: FloatArray
+    spool_rising: FloatArray
+    spool_falling: FloatArray
+    flapper_offset: FloatArray
+    clearance: float
+    model: str
+
+
+def _check_currents(currents: npt.ArrayLike) -> FloatArray:
+    arr = np.asarray(currents, dtype=float)
+    allowed = "a 1-D array of at least 2 finite, increasing currents >= 0 A"
+    if arr.ndim != 1 or arr.size < 2 or not np.all(np.isfinite(arr)):
+        raise InputRangeError("currents", currents, allowed)
+    if np.any(np.diff(arr) <= 0.0) or arr[0] < 0.0:
+        raise InputRangeError("currents", currents, allowed)
+    return arr
+
+
+def static_characteristic(
+    valve: ValveType,
+    currents: npt.ArrayLike,
+    *,
+    clearance: float | None = None,
+    model: ModelName = "nonlinear",
+) -> StaticCharacteristic:
+    """Compute the quasi-static brake pressure against current, both directions.
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    currents : array_like
+        Increasing currents >= 0 of the sweep (at least 2). The rising branch starts
+        from the rest state (P_b = P_r) at ``currents[0]``; the falling branch
+        returns from the last current. [A]
+    clearance : float or None, optional
+        Zero-position clearance, ``0 < clearance <= 2 * initial``; default the
+        initial one. [m]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    StaticCharacteristic
+        Rising and falling branches; their difference is the hysteresis that the
+        spool overlap causes.
+
+    Raises
+    ------
+    InputRangeError
+        On bad currents, clearance or model name.
+
+    Notes
+    -----
+    The algebraic limit of the model for a sweep slow against every time constant
+    (the 1.2 mA/s sweep of model.md section 3). At each current the armature
+    torque balance (eqs 1-4) with blocked-load pilot pressures (flows through
+    fixed orifice and nozzle equal) gives :math:`P_p`, and the spool force
+    balance (eq 7) gives :math:`x_v` for the cavity pressure held. While
+    :math:`|x_v| \\le x_0` both edges are closed and the blind cavity (eq 10) keeps
+    its pressure; otherwise the open edge moves :math:`P_b` until the spool is
+    back on that edge:
+    :math:`P_b = P_r + (A_v P_p - F_0 \\mp (k_h + k_s) x_0)/A_f`, clipped to
+    :math:`[P_r, P_h]`. The band between the branches is
+    :math:`2 (k_h + k_s) x_0 / A_f`.
+    """
+    x = check_clearance(valve, clearance)
+    m = _coefficients(valve, x, _check_model(model))
+    cur = _check_currents(currents)
+    theta = _equilibrium_angle(cur, m)
+    pp = _pilot_pressure_difference(theta, m)
+    drive = m.control_area * pp - m.preload
+    rest = _initial(m)
+    up, xv_up = _quasi_static_sweep(drive, m, rest[6])
+    down_r, xv_down_r = _quasi_static_sweep(drive[::-1].copy(), m, float(up[-1]))
+    return StaticCharacteristic(
+        currents=cur,
+        rising=up,
+        falling=down_r[::-1].copy(),
+        spool_rising=xv_up,
+        spool_falling=xv_down_r[::-1].copy(),
+        flapper_offset=theta * m.flapper_length,
+        clearance=x,
+        model=model,
+    )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SettledState:
+    """Algebraic equilibrium of the valve at a held current.
+
+    Attributes
+    ----------
+    current : float
+        Coil current. [A]
+    state : ndarray, shape (7,)
+        Equilibrium state (columns :data:`STATE_NAMES`; velocities zero).
+    brake_pressure : float
+        Settled brake pressure. [Pa]
+    flapper_offset : float
+        Settled flapper offset. [m]
+    spool_position : float
+        Settled spool position. [m]
+    clearance : float
+        Zero-position clearance. [m]
+    """
+
+    current: float
+    state: FloatArray
+    brake_pressure: float
+    flapper_offset: float
+    spool_position: float
+    clearance: float
+
+
+def settled_state(
+    valve: ValveType,
+    current: float,
+    clearance: float | None = None,
+    *,
+    branch: Literal["rising", "falling"] = "rising",
+    model: ModelName = "nonlinear",
+) -> SettledState:
+    """Compute the equilibrium reached when ``current`` is approached slowly.
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    current : float
+        Held coil current, ``0 <= current <= 10 * rated``. [A]
+    clearance : float or None, optional
+        Zero-position clearance; default the initial one. [m]
+    branch : {"rising", "falling"}, optional
+        Approach from below (from rest) or from above (from the rated current, or
+        from ``current`` itself when it is above the rated current).
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    SettledState
+        The equilibrium.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad current, clearance, branch or model name.
+
+    Notes
+    -----
+    Uses the quasi-static solver of :func:`static_characteristic` on a sweep of
+    401 points ending at ``current`` (801 for the falling branch): the armature
+    torque balance (eqs 1-4 with :math:`\\omega = 0`), the blocked-load nozzle
+    pressures :math:`P_{1,2} = P_r + (P_h - P_r)\\,C_j^2 A_j^2/(C_j^2 A_j^2 +
+    (C_p \\pi d_N L_{d1,2})^2)`, and the spool force balance (eq 7) with the
+    overlap band holding :math:`P_b` (eq 10).
+    """
+    rated = valve.supply.rated_current
+    c = _finite("current", current, f"0 <= current <= {10 * rated:g} A")
+    if not 0.0 <= c <= 10 * rated:
+        raise InputRangeError("current", current, f"0 <= current <= {10 * rated:g} A")
+    if branch not in ("rising", "falling"):
+        raise InputRangeError("branch", branch, "'rising' or 'falling'")
+    top = max(c, rated)
+    if branch == "rising":
+        grid = np.linspace(0.0, c, 401) if c > 0.0 else np.array([0.0, 1e-12])
+        sc = static_characteristic(valve, grid, clearance=clearance, model=model)
+        k = -1 if c > 0.0 else 0
+        pb = float(sc.rising[k])
+        xv = float(sc.spool_rising[k])
+        xd = float(sc.flapper_offset[k])
+    else:
+        grid = np.linspace(0.0, top, 801)
+        grid = np.unique(np.append(grid, c))
+        sc = static_characteristic(valve, grid, clearance=clearance, model=model)
+        k = int(np.searchsorted(grid, c))
+        pb = float(sc.falling[k])
+        xv = float(sc.spool_falling[k])
+        xd = float(sc.flapper_offset[k])
+    m = _coefficients(valve, sc.clearance, model)
+    theta = np.array([xd / m.flapper_length])
+    p1, p2 = _nozzle_pressures(theta, m)
+    state = np.array([theta[0], 0.0, float(p1[0]), float(p2[0]), xv, 0.0, pb])
+    return SettledState(
+        current=c,
+        state=state,
+        brake_pressure=pb,
+        flapper_offset=xd,
+        spool_position=xv,
+        clearance=sc.clearance,
+    )
