@@ -32,6 +32,7 @@ References
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -46,7 +47,7 @@ from engine.model import (
     _check_model,
     _coefficients,
     _initial,
-    check_clearance,
+    check_gaps,
 )
 from engine.parameters import ValveType
 
@@ -75,7 +76,8 @@ class SimulationResult:
     nozzle_pressure_1, nozzle_pressure_2 : ndarray
         Nozzle back pressures :math:`P_1, P_2`. [Pa]
     clearance : float
-        Zero-position clearance :math:`x_{d0}` simulated. [m]
+        Zero-position clearance :math:`x_{d0}` simulated (the mean of the two
+        nozzle gaps). [m]
     model : str
         ``"nonlinear"`` or ``"linearised"``.
     command : CurrentCommand
@@ -90,6 +92,9 @@ class SimulationResult:
         Right-hand-side evaluations.
     jacobian_evaluations : int
         Analytic Jacobian evaluations.
+    clearance_by_nozzle : tuple of float
+        Gaps of nozzle 1 and nozzle 2 simulated (equal unless eroded
+        one-sidedly). [m]
     """
 
     t: FloatArray
@@ -107,6 +112,7 @@ class SimulationResult:
     steps: int
     function_evaluations: int
     jacobian_evaluations: int
+    clearance_by_nozzle: tuple[float, float] = (math.nan, math.nan)
 
 
 def simulate(
@@ -114,7 +120,7 @@ def simulate(
     command: CurrentCommand,
     duration: float,
     *,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     model: ModelName = "nonlinear",
     points: int | None = None,
     rtol: float = 1e-4,
@@ -133,9 +139,10 @@ def simulate(
     duration : float
         Simulated time from the rest state at t = 0, ``1e-9 <= duration <= 1e4``.
         [s]
-    clearance : float or None, optional
-        Zero-position clearance :math:`x_{d0}`; default the valve's initial one,
-        allowed ``0 < clearance <= 2 * initial``. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance :math:`x_{d0}`, or the gaps of nozzle 1 and
+        nozzle 2 after one-sided erosion (:func:`engine.model.check_gaps`);
+        default the valve's initial one, allowed ``0 < gap <= 2 * initial``. [m]
     model : {"nonlinear", "linearised"}, optional
         Model variant (default ``"nonlinear"``).
     points : int or None, optional
@@ -187,7 +194,8 @@ def simulate(
     paper's pulse is within 0.003 MPa of a converged solution (model.md
     section 3).
     """
-    x = check_clearance(valve, clearance)
+    gaps = check_gaps(valve, clearance)
+    x = 0.5 * (gaps[0] + gaps[1])
     _check_model(model)
     dur = _finite("duration", duration, "1e-9 s <= duration <= 1e4 s")
     if not 1e-9 <= dur <= 1e4:
@@ -210,7 +218,7 @@ def simulate(
         raise InputRangeError("method", method, "'bdf' or 'rosenbrock'")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise InputRangeError("max_steps", max_steps, "an integer >= 1")
-    m = _coefficients(valve, x, model)
+    m = _coefficients(valve, gaps, model)
     t_out = np.linspace(0.0, dur, n)
     if method == "bdf":
         ys, steps, nfe, nje = _integrate_odepack(
@@ -238,4 +246,5 @@ def simulate(
         steps=steps,
         function_evaluations=nfe,
         jacobian_evaluations=nje,
+        clearance_by_nozzle=gaps,
     )

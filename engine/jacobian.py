@@ -24,7 +24,7 @@ from engine.model import (
     _check_state,
     _Coefficients,
     _coefficients,
-    check_clearance,
+    check_gaps,
 )
 from engine.parameters import ValveType
 
@@ -51,6 +51,7 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
     inv_j = 1.0 / m.inertia
     r = m.flapper_length
     x0 = m.clearance
+    x02 = m.clearance_2
     ck, cc = m.contact_k, m.contact_c
     knj = m.net_stiffness * inv_j
     baj = m.armature_damping * inv_j
@@ -100,7 +101,7 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
         if pen > 0.0:
             rate = r * om
         else:
-            pen = -xd - x0
+            pen = -xd - x02
             rate = -r * om
         if pen > 0.0:
             if pen < ramp:
@@ -114,7 +115,7 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
             jm[1, 1] = -baj
         if not linear:
             g1 = x0 - xd
-            g2 = x0 + xd
+            g2 = x02 + xd
             da = ph - p1
             sa = da * da + d2
             ra = sqrt(sqrt(sa))
@@ -214,7 +215,7 @@ def jacobian(
     t: float,
     y: npt.ArrayLike,
     valve: ValveType,
-    clearance: float | None,
+    clearance: float | tuple[float, float] | None,
     command: CurrentCommand,
     *,
     model: ModelName = "nonlinear",
@@ -229,8 +230,9 @@ def jacobian(
         State, ordered as :data:`STATE_NAMES`. [rad, rad s⁻¹, Pa, Pa, m, m s⁻¹, Pa]
     valve : ValveType
         Valve parameters.
-    clearance : float or None
-        Zero-position clearance; ``None``: the initial one. [m]
+    clearance : float, pair of float, or None
+        Zero-position clearance, or the two nozzle gaps
+        (:func:`engine.model.check_gaps`); ``None``: the initial one. [m]
     command : CurrentCommand
         Coil current.
     model : {"nonlinear", "linearised"}, optional
@@ -262,7 +264,7 @@ def jacobian(
     The tests check every entry against central differences, in contact and on
     both stops.
     """
-    x = check_clearance(valve, clearance)
+    x = check_gaps(valve, clearance)
     tt = _finite("t", t, "a finite time [s]")
     m = _coefficients(valve, x, _check_model(model))
     return _jac_array(_check_state(y), command.current(tt), m)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from engine.duty import duty_rate_table, mean_depth_per_cycle, uses_duty_model
 from engine.erosion import TABLE4_DYNAMIC_RATE, dynamic_erosion_rate, dynamic_rate_table
 from engine.exceptions import InputRangeError
 from engine.parameters import ValveType
@@ -196,9 +197,18 @@ def valve_depth_per_cycle(valve: ValveType, clearance: float | None = None) -> f
     -----
     At the type's initial clearance the rate is simulated (cached); elsewhere it
     is read from :func:`engine.erosion.dynamic_rate_table` (computed once per
-    type), so a request never runs a simulation of its own.
+    type), so a request never runs a simulation of its own. A type with its own
+    duty profile or per-nozzle erosion (:func:`engine.duty.uses_duty_model`)
+    gives the growth of its mean gap, :math:`(k_1 + k_2)/2` summed over the duty
+    (:func:`engine.duty.mean_depth_per_cycle`, :func:`engine.duty.duty_rate_table`).
     """
     wear = valve.wear
+    if uses_duty_model(valve):
+        # the type's duty profile and/or per-nozzle erosion: the mean gap's rate
+        if clearance is None or clearance == valve.pilot.initial_clearance:
+            return mean_depth_per_cycle(valve)
+        k1, k2 = duty_rate_table(valve)(_positive("clearance", clearance, "m"))
+        return 0.5 * (k1 + k2)
     if clearance is None or clearance == valve.pilot.initial_clearance:
         rate = dynamic_erosion_rate(valve)
     else:
@@ -376,10 +386,16 @@ def wear_map(
 @functools.lru_cache(maxsize=64)
 def _feedback_map(valve: ValveType) -> WearMap:
     """G(x) = integral of dx / k(x) over the dynamic-rate table (trapezoid, 4001)."""
-    table = dynamic_rate_table(valve)
-    lo, hi = table.clearances[0], table.clearances[-1]
-    grid = np.linspace(lo, hi, 4001)
-    k = valve.wear.erosion_time_per_flight * table(grid) / valve.wear.eroded_density
+    if uses_duty_model(valve):
+        duty = duty_rate_table(valve)
+        grid = np.linspace(duty.clearances[0], duty.clearances[-1], 4001)
+        k = duty.mean_depth(grid)
+    else:
+        table = dynamic_rate_table(valve)
+        lo, hi = table.clearances[0], table.clearances[-1]
+        grid = np.linspace(lo, hi, 4001)
+        k = valve.wear.erosion_time_per_flight * table(grid)
+        k /= valve.wear.eroded_density
     inv = 1.0 / k
     steps = np.diff(grid) * 0.5 * (inv[1:] + inv[:-1])
     potential = np.concatenate(([0.0], np.cumsum(steps)))

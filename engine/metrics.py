@@ -285,7 +285,7 @@ def step_metrics(
 
 def pulse_metrics(
     valve: ValveType,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     *,
     amplitude: float | None = None,
     width: float = 0.2,
@@ -299,8 +299,9 @@ def pulse_metrics(
     ----------
     valve : ValveType
         Valve parameters.
-    clearance : float or None, optional
-        Zero-position clearance; default the initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, or the two nozzle gaps
+        (:func:`engine.model.check_gaps`); default the initial one. [m]
     amplitude : float or None, optional
         Pulse current; default the rated current (60 mA). [A]
     width : float, optional
@@ -397,7 +398,7 @@ def static_metrics(
 
 def valve_static_metrics(
     valve: ValveType,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     *,
     points: int = 1201,
 ) -> StaticMetrics:
@@ -407,8 +408,9 @@ def valve_static_metrics(
     ----------
     valve : ValveType
         Valve parameters.
-    clearance : float or None, optional
-        Zero-position clearance; default the initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, or the two nozzle gaps
+        (:func:`engine.model.check_gaps`); default the initial one. [m]
     points : int, optional
         Currents in the sweep (default 1201: 0.05 mA steps to 60 mA), >= 11.
 

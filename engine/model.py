@@ -66,7 +66,9 @@ from engine.parameters import ValveType
 __all__ = [
     "MAX_CLEARANCE_FACTOR",
     "STATE_NAMES",
+    "Gaps",
     "check_clearance",
+    "check_gaps",
     "initial_state",
     "rhs",
 ]
@@ -106,7 +108,8 @@ class _Coefficients(NamedTuple):
     armature_damping: float
     flapper_length: float
     nozzle_area: float
-    clearance: float
+    clearance: float  # gap of nozzle 1 [m]
+    clearance_2: float  # gap of nozzle 2 [m] (equal to clearance when symmetric)
     perimeter: float  # C_p pi d_N [m]
     fixed: float  # C_j A_j [m^2]
     root: float  # sqrt(2/rho)
@@ -171,7 +174,57 @@ def check_clearance(valve: ValveType, clearance: float | None) -> float:
     return c
 
 
-def _coefficients(valve: ValveType, clearance: float, model: str) -> _Coefficients:
+Gaps = tuple[float, float]
+"""Zero-position gaps of nozzle 1 and nozzle 2, :math:`(x_{d01}, x_{d02})`. [m]"""
+
+
+def check_gaps(valve: ValveType, clearance: float | Gaps | None) -> Gaps:
+    """Validate one clearance or a pair of nozzle gaps and return the pair.
+
+    Parameters
+    ----------
+    valve : ValveType
+        The valve; its ``pilot.initial_clearance`` is the default and sets the
+        upper limit of each gap.
+    clearance : float, pair of float, or None
+        One zero-position clearance :math:`x_{d0}` for both nozzles, or the gaps
+        :math:`(x_{d01}, x_{d02})` of nozzle 1 (the one a positive current
+        approaches) and nozzle 2 after one-sided erosion; ``None``: the initial
+        clearance for both. [m]
+
+    Returns
+    -------
+    tuple of float
+        :math:`(x_{d01}, x_{d02})`. [m]
+
+    Raises
+    ------
+    InputRangeError
+        If a gap is not finite or outside
+        ``0 < gap <= MAX_CLEARANCE_FACTOR * initial_clearance``, or a sequence is
+        not of length 2.
+    """
+    if clearance is None or isinstance(clearance, int | float | np.floating):
+        x = check_clearance(valve, clearance)
+        return (x, x)
+    try:
+        first, second = clearance
+    except (TypeError, ValueError):
+        raise InputRangeError(
+            "clearance", clearance, "one clearance or a pair (gap 1, gap 2) [m]"
+        ) from None
+    return (check_clearance(valve, first), check_clearance(valve, second))
+
+
+def _coefficients(
+    valve: ValveType, clearance: float | Gaps, model: str
+) -> _Coefficients:
+    if isinstance(clearance, tuple):
+        gap_1, gap_2 = float(clearance[0]), float(clearance[1])
+        # flow force, linearised gains and null taken at the mean gap
+        clearance = 0.5 * (gap_1 + gap_2)
+    else:
+        gap_1 = gap_2 = float(clearance)
     tm, pi_, sp, su = valve.torque_motor, valve.pilot, valve.spool, valve.supply
     oil = valve.oil
     dp = su.supply_pressure - su.return_pressure
@@ -207,7 +260,8 @@ def _coefficients(valve: ValveType, clearance: float, model: str) -> _Coefficien
         armature_damping=tm.armature_damping,
         flapper_length=pi_.flapper_length,
         nozzle_area=pi_.nozzle_area,
-        clearance=clearance,
+        clearance=gap_1,
+        clearance_2=gap_2,
         perimeter=perimeter,
         fixed=pi_.fixed_orifice_conductance,
         root=root,
@@ -276,6 +330,7 @@ def _compile_rhs(m: _Coefficients) -> RhsFunction:
     r = m.flapper_length
     rj = r * inv_j  # contact force on the tip -> angular acceleration
     x0 = m.clearance
+    x02 = m.clearance_2
     ck, cc = m.contact_k, m.contact_c
     cj = m.fixed * m.root
     cn = m.perimeter * m.root
@@ -312,7 +367,7 @@ def _compile_rhs(m: _Coefficients) -> RhsFunction:
             w = pen / ramp if pen < ramp else 1.0
             dom -= rj * (ck * pen + cc * r * om * w)
         else:
-            pen = -xd - x0
+            pen = -xd - x02
             if pen > 0.0:
                 w = pen / ramp if pen < ramp else 1.0
                 dom += rj * (ck * pen - cc * r * om * w)
@@ -329,7 +384,7 @@ def _compile_rhs(m: _Coefficients) -> RhsFunction:
             if g > 0.0:
                 a = p1 - pr
                 q1 -= cn * g * a / sqrt(sqrt(a * a + d2))
-            g = x0 + xd
+            g = x02 + xd
             if g > 0.0:
                 a = p2 - pr
                 q2 -= cn * g * a / sqrt(sqrt(a * a + d2))
@@ -395,7 +450,7 @@ def rhs(
     t: float,
     y: npt.ArrayLike,
     valve: ValveType,
-    clearance: float | None,
+    clearance: float | Gaps | None,
     command: CurrentCommand,
     *,
     model: ModelName = "nonlinear",
@@ -410,8 +465,9 @@ def rhs(
         State, ordered as :data:`STATE_NAMES`. [rad, rad s⁻¹, Pa, Pa, m, m s⁻¹, Pa]
     valve : ValveType
         Valve parameters.
-    clearance : float or None
-        Zero-position clearance :math:`x_{d0}`; ``None``: the initial one. [m]
+    clearance : float, pair of float, or None
+        Zero-position clearance :math:`x_{d0}`, or the two nozzle gaps
+        (:func:`check_gaps`); ``None``: the initial one. [m]
     command : CurrentCommand
         Coil current.
     model : {"nonlinear", "linearised"}, optional
@@ -451,37 +507,41 @@ def rhs(
     :math:`\\dot P_{1,2} = \\pm\\frac{E_y}{V_p}(k_{qp} x_d - k_{cp} P_p - A_v v_v)`
     with :math:`P_p = P_1 - P_2` (eqs 21-23).
     """
-    x = check_clearance(valve, clearance)
+    x = check_gaps(valve, clearance)
     tt = _finite("t", t, "a finite time [s]")
     m = _coefficients(valve, x, _check_model(model))
     return np.array(_rhs_list(_check_state(y), command.current(tt), m))
 
 
+def _blocked_null(m: _Coefficients, gap: float) -> float:
+    a2 = (m.perimeter * gap / m.fixed) ** 2
+    p0 = m.ret + (m.supply - m.ret) / (1.0 + a2)
+    # Newton polish on the smoothed flow balance Q_j(P) = Q_n(P)
+    cn = m.perimeter * gap
+    for _ in range(4):
+        g = m.fixed * _ss(m.supply - p0, m.delta) - cn * _ss(p0 - m.ret, m.delta)
+        dg = -m.fixed * _dss(m.supply - p0, m.delta) - cn * _dss(p0 - m.ret, m.delta)
+        p0 -= g / dg
+    return p0
+
+
 def _initial(m: _Coefficients) -> list[float]:
     if m.linear:
-        p0 = m.null_pressure
+        p0 = p02 = m.null_pressure
     else:
-        a2 = (m.perimeter * m.clearance / m.fixed) ** 2
-        p0 = m.ret + (m.supply - m.ret) / (1.0 + a2)
-        # Newton polish on the smoothed flow balance Q_j(P) = Q_n(P)
-        cn = m.perimeter * m.clearance
-        for _ in range(4):
-            g = m.fixed * _ss(m.supply - p0, m.delta) - cn * _ss(p0 - m.ret, m.delta)
-            dg = -m.fixed * _dss(m.supply - p0, m.delta) - cn * _dss(
-                p0 - m.ret, m.delta
-            )
-            p0 -= g / dg
+        p0 = _blocked_null(m, m.clearance)
+        p02 = p0 if m.clearance_2 == m.clearance else _blocked_null(m, m.clearance_2)
     xv = -m.preload / m.spring
     if xv < -m.stop_neg:
         xv = -(m.preload + m.stop_k * m.stop_neg) / (m.spring + m.stop_k)
     elif xv > m.stop_pos:
         xv = (-m.preload + m.stop_k * m.stop_pos) / (m.spring + m.stop_k)
-    return [0.0, 0.0, p0, p0, xv, 0.0, m.ret]
+    return [0.0, 0.0, p0, p02, xv, 0.0, m.ret]
 
 
 def initial_state(
     valve: ValveType,
-    clearance: float | None = None,
+    clearance: float | Gaps | None = None,
     *,
     model: ModelName = "nonlinear",
 ) -> FloatArray:
@@ -491,16 +551,18 @@ def initial_state(
     ----------
     valve : ValveType
         Valve parameters.
-    clearance : float or None, optional
-        Zero-position clearance; ``None``: the initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, or the two nozzle gaps (:func:`check_gaps`);
+        ``None``: the initial one. [m]
     model : {"nonlinear", "linearised"}, optional
         Model variant.
 
     Returns
     -------
     ndarray, shape (7,)
-        Flapper centred and at rest, :math:`P_1 = P_2` at the blocked null
-        :math:`P_r + (P_h - P_r)/(1 + a^2)`, spool at rest against its preload,
+        Flapper centred and at rest, each nozzle pressure at its own blocked
+        null :math:`P_r + (P_h - P_r)/(1 + a_k^2)` (:math:`P_1 = P_2` with equal
+        gaps), spool at rest against its preload,
         :math:`P_b = P_r`.
 
     Raises
@@ -517,5 +579,5 @@ def initial_state(
     :math:`P_b = P_r`: :math:`x_v = -F_0/(k_h + k_s)`, or on a stop's penalty if
     that is beyond the stroke.
     """
-    x = check_clearance(valve, clearance)
+    x = check_gaps(valve, clearance)
     return np.array(_initial(_coefficients(valve, x, _check_model(model))))

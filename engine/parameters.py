@@ -291,6 +291,19 @@ class Wear:
     erosion_curve_rates : tuple of float or None
         Erosion rates at ``erosion_curve_distances`` at contamination level 6.
         [kg m⁻² s⁻¹]
+    erosion : {"symmetric", "per_nozzle"}
+        ``"symmetric"`` (default, the paper): both nozzle gaps grow at the
+        approached face's dynamic rate. ``"per_nozzle"``: each gap grows at its
+        own face's dynamic rate under the duty (:mod:`engine.duty`), so a
+        unipolar current wears one side faster.
+    duty_names : tuple of str or None
+        Names of the duty segments of one flight cycle (taxi, landing braking,
+        ...). ``None`` (default): one segment, the rated current held for
+        ``erosion_time_per_flight`` (the paper's duty).
+    duty_currents : tuple of float or None
+        Coil current of each duty segment, ``|i| <= 10 x rated``. [A]
+    duty_times : tuple of float or None
+        Pressurised time of each duty segment per flight cycle, > 0. [s]
     """
 
     eroded_density: float = 1070.0
@@ -298,6 +311,10 @@ class Wear:
     failure_threshold: float | None = None
     erosion_curve_distances: tuple[float, ...] | None = None
     erosion_curve_rates: tuple[float, ...] | None = None
+    erosion: str = "symmetric"
+    duty_names: tuple[str, ...] | None = None
+    duty_currents: tuple[float, ...] | None = None
+    duty_times: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -399,16 +416,41 @@ PAPER_VALVE = ValveType(
 )
 """The paper's valve: reproduces Table 2, the 61 µm threshold and Table 4."""
 
+STEEL_DUTY_NAMES = (
+    "pressurised idle",
+    "taxi braking",
+    "landing braking",
+    "parking brake",
+)
+"""Segments of the ``nfpsv-steel`` duty (see :data:`STEEL_VALVE`)."""
+
 STEEL_VALVE = dataclasses.replace(
     PAPER_VALVE,
     name="nfpsv-steel",
     description=(
         "The paper's valve with physically consistent wear settings: steel flapper "
-        "(7850 kg/m3) and 20 min of erosion per flight (the mission profile, Fig 18)."
+        "(7850 kg/m3), 20 min pressurised per flight (the mission profile, Fig 18) "
+        "split into a typical duty, and per-nozzle (one-sided) erosion."
     ),
-    wear=Wear(eroded_density=7850.0, erosion_time_per_flight=1200.0),
+    wear=Wear(
+        eroded_density=7850.0,
+        erosion_time_per_flight=1200.0,
+        erosion="per_nozzle",
+        duty_names=STEEL_DUTY_NAMES,
+        duty_currents=(0.0, 15.0 * MILLIAMPERE, 30.0 * MILLIAMPERE, 60.0 * MILLIAMPERE),
+        duty_times=(870.0, 150.0, 60.0, 120.0),
+    ),
 )
-"""Physically consistent preset: steel flapper, 20 min of erosion per flight."""
+"""Physically consistent preset: steel flapper, a typical duty, per-nozzle erosion.
+
+The duty of one flight cycle (20 min pressurised in all, the paper's Fig 18
+mission profile; the segment split is valve-life's assumption, documented in
+``docs/model.md``, "Duty profile"): pressurised idle at 0 mA for 870 s (system
+pressurised, brakes released: before pushback, taxi without braking, after
+landing), taxi braking at 15 mA (about 4 MPa, light snubs) for 150 s, landing
+braking at 30 mA (about 10 MPa, a medium autobrake stop) for 60 s, parking brake
+held through the servo valve at the rated 60 mA (21 MPa) for 120 s.
+"""
 
 PRESETS: Mapping[str, ValveType] = MappingProxyType(
     {v.name: v for v in (PAPER_VALVE, STEEL_VALVE)}

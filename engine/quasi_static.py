@@ -9,6 +9,8 @@ both sweep directions, :func:`settled_state` one equilibrium.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,13 +25,14 @@ from engine.model import (
     _Coefficients,
     _coefficients,
     _initial,
-    check_clearance,
+    check_gaps,
 )
 from engine.parameters import ValveType
 
 __all__ = [
     "SettledState",
     "StaticCharacteristic",
+    "null_current",
     "settled_state",
     "static_characteristic",
 ]
@@ -44,7 +47,7 @@ def _pilot_pressure_difference(theta: FloatArray, m: _Coefficients) -> FloatArra
         return np.asarray(m.kqp / m.kcp * r * theta, dtype=float)
     cj2 = m.fixed * m.fixed
     g1 = np.maximum(m.clearance - r * theta, 0.0)
-    g2 = np.maximum(m.clearance + r * theta, 0.0)
+    g2 = np.maximum(m.clearance_2 + r * theta, 0.0)
     c1 = (m.perimeter * g1) ** 2
     c2 = (m.perimeter * g2) ** 2
     dp = m.supply - m.ret
@@ -60,7 +63,7 @@ def _nozzle_pressures(
         return m.null_pressure + 0.5 * pp, m.null_pressure - 0.5 * pp
     cj2 = m.fixed * m.fixed
     g1 = np.maximum(m.clearance - r * theta, 0.0)
-    g2 = np.maximum(m.clearance + r * theta, 0.0)
+    g2 = np.maximum(m.clearance_2 + r * theta, 0.0)
     dp = m.supply - m.ret
     p1 = m.ret + dp * cj2 / (cj2 + (m.perimeter * g1) ** 2)
     p2 = m.ret + dp * cj2 / (cj2 + (m.perimeter * g2) ** 2)
@@ -74,14 +77,14 @@ def _equilibrium_angle(currents: FloatArray, m: _Coefficients) -> FloatArray:
     :math:`K_t i - K_{net}\\theta - r A_p P_p(\\theta) + T_c(\\theta) = 0`.
     """
     r = m.flapper_length
-    limit = 4.0 * m.clearance / r
+    limit = 4.0 * max(m.clearance, m.clearance_2) / r
     lo = np.full(currents.shape, -limit)
     hi = np.full(currents.shape, limit)
 
     def torque(th: FloatArray) -> FloatArray:
         xd = r * th
         contact = -m.contact_k * np.maximum(xd - m.clearance, 0.0)
-        contact += m.contact_k * np.maximum(-xd - m.clearance, 0.0)
+        contact += m.contact_k * np.maximum(-xd - m.clearance_2, 0.0)
         out = (
             m.torque_constant * currents
             - m.net_stiffness * th
@@ -152,9 +155,11 @@ class StaticCharacteristic:
     flapper_offset : ndarray
         Settled flapper offset (the same on both branches). [m]
     clearance : float
-        Zero-position clearance. [m]
+        Zero-position clearance (the mean of the two gaps). [m]
     model : str
         Model variant.
+    clearance_by_nozzle : tuple of float
+        Gaps of nozzle 1 and nozzle 2 (equal unless eroded one-sidedly). [m]
     """
 
     currents: FloatArray
@@ -165,6 +170,7 @@ class StaticCharacteristic:
     flapper_offset: FloatArray
     clearance: float
     model: str
+    clearance_by_nozzle: tuple[float, float] = (math.nan, math.nan)
 
 
 def _check_currents(currents: npt.ArrayLike) -> FloatArray:
@@ -181,7 +187,7 @@ def static_characteristic(
     valve: ValveType,
     currents: npt.ArrayLike,
     *,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     model: ModelName = "nonlinear",
 ) -> StaticCharacteristic:
     """Compute the quasi-static brake pressure against current, both directions.
@@ -194,9 +200,10 @@ def static_characteristic(
         Increasing currents >= 0 of the sweep (at least 2). The rising branch starts
         from the rest state (P_b = P_r) at ``currents[0]``; the falling branch
         returns from the last current. [A]
-    clearance : float or None, optional
-        Zero-position clearance, ``0 < clearance <= 2 * initial``; default the
-        initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, ``0 < clearance <= 2 * initial``, or the two
+        nozzle gaps (:func:`engine.model.check_gaps`); default the initial one.
+        [m]
     model : {"nonlinear", "linearised"}, optional
         Model variant.
 
@@ -225,7 +232,7 @@ def static_characteristic(
     :math:`[P_r, P_h]`. The band between the branches is
     :math:`2 (k_h + k_s) x_0 / A_f`.
     """
-    x = check_clearance(valve, clearance)
+    x = check_gaps(valve, clearance)
     m = _coefficients(valve, x, _check_model(model))
     cur = _check_currents(currents)
     theta = _equilibrium_angle(cur, m)
@@ -241,8 +248,9 @@ def static_characteristic(
         spool_rising=xv_up,
         spool_falling=xv_down_r[::-1].copy(),
         flapper_offset=theta * m.flapper_length,
-        clearance=x,
+        clearance=0.5 * (x[0] + x[1]),
         model=model,
+        clearance_by_nozzle=x,
     )
 
 
@@ -277,7 +285,7 @@ class SettledState:
 def settled_state(
     valve: ValveType,
     current: float,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     *,
     branch: Literal["rising", "falling"] = "rising",
     model: ModelName = "nonlinear",
@@ -339,7 +347,7 @@ def settled_state(
         pb = float(sc.falling[k])
         xv = float(sc.spool_falling[k])
         xd = float(sc.flapper_offset[k])
-    m = _coefficients(valve, sc.clearance, model)
+    m = _coefficients(valve, sc.clearance_by_nozzle, model)
     theta = np.array([xd / m.flapper_length])
     p1, p2 = _nozzle_pressures(theta, m)
     state = np.array([theta[0], 0.0, float(p1[0]), float(p2[0]), xv, 0.0, pb])
@@ -351,3 +359,36 @@ def settled_state(
         spool_position=xv,
         clearance=sc.clearance,
     )
+
+
+def null_current(
+    valve: ValveType, clearance: float | tuple[float, float] | None = None
+) -> float:
+    """Coil current that balances the nozzle pressures (the null; its shift).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    clearance : float, pair of float, or None, optional
+        One clearance, or the gaps :math:`(x_{d01}, x_{d02})` after one-sided
+        erosion; default the initial clearance. [m]
+
+    Returns
+    -------
+    float
+        :math:`i_0 = K_{net}\,\theta_0 / K_t` with
+        :math:`\theta_0 = (x_{d01} - x_{d02}) / (2 r)`: the current that holds the
+        flapper where both curtains are equal, so :math:`P_1 = P_2` in the blocked
+        pilot (eqs 1-4 with :math:`P_p = 0`). Zero with equal gaps; positive
+        when nozzle 1's gap is the larger. [A]
+
+    Raises
+    ------
+    InputRangeError
+        On a bad clearance.
+    """
+    g1, g2 = check_gaps(valve, clearance)
+    m = _coefficients(valve, (g1, g2), "nonlinear")
+    theta = (g1 - g2) / (2.0 * m.flapper_length)
+    return float(m.net_stiffness * theta / m.torque_constant)

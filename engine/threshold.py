@@ -139,6 +139,10 @@ class ThresholdResult:
         Regulation time at the initial clearance. [s]
     searched_up_to : float
         Largest clearance searched. [m]
+    clearance_by_nozzle : tuple of float or None
+        Per-nozzle erosion: the gaps of nozzle 1 and nozzle 2 at the threshold,
+        where the wear path crosses the failure boundary in the two-gap plane
+        (``None`` for symmetric erosion, where both equal ``clearance``). [m]
     """
 
     clearance: float
@@ -149,6 +153,7 @@ class ThresholdResult:
     brake_pressure: float | None = None
     initial_regulation_time: float | None = None
     searched_up_to: float = math.nan
+    clearance_by_nozzle: tuple[float, float] | None = None
 
 
 def _check_valve(valve: ValveType) -> None:
@@ -181,6 +186,15 @@ def failure_threshold(
         threshold is outside the allowed clearance range.
     IntegrationError
         If a simulation fails.
+
+    Notes
+    -----
+    With per-nozzle erosion (``wear.erosion = "per_nozzle"``) the criteria are
+    evaluated on the two-gap state :math:`(x_{d01}, x_{d02})` reached on the
+    type's wear path (:func:`engine.duty.nozzle_gaps`, the per-nozzle depths per
+    cycle at the initial clearance), and the threshold is the mean gap where the
+    path first crosses the eq 24 boundary; the search stops where the faster
+    gap reaches ``MAX_CLEARANCE_FACTOR`` times the initial clearance.
     """
     _check_valve(valve)
     crit = FailureCriteria() if criteria is None else criteria
@@ -210,13 +224,21 @@ def failure_threshold(
             searched_up_to=float(fixed),
         )
 
+    gaps_at = _wear_path(valve)
+    if gaps_at is not None:
+        g1, g2 = gaps_at(x_max)
+        fastest = max(g1, g2)
+        x_max = x_init + (x_max - x_init) * (x_max - x_init) / (fastest - x_init)
     cache: dict[float, StepMetrics] = {}
 
     def metrics_at(x: float) -> StepMetrics:
         x = min(x, x_max)
         if x not in cache:
+            where: float | tuple[float, float] = (
+                x if gaps_at is None else _capped(valve, gaps_at(x))
+            )
             cache[x] = pulse_metrics(
-                valve, x, width=0.2, duration=0.2, rtol=_RTOL, atol=_RTOL
+                valve, where, width=0.2, duration=0.2, rtol=_RTOL, atol=_RTOL
             )
         return cache[x]
 
@@ -269,7 +291,29 @@ def failure_threshold(
         brake_pressure=metrics_at(x_fail).final_pressure,
         initial_regulation_time=new.regulation_time,
         searched_up_to=x_max,
+        clearance_by_nozzle=None if gaps_at is None else gaps_at(float(x_fail)),
     )
+
+
+def _wear_path(valve: ValveType) -> Callable[[float], tuple[float, float]] | None:
+    """Mean gap -> both gaps on the type's wear path (None: symmetric)."""
+    if valve.wear.erosion != "per_nozzle":
+        return None
+    from engine.duty import nozzle_depth_per_cycle, nozzle_gaps
+
+    x0 = valve.pilot.initial_clearance
+    depths = nozzle_depth_per_cycle(valve)
+
+    def gaps_at(x: float) -> tuple[float, float]:
+        g1, g2 = nozzle_gaps(x, x0, depths)
+        return float(g1), float(g2)
+
+    return gaps_at
+
+
+def _capped(valve: ValveType, gaps: tuple[float, float]) -> tuple[float, float]:
+    top = MAX_CLEARANCE_FACTOR * valve.pilot.initial_clearance
+    return min(gaps[0], top), min(gaps[1], top)
 
 
 @functools.lru_cache(maxsize=256)
