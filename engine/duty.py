@@ -135,7 +135,9 @@ class DutyProfile:
         """
         return cls(
             tuple(
-                DutySegment(str(s["name"]), float(s["current_a"]), float(s["duration_s"]))
+                DutySegment(
+                    str(s["name"]), float(s["current_a"]), float(s["duration_s"])
+                )
                 for s in data["segments"]
             )
         )
@@ -233,7 +235,7 @@ def _face_rates(
 
     key = _wear_key(valve)
     clearance: float | tuple[float, float] = gaps[0] if gaps[0] == gaps[1] else gaps
-    t, x = _flapper_motion(key, clearance, current, DUTY_DURATION)  # type: ignore[arg-type]
+    t, x = _flapper_motion(key, clearance, current, DUTY_DURATION)
     curve = erosion_curve(valve)
     span = t[-1] - t[0]
     e1 = float(np.trapezoid(curve(gaps[0] - x), t) / span)

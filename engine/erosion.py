@@ -312,7 +312,10 @@ def time_average_rate(
 # ------------------------------------------------------------------- dynamics link
 @functools.lru_cache(maxsize=256)
 def _flapper_motion(
-    valve: ValveType, clearance: float, current: float, duration: float
+    valve: ValveType,
+    clearance: float | tuple[float, float],
+    current: float,
+    duration: float,
 ) -> tuple[FloatArray, FloatArray]:
     from engine.commands import CurrentCommand
     from engine.dynamics import simulate

@@ -10,7 +10,6 @@ both sweep directions, :func:`settled_state` one equilibrium.
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from typing import Literal
 
@@ -377,8 +376,8 @@ def null_current(
     Returns
     -------
     float
-        :math:`i_0 = K_{net}\,\theta_0 / K_t` with
-        :math:`\theta_0 = (x_{d01} - x_{d02}) / (2 r)`: the current that holds the
+        :math:`i_0 = K_{net}\\,\\theta_0 / K_t` with
+        :math:`\\theta_0 = (x_{d01} - x_{d02}) / (2 r)`: the current that holds the
         flapper where both curtains are equal, so :math:`P_1 = P_2` in the blocked
         pilot (eqs 1-4 with :math:`P_p = 0`). Zero with equal gaps; positive
         when nozzle 1's gap is the larger. [A]
