@@ -7,8 +7,8 @@ pressure is identically zero, and a small sine inside the hysteresis band
 therefore computed by simulation: the valve is settled at a bias current, then
 driven for four periods by :math:`i(t) = i_b + \\hat i \\sin(2\\pi f t)`
 (default 30 ± 6 mA, a ±2 MPa swing, well outside the 0.42 MPa band), and the
-first harmonic of :math:`P_b(t)` over the last two periods (the first two let the hysteresis loop
-establish) gives
+first harmonic of :math:`P_b(t)` over the last two periods (the first two let
+the hysteresis loop establish) gives
 
 .. math:: G(f) = \\frac{\\hat P_{b,1}(f)}{\\hat i}, \\qquad
    \\hat y_1 = \\frac{2}{T} \\int_T y(t)\\, e^{-j 2\\pi f t}\\, dt,
