@@ -26,7 +26,17 @@ class ClearancePublic(BaseModel):
     as_of_flight_cycles: int = Field(description="[flight cycles]")
     initial_clearance_um: float = Field(description="[µm]")
     erosion_um: float = Field(description="Erosion since installation. [µm]")
-    clearance_um: float = Field(description="Initial clearance plus erosion. [µm]")
+    clearance_um: float = Field(
+        description="Initial clearance plus erosion (the mean of the two gaps). [µm]"
+    )
+    clearance_by_nozzle_um: list[float] | None = Field(
+        default=None,
+        description=(
+            "Per-nozzle erosion (wear.erosion = 'per_nozzle'): the gaps of nozzle 1 "
+            "(the side a positive current approaches) and nozzle 2, whose mean is "
+            "clearance_um; null for symmetric erosion. [µm]"
+        ),
+    )
     clearance_p05_um: float = Field(description="5th percentile (Monte Carlo). [µm]")
     clearance_p50_um: float = Field(description="Median (Monte Carlo). [µm]")
     clearance_p95_um: float = Field(description="95th percentile (Monte Carlo). [µm]")
@@ -58,7 +68,15 @@ class RemainingLifePublic(BaseModel):
 
     valve_id: str
     as_of_flight_cycles: int = Field(description="[flight cycles]")
-    clearance_um: float = Field(description="[µm]")
+    clearance_um: float = Field(description="Mean nozzle gap. [µm]")
+    clearance_by_nozzle_um: list[float] | None = Field(
+        default=None,
+        description=(
+            "Per-nozzle erosion (wear.erosion = 'per_nozzle'): the gaps of nozzle 1 "
+            "(the side a positive current approaches) and nozzle 2, whose mean is "
+            "clearance_um; null for symmetric erosion. [µm]"
+        ),
+    )
     threshold_clearance_um: float = Field(description="[µm]")
     remaining_flight_cycles: int = Field(
         description=(

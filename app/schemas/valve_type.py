@@ -105,4 +105,12 @@ class ThresholdPublic(BaseModel):
     ] = Field(
         description="The criterion that sets the threshold ('fixed': set by type)."
     )
+    threshold_clearance_by_nozzle_um: list[float] | None = Field(
+        default=None,
+        description=(
+            "Per-nozzle erosion: the gaps of nozzle 1 and nozzle 2 where the type's "
+            "wear path crosses the eq 24 boundary in the two-gap plane (their mean "
+            "is threshold_clearance_um); null for symmetric erosion. [µm]"
+        ),
+    )
     criteria: CriteriaPublic

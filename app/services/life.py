@@ -31,8 +31,8 @@ from app.models import OilSample, Valve
 from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
-from app.services.valve_types import MODEL_VERSION
-from engine import erosion, history, life, uncertainty
+from app.services.valve_types import MODEL_VERSION, parameter_key
+from engine import duty, erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
 from engine.exceptions import InputRangeError, IntegrationError
@@ -68,6 +68,9 @@ def _compute_threshold(vt: ValveType) -> dict[str, Any]:
             for name, c in res.criteria.items()
         },
         "brake_pressure_mpa": _finite_or_none(res.brake_pressure, MEGAPASCAL),
+        "threshold_clearance_by_nozzle_um": None
+        if res.clearance_by_nozzle is None
+        else [g / MICROMETRE for g in res.clearance_by_nozzle],
     }
 
 
@@ -77,7 +80,10 @@ def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
     Run once when the type is created (``POST /valve-types``); stored with it.
     """
     try:
-        return {"threshold": _compute_threshold(vt), "rate6": _compute_rate6(vt)}
+        out = {"threshold": _compute_threshold(vt), "rate6": _compute_rate6(vt)}
+        if duty.uses_duty_model(vt):
+            out["duty_table"] = _compute_duty_table(vt)
+        return out
     except UnprocessableInput as exc:
         raise _unusable(vt, exc.detail) from None
     except (ArithmeticError, ValueError, RuntimeError) as exc:
@@ -139,6 +145,91 @@ def _compute_rate_table(vt: ValveType) -> dict[str, list[float]]:
     return {"clearances_m": list(table.clearances), "rates_kg_m2_s": list(table.rates)}
 
 
+def _compute_duty_table(vt: ValveType) -> dict[str, Any]:
+    with api_fields({}):
+        try:
+            return duty.duty_rate_table(vt).to_dict()
+        except (InputRangeError, IntegrationError) as exc:
+            raise UnprocessableInput(
+                f"The duty erosion rates of valve type {vt.name!r} cannot be "
+                f"computed: {exc}.",
+                [field_error(["valve_type"], "erosion rate not computable")],
+            ) from None
+
+
+def duty_table(
+    state: ServiceState, type_id: str, vt: ValveType
+) -> duty.DutyRateTable | None:
+    """The type's per-nozzle depth-per-cycle table over the duty (a type table:
+    computed once, persisted with the type); None for the paper's duty with
+    symmetric erosion.
+
+    The per-aircraft duty of a future aircraft record would replace the type's
+    duty here (a table per (type, duty) key); until aircraft are records of their
+    own, the duty is the type's.
+    """
+    if not duty.uses_duty_model(vt):
+        return None
+    data = state.types.derived(type_id, vt, "duty_table", _compute_duty_table)
+    return _parse_duty_table(state, type_id, vt, data)
+
+
+def _parse_duty_table(
+    state: ServiceState, type_id: str, vt: ValveType, data: dict[str, Any]
+) -> duty.DutyRateTable:
+    key = ("duty-table", parameter_key(vt))
+    hit: duty.DutyRateTable | None = state.answers.get(key)
+    if hit is None:
+        hit = duty.DutyRateTable.from_dict(data)
+        state.answers.put(key, hit)
+    return hit
+
+
+def nozzle_depths(
+    state: ServiceState, type_id: str, vt: ValveType, initial_clearance_um: float
+) -> tuple[float, float] | None:
+    """Per-nozzle depth per cycle at level 6 at install, or None if symmetric. [m]"""
+    if vt.wear.erosion != "per_nozzle":
+        return None
+    table = duty_table(state, type_id, vt)
+    assert table is not None
+    return table(_checked_install(table.clearances, initial_clearance_um))
+
+
+def clearance_by_nozzle_um(
+    state: ServiceState,
+    type_id: str,
+    vt: ValveType,
+    initial_clearance_um: float,
+    clearance_um: float,
+) -> list[float] | None:
+    """Both gaps at a mean clearance on the valve's wear path (per-nozzle types
+    only, else None). [µm]"""
+    depths = nozzle_depths(state, type_id, vt, initial_clearance_um)
+    if depths is None:
+        return None
+    g1, g2 = duty.nozzle_gaps(clearance_um, initial_clearance_um, depths)
+    return [float(g1), float(g2)]
+
+
+def _checked_install(
+    clearances: tuple[float, ...], initial_clearance_um: float
+) -> float:
+    x0 = initial_clearance_um * MICROMETRE
+    lo, hi = clearances[0], clearances[-1]
+    if not lo * (1 - 1e-12) <= x0 <= hi * (1 + 1e-12):
+        msg = (
+            f"{initial_clearance_um:g} µm is outside the range the wear model is "
+            f"tabulated for with this type: {lo / MICROMETRE:g} to "
+            f"{hi / MICROMETRE:g} µm"
+        )
+        raise UnprocessableInput(
+            f"initial_clearance_um: {msg}",
+            [field_error(["initial_clearance_um"], msg)],
+        )
+    return x0
+
+
 def dynamic_rate6(state: ServiceState, type_id: str, vt: ValveType) -> float:
     """Level-6 dynamic erosion rate at the type's initial clearance. [kg m⁻² s⁻¹]"""
     data = state.types.derived(type_id, vt, "rate6", _compute_rate6)
@@ -156,6 +247,12 @@ def depth_per_cycle(
     """
     wear = vt.wear
     x0 = initial_clearance_um * MICROMETRE
+    table_of_duty = duty_table(state, type_id, vt)
+    if table_of_duty is not None:
+        k1, k2 = table_of_duty(
+            _checked_install(table_of_duty.clearances, x0 / MICROMETRE)
+        )
+        return 0.5 * (k1 + k2)
     if math.isclose(x0, vt.pilot.initial_clearance, rel_tol=1e-12):
         rate = dynamic_rate6(state, type_id, vt)
     else:
@@ -358,6 +455,13 @@ def remaining_life(
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
         "clearance_um": det.clearance / MICROMETRE,
+        "clearance_by_nozzle_um": clearance_by_nozzle_um(
+            state,
+            valve.valve_type,
+            vt,
+            valve.initial_clearance_um,
+            det.clearance / MICROMETRE,
+        ),
         "threshold_clearance_um": th / MICROMETRE,
         "remaining_flight_cycles": _cycles(remaining),
         "predicted_failure_flight_cycles": _cycles(as_of + remaining),
@@ -445,6 +549,13 @@ def clearance(
         "initial_clearance_um": valve.initial_clearance_um,
         "erosion_um": est.erosion / MICROMETRE,
         "clearance_um": est.clearance / MICROMETRE,
+        "clearance_by_nozzle_um": clearance_by_nozzle_um(
+            state,
+            valve.valve_type,
+            vt,
+            valve.initial_clearance_um,
+            est.clearance / MICROMETRE,
+        ),
         "clearance_p05_um": dist.clearance_p05 / MICROMETRE,
         "clearance_p50_um": dist.clearance_p50 / MICROMETRE,
         "clearance_p95_um": dist.clearance_p95 / MICROMETRE,
@@ -632,6 +743,12 @@ def service_life(state: ServiceState, session: Session, body: Any) -> dict[str, 
     vt = state.types.resolve(session, body.valve_type)
     session.close()
     rate6 = dynamic_rate6(state, body.valve_type, vt)
+    if duty.uses_duty_model(vt):
+        # the duty's mean-gap growth as the equivalent rate over T_0 (eq 25)
+        k = depth_per_cycle(
+            state, body.valve_type, vt, vt.pilot.initial_clearance / MICROMETRE
+        )
+        rate6 = k * vt.wear.eroded_density / vt.wear.erosion_time_per_flight
     if body.erosion_allowance_um == "model":
         allowance = threshold_m(state, body.valve_type, vt) - vt.pilot.initial_clearance
         if allowance <= 0:

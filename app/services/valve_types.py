@@ -42,7 +42,14 @@ from engine.units import MICROMETRE
 logger = logging.getLogger("valve_life")
 
 NOT_OVERRIDABLE = frozenset(
-    {"wear.erosion_curve_distances", "wear.erosion_curve_rates"}
+    {
+        "wear.erosion_curve_distances",
+        "wear.erosion_curve_rates",
+        "wear.erosion",
+        "wear.duty_names",
+        "wear.duty_currents",
+        "wear.duty_times",
+    }
 )
 
 MODEL_VERSION = f"valve-life {app.__version__}"
@@ -62,7 +69,7 @@ def flat_parameters(vt: parameters.ValveType) -> dict[str, float | str | None]:
         component, attr = name.split(".", 1)
         value = getattr(getattr(vt, component), attr)
         if isinstance(value, tuple):
-            value = ",".join(f"{v:g}" for v in value)
+            value = ",".join(v if isinstance(v, str) else f"{v:g}" for v in value)
         out[name] = value
     return out
 
@@ -218,7 +225,13 @@ def create_type(
     overrides = dict(body.parameter_overrides_si)
     for key in overrides:
         if key in NOT_OVERRIDABLE:
-            msg = "a curve, not a number: it cannot be overridden through the API"
+            msg = (
+                "a curve, not a number: it cannot be overridden through the API"
+                if key.startswith("wear.erosion_curve")
+                else "a setting of the preset (erosion mode or duty profile), not a "
+                "number: it cannot be overridden through the API; base the type on "
+                "the preset that has it"
+            )
             raise UnprocessableInput(
                 f"parameter_overrides_si[{key!r}]: {msg}",
                 [field_error(["parameter_overrides_si", key], msg)],
