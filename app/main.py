@@ -12,6 +12,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 import app as app_package
+from app.api.routes import frequency as frequency_routes
 from app.api.routes import health, life, simulations, valve_types, valves
 from app.api.routes import plots as plot_routes
 from app.api.routes import ui as ui_routes
@@ -84,6 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(valve_types.router)
     application.include_router(valves.router)
     application.include_router(life.router)
+    application.include_router(frequency_routes.router)
     application.include_router(simulations.router)
     application.include_router(plot_routes.router)
     application.include_router(ui_routes.router)

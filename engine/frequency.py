@@ -416,7 +416,7 @@ class FrequencyTable:
     Attributes
     ----------
     clearances : tuple of float
-        Mean-gap nodes, increasing, the first the initial clearance. [m]
+        Mean-gap nodes, increasing; the initial clearance is one of them. [m]
     gaps_1, gaps_2 : tuple of float
         Gaps of nozzle 1 and nozzle 2 at each node (equal unless the type erodes
         per nozzle, then on its wear path). [m]
@@ -560,7 +560,11 @@ class FrequencyTable:
         )
 
 
-FREQUENCY_TABLE_SPAN = 20.0 * MICROMETRE
+FREQUENCY_TABLE_BELOW = 6.0 * MICROMETRE
+"""Span of the frequency table below the initial clearance (new valves set
+tighter). [m]"""
+
+FREQUENCY_TABLE_SPAN = 30.0 * MICROMETRE
 """Span of the frequency table above the initial (mean) clearance. [m]"""
 
 FREQUENCY_TABLE_STEP = 2.0 * MICROMETRE
@@ -579,9 +583,10 @@ def frequency_table(valve: ValveType) -> FrequencyTable:
     Returns
     -------
     FrequencyTable
-        Nodes every 2 µm from the initial clearance to 20 µm above it (mean gap;
-        per-nozzle types along their wear path, :func:`engine.duty.nozzle_gaps`),
-        at the default test (30 ± 6 mA over :data:`DEFAULT_FREQUENCIES`); gains
+        Nodes every 2 µm from 6 µm below to 30 µm above the initial clearance
+        (mean gap; above the initial clearance a per-nozzle type's nodes lie on
+        its wear path, :func:`engine.duty.nozzle_gaps`, below it both gaps are
+        equal, a new valve set tighter), at the default test (30 ± 6 mA over :data:`DEFAULT_FREQUENCIES`); gains
         relative to the new valve's gain at the lowest frequency.
 
     Raises
@@ -590,24 +595,24 @@ def frequency_table(valve: ValveType) -> FrequencyTable:
         If a simulation fails.
     """
     x0 = valve.pilot.initial_clearance
-    n = round(FREQUENCY_TABLE_SPAN / FREQUENCY_TABLE_STEP)
-    means = [x0 + k * FREQUENCY_TABLE_STEP for k in range(n + 1)]
+    below = round(FREQUENCY_TABLE_BELOW / FREQUENCY_TABLE_STEP)
+    above = round(FREQUENCY_TABLE_SPAN / FREQUENCY_TABLE_STEP)
+    means = [x0 + k * FREQUENCY_TABLE_STEP for k in range(-below, above + 1)]
+    pairs = [(s, s) for s in means]
     if valve.wear.erosion == "per_nozzle":
         from engine.duty import nozzle_depth_per_cycle, nozzle_gaps
 
         depths = nozzle_depth_per_cycle(valve)
-        pairs = []
-        for s in means:
-            g1, g2 = nozzle_gaps(s, x0, depths)
-            pairs.append((float(g1), float(g2)))
-    else:
-        pairs = [(s, s) for s in means]
+        for k, s in enumerate(means):
+            if s > x0:
+                g1, g2 = nozzle_gaps(s, x0, depths)
+                pairs[k] = (float(g1), float(g2))
     top = MAX_CLEARANCE_FACTOR * x0
     keep = [k for k, p in enumerate(pairs) if max(p) <= top]
     means = [means[k] for k in keep]
     pairs = [pairs[k] for k in keep]
     responses = [frequency_response(valve, p) for p in pairs]
-    ref = responses[0].gain[0]
+    ref = responses[below].gain[0]
     return FrequencyTable(
         clearances=tuple(means),
         gaps_1=tuple(p[0] for p in pairs),

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from app.plots.charts import (
         clearance,
         erosion_rate,
+        frequency_response,
         pressure_current,
         remaining_life,
         service_life,
@@ -29,6 +30,7 @@ _CHARTS = frozenset(
     {
         "clearance",
         "erosion_rate",
+        "frequency_response",
         "pressure_current",
         "remaining_life",
         "service_life",
@@ -43,6 +45,7 @@ __all__ = [
     "Format",
     "clearance",
     "erosion_rate",
+    "frequency_response",
     "pressure_current",
     "remaining_life",
     "service_life",

@@ -1,4 +1,4 @@
-"""The six charts: plain data in API units (:mod:`app.plots.data`) to SVG or PNG.
+"""The seven charts: plain data in API units (:mod:`app.plots.data`) to SVG or PNG.
 
 Every function takes its dataclass and a format and returns the bytes. Axes are
 labelled with units in brackets; series differ by line style and marker, not by
@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
+    FrequencyResponsePlot,
     PressureCurrentPlot,
     RemainingLifePlot,
     ServiceLifePlot,
@@ -245,6 +246,23 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         linewidth=1.6,
         label="estimated clearance",
     )
+    if data.gap_1_um is not None and data.gap_2_um is not None:
+        ax.plot(
+            data.flight_cycles,
+            data.gap_1_um,
+            color=MID,
+            linestyle="--",
+            linewidth=1.2,
+            label="gap of nozzle 1 (approached side)",
+        )
+        ax.plot(
+            data.flight_cycles,
+            data.gap_2_um,
+            color=MID,
+            linestyle="-.",
+            linewidth=1.2,
+            label="gap of nozzle 2",
+        )
     xs = [s.flight_cycles for s in data.samples]
     ys = [s.clearance_um for s in data.samples]
     ax.plot(
@@ -298,6 +316,10 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         )
     lo = min(data.initial_clearance_um, min(data.clearance_um, default=math.inf))
     hi = max(data.threshold_clearance_um, max(data.clearance_um, default=-math.inf))
+    if data.gap_1_um is not None and data.gap_2_um is not None:
+        gaps = [*data.gap_1_um, *data.gap_2_um]
+        lo = min(lo, min(gaps, default=math.inf))
+        hi = max(hi, max(gaps, default=-math.inf))
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("Flight cycles [cycles]")
@@ -311,6 +333,11 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         f"Nozzle-flapper clearance [µm] against flight cycles [cycles] with "
         f"{len(xs)} oil samples marked; threshold {data.threshold_clearance_um:.2f} µm."
     )
+    if data.gap_1_um is not None and data.gap_2_um is not None and data.gap_1_um:
+        desc += (
+            f" Per-nozzle erosion: nozzle 1 gap {data.gap_1_um[-1]:.2f} µm, "
+            f"nozzle 2 gap {data.gap_2_um[-1]:.2f} µm (the clearance is their mean)."
+        )
     return _finish(fig, title, fmt, desc)
 
 
@@ -532,3 +559,67 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
         f"schedule: service life {data.service_life_flight_cycles} flight cycles."
     )
     return _finish(fig, title, fmt, desc)
+
+
+# ----------------------------------------------------------- frequency response
+def frequency_response(data: FrequencyResponsePlot, fmt: Format = "svg") -> bytes:
+    """Bode plot of current -> brake pressure, the valve now beside new.
+
+    Gain [dB] and phase [deg] against frequency [Hz] on a log axis, the -3 dB
+    line dotted and each curve's bandwidth marked by a vertical line.
+    """
+    title = f"Frequency response: {data.subject}"
+    fig, (ax_g, ax_p) = new_figure(2, sharex=True)
+    f = np.asarray(data.frequencies_hz, dtype=float)
+    curves = [(data.new, 1)]
+    if data.now is not None:
+        curves.append((data.now, 0))
+    ax_g.axhline(-3.0, color=LIGHT, linewidth=0.8, linestyle=":", label="-3 dB")
+    ax_p.axhline(-90.0, color=LIGHT, linewidth=0.8, linestyle=":", label="-90°")
+    for curve, i in curves:
+        s = style(i)
+        ax_g.semilogx(
+            f,
+            curve.gain_db,
+            markersize=4,
+            linewidth=1.6 if i == 0 else 1.3,
+            label=plain(curve.label),
+            **s,  # type: ignore[arg-type]
+        )
+        ax_p.semilogx(
+            f,
+            curve.phase_deg,
+            markersize=4,
+            linewidth=1.6 if i == 0 else 1.3,
+            label=plain(curve.label),
+            **s,  # type: ignore[arg-type]
+        )
+        if curve.bandwidth_hz is not None:
+            ax_g.axvline(
+                curve.bandwidth_hz,
+                color=MID if i == 0 else LIGHT,
+                linewidth=0.8,
+                linestyle="--",
+            )
+    ax_g.set_ylabel("Gain [dB]")
+    ax_p.set_ylabel("Phase [deg]")
+    ax_p.set_xlabel("Frequency [Hz]")
+    ax_g.legend(loc="lower left", fontsize=8, framealpha=0.9)
+    ax_g.set_title(
+        f"Brake pressure per coil current, {data.bias_ma:g} ± {data.amplitude_ma:g} "
+        "mA sine (first harmonic; dashed: bandwidth)",
+        fontsize=9,
+    )
+
+    def hz(v: float | None) -> str:
+        return "not reached" if v is None else f"{v:.1f} Hz"
+
+    desc = (
+        "Gain [dB] and phase [deg] of the brake pressure against frequency [Hz]: "
+        + "; ".join(
+            f"{c.label}: bandwidth {hz(c.bandwidth_hz)}, -90° at {hz(c.phase_90_hz)}"
+            for c, _ in curves
+        )
+        + "."
+    )
+    return _finish(fig, title, fmt, desc, data.note)

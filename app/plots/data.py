@@ -172,6 +172,10 @@ class ClearancePlot:
         Count of the estimate. [flight cycles]
     clearance_p05_um, clearance_p95_um : float or None
         Uncertainty of the present clearance. [µm]
+    gap_1_um, gap_2_um : sequence of float or None
+        Per-nozzle erosion: the gaps of nozzle 1 (the side a positive current
+        approaches) and nozzle 2 at ``flight_cycles``, whose mean is
+        ``clearance_um``; None for symmetric erosion. [µm]
     """
 
     subject: str
@@ -183,6 +187,8 @@ class ClearancePlot:
     as_of_flight_cycles: float | None = None
     clearance_p05_um: float | None = None
     clearance_p95_um: float | None = None
+    gap_1_um: Sequence[float] | None = None
+    gap_2_um: Sequence[float] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -323,3 +329,60 @@ class ServiceLifePlot:
     levels: Sequence[ServiceLifeLevel]
     service_life_flight_cycles: int
     flights_per_maintenance: float
+
+
+@dataclass(frozen=True, slots=True)
+class BodeCurve:
+    """Gain and phase of one frequency response.
+
+    Attributes
+    ----------
+    label : str
+        Legend text.
+    clearance_um : float
+        Mean nozzle gap. [µm]
+    gain_db : sequence of float
+        Gain relative to the new valve's at the lowest frequency. [dB]
+    phase_deg : sequence of float
+        Phase. [deg]
+    bandwidth_hz : float or None
+        -3 dB frequency. [Hz]
+    phase_90_hz : float or None
+        -90° frequency. [Hz]
+    """
+
+    label: str
+    clearance_um: float
+    gain_db: Sequence[float]
+    phase_deg: Sequence[float]
+    bandwidth_hz: float | None
+    phase_90_hz: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class FrequencyResponsePlot:
+    """Bode plot of current -> brake pressure: the valve now beside new.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of.
+    frequencies_hz : sequence of float
+        Frequency grid. [Hz]
+    now : BodeCurve or None
+        The valve at its estimated clearance; None without samples.
+    new : BodeCurve
+        The valve at its installed clearance.
+    bias_ma, amplitude_ma : float
+        The sine test. [mA]
+    note : str or None
+        A line under the title.
+    """
+
+    subject: str
+    frequencies_hz: Sequence[float]
+    now: BodeCurve | None
+    new: BodeCurve
+    bias_ma: float
+    amplitude_ma: float
+    note: str | None = None

@@ -585,6 +585,12 @@ def clearance(
     return answer
 
 
+def valve_row(state: ServiceState, session: Session | None, valve_id: str) -> Any:
+    """The valve row (404 if unknown), through ``session`` or a connection."""
+    with _connection(state, session) as conn:
+        return read_valve(conn, valve_id)
+
+
 def current_state(
     state: ServiceState, session: Session | None, valve_id: str
 ) -> tuple[ValveType, float]:

@@ -43,9 +43,11 @@ from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import Valve
 from app.plots.data import (
+    BodeCurve,
     ClearancePlot,
     ErosionRatePlot,
     ForecastPath,
+    FrequencyResponsePlot,
     PressureCurrentPlot,
     PressureCurve,
     RemainingLifePlot,
@@ -56,7 +58,7 @@ from app.plots.data import (
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.services import life, samples, simulation
+from app.services import frequency, life, samples, simulation
 from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
 from app.services.state import LRU, ServiceState
@@ -489,6 +491,16 @@ def clearance_image(
         xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
         points = _sample_points(session, valve_id, xs, ys)
         session.close()
+        gap_1: list[float] | None = None
+        gap_2: list[float] | None = None
+        if answer.get("clearance_by_nozzle_um") is not None:
+            x0 = float(answer["initial_clearance_um"])
+            pairs = [
+                life.clearance_by_nozzle_um(state, valve.valve_type, vt, x0, y)
+                for y in ys
+            ]
+            gap_1 = [p[0] for p in pairs if p is not None]
+            gap_2 = [p[1] for p in pairs if p is not None]
         data = ClearancePlot(
             subject=_subject(valve),
             flight_cycles=xs,
@@ -499,10 +511,49 @@ def clearance_image(
             as_of_flight_cycles=float(answer["as_of_flight_cycles"]),
             clearance_p05_um=float(answer["clearance_p05_um"]),
             clearance_p95_um=float(answer["clearance_p95_um"]),
+            gap_1_um=gap_1,
+            gap_2_um=gap_2,
         )
         return plots.clearance(data, fmt)
 
     return _cached_image(state, _render_key("clearance", valve, fmt), render)
+
+
+def _bode(label: str, trace: dict[str, Any]) -> BodeCurve:
+    return BodeCurve(
+        label=label,
+        clearance_um=float(trace["clearance_um"]),
+        gain_db=list(trace["gain_db"]),
+        phase_deg=list(trace["phase_deg"]),
+        bandwidth_hz=trace["bandwidth_hz"],
+        phase_90_hz=trace["phase_90_hz"],
+    )
+
+
+def frequency_response_image(
+    state: ServiceState, session: Session, valve_id: str, fmt: Format
+) -> bytes:
+    """Bode plot at the valve's clearance beside new (from the type's table)."""
+    valve = valve_service.load(session, valve_id)
+
+    def render() -> bytes:
+        has = _has_samples(session, valve_id)
+        answer = frequency.valve_frequency_response(state, session, valve_id)
+        session.close()
+        new = answer["new"]
+        now = answer["now"]
+        data = FrequencyResponsePlot(
+            subject=_subject(valve),
+            frequencies_hz=answer["frequencies_hz"],
+            now=_bode(f"now, {now['clearance_um']:.2f} µm", now) if has else None,
+            new=_bode(f"new, {new['clearance_um']:.2f} µm", new),
+            bias_ma=float(answer["bias_ma"]),
+            amplitude_ma=float(answer["amplitude_ma"]),
+            note=None if has else _NO_SAMPLES_NOTE,
+        )
+        return plots.frequency_response(data, fmt)
+
+    return _cached_image(state, _render_key("frequency", valve, fmt), render)
 
 
 def remaining_life_image(

@@ -7,6 +7,7 @@ Path                                            Picture
 ``GET /valves/{valve_id}/plots/pressure-current``  static curve, dead zone marked
 ``GET /valves/{valve_id}/plots/clearance``      clearance history, samples, threshold
 ``GET /valves/{valve_id}/plots/remaining-life``  forecast fan (p05-p95, median)
+``GET /valves/{valve_id}/plots/frequency-response``  Bode plot now beside new
 ``GET /valve-types/{type_id}/plots/erosion-rate``  erosion rate vs distance (Fig 11)
 ``GET /plots/service-life``                     Table 4 as a clearance-vs-cycles chart
 ==============================================  =======================================
@@ -124,6 +125,26 @@ def clearance(
     level, the failure threshold as a line and today's p05-p95 as an error bar."""
     with state.db.read() as session:
         image = service.clearance_image(state, session, valve_id, fmt)
+    return _image(image, fmt)
+
+
+@router.get(
+    "/valves/{valve_id}/plots/frequency-response",
+    response_class=Response,
+    summary="Plot: Bode plot of current -> brake pressure now vs new",
+    responses=_image_responses("Frequency response", 404, 422),
+)
+def frequency_response(
+    state: StateDep,
+    valve_id: str = ValveId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Gain [dB] and phase [deg] against frequency [Hz] of the brake pressure for
+    the 30 ± 6 mA sine test of ``GET /valves/{valve_id}/frequency-response``, at
+    the valve's estimated clearance beside its installed clearance, each
+    bandwidth (-3 dB) marked."""
+    with state.db.read() as session:
+        image = service.frequency_response_image(state, session, valve_id, fmt)
     return _image(image, fmt)
 
 

@@ -1,0 +1,35 @@
+"""Frequency response of a valve against wear (reads: no key needed)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Path
+
+from app.api.deps import StateDep
+from app.schemas.common import ID_PATTERN
+from app.schemas.errors import error_responses
+from app.schemas.frequency import FrequencyResponsePublic
+from app.services import frequency
+
+router = APIRouter(tags=["life"])
+ValveId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
+)
+
+
+@router.get(
+    "/valves/{valve_id}/frequency-response",
+    response_model=FrequencyResponsePublic,
+    summary="Frequency response (current -> brake pressure) now beside new",
+    responses=error_responses(404, 422),
+)
+def frequency_response(state: StateDep, valve_id: str = ValveId) -> Any:
+    """First-harmonic gain and phase of the brake pressure for a 30 ± 6 mA sine
+    (the valve settled at 30 mA first), over 1-33 Hz, at the valve's estimated
+    clearance (its installed one without oil samples) and at its installed
+    clearance, with the -3 dB bandwidth and the -90° frequency of each. Read
+    from the valve type's frequency table (computed once per type by
+    simulation, interpolated in clearance)."""
+    with state.db.read() as session:
+        return frequency.valve_frequency_response(state, session, valve_id)
