@@ -63,6 +63,7 @@ from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
 from app.services.state import LRU, ServiceState
 from app.services.valve_types import parameter_key
+from engine import duty as engine_duty
 from engine import erosion
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE
@@ -755,6 +756,7 @@ VALVE_PLOTS = (
     ("pressure-current", "Pressure-current curve", 480),
     ("clearance", "Clearance history", 480),
     ("remaining-life", "Remaining-life forecast", 480),
+    ("frequency-response", "Frequency response now vs new", 480),
 )
 
 
@@ -782,6 +784,25 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         remaining = life.remaining_life(state, session, valve_id)
     except NoSamples as exc:
         detail = exc.detail
+    vt = state.types.resolve(session, valve["valve_type"])
+    duty_page = {
+        "erosion": vt.wear.erosion,
+        "segments": [
+            {
+                "name": seg.name,
+                "current_ma": seg.current * 1e3,
+                "duration_s": seg.duration,
+            }
+            for seg in engine_duty.duty_profile(vt).segments
+        ],
+        "total_s": engine_duty.duty_profile(vt).total_time,
+    }
+    dynamics: dict[str, Any] | None = None
+    dynamics_detail = None
+    try:
+        dynamics = frequency.valve_frequency_response(state, session, valve_id)
+    except AppError as exc:
+        dynamics_detail = exc.detail
     session.close()
     base = f"/valves/{quote(valve_id, safe='')}/plots"
     plot_list = [
@@ -802,6 +823,9 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         "life": remaining,
         "no_samples_detail": detail,
         "plots": plot_list,
+        "duty": duty_page,
+        "dynamics": dynamics,
+        "dynamics_detail": dynamics_detail,
     }
 
 

@@ -6,7 +6,7 @@ import logging
 import threading
 
 from app.core.errors import AppError
-from app.services import life
+from app.services import frequency, life
 from app.services.state import ServiceState
 from engine import parameters
 
@@ -14,7 +14,8 @@ logger = logging.getLogger("valve_life")
 
 
 def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread | None:
-    """Load (or compute once and persist) each preset's threshold and erosion rate."""
+    """Load (or compute once and persist) each preset's threshold, erosion rate,
+    duty table and frequency table."""
 
     def run() -> None:
         for type_id in parameters.PRESETS:
@@ -22,6 +23,10 @@ def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread
                 vt = state.types.resolve(None, type_id)
                 life.threshold_of(state, type_id, vt)
                 life.dynamic_rate6(state, type_id, vt)
+                # the type tables of per-nozzle erosion, the duty and the
+                # frequency response (a few seconds once, then persisted)
+                life.duty_table(state, type_id, vt)
+                frequency.table_of(state, type_id, vt)
             except (AppError, Exception) as exc:
                 logger.warning("warm-up of %s failed: %s", type_id, exc)
         logger.info("warm-up done")

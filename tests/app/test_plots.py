@@ -288,7 +288,13 @@ def test_valve_page_shows_the_apis_numbers(client: Any, worn: dict[str, Any]) ->
     assert f"{cl['clearance_um']:,.3f} µm" in r.text
     assert f"{rl['remaining_flight_cycles']:,}" in r.text
     assert "LAB-3" in r.text
-    assert len(cells.images) == 4
+    fr = client.get(f"/valves/{vid}/frequency-response").json()
+    for field in ("bandwidth_hz", "bandwidth_new_hz", "phase_90_new_hz"):
+        assert float(cells.values[field][0]) == fr[field], field
+    assert fr["bandwidth_hz"] < fr["bandwidth_new_hz"]
+    assert float(cells.values["duty_current_ma"][0]) == 60.0  # the paper's duty
+    assert float(cells.values["duty_duration_s"][0]) == 120.0
+    assert len(cells.images) == 5
     for href in cells.links:  # every link of the page resolves
         if href.startswith("/") and not href.startswith("/docs"):
             assert client.get(href).status_code == 200, href
