@@ -586,8 +586,9 @@ def frequency_table(valve: ValveType) -> FrequencyTable:
         Nodes every 2 µm from 6 µm below to 30 µm above the initial clearance
         (mean gap; above the initial clearance a per-nozzle type's nodes lie on
         its wear path, :func:`engine.duty.nozzle_gaps`, below it both gaps are
-        equal, a new valve set tighter), at the default test (30 ± 6 mA over :data:`DEFAULT_FREQUENCIES`); gains
-        relative to the new valve's gain at the lowest frequency.
+        equal, a new valve set tighter), at the default test (30 ± 6 mA over
+        :data:`DEFAULT_FREQUENCIES`); gains relative to the new valve's gain at
+        the lowest frequency.
 
     Raises
     ------
