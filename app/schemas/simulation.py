@@ -58,6 +58,13 @@ class StepResponsePublic(BaseModel):
 
     valve_type: str
     clearance_um: float = Field(description="[µm]")
+    clearance_by_nozzle_um: list[float] | None = Field(
+        default=None,
+        description=(
+            "A per-nozzle valve's gaps of nozzle 1 and nozzle 2, simulated (their "
+            "mean is clearance_um); null when one clearance was simulated. [µm]"
+        ),
+    )
     t_s: list[float] = Field(description="[s]")
     current_ma: list[float] = Field(description="[mA]")
     brake_pressure_mpa: list[float] = Field(description="[MPa]")
@@ -86,6 +93,13 @@ class PressureCurrentPublic(BaseModel):
 
     valve_type: str
     clearance_um: float = Field(description="[µm]")
+    clearance_by_nozzle_um: list[float] | None = Field(
+        default=None,
+        description=(
+            "A per-nozzle valve's gaps of nozzle 1 and nozzle 2, simulated (their "
+            "mean is clearance_um); null when one clearance was simulated. [µm]"
+        ),
+    )
     current_ma: list[float] = Field(description="[mA]")
     brake_pressure_rising_mpa: list[float] = Field(description="[MPa]")
     brake_pressure_falling_mpa: list[float] = Field(description="[MPa]")

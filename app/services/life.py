@@ -617,6 +617,19 @@ def current_state(
     return vt, est.clearance / MICROMETRE
 
 
+def current_gaps(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> tuple[ValveType, float, list[float] | None]:
+    """A valve's type, its (mean) clearance now and, for a per-nozzle type, both
+    gaps now (None otherwise). [µm]"""
+    valve = valve_row(state, session, valve_id)
+    vt, now_um = current_state(state, session, valve_id)
+    gaps = clearance_by_nozzle_um(
+        state, valve.valve_type, vt, float(valve.initial_clearance_um), now_um
+    )
+    return vt, now_um, gaps
+
+
 def current_clearance_um(
     state: ServiceState, session: Session | None, valve_id: str
 ) -> float:

@@ -282,7 +282,12 @@ def _error_band_pct(threshold: dict[str, Any]) -> float:
 
 
 # ---------------------------------------------------------------- simulations
-def _step(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+def _step(
+    state: ServiceState,
+    vt: ValveType,
+    clearance_um: float,
+    gaps_um: list[float] | None = None,
+) -> dict[str, Any]:
     result: dict[str, Any] = simulation.step_response(
         state,
         vt,
@@ -291,17 +296,24 @@ def _step(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, 
         pulse_width_s=PULSE_WIDTH_S,
         duration_s=PULSE_DURATION_S,
         points=PULSE_POINTS,
+        gaps_um=gaps_um,
     )
     return result
 
 
-def _static(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+def _static(
+    state: ServiceState,
+    vt: ValveType,
+    clearance_um: float,
+    gaps_um: list[float] | None = None,
+) -> dict[str, Any]:
     result: dict[str, Any] = simulation.pressure_current(
         state,
         vt,
         clearance_um=clearance_um,
         max_current_ma=SWEEP_MAX_MA,
         points=SWEEP_POINTS,
+        gaps_um=gaps_um,
     )
     return result
 
@@ -360,23 +372,27 @@ def _new_and_now(
     state: ServiceState,
     session: Session,
     valve: Valve,
-    draw: Callable[[str, bool, float], _T],
+    draw: Callable[[str, bool, float, list[float] | None], _T],
 ) -> tuple[_T, _T | None, str | None]:
     """The new valve's trace and, when the valve has samples, its trace now.
 
-    ``draw(label, is_new, clearance_um)`` computes one trace. The session is closed
+    ``draw(label, is_new, clearance_um, gaps_um)`` computes one trace (``gaps_um``:
+    a per-nozzle valve's two gaps now, else None). The session is closed
     once the reads are done (the simulations need none). Without samples, or at a
     clearance beyond the model's range, there is no trace now and a note says why.
     """
     has = _has_samples(session, valve.valve_id)
-    now_um = life.current_clearance_um(state, session, valve.valve_id)
+    _, now_um, gaps = life.current_gaps(state, session, valve.valve_id)
     session.close()
     initial = float(valve.initial_clearance_um)
-    new = draw(f"new, {initial:.2f} µm", True, initial)
+    new = draw(f"new, {initial:.2f} µm", True, initial, None)
     if not has:
         return new, None, _NO_SAMPLES_NOTE
+    label = f"now, {now_um:.2f} µm"
+    if gaps is not None:
+        label += f" (gaps {gaps[0]:.2f} / {gaps[1]:.2f})"
     try:
-        return new, draw(f"now, {now_um:.2f} µm", False, now_um), None
+        return new, draw(label, False, now_um, gaps), None
     except UnprocessableInput as exc:
         return new, None, _beyond_model(now_um, exc)
 
@@ -399,8 +415,9 @@ def step_response_image(
             state,
             session,
             valve,
-            lambda label, is_new, um: _trace(
-                label, (_new_step if is_new else _step)(state, vt, um)
+            lambda label, is_new, um, gaps: _trace(
+                label,
+                _new_step(state, vt, um) if is_new else _step(state, vt, um, gaps),
             ),
         )
         data = StepResponsePlot(
@@ -430,8 +447,9 @@ def pressure_current_image(
             state,
             session,
             valve,
-            lambda label, is_new, um: _curve(
-                label, (_new_static if is_new else _static)(state, vt, um)
+            lambda label, is_new, um, gaps: _curve(
+                label,
+                _new_static(state, vt, um) if is_new else _static(state, vt, um, gaps),
             ),
         )
         data = PressureCurrentPlot(

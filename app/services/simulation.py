@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -57,6 +58,18 @@ def check_clearance_um(vt: ValveType, clearance_um: float, field: str) -> float:
     return clearance_um * MICROMETRE
 
 
+def _where(
+    vt: ValveType, clearance: float, gaps: tuple[float, float] | None
+) -> float | tuple[float, float]:
+    """One clearance, or both gaps in metres (each checked, 422 in API units)."""
+    if gaps is None:
+        return clearance
+    return (
+        check_clearance_um(vt, gaps[0], "clearance_by_nozzle_um"),
+        check_clearance_um(vt, gaps[1], "clearance_by_nozzle_um"),
+    )
+
+
 def _integration_failed(exc: IntegrationError) -> UnprocessableInput:
     return UnprocessableInput(
         "The simulation did not converge for these inputs "
@@ -75,13 +88,29 @@ def step_response(
     pulse_width_s: float,
     duration_s: float,
     points: int,
+    gaps_um: Sequence[float] | None = None,
 ) -> dict[str, Any]:
-    """Simulate a square-wave pulse and its metrics (memoised per input)."""
-    key = ("step", vt, clearance_um, current_ma, pulse_width_s, duration_s, points)
+    """Simulate a square-wave pulse and its metrics (memoised per input).
+
+    ``gaps_um``: the two nozzle gaps of a per-nozzle valve (their mean is
+    ``clearance_um``), simulated instead of one clearance.
+    """
+    gaps = None if gaps_um is None else (float(gaps_um[0]), float(gaps_um[1]))
+    key = (
+        "step",
+        vt,
+        clearance_um,
+        gaps,
+        current_ma,
+        pulse_width_s,
+        duration_s,
+        points,
+    )
     hit = state.simulations.get(key)
     if hit is not None:
         return hit
     clearance = check_clearance_um(vt, clearance_um, "clearance_um")
+    where = _where(vt, clearance, gaps)
     for field, value in (("pulse_width_s", pulse_width_s), ("duration_s", duration_s)):
         if not value >= MIN_TIME_S:
             # Sub-denormal widths divide by zero in the command's segments.
@@ -93,7 +122,7 @@ def step_response(
         )
         try:
             res = dynamics.simulate(
-                vt, command, duration_s, clearance=clearance, points=points
+                vt, command, duration_s, clearance=where, points=points
             )
         except IntegrationError as exc:
             raise _integration_failed(exc) from None
@@ -132,6 +161,7 @@ def step_response(
     answer = {
         "valve_type": vt.name,
         "clearance_um": clearance / MICROMETRE,
+        "clearance_by_nozzle_um": None if gaps is None else list(gaps),
         "t_s": _round(res.t, 1.0, 7),
         "current_ma": _round(res.current, MILLIAMPERE),
         "brake_pressure_mpa": _round(res.brake_pressure, MEGAPASCAL),
@@ -151,16 +181,20 @@ def pressure_current(
     clearance_um: float,
     max_current_ma: float,
     points: int,
+    gaps_um: Sequence[float] | None = None,
 ) -> dict[str, Any]:
-    """The quasi-static pressure-current characteristic and its indices."""
-    key = ("static", vt, clearance_um, max_current_ma, points)
+    """The quasi-static pressure-current characteristic and its indices
+    (``gaps_um`` as for :func:`step_response`)."""
+    gaps = None if gaps_um is None else (float(gaps_um[0]), float(gaps_um[1]))
+    key = ("static", vt, clearance_um, gaps, max_current_ma, points)
     hit = state.simulations.get(key)
     if hit is not None:
         return hit
     clearance = check_clearance_um(vt, clearance_um, "clearance_um")
+    where = _where(vt, clearance, gaps)
     currents = np.linspace(0.0, max_current_ma * MILLIAMPERE, points)
     with api_fields({"clearance": "clearance_um", "currents": "max_current_ma"}):
-        sc = quasi_static.static_characteristic(vt, currents, clearance=clearance)
+        sc = quasi_static.static_characteristic(vt, currents, clearance=where)
     try:
         sm = metrics.static_metrics(
             sc,
@@ -178,6 +212,7 @@ def pressure_current(
     answer = {
         "valve_type": vt.name,
         "clearance_um": clearance / MICROMETRE,
+        "clearance_by_nozzle_um": None if gaps is None else list(gaps),
         "current_ma": _round(sc.currents, MILLIAMPERE),
         "brake_pressure_rising_mpa": _round(sc.rising, MEGAPASCAL),
         "brake_pressure_falling_mpa": _round(sc.falling, MEGAPASCAL),

@@ -152,3 +152,27 @@ def test_frequency_and_clearance_pictures(client):
     assert clearance.status_code == 200
     assert b"gap of nozzle 1" in clearance.content
     assert b"nozzle 2 gap" in clearance.content
+
+
+def test_simulated_response_of_a_per_nozzle_valve_uses_both_gaps(client):
+    create_valve(client, "BV-S2", valve_type="nfpsv-steel")
+    _history(client, "BV-S2")
+    cl = client.get("/valves/BV-S2/clearance").json()
+    sim = client.get("/valves/BV-S2/simulated-response", params={"points": 101})
+    assert sim.status_code == 200, sim.text
+    body = sim.json()
+    assert body["clearance_by_nozzle_um"] == pytest.approx(cl["clearance_by_nozzle_um"])
+    assert body["clearance_um"] == pytest.approx(cl["clearance_um"])
+    # the same mean clearance simulated symmetrically settles elsewhere
+    sym = client.post(
+        "/simulations/step-response",
+        json={
+            "valve_type": "nfpsv-steel",
+            "clearance_um": cl["clearance_um"],
+            "points": 101,
+        },
+    ).json()
+    assert sym["clearance_by_nozzle_um"] is None
+    assert body["metrics"]["flapper_steady_um"] != pytest.approx(
+        sym["metrics"]["flapper_steady_um"], rel=1e-3
+    )

@@ -98,8 +98,9 @@ def simulated_response(
     ),
     points: int = Query(default=401, ge=2, le=20_000, description="Output samples."),
 ) -> Any:
-    """The clearance is the valve's estimate now (its initial one without samples)."""
-    vt, clearance_um = life.current_state(state, None, valve_id)
+    """The clearance is the valve's estimate now (its initial one without samples);
+    a per-nozzle valve is simulated at both its gaps now."""
+    vt, clearance_um, gaps = life.current_gaps(state, None, valve_id)
     return simulation.step_response(
         state,
         vt,
@@ -108,6 +109,7 @@ def simulated_response(
         pulse_width_s=pulse_width_s,
         duration_s=duration_s,
         points=points,
+        gaps_um=gaps,
     )
 
 
