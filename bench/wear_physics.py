@@ -39,6 +39,16 @@ def _median_ms(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
     return statistics.median(times)
 
 
+def _median_cpu_ms(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    """CPU time of this process (less sensitive to the other sessions' load)."""
+    times = []
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        times.append((time.process_time() - t) * 1e3)
+    return statistics.median(times)
+
+
 def _clear_engine_caches() -> None:
     for f in (
         duty._face_rates,
@@ -59,19 +69,30 @@ def main() -> None:
     simulate(PAPER_VALVE, cmd, 0.4, clearance=gaps)
     one = _median_ms(lambda: simulate(PAPER_VALVE, cmd, 0.4, clearance=gaps), repeat)
     sym = _median_ms(lambda: simulate(PAPER_VALVE, cmd, 0.4), repeat)
-    print(f"0.4 s simulation, two gaps (55, 51 um): median {one:.2f} ms")
-    print(f"0.4 s simulation, one clearance (50 um): median {sym:.2f} ms")
+    one_cpu = _median_cpu_ms(
+        lambda: simulate(PAPER_VALVE, cmd, 0.4, clearance=gaps), repeat
+    )
+    sym_cpu = _median_cpu_ms(lambda: simulate(PAPER_VALVE, cmd, 0.4), repeat)
+    print(
+        f"0.4 s simulation, two gaps (55, 51 um): median {one:.2f} ms wall, "
+        f"{one_cpu:.2f} ms CPU"
+    )
+    print(
+        f"0.4 s simulation, one clearance (50 um): median {sym:.2f} ms wall, "
+        f"{sym_cpu:.2f} ms CPU"
+    )
 
     _clear_engine_caches()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     duty.duty_rate_table(STEEL_VALVE)
-    t_duty = time.perf_counter() - t
-    t = time.perf_counter()
+    t_duty, c_duty = time.perf_counter() - t, time.process_time() - c
+    t, c = time.perf_counter(), time.process_time()
     frequency.frequency_table(STEEL_VALVE)
-    t_freq = time.perf_counter() - t
+    t_freq, c_freq = time.perf_counter() - t, time.process_time() - c
     print(
         f"nfpsv-steel type tables, cold: duty {t_duty:.2f} s + frequency "
-        f"{t_freq:.2f} s = {t_duty + t_freq:.2f} s"
+        f"{t_freq:.2f} s = {t_duty + t_freq:.2f} s wall "
+        f"({c_duty + c_freq:.2f} s CPU)"
     )
 
     from fastapi.testclient import TestClient
