@@ -162,8 +162,10 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
             rate = -vv
         dvv = -bvm
         if fr:
-            ch = math.cosh(vv / fv)
-            dvv -= fr * im / (fv * ch * ch)
+            # d tanh(u)/du = sech^2 u = 4 e^{-2|u|} / (1 + e^{-2|u|})^2: no overflow
+            # (cosh overflows beyond |u| = 710, a spool at 7 cm/s with v_0 = 0.1 mm/s)
+            e = math.exp(-2.0 * abs(vv / fv))
+            dvv -= fr * im / fv * (4.0 * e / ((1.0 + e) * (1.0 + e)))
         if pen > 0.0:
             if pen < ramp:
                 jm[5, 4] = -kmm - im * (sk + sc * rate / ramp)

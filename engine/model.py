@@ -175,6 +175,12 @@ def _coefficients(valve: ValveType, clearance: float, model: str) -> _Coefficien
     tm, pi_, sp, su = valve.torque_motor, valve.pilot, valve.spool, valve.supply
     oil = valve.oil
     dp = su.supply_pressure - su.return_pressure
+    if not dp > 0.0:
+        raise InputRangeError(
+            "supply.return_pressure",
+            su.return_pressure,
+            f"a return pressure below the supply pressure {su.supply_pressure:g} Pa",
+        )
     perimeter = pi_.nozzle_discharge_coefficient * math.pi * pi_.nozzle_diameter
     flow_force = (
         8.0

@@ -33,16 +33,19 @@ from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLILITRE
 
 __all__ = [
     "PAPER_VALVE",
+    "PARAMETER_RANGES",
     "PRESETS",
     "STEEL_VALVE",
     "BrakeCavity",
     "Oil",
+    "ParameterRange",
     "PilotStage",
     "Spool",
     "Supply",
     "TorqueMotor",
     "ValveType",
     "Wear",
+    "check_parameters",
     "fixed_orifice_conductance_from_flow_gain",
     "get_preset",
     "override_names",
@@ -495,8 +498,18 @@ def with_overrides(
     Raises
     ------
     InputRangeError
-        If a name is unknown or a value is not a finite number (positive where the
-        quantity must be positive).
+        If a name is unknown, a value is not a finite number or outside its
+        physical range (:data:`PARAMETER_RANGES`), or a cross-check of
+        :func:`check_parameters` fails; the error names the parameter, the range
+        and its reason.
+
+    Notes
+    -----
+    ``pilot.flow_gain`` (Table 1's :math:`k_{qp}`) is not used by the model
+    directly: overriding it re-derives ``pilot.fixed_orifice_conductance``
+    (:func:`fixed_orifice_conductance_from_flow_gain`, eq 21) at the new type's
+    nozzle, initial clearance, pressure drop and density, so it takes effect.
+    Overriding both is refused.
     """
     changes: dict[str, dict[str, object]] = {}
     allowed = override_names()
@@ -513,18 +526,54 @@ def with_overrides(
             raise InputRangeError(key, value, "a finite number")
         elif not math.isfinite(value):
             raise InputRangeError(key, value, "a finite number")
-        elif key not in _SIGNED and value <= 0.0 and key not in _NON_NEGATIVE:
-            raise InputRangeError(key, value, "a number > 0 (SI units)")
-        elif key in _NON_NEGATIVE and value < 0.0:
-            raise InputRangeError(key, value, "a number >= 0 (SI units)")
         changes.setdefault(component, {})[attr] = (
             float(value) if value is not None else None
         )
+    if "pilot.flow_gain" in overrides:
+        if "pilot.fixed_orifice_conductance" in overrides:
+            raise InputRangeError(
+                "pilot.flow_gain",
+                overrides["pilot.flow_gain"],
+                "either pilot.flow_gain or pilot.fixed_orifice_conductance, not "
+                "both: the model uses C_jA_j, which the flow gain determines (eq 21)",
+            )
     new = base
     for component, attrs in changes.items():
         new = dataclasses.replace(
             new, **{component: dataclasses.replace(getattr(new, component), **attrs)}
         )
+    if "pilot.flow_gain" in overrides:
+        # the model's pilot uses C_jA_j; a flow gain takes effect through eq 21 at the
+        # type's (possibly overridden) nozzle, clearance, pressures and density
+        gain = PARAMETER_RANGES["pilot.flow_gain"]
+        value = new.pilot.flow_gain
+        if not gain.contains(value):
+            raise InputRangeError("pilot.flow_gain", value, gain.describe())
+        dp = new.supply.supply_pressure - new.supply.return_pressure
+        if dp > 0.0 and new.oil.density > 0.0:
+            try:
+                conductance = fixed_orifice_conductance_from_flow_gain(
+                    value,
+                    new.pilot.nozzle_diameter,
+                    new.pilot.nozzle_discharge_coefficient,
+                    new.pilot.initial_clearance,
+                    dp,
+                    new.oil.density,
+                )
+            except InputRangeError as exc:
+                raise InputRangeError(
+                    "pilot.flow_gain",
+                    value,
+                    f"{exc.allowed} (the gain of an infinitely stiff fixed orifice "
+                    "at this nozzle, clearance and pressure drop, eq 21)",
+                ) from None
+            new = dataclasses.replace(
+                new,
+                pilot=dataclasses.replace(
+                    new.pilot, fixed_orifice_conductance=conductance
+                ),
+            )
+    check_parameters(new, blame=tuple(overrides))
     return dataclasses.replace(
         new,
         name=base.name if name is None else name,
@@ -532,14 +581,237 @@ def with_overrides(
     )
 
 
-_SIGNED = frozenset({"torque_motor.flow_force_sign"})
-_NON_NEGATIVE = frozenset(
+@dataclass(frozen=True, slots=True)
+class ParameterRange:
+    """Physical range of one parameter, with the reason for it.
+
+    Attributes
+    ----------
+    low : float
+        Smallest allowed value (SI). [unit of the parameter]
+    high : float
+        Largest allowed value (SI). [unit of the parameter]
+    reason : str
+        Why the range is what it is, in words.
+    low_open : bool
+        Whether ``low`` itself is excluded (a quantity that must be > 0).
+    choices : tuple of float
+        When not empty, the only allowed values (``low`` and ``high`` unused).
+    """
+
+    low: float
+    high: float
+    reason: str
+    low_open: bool = False
+    choices: tuple[float, ...] = ()
+
+    def contains(self, value: float) -> bool:
+        """Whether ``value`` is inside the range.
+
+        Parameters
+        ----------
+        value : float
+            Value (SI). [unit of the parameter]
+
+        Returns
+        -------
+        bool
+            ``True`` when allowed.
+        """
+        if not math.isfinite(value):
+            return False
+        if self.choices:
+            return value in self.choices
+        above = value > self.low if self.low_open else value >= self.low
+        return above and value <= self.high
+
+    def describe(self) -> str:
+        """Describe the allowed values and the reason, for an error message.
+
+        Returns
+        -------
+        str
+            Such as ``"0 <= value <= 100 N (SI): reason"``.
+        """
+        if self.choices:
+            text = " or ".join(f"{c:g}" for c in self.choices)
+            return f"exactly {text} (SI): {self.reason}"
+        op = "<" if self.low_open else "<="
+        return f"{self.low:g} {op} value <= {self.high:g} (SI): {self.reason}"
+
+
+def _r(low: float, high: float, reason: str, low_open: bool = False) -> ParameterRange:
+    return ParameterRange(low, high, reason, low_open)
+
+
+PARAMETER_RANGES: Mapping[str, ParameterRange] = MappingProxyType(
     {
-        "spool.friction_force",
-        "spool.spring_preload",
-        "spool.overlap",
-        "spool.flow_force_stiffness",
-        "torque_motor.magnetic_stiffness",
-        "supply.return_pressure",
+        "torque_motor.torque_constant": _r(
+            1e-3, 10.0, "torque motors of servo valves give 0.1-2 N m/A", True
+        ),
+        "torque_motor.magnetic_stiffness": _r(
+            0.0, 100.0, "a negative magnetic spring is not a magnet; Table 1 has 11.4"
+        ),
+        "torque_motor.armature_inertia": _r(
+            1e-10, 1e-4, "a flapper-armature assembly of grams, cm long", True
+        ),
+        "torque_motor.armature_damping": _r(
+            0.0, 1.0, "viscous damping of the armature, positive", True
+        ),
+        "torque_motor.spring_tube_stiffness": _r(
+            0.1, 1000.0, "spring tubes of servo valves are 5-100 N m/rad"
+        ),
+        "torque_motor.flow_force_sign": ParameterRange(
+            -1.0,
+            1.0,
+            "the sign of eq 3's flow-force stiffness term (+1 literal, -1 centring)",
+            choices=(-1.0, 1.0),
+        ),
+        "pilot.flapper_length": _r(1e-3, 0.1, "flapper of a servo valve, mm to cm"),
+        "pilot.nozzle_area": _r(
+            7.8e-9, 7.1e-6, "nozzle holes of 0.1-3 mm diameter", True
+        ),
+        "pilot.nozzle_discharge_coefficient": _r(
+            0.05, 1.0, "a discharge coefficient is a fraction", True
+        ),
+        "pilot.initial_clearance": _r(
+            5e-6, 500e-6, "nozzle-flapper clearances are 20-100 um when new"
+        ),
+        "pilot.flow_gain": _r(
+            1e-4, 10.0, "a flow gain below the stiff-orifice limit (eq 21)", True
+        ),
+        "pilot.fixed_orifice_conductance": _r(
+            1e-11, 1e-6, "an inlet orifice of 0.01-1.5 mm", True
+        ),
+        "pilot.end_chamber_volume": _r(
+            1e-10, 1e-4, "a spool end chamber of 0.1 mm3 to 100 mL", True
+        ),
+        "pilot.contact_stiffness": _r(
+            1e4, 1e10, "stiff against the spring tube, not so stiff it is a jump"
+        ),
+        "pilot.contact_damping": _r(0.0, 1e4, "damping of the contact penalty"),
+        "spool.control_area": _r(1e-7, 1e-3, "spool ends of 0.4-35 mm diameter"),
+        "spool.feedback_area": _r(1e-8, 1e-3, "a feedback piston of 0.1-35 mm"),
+        "spool.mass": _r(1e-4, 1.0, "a spool of 0.1 g to 1 kg"),
+        "spool.damping": _r(0.0, 1e5, "viscous damping, positive", True),
+        "spool.spring_stiffness": _r(1.0, 1e7, "a return spring, positive"),
+        "spool.flow_force_stiffness": _r(0.0, 1e7, "steady flow force, centring"),
+        "spool.friction_force": _r(
+            0.0, 200.0, "silting friction, below the spool's 600 N pressure force"
+        ),
+        "spool.friction_velocity": _r(
+            1e-7, 0.1, "velocity scale of the smooth friction law", True
+        ),
+        "spool.spring_preload": _r(0.0, 100.0, "a preload of at most tens of N"),
+        "spool.overlap": _r(0.0, 500e-6, "overlap of metering edges, 0-0.5 mm"),
+        "spool.stroke_positive": _r(1e-6, 5e-3, "a spool stroke of up to 5 mm"),
+        "spool.stroke_negative": _r(1e-6, 5e-3, "a spool stroke of up to 5 mm"),
+        "spool.area_gradient": _r(1e-5, 0.1, "metering-edge width, positive"),
+        "spool.discharge_coefficient": _r(
+            0.05, 1.0, "a discharge coefficient is a fraction", True
+        ),
+        "spool.stop_stiffness": _r(1e5, 1e11, "stiff against the spool spring"),
+        "spool.stop_damping": _r(0.0, 1e5, "damping of the stop penalty"),
+        "brake.volume": _r(1e-7, 0.1, "a brake line and cavity of 0.1 mL to 100 L"),
+        "oil.density": _r(600.0, 1500.0, "hydraulic fluids are 800-1100 kg/m3"),
+        "oil.bulk_modulus": _r(
+            1e7, 1e10, "effective bulk modulus, air-laden to steel-stiff"
+        ),
+        "oil.viscosity": _r(1e-4, 1.0, "hydraulic oils, hot to cold", True),
+        "supply.supply_pressure": _r(1e5, 1e8, "aircraft hydraulics are 3-35 MPa"),
+        "supply.return_pressure": _r(
+            0.0, 1e8, "at least vacuum, below the supply pressure"
+        ),
+        "supply.rated_current": _r(1e-4, 10.0, "a servo-valve coil current", True),
+        "supply.rated_pressure": _r(
+            0.0, 1e8, "a desired pressure the supply can give", True
+        ),
+        "wear.eroded_density": _r(
+            500.0,
+            25000.0,
+            "a solid (polymer to tungsten carbide; steel 7850, the paper's 1070)",
+        ),
+        "wear.erosion_time_per_flight": _r(
+            0.0, 86400.0, "erosion time of one flight, at most a day", True
+        ),
+        "wear.failure_threshold": _r(
+            0.0, 1e-3, "above the initial clearance, at most twice it", True
+        ),
     }
 )
+"""Physical range of each overridable parameter (SI), by dotted name.
+
+:func:`with_overrides` refuses a value outside it, naming the range and its reason;
+:func:`check_parameters` checks a whole type. Cross-checks between parameters
+(return pressure below supply, rated pressure at most supply, a fixed threshold
+above the initial clearance and at most twice it) are in :func:`check_parameters`.
+"""
+
+
+def check_parameters(valve: ValveType, *, blame: tuple[str, ...] = ()) -> None:
+    """Check every parameter of a valve type against its physical range.
+
+    Parameters
+    ----------
+    valve : ValveType
+        The type.
+    blame : tuple of str, optional
+        Dotted names just changed (overrides): a cross-check that fails names the
+        first of its parameters found here.
+
+    Raises
+    ------
+    InputRangeError
+        Naming the first parameter outside :data:`PARAMETER_RANGES`, or failing a
+        cross-check, with the allowed range and its reason.
+    """
+    for key, rng in PARAMETER_RANGES.items():
+        component, attr = key.split(".", 1)
+        value = getattr(getattr(valve, component), attr)
+        if value is None and key == "wear.failure_threshold":
+            continue
+        if not rng.contains(float(value)):
+            raise InputRangeError(key, value, rng.describe())
+    su, x0 = valve.supply, valve.pilot.initial_clearance
+
+    def pick(*names: str) -> str:
+        return next((n for n in names if n in blame), names[0])
+
+    if not su.return_pressure < su.supply_pressure:
+        key = pick("supply.return_pressure", "supply.supply_pressure")
+        value = (
+            su.return_pressure
+            if key.endswith("return_pressure")
+            else (su.supply_pressure)
+        )
+        raise InputRangeError(
+            key,
+            value,
+            f"return pressure below supply pressure (now return "
+            f"{su.return_pressure:g} Pa, supply {su.supply_pressure:g} Pa): the "
+            "pilot and the spool need a pressure drop",
+        )
+    if not su.rated_pressure <= su.supply_pressure:
+        key = pick("supply.rated_pressure", "supply.supply_pressure")
+        value = (
+            su.rated_pressure
+            if key.endswith("rated_pressure")
+            else (su.supply_pressure)
+        )
+        raise InputRangeError(
+            key,
+            value,
+            f"rated pressure at most the supply pressure (now rated "
+            f"{su.rated_pressure:g} Pa, supply {su.supply_pressure:g} Pa): a "
+            "pressure-reducing valve cannot exceed its supply",
+        )
+    fixed = valve.wear.failure_threshold
+    if fixed is not None and not x0 < fixed <= 2.0 * x0 * (1 + 1e-12):
+        key = pick("wear.failure_threshold", "pilot.initial_clearance")
+        raise InputRangeError(
+            key,
+            fixed if key == "wear.failure_threshold" else x0,
+            f"initial clearance {x0:g} m < failure threshold {fixed:g} m <= twice "
+            "the initial clearance: a new valve must be healthy and the model holds "
+            "up to twice its clearance",
+        )

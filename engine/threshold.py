@@ -49,6 +49,7 @@ __all__ = [
     "FailureCriteria",
     "ThresholdResult",
     "cached_failure_threshold",
+    "check_healthy_when_new",
     "failure_threshold",
     "health",
     "health_index",
@@ -296,6 +297,49 @@ def cached_failure_threshold(
     """
     _check_valve(valve)
     return _cached(valve, FailureCriteria() if criteria is None else criteria)
+
+
+def check_healthy_when_new(
+    valve: ValveType, criteria: FailureCriteria | None = None
+) -> ThresholdResult:
+    """Check that a new valve of this type is healthy (threshold above install).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    criteria : FailureCriteria, optional
+        Limits of eq 24.
+
+    Returns
+    -------
+    ThresholdResult
+        The type's threshold (:func:`cached_failure_threshold`), when it lies above
+        the initial (install) clearance.
+
+    Raises
+    ------
+    InputRangeError
+        Named ``threshold_clearance``, if the threshold is at or below the initial
+        clearance: every new valve of the type would already have failed; the
+        detail names the criterion that fails on a new valve and its value.
+    IntegrationError
+        If a simulation fails.
+    """
+    _check_valve(valve)
+    res = cached_failure_threshold(valve, criteria)
+    x0 = valve.pilot.initial_clearance
+    if res.clearance > x0:
+        return res
+    crit = res.criteria.get(res.governing_criterion)
+    limit = f" (limit {crit.limit:.4g})" if crit is not None else ""
+    raise InputRangeError(
+        "threshold_clearance",
+        res.clearance,
+        f"a failure threshold above the initial clearance {x0 / MICROMETRE:.2f} um",
+        f"criterion {res.governing_criterion!r}{limit} already fails at the initial "
+        "clearance, so a new valve of this type cannot be healthy",
+    )
 
 
 def _check_clearance_value(clearance: float) -> float:

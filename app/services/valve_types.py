@@ -37,6 +37,7 @@ from app.schemas.valve_type import ValveTypeCreate
 from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
+from engine.threshold import check_healthy_when_new
 from engine.units import MICROMETRE
 
 logger = logging.getLogger("valve_life")
@@ -262,6 +263,8 @@ def create_type(
             [field_error(["parameter_overrides_si", key], msg)],
         ) from None
     derived = evaluate(candidate) if evaluate is not None else None
+    if evaluate is not None:
+        refuse_if_failed_when_new(candidate)
 
     def attempt() -> tuple[ValveTypeRow, bool]:
         with db.write() as session, session.begin():
@@ -282,6 +285,22 @@ def create_type(
         return row, True
 
     return retry_on_integrity_error(attempt)
+
+
+def refuse_if_failed_when_new(vt: parameters.ValveType) -> None:
+    """422 if a new valve of the type would already be past its threshold (eq 24)."""
+    try:
+        check_healthy_when_new(vt)
+    except InputRangeError as exc:
+        msg = (
+            f"threshold {float(exc.value) / MICROMETRE:.2f} um is not above the "
+            f"initial clearance {vt.pilot.initial_clearance / MICROMETRE:.2f} um: "
+            f"{exc.detail}"
+        )
+        raise UnprocessableInput(
+            f"parameter_overrides_si: {msg}; valve type {vt.name!r} was not created.",
+            [field_error(["parameter_overrides_si"], msg)],
+        ) from None
 
 
 def public(

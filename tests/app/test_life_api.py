@@ -317,8 +317,56 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
 def test_unusable_custom_type_is_rejected_at_creation(client):
     body = {"type_id": "broken", "parameter_overrides_si": {"spool.overlap": 1e300}}
     err = assert_envelope(client.post("/valve-types", json=body), 422)
-    assert err["fields"][0]["loc"] == ["parameter_overrides_si"]
+    assert err["fields"][0]["loc"] == ["parameter_overrides_si", "spool.overlap"]
+    assert "0 <= value <= 0.0005" in err["fields"][0]["msg"]
     assert_envelope(client.get("/valve-types/broken"), 404)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "allowed"),
+    [
+        ("torque_motor.flow_force_sign", 5.0, "exactly -1 or 1"),
+        ("wear.eroded_density", 1e-3, "500 <= value <= 25000"),
+        ("supply.return_pressure", 25e6, "return pressure below supply pressure"),
+    ],
+)
+def test_out_of_range_override_is_a_422_naming_field_and_range(
+    client, key, value, allowed
+):
+    body = {"type_id": "odd", "parameter_overrides_si": {key: value}}
+    err = assert_envelope(client.post("/valve-types", json=body), 422)
+    assert err["fields"][0]["loc"] == ["parameter_overrides_si", key]
+    assert allowed in err["fields"][0]["msg"]
+    assert key in err["detail"]
+    assert_envelope(client.get("/valve-types/odd"), 404)
+
+
+def test_type_that_fails_when_new_is_refused_with_the_reason(client):
+    # K_t = 0.3 N m/A: the steady-state error exceeds 20 % on a new valve
+    body = {
+        "type_id": "weak",
+        "parameter_overrides_si": {"torque_motor.torque_constant": 0.3},
+    }
+    err = assert_envelope(client.post("/valve-types", json=body), 422)
+    assert err["fields"][0]["loc"] == ["parameter_overrides_si"]
+    msg = err["fields"][0]["msg"]
+    assert "threshold 50.00 um is not above the initial clearance 50.00 um" in msg
+    assert "steady_state_error" in msg
+    assert_envelope(client.get("/valve-types/weak"), 404)
+
+
+def test_flow_gain_override_takes_effect(client):
+    body = {"type_id": "gain", "parameter_overrides_si": {"pilot.flow_gain": 0.085}}
+    r = client.post("/valve-types", json=body)
+    assert r.status_code == 201, r.text
+    got = r.json()["parameters_si"]
+    want = parameters.with_overrides(PAPER, {"pilot.flow_gain": 0.085})
+    assert got["pilot.fixed_orifice_conductance"] == pytest.approx(
+        want.pilot.fixed_orifice_conductance, rel=1e-12
+    )
+    assert got["pilot.fixed_orifice_conductance"] != pytest.approx(
+        PAPER.pilot.fixed_orifice_conductance, rel=1e-3
+    )
 
 
 def test_fleet_leaves_out_a_type_the_model_cannot_evaluate(client, monkeypatch):

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from engine import commands as cm
+from engine import dynamics as d
 from engine import jacobian as jac
 from engine import model as mo
-from engine.parameters import PAPER_VALVE
+from engine.parameters import PAPER_VALVE, with_overrides
 
 
 def test_jacobian_returns_a_new_array_each_call() -> None:
@@ -37,3 +39,39 @@ def test_jacobian_entries_reset_when_contact_and_edges_release() -> None:
     )
     after = jac.jacobian(0.0, rest, PAPER_VALVE, None, cmd)
     assert np.array_equal(before, after)
+
+
+@pytest.mark.parametrize("velocity", [1e-5, 0.03, 0.5])
+def test_jacobian_with_silting_friction_is_finite_and_exact(velocity) -> None:
+    # F_f tanh(v/v0): the derivative F_f sech^2(v/v0)/v0 overflowed through
+    # math.cosh beyond v/v0 = 710 (0.5 m/s at v0 = 0.1 mm/s); now it is 0 there.
+    valve = with_overrides(PAPER_VALVE, {"spool.friction_force": 5.0})
+    y = np.array([1e-4, 0.0, 6e6, 5e6, 20e-6, velocity, 8e6])
+    cmd = cm.CurrentCommand.step(0.06)
+    j = jac.jacobian(0.1, y, valve, None, cmd)
+    assert np.all(np.isfinite(j))
+    h = 1e-9
+    yp, ym = y.copy(), y.copy()
+    yp[5] += h
+    ym[5] -= h
+    num = (
+        mo.rhs(0.1, yp, valve, None, cmd)[5] - mo.rhs(0.1, ym, valve, None, cmd)[5]
+    ) / (2 * h)
+    m = valve.spool
+    u = velocity / m.friction_velocity
+    exact = (
+        -m.damping / m.mass
+        - 5.0 / m.mass / m.friction_velocity / np.cosh(min(u, 300)) ** 2
+    )
+    assert j[5, 5] == pytest.approx(exact, rel=1e-9)
+    assert j[5, 5] == pytest.approx(num, rel=1e-5)
+
+
+def test_simulation_with_silting_friction_runs() -> None:
+    valve = with_overrides(PAPER_VALVE, {"spool.friction_force": 5.0})
+    res = d.simulate(valve, cm.CurrentCommand.square_wave(), 0.4)
+    free = d.simulate(PAPER_VALVE, cm.CurrentCommand.square_wave(), 0.4)
+    assert np.all(np.isfinite(res.states))
+    # friction slows the spool: the brake pressure at the end of the pulse is lower
+    k = int(np.searchsorted(res.t, 0.2)) - 1
+    assert res.brake_pressure[k] < free.brake_pressure[k]
