@@ -50,12 +50,15 @@ from engine.units import MICROMETRE, MILLIAMPERE, MILLISECOND, PERCENT
 __all__ = [
     "DEFAULT_BOUNDS",
     "DEFAULT_PARAMETERS",
+    "EXPERIMENT_TARGETS",
     "CalibrationReport",
     "CalibrationTargets",
+    "ParameterCovariance",
     "Target",
     "TargetResult",
     "calibrate",
     "evaluate_targets",
+    "parameter_covariance",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -524,3 +527,161 @@ def calibrate(
 def _get(valve: ValveType, dotted: str) -> float:
     component, attr = dotted.split(".", 1)
     return float(getattr(getattr(valve, component), attr))
+
+
+EXPERIMENT_TARGETS = CalibrationTargets(
+    threshold_clearance=Target(61.0 * MICROMETRE, 0.5 * MICROMETRE, 1.0),
+    rise_time=Target(44.0 * MILLISECOND, 1.0 * MILLISECOND, 1.0),
+    fall_time=Target(45.0 * MILLISECOND, 2.0 * MILLISECOND, 1.0),
+    overshoot=Target(0.0, 0.5 * PERCENT, 1.0),
+    steady_state_error=Target(0.0, 0.5 * PERCENT, 1.0),
+    dead_zone=Target(3.2 * MILLIAMPERE, 0.3 * MILLIAMPERE, 1.0),
+    hysteresis=Target(2.0 * PERCENT, 0.2 * PERCENT, 1.0),
+    linearity=Target(2.8 * PERCENT, 0.2 * PERCENT, 0.0),
+    flapper_steady=Target(14.0 * MICROMETRE, 1.0 * MICROMETRE, 1.0),
+    flapper_peak=Target(24.0 * MICROMETRE, 3.0 * MICROMETRE, 1.0),
+)
+"""Targets with the paper's simulation-vs-bench spread as tolerance (Table 2).
+
+The tolerance of each Table 2 target is the paper's own simulation-experiment
+difference (rise 44/43 ms: 1 ms; fall 45/47 ms: 2 ms; dead zone 3.2/3.5 mA:
+0.3 mA; hysteresis 2/1.8 %: 0.2 %); overshoot and steady-state error are 0 in
+both columns and get the 0.5 % a printed "0" can hide; linearity (2.8/3 %) is
+reported but not used (weight 0: the model's 1.1 % is a structural misfit, model.md
+section 8). The threshold, which only the paper's model gives (61 µm), gets the
+±0.5 µm of its printed precision, the Fig 12 flapper offsets the precision of a
+read-off (1 µm settled, 3 µm peak). Used by :func:`parameter_covariance`.
+"""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ParameterCovariance:
+    """Laplace (Gauss-Newton) posterior of the calibrated parameters.
+
+    Attributes
+    ----------
+    parameters : tuple of str
+        Dotted parameter names.
+    values : ndarray
+        Parameter values at the expansion point (SI). [SI]
+    covariance : ndarray, shape (p, p)
+        Posterior covariance of the natural logarithms of the parameters.
+        [1]
+    jacobian : ndarray, shape (t, p)
+        Derivative of each weighted, tolerance-scaled residual with respect to
+        each log parameter. [1]
+    targets : tuple of str
+        Target names, the rows of ``jacobian``.
+    prior_log_sd : float
+        Standard deviation of the log-normal prior on each parameter. [1]
+    """
+
+    parameters: tuple[str, ...]
+    values: FloatArray
+    covariance: FloatArray
+    jacobian: FloatArray
+    targets: tuple[str, ...]
+    prior_log_sd: float
+
+    @property
+    def relative_sd(self) -> FloatArray:
+        """Posterior standard deviation of each parameter, relative. [1]"""
+        return np.asarray(np.sqrt(np.diag(self.covariance)), dtype=float)
+
+    @property
+    def correlation(self) -> FloatArray:
+        """Posterior correlation matrix of the log parameters. [1]"""
+        sd = self.relative_sd
+        return np.asarray(self.covariance / np.outer(sd, sd), dtype=float)
+
+    @property
+    def data_sd(self) -> FloatArray:
+        """Standard deviation from the targets alone (no prior), relative. [1]
+
+        ``inf`` for a direction the targets do not determine.
+        """
+        jtj = self.jacobian.T @ self.jacobian
+        w, v = np.linalg.eigh(jtj)
+        inv = np.where(
+            w > 1e-12 * max(w.max(), 1e-300), 1.0 / np.maximum(w, 1e-300), np.inf
+        )
+        with np.errstate(invalid="ignore"):
+            var = (v * v) @ inv
+        return np.asarray(np.sqrt(var), dtype=float)
+
+
+def parameter_covariance(
+    valve: ValveType,
+    targets: CalibrationTargets | None = None,
+    *,
+    prior_log_sd: float = 0.5,
+) -> ParameterCovariance:
+    """Estimate the posterior covariance of the calibrated parameters (Laplace).
+
+    Parameters
+    ----------
+    valve : ValveType
+        The calibrated valve type (the expansion point).
+    targets : CalibrationTargets, optional
+        Targets and parameters; default :data:`EXPERIMENT_TARGETS` (tolerances =
+        the paper's simulation-vs-bench spread).
+    prior_log_sd : float, optional
+        Standard deviation of an independent normal prior on each log parameter
+        (default 0.5: a factor 1.65), > 0; it keeps directions the targets do not
+        fix finite. [1]
+
+    Returns
+    -------
+    ParameterCovariance
+        The covariance of the log parameters and the residual Jacobian.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad prior or a parameter without bounds.
+
+    Notes
+    -----
+    With the residuals :math:`r_k = w_k (y_k(\\theta) - y_k^*)/\\sigma_k` of
+    :func:`calibrate` and :math:`u = \\ln\\theta`, the Gauss-Newton (Laplace)
+    posterior around the fit is normal with covariance
+
+    .. math:: \\Sigma = (J^T J + I/s^2)^{-1}, \\qquad
+       J_{kj} = \\partial r_k/\\partial u_j,
+
+    :math:`J` by forward differences of relative step 5e-3 at rtol = atol = 1e-6
+    (the threshold row through the governing criterion's linearised value, as in
+    the fit).
+    """
+    tg = EXPERIMENT_TARGETS if targets is None else targets
+    s = prior_log_sd
+    if isinstance(s, bool) or not isinstance(s, int | float) or not s > 0.0:
+        raise InputRangeError("prior_log_sd", s, "a number > 0")
+    names = tg.parameters
+    for n in names:
+        if n not in DEFAULT_BOUNDS:
+            raise InputRangeError(
+                "parameters", n, f"a parameter with bounds: {sorted(DEFAULT_BOUNDS)}"
+            )
+    x0 = np.array([_get(valve, n) for n in names])
+
+    def res(x: FloatArray) -> FloatArray:
+        v = with_overrides(valve, {n: float(a) for n, a in zip(names, x, strict=True)})
+        values, _ = _achieved(v, tg, full_threshold=False)
+        return _residuals(values, tg)
+
+    r0 = res(x0)
+    jac = np.empty((len(r0), len(names)))
+    for j in range(len(names)):
+        x = x0.copy()
+        x[j] *= math.exp(_DIFF_STEP)
+        jac[:, j] = (res(x) - r0) / _DIFF_STEP
+    cov = np.linalg.inv(jac.T @ jac + np.eye(len(names)) / (s * s))
+    return ParameterCovariance(
+        parameters=tuple(names),
+        values=x0,
+        covariance=0.5 * (cov + cov.T),
+        jacobian=jac,
+        targets=CalibrationTargets.names(),
+        prior_log_sd=float(s),
+    )

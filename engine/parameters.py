@@ -32,6 +32,7 @@ from engine.exceptions import InputRangeError
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLILITRE
 
 __all__ = [
+    "INFLUENTIAL_PARAMETERS",
     "PAPER_VALVE",
     "PARAMETER_RANGES",
     "PRESETS",
@@ -43,6 +44,7 @@ __all__ = [
     "Spool",
     "Supply",
     "TorqueMotor",
+    "UnitTolerances",
     "ValveType",
     "Wear",
     "check_parameters",
@@ -303,6 +305,86 @@ class Wear:
     erosion_curve_rates: tuple[float, ...] | None = None
 
 
+INFLUENTIAL_PARAMETERS = (
+    "torque_motor.torque_constant",
+    "torque_motor.spring_tube_stiffness",
+    "pilot.fixed_orifice_conductance",
+    "pilot.nozzle_area",
+    "pilot.nozzle_discharge_coefficient",
+    "pilot.flapper_length",
+    "spool.feedback_area",
+    "spool.control_area",
+    "spool.spring_stiffness",
+)
+"""The nine parameters whose ±5 % moves the eq 24 threshold of ``nfpsv-paper``.
+
+Measured one at a time (model.md section 7): ``K_t`` 4.9 µm, ``A_f`` 4.7 µm,
+``K_a`` 4.3 µm, ``C_jA_j`` 4.1 µm, ``A_p`` 3.5 µm, ``A_v`` 2.4 µm, ``r`` 1.4 µm,
+``C_p`` 1.3 µm, ``k_h`` 0.16 µm; every other parameter moves it by less.
+"""
+
+
+@dataclass(frozen=True, slots=True)
+class UnitTolerances:
+    """Unit-to-unit manufacturing tolerances of a valve type (eq 24 spread).
+
+    Each valve of a type is built within these tolerances; the threshold
+    distribution (:mod:`engine.threshold_distribution`) draws one set per valve.
+
+    Attributes
+    ----------
+    parameters : tuple of str
+        Dotted parameter names (:func:`override_names`) that vary from unit to
+        unit. Default: the nine that move the eq 24 threshold by more than 0.1 µm
+        at ±5 % on ``nfpsv-paper`` (model.md section 7).
+    relative : float
+        Half-width of every tolerance as a fraction of the nominal value
+        (default 0.05: ±5 %), 0 <= relative < 0.5. [1]
+    shape : str
+        ``"uniform"`` (default): each parameter uniform within
+        ``nominal * (1 ± relative)``, the drawing tolerance read as hard limits
+        with no process data; ``"normal"``: normal with standard deviation
+        ``relative / 2`` (a ±2 sigma tolerance), truncated at ±3 sigma.
+
+    Raises
+    ------
+    InputRangeError
+        On an unknown parameter name, a relative tolerance out of range or an
+        unknown shape.
+    """
+
+    parameters: tuple[str, ...] = INFLUENTIAL_PARAMETERS
+    relative: float = 0.05
+    shape: str = "uniform"
+
+    def __post_init__(self) -> None:
+        classes = {
+            "torque_motor": TorqueMotor,
+            "pilot": PilotStage,
+            "spool": Spool,
+            "brake": BrakeCavity,
+            "oil": Oil,
+            "supply": Supply,
+        }
+        names = {
+            f"{c}.{f.name}" for c, k in classes.items() for f in dataclasses.fields(k)
+        }
+        for p in self.parameters:
+            if p not in names or p.endswith("_sign"):
+                raise InputRangeError(
+                    "tolerances.parameters", p, "numeric parameter names"
+                )
+        r = self.relative
+        if isinstance(r, bool) or not isinstance(r, int | float):
+            raise InputRangeError("tolerances.relative", r, "0 <= relative < 0.5")
+        if not (math.isfinite(r) and 0.0 <= r < 0.5):
+            raise InputRangeError("tolerances.relative", r, "0 <= relative < 0.5")
+        if self.shape not in ("uniform", "normal"):
+            raise InputRangeError(
+                "tolerances.shape", self.shape, "'uniform' or 'normal'"
+            )
+
+
 @dataclass(frozen=True, slots=True)
 class ValveType:
     """A complete, immutable valve-type parameter set.
@@ -327,6 +409,8 @@ class ValveType:
         Hydraulic supply and the valve's rating.
     wear : Wear
         Erosion and service-life settings (eqs 19, 25-27).
+    tolerances : UnitTolerances
+        Unit-to-unit tolerances of the type (the spread of eq 24's threshold).
     """
 
     name: str
@@ -338,6 +422,7 @@ class ValveType:
     oil: Oil = field(default_factory=Oil)
     supply: Supply = field(default_factory=Supply)
     wear: Wear = field(default_factory=Wear)
+    tolerances: UnitTolerances = field(default_factory=UnitTolerances)
 
 
 def fixed_orifice_conductance_from_flow_gain(

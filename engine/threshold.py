@@ -14,7 +14,11 @@ The clearance :math:`x_{d0}` grows while the flapper erodes, so eq 24 takes the
 Each is found by a scan from the initial clearance to the largest allowed
 clearance (``engine.model.MAX_CLEARANCE_FACTOR`` times the initial) in steps of
 2.5 µm, then bisection to 0.05 µm; a criterion never failing in that range has
-clearance ``None``. The test is the 60 mA, 0.2 s pulse, simulated to the end of
+clearance ``None``. The regulation time is not monotone in the clearance (it
+jumps up when a late ripple of the response leaves the ±5 % band: on
+``nfpsv-paper`` 50 ms at 52.5 µm, 97 ms at 53 µm, 73 ms at 58.5 µm, 107 ms at
+59 µm), so below the other criteria's smallest clearance it is scanned in steps of
+0.25 µm before bisecting. The test is the 60 mA, 0.2 s pulse, simulated to the end of
 the pulse. Also here: the prognostics contract (progpy style), the health index
 (:func:`health_index`, and :func:`health` for a valve type: 1 new, 0 at the
 threshold) and :func:`threshold_met`.
@@ -60,6 +64,7 @@ CRITERIA = ("regulation_time", "overshoot", "steady_state_error")
 """Names of the eq 24 criteria, in the paper's order."""
 
 _SCAN_STEP = 2.5 * MICROMETRE
+_FINE_STEP = 0.25 * MICROMETRE
 _TOLERANCE = 0.05 * MICROMETRE
 _RTOL = 1e-4
 
@@ -158,7 +163,10 @@ def _check_valve(valve: ValveType) -> None:
 
 
 def failure_threshold(
-    valve: ValveType, criteria: FailureCriteria | None = None
+    valve: ValveType,
+    criteria: FailureCriteria | None = None,
+    *,
+    report_all: bool = True,
 ) -> ThresholdResult:
     """Failure threshold of the clearance by eq 24 (model.md section 4).
 
@@ -169,6 +177,11 @@ def failure_threshold(
         is returned (governing criterion ``"fixed"``).
     criteria : FailureCriteria, optional
         Limits :math:`\\alpha_s, \\beta_\\sigma, \\gamma_E` (default 2, 25 %, 20 %).
+    report_all : bool, optional
+        ``True`` (default): every criterion's own clearance is searched up to the
+        largest clearance. ``False``: a criterion is searched only up to the
+        smallest clearance found so far, and reports ``None`` beyond it (the
+        threshold is the same, found with fewer simulations).
 
     Returns
     -------
@@ -233,27 +246,53 @@ def failure_threshold(
     }
     n = math.ceil((x_max - x_init) / _SCAN_STEP - 1e-9)
     grid = [x_init + k * (x_max - x_init) / n for k in range(n + 1)]
+    n_fine = math.ceil((x_max - x_init) / _FINE_STEP - 1e-9)
+    fine = [x_init + k * (x_max - x_init) / n_fine for k in range(n_fine + 1)]
+
+    def first_crossing(
+        failed: Callable[[StepMetrics], bool], xs: list[float], start: float
+    ) -> float | None:
+        prev = start
+        for x in xs:
+            if failed(metrics_at(x)):
+                lo, hi = prev, x
+                while hi - lo > _TOLERANCE:
+                    mid = 0.5 * (lo + hi)
+                    if failed(metrics_at(mid)):
+                        hi = mid
+                    else:
+                        lo = mid
+                return hi
+            prev = x
+        return None
+
     found: dict[str, CriterionResult] = {}
-    for name in CRITERIA:
+    best = x_max
+    # the smooth criteria first, on the coarse grid; the regulation time jumps
+    # (model.md section 7), so below the best clearance so far it is scanned on
+    # the fine grid, beyond it (reporting only) on the coarse one
+    for name in ("steady_state_error", "overshoot", "regulation_time"):
         limit, failed = tests[name]
         clearance: float | None = None
         if failed(new):
             clearance = x_init
+        elif name == "regulation_time":
+            below = [x for x in fine[1:] if x <= best]
+            clearance = first_crossing(failed, below, x_init)
+            if clearance is None and report_all:
+                start = below[-1] if below else x_init
+                clearance = first_crossing(
+                    failed, [x for x in grid[1:] if x > start], start
+                )
         else:
-            prev = x_init
-            for x in grid[1:]:
-                if failed(metrics_at(x)):
-                    lo, hi = prev, x
-                    while hi - lo > _TOLERANCE:
-                        mid = 0.5 * (lo + hi)
-                        if failed(metrics_at(mid)):
-                            hi = mid
-                        else:
-                            lo = mid
-                    clearance = hi
-                    break
-                prev = x
+            xs = grid[1:] if report_all else [x for x in grid[1:] if x <= best]
+            if not report_all and xs and xs[-1] < best:
+                xs.append(min(xs[-1] + _SCAN_STEP, x_max))
+            clearance = first_crossing(failed, xs, x_init)
+        if clearance is not None:
+            best = min(best, clearance)
         found[name] = CriterionResult(limit, clearance)
+    found = {name: found[name] for name in CRITERIA}
     candidates = [(r.clearance, name) for name, r in found.items() if r.clearance]
     if not candidates:
         raise InputRangeError(

@@ -1,0 +1,135 @@
+"""Benchmark and independent check of the eq 24 threshold distribution (issue 10).
+
+Prints figures, asserts nothing:
+
+1. the time to compute a type's threshold distribution at the defaults
+   (``engine.threshold_distribution.threshold_distribution``; target <= 30 s on
+   one core), wall and CPU time, and its quantiles, mean, standard deviation and
+   governing criteria, with the calibration (between rows) and unit-to-unit
+   (within rows) parts apart;
+2. an independent check by direct simulation: ``--draws`` (default 2048) parameter
+   draws of the same distribution, each threshold by the point search
+   ``engine.threshold.failure_threshold`` (0.25 um regulation-time scan, bisection
+   to 0.05 um on ``pulse_metrics``), their quantiles against the stored
+   distribution's (target: within 0.5 um), and, on those same draws, the fast
+   search against the direct one draw by draw.
+
+Run:  .venv/bin/python bench/threshold.py [--type nfpsv-paper] [--draws 2048]
+      [--jobs 1] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from engine import threshold_distribution as td
+from engine.parameters import ValveType, get_preset
+from engine.threshold import failure_threshold
+
+Q = (0.01, 0.05, 0.10, 0.25, 0.50, 0.75, 0.90, 0.95, 0.99)
+
+
+def _direct(valve: ValveType) -> tuple[float, str]:
+    res = failure_threshold(valve, report_all=False)
+    return res.clearance, res.governing_criterion
+
+
+def _fast(valve: ValveType) -> tuple[float, str]:
+    return td.fast_threshold(valve)
+
+
+def _shares(names: list[str]) -> str:
+    return ", ".join(
+        f"{g} {names.count(g) / len(names):.1%}" for g in sorted(set(names))
+    )
+
+
+def _row(label: str, values: np.ndarray) -> str:
+    qs = np.quantile(values, Q) * 1e6
+    cells = " ".join(f"{v:6.2f}" for v in qs)
+    return (
+        f"{label:<28s} {cells}  mean {values.mean() * 1e6:6.2f}"
+        f"  sd {values.std(ddof=1) * 1e6:5.2f}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--type", default="nfpsv-paper")
+    ap.add_argument("--draws", type=int, default=2048)
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="64 direct draws")
+    args = ap.parse_args()
+    valve = get_preset(args.type)
+    n_direct = 64 if args.quick else args.draws
+    print(f"type {args.type}; load average {os.getloadavg()[0]:.1f} on 2 cores")
+
+    wall, cpu = time.perf_counter(), time.process_time()
+    dist = td.threshold_distribution(valve)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    n_cal, n_unit = dist.draws.shape
+    print(
+        f"threshold_distribution: {n_cal} x {n_unit} = {dist.draws.size} draws in "
+        f"{wall:.1f} s wall, {cpu:.1f} s CPU (one process)"
+    )
+    print(f"nominal eq 24 threshold {dist.nominal * 1e6:.2f} um")
+    print(
+        f"{'quantiles [um]':<28s} "
+        + " ".join(f"{'p' + str(round(q * 100)):>6s}" for q in Q)
+    )
+    flat = dist.draws.ravel()
+    print(_row("stored distribution", flat))
+    medians = np.median(dist.draws, axis=1)
+    print(
+        f"calibration part: row medians {medians.min() * 1e6:.2f}-"
+        f"{medians.max() * 1e6:.2f} um, sd {medians.std(ddof=1) * 1e6:.2f} um; "
+        f"unit part: mean within-row sd "
+        f"{dist.draws.std(axis=1, ddof=1).mean() * 1e6:.2f} um"
+    )
+    print(f"governing: {_shares(list(dist.governing))}")
+
+    # direct simulation on independent draws of the same distribution
+    n_unit_d = 64
+    n_cal_d = max(1, math.ceil(n_direct / n_unit_d))
+    rows = td.draw_valves(valve, n_cal_d, n_unit_d, seed=td.DEFAULT_SEED + 1)
+    valves = [v for row in rows for v in row][:n_direct]
+    wall = time.perf_counter()
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            direct = list(pool.map(_direct, valves, chunksize=8))
+            fast = list(pool.map(_fast, valves, chunksize=8))
+    else:
+        direct = [_direct(v) for v in valves]
+        fast = [_fast(v) for v in valves]
+    wall = time.perf_counter() - wall
+    dx = np.array([d[0] for d in direct])
+    fx = np.array([f[0] for f in fast])
+    print(
+        f"direct check: {len(valves)} independent draws (seed {td.DEFAULT_SEED + 1}), "
+        f"direct + fast searches in {wall:.0f} s wall ({args.jobs} process(es))"
+    )
+    print(_row("direct simulation", dx))
+    print(_row("fast search, same draws", fx))
+    diff = (np.quantile(dx, Q) - dist.quantile(Q)) * 1e6
+    print(
+        "stored - direct quantiles [um]: "
+        + " ".join(f"{-v:+.2f}" for v in diff)
+        + f"   max |diff| over p05-p95 {np.abs(diff[1:-1]).max():.2f} um"
+    )
+    d = (fx - dx) * 1e6
+    print(
+        f"fast - direct, draw by draw: median {np.median(d):+.3f} um, "
+        f"max |d| {np.abs(d).max():.3f} um, {np.mean(np.abs(d) > 0.25):.1%} beyond "
+        "0.25 um"
+    )
+    print(f"direct governing: {_shares([g for _, g in direct])}")
+
+
+if __name__ == "__main__":
+    main()

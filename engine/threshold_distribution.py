@@ -1,0 +1,650 @@
+"""Distribution of the eq 24 threshold over calibration and unit-to-unit uncertainty.
+
+The point threshold (:func:`engine.threshold.failure_threshold`, 61.02 µm on
+``nfpsv-paper``) is one valve with the calibrated parameters exactly. Two kinds of
+uncertainty spread it, and are kept apart (model.md section 7):
+
+(a) **calibration**, shared by every valve of a type: the calibrated parameters
+    (:data:`engine.calibration.DEFAULT_PARAMETERS`) have a posterior given the
+    Table 2 targets with the paper's simulation-vs-bench spread as tolerance
+    (:data:`engine.calibration.EXPERIMENT_TARGETS`); its Laplace approximation
+    (:func:`engine.calibration.parameter_covariance`) is drawn ``n_calibration``
+    times (scrambled Sobol points through the normal inverse CDF);
+(b) **unit to unit**, drawn per valve: the tolerances declared on the type
+    (:class:`engine.parameters.UnitTolerances`, default ±5 % uniform on the nine
+    influential parameters), ``n_unit`` scrambled Sobol draws per calibration draw.
+
+Each draw's threshold is computed by simulation, with the three criteria of eq 24
+written as continuous margins of the clearance (positive = failed): the
+steady-state error and the overshoot minus their limits, and for the regulation
+time the largest excursion of the brake pressure from its end-of-pulse value after
+the regulation-time limit, as a fraction of the step, minus the ±5 % band (the
+regulation time exceeds the limit exactly when the response is outside the band
+at some instant after the limit, so this margin is continuous even where the
+regulation time itself jumps). A scan finds the first interval where a margin
+turns positive, in steps of 1 µm, longer (up to 3 µm) while every margin is so far
+below zero that it cannot reach zero within the step at twice the steepest slope
+seen (0.0175 per µm for the steady-state error, 0.005 per µm for the
+regulation-time margin); a parabola through the last three scan points catches a
+margin that peaks above zero between them; Brent's method then finds the crossing
+to 0.01 µm. The draws keep their true shape: nothing is fitted to them.
+
+References
+----------
+.. [1] Paper: "Research on the Dynamic Erosion Wear Characteristics of a Nozzle
+   Flapper Pressure Servo Valve Used in Aircraft Brake System", eq 24, Table 2.
+.. [2] S. Joe and F. Y. Kuo, "Constructing Sobol sequences with better
+   two-dimensional projections," *SIAM J. Sci. Comput.*, vol. 30, no. 5,
+   pp. 2635-2654, 2008, :doi:`10.1137/070709359`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import brentq
+from scipy.stats import norm, qmc
+
+from engine.calibration import parameter_covariance
+from engine.commands import CurrentCommand
+from engine.dynamics import simulate
+from engine.exceptions import InputRangeError
+from engine.model import MAX_CLEARANCE_FACTOR
+from engine.parameters import PARAMETER_RANGES, ValveType
+from engine.threshold import CRITERIA, FailureCriteria, cached_failure_threshold
+from engine.units import MICROMETRE
+
+__all__ = [
+    "DEFAULT_N_CALIBRATION",
+    "DEFAULT_N_UNIT",
+    "DEFAULT_SEED",
+    "ThresholdDistribution",
+    "draw_valves",
+    "fast_threshold",
+    "threshold_distribution",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+DEFAULT_N_CALIBRATION = 32
+"""Calibration draws of a type's threshold distribution (rows)."""
+
+DEFAULT_N_UNIT = 16
+"""Unit-to-unit draws per calibration draw (columns)."""
+
+DEFAULT_SEED = 10
+"""Seed of the scrambled Sobol points (the distribution is reproducible)."""
+
+_FORMAT = "valve-life threshold distribution 1"
+_SCAN = 1.0 * MICROMETRE
+_SCAN_MAX = 3.0 * MICROMETRE
+_RATE = {
+    "steady_state_error": 0.035 / MICROMETRE,
+    "overshoot": 0.02 / MICROMETRE,
+    "regulation_time": 0.01 / MICROMETRE,
+}
+_XTOL = 0.01 * MICROMETRE
+_POINTS = 401  # 0.5 ms output spacing of the 0.2 s pulse
+_RTOL = 1e-4
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ThresholdDistribution:
+    """Eq 24 threshold clearance over calibration and unit-to-unit uncertainty.
+
+    Attributes
+    ----------
+    nominal : float
+        Point eq 24 threshold (61.02e-6 on ``nfpsv-paper``). [m]
+    draws : ndarray, shape (n_calibration, n_unit)
+        Thresholds; a row shares one calibration draw, its columns are unit draws.
+        Each row is sorted ascending and rows are ordered by their median, so that
+        :meth:`sample` is monotone in each uniform. [m]
+    governing : tuple of str
+        Governing criterion of each draw (one of
+        :data:`engine.threshold.CRITERIA`, or ``"fixed"``), row-major in the order
+        of ``draws``; empty when not recorded.
+
+    Raises
+    ------
+    InputRangeError
+        If ``draws`` is not a non-empty 2-D array of finite positive clearances,
+        ``nominal`` is not finite and positive, or ``governing`` does not match.
+    """
+
+    nominal: float
+    draws: FloatArray
+    governing: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        arr = np.array(self.draws, dtype=float)
+        if arr.ndim != 2 or arr.size == 0 or not np.all(np.isfinite(arr)):
+            raise InputRangeError("draws", self.draws, "a non-empty 2-D array [m]")
+        if np.any(arr <= 0.0):
+            raise InputRangeError("draws", self.draws, "clearances > 0 m")
+        nominal = self.nominal
+        ok = isinstance(nominal, int | float | np.floating) and not isinstance(
+            nominal, bool
+        )
+        if not ok or not (math.isfinite(nominal) and nominal > 0.0):
+            raise InputRangeError("nominal", nominal, "a clearance > 0 m")
+        gov = tuple(str(g) for g in self.governing)
+        if gov and len(gov) != arr.size:
+            raise InputRangeError(
+                "governing", len(gov), f"one name per draw ({arr.size}) or none"
+            )
+        arr.setflags(write=False)
+        object.__setattr__(self, "draws", arr)
+        object.__setattr__(self, "nominal", float(nominal))
+        object.__setattr__(self, "governing", gov)
+
+    def quantile(self, q: npt.ArrayLike) -> FloatArray:
+        """Compute quantiles of all draws pooled.
+
+        Parameters
+        ----------
+        q : array_like
+            Probabilities in [0, 1]. [1]
+
+        Returns
+        -------
+        ndarray
+            Threshold quantiles (linear interpolation between order statistics),
+            the shape of ``q``. [m]
+
+        Raises
+        ------
+        InputRangeError
+            If a probability is outside [0, 1].
+        """
+        qq = np.asarray(q, dtype=float)
+        if not np.all((qq >= 0.0) & (qq <= 1.0)):
+            raise InputRangeError("q", q, "probabilities 0 <= q <= 1")
+        return np.asarray(np.quantile(self.draws.ravel(), qq), dtype=float)
+
+    def sample(self, u_calibration: npt.ArrayLike, u_unit: npt.ArrayLike) -> FloatArray:
+        """Pick thresholds from uniforms, inverse-CDF style.
+
+        Parameters
+        ----------
+        u_calibration : array_like
+            Uniforms in [0, 1) choosing the calibration draw (row
+            ``floor(u * n_calibration)``); one value per type in a Monte Carlo run
+            that keeps the calibration shared. [1]
+        u_unit : array_like
+            Uniforms in [0, 1) read through the row's empirical inverse CDF
+            (linear between its order statistics); broadcast against
+            ``u_calibration``. [1]
+
+        Returns
+        -------
+        ndarray
+            Thresholds, the broadcast shape. [m]
+
+        Raises
+        ------
+        InputRangeError
+            If a uniform is outside [0, 1].
+        """
+        uc = np.asarray(u_calibration, dtype=float)
+        uu = np.asarray(u_unit, dtype=float)
+        for name, u in (("u_calibration", uc), ("u_unit", uu)):
+            if not np.all((u >= 0.0) & (u <= 1.0)):
+                raise InputRangeError(name, u, "uniforms 0 <= u < 1")
+        uc, uu = np.broadcast_arrays(uc, uu)
+        n_cal, n_unit = self.draws.shape
+        row = np.minimum((uc * n_cal).astype(np.int64), n_cal - 1)
+        pos = uu * (n_unit - 1)
+        lo = np.minimum(np.floor(pos).astype(np.int64), n_unit - 1)
+        hi = np.minimum(lo + 1, n_unit - 1)
+        frac = pos - lo
+        d = self.draws
+        return np.asarray(
+            d[row, lo] + frac * (d[row, hi] - d[row, lo]), dtype=np.float64
+        )
+
+    def governing_shares(self) -> dict[str, float]:
+        """Share of the draws each criterion governs.
+
+        Returns
+        -------
+        dict of str to float
+            Criterion name to its share of the draws (sums to 1; empty when
+            ``governing`` is). [1]
+        """
+        if not self.governing:
+            return {}
+        n = len(self.governing)
+        names = sorted(set(self.governing))
+        return {g: sum(1 for x in self.governing if x == g) / n for g in names}
+
+    def to_dict(self) -> dict[str, object]:
+        """Convert to JSON-able data, for storing on the type row.
+
+        Returns
+        -------
+        dict
+            ``format``, ``nominal_m``, ``draws_m`` (list of rows) and
+            ``governing``.
+        """
+        return {
+            "format": _FORMAT,
+            "nominal_m": self.nominal,
+            "draws_m": [[float(v) for v in row] for row in self.draws],
+            "governing": list(self.governing),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, object]) -> ThresholdDistribution:
+        """Rebuild a distribution from :meth:`to_dict`'s data.
+
+        Parameters
+        ----------
+        data : mapping
+            As returned by :meth:`to_dict`.
+
+        Returns
+        -------
+        ThresholdDistribution
+            The distribution.
+
+        Raises
+        ------
+        InputRangeError
+            If the data is not of this format or malformed.
+        """
+        if not isinstance(data, Mapping) or data.get("format") != _FORMAT:
+            raise InputRangeError("data", type(data).__name__, f"format {_FORMAT!r}")
+        nominal = data.get("nominal_m")
+        draws = data.get("draws_m")
+        governing = data.get("governing", [])
+        if not isinstance(nominal, int | float) or not isinstance(draws, list):
+            raise InputRangeError("data", "nominal_m/draws_m", "a number and rows")
+        if not isinstance(governing, list):
+            raise InputRangeError("governing", governing, "a list of names")
+        try:
+            arr = np.array(draws, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputRangeError("draws_m", "rows", "rows of numbers") from exc
+        return cls(float(nominal), arr, tuple(str(g) for g in governing))
+
+
+# --------------------------------------------------------------------------------------
+# Draws of the parameters
+# --------------------------------------------------------------------------------------
+
+
+def _sobol(d: int, n: int, seed: np.random.SeedSequence) -> FloatArray:
+    with warnings.catch_warnings():
+        # a count that is not a power of 2 loses Sobol's balance, not its validity
+        warnings.simplefilter("ignore", UserWarning)
+        gen = qmc.Sobol(d, scramble=True, seed=np.random.default_rng(seed))
+        return np.asarray(gen.random(n), dtype=float)
+
+
+def _get(valve: ValveType, dotted: str) -> float:
+    component, attr = dotted.split(".", 1)
+    return float(getattr(getattr(valve, component), attr))
+
+
+def _with(valve: ValveType, values: Mapping[str, float]) -> ValveType:
+    groups: dict[str, dict[str, float]] = {}
+    for key, v in values.items():
+        component, attr = key.split(".", 1)
+        rng = PARAMETER_RANGES.get(key)
+        if rng is not None and not rng.contains(v):
+            v = min(max(v, rng.low * (1 + 1e-9) if rng.low_open else rng.low), rng.high)
+        groups.setdefault(component, {})[attr] = v
+    out = valve
+    for component, attrs in groups.items():
+        out = dataclasses.replace(
+            out, **{component: dataclasses.replace(getattr(out, component), **attrs)}
+        )
+    return out
+
+
+def _check_count(name: str, n: int) -> int:
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n:
+        raise InputRangeError(name, n, "an integer >= 1")
+    if n > 4096:
+        raise InputRangeError(name, n, "an integer <= 4096")
+    return int(n)
+
+
+def draw_valves(
+    valve: ValveType,
+    n_calibration: int = DEFAULT_N_CALIBRATION,
+    n_unit: int = DEFAULT_N_UNIT,
+    seed: int = DEFAULT_SEED,
+) -> list[list[ValveType]]:
+    """Draw the parameter sets of the threshold distribution (parts a and b).
+
+    Parameters
+    ----------
+    valve : ValveType
+        The type (its values are the calibration's expansion point, its
+        ``tolerances`` the unit-to-unit tolerances).
+    n_calibration : int, optional
+        Calibration draws (rows), 1-4096.
+    n_unit : int, optional
+        Unit draws per calibration draw (columns), 1-4096.
+    seed : int, optional
+        Seed of the scrambled Sobol points.
+
+    Returns
+    -------
+    list of list of ValveType
+        ``n_calibration`` rows of ``n_unit`` parameter sets, unsorted (the order of
+        :func:`threshold_distribution` before it sorts).
+
+    Raises
+    ------
+    InputRangeError
+        On bad counts.
+
+    Notes
+    -----
+    Calibration: :math:`\\ln\\theta = \\ln\\theta_0 + L z`, :math:`LL^T` the
+    Laplace covariance of :func:`engine.calibration.parameter_covariance`,
+    :math:`z` standard normal from scrambled Sobol points. Unit to unit: each
+    toleranced parameter times :math:`1 + r(2u - 1)` (uniform) or
+    :math:`1 + (r/2)\\Phi^{-1}(u)` clipped at ±3 sigma (normal), with the
+    type's relative tolerance :math:`r`. Values are clipped to
+    :data:`engine.parameters.PARAMETER_RANGES`.
+    """
+    n_cal = _check_count("n_calibration", n_calibration)
+    n_u = _check_count("n_unit", n_unit)
+    ss_cal, ss_unit = np.random.SeedSequence(int(seed)).spawn(2)
+    cov = parameter_covariance(valve)
+    chol = np.linalg.cholesky(cov.covariance)
+    names_cal = cov.parameters
+    z = norm.ppf(np.clip(_sobol(len(names_cal), n_cal, ss_cal), 1e-12, 1 - 1e-12))
+    log_cal = np.log(cov.values)[None, :] + z @ chol.T
+    tol = valve.tolerances
+    names_unit = tol.parameters
+    rows: list[list[ValveType]] = []
+    if names_unit:
+        u = _sobol(len(names_unit), n_cal * n_u, ss_unit).reshape(n_cal, n_u, -1)
+        if tol.shape == "uniform":
+            factors = 1.0 + tol.relative * (2.0 * u - 1.0)
+        else:
+            zz = np.clip(norm.ppf(np.clip(u, 1e-12, 1 - 1e-12)), -3.0, 3.0)
+            factors = 1.0 + 0.5 * tol.relative * zz
+    else:
+        factors = np.ones((n_cal, n_u, 0))
+    for i in range(n_cal):
+        cal = _with(
+            valve,
+            {n: float(math.exp(v)) for n, v in zip(names_cal, log_cal[i], strict=True)},
+        )
+        base = {n: _get(cal, n) for n in names_unit}
+        rows.append(
+            [
+                _with(
+                    cal,
+                    {
+                        n: base[n] * float(f)
+                        for n, f in zip(names_unit, factors[i, j], strict=True)
+                    },
+                )
+                for j in range(n_u)
+            ]
+        )
+    return rows
+
+
+# --------------------------------------------------------------------------------------
+# One draw's threshold
+# --------------------------------------------------------------------------------------
+
+
+def _last_exit(t: FloatArray, y: FloatArray, centre: float, half: float) -> float:
+    out = np.abs(y - centre) > half
+    if not out.any():
+        return float(t[0])
+    k = int(len(out) - 1 - np.argmax(out[::-1]))
+    if k == len(out) - 1:
+        return float(t[k])
+    d0 = abs(y[k] - centre) - half
+    d1 = abs(y[k + 1] - centre) - half
+    frac = d0 / (d0 - d1) if d0 != d1 else 0.0
+    return float(t[k] + frac * (t[k + 1] - t[k]))
+
+
+def fast_threshold(
+    valve: ValveType, criteria: FailureCriteria | None = None
+) -> tuple[float, str]:
+    """Compute one valve's eq 24 threshold from continuous criterion margins.
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters (a fixed ``wear.failure_threshold`` is returned as is).
+    criteria : FailureCriteria, optional
+        Limits of eq 24 (default 2, 25 %, 20 %).
+
+    Returns
+    -------
+    tuple of (float, str)
+        Threshold clearance [m] and governing criterion (one of
+        :data:`engine.threshold.CRITERIA`, or ``"fixed"``); the largest allowed
+        clearance and ``"none"`` if no criterion fails up to it.
+
+    Raises
+    ------
+    IntegrationError
+        If a simulation fails.
+
+    Notes
+    -----
+    The 0.2 s, 60 mA pulse at rtol = atol = 1e-4 with 0.5 ms output; margins (a
+    failure where positive), with :math:`P_f` the pressure at the end of the
+    pulse, :math:`\\Delta = P_f - P_b(0)` and :math:`T_\\alpha = \\alpha_s
+    T_{reg}(x_{d0}')`:
+
+    .. math::
+
+       m_E = \\frac{P_{des} - P_f}{P_{des}} - \\gamma_E, \\quad
+       m_\\sigma = \\frac{\\max P_b - P_f}{\\Delta} - \\beta_\\sigma, \\quad
+       m_s = \\max_{t > T_\\alpha} \\frac{|P_b(t) - P_f|}{\\Delta} - 0.05.
+
+    :math:`m_s > 0` exactly when the regulation time exceeds :math:`T_\\alpha`.
+    The scan is 1-3 µm with a parabola test between scan points, then Brent's
+    method to 0.01 µm (module docstring). The check against the direct search of
+    :func:`engine.threshold.failure_threshold` is ``bench/threshold.py``.
+    """
+    crit = FailureCriteria() if criteria is None else criteria
+    fixed = valve.wear.failure_threshold
+    if fixed is not None:
+        return float(fixed), "fixed"
+    x_init = valve.pilot.initial_clearance
+    x_max = MAX_CLEARANCE_FACTOR * x_init
+    p_des = valve.supply.rated_pressure
+    command = CurrentCommand.square_wave(valve.supply.rated_current, 0.2)
+
+    def run(x: float) -> tuple[FloatArray, FloatArray]:
+        res = simulate(
+            valve, command, 0.2, clearance=x, points=_POINTS, rtol=_RTOL, atol=_RTOL
+        )
+        return res.t, res.brake_pressure
+
+    t, p = run(x_init)
+    step0 = float(p[-1] - p[0])
+    if step0 <= 0.0:
+        return x_init, "steady_state_error"
+    reg_limit = crit.regulation_time_factor * _last_exit(
+        t, p, float(p[-1]), 0.05 * step0
+    )
+    late = t > reg_limit
+    cache: dict[float, dict[str, float]] = {}
+
+    def margins(x: float) -> dict[str, float]:
+        if x in cache:
+            return cache[x]
+        _, pp = (t, p) if x == x_init else run(x)
+        pf = float(pp[-1])
+        step = pf - float(pp[0])
+        sse = (p_des - pf) / p_des - crit.steady_state_error
+        if step > 0.0:
+            over = max(0.0, (_peak(pp) - pf) / step) - crit.overshoot
+            excursion = abs(float(np.interp(reg_limit, t, pp)) - pf)
+            if late.any():
+                excursion = max(excursion, _peak(np.abs(pp[late] - pf)))
+            reg = excursion / step - 0.05
+        else:
+            over = reg = 1.0
+        out = {
+            "regulation_time": reg,
+            "overshoot": over,
+            "steady_state_error": sse,
+        }
+        cache[x] = out
+        return out
+
+    def refine(a: float, b: float) -> tuple[float, str]:
+        best = (b, "")
+        mb = margins(b)
+        for name in CRITERIA:
+            if mb[name] > 0.0 >= margins(a)[name]:
+
+                def f(x: float, name: str = name) -> float:
+                    return margins(x)[name]
+
+                root = float(brentq(f, a, b, xtol=_XTOL))
+                x = root if f(root) > 0.0 else min(root + _XTOL, b)
+                if not best[1] or x < best[0]:
+                    best = (x, name)
+        return best if best[1] else (b, max(CRITERIA, key=lambda c: mb[c]))
+
+    m0 = margins(x_init)
+    failing = [c for c in CRITERIA if m0[c] > 0.0]
+    if failing:
+        return x_init, max(failing, key=lambda c: m0[c])
+    xs = [x_init]
+    while xs[-1] < x_max:
+        # the step may grow while every margin is far below zero: no margin
+        # rises faster than _RATE per metre (2x the largest slope seen)
+        m = margins(xs[-1])
+        room = min(-m[c] / _RATE[c] for c in CRITERIA)
+        h = min(max(room, _SCAN), _SCAN_MAX)
+        b = min(xs[-1] + h, x_max)
+        a = xs[-1]
+        xs.append(b)
+        if any(margins(b)[c] > 0.0 for c in CRITERIA):
+            return refine(a, b)
+        if len(xs) >= 3:
+            hidden = _hidden_peak(xs[-3], a, b, margins)
+            if hidden is not None:
+                return refine(xs[-3], hidden)
+    return x_max, "none"
+
+
+def _peak(y: FloatArray) -> float:
+    """Largest value of a sampled smooth curve, refined by a parabola at its top."""
+    k = int(np.argmax(y))
+    top = float(y[k])
+    if 0 < k < len(y) - 1:
+        ya, yb, yc = float(y[k - 1]), top, float(y[k + 1])
+        curv = ya - 2.0 * yb + yc
+        if curv < 0.0:
+            top = yb - (ya - yc) ** 2 / (8.0 * curv)
+    return top
+
+
+def _hidden_peak(
+    a: float, b: float, c: float, margins: Callable[[float], dict[str, float]]
+) -> float | None:
+    """A clearance in (a, c) where a margin peaking between scan points is > 0."""
+    ma, mb, mc = margins(a), margins(b), margins(c)
+    h1, h2 = b - a, c - b
+    for name in CRITERIA:
+        ya, yb, yc = ma[name], mb[name], mc[name]
+        if not (yb > ya and yb > yc):
+            continue
+        # the parabola through the three points: slopes of the two chords,
+        # then its vertex and top
+        s1, s2 = (yb - ya) / h1, (yc - yb) / h2
+        curv = (s2 - s1) / (h1 + h2)  # half the second derivative
+        if curv >= 0.0:
+            continue
+        slope_b = s1 + curv * h1  # derivative at b
+        shift = -slope_b / (2.0 * curv)
+        peak = yb - slope_b * slope_b / (4.0 * curv)
+        if peak > 0.0 and -h1 < shift < h2:
+            x = b + shift
+            if margins(x)[name] > 0.0:
+                return x
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# The distribution
+# --------------------------------------------------------------------------------------
+
+
+def threshold_distribution(
+    valve: ValveType,
+    *,
+    n_calibration: int = DEFAULT_N_CALIBRATION,
+    n_unit: int = DEFAULT_N_UNIT,
+    seed: int = DEFAULT_SEED,
+) -> ThresholdDistribution:
+    """Compute a type's eq 24 threshold distribution (model.md section 7).
+
+    Parameters
+    ----------
+    valve : ValveType
+        The type.
+    n_calibration : int, optional
+        Calibration draws (rows), 1-4096 (default 32).
+    n_unit : int, optional
+        Unit-to-unit draws per calibration draw (columns), 1-4096 (default 16).
+    seed : int, optional
+        Seed of the scrambled Sobol points.
+
+    Returns
+    -------
+    ThresholdDistribution
+        Nominal threshold and the ``n_calibration x n_unit`` draws.
+
+    Raises
+    ------
+    InputRangeError
+        On bad counts, or if the nominal threshold cannot be computed.
+    IntegrationError
+        If a simulation fails.
+
+    Notes
+    -----
+    The draws are :func:`draw_valves`; each threshold is :func:`fast_threshold`.
+    A type with a fixed threshold (``wear.failure_threshold``) has every draw at
+    that value. At the defaults (32 calibration rows of 16 units: the
+    calibration part, the larger source of sampling error in pooled quantiles,
+    gets more draws), about 10 simulations of 2-3 ms per draw: 512 draws in
+    15-25 s of CPU (``bench/threshold.py``).
+    """
+    nominal = cached_failure_threshold(valve).clearance
+    n_cal = _check_count("n_calibration", n_calibration)
+    n_u = _check_count("n_unit", n_unit)
+    if valve.wear.failure_threshold is not None:
+        return ThresholdDistribution(
+            nominal, np.full((n_cal, n_u), nominal), ("fixed",) * (n_cal * n_u)
+        )
+    rows = draw_valves(valve, n_cal, n_u, seed)
+    values = np.empty((n_cal, n_u))
+    names: list[list[str]] = []
+    for i, row in enumerate(rows):
+        got = [fast_threshold(v) for v in row]
+        order = sorted(range(n_u), key=lambda j: got[j][0])
+        values[i] = [got[j][0] for j in order]
+        names.append([got[j][1] for j in order])
+    order_rows = np.argsort(np.median(values, axis=1), kind="stable")
+    values = values[order_rows]
+    governing = tuple(g for i in order_rows for g in names[i])
+    return ThresholdDistribution(nominal, values, governing)
