@@ -51,6 +51,7 @@ __all__ = [
     "DEFAULT_BOUNDS",
     "DEFAULT_PARAMETERS",
     "EXPERIMENT_TARGETS",
+    "STEEL_PARAMETERS",
     "CalibrationReport",
     "CalibrationTargets",
     "ParameterCovariance",
@@ -73,6 +74,20 @@ DEFAULT_PARAMETERS = (
     "spool.stroke_negative",
 )
 """Parameters fitted by default (dotted names of :func:`with_overrides`)."""
+
+STEEL_PARAMETERS = (
+    "torque_motor.torque_constant",
+    "spool.spring_preload",
+    "spool.overlap",
+    "spool.stroke_positive",
+    "spool.stroke_negative",
+)
+"""Parameters fitted for the ``nfpsv-steel`` preset (model.md section 5).
+
+Each lands inside its search bound (:data:`DEFAULT_BOUNDS`), none on it:
+:math:`K_t` 0.418 in 0.1-1.5 N m/A, :math:`F_0` 2.69 in 0.1-10 N, :math:`x_0`
+33.8 in 5-80 µm, :math:`x_v^+` 114.1 and :math:`x_v^-` 112.3 in 50-300 µm.
+"""
 
 DEFAULT_BOUNDS: Mapping[str, tuple[float, float]] = MappingProxyType(
     {

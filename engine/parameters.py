@@ -491,12 +491,40 @@ STEEL_VALVE = dataclasses.replace(
     PAPER_VALVE,
     name="nfpsv-steel",
     description=(
-        "The paper's valve with physically consistent wear settings: steel flapper "
+        "Physically consistent preset: Table 1's magnetic stiffness (11.4 N m/rad) "
+        "with the centring flow-force reading of eq 3, an underdamped armature "
+        "(damping ratio about 0.5), calibrated to Table 2 and 61 um; steel flapper "
         "(7850 kg/m3) and 20 min of erosion per flight (the mission profile, Fig 18)."
+    ),
+    # Output of `valve-life calibrate` (engine.calibration) fitting STEEL_PARAMETERS
+    # to the default targets from this preset: it returns them unchanged
+    # (tests/engine/test_calibration.py). Not fitted: magnetic_stiffness (Table 1),
+    # flow_force_sign (the reading under which Table 1's K_m meets Table 2 and
+    # 61 um), armature_damping (assumed; the fit would drive it to any cap, see
+    # docs/model.md section 5).
+    torque_motor=TorqueMotor(
+        torque_constant=0.418424,
+        magnetic_stiffness=11.4,
+        armature_damping=1.9e-3,
+        flow_force_sign=-1.0,
+    ),
+    spool=dataclasses.replace(
+        PAPER_VALVE.spool,
+        spring_preload=2.69139,
+        overlap=33.8249 * MICROMETRE,
+        stroke_positive=114.070 * MICROMETRE,
+        stroke_negative=112.278 * MICROMETRE,
     ),
     wear=Wear(eroded_density=7850.0, erosion_time_per_flight=1200.0),
 )
-"""Physically consistent preset: steel flapper, 20 min of erosion per flight."""
+"""Physically consistent preset (model.md section 5).
+
+Table 1's :math:`K_m` = 11.4 N m/rad with the centring reading of eq 3
+(:math:`s_f = -1`), :math:`B_a` = 1.9e-3 N m s/rad (damping ratio about 0.5 with
+the armature's 29 N m/rad: Fig 12's flapper fluctuates before it settles), and
+:math:`K_t, F_0, x_0, x_v^\\pm` fitted inside their physical ranges to Table 2
+and the 61 µm threshold; steel flapper, 20 min of erosion per flight.
+"""
 
 PRESETS: Mapping[str, ValveType] = MappingProxyType(
     {v.name: v for v in (PAPER_VALVE, STEEL_VALVE)}

@@ -1,13 +1,23 @@
 """Calibration: targets as data, the preset is a fixed point of the fit."""
 
+import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from engine.calibration import CalibrationTargets, calibrate, evaluate_targets
+from engine.calibration import (
+    DEFAULT_BOUNDS,
+    EXPERIMENT_TARGETS,
+    STEEL_PARAMETERS,
+    CalibrationTargets,
+    calibrate,
+    evaluate_targets,
+    parameter_covariance,
+)
 from engine.exceptions import InputRangeError
-from engine.parameters import PAPER_VALVE
+from engine.parameters import PAPER_VALVE, STEEL_VALVE
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "calibration-targets.toml"
 
@@ -49,3 +59,46 @@ def test_preset_is_a_fixed_point_of_the_calibration():
 def test_evaluate_targets_reports_every_target():
     res = evaluate_targets(PAPER_VALVE)
     assert [r.name for r in res] == list(CalibrationTargets.names())
+
+
+@pytest.mark.slow
+def test_steel_preset_is_a_fixed_point_off_every_bound():
+    # nfpsv-steel: Table 1's K_m = 11.4 with the centring flow force, B_a assumed
+    # (damping ratio ~0.5); the fitted parameters are inside their bounds, not on
+    # them, and re-fitting from the preset moves none by more than 1 %
+    tm = STEEL_VALVE.torque_motor
+    assert tm.magnetic_stiffness == 11.4
+    assert tm.flow_force_sign == -1.0
+    assert 0.37e-3 < tm.armature_damping < 2.6e-3  # damping ratio 0.1-0.7
+    tg = dataclasses.replace(CalibrationTargets(), parameters=STEEL_PARAMETERS)
+    rep = calibrate(STEEL_VALVE, tg, max_evaluations=40)
+    for name, value in rep.parameters.items():
+        assert value == pytest.approx(rep.initial_parameters[name], rel=0.01), name
+        lo, hi = DEFAULT_BOUNDS[name]
+        assert lo * 1.2 < value < hi / 1.2, name
+    lines = {t.name: t for t in rep.targets}
+    assert lines["threshold_clearance"].achieved == pytest.approx(61e-6, abs=0.2e-6)
+    assert abs(lines["rise_time"].achieved - 0.044) < 0.5e-3
+    assert abs(lines["fall_time"].achieved - 0.045) < 0.5e-3
+    assert abs(lines["dead_zone"].achieved - 3.2e-3) < 0.05e-3
+    assert abs(lines["hysteresis"].achieved - 0.02) < 0.0005
+    assert rep.governing_criterion == "steady_state_error"
+
+
+def test_parameter_covariance_reports_identifiability():
+    cov = parameter_covariance(PAPER_VALVE)
+    assert cov.parameters == CalibrationTargets().parameters
+    assert cov.covariance.shape == (7, 7)
+    assert np.allclose(cov.covariance, cov.covariance.T)
+    assert np.all(np.linalg.eigvalsh(cov.covariance) > 0)
+    sd = dict(zip(cov.parameters, cov.relative_sd, strict=True))
+    # K_t is pinned by the threshold and the steady state to about 1 %, while
+    # K_m = 0.1 (far below K_a = 20.85) is not identified: its posterior is the prior
+    assert sd["torque_motor.torque_constant"] < 0.03
+    assert sd["torque_motor.magnetic_stiffness"] == pytest.approx(0.5, rel=0.05)
+    data = dict(zip(cov.parameters, cov.data_sd, strict=True))
+    assert data["torque_motor.magnetic_stiffness"] > 10.0
+    assert np.all(np.abs(cov.correlation) <= 1.0 + 1e-9)
+    assert EXPERIMENT_TARGETS.linearity.weight == 0.0
+    with pytest.raises(InputRangeError, match="prior_log_sd"):
+        parameter_covariance(PAPER_VALVE, prior_log_sd=0.0)

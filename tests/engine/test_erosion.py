@@ -139,8 +139,14 @@ def test_dynamic_rate_reproduces_table4() -> None:
     assert dynamic_erosion_rate(PAPER_VALVE, 50 * UM, 6, mass_flow_ratio=3) == (
         pytest.approx(3 * rate)
     )
-    # the wear settings do not change the flapper motion: same rate for steel
-    assert dynamic_erosion_rate(STEEL_VALVE) == pytest.approx(rate, rel=1e-12)
+    # nfpsv-steel has its own torque motor (K_m = 11.4, centring flow force): its
+    # flapper settles at 14.39 um (13.92 here), nearer nozzle 1, so it erodes 3 %
+    # faster on the same curve
+    steel = dynamic_erosion_rate(STEEL_VALVE)
+    assert steel == pytest.approx(2.8267e-9, rel=1e-4)
+    assert dynamic_erosion_response(STEEL_VALVE).mean_rate == pytest.approx(
+        steel, rel=1e-12
+    )
     response = dynamic_erosion_response(PAPER_VALVE)
     assert response.mean_rate == pytest.approx(rate, rel=1e-12)
     assert response.erosion_rate.max() > rate  # the flapper overshoots (Fig 13)
