@@ -41,6 +41,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from engine.duty import symmetric_erosion
 from engine.exceptions import InputRangeError
 from engine.metrics import pulse_metrics, valve_static_metrics
 from engine.parameters import ValveType, override_names, with_overrides
@@ -382,7 +383,8 @@ def _achieved(
     crit = FailureCriteria()
     governing = "steady_state_error"
     if full_threshold:
-        thr = failure_threshold(valve, crit)
+        # Table 2 and 61 µm are the paper's symmetric reading of eq 24
+        thr = failure_threshold(symmetric_erosion(valve), crit)
         x_thr = thr.clearance
         governing = thr.governing_criterion
     else:
@@ -522,7 +524,7 @@ def calibrate(
     )
     fitted = make(sol.x)
     results = evaluate_targets(fitted, tg)
-    thr = failure_threshold(fitted)
+    thr = failure_threshold(symmetric_erosion(fitted))
     params = {n: float(v) for n, v in zip(names, np.exp(sol.x), strict=True)}
     return CalibrationReport(
         valve=fitted,

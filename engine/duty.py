@@ -35,9 +35,10 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,7 +60,9 @@ __all__ = [
     "mean_depth_per_cycle",
     "nozzle_depth_per_cycle",
     "nozzle_gaps",
+    "symmetric_erosion",
     "uses_duty_model",
+    "wear_path",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -550,4 +553,68 @@ def duty_rate_table(valve: ValveType) -> DutyRateTable:
         tuple(p[1] for p in pairs),
         duty,
         valve.wear.erosion,
+    )
+
+
+def wear_path(
+    valve: ValveType,
+) -> tuple[Callable[[float], tuple[float, float]], float] | None:
+    """The type's wear path in the two-gap plane, for per-nozzle erosion.
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve type.
+
+    Returns
+    -------
+    tuple or None
+        ``None`` for symmetric erosion. Otherwise ``(gaps_at, top)``:
+        ``gaps_at(x)`` gives both gaps at the mean gap ``x`` on the straight
+        path from the initial clearance (:func:`nozzle_gaps` with the depths per
+        cycle of :func:`nozzle_depth_per_cycle` there), and ``top`` is the mean
+        gap at which the faster gap reaches the model's largest clearance. [m]
+
+    Raises
+    ------
+    InputRangeError
+        On a bad duty.
+    IntegrationError
+        If the dynamics fail.
+    """
+    if valve.wear.erosion != "per_nozzle":
+        return None
+    from engine.model import MAX_CLEARANCE_FACTOR
+
+    x0 = valve.pilot.initial_clearance
+    depths = nozzle_depth_per_cycle(valve)
+
+    def gaps_at(x: float) -> tuple[float, float]:
+        g1, g2 = nozzle_gaps(x, x0, depths)
+        return float(g1), float(g2)
+
+    fastest = 2.0 * max(depths) / (depths[0] + depths[1])
+    top = x0 + (MAX_CLEARANCE_FACTOR - 1.0) * x0 / fastest
+    return gaps_at, top
+
+
+def symmetric_erosion(valve: ValveType) -> ValveType:
+    """The same type with symmetric erosion (the paper's reading of eq 24).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve type.
+
+    Returns
+    -------
+    ValveType
+        ``valve`` with ``wear.erosion = "symmetric"`` (itself if already so):
+        what calibration fits, since Table 2 and the paper's 61 µm are both gaps
+        at one clearance.
+    """
+    if valve.wear.erosion == "symmetric":
+        return valve
+    return dataclasses.replace(
+        valve, wear=dataclasses.replace(valve.wear, erosion="symmetric")
     )

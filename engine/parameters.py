@@ -623,6 +623,13 @@ def override_names() -> tuple[str, ...]:
     return tuple(names)
 
 
+WEAR_SETTINGS = frozenset(
+    {"wear.erosion", "wear.duty_names", "wear.duty_currents", "wear.duty_times"}
+)
+"""Wear fields that are settings of a type (text, or one value per duty segment),
+not numbers: :func:`with_overrides` refuses them."""
+
+
 def with_overrides(
     base: ValveType,
     overrides: Mapping[str, float | None],
@@ -673,6 +680,10 @@ def with_overrides(
                 "overrides", key, "a parameter name such as 'spool.overlap'"
             )
         component, attr = key.split(".", 1)
+        if key in WEAR_SETTINGS:
+            raise InputRangeError(
+                key, value, "no number: the erosion mode and duty are set per type"
+            )
         if value is None:
             if key != "wear.failure_threshold":
                 raise InputRangeError(key, value, "a finite number")

@@ -41,6 +41,7 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
+from engine.duty import wear_path
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, pulse_metrics
 from engine.model import MAX_CLEARANCE_FACTOR, check_clearance
@@ -238,11 +239,10 @@ def failure_threshold(
             searched_up_to=float(fixed),
         )
 
-    gaps_at = _wear_path(valve)
-    if gaps_at is not None:
-        g1, g2 = gaps_at(x_max)
-        fastest = max(g1, g2)
-        x_max = x_init + (x_max - x_init) * (x_max - x_init) / (fastest - x_init)
+    path = wear_path(valve)
+    gaps_at = None if path is None else path[0]
+    if path is not None:
+        x_max = path[1]
     cache: dict[float, StepMetrics] = {}
 
     def metrics_at(x: float) -> StepMetrics:
@@ -333,22 +333,6 @@ def failure_threshold(
         searched_up_to=x_max,
         clearance_by_nozzle=None if gaps_at is None else gaps_at(float(x_fail)),
     )
-
-
-def _wear_path(valve: ValveType) -> Callable[[float], tuple[float, float]] | None:
-    """Mean gap -> both gaps on the type's wear path (None: symmetric)."""
-    if valve.wear.erosion != "per_nozzle":
-        return None
-    from engine.duty import nozzle_depth_per_cycle, nozzle_gaps
-
-    x0 = valve.pilot.initial_clearance
-    depths = nozzle_depth_per_cycle(valve)
-
-    def gaps_at(x: float) -> tuple[float, float]:
-        g1, g2 = nozzle_gaps(x, x0, depths)
-        return float(g1), float(g2)
-
-    return gaps_at
 
 
 def _capped(valve: ValveType, gaps: tuple[float, float]) -> tuple[float, float]:

@@ -53,6 +53,7 @@ from scipy.stats import norm, qmc
 
 from engine.calibration import parameter_covariance
 from engine.commands import CurrentCommand
+from engine.duty import wear_path
 from engine.dynamics import simulate
 from engine.exceptions import InputRangeError
 from engine.model import MAX_CLEARANCE_FACTOR
@@ -468,9 +469,15 @@ def fast_threshold(
     p_des = valve.supply.rated_pressure
     command = CurrentCommand.square_wave(valve.supply.rated_current, 0.2)
 
+    # per-nozzle erosion: the criteria on the two-gap state of the wear path
+    path = wear_path(valve)
+    if path is not None:
+        x_max = path[1]
+
     def run(x: float) -> tuple[FloatArray, FloatArray]:
+        where = x if path is None else path[0](x)
         res = simulate(
-            valve, command, 0.2, clearance=x, points=_POINTS, rtol=_RTOL, atol=_RTOL
+            valve, command, 0.2, clearance=where, points=_POINTS, rtol=_RTOL, atol=_RTOL
         )
         return res.t, res.brake_pressure
 

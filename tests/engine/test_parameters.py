@@ -95,6 +95,10 @@ def test_every_overridable_parameter_has_a_physical_range():
     names = set(override_names()) - {
         "wear.erosion_curve_distances",
         "wear.erosion_curve_rates",
+        "wear.erosion",
+        "wear.duty_names",
+        "wear.duty_currents",
+        "wear.duty_times",
     }
     assert set(PARAMETER_RANGES) == names
     for preset in PRESETS.values():
