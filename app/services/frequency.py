@@ -117,3 +117,21 @@ def valve_frequency_response(
         "new": new,
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
+
+
+def new_only(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> dict[str, Any]:
+    """The answer's shape with the installed clearance as both ``now`` and ``new``
+    (for a picture of a valve worn beyond the tabulated range)."""
+    valve = life.valve_row(state, session, valve_id)
+    vt = state.types.resolve(session, valve.valve_type)
+    table = table_of(state, valve.valve_type, vt)
+    new = _trace(table, float(valve.initial_clearance_um), "installed")
+    return {
+        "frequencies_hz": list(table.frequencies),
+        "bias_ma": table.bias / MILLIAMPERE,
+        "amplitude_ma": table.amplitude / MILLIAMPERE,
+        "now": new,
+        "new": new,
+    }

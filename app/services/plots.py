@@ -557,7 +557,14 @@ def frequency_response_image(
 
     def render() -> bytes:
         has = _has_samples(session, valve_id)
-        answer = frequency.valve_frequency_response(state, session, valve_id)
+        note = None if has else _NO_SAMPLES_NOTE
+        try:
+            answer = frequency.valve_frequency_response(state, session, valve_id)
+        except UnprocessableInput as exc:
+            # worn beyond the tabulated range: the new valve only, and why
+            answer = frequency.new_only(state, session, valve_id)
+            note = exc.detail
+            has = False
         session.close()
         new = answer["new"]
         now = answer["now"]
@@ -568,7 +575,7 @@ def frequency_response_image(
             new=_bode(f"new, {new['clearance_um']:.2f} µm", new),
             bias_ma=float(answer["bias_ma"]),
             amplitude_ma=float(answer["amplitude_ma"]),
-            note=None if has else _NO_SAMPLES_NOTE,
+            note=note,
         )
         return plots.frequency_response(data, fmt)
 

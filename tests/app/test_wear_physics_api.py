@@ -176,3 +176,22 @@ def test_simulated_response_of_a_per_nozzle_valve_uses_both_gaps(client):
     assert body["metrics"]["flapper_steady_um"] != pytest.approx(
         sym["metrics"]["flapper_steady_um"], rel=1e-3
     )
+
+
+def test_frequency_response_of_a_valve_worn_past_the_table_is_422(client):
+    create_valve(client, "BV-W1")
+    batch = [
+        sample("W-1", 0, 12, valve_id="BV-W1"),
+        sample("W-2", 3000, 12, valve_id="BV-W1"),
+    ]
+    assert client.post("/oil-samples/batch", json={"samples": batch}).status_code == 201
+    assert client.get("/valves/BV-W1/clearance").json()["clearance_um"] > 80.0
+    body = assert_envelope(client.get("/valves/BV-W1/frequency-response"), 422)
+    assert "worn far past its failure threshold" in body["detail"]
+    picture = client.get("/valves/BV-W1/plots/frequency-response")
+    assert picture.status_code == 200
+    assert b"worn far past" in picture.content
+    assert b"new, 50.00" in picture.content
+    page = client.get("/ui/valves/BV-W1")
+    assert page.status_code == 200
+    assert "worn far past its failure threshold" in page.text
