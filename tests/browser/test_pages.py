@@ -95,8 +95,13 @@ def test_valve_page_matches_the_api(
         value, text = _shown(browser, field)
         assert int(value) == life[field], field
         assert text == f"{life[field]:,}", field
+    dynamics = live_server.get(f"/valves/{vid}/frequency-response")
+    for field in ("bandwidth_hz", "bandwidth_new_hz"):
+        value, text = _shown(browser, field)
+        assert float(value) == dynamics[field], field
+        assert text == f"{dynamics[field]:,.2f} Hz", field
     images = _images_loaded(browser)
-    assert len(images) == 4
+    assert len(images) == 5  # with the frequency response
     for img in images:
         assert img["width"] > 0, img
         assert "/plots/" in img["src"], img
