@@ -118,12 +118,24 @@ class TypeRegistry:
                     f"preset {row.type_id!r} is stored but unknown to the engine"
                 ) from None
         base = self.resolve(session, row.base_type)
-        return parameters.with_overrides(
-            base,
-            dict(row.parameter_overrides_si),
-            name=row.type_id,
-            description=row.description,
-        )
+        try:
+            return parameters.with_overrides(
+                base,
+                dict(row.parameter_overrides_si),
+                name=row.type_id,
+                description=row.description,
+            )
+        except InputRangeError as exc:
+            # stored before the model checked physical ranges
+            msg = (
+                f"stored with {exc.name} = {exc.value!r}, outside the model's range: "
+                f"expected {exc.allowed}"
+            )
+            raise UnprocessableInput(
+                f"Valve type {row.type_id!r} is {msg}. Types are immutable: create a "
+                "corrected type and move its valves to it.",
+                [field_error(["type_id"], msg)],
+            ) from None
 
     # --------------------------------------------------------- derived values
     def derived(

@@ -390,3 +390,32 @@ def test_fleet_leaves_out_a_type_the_model_cannot_evaluate(client, monkeypatch):
     assert body["types_not_evaluated"] == [
         {"valve_type": "nfpsv-steel", "valves": 1, "detail": "cannot compute"}
     ]
+
+
+def test_stored_type_outside_the_physical_ranges_is_a_422(make_client, db_url):
+    # a custom type stored before model 0.2.0 checked ranges is refused, not a 500
+    from sqlalchemy import create_engine
+    from sqlalchemy.orm import Session
+
+    from app.models import ValveType as Row
+    from app.models.base import utcnow
+
+    client = make_client()
+    assert client.get("/valve-types").status_code == 200
+    engine = create_engine(db_url)
+    with Session(engine) as session, session.begin():
+        session.add(
+            Row(
+                type_id="old-odd",
+                base_type="nfpsv-paper",
+                description="stored by model 0.1",
+                is_preset=False,
+                parameter_overrides_si={"torque_motor.flow_force_sign": 5.0},
+                created_at=utcnow(),
+            )
+        )
+    engine.dispose()
+    err = assert_envelope(client.get("/valve-types/old-odd"), 422)
+    assert "torque_motor.flow_force_sign" in err["detail"]
+    assert "exactly -1 or 1" in err["detail"]
+    assert err["fields"][0]["loc"] == ["type_id"]
