@@ -78,7 +78,7 @@ def main() -> None:
         f"threshold_distribution: {n_cal} x {n_unit} = {dist.draws.size} draws in "
         f"{wall:.1f} s wall, {cpu:.1f} s CPU (one process)"
     )
-    print(f"nominal eq 24 threshold {dist.nominal * 1e6:.2f} um")
+    print(f"nominal eq 24 threshold {dist.nominal * 1e6:.2f} um", flush=True)
     print(
         f"{'quantiles [um]':<28s} "
         + " ".join(f"{'p' + str(round(q * 100)):>6s}" for q in Q)
@@ -92,7 +92,7 @@ def main() -> None:
         f"unit part: mean within-row sd "
         f"{dist.draws.std(axis=1, ddof=1).mean() * 1e6:.2f} um"
     )
-    print(f"governing: {_shares(list(dist.governing))}")
+    print(f"governing: {_shares(list(dist.governing))}", flush=True)
 
     # direct simulation on independent draws of the same distribution
     n_unit_d = 64
@@ -100,13 +100,28 @@ def main() -> None:
     rows = td.draw_valves(valve, n_cal_d, n_unit_d, seed=td.DEFAULT_SEED + 1)
     valves = [v for row in rows for v in row][:n_direct]
     wall = time.perf_counter()
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            direct = list(pool.map(_direct, valves, chunksize=8))
-            fast = list(pool.map(_fast, valves, chunksize=8))
-    else:
-        direct = [_direct(v) for v in valves]
-        fast = [_fast(v) for v in valves]
+    direct: list[tuple[float, str]] = []
+    fast: list[tuple[float, str]] = []
+    pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
+    chunk = 256
+    for start in range(0, len(valves), chunk):
+        part = valves[start : start + chunk]
+        if pool is not None:
+            direct += list(pool.map(_direct, part, chunksize=4))
+            fast += list(pool.map(_fast, part, chunksize=4))
+        else:
+            direct += [_direct(v) for v in part]
+            fast += [_fast(v) for v in part]
+        if len(direct) < len(valves):
+            dx = np.array([d[0] for d in direct])
+            diff = (np.quantile(dx, Q) - dist.quantile(Q)) * 1e6
+            print(
+                f"  ... {len(direct)} draws, {time.perf_counter() - wall:.0f} s: "
+                "direct - stored quantiles " + " ".join(f"{v:+.2f}" for v in diff),
+                flush=True,
+            )
+    if pool is not None:
+        pool.shutdown()
     wall = time.perf_counter() - wall
     dx = np.array([d[0] for d in direct])
     fx = np.array([f[0] for f in fast])
@@ -118,8 +133,8 @@ def main() -> None:
     print(_row("fast search, same draws", fx))
     diff = (np.quantile(dx, Q) - dist.quantile(Q)) * 1e6
     print(
-        "stored - direct quantiles [um]: "
-        + " ".join(f"{-v:+.2f}" for v in diff)
+        "direct - stored quantiles [um]: "
+        + " ".join(f"{v:+.2f}" for v in diff)
         + f"   max |diff| over p05-p95 {np.abs(diff[1:-1]).max():.2f} um"
     )
     d = (fx - dx) * 1e6
