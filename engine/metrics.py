@@ -2,7 +2,7 @@
 
 Step metrics come from a simulated pulse (:func:`engine.dynamics.simulate`), static
 metrics from the quasi-static characteristic
-(:func:`engine.dynamics.static_characteristic`). The definitions, exactly:
+(:func:`engine.quasi_static.static_characteristic`). The definitions, exactly:
 
 - **Desired output** :math:`P_{des}`: 21 MPa at the rated 60 mA
   (``valve.supply.rated_pressure``).
@@ -47,15 +47,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from engine.dynamics import (
-    CurrentCommand,
-    SimulationResult,
-    StaticCharacteristic,
-    simulate,
-    static_characteristic,
-)
+from engine.commands import CurrentCommand
+from engine.dynamics import SimulationResult, simulate
 from engine.exceptions import InputRangeError
 from engine.parameters import ValveType
+from engine.quasi_static import StaticCharacteristic, static_characteristic
 
 __all__ = [
     "StaticMetrics",
@@ -289,7 +285,7 @@ def step_metrics(
 
 def pulse_metrics(
     valve: ValveType,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     *,
     amplitude: float | None = None,
     width: float = 0.2,
@@ -303,8 +299,9 @@ def pulse_metrics(
     ----------
     valve : ValveType
         Valve parameters.
-    clearance : float or None, optional
-        Zero-position clearance; default the initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, or the two nozzle gaps
+        (:func:`engine.model.check_gaps`); default the initial one. [m]
     amplitude : float or None, optional
         Pulse current; default the rated current (60 mA). [A]
     width : float, optional
@@ -352,7 +349,7 @@ def static_metrics(
     Parameters
     ----------
     characteristic : StaticCharacteristic
-        Rising and falling branches (:func:`engine.dynamics.static_characteristic`).
+        Rising and falling branches (:func:`engine.quasi_static.static_characteristic`).
     desired_pressure : float
         :math:`P_{des}`, the reference of the percentages. [Pa]
     return_pressure : float
@@ -401,7 +398,7 @@ def static_metrics(
 
 def valve_static_metrics(
     valve: ValveType,
-    clearance: float | None = None,
+    clearance: float | tuple[float, float] | None = None,
     *,
     points: int = 1201,
 ) -> StaticMetrics:
@@ -411,8 +408,9 @@ def valve_static_metrics(
     ----------
     valve : ValveType
         Valve parameters.
-    clearance : float or None, optional
-        Zero-position clearance; default the initial one. [m]
+    clearance : float, pair of float, or None, optional
+        Zero-position clearance, or the two nozzle gaps
+        (:func:`engine.model.check_gaps`); default the initial one. [m]
     points : int, optional
         Currents in the sweep (default 1201: 0.05 mA steps to 60 mA), >= 11.
 

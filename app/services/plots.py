@@ -43,9 +43,11 @@ from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import Valve
 from app.plots.data import (
+    BodeCurve,
     ClearancePlot,
     ErosionRatePlot,
     ForecastPath,
+    FrequencyResponsePlot,
     PressureCurrentPlot,
     PressureCurve,
     RemainingLifePlot,
@@ -56,11 +58,12 @@ from app.plots.data import (
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.services import life, samples, simulation
+from app.services import frequency, life, samples, simulation
 from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
 from app.services.state import LRU, ServiceState
 from app.services.valve_types import parameter_key
+from engine import duty as engine_duty
 from engine import erosion
 from engine.parameters import ValveType
 from engine.units import MEGAPASCAL, MICROMETRE
@@ -279,7 +282,12 @@ def _error_band_pct(threshold: dict[str, Any]) -> float:
 
 
 # ---------------------------------------------------------------- simulations
-def _step(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+def _step(
+    state: ServiceState,
+    vt: ValveType,
+    clearance_um: float,
+    gaps_um: list[float] | None = None,
+) -> dict[str, Any]:
     result: dict[str, Any] = simulation.step_response(
         state,
         vt,
@@ -288,17 +296,24 @@ def _step(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, 
         pulse_width_s=PULSE_WIDTH_S,
         duration_s=PULSE_DURATION_S,
         points=PULSE_POINTS,
+        gaps_um=gaps_um,
     )
     return result
 
 
-def _static(state: ServiceState, vt: ValveType, clearance_um: float) -> dict[str, Any]:
+def _static(
+    state: ServiceState,
+    vt: ValveType,
+    clearance_um: float,
+    gaps_um: list[float] | None = None,
+) -> dict[str, Any]:
     result: dict[str, Any] = simulation.pressure_current(
         state,
         vt,
         clearance_um=clearance_um,
         max_current_ma=SWEEP_MAX_MA,
         points=SWEEP_POINTS,
+        gaps_um=gaps_um,
     )
     return result
 
@@ -357,23 +372,27 @@ def _new_and_now(
     state: ServiceState,
     session: Session,
     valve: Valve,
-    draw: Callable[[str, bool, float], _T],
+    draw: Callable[[str, bool, float, list[float] | None], _T],
 ) -> tuple[_T, _T | None, str | None]:
     """The new valve's trace and, when the valve has samples, its trace now.
 
-    ``draw(label, is_new, clearance_um)`` computes one trace. The session is closed
+    ``draw(label, is_new, clearance_um, gaps_um)`` computes one trace (``gaps_um``:
+    a per-nozzle valve's two gaps now, else None). The session is closed
     once the reads are done (the simulations need none). Without samples, or at a
     clearance beyond the model's range, there is no trace now and a note says why.
     """
     has = _has_samples(session, valve.valve_id)
-    now_um = life.current_clearance_um(state, session, valve.valve_id)
+    _, now_um, gaps = life.current_gaps(state, session, valve.valve_id)
     session.close()
     initial = float(valve.initial_clearance_um)
-    new = draw(f"new, {initial:.2f} µm", True, initial)
+    new = draw(f"new, {initial:.2f} µm", True, initial, None)
     if not has:
         return new, None, _NO_SAMPLES_NOTE
+    label = f"now, {now_um:.2f} µm"
+    if gaps is not None:
+        label += f" (gaps {gaps[0]:.2f} / {gaps[1]:.2f})"
     try:
-        return new, draw(f"now, {now_um:.2f} µm", False, now_um), None
+        return new, draw(label, False, now_um, gaps), None
     except UnprocessableInput as exc:
         return new, None, _beyond_model(now_um, exc)
 
@@ -396,8 +415,9 @@ def step_response_image(
             state,
             session,
             valve,
-            lambda label, is_new, um: _trace(
-                label, (_new_step if is_new else _step)(state, vt, um)
+            lambda label, is_new, um, gaps: _trace(
+                label,
+                _new_step(state, vt, um) if is_new else _step(state, vt, um, gaps),
             ),
         )
         data = StepResponsePlot(
@@ -427,8 +447,9 @@ def pressure_current_image(
             state,
             session,
             valve,
-            lambda label, is_new, um: _curve(
-                label, (_new_static if is_new else _static)(state, vt, um)
+            lambda label, is_new, um, gaps: _curve(
+                label,
+                _new_static(state, vt, um) if is_new else _static(state, vt, um, gaps),
             ),
         )
         data = PressureCurrentPlot(
@@ -489,6 +510,16 @@ def clearance_image(
         xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
         points = _sample_points(session, valve_id, xs, ys)
         session.close()
+        gap_1: list[float] | None = None
+        gap_2: list[float] | None = None
+        if answer.get("clearance_by_nozzle_um") is not None:
+            x0 = float(answer["initial_clearance_um"])
+            pairs = [
+                life.clearance_by_nozzle_um(state, valve.valve_type, vt, x0, y)
+                for y in ys
+            ]
+            gap_1 = [p[0] for p in pairs if p is not None]
+            gap_2 = [p[1] for p in pairs if p is not None]
         data = ClearancePlot(
             subject=_subject(valve),
             flight_cycles=xs,
@@ -499,10 +530,56 @@ def clearance_image(
             as_of_flight_cycles=float(answer["as_of_flight_cycles"]),
             clearance_p05_um=float(answer["clearance_p05_um"]),
             clearance_p95_um=float(answer["clearance_p95_um"]),
+            gap_1_um=gap_1,
+            gap_2_um=gap_2,
         )
         return plots.clearance(data, fmt)
 
     return _cached_image(state, _render_key("clearance", valve, fmt), render)
+
+
+def _bode(label: str, trace: dict[str, Any]) -> BodeCurve:
+    return BodeCurve(
+        label=label,
+        clearance_um=float(trace["clearance_um"]),
+        gain_db=list(trace["gain_db"]),
+        phase_deg=list(trace["phase_deg"]),
+        bandwidth_hz=trace["bandwidth_hz"],
+        phase_90_hz=trace["phase_90_hz"],
+    )
+
+
+def frequency_response_image(
+    state: ServiceState, session: Session, valve_id: str, fmt: Format
+) -> bytes:
+    """Bode plot at the valve's clearance beside new (from the type's table)."""
+    valve = valve_service.load(session, valve_id)
+
+    def render() -> bytes:
+        has = _has_samples(session, valve_id)
+        note = None if has else _NO_SAMPLES_NOTE
+        try:
+            answer = frequency.valve_frequency_response(state, session, valve_id)
+        except UnprocessableInput as exc:
+            # worn beyond the tabulated range: the new valve only, and why
+            answer = frequency.new_only(state, session, valve_id)
+            note = exc.detail
+            has = False
+        session.close()
+        new = answer["new"]
+        now = answer["now"]
+        data = FrequencyResponsePlot(
+            subject=_subject(valve),
+            frequencies_hz=answer["frequencies_hz"],
+            now=_bode(f"now, {now['clearance_um']:.2f} µm", now) if has else None,
+            new=_bode(f"new, {new['clearance_um']:.2f} µm", new),
+            bias_ma=float(answer["bias_ma"]),
+            amplitude_ma=float(answer["amplitude_ma"]),
+            note=note,
+        )
+        return plots.frequency_response(data, fmt)
+
+    return _cached_image(state, _render_key("frequency", valve, fmt), render)
 
 
 def remaining_life_image(
@@ -704,6 +781,7 @@ VALVE_PLOTS = (
     ("pressure-current", "Pressure-current curve", 480),
     ("clearance", "Clearance history", 480),
     ("remaining-life", "Remaining-life forecast", 480),
+    ("frequency-response", "Frequency response now vs new", 480),
 )
 
 
@@ -731,6 +809,25 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         remaining = life.remaining_life(state, session, valve_id)
     except NoSamples as exc:
         detail = exc.detail
+    vt = state.types.resolve(session, valve["valve_type"])
+    duty_page = {
+        "erosion": vt.wear.erosion,
+        "segments": [
+            {
+                "name": seg.name,
+                "current_ma": seg.current * 1e3,
+                "duration_s": seg.duration,
+            }
+            for seg in engine_duty.duty_profile(vt).segments
+        ],
+        "total_s": engine_duty.duty_profile(vt).total_time,
+    }
+    dynamics: dict[str, Any] | None = None
+    dynamics_detail = None
+    try:
+        dynamics = frequency.valve_frequency_response(state, session, valve_id)
+    except AppError as exc:
+        dynamics_detail = exc.detail
     session.close()
     base = f"/valves/{quote(valve_id, safe='')}/plots"
     plot_list = [
@@ -751,6 +848,9 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         "life": remaining,
         "no_samples_detail": detail,
         "plots": plot_list,
+        "duty": duty_page,
+        "dynamics": dynamics,
+        "dynamics_detail": dynamics_detail,
     }
 
 

@@ -37,12 +37,20 @@ from app.schemas.valve_type import ValveTypeCreate
 from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
+from engine.threshold import check_healthy_when_new
 from engine.units import MICROMETRE
 
 logger = logging.getLogger("valve_life")
 
 NOT_OVERRIDABLE = frozenset(
-    {"wear.erosion_curve_distances", "wear.erosion_curve_rates"}
+    {
+        "wear.erosion_curve_distances",
+        "wear.erosion_curve_rates",
+        "wear.erosion",
+        "wear.duty_names",
+        "wear.duty_currents",
+        "wear.duty_times",
+    }
 )
 
 MODEL_VERSION = f"valve-life {app.__version__}"
@@ -62,7 +70,7 @@ def flat_parameters(vt: parameters.ValveType) -> dict[str, float | str | None]:
         component, attr = name.split(".", 1)
         value = getattr(getattr(vt, component), attr)
         if isinstance(value, tuple):
-            value = ",".join(f"{v:g}" for v in value)
+            value = ",".join(v if isinstance(v, str) else f"{v:g}" for v in value)
         out[name] = value
     return out
 
@@ -117,12 +125,24 @@ class TypeRegistry:
                     f"preset {row.type_id!r} is stored but unknown to the engine"
                 ) from None
         base = self.resolve(session, row.base_type)
-        return parameters.with_overrides(
-            base,
-            dict(row.parameter_overrides_si),
-            name=row.type_id,
-            description=row.description,
-        )
+        try:
+            return parameters.with_overrides(
+                base,
+                dict(row.parameter_overrides_si),
+                name=row.type_id,
+                description=row.description,
+            )
+        except InputRangeError as exc:
+            # stored before the model checked physical ranges
+            msg = (
+                f"stored with {exc.name} = {exc.value!r}, outside the model's range: "
+                f"expected {exc.allowed}"
+            )
+            raise UnprocessableInput(
+                f"Valve type {row.type_id!r} is {msg}. Types are immutable: create a "
+                "corrected type and move its valves to it.",
+                [field_error(["type_id"], msg)],
+            ) from None
 
     # --------------------------------------------------------- derived values
     def derived(
@@ -218,7 +238,13 @@ def create_type(
     overrides = dict(body.parameter_overrides_si)
     for key in overrides:
         if key in NOT_OVERRIDABLE:
-            msg = "a curve, not a number: it cannot be overridden through the API"
+            msg = (
+                "a curve, not a number: it cannot be overridden through the API"
+                if key.startswith("wear.erosion_curve")
+                else "a setting of the preset (erosion mode or duty profile), not a "
+                "number: it cannot be overridden through the API; base the type on "
+                "the preset that has it"
+            )
             raise UnprocessableInput(
                 f"parameter_overrides_si[{key!r}]: {msg}",
                 [field_error(["parameter_overrides_si", key], msg)],
@@ -262,6 +288,8 @@ def create_type(
             [field_error(["parameter_overrides_si", key], msg)],
         ) from None
     derived = evaluate(candidate) if evaluate is not None else None
+    if evaluate is not None:
+        refuse_if_failed_when_new(candidate)
 
     def attempt() -> tuple[ValveTypeRow, bool]:
         with db.write() as session, session.begin():
@@ -282,6 +310,22 @@ def create_type(
         return row, True
 
     return retry_on_integrity_error(attempt)
+
+
+def refuse_if_failed_when_new(vt: parameters.ValveType) -> None:
+    """422 if a new valve of the type would already be past its threshold (eq 24)."""
+    try:
+        check_healthy_when_new(vt)
+    except InputRangeError as exc:
+        msg = (
+            f"threshold {float(exc.value) / MICROMETRE:.2f} um is not above the "
+            f"initial clearance {vt.pilot.initial_clearance / MICROMETRE:.2f} um: "
+            f"{exc.detail}"
+        )
+        raise UnprocessableInput(
+            f"parameter_overrides_si: {msg}; valve type {vt.name!r} was not created.",
+            [field_error(["parameter_overrides_si"], msg)],
+        ) from None
 
 
 def public(
