@@ -1,0 +1,815 @@
+"""Posterior of a valve's wear given its oil history and its measurements.
+
+Each Monte Carlo draw carries the valve's latent quantities: its initial clearance
+(normal within its tolerance), its erosion-rate factor (lognormal: the type's
+population, :mod:`engine.population`, or the model's default), each oil sample's
+level error (uniform, the lab's class resolution), its unit (one of the perturbed
+units of the type's :class:`engine.measurements.MeasurementTable`, which carries
+the unit's observables and its own eq 24 threshold) and a residual threshold
+error. Every measurement of the valve (:class:`Measurement`) weighs the draws by
+its likelihood; when the weights collapse (Kish effective sample size below a
+target) the draws are moved by adaptive importance sampling (a Gaussian proposal
+fitted to the weighted draws, with a defensive share of prior draws), so that a
+precise teardown clearance keeps the answer smooth. :func:`assimilate` returns the
+posterior quantiles of the clearance, the remaining life and the erosion factor
+(:class:`Posterior`), with a leave-one-out posterior-predictive check of each
+measurement (:class:`MeasurementCheck`).
+
+See ``docs/model.md``, "Measurements and assimilation".
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.special import log_ndtr, ndtr
+
+from engine.exceptions import InputRangeError
+from engine.forecast import HOLD, Forecast
+from engine.history import validate_history
+from engine.life import failure_threshold_clearance, valve_depth_per_cycle
+from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
+from engine.parameters import ValveType
+from engine.units import MICROMETRE
+
+__all__ = [
+    "DEFAULT_DRAWS",
+    "FAILURE_KIND",
+    "INCONSISTENT_BELOW",
+    "FactorEvidence",
+    "Measurement",
+    "MeasurementCheck",
+    "Posterior",
+    "Prior",
+    "assimilate",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+DEFAULT_DRAWS = 4096
+"""Default number of Monte Carlo draws of :func:`assimilate`."""
+FAILURE_KIND = "threshold_exceeded"
+"""Kind of a bench verdict: value 1 (threshold exceeded, a confirmed failure) or 0
+(passed), at the valve's flight-cycle count."""
+INCONSISTENT_BELOW = 1e-3
+"""Leave-one-out two-sided tail probability under which a measurement is flagged."""
+_TAIL = 8
+_LN2 = math.log(2.0)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
+_FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
+_DEFENSIVE = 0.1
+_INFLATE = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """One measurement of a valve.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`engine.measurements.KINDS`, or :data:`FAILURE_KIND`.
+    value : float
+        The reading, in the unit of the kind's name (:data:`FAILURE_KIND`: 1 or 0).
+    flight_cycles : float
+        The valve's flight-cycle count when measured. [flight cycles]
+    sigma : float or None
+        Standard deviation of the reading, same unit; default
+        :data:`engine.measurements.DEFAULT_SIGMA` of the kind.
+    current_ma : float or None
+        Condition: held current (``brake_pressure_mpa``). [mA]
+    supply_pressure_mpa : float or None
+        Condition: supply pressure (``quiescent_flow_lpm``). [MPa]
+    measurement_id : str or None
+        Identifier, echoed in the checks.
+    """
+
+    kind: str
+    value: float
+    flight_cycles: float
+    sigma: float | None = None
+    current_ma: float | None = None
+    supply_pressure_mpa: float | None = None
+    measurement_id: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Prior:
+    """Prior of a valve's latent quantities and the Monte Carlo settings.
+
+    Attributes
+    ----------
+    erosion_factor_median : float
+        Median of the lognormal erosion-rate factor (default 1, the model's). [1]
+    erosion_sigma_ln : float
+        Its log-standard deviation (default 0.35). [1]
+    initial_clearance_sigma : float
+        Standard deviation of the initial clearance about the stated one
+        (default 1 µm). [m]
+    threshold_sigma : float
+        Standard deviation of the threshold about the unit's (with a table) or
+        the type's eq 24 value (default 0.5 µm). [m]
+    level_halfwidth : float
+        Half-width of each sample's uniform level error (default 0.5). [1]
+    draws : int
+        Number of draws (default 4096).
+    seed : int
+        Seed (fixed: answers are reproducible).
+    ess_target : int
+        Kish effective sample size below which the draws are moved (default
+        1024; at most ``draws``).
+    source : str
+        Where the factor prior comes from (``"default"`` or ``"fleet"``).
+    """
+
+    erosion_factor_median: float = 1.0
+    erosion_sigma_ln: float = 0.35
+    initial_clearance_sigma: float = 1.0 * MICROMETRE
+    threshold_sigma: float = 0.5 * MICROMETRE
+    level_halfwidth: float = 0.5
+    draws: int = DEFAULT_DRAWS
+    seed: int = 20_261_216
+    ess_target: int = 1024
+    source: str = "default"
+
+    def __post_init__(self) -> None:
+        d = self.draws
+        if isinstance(d, bool) or not isinstance(d, int) or not 64 <= d <= 2_000_000:
+            raise InputRangeError("draws", d, "an integer 64 to 2e6")
+        if not (
+            math.isfinite(self.erosion_factor_median) and self.erosion_factor_median > 0
+        ):
+            raise InputRangeError(
+                "erosion_factor_median", self.erosion_factor_median, "> 0"
+            )
+        for name in (
+            "erosion_sigma_ln",
+            "initial_clearance_sigma",
+            "threshold_sigma",
+            "level_halfwidth",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise InputRangeError(name, v, "a finite number >= 0")
+        if self.level_halfwidth > 2.0:
+            raise InputRangeError("level_halfwidth", self.level_halfwidth, "<= 2")
+
+
+@dataclass(frozen=True, slots=True)
+class MeasurementCheck:
+    """How one measurement fits the rest of the valve's evidence.
+
+    Attributes
+    ----------
+    measurement_id : str or None
+        Its identifier.
+    kind : str
+        Its kind.
+    value : float
+        Its value (kind's unit).
+    predicted_p50 : float
+        Posterior-predictive median without it (kind's unit).
+    tail_probability : float
+        Two-sided leave-one-out posterior-predictive tail probability. [1]
+    inconsistent : bool
+        ``tail_probability < INCONSISTENT_BELOW``: kept and shown, left out of
+        the fleet fit.
+    in_range : bool
+        False when the value is outside the model's range (then not used).
+    used : bool
+        Whether it weighs the posterior.
+    """
+
+    measurement_id: str | None
+    kind: str
+    value: float
+    predicted_p50: float
+    tail_probability: float
+    inconsistent: bool
+    in_range: bool
+    used: bool
+
+
+@dataclass(frozen=True, slots=True)
+class FactorEvidence:
+    """What a valve's measurements say about its log erosion factor (a Gaussian).
+
+    The posterior of :math:`\\ln f` with the prior divided out: the likelihood's
+    mean and standard deviation, the input of :func:`engine.population.fit_population`.
+
+    Attributes
+    ----------
+    mean : float
+        Mean of the Gaussian likelihood of :math:`\\ln f`. [1]
+    sd : float
+        Its standard deviation. [1]
+    measurements : int
+        Measurements behind it (inconsistent ones left out). [1]
+    """
+
+    mean: float
+    sd: float
+    measurements: int
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Posterior:
+    """Result of :func:`assimilate`.
+
+    Attributes
+    ----------
+    as_of_flight_cycles : float
+        Count of the answer. [flight cycles]
+    clearance_p05, clearance_p50, clearance_p95 : float
+        Posterior quantiles of the present clearance. [m]
+    remaining_p05, remaining_p50, remaining_p95 : float
+        Posterior quantiles of the remaining flight cycles. [flight cycles]
+    erosion_factor_p05, erosion_factor_p50, erosion_factor_p95 : float
+        Posterior quantiles of the valve's erosion-rate factor. [1]
+    threshold_p05, threshold_p50, threshold_p95 : float
+        Posterior quantiles of the valve's threshold. [m]
+    initial_clearance_p50 : float
+        Posterior median of the initial clearance. [m]
+    probability_failed : float
+        Posterior probability that the threshold is already reached. [1]
+    ess : float
+        Kish effective sample size of the final weights. [1]
+    draws : int
+        Number of draws.
+    adaptations : int
+        Adaptive importance-sampling steps taken (0: prior draws). [1]
+    measurements_used : int
+        Measurements that weigh the posterior. [1]
+    checks : tuple of MeasurementCheck
+        One per measurement, in input order.
+    inconsistent_with_history : bool
+        Whether any measurement is flagged inconsistent.
+    evidence : FactorEvidence or None
+        The factor likelihood for the fleet fit (None without informative
+        consistent measurements).
+    prior : Prior
+        The prior used.
+    """
+
+    as_of_flight_cycles: float
+    clearance_p05: float
+    clearance_p50: float
+    clearance_p95: float
+    remaining_p05: float
+    remaining_p50: float
+    remaining_p95: float
+    erosion_factor_p05: float
+    erosion_factor_p50: float
+    erosion_factor_p95: float
+    threshold_p05: float
+    threshold_p50: float
+    threshold_p95: float
+    initial_clearance_p50: float
+    probability_failed: float
+    ess: float
+    draws: int
+    adaptations: int
+    measurements_used: int
+    checks: tuple[MeasurementCheck, ...]
+    inconsistent_with_history: bool
+    evidence: FactorEvidence | None
+    prior: Prior
+
+
+# ---------------------------------------------------------------- exposure paths
+def _phi(y: FloatArray) -> FloatArray:
+    small = np.abs(y) < 1e-9
+    safe = np.where(small, 1.0, y)
+    return np.where(small, 1.0 + 0.5 * y, np.expm1(safe) / safe)
+
+
+def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
+    return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Pieces:
+    n: FloatArray
+    ia: npt.NDArray[np.intp]
+    ib: npt.NDArray[np.intp]
+    fs: FloatArray
+    fe: FloatArray
+    end: FloatArray
+
+
+def _pieces(c: FloatArray, install: float, stops: FloatArray) -> _Pieces:
+    """The level path cut at every sample and every stop (install to last stop)."""
+    last = float(stops[-1])
+    b = np.unique(np.concatenate(([install], c[c <= last], stops)))
+    s, e = b[:-1], b[1:]
+    mid = 0.5 * (s + e)
+    m = c.size
+    j = np.searchsorted(c, mid, side="right") - 1
+    before = j < 0
+    after = j >= m - 1
+    jj = np.clip(j, 0, max(m - 2, 0))
+    ia = np.where(before, 0, np.where(after, m - 1, jj))
+    ib = np.where(before, 0, np.where(after, m - 1, jj + 1))
+    span = np.where(ia == ib, 1.0, c[ib] - c[ia])
+    fs = np.where(ia == ib, 0.0, (s - c[ia]) / span)
+    fe = np.where(ia == ib, 0.0, (e - c[ia]) / span)
+    return _Pieces(e - s, ia.astype(np.intp), ib.astype(np.intp), fs, fe, e)
+
+
+def _ends(
+    p: _Pieces, lv: FloatArray, ea: FloatArray, eb: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    la = lv[p.ia][..., None] + ea if ea.ndim == 2 else lv[p.ia] + ea
+    lb = lv[p.ib][..., None] + eb if eb.ndim == 2 else lv[p.ib] + eb
+    fs = p.fs[:, None] if ea.ndim == 2 else p.fs
+    fe = p.fe[:, None] if ea.ndim == 2 else p.fe
+    return la + (lb - la) * fs, la + (lb - la) * fe
+
+
+def _early_moments(
+    p: _Pieces, lv: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per-piece mean exposure under the uniform errors (Gauss-Legendre) and the
+    gradient wrt each error (pieces x errors, dense in two columns)."""
+    z = _GL_X * h
+    w = _GL_W / 2.0
+    za = np.broadcast_to(z[:, None], (4, 4)).reshape(-1)
+    zb = np.broadcast_to(z[None, :], (4, 4)).reshape(-1)
+    ww = (w[:, None] * w[None, :]).reshape(-1)
+    same = p.ia == p.ib
+    a, b = _ends(p, lv, za[None, :] + 0 * p.n[:, None], zb[None, :] + 0 * p.n[:, None])
+    f2 = (_expo(p.n[:, None], a, b) * ww).sum(axis=1)
+    a1, b1 = _ends(p, lv, np.tile(z, (p.n.size, 1)), np.tile(z, (p.n.size, 1)))
+    f1 = (_expo(p.n[:, None], a1, b1) * w).sum(axis=1)
+    mean = np.where(same, f1, f2)
+    a0, b0 = _ends(p, lv, np.zeros(p.n.size), np.zeros(p.n.size))
+    d = 1e-5
+    fa = (_expo(p.n, a0 + d, b0) - _expo(p.n, a0 - d, b0)) / (2 * d)
+    fb = (_expo(p.n, a0, b0 + d) - _expo(p.n, a0, b0 - d)) / (2 * d)
+    ga = fa * (1.0 - p.fs) + fb * (1.0 - p.fe)
+    gb = fa * p.fs + fb * p.fe
+    return mean, np.stack((ga, gb))
+
+
+@functools.lru_cache(maxsize=16)
+def _standard(
+    seed: int, draws: int, width: int, rows: int
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
+]:
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((3, draws))
+    u_unit = rng.random(draws)
+    tail = rng.uniform(-1.0, 1.0, size=(width, draws))[::-1].copy()
+    early = rng.standard_normal((rows, draws))
+    u_mix = rng.random(draws)
+    for arr in (z, u_unit, tail, early, u_mix):
+        arr.setflags(write=False)
+    return z[0], z[1], z[2], u_unit, u_mix, tail, early
+
+
+# ------------------------------------------------------------------ the posterior
+def _weighted_quantiles(
+    values: FloatArray, w: FloatArray, qs: Sequence[float]
+) -> FloatArray:
+    order = np.argsort(values)
+    v = values[order]
+    cw = np.cumsum(w[order])
+    cw -= 0.5 * w[order]
+    cw /= cw[-1] + 0.5 * w[order][-1]
+    return np.interp(np.asarray(qs), cw, v)
+
+
+def _ess(w: FloatArray) -> float:
+    return float(w.sum() ** 2 / np.sum(w * w))
+
+
+def _check_measurements(
+    measurements: Sequence[Measurement],
+    table: MeasurementTable | None,
+    install: float,
+    as_of: float,
+) -> list[tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]]:
+    out = []
+    for k, m in enumerate(measurements):
+        name = m.measurement_id or f"#{k}"
+        if not isinstance(m, Measurement):
+            raise InputRangeError("measurements", m, "Measurement objects")
+        if m.kind not in (*KINDS, FAILURE_KIND):
+            raise InputRangeError(
+                "kind", m.kind, f"one of {', '.join(KINDS)}", f"measurement {name}"
+            )
+        if not (math.isfinite(m.flight_cycles) and install <= m.flight_cycles <= as_of):
+            raise InputRangeError(
+                "flight_cycles",
+                m.flight_cycles,
+                f"a count from install ({install:g}) to the as-of count ({as_of:g})",
+                f"measurement {name}",
+            )
+        sigma = DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
+        if not (math.isfinite(sigma) and sigma > 0.0):
+            raise InputRangeError("sigma", m.sigma, "> 0", f"measurement {name}")
+        if m.kind == FAILURE_KIND:
+            if m.value not in (0.0, 1.0):
+                raise InputRangeError("value", m.value, "1 or 0", f"measurement {name}")
+            out.append((m, float(sigma), None, None, True))
+            continue
+        if m.kind != "clearance_um" and table is None:
+            raise InputRangeError(
+                "kind",
+                m.kind,
+                "clearance_um (this type has no measurement tables)",
+                f"measurement {name}",
+            )
+        units = resid = None
+        in_range = math.isfinite(m.value)
+        if table is not None:
+            obs = table.observable(
+                m.kind,
+                current_ma=m.current_ma,
+                supply_pressure_mpa=m.supply_pressure_mpa,
+            )
+            in_range = table.in_range(
+                m.kind,
+                m.value,
+                current_ma=m.current_ma,
+                supply_pressure_mpa=m.supply_pressure_mpa,
+            )
+            if obs is not None:
+                units, resid = obs.units, obs.residual
+        elif m.kind == "clearance_um":
+            in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
+        out.append((m, float(sigma), units, resid, in_range))
+    return out
+
+
+def assimilate(
+    valve: ValveType | None,
+    cycles: npt.ArrayLike,
+    levels: npt.ArrayLike,
+    measurements: Sequence[Measurement] = (),
+    *,
+    install_cycles: float = 0.0,
+    initial_clearance: float | None = None,
+    as_of_cycles: float | None = None,
+    forecast: Forecast = HOLD,
+    threshold: float | npt.ArrayLike | None = None,
+    depth_per_cycle: float | None = None,
+    table: MeasurementTable | None = None,
+    prior: Prior | None = None,
+    sample_ids: Sequence[str] | None = None,
+) -> Posterior:
+    """Posterior of a valve's clearance and remaining life given its measurements.
+
+    Parameters
+    ----------
+    valve : ValveType or None
+        Valve type (may be ``None`` with ``depth_per_cycle``, ``threshold`` and
+        ``initial_clearance`` given).
+    cycles, levels : array_like
+        Oil samples: flight-cycle counts and levels (-2 to 12). [flight cycles], [1]
+    measurements : sequence of Measurement, optional
+        The valve's measurements, each at a count from install to the as-of count.
+    install_cycles : float, optional
+        Count at install (default 0). [flight cycles]
+    initial_clearance : float or None, optional
+        Stated clearance at install (the prior's median); default the type's. [m]
+    as_of_cycles : float or None, optional
+        Count of the answer, at or after the last sample; default the last sample
+        or measurement. [flight cycles]
+    forecast : Forecast, optional
+        Levels after the last sample; only the default ``hold`` is supported.
+    threshold : float or array_like or None, optional
+        The type's threshold: a value, or an array of draws of the type's
+        threshold distribution (drawn uniformly); default the unit thresholds of
+        ``table`` when given, else eq 24 of ``valve``. [m]
+    depth_per_cycle : float or None, optional
+        :math:`k` at level 6; default the valve's at its initial clearance.
+        [m per flight cycle]
+    table : MeasurementTable or None, optional
+        The type's measurement models (needed for every kind but
+        ``clearance_um``).
+    prior : Prior or None, optional
+        Prior and Monte Carlo settings (default :class:`Prior()`).
+    sample_ids : sequence of str, optional
+        Sample identifiers for error messages.
+
+    Returns
+    -------
+    Posterior
+        Quantiles, effective sample size, per-measurement checks and the factor
+        evidence for the fleet fit.
+
+    Raises
+    ------
+    InputRangeError
+        For a bad history, measurement, kind or condition without a table.
+
+    Notes
+    -----
+    Paper mode (no clearance feedback): the clearance at count :math:`t` is
+    :math:`x(t) = x_0 + k f \\Lambda(t)`, :math:`\\Lambda` the level-6-equivalent
+    exposure of the level path (each sample's level plus its error). The errors
+    of the last 8 samples are drawn exactly; the exposure of the older pieces
+    enters, up to every measurement count, as a joint normal with the exact
+    means (Gauss-Legendre) and the first-order covariance of the errors. The
+    likelihood of a reading is normal, its variance the reading's plus the
+    table's residual model error of the draw's unit at its clearance; a bench
+    verdict is :math:`\\Phi(\\pm(x - x_{fail})/0.25\\,\\mu m)`. Importance
+    weights on the prior draws; while the Kish ESS is below ``ess_target`` (at
+    most 3 times) the continuous latents are redrawn from a Gaussian fitted to
+    the weighted draws (covariance times 1.5², 10 % of draws kept from the
+    prior, the defensive mixture) and the unit from its weighted frequencies
+    mixed with the uniform, with weights prior/proposal times likelihood.
+    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
+    """
+    pr = Prior() if prior is None else prior
+    if forecast.scenario != "hold":
+        raise InputRangeError(
+            "forecast", forecast.scenario, "'hold' (measurements use the hold forecast)"
+        )
+    h = validate_history(cycles, levels, install_cycles, sample_ids)
+    c, lv = h.cycles, h.levels
+    install = h.install_cycles
+    meas_counts = [float(m.flight_cycles) for m in measurements]
+    if as_of_cycles is None:
+        as_of = max([float(c[-1]), *meas_counts])
+    else:
+        as_of = float(as_of_cycles)
+        if not math.isfinite(as_of) or as_of < c[-1]:
+            raise InputRangeError(
+                "as_of_cycles", as_of_cycles, f">= the last sample ({c[-1]:g})"
+            )
+    if initial_clearance is None:
+        if valve is None:
+            raise InputRangeError("initial_clearance", None, "a clearance or a valve")
+        x0n = float(valve.pilot.initial_clearance)
+    else:
+        x0n = float(initial_clearance)
+        if not (math.isfinite(x0n) and x0n > 0):
+            raise InputRangeError("initial_clearance", initial_clearance, "> 0 m")
+    if depth_per_cycle is None:
+        if valve is None:
+            raise InputRangeError("depth_per_cycle", None, "a depth per cycle or valve")
+        k = valve_depth_per_cycle(valve, x0n)
+    else:
+        k = float(depth_per_cycle)
+        if not (math.isfinite(k) and k > 0):
+            raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 m")
+    checked = _check_measurements(measurements, table, install, as_of)
+
+    n = pr.draws
+    m_s = c.size
+    first = max(0, m_s - _TAIL)
+    if first <= 1:
+        first = 0  # every error drawn exactly
+    exact_from = max(first - 1, 0)  # samples whose errors are drawn exactly
+    stops = np.unique(np.array([*meas_counts, as_of]))
+    pieces = _pieces(c, install, stops)
+    early_mask = pieces.ib <= first - 1 if first >= 1 else np.zeros(pieces.n.size, bool)
+    early_stops = stops[stops <= (c[first - 1] if first >= 1 else -math.inf)]
+    rows = early_stops.size + (1 if first >= 1 else 0)
+    z_x0, z_f, z_th, u_unit, u_mix, tail, z_early = _standard(
+        pr.seed, n, m_s - exact_from, rows
+    )
+    hw = pr.level_halfwidth
+    noise = np.zeros((m_s + 1, n))  # errors of the exactly drawn samples, rest 0
+    noise[exact_from:m_s] = tail * hw
+
+    # exposure at each stop, per draw
+    at_stop = np.zeros((stops.size, n))
+    early_total = np.zeros(n)
+    if first >= 1:
+        pe = _Pieces(*(getattr(pieces, f)[early_mask] for f in _Pieces.__slots__))
+        mean, grad = _early_moments(pe, lv, hw)
+        row_end = np.append(early_stops, c[first - 1])
+        g = np.zeros((rows, first))
+        mu = np.zeros(rows)
+        for r, t_end in enumerate(row_end):
+            sel = pe.end <= t_end + 1e-9
+            mu[r] = mean[sel].sum()
+            g[r] = np.bincount(pe.ia[sel], grad[0][sel], first) + np.bincount(
+                pe.ib[sel], grad[1][sel], first
+            )
+        gz = g[:, : first - 1]
+        cov = (gz * (hw * hw / 3.0)) @ gz.T
+        scale = max(float(np.max(np.diag(cov))), 1e-300)
+        chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
+        vals = mu[:, None] + chol @ z_early + g[:, first - 1 : first] * noise[first - 1]
+        vals = np.maximum(vals, 0.0)
+        for r, t_end in enumerate(early_stops):
+            at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
+        early_total = vals[-1]
+    px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
+    boundary = c[first - 1] if first >= 1 else install
+    late = stops > boundary
+    if px.n.size and late.any():
+        la, lb = _ends(px, lv, noise[px.ia], noise[px.ib])
+        cum = early_total + np.cumsum(_expo(px.n[:, None], la, lb), axis=0)
+        idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
+        at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
+    rate_last = np.exp2(lv[-1] + noise[m_s - 1] - 6.0)
+
+    # the latent quantities as functions of the standard draws
+    n_unit = 0 if table is None else table.n_unit
+    mu_f = math.log(pr.erosion_factor_median)
+    sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
+    if table is not None:
+        base_th = np.asarray(table.unit_thresholds)
+    elif threshold is None:
+        if valve is None:
+            raise InputRangeError("threshold", None, "a threshold or a valve")
+        base_th = np.array([failure_threshold_clearance(valve)])
+    else:
+        base_th = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
+        if base_th.ndim != 1 or not np.all(np.isfinite(base_th) & (base_th > 0)):
+            raise InputRangeError("threshold", threshold, "positive clearances [m]")
+    if table is not None and threshold is not None:
+        shift = float(np.mean(np.atleast_1d(threshold))) - table.nominal_threshold
+        base_th = base_th + shift
+    n_base = base_th.size
+    stop_of = [int(np.searchsorted(stops, m.flight_cycles)) for m, *_ in checked]
+    grid = None if table is None else table.clearances
+    i_now = stops.size - 1
+
+    def evaluate(
+        zx: FloatArray, zf: FloatArray, zt: FloatArray, unit: npt.NDArray[np.intp]
+    ) -> tuple[FloatArray, list[FloatArray], list[FloatArray], list[FloatArray]]:
+        x0 = x0n + sx * zx
+        f = np.exp(mu_f + sf * zf)
+        th = base_th[unit] + st * zt
+        x = x0 + (k * f) * at_stop  # stops x draws
+        lls, preds, sds = [], [], []
+        for (m, sigma, units, resid, _ok), s in zip(checked, stop_of, strict=True):
+            xs = x[s]
+            if m.kind == FAILURE_KIND:
+                sign = 1.0 if m.value == 1.0 else -1.0
+                arg = sign * (xs - th) / (sigma * MICROMETRE)
+                lls.append(log_ndtr(arg))
+                preds.append(ndtr((xs - th) / (sigma * MICROMETRE)))
+                sds.append(np.zeros(n))
+                continue
+            if units is None:
+                pred = xs / MICROMETRE
+                sd = np.full(n, sigma)
+            else:
+                assert grid is not None and resid is not None
+                pos = (np.clip(xs, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
+                j = np.minimum(pos.astype(np.intp), grid.size - 2)
+                w = pos - j
+                pred = units[unit, j] * (1.0 - w) + units[unit, j + 1] * w
+                r = resid[j] * (1.0 - w) + resid[j + 1] * w
+                sd = np.sqrt(sigma * sigma + r * r)
+            zres = (m.value - pred) / sd
+            lls.append(-0.5 * zres * zres - np.log(sd))
+            preds.append(pred)
+            sds.append(sd)
+        return np.vstack((x0, f, th, x[i_now])), lls, preds, sds
+
+    unit0 = (
+        np.minimum((u_unit * n_unit).astype(np.intp), n_unit - 1)
+        if n_unit
+        else np.minimum((u_unit * n_base).astype(np.intp), n_base - 1)
+    )
+    n_cat = n_unit if n_unit else n_base
+    zx, zf, zt, unit = z_x0, z_f, z_th, unit0
+    log_q = np.zeros(n)  # log prior - log proposal
+    lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
+    used = [ok for (_m, _s, _u, _r, ok) in checked]
+    loglik = np.zeros(n)
+    for ll, u in zip(lls, used, strict=True):
+        if u:
+            loglik += ll
+    adaptations = 0
+    target = min(pr.ess_target, n)
+    active = np.array([sx, sf, st]) > 0.0
+    while True:
+        lw = loglik + log_q
+        w = np.exp(lw - lw.max())
+        ess = _ess(w)
+        if ess >= target or adaptations >= 3 or not any(used) or not active.any():
+            break
+        adaptations += 1
+        zs = np.vstack((zx, zf, zt))[active]
+        wn = w / w.sum()
+        mean = zs @ wn
+        dev = zs - mean[:, None]
+        cov = (dev * wn) @ dev.T + 1e-6 * np.eye(zs.shape[0])
+        chol = np.linalg.cholesky(cov) * _INFLATE
+        base = np.vstack((z_x0, z_f, z_th))[active]
+        keep = u_unit < _DEFENSIVE  # these draws stay prior draws
+        new = np.where(keep, base, mean[:, None] + chol @ base)
+        freq = np.bincount(unit, wn, n_cat)
+        q_unit = (1.0 - _DEFENSIVE) * freq + _DEFENSIVE / n_cat
+        cdf = np.cumsum(q_unit)
+        cdf /= cdf[-1]
+        unit = np.minimum(np.searchsorted(cdf, u_mix), n_cat - 1).astype(np.intp)
+        inv = np.linalg.inv(cov * _INFLATE**2)
+        d = new - mean[:, None]
+        log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
+        log_gauss = -0.5 * np.einsum("in,ij,jn->n", d, inv, d) - 0.5 * log_det
+        log_prior_z = -0.5 * np.sum(new * new, axis=0)
+        log_mix = np.logaddexp(
+            math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
+        )
+        log_q = log_prior_z - log_mix + np.log(1.0 / n_cat) - np.log(q_unit[unit])
+        full = np.vstack((zx, zf, zt))
+        full[active] = new
+        zx, zf, zt = full[0], full[1], full[2]
+        lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
+        loglik = np.zeros(n)
+        for ll, u in zip(lls, used, strict=True):
+            if u:
+                loglik += ll
+    wn = w / w.sum()
+    x0d, fd, thd, xnow = lat
+    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
+    remaining = needed / rate_last
+    qs = (0.05, 0.5, 0.95)
+    cq = _weighted_quantiles(xnow, wn, qs)
+    rq = _weighted_quantiles(remaining, wn, qs)
+    fq = _weighted_quantiles(fd, wn, qs)
+    tq = _weighted_quantiles(thd, wn, qs)
+    x0q = _weighted_quantiles(x0d, wn, (0.5,))
+
+    checks = []
+    flagged = []
+    for (m, _s, _u, _r, ok), ll, pred, sd in zip(
+        checked, lls, preds, sds, strict=True
+    ):
+        lwj = lw - ll if ok else lw
+        wj = np.exp(lwj - lwj.max())
+        wj /= wj.sum()
+        if m.kind == FAILURE_KIND:
+            p_yes = float(np.sum(wj * pred))
+            tail_p = p_yes if m.value == 1.0 else 1.0 - p_yes
+            med = p_yes
+        else:
+            cdf_y = float(np.sum(wj * ndtr((m.value - pred) / sd)))
+            tail_p = 2.0 * min(cdf_y, 1.0 - cdf_y)
+            med = float(_weighted_quantiles(pred, wj, (0.5,))[0])
+        bad = ok and tail_p < INCONSISTENT_BELOW
+        flagged.append(bad)
+        checks.append(
+            MeasurementCheck(
+                measurement_id=m.measurement_id,
+                kind=m.kind,
+                value=float(m.value),
+                predicted_p50=med,
+                tail_probability=float(min(max(tail_p, 0.0), 1.0)),
+                inconsistent=bad,
+                in_range=ok,
+                used=ok,
+            )
+        )
+    # the factor evidence for the fleet fit: consistent measurements only
+    evidence = None
+    good = [ok and not bad for ok, bad in zip(used, flagged, strict=True)]
+    if any(good) and sf > 0.0:
+        lwe = lw.copy()
+        for ll, ok, bad in zip(lls, used, flagged, strict=True):
+            if ok and bad:
+                lwe -= ll
+        we = np.exp(lwe - lwe.max())
+        we /= we.sum()
+        lf = np.log(fd)
+        m_post = float(np.sum(we * lf))
+        v_post = float(np.sum(we * (lf - m_post) ** 2))
+        prec = 1.0 / max(v_post, 1e-12) - 1.0 / (sf * sf)
+        if prec > 0.05 / (sf * sf):
+            v_l = 1.0 / prec
+            m_l = v_l * (m_post / v_post - mu_f / (sf * sf))
+            evidence = FactorEvidence(
+                mean=m_l, sd=math.sqrt(v_l), measurements=int(sum(good))
+            )
+    return Posterior(
+        as_of_flight_cycles=as_of,
+        clearance_p05=float(cq[0]),
+        clearance_p50=float(cq[1]),
+        clearance_p95=float(cq[2]),
+        remaining_p05=float(rq[0]),
+        remaining_p50=float(rq[1]),
+        remaining_p95=float(rq[2]),
+        erosion_factor_p05=float(fq[0]),
+        erosion_factor_p50=float(fq[1]),
+        erosion_factor_p95=float(fq[2]),
+        threshold_p05=float(tq[0]),
+        threshold_p50=float(tq[1]),
+        threshold_p95=float(tq[2]),
+        initial_clearance_p50=float(x0q[0]),
+        probability_failed=float(np.sum(wn * (xnow >= thd))),
+        ess=ess,
+        draws=n,
+        adaptations=adaptations,
+        measurements_used=int(sum(used)),
+        checks=tuple(checks),
+        inconsistent_with_history=any(flagged),
+        evidence=evidence,
+        prior=pr,
+    )

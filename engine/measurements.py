@@ -1,0 +1,744 @@
+"""Measurement models of a valve type: what a bench, BITE or teardown would read.
+
+A measurement of a valve in service (a teardown clearance, a bench
+pressure-current test, a step response, the pilot's quiescent flow, a BITE brake
+pressure) is predicted from the valve's clearance with the engine's own solvers:
+
+- ``clearance_um``: the clearance itself (teardown inspection, as found);
+- ``dead_zone_ma``: dead zone of the quasi-static pressure-current characteristic
+  (:func:`engine.dynamics.static_characteristic`, :func:`engine.metrics.static_metrics`);
+- ``brake_pressure_mpa``: settled brake pressure at a stated current, rising branch
+  (steady state, the same solver);
+- ``quiescent_flow_lpm``: pilot-stage flow at null current, the two fixed orifices
+  at the nozzle pressures of the centred flapper
+  (:func:`engine.dynamics.settled_state`, :func:`engine.orifice.orifice_flow`), at a
+  stated supply pressure;
+- ``rise_time_ms``, ``fall_time_ms``: 10-90 % times of the rated-current pulse
+  (:func:`engine.metrics.pulse_metrics`).
+
+:func:`measurement_table` evaluates every observable once per type on a clearance
+grid, for the nominal type and for ``n_unit`` perturbed units (the unit-to-unit
+parameter tolerance, :func:`unit_parameter_draws`); on the same units it evaluates
+eq 24 (the unit's own threshold), so that a measurement that moves the posterior
+over units also moves the threshold. The result, a frozen
+:class:`MeasurementTable`, is stored with the type (:meth:`MeasurementTable.to_dict`).
+Values are in the unit the kind's name states (``brake_pressure_mpa`` in MPa);
+clearances and thresholds are SI (m). See ``docs/model.md``, "Measurements and
+assimilation".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy.stats import qmc
+
+from engine.dynamics import settled_state, static_characteristic
+from engine.exceptions import InputRangeError
+from engine.metrics import StepMetrics, pulse_metrics, static_metrics
+from engine.orifice import orifice_flow
+from engine.parameters import ValveType, with_overrides
+from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
+
+__all__ = [
+    "DEFAULT_SIGMA",
+    "KINDS",
+    "TOLERANCED_PARAMETERS",
+    "MeasurementTable",
+    "ObservableTable",
+    "measurement_table",
+    "measure_unit",
+    "unit_parameter_draws",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+KINDS = (
+    "clearance_um",
+    "dead_zone_ma",
+    "brake_pressure_mpa",
+    "quiescent_flow_lpm",
+    "rise_time_ms",
+    "fall_time_ms",
+)
+"""The measurement kinds; the unit of the value is in the name."""
+
+DEFAULT_SIGMA: Mapping[str, float] = {
+    "clearance_um": 0.5,
+    "dead_zone_ma": 0.05,
+    "brake_pressure_mpa": 0.1,
+    "quiescent_flow_lpm": 0.005,
+    "rise_time_ms": 1.0,
+    "fall_time_ms": 1.0,
+}
+"""Default measurement standard deviation of each kind, in the kind's unit."""
+
+TOLERANCED_PARAMETERS = (
+    "torque_motor.torque_constant",
+    "torque_motor.spring_tube_stiffness",
+    "pilot.nozzle_discharge_coefficient",
+    "pilot.fixed_orifice_conductance",
+    "pilot.nozzle_area",
+    "spool.spring_preload",
+    "spool.control_area",
+    "spool.feedback_area",
+    "spool.spring_stiffness",
+    "spool.overlap",
+)
+"""Parameters drawn within the unit-to-unit tolerance (the influential ones)."""
+
+_FLOORS = {
+    "dead_zone_ma": 0.01,
+    "brake_pressure_mpa": 0.01,
+    "quiescent_flow_lpm": 0.0005,
+    "rise_time_ms": 0.2,
+    "fall_time_ms": 0.2,
+}
+_LPM = 1e-3 / 60.0  # one litre per minute in m³/s
+_DEFAULT_CURRENTS_MA = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
+
+
+def unit_parameter_draws(
+    valve: ValveType,
+    n_unit: int = 20,
+    *,
+    tolerance: float = 0.05,
+    seed: int = 20_261_215,
+) -> tuple[ValveType, ...]:
+    """Draw perturbed units of a type within the declared parameter tolerance.
+
+    Parameters
+    ----------
+    valve : ValveType
+        The nominal type.
+    n_unit : int, optional
+        Number of units, 2 to 1000 (default 20).
+    tolerance : float, optional
+        Relative half-width of the uniform tolerance on each parameter of
+        :data:`TOLERANCED_PARAMETERS`, 0 to 0.2 (default 0.05, +-5 %). [1]
+    seed : int, optional
+        Seed of the Latin hypercube (scrambled, fixed: reproducible).
+
+    Returns
+    -------
+    tuple of ValveType
+        The units, each the type with its parameters multiplied by ``1 + u``,
+        ``u`` uniform in ``[-tolerance, tolerance]`` (Latin hypercube over the
+        parameters, so that each one's range is covered evenly).
+
+    Raises
+    ------
+    InputRangeError
+        On a bad count or tolerance.
+    """
+    if isinstance(n_unit, bool) or not isinstance(n_unit, int) or not 2 <= n_unit <= 1000:
+        raise InputRangeError("n_unit", n_unit, "an integer 2 to 1000")
+    if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.2):
+        raise InputRangeError("tolerance", tolerance, "0 <= tolerance <= 0.2")
+    lhs = qmc.LatinHypercube(d=len(TOLERANCED_PARAMETERS), seed=seed).random(n_unit)
+    rel = tolerance * (2.0 * lhs - 1.0)
+    units = []
+    for row in rel:
+        overrides: dict[str, float | None] = {}
+        for name, r in zip(TOLERANCED_PARAMETERS, row, strict=True):
+            comp, attr = name.split(".")
+            overrides[name] = float(getattr(getattr(valve, comp), attr)) * (1.0 + r)
+        units.append(with_overrides(valve, overrides))
+    return tuple(units)
+
+
+@dataclass(frozen=True, slots=True)
+class _Reading:
+    dead_zone_ma: float
+    pressures_mpa: tuple[float, ...]
+    quiescent_lpm: tuple[float, ...]
+    rise_ms: float
+    fall_ms: float
+    pulse: StepMetrics
+
+
+def _read(
+    valve: ValveType,
+    clearance: float,
+    currents_ma: Sequence[float],
+    supplies_mpa: Sequence[float],
+) -> _Reading:
+    """Every observable of one unit at one clearance (model.md, measurements)."""
+    rated = valve.supply.rated_current
+    cur = np.linspace(0.0, rated, 601)
+    sc = static_characteristic(valve, cur, clearance=clearance)
+    sm = static_metrics(
+        sc,
+        desired_pressure=valve.supply.rated_pressure,
+        return_pressure=valve.supply.return_pressure,
+    )
+    pressures = tuple(
+        float(np.interp(c * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
+        for c in currents_ma
+    )
+    flows = []
+    for ps in supplies_mpa:
+        unit = with_overrides(valve, {"supply.supply_pressure": ps * MEGAPASCAL})
+        st = settled_state(unit, 0.0, clearance)
+        q = sum(
+            float(
+                orifice_flow(
+                    unit.pilot.fixed_orifice_conductance,
+                    unit.supply.supply_pressure - float(st.state[j]),
+                    unit.oil.density,
+                )
+            )
+            for j in (2, 3)
+        )
+        flows.append(q / _LPM)
+    pm = pulse_metrics(valve, clearance)
+    fall = math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
+    return _Reading(
+        dead_zone_ma=sm.dead_zone / MILLIAMPERE,
+        pressures_mpa=pressures,
+        quiescent_lpm=tuple(flows),
+        rise_ms=pm.rise_time / MILLISECOND,
+        fall_ms=fall,
+        pulse=pm,
+    )
+
+
+def measure_unit(
+    valve: ValveType,
+    clearance: float,
+    kind: str,
+    *,
+    current_ma: float | None = None,
+    supply_pressure_mpa: float | None = None,
+) -> float:
+    """Simulate one measurement of a unit directly (no table).
+
+    Parameters
+    ----------
+    valve : ValveType
+        The unit (a type, or a perturbed unit of it).
+    clearance : float
+        Its present zero-position clearance. [m]
+    kind : str
+        One of :data:`KINDS`.
+    current_ma : float or None, optional
+        ``brake_pressure_mpa`` only: the held current. [mA]
+    supply_pressure_mpa : float or None, optional
+        ``quiescent_flow_lpm`` only: the supply pressure (default the type's). [MPa]
+
+    Returns
+    -------
+    float
+        The value, in the unit of the kind's name.
+
+    Raises
+    ------
+    InputRangeError
+        On an unknown kind or a missing condition.
+    """
+    if kind == "clearance_um":
+        return clearance / MICROMETRE
+    if kind == "brake_pressure_mpa" and current_ma is None:
+        raise InputRangeError("current_ma", None, "a current for brake_pressure_mpa")
+    if kind not in KINDS:
+        raise InputRangeError("kind", kind, f"one of {', '.join(KINDS)}")
+    ps = (
+        valve.supply.supply_pressure / MEGAPASCAL
+        if supply_pressure_mpa is None
+        else supply_pressure_mpa
+    )
+    r = _read(valve, clearance, [current_ma or 0.0], [ps])
+    return {
+        "dead_zone_ma": r.dead_zone_ma,
+        "brake_pressure_mpa": r.pressures_mpa[0],
+        "quiescent_flow_lpm": r.quiescent_lpm[0],
+        "rise_time_ms": r.rise_ms,
+        "fall_time_ms": r.fall_ms,
+    }[kind]
+
+
+def _grid_threshold(x: FloatArray, pulses: Sequence[StepMetrics]) -> float:
+    """Eq 24 on the clearance grid: the smallest clearance where a criterion
+    fails, linear between the grid's nodes (regulation time against its value at
+    the node nearest the type's initial clearance, given first)."""
+    reg0 = pulses[0].regulation_time
+    series = (
+        (np.array([p.steady_state_error for p in pulses[1:]]), 0.20),
+        (np.array([p.overshoot for p in pulses[1:]]), 0.25),
+        (np.array([p.regulation_time for p in pulses[1:]]), 2.0 * reg0),
+    )
+    best = math.inf
+    for y, limit in series:
+        above = np.flatnonzero(y > limit)
+        if above.size == 0:
+            continue
+        j = int(above[0])
+        if j == 0:
+            best = min(best, float(x[0]))
+            continue
+        f = (limit - y[j - 1]) / (y[j] - y[j - 1])
+        best = min(best, float(x[j - 1] + f * (x[j] - x[j - 1])))
+    return best
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ObservableTable:
+    """One measurement kind at one condition, tabulated over clearance.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`KINDS`.
+    current_ma : float or None
+        ``brake_pressure_mpa``: the held current; rise and fall times: the rated
+        current (the pulse's amplitude). [mA]
+    supply_pressure_mpa : float or None
+        ``quiescent_flow_lpm``: the supply pressure. [MPa]
+    nominal : ndarray, shape (n_clearance,)
+        Predicted value of the nominal type at each grid clearance, in the kind's
+        unit.
+    units : ndarray, shape (n_unit, n_clearance)
+        Predicted value of each perturbed unit, in the kind's unit.
+    model_error : ndarray, shape (n_clearance,)
+        Standard deviation of the prediction over the units, combined with the
+        solver floor, in the kind's unit.
+    residual : ndarray, shape (n_clearance,)
+        Model error left once the unit is known (used with the unit draws): a
+        quarter of the unit spread combined with the solver floor, in the kind's
+        unit.
+    """
+
+    kind: str
+    current_ma: float | None
+    supply_pressure_mpa: float | None
+    nominal: FloatArray
+    units: FloatArray
+    model_error: FloatArray
+    residual: FloatArray
+
+    @property
+    def low(self) -> float:
+        """Smallest value the model gives over the grid and the units (kind's unit)."""
+        return float(np.nanmin(np.minimum(self.units.min(axis=0), self.nominal)))
+
+    @property
+    def high(self) -> float:
+        """Largest value the model gives over the grid and the units (kind's unit)."""
+        return float(np.nanmax(np.maximum(self.units.max(axis=0), self.nominal)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Serialise to plain JSON types.
+
+        Returns
+        -------
+        dict
+            The fields, arrays as lists.
+        """
+        return {
+            "kind": self.kind,
+            "current_ma": self.current_ma,
+            "supply_pressure_mpa": self.supply_pressure_mpa,
+            "nominal": self.nominal.tolist(),
+            "units": self.units.tolist(),
+            "model_error": self.model_error.tolist(),
+            "residual": self.residual.tolist(),
+        }
+
+
+def _observable_from_dict(d: Mapping[str, Any]) -> ObservableTable:
+    return ObservableTable(
+        kind=str(d["kind"]),
+        current_ma=None if d["current_ma"] is None else float(d["current_ma"]),
+        supply_pressure_mpa=(
+            None if d["supply_pressure_mpa"] is None else float(d["supply_pressure_mpa"])
+        ),
+        nominal=_frozen(d["nominal"]),
+        units=_frozen(d["units"]),
+        model_error=_frozen(d["model_error"]),
+        residual=_frozen(d["residual"]),
+    )
+
+
+def _frozen(values: object) -> FloatArray:
+    arr = np.array(values, dtype=np.float64)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class MeasurementTable:
+    """Measurement models of a valve type over its clearance (stored with the type).
+
+    Attributes
+    ----------
+    valve_type : str
+        Name of the type.
+    clearances : ndarray
+        Clearance grid, increasing, uniform. [m]
+    observables : tuple of ObservableTable
+        One table per kind and condition (``clearance_um`` needs none).
+    unit_thresholds : ndarray, shape (n_unit,)
+        Eq 24 threshold of each perturbed unit, evaluated on the grid. [m]
+    nominal_threshold : float
+        Eq 24 threshold of the nominal type on the grid. [m]
+    rated_current_ma : float
+        The type's rated current (rise and fall times are at it). [mA]
+    tolerance : float
+        Relative half-width of the unit parameter tolerance. [1]
+    seed : int
+        Seed of the unit draws.
+    parameters : tuple of str
+        The toleranced parameters (:data:`TOLERANCED_PARAMETERS`).
+    """
+
+    valve_type: str
+    clearances: FloatArray
+    observables: tuple[ObservableTable, ...]
+    unit_thresholds: FloatArray
+    nominal_threshold: float
+    rated_current_ma: float
+    tolerance: float
+    seed: int
+    parameters: tuple[str, ...] = field(default=TOLERANCED_PARAMETERS)
+
+    @property
+    def n_unit(self) -> int:
+        """Number of perturbed units. [1]"""
+        return int(self.unit_thresholds.size)
+
+    def observable(
+        self,
+        kind: str,
+        *,
+        current_ma: float | None = None,
+        supply_pressure_mpa: float | None = None,
+    ) -> ObservableTable | None:
+        """Find the table of a kind at a condition.
+
+        Parameters
+        ----------
+        kind : str
+            One of :data:`KINDS`.
+        current_ma : float or None, optional
+            Held current (``brake_pressure_mpa``: required; rise and fall times:
+            the rated current or None). [mA]
+        supply_pressure_mpa : float or None, optional
+            Supply pressure (``quiescent_flow_lpm``; default the type's). [MPa]
+
+        Returns
+        -------
+        ObservableTable or None
+            The table; ``None`` for ``clearance_um`` (direct, no table).
+
+        Raises
+        ------
+        InputRangeError
+            If the kind is unknown or no table has that condition (the message
+            lists those there are).
+        """
+        if kind not in KINDS:
+            raise InputRangeError("kind", kind, f"one of {', '.join(KINDS)}")
+        if kind == "clearance_um":
+            return None
+        have = [o for o in self.observables if o.kind == kind]
+        if kind == "brake_pressure_mpa":
+            if current_ma is None:
+                raise InputRangeError(
+                    "conditions.current_ma", None, "a current for brake_pressure_mpa"
+                )
+            for o in have:
+                if o.current_ma is not None and abs(o.current_ma - current_ma) < 1e-6:
+                    return o
+            listed = ", ".join(f"{o.current_ma:g}" for o in have)
+            raise InputRangeError(
+                "conditions.current_ma",
+                current_ma,
+                f"a tabulated current of this type ({listed} mA)",
+            )
+        if kind == "quiescent_flow_lpm":
+            if supply_pressure_mpa is None:
+                return have[0]
+            for o in have:
+                p = o.supply_pressure_mpa
+                if p is not None and abs(p - supply_pressure_mpa) < 1e-6:
+                    return o
+            listed = ", ".join(f"{o.supply_pressure_mpa:g}" for o in have)
+            raise InputRangeError(
+                "conditions.supply_pressure_mpa",
+                supply_pressure_mpa,
+                f"a tabulated supply pressure of this type ({listed} MPa)",
+            )
+        if current_ma is not None and abs(current_ma - self.rated_current_ma) > 1e-6:
+            raise InputRangeError(
+                "conditions.current_ma",
+                current_ma,
+                f"the rated current {self.rated_current_ma:g} mA (step response)",
+            )
+        return have[0]
+
+    def in_range(
+        self,
+        kind: str,
+        value: float,
+        *,
+        current_ma: float | None = None,
+        supply_pressure_mpa: float | None = None,
+    ) -> bool:
+        """Tell whether a measured value is within what the model can give.
+
+        Parameters
+        ----------
+        kind : str
+            One of :data:`KINDS`.
+        value : float
+            The measured value, in the kind's unit.
+        current_ma : float or None, optional
+            Condition, as :meth:`observable`. [mA]
+        supply_pressure_mpa : float or None, optional
+            Condition, as :meth:`observable`. [MPa]
+
+        Returns
+        -------
+        bool
+            False when the value lies outside the model's range over the grid and
+            the units, widened by three model errors (the value is then stored and
+            flagged, never refused).
+
+        Raises
+        ------
+        InputRangeError
+            If the kind or condition has no table.
+        """
+        obs = self.observable(
+            kind, current_ma=current_ma, supply_pressure_mpa=supply_pressure_mpa
+        )
+        if not math.isfinite(value):
+            return False
+        if obs is None:
+            lo = float(self.clearances[0]) / MICROMETRE
+            hi = float(self.clearances[-1]) / MICROMETRE
+            return lo - 1.5 <= value <= hi + 1.5
+        pad = 3.0 * float(np.nanmax(obs.model_error))
+        return obs.low - pad <= value <= obs.high + pad
+
+    def predict(
+        self,
+        kind: str,
+        clearance: float | npt.ArrayLike,
+        *,
+        current_ma: float | None = None,
+        supply_pressure_mpa: float | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Predict a kind's value of the nominal type and its model error.
+
+        Parameters
+        ----------
+        kind : str
+            One of :data:`KINDS`.
+        clearance : float or array_like
+            Clearance(s), clipped to the grid. [m]
+        current_ma : float or None, optional
+            Condition, as :meth:`observable`. [mA]
+        supply_pressure_mpa : float or None, optional
+            Condition, as :meth:`observable`. [MPa]
+
+        Returns
+        -------
+        value, model_error : ndarray
+            The prediction and its standard deviation over units (kind's unit).
+
+        Raises
+        ------
+        InputRangeError
+            If the kind or condition has no table.
+        """
+        obs = self.observable(
+            kind, current_ma=current_ma, supply_pressure_mpa=supply_pressure_mpa
+        )
+        x = np.asarray(clearance, dtype=np.float64)
+        if obs is None:
+            return x / MICROMETRE, np.zeros_like(x)
+        g = self.clearances
+        return np.interp(x, g, obs.nominal), np.interp(x, g, obs.model_error)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Serialise to plain JSON types (stored on the type's row).
+
+        Returns
+        -------
+        dict
+            Every field; arrays as lists; clearances and thresholds in m.
+        """
+        return {
+            "valve_type": self.valve_type,
+            "clearances": self.clearances.tolist(),
+            "observables": [o.to_dict() for o in self.observables],
+            "unit_thresholds": self.unit_thresholds.tolist(),
+            "nominal_threshold": self.nominal_threshold,
+            "rated_current_ma": self.rated_current_ma,
+            "tolerance": self.tolerance,
+            "seed": self.seed,
+            "parameters": list(self.parameters),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> MeasurementTable:
+        """Rebuild a table from :meth:`to_dict` output.
+
+        Parameters
+        ----------
+        data : mapping
+            As :meth:`to_dict` gives.
+
+        Returns
+        -------
+        MeasurementTable
+            The table.
+
+        Raises
+        ------
+        InputRangeError
+            If the data is malformed.
+        """
+        try:
+            return cls(
+                valve_type=str(data["valve_type"]),
+                clearances=_frozen(data["clearances"]),
+                observables=tuple(_observable_from_dict(o) for o in data["observables"]),
+                unit_thresholds=_frozen(data["unit_thresholds"]),
+                nominal_threshold=float(data["nominal_threshold"]),
+                rated_current_ma=float(data["rated_current_ma"]),
+                tolerance=float(data["tolerance"]),
+                seed=int(data["seed"]),
+                parameters=tuple(str(p) for p in data["parameters"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputRangeError(
+                "measurement_table", "malformed", "the output of to_dict()", str(exc)
+            ) from None
+
+
+def measurement_table(
+    valve: ValveType,
+    *,
+    clearances: npt.ArrayLike | None = None,
+    n_unit: int = 20,
+    tolerance: float = 0.05,
+    seed: int = 20_261_215,
+    currents_ma: Sequence[float] = _DEFAULT_CURRENTS_MA,
+    supply_pressures_mpa: Sequence[float] | None = None,
+) -> MeasurementTable:
+    """Compute the measurement models of a type (once per type; model.md).
+
+    Parameters
+    ----------
+    valve : ValveType
+        The type.
+    clearances : array_like or None, optional
+        Uniform clearance grid; default every 2 µm from 6 µm below to 26 µm above
+        the initial clearance (44-76 µm for nfpsv-paper). It must contain the
+        initial clearance (eq 24's reference). [m]
+    n_unit : int, optional
+        Perturbed units (default 20).
+    tolerance : float, optional
+        Relative parameter tolerance of the units (default 0.05). [1]
+    seed : int, optional
+        Seed of the unit draws.
+    currents_ma : sequence of float, optional
+        Currents at which ``brake_pressure_mpa`` is tabulated (default 10 to
+        60 mA every 10 mA). [mA]
+    supply_pressures_mpa : sequence of float or None, optional
+        Supply pressures of ``quiescent_flow_lpm`` (default the type's). [MPa]
+
+    Returns
+    -------
+    MeasurementTable
+        The table.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad grid, count or condition.
+    IntegrationError
+        If a simulation fails.
+
+    Notes
+    -----
+    Every observable is computed for the nominal type and each unit of
+    :func:`unit_parameter_draws` at every grid clearance: one quasi-static sweep
+    (601 currents), one null-current settled state per supply pressure and one
+    rated-current pulse (0.2 s on, 0.2 s off) each. The unit threshold is eq 24 on
+    the grid: the first clearance where the pulse's steady-state error, overshoot
+    or regulation time (against the unit's own at the initial clearance) passes
+    its limit, linear between nodes.
+    """
+    x0 = valve.pilot.initial_clearance
+    if clearances is None:
+        grid = x0 + MICROMETRE * np.arange(-6.0, 26.0 + 1e-9, 2.0)
+    else:
+        grid = np.asarray(clearances, dtype=np.float64)
+        d = np.diff(grid)
+        if grid.ndim != 1 or grid.size < 3 or np.any(d <= 0) or np.ptp(d) > 1e-12:
+            raise InputRangeError("clearances", grid, "a uniform increasing grid")
+    i0 = int(np.argmin(np.abs(grid - x0)))
+    if abs(grid[i0] - x0) > 1e-12:
+        raise InputRangeError("clearances", grid, "a grid containing the initial one")
+    supplies = (
+        (valve.supply.supply_pressure / MEGAPASCAL,)
+        if supply_pressures_mpa is None
+        else tuple(float(p) for p in supply_pressures_mpa)
+    )
+    currents = tuple(float(c) for c in currents_ma)
+    units = unit_parameter_draws(valve, n_unit, tolerance=tolerance, seed=seed)
+    rows = []  # per valve (nominal first): readings per grid point
+    for v in (valve, *units):
+        rows.append([_read(v, float(x), currents, supplies) for x in grid])
+    thresholds = []
+    for readings in rows:
+        pulses = [readings[i0].pulse] + [r.pulse for r in readings[i0:]]
+        thresholds.append(_grid_threshold(grid[i0:], pulses))
+
+    def build(
+        kind: str, get: Any, cur: float | None, ps: float | None
+    ) -> ObservableTable:
+        values = np.array([[get(r) for r in readings] for readings in rows])
+        nominal, per_unit = values[0], values[1:]
+        spread = per_unit.std(axis=0, ddof=1)
+        floor = _FLOORS[kind]
+        return ObservableTable(
+            kind=kind,
+            current_ma=cur,
+            supply_pressure_mpa=ps,
+            nominal=_frozen(nominal),
+            units=_frozen(per_unit),
+            model_error=_frozen(np.hypot(spread, floor)),
+            residual=_frozen(np.hypot(0.25 * spread, floor)),
+        )
+
+    rated_ma = valve.supply.rated_current / MILLIAMPERE
+    obs = [build("dead_zone_ma", lambda r: r.dead_zone_ma, None, None)]
+    for j, c in enumerate(currents):
+        obs.append(
+            build("brake_pressure_mpa", lambda r, j=j: r.pressures_mpa[j], c, None)
+        )
+    for j, p in enumerate(supplies):
+        obs.append(
+            build("quiescent_flow_lpm", lambda r, j=j: r.quiescent_lpm[j], None, p)
+        )
+    obs.append(build("rise_time_ms", lambda r: r.rise_ms, rated_ma, None))
+    obs.append(build("fall_time_ms", lambda r: r.fall_ms, rated_ma, None))
+    return MeasurementTable(
+        valve_type=valve.name,
+        clearances=_frozen(grid),
+        observables=tuple(obs),
+        unit_thresholds=_frozen(thresholds[1:]),
+        nominal_threshold=float(thresholds[0]),
+        rated_current_ma=rated_ma,
+        tolerance=float(tolerance),
+        seed=int(seed),
+    )
