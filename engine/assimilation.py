@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import log_ndtr, ndtr
+from scipy.special import log_ndtr, ndtr, ndtri
+from scipy.stats import qmc
 
 from engine.exceptions import InputRangeError
 from engine.forecast import HOLD, Forecast
@@ -51,7 +52,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-DEFAULT_DRAWS = 4096
+DEFAULT_DRAWS = 2048
 """Default number of Monte Carlo draws of :func:`assimilate`."""
 FAILURE_KIND = "threshold_exceeded"
 """Kind of a bench verdict: value 1 (threshold exceeded, a confirmed failure) or 0
@@ -63,7 +64,7 @@ _LN2 = math.log(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.1
-_INFLATE = 1.5
+_INFLATE = 1.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,12 +118,12 @@ class Prior:
     level_halfwidth : float
         Half-width of each sample's uniform level error (default 0.5). [1]
     draws : int
-        Number of draws (default 4096).
+        Number of draws (default 2048).
     seed : int
         Seed (fixed: answers are reproducible).
     ess_target : int
         Kish effective sample size below which the draws are moved (default
-        1024; at most ``draws``).
+        640; at most ``draws``).
     source : str
         Where the factor prior comes from (``"default"`` or ``"fleet"``).
     """
@@ -134,7 +135,7 @@ class Prior:
     level_halfwidth: float = 0.5
     draws: int = DEFAULT_DRAWS
     seed: int = 20_261_216
-    ess_target: int = 1024
+    ess_target: int = 640
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -172,8 +173,9 @@ class MeasurementCheck:
         Its kind.
     value : float
         Its value (kind's unit).
-    predicted_p50 : float
-        Posterior-predictive median without it (kind's unit).
+    predicted_mean : float
+        Posterior-predictive mean without it (kind's unit; for a bench verdict
+        the probability of exceeding the threshold).
     tail_probability : float
         Two-sided leave-one-out posterior-predictive tail probability. [1]
     inconsistent : bool
@@ -188,7 +190,7 @@ class MeasurementCheck:
     measurement_id: str | None
     kind: str
     value: float
-    predicted_p50: float
+    predicted_mean: float
     tail_probability: float
     inconsistent: bool
     in_range: bool
@@ -363,12 +365,16 @@ def _standard(
 ) -> tuple[
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
 ]:
+    # the low-dimensional latents on scrambled Sobol points (smaller quantile
+    # error than pseudo-random draws); the many level errors pseudo-random
+    sob = qmc.Sobol(d=5, scramble=True, seed=seed)
+    pts = sob.random_base2(max(1, math.ceil(math.log2(draws))))[:draws].T
+    pts = np.clip(pts, 1e-12, 1.0 - 1e-12)
+    z = ndtri(pts[:3])
+    u_unit, u_mix = pts[3].copy(), pts[4].copy()
     rng = np.random.default_rng(seed)
-    z = rng.standard_normal((3, draws))
-    u_unit = rng.random(draws)
     tail = rng.uniform(-1.0, 1.0, size=(width, draws))[::-1].copy()
     early = rng.standard_normal((rows, draws))
-    u_mix = rng.random(draws)
     for arr in (z, u_unit, tail, early, u_mix):
         arr.setflags(write=False)
     return z[0], z[1], z[2], u_unit, u_mix, tail, early
@@ -384,6 +390,13 @@ def _weighted_quantiles(
     cw -= 0.5 * w[order]
     cw /= cw[-1] + 0.5 * w[order][-1]
     return np.interp(np.asarray(qs), cw, v)
+
+
+def _matmul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Small matrix products by numpy's own loops: multithreaded BLAS costs more
+    than it gains at these sizes on a shared machine."""
+    out: FloatArray = np.einsum("ij,jk->ik", a, b)
+    return out
 
 
 def _ess(w: FloatArray) -> float:
@@ -447,6 +460,86 @@ def _check_measurements(
             in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
         out.append((m, float(sigma), units, resid, in_range))
     return out
+
+
+class _Model:
+    """The measurements' likelihood, vectorised over measurements and draws."""
+
+    def __init__(
+        self,
+        checked: list[tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]],
+        stops: FloatArray,
+        table: MeasurementTable | None,
+    ) -> None:
+        ms = [c[0] for c in checked]
+        self.stop = np.array(
+            [int(np.searchsorted(stops, m.flight_cycles)) for m in ms], dtype=np.intp
+        )
+        self.values = np.array([float(m.value) for m in ms])
+        self.sigma = np.array([c[1] for c in checked])
+        self.used = np.array([c[4] for c in checked], dtype=bool)
+        self.failure = np.array([m.kind == FAILURE_KIND for m in ms], dtype=bool)
+        self.direct = np.array([m.kind == "clearance_um" for m in ms], dtype=bool)
+        tab = [j for j, c in enumerate(checked) if c[2] is not None]
+        self.tab = np.array(tab, dtype=np.intp)
+        self.grid = None if table is None else table.clearances
+        if tab:
+            units = np.stack([checked[j][2] for j in tab])  # type: ignore[misc]
+            resid = np.stack([checked[j][3] for j in tab])  # type: ignore[misc]
+            sig = self.sigma[self.tab, None]
+            sd = np.sqrt(sig * sig + resid * resid)
+            self.n_unit = units.shape[1]
+            self.values_flat = units.reshape(-1)
+            self.slopes_flat = np.diff(units, axis=2).reshape(-1)
+            self.sd_flat = sd.reshape(-1)
+            self.log_sd_flat = np.log(sd).reshape(-1)
+        self.fail_idx = np.flatnonzero(self.failure)
+        self.direct_idx = np.flatnonzero(self.direct)
+
+    def loglik(
+        self, x: FloatArray, th: FloatArray, unit: npt.NDArray[np.intp]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Log-likelihood, prediction and its sd, each measurements x draws."""
+        n = x.shape[1]
+        mm = self.values.size
+        pred = np.empty((mm, n))
+        sd = np.empty((mm, n))
+        xs = x[self.stop]
+        if self.direct_idx.size:
+            pred[self.direct_idx] = xs[self.direct_idx] / MICROMETRE
+            sd[self.direct_idx] = self.sigma[self.direct_idx, None]
+        if self.tab.size:
+            g = self.grid
+            assert g is not None
+            size = g.size
+            pos = np.clip(xs[self.tab], g[0], g[-1])
+            pos -= g[0]
+            pos *= 1.0 / (g[1] - g[0])
+            j = np.minimum(pos.astype(np.intp), size - 2)
+            pos -= j  # the fraction within the node interval
+            rows = np.arange(self.tab.size)[:, None]
+            cell = rows * self.n_unit + unit[None, :]
+            here = self.values_flat[cell * size + j]
+            here += self.slopes_flat[cell * (size - 1) + j] * pos
+            pred[self.tab] = here
+            near = rows * size + j + (pos > 0.5)
+            sd[self.tab] = self.sd_flat[near]
+        ll = np.empty((mm, n))
+        if self.fail_idx.size:
+            fi = self.fail_idx
+            scale = self.sigma[fi, None] * MICROMETRE
+            pred[fi] = ndtr((xs[fi] - th) / scale)
+            sd[fi] = 1.0
+        z = self.values[:, None] - pred
+        z /= sd
+        z *= z
+        z *= -0.5
+        ll[:] = z
+        ll -= np.log(sd)
+        if self.fail_idx.size:
+            sign = np.where(self.values[fi] == 1.0, 1.0, -1.0)[:, None]
+            ll[fi] = log_ndtr(sign * (xs[fi] - th) / scale)
+        return ll, pred, sd
 
 
 def assimilate(
@@ -524,7 +617,7 @@ def assimilate(
     verdict is :math:`\\Phi(\\pm(x - x_{fail})/0.25\\,\\mu m)`. Importance
     weights on the prior draws; while the Kish ESS is below ``ess_target`` (at
     most 3 times) the continuous latents are redrawn from a Gaussian fitted to
-    the weighted draws (covariance times 1.5², 10 % of draws kept from the
+    the weighted draws (covariance times 1.25², 10 % of draws kept from the
     prior, the defensive mixture) and the unit from its weighted frequencies
     mixed with the uniform, with weights prior/proposal times likelihood.
     Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
@@ -579,8 +672,7 @@ def assimilate(
         pr.seed, n, m_s - exact_from, rows
     )
     hw = pr.level_halfwidth
-    noise = np.zeros((m_s + 1, n))  # errors of the exactly drawn samples, rest 0
-    noise[exact_from:m_s] = tail * hw
+    noise = tail * hw  # errors of samples exact_from.. (the others: early part)
 
     # exposure at each stop, per draw
     at_stop = np.zeros((stops.size, n))
@@ -598,10 +690,10 @@ def assimilate(
                 pe.ib[sel], grad[1][sel], first
             )
         gz = g[:, : first - 1]
-        cov = (gz * (hw * hw / 3.0)) @ gz.T
+        cov = _matmul(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
         chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = mu[:, None] + chol @ z_early + g[:, first - 1 : first] * noise[first - 1]
+        vals = mu[:, None] + _matmul(chol, z_early) + g[:, first - 1 : first] * noise[0]
         vals = np.maximum(vals, 0.0)
         for r, t_end in enumerate(early_stops):
             at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
@@ -610,11 +702,11 @@ def assimilate(
     boundary = c[first - 1] if first >= 1 else install
     late = stops > boundary
     if px.n.size and late.any():
-        la, lb = _ends(px, lv, noise[px.ia], noise[px.ib])
+        la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
         cum = early_total + np.cumsum(_expo(px.n[:, None], la, lb), axis=0)
         idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
         at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
-    rate_last = np.exp2(lv[-1] + noise[m_s - 1] - 6.0)
+    rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
 
     # the latent quantities as functions of the standard draws
     n_unit = 0 if table is None else table.n_unit
@@ -633,59 +725,26 @@ def assimilate(
     if table is not None and threshold is not None:
         shift = float(np.mean(np.atleast_1d(threshold))) - table.nominal_threshold
         base_th = base_th + shift
-    n_base = base_th.size
-    stop_of = [int(np.searchsorted(stops, m.flight_cycles)) for m, *_ in checked]
-    grid = None if table is None else table.clearances
+    n_cat = n_unit if n_unit else base_th.size
+    model = _Model(checked, stops, table)
     i_now = stops.size - 1
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, zt: FloatArray, unit: npt.NDArray[np.intp]
-    ) -> tuple[FloatArray, list[FloatArray], list[FloatArray], list[FloatArray]]:
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         x0 = x0n + sx * zx
         f = np.exp(mu_f + sf * zf)
         th = base_th[unit] + st * zt
         x = x0 + (k * f) * at_stop  # stops x draws
-        lls, preds, sds = [], [], []
-        for (m, sigma, units, resid, _ok), s in zip(checked, stop_of, strict=True):
-            xs = x[s]
-            if m.kind == FAILURE_KIND:
-                sign = 1.0 if m.value == 1.0 else -1.0
-                arg = sign * (xs - th) / (sigma * MICROMETRE)
-                lls.append(log_ndtr(arg))
-                preds.append(ndtr((xs - th) / (sigma * MICROMETRE)))
-                sds.append(np.zeros(n))
-                continue
-            if units is None:
-                pred = xs / MICROMETRE
-                sd = np.full(n, sigma)
-            else:
-                assert grid is not None and resid is not None
-                pos = (np.clip(xs, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
-                j = np.minimum(pos.astype(np.intp), grid.size - 2)
-                w = pos - j
-                pred = units[unit, j] * (1.0 - w) + units[unit, j + 1] * w
-                r = resid[j] * (1.0 - w) + resid[j + 1] * w
-                sd = np.sqrt(sigma * sigma + r * r)
-            zres = (m.value - pred) / sd
-            lls.append(-0.5 * zres * zres - np.log(sd))
-            preds.append(pred)
-            sds.append(sd)
-        return np.vstack((x0, f, th, x[i_now])), lls, preds, sds
+        ll, pred, sd = model.loglik(x, th, unit)
+        return np.vstack((x0, f, th, x[i_now])), ll, pred, sd
 
-    unit0 = (
-        np.minimum((u_unit * n_unit).astype(np.intp), n_unit - 1)
-        if n_unit
-        else np.minimum((u_unit * n_base).astype(np.intp), n_base - 1)
-    )
-    n_cat = n_unit if n_unit else n_base
+    unit0 = np.minimum((u_unit * n_cat).astype(np.intp), n_cat - 1)
     zx, zf, zt, unit = z_x0, z_f, z_th, unit0
     log_q = np.zeros(n)  # log prior - log proposal
     lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
-    used = [ok for (_m, _s, _u, _r, ok) in checked]
-    loglik = np.zeros(n)
-    for ll, u in zip(lls, used, strict=True):
-        if u:
-            loglik += ll
+    used = model.used
+    loglik = lls[used].sum(axis=0)
     adaptations = 0
     target = min(pr.ess_target, n)
     active = np.array([sx, sf, st]) > 0.0
@@ -693,18 +752,18 @@ def assimilate(
         lw = loglik + log_q
         w = np.exp(lw - lw.max())
         ess = _ess(w)
-        if ess >= target or adaptations >= 3 or not any(used) or not active.any():
+        if ess >= target or adaptations >= 3 or not used.any() or not active.any():
             break
         adaptations += 1
         zs = np.vstack((zx, zf, zt))[active]
         wn = w / w.sum()
         mean = zs @ wn
         dev = zs - mean[:, None]
-        cov = (dev * wn) @ dev.T + 1e-6 * np.eye(zs.shape[0])
+        cov = _matmul(dev * wn, dev.T) + 1e-6 * np.eye(zs.shape[0])
         chol = np.linalg.cholesky(cov) * _INFLATE
         base = np.vstack((z_x0, z_f, z_th))[active]
         keep = u_unit < _DEFENSIVE  # these draws stay prior draws
-        new = np.where(keep, base, mean[:, None] + chol @ base)
+        new = np.where(keep, base, mean[:, None] + _matmul(chol, base))
         freq = np.bincount(unit, wn, n_cat)
         q_unit = (1.0 - _DEFENSIVE) * freq + _DEFENSIVE / n_cat
         cdf = np.cumsum(q_unit)
@@ -713,7 +772,7 @@ def assimilate(
         inv = np.linalg.inv(cov * _INFLATE**2)
         d = new - mean[:, None]
         log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
-        log_gauss = -0.5 * np.einsum("in,ij,jn->n", d, inv, d) - 0.5 * log_det
+        log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
         log_prior_z = -0.5 * np.sum(new * new, axis=0)
         log_mix = np.logaddexp(
             math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
@@ -723,10 +782,7 @@ def assimilate(
         full[active] = new
         zx, zf, zt = full[0], full[1], full[2]
         lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
-        loglik = np.zeros(n)
-        for ll, u in zip(lls, used, strict=True):
-            if u:
-                loglik += ll
+        loglik = lls[used].sum(axis=0)
     wn = w / w.sum()
     x0d, fd, thd, xnow = lat
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)
@@ -738,44 +794,35 @@ def assimilate(
     tq = _weighted_quantiles(thd, wn, qs)
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
-    checks = []
-    flagged = []
-    for (m, _s, _u, _r, ok), ll, pred, sd in zip(
-        checked, lls, preds, sds, strict=True
-    ):
-        lwj = lw - ll if ok else lw
-        wj = np.exp(lwj - lwj.max())
-        wj /= wj.sum()
-        if m.kind == FAILURE_KIND:
-            p_yes = float(np.sum(wj * pred))
-            tail_p = p_yes if m.value == 1.0 else 1.0 - p_yes
-            med = p_yes
-        else:
-            cdf_y = float(np.sum(wj * ndtr((m.value - pred) / sd)))
-            tail_p = 2.0 * min(cdf_y, 1.0 - cdf_y)
-            med = float(_weighted_quantiles(pred, wj, (0.5,))[0])
-        bad = ok and tail_p < INCONSISTENT_BELOW
-        flagged.append(bad)
-        checks.append(
-            MeasurementCheck(
-                measurement_id=m.measurement_id,
-                kind=m.kind,
-                value=float(m.value),
-                predicted_p50=med,
-                tail_probability=float(min(max(tail_p, 0.0), 1.0)),
-                inconsistent=bad,
-                in_range=ok,
-                used=ok,
-            )
+    # leave-one-out posterior predictive of each measurement
+    lwj = lw[None, :] - lls * used[:, None]
+    wj = np.exp(lwj - lwj.max(axis=1, keepdims=True))
+    wj /= wj.sum(axis=1, keepdims=True)
+    fail = model.failure
+    cdf_y = np.sum(wj * ndtr((model.values[:, None] - preds) / sds), axis=1)
+    tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
+    p_yes = np.sum(wj * preds, axis=1)
+    tail_p = np.where(fail, np.where(model.values == 1.0, p_yes, 1.0 - p_yes), tail_p)
+    tail_p = np.clip(tail_p, 0.0, 1.0)
+    flagged = used & (tail_p < INCONSISTENT_BELOW)
+    checks = tuple(
+        MeasurementCheck(
+            measurement_id=m.measurement_id,
+            kind=m.kind,
+            value=float(m.value),
+            predicted_mean=float(p_yes[j]),
+            tail_probability=float(tail_p[j]),
+            inconsistent=bool(flagged[j]),
+            in_range=bool(used[j]),
+            used=bool(used[j]),
         )
+        for j, (m, *_rest) in enumerate(checked)
+    )
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
-    good = [ok and not bad for ok, bad in zip(used, flagged, strict=True)]
-    if any(good) and sf > 0.0:
-        lwe = lw.copy()
-        for ll, ok, bad in zip(lls, used, flagged, strict=True):
-            if ok and bad:
-                lwe -= ll
+    good = used & ~flagged
+    if good.any() and sf > 0.0:
+        lwe = lw - lls[flagged].sum(axis=0)
         we = np.exp(lwe - lwe.max())
         we /= we.sum()
         lf = np.log(fd)
@@ -786,7 +833,7 @@ def assimilate(
             v_l = 1.0 / prec
             m_l = v_l * (m_post / v_post - mu_f / (sf * sf))
             evidence = FactorEvidence(
-                mean=m_l, sd=math.sqrt(v_l), measurements=int(sum(good))
+                mean=m_l, sd=math.sqrt(v_l), measurements=int(good.sum())
             )
     return Posterior(
         as_of_flight_cycles=as_of,
@@ -807,9 +854,9 @@ def assimilate(
         ess=ess,
         draws=n,
         adaptations=adaptations,
-        measurements_used=int(sum(used)),
-        checks=tuple(checks),
-        inconsistent_with_history=any(flagged),
+        measurements_used=int(used.sum()),
+        checks=checks,
+        inconsistent_with_history=bool(flagged.any()),
         evidence=evidence,
         prior=pr,
     )

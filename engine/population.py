@@ -1,0 +1,260 @@
+"""Fleet learning: the population of the erosion-rate factor of a valve type.
+
+Every valve of a type with measurements says something about its own log erosion
+factor (:class:`engine.assimilation.FactorEvidence`: a Gaussian likelihood of
+:math:`\\ln f_v`, the prior divided out; a confirmed failure on the bench enters
+it as a bench verdict, :data:`engine.assimilation.FAILURE_KIND`). The population
+:math:`\\ln f_v \\sim N(\\mu, \\tau^2)` is fitted by hierarchical Bayes at its
+posterior mode (:func:`fit_population`): the valves' marginal likelihood, with a
+hyperprior worth a few valves centred on the model's default, so that a type with
+few informed valves stays near the default. The result (:class:`Population`) is
+the prior of every valve of the type (:meth:`Population.prior`).
+
+See ``docs/model.md``, "Measurements and assimilation".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import minimize
+
+from engine.assimilation import Prior
+from engine.exceptions import InputRangeError
+
+__all__ = ["MIN_VALVES", "Population", "fit_population"]
+
+FloatArray = npt.NDArray[np.float64]
+
+MIN_VALVES = 5
+"""Informed valves from which the fleet prior is on by default."""
+_Z90 = 1.6448536269514722
+
+
+@dataclass(frozen=True, slots=True)
+class Population:
+    """The fitted population of a type's log erosion factor.
+
+    Attributes
+    ----------
+    median : float
+        Population median of the factor, :math:`e^{\\mu}`. [1]
+    log_sigma : float
+        Population log-standard deviation, :math:`\\tau`. [1]
+    median_p05, median_p95 : float
+        90 % interval of the median (Laplace approximation). [1]
+    log_sigma_p05, log_sigma_p95 : float
+        90 % interval of the log-sigma. [1]
+    valves : int
+        Valves that inform the fit. [1]
+    measurements : int
+        Their measurements. [1]
+    excluded : int
+        Valves left out (removed for cause, when excluded). [1]
+    active : bool
+        Whether the fleet prior is on by default (``valves >= MIN_VALVES``).
+    default_median : float
+        The model's default median it is shrunk to. [1]
+    default_log_sigma : float
+        The model's default log-sigma it is shrunk to. [1]
+    """
+
+    median: float
+    log_sigma: float
+    median_p05: float
+    median_p95: float
+    log_sigma_p05: float
+    log_sigma_p95: float
+    valves: int
+    measurements: int
+    excluded: int
+    active: bool
+    default_median: float
+    default_log_sigma: float
+
+    def prior(self, base: Prior | None = None) -> Prior:
+        """Make the prior of a valve of this type.
+
+        Parameters
+        ----------
+        base : Prior or None, optional
+            Other settings to keep (default :class:`engine.assimilation.Prior()`).
+
+        Returns
+        -------
+        Prior
+            ``base`` with the factor's median and log-sigma of the population and
+            ``source="fleet"`` (unchanged, ``"default"``, when not active).
+        """
+        b = Prior() if base is None else base
+        if not self.active:
+            return b
+        return Prior(
+            erosion_factor_median=self.median,
+            erosion_sigma_ln=self.log_sigma,
+            initial_clearance_sigma=b.initial_clearance_sigma,
+            threshold_sigma=b.threshold_sigma,
+            level_halfwidth=b.level_halfwidth,
+            draws=b.draws,
+            seed=b.seed,
+            ess_target=b.ess_target,
+            source="fleet",
+        )
+
+
+def _objective(
+    p: FloatArray, m: FloatArray, v: FloatArray, mu0: float, lt0: float, n0: float
+) -> float:
+    mu, lt = float(p[0]), float(p[1])
+    tau2 = math.exp(2.0 * lt)
+    s = tau2 + v
+    nll = 0.5 * float(np.sum(np.log(s) + (m - mu) ** 2 / s))
+    tau0 = math.exp(lt0)
+    # hyperprior worth n0 valves: mu ~ N(mu0, tau0^2/n0), ln tau ~ N(lt0, 1/(2 n0))
+    nll += 0.5 * n0 * (mu - mu0) ** 2 / (tau0 * tau0)
+    nll += n0 * (lt - lt0) ** 2
+    return nll
+
+
+def fit_population(
+    means: npt.ArrayLike,
+    sds: npt.ArrayLike,
+    *,
+    measurements: npt.ArrayLike | None = None,
+    removed_for_cause: npt.ArrayLike | None = None,
+    exclude_removed_for_cause: bool = True,
+    default_median: float = 1.0,
+    default_log_sigma: float = 0.35,
+    prior_valves: float = 5.0,
+) -> Population:
+    """Fit the population of the log erosion factor from the valves' evidence.
+
+    Parameters
+    ----------
+    means, sds : array_like
+        Per valve, the mean and standard deviation of its Gaussian likelihood of
+        :math:`\\ln f` (:class:`engine.assimilation.FactorEvidence`). [1]
+    measurements : array_like or None, optional
+        Per valve, the measurements behind its evidence (for the count reported).
+    removed_for_cause : array_like of bool or None, optional
+        Per valve, whether it was measured because it was removed for cause
+        (its factor is then biased high).
+    exclude_removed_for_cause : bool, optional
+        Leave those valves out (default True).
+    default_median : float, optional
+        The model's default median, the centre of the hyperprior (default 1). [1]
+    default_log_sigma : float, optional
+        The model's default log-sigma (default 0.35). [1]
+    prior_valves : float, optional
+        Weight of the hyperprior in valves, >= 0 (default 5). [1]
+
+    Returns
+    -------
+    Population
+        Median, log-sigma, their 90 % intervals and the counts.
+
+    Raises
+    ------
+    InputRangeError
+        On shapes that differ, a non-finite mean or a non-positive sd.
+
+    Notes
+    -----
+    With :math:`m_v, s_v` the evidence, the marginal likelihood is
+    :math:`m_v \\sim N(\\mu, \\tau^2 + s_v^2)`; the hyperprior is
+    :math:`\\mu \\sim N(\\mu_0, \\tau_0^2/n_0)` and
+    :math:`\\ln\\tau \\sim N(\\ln\\tau_0, 1/(2 n_0))`, :math:`n_0` =
+    ``prior_valves`` (the sampling spread of :math:`\\ln\\hat\\tau` from
+    :math:`n_0` valves). The posterior mode is found by L-BFGS-B on
+    :math:`(\\mu, \\ln\\tau)`; the intervals are Laplace's (inverse Hessian by
+    central differences). With no valve the answer is the default.
+    """
+    m = np.atleast_1d(np.asarray(means, dtype=np.float64))
+    s = np.atleast_1d(np.asarray(sds, dtype=np.float64))
+    if m.shape != s.shape or m.ndim != 1:
+        raise InputRangeError("sds", s.shape, f"one sd per mean ({m.size})")
+    if not np.all(np.isfinite(m)) or not np.all(np.isfinite(s) & (s > 0)):
+        raise InputRangeError("means", "non-finite", "finite means and sds > 0")
+    cnt = (
+        np.ones(m.size)
+        if measurements is None
+        else np.asarray(measurements, dtype=np.float64).reshape(-1)
+    )
+    cause = (
+        np.zeros(m.size, dtype=bool)
+        if removed_for_cause is None
+        else np.asarray(removed_for_cause, dtype=bool).reshape(-1)
+    )
+    if cnt.size != m.size or cause.size != m.size:
+        raise InputRangeError(
+            "removed_for_cause", cause.size, f"one entry per valve ({m.size})"
+        )
+    if not (math.isfinite(default_median) and default_median > 0):
+        raise InputRangeError("default_median", default_median, "> 0")
+    if not (math.isfinite(default_log_sigma) and default_log_sigma > 0):
+        raise InputRangeError("default_log_sigma", default_log_sigma, "> 0")
+    if not (math.isfinite(prior_valves) and prior_valves >= 0):
+        raise InputRangeError("prior_valves", prior_valves, ">= 0")
+    keep = ~cause if exclude_removed_for_cause else np.ones(m.size, dtype=bool)
+    m, v, cnt = m[keep], s[keep] ** 2, cnt[keep]
+    mu0, lt0 = math.log(default_median), math.log(default_log_sigma)
+    n0 = float(prior_valves)
+    if m.size == 0 or (n0 == 0 and m.size < 2):
+        return Population(
+            median=default_median,
+            log_sigma=default_log_sigma,
+            median_p05=default_median,
+            median_p95=default_median,
+            log_sigma_p05=default_log_sigma,
+            log_sigma_p95=default_log_sigma,
+            valves=int(m.size),
+            measurements=int(cnt.sum()),
+            excluded=int((~keep).sum()),
+            active=False,
+            default_median=default_median,
+            default_log_sigma=default_log_sigma,
+        )
+    start = np.array([float(np.average(m, weights=1.0 / (v + 0.1))), lt0])
+    res = minimize(
+        _objective,
+        start,
+        args=(m, v, mu0, lt0, n0),
+        method="L-BFGS-B",
+        bounds=[(-5.0, 5.0), (math.log(1e-3), math.log(5.0))],
+    )
+    p = res.x
+    h = np.zeros((2, 2))
+    step = 1e-4
+    for i in range(2):
+        for j in range(2):
+            ei = np.eye(2)[i] * step
+            ej = np.eye(2)[j] * step
+            h[i, j] = (
+                _objective(p + ei + ej, m, v, mu0, lt0, n0)
+                - _objective(p + ei - ej, m, v, mu0, lt0, n0)
+                - _objective(p - ei + ej, m, v, mu0, lt0, n0)
+                + _objective(p - ei - ej, m, v, mu0, lt0, n0)
+            ) / (4.0 * step * step)
+    try:
+        cov = np.linalg.inv(h)
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        se = np.array([math.inf, math.inf])
+    mu, lt = float(p[0]), float(p[1])
+    return Population(
+        median=math.exp(mu),
+        log_sigma=math.exp(lt),
+        median_p05=math.exp(mu - _Z90 * se[0]),
+        median_p95=math.exp(mu + _Z90 * se[0]),
+        log_sigma_p05=math.exp(lt - _Z90 * se[1]),
+        log_sigma_p95=math.exp(lt + _Z90 * se[1]),
+        valves=int(m.size),
+        measurements=int(cnt.sum()),
+        excluded=int((~keep).sum()),
+        active=bool(m.size >= MIN_VALVES),
+        default_median=default_median,
+        default_log_sigma=default_log_sigma,
+    )
