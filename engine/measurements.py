@@ -181,21 +181,7 @@ def _read(
         float(np.interp(c * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
         for c in currents_ma
     )
-    flows = []
-    for ps in supplies_mpa:
-        unit = with_overrides(valve, {"supply.supply_pressure": ps * MEGAPASCAL})
-        st = settled_state(unit, 0.0, clearance)
-        q = sum(
-            float(
-                orifice_flow(
-                    unit.pilot.fixed_orifice_conductance,
-                    unit.supply.supply_pressure - float(st.state[j]),
-                    unit.oil.density,
-                )
-            )
-            for j in (2, 3)
-        )
-        flows.append(q / _LPM)
+    flows = [_quiescent(valve, clearance, ps) for ps in supplies_mpa]
     pm = pulse_metrics(valve, clearance)
     fall = math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
     return _Reading(
@@ -247,19 +233,52 @@ def measure_unit(
         raise InputRangeError("current_ma", None, "a current for brake_pressure_mpa")
     if kind not in KINDS:
         raise InputRangeError("kind", kind, f"one of {', '.join(KINDS)}")
-    ps = (
-        valve.supply.supply_pressure / MEGAPASCAL
-        if supply_pressure_mpa is None
-        else supply_pressure_mpa
+    if kind in ("dead_zone_ma", "brake_pressure_mpa"):
+        rated = valve.supply.rated_current
+        cur = np.linspace(0.0, rated, 601)
+        sc = static_characteristic(valve, cur, clearance=clearance)
+        if kind == "brake_pressure_mpa":
+            assert current_ma is not None
+            top = max(rated, current_ma * MILLIAMPERE)
+            if top > rated:
+                cur = np.linspace(0.0, top, 601)
+                sc = static_characteristic(valve, cur, clearance=clearance)
+            return float(np.interp(current_ma * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
+        sm = static_metrics(
+            sc,
+            desired_pressure=valve.supply.rated_pressure,
+            return_pressure=valve.supply.return_pressure,
+        )
+        return sm.dead_zone / MILLIAMPERE
+    if kind == "quiescent_flow_lpm":
+        ps = (
+            valve.supply.supply_pressure / MEGAPASCAL
+            if supply_pressure_mpa is None
+            else supply_pressure_mpa
+        )
+        return _quiescent(valve, clearance, ps)
+    pm = pulse_metrics(valve, clearance)
+    if kind == "rise_time_ms":
+        return pm.rise_time / MILLISECOND
+    return math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
+
+
+def _quiescent(valve: ValveType, clearance: float, supply_mpa: float) -> float:
+    """Pilot-stage flow at null current: both fixed orifices at the settled
+    nozzle pressures of the centred flapper. [L/min]"""
+    unit = with_overrides(valve, {"supply.supply_pressure": supply_mpa * MEGAPASCAL})
+    st = settled_state(unit, 0.0, clearance)
+    q = sum(
+        float(
+            orifice_flow(
+                unit.pilot.fixed_orifice_conductance,
+                unit.supply.supply_pressure - float(st.state[j]),
+                unit.oil.density,
+            )
+        )
+        for j in (2, 3)
     )
-    r = _read(valve, clearance, [current_ma or 0.0], [ps])
-    return {
-        "dead_zone_ma": r.dead_zone_ma,
-        "brake_pressure_mpa": r.pressures_mpa[0],
-        "quiescent_flow_lpm": r.quiescent_lpm[0],
-        "rise_time_ms": r.rise_ms,
-        "fall_time_ms": r.fall_ms,
-    }[kind]
+    return q / _LPM
 
 
 def _grid_threshold(x: FloatArray, pulses: Sequence[StepMetrics]) -> float:
