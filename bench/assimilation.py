@@ -38,7 +38,14 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from engine import PAPER_VALVE
-from engine.assimilation import Measurement, Posterior, Prior, assimilate
+from engine.assimilation import (
+    REFERENCE_PRIOR_SIGMA_LN,
+    FactorEvidence,
+    Measurement,
+    Posterior,
+    Prior,
+    assimilate,
+)
 from engine.life import valve_depth_per_cycle
 from engine.measurements import (
     DEFAULT_SIGMA,
@@ -238,13 +245,25 @@ def main() -> None:
     t0 = time.perf_counter()
     arm_a = run(Prior(), False)
     arm_b = run(Prior(), True)
-    ev = [p.evidence for p in arm_b]
-    informed = [e for e in ev if e is not None]
-    pop = fit_population(
-        [e.mean for e in informed],
-        [e.sd for e in informed],
-        measurements=[e.measurements for e in informed],
-    )
+    # each measured valve's evidence, under the wide reference prior
+    informed = []
+    evidence_of: dict[int, FactorEvidence] = {}
+    for i in np.flatnonzero(overhauled):
+        c, lv = histories[i]
+        p = assimilate(
+            PAPER_VALVE,
+            c,
+            lv,
+            meas[i],
+            as_of_cycles=float(t_eval[i]),
+            table=table,
+            prior=Prior(erosion_sigma_ln=REFERENCE_PRIOR_SIGMA_LN),
+            with_evidence=True,
+        )
+        if p.evidence is not None:
+            informed.append(p.evidence)
+            evidence_of[int(i)] = p.evidence
+    pop = fit_population(informed)
     arm_c = run(pop.prior(), True)
     t_arms = time.perf_counter() - t0
     a0 = []
@@ -320,15 +339,15 @@ def main() -> None:
         f"3 arms x {n_valves} posteriors {t_arms:.1f} s"
     )
     if os.environ.get("VALVE_LIFE_BENCH_DIAG"):
-        diagnose(arm_b, overhauled, f_true, th, remaining_true, meas)
+        diagnose(arm_b, overhauled, f_true, th, remaining_true, evidence_of)
     performance(table)
     print(f"total {time.perf_counter() - t_start:.0f} s")
 
 
-def diagnose(arm_b, overhauled, f_true, th, remaining_true, meas):  # type: ignore[no-untyped-def]
+def diagnose(arm_b, overhauled, f_true, th, remaining_true, evidence_of):  # type: ignore[no-untyped-def]
     for i in np.flatnonzero(overhauled)[:25]:
         p = arm_b[i]
-        e = p.evidence
+        e = evidence_of.get(int(i))
         print(
             f"v{i}: lnf true {math.log(f_true[i]):+.2f} ev "
             f"{(e.mean if e else float('nan')):+.2f}+-{(e.sd if e else float('nan')):.2f} "
@@ -376,11 +395,12 @@ def performance(table: MeasurementTable) -> None:
     n = 10_000
     means = math.log(1.6) + 0.5 * rng.standard_normal(n) + 0.2 * rng.standard_normal(n)
     sds = rng.uniform(0.1, 0.4, n)
-    fit_population(means, sds, measurements=np.full(n, 3))
+    evs = [FactorEvidence.gaussian(m, s, 3) for m, s in zip(means, sds, strict=True)]
+    fit_population(evs)
     walls = []
     for _ in range(7):
         w0 = time.perf_counter()
-        pop = fit_population(means, sds, measurements=np.full(n, 3))
+        pop = fit_population(evs)
         walls.append(time.perf_counter() - w0)
     c3 = np.arange(500.0, 10_001.0, 500.0)
     l3 = np.full(c3.size, 6.0)
@@ -392,7 +412,15 @@ def performance(table: MeasurementTable) -> None:
     ev = []
     for _ in range(31):
         w0 = time.perf_counter()
-        assimilate(PAPER_VALVE, c3, l3, m3, table=table)
+        assimilate(
+            PAPER_VALVE,
+            c3,
+            l3,
+            m3,
+            table=table,
+            prior=Prior(erosion_sigma_ln=REFERENCE_PRIOR_SIGMA_LN),
+            with_evidence=True,
+        )
         ev.append(time.perf_counter() - w0)
     print(
         f"performance: fleet fit over {n} valves x 3 measurements: median "

@@ -42,6 +42,8 @@ __all__ = [
     "DEFAULT_DRAWS",
     "FAILURE_KIND",
     "INCONSISTENT_BELOW",
+    "LOG_FACTOR_GRID",
+    "REFERENCE_PRIOR_SIGMA_LN",
     "FactorEvidence",
     "Measurement",
     "MeasurementCheck",
@@ -59,6 +61,12 @@ FAILURE_KIND = "threshold_exceeded"
 (passed), at the valve's flight-cycle count."""
 INCONSISTENT_BELOW = 1e-3
 """Leave-one-out two-sided tail probability under which a measurement is flagged."""
+LOG_FACTOR_GRID = np.linspace(-3.0, 3.0, 121)
+"""Nodes of :class:`FactorEvidence`'s log-likelihood of the log erosion factor. [1]"""
+REFERENCE_PRIOR_SIGMA_LN = 1.0
+"""Log-sigma of the wide factor prior with which the fleet fit's evidence is best
+computed (so that the draws cover the likelihood's tails). [1]"""
+_KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
@@ -174,10 +182,11 @@ class MeasurementCheck:
     value : float
         Its value (kind's unit).
     predicted_mean : float
-        Posterior-predictive mean without it (kind's unit; for a bench verdict
-        the probability of exceeding the threshold).
+        Leave-one-out posterior-predictive mean (kind's unit; for a bench verdict
+        the probability of exceeding the threshold; NaN when not used).
     tail_probability : float
-        Two-sided leave-one-out posterior-predictive tail probability. [1]
+        Two-sided leave-one-out posterior-predictive tail probability (NaN for a
+        measurement not used). [1]
     inconsistent : bool
         ``tail_probability < INCONSISTENT_BELOW``: kept and shown, left out of
         the fleet fit.
@@ -199,24 +208,53 @@ class MeasurementCheck:
 
 @dataclass(frozen=True, slots=True)
 class FactorEvidence:
-    """What a valve's measurements say about its log erosion factor (a Gaussian).
+    """What a valve's measurements say about its log erosion factor.
 
-    The posterior of :math:`\\ln f` with the prior divided out: the likelihood's
-    mean and standard deviation, the input of :func:`engine.population.fit_population`.
+    The likelihood of :math:`\ln f` (the prior divided out) on the fixed grid
+    :data:`LOG_FACTOR_GRID`, the input of
+    :func:`engine.population.fit_population`. It is not Gaussian in general: a
+    teardown early in life bounds the erosion from below far better than from
+    above (the initial clearance's tolerance), so it is kept whole.
 
     Attributes
     ----------
+    log_likelihood : tuple of float
+        Log-likelihood at each node of :data:`LOG_FACTOR_GRID`, its maximum 0. [1]
     mean : float
-        Mean of the Gaussian likelihood of :math:`\\ln f`. [1]
+        Mean of :math:`\ln f` under the normalised likelihood. [1]
     sd : float
         Its standard deviation. [1]
     measurements : int
         Measurements behind it (inconsistent ones left out). [1]
     """
 
+    log_likelihood: tuple[float, ...]
     mean: float
     sd: float
     measurements: int
+
+    @classmethod
+    def gaussian(cls, mean: float, sd: float, measurements: int = 1) -> FactorEvidence:
+        """Make the evidence of a Gaussian likelihood of the log factor.
+
+        Parameters
+        ----------
+        mean : float
+            Its mean. [1]
+        sd : float
+            Its standard deviation, > 0. [1]
+        measurements : int, optional
+            Measurements behind it (default 1).
+
+        Returns
+        -------
+        FactorEvidence
+            The likelihood tabulated on :data:`LOG_FACTOR_GRID`.
+        """
+        if not (math.isfinite(mean) and math.isfinite(sd) and sd > 0):
+            raise InputRangeError("sd", sd, "a finite mean and sd > 0")
+        z = (LOG_FACTOR_GRID - mean) / sd
+        return cls(tuple((-0.5 * z * z).tolist()), float(mean), float(sd), measurements)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -252,7 +290,7 @@ class Posterior:
     inconsistent_with_history : bool
         Whether any measurement is flagged inconsistent.
     evidence : FactorEvidence or None
-        The factor likelihood for the fleet fit (None without informative
+        The factor likelihood for the fleet fit (None unless asked, or without
         consistent measurements).
     prior : Prior
         The prior used.
@@ -392,6 +430,62 @@ def _weighted_quantiles(
     return np.interp(np.asarray(qs), cw, v)
 
 
+def _evidence(
+    log_f: FloatArray, loglik: FloatArray, log_q: FloatArray, count: int
+) -> FactorEvidence | None:
+    """Likelihood of the log factor on the grid: the draws' likelihood averaged
+    near each node under the prior (Nadaraya-Watson, Gaussian kernel)."""
+    grid = LOG_FACTOR_GRID
+    p = np.exp(log_q - log_q.max())
+    lik = np.exp(loglik - loglik.max())
+    kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / _KDE_BANDWIDTH) ** 2)
+    den = kern @ p
+    num = kern @ (p * lik)
+    ok = den > 1e-3 * den.max()
+    if ok.sum() < 3:
+        return None
+    ll = np.full(grid.size, -np.inf)
+    ll[ok] = np.log(np.maximum(num[ok] / den[ok], 1e-300))
+    ll -= ll[ok].max()
+    # beyond the draws' reach: the edge value minus a steep drop
+    lo, hi = np.flatnonzero(ok)[[0, -1]]
+    drop = 5.0 * np.abs(grid - np.clip(grid, grid[lo], grid[hi])) / _KDE_BANDWIDTH
+    ll = np.where(ok, ll, np.where(grid < grid[lo], ll[lo], ll[hi]) - drop)
+    ll = np.maximum(ll, -1e3)
+    wgt = np.exp(ll)
+    wgt /= wgt.sum()
+    mean = float(wgt @ grid)
+    sd = float(np.sqrt(max(wgt @ (grid - mean) ** 2, 1e-12)))
+    return FactorEvidence(tuple(ll.tolist()), mean, sd, count)
+
+
+def _cholesky(b: FloatArray) -> FloatArray:
+    """Cholesky factors of a stack of small SPD matrices (draws x r x r), one
+    column at a time over the whole stack (faster here than LAPACK per matrix)."""
+    r = b.shape[1]
+    low = np.zeros_like(b)
+    for j in range(r):
+        s = b[:, j, j] - np.sum(low[:, j, :j] ** 2, axis=1)
+        d = np.sqrt(np.maximum(s, 1e-300))
+        low[:, j, j] = d
+        if j + 1 < r:
+            acc = b[:, j + 1 :, j] - np.matmul(low[:, j + 1 :, :j], low[:, j, :j, None])[
+                ..., 0
+            ]
+            low[:, j + 1 :, j] = acc / d[:, None]
+    return low
+
+
+def _forward(low: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Solve ``low @ y = rhs`` for a stack (draws x r x r, draws x r x m)."""
+    r = low.shape[1]
+    y = np.empty(np.broadcast_shapes(rhs.shape, (low.shape[0], r, rhs.shape[2])))
+    for j in range(r):
+        acc = rhs[:, j, :] - np.matmul(low[:, j : j + 1, :j], y[:, :j, :])[:, 0, :]
+        y[:, j, :] = acc / low[:, j, j, None]
+    return y
+
+
 def _matmul(a: FloatArray, b: FloatArray) -> FloatArray:
     """Small matrix products by numpy's own loops: multithreaded BLAS costs more
     than it gains at these sizes on a shared machine."""
@@ -463,13 +557,24 @@ def _check_measurements(
 
 
 class _Model:
-    """The measurements' likelihood, vectorised over measurements and draws."""
+    """The measurements' likelihood given each draw's clearance path.
+
+    The unit's deviations from the type's ensemble mean, of every tabulated
+    reading and of its threshold, are linear in its relative parameter
+    deviations :math:`\\delta` (least squares on the table's units at each grid
+    clearance), :math:`\\delta` Gaussian with the tolerance's variance
+    (:math:`t^2/3`, uniform :math:`\\pm t`); the regression's residual adds to
+    each reading's variance. So the unit is marginalised exactly (Woodbury, in
+    the parameter space) and the threshold is drawn from its conditional given
+    the readings.
+    """
 
     def __init__(
         self,
         checked: list[tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]],
         stops: FloatArray,
         table: MeasurementTable | None,
+        threshold_sigma: float,
     ) -> None:
         ms = [c[0] for c in checked]
         self.stop = np.array(
@@ -479,67 +584,128 @@ class _Model:
         self.sigma = np.array([c[1] for c in checked])
         self.used = np.array([c[4] for c in checked], dtype=bool)
         self.failure = np.array([m.kind == FAILURE_KIND for m in ms], dtype=bool)
-        self.direct = np.array([m.kind == "clearance_um" for m in ms], dtype=bool)
-        tab = [j for j, c in enumerate(checked) if c[2] is not None]
-        self.tab = np.array(tab, dtype=np.intp)
+        self.count = len(ms)
         self.grid = None if table is None else table.clearances
+        g = [j for j in range(len(ms)) if self.used[j] and not self.failure[j]]
+        self.gauss = np.array(g, dtype=np.intp)
+        self.fail = np.flatnonzero(self.failure & self.used)
+        self.has_table = table is not None
+        self.th_mean = 0.0
+        self.th_load = np.zeros(0)
+        self.th_var = threshold_sigma**2
+        self.rank = 0
+        if table is None:
+            return
+        r = np.asarray(table.unit_deviations)
+        r = r - r.mean(axis=0)
+        n_u, n_p = r.shape
+        pinv = np.linalg.pinv(r)  # parameters x units
+        dof = max(n_u - n_p - 1, 1)
+        prior_sd = table.tolerance / math.sqrt(3.0)
+        th_u = np.asarray(table.unit_thresholds)
+        self.th_mean = float(th_u.mean())
+        dth = th_u - self.th_mean
+        beta = pinv @ dth
+        res = dth - r @ beta
+        self.th_load = beta * prior_sd
+        self.th_var = float(res @ res) / dof + threshold_sigma**2
+        self.rank = n_p
+        tab = [j for j in g if checked[j][2] is not None]
+        self.tab = np.array(tab, dtype=np.intp)
+        self.tab_col = np.array([g.index(j) for j in tab], dtype=np.intp)
         if tab:
-            units = np.stack([checked[j][2] for j in tab])  # type: ignore[misc]
-            resid = np.stack([checked[j][3] for j in tab])  # type: ignore[misc]
-            sig = self.sigma[self.tab, None]
-            sd = np.sqrt(sig * sig + resid * resid)
-            self.n_unit = units.shape[1]
-            self.values_flat = units.reshape(-1)
-            self.slopes_flat = np.diff(units, axis=2).reshape(-1)
-            self.sd_flat = sd.reshape(-1)
-            self.log_sd_flat = np.log(sd).reshape(-1)
-        self.fail_idx = np.flatnonzero(self.failure)
-        self.direct_idx = np.flatnonzero(self.direct)
+            units = np.stack([checked[j][2] for j in tab])  # tab x unit x grid
+            floor = np.stack([checked[j][3] for j in tab])  # type: ignore[misc]
+            mean = units.mean(axis=1)
+            dev = units - mean[:, None, :]
+            load = np.einsum("pu,tug->tgp", pinv, dev)  # tab x grid x parameter
+            fit = np.einsum("up,tgp->tug", r, load)
+            rv = ((dev - fit) ** 2).sum(axis=1) / dof  # tab x grid
+            sig = self.sigma[self.tab][:, None]
+            self.mean = mean
+            self.mean_slope = np.diff(mean, axis=1)
+            self.load = load * prior_sd
+            self.load_slope = np.diff(self.load, axis=1)
+            self.var = sig * sig + floor * floor + rv
 
-    def loglik(
-        self, x: FloatArray, th: FloatArray, unit: npt.NDArray[np.intp]
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Log-likelihood, prediction and its sd, each measurements x draws."""
+    def evaluate(
+        self, x: FloatArray, z_th: FloatArray, loo: bool
+    ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None]:
+        """Log-likelihood (draws), threshold draws and, with ``loo``, per
+        measurement: leave-one-out log-likelihood, tail statistic and prediction
+        (each measurements x draws)."""
         n = x.shape[1]
-        mm = self.values.size
-        pred = np.empty((mm, n))
-        sd = np.empty((mm, n))
-        xs = x[self.stop]
-        if self.direct_idx.size:
-            pred[self.direct_idx] = xs[self.direct_idx] / MICROMETRE
-            sd[self.direct_idx] = self.sigma[self.direct_idx, None]
-        if self.tab.size:
-            g = self.grid
-            assert g is not None
-            size = g.size
-            pos = np.clip(xs[self.tab], g[0], g[-1])
-            pos -= g[0]
-            pos *= 1.0 / (g[1] - g[0])
-            j = np.minimum(pos.astype(np.intp), size - 2)
-            pos -= j  # the fraction within the node interval
+        jj = self.count
+        g = self.gauss
+        mg = g.size
+        rk = self.rank
+        xs = x[self.stop] if jj else np.zeros((0, n))
+        mean = xs[g] / MICROMETRE  # direct readings; tabulated ones below
+        var = np.broadcast_to((self.sigma[g] ** 2)[:, None], (mg, n)).copy()
+        a = np.zeros((n, mg, rk))  # draws x readings x rank
+        if self.has_table and self.tab.size:
+            grid = self.grid
+            assert grid is not None
+            size = grid.size
+            pos = np.clip(xs[self.tab], grid[0], grid[-1])
+            pos -= grid[0]
+            pos *= 1.0 / (grid[1] - grid[0])
+            i = np.minimum(pos.astype(np.intp), size - 2)
+            pos -= i
             rows = np.arange(self.tab.size)[:, None]
-            cell = rows * self.n_unit + unit[None, :]
-            here = self.values_flat[cell * size + j]
-            here += self.slopes_flat[cell * (size - 1) + j] * pos
-            pred[self.tab] = here
-            near = rows * size + j + (pos > 0.5)
-            sd[self.tab] = self.sd_flat[near]
-        ll = np.empty((mm, n))
-        if self.fail_idx.size:
-            fi = self.fail_idx
-            scale = self.sigma[fi, None] * MICROMETRE
-            pred[fi] = ndtr((xs[fi] - th) / scale)
-            sd[fi] = 1.0
-        z = self.values[:, None] - pred
-        z /= sd
-        z *= z
-        z *= -0.5
-        ll[:] = z
-        ll -= np.log(sd)
-        if self.fail_idx.size:
-            sign = np.where(self.values[fi] == 1.0, 1.0, -1.0)[:, None]
-            ll[fi] = log_ndtr(sign * (xs[fi] - th) / scale)
-        return ll, pred, sd
+            cols = self.tab_col
+            mean[cols] = self.mean[rows, i] + self.mean_slope[rows, i] * pos
+            it, pt = i.T, pos.T[..., None]
+            a[:, cols] = self.load[rows.T, it] + self.load_slope[rows.T, it] * pt
+            var[cols] = self.var[rows, i + (pos > 0.5)]
+        ll = np.zeros(n)
+        out = None
+        th_mean = np.full(n, self.th_mean)
+        th_v = np.full(n, self.th_var + float(self.th_load @ self.th_load))
+        if mg:
+            e = self.values[g][:, None] - mean  # readings x draws
+            dinv = 1.0 / var
+            ll = -0.5 * np.sum(e * e * dinv + np.log(var), axis=0)
+            if rk:
+                adt = np.swapaxes(a * dinv.T[..., None], 1, 2)  # draws x rank x readings
+                bmat = np.matmul(adt, a)
+                bmat[:, np.arange(rk), np.arange(rk)] += 1.0
+                low = _cholesky(bmat)
+                y = _forward(low, np.matmul(adt, e.T[..., None]))[..., 0]
+                ll += 0.5 * np.sum(y * y, axis=1)
+                ll -= np.sum(np.log(low[:, np.arange(rk), np.arange(rk)]), axis=1)
+                tl = _forward(
+                    low, np.broadcast_to(self.th_load[None, :, None], (n, rk, 1))
+                )[..., 0]
+                th_mean = th_mean + np.sum(tl * y, axis=1)
+                th_v = self.th_var + np.sum(tl * tl, axis=1)
+            if loo:
+                alpha = e * dinv
+                pjj = dinv.copy()
+                if rk:
+                    cmat = _forward(low, adt)  # draws x rank x readings
+                    alpha -= np.einsum("nrj,nr->jn", cmat, y)
+                    pjj -= np.einsum("nrj,nrj->jn", cmat, cmat)
+                pjj = np.maximum(pjj, 1e-300)
+                ll_loo = np.zeros((jj, n))
+                stat = np.zeros((jj, n))
+                pred = np.zeros((jj, n))
+                ll_loo[g] = -0.5 * alpha * alpha / pjj + 0.5 * np.log(pjj)
+                stat[g] = alpha / np.sqrt(pjj)
+                pred[g] = self.values[g][:, None] - alpha / pjj
+                out = (ll_loo, stat, pred)
+        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th
+        if loo and out is None:
+            out = (np.zeros((jj, n)), np.zeros((jj, n)), np.zeros((jj, n)))
+        for j in self.fail:
+            eps = self.sigma[j] * MICROMETRE
+            sgn = 1.0 if self.values[j] == 1.0 else -1.0
+            lf = log_ndtr(sgn * (xs[j] - th) / eps)
+            ll = ll + lf
+            if out is not None:
+                out[0][j] = lf
+                out[2][j] = ndtr((xs[j] - th) / eps)
+        return ll, th, out
 
 
 def assimilate(
@@ -557,6 +723,7 @@ def assimilate(
     table: MeasurementTable | None = None,
     prior: Prior | None = None,
     sample_ids: Sequence[str] | None = None,
+    with_evidence: bool = False,
 ) -> Posterior:
     """Posterior of a valve's clearance and remaining life given its measurements.
 
@@ -592,6 +759,9 @@ def assimilate(
         Prior and Monte Carlo settings (default :class:`Prior()`).
     sample_ids : sequence of str, optional
         Sample identifiers for error messages.
+    with_evidence : bool, optional
+        Also tabulate the factor evidence for the fleet fit (default False; best
+        with a wide factor prior, :data:`REFERENCE_PRIOR_SIGMA_LN`).
 
     Returns
     -------
@@ -709,45 +879,45 @@ def assimilate(
     rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
 
     # the latent quantities as functions of the standard draws
-    n_unit = 0 if table is None else table.n_unit
     mu_f = math.log(pr.erosion_factor_median)
     sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
-    if table is not None:
-        base_th = np.asarray(table.unit_thresholds)
-    elif threshold is None:
-        if valve is None:
-            raise InputRangeError("threshold", None, "a threshold or a valve")
-        base_th = np.array([failure_threshold_clearance(valve)])
+    model = _Model(checked, stops, table, st)
+    if table is None:
+        if threshold is None:
+            if valve is None:
+                raise InputRangeError("threshold", None, "a threshold or a valve")
+            base_th = np.array([failure_threshold_clearance(valve)])
+        else:
+            base_th = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
+            if base_th.ndim != 1 or not np.all(np.isfinite(base_th) & (base_th > 0)):
+                raise InputRangeError("threshold", threshold, "positive clearances [m]")
+        pick = np.minimum((u_unit * base_th.size).astype(np.intp), base_th.size - 1)
+        th_offset = base_th[pick]
     else:
-        base_th = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
-        if base_th.ndim != 1 or not np.all(np.isfinite(base_th) & (base_th > 0)):
-            raise InputRangeError("threshold", threshold, "positive clearances [m]")
-    if table is not None and threshold is not None:
-        shift = float(np.mean(np.atleast_1d(threshold))) - table.nominal_threshold
-        base_th = base_th + shift
-    n_cat = n_unit if n_unit else base_th.size
-    model = _Model(checked, stops, table)
+        shift = 0.0
+        if threshold is not None:
+            th_arr = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
+            shift = float(np.mean(th_arr)) - table.nominal_threshold
+        th_offset = np.full(n, shift)
     i_now = stops.size - 1
 
     def evaluate(
-        zx: FloatArray, zf: FloatArray, zt: FloatArray, unit: npt.NDArray[np.intp]
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        zx: FloatArray, zf: FloatArray, loo: bool
+    ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None]:
         x0 = x0n + sx * zx
         f = np.exp(mu_f + sf * zf)
-        th = base_th[unit] + st * zt
         x = x0 + (k * f) * at_stop  # stops x draws
-        ll, pred, sd = model.loglik(x, th, unit)
-        return np.vstack((x0, f, th, x[i_now])), ll, pred, sd
+        ll, th, extra = model.evaluate(x, z_th, loo)
+        th = th + th_offset
+        return np.vstack((x0, f, th, x[i_now])), ll, extra
 
-    unit0 = np.minimum((u_unit * n_cat).astype(np.intp), n_cat - 1)
-    zx, zf, zt, unit = z_x0, z_f, z_th, unit0
-    log_q = np.zeros(n)  # log prior - log proposal
-    lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
     used = model.used
-    loglik = lls[used].sum(axis=0)
+    zx, zf = z_x0, z_f
+    log_q = np.zeros(n)  # log prior - log proposal
+    lat, loglik, _ = evaluate(zx, zf, False)
     adaptations = 0
     target = min(pr.ess_target, n)
-    active = np.array([sx, sf, st]) > 0.0
+    active = np.array([sx, sf]) > 0.0
     while True:
         lw = loglik + log_q
         w = np.exp(lw - lw.max())
@@ -755,20 +925,15 @@ def assimilate(
         if ess >= target or adaptations >= 3 or not used.any() or not active.any():
             break
         adaptations += 1
-        zs = np.vstack((zx, zf, zt))[active]
+        zs = np.vstack((zx, zf))[active]
         wn = w / w.sum()
         mean = zs @ wn
         dev = zs - mean[:, None]
         cov = _matmul(dev * wn, dev.T) + 1e-6 * np.eye(zs.shape[0])
         chol = np.linalg.cholesky(cov) * _INFLATE
-        base = np.vstack((z_x0, z_f, z_th))[active]
-        keep = u_unit < _DEFENSIVE  # these draws stay prior draws
+        base = np.vstack((z_x0, z_f))[active]
+        keep = u_mix < _DEFENSIVE  # these draws stay prior draws
         new = np.where(keep, base, mean[:, None] + _matmul(chol, base))
-        freq = np.bincount(unit, wn, n_cat)
-        q_unit = (1.0 - _DEFENSIVE) * freq + _DEFENSIVE / n_cat
-        cdf = np.cumsum(q_unit)
-        cdf /= cdf[-1]
-        unit = np.minimum(np.searchsorted(cdf, u_mix), n_cat - 1).astype(np.intp)
         inv = np.linalg.inv(cov * _INFLATE**2)
         d = new - mean[:, None]
         log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
@@ -777,12 +942,14 @@ def assimilate(
         log_mix = np.logaddexp(
             math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
         )
-        log_q = log_prior_z - log_mix + np.log(1.0 / n_cat) - np.log(q_unit[unit])
-        full = np.vstack((zx, zf, zt))
+        log_q = log_prior_z - log_mix
+        full = np.vstack((zx, zf))
         full[active] = new
-        zx, zf, zt = full[0], full[1], full[2]
-        lat, lls, preds, sds = evaluate(zx, zf, zt, unit)
-        loglik = lls[used].sum(axis=0)
+        zx, zf = full[0], full[1]
+        lat, loglik, _ = evaluate(zx, zf, False)
+    lat, loglik, extra = evaluate(zx, zf, True)
+    assert extra is not None
+    ll_loo, stat, pred_loo = extra
     wn = w / w.sum()
     x0d, fd, thd, xnow = lat
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)
@@ -795,22 +962,22 @@ def assimilate(
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
     # leave-one-out posterior predictive of each measurement
-    lwj = lw[None, :] - lls * used[:, None]
+    lwj = lw[None, :] - ll_loo
     wj = np.exp(lwj - lwj.max(axis=1, keepdims=True))
     wj /= wj.sum(axis=1, keepdims=True)
     fail = model.failure
-    cdf_y = np.sum(wj * ndtr((model.values[:, None] - preds) / sds), axis=1)
+    cdf_y = np.sum(wj * ndtr(stat), axis=1)
     tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
-    p_yes = np.sum(wj * preds, axis=1)
-    tail_p = np.where(fail, np.where(model.values == 1.0, p_yes, 1.0 - p_yes), tail_p)
-    tail_p = np.clip(tail_p, 0.0, 1.0)
-    flagged = used & (tail_p < INCONSISTENT_BELOW)
+    p_mean = np.sum(wj * pred_loo, axis=1)
+    tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
+    tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
+    flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
             kind=m.kind,
             value=float(m.value),
-            predicted_mean=float(p_yes[j]),
+            predicted_mean=float(p_mean[j]) if used[j] else math.nan,
             tail_probability=float(tail_p[j]),
             inconsistent=bool(flagged[j]),
             in_range=bool(used[j]),
@@ -821,20 +988,9 @@ def assimilate(
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
     good = used & ~flagged
-    if good.any() and sf > 0.0:
-        lwe = lw - lls[flagged].sum(axis=0)
-        we = np.exp(lwe - lwe.max())
-        we /= we.sum()
-        lf = np.log(fd)
-        m_post = float(np.sum(we * lf))
-        v_post = float(np.sum(we * (lf - m_post) ** 2))
-        prec = 1.0 / max(v_post, 1e-12) - 1.0 / (sf * sf)
-        if prec > 0.05 / (sf * sf):
-            v_l = 1.0 / prec
-            m_l = v_l * (m_post / v_post - mu_f / (sf * sf))
-            evidence = FactorEvidence(
-                mean=m_l, sd=math.sqrt(v_l), measurements=int(good.sum())
-            )
+    if with_evidence and good.any() and sf > 0.0:
+        ll_good = loglik - ll_loo[flagged].sum(axis=0)
+        evidence = _evidence(np.log(fd), ll_good, log_q, int(good.sum()))
     return Posterior(
         as_of_flight_cycles=as_of,
         clearance_p05=float(cq[0]),

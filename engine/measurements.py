@@ -103,6 +103,14 @@ _LPM = 1e-3 / 60.0  # one litre per minute in m³/s
 _DEFAULT_CURRENTS_MA = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
 
 
+def _unit_deviations(n_unit: int, tolerance: float, seed: int) -> FloatArray:
+    """Relative parameter deviations of the units (Latin hypercube), units x
+    parameters."""
+    lhs = qmc.LatinHypercube(d=len(TOLERANCED_PARAMETERS), seed=seed).random(n_unit)
+    out: FloatArray = tolerance * (2.0 * lhs - 1.0)
+    return out
+
+
 def unit_parameter_draws(
     valve: ValveType,
     n_unit: int = 20,
@@ -140,8 +148,7 @@ def unit_parameter_draws(
         raise InputRangeError("n_unit", n_unit, "an integer 2 to 1000")
     if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.2):
         raise InputRangeError("tolerance", tolerance, "0 <= tolerance <= 0.2")
-    lhs = qmc.LatinHypercube(d=len(TOLERANCED_PARAMETERS), seed=seed).random(n_unit)
-    rel = tolerance * (2.0 * lhs - 1.0)
+    rel = _unit_deviations(n_unit, tolerance, seed)
     units = []
     for row in rel:
         overrides: dict[str, float | None] = {}
@@ -327,9 +334,9 @@ class ObservableTable:
         Standard deviation of the prediction over the units, combined with the
         solver floor, in the kind's unit.
     residual : ndarray, shape (n_clearance,)
-        Model error left once the unit is known (used with the unit draws): a
-        quarter of the unit spread combined with the solver floor, in the kind's
-        unit.
+        Model error left once the unit is known (the unit ensemble's Gaussian
+        covers the rest): a tenth of the unit spread combined with the solver
+        floor, in the kind's unit.
     """
 
     kind: str
@@ -411,6 +418,8 @@ class MeasurementTable:
         Relative half-width of the unit parameter tolerance. [1]
     seed : int
         Seed of the unit draws.
+    unit_deviations : ndarray, shape (n_unit, n_parameter)
+        Relative deviation of each unit's toleranced parameters. [1]
     parameters : tuple of str
         The toleranced parameters (:data:`TOLERANCED_PARAMETERS`).
     """
@@ -423,6 +432,7 @@ class MeasurementTable:
     rated_current_ma: float
     tolerance: float
     seed: int
+    unit_deviations: FloatArray
     parameters: tuple[str, ...] = field(default=TOLERANCED_PARAMETERS)
 
     @property
@@ -602,6 +612,7 @@ class MeasurementTable:
             "rated_current_ma": self.rated_current_ma,
             "tolerance": self.tolerance,
             "seed": self.seed,
+            "unit_deviations": self.unit_deviations.tolist(),
             "parameters": list(self.parameters),
         }
 
@@ -634,6 +645,7 @@ class MeasurementTable:
                 rated_current_ma=float(data["rated_current_ma"]),
                 tolerance=float(data["tolerance"]),
                 seed=int(data["seed"]),
+                unit_deviations=_frozen(data["unit_deviations"]),
                 parameters=tuple(str(p) for p in data["parameters"]),
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -736,7 +748,7 @@ def measurement_table(
             nominal=_frozen(nominal),
             units=_frozen(per_unit),
             model_error=_frozen(np.hypot(spread, floor)),
-            residual=_frozen(np.hypot(0.25 * spread, floor)),
+            residual=_frozen(np.hypot(0.1 * spread, floor)),
         )
 
     rated_ma = valve.supply.rated_current / MILLIAMPERE
@@ -760,4 +772,5 @@ def measurement_table(
         rated_current_ma=rated_ma,
         tolerance=float(tolerance),
         seed=int(seed),
+        unit_deviations=_frozen(_unit_deviations(n_unit, tolerance, seed)),
     )

@@ -1,8 +1,8 @@
 """Fleet learning: the population of the erosion-rate factor of a valve type.
 
 Every valve of a type with measurements says something about its own log erosion
-factor (:class:`engine.assimilation.FactorEvidence`: a Gaussian likelihood of
-:math:`\\ln f_v`, the prior divided out; a confirmed failure on the bench enters
+factor (:class:`engine.assimilation.FactorEvidence`: the likelihood of
+:math:`\\ln f_v` on a grid, the prior divided out; a confirmed failure on the bench enters
 it as a bench verdict, :data:`engine.assimilation.FAILURE_KIND`). The population
 :math:`\\ln f_v \\sim N(\\mu, \\tau^2)` is fitted by hierarchical Bayes at its
 posterior mode (:func:`fit_population`): the valves' marginal likelihood, with a
@@ -16,13 +16,14 @@ See ``docs/model.md``, "Measurements and assimilation".
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize
 
-from engine.assimilation import Prior
+from engine.assimilation import LOG_FACTOR_GRID, FactorEvidence, Prior
 from engine.exceptions import InputRangeError
 
 __all__ = ["MIN_VALVES", "Population", "fit_population"]
@@ -106,12 +107,18 @@ class Population:
 
 
 def _objective(
-    p: FloatArray, m: FloatArray, v: FloatArray, mu0: float, lt0: float, n0: float
+    p: FloatArray,
+    lik: FloatArray,
+    grid: FloatArray,
+    mu0: float,
+    lt0: float,
+    n0: float,
 ) -> float:
     mu, lt = float(p[0]), float(p[1])
-    tau2 = math.exp(2.0 * lt)
-    s = tau2 + v
-    nll = 0.5 * float(np.sum(np.log(s) + (m - mu) ** 2 / s))
+    tau = math.exp(lt)
+    dens = np.exp(-0.5 * ((grid - mu) / tau) ** 2) / tau
+    marginal = lik @ dens  # per valve, up to a constant
+    nll = -float(np.sum(np.log(np.maximum(marginal, 1e-300))))
     tau0 = math.exp(lt0)
     # hyperprior worth n0 valves: mu ~ N(mu0, tau0^2/n0), ln tau ~ N(lt0, 1/(2 n0))
     nll += 0.5 * n0 * (mu - mu0) ** 2 / (tau0 * tau0)
@@ -120,25 +127,22 @@ def _objective(
 
 
 def fit_population(
-    means: npt.ArrayLike,
-    sds: npt.ArrayLike,
+    evidence: Sequence[FactorEvidence],
     *,
-    measurements: npt.ArrayLike | None = None,
     removed_for_cause: npt.ArrayLike | None = None,
     exclude_removed_for_cause: bool = True,
     default_median: float = 1.0,
     default_log_sigma: float = 0.35,
-    prior_valves: float = 5.0,
+    prior_valves: float = 2.0,
 ) -> Population:
     """Fit the population of the log erosion factor from the valves' evidence.
 
     Parameters
     ----------
-    means, sds : array_like
-        Per valve, the mean and standard deviation of its Gaussian likelihood of
-        :math:`\\ln f` (:class:`engine.assimilation.FactorEvidence`). [1]
-    measurements : array_like or None, optional
-        Per valve, the measurements behind its evidence (for the count reported).
+    evidence : sequence of FactorEvidence
+        Per informed valve, the likelihood of its log factor
+        (:func:`engine.assimilation.assimilate` with ``with_evidence=True``; a
+        confirmed failure enters through its bench verdict).
     removed_for_cause : array_like of bool or None, optional
         Per valve, whether it was measured because it was removed for cause
         (its factor is then biased high).
@@ -149,7 +153,7 @@ def fit_population(
     default_log_sigma : float, optional
         The model's default log-sigma (default 0.35). [1]
     prior_valves : float, optional
-        Weight of the hyperprior in valves, >= 0 (default 5). [1]
+        Weight of the hyperprior in valves, >= 0 (default 2). [1]
 
     Returns
     -------
@@ -159,38 +163,29 @@ def fit_population(
     Raises
     ------
     InputRangeError
-        On shapes that differ, a non-finite mean or a non-positive sd.
+        On a length mismatch or a bad default.
 
     Notes
     -----
-    With :math:`m_v, s_v` the evidence, the marginal likelihood is
-    :math:`m_v \\sim N(\\mu, \\tau^2 + s_v^2)`; the hyperprior is
-    :math:`\\mu \\sim N(\\mu_0, \\tau_0^2/n_0)` and
-    :math:`\\ln\\tau \\sim N(\\ln\\tau_0, 1/(2 n_0))`, :math:`n_0` =
-    ``prior_valves`` (the sampling spread of :math:`\\ln\\hat\\tau` from
+    With :math:`L_v` each valve's likelihood on the grid, the marginal
+    likelihood is :math:`\prod_v \int L_v(\theta) N(\theta; \mu, \tau^2)
+    d\theta` (the grid's sum); the hyperprior is
+    :math:`\mu \sim N(\mu_0, \tau_0^2/n_0)` and
+    :math:`\ln\tau \sim N(\ln\tau_0, 1/(2 n_0))`, :math:`n_0` =
+    ``prior_valves`` (the sampling spread of :math:`\ln\hat\tau` from
     :math:`n_0` valves). The posterior mode is found by L-BFGS-B on
-    :math:`(\\mu, \\ln\\tau)`; the intervals are Laplace's (inverse Hessian by
+    :math:`(\mu, \ln\tau)`; the intervals are Laplace's (inverse Hessian by
     central differences). With no valve the answer is the default.
     """
-    m = np.atleast_1d(np.asarray(means, dtype=np.float64))
-    s = np.atleast_1d(np.asarray(sds, dtype=np.float64))
-    if m.shape != s.shape or m.ndim != 1:
-        raise InputRangeError("sds", s.shape, f"one sd per mean ({m.size})")
-    if not np.all(np.isfinite(m)) or not np.all(np.isfinite(s) & (s > 0)):
-        raise InputRangeError("means", "non-finite", "finite means and sds > 0")
-    cnt = (
-        np.ones(m.size)
-        if measurements is None
-        else np.asarray(measurements, dtype=np.float64).reshape(-1)
-    )
+    ev = list(evidence)
     cause = (
-        np.zeros(m.size, dtype=bool)
+        np.zeros(len(ev), dtype=bool)
         if removed_for_cause is None
         else np.asarray(removed_for_cause, dtype=bool).reshape(-1)
     )
-    if cnt.size != m.size or cause.size != m.size:
+    if cause.size != len(ev):
         raise InputRangeError(
-            "removed_for_cause", cause.size, f"one entry per valve ({m.size})"
+            "removed_for_cause", cause.size, f"one entry per valve ({len(ev)})"
         )
     if not (math.isfinite(default_median) and default_median > 0):
         raise InputRangeError("default_median", default_median, "> 0")
@@ -198,11 +193,12 @@ def fit_population(
         raise InputRangeError("default_log_sigma", default_log_sigma, "> 0")
     if not (math.isfinite(prior_valves) and prior_valves >= 0):
         raise InputRangeError("prior_valves", prior_valves, ">= 0")
-    keep = ~cause if exclude_removed_for_cause else np.ones(m.size, dtype=bool)
-    m, v, cnt = m[keep], s[keep] ** 2, cnt[keep]
+    keep = ~cause if exclude_removed_for_cause else np.ones(len(ev), dtype=bool)
+    kept = [e for e, k in zip(ev, keep, strict=True) if k]
+    cnt = sum(e.measurements for e in kept)
     mu0, lt0 = math.log(default_median), math.log(default_log_sigma)
     n0 = float(prior_valves)
-    if m.size == 0 or (n0 == 0 and m.size < 2):
+    if not kept or (n0 == 0 and len(kept) < 2):
         return Population(
             median=default_median,
             log_sigma=default_log_sigma,
@@ -210,37 +206,40 @@ def fit_population(
             median_p95=default_median,
             log_sigma_p05=default_log_sigma,
             log_sigma_p95=default_log_sigma,
-            valves=int(m.size),
-            measurements=int(cnt.sum()),
+            valves=len(kept),
+            measurements=cnt,
             excluded=int((~keep).sum()),
             active=False,
             default_median=default_median,
             default_log_sigma=default_log_sigma,
         )
-    start = np.array([float(np.average(m, weights=1.0 / (v + 0.1))), lt0])
+    grid = LOG_FACTOR_GRID
+    lik = np.exp(np.array([e.log_likelihood for e in kept], dtype=np.float64))
+    means = np.array([e.mean for e in kept])
+    start = np.array([float(np.median(means)), lt0])
+    args = (lik, grid, mu0, lt0, n0)
     res = minimize(
         _objective,
         start,
-        args=(m, v, mu0, lt0, n0),
+        args=args,
         method="L-BFGS-B",
-        bounds=[(-5.0, 5.0), (math.log(1e-3), math.log(5.0))],
+        bounds=[(-2.5, 2.5), (math.log(0.02), math.log(2.0))],
     )
     p = res.x
     h = np.zeros((2, 2))
-    step = 1e-4
+    step = 1e-3
     for i in range(2):
         for j in range(2):
             ei = np.eye(2)[i] * step
             ej = np.eye(2)[j] * step
             h[i, j] = (
-                _objective(p + ei + ej, m, v, mu0, lt0, n0)
-                - _objective(p + ei - ej, m, v, mu0, lt0, n0)
-                - _objective(p - ei + ej, m, v, mu0, lt0, n0)
-                + _objective(p - ei - ej, m, v, mu0, lt0, n0)
+                _objective(p + ei + ej, *args)
+                - _objective(p + ei - ej, *args)
+                - _objective(p - ei + ej, *args)
+                + _objective(p - ei - ej, *args)
             ) / (4.0 * step * step)
     try:
-        cov = np.linalg.inv(h)
-        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        se = np.sqrt(np.maximum(np.diag(np.linalg.inv(h)), 0.0))
     except np.linalg.LinAlgError:
         se = np.array([math.inf, math.inf])
     mu, lt = float(p[0]), float(p[1])
@@ -251,10 +250,10 @@ def fit_population(
         median_p95=math.exp(mu + _Z90 * se[0]),
         log_sigma_p05=math.exp(lt - _Z90 * se[1]),
         log_sigma_p95=math.exp(lt + _Z90 * se[1]),
-        valves=int(m.size),
-        measurements=int(cnt.sum()),
+        valves=len(kept),
+        measurements=cnt,
         excluded=int((~keep).sum()),
-        active=bool(m.size >= MIN_VALVES),
+        active=bool(len(kept) >= MIN_VALVES),
         default_median=default_median,
         default_log_sigma=default_log_sigma,
     )
