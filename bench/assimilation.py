@@ -54,9 +54,9 @@ from engine.measurements import (
     measure_unit,
     measurement_table,
 )
+from engine.metrics import pulse_metrics
 from engine.parameters import ValveType, with_overrides
 from engine.population import fit_population
-from engine.metrics import pulse_metrics
 from engine.threshold import FailureCriteria, failure_threshold
 from engine.uncertainty import remaining_life_distribution
 from engine.units import MICROMETRE
@@ -269,7 +269,9 @@ def main() -> None:
     a0 = []
     for i in range(n_valves):
         c, lv = histories[i]
-        d = remaining_life_distribution(PAPER_VALVE, c, lv, as_of_cycles=float(t_eval[i]))
+        d = remaining_life_distribution(
+            PAPER_VALVE, c, lv, as_of_cycles=float(t_eval[i])
+        )
         a0.append((d.remaining_p05, d.remaining_p50, d.remaining_p95))
 
     def arrays(ps: list[Posterior]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -306,7 +308,10 @@ def main() -> None:
     )
     print(header)
     rows = [
-        ("(a0) shipped open-loop MC", tuple(np.array(x) for x in zip(*a0, strict=True))),
+        (
+            "(a0) shipped open-loop MC",
+            tuple(np.array(x) for x in zip(*a0, strict=True)),
+        ),
         ("(a) oil only", arrays(arm_a)),
         ("(b) own measurements", arrays(arm_b)),
         ("(c) + fleet learning", arrays(arm_c)),
@@ -350,7 +355,7 @@ def diagnose(arm_b, overhauled, f_true, th, remaining_true, evidence_of):  # typ
         e = evidence_of.get(int(i))
         print(
             f"v{i}: lnf true {math.log(f_true[i]):+.2f} ev "
-            f"{(e.mean if e else float('nan')):+.2f}+-{(e.sd if e else float('nan')):.2f} "
+            f"{(e.mean if e else math.nan):+.2f}+-{(e.sd if e else math.nan):.2f} "
             f"post f50 {p.erosion_factor_p50:.2f} th true {th[i] * 1e6:.2f} post "
             f"{p.threshold_p50 * 1e6:.2f} rem {remaining_true[i]:.0f} "
             f"[{p.remaining_p05:.0f} {p.remaining_p50:.0f} {p.remaining_p95:.0f}] "
@@ -431,7 +436,8 @@ def performance(table: MeasurementTable) -> None:
     t0 = time.perf_counter()
     measurement_table(PAPER_VALVE, seed=99)
     print(
-        f"performance: measurement tables of a new type: {time.perf_counter() - t0:.2f} s "
+        "performance: measurement tables of a new type: "
+        f"{time.perf_counter() - t0:.2f} s "
         f"(target <= 10 s); load average {os.getloadavg()[0]:.1f} on "
         f"{os.cpu_count()} cores"
     )

@@ -57,15 +57,17 @@ FloatArray = npt.NDArray[np.float64]
 DEFAULT_DRAWS = 2048
 """Default number of Monte Carlo draws of :func:`assimilate`."""
 FAILURE_KIND = "threshold_exceeded"
-"""Kind of a bench verdict: value 1 (threshold exceeded, a confirmed failure) or 0
-(passed), at the valve's flight-cycle count."""
+"""Kind of a bench verdict at a flight-cycle count.
+
+Value 1: threshold exceeded (a confirmed failure); 0: passed."""
 INCONSISTENT_BELOW = 1e-3
 """Leave-one-out two-sided tail probability under which a measurement is flagged."""
 LOG_FACTOR_GRID = np.linspace(-3.0, 3.0, 121)
 """Nodes of :class:`FactorEvidence`'s log-likelihood of the log erosion factor. [1]"""
 REFERENCE_PRIOR_SIGMA_LN = 1.0
-"""Log-sigma of the wide factor prior with which the fleet fit's evidence is best
-computed (so that the draws cover the likelihood's tails). [1]"""
+"""Log-sigma of the wide factor prior for the fleet fit's evidence. [1]
+
+The draws then cover the likelihood's tails."""
 _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
@@ -210,7 +212,7 @@ class MeasurementCheck:
 class FactorEvidence:
     """What a valve's measurements say about its log erosion factor.
 
-    The likelihood of :math:`\ln f` (the prior divided out) on the fixed grid
+    The likelihood of :math:`\\ln f` (the prior divided out) on the fixed grid
     :data:`LOG_FACTOR_GRID`, the input of
     :func:`engine.population.fit_population`. It is not Gaussian in general: a
     teardown early in life bounds the erosion from below far better than from
@@ -221,7 +223,7 @@ class FactorEvidence:
     log_likelihood : tuple of float
         Log-likelihood at each node of :data:`LOG_FACTOR_GRID`, its maximum 0. [1]
     mean : float
-        Mean of :math:`\ln f` under the normalised likelihood. [1]
+        Mean of :math:`\\ln f` under the normalised likelihood. [1]
     sd : float
         Its standard deviation. [1]
     measurements : int
@@ -403,16 +405,17 @@ def _standard(
 ) -> tuple[
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
 ]:
-    # the low-dimensional latents on scrambled Sobol points (smaller quantile
-    # error than pseudo-random draws); the many level errors pseudo-random
-    sob = qmc.Sobol(d=5, scramble=True, seed=seed)
+    # every latent on scrambled Sobol points (smaller quantile error than
+    # pseudo-random draws): 3 normals, 2 uniforms, the exactly drawn level errors
+    # (the last sample first, so that a sample's error does not depend on how
+    # many older ones there are) and the normals of the older exposure
+    sob = qmc.Sobol(d=5 + width + rows, scramble=True, seed=seed)
     pts = sob.random_base2(max(1, math.ceil(math.log2(draws))))[:draws].T
     pts = np.clip(pts, 1e-12, 1.0 - 1e-12)
     z = ndtri(pts[:3])
     u_unit, u_mix = pts[3].copy(), pts[4].copy()
-    rng = np.random.default_rng(seed)
-    tail = rng.uniform(-1.0, 1.0, size=(width, draws))[::-1].copy()
-    early = rng.standard_normal((rows, draws))
+    tail = (2.0 * pts[5 : 5 + width] - 1.0)[::-1].copy()
+    early = ndtri(pts[5 + width :])
     for arr in (z, u_unit, tail, early, u_mix):
         arr.setflags(write=False)
     return z[0], z[1], z[2], u_unit, u_mix, tail, early
@@ -427,18 +430,25 @@ def _weighted_quantiles(
     cw = np.cumsum(w[order])
     cw -= 0.5 * w[order]
     cw /= cw[-1] + 0.5 * w[order][-1]
-    return np.interp(np.asarray(qs), cw, v)
+    out: FloatArray = np.interp(np.asarray(qs), cw, v)
+    return out
 
 
 def _evidence(
     log_f: FloatArray, loglik: FloatArray, log_q: FloatArray, count: int
 ) -> FactorEvidence | None:
     """Likelihood of the log factor on the grid: the draws' likelihood averaged
-    near each node under the prior (Nadaraya-Watson, Gaussian kernel)."""
+    near each node under the prior (Nadaraya-Watson, Gaussian kernel of width
+    0.3 times the posterior sd, at most 0.08)."""
     grid = LOG_FACTOR_GRID
     p = np.exp(log_q - log_q.max())
     lik = np.exp(loglik - loglik.max())
-    kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / _KDE_BANDWIDTH) ** 2)
+    w = p * lik
+    w /= w.sum()
+    m = float(w @ log_f)
+    sd = math.sqrt(max(float(w @ (log_f - m) ** 2), 1e-12))
+    h = min(max(0.3 * sd, 0.01), _KDE_BANDWIDTH)
+    kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / h) ** 2)
     den = kern @ p
     num = kern @ (p * lik)
     ok = den > 1e-3 * den.max()
@@ -449,7 +459,7 @@ def _evidence(
     ll -= ll[ok].max()
     # beyond the draws' reach: the edge value minus a steep drop
     lo, hi = np.flatnonzero(ok)[[0, -1]]
-    drop = 5.0 * np.abs(grid - np.clip(grid, grid[lo], grid[hi])) / _KDE_BANDWIDTH
+    drop = 5.0 * np.abs(grid - np.clip(grid, grid[lo], grid[hi])) / h
     ll = np.where(ok, ll, np.where(grid < grid[lo], ll[lo], ll[hi]) - drop)
     ll = np.maximum(ll, -1e3)
     wgt = np.exp(ll)
@@ -469,9 +479,10 @@ def _cholesky(b: FloatArray) -> FloatArray:
         d = np.sqrt(np.maximum(s, 1e-300))
         low[:, j, j] = d
         if j + 1 < r:
-            acc = b[:, j + 1 :, j] - np.matmul(low[:, j + 1 :, :j], low[:, j, :j, None])[
-                ..., 0
-            ]
+            acc = (
+                b[:, j + 1 :, j]
+                - np.matmul(low[:, j + 1 :, :j], low[:, j, :j, None])[..., 0]
+            )
             low[:, j + 1 :, j] = acc / d[:, None]
     return low
 
@@ -486,7 +497,7 @@ def _forward(low: FloatArray, rhs: FloatArray) -> FloatArray:
     return y
 
 
-def _matmul(a: FloatArray, b: FloatArray) -> FloatArray:
+def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatArray:
     """Small matrix products by numpy's own loops: multithreaded BLAS costs more
     than it gains at these sizes on a shared machine."""
     out: FloatArray = np.einsum("ij,jk->ik", a, b)
@@ -502,8 +513,8 @@ def _check_measurements(
     table: MeasurementTable | None,
     install: float,
     as_of: float,
-) -> list[tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]]:
-    out = []
+) -> list[_Checked]:
+    out: list[_Checked] = []
     for k, m in enumerate(measurements):
         name = m.measurement_id or f"#{k}"
         if not isinstance(m, Measurement):
@@ -519,7 +530,9 @@ def _check_measurements(
                 f"a count from install ({install:g}) to the as-of count ({as_of:g})",
                 f"measurement {name}",
             )
-        sigma = DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
+        sigma = (
+            DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
+        )
         if not (math.isfinite(sigma) and sigma > 0.0):
             raise InputRangeError("sigma", m.sigma, "> 0", f"measurement {name}")
         if m.kind == FAILURE_KIND:
@@ -556,6 +569,20 @@ def _check_measurements(
     return out
 
 
+_Checked = tuple[
+    "Measurement",
+    float,
+    npt.NDArray[np.float64] | None,
+    npt.NDArray[np.float64] | None,
+    bool,
+]
+
+
+def _some(arr: FloatArray | None) -> FloatArray:
+    assert arr is not None
+    return arr
+
+
 class _Model:
     """The measurements' likelihood given each draw's clearance path.
 
@@ -571,7 +598,9 @@ class _Model:
 
     def __init__(
         self,
-        checked: list[tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]],
+        checked: list[
+            tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]
+        ],
         stops: FloatArray,
         table: MeasurementTable | None,
         threshold_sigma: float,
@@ -614,8 +643,8 @@ class _Model:
         self.tab = np.array(tab, dtype=np.intp)
         self.tab_col = np.array([g.index(j) for j in tab], dtype=np.intp)
         if tab:
-            units = np.stack([checked[j][2] for j in tab])  # tab x unit x grid
-            floor = np.stack([checked[j][3] for j in tab])  # type: ignore[misc]
+            units = np.stack([_some(checked[j][2]) for j in tab])  # tab x unit x grid
+            floor = np.stack([_some(checked[j][3]) for j in tab])
             mean = units.mean(axis=1)
             dev = units - mean[:, None, :]
             load = np.einsum("pu,tug->tgp", pinv, dev)  # tab x grid x parameter
@@ -629,8 +658,10 @@ class _Model:
             self.var = sig * sig + floor * floor + rv
 
     def evaluate(
-        self, x: FloatArray, z_th: FloatArray, loo: bool
-    ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None]:
+        self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray, loo: bool
+    ) -> tuple[
+        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
+    ]:
         """Log-likelihood (draws), threshold draws and, with ``loo``, per
         measurement: leave-one-out log-likelihood, tail statistic and prediction
         (each measurements x draws)."""
@@ -667,7 +698,9 @@ class _Model:
             dinv = 1.0 / var
             ll = -0.5 * np.sum(e * e * dinv + np.log(var), axis=0)
             if rk:
-                adt = np.swapaxes(a * dinv.T[..., None], 1, 2)  # draws x rank x readings
+                adt = np.swapaxes(
+                    a * dinv.T[..., None], 1, 2
+                )  # draws x rank x readings
                 bmat = np.matmul(adt, a)
                 bmat[:, np.arange(rk), np.arange(rk)] += 1.0
                 low = _cholesky(bmat)
@@ -694,7 +727,7 @@ class _Model:
                 stat[g] = alpha / np.sqrt(pjj)
                 pred[g] = self.values[g][:, None] - alpha / pjj
                 out = (ll_loo, stat, pred)
-        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th
+        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
         if loo and out is None:
             out = (np.zeros((jj, n)), np.zeros((jj, n)), np.zeros((jj, n)))
         for j in self.fail:
@@ -903,12 +936,13 @@ def assimilate(
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, loo: bool
-    ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None]:
+    ) -> tuple[
+        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
+    ]:
         x0 = x0n + sx * zx
         f = np.exp(mu_f + sf * zf)
         x = x0 + (k * f) * at_stop  # stops x draws
-        ll, th, extra = model.evaluate(x, z_th, loo)
-        th = th + th_offset
+        ll, th, extra = model.evaluate(x, z_th, th_offset, loo)
         return np.vstack((x0, f, th, x[i_now])), ll, extra
 
     used = model.used

@@ -6,7 +6,8 @@ pressure) is predicted from the valve's clearance with the engine's own solvers:
 
 - ``clearance_um``: the clearance itself (teardown inspection, as found);
 - ``dead_zone_ma``: dead zone of the quasi-static pressure-current characteristic
-  (:func:`engine.dynamics.static_characteristic`, :func:`engine.metrics.static_metrics`);
+  (:func:`engine.dynamics.static_characteristic`,
+  :func:`engine.metrics.static_metrics`);
 - ``brake_pressure_mpa``: settled brake pressure at a stated current, rising branch
   (steady state, the same solver);
 - ``quiescent_flow_lpm``: pilot-stage flow at null current, the two fixed orifices
@@ -51,8 +52,8 @@ __all__ = [
     "TOLERANCED_PARAMETERS",
     "MeasurementTable",
     "ObservableTable",
-    "measurement_table",
     "measure_unit",
+    "measurement_table",
     "unit_parameter_draws",
 ]
 
@@ -144,7 +145,11 @@ def unit_parameter_draws(
     InputRangeError
         On a bad count or tolerance.
     """
-    if isinstance(n_unit, bool) or not isinstance(n_unit, int) or not 2 <= n_unit <= 1000:
+    if (
+        isinstance(n_unit, bool)
+        or not isinstance(n_unit, int)
+        or not 2 <= n_unit <= 1000
+    ):
         raise InputRangeError("n_unit", n_unit, "an integer 2 to 1000")
     if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.2):
         raise InputRangeError("tolerance", tolerance, "0 <= tolerance <= 0.2")
@@ -250,7 +255,9 @@ def measure_unit(
             if top > rated:
                 cur = np.linspace(0.0, top, 601)
                 sc = static_characteristic(valve, cur, clearance=clearance)
-            return float(np.interp(current_ma * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
+            return (
+                float(np.interp(current_ma * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
+            )
         sm = static_metrics(
             sc,
             desired_pressure=valve.supply.rated_pressure,
@@ -381,7 +388,9 @@ def _observable_from_dict(d: Mapping[str, Any]) -> ObservableTable:
         kind=str(d["kind"]),
         current_ma=None if d["current_ma"] is None else float(d["current_ma"]),
         supply_pressure_mpa=(
-            None if d["supply_pressure_mpa"] is None else float(d["supply_pressure_mpa"])
+            None
+            if d["supply_pressure_mpa"] is None
+            else float(d["supply_pressure_mpa"])
         ),
         nominal=_frozen(d["nominal"]),
         units=_frozen(d["units"]),
@@ -578,8 +587,10 @@ class MeasurementTable:
 
         Returns
         -------
-        value, model_error : ndarray
-            The prediction and its standard deviation over units (kind's unit).
+        value : ndarray
+            The prediction (kind's unit).
+        model_error : ndarray
+            Its standard deviation over the units (kind's unit).
 
         Raises
         ------
@@ -639,7 +650,9 @@ class MeasurementTable:
             return cls(
                 valve_type=str(data["valve_type"]),
                 clearances=_frozen(data["clearances"]),
-                observables=tuple(_observable_from_dict(o) for o in data["observables"]),
+                observables=tuple(
+                    _observable_from_dict(o) for o in data["observables"]
+                ),
                 unit_thresholds=_frozen(data["unit_thresholds"]),
                 nominal_threshold=float(data["nominal_threshold"]),
                 rated_current_ma=float(data["rated_current_ma"]),

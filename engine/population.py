@@ -2,7 +2,8 @@
 
 Every valve of a type with measurements says something about its own log erosion
 factor (:class:`engine.assimilation.FactorEvidence`: the likelihood of
-:math:`\\ln f_v` on a grid, the prior divided out; a confirmed failure on the bench enters
+:math:`\\ln f_v` on a grid, the prior divided out; a confirmed failure on the bench
+enters
 it as a bench verdict, :data:`engine.assimilation.FAILURE_KIND`). The population
 :math:`\\ln f_v \\sim N(\\mu, \\tau^2)` is fitted by hierarchical Bayes at its
 posterior mode (:func:`fit_population`): the valves' marginal likelihood, with a
@@ -168,13 +169,13 @@ def fit_population(
     Notes
     -----
     With :math:`L_v` each valve's likelihood on the grid, the marginal
-    likelihood is :math:`\prod_v \int L_v(\theta) N(\theta; \mu, \tau^2)
-    d\theta` (the grid's sum); the hyperprior is
-    :math:`\mu \sim N(\mu_0, \tau_0^2/n_0)` and
-    :math:`\ln\tau \sim N(\ln\tau_0, 1/(2 n_0))`, :math:`n_0` =
-    ``prior_valves`` (the sampling spread of :math:`\ln\hat\tau` from
+    likelihood is :math:`\\prod_v \\int L_v(\\theta) N(\\theta; \\mu, \\tau^2)
+    d\\theta` (the grid's sum); the hyperprior is
+    :math:`\\mu \\sim N(\\mu_0, \\tau_0^2/n_0)` and
+    :math:`\\ln\\tau \\sim N(\\ln\\tau_0, 1/(2 n_0))`, :math:`n_0` =
+    ``prior_valves`` (the sampling spread of :math:`\\ln\\hat\\tau` from
     :math:`n_0` valves). The posterior mode is found by L-BFGS-B on
-    :math:`(\mu, \ln\tau)`; the intervals are Laplace's (inverse Hessian by
+    :math:`(\\mu, \\ln\\tau)`; the intervals are Laplace's (inverse Hessian by
     central differences). With no valve the answer is the default.
     """
     ev = list(evidence)

@@ -1,0 +1,335 @@
+"""Posterior of a valve given its measurements (engine.assimilation), against
+hand-built cases of known posterior and a brute-force reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from engine.assimilation import (
+    FAILURE_KIND,
+    INCONSISTENT_BELOW,
+    LOG_FACTOR_GRID,
+    Measurement,
+    Prior,
+    assimilate,
+)
+from engine.exceptions import InputRangeError
+from engine.forecast import Forecast
+from engine.life import paper_depth_per_cycle
+from engine.parameters import PAPER_VALVE
+from engine.uncertainty import remaining_life_distribution
+from tests.engine._measurement_tables import small_table
+
+UM = 1e-6
+K = paper_depth_per_cycle()  # 3.07873e-10 m per cycle at level 6
+X0 = 50 * UM
+TH = 61 * UM
+FIXED = Prior(initial_clearance_sigma=0.0, threshold_sigma=0.0, level_halfwidth=0.0)
+
+
+def _run(
+    ms: list[Measurement], prior: Prior, cycles=(0.0, 4000.0), levels=(6.0, 8.0), **kw
+):  # type: ignore[no-untyped-def]
+    return assimilate(
+        None,
+        list(cycles),
+        list(levels),
+        ms,
+        initial_clearance=X0,
+        threshold=TH,
+        depth_per_cycle=K,
+        prior=prior,
+        **kw,
+    )
+
+
+def _exposure_worked_example() -> float:
+    # 0-4000 from level 6 to 8, then 1000 at level 8 (docs/model.md sec 4)
+    return 4000 * 3 / (2 * math.log(2)) + 1000 * 4
+
+
+def test_without_measurements_it_is_the_open_loop_monte_carlo() -> None:
+    p = _run(
+        [],
+        Prior(initial_clearance_sigma=0.0, threshold_sigma=1 * UM),
+        as_of_cycles=5000,
+    )
+    d = remaining_life_distribution(
+        None,
+        [0, 4000],
+        [6, 8],
+        as_of_cycles=5000,
+        initial_clearance=X0,
+        threshold=TH,
+        depth_per_cycle=K,
+    )
+    assert p.clearance_p50 == pytest.approx(d.clearance_p50, rel=2e-3)
+    assert p.remaining_p50 == pytest.approx(d.remaining_p50, rel=0.03)
+    assert p.remaining_p05 == pytest.approx(d.remaining_p05, rel=0.05)
+    assert p.remaining_p95 == pytest.approx(d.remaining_p95, rel=0.05)
+    assert p.ess == pytest.approx(p.draws)
+    assert p.measurements_used == 0
+    assert p.checks == ()
+
+
+@pytest.mark.parametrize(
+    ("measured_um", "sigma_um"), [(53.0, 0.5), (54.5, 0.3), (52.2, 1.0)]
+)
+def test_log_factor_posterior_is_the_analytic_product(
+    measured_um: float, sigma_um: float
+) -> None:
+    """Initial clearance, threshold and levels fixed: the posterior of ln f is the
+    normal prior times the normal likelihood of the clearance, exactly (1-D)."""
+    lam = _exposure_worked_example()
+    p = _run([Measurement("clearance_um", measured_um, 5000.0, sigma_um)], FIXED)
+    theta = np.linspace(-3, 3, 200_001)
+    dens = np.exp(-0.5 * (theta / 0.35) ** 2) * np.exp(
+        -0.5 * ((measured_um - (50.0 + K / UM * lam * np.exp(theta))) / sigma_um) ** 2
+    )
+    cdf = np.cumsum(dens)
+    cdf /= cdf[-1]
+    for q, got in zip(
+        (0.05, 0.5, 0.95),
+        (p.erosion_factor_p05, p.erosion_factor_p50, p.erosion_factor_p95),
+        strict=True,
+    ):
+        want = math.exp(float(np.interp(q, cdf, theta)))
+        assert got == pytest.approx(want, rel=0.01), q
+    assert p.ess >= 500
+
+
+def test_measuring_the_prior_median_narrows_as_analytic() -> None:
+    prior = Prior()
+    before = _run([], prior, as_of_cycles=5000)
+    erosion = before.clearance_p50 - X0
+    sd_prior = (before.clearance_p95 - before.clearance_p05) / (2 * 1.6448536)
+    sigma = 0.5 * UM
+    after = _run(
+        [Measurement("clearance_um", before.clearance_p50 / UM, 5000.0, sigma / UM)],
+        prior,
+    )
+    assert abs(after.clearance_p50 - before.clearance_p50) < 0.01 * erosion
+    sd_post = (sd_prior**-2 + sigma**-2) ** -0.5
+    width = after.clearance_p95 - after.clearance_p05
+    assert width == pytest.approx(2 * 1.6448536 * sd_post, rel=0.10)
+    assert after.ess >= 500  # a precise teardown does not degenerate the answer
+
+
+def _reference(n: int, measured_um: float, sigma_um: float, seed: int = 5):  # type: ignore[no-untyped-def]
+    """Brute force: 1e6 prior draws of the same model, importance weighted
+    (written independently of the engine's exposure code)."""
+    rng = np.random.default_rng(seed)
+    x0 = X0 + 1 * UM * rng.standard_normal(n)
+    f = np.exp(0.35 * rng.standard_normal(n))
+    th = TH + 0.5 * UM * rng.standard_normal(n)
+    e0, e1 = rng.uniform(-0.5, 0.5, (2, n))
+    a, b = 6.0 + e0, 8.0 + e1
+    lam_hist = 4000 * (2 ** (b - 6) - 2 ** (a - 6)) / (
+        (b - a) * math.log(2)
+    ) + 1000 * 2 ** (b - 6)
+    x = x0 + K * f * lam_hist
+    w = np.exp(-0.5 * ((measured_um * UM - x) / (sigma_um * UM)) ** 2)
+    remaining = np.maximum(th - x, 0) / (K * f * 2 ** (b - 6))
+    return w / w.sum(), x, remaining, f
+
+
+def _weighted_cdf(values: np.ndarray, w: np.ndarray, at: float) -> float:
+    return float(np.sum(w * (values <= at)))
+
+
+@pytest.mark.parametrize("measured_um", [53.0, 55.0])
+def test_quantiles_against_brute_force(measured_um: float) -> None:
+    p = _run([Measurement("clearance_um", measured_um, 5000.0, 0.5)], Prior())
+    w, x, remaining, f = _reference(1_000_000, measured_um, 0.5)
+    for values, qs in (
+        (x, (p.clearance_p05, p.clearance_p50, p.clearance_p95)),
+        (remaining, (p.remaining_p05, p.remaining_p50, p.remaining_p95)),
+        (f, (p.erosion_factor_p05, p.erosion_factor_p50, p.erosion_factor_p95)),
+    ):
+        for level, q in zip((0.05, 0.5, 0.95), qs, strict=True):
+            assert _weighted_cdf(values, w, q) == pytest.approx(level, abs=0.01)
+    assert p.ess >= 500
+
+
+def test_long_history_matches_brute_force() -> None:
+    """300 samples (the older ones through the moment-matched normal)."""
+    rng = np.random.default_rng(11)
+    c = np.arange(1, 301) * 20.0
+    lv = np.clip(
+        np.round(6.5 + 0.8 * np.sin(c / 900.0) + 0.3 * rng.standard_normal(300)), 0, 12
+    )
+    as_of = 6000.0
+    prior = Prior(initial_clearance_sigma=0.0, threshold_sigma=0.0)
+    ms = [Measurement("clearance_um", 51.4, 3000.0, 0.5)]
+    p = assimilate(
+        None,
+        c,
+        lv,
+        ms,
+        initial_clearance=X0,
+        threshold=TH,
+        depth_per_cycle=K,
+        prior=prior,
+        as_of_cycles=as_of,
+    )
+    n = 200_000
+    e = rng.uniform(-0.5, 0.5, (n, 300))
+    levels = lv[None, :] + e
+
+    def expo(upto: float) -> np.ndarray:
+        cc = np.concatenate(([0.0], c[c <= upto], [upto]))
+        ll = np.concatenate(
+            (levels[:, :1], levels[:, c <= upto], levels[:, c <= upto][:, -1:]), axis=1
+        )
+        if upto < c[-1]:
+            j = np.searchsorted(c, upto)
+            frac = (upto - c[j - 1]) / (c[j] - c[j - 1])
+            ll[:, -1] = levels[:, j - 1] + (levels[:, j] - levels[:, j - 1]) * frac
+        nn = np.diff(cc)
+        a, b = ll[:, :-1], ll[:, 1:]
+        d = (b - a) * math.log(2)
+        phi = np.where(np.abs(d) < 1e-12, 1.0, np.expm1(d) / np.where(d == 0, 1, d))
+        return np.sum(nn * 2 ** (a - 6) * phi, axis=1)
+
+    f = np.exp(0.35 * rng.standard_normal(n))
+    x_m = X0 + K * f * expo(3000.0)
+    x_now = X0 + K * f * expo(as_of)
+    w = np.exp(-0.5 * ((51.4 * UM - x_m) / (0.5 * UM)) ** 2)
+    w /= w.sum()
+    for level, q in zip(
+        (0.05, 0.5, 0.95),
+        (p.clearance_p05, p.clearance_p50, p.clearance_p95),
+        strict=True,
+    ):
+        assert _weighted_cdf(x_now, w, q) == pytest.approx(level, abs=0.02)
+
+
+def test_inconsistent_measurement_is_flagged_and_kept() -> None:
+    # the oil says 53.9 +- 1.5 um at 5000 cycles; 47 um is below any new valve
+    odd = [Measurement("clearance_um", 47.0, 5000.0, 0.2, measurement_id="odd")]
+    p = _run(odd, Prior())
+    assert p.checks[0].inconsistent
+    assert p.checks[0].tail_probability < INCONSISTENT_BELOW
+    assert p.inconsistent_with_history
+    assert p.measurements_used == 1
+    good = [
+        Measurement("clearance_um", 53.2, 4500.0, 0.5, measurement_id="a"),
+        Measurement("clearance_um", 53.9, 5000.0, 0.5, measurement_id="b"),
+    ]
+    q = _run(good, Prior())
+    assert not q.inconsistent_with_history
+    assert all(c.tail_probability > 0.05 for c in q.checks)
+    # leave-one-out: each is predicted from the other and the oil
+    assert q.checks[1].predicted_mean == pytest.approx(53.2 + 0.7 * 0.5, abs=0.5)
+
+
+def test_bench_verdict_and_failure_time() -> None:
+    # a confirmed failure at 5000 cycles: the clearance had reached the threshold
+    fail = [Measurement(FAILURE_KIND, 1.0, 5000.0, measurement_id="bench")]
+    p = _run(fail, Prior(), as_of_cycles=5000)
+    open_loop = _run([], Prior(), as_of_cycles=5000)
+    assert p.probability_failed > 0.8 > open_loop.probability_failed
+    assert p.erosion_factor_p50 > 2.0 * open_loop.erosion_factor_p50
+    passed = _run([Measurement(FAILURE_KIND, 0.0, 5000.0)], Prior(), as_of_cycles=5000)
+    assert passed.probability_failed < open_loop.probability_failed
+    with pytest.raises(InputRangeError, match="1 or 0"):
+        _run([Measurement(FAILURE_KIND, 0.5, 5000.0)], Prior())
+
+
+def test_evidence_is_the_likelihood_of_the_log_factor() -> None:
+    ms = [Measurement("clearance_um", 54.0, 5000.0, 0.3)]
+    p = _run(
+        ms,
+        Prior(
+            erosion_sigma_ln=1.0,
+            initial_clearance_sigma=0.0,
+            threshold_sigma=0.0,
+            level_halfwidth=0.0,
+        ),
+        with_evidence=True,
+    )
+    assert p.evidence is not None
+    lam = _exposure_worked_example()
+    want = -0.5 * ((54.0 - (50.0 + K / UM * lam * np.exp(LOG_FACTOR_GRID))) / 0.3) ** 2
+    want -= want.max()
+    got = np.array(p.evidence.log_likelihood)
+    near = want > -3.0
+    assert np.max(np.abs(got[near] - want[near])) < 0.3
+    assert LOG_FACTOR_GRID[int(np.argmax(got))] == pytest.approx(
+        LOG_FACTOR_GRID[int(np.argmax(want))], abs=0.06
+    )
+    assert p.evidence.mean == pytest.approx(
+        math.log((54.0 - 50.0) / (K / UM * lam)), abs=0.03
+    )
+    assert _run(ms, Prior()).evidence is None  # only when asked
+
+
+def test_measurements_through_the_table_inform_the_threshold() -> None:
+    t = small_table()
+    c, lv = [0.0, 6000.0, 12000.0], [6.0, 6.0, 6.0]
+    base = assimilate(PAPER_VALVE, c, lv, table=t)
+    x_now = base.clearance_p50
+    nominal, _ = t.predict("brake_pressure_mpa", x_now, current_ma=60.0)
+    low = float(nominal) - 1.0
+    high = float(nominal) + 1.0
+    common = [Measurement("clearance_um", x_now / UM, 12000.0, 0.3)]
+    weak = assimilate(
+        PAPER_VALVE,
+        c,
+        lv,
+        [*common, Measurement("brake_pressure_mpa", low, 12000.0, current_ma=60.0)],
+        table=t,
+    )
+    strong = assimilate(
+        PAPER_VALVE,
+        c,
+        lv,
+        [*common, Measurement("brake_pressure_mpa", high, 12000.0, current_ma=60.0)],
+        table=t,
+    )
+    # a unit that gives less pressure at rated current reaches eq 24 sooner
+    assert weak.threshold_p50 < base.threshold_p50 < strong.threshold_p50
+    assert (
+        weak.threshold_p95 - weak.threshold_p05
+        < base.threshold_p95 - base.threshold_p05
+    )
+    assert weak.remaining_p50 < strong.remaining_p50
+    assert weak.ess >= 500
+    assert strong.ess >= 500
+    # a value the model cannot give is kept, flagged, not used
+    odd = assimilate(
+        PAPER_VALVE,
+        c,
+        lv,
+        [Measurement("brake_pressure_mpa", 30.0, 12000.0, current_ma=60.0)],
+        table=t,
+    )
+    assert odd.measurements_used == 0
+    assert not odd.checks[0].in_range
+    assert odd.remaining_p50 == pytest.approx(base.remaining_p50)
+
+
+def test_bad_input_is_refused() -> None:
+    with pytest.raises(InputRangeError, match="no measurement tables"):
+        _run([Measurement("dead_zone_ma", 3.2, 5000.0)], Prior())
+    with pytest.raises(InputRangeError, match="flight_cycles"):
+        _run([Measurement("clearance_um", 53.0, 9000.0)], Prior(), as_of_cycles=5000)
+    with pytest.raises(InputRangeError, match="kind"):
+        _run([Measurement("colour", 1.0, 5000.0)], Prior())
+    with pytest.raises(InputRangeError, match="sigma"):
+        _run([Measurement("clearance_um", 53.0, 5000.0, sigma=0.0)], Prior())
+    with pytest.raises(InputRangeError, match=r"conditions\.current_ma"):
+        assimilate(
+            PAPER_VALVE,
+            [0.0],
+            [6.0],
+            [Measurement("brake_pressure_mpa", 20.0, 0.0, current_ma=33.0)],
+            table=small_table(),
+        )
+    with pytest.raises(InputRangeError, match="hold"):
+        _run([], Prior(), forecast=Forecast(scenario="schedule"))
+    with pytest.raises(InputRangeError, match="draws"):
+        Prior(draws=10)
