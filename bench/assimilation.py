@@ -300,7 +300,8 @@ def main() -> None:
     print(
         f"arm (b): {flagged} valves with a measurement flagged inconsistent; "
         f"Kish ESS of the measured valves min {ess_b.min():.0f}, median "
-        f"{np.median(ess_b):.0f} of {arm_b[0].draws} draws"
+        f"{np.median(ess_b):.0f} of {arm_b[0].draws} draws, "
+        f"{int(np.sum(ess_b < 500))} below 500"
     )
     header = (
         f"{'arm':<28}{'valves':>7}{'med |rel err|':>15}{'cover 90%':>11}"
@@ -343,6 +344,7 @@ def main() -> None:
         f"{len(readings)} bench simulations, {workers} processes) {t_truth:.1f} s, "
         f"3 arms x {n_valves} posteriors {t_arms:.1f} s"
     )
+    design_check()
     if os.environ.get("VALVE_LIFE_BENCH_DIAG"):
         diagnose(arm_b, overhauled, f_true, th, remaining_true, evidence_of)
     performance(table)
@@ -362,6 +364,35 @@ def diagnose(arm_b, overhauled, f_true, th, remaining_true, evidence_of):  # typ
             f"ess {p.ess:.0f} tails "
             + " ".join(f"{c.tail_probability:.3f}" for c in p.checks)
         )
+
+
+def design_check() -> None:
+    """The fleet fit on exact teardown likelihoods (initial clearance integrated
+    out analytically), with the overhaul tied to each valve's true life as in
+    this benchmark, and at a fixed count: the first is biased (the count itself
+    carries the factor, which a fit conditional on the counts ignores)."""
+    k = valve_depth_per_cycle(PAPER_VALVE) / MICROMETRE
+    grid = np.linspace(-3.0, 3.0, 121)
+    out = []
+    for design in ("tied to life", "fixed 4000"):
+        rng = np.random.default_rng(2)
+        ev = []
+        lf = rng.normal(math.log(1.6), 0.5, 2000)
+        for theta in lf:
+            x0 = 50.0 + rng.standard_normal()
+            half = 0.5 * 11.0 / (k * math.exp(theta))
+            t_o = math.floor(
+                rng.uniform(0.3, 1.0) * (half if design != "fixed 4000" else 4000.0)
+            )
+            y = x0 + k * math.exp(theta) * t_o + 0.5 * rng.standard_normal()
+            ll = -0.5 * (y - (50.0 + k * t_o * np.exp(grid))) ** 2 / 1.25
+            ev.append(FactorEvidence(tuple((ll - ll.max()).tolist()), 0.0, 1.0, 1))
+        pop = fit_population(ev, prior_valves=0.0)
+        out.append(f"{design}: {pop.median:.3f} (true {math.exp(lf.mean()):.3f})")
+    print(
+        "design check, fleet median from 2000 exact teardowns, overhaul "
+        + "; ".join(out)
+    )
 
 
 def performance(table: MeasurementTable) -> None:
