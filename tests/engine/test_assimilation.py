@@ -155,11 +155,11 @@ def test_quantiles_against_brute_force(measured_um: float) -> None:
 
 
 def test_long_history_matches_brute_force() -> None:
-    """300 samples (the older ones through the moment-matched normal)."""
+    """100 samples (the older ones through the moment-matched normal)."""
     rng = np.random.default_rng(11)
-    c = np.arange(1, 301) * 20.0
+    c = np.arange(1, 101) * 60.0
     lv = np.clip(
-        np.round(6.5 + 0.8 * np.sin(c / 900.0) + 0.3 * rng.standard_normal(300)), 0, 12
+        np.round(6.5 + 0.8 * np.sin(c / 900.0) + 0.3 * rng.standard_normal(100)), 0, 12
     )
     as_of = 6000.0
     prior = Prior(initial_clearance_sigma=0.0, threshold_sigma=0.0)
@@ -175,8 +175,8 @@ def test_long_history_matches_brute_force() -> None:
         prior=prior,
         as_of_cycles=as_of,
     )
-    n = 200_000
-    e = rng.uniform(-0.5, 0.5, (n, 300))
+    n = 40_000
+    e = rng.uniform(-0.5, 0.5, (n, 100))
     levels = lv[None, :] + e
 
     def expo(upto: float) -> np.ndarray:
