@@ -114,17 +114,25 @@ def _objective(
     mu0: float,
     lt0: float,
     n0: float,
-) -> float:
+) -> tuple[float, FloatArray]:
+    """Negative log posterior of (mu, ln tau) and its gradient."""
     mu, lt = float(p[0]), float(p[1])
     tau = math.exp(lt)
-    dens = np.exp(-0.5 * ((grid - mu) / tau) ** 2) / tau
-    marginal = lik @ dens  # per valve, up to a constant
-    nll = -float(np.sum(np.log(np.maximum(marginal, 1e-300))))
+    z = (grid - mu) / tau
+    phi = np.exp(-0.5 * z * z)
+    basis = np.stack((phi, phi * z, phi * z * z), axis=1)
+    # per valve, up to a constant (numpy's own loop: threaded BLAS is slower here)
+    m = np.einsum("vg,gk->vk", lik, basis)
+    a = np.maximum(m[:, 0], 1e-300)
+    nll = -float(np.sum(np.log(a))) + a.size * lt
+    g_mu = -float(np.sum(m[:, 1] / a)) / tau
+    g_lt = -float(np.sum(m[:, 2] / a)) + a.size
     tau0 = math.exp(lt0)
     # hyperprior worth n0 valves: mu ~ N(mu0, tau0^2/n0), ln tau ~ N(lt0, 1/(2 n0))
-    nll += 0.5 * n0 * (mu - mu0) ** 2 / (tau0 * tau0)
-    nll += n0 * (lt - lt0) ** 2
-    return nll
+    nll += 0.5 * n0 * (mu - mu0) ** 2 / (tau0 * tau0) + n0 * (lt - lt0) ** 2
+    g_mu += n0 * (mu - mu0) / (tau0 * tau0)
+    g_lt += 2.0 * n0 * (lt - lt0)
+    return nll, np.array([g_mu, g_lt])
 
 
 def fit_population(
@@ -175,8 +183,8 @@ def fit_population(
     :math:`\\ln\\tau \\sim N(\\ln\\tau_0, 1/(2 n_0))`, :math:`n_0` =
     ``prior_valves`` (the sampling spread of :math:`\\ln\\hat\\tau` from
     :math:`n_0` valves). The posterior mode is found by L-BFGS-B on
-    :math:`(\\mu, \\ln\\tau)`; the intervals are Laplace's (inverse Hessian by
-    central differences). With no valve the answer is the default.
+    :math:`(\\mu, \\ln\\tau)` with the analytic gradient; the intervals are
+    Laplace's (inverse Hessian by central differences of the gradient). With no valve the answer is the default.
     """
     ev = list(evidence)
     cause = (
@@ -223,22 +231,19 @@ def fit_population(
         _objective,
         start,
         args=args,
+        jac=True,
         method="L-BFGS-B",
         bounds=[(-2.5, 2.5), (math.log(0.02), math.log(2.0))],
     )
     p = res.x
-    h = np.zeros((2, 2))
-    step = 1e-3
+    step = 1e-4
+    h = np.empty((2, 2))
     for i in range(2):
-        for j in range(2):
-            ei = np.eye(2)[i] * step
-            ej = np.eye(2)[j] * step
-            h[i, j] = (
-                _objective(p + ei + ej, *args)
-                - _objective(p + ei - ej, *args)
-                - _objective(p - ei + ej, *args)
-                + _objective(p - ei - ej, *args)
-            ) / (4.0 * step * step)
+        e = np.eye(2)[i] * step
+        h[:, i] = (_objective(p + e, *args)[1] - _objective(p - e, *args)[1]) / (
+            2 * step
+        )
+    h = 0.5 * (h + h.T)
     try:
         se = np.sqrt(np.maximum(np.diag(np.linalg.inv(h)), 0.0))
     except np.linalg.LinAlgError:
