@@ -184,7 +184,8 @@ def fit_population(
     ``prior_valves`` (the sampling spread of :math:`\\ln\\hat\\tau` from
     :math:`n_0` valves). The posterior mode is found by L-BFGS-B on
     :math:`(\\mu, \\ln\\tau)` with the analytic gradient; the intervals are
-    Laplace's (inverse Hessian by central differences of the gradient). With no valve the answer is the default.
+    Laplace's (inverse Hessian by central differences of the gradient). With no
+    valve the answer is the default.
     """
     ev = list(evidence)
     cause = (
