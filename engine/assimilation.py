@@ -604,6 +604,7 @@ class _Model:
         stops: FloatArray,
         table: MeasurementTable | None,
         threshold_sigma: float,
+        typical: FloatArray | None = None,
     ) -> None:
         ms = [c[0] for c in checked]
         self.stop = np.array(
@@ -654,8 +655,40 @@ class _Model:
             self.mean = mean
             self.mean_slope = np.diff(mean, axis=1)
             self.load = load * prior_sd
-            self.load_slope = np.diff(self.load, axis=1)
             self.var = sig * sig + floor * floor + rv
+            if typical is not None:
+                self._project(typical[self.stop[self.tab]])
+            self.load_slope = np.diff(self.load, axis=1)
+
+    def _project(self, x_typical: FloatArray) -> None:
+        """Keep the parameter directions the readings resolve.
+
+        The whitened loadings of the tabulated readings at their typical
+        clearances are decomposed (SVD); directions whose information is below
+        1e-3 of the prior's go to each reading's variance (and the threshold's),
+        so the rank of the per-draw update drops to what the readings can see
+        (at most their number).
+        """
+        grid = self.grid
+        assert grid is not None
+        rows = np.arange(self.tab.size)
+        node = np.clip(
+            np.rint((x_typical - grid[0]) / (grid[1] - grid[0])), 0, grid.size - 1
+        )
+        node = node.astype(np.intp)
+        white = self.load[rows, node] / np.sqrt(self.var[rows, node])[:, None]
+        _, sv, vt = np.linalg.svd(white, full_matrices=True)
+        keep = int(np.sum(sv * sv >= 1e-3))
+        if keep >= self.rank:
+            return
+        v, vd = vt[:keep].T, vt[keep:].T
+        self.var = self.var + np.sum(
+            np.einsum("tgp,pk->tgk", self.load, vd) ** 2, axis=2
+        )
+        self.load = np.einsum("tgp,pk->tgk", self.load, v)
+        self.th_var += float(np.sum((self.th_load @ vd) ** 2))
+        self.th_load = self.th_load @ v
+        self.rank = keep
 
     def evaluate(
         self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray, loo: bool
@@ -914,7 +947,8 @@ def assimilate(
     # the latent quantities as functions of the standard draws
     mu_f = math.log(pr.erosion_factor_median)
     sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
-    model = _Model(checked, stops, table, st)
+    typical = x0n + k * pr.erosion_factor_median * at_stop.mean(axis=1)
+    model = _Model(checked, stops, table, st, typical)
     if table is None:
         if threshold is None:
             if valve is None:
