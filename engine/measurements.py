@@ -11,9 +11,8 @@ pressure) is predicted from the valve's clearance with the engine's own solvers:
 - ``brake_pressure_mpa``: settled brake pressure at a stated current, rising branch
   (steady state, the same solver);
 - ``quiescent_flow_lpm``: pilot-stage flow at null current, the two fixed orifices
-  at the nozzle pressures of the centred flapper
-  (:func:`engine.dynamics.settled_state`, :func:`engine.orifice.orifice_flow`), at a
-  stated supply pressure;
+  at the blocked-load nozzle pressures of the centred flapper
+  (:func:`engine.orifice.orifice_flow`), at a stated supply pressure;
 - ``rise_time_ms``, ``fall_time_ms``: 10-90 % times of the rated-current pulse
   (:func:`engine.metrics.pulse_metrics`).
 
@@ -39,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.stats import qmc
 
-from engine.dynamics import settled_state, static_characteristic
+from engine import static_characteristic
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, pulse_metrics, static_metrics
 from engine.orifice import orifice_flow
@@ -278,19 +277,21 @@ def measure_unit(
 
 
 def _quiescent(valve: ValveType, clearance: float, supply_mpa: float) -> float:
-    """Pilot-stage flow at null current: both fixed orifices at the settled
-    nozzle pressures of the centred flapper. [L/min]"""
-    unit = with_overrides(valve, {"supply.supply_pressure": supply_mpa * MEGAPASCAL})
-    st = settled_state(unit, 0.0, clearance)
-    q = sum(
-        float(
-            orifice_flow(
-                unit.pilot.fixed_orifice_conductance,
-                unit.supply.supply_pressure - float(st.state[j]),
-                unit.oil.density,
-            )
-        )
-        for j in (2, 3)
+    """Pilot-stage flow at null current, in L/min.
+
+    Both fixed orifices at the blocked-load nozzle pressures of the centred
+    flapper, :math:`P_{1,2} = P_r + (P_h - P_r) C_j^2A_j^2/(C_j^2A_j^2 +
+    (C_p \\pi d_N x_{d0})^2)` (model.md sec 2.1; what
+    ``engine.dynamics.settled_state`` gives at 0 mA).
+    """
+    pilot = valve.pilot
+    ph = supply_mpa * MEGAPASCAL
+    pr = valve.supply.return_pressure
+    cj2 = pilot.fixed_orifice_conductance**2
+    curtain = pilot.nozzle_discharge_coefficient * math.pi * pilot.nozzle_diameter
+    p1 = pr + (ph - pr) * cj2 / (cj2 + (curtain * clearance) ** 2)
+    q = 2.0 * float(
+        orifice_flow(pilot.fixed_orifice_conductance, ph - p1, valve.oil.density)
     )
     return q / _LPM
 
