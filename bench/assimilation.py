@@ -433,11 +433,12 @@ def performance(table: MeasurementTable) -> None:
     sds = rng.uniform(0.1, 0.4, n)
     evs = [FactorEvidence.gaussian(m, s, 3) for m, s in zip(means, sds, strict=True)]
     fit_population(evs)
-    walls = []
+    walls, fit_cpu = [], []
     for _ in range(7):
-        w0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         pop = fit_population(evs)
         walls.append(time.perf_counter() - w0)
+        fit_cpu.append(time.process_time() - c0)
     c3 = np.arange(500.0, 10_001.0, 500.0)
     l3 = np.full(c3.size, 6.0)
     m3 = [
@@ -460,7 +461,8 @@ def performance(table: MeasurementTable) -> None:
         ev.append(time.perf_counter() - w0)
     print(
         f"performance: fleet fit over {n} valves x 3 measurements: median "
-        f"{np.median(walls) * 1e3:.1f} ms (target <= 1 s) -> median {pop.median:.3f}, "
+        f"{np.median(walls) * 1e3:.1f} ms wall, {np.median(fit_cpu) * 1e3:.1f} ms CPU "
+        f"(target <= 1 s) -> median {pop.median:.3f}, "
         f"log-sigma {pop.log_sigma:.3f}; each valve's evidence (its posterior, "
         f"computed when a measurement arrives) {np.median(ev) * 1e3:.2f} ms"
     )
