@@ -1,0 +1,1086 @@
+"""Posterior of a valve's wear given its oil history and its measurements.
+
+Each Monte Carlo draw carries the valve's latent quantities: its initial clearance
+(normal within its tolerance), its erosion-rate factor (lognormal: the type's
+population, :mod:`engine.population`, or the model's default), each oil sample's
+level error (uniform, the lab's class resolution), its unit (one of the perturbed
+units of the type's :class:`engine.measurements.MeasurementTable`, which carries
+the unit's observables and its own eq 24 threshold) and a residual threshold
+error. Every measurement of the valve (:class:`Measurement`) weighs the draws by
+its likelihood; when the weights collapse (Kish effective sample size below a
+target) the draws are moved by adaptive importance sampling (a Gaussian proposal
+fitted to the weighted draws, with a defensive share of prior draws), so that a
+precise teardown clearance keeps the answer smooth. :func:`assimilate` returns the
+posterior quantiles of the clearance, the remaining life and the erosion factor
+(:class:`Posterior`), with a leave-one-out posterior-predictive check of each
+measurement (:class:`MeasurementCheck`).
+
+See ``docs/model.md``, "Measurements and assimilation".
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.special import log_ndtr, ndtr, ndtri
+from scipy.stats import qmc
+
+from engine.exceptions import InputRangeError
+from engine.forecast import HOLD, Forecast
+from engine.history import validate_history
+from engine.life import failure_threshold_clearance, valve_depth_per_cycle
+from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
+from engine.parameters import ValveType
+from engine.units import MICROMETRE
+
+__all__ = [
+    "DEFAULT_DRAWS",
+    "FAILURE_KIND",
+    "INCONSISTENT_BELOW",
+    "LOG_FACTOR_GRID",
+    "REFERENCE_PRIOR_SIGMA_LN",
+    "FactorEvidence",
+    "Measurement",
+    "MeasurementCheck",
+    "Posterior",
+    "Prior",
+    "assimilate",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+DEFAULT_DRAWS = 2048
+"""Default number of Monte Carlo draws of :func:`assimilate`."""
+FAILURE_KIND = "threshold_exceeded"
+"""Kind of a bench verdict at a flight-cycle count.
+
+Value 1: threshold exceeded (a confirmed failure); 0: passed."""
+INCONSISTENT_BELOW = 1e-3
+"""Leave-one-out two-sided tail probability under which a measurement is flagged."""
+LOG_FACTOR_GRID = np.linspace(-3.0, 3.0, 121)
+"""Nodes of :class:`FactorEvidence`'s log-likelihood of the log erosion factor. [1]"""
+REFERENCE_PRIOR_SIGMA_LN = 1.0
+"""Log-sigma of the wide factor prior for the fleet fit's evidence. [1]
+
+The draws then cover the likelihood's tails."""
+_KDE_BANDWIDTH = 0.08
+_TAIL = 8
+_LN2 = math.log(2.0)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
+_FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
+_DEFENSIVE = 0.1
+_INFLATE = 1.25
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """One measurement of a valve.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`engine.measurements.KINDS`, or :data:`FAILURE_KIND`.
+    value : float
+        The reading, in the unit of the kind's name (:data:`FAILURE_KIND`: 1 or 0).
+    flight_cycles : float
+        The valve's flight-cycle count when measured. [flight cycles]
+    sigma : float or None
+        Standard deviation of the reading, same unit; default
+        :data:`engine.measurements.DEFAULT_SIGMA` of the kind.
+    current_ma : float or None
+        Condition: held current (``brake_pressure_mpa``). [mA]
+    supply_pressure_mpa : float or None
+        Condition: supply pressure (``quiescent_flow_lpm``). [MPa]
+    measurement_id : str or None
+        Identifier, echoed in the checks.
+    """
+
+    kind: str
+    value: float
+    flight_cycles: float
+    sigma: float | None = None
+    current_ma: float | None = None
+    supply_pressure_mpa: float | None = None
+    measurement_id: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Prior:
+    """Prior of a valve's latent quantities and the Monte Carlo settings.
+
+    Attributes
+    ----------
+    erosion_factor_median : float
+        Median of the lognormal erosion-rate factor (default 1, the model's). [1]
+    erosion_sigma_ln : float
+        Its log-standard deviation (default 0.35). [1]
+    initial_clearance_sigma : float
+        Standard deviation of the initial clearance about the stated one
+        (default 1 µm). [m]
+    threshold_sigma : float
+        Standard deviation of the threshold about the unit's (with a table) or
+        the type's eq 24 value (default 0.5 µm). [m]
+    level_halfwidth : float
+        Half-width of each sample's uniform level error (default 0.5). [1]
+    draws : int
+        Number of draws (default 2048).
+    seed : int
+        Seed (fixed: answers are reproducible).
+    ess_target : int
+        Kish effective sample size below which the draws are moved (default
+        640; at most ``draws``).
+    source : str
+        Where the factor prior comes from (``"default"`` or ``"fleet"``).
+    """
+
+    erosion_factor_median: float = 1.0
+    erosion_sigma_ln: float = 0.35
+    initial_clearance_sigma: float = 1.0 * MICROMETRE
+    threshold_sigma: float = 0.5 * MICROMETRE
+    level_halfwidth: float = 0.5
+    draws: int = DEFAULT_DRAWS
+    seed: int = 20_261_216
+    ess_target: int = 640
+    source: str = "default"
+
+    def __post_init__(self) -> None:
+        d = self.draws
+        if isinstance(d, bool) or not isinstance(d, int) or not 64 <= d <= 2_000_000:
+            raise InputRangeError("draws", d, "an integer 64 to 2e6")
+        if not (
+            math.isfinite(self.erosion_factor_median) and self.erosion_factor_median > 0
+        ):
+            raise InputRangeError(
+                "erosion_factor_median", self.erosion_factor_median, "> 0"
+            )
+        for name in (
+            "erosion_sigma_ln",
+            "initial_clearance_sigma",
+            "threshold_sigma",
+            "level_halfwidth",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise InputRangeError(name, v, "a finite number >= 0")
+        if self.level_halfwidth > 2.0:
+            raise InputRangeError("level_halfwidth", self.level_halfwidth, "<= 2")
+
+
+@dataclass(frozen=True, slots=True)
+class MeasurementCheck:
+    """How one measurement fits the rest of the valve's evidence.
+
+    Attributes
+    ----------
+    measurement_id : str or None
+        Its identifier.
+    kind : str
+        Its kind.
+    value : float
+        Its value (kind's unit).
+    predicted_mean : float
+        Leave-one-out posterior-predictive mean (kind's unit; for a bench verdict
+        the probability of exceeding the threshold; NaN when not used).
+    tail_probability : float
+        Two-sided leave-one-out posterior-predictive tail probability (NaN for a
+        measurement not used). [1]
+    inconsistent : bool
+        ``tail_probability < INCONSISTENT_BELOW``: kept and shown, left out of
+        the fleet fit.
+    in_range : bool
+        False when the value is outside the model's range (then not used).
+    used : bool
+        Whether it weighs the posterior.
+    """
+
+    measurement_id: str | None
+    kind: str
+    value: float
+    predicted_mean: float
+    tail_probability: float
+    inconsistent: bool
+    in_range: bool
+    used: bool
+
+
+@dataclass(frozen=True, slots=True)
+class FactorEvidence:
+    """What a valve's measurements say about its log erosion factor.
+
+    The likelihood of :math:`\\ln f` (the prior divided out) on the fixed grid
+    :data:`LOG_FACTOR_GRID`, the input of
+    :func:`engine.population.fit_population`. It is not Gaussian in general: a
+    teardown early in life bounds the erosion from below far better than from
+    above (the initial clearance's tolerance), so it is kept whole.
+
+    Attributes
+    ----------
+    log_likelihood : tuple of float
+        Log-likelihood at each node of :data:`LOG_FACTOR_GRID`, its maximum 0. [1]
+    mean : float
+        Mean of :math:`\\ln f` under the normalised likelihood. [1]
+    sd : float
+        Its standard deviation. [1]
+    measurements : int
+        Measurements behind it (inconsistent ones left out). [1]
+    """
+
+    log_likelihood: tuple[float, ...]
+    mean: float
+    sd: float
+    measurements: int
+
+    @classmethod
+    def gaussian(cls, mean: float, sd: float, measurements: int = 1) -> FactorEvidence:
+        """Make the evidence of a Gaussian likelihood of the log factor.
+
+        Parameters
+        ----------
+        mean : float
+            Its mean. [1]
+        sd : float
+            Its standard deviation, > 0. [1]
+        measurements : int, optional
+            Measurements behind it (default 1).
+
+        Returns
+        -------
+        FactorEvidence
+            The likelihood tabulated on :data:`LOG_FACTOR_GRID`.
+        """
+        if not (math.isfinite(mean) and math.isfinite(sd) and sd > 0):
+            raise InputRangeError("sd", sd, "a finite mean and sd > 0")
+        z = (LOG_FACTOR_GRID - mean) / sd
+        return cls(tuple((-0.5 * z * z).tolist()), float(mean), float(sd), measurements)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Posterior:
+    """Result of :func:`assimilate`.
+
+    Attributes
+    ----------
+    as_of_flight_cycles : float
+        Count of the answer. [flight cycles]
+    clearance_p05, clearance_p50, clearance_p95 : float
+        Posterior quantiles of the present clearance. [m]
+    remaining_p05, remaining_p50, remaining_p95 : float
+        Posterior quantiles of the remaining flight cycles. [flight cycles]
+    erosion_factor_p05, erosion_factor_p50, erosion_factor_p95 : float
+        Posterior quantiles of the valve's erosion-rate factor. [1]
+    threshold_p05, threshold_p50, threshold_p95 : float
+        Posterior quantiles of the valve's threshold. [m]
+    initial_clearance_p50 : float
+        Posterior median of the initial clearance. [m]
+    probability_failed : float
+        Posterior probability that the threshold is already reached. [1]
+    ess : float
+        Kish effective sample size of the final weights. [1]
+    draws : int
+        Number of draws.
+    adaptations : int
+        Adaptive importance-sampling steps taken (0: prior draws). [1]
+    measurements_used : int
+        Measurements that weigh the posterior. [1]
+    checks : tuple of MeasurementCheck
+        One per measurement, in input order.
+    inconsistent_with_history : bool
+        Whether any measurement is flagged inconsistent.
+    evidence : FactorEvidence or None
+        The factor likelihood for the fleet fit (None unless asked, or without
+        consistent measurements).
+    prior : Prior
+        The prior used.
+    """
+
+    as_of_flight_cycles: float
+    clearance_p05: float
+    clearance_p50: float
+    clearance_p95: float
+    remaining_p05: float
+    remaining_p50: float
+    remaining_p95: float
+    erosion_factor_p05: float
+    erosion_factor_p50: float
+    erosion_factor_p95: float
+    threshold_p05: float
+    threshold_p50: float
+    threshold_p95: float
+    initial_clearance_p50: float
+    probability_failed: float
+    ess: float
+    draws: int
+    adaptations: int
+    measurements_used: int
+    checks: tuple[MeasurementCheck, ...]
+    inconsistent_with_history: bool
+    evidence: FactorEvidence | None
+    prior: Prior
+
+
+# ---------------------------------------------------------------- exposure paths
+def _phi(y: FloatArray) -> FloatArray:
+    small = np.abs(y) < 1e-9
+    safe = np.where(small, 1.0, y)
+    return np.where(small, 1.0 + 0.5 * y, np.expm1(safe) / safe)
+
+
+def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
+    return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Pieces:
+    n: FloatArray
+    ia: npt.NDArray[np.intp]
+    ib: npt.NDArray[np.intp]
+    fs: FloatArray
+    fe: FloatArray
+    end: FloatArray
+
+
+def _pieces(c: FloatArray, install: float, stops: FloatArray) -> _Pieces:
+    """The level path cut at every sample and every stop (install to last stop)."""
+    last = float(stops[-1])
+    b = np.unique(np.concatenate(([install], c[c <= last], stops)))
+    s, e = b[:-1], b[1:]
+    mid = 0.5 * (s + e)
+    m = c.size
+    j = np.searchsorted(c, mid, side="right") - 1
+    before = j < 0
+    after = j >= m - 1
+    jj = np.clip(j, 0, max(m - 2, 0))
+    ia = np.where(before, 0, np.where(after, m - 1, jj))
+    ib = np.where(before, 0, np.where(after, m - 1, jj + 1))
+    span = np.where(ia == ib, 1.0, c[ib] - c[ia])
+    fs = np.where(ia == ib, 0.0, (s - c[ia]) / span)
+    fe = np.where(ia == ib, 0.0, (e - c[ia]) / span)
+    return _Pieces(e - s, ia.astype(np.intp), ib.astype(np.intp), fs, fe, e)
+
+
+def _ends(
+    p: _Pieces, lv: FloatArray, ea: FloatArray, eb: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    la = lv[p.ia][..., None] + ea if ea.ndim == 2 else lv[p.ia] + ea
+    lb = lv[p.ib][..., None] + eb if eb.ndim == 2 else lv[p.ib] + eb
+    fs = p.fs[:, None] if ea.ndim == 2 else p.fs
+    fe = p.fe[:, None] if ea.ndim == 2 else p.fe
+    return la + (lb - la) * fs, la + (lb - la) * fe
+
+
+def _early_moments(
+    p: _Pieces, lv: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per-piece mean exposure under the uniform errors (Gauss-Legendre) and the
+    gradient wrt each error (pieces x errors, dense in two columns)."""
+    z = _GL_X * h
+    w = _GL_W / 2.0
+    za = np.broadcast_to(z[:, None], (4, 4)).reshape(-1)
+    zb = np.broadcast_to(z[None, :], (4, 4)).reshape(-1)
+    ww = (w[:, None] * w[None, :]).reshape(-1)
+    same = p.ia == p.ib
+    a, b = _ends(p, lv, za[None, :] + 0 * p.n[:, None], zb[None, :] + 0 * p.n[:, None])
+    f2 = (_expo(p.n[:, None], a, b) * ww).sum(axis=1)
+    a1, b1 = _ends(p, lv, np.tile(z, (p.n.size, 1)), np.tile(z, (p.n.size, 1)))
+    f1 = (_expo(p.n[:, None], a1, b1) * w).sum(axis=1)
+    mean = np.where(same, f1, f2)
+    a0, b0 = _ends(p, lv, np.zeros(p.n.size), np.zeros(p.n.size))
+    d = 1e-5
+    fa = (_expo(p.n, a0 + d, b0) - _expo(p.n, a0 - d, b0)) / (2 * d)
+    fb = (_expo(p.n, a0, b0 + d) - _expo(p.n, a0, b0 - d)) / (2 * d)
+    ga = fa * (1.0 - p.fs) + fb * (1.0 - p.fe)
+    gb = fa * p.fs + fb * p.fe
+    return mean, np.stack((ga, gb))
+
+
+@functools.lru_cache(maxsize=16)
+def _standard(
+    seed: int, draws: int, width: int, rows: int
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
+]:
+    # every latent on scrambled Sobol points (smaller quantile error than
+    # pseudo-random draws): 3 normals, 2 uniforms, the exactly drawn level errors
+    # (the last sample first, so that a sample's error does not depend on how
+    # many older ones there are) and the normals of the older exposure
+    sob = qmc.Sobol(d=5 + width + rows, scramble=True, seed=seed)
+    pts = sob.random_base2(max(1, math.ceil(math.log2(draws))))[:draws].T
+    pts = np.clip(pts, 1e-12, 1.0 - 1e-12)
+    z = ndtri(pts[:3])
+    u_unit, u_mix = pts[3].copy(), pts[4].copy()
+    tail = (2.0 * pts[5 : 5 + width] - 1.0)[::-1].copy()
+    early = ndtri(pts[5 + width :])
+    for arr in (z, u_unit, tail, early, u_mix):
+        arr.setflags(write=False)
+    return z[0], z[1], z[2], u_unit, u_mix, tail, early
+
+
+# ------------------------------------------------------------------ the posterior
+def _weighted_quantiles(
+    values: FloatArray, w: FloatArray, qs: Sequence[float]
+) -> FloatArray:
+    order = np.argsort(values)
+    v = values[order]
+    cw = np.cumsum(w[order])
+    cw -= 0.5 * w[order]
+    cw /= cw[-1] + 0.5 * w[order][-1]
+    out: FloatArray = np.interp(np.asarray(qs), cw, v)
+    return out
+
+
+def _evidence(
+    log_f: FloatArray, loglik: FloatArray, log_q: FloatArray, count: int
+) -> FactorEvidence | None:
+    """Likelihood of the log factor on the grid: the draws' likelihood averaged
+    near each node under the prior (Nadaraya-Watson, Gaussian kernel of width
+    0.3 times the posterior sd, at most 0.08)."""
+    grid = LOG_FACTOR_GRID
+    p = np.exp(log_q - log_q.max())
+    lik = np.exp(loglik - loglik.max())
+    w = p * lik
+    w /= w.sum()
+    m = float(w @ log_f)
+    sd = math.sqrt(max(float(w @ (log_f - m) ** 2), 1e-12))
+    h = min(max(0.3 * sd, 0.01), _KDE_BANDWIDTH)
+    kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / h) ** 2)
+    den = kern @ p
+    num = kern @ (p * lik)
+    ok = den > 1e-3 * den.max()
+    if ok.sum() < 3:
+        return None
+    ll = np.full(grid.size, -np.inf)
+    ll[ok] = np.log(np.maximum(num[ok] / den[ok], 1e-300))
+    ll -= ll[ok].max()
+    # beyond the draws' reach: the edge value minus a steep drop
+    lo, hi = np.flatnonzero(ok)[[0, -1]]
+    drop = 5.0 * np.abs(grid - np.clip(grid, grid[lo], grid[hi])) / h
+    ll = np.where(ok, ll, np.where(grid < grid[lo], ll[lo], ll[hi]) - drop)
+    ll = np.maximum(ll, -1e3)
+    wgt = np.exp(ll)
+    wgt /= wgt.sum()
+    mean = float(wgt @ grid)
+    sd = float(np.sqrt(max(wgt @ (grid - mean) ** 2, 1e-12)))
+    return FactorEvidence(tuple(ll.tolist()), mean, sd, count)
+
+
+def _cholesky(b: FloatArray) -> FloatArray:
+    """Cholesky factors of a stack of small SPD matrices (draws x r x r), one
+    column at a time over the whole stack (faster here than LAPACK per matrix)."""
+    r = b.shape[1]
+    low = np.zeros_like(b)
+    for j in range(r):
+        s = b[:, j, j] - np.sum(low[:, j, :j] ** 2, axis=1)
+        d = np.sqrt(np.maximum(s, 1e-300))
+        low[:, j, j] = d
+        if j + 1 < r:
+            acc = (
+                b[:, j + 1 :, j]
+                - np.matmul(low[:, j + 1 :, :j], low[:, j, :j, None])[..., 0]
+            )
+            low[:, j + 1 :, j] = acc / d[:, None]
+    return low
+
+
+def _forward(low: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Solve ``low @ y = rhs`` for a stack (draws x r x r, draws x r x m)."""
+    r = low.shape[1]
+    y = np.empty(np.broadcast_shapes(rhs.shape, (low.shape[0], r, rhs.shape[2])))
+    for j in range(r):
+        acc = rhs[:, j, :] - np.matmul(low[:, j : j + 1, :j], y[:, :j, :])[:, 0, :]
+        y[:, j, :] = acc / low[:, j, j, None]
+    return y
+
+
+def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatArray:
+    """Small matrix products by numpy's own loops: multithreaded BLAS costs more
+    than it gains at these sizes on a shared machine."""
+    out: FloatArray = np.einsum("ij,jk->ik", a, b)
+    return out
+
+
+def _ess(w: FloatArray) -> float:
+    return float(w.sum() ** 2 / np.sum(w * w))
+
+
+def _check_measurements(
+    measurements: Sequence[Measurement],
+    table: MeasurementTable | None,
+    install: float,
+    as_of: float,
+) -> list[_Checked]:
+    out: list[_Checked] = []
+    for k, m in enumerate(measurements):
+        name = m.measurement_id or f"#{k}"
+        if not isinstance(m, Measurement):
+            raise InputRangeError("measurements", m, "Measurement objects")
+        if m.kind not in (*KINDS, FAILURE_KIND):
+            raise InputRangeError(
+                "kind", m.kind, f"one of {', '.join(KINDS)}", f"measurement {name}"
+            )
+        if not (math.isfinite(m.flight_cycles) and install <= m.flight_cycles <= as_of):
+            raise InputRangeError(
+                "flight_cycles",
+                m.flight_cycles,
+                f"a count from install ({install:g}) to the as-of count ({as_of:g})",
+                f"measurement {name}",
+            )
+        sigma = (
+            DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
+        )
+        if not (math.isfinite(sigma) and sigma > 0.0):
+            raise InputRangeError("sigma", m.sigma, "> 0", f"measurement {name}")
+        if m.kind == FAILURE_KIND:
+            if m.value not in (0.0, 1.0):
+                raise InputRangeError("value", m.value, "1 or 0", f"measurement {name}")
+            out.append((m, float(sigma), None, None, True))
+            continue
+        if m.kind != "clearance_um" and table is None:
+            raise InputRangeError(
+                "kind",
+                m.kind,
+                "clearance_um (this type has no measurement tables)",
+                f"measurement {name}",
+            )
+        units = resid = None
+        in_range = math.isfinite(m.value)
+        if table is not None:
+            obs = table.observable(
+                m.kind,
+                current_ma=m.current_ma,
+                supply_pressure_mpa=m.supply_pressure_mpa,
+            )
+            in_range = table.in_range(
+                m.kind,
+                m.value,
+                current_ma=m.current_ma,
+                supply_pressure_mpa=m.supply_pressure_mpa,
+            )
+            if obs is not None:
+                units, resid = obs.units, obs.residual
+        elif m.kind == "clearance_um":
+            in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
+        out.append((m, float(sigma), units, resid, in_range))
+    return out
+
+
+_Checked = tuple[
+    "Measurement",
+    float,
+    npt.NDArray[np.float64] | None,
+    npt.NDArray[np.float64] | None,
+    bool,
+]
+
+
+def _some(arr: FloatArray | None) -> FloatArray:
+    assert arr is not None
+    return arr
+
+
+class _Model:
+    """The measurements' likelihood given each draw's clearance path.
+
+    The unit's deviations from the type's ensemble mean, of every tabulated
+    reading and of its threshold, are linear in its relative parameter
+    deviations :math:`\\delta` (least squares on the table's units at each grid
+    clearance), :math:`\\delta` Gaussian with the tolerance's variance
+    (:math:`t^2/3`, uniform :math:`\\pm t`); the regression's residual adds to
+    each reading's variance. So the unit is marginalised exactly (Woodbury, in
+    the parameter space) and the threshold is drawn from its conditional given
+    the readings.
+    """
+
+    def __init__(
+        self,
+        checked: list[
+            tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]
+        ],
+        stops: FloatArray,
+        table: MeasurementTable | None,
+        threshold_sigma: float,
+        typical: FloatArray | None = None,
+    ) -> None:
+        ms = [c[0] for c in checked]
+        self.stop = np.array(
+            [int(np.searchsorted(stops, m.flight_cycles)) for m in ms], dtype=np.intp
+        )
+        self.values = np.array([float(m.value) for m in ms])
+        self.sigma = np.array([c[1] for c in checked])
+        self.used = np.array([c[4] for c in checked], dtype=bool)
+        self.failure = np.array([m.kind == FAILURE_KIND for m in ms], dtype=bool)
+        self.count = len(ms)
+        self.grid = None if table is None else table.clearances
+        g = [j for j in range(len(ms)) if self.used[j] and not self.failure[j]]
+        self.gauss = np.array(g, dtype=np.intp)
+        self.fail = np.flatnonzero(self.failure & self.used)
+        self.has_table = table is not None
+        self.th_mean = 0.0
+        self.th_load = np.zeros(0)
+        self.th_var = threshold_sigma**2
+        self.rank = 0
+        if table is None:
+            return
+        r = np.asarray(table.unit_deviations)
+        r = r - r.mean(axis=0)
+        n_u, n_p = r.shape
+        pinv = np.linalg.pinv(r)  # parameters x units
+        dof = max(n_u - n_p - 1, 1)
+        prior_sd = table.tolerance / math.sqrt(3.0)
+        th_u = np.asarray(table.unit_thresholds)
+        self.th_mean = float(th_u.mean())
+        dth = th_u - self.th_mean
+        beta = pinv @ dth
+        res = dth - r @ beta
+        self.th_load = beta * prior_sd
+        self.th_var = float(res @ res) / dof + threshold_sigma**2
+        self.rank = n_p
+        tab = [j for j in g if checked[j][2] is not None]
+        self.tab = np.array(tab, dtype=np.intp)
+        self.tab_col = np.array([g.index(j) for j in tab], dtype=np.intp)
+        if tab:
+            units = np.stack([_some(checked[j][2]) for j in tab])  # tab x unit x grid
+            floor = np.stack([_some(checked[j][3]) for j in tab])
+            mean = units.mean(axis=1)
+            dev = units - mean[:, None, :]
+            load = np.einsum("pu,tug->tgp", pinv, dev)  # tab x grid x parameter
+            fit = np.einsum("up,tgp->tug", r, load)
+            rv = ((dev - fit) ** 2).sum(axis=1) / dof  # tab x grid
+            sig = self.sigma[self.tab][:, None]
+            self.mean = mean
+            self.mean_slope = np.diff(mean, axis=1)
+            self.load = load * prior_sd
+            self.var = sig * sig + floor * floor + rv
+            if typical is not None:
+                self._project(typical[self.stop[self.tab]])
+            self.load_slope = np.diff(self.load, axis=1)
+
+    def _project(self, x_typical: FloatArray) -> None:
+        """Keep the parameter directions the readings resolve.
+
+        The whitened loadings of the tabulated readings at their typical
+        clearances are decomposed (SVD); directions whose information is below
+        1e-3 of the prior's go to each reading's variance (and the threshold's),
+        so the rank of the per-draw update drops to what the readings can see
+        (at most their number).
+        """
+        grid = self.grid
+        assert grid is not None
+        rows = np.arange(self.tab.size)
+        node = np.clip(
+            np.rint((x_typical - grid[0]) / (grid[1] - grid[0])), 0, grid.size - 1
+        )
+        node = node.astype(np.intp)
+        white = self.load[rows, node] / np.sqrt(self.var[rows, node])[:, None]
+        _, sv, vt = np.linalg.svd(white, full_matrices=True)
+        keep = int(np.sum(sv * sv >= 1e-3))
+        if keep >= self.rank:
+            return
+        v, vd = vt[:keep].T, vt[keep:].T
+        self.var = self.var + np.sum(
+            np.einsum("tgp,pk->tgk", self.load, vd) ** 2, axis=2
+        )
+        self.load = np.einsum("tgp,pk->tgk", self.load, v)
+        self.th_var += float(np.sum((self.th_load @ vd) ** 2))
+        self.th_load = self.th_load @ v
+        self.rank = keep
+
+    def evaluate(
+        self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray, loo: bool
+    ) -> tuple[
+        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
+    ]:
+        """Log-likelihood (draws), threshold draws and, with ``loo``, per
+        measurement: leave-one-out log-likelihood, tail statistic and prediction
+        (each measurements x draws)."""
+        n = x.shape[1]
+        jj = self.count
+        g = self.gauss
+        mg = g.size
+        rk = self.rank
+        xs = x[self.stop] if jj else np.zeros((0, n))
+        mean = xs[g] / MICROMETRE  # direct readings; tabulated ones below
+        var = np.broadcast_to((self.sigma[g] ** 2)[:, None], (mg, n)).copy()
+        a = np.zeros((n, mg, rk))  # draws x readings x rank
+        if self.has_table and self.tab.size:
+            grid = self.grid
+            assert grid is not None
+            size = grid.size
+            pos = np.clip(xs[self.tab], grid[0], grid[-1])
+            pos -= grid[0]
+            pos *= 1.0 / (grid[1] - grid[0])
+            i = np.minimum(pos.astype(np.intp), size - 2)
+            pos -= i
+            rows = np.arange(self.tab.size)[:, None]
+            cols = self.tab_col
+            mean[cols] = self.mean[rows, i] + self.mean_slope[rows, i] * pos
+            it, pt = i.T, pos.T[..., None]
+            a[:, cols] = self.load[rows.T, it] + self.load_slope[rows.T, it] * pt
+            var[cols] = self.var[rows, i + (pos > 0.5)]
+        ll = np.zeros(n)
+        out = None
+        th_mean = np.full(n, self.th_mean)
+        th_v = np.full(n, self.th_var + float(self.th_load @ self.th_load))
+        if mg:
+            e = self.values[g][:, None] - mean  # readings x draws
+            dinv = 1.0 / var
+            ll = -0.5 * np.sum(e * e * dinv + np.log(var), axis=0)
+            if rk:
+                adt = np.swapaxes(
+                    a * dinv.T[..., None], 1, 2
+                )  # draws x rank x readings
+                bmat = np.matmul(adt, a)
+                bmat[:, np.arange(rk), np.arange(rk)] += 1.0
+                low = _cholesky(bmat)
+                y = _forward(low, np.matmul(adt, e.T[..., None]))[..., 0]
+                ll += 0.5 * np.sum(y * y, axis=1)
+                ll -= np.sum(np.log(low[:, np.arange(rk), np.arange(rk)]), axis=1)
+                tl = _forward(
+                    low, np.broadcast_to(self.th_load[None, :, None], (n, rk, 1))
+                )[..., 0]
+                th_mean = th_mean + np.sum(tl * y, axis=1)
+                th_v = self.th_var + np.sum(tl * tl, axis=1)
+            if loo:
+                alpha = e * dinv
+                pjj = dinv.copy()
+                if rk:
+                    cmat = _forward(low, adt)  # draws x rank x readings
+                    alpha -= np.einsum("nrj,nr->jn", cmat, y)
+                    pjj -= np.einsum("nrj,nrj->jn", cmat, cmat)
+                pjj = np.maximum(pjj, 1e-300)
+                ll_loo = np.zeros((jj, n))
+                stat = np.zeros((jj, n))
+                pred = np.zeros((jj, n))
+                ll_loo[g] = -0.5 * alpha * alpha / pjj + 0.5 * np.log(pjj)
+                stat[g] = alpha / np.sqrt(pjj)
+                pred[g] = self.values[g][:, None] - alpha / pjj
+                out = (ll_loo, stat, pred)
+        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
+        if loo and out is None:
+            out = (np.zeros((jj, n)), np.zeros((jj, n)), np.zeros((jj, n)))
+        for j in self.fail:
+            eps = self.sigma[j] * MICROMETRE
+            sgn = 1.0 if self.values[j] == 1.0 else -1.0
+            lf = log_ndtr(sgn * (xs[j] - th) / eps)
+            ll = ll + lf
+            if out is not None:
+                out[0][j] = lf
+                out[2][j] = ndtr((xs[j] - th) / eps)
+        return ll, th, out
+
+
+def assimilate(
+    valve: ValveType | None,
+    cycles: npt.ArrayLike,
+    levels: npt.ArrayLike,
+    measurements: Sequence[Measurement] = (),
+    *,
+    install_cycles: float = 0.0,
+    initial_clearance: float | None = None,
+    as_of_cycles: float | None = None,
+    forecast: Forecast = HOLD,
+    threshold: float | npt.ArrayLike | None = None,
+    depth_per_cycle: float | None = None,
+    table: MeasurementTable | None = None,
+    prior: Prior | None = None,
+    sample_ids: Sequence[str] | None = None,
+    with_evidence: bool = False,
+) -> Posterior:
+    """Posterior of a valve's clearance and remaining life given its measurements.
+
+    Parameters
+    ----------
+    valve : ValveType or None
+        Valve type (may be ``None`` with ``depth_per_cycle``, ``threshold`` and
+        ``initial_clearance`` given).
+    cycles, levels : array_like
+        Oil samples: flight-cycle counts and levels (-2 to 12). [flight cycles], [1]
+    measurements : sequence of Measurement, optional
+        The valve's measurements, each at a count from install to the as-of count.
+    install_cycles : float, optional
+        Count at install (default 0). [flight cycles]
+    initial_clearance : float or None, optional
+        Stated clearance at install (the prior's median); default the type's. [m]
+    as_of_cycles : float or None, optional
+        Count of the answer, at or after the last sample; default the last sample
+        or measurement. [flight cycles]
+    forecast : Forecast, optional
+        Levels after the last sample; only the default ``hold`` is supported.
+    threshold : float or array_like or None, optional
+        The type's threshold: a value, or an array of draws of the type's
+        threshold distribution (drawn uniformly); default the unit thresholds of
+        ``table`` when given, else eq 24 of ``valve``. [m]
+    depth_per_cycle : float or None, optional
+        :math:`k` at level 6; default the valve's at its initial clearance.
+        [m per flight cycle]
+    table : MeasurementTable or None, optional
+        The type's measurement models (needed for every kind but
+        ``clearance_um``).
+    prior : Prior or None, optional
+        Prior and Monte Carlo settings (default :class:`Prior()`).
+    sample_ids : sequence of str, optional
+        Sample identifiers for error messages.
+    with_evidence : bool, optional
+        Also tabulate the factor evidence for the fleet fit (default False; best
+        with a wide factor prior, :data:`REFERENCE_PRIOR_SIGMA_LN`).
+
+    Returns
+    -------
+    Posterior
+        Quantiles, effective sample size, per-measurement checks and the factor
+        evidence for the fleet fit.
+
+    Raises
+    ------
+    InputRangeError
+        For a bad history, measurement, kind or condition without a table.
+
+    Notes
+    -----
+    Paper mode (no clearance feedback): the clearance at count :math:`t` is
+    :math:`x(t) = x_0 + k f \\Lambda(t)`, :math:`\\Lambda` the level-6-equivalent
+    exposure of the level path (each sample's level plus its error). The errors
+    of the last 8 samples are drawn exactly; the exposure of the older pieces
+    enters, up to every measurement count, as a joint normal with the exact
+    means (Gauss-Legendre) and the first-order covariance of the errors. The
+    likelihood of a reading is normal, its variance the reading's plus the
+    table's residual model error of the draw's unit at its clearance; a bench
+    verdict is :math:`\\Phi(\\pm(x - x_{fail})/0.25\\,\\mu m)`. Importance
+    weights on the prior draws; while the Kish ESS is below ``ess_target`` (at
+    most 3 times) the continuous latents are redrawn from a Gaussian fitted to
+    the weighted draws (covariance times 1.25², 10 % of draws kept from the
+    prior, the defensive mixture) and the unit from its weighted frequencies
+    mixed with the uniform, with weights prior/proposal times likelihood.
+    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
+    """
+    pr = Prior() if prior is None else prior
+    if forecast.scenario != "hold":
+        raise InputRangeError(
+            "forecast", forecast.scenario, "'hold' (measurements use the hold forecast)"
+        )
+    h = validate_history(cycles, levels, install_cycles, sample_ids)
+    c, lv = h.cycles, h.levels
+    install = h.install_cycles
+    meas_counts = [float(m.flight_cycles) for m in measurements]
+    if as_of_cycles is None:
+        as_of = max([float(c[-1]), *meas_counts])
+    else:
+        as_of = float(as_of_cycles)
+        if not math.isfinite(as_of) or as_of < c[-1]:
+            raise InputRangeError(
+                "as_of_cycles", as_of_cycles, f">= the last sample ({c[-1]:g})"
+            )
+    if initial_clearance is None:
+        if valve is None:
+            raise InputRangeError("initial_clearance", None, "a clearance or a valve")
+        x0n = float(valve.pilot.initial_clearance)
+    else:
+        x0n = float(initial_clearance)
+        if not (math.isfinite(x0n) and x0n > 0):
+            raise InputRangeError("initial_clearance", initial_clearance, "> 0 m")
+    if depth_per_cycle is None:
+        if valve is None:
+            raise InputRangeError("depth_per_cycle", None, "a depth per cycle or valve")
+        k = valve_depth_per_cycle(valve, x0n)
+    else:
+        k = float(depth_per_cycle)
+        if not (math.isfinite(k) and k > 0):
+            raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 m")
+    checked = _check_measurements(measurements, table, install, as_of)
+
+    n = pr.draws
+    m_s = c.size
+    first = max(0, m_s - _TAIL)
+    if first <= 1:
+        first = 0  # every error drawn exactly
+    exact_from = max(first - 1, 0)  # samples whose errors are drawn exactly
+    stops = np.unique(np.array([*meas_counts, as_of]))
+    pieces = _pieces(c, install, stops)
+    early_mask = pieces.ib <= first - 1 if first >= 1 else np.zeros(pieces.n.size, bool)
+    early_stops = stops[stops <= (c[first - 1] if first >= 1 else -math.inf)]
+    rows = early_stops.size + (1 if first >= 1 else 0)
+    z_x0, z_f, z_th, u_unit, u_mix, tail, z_early = _standard(
+        pr.seed, n, m_s - exact_from, rows
+    )
+    hw = pr.level_halfwidth
+    noise = tail * hw  # errors of samples exact_from.. (the others: early part)
+
+    # exposure at each stop, per draw
+    at_stop = np.zeros((stops.size, n))
+    early_total = np.zeros(n)
+    if first >= 1:
+        pe = _Pieces(*(getattr(pieces, f)[early_mask] for f in _Pieces.__slots__))
+        mean, grad = _early_moments(pe, lv, hw)
+        row_end = np.append(early_stops, c[first - 1])
+        g = np.zeros((rows, first))
+        mu = np.zeros(rows)
+        for r, t_end in enumerate(row_end):
+            sel = pe.end <= t_end + 1e-9
+            mu[r] = mean[sel].sum()
+            g[r] = np.bincount(pe.ia[sel], grad[0][sel], first) + np.bincount(
+                pe.ib[sel], grad[1][sel], first
+            )
+        gz = g[:, : first - 1]
+        cov = _matmul(gz * (hw * hw / 3.0), gz.T)
+        scale = max(float(np.max(np.diag(cov))), 1e-300)
+        chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
+        vals = mu[:, None] + _matmul(chol, z_early) + g[:, first - 1 : first] * noise[0]
+        vals = np.maximum(vals, 0.0)
+        for r, t_end in enumerate(early_stops):
+            at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
+        early_total = vals[-1]
+    px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
+    boundary = c[first - 1] if first >= 1 else install
+    late = stops > boundary
+    if px.n.size and late.any():
+        la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
+        cum = early_total + np.cumsum(_expo(px.n[:, None], la, lb), axis=0)
+        idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
+        at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
+    rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
+
+    # the latent quantities as functions of the standard draws
+    mu_f = math.log(pr.erosion_factor_median)
+    sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
+    typical = x0n + k * pr.erosion_factor_median * at_stop.mean(axis=1)
+    model = _Model(checked, stops, table, st, typical)
+    if table is None:
+        if threshold is None:
+            if valve is None:
+                raise InputRangeError("threshold", None, "a threshold or a valve")
+            base_th = np.array([failure_threshold_clearance(valve)])
+        else:
+            base_th = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
+            if base_th.ndim != 1 or not np.all(np.isfinite(base_th) & (base_th > 0)):
+                raise InputRangeError("threshold", threshold, "positive clearances [m]")
+        pick = np.minimum((u_unit * base_th.size).astype(np.intp), base_th.size - 1)
+        th_offset = base_th[pick]
+    else:
+        shift = 0.0
+        if threshold is not None:
+            th_arr = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
+            shift = float(np.mean(th_arr)) - table.nominal_threshold
+        th_offset = np.full(n, shift)
+    i_now = stops.size - 1
+
+    def evaluate(
+        zx: FloatArray, zf: FloatArray, loo: bool
+    ) -> tuple[
+        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
+    ]:
+        x0 = x0n + sx * zx
+        f = np.exp(mu_f + sf * zf)
+        x = x0 + (k * f) * at_stop  # stops x draws
+        ll, th, extra = model.evaluate(x, z_th, th_offset, loo)
+        return np.vstack((x0, f, th, x[i_now])), ll, extra
+
+    used = model.used
+    zx, zf = z_x0, z_f
+    log_q = np.zeros(n)  # log prior - log proposal
+    lat, loglik, _ = evaluate(zx, zf, False)
+    adaptations = 0
+    target = min(pr.ess_target, n)
+    active = np.array([sx, sf]) > 0.0
+    while True:
+        lw = loglik + log_q
+        w = np.exp(lw - lw.max())
+        ess = _ess(w)
+        if ess >= target or adaptations >= 3 or not used.any() or not active.any():
+            break
+        adaptations += 1
+        zs = np.vstack((zx, zf))[active]
+        wn = w / w.sum()
+        mean = zs @ wn
+        dev = zs - mean[:, None]
+        cov = _matmul(dev * wn, dev.T) + 1e-6 * np.eye(zs.shape[0])
+        chol = np.linalg.cholesky(cov) * _INFLATE
+        base = np.vstack((z_x0, z_f))[active]
+        keep = u_mix < _DEFENSIVE  # these draws stay prior draws
+        new = np.where(keep, base, mean[:, None] + _matmul(chol, base))
+        inv = np.linalg.inv(cov * _INFLATE**2)
+        d = new - mean[:, None]
+        log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
+        log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
+        log_prior_z = -0.5 * np.sum(new * new, axis=0)
+        log_mix = np.logaddexp(
+            math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
+        )
+        log_q = log_prior_z - log_mix
+        full = np.vstack((zx, zf))
+        full[active] = new
+        zx, zf = full[0], full[1]
+        lat, loglik, _ = evaluate(zx, zf, False)
+    lat, loglik, extra = evaluate(zx, zf, True)
+    assert extra is not None
+    ll_loo, stat, pred_loo = extra
+    wn = w / w.sum()
+    x0d, fd, thd, xnow = lat
+    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
+    remaining = needed / rate_last
+    qs = (0.05, 0.5, 0.95)
+    cq = _weighted_quantiles(xnow, wn, qs)
+    rq = _weighted_quantiles(remaining, wn, qs)
+    fq = _weighted_quantiles(fd, wn, qs)
+    tq = _weighted_quantiles(thd, wn, qs)
+    x0q = _weighted_quantiles(x0d, wn, (0.5,))
+
+    # leave-one-out posterior predictive of each measurement
+    lwj = lw[None, :] - ll_loo
+    wj = np.exp(lwj - lwj.max(axis=1, keepdims=True))
+    wj /= wj.sum(axis=1, keepdims=True)
+    fail = model.failure
+    cdf_y = np.sum(wj * ndtr(stat), axis=1)
+    tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
+    p_mean = np.sum(wj * pred_loo, axis=1)
+    tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
+    tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
+    flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
+    checks = tuple(
+        MeasurementCheck(
+            measurement_id=m.measurement_id,
+            kind=m.kind,
+            value=float(m.value),
+            predicted_mean=float(p_mean[j]) if used[j] else math.nan,
+            tail_probability=float(tail_p[j]),
+            inconsistent=bool(flagged[j]),
+            in_range=bool(used[j]),
+            used=bool(used[j]),
+        )
+        for j, (m, *_rest) in enumerate(checked)
+    )
+    # the factor evidence for the fleet fit: consistent measurements only
+    evidence = None
+    good = used & ~flagged
+    if with_evidence and good.any() and sf > 0.0:
+        ll_good = loglik - ll_loo[flagged].sum(axis=0)
+        evidence = _evidence(np.log(fd), ll_good, log_q, int(good.sum()))
+    return Posterior(
+        as_of_flight_cycles=as_of,
+        clearance_p05=float(cq[0]),
+        clearance_p50=float(cq[1]),
+        clearance_p95=float(cq[2]),
+        remaining_p05=float(rq[0]),
+        remaining_p50=float(rq[1]),
+        remaining_p95=float(rq[2]),
+        erosion_factor_p05=float(fq[0]),
+        erosion_factor_p50=float(fq[1]),
+        erosion_factor_p95=float(fq[2]),
+        threshold_p05=float(tq[0]),
+        threshold_p50=float(tq[1]),
+        threshold_p95=float(tq[2]),
+        initial_clearance_p50=float(x0q[0]),
+        probability_failed=float(np.sum(wn * (xnow >= thd))),
+        ess=ess,
+        draws=n,
+        adaptations=adaptations,
+        measurements_used=int(used.sum()),
+        checks=checks,
+        inconsistent_with_history=bool(flagged.any()),
+        evidence=evidence,
+        prior=pr,
+    )
