@@ -15,6 +15,7 @@ import app as app_package
 from app.api.routes import health, life, simulations, valve_types, valves
 from app.api.routes import plots as plot_routes
 from app.api.routes import ui as ui_routes
+from app.api.strict_query import STRICT_QUERY
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
 from app.core.errors import add_exception_handlers
@@ -77,6 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=app_package.__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        dependencies=[STRICT_QUERY],
     )
     application.state.service = state
     add_exception_handlers(application)

@@ -524,9 +524,23 @@ def fleet(
     scenario: str = "hold",
     below_flight_cycles: int | None = None,
     limit: int = 100,
+    aircraft_registration: str | None = None,
+    position: str | None = None,
+    valve_type: str | None = None,
 ) -> dict[str, Any]:
-    """Valves ranked by remaining flight cycles (vectorised per valve type)."""
-    valves = session.scalars(select(Valve).order_by(Valve.valve_id)).all()
+    """Valves ranked by remaining flight cycles (vectorised per valve type).
+
+    ``aircraft_registration``, ``position``, ``valve_type``: exact-match filters
+    (the valves without samples are counted within the filter too).
+    """
+    query = select(Valve).order_by(Valve.valve_id)
+    if aircraft_registration is not None:
+        query = query.where(Valve.aircraft_registration == aircraft_registration)
+    if position is not None:
+        query = query.where(Valve.position == position)
+    if valve_type is not None:
+        query = query.where(Valve.valve_type == valve_type)
+    valves = session.scalars(query).all()
     rows = session.execute(
         select(OilSample.valve_id, OilSample.flight_cycles, OilSample.level).order_by(
             OilSample.valve_id, OilSample.flight_cycles

@@ -37,6 +37,14 @@ AtCycles = Query(
 )
 
 
+def FilterText(description: str) -> Any:  # noqa: N802 - a Query factory
+    """An optional exact-match text filter of the query string."""
+    return Query(
+        default=None, min_length=1, max_length=128, pattern=r"^[^\x00]*$",
+        description=description,
+    )
+
+
 @router.get(
     "/valves/{valve_id}/clearance",
     response_model=ClearancePublic,
@@ -124,6 +132,9 @@ def fleet(
     ),
     limit: int = Query(default=100, ge=1, le=10_000),
     scenario: Scenario = Query(default="hold"),
+    aircraft_registration: str | None = FilterText("Only valves of this aircraft."),
+    position: str | None = FilterText("Only valves at this position."),
+    valve_type: str | None = FilterText("Only valves of this type."),
 ) -> Any:
     """Fewest remaining cycles first; valves without samples are counted apart."""
     with state.db.read() as session:
@@ -133,6 +144,9 @@ def fleet(
             scenario=scenario,
             below_flight_cycles=below_flight_cycles,
             limit=limit,
+            aircraft_registration=aircraft_registration,
+            position=position,
+            valve_type=valve_type,
         )
 
 
