@@ -8,7 +8,7 @@ so tests and the command line never depend on the process environment by acciden
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -75,6 +75,28 @@ class Settings(BaseSettings):
         default=4096,
         ge=0,
         description="Remaining-life and clearance answers memoised per process. [1]",
+    )
+
+    lab_timezone: str = Field(
+        default="UTC",
+        description=(
+            "IANA zone of lab-file (CSV) dates written without one, e.g. "
+            "Europe/Berlin; echoed in the batch answer."
+        ),
+    )
+    lab_date_order: Literal["iso", "day-first", "month-first"] = Field(
+        default="iso",
+        description=(
+            "How lab-file dates like 05.02.2026 are read: iso (refused, never "
+            "guessed), day-first (5 February) or month-first (2 May)."
+        ),
+    )
+    lab_column_aliases: dict[str, str] = Field(
+        default_factory=dict,
+        description=(
+            'Lab-file column names -> API fields, a JSON object: {"Probe-Nr": '
+            '"sample_id", "Zyklen": "flight_cycles"}; added to the built-in ones.'
+        ),
     )
 
     @field_validator("api_keys", mode="before")

@@ -16,7 +16,8 @@ class OilSample(Base):
 
     ``sample_id`` is the lab's id, unique across the fleet. ``contamination_class``
     is the given or derived class in ``contamination_standard``; ``level`` is the
-    numeric erosion level the engine uses (GJB420B level). The history index
+    numeric erosion level the engine uses (GJB420B level). ``lab_metadata``: the
+    extra columns of the lab file it came in (never used by the model). The history index
     ``(valve_id, flight_cycles)`` makes a valve's history one indexed range read.
     """
 
@@ -37,4 +38,5 @@ class OilSample(Base):
         JSON, nullable=True
     )
     level: Mapped[float] = mapped_column(Float)
+    lab_metadata: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

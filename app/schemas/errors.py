@@ -12,6 +12,15 @@ class FieldErrorModel(BaseModel):
         description="Where: field path; for a batch it starts with the item's index."
     )
     msg: str = Field(description="What is wrong with it.")
+    line: int | None = Field(
+        default=None, description="Lab CSV file only: the line (the header is 1)."
+    )
+    sample_id: str | None = Field(
+        default=None, description="Lab CSV file only: the row's sample id."
+    )
+    column: str | None = Field(
+        default=None, description="Lab CSV file only: the column as the file names it."
+    )
 
 
 class ErrorEnvelope(BaseModel):

@@ -94,6 +94,24 @@ class BatchResult(BaseModel):
 
     created: int = Field(description="Samples stored by this request.")
     unchanged: int = Field(description="Samples already stored with identical content.")
+    metadata_columns: list[str] | None = Field(
+        default=None,
+        description=(
+            "CSV only: the file's columns kept as lab metadata (not API fields); a "
+            "mistyped counts column shows up here."
+        ),
+    )
+    lab_timezone: str | None = Field(
+        default=None,
+        description="CSV only: the zone of dates written without one.",
+    )
+    date_order: str | None = Field(
+        default=None,
+        description="CSV only: how 05.02.2026 is read (iso: refused; day-first).",
+    )
+    delimiter: str | None = Field(
+        default=None, description="CSV only: the delimiter found (',', ';', 'tab')."
+    )
 
 
 class OilSamplePublic(BaseModel):
@@ -109,6 +127,13 @@ class OilSamplePublic(BaseModel):
         description="[count per 100 mL]"
     )
     level: float = Field(description="Numeric erosion level (GJB420B level). [1]")
+    lab_metadata: dict[str, str] | None = Field(
+        default=None,
+        description=(
+            "Extra columns of the lab's CSV file (lab, water_ppm, comment ...), as "
+            "written; never used by the model."
+        ),
+    )
     created_at: datetime
 
 

@@ -62,6 +62,9 @@ class Prepared:
     contamination_class: str
     particle_counts_per_100ml: dict[str, float] | None
     level: float
+    lab_metadata: dict[str, str] | None = None
+    """Extra columns of a lab file, kept with the sample (never used by the model;
+    not part of a re-send's identity)."""
 
     def content(self) -> tuple[Any, ...]:
         """What must match for a re-send to be a no-op."""
@@ -85,6 +88,7 @@ class Prepared:
             "contamination_class": self.contamination_class,
             "particle_counts_per_100ml": self.particle_counts_per_100ml,
             "level": self.level,
+            "lab_metadata": self.lab_metadata,
             "created_at": now,
         }
 
@@ -594,6 +598,7 @@ def public(s: OilSample) -> dict[str, Any]:
         "contamination_class": s.contamination_class,
         "particle_counts_per_100ml": s.particle_counts_per_100ml,
         "level": s.level,
+        "lab_metadata": s.lab_metadata,
         "created_at": s.created_at,
     }
 

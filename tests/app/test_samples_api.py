@@ -205,11 +205,17 @@ def test_csv_batch(client):
         "/oil-samples/batch", content=text, headers={"content-type": "text/csv"}
     )
     assert r.status_code == 201, r.text
-    assert r.json() == {"created": 3, "unchanged": 0}
+    lab = {
+        "metadata_columns": [],
+        "lab_timezone": "UTC",
+        "date_order": "iso",
+        "delimiter": ",",
+    }
+    assert r.json() == {"created": 3, "unchanged": 0, **lab}
     r = client.post(
         "/oil-samples/batch", content=text, headers={"content-type": "text/csv"}
     )
-    assert r.json() == {"created": 0, "unchanged": 3}
+    assert r.json() == {"created": 0, "unchanged": 3, **lab}
     data = client.get("/valves/BV-1/oil-samples").json()["data"]
     assert data[1]["contamination_class"] == "6"
     assert data[2]["sample_id"] == '=HYPERLINK("x")'

@@ -76,3 +76,46 @@ def test_migrations_dir_lookup(tmp_path, monkeypatch):
     )
     with pytest.raises(FileNotFoundError, match="VALVE_LIFE_MIGRATIONS_DIR"):
         migrations.migrations_dir()
+
+
+def test_lab_metadata_revision_keeps_samples_both_ways(empty_db_url):
+    """0002 adds oil_samples.lab_metadata over existing rows and drops it again."""
+    migrations.upgrade(empty_db_url, "0001_create_valve_tables")
+    engine = create_engine(normalise_url(empty_db_url), poolclass=pool.NullPool)
+    row = (
+        "INSERT INTO oil_samples (sample_id, valve_id, sampled_at, flight_cycles, "
+        "contamination_standard, contamination_class, level, created_at) VALUES "
+        "('S-1', 'V-1', '2026-01-01 00:00:00', 10, 'GJB420B', '6', 6.0, "
+        "'2026-01-01 00:00:00')"
+    )
+    try:
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO valves (valve_id, valve_type, aircraft_registration, "
+                    "position, flight_cycles_at_install, flight_cycles, "
+                    "initial_clearance_um, revision, created_at, updated_at) VALUES "
+                    "('V-1', 'nfpsv-paper', 'B-1', 'left', 0, 10, 50.0, 1, "
+                    "'2026-01-01 00:00:00', '2026-01-01 00:00:00')"
+                )
+            )
+            conn.execute(text(row))
+        migrations.upgrade(empty_db_url, "0002_oil_sample_lab_metadata")
+        cols = {c["name"] for c in inspect(engine).get_columns("oil_samples")}
+        assert "lab_metadata" in cols
+        with engine.begin() as conn:
+            got = conn.execute(
+                text("SELECT sample_id, flight_cycles, lab_metadata FROM oil_samples")
+            ).all()
+        assert [tuple(r) for r in got] == [("S-1", 10, None)]
+        migrations.downgrade(empty_db_url, "0001_create_valve_tables")
+        engine.dispose()
+        cols = {c["name"] for c in inspect(engine).get_columns("oil_samples")}
+        assert "lab_metadata" not in cols
+        with engine.begin() as conn:
+            got = conn.execute(
+                text("SELECT sample_id, flight_cycles, level FROM oil_samples")
+            ).all()
+        assert [tuple(r) for r in got] == [("S-1", 10, 6.0)]
+    finally:
+        engine.dispose()

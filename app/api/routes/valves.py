@@ -8,7 +8,7 @@ from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import StateDep, WriterDep
-from app.core.errors import UnsupportedMediaType, field_error
+from app.core.errors import AppError, UnsupportedMediaType, field_error
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.oil_sample import (
@@ -19,6 +19,7 @@ from app.schemas.oil_sample import (
     OilSamplesPublic,
 )
 from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdate
+from app.services import lab_intake
 from app.services import samples as sample_service
 from app.services import valves as service
 
@@ -148,6 +149,7 @@ _CSV_EXAMPLE = (
     status_code=201,
     dependencies=[WriterDep],
     summary="Add a lab batch (JSON or CSV), all or nothing",
+    response_model_exclude_none=True,
     responses=error_responses(401, 404, 409, 413, 415, 422),
     openapi_extra={
         "requestBody": {
@@ -172,8 +174,8 @@ async def add_batch(request: Request, state: StateDep) -> Any:
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):
-        parse = sample_service.parse_csv_batch
-    elif content_type in ("application/json", "") or content_type.endswith("+json"):
+        return await run_in_threadpool(_add_lab_file, state, body)
+    if content_type in ("application/json", "") or content_type.endswith("+json"):
         parse = sample_service.parse_json_batch
     else:
         raise UnsupportedMediaType(
@@ -184,6 +186,25 @@ async def add_batch(request: Request, state: StateDep) -> Any:
     items = await run_in_threadpool(parse, body, limit)
     created, unchanged = await run_in_threadpool(sample_service.ingest, state.db, items)
     return {"created": created, "unchanged": unchanged}
+
+
+def _add_lab_file(state: Any, body: bytes) -> dict[str, Any]:
+    """A lab CSV file: parsed as labs write it, stored all or nothing."""
+    s = state.settings
+    lab = lab_intake.parse_lab_csv(
+        body,
+        lab_intake.LabSettings(
+            timezone=s.lab_timezone,
+            date_order=s.lab_date_order,
+            aliases=s.lab_column_aliases,
+        ),
+        s.max_batch_samples,
+    )
+    try:
+        created, unchanged = sample_service.ingest(state.db, lab.items)
+    except AppError as exc:
+        raise lab.enrich_error(exc) from None
+    return {"created": created, "unchanged": unchanged, **lab.answer()}
 
 
 # Make the batch schema part of the OpenAPI components.
