@@ -14,7 +14,6 @@ from fastapi.routing import APIRoute
 
 from app.core.errors import UnprocessableInput, field_error
 
-
 _CACHE_ATTR = "_valve_life_query_names"
 
 
@@ -47,7 +46,9 @@ async def reject_unknown_query(request: Request) -> None:
         return
     known = ", ".join(sorted(allowed)) or "none"
     fields = [
-        field_error(["query", name], f"unknown query parameter (this path takes: {known})")
+        field_error(
+            ["query", name], f"unknown query parameter (this path takes: {known})"
+        )
         for name in unknown
     ]
     names = ", ".join(repr(n) for n in unknown)

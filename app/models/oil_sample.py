@@ -17,7 +17,8 @@ class OilSample(Base):
     ``sample_id`` is the lab's id, unique across the fleet. ``contamination_class``
     is the given or derived class in ``contamination_standard``; ``level`` is the
     numeric erosion level the engine uses (GJB420B level). ``lab_metadata``: the
-    extra columns of the lab file it came in (never used by the model). The history index
+    extra columns of the lab file it came in (never used by the model). The history
+    index
     ``(valve_id, flight_cycles)`` makes a valve's history one indexed range read.
     """
 

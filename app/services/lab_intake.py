@@ -1,4 +1,4 @@
-"""Lab CSV files as labs write them (the ``text/csv`` body of ``POST /oil-samples/batch``).
+"""Lab CSV files as labs write them (``text/csv`` to ``POST /oil-samples/batch``).
 
 What is read (docs/service.md, "Lab files"):
 
@@ -309,9 +309,7 @@ def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFi
     first = text.split("\n", 1)[0]
     delimiter = _sniff(first)
     decimal_comma = delimiter in (";", "\t")
-    reader = csv.reader(
-        io.StringIO(text, newline=""), delimiter=delimiter, strict=True
-    )
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, strict=True)
     raw: list[tuple[int, list[str]]] = []
     try:
         line = 1

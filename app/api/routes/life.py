@@ -37,10 +37,13 @@ AtCycles = Query(
 )
 
 
-def FilterText(description: str) -> Any:  # noqa: N802 - a Query factory
+def FilterText(description: str) -> Any:
     """An optional exact-match text filter of the query string."""
     return Query(
-        default=None, min_length=1, max_length=128, pattern=r"^[^\x00]*$",
+        default=None,
+        min_length=1,
+        max_length=128,
+        pattern=r"^[^\x00]*$",
         description=description,
     )
 
