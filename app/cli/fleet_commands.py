@@ -125,9 +125,11 @@ def fleet_command(
             )
         )
         return
+    failed = sum(1 for e in entries if e["failed"])
     typer.echo(
         f"{total} valves: {len(entries)} ranked ({scenario} scenario), "
-        f"{len(without)} without oil samples, {len(errors)} failed"
+        f"{len(without)} without oil samples, {failed} failed (past the "
+        f"threshold), {len(errors)} not evaluated (model errors)"
     )
     if shown:
         typer.echo(HEADER)

@@ -317,6 +317,24 @@ def _distribution(
         )
 
 
+def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
+    """A failed valve's count where its clearance reached the threshold."""
+    with api_fields(LIFE_FIELDS, ("query",)):
+        res = engine_fleet.fleet_remaining_life(
+            None,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            np.asarray([0, len(h.cycles)]),
+            install_cycles=float(h.valve.flight_cycles_at_install),
+            initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(as_of),
+            threshold=th,
+            depth_per_cycle=k,
+        )
+    value = float(res.failure_flight_cycles[0])
+    return value if math.isfinite(value) else float(as_of)
+
+
 def remaining_life(
     state: ServiceState,
     session: Session | None,
@@ -354,13 +372,16 @@ def remaining_life(
     dist = _distribution(vt, h, as_of, scenario, th, k)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
+    failure_at = as_of + remaining
+    if det.failed:
+        failure_at = _crossing_count(h, as_of, th, k)
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
         "clearance_um": det.clearance / MICROMETRE,
         "threshold_clearance_um": th / MICROMETRE,
         "remaining_flight_cycles": _cycles(remaining),
-        "predicted_failure_flight_cycles": _cycles(as_of + remaining),
+        "predicted_failure_flight_cycles": _cycles(failure_at),
         "remaining_flight_cycles_p05": _cycles(dist.remaining_p05),
         "remaining_flight_cycles_p50": _cycles(dist.remaining_p50),
         "remaining_flight_cycles_p95": _cycles(dist.remaining_p95),
@@ -621,7 +642,11 @@ def fleet(
                     "clearance_um": float(res.clearance[i] / MICROMETRE),
                     "threshold_clearance_um": th / MICROMETRE,
                     "remaining_flight_cycles": remaining,
-                    "predicted_failure_flight_cycles": _cycles(as_of[i] + remaining),
+                    "predicted_failure_flight_cycles": _cycles(
+                        float(res.failure_flight_cycles[i])
+                        if failed
+                        else as_of[i] + remaining
+                    ),
                     "failed": failed,
                 }
             )

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any
+from datetime import date
+from typing import Any, Literal
 
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 
 from app.api.deps import StateDep
 from app.schemas.common import ID_PATTERN
+from app.schemas.due import Basis, DuePublic
 from app.schemas.errors import error_responses
 from app.schemas.life import (
     ClearancePublic,
@@ -20,7 +22,7 @@ from app.schemas.life import (
     ServiceLifeRequest,
 )
 from app.schemas.simulation import StepResponsePublic
-from app.services import life, simulation
+from app.services import due, life, simulation
 
 router = APIRouter(tags=["life"])
 ValveId = Path(
@@ -151,6 +153,83 @@ def fleet(
             position=position,
             valve_type=valve_type,
         )
+
+
+@router.get(
+    "/fleet/due",
+    response_model=DuePublic,
+    summary="Due list: valves to replace by flight cycles or date, per aircraft",
+    responses={
+        200: {
+            "content": {"text/csv": {"schema": {"type": "string"}}},
+            "description": "JSON, or CSV with Accept: text/csv or format=csv.",
+        }
+    }
+    | error_responses(422),
+)
+def fleet_due(
+    request: Request,
+    state: StateDep,
+    within_flight_cycles: int | None = Query(
+        default=None,
+        ge=0,
+        le=2_000_000_000,
+        description="Due: at most this many cycles left on the basis. [flight cycles]",
+    ),
+    before: date | None = Query(
+        default=None,
+        description=(
+            "Due: the due date falls before this date (YYYY-MM-DD); also gives each "
+            "valve's probability of failure before it. With within_flight_cycles, "
+            "either makes a valve due."
+        ),
+    ),
+    aircraft_registration: str | None = FilterText("Only valves of this aircraft."),
+    position: str | None = FilterText("Only valves at this position."),
+    valve_type: str | None = FilterText("Only valves of this type."),
+    basis: Basis = Query(
+        default="p05",
+        description=(
+            "Remaining cycles to plan on: p05 (default, the cautious side), p50 or "
+            "deterministic."
+        ),
+    ),
+    scenario: Scenario = Query(default="hold"),
+    include_later: bool = Query(
+        default=False,
+        description=(
+            "With within_flight_cycles or before: list the valves beyond them too "
+            "(band 'later')."
+        ),
+    ),
+    format: Literal["json", "csv"] | None = Query(
+        default=None, description="csv: the rows as CSV (as Accept: text/csv)."
+    ),
+) -> Any:
+    """Without within_flight_cycles and before, every valve (band overdue or
+    later); with them, the overdue and due ones. Rows grouped by aircraft in
+    work_packages. Dates come from each aircraft's utilisation (window stated)."""
+    answer = due.due_list(
+        state,
+        within_flight_cycles=within_flight_cycles,
+        before=before,
+        aircraft_registration=aircraft_registration,
+        position=position,
+        valve_type=valve_type,
+        basis=basis,
+        scenario=scenario,
+        only_due=False if include_later else None,
+    )
+    wants_csv = format == "csv" or (
+        format is None and "text/csv" in request.headers.get("accept", "")
+    )
+    if wants_csv:
+        return Response(
+            due.due_csv(answer),
+            media_type="text/csv; charset=utf-8",
+            headers={"Content-Disposition": 'attachment; filename="due-list.csv"'},
+        )
+    return answer
 
 
 @router.post(

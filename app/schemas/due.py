@@ -1,0 +1,112 @@
+"""The due list (``GET /fleet/due``)."""
+
+from datetime import date, datetime
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from app.schemas.life import Scenario, TypeNotEvaluated
+
+Basis = Literal["p05", "p50", "deterministic"]
+Band = Literal["overdue", "due", "later"]
+
+
+class UtilisationPublic(BaseModel):
+    """An aircraft's utilisation and the readings it rests on."""
+
+    cycles_per_day: float = Field(description="[flight cycles / day]")
+    window_start: datetime = Field(description="First reading used.")
+    window_end: datetime = Field(description="Latest reading: the anchor of dates.")
+    window_days: float = Field(description="[days]")
+    readings: int = Field(description="Readings in the window.")
+    anchor_flight_cycles: int = Field(
+        description="The counter at window_end. [flight cycles]"
+    )
+    source: str = Field(
+        description="'oil samples' (the samples' dates and counts) or 'counter'."
+    )
+
+
+class DueRow(BaseModel):
+    """One valve of the due list."""
+
+    valve_id: str
+    valve_type: str
+    aircraft_registration: str | None
+    position: str | None
+    band: Band = Field(
+        description=(
+            "overdue: failed, or no cycles left on the basis; due: within the "
+            "window asked for; later: beyond it."
+        )
+    )
+    failed: bool = Field(description="The deterministic clearance is past threshold.")
+    as_of_flight_cycles: int = Field(description="[flight cycles]")
+    clearance_um: float = Field(description="[µm]")
+    threshold_clearance_um: float = Field(description="[µm]")
+    remaining_flight_cycles: int = Field(description="Deterministic. [flight cycles]")
+    remaining_flight_cycles_p05: int = Field(
+        description="Fleet Monte Carlo 5th percentile. [flight cycles]"
+    )
+    remaining_flight_cycles_p50: int = Field(description="[flight cycles]")
+    remaining_flight_cycles_p95: int = Field(description="[flight cycles]")
+    planning_remaining_flight_cycles: int = Field(
+        description="The remaining cycles on the basis asked for. [flight cycles]"
+    )
+    predicted_failure_flight_cycles: int = Field(
+        description=(
+            "Counter at failure on the basis (failed valves: the count where the "
+            "threshold was crossed). [flight cycles]"
+        )
+    )
+    due_date: date | None = Field(
+        description="When the counter reaches it at the aircraft's utilisation."
+    )
+    probability_failure_before: float | None = Field(
+        description="P(failure before `before`), with the utilisation. [1]"
+    )
+    cycles_per_day: float | None = Field(description="[flight cycles / day]")
+    utilisation: UtilisationPublic | None
+
+
+class WorkPackageValve(BaseModel):
+    """A valve in a work package."""
+
+    valve_id: str
+    position: str | None
+    band: Band
+    due_date: date | None
+    planning_remaining_flight_cycles: int = Field(description="[flight cycles]")
+
+
+class WorkPackage(BaseModel):
+    """What is due on one aircraft."""
+
+    aircraft_registration: str | None
+    count: int
+    overdue: int
+    valves: list[WorkPackageValve]
+    earliest_due_date: date | None
+    fewest_remaining_flight_cycles: int = Field(description="[flight cycles]")
+    cycles_per_day: float | None = Field(description="[flight cycles / day]")
+    utilisation: UtilisationPublic | None
+
+
+class DuePublic(BaseModel):
+    """Valves due for replacement, fewest remaining cycles (on the basis) first."""
+
+    basis: Basis
+    scenario: Scenario
+    within_flight_cycles: int | None
+    before: date | None
+    count: int
+    data: list[DueRow]
+    work_packages: list[WorkPackage]
+    expected_failures_before: float | None = Field(
+        description=(
+            "Expected failures before `before`: the sum of the probabilities of "
+            "every valve the filters match (listed as due or not)."
+        )
+    )
+    valves_without_samples: int
+    types_not_evaluated: list[TypeNotEvaluated]

@@ -1,0 +1,425 @@
+"""The due list: what to replace, by when, on which aircraft (``GET /fleet/due``).
+
+For every valve with samples: remaining flight cycles (deterministic and the
+fleet Monte Carlo's p05/p50/p95, :func:`engine.fleet.fleet_life_distribution`, one
+vectorised pass per valve type), the count at failure on the planning basis
+(p05 by default: plan on the cautious side), the date it is reached at the
+aircraft's utilisation (:mod:`app.services.utilisation`; until aircraft carry a
+counter history, from the dates and counts of the oil samples of the valves on the
+aircraft), and the probability of failure before a date. Rows are grouped by
+aircraft as work packages.
+
+The fleet's forecast is computed once per fleet state and scenario: the key is
+the number of valves and the sum of their revisions (every change to a valve or
+its samples raises its revision), read in one aggregate query; filters, basis and
+dates are applied to the memoised forecast.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from datetime import UTC, date, datetime
+from typing import Any, Literal
+
+import numpy as np
+from sqlalchemy import func, select
+
+from app.core.errors import AppError
+from app.models import OilSample, Valve
+from app.services.engine_errors import api_fields
+from app.services.life import depth_per_cycle, threshold_m
+from app.services.state import ServiceState
+from app.services.utilisation import Utilisation, utilisation
+from engine import fleet as engine_fleet
+from engine.forecast import Forecast
+from engine.units import MICROMETRE
+
+Basis = Literal["p05", "p50", "deterministic"]
+_INT_CAP = 2_000_000_000
+_VALVES = Valve.__table__
+_SAMPLES = OilSample.__table__
+
+
+def _whole(value: float) -> int:
+    if not math.isfinite(value):
+        return _INT_CAP
+    return int(min(max(math.floor(value), 0), _INT_CAP))
+
+
+@dataclass(slots=True)
+class _TypeForecast:
+    type_id: str
+    index: list[int]  # positions in the fleet's valve list
+    dist: engine_fleet.FleetLifeDistribution
+    threshold_um: float
+
+
+@dataclass(slots=True)
+class FleetForecast:
+    """The memoised forecast of the whole fleet for one scenario."""
+
+    valves: list[Any]
+    groups: list[_TypeForecast]
+    utilisation: dict[str, Utilisation | None]
+    without_samples: int
+    not_evaluated: list[dict[str, Any]]
+    as_of: dict[str, int]
+
+
+def fleet_key(state: ServiceState) -> tuple[int, int]:
+    """``(valves, sum of revisions)``: changes whenever any valve or sample does."""
+    with state.db.engine.connect() as conn:
+        row = conn.execute(
+            select(func.count(), func.coalesce(func.sum(_VALVES.c.revision), 0))
+        ).one()
+    return int(row[0]), int(row[1])
+
+
+def _aircraft_key(valve: Any) -> str:
+    reg = valve.aircraft_registration
+    return reg if reg else f"valve {valve.valve_id}"
+
+
+def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
+    with state.db.engine.connect() as conn:
+        valves = conn.execute(select(_VALVES).order_by(_VALVES.c.valve_id)).all()
+        rows = conn.execute(
+            select(
+                _SAMPLES.c.valve_id,
+                _SAMPLES.c.flight_cycles,
+                _SAMPLES.c.level,
+                _SAMPLES.c.sampled_at,
+            ).order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles)
+        ).all()
+    by_valve: dict[str, list[Any]] = {}
+    for r in rows:
+        by_valve.setdefault(r.valve_id, []).append(r)
+    readings: dict[str, list[tuple[datetime, int]]] = {}
+    for v in valves:
+        for r in by_valve.get(v.valve_id, ()):
+            at = r.sampled_at
+            if at.tzinfo is None:  # SQLite through a Core select
+                at = at.replace(tzinfo=UTC)
+            readings.setdefault(_aircraft_key(v), []).append((at, r.flight_cycles))
+    util = {
+        key: utilisation(points, source="oil samples")
+        for key, points in readings.items()
+    }
+    groups: dict[str, list[int]] = {}
+    without = 0
+    for i, v in enumerate(valves):
+        if v.valve_id in by_valve:
+            groups.setdefault(v.valve_type, []).append(i)
+        else:
+            without += 1
+    out: list[_TypeForecast] = []
+    not_evaluated: list[dict[str, Any]] = []
+    as_of: dict[str, int] = {}
+    for type_id, index in groups.items():
+        members = [valves[i] for i in index]
+        try:
+            vt = state.types.resolve(None, type_id)
+            th = threshold_m(state, type_id, vt)
+            ks = [
+                depth_per_cycle(state, type_id, vt, v.initial_clearance_um)
+                for v in members
+            ]
+        except AppError as exc:
+            not_evaluated.append(
+                {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
+            )
+            continue
+        cycles: list[float] = []
+        levels: list[float] = []
+        offsets = [0]
+        counts = []
+        for v in members:
+            samples = by_valve[v.valve_id]
+            cycles.extend(float(r.flight_cycles) for r in samples)
+            levels.extend(float(r.level) for r in samples)
+            offsets.append(len(cycles))
+            now = int(max(v.flight_cycles, samples[-1].flight_cycles))
+            counts.append(float(now))
+            as_of[v.valve_id] = now
+        with api_fields({}):
+            dist = engine_fleet.fleet_life_distribution(
+                vt,
+                np.asarray(cycles),
+                np.asarray(levels),
+                np.asarray(offsets),
+                install_cycles=np.asarray(
+                    [float(v.flight_cycles_at_install) for v in members]
+                ),
+                initial_clearance=np.asarray(
+                    [v.initial_clearance_um * MICROMETRE for v in members]
+                ),
+                as_of_cycles=np.asarray(counts),
+                forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
+                threshold=th,
+                depth_per_cycle=np.asarray(ks),
+                valve_ids=[v.valve_id for v in members],
+            )
+        out.append(_TypeForecast(type_id, index, dist, th / MICROMETRE))
+    return FleetForecast(valves, out, util, without, not_evaluated, as_of)
+
+
+def fleet_forecast(state: ServiceState, scenario: str) -> FleetForecast:
+    """The fleet's forecast, memoised per fleet state and scenario."""
+    key = ("fleet-forecast", *fleet_key(state), scenario)
+    hit: FleetForecast | None = state.answers.get(key)
+    if hit is None:
+        hit = _forecast(state, scenario)
+        state.answers.put(key, hit)
+    return hit
+
+
+def _util_public(u: Utilisation | None) -> dict[str, Any] | None:
+    if u is None:
+        return None
+    return {
+        "cycles_per_day": round(u.cycles_per_day, 4),
+        "window_start": u.window_start,
+        "window_end": u.window_end,
+        "window_days": round(u.window_days, 3),
+        "readings": u.readings,
+        "anchor_flight_cycles": u.anchor_flight_cycles,
+        "source": u.source,
+    }
+
+
+def due_list(
+    state: ServiceState,
+    *,
+    within_flight_cycles: int | None = None,
+    before: date | None = None,
+    aircraft_registration: str | None = None,
+    position: str | None = None,
+    valve_type: str | None = None,
+    basis: Basis = "p05",
+    scenario: str = "hold",
+    only_due: bool | None = None,
+) -> dict[str, Any]:
+    """``GET /fleet/due`` as a dict (see the module docstring).
+
+    ``only_due``: list only overdue and due valves (default: when
+    ``within_flight_cycles`` or ``before`` is given).
+    """
+    fc = fleet_forecast(state, scenario)
+    if only_due is None:
+        only_due = within_flight_cycles is not None or before is not None
+    rows: list[dict[str, Any]] = []
+    expected = 0.0
+    for g in fc.groups:
+        dist = g.dist
+        det = dist.deterministic
+        p05, p50, p95 = dist.quantile(0.05), dist.quantile(0.5), dist.quantile(0.95)
+        horizon = None
+        if before is not None:
+            horizon = np.full(len(g.index), np.nan)
+            for j, i in enumerate(g.index):
+                u = fc.utilisation.get(_aircraft_key(fc.valves[i]))
+                if u is not None:
+                    v = fc.valves[i]
+                    horizon[j] = u.cycles_at(before) - fc.as_of[v.valve_id]
+            with np.errstate(invalid="ignore"):
+                p_before = dist.probability_within(np.nan_to_num(horizon, nan=-1.0))
+            p_before = np.where(np.isnan(horizon), np.nan, p_before)
+        for j, i in enumerate(g.index):
+            v = fc.valves[i]
+            if aircraft_registration is not None and (
+                v.aircraft_registration != aircraft_registration
+            ):
+                continue
+            if position is not None and v.position != position:
+                continue
+            if valve_type is not None and v.valve_type != valve_type:
+                continue
+            failed = bool(det.failed[j])
+            as_of = fc.as_of[v.valve_id]
+            det_left = 0 if failed else _whole(det.remaining_flight_cycles_exact[j])
+            q = {
+                "p05": 0 if failed else _whole(p05[j]),
+                "p50": 0 if failed else _whole(p50[j]),
+                "p95": 0 if failed else _whole(p95[j]),
+                "deterministic": det_left,
+            }
+            planning = q[basis]
+            if failed:
+                failure_at = _whole(det.failure_flight_cycles[j])
+            else:
+                failure_at = min(as_of + planning, _INT_CAP)
+            u = fc.utilisation.get(_aircraft_key(v))
+            due_date = u.date_at(failure_at) if u is not None else None
+            prob = None
+            if before is not None and not math.isnan(float(p_before[j])):
+                prob = 1.0 if failed else round(float(p_before[j]), 4)
+                expected += prob
+            if failed or planning <= 0:
+                band = "overdue"
+            elif (
+                within_flight_cycles is not None and planning <= within_flight_cycles
+            ) or (before is not None and due_date is not None and due_date < before):
+                band = "due"
+            else:
+                band = "later"
+            if only_due and band == "later":
+                continue
+            rows.append(
+                {
+                    "valve_id": v.valve_id,
+                    "valve_type": v.valve_type,
+                    "aircraft_registration": v.aircraft_registration,
+                    "position": v.position,
+                    "band": band,
+                    "failed": failed,
+                    "as_of_flight_cycles": as_of,
+                    "clearance_um": float(det.clearance[j] / MICROMETRE),
+                    "threshold_clearance_um": g.threshold_um,
+                    "remaining_flight_cycles": det_left,
+                    "remaining_flight_cycles_p05": q["p05"],
+                    "remaining_flight_cycles_p50": q["p50"],
+                    "remaining_flight_cycles_p95": q["p95"],
+                    "planning_remaining_flight_cycles": planning,
+                    "predicted_failure_flight_cycles": failure_at,
+                    "due_date": due_date,
+                    "probability_failure_before": prob,
+                    "cycles_per_day": (
+                        round(u.cycles_per_day, 4) if u is not None else None
+                    ),
+                    "utilisation": _util_public(u),
+                }
+            )
+    rows.sort(key=lambda r: (r["planning_remaining_flight_cycles"], r["valve_id"]))
+    return {
+        "basis": basis,
+        "scenario": scenario,
+        "within_flight_cycles": within_flight_cycles,
+        "before": before,
+        "count": len(rows),
+        "data": rows,
+        "work_packages": _work_packages(rows),
+        "expected_failures_before": round(expected, 4) if before else None,
+        "valves_without_samples": fc.without_samples,
+        "types_not_evaluated": fc.not_evaluated,
+    }
+
+
+def _work_packages(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    packages: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        reg = r["aircraft_registration"]
+        key = reg if reg else f"valve {r['valve_id']}"
+        p = packages.setdefault(
+            key,
+            {
+                "aircraft_registration": reg,
+                "count": 0,
+                "valves": [],
+                "overdue": 0,
+                "earliest_due_date": None,
+                "fewest_remaining_flight_cycles": None,
+                "cycles_per_day": r["cycles_per_day"],
+                "utilisation": r["utilisation"],
+            },
+        )
+        p["count"] += 1
+        p["valves"].append(
+            {
+                "valve_id": r["valve_id"],
+                "position": r["position"],
+                "band": r["band"],
+                "due_date": r["due_date"],
+                "planning_remaining_flight_cycles": r[
+                    "planning_remaining_flight_cycles"
+                ],
+            }
+        )
+        p["overdue"] += r["band"] == "overdue"
+        d = r["due_date"]
+        if d is not None and (
+            p["earliest_due_date"] is None or d < p["earliest_due_date"]
+        ):
+            p["earliest_due_date"] = d
+        left = r["planning_remaining_flight_cycles"]
+        if (
+            p["fewest_remaining_flight_cycles"] is None
+            or left < (p["fewest_remaining_flight_cycles"])
+        ):
+            p["fewest_remaining_flight_cycles"] = left
+    return sorted(
+        packages.values(),
+        key=lambda p: (
+            p["fewest_remaining_flight_cycles"],
+            str(p["aircraft_registration"]),
+        ),
+    )
+
+
+# ----------------------------------------------------------------------- CSV
+CSV_COLUMNS = (
+    "valve_id",
+    "aircraft_registration",
+    "position",
+    "valve_type",
+    "band",
+    "failed",
+    "as_of_flight_cycles",
+    "remaining_flight_cycles",
+    "remaining_flight_cycles_p05",
+    "remaining_flight_cycles_p50",
+    "remaining_flight_cycles_p95",
+    "planning_remaining_flight_cycles",
+    "predicted_failure_flight_cycles",
+    "due_date",
+    "probability_failure_before",
+    "cycles_per_day",
+    "utilisation_window_start",
+    "utilisation_window_end",
+    "utilisation_source",
+    "clearance_um",
+    "threshold_clearance_um",
+)
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def safe_cell(value: Any) -> Any:
+    """A CSV cell a spreadsheet will not run as a formula.
+
+    Text beginning with ``=``, ``+``, ``-``, ``@`` (or a tab or carriage return)
+    gets a leading apostrophe (OWASP's advice for CSV injection); numbers stay
+    numbers, booleans are ``true``/``false``, None is an empty cell.
+    """
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return value
+    if isinstance(value, datetime):
+        return value.isoformat()
+    if isinstance(value, date):
+        return value.isoformat()
+    text = str(value)
+    if text.startswith(_FORMULA_START):
+        return "'" + text
+    return text
+
+
+def due_csv(answer: dict[str, Any]) -> str:
+    """The due list's rows as CSV (one valve a row, ``CSV_COLUMNS``)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\r\n")
+    writer.writerow(CSV_COLUMNS)
+    for r in answer["data"]:
+        u = r["utilisation"] or {}
+        flat = {
+            **r,
+            "utilisation_window_start": u.get("window_start"),
+            "utilisation_window_end": u.get("window_end"),
+            "utilisation_source": u.get("source"),
+        }
+        writer.writerow([safe_cell(flat[c]) for c in CSV_COLUMNS])
+    return out.getvalue()

@@ -1,0 +1,223 @@
+"""GET /fleet/due: the due list with dates, probabilities, work packages and CSV,
+through the real HTTP stack on SQLite and PostgreSQL."""
+
+from __future__ import annotations
+
+import csv
+import io
+from datetime import date, timedelta
+
+import pytest
+
+from tests.app.factories import assert_envelope, create_valve
+
+# three aircraft; each sample's date is day (cycles / 100): 100 cycles a day
+LAYOUT = [
+    ("V-A1", "B-6030", "left main gear", "nfpsv-paper", (6, 9, 9)),
+    ("V-A2", "B-6030", "right main gear", "nfpsv-paper", (6, 7, 7)),
+    ("V-B1", "B-6021", "left main gear", "nfpsv-paper", (6, 8, 8)),
+    ("V-C1", "@SUM(1+1)", "=cmd|' /C calc'!A0", "nfpsv-steel", (6, 6, 6)),
+]
+COUNTS = (0, 1000, 3000)
+DAY0 = date(2026, 1, 1)
+
+
+def _day(cycles: int) -> date:
+    return DAY0 + timedelta(days=cycles // 100)
+
+
+def _fleet(client):
+    for vid, reg, pos, vtype, levels in LAYOUT:
+        create_valve(
+            client, vid, aircraft_registration=reg, position=pos, valve_type=vtype
+        )
+        samples = [
+            {
+                "valve_id": vid,
+                "sample_id": f"{vid}-{c}",
+                "sampled_at": f"{_day(c).isoformat()}T00:00:00Z",
+                "flight_cycles": c,
+                "contamination_standard": "GJB420B",
+                "contamination_class": str(lv),
+            }
+            for c, lv in zip(COUNTS, levels, strict=True)
+        ]
+        r = client.post("/oil-samples/batch", json={"samples": samples})
+        assert r.status_code == 201, r.text
+    create_valve(client, "V-NONE", aircraft_registration="B-6030")
+
+
+def _due(client, **params):
+    r = client.get("/fleet/due", params=params)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def test_rows_agree_with_the_valves_answers_and_dates_follow_utilisation(client):
+    _fleet(client)
+    body = _due(client)
+    assert body["basis"] == "p05"
+    assert body["valves_without_samples"] == 1
+    assert {r["valve_id"] for r in body["data"]} == {v[0] for v in LAYOUT}
+    lefts = [r["planning_remaining_flight_cycles"] for r in body["data"]]
+    assert lefts == sorted(lefts)
+    for row in body["data"]:
+        one = client.get(f"/valves/{row['valve_id']}/remaining-life").json()
+        assert row["remaining_flight_cycles"] == one["remaining_flight_cycles"]
+        assert row["as_of_flight_cycles"] == one["as_of_flight_cycles"] == 3000
+        assert row["remaining_flight_cycles_p50"] == pytest.approx(
+            one["remaining_flight_cycles_p50"], rel=0.06, abs=100
+        )
+        assert row["remaining_flight_cycles_p05"] == pytest.approx(
+            one["remaining_flight_cycles_p05"], rel=0.15, abs=400
+        )
+        assert (
+            row["planning_remaining_flight_cycles"]
+            == row["remaining_flight_cycles_p05"]
+        )
+        u = row["utilisation"]
+        assert u["cycles_per_day"] == pytest.approx(100.0)
+        assert u["source"] == "oil samples"
+        assert u["window_end"].startswith(_day(3000).isoformat())
+        assert u["window_start"].startswith(DAY0.isoformat())
+        assert u["anchor_flight_cycles"] == 3000
+        failure = row["predicted_failure_flight_cycles"]
+        assert failure == 3000 + row["planning_remaining_flight_cycles"]
+        expected = _day(3000) + timedelta(days=(failure - 3000) / 100.0)
+        assert date.fromisoformat(row["due_date"]) == expected
+
+
+def test_within_and_before_select_due_valves_either_way(client):
+    _fleet(client)
+    everything = {r["valve_id"]: r for r in _due(client, basis="deterministic")["data"]}
+    det = sorted(everything.values(), key=lambda r: r["remaining_flight_cycles"])
+    n = det[1]["remaining_flight_cycles"]
+    within = _due(client, within_flight_cycles=n, basis="deterministic")
+    assert [r["valve_id"] for r in within["data"]] == [r["valve_id"] for r in det[:2]]
+    assert {r["band"] for r in within["data"]} <= {"due", "overdue"}
+    # before: valves whose due date falls before it
+    cut = date.fromisoformat(det[2]["due_date"])
+    before = _due(client, before=cut.isoformat(), basis="deterministic")
+    assert [r["valve_id"] for r in before["data"]] == [r["valve_id"] for r in det[:2]]
+    for r in before["data"]:
+        assert date.fromisoformat(r["due_date"]) < cut
+        assert 0.0 <= r["probability_failure_before"] <= 1.0
+    # both: either makes a valve due
+    small = det[0]["remaining_flight_cycles"]
+    both = _due(
+        client,
+        within_flight_cycles=small,
+        before=cut.isoformat(),
+        basis="deterministic",
+    )
+    assert [r["valve_id"] for r in both["data"]] == [r["valve_id"] for r in det[:2]]
+    # expected failures: over every valve the filters match, listed or not
+    assert both["expected_failures_before"] == before["expected_failures_before"]
+    assert both["expected_failures_before"] >= sum(
+        r["probability_failure_before"] for r in both["data"]
+    )
+    # probability grows with the date
+    p_near = _due(
+        client, before=_day(3100).isoformat(), basis="p50", include_later="true"
+    )
+    p_far = _due(
+        client, before=_day(90_000).isoformat(), basis="p50", include_later="true"
+    )
+    assert {r["band"] for r in p_near["data"]} >= {"later"}
+    assert len(p_near["data"]) == len(LAYOUT)
+    near = {r["valve_id"]: r["probability_failure_before"] for r in p_near["data"]}
+    far = {r["valve_id"]: r["probability_failure_before"] for r in p_far["data"]}
+    for vid, p in near.items():
+        assert far[vid] >= p
+    assert far["V-A1"] == 1.0 > near["V-A1"]
+    # the cautious basis makes more valves due than the median
+    p05 = _due(client, within_flight_cycles=n)["count"]
+    p50 = _due(client, within_flight_cycles=n, basis="p50")["count"]
+    assert p05 >= p50
+
+
+def test_filters_and_work_packages(client):
+    _fleet(client)
+    b6030 = _due(client, aircraft_registration="B-6030")
+    assert {r["valve_id"] for r in b6030["data"]} == {"V-A1", "V-A2"}
+    (package,) = b6030["work_packages"]
+    assert package["aircraft_registration"] == "B-6030"
+    assert package["count"] == 2
+    assert [v["valve_id"] for v in package["valves"]] == [
+        r["valve_id"] for r in b6030["data"]
+    ]
+    assert package["earliest_due_date"] == min(r["due_date"] for r in b6030["data"])
+    left = _due(client, position="left main gear")
+    assert {r["valve_id"] for r in left["data"]} == {"V-A1", "V-B1"}
+    steel = _due(client, valve_type="nfpsv-steel")
+    assert [r["valve_id"] for r in steel["data"]] == ["V-C1"]
+    every = _due(client)
+    regs = [p["aircraft_registration"] for p in every["work_packages"]]
+    assert sorted(regs) == sorted({v[1] for v in LAYOUT})
+    assert sum(p["count"] for p in every["work_packages"]) == every["count"]
+    assert_envelope(client.get("/fleet/due", params={"basis": "p10"}), 422)
+    assert_envelope(client.get("/fleet/due", params={"before": "05.02.2026"}), 422)
+    assert_envelope(client.get("/fleet/due", params={"aircraft": "B-6030"}), 422)
+
+
+def test_csv_by_accept_or_format_is_formula_safe_and_numbers_stay_numbers(client):
+    _fleet(client)
+    json_rows = {r["valve_id"]: r for r in _due(client)["data"]}
+    by_accept = client.get("/fleet/due", headers={"Accept": "text/csv"})
+    by_format = client.get("/fleet/due", params={"format": "csv"})
+    for r in (by_accept, by_format):
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"].startswith("text/csv")
+    assert by_accept.text == by_format.text
+    rows = list(csv.DictReader(io.StringIO(by_format.text)))
+    assert {r["valve_id"] for r in rows} == set(json_rows)
+    for r in rows:
+        j = json_rows[r["valve_id"]]
+        assert int(r["remaining_flight_cycles_p05"]) == j["remaining_flight_cycles_p05"]
+        assert (
+            int(r["predicted_failure_flight_cycles"])
+            == (j["predicted_failure_flight_cycles"])
+        )
+        assert r["due_date"] == j["due_date"]
+    steel = next(r for r in rows if r["valve_id"] == "V-C1")
+    assert steel["aircraft_registration"] == "'@SUM(1+1)"
+    assert steel["position"] == "'=cmd|' /C calc'!A0"
+    raw = by_format.text.splitlines()
+    line = next(x for x in raw if x.startswith("V-C1,"))
+    assert f",{json_rows['V-C1']['as_of_flight_cycles']}," in line  # unquoted
+    assert_envelope(client.get("/fleet/due", params={"format": "xlsx"}), 422)
+
+
+def test_memoised_due_list_follows_every_change_and_failed_valves_count_back(client):
+    _fleet(client)
+    first = {r["valve_id"]: r for r in _due(client)["data"]}
+    # a much dirtier sample on V-B1 at 60,000 cycles: it fails
+    r = client.post(
+        "/oil-samples/batch",
+        json={
+            "samples": [
+                {
+                    "valve_id": "V-B1",
+                    "sample_id": "V-B1-late",
+                    "sampled_at": f"{_day(60_000).isoformat()}T00:00:00Z",
+                    "flight_cycles": 60_000,
+                    "contamination_standard": "GJB420B",
+                    "contamination_class": "10",
+                }
+            ]
+        },
+    )
+    assert r.status_code == 201, r.text
+    second = {r["valve_id"]: r for r in _due(client)["data"]}
+    assert first["V-B1"]["failed"] is False
+    row = second["V-B1"]
+    assert row["failed"] is True
+    assert row["band"] == "overdue"
+    one = client.get("/valves/V-B1/remaining-life").json()
+    assert one["failed"] is True
+    # failed: the count where the threshold was crossed, not today's count
+    assert row["predicted_failure_flight_cycles"] < row["as_of_flight_cycles"]
+    assert (
+        row["predicted_failure_flight_cycles"] == one["predicted_failure_flight_cycles"]
+    )
+    assert second["V-A1"] == first["V-A1"]
