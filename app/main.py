@@ -10,6 +10,7 @@ from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 import app as app_package
 from app.api.routes import health, life, simulations, valve_types, valves
@@ -73,7 +74,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             db.dispose()
 
-    application = FastAPI(
+    # Swagger UI and ReDoc from the assets fastapi-offline ships (no CDN: /docs
+    # and /redoc work on networks that block them).
+    application = FastAPIOffline(
         title="valve-life",
         version=app_package.__version__,
         description=DESCRIPTION,

@@ -113,9 +113,9 @@ def live_server() -> Iterator[LiveServer]:
         shutil.rmtree(root, ignore_errors=True)
 
 
-@pytest.fixture(scope="session")
-def browser() -> Iterator[Any]:
-    """Headless Debian Chromium through selenium 4 (nothing downloaded)."""
+def start_chromium(*extra_flags: str) -> tuple[Any, str]:
+    """A headless Debian Chromium through selenium 4 (nothing downloaded) and its
+    profile directory; ``extra_flags`` are added to the command line."""
     os.environ["SE_OFFLINE"] = "true"
     for binary in (CHROMIUM, CHROMEDRIVER):
         if not os.access(binary, os.X_OK):
@@ -143,6 +143,7 @@ def browser() -> Iterator[Any]:
         "--hide-scrollbars",
         "--window-size=1280,1000",
         f"--user-data-dir={profile}",
+        *extra_flags,
     ):
         options.add_argument(flag)
     try:
@@ -151,6 +152,30 @@ def browser() -> Iterator[Any]:
         shutil.rmtree(profile, ignore_errors=True)
         _unavailable(f"Chromium did not start: {exc.msg}")
     driver.set_page_load_timeout(60)
+    return driver, profile
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Any]:
+    """Headless Debian Chromium through selenium 4 (nothing downloaded)."""
+    driver, profile = start_chromium()
+    try:
+        yield driver
+    finally:
+        driver.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def offline_browser() -> Iterator[Any]:
+    """Chromium that reaches nothing but 127.0.0.1: every other host resolves to
+    nothing and every other request goes to a dead proxy (an airline network that
+    blocks CDNs, and worse)."""
+    driver, profile = start_chromium(
+        "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+        "--proxy-server=http://127.0.0.1:9",
+        "--proxy-bypass-list=127.0.0.1",
+    )
     try:
         yield driver
     finally:
