@@ -85,6 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     application.state.service = state
     add_exception_handlers(application)
+    ui_routes.add_page_error_handlers(application)
     application.include_router(health.router)
     application.include_router(valve_types.router)
     application.include_router(valves.router)

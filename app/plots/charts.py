@@ -220,7 +220,7 @@ def _threshold_line(ax: Axes, threshold_um: float) -> None:
         color=INK,
         linestyle=(0, (9, 3, 2, 3)),
         linewidth=1.8,
-        label=f"failure threshold {threshold_um:.2f} µm",
+        label=f"failure threshold {threshold_um:.3f} µm",
     )
 
 
@@ -300,7 +300,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     hi = max(data.threshold_clearance_um, max(data.clearance_um, default=-math.inf))
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)
-    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_xlabel("Flight cycles")
     ax.set_ylabel("Nozzle-flapper clearance [µm]")
     # Wear climbs from the lower left to the right: the middle left is free.
     ax.legend(loc="center left", fontsize=8, framealpha=0.9)
@@ -308,7 +308,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         "Markers: oil samples, labelled with their contamination level", fontsize=9
     )
     desc = (
-        f"Nozzle-flapper clearance [µm] against flight cycles [cycles] with "
+        f"Nozzle-flapper clearance [µm] against flight cycles with "
         f"{len(xs)} oil samples marked; threshold {data.threshold_clearance_um:.2f} µm."
     )
     return _finish(fig, title, fmt, desc)
@@ -352,14 +352,27 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
                 linestyle=ls,
                 linewidth=1.0,
             )
-    ax.plot(
-        data.median.flight_cycles,
-        data.median.clearance_um,
-        color=INK,
-        linestyle="--",
-        linewidth=1.6,
-        label="median forecast",
-    )
+    if len(data.median.flight_cycles) >= 2:
+        ax.plot(
+            data.median.flight_cycles,
+            data.median.clearance_um,
+            color=INK,
+            linestyle="--",
+            linewidth=1.6,
+            label="median forecast",
+        )
+    else:
+        # A failed valve has no path ahead: mark where it is now instead of a
+        # legend entry for a line that is not drawn.
+        ax.plot(
+            data.median.flight_cycles,
+            data.median.clearance_um,
+            linestyle="none",
+            marker="X",
+            markersize=9,
+            color=INK,
+            label="now: past the threshold",
+        )
     _threshold_line(ax, data.threshold_clearance_um)
     marks = [
         (data.remaining_p05, "v", "p05"),
@@ -381,7 +394,7 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
             label=f"{name}: {value:,.0f} cycles left",
         )
     ax.axvline(as_of, color=LIGHT, linewidth=0.8, linestyle="-")
-    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_xlabel("Flight cycles")
     ax.set_ylabel("Nozzle-flapper clearance [µm]")
     ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
     if data.failed:
@@ -393,7 +406,7 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
         )
     ax.set_title(sub, fontsize=9)
     desc = (
-        f"Forecast nozzle-flapper clearance [µm] against flight cycles [cycles] under "
+        f"Forecast nozzle-flapper clearance [µm] against flight cycles under "
         f"the {data.scenario} scenario: {sub}"
     )
     return _finish(fig, title, fmt, desc)
@@ -470,6 +483,7 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
     ys: list[float] = [c0]
     lx: list[float] = []
     lv: list[float] = []
+    total = sum(row.flight_cycles for row in data.levels) or 1.0
     for row in data.levels:
         x1 = x0 + row.flight_cycles
         c1 = c0 + row.erosion_um
@@ -477,13 +491,17 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
         ys.append(c1)
         lx.append(x0)
         lv.append(row.level)
+        # labels in the left half start at their segment, those in the right
+        # half end at theirs: none runs out of the axes
+        left_half = (x0 + x1) / 2.0 < total / 2.0
         ax.annotate(
             f"level {row.level:g}: {row.flight_cycles:,.0f} cycles, "
             f"{row.erosion_um:.4f} µm",
-            ((x0 + x1) / 2.0, (c0 + c1) / 2.0),
+            (x0, c0) if left_half else (x1, c1),
             textcoords="offset points",
-            xytext=(-6, 10),
-            ha="right",
+            xytext=(6, -12) if left_half else (-6, 8),
+            ha="left" if left_half else "right",
+            va="top" if left_half else "bottom",
             fontsize=7,
             color=INK,
         )
@@ -503,7 +521,25 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
         label="contamination level (right axis)",
     )
     limit = data.initial_clearance_um + data.erosion_allowance_um
-    _threshold_line(ax, limit)
+    ax.axhline(
+        limit,
+        color=MID,
+        linestyle=":",
+        linewidth=1.4,
+        label=(
+            f"allowance used up: {data.initial_clearance_um:.3f} + "
+            f"{data.erosion_allowance_um:.3f} = {limit:.3f} µm"
+        ),
+    )
+    if data.threshold_clearance_um is not None:
+        _threshold_line(ax, data.threshold_clearance_um)
+    tops = [*ys, limit]
+    if data.threshold_clearance_um is not None:
+        tops.append(data.threshold_clearance_um)
+    span = max(tops) - min(ys)
+    # head room above the last level's label and the lines (the legend sits
+    # upper left; the labels must stay inside the axes)
+    ax.set_ylim(min(ys) - 0.2 * span, max(tops) + 0.35 * span)
     ax.axvline(
         data.service_life_flight_cycles,
         color=MID,
@@ -511,7 +547,7 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
         linewidth=1.0,
         label=f"service life {data.service_life_flight_cycles:,} cycles",
     )
-    ax.set_xlabel("Flight cycles [cycles]")
+    ax.set_xlabel("Flight cycles")
     ax.set_ylabel("Nozzle-flapper clearance [µm]")
     ax_l.set_ylabel("Contamination level [GJB420B level]")
     lo, hi = min(lv), max(lv)
@@ -528,7 +564,7 @@ def service_life(data: ServiceLifePlot, fmt: Format = "svg") -> bytes:
         fontsize=9,
     )
     desc = (
-        f"Clearance [µm] against flight cycles [cycles] for the paper's Table 4 "
+        f"Clearance [µm] against flight cycles for the paper's Table 4 "
         f"schedule: service life {data.service_life_flight_cycles} flight cycles."
     )
     return _finish(fig, title, fmt, desc)

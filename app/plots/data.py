@@ -315,6 +315,8 @@ class ServiceLifePlot:
         The answer. [flight cycles]
     flights_per_maintenance : float
         Flights between maintenances (M). [flight cycles]
+    threshold_clearance_um : float or None
+        The type's failure threshold (eq 24), drawn beside the allowance. [µm]
     """
 
     subject: str
@@ -323,3 +325,4 @@ class ServiceLifePlot:
     levels: Sequence[ServiceLifeLevel]
     service_life_flight_cycles: int
     flights_per_maintenance: float
+    threshold_clearance_um: float | None = None

@@ -690,6 +690,8 @@ def service_life_image(
             levels=levels,
             service_life_flight_cycles=int(answer["service_life_flight_cycles"]),
             flights_per_maintenance=float(body.flights_per_maintenance),
+            threshold_clearance_um=life.threshold_m(state, body.valve_type, vt)
+            / MICROMETRE,
         )
         return plots.service_life(data, fmt)
 

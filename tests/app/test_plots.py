@@ -26,8 +26,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 VALVE_PLOTS = {
     "step-response": ["Brake pressure [MPa]", "Flapper offset [µm]", "Time [ms]"],
     "pressure-current": ["Brake pressure [MPa]", "Current [mA]"],
-    "clearance": ["Nozzle-flapper clearance [µm]", "Flight cycles [cycles]"],
-    "remaining-life": ["Nozzle-flapper clearance [µm]", "Flight cycles [cycles]"],
+    "clearance": ["Nozzle-flapper clearance [µm]", "Flight cycles"],
+    "remaining-life": ["Nozzle-flapper clearance [µm]", "Flight cycles"],
 }
 
 
@@ -99,7 +99,7 @@ def test_plots_show_the_apis_numbers(client: Any, worn: dict[str, Any]) -> None:
     _, _, texts = svg_text(client.get(f"/valves/{vid}/plots/clearance").content)
     joined = " ".join(texts)
     assert f"now: {cl['clearance_um']:.2f} µm" in joined
-    assert f"failure threshold {cl['threshold_clearance_um']:.2f} µm" in joined
+    assert f"failure threshold {cl['threshold_clearance_um']:.3f} µm" in joined
     assert "oil samples (3)" in joined
     fan = client.get(f"/valves/{vid}/plots/remaining-life").content
     _, _, texts = svg_text(fan)

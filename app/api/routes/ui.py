@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from functools import lru_cache
 from importlib import resources
+from typing import Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, FastAPI, Path, Query, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 import app as app_package
 from app.api.deps import StateDep
-from app.core.errors import AppError
+from app.core.errors import AppError, validation_detail, validation_fields
 from app.schemas.common import ID_PATTERN
 from app.schemas.life import Scenario
 from app.services import plots as service
@@ -65,6 +67,39 @@ def _error_page(exc: AppError) -> HTMLResponse:
         status_code_text=exc.status_code,
         detail=exc.detail,
     )
+
+
+def add_page_error_handlers(application: FastAPI) -> None:
+    """Errors on ``/ui`` pages as HTML pages (a bad query such as
+    ``/ui/fleet?scenario=foo`` included); every other path keeps the JSON
+    envelope of the handlers installed before."""
+    previous = dict(application.exception_handlers)
+
+    def handler_for(kind: type[Exception]) -> Any:
+        fallback = previous[kind]
+
+        async def handle(request: Request, exc: Exception) -> Any:
+            if not request.url.path.startswith("/ui/") or request.method != "GET":
+                result = fallback(request, exc)
+                if hasattr(result, "__await__"):
+                    result = await result
+                return result
+            if isinstance(exc, AppError):
+                return _error_page(exc)
+            assert isinstance(exc, RequestValidationError)
+            fields = validation_fields(exc.errors())
+            return _page(
+                "error.html",
+                status_code=422,
+                error="UnprocessableInput",
+                status_code_text=422,
+                detail=validation_detail(fields),
+            )
+
+        return handle
+
+    for kind in (AppError, RequestValidationError):
+        application.add_exception_handler(kind, handler_for(kind))
 
 
 @router.get("", response_class=RedirectResponse)
