@@ -15,6 +15,11 @@ connections, alternating the arms in rounds within one run:
 Then a 10,000-sample JSON batch POST and its identical re-send (timed with a
 plain HTTP client), and the server's peak RSS over the whole run.
 
+Then the due list (issue 13): 10,000 valves on 2,000 aircraft (3 samples each,
+posted over HTTP), ``GET /fleet/due`` at p05 cold (the fleet Monte Carlo), the
+same again (memoised), another query on the memoised forecast, and the CSV.
+Targets: <= 1 s memoised, <= 5 s cold. ``--due-only`` runs this part alone.
+
 Targets (issue 4): remaining-life >= 0.8x GET valve >= 0.2x /health/live
 throughput; p99 <= 5x p50; batch <= 2 s; re-send no slower; RSS <= 300 MB.
 
@@ -156,6 +161,79 @@ class RssWatcher(threading.Thread):
             time.sleep(0.1)
 
 
+def fetch(url: str, accept: str = "application/json") -> tuple[int, bytes, float]:
+    req = urllib.request.Request(url, headers={"Accept": accept})
+    t0 = time.perf_counter()
+    with urllib.request.urlopen(req, timeout=600) as r:
+        body = r.read()
+        return r.status, body, time.perf_counter() - t0
+
+
+def due_list_bench(base: str, n_valves: int, n_aircraft: int) -> list:
+    """Seed the fleet over HTTP, then time GET /fleet/due cold and memoised."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    t0 = time.perf_counter()
+
+    def create(i: int) -> None:
+        status, body = request(
+            "POST",
+            f"{base}/valves",
+            {
+                "valve_id": f"FV-{i:05d}",
+                "aircraft_registration": f"B-{i % n_aircraft:04d}",
+                "position": ("left main gear", "right main gear", "nose gear")[i % 3],
+                "flight_cycles_at_install": 0,
+            },
+        )
+        assert status == 201, body
+
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(create, range(n_valves)))
+    samples = []
+    for i in range(n_valves):
+        a = i % n_aircraft
+        for j, c in enumerate((0, 1500 + a % 500, 3000 + a % 900)):
+            samples.append(
+                sample(f"FS-{i:05d}-{j}", f"FV-{i:05d}", c, 6 + (i + j) % 4, c // 4)
+            )
+    for start in range(0, len(samples), 10_000):
+        status, body = request(
+            "POST",
+            f"{base}/oil-samples/batch",
+            {"samples": samples[start : start + 10_000]},
+        )
+        assert status == 201, body
+    seeded = time.perf_counter() - t0
+    print(
+        f"\ndue list: {n_valves} valves on {n_aircraft} aircraft, "
+        f"{len(samples)} samples, seeded over HTTP in {seeded:.1f} s"
+    )
+    url = f"{base}/fleet/due?basis=p05"
+    status, body, cold = fetch(url)
+    assert status == 200, body[:500]
+    rows = json.loads(body)["count"]
+    status, _, warm = fetch(url)
+    within = f"{base}/fleet/due?basis=p05&within_flight_cycles=2000"
+    status, body2, other = fetch(within)
+    due_rows = json.loads(body2)["count"]
+    status, csv_body, csv_first = fetch(f"{base}/fleet/due?format=csv")
+    status, _, csv_warm = fetch(url, accept="text/csv")
+    print(
+        f"  GET /fleet/due (p05, all {rows} rows, {len(body) / 1e6:.1f} MB JSON): "
+        f"cold {cold:.2f} s, memoised {warm * 1e3:.0f} ms\n"
+        f"  within_flight_cycles=2000 ({due_rows} rows) on the memoised forecast: "
+        f"{other * 1e3:.0f} ms\n"
+        f"  CSV ({len(csv_body) / 1e6:.1f} MB): first {csv_first * 1e3:.0f} ms, "
+        f"memoised {csv_warm * 1e3:.0f} ms"
+    )
+    return [
+        (f"due list cold {cold:.2f} s <= 5 s", cold <= 5.0),
+        (f"due list memoised {warm:.2f} s <= 1 s", warm <= 1.0),
+        (f"due list CSV memoised {csv_warm:.2f} s <= 1 s", csv_warm <= 1.0),
+    ]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=int, default=5, help="Seconds per arm.")
@@ -165,8 +243,13 @@ def main() -> int:
     parser.add_argument(
         "--batch", type=int, default=10_000, help="Samples in the batch."
     )
+    parser.add_argument("--due-valves", type=int, default=10_000)
+    parser.add_argument("--due-aircraft", type=int, default=2_000)
+    parser.add_argument(
+        "--due-only", action="store_true", help="Only the due-list part."
+    )
     args = parser.parse_args()
-    if shutil.which("wrk") is None:
+    if not args.due_only and shutil.which("wrk") is None:
         print("wrk not found: apt-get install wrk", file=sys.stderr)
         return 2
 
@@ -208,6 +291,12 @@ def main() -> int:
                 raise SystemExit("server did not start")
             time.sleep(0.2)
         watcher.start()
+        if args.due_only:
+            checks = due_list_bench(base, args.due_valves, args.due_aircraft)
+            print("\ntargets:")
+            for text, ok in checks:
+                print(f"  [{'ok' if ok else 'MISS'}] {text}")
+            return 0
 
         status, _ = request("POST", f"{base}/valves", {"valve_id": "BV-BENCH"})
         assert status == 201, status
@@ -302,6 +391,7 @@ def main() -> int:
             f"remaining-life of the {args.batch}-sample valve: "
             f"{(time.perf_counter() - t0) * 1e3:.1f} ms (status {status})"
         )
+        due_checks = due_list_bench(base, args.due_valves, args.due_aircraft)
         watcher.stop.set()
         watcher.join()
         peak = watcher.peak / 2**20
@@ -321,6 +411,7 @@ def main() -> int:
             (f"batch {first:.2f} s <= 2 s", first <= 2.0),
             (f"re-send {again:.2f} s <= first {first:.2f} s", again <= first),
             (f"RSS {peak:.0f} MB <= 300 MB", peak <= 300),
+            *due_checks,
         ]
         print("\ntargets:")
         for text, ok in checks:

@@ -25,6 +25,7 @@ from datetime import UTC, date, datetime
 from typing import Any, Literal
 
 import numpy as np
+import pydantic_core
 from sqlalchemy import func, select
 
 from app.core.errors import AppError
@@ -85,7 +86,17 @@ def _aircraft_key(valve: Any) -> str:
 
 def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
     with state.db.engine.connect() as conn:
-        valves = conn.execute(select(_VALVES).order_by(_VALVES.c.valve_id)).all()
+        valves = conn.execute(
+            select(
+                _VALVES.c.valve_id,
+                _VALVES.c.valve_type,
+                _VALVES.c.aircraft_registration,
+                _VALVES.c.position,
+                _VALVES.c.flight_cycles_at_install,
+                _VALVES.c.initial_clearance_um,
+                _VALVES.c.flight_cycles,
+            ).order_by(_VALVES.c.valve_id)
+        ).all()
         rows = conn.execute(
             select(
                 _SAMPLES.c.valve_id,
@@ -123,10 +134,12 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         try:
             vt = state.types.resolve(None, type_id)
             th = threshold_m(state, type_id, vt)
-            ks = [
-                depth_per_cycle(state, type_id, vt, v.initial_clearance_um)
-                for v in members
-            ]
+            # one rate per installed clearance (most valves share the type's)
+            k_of = {
+                x0: depth_per_cycle(state, type_id, vt, x0)
+                for x0 in {float(v.initial_clearance_um) for v in members}
+            }
+            ks = [k_of[float(v.initial_clearance_um)] for v in members]
         except AppError as exc:
             not_evaluated.append(
                 {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
@@ -358,6 +371,26 @@ def _work_packages(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     )
 
 
+def due_body(state: ServiceState, fmt: Literal["json", "csv"], **params: Any) -> bytes:
+    """The due list as JSON or CSV bytes, memoised per fleet state and query.
+
+    ``params``: those of :func:`due_list`. The JSON is the answer as built
+    (``app.schemas.due.DuePublic`` documents it; the tests check every answer
+    against it): validating 10,000 rows would double the cold time.
+    """
+    key = ("fleet-due", *fleet_key(state), fmt, tuple(sorted(params.items())))
+    hit: bytes | None = state.answers.get(key)
+    if hit is not None:
+        return hit
+    answer = due_list(state, **params)
+    if fmt == "csv":
+        body = due_csv(answer).encode()
+    else:
+        body = pydantic_core.to_json(answer)
+    state.answers.put(key, body)
+    return body
+
+
 # ----------------------------------------------------------------------- CSV
 CSV_COLUMNS = (
     "valve_id",
@@ -399,7 +432,7 @@ def safe_cell(value: Any) -> Any:
     if isinstance(value, int | float):
         return value
     if isinstance(value, datetime):
-        return value.isoformat()
+        return value.isoformat().replace("+00:00", "Z")
     if isinstance(value, date):
         return value.isoformat()
     text = str(value)

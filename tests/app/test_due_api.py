@@ -48,9 +48,13 @@ def _fleet(client):
 
 
 def _due(client, **params):
+    from app.schemas.due import DuePublic
+
     r = client.get("/fleet/due", params=params)
     assert r.status_code == 200, r.text
-    return r.json()
+    body = r.json()
+    assert DuePublic.model_validate(body).model_dump(mode="json") == body
+    return body
 
 
 def test_rows_agree_with_the_valves_answers_and_dates_follow_utilisation(client):

@@ -209,8 +209,12 @@ def fleet_due(
     """Without within_flight_cycles and before, every valve (band overdue or
     later); with them, the overdue and due ones. Rows grouped by aircraft in
     work_packages. Dates come from each aircraft's utilisation (window stated)."""
-    answer = due.due_list(
+    wants_csv = format == "csv" or (
+        format is None and "text/csv" in request.headers.get("accept", "")
+    )
+    body = due.due_body(
         state,
+        "csv" if wants_csv else "json",
         within_flight_cycles=within_flight_cycles,
         before=before,
         aircraft_registration=aircraft_registration,
@@ -220,16 +224,13 @@ def fleet_due(
         scenario=scenario,
         only_due=False if include_later else None,
     )
-    wants_csv = format == "csv" or (
-        format is None and "text/csv" in request.headers.get("accept", "")
-    )
     if wants_csv:
         return Response(
-            due.due_csv(answer),
+            body,
             media_type="text/csv; charset=utf-8",
             headers={"Content-Disposition": 'attachment; filename="due-list.csv"'},
         )
-    return answer
+    return Response(body, media_type="application/json")
 
 
 @router.post(
