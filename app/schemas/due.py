@@ -9,6 +9,24 @@ from app.schemas.life import Scenario, TypeNotEvaluated
 
 Basis = Literal["p05", "p50", "deterministic"]
 Band = Literal["overdue", "due", "later"]
+DueSort = Literal[
+    "planning_remaining_flight_cycles",
+    "valve_id",
+    "aircraft_registration",
+    "position",
+    "valve_type",
+    "band",
+    "as_of_flight_cycles",
+    "clearance_um",
+    "remaining_flight_cycles",
+    "remaining_flight_cycles_p05",
+    "remaining_flight_cycles_p50",
+    "remaining_flight_cycles_p95",
+    "predicted_failure_flight_cycles",
+    "due_date",
+    "probability_failure_before",
+    "cycles_per_day",
+]
 
 
 class UtilisationPublic(BaseModel):

@@ -214,11 +214,15 @@ def due_list(
     basis: Basis = "p05",
     scenario: str = "hold",
     only_due: bool | None = None,
+    sort: str = "planning_remaining_flight_cycles",
+    order: Literal["asc", "desc"] = "asc",
 ) -> dict[str, Any]:
     """``GET /fleet/due`` as a dict (see the module docstring).
 
     ``only_due``: list only overdue and due valves (default: when
-    ``within_flight_cycles`` or ``before`` is given).
+    ``within_flight_cycles`` or ``before`` is given). ``sort``: one of
+    :data:`SORT_KEYS` (ties by the planning remaining cycles, then valve id;
+    empty values last either way).
     """
     fc = fleet_forecast(state, scenario)
     if only_due is None:
@@ -306,6 +310,8 @@ def due_list(
                 }
             )
     rows.sort(key=lambda r: (r["planning_remaining_flight_cycles"], r["valve_id"]))
+    if sort != "planning_remaining_flight_cycles" or order != "asc":
+        rows = sort_rows(rows, sort, order)
     return {
         "basis": basis,
         "scenario": scenario,
@@ -318,6 +324,44 @@ def due_list(
         "valves_without_samples": fc.without_samples,
         "types_not_evaluated": fc.not_evaluated,
     }
+
+
+SORT_KEYS = (
+    "planning_remaining_flight_cycles",
+    "valve_id",
+    "aircraft_registration",
+    "position",
+    "valve_type",
+    "band",
+    "as_of_flight_cycles",
+    "clearance_um",
+    "remaining_flight_cycles",
+    "remaining_flight_cycles_p05",
+    "remaining_flight_cycles_p50",
+    "remaining_flight_cycles_p95",
+    "predicted_failure_flight_cycles",
+    "due_date",
+    "probability_failure_before",
+    "cycles_per_day",
+)
+"""Row fields the due list can be sorted by."""
+_BAND_ORDER = {"overdue": 0, "due": 1, "later": 2}
+
+
+def sort_rows(
+    rows: list[dict[str, Any]], key: str, order: Literal["asc", "desc"]
+) -> list[dict[str, Any]]:
+    """Rows sorted by ``key`` (stable: ties keep the planning order); rows without
+    a value come last in both orders."""
+    present = [r for r in rows if r[key] is not None]
+    missing = [r for r in rows if r[key] is None]
+
+    def value(r: dict[str, Any]) -> Any:
+        v = r[key]
+        return _BAND_ORDER[v] if key == "band" else v
+
+    present.sort(key=value, reverse=order == "desc")
+    return present + missing
 
 
 def _work_packages(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -456,3 +500,106 @@ def due_csv(answer: dict[str, Any]) -> str:
         }
         writer.writerow([safe_cell(flat[c]) for c in CSV_COLUMNS])
     return out.getvalue()
+
+
+# ------------------------------------------------------------- the fleet page
+PAGE_COLUMNS = (
+    ("band", "Band", False),
+    ("valve_id", "Valve", False),
+    ("valve_type", "Type", False),
+    ("aircraft_registration", "Aircraft", False),
+    ("position", "Position", False),
+    ("as_of_flight_cycles", "As of [flight cycles]", True),
+    ("clearance_um", "Clearance [µm]", True),
+    ("remaining_flight_cycles", "Remaining [flight cycles]", True),
+    ("remaining_flight_cycles_p05", "p05 [flight cycles]", True),
+    ("remaining_flight_cycles_p50", "p50 [flight cycles]", True),
+    ("predicted_failure_flight_cycles", "Failure at [flight cycles]", True),
+    ("due_date", "Due date", False),
+    ("cycles_per_day", "Utilisation [cycles/day]", True),
+)
+"""The fleet page's columns: (row field, heading, numeric)."""
+
+
+def _page_error(name: str, value: str, allowed: str) -> AppError:
+    from app.core.errors import UnprocessableInput, field_error
+
+    msg = f"{value!r} is not allowed: {allowed}"
+    return UnprocessableInput(f"{name}: {msg}", [field_error(["query", name], msg)])
+
+
+def fleet_page(
+    state: ServiceState,
+    *,
+    scenario: str = "hold",
+    basis: str = "p05",
+    within_flight_cycles: str = "",
+    aircraft_registration: str = "",
+    position: str = "",
+    valve_type: str = "",
+    sort: str = "planning_remaining_flight_cycles",
+    order: str = "asc",
+) -> dict[str, Any]:
+    """What ``/ui/fleet`` shows: the due list with every valve (bands overdue,
+    due within N, later), its filters, sort links and the export of exactly the
+    rows shown. Text inputs as a form sends them (empty: not set); a bad value is
+    a 422 naming it."""
+    if scenario not in ("hold", "schedule"):
+        raise _page_error("scenario", scenario, "hold or schedule")
+    if basis not in ("p05", "p50", "deterministic"):
+        raise _page_error("basis", basis, "p05, p50 or deterministic")
+    if sort not in SORT_KEYS:
+        raise _page_error("sort", sort, "a column of the table")
+    if order not in ("asc", "desc"):
+        raise _page_error("order", order, "asc or desc")
+    within = within_flight_cycles.strip()
+    if within and not (within.isdigit() and int(within) <= _INT_CAP):
+        raise _page_error(
+            "within_flight_cycles", within, "a whole number of flight cycles >= 0"
+        )
+    query: dict[str, Any] = {
+        "scenario": scenario,
+        "basis": basis,
+        "within_flight_cycles": int(within) if within else None,
+        "aircraft_registration": aircraft_registration or None,
+        "position": position or None,
+        "valve_type": valve_type or None,
+    }
+    answer = due_list(
+        state,
+        **query,
+        only_due=False,
+        sort=sort,
+        order=order,  # type: ignore[arg-type]
+    )
+    fc = fleet_forecast(state, scenario)
+    with_samples = [fc.valves[i] for g in fc.groups for i in g.index]
+    options = {
+        "aircraft_registration": sorted(
+            {v.aircraft_registration for v in with_samples if v.aircraft_registration}
+        ),
+        "position": sorted({v.position for v in with_samples if v.position}),
+        "valve_type": sorted({v.valve_type for v in with_samples}),
+    }
+    shown = {k: v for k, v in query.items() if v is not None}
+    sort_links = {}
+    for field, _, _ in PAGE_COLUMNS:
+        flip = "desc" if (field == sort and order == "asc") else "asc"
+        sort_links[field] = {**shown, "sort": field, "order": flip}
+    export = {**shown, "sort": sort, "order": order, "include_later": "true"}
+    bands = {b: sum(1 for r in answer["data"] if r["band"] == b) for b in _BAND_ORDER}
+    return {
+        "rows": answer["data"],
+        "packages": answer["work_packages"],
+        "columns": PAGE_COLUMNS,
+        "bands": bands,
+        "without": answer["valves_without_samples"],
+        "not_evaluated": answer["types_not_evaluated"],
+        "query": query,
+        "sort": sort,
+        "order": order,
+        "sort_links": sort_links,
+        "export_query": {**export, "format": "csv"},
+        "export_json_query": export,
+        "options": options,
+    }

@@ -225,3 +225,25 @@ def test_memoised_due_list_follows_every_change_and_failed_valves_count_back(cli
         row["predicted_failure_flight_cycles"] == one["predicted_failure_flight_cycles"]
     )
     assert second["V-A1"] == first["V-A1"]
+
+
+def test_sort_and_order(client):
+    from typing import get_args
+
+    from app.schemas.due import DueSort
+    from app.services.due import SORT_KEYS
+
+    assert set(get_args(DueSort)) == set(SORT_KEYS)
+    _fleet(client)
+    by_due = _due(client, sort="due_date")["data"]
+    dates = [r["due_date"] for r in by_due]
+    assert dates == sorted(dates)
+    desc = _due(client, sort="valve_id", order="desc")["data"]
+    assert [r["valve_id"] for r in desc] == sorted(
+        (r["valve_id"] for r in desc), reverse=True
+    )
+    bands = [
+        r["band"] for r in _due(client, sort="band", within_flight_cycles=10**6)["data"]
+    ]
+    assert bands == sorted(bands, key=["overdue", "due", "later"].index)
+    assert_envelope(client.get("/fleet/due", params={"sort": "colour"}), 422)

@@ -339,15 +339,14 @@ def test_fleet_page_ranks_like_the_api(client: Any) -> None:
         )
         assert r.status_code == 201, r.text
     create_valve(client, "BV-EMPTY")
-    api = client.get("/fleet/remaining-life").json()
+    api = client.get("/fleet/due").json()
     r = client.get("/ui/fleet")
     assert r.status_code == 200
     order = re.findall(r'<tr data-valve-id="([^"]+)"', r.text)
     assert order == [e["valve_id"] for e in api["data"]] == ["BV-B", "BV-C", "BV-A"]
     cells = _cells(r.text)
-    assert [int(v) for v in cells.values["remaining_flight_cycles"]] == [
-        e["remaining_flight_cycles"] for e in api["data"]
-    ]
+    for field in ("remaining_flight_cycles", "remaining_flight_cycles_p05"):
+        assert [int(v) for v in cells.values[field]] == [e[field] for e in api["data"]]
     assert "/ui/valves/BV-B" in cells.links
     assert "1 valve without oil samples" in r.text
     assert client.get("/ui/fleet?scenario=schedule").status_code == 200

@@ -157,7 +157,7 @@ def test_table4_labels_stay_inside_the_axes_and_the_threshold_is_61_016(
 
 
 def test_fleet_page_with_a_bad_scenario_answers_a_browser_with_html(client):
-    for query in ("?scenario=foo", "?limit=abc", "?sort_by=x"):
+    for query in ("?scenario=foo", "?within_flight_cycles=abc", "?sort_by=x"):
         r = client.get(f"/ui/fleet{query}", headers={"Accept": "text/html"})
         assert r.status_code == 422, query
         assert r.headers["content-type"].startswith("text/html"), query

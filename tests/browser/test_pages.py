@@ -125,8 +125,9 @@ def test_fleet_page_ranks_like_the_api_and_links(
 ) -> None:
     from selenium.webdriver.common.by import By
 
-    api = live_server.get("/fleet/remaining-life")
-    browser.get(f"{live_server.base_url}/ui/fleet")
+    # other modules add valves to the session's server: this module's aircraft
+    api = live_server.get("/fleet/due?aircraft_registration=B-6620")
+    browser.get(f"{live_server.base_url}/ui/fleet?aircraft_registration=B-6620")
     rows = browser.find_elements(By.CSS_SELECTOR, "#fleet tbody tr")
     assert [r.get_attribute("data-valve-id") for r in rows] == [
         e["valve_id"] for e in api["data"]

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Path, Query, Request, Response
 
 from app.api.deps import StateDep
 from app.schemas.common import ID_PATTERN
-from app.schemas.due import Basis, DuePublic
+from app.schemas.due import Basis, DuePublic, DueSort
 from app.schemas.errors import error_responses
 from app.schemas.life import (
     ClearancePublic,
@@ -195,6 +195,11 @@ def fleet_due(
         ),
     ),
     scenario: Scenario = Query(default="hold"),
+    sort: DueSort = Query(
+        default="planning_remaining_flight_cycles",
+        description="Row field to sort by (empty values last).",
+    ),
+    order: Literal["asc", "desc"] = Query(default="asc"),
     include_later: bool = Query(
         default=False,
         description=(
@@ -223,6 +228,8 @@ def fleet_due(
         basis=basis,
         scenario=scenario,
         only_due=False if include_later else None,
+        sort=sort,
+        order=order,
     )
     if wants_csv:
         return Response(

@@ -21,7 +21,7 @@ import app as app_package
 from app.api.deps import StateDep
 from app.core.errors import AppError, validation_detail, validation_fields
 from app.schemas.common import ID_PATTERN
-from app.schemas.life import Scenario
+from app.services import due
 from app.services import plots as service
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
@@ -119,13 +119,29 @@ def stylesheet() -> Response:
 @router.get("/fleet", response_class=HTMLResponse)
 def fleet(
     state: StateDep,
-    scenario: Scenario = Query(default="hold"),
-    limit: int = Query(default=100, ge=1, le=10_000),
+    scenario: str = Query(default="hold", max_length=32),
+    basis: str = Query(default="p05", max_length=32),
+    within_flight_cycles: str = Query(default="", max_length=16),
+    aircraft_registration: str = Query(default="", max_length=128),
+    position: str = Query(default="", max_length=128),
+    valve_type: str = Query(default="", max_length=128),
+    sort: str = Query(default="planning_remaining_flight_cycles", max_length=64),
+    order: str = Query(default="asc", max_length=8),
 ) -> HTMLResponse:
-    """Valves ranked by remaining flight cycles, each linked to its page."""
+    """The planner's page: every valve by remaining cycles on the planning basis,
+    bands overdue / due within N / later, filters, sort, export."""
     try:
-        with state.db.read() as session:
-            page = service.fleet_page(state, session, scenario=scenario, limit=limit)
+        page = due.fleet_page(
+            state,
+            scenario=scenario,
+            basis=basis,
+            within_flight_cycles=within_flight_cycles,
+            aircraft_registration=aircraft_registration,
+            position=position,
+            valve_type=valve_type,
+            sort=sort,
+            order=order,
+        )
     except AppError as exc:
         return _error_page(exc)
     return _page("fleet.html", **page)
