@@ -62,7 +62,10 @@ class Utilisation:
         """The date the counter reaches ``flight_cycles`` at this rate."""
         days = (flight_cycles - self.anchor_flight_cycles) / self.cycles_per_day
         days = max(min(days, 365.0 * 200), -365.0 * 200)
-        return (self.window_end + timedelta(days=days)).date()
+        try:
+            return (self.window_end + timedelta(days=days)).date()
+        except OverflowError:  # beyond year 9999 (or before year 1)
+            return date.max if days > 0 else date.min
 
     def cycles_at(self, when: date) -> float:
         """The counter expected at the start of day ``when``. [flight cycles]"""

@@ -62,3 +62,11 @@ def test_no_rate_without_span_or_rise_and_dates_count_as_midnight_utc():
     assert u is not None
     assert u.cycles_per_day == pytest.approx(20.0)
     assert u.window_end == datetime(2026, 1, 31, tzinfo=UTC)
+
+
+def test_dates_beyond_the_calendar_are_clamped():
+    late = datetime(9999, 6, 1, tzinfo=UTC)
+    u = utilisation([(late - timedelta(days=100), 0), (late, 100)])
+    assert u is not None
+    assert u.date_at(1e12) == date.max
+    assert u.date_at(-1e12) < late.date()
