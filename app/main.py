@@ -62,6 +62,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        await _build_routes(_app)
         if settings.warm_up:
             warm_up(state)
             # A served process: everything imported and built so far lives as long
@@ -96,6 +97,42 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     _add_batch_schema(application)
     return application
+
+
+async def _build_routes(application: FastAPI) -> None:
+    """Route the path nothing serves once, so FastAPI builds every route's
+    dependants now, in one task, and not on the first concurrent requests (the
+    app-level dependency makes it build them lazily; several apps in one process
+    building them at once race on the shared parameter objects)."""
+    from starlette.exceptions import HTTPException
+
+    scope: dict[str, Any] = {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "GET",
+        "scheme": "http",
+        "path": "/.well-known/valve-life-warm-up",
+        "raw_path": b"/.well-known/valve-life-warm-up",
+        "root_path": "",
+        "query_string": b"",
+        "headers": [],
+        "client": ("127.0.0.1", 0),
+        "server": ("127.0.0.1", 80),
+        "app": application,
+        "state": {},
+    }
+
+    async def receive() -> dict[str, Any]:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(_message: dict[str, Any]) -> None:
+        return None
+
+    try:
+        await application.router(scope, receive, send)
+    except HTTPException:
+        pass  # the 404 of the path nothing serves
 
 
 def _add_batch_schema(application: FastAPI) -> None:
