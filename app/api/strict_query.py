@@ -12,6 +12,7 @@ from __future__ import annotations
 from fastapi import Depends, Request
 from fastapi.routing import APIRoute
 
+from app.api.deps import require_writer
 from app.core.errors import UnprocessableInput, field_error
 
 _CACHE_ATTR = "_valve_life_query_names"
@@ -33,6 +34,16 @@ def _declared(route: APIRoute) -> frozenset[str]:
     return declared
 
 
+def _needs_writer(route: APIRoute) -> bool:
+    stack = [route.dependant]
+    while stack:
+        dependant = stack.pop()
+        if dependant.call is require_writer:
+            return True
+        stack.extend(dependant.dependencies)
+    return False
+
+
 async def reject_unknown_query(request: Request) -> None:
     """422 naming every query parameter the route does not take."""
     if not request.url.query:
@@ -44,6 +55,10 @@ async def reject_unknown_query(request: Request) -> None:
     unknown = sorted({k for k in request.query_params if k not in allowed})
     if not unknown:
         return
+    if _needs_writer(route):
+        # a write without a valid key is a 401 first, whatever its query says
+        state = request.app.state.service
+        await require_writer(request, state.settings, None)
     known = ", ".join(sorted(allowed)) or "none"
     fields = [
         field_error(

@@ -318,8 +318,13 @@ def _distribution(
 
 
 def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
-    """A failed valve's count where its clearance reached the threshold."""
-    with api_fields(LIFE_FIELDS, ("query",)):
+    """A failed valve's count where its clearance reached the threshold.
+
+    The first crossing of the whole history; the valve is past its threshold at
+    ``as_of``, so that crossing is at or before it (an as-of count before later
+    samples changes nothing up to it).
+    """
+    try:
         res = engine_fleet.fleet_remaining_life(
             None,
             np.asarray(h.cycles, dtype=np.float64),
@@ -327,12 +332,14 @@ def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
             np.asarray([0, len(h.cycles)]),
             install_cycles=float(h.valve.flight_cycles_at_install),
             initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
-            as_of_cycles=float(as_of),
+            as_of_cycles=float(max(as_of, h.cycles[-1])),
             threshold=th,
             depth_per_cycle=k,
         )
+    except InputRangeError:
+        return float(as_of)
     value = float(res.failure_flight_cycles[0])
-    return value if math.isfinite(value) else float(as_of)
+    return min(value, float(as_of)) if math.isfinite(value) else float(as_of)
 
 
 def remaining_life(

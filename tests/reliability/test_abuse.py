@@ -288,8 +288,10 @@ def test_unknown_fields_are_422(make_client: Any) -> None:
         r = client.request(method, path, json=body, headers=AUTH)
         env = assert_envelope(r, 422, "UnprocessableInput")
         assert any(f["loc"] == loc for f in env["fields"]), (path, env)
+    # A lab file's extra columns are kept as lab metadata (issue 13), and named in
+    # the answer; a mistyped required column leaves it missing: a 422.
     csv_text = (
-        "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
+        "valve_id,sample_id,sampled_at,flight_cycle,contamination_standard,"
         f"contamination_class,lab\nU-0,U-S3,{TS},10,GJB420B,6,x\n"
     )
     r = client.post(
@@ -297,7 +299,9 @@ def test_unknown_fields_are_422(make_client: Any) -> None:
         content=csv_text,
         headers={**AUTH, "Content-Type": "text/csv"},
     )
-    assert_envelope(r, 422, "UnprocessableInput")
+    env = assert_envelope(r, 422, "UnprocessableInput")
+    assert "missing columns ['flight_cycles']" in env["detail"]
+    assert "'flight_cycle'" in env["detail"]  # listed among the metadata columns
     assert _snapshot_of(client, "U-0") == before
 
 
@@ -402,7 +406,9 @@ def _injections(client: Any) -> None:
         headers={**AUTH, "Content-Type": "text/csv"},
     )
     assert r.status_code == 201, r.text
-    assert r.json() == {"created": len(CSV_CELLS), "unchanged": 0}
+    answer = r.json()
+    assert (answer["created"], answer["unchanged"]) == (len(CSV_CELLS), 0)
+    assert answer["metadata_columns"] == []
     listed = client.get("/valves/CSV-1/oil-samples").json()["data"]
     assert [s["sample_id"] for s in listed] == CSV_CELLS
 
