@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -328,7 +329,7 @@ def _stepped_segments(
     start's level held before the step, the end's level held from it."""
     c, lv = h.cycles, h.levels
     m = c.size
-    starts, lengths, base_a, base_b, ia, ib, fs, fe = (
+    columns: tuple[list[Any], ...] = (
         [h.install_cycles],
         [c[0] - h.install_cycles],
         [lv[0]],
@@ -338,6 +339,7 @@ def _stepped_segments(
         [0.0],
         [0.0],
     )
+    starts, lengths, base_a, base_b, ia, ib, fs, fe = columns
     for j in range(m - 1):
         if not split[j]:
             pieces = [(c[j], c[j + 1] - c[j], lv[j], lv[j + 1], j, j + 1, 0.0, 1.0)]
@@ -347,9 +349,7 @@ def _stepped_segments(
                 after = (s[j], c[j + 1] - s[j], lv[j + 1], lv[j + 1], j + 1, j + 1)
                 pieces.append((*after, 0.0, 0.0))
         for p in pieces:
-            for seq, v in zip(
-                (starts, lengths, base_a, base_b, ia, ib, fs, fe), p, strict=True
-            ):
+            for seq, v in zip(columns, p, strict=True):
                 seq.append(v)
     return _make(starts, lengths, base_a, base_b, ia, ib, fs, fe)
 

@@ -18,7 +18,9 @@ class OilSample(Base):
     is the given or derived class in ``contamination_standard``; ``level`` is the
     numeric erosion level the engine uses (GJB420B level). A voided sample
     (``voided_at`` set, with its reason) is kept and excluded from every answer;
-    ``supersedes`` names the sample a correction replaced. The history index
+    ``supersedes`` names the sample a correction replaced. ``lab_metadata``: the
+    extra columns of the lab file it came in (never used by the model). The history
+    index
     ``(valve_id, flight_cycles)`` makes a valve's history one indexed range read.
     """
 
@@ -44,4 +46,5 @@ class OilSample(Base):
     void_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     voided_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
     created_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    lab_metadata: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

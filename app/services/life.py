@@ -402,6 +402,31 @@ def _distribution(
         )
 
 
+def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
+    """A failed valve's count where its clearance reached the threshold.
+
+    The first crossing of the whole history; the valve is past its threshold at
+    ``as_of``, so that crossing is at or before it (an as-of count before later
+    samples changes nothing up to it).
+    """
+    try:
+        res = engine_fleet.fleet_remaining_life(
+            None,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            np.asarray([0, len(h.cycles)]),
+            install_cycles=float(h.valve.flight_cycles_at_install),
+            initial_clearance=h.valve.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(max(as_of, h.cycles[-1])),
+            threshold=th,
+            depth_per_cycle=k,
+        )
+    except InputRangeError:
+        return float(as_of)
+    value = float(res.failure_flight_cycles[0])
+    return min(value, float(as_of)) if math.isfinite(value) else float(as_of)
+
+
 def remaining_life(
     state: ServiceState,
     session: Session | None,
@@ -441,6 +466,9 @@ def remaining_life(
     dist = _distribution(vt, h, as_of, scenario, th, k)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
+    failure_at = as_of + remaining
+    if det.failed:
+        failure_at = _crossing_count(h, as_of, th, k)
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
@@ -454,7 +482,7 @@ def remaining_life(
         ),
         "threshold_clearance_um": th / MICROMETRE,
         "remaining_flight_cycles": _cycles(remaining),
-        "predicted_failure_flight_cycles": _cycles(as_of + remaining),
+        "predicted_failure_flight_cycles": _cycles(failure_at),
         "remaining_flight_cycles_p05": _cycles(dist.remaining_p05),
         "remaining_flight_cycles_p50": _cycles(dist.remaining_p50),
         "remaining_flight_cycles_p95": _cycles(dist.remaining_p95),
@@ -663,9 +691,23 @@ def fleet(
     scenario: str = "hold",
     below_flight_cycles: int | None = None,
     limit: int = 100,
+    aircraft_registration: str | None = None,
+    position: str | None = None,
+    valve_type: str | None = None,
 ) -> dict[str, Any]:
-    """Valves ranked by remaining flight cycles (vectorised per valve type)."""
-    valves = session.scalars(select(Valve).order_by(Valve.valve_id)).all()
+    """Valves ranked by remaining flight cycles (vectorised per valve type).
+
+    ``aircraft_registration``, ``position``, ``valve_type``: exact-match filters
+    (the valves without samples are counted within the filter too).
+    """
+    query = select(Valve).order_by(Valve.valve_id)
+    if aircraft_registration is not None:
+        query = query.where(Valve.aircraft_registration == aircraft_registration)
+    if position is not None:
+        query = query.where(Valve.position == position)
+    if valve_type is not None:
+        query = query.where(Valve.valve_type == valve_type)
+    valves = session.scalars(query).all()
     rows = session.execute(
         select(OilSample.valve_id, OilSample.flight_cycles, OilSample.level)
         .where(OilSample.voided_at.is_(None))
@@ -752,7 +794,11 @@ def fleet(
                     "clearance_um": float(res.clearance[i] / MICROMETRE),
                     "threshold_clearance_um": th / MICROMETRE,
                     "remaining_flight_cycles": remaining,
-                    "predicted_failure_flight_cycles": _cycles(as_of[i] + remaining),
+                    "predicted_failure_flight_cycles": _cycles(
+                        float(res.failure_flight_cycles[i])
+                        if failed
+                        else as_of[i] + remaining
+                    ),
                     "failed": failed,
                 }
             )

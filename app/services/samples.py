@@ -72,6 +72,9 @@ class Prepared:
     supersedes: str | None = None
     aircraft_registration: str | None = None
     system: str | None = None
+    lab_metadata: dict[str, str] | None = None
+    """Extra columns of a lab file, kept with the sample (never used by the model;
+    not part of a re-send's identity)."""
 
     def content(self) -> tuple[Any, ...]:
         """What must match for a re-send to be a no-op."""
@@ -97,6 +100,7 @@ class Prepared:
             "level": self.level,
             "supersedes": self.supersedes,
             "created_by": None,
+            "lab_metadata": self.lab_metadata,
             "created_at": now,
         }
 
@@ -748,6 +752,7 @@ def public(s: OilSample) -> dict[str, Any]:
         "supersedes": s.supersedes,
         "voided": s.voided_at is not None,
         "void_reason": s.void_reason,
+        "lab_metadata": s.lab_metadata,
         "created_at": s.created_at,
     }
 

@@ -26,8 +26,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 VALVE_PLOTS = {
     "step-response": ["Brake pressure [MPa]", "Flapper offset [µm]", "Time [ms]"],
     "pressure-current": ["Brake pressure [MPa]", "Current [mA]"],
-    "clearance": ["Nozzle-flapper clearance [µm]", "Flight cycles [cycles]"],
-    "remaining-life": ["Nozzle-flapper clearance [µm]", "Flight cycles [cycles]"],
+    "clearance": ["Nozzle-flapper clearance [µm]", "Flight cycles"],
+    "remaining-life": ["Nozzle-flapper clearance [µm]", "Flight cycles"],
 }
 
 
@@ -99,7 +99,7 @@ def test_plots_show_the_apis_numbers(client: Any, worn: dict[str, Any]) -> None:
     _, _, texts = svg_text(client.get(f"/valves/{vid}/plots/clearance").content)
     joined = " ".join(texts)
     assert f"now: {cl['clearance_um']:.2f} µm" in joined
-    assert f"failure threshold {cl['threshold_clearance_um']:.2f} µm" in joined
+    assert f"failure threshold {cl['threshold_clearance_um']:.3f} µm" in joined
     assert "oil samples (3)" in joined
     fan = client.get(f"/valves/{vid}/plots/remaining-life").content
     _, _, texts = svg_text(fan)
@@ -345,15 +345,14 @@ def test_fleet_page_ranks_like_the_api(client: Any) -> None:
         )
         assert r.status_code == 201, r.text
     create_valve(client, "BV-EMPTY")
-    api = client.get("/fleet/remaining-life").json()
+    api = client.get("/fleet/due").json()
     r = client.get("/ui/fleet")
     assert r.status_code == 200
     order = re.findall(r'<tr data-valve-id="([^"]+)"', r.text)
     assert order == [e["valve_id"] for e in api["data"]] == ["BV-B", "BV-C", "BV-A"]
     cells = _cells(r.text)
-    assert [int(v) for v in cells.values["remaining_flight_cycles"]] == [
-        e["remaining_flight_cycles"] for e in api["data"]
-    ]
+    for field in ("remaining_flight_cycles", "remaining_flight_cycles_p05"):
+        assert [int(v) for v in cells.values[field]] == [e[field] for e in api["data"]]
     assert "/ui/valves/BV-B" in cells.links
     assert "1 valve without oil samples" in r.text
     assert client.get("/ui/fleet?scenario=schedule").status_code == 200
