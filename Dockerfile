@@ -41,5 +41,6 @@ EXPOSE 8000
 HEALTHCHECK --interval=30s --timeout=3s --start-period=30s --retries=3 \
     CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health/live', timeout=2).status == 200 else 1)"]
 
-# Migrate, then serve (serve would migrate too; --no-migrate avoids doing it twice).
-CMD ["sh", "-c", "valve-life db upgrade && exec valve-life serve --host 0.0.0.0 --port 8000 --no-migrate"]
+# Migrate (creating the database on the first start: --create), then serve. Plain
+# `serve` refuses a missing database file; drop --create once the volume holds one.
+CMD ["valve-life", "serve", "--host", "0.0.0.0", "--port", "8000", "--create"]

@@ -17,8 +17,12 @@ from app.api.routes import plots as plot_routes
 from app.api.routes import ui as ui_routes
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
-from app.core.errors import add_exception_handlers
-from app.core.limits import BodyLimitMiddleware
+from app.core.errors import add_exception_handlers, add_storage_fault_handler
+from app.core.limits import (
+    ChunkedResponseMiddleware,
+    RequestLimitMiddleware,
+    WriteRoutes,
+)
 from app.services.state import ServiceState
 from app.services.warm import warm_up
 
@@ -53,6 +57,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.database_url,
             busy_timeout_ms=settings.sqlite_busy_timeout_ms,
             pool_size=settings.db_pool_size,
+            lock_timeout_ms=settings.pg_lock_timeout_ms,
+            statement_timeout_ms=settings.pg_statement_timeout_ms,
         )
     )
     state = ServiceState(settings, db)
@@ -80,6 +86,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     application.state.service = state
     add_exception_handlers(application)
+    add_storage_fault_handler(application, settings.retry_after_s)
     application.include_router(health.router)
     application.include_router(valve_types.router)
     application.include_router(valves.router)
@@ -87,7 +94,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(simulations.router)
     application.include_router(plot_routes.router)
     application.include_router(ui_routes.router)
-    application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    application.add_middleware(ChunkedResponseMiddleware)
+    application.add_middleware(
+        RequestLimitMiddleware,
+        settings=settings,
+        is_write=WriteRoutes(lambda: application.router.routes),
+    )
     _add_batch_schema(application)
     return application
 

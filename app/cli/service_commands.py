@@ -16,17 +16,46 @@ def _settings():  # type: ignore[no-untyped-def]
     return get_settings()
 
 
+def _settings_cache_clear() -> None:
+    from app.core.config import get_settings
+
+    get_settings.cache_clear()
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"valve-life: {message}", err=True)
+    return typer.Exit(1)
+
+
 def _migrate(revision: str = "head") -> None:
+    from alembic.util.exc import CommandError
+    from sqlalchemy.exc import SQLAlchemyError
+
     from app.core import migrations
     from app.core.db import Database, make_engine
     from app.services.valve_types import ensure_presets
 
     settings = _settings()
+    where = _redact(settings.database_url)
+    try:
+        if revision == "head":
+            status = migrations.schema_status(
+                settings.database_url, settings.migrations_dir
+            )
+            if status.relation == "newer":
+                raise _fail(status.line(where))
+    except FileNotFoundError:
+        pass  # a new SQLite file: the upgrade creates it
+    except SQLAlchemyError as exc:
+        raise _fail(f"cannot read the database {where}: {_one_line(exc)}") from None
     try:
         migrations.upgrade(settings.database_url, revision, settings.migrations_dir)
     except FileNotFoundError as exc:
-        typer.echo(f"valve-life: {exc}", err=True)
-        raise typer.Exit(1) from None
+        raise _fail(str(exc)) from None
+    except CommandError as exc:
+        raise _fail(f"cannot migrate the database {where}: {exc}") from None
+    except SQLAlchemyError as exc:
+        raise _fail(f"cannot migrate the database {where}: {_one_line(exc)}") from None
     if revision == "head":
         db = Database(make_engine(settings.database_url))
         try:
@@ -66,6 +95,54 @@ def db_current() -> None:
     typer.echo(f"current: {current}  head: {head}")
 
 
+def _one_line(exc: BaseException) -> str:
+    orig = getattr(exc, "orig", None) or exc
+    return " ".join(str(orig).split())[:300]
+
+
+def _check_database(create: bool, migrate: bool) -> None:
+    """Before serving: the database exists (or is created) and its schema fits.
+
+    Plain ``serve`` never creates a database: a missing SQLite file (deleted, or
+    never created) is said in one line, not replaced by an empty one.
+    """
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from app.core import migrations
+
+    settings = _settings()
+    url = settings.database_url
+    where = _redact(url)
+    path = migrations.sqlite_path(url)
+    if path is not None and not os.path.exists(path):
+        if not create:
+            raise _fail(
+                f"no database file at {os.path.abspath(path)} (deleted, moved, or "
+                "never created). Restore it, or create an empty one with "
+                "`valve-life db upgrade` or `valve-life serve --create`."
+            )
+        _migrate("head")
+        return
+    try:
+        status = migrations.schema_status(url, settings.migrations_dir)
+    except FileNotFoundError as exc:
+        raise _fail(str(exc)) from None
+    except SQLAlchemyError as exc:
+        raise _fail(f"cannot read the database {where}: {_one_line(exc)}") from None
+    if status.relation == "newer":
+        raise _fail(status.line(where))
+    if status.relation == "empty" and not create:
+        raise _fail(status.line(where))
+    if status.relation == "older" and not migrate:
+        raise _fail(status.line(where) + " (--no-migrate was given)")
+    if status.relation == "empty" and not migrate:
+        raise _fail(status.line(where) + " (--no-migrate was given)")
+    if status.relation == "older":
+        typer.echo(f"migrating: {status.line(where)}")
+    if migrate:
+        _migrate("head")
+
+
 def _redact(url: str) -> str:
     if "@" in url and "://" in url:
         scheme, rest = url.split("://", 1)
@@ -94,13 +171,62 @@ def serve(
         False, help="Allow a non-loopback address without API keys (writes open)."
     ),
     access_log: bool = typer.Option(False, help="Log every request."),
-    migrate: bool = typer.Option(True, help="Apply migrations before serving."),
+    migrate: bool = typer.Option(
+        True, help="Apply migrations before serving (else only check the revision)."
+    ),
+    create: bool = typer.Option(
+        False, help="Create the database when it does not exist (else refuse)."
+    ),
+    max_header_bytes: int | None = typer.Option(
+        None, help="Largest request headers, else 431 (VALVE_LIFE_MAX_HEADER_BYTES)."
+    ),
+    max_headers: int | None = typer.Option(
+        None, help="Most request headers, else 431 (VALVE_LIFE_MAX_HEADERS)."
+    ),
+    header_timeout: float | None = typer.Option(
+        None, help="Seconds to send the headers (VALVE_LIFE_HEADER_TIMEOUT_S)."
+    ),
+    body_timeout: float | None = typer.Option(
+        None, help="Seconds to send a body, else 408 (VALVE_LIFE_BODY_TIMEOUT_S)."
+    ),
+    keep_alive_timeout: float | None = typer.Option(
+        None, help="Idle keep-alive seconds (VALVE_LIFE_KEEP_ALIVE_TIMEOUT_S)."
+    ),
+    max_connections: int | None = typer.Option(
+        None, help="Open connections per worker (VALVE_LIFE_MAX_CONNECTIONS)."
+    ),
+    max_requests: int | None = typer.Option(
+        None,
+        help="Requests in progress per worker, else 503 "
+        "(VALVE_LIFE_MAX_CONCURRENT_REQUESTS).",
+    ),
+    max_writes: int | None = typer.Option(
+        None, help="Concurrent writes per worker (VALVE_LIFE_MAX_CONCURRENT_WRITES)."
+    ),
+    cache_bytes: int | None = typer.Option(
+        None, help="Memory of the answer caches (VALVE_LIFE_RESULT_CACHE_BYTES)."
+    ),
 ) -> None:
-    """Migrate the database, then serve the API (docs at /docs)."""
+    """Check (and migrate) the database, then serve the API (docs at /docs)."""
     import uvicorn
 
-    if threads is not None:
-        os.environ["VALVE_LIFE_THREADS"] = str(threads)
+    options = {
+        "THREADS": threads,
+        "MAX_HEADER_BYTES": max_header_bytes,
+        "MAX_HEADERS": max_headers,
+        "HEADER_TIMEOUT_S": header_timeout,
+        "BODY_TIMEOUT_S": body_timeout,
+        "KEEP_ALIVE_TIMEOUT_S": keep_alive_timeout,
+        "MAX_CONNECTIONS": max_connections,
+        "MAX_CONCURRENT_REQUESTS": max_requests,
+        "MAX_CONCURRENT_WRITES": max_writes,
+        "RESULT_CACHE_BYTES": cache_bytes,
+    }
+    for name, value in options.items():
+        if value is not None:
+            # The environment carries them to every worker process.
+            os.environ[f"VALVE_LIFE_{name}"] = str(value)
+    _settings_cache_clear()
     os.environ.setdefault("VALVE_LIFE_WARM_UP", "true")
     settings = _settings()
     if not settings.api_keys:
@@ -118,8 +244,7 @@ def serve(
         )
     else:
         typer.echo(f"writes need a bearer key ({len(settings.api_keys)} configured)")
-    if migrate:
-        _migrate("head")
+    _check_database(create, migrate)
     typer.echo(
         f"valve-life on http://{host}:{port} (docs /docs), database "
         f"{_redact(settings.database_url)}, {workers} worker(s)"
@@ -133,6 +258,11 @@ def serve(
         access_log=access_log,
         log_level="info",
         timeout_graceful_shutdown=10,
+        # h11, not httptools: h11 bounds the request line plus headers.
+        http="app.core.protocol:BoundedH11Protocol",
+        h11_max_incomplete_event_size=settings.max_header_bytes,
+        timeout_keep_alive=settings.keep_alive_timeout_s,
+        limit_concurrency=settings.max_connections,
     )
 
 

@@ -44,7 +44,12 @@ class Settings(BaseSettings):
         default=50_000, gt=0, description="Most oil samples in one batch. [1]"
     )
     sqlite_busy_timeout_ms: int = Field(
-        default=30_000, ge=0, description="SQLite busy timeout. [ms]"
+        default=5_000,
+        ge=0,
+        description=(
+            "SQLite busy timeout: how long a writer waits for the write lock before "
+            "the answer is a 503 (shorter than any client's timeout). [ms]"
+        ),
     )
     db_pool_size: int = Field(
         default=8, gt=0, description="Connections kept in the pool per process. [1]"
@@ -75,6 +80,76 @@ class Settings(BaseSettings):
         default=4096,
         ge=0,
         description="Remaining-life and clearance answers memoised per process. [1]",
+    )
+    result_cache_bytes: int = Field(
+        default=64 * 1024 * 1024,
+        ge=0,
+        description="Most memory the memoised answers and pictures may hold. [bytes]",
+    )
+    max_header_bytes: int = Field(
+        default=16 * 1024,
+        ge=1024,
+        description="Largest request line plus headers; beyond it a 431. [bytes]",
+    )
+    max_headers: int = Field(
+        default=100, ge=10, description="Most request headers; beyond it a 431. [1]"
+    )
+    header_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="Time a client has to send a request's headers. [s]",
+    )
+    body_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="Time a client has to send a whole request body (408). [s]",
+    )
+    keep_alive_timeout_s: float = Field(
+        default=5.0, gt=0, description="Idle keep-alive connection lifetime. [s]"
+    )
+    max_connections: int = Field(
+        default=1000,
+        gt=0,
+        description="Open connections per worker before uvicorn answers 503. [1]",
+    )
+    max_concurrent_requests: int = Field(
+        default=64,
+        gt=0,
+        description=(
+            "Requests in progress per worker before a 503 (the health probes are "
+            "exempt). [1]"
+        ),
+    )
+    max_concurrent_writes: int = Field(
+        default=4,
+        gt=0,
+        description=(
+            "Write requests running at once per worker; more wait (up to "
+            "write_wait_s), so writers never hold every thread. [1]"
+        ),
+    )
+    write_wait_s: float = Field(
+        default=5.0,
+        ge=0,
+        description="How long a write waits for a writer slot before a 503. [s]",
+    )
+    pg_lock_timeout_ms: int = Field(
+        default=5_000, ge=0, description="PostgreSQL lock_timeout (0: none). [ms]"
+    )
+    pg_statement_timeout_ms: int = Field(
+        default=30_000,
+        ge=0,
+        description="PostgreSQL statement_timeout (0: none). [ms]",
+    )
+    min_free_disk_bytes: int = Field(
+        default=64 * 1024 * 1024,
+        ge=0,
+        description="/health is 503 when the SQLite file's disk has less free. [bytes]",
+    )
+    retry_after_s: int = Field(
+        default=2,
+        ge=1,
+        description="Retry-After of a 503 (storage fault, overload). [s]",
     )
 
     @field_validator("api_keys", mode="before")

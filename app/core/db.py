@@ -17,14 +17,22 @@ write touches) serialise writers per valve.
 
 from __future__ import annotations
 
+import logging
+import os
 import threading
 from typing import Any
+from urllib.parse import quote
 
 from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.core.storage import RECYCLE, SqliteFile, sqlite_code
+
+logger = logging.getLogger("valve_life")
+
 WRITE_OPTION = "valve_life_write"
 SINGLE_READ_OPTION = "valve_life_single_read"
+FILE_ATTRIBUTE = "valve_life_sqlite_file"
 
 
 def normalise_url(url: str) -> str:
@@ -37,9 +45,20 @@ def normalise_url(url: str) -> str:
 
 
 def make_engine(
-    url: str, *, busy_timeout_ms: int = 30_000, pool_size: int = 8
+    url: str,
+    *,
+    busy_timeout_ms: int = 5_000,
+    pool_size: int = 8,
+    lock_timeout_ms: int = 5_000,
+    statement_timeout_ms: int = 30_000,
 ) -> Engine:
-    """Create the SQLAlchemy engine for ``url`` with the settings described above."""
+    """Create the SQLAlchemy engine for ``url`` with the settings described above.
+
+    An SQLite file is opened read-write but never created (``mode=rw``): a
+    missing file is a fault to report, not an empty database to start. On
+    PostgreSQL every connection gets ``lock_timeout`` and ``statement_timeout``
+    (0: none), so no request waits longer than its client would.
+    """
     url = normalise_url(url)
     if url.startswith("sqlite"):
         engine = create_engine(
@@ -54,12 +73,53 @@ def make_engine(
         )
         _configure_sqlite(engine, busy_timeout_ms)
         return engine
-    return create_engine(
-        url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True
+    options = (
+        f"-c lock_timeout={int(lock_timeout_ms)} "
+        f"-c statement_timeout={int(statement_timeout_ms)}"
     )
+    engine = create_engine(
+        url,
+        pool_size=pool_size,
+        max_overflow=pool_size,
+        pool_pre_ping=True,
+        connect_args={"options": options, "connect_timeout": 5},
+    )
+    _recycle_on_fault(engine)
+    return engine
+
+
+def sqlite_file(engine: Engine) -> SqliteFile | None:
+    """The :class:`SqliteFile` of an SQLite engine on a file, else None."""
+    found: SqliteFile | None = getattr(engine, FILE_ATTRIBUTE, None)
+    return found
+
+
+def _recycle_on_fault(engine: Engine) -> None:
+    @event.listens_for(engine, "handle_error")
+    def _on_error(context: Any) -> None:
+        exc = context.original_exception
+        if sqlite_code(exc) in RECYCLE:
+            # Treated as a disconnect: this connection is dropped and every pooled
+            # one is recycled (a connection opened during a read-only or full-disk
+            # fault would otherwise stay broken after it clears).
+            context.is_disconnect = True
 
 
 def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
+    database = engine.url.database or ""
+    file: SqliteFile | None = None
+    if database and database != ":memory:" and not database.startswith("file:"):
+        file = SqliteFile(database)
+        setattr(engine, FILE_ATTRIBUTE, file)
+        target = "file:" + quote(file.path) + "?mode=rw"
+
+        @event.listens_for(engine, "do_connect")
+        def _open_rw(_dialect: Any, _record: Any, cargs: Any, cparams: Any) -> None:
+            cargs[:] = [target]
+            cparams["uri"] = True
+
+    _recycle_on_fault(engine)
+
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         # Stop pysqlite from emitting its own BEGIN (and COMMIT before DDL).
@@ -72,6 +132,11 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
             cursor.execute("PRAGMA foreign_keys = ON")
         finally:
             cursor.close()
+        if file is not None:
+            file.remember()
+            if file.problem() is not None:
+                dbapi_connection.close()
+                file.check()
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Any) -> None:
@@ -82,6 +147,25 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
             connection.exec_driver_sql("BEGIN")
         # A single-statement read runs in SQLite's autocommit mode: one SELECT
         # is atomic by itself, and BEGIN/ROLLBACK would only add two statements.
+
+    if file is not None:
+
+        @event.listens_for(engine, "commit")
+        def _before_commit(connection: Any) -> None:
+            # Each write, before COMMIT: is the file still the one opened? A write
+            # into a deleted file would be acknowledged and then lost.
+            if connection.get_execution_options().get(WRITE_OPTION):
+                problem = file.problem()
+                if problem is not None:
+                    if not file.reported:
+                        file.reported = True
+                        logger.error(
+                            "DATABASE FILE GONE: %s; refusing writes (the process "
+                            "still holds the old file: copy it back from /proc/%d/fd)",
+                            problem,
+                            os.getpid(),
+                        )
+                    file.check()
 
 
 class Database:
@@ -161,12 +245,18 @@ class ScalarRead:
                 fairy = self._engine.raw_connection()
                 fairy.detach()
                 connection = self._local.connection = fairy
-            cursor = connection.cursor()
             try:
-                cursor.execute(self._sql, args)
-                row = cursor.fetchone()
-            finally:
-                cursor.close()
+                cursor = connection.cursor()
+                try:
+                    cursor.execute(self._sql, args)
+                    row = cursor.fetchone()
+                finally:
+                    cursor.close()
+            except Exception as exc:
+                # A broken connection is dropped; the next read opens a new one.
+                self._local.connection = None
+                connection.close()
+                raise _wrapped(exc) from exc
             return None if row is None else row[0]
         connection = self._engine.raw_connection()
         try:
@@ -176,6 +266,21 @@ class ScalarRead:
                 row = cursor.fetchone()
             finally:
                 cursor.close()
+        except Exception as exc:
+            connection.invalidate()
+            raise _wrapped(exc) from exc
         finally:
             connection.close()
         return None if row is None else row[0]
+
+
+def _wrapped(exc: Exception) -> Exception:
+    """A DB-API error as SQLAlchemy's (so the 503 handler sees it); others as is."""
+    from sqlalchemy.exc import DBAPIError
+
+    if isinstance(exc, DBAPIError) or not type(exc).__module__.startswith(
+        ("sqlite3", "psycopg")
+    ):
+        return exc
+    base = next((c for c in type(exc).__mro__ if c.__name__ == "Error"), Exception)
+    return DBAPIError.instance(None, None, exc, base)

@@ -8,21 +8,40 @@ from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
 import app
-from app.core.db import Database
+from app.core.db import Database, sqlite_file
+from app.core.storage import StorageUnavailable, classify
 from app.services.state import ServiceState
 
 logger = logging.getLogger("valve_life")
 
 
-def check(db: Database) -> bool:
-    """True when the database answers ``SELECT 1``."""
+def problem(db: Database, min_free_bytes: int = 0) -> str | None:
+    """Why the database cannot serve now, or None when it can.
+
+    On SQLite: the file is still the one opened (device and inode), readable and
+    writable, with at least ``min_free_bytes`` free on its disk, and answers
+    ``SELECT 1`` in autocommit mode: no transaction, so never the write lock
+    (a held write lock does not stall the probe). On PostgreSQL: ``SELECT 1``.
+    """
+    file = sqlite_file(db.engine)
+    if file is not None:
+        found = file.state(min_free_bytes).problem
+        if found is not None:
+            return found
     try:
-        with db.engine.connect() as connection:
+        with db.single_read() as connection:
             connection.execute(text("SELECT 1"))
-    except SQLAlchemyError as exc:
-        logger.warning("health check failed: %s", type(exc).__name__)
-        return False
-    return True
+    except (SQLAlchemyError, StorageUnavailable) as exc:
+        return classify(exc) or type(exc).__name__
+    return None
+
+
+def check(db: Database) -> bool:
+    """True when the database answers (see :func:`problem`)."""
+    found = problem(db)
+    if found is not None:
+        logger.warning("health check failed: %s", found)
+    return found is None
 
 
 def report(state: ServiceState) -> dict[str, str]:

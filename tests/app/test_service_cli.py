@@ -44,7 +44,9 @@ def test_serve_says_it_runs_open(env, monkeypatch):
 
     calls = []
     monkeypatch.setattr(uvicorn, "run", lambda *a, **k: calls.append(k))
-    r = CliRunner().invoke(cli, ["serve", "--port", "8999", "--workers", "2"])
+    r = CliRunner().invoke(
+        cli, ["serve", "--port", "8999", "--workers", "2", "--create"]
+    )
     assert r.exit_code == 0, r.output
     assert "runs OPEN" in r.output
     assert calls[0]["workers"] == 2

@@ -27,11 +27,13 @@ async def live() -> dict[str, str]:
     responses={503: {"model": ErrorEnvelope, "description": "Database unavailable."}},
 )
 def health(state: StateDep) -> object:
-    """Runs ``SELECT 1`` on the database."""
-    ok = health_service.check(state.db)
-    if not ok:
+    """The database file is the one opened, writable, with free space, and the
+    database answers ``SELECT 1`` (without taking the write lock)."""
+    problem = health_service.problem(state.db, state.settings.min_free_disk_bytes)
+    if problem is not None:
         return JSONResponse(
-            envelope("DatabaseUnavailable", "The database does not answer."),
+            envelope("DatabaseUnavailable", f"The database cannot serve: {problem}."),
             status_code=503,
+            headers={"Retry-After": str(state.settings.retry_after_s)},
         )
     return health_service.report(state)

@@ -1,0 +1,211 @@
+"""Storage faults: what they are, and whether the SQLite file is still the one opened.
+
+A fault of the storage (a held lock, a read-only or full disk, an I/O error, an
+unreachable server, a database file deleted or replaced under the service) is not
+the client's error and not a bug: the answer is a 503 with ``Retry-After`` and one
+log line naming the fault, never a 500 with a traceback. :func:`classify` names
+the fault of a database exception; :class:`SqliteFile` notices a deleted or
+replaced file by its device and inode.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+from dataclasses import dataclass
+from typing import Any
+
+from app.core.errors import AppError
+
+RETRY_AFTER_S = 2
+
+
+class StorageUnavailable(AppError):
+    """The database cannot serve the request now (503); retry later."""
+
+    status_code = 503
+
+
+class DatabaseReplaced(StorageUnavailable):
+    """The SQLite file was deleted or replaced while the service had it open."""
+
+
+# SQLite primary result codes (https://sqlite.org/rescode.html) that are faults
+# of the storage, not of the request.
+_SQLITE_FAULTS = {
+    "SQLITE_BUSY": "the database is locked by another writer",
+    "SQLITE_LOCKED": "the database is locked by another writer",
+    "SQLITE_READONLY": "the database is read-only",
+    "SQLITE_FULL": "the disk is full",
+    "SQLITE_IOERR": "an I/O error on the database file",
+    "SQLITE_CANTOPEN": "the database file cannot be opened",
+    "SQLITE_NOTADB": "the database file is not a database",
+    "SQLITE_CORRUPT": "the database file is damaged",
+    "SQLITE_PROTOCOL": "the database lock protocol failed",
+}
+
+# PostgreSQL SQLSTATE classes and codes that are faults of the storage.
+_PG_FAULTS = {
+    "55P03": "a lock wait passed lock_timeout",
+    "57014": "a statement passed statement_timeout",
+    "40001": "a serialisation failure",
+    "40P01": "a deadlock",
+    "25006": "the database is read-only",
+    "53100": "the database server's disk is full",
+    "53": "the database server is out of resources",
+    "57P": "the database server is shutting down",
+    "08": "the database server cannot be reached",
+    "58": "the database server reports a system error",
+}
+
+# Faults after which a pooled connection may be unusable (or stuck read-only):
+# the pool is recycled, so the service recovers by itself when the fault clears.
+RECYCLE = frozenset(
+    {
+        "SQLITE_READONLY",
+        "SQLITE_IOERR",
+        "SQLITE_CANTOPEN",
+        "SQLITE_FULL",
+        "SQLITE_NOTADB",
+        "SQLITE_CORRUPT",
+    }
+)
+
+
+def sqlite_code(exc: BaseException) -> str | None:
+    """The primary SQLite result-code name of ``exc`` (``SQLITE_IOERR`` for an
+    extended ``SQLITE_IOERR_WRITE``), or None."""
+    orig = getattr(exc, "orig", exc)
+    if not isinstance(orig, sqlite3.Error):
+        return None
+    name = getattr(orig, "sqlite_errorname", None)
+    if not name:
+        text = str(orig).lower()
+        if "locked" in text:
+            return "SQLITE_BUSY"
+        if "readonly" in text or "read-only" in text:
+            return "SQLITE_READONLY"
+        if "disk" in text and "full" in text:
+            return "SQLITE_FULL"
+        if "unable to open" in text:
+            return "SQLITE_CANTOPEN"
+        if "disk i/o" in text:
+            return "SQLITE_IOERR"
+        return None
+    parts = str(name).split("_")
+    return "_".join(parts[:2])
+
+
+def classify(exc: BaseException) -> str | None:
+    """What storage fault ``exc`` is (a short phrase), or None if it is not one.
+
+    Parameters
+    ----------
+    exc : BaseException
+        Usually a :class:`sqlalchemy.exc.DBAPIError`.
+    """
+    from sqlalchemy.exc import DBAPIError, OperationalError
+
+    if isinstance(exc, StorageUnavailable):
+        return exc.detail
+    code = sqlite_code(exc)
+    if code is not None:
+        if code in _SQLITE_FAULTS:
+            return _SQLITE_FAULTS[code]
+        if "no such table" in str(getattr(exc, "orig", exc)):
+            return "the database has no schema (run `valve-life db upgrade`)"
+        return None
+    orig = getattr(exc, "orig", None)
+    sqlstate = getattr(orig, "sqlstate", None)
+    if sqlstate:
+        for prefix in sorted(_PG_FAULTS, key=len, reverse=True):
+            if sqlstate.startswith(prefix):
+                return _PG_FAULTS[prefix]
+        return None
+    if isinstance(exc, OperationalError) or (
+        isinstance(exc, DBAPIError) and exc.connection_invalidated
+    ):
+        # psycopg reports a refused or dropped connection without a SQLSTATE.
+        return "the database server cannot be reached"
+    return None
+
+
+@dataclass(frozen=True)
+class FileState:
+    """What :meth:`SqliteFile.state` found."""
+
+    problem: str | None
+    free_bytes: int | None
+
+
+class SqliteFile:
+    """The SQLite file the service opened, known by its device and inode.
+
+    Parameters
+    ----------
+    path : str
+        The database file.
+    """
+
+    def __init__(self, path: str) -> None:
+        self.path = os.path.abspath(path)
+        self.reported = False
+        self.identity: tuple[int, int] | None = self._identity()
+
+    def _identity(self) -> tuple[int, int] | None:
+        try:
+            st = os.stat(self.path)
+        except OSError:
+            return None
+        return st.st_dev, st.st_ino
+
+    def remember(self) -> None:
+        """Record the file's identity, if none is recorded yet."""
+        if self.identity is None:
+            self.identity = self._identity()
+
+    def problem(self) -> str | None:
+        """Why the file is not the one opened (deleted, replaced), or None."""
+        now = self._identity()
+        if now is None:
+            return f"the database file {self.path} was deleted"
+        if self.identity is not None and now != self.identity:
+            return f"the database file {self.path} was replaced by another file"
+        return None
+
+    def check(self) -> None:
+        """Raise :class:`DatabaseReplaced` when the file is not the one opened."""
+        problem = self.problem()
+        if problem is not None:
+            raise DatabaseReplaced(
+                f"{problem} while the service had it open; writes are refused. "
+                "The open file still holds the data: restore it (for example from "
+                f"/proc/{os.getpid()}/fd) and restart the service."
+            )
+
+    def state(self, min_free_bytes: int) -> FileState:
+        """Identity, access and free space, without touching the database."""
+        problem = self.problem()
+        free: int | None = None
+        if problem is None:
+            directory = os.path.dirname(self.path)
+            if not os.access(self.path, os.R_OK | os.W_OK) or not os.access(
+                directory, os.W_OK
+            ):
+                problem = f"the database file {self.path} is not writable"
+            else:
+                free = shutil.disk_usage(directory).free
+                if free < min_free_bytes:
+                    problem = (
+                        f"the disk of {self.path} has {free} bytes free, less than "
+                        f"{min_free_bytes}"
+                    )
+        return FileState(problem, free)
+
+
+def describe(exc: BaseException) -> str:
+    """A one-line description of a storage fault for the log."""
+    orig: Any = getattr(exc, "orig", None) or exc
+    text = " ".join(str(orig).split())
+    return f"{type(orig).__name__}: {text[:200]}"
