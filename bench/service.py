@@ -181,6 +181,7 @@ def main() -> int:
     cmd = [
         str(VENV_BIN / "valve-life"),
         "serve",
+        "--create",
         "--port",
         str(port),
         "--workers",

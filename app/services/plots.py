@@ -89,8 +89,8 @@ MAX_CURVE_INTERVALS = 400
 
 
 class _Caches:
-    def __init__(self) -> None:
-        self.images = LRU(256)
+    def __init__(self, max_bytes: int) -> None:
+        self.images = LRU(256, max_bytes)
 
 
 _CACHES: weakref.WeakKeyDictionary[ServiceState, _Caches] = weakref.WeakKeyDictionary()
@@ -104,7 +104,7 @@ def _caches(state: ServiceState) -> _Caches:
     with _CACHES_LOCK:
         c = _CACHES.get(state)
         if c is None:
-            c = _CACHES[state] = _Caches()
+            c = _CACHES[state] = _Caches(state.settings.result_cache_bytes)
         return c
 
 
@@ -125,8 +125,14 @@ def _cached_image(
     hit = c.images.get(key)
     if hit is not None:
         return bytes(hit)
-    image = render()
-    c.images.put(key, image)
+
+    def render_and_store() -> bytes:
+        image = render()
+        c.images.put(key, image)
+        return image
+
+    # Concurrent requests for the same picture and revision share one render.
+    image: bytes = state.flights.run(("image", key), render_and_store)
     return image
 
 
@@ -165,10 +171,12 @@ def clearance_curve(
     """
     if not ledger:
         return [], []
+    if len(ledger) > MAX_CURVE_INTERVALS:
+        return _clearance_at_entries(initial_clearance_um, ledger)
     xs = [float(ledger[0]["from_flight_cycles"])]
     ys = [float(initial_clearance_um)]
     c = float(initial_clearance_um)
-    per = CURVE_POINTS_PER_INTERVAL if len(ledger) <= MAX_CURVE_INTERVALS else 1
+    per = CURVE_POINTS_PER_INTERVAL
     for row in ledger:
         x0, x1 = float(row["from_flight_cycles"]), float(row["to_flight_cycles"])
         a, b = float(row["level_start"]), float(row["level_end"])
@@ -189,6 +197,21 @@ def clearance_curve(
         c += e
         ys[-1] = c
     return xs, ys
+
+
+def _clearance_at_entries(
+    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+) -> tuple[list[float], list[float]]:
+    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
+    ends = np.fromiter(
+        (float(r["to_flight_cycles"]) for r in ledger), np.float64, len(ledger)
+    )
+    erosion = np.fromiter(
+        (float(r["erosion_um"]) for r in ledger), np.float64, len(ledger)
+    )
+    xs = np.concatenate(([float(ledger[0]["from_flight_cycles"])], ends))
+    ys = float(initial_clearance_um) + np.concatenate(([0.0], np.cumsum(erosion)))
+    return xs.tolist(), ys.tolist()
 
 
 def _scenario_rate_segments(
@@ -446,14 +469,21 @@ def _sample_points(
     session: Session, valve_id: str, xs: list[float], ys: list[float]
 ) -> list[SamplePoint]:
     listed = samples.list_samples(session, valve_id, limit=50_000, offset=0)["data"]
+    cycles = np.array([float(s["flight_cycles"]) for s in listed], dtype=np.float64)
+    # One vectorised interpolation (np.interp on Python lists once per sample
+    # converted the whole curve every time: quadratic in the samples).
+    at = (
+        np.interp(cycles, np.asarray(xs), np.asarray(ys))
+        if xs
+        else np.full(cycles.shape, math.nan)
+    )
     out = []
-    for s in listed:
-        c = float(s["flight_cycles"])
+    for s, c, clearance_um in zip(listed, cycles.tolist(), at.tolist(), strict=True):
         out.append(
             SamplePoint(
                 sample_id=s["sample_id"],
                 flight_cycles=c,
-                clearance_um=float(np.interp(c, xs, ys)) if xs else math.nan,
+                clearance_um=clearance_um,
                 level=float(s["level"]),
                 contamination_class=(
                     f"{s['contamination_standard']} {s['contamination_class']}"

@@ -25,7 +25,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import insert, select, update
+from sqlalchemy import func, insert, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -490,23 +490,69 @@ def _check_histories(session: Session, new: list[Prepared]) -> None:
         by_valve.setdefault(p.valve_id, []).append(
             _Entry(p.flight_cycles, p.sampled_at, p.level, p, None)
         )
-    for chunk in _chunks(sorted(by_valve)):
-        query = select(
-            OilSample.valve_id,
-            OilSample.sample_id,
-            OilSample.flight_cycles,
-            OilSample.sampled_at,
-            OilSample.level,
-        ).where(OilSample.valve_id.in_(chunk))
+    few = sorted(v for v, e in by_valve.items() if len(e) <= NEIGHBOUR_CHECK_MAX)
+    for valve_id in few:
+        _add_neighbours(session, valve_id, by_valve[valve_id])
+    many = sorted(v for v in by_valve if v not in set(few))
+    for chunk in _chunks(many):
+        query = select(*_ENTRY_COLUMNS).where(OilSample.valve_id.in_(chunk))
         for row in session.execute(query):
-            at = row.sampled_at
-            if at.tzinfo is None:  # SQLite through a bare column select
-                at = at.replace(tzinfo=UTC)
-            by_valve[row.valve_id].append(
-                _Entry(row.flight_cycles, at, row.level, None, row)
-            )
+            by_valve[row.valve_id].append(_stored_entry(row))
     for valve_id, entries in by_valve.items():
         _check_one(valve_id, entries)
+
+
+NEIGHBOUR_CHECK_MAX = 64
+"""Up to this many new samples of a valve are checked against their stored
+neighbours by index (three indexed reads each), more against the whole history."""
+
+_ENTRY_COLUMNS = (
+    OilSample.valve_id,
+    OilSample.sample_id,
+    OilSample.flight_cycles,
+    OilSample.sampled_at,
+    OilSample.level,
+)
+
+
+def _stored_entry(row: Any) -> _Entry:
+    at = row.sampled_at
+    if at.tzinfo is None:  # SQLite through a bare column select
+        at = at.replace(tzinfo=UTC)
+    return _Entry(row.flight_cycles, at, row.level, None, row)
+
+
+def _add_neighbours(session: Session, valve_id: str, entries: list[_Entry]) -> None:
+    """Add the stored samples a new one can contradict, found by the history index.
+
+    The stored history is consistent (a later date never has fewer cycles), so
+    the latest-dated sample at fewer cycles is one at the next-lower cycle count,
+    the earliest-dated at more cycles one at the next-higher count, and samples
+    at the same count share one level: three index reads per new sample decide,
+    whatever the length of the history.
+    """
+    c = OilSample.flight_cycles
+    mine = OilSample.valve_id == valve_id
+    seen: set[str] = set()
+    for entry in list(entries):
+        below = select(func.max(c)).where(mine, c < entry.cycles).scalar_subquery()
+        above = select(func.min(c)).where(mine, c > entry.cycles).scalar_subquery()
+        queries = (
+            select(*_ENTRY_COLUMNS).where(mine, c == entry.cycles).limit(1),
+            select(*_ENTRY_COLUMNS)
+            .where(mine, c == below)
+            .order_by(OilSample.sampled_at.desc())
+            .limit(1),
+            select(*_ENTRY_COLUMNS)
+            .where(mine, c == above)
+            .order_by(OilSample.sampled_at.asc())
+            .limit(1),
+        )
+        for query in queries:
+            for row in session.execute(query):
+                if row.sample_id not in seen:
+                    seen.add(row.sample_id)
+                    entries.append(_stored_entry(row))
 
 
 def _check_one(valve_id: str, entries: list[_Entry]) -> None:

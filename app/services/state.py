@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sys
 import threading
+from collections.abc import Callable
 from collections import OrderedDict
 from collections.abc import Hashable
 from typing import Any
@@ -15,12 +17,41 @@ from app.models import Valve
 from app.services.valve_types import TypeRegistry
 
 
-class LRU:
-    """A small thread-safe LRU map."""
+def approximate_bytes(value: Any, depth: int = 0) -> int:
+    """Memory a cached value holds, roughly (exact for ``bytes``). [bytes]"""
+    if isinstance(value, bytes | bytearray | str):
+        return sys.getsizeof(value)
+    size = sys.getsizeof(value)
+    if depth > 6:
+        return size
+    if isinstance(value, dict):
+        return size + sum(
+            approximate_bytes(k, depth + 1) + approximate_bytes(v, depth + 1)
+            for k, v in value.items()
+        )
+    if isinstance(value, list | tuple | set | frozenset):
+        return size + sum(approximate_bytes(v, depth + 1) for v in value)
+    return size
 
-    def __init__(self, size: int) -> None:
+
+class LRU:
+    """A small thread-safe LRU map, bounded in entries and (optionally) bytes.
+
+    Parameters
+    ----------
+    size : int
+        Most entries.
+    max_bytes : int, optional
+        Most memory the values may hold (:func:`approximate_bytes`); a value
+        larger than a quarter of it is not stored. [bytes]
+    """
+
+    def __init__(self, size: int, max_bytes: int | None = None) -> None:
         self.size = size
+        self.max_bytes = max_bytes
+        self.bytes = 0
         self._data: OrderedDict[Hashable, Any] = OrderedDict()
+        self._sizes: dict[Hashable, int] = {}
         self._lock = threading.Lock()
 
     def get(self, key: Hashable) -> Any:
@@ -35,11 +66,55 @@ class LRU:
         """Store a value, evicting the oldest beyond the size."""
         if self.size <= 0:
             return
+        n = approximate_bytes(value) if self.max_bytes is not None else 0
+        if self.max_bytes is not None and n > self.max_bytes // 4:
+            return
         with self._lock:
+            self.bytes -= self._sizes.pop(key, 0)
             self._data[key] = value
             self._data.move_to_end(key)
-            while len(self._data) > self.size:
-                self._data.popitem(last=False)
+            self._sizes[key] = n
+            self.bytes += n
+            while len(self._data) > self.size or (
+                self.max_bytes is not None and self.bytes > self.max_bytes
+            ):
+                old, _ = self._data.popitem(last=False)
+                self.bytes -= self._sizes.pop(old, 0)
+
+
+class SingleFlight:
+    """One computation per key at a time: concurrent callers share its result.
+
+    Eight requests for the same picture of the same revision run one render; the
+    other seven wait for it (the key holds the revision, so a newer revision
+    starts its own).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._running: dict[Hashable, tuple[threading.Event, list[Any]]] = {}
+
+    def run(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()``, or the result of the same key's computation in flight."""
+        with self._lock:
+            running = self._running.get(key)
+            leader = running is None
+            if running is None:
+                running = self._running[key] = (threading.Event(), [])
+        done, box = running
+        if not leader:
+            done.wait()
+            if box and box[0] == "ok":
+                return box[1]
+            return compute()  # the leader failed: compute (and fail) on our own
+        try:
+            value = compute()
+            box[:] = ["ok", value]
+            return value
+        finally:
+            with self._lock:
+                self._running.pop(key, None)
+            done.set()
 
 
 class ServiceState:
@@ -57,7 +132,9 @@ class ServiceState:
         self.settings = settings
         self.db = db
         self.types = TypeRegistry(db)
-        self.answers = LRU(settings.result_cache_size)
+        # Bounded in bytes too: distinct query values (at_flight_cycles) must not
+        # grow the process without limit.
+        self.answers = LRU(settings.result_cache_size, settings.result_cache_bytes)
         # Every change to a valve or its samples raises its revision, so a stored
         # answer keyed by (valve_id, revision) is current when the revision is.
         self.valve_revision = ScalarRead(
@@ -66,4 +143,6 @@ class ServiceState:
                 Valve.__table__.c.valve_id == bindparam("valve_id")
             ),
         )
-        self.simulations = LRU(32)
+        self.simulations = LRU(32, settings.result_cache_bytes // 4)
+        self.health_limiter: Any = None
+        self.flights = SingleFlight()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import anyio
+import anyio.to_thread
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
@@ -26,10 +28,20 @@ async def live() -> dict[str, str]:
     summary="Readiness: the database answers",
     responses={503: {"model": ErrorEnvelope, "description": "Database unavailable."}},
 )
-def health(state: StateDep) -> object:
+async def health(state: StateDep) -> object:
     """The database file is the one opened, writable, with free space, and the
-    database answers ``SELECT 1`` (without taking the write lock)."""
-    problem = health_service.problem(state.db, state.settings.min_free_disk_bytes)
+    database answers ``SELECT 1`` (without taking the write lock).
+
+    The check runs in a thread of its own small pool, so it answers even when
+    every request thread is busy."""
+    if state.health_limiter is None:
+        state.health_limiter = anyio.CapacityLimiter(2)
+    problem = await anyio.to_thread.run_sync(
+        health_service.problem,
+        state.db,
+        state.settings.min_free_disk_bytes,
+        limiter=state.health_limiter,
+    )
     if problem is not None:
         return JSONResponse(
             envelope("DatabaseUnavailable", f"The database cannot serve: {problem}."),
