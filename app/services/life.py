@@ -28,7 +28,7 @@ from app.core.errors import (
     field_error,
 )
 from app.models import OilSample, Valve
-from app.schemas.life import RemainingLifePublic
+from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_types import MODEL_VERSION
@@ -472,6 +472,36 @@ def clearance(
     if len(answer["ledger"]) <= LEDGER_MEMO_MAX:
         state.answers.put(key, answer)
     return answer
+
+
+def clearance_json(
+    state: ServiceState, valve_id: str, *, at_flight_cycles: int | None = None
+) -> bytes:
+    """The clearance answer as JSON bytes, memoised per valve revision.
+
+    One copy per revision however many clients ask (a 50,000-sample answer is
+    about 6 MB): concurrent first requests share one computation, and the
+    response is sent in slices of these bytes, so a client that does not read
+    holds no copy of its own.
+    """
+    revision = state.valve_revision(valve_id=valve_id)
+    if revision is None:
+        raise ValveNotFound(
+            f"Valve {valve_id!r} does not exist; register it with POST /valves."
+        )
+    key = ("clearance-json", valve_id, revision, at_flight_cycles)
+    hit: bytes | None = state.answers.get(key)
+    if hit is not None:
+        return hit
+
+    def compute() -> bytes:
+        answer = clearance(state, None, valve_id, at_flight_cycles=at_flight_cycles)
+        data = ClearancePublic.model_validate(answer).model_dump_json().encode()
+        state.answers.put(key, data)
+        return data
+
+    data: bytes = state.flights.run(key, compute)
+    return data
 
 
 def current_state(

@@ -50,7 +50,8 @@ def clearance(
 ) -> Any:
     """Erosion integrated exactly over the samples, with the ledger per interval
     and Monte Carlo quantiles. 409 when the valve has no samples."""
-    return life.clearance(state, None, valve_id, at_flight_cycles=at_flight_cycles)
+    data = life.clearance_json(state, valve_id, at_flight_cycles=at_flight_cycles)
+    return Response(content=data, media_type="application/json")
 
 
 @router.get(
