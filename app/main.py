@@ -98,7 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.add_middleware(
         RequestLimitMiddleware,
         settings=settings,
-        is_write=WriteRoutes(lambda: application.router.routes),
+        is_write=WriteRoutes(lambda: application.openapi()),
     )
     _add_batch_schema(application)
     return application

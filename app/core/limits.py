@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import time
 from collections.abc import Callable
 from typing import Any
 
-from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.core.config import Settings
@@ -52,41 +52,39 @@ def is_write_content_type(header: str) -> bool:
 
 
 class WriteRoutes:
-    """Which requests are writes: the routes that declare the bearer scheme.
+    """Which requests are writes: the operations that declare the bearer scheme.
 
-    Built on first use from the application's routes, so a new write route is
-    covered without being listed anywhere.
+    Read from the application's OpenAPI document on first use (the document
+    marks every write with ``security``, as tests/reliability/test_abuse.py
+    checks), so a new write route is covered without being listed anywhere.
 
     Parameters
     ----------
-    routes : callable
-        Returns the application's routes.
+    openapi : callable
+        Returns the application's OpenAPI document.
     """
 
-    def __init__(self, routes: Callable[[], list[Any]]) -> None:
-        self._routes = routes
-        self._writes: list[Any] | None = None
+    def __init__(self, openapi: Callable[[], dict[str, Any]]) -> None:
+        self._openapi = openapi
+        self._writes: dict[str, list[re.Pattern[str]]] | None = None
+
+    def _build(self) -> dict[str, list[re.Pattern[str]]]:
+        writes: dict[str, list[re.Pattern[str]]] = {}
+        for template, operations in self._openapi().get("paths", {}).items():
+            pattern = re.compile(re.sub(r"\\\{[^}]*\\\}", "[^/]+", re.escape(template)))
+            for method, operation in operations.items():
+                if isinstance(operation, dict) and operation.get("security"):
+                    writes.setdefault(method.upper(), []).append(pattern)
+        return writes
 
     def __call__(self, scope: Scope) -> bool:
         """Whether ``scope`` is a request to a write route."""
         if scope["method"] not in BODY_METHODS:
             return False
         if self._writes is None:
-            self._writes = [r for r in self._routes() if _declares_bearer(r)]
-        return any(r.matches(scope)[0] == Match.FULL for r in self._writes)
-
-
-def _declares_bearer(route: Any) -> bool:
-    from fastapi.security.base import SecurityBase
-
-    dependant = getattr(route, "dependant", None)
-    stack = [dependant] if dependant is not None else []
-    while stack:
-        d = stack.pop()
-        if isinstance(d.call, SecurityBase):
-            return True
-        stack.extend(d.dependencies)
-    return False
+            self._writes = self._build()
+        path = scope["path"]
+        return any(p.fullmatch(path) for p in self._writes.get(scope["method"], ()))
 
 
 class RequestLimitMiddleware:

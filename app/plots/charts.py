@@ -224,6 +224,10 @@ def _threshold_line(ax: Axes, threshold_um: float) -> None:
     )
 
 
+MAX_SAMPLE_MARKERS = 1000
+"""Most oil-sample markers on the clearance picture."""
+
+
 def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     """Clearance history with each oil sample marked and the threshold line."""
     title = f"Clearance history: {data.subject}"
@@ -245,18 +249,23 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         linewidth=1.6,
         label="estimated clearance",
     )
-    xs = [s.flight_cycles for s in data.samples]
-    ys = [s.clearance_um for s in data.samples]
+    # Beyond MAX_SAMPLE_MARKERS markers only overlap (and each is one SVG
+    # element): every k-th sample is marked, and the legend says so.
+    step = max(1, math.ceil(len(data.samples) / MAX_SAMPLE_MARKERS))
+    marked = data.samples[::step]
+    label = f"oil samples ({len(data.samples)})"
+    if step > 1:
+        label = f"oil samples ({len(data.samples)}; every {step}th marked)"
     ax.plot(
-        xs,
-        ys,
+        [s.flight_cycles for s in marked],
+        [s.clearance_um for s in marked],
         linestyle="none",
         marker="o",
         markersize=6,
         markerfacecolor="white",
         markeredgecolor=INK,
         markeredgewidth=1.3,
-        label=f"oil samples ({len(xs)})",
+        label=label,
     )
     if len(data.samples) <= 25:
         for s in data.samples:
@@ -309,7 +318,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     )
     desc = (
         f"Nozzle-flapper clearance [µm] against flight cycles [cycles] with "
-        f"{len(xs)} oil samples marked; threshold {data.threshold_clearance_um:.2f} µm."
+        f"{len(data.samples)} oil samples; threshold {data.threshold_clearance_um:.2f} µm."
     )
     return _finish(fig, title, fmt, desc)
 

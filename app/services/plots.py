@@ -37,11 +37,12 @@ from typing import Any, TypeVar
 from urllib.parse import quote
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
-from app.models import Valve
+from app.models import OilSample, Valve
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
@@ -468,8 +469,21 @@ def pressure_current_image(
 def _sample_points(
     session: Session, valve_id: str, xs: list[float], ys: list[float]
 ) -> list[SamplePoint]:
-    listed = samples.list_samples(session, valve_id, limit=50_000, offset=0)["data"]
-    cycles = np.array([float(s["flight_cycles"]) for s in listed], dtype=np.float64)
+    # Core rows of the four columns drawn (ORM objects cost 30 µs each).
+    table = OilSample.__table__
+    listed = session.execute(
+        select(
+            table.c.sample_id,
+            table.c.flight_cycles,
+            table.c.level,
+            table.c.contamination_standard,
+            table.c.contamination_class,
+        )
+        .where(table.c.valve_id == valve_id)
+        .order_by(table.c.flight_cycles)  # the history index: no sort
+        .limit(50_000)
+    ).all()
+    cycles = np.array([float(s.flight_cycles) for s in listed], dtype=np.float64)
     # One vectorised interpolation (np.interp on Python lists once per sample
     # converted the whole curve every time: quadratic in the samples).
     at = (
@@ -481,12 +495,12 @@ def _sample_points(
     for s, c, clearance_um in zip(listed, cycles.tolist(), at.tolist(), strict=True):
         out.append(
             SamplePoint(
-                sample_id=s["sample_id"],
+                sample_id=s.sample_id,
                 flight_cycles=c,
                 clearance_um=clearance_um,
-                level=float(s["level"]),
+                level=float(s.level),
                 contamination_class=(
-                    f"{s['contamination_standard']} {s['contamination_class']}"
+                    f"{s.contamination_standard} {s.contamination_class}"
                 ),
             )
         )

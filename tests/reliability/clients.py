@@ -102,3 +102,52 @@ def run_client(
         "resends": resends,
         "failures": failures,
     }
+
+
+def seed_history(database_url: str, valve_id: str, n: int) -> None:
+    """Register ``valve_id`` with ``n`` consistent samples straight into the
+    database (fast: one executemany, not n requests). The valve has a 20 µm
+    the README valve's 50 µm initial clearance and low levels (GJB420B 3-5), so a long history stays within the model."""
+    from sqlalchemy import create_engine, insert
+
+    from app.core.db import normalise_url
+    from app.models import OilSample, Valve
+
+    now = datetime.now(UTC)
+    engine = create_engine(normalise_url(database_url))
+    try:
+        with engine.begin() as conn:
+            conn.execute(
+                insert(Valve.__table__),
+                [
+                    {
+                        "valve_id": valve_id,
+                        "valve_type": "nfpsv-paper",
+                        "flight_cycles_at_install": 0,
+                        "initial_clearance_um": 50.0,
+                        "flight_cycles": 2 * n,
+                        "revision": 1,
+                        "created_at": now,
+                        "updated_at": now,
+                    }
+                ],
+            )
+            conn.execute(
+                insert(OilSample.__table__),
+                [
+                    {
+                        "sample_id": f"{valve_id}-S{i}",
+                        "valve_id": valve_id,
+                        "sampled_at": BASE_TIME + timedelta(hours=i),
+                        "flight_cycles": 2 * i,
+                        "contamination_standard": "GJB420B",
+                        "contamination_class": str(3 + i % 3),
+                        "particle_counts_per_100ml": None,
+                        "level": float(3 + i % 3),
+                        "created_at": now,
+                    }
+                    for i in range(n)
+                ],
+            )
+    finally:
+        engine.dispose()
