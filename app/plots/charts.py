@@ -318,7 +318,8 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     )
     desc = (
         f"Nozzle-flapper clearance [µm] against flight cycles [cycles] with "
-        f"{len(data.samples)} oil samples; threshold {data.threshold_clearance_um:.2f} µm."
+        f"{len(data.samples)} oil samples; threshold "
+        f"{data.threshold_clearance_um:.2f} µm."
     )
     return _finish(fig, title, fmt, desc)
 

@@ -72,3 +72,61 @@ def test_serve_says_it_runs_open(env, monkeypatch):
 )
 def test_is_loopback(host, loopback):
     assert is_loopback(host) is loopback
+
+
+def _errors(r) -> list[str]:
+    return [line for line in r.stderr.splitlines() if line.strip()]
+
+
+def test_serve_refuses_a_newer_schema_in_one_line(env, tmp_path, monkeypatch):
+    import sqlite3
+
+    import uvicorn
+
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **k: None)
+    env.setenv("VALVE_LIFE_API_KEYS", "k1")
+    get_settings.cache_clear()
+    runner = CliRunner()
+    assert runner.invoke(cli, ["db", "upgrade"]).exit_code == 0
+    with sqlite3.connect(tmp_path / "cli.db") as conn:
+        conn.execute("UPDATE alembic_version SET version_num = '0099_from_the_future'")
+    for args in ([], ["--no-migrate"]):
+        r = runner.invoke(cli, ["serve", *args])
+        assert r.exit_code == 1, r.output
+        assert len(_errors(r)) == 1, r.stderr
+        assert "0099_from_the_future" in r.stderr and "newer version" in r.stderr
+    r = runner.invoke(cli, ["db", "upgrade"])
+    assert r.exit_code == 1
+    assert len(_errors(r)) == 1, r.stderr
+
+
+def test_plain_serve_never_creates_a_database(env, tmp_path, monkeypatch):
+    import uvicorn
+
+    calls = []
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **k: calls.append(k))
+    env.setenv("VALVE_LIFE_API_KEYS", "k1")
+    # serve writes its options into os.environ; these make the test restore them.
+    env.setenv("VALVE_LIFE_MAX_HEADER_BYTES", "16384")
+    get_settings.cache_clear()
+    missing = tmp_path / "cli.db"
+    r = CliRunner().invoke(cli, ["serve"])
+    assert r.exit_code == 1
+    assert _errors(r) == [
+        f"valve-life: no database file at {missing} (deleted, moved, or never "
+        "created). Restore it, or create an empty one with `valve-life db upgrade` "
+        "or `valve-life serve --create`."
+    ]
+    assert not missing.exists() and not calls
+    missing.touch()  # an empty file: no schema
+    for args in ([], ["--no-migrate"]):
+        r = CliRunner().invoke(cli, ["serve", *args])
+        assert r.exit_code == 1
+        assert len(_errors(r)) == 1 and "has no valve-life schema" in r.stderr
+    r = CliRunner().invoke(cli, ["serve", "--create"])
+    assert r.exit_code == 0, r.output
+    assert calls[0]["http"] == "app.core.protocol:BoundedH11Protocol"
+    assert calls[0]["h11_max_incomplete_event_size"] == 16 * 1024
+    r = CliRunner().invoke(cli, ["serve", "--no-migrate", "--max-header-bytes", "4096"])
+    assert r.exit_code == 0, r.output
+    assert calls[1]["h11_max_incomplete_event_size"] == 4096

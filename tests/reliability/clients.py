@@ -106,8 +106,9 @@ def run_client(
 
 def seed_history(database_url: str, valve_id: str, n: int) -> None:
     """Register ``valve_id`` with ``n`` consistent samples straight into the
-    database (fast: one executemany, not n requests). The valve has a 20 µm
-    the README valve's 50 µm initial clearance and low levels (GJB420B 3-5), so a long history stays within the model."""
+    database (fast: one executemany, not n requests), two flight cycles apart at
+    GJB420B levels 3-5 from a 50 µm initial clearance, so a long history stays
+    within the wear model."""
     from sqlalchemy import create_engine, insert
 
     from app.core.db import normalise_url
