@@ -94,7 +94,8 @@ def test_serve_refuses_a_newer_schema_in_one_line(env, tmp_path, monkeypatch):
         r = runner.invoke(cli, ["serve", *args])
         assert r.exit_code == 1, r.output
         assert len(_errors(r)) == 1, r.stderr
-        assert "0099_from_the_future" in r.stderr and "newer version" in r.stderr
+        assert "0099_from_the_future" in r.stderr
+        assert "newer version" in r.stderr
     r = runner.invoke(cli, ["db", "upgrade"])
     assert r.exit_code == 1
     assert len(_errors(r)) == 1, r.stderr
@@ -117,12 +118,14 @@ def test_plain_serve_never_creates_a_database(env, tmp_path, monkeypatch):
         "created). Restore it, or create an empty one with `valve-life db upgrade` "
         "or `valve-life serve --create`."
     ]
-    assert not missing.exists() and not calls
+    assert not missing.exists()
+    assert not calls
     missing.touch()  # an empty file: no schema
     for args in ([], ["--no-migrate"]):
         r = CliRunner().invoke(cli, ["serve", *args])
         assert r.exit_code == 1
-        assert len(_errors(r)) == 1 and "has no valve-life schema" in r.stderr
+        assert len(_errors(r)) == 1
+        assert "has no valve-life schema" in r.stderr
     r = CliRunner().invoke(cli, ["serve", "--create"])
     assert r.exit_code == 0, r.output
     assert calls[0]["http"] == "app.core.protocol:BoundedH11Protocol"
