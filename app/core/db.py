@@ -234,6 +234,12 @@ class ScalarRead:
         self._per_thread = engine.dialect.name == "sqlite"
         self._local = threading.local()
 
+    def _raw(self) -> Any:
+        try:
+            return self._engine.raw_connection()
+        except Exception as exc:
+            raise _wrapped(exc) from exc
+
     def __call__(self, **params: Any) -> Any:
         """The column's value in the first row, or None when there is no row."""
         args: Any = params
@@ -242,7 +248,7 @@ class ScalarRead:
         if self._per_thread:
             connection = getattr(self._local, "connection", None)
             if connection is None:
-                fairy = self._engine.raw_connection()
+                fairy = self._raw()
                 fairy.detach()
                 connection = self._local.connection = fairy
             try:
@@ -258,7 +264,7 @@ class ScalarRead:
                 connection.close()
                 raise _wrapped(exc) from exc
             return None if row is None else row[0]
-        connection = self._engine.raw_connection()
+        connection = self._raw()
         try:
             cursor = connection.cursor()
             try:
