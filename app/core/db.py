@@ -24,6 +24,7 @@ from typing import Any
 from urllib.parse import quote
 
 from sqlalchemy import Engine, Select, create_engine, event
+from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.storage import RECYCLE, SqliteFile, sqlite_code
@@ -137,6 +138,18 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
             if file.problem() is not None:
                 dbapi_connection.close()
                 file.check()
+            # SQLite silently opens a file it may not write read-only; such a
+            # connection must not outlive the fault in the pool.
+            _record.info["read_only"] = not file.writable()
+
+    if file is not None:
+
+        @event.listens_for(engine, "checkout")
+        def _on_checkout(_dbapi: Any, record: Any, _proxy: Any) -> None:
+            if record.info.get("read_only") and file.writable():
+                # Opened during a read-only fault that has cleared: the pool
+                # replaces it with a new connection.
+                raise DisconnectionError("opened read-only; the file is writable now")
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Any) -> None:

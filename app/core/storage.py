@@ -174,6 +174,16 @@ class SqliteFile:
             return f"the database file {self.path} was replaced by another file"
         return None
 
+    def writable(self) -> bool:
+        """Whether the file can be opened for writing now (root included: an
+        immutable file or a read-only file system refuses it)."""
+        try:
+            fd = os.open(self.path, os.O_RDWR)
+        except OSError:
+            return False
+        os.close(fd)
+        return True
+
     def check(self) -> None:
         """Raise :class:`DatabaseReplaced` when the file is not the one opened."""
         problem = self.problem()

@@ -4,8 +4,7 @@ clearance curve of a long ledger, concurrent ``db upgrade``."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import multiprocessing
 import threading
 import time
 from pathlib import Path
@@ -172,21 +171,14 @@ def test_concurrent_db_upgrades_are_safe(
         name = f"up_{os.getpid()}_{int(time.time() * 1000) % 10_000_000}"
         server.admin(f"CREATE DATABASE {name}")
         url = server.url(name)
-    exe = str(Path(sys.executable).with_name("valve-life"))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("VALVE_LIFE_")}
-    env["VALVE_LIFE_DATABASE_URL"] = url
-    procs = [
-        subprocess.Popen(
-            [exe, "db", "upgrade"],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for _ in range(3)
-    ]
-    outs = [p.communicate(timeout=120) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0, 0], outs
+    # Forked from this process (no start-up imports): three at once.
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=migrations.upgrade, args=(url,)) for _ in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=120)
+    assert [p.exitcode for p in procs] == [0, 0, 0]
     status = migrations.schema_status(url)
     assert status.relation == "current"
     if backend == "postgresql":

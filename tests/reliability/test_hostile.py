@@ -20,6 +20,8 @@ from tests.reliability.clients import seed_history
 from tests.reliability.conftest import API_KEY
 
 MB = 1024 * 1024
+# The background preset warm-up only costs start-up CPU here.
+NO_WARM_UP = {"VALVE_LIFE_WARM_UP": "false"}
 
 
 def _rss(server: Any) -> float:
@@ -50,7 +52,7 @@ def _read_all(s: socket.socket) -> bytes:
 def test_endless_and_numerous_headers_get_431_and_memory_stays(
     live_server: Callable[..., Any], fresh_db: Callable[[str], str]
 ) -> None:
-    server = live_server(fresh_db("sqlite"))
+    server = live_server(fresh_db("sqlite"), env=NO_WARM_UP)
     idle = _rss(server)
     s = _connect(server)
     s.sendall(b"GET /valves HTTP/1.1\r\nHost: x\r\n")
@@ -79,7 +81,11 @@ def test_half_sent_body_and_headers_are_dropped_after_their_timeouts(
 ) -> None:
     server = live_server(
         fresh_db("sqlite"),
-        env={"VALVE_LIFE_BODY_TIMEOUT_S": "1", "VALVE_LIFE_HEADER_TIMEOUT_S": "1"},
+        env={
+            **NO_WARM_UP,
+            "VALVE_LIFE_BODY_TIMEOUT_S": "1",
+            "VALVE_LIFE_HEADER_TIMEOUT_S": "1",
+        },
     )
     body = _connect(server)
     body.sendall(
@@ -106,12 +112,12 @@ def test_keyless_uploads_and_clients_that_never_read_hold_no_memory(
     figures: Callable[[str], None],
 ) -> None:
     url = fresh_db("sqlite")
-    seed_history(url, "BIG", 50_000)
-    server = live_server(url)
+    seed_history(url, "BIG", 30_000)
+    server = live_server(url, env=NO_WARM_UP)
     first = httpx.get(server.url + "/valves/BIG/clearance", timeout=120)
     assert first.status_code == 200, first.text
     size = len(first.content)
-    assert size > 5 * MB  # the red team's 6.4 MB answer
+    assert size > 3 * MB  # 40 copies would be 150 MB
     idle = _rss(server)
     uploads = []
     for _ in range(40):

@@ -27,6 +27,9 @@ import pytest
 from tests.app.factories import sample, valve
 from tests.reliability.conftest import AUTH, VALVE_LIFE, sqlite_path
 
+# The background preset warm-up only costs start-up CPU here.
+NO_WARM_UP = {"VALVE_LIFE_WARM_UP": "false"}
+
 
 def _assert_503(r: httpx.Response) -> None:
     assert r.status_code == 503, r.text
@@ -66,7 +69,7 @@ def test_database_file_deleted_under_load(
     live_server: Callable[..., Any], fresh_db: Callable[[str], str]
 ) -> None:
     url = fresh_db("sqlite")
-    server = live_server(url)
+    server = live_server(url, env=NO_WARM_UP)
     writers = [Writer(server.url, f"DEL-{i}") for i in range(4)]
     for w in writers:
         assert httpx.post(server.url + "/valves", json=valve(w.valve), headers=AUTH)
@@ -139,7 +142,8 @@ def _small_disk(where: Path, megabytes: int) -> Iterator[Path]:
     try:
         yield where
     finally:
-        subprocess.run(["umount", str(where)], check=False)
+        # Lazy: a server still holding files (a failed test) cannot pin it.
+        subprocess.run(["umount", "-l", str(where)], check=False)
         image.unlink()
 
 
@@ -162,7 +166,8 @@ def test_read_only_and_full_disk_are_503_and_recover_without_restart(
         path = mnt / "v.db"
         shutil.copyfile(sqlite_path(fresh_db("sqlite")), path)
         server = live_server(
-            f"sqlite:///{path}", env={"VALVE_LIFE_MIN_FREE_DISK_BYTES": "1048576"}
+            f"sqlite:///{path}",
+            env={**NO_WARM_UP, "VALVE_LIFE_MIN_FREE_DISK_BYTES": "1048576"},
         )
         http = httpx.Client(base_url=server.url, headers=AUTH, timeout=30)
         assert http.post("/valves", json=valve("RO-1")).status_code == 201
@@ -214,6 +219,7 @@ def test_held_write_lock_gives_503_to_writers_while_reads_answer(
     server = live_server(
         url,
         env={
+            **NO_WARM_UP,
             "VALVE_LIFE_SQLITE_BUSY_TIMEOUT_MS": "1000",
             "VALVE_LIFE_WRITE_WAIT_S": "1",
             "VALVE_LIFE_THREADS": "8",
