@@ -31,6 +31,7 @@ from app.core.errors import (
     ValveTypeNotFound,
     field_error,
 )
+from app.core.storage import describe
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
 from app.schemas.valve_type import ValveTypeCreate
@@ -180,7 +181,9 @@ class TypeRegistry:
                 row.derived = current
                 row.derived_key = key
         except SQLAlchemyError as exc:
-            logger.warning("could not persist %s of %s: %s", name, type_id, exc)
+            logger.warning(
+                "could not persist %s of %s: %s", name, type_id, describe(exc)
+            )
 
 
 def ensure_presets(db: Database) -> None:

@@ -6,6 +6,7 @@ import logging
 import threading
 
 from app.core.errors import AppError
+from app.core.storage import describe
 from app.services import life
 from app.services.state import ServiceState
 from engine import parameters
@@ -23,7 +24,7 @@ def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread
                 life.threshold_of(state, type_id, vt)
                 life.dynamic_rate6(state, type_id, vt)
             except (AppError, Exception) as exc:
-                logger.warning("warm-up of %s failed: %s", type_id, exc)
+                logger.warning("warm-up of %s failed: %s", type_id, describe(exc))
         logger.info("warm-up done")
 
     if not background:
