@@ -83,16 +83,30 @@ def test_half_sent_body_and_headers_are_dropped_after_their_timeouts(
         fresh_db("sqlite"),
         env={
             **NO_WARM_UP,
-            "VALVE_LIFE_BODY_TIMEOUT_S": "1",
+            "VALVE_LIFE_BODY_TIMEOUT_S": "2",
             "VALVE_LIFE_HEADER_TIMEOUT_S": "1",
+            "VALVE_LIFE_MAX_CONCURRENT_REQUESTS": "2",
         },
     )
-    body = _connect(server)
-    body.sendall(
-        b"POST /valves HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-        b"Authorization: Bearer " + API_KEY.encode() + b"\r\n"
-        b'Content-Length: 1000\r\n\r\n{"valve_id": '
-    )
+    bodies = []
+    for _ in range(2):
+        body = _connect(server)
+        body.sendall(
+            b"POST /valves HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+            b"Authorization: Bearer " + API_KEY.encode() + b"\r\n"
+            b'Content-Length: 1000\r\n\r\n{"valve_id": '
+        )
+        bodies.append(body)
+    time.sleep(0.3)
+    # Two requests in progress (the limit): a third is a clear 503 at once, the
+    # health probes still answer.
+    busy = httpx.get(server.url + "/valves")
+    assert busy.status_code == 503, busy.text
+    assert busy.headers["retry-after"].isdigit()
+    assert "2 requests in progress" in busy.json()["detail"]
+    assert httpx.get(server.url + "/health/live").status_code == 200
+    assert httpx.get(server.url + "/health").status_code == 200
+    body = bodies[0]
     headers = _connect(server)
     headers.sendall(b"GET /valves HTTP/1.1\r\nHost: x\r\nX-Slow: ")
     idle = _connect(server)  # sends nothing at all
@@ -101,7 +115,8 @@ def test_half_sent_body_and_headers_are_dropped_after_their_timeouts(
     assert b"RequestTimeout" in answer
     assert _read_all(headers) == b""  # closed without an answer
     assert _read_all(idle) == b""
-    for s in (body, headers, idle):
+    assert _read_all(bodies[1]).startswith(b"HTTP/1.1 408 ")
+    for s in (*bodies, headers, idle):
         s.close()
     assert httpx.get(server.url + "/valves/V-1").status_code == 404
 
