@@ -133,6 +133,14 @@ class Settings(BaseSettings):
         ge=0,
         description="How long a write waits for a writer slot before a 503. [s]",
     )
+    max_concurrent_renders: int = Field(
+        default=2,
+        gt=0,
+        description=(
+            "Pictures drawn at once per worker, in threads of their own; more "
+            "requests wait without holding a thread. [1]"
+        ),
+    )
     pg_lock_timeout_ms: int = Field(
         default=5_000, ge=0, description="PostgreSQL lock_timeout (0: none). [ms]"
     )

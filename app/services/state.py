@@ -144,4 +144,5 @@ class ServiceState:
         )
         self.simulations = LRU(32, settings.result_cache_bytes // 4)
         self.health_limiter: Any = None
+        self.render_limiter: Any = None
         self.flights = SingleFlight()

@@ -17,8 +17,11 @@ unknown valve or type is the usual 404 envelope (JSON).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Literal
 
+import anyio
+import anyio.to_thread
 from fastapi import APIRouter, Path, Query, Response
 from pydantic import ValidationError
 
@@ -29,6 +32,7 @@ from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.life import Scenario, ServiceLifeRequest
 from app.services import plots as service
+from app.services.state import ServiceState
 
 router = APIRouter(tags=["plots"])
 
@@ -56,6 +60,25 @@ def _image_responses(what: str, *codes: int) -> dict[int | str, dict[str, Any]]:
     } | error_responses(*codes)
 
 
+async def _render(state: ServiceState, draw: Callable[..., bytes], *args: Any) -> bytes:
+    """Draw in a thread of the pictures' own small pool (``max_concurrent_renders``).
+
+    Renders are long; in the request threads, eight requests for one picture (one
+    rendering, seven waiting for its result) took every thread and stalled
+    ``GET /valves/{id}``. Here waiting requests hold no thread at all.
+    """
+    if state.render_limiter is None:
+        state.render_limiter = anyio.CapacityLimiter(
+            state.settings.max_concurrent_renders
+        )
+
+    def run() -> bytes:
+        with state.db.read() as session:
+            return draw(state, session, *args)
+
+    return await anyio.to_thread.run_sync(run, limiter=state.render_limiter)
+
+
 def _image(body: bytes, fmt: PlotFormat) -> Response:
     return Response(
         content=body,
@@ -75,7 +98,7 @@ def _image(body: bytes, fmt: PlotFormat) -> Response:
     summary="Plot: pulse response of the valve now vs new",
     responses=_image_responses("Brake pressure and flapper offset", 404, 422),
 )
-def step_response(
+async def step_response(
     state: StateDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
@@ -84,8 +107,7 @@ def step_response(
     paper's 60 mA, 0.2 s pulse, at the valve's estimated clearance and at its
     installed clearance, with the ±20 % steady-state error band of eq 24. Without
     oil samples only the installed clearance is drawn and the picture says so."""
-    with state.db.read() as session:
-        image = service.step_response_image(state, session, valve_id, fmt)
+    image = await _render(state, service.step_response_image, valve_id, fmt)
     return _image(image, fmt)
 
 
@@ -95,7 +117,7 @@ def step_response(
     summary="Plot: static pressure-current curve with the dead zone",
     responses=_image_responses("Pressure-current curve", 404, 422),
 )
-def pressure_current(
+async def pressure_current(
     state: StateDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
@@ -103,8 +125,7 @@ def pressure_current(
     """Brake pressure [MPa] against current [mA], rising and falling branches of
     a 0-60-0 mA quasi-static sweep at the valve's estimated clearance (the new
     valve's curve dotted), the dead zone shaded."""
-    with state.db.read() as session:
-        image = service.pressure_current_image(state, session, valve_id, fmt)
+    image = await _render(state, service.pressure_current_image, valve_id, fmt)
     return _image(image, fmt)
 
 
@@ -114,7 +135,7 @@ def pressure_current(
     summary="Plot: clearance history with the oil samples and the threshold",
     responses=_image_responses("Clearance history", 404, 422),
 )
-def clearance(
+async def clearance(
     state: StateDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
@@ -122,8 +143,7 @@ def clearance(
     """Nozzle-flapper clearance [µm] against flight cycles, through every entry of
     ``GET /valves/{valve_id}/clearance``'s ledger, each oil sample marked with its
     level, the failure threshold as a line and today's p05-p95 as an error bar."""
-    with state.db.read() as session:
-        image = service.clearance_image(state, session, valve_id, fmt)
+    image = await _render(state, service.clearance_image, valve_id, fmt)
     return _image(image, fmt)
 
 
@@ -133,7 +153,7 @@ def clearance(
     summary="Plot: remaining-life forecast fan to the threshold",
     responses=_image_responses("Remaining-life forecast", 404, 422),
 )
-def remaining_life(
+async def remaining_life(
     state: StateDep,
     valve_id: str = ValveId,
     fmt: PlotFormat = FormatQuery,
@@ -143,8 +163,7 @@ def remaining_life(
     and a band whose edges reach the threshold at the p05 and p95 remaining life
     of ``GET /valves/{valve_id}/remaining-life`` (the deterministic path under the
     scenario, stretched in cycles to each quantile)."""
-    with state.db.read() as session:
-        image = service.remaining_life_image(state, session, valve_id, fmt, scenario)
+    image = await _render(state, service.remaining_life_image, valve_id, fmt, scenario)
     return _image(image, fmt)
 
 
@@ -154,15 +173,14 @@ def remaining_life(
     summary="Plot: erosion rate against nozzle-flapper distance",
     responses=_image_responses("Erosion-rate curve", 404, 422),
 )
-def erosion_rate(
+async def erosion_rate(
     state: StateDep,
     type_id: str = TypeId,
     fmt: PlotFormat = FormatQuery,
 ) -> Response:
     """Erosion rate [kg/(m²·s)] on a log scale against distance [µm], 10-90 µm, at
     levels 6-9, with the type's initial clearance and threshold (Fig 11)."""
-    with state.db.read() as session:
-        image = service.erosion_rate_image(state, session, type_id, fmt)
+    image = await _render(state, service.erosion_rate_image, type_id, fmt)
     return _image(image, fmt)
 
 
@@ -172,7 +190,7 @@ def erosion_rate(
     summary="Plot: the paper's Table 4 as a clearance-vs-cycles chart",
     responses=_image_responses("Service-life chart", 404, 422),
 )
-def service_life(
+async def service_life(
     state: StateDep,
     fmt: PlotFormat = FormatQuery,
     valve_type: str = Query(
@@ -209,6 +227,5 @@ def service_life(
             [{**e, "loc": ("query", *e["loc"])} for e in exc.errors()]
         )
         raise UnprocessableInput(validation_detail(fields), fields) from None
-    with state.db.read() as session:
-        image = service.service_life_image(state, session, body, fmt)
+    image = await _render(state, service.service_life_image, body, fmt)
     return _image(image, fmt)
