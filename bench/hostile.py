@@ -243,15 +243,22 @@ def probe_plots(tmp: Path) -> None:
     for n, before in ((500, "0.18 s"), (5_000, "1.9 s"), (50_000, "97 s")):
         server = Server(seeded(tmp, f"plot{n}", n))
         try:
-            # The type's threshold and erosion rate (the warm-up's work, off here)
-            # are computed once per process; the picture is timed without them.
-            httpx.get(server.url + "/valves/BIG/remaining-life", timeout=600)
+            # Once per process: the type's threshold and erosion rate (the
+            # warm-up's work, off here) and matplotlib's import. Then a new
+            # revision (one sample more) and its picture, timed.
+            httpx.get(server.url + "/valves/BIG/plots/clearance", timeout=600)
+            r = httpx.post(
+                server.url + "/valves/BIG/oil-samples",
+                json=sample("ONE-R", 2 * n + 1, -1),
+                headers=AUTH,
+            )
+            assert r.status_code == 201, r.text
             t0 = time.perf_counter()
             r = httpx.get(server.url + "/valves/BIG/plots/clearance", timeout=600)
             took = time.perf_counter() - t0
             assert r.status_code == 200, r.text
             row(
-                f"clearance picture, {n} samples (first render)",
+                f"clearance picture, {n} samples (new revision)",
                 before,
                 f"{took:.2f} s",
             )
@@ -260,7 +267,7 @@ def probe_plots(tmp: Path) -> None:
             # A new revision, then 8 concurrent requests for its picture.
             r = httpx.post(
                 server.url + "/valves/BIG/oil-samples",
-                json=sample("ONE-0", 100_001, -1),
+                json=sample("ONE-0", 100_002, 1),
                 headers=AUTH,
             )
             assert r.status_code == 201, r.text
@@ -292,7 +299,7 @@ def probe_plots(tmp: Path) -> None:
                     t = time.perf_counter()
                     r = http.post(
                         "/valves/BIG/oil-samples",
-                        json=sample(f"ONE-{i}", 100_001 + i, 10 + i),
+                        json=sample(f"ONE-{i}", 100_002 + i, 10 + i),
                     )
                     posts.append(time.perf_counter() - t)
                     assert r.status_code == 201, r.text
