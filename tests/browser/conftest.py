@@ -45,8 +45,14 @@ def _free_port() -> int:
 def _serve_command() -> list[str]:
     script = Path(sys.executable).with_name("valve-life")
     if script.exists():
-        return [str(script), "serve"]
-    return [sys.executable, "-c", "from app.cli import main; main()", "serve"]
+        return [str(script), "serve", "--create"]
+    return [
+        sys.executable,
+        "-c",
+        "from app.cli import main; main()",
+        "serve",
+        "--create",
+    ]
 
 
 class LiveServer:

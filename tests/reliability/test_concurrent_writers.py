@@ -81,7 +81,17 @@ def test_concurrent_batches_lose_and_duplicate_nothing(
     backend: str, fresh_db: Any, live_server: Any, figures: Any
 ) -> None:
     url = fresh_db(backend)
-    server = live_server(url, workers=2)
+    # A correctness test, not an overload one: on a loaded 2-core machine four
+    # clients may wait longer than the default 5 s for the SQLite write lock or a
+    # writer slot (then the answer is a 503, correctly); give them the time.
+    server = live_server(
+        url,
+        workers=2,
+        env={
+            "VALVE_LIFE_SQLITE_BUSY_TIMEOUT_MS": "30000",
+            "VALVE_LIFE_WRITE_WAIT_S": "60",
+        },
+    )
     base = server.url
     with httpx.Client(base_url=base, headers=AUTH, timeout=60) as http:
         for v in [*VALVES, "COUNTER"]:
