@@ -20,11 +20,11 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from typing import Any
 from urllib.parse import quote
 
 from sqlalchemy import Engine, Select, create_engine, event
-from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.storage import RECYCLE, SqliteFile, sqlite_code
@@ -34,6 +34,8 @@ logger = logging.getLogger("valve_life")
 WRITE_OPTION = "valve_life_write"
 SINGLE_READ_OPTION = "valve_life_single_read"
 FILE_ATTRIBUTE = "valve_life_sqlite_file"
+FAULT_WINDOW_S = 5.0
+"""Connections opened up to this long after a storage fault are not pooled."""
 
 
 def normalise_url(url: str) -> str:
@@ -104,6 +106,9 @@ def _recycle_on_fault(engine: Engine) -> None:
             # one is recycled (a connection opened during a read-only or full-disk
             # fault would otherwise stay broken after it clears).
             context.is_disconnect = True
+            file = sqlite_file(engine)
+            if file is not None:
+                file.fault_until = time.monotonic() + FAULT_WINDOW_S
 
 
 def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
@@ -138,18 +143,16 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
             if file.problem() is not None:
                 dbapi_connection.close()
                 file.check()
-            # SQLite silently opens a file it may not write read-only; such a
-            # connection must not outlive the fault in the pool.
-            _record.info["read_only"] = not file.writable()
+            # SQLite silently opens a file it may not write read-only; a
+            # connection opened during (or just after) a storage fault must not
+            # outlive it in the pool. (Never probe the file with an open() of our
+            # own: closing any descriptor of it drops this process's SQLite locks.)
+            _record.info["opened_in_fault"] = time.monotonic() < file.fault_until
 
-    if file is not None:
-
-        @event.listens_for(engine, "checkout")
-        def _on_checkout(_dbapi: Any, record: Any, _proxy: Any) -> None:
-            if record.info.get("read_only") and file.writable():
-                # Opened during a read-only fault that has cleared: the pool
-                # replaces it with a new connection.
-                raise DisconnectionError("opened read-only; the file is writable now")
+        @event.listens_for(engine, "checkin")
+        def _on_checkin(_dbapi: Any, record: Any) -> None:
+            if record.info.pop("opened_in_fault", False) and record.dbapi_connection:
+                record.invalidate()
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Any) -> None:

@@ -151,6 +151,7 @@ class SqliteFile:
     def __init__(self, path: str) -> None:
         self.path = os.path.abspath(path)
         self.reported = False
+        self.fault_until = 0.0  # time.monotonic() until which faults are recent
         self.identity: tuple[int, int] | None = self._identity()
 
     def _identity(self) -> tuple[int, int] | None:
@@ -173,16 +174,6 @@ class SqliteFile:
         if self.identity is not None and now != self.identity:
             return f"the database file {self.path} was replaced by another file"
         return None
-
-    def writable(self) -> bool:
-        """Whether the file can be opened for writing now (root included: an
-        immutable file or a read-only file system refuses it)."""
-        try:
-            fd = os.open(self.path, os.O_RDWR)
-        except OSError:
-            return False
-        os.close(fd)
-        return True
 
     def check(self) -> None:
         """Raise :class:`DatabaseReplaced` when the file is not the one opened."""
