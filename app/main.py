@@ -123,7 +123,34 @@ def _add_batch_schema(application: FastAPI) -> None:
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         for name, value in defs.get("$defs", {}).items():
             components.setdefault(name, value)
+        _add_limit_responses(schema)
         application.openapi_schema = schema
         return schema
 
     application.openapi = openapi  # type: ignore[method-assign]
+
+
+_LIMIT_RESPONSES = {
+    "415": "A write whose body is not JSON (or CSV for a batch).",
+    "503": (
+        "The database cannot serve now (locked, read-only, full, unreachable) or "
+        "the service is at its request limit; retry after Retry-After seconds."
+    ),
+}
+
+
+def _add_limit_responses(schema: dict[str, Any]) -> None:
+    """Document what the request limits answer: 415 on every write (the
+    operations with the bearer scheme), 503 everywhere."""
+    envelope = {
+        "application/json": {"schema": {"$ref": "#/components/schemas/ErrorEnvelope"}}
+    }
+    for operations in schema.get("paths", {}).values():
+        for operation in operations.values():
+            if not isinstance(operation, dict) or "responses" not in operation:
+                continue
+            codes = ["503"] + (["415"] if operation.get("security") else [])
+            for code in codes:
+                operation["responses"].setdefault(
+                    code, {"description": _LIMIT_RESPONSES[code], "content": envelope}
+                )
