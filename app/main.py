@@ -20,8 +20,12 @@ from app.api.routes import ui as ui_routes
 from app.api.strict_query import STRICT_QUERY
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
-from app.core.errors import add_exception_handlers
-from app.core.limits import BodyLimitMiddleware
+from app.core.errors import add_exception_handlers, add_storage_fault_handler
+from app.core.limits import (
+    ChunkedResponseMiddleware,
+    RequestLimitMiddleware,
+    WriteRoutes,
+)
 from app.services.state import ServiceState
 from app.services.warm import warm_up
 
@@ -56,6 +60,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.database_url,
             busy_timeout_ms=settings.sqlite_busy_timeout_ms,
             pool_size=settings.db_pool_size,
+            lock_timeout_ms=settings.pg_lock_timeout_ms,
+            statement_timeout_ms=settings.pg_statement_timeout_ms,
         )
     )
     state = ServiceState(settings, db)
@@ -88,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.state.service = state
     add_exception_handlers(application)
     ui_routes.add_page_error_handlers(application)
+    add_storage_fault_handler(application, settings.retry_after_s)
     application.include_router(health.router)
     application.include_router(valve_types.router)
     application.include_router(valves.router)
@@ -97,7 +104,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(simulations.router)
     application.include_router(plot_routes.router)
     application.include_router(ui_routes.router)
-    application.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    application.add_middleware(ChunkedResponseMiddleware)
+    application.add_middleware(
+        RequestLimitMiddleware,
+        settings=settings,
+        is_write=WriteRoutes(lambda: application.openapi()),
+    )
     _add_batch_schema(application)
     return application
 
@@ -158,7 +170,34 @@ def _add_batch_schema(application: FastAPI) -> None:
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         for name, value in defs.get("$defs", {}).items():
             components.setdefault(name, value)
+        _add_limit_responses(schema)
         application.openapi_schema = schema
         return schema
 
     application.openapi = openapi  # type: ignore[method-assign]
+
+
+_LIMIT_RESPONSES = {
+    "415": "A write whose body is not JSON (or CSV for a batch).",
+    "503": (
+        "The database cannot serve now (locked, read-only, full, unreachable) or "
+        "the service is at its request limit; retry after Retry-After seconds."
+    ),
+}
+
+
+def _add_limit_responses(schema: dict[str, Any]) -> None:
+    """Document what the request limits answer: 415 on every write (the
+    operations with the bearer scheme), 503 everywhere."""
+    envelope = {
+        "application/json": {"schema": {"$ref": "#/components/schemas/ErrorEnvelope"}}
+    }
+    for operations in schema.get("paths", {}).values():
+        for operation in operations.values():
+            if not isinstance(operation, dict) or "responses" not in operation:
+                continue
+            codes = ["503"] + (["415"] if operation.get("security") else [])
+            for code in codes:
+                operation["responses"].setdefault(
+                    code, {"description": _LIMIT_RESPONSES[code], "content": envelope}
+                )

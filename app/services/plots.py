@@ -37,11 +37,12 @@ from typing import Any, TypeVar
 from urllib.parse import quote
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
-from app.models import Valve
+from app.models import OilSample, Valve
 from app.plots.data import (
     BodeCurve,
     ClearancePlot,
@@ -92,8 +93,8 @@ MAX_CURVE_INTERVALS = 400
 
 
 class _Caches:
-    def __init__(self) -> None:
-        self.images = LRU(256)
+    def __init__(self, max_bytes: int) -> None:
+        self.images = LRU(256, max_bytes)
 
 
 _CACHES: weakref.WeakKeyDictionary[ServiceState, _Caches] = weakref.WeakKeyDictionary()
@@ -107,7 +108,7 @@ def _caches(state: ServiceState) -> _Caches:
     with _CACHES_LOCK:
         c = _CACHES.get(state)
         if c is None:
-            c = _CACHES[state] = _Caches()
+            c = _CACHES[state] = _Caches(state.settings.result_cache_bytes)
         return c
 
 
@@ -128,8 +129,14 @@ def _cached_image(
     hit = c.images.get(key)
     if hit is not None:
         return bytes(hit)
-    image = render()
-    c.images.put(key, image)
+
+    def render_and_store() -> bytes:
+        image = render()
+        c.images.put(key, image)
+        return image
+
+    # Concurrent requests for the same picture and revision share one render.
+    image: bytes = state.flights.run(("image", key), render_and_store)
     return image
 
 
@@ -168,10 +175,12 @@ def clearance_curve(
     """
     if not ledger:
         return [], []
+    if len(ledger) > MAX_CURVE_INTERVALS:
+        return _clearance_at_entries(initial_clearance_um, ledger)
     xs = [float(ledger[0]["from_flight_cycles"])]
     ys = [float(initial_clearance_um)]
     c = float(initial_clearance_um)
-    per = CURVE_POINTS_PER_INTERVAL if len(ledger) <= MAX_CURVE_INTERVALS else 1
+    per = CURVE_POINTS_PER_INTERVAL
     for row in ledger:
         x0, x1 = float(row["from_flight_cycles"]), float(row["to_flight_cycles"])
         a, b = float(row["level_start"]), float(row["level_end"])
@@ -192,6 +201,21 @@ def clearance_curve(
         c += e
         ys[-1] = c
     return xs, ys
+
+
+def _clearance_at_entries(
+    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+) -> tuple[list[float], list[float]]:
+    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
+    ends = np.fromiter(
+        (float(r["to_flight_cycles"]) for r in ledger), np.float64, len(ledger)
+    )
+    erosion = np.fromiter(
+        (float(r["erosion_um"]) for r in ledger), np.float64, len(ledger)
+    )
+    xs = np.concatenate(([float(ledger[0]["from_flight_cycles"])], ends))
+    ys = float(initial_clearance_um) + np.concatenate(([0.0], np.cumsum(erosion)))
+    return xs.tolist(), ys.tolist()
 
 
 def _scenario_rate_segments(
@@ -466,18 +490,38 @@ def pressure_current_image(
 def _sample_points(
     session: Session, valve_id: str, xs: list[float], ys: list[float]
 ) -> list[SamplePoint]:
-    listed = samples.list_samples(session, valve_id, limit=50_000, offset=0)["data"]
+    # Core rows of the four columns drawn (ORM objects cost 30 µs each).
+    table = OilSample.__table__
+    listed = session.execute(
+        select(
+            table.c.sample_id,
+            table.c.flight_cycles,
+            table.c.level,
+            table.c.contamination_standard,
+            table.c.contamination_class,
+        )
+        .where(table.c.valve_id == valve_id)
+        .order_by(table.c.flight_cycles)  # the history index: no sort
+        .limit(50_000)
+    ).all()
+    cycles = np.array([float(s.flight_cycles) for s in listed], dtype=np.float64)
+    # One vectorised interpolation (np.interp on Python lists once per sample
+    # converted the whole curve every time: quadratic in the samples).
+    at = (
+        np.interp(cycles, np.asarray(xs), np.asarray(ys))
+        if xs
+        else np.full(cycles.shape, math.nan)
+    )
     out = []
-    for s in listed:
-        c = float(s["flight_cycles"])
+    for s, c, clearance_um in zip(listed, cycles.tolist(), at.tolist(), strict=True):
         out.append(
             SamplePoint(
-                sample_id=s["sample_id"],
+                sample_id=s.sample_id,
                 flight_cycles=c,
-                clearance_um=float(np.interp(c, xs, ys)) if xs else math.nan,
-                level=float(s["level"]),
+                clearance_um=clearance_um,
+                level=float(s.level),
                 contamination_class=(
-                    f"{s['contamination_standard']} {s['contamination_class']}"
+                    f"{s.contamination_standard} {s.contamination_class}"
                 ),
             )
         )
