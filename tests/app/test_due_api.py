@@ -19,7 +19,7 @@ LAYOUT = [
     ("V-C1", "@SUM(1+1)", "=cmd|' /C calc'!A0", "nfpsv-steel", (6, 6, 6)),
 ]
 COUNTS = (0, 1000, 3000)
-DAY0 = date(2026, 1, 1)
+DAY0 = date(2024, 1, 1)  # the latest sample (60,000 cycles) is in the past
 
 
 def _day(cycles: int) -> date:
