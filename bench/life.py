@@ -1,8 +1,9 @@
 """Benchmark of the remaining-life engine (issue 3's performance targets).
 
 Prints
-1. the median time of one remaining-life answer with 4096 Monte Carlo draws for a
-   valve with 1000 oil samples (target <= 5 ms);
+1. the median time of one remaining-life answer with the default Monte Carlo
+   draws (512 scrambled Sobol points) for a valve with 1000 oil samples
+   (target <= 1 ms, issue 10), with the machine's load average;
 2. the median time to rank a fleet of 10,000 valves x 20 samples by remaining
    cycles, vectorised (target <= 1 s), and its peak traced memory (target
    <= 500 MB, measured with tracemalloc, which sees numpy's buffers), and the
@@ -16,6 +17,7 @@ Run: ``.venv/bin/python bench/life.py``
 
 from __future__ import annotations
 
+import os
 import resource
 import statistics
 import time
@@ -69,8 +71,8 @@ def main() -> None:
     d = remaining_life_distribution(valve, c1, l1, as_of_cycles=float(c1[-1]) + 100)
     ms, cpu = median_ms(single, 300)
     print(
-        f"remaining life, 1000 samples, {d.uncertainty.draws} MC draws: median "
-        f"{ms:.2f} ms wall, {cpu:.2f} ms CPU (target <= 5 ms); p05/p50/p95 = "
+        f"remaining life, 1000 samples, {d.uncertainty.draws} Sobol draws: median "
+        f"{ms:.2f} ms wall, {cpu:.2f} ms CPU (target <= 1 ms); p05/p50/p95 = "
         f"{d.remaining_p05:.0f}/"
         f"{d.remaining_p50:.0f}/{d.remaining_p95:.0f} cycles, deterministic "
         f"{d.deterministic.remaining_flight_cycles}"
@@ -111,6 +113,7 @@ def main() -> None:
             f"{peak / 2**20:.1f} MB "
             f"(target <= 500 MB); first ranked valve #{int(ranking[0])}"
         )
+    print(f"load average {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process peak RSS {rss:.0f} MB (includes numpy, scipy and the dynamics)")
 

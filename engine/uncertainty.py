@@ -1,7 +1,8 @@
 """Monte Carlo uncertainty of a valve's clearance and remaining life (model.md sec 7).
 
 :func:`remaining_life_distribution` draws the erosion-rate factor, the threshold
-and each oil sample's level error (:class:`Uncertainty`) and returns p05/p50/p95 of
+(from the type's threshold distribution) and each oil sample's level error
+(:class:`Uncertainty`) on scrambled Sobol points and returns p05/p50/p95 of
 clearance, remaining cycles and health (:class:`LifeDistribution`) with the
 deterministic answer of :func:`engine.forecast.remaining_life`.
 """
@@ -12,9 +13,12 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
+from scipy.special import ndtr, ndtri
+from scipy.stats import qmc
 
 from engine.exceptions import InputRangeError
 from engine.forecast import (
@@ -26,26 +30,159 @@ from engine.forecast import (
     _prepare,
 )
 from engine.history import OilHistory, _Segments
-from engine.life import FloatArray, _exposure
+from engine.life import FloatArray, WearMap, _exposure
 from engine.parameters import ValveType
 from engine.threshold import health_index
 from engine.units import MICROMETRE
 
 __all__ = [
+    "CLASS_READINGS",
     "DEFAULT_DRAWS",
     "DEFAULT_SEED",
     "LifeDistribution",
+    "OrderedThreshold",
+    "ThresholdSampler",
+    "ThresholdTable",
     "Uncertainty",
     "remaining_life_distribution",
 ]
 
-DEFAULT_DRAWS = 4096
-"""Default number of Monte Carlo draws."""
+DEFAULT_DRAWS = 512
+"""Default number of Monte Carlo draws (scrambled Sobol points; a power of 2)."""
 DEFAULT_SEED = 20_261_213
 """Fixed seed of the Monte Carlo draws (answers are reproducible)."""
 TAIL_SAMPLES = 8
 """Samples before the as-of count whose level noise is drawn exactly (see
 :func:`remaining_life_distribution`)."""
+SOBOL_SAMPLES = 60
+"""Sample-level errors drawn from the Sobol sequence (the latest first); errors of
+further samples (a long known future) are pseudo-random."""
+CLASS_READINGS: tuple[str, ...] = ("centred", "upper_bound")
+"""How a sample given only as a class is read in the Monte Carlo: ``"centred"``,
+level :math:`k \\pm` ``level_halfwidth`` (``nfpsv-paper``'s reading), or
+``"upper_bound"``, level in :math:`(k-1, k]` (a class is an upper bound on the
+counts)."""
+
+_HEAD = 4  # Sobol dimensions before the sample errors
+_U_EPS = 1e-12
+
+
+class ThresholdSampler(Protocol):
+    """What the Monte Carlo needs of a threshold distribution.
+
+    :class:`engine.threshold_distribution.ThresholdDistribution` is one: a point
+    (nominal) threshold and a map from two uniforms, the calibration's and the
+    unit's, to thresholds.
+    """
+
+    @property
+    def nominal(self) -> float:
+        """The point eq 24 threshold. [m]"""
+        ...
+
+    def sample(
+        self, u_calibration: npt.NDArray[np.float64], u_unit: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """Thresholds for uniforms in [0, 1). [m]"""
+        ...
+
+
+class ThresholdTable(Protocol):
+    """A threshold distribution as a table of draws (what
+    :class:`OrderedThreshold` is made from)."""
+
+    @property
+    def nominal(self) -> float:
+        """The point eq 24 threshold. [m]"""
+        ...
+
+    @property
+    def draws(self) -> npt.NDArray[np.float64]:
+        """Thresholds, shape (n_calibration, n_unit): a row shares one calibration
+        draw. [m]"""
+        ...
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OrderedThreshold:
+    """A threshold distribution laid out for quasi-Monte Carlo sampling.
+
+    The same distribution as the table it is made from (a calibration row
+    uniformly, then a unit draw within it), but with the rows ordered by their
+    median and each row sorted, so that a draw's threshold is monotone in its
+    unit coordinate (linear between the row's order statistics) and nearly so
+    in its calibration coordinate: the Sobol points then integrate it well.
+
+    Attributes
+    ----------
+    nominal : float
+        The point eq 24 threshold. [m]
+    table : ndarray
+        Thresholds, shape (n_calibration, n_unit), rows by median, each sorted. [m]
+    """
+
+    nominal: float
+    table: npt.NDArray[np.float64]
+
+    @classmethod
+    def of(cls, distribution: ThresholdTable) -> OrderedThreshold:
+        """Lay out a threshold distribution's table (do it once per type).
+
+        Parameters
+        ----------
+        distribution : ThresholdTable
+            E.g. :class:`engine.threshold_distribution.ThresholdDistribution`.
+
+        Returns
+        -------
+        OrderedThreshold
+            The same draws, ordered.
+
+        Raises
+        ------
+        InputRangeError
+            If the table is empty, not two-dimensional, or not finite and positive.
+        """
+        draws = np.array(distribution.draws, dtype=np.float64)
+        if draws.ndim != 2 or draws.size == 0 or not np.all(np.isfinite(draws)):
+            raise InputRangeError(
+                "threshold_distribution", draws.shape, "a finite 2-D table of draws"
+            )
+        if np.any(draws <= 0.0):
+            raise InputRangeError(
+                "threshold_distribution", float(draws.min()), "thresholds > 0 m"
+            )
+        draws.sort(axis=1)
+        order = np.argsort(np.median(draws, axis=1), kind="stable")
+        table = np.ascontiguousarray(draws[order])
+        table.setflags(write=False)
+        return cls(float(distribution.nominal), table)
+
+    def sample(
+        self, u_calibration: npt.NDArray[np.float64], u_unit: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """Thresholds for uniforms in [0, 1).
+
+        Parameters
+        ----------
+        u_calibration, u_unit : ndarray
+            Uniforms: the calibration's (which row) and the unit's (where in it).
+
+        Returns
+        -------
+        ndarray
+            Thresholds. [m]
+        """
+        n_cal, n_unit = self.table.shape
+        row = np.minimum((np.asarray(u_calibration) * n_cal).astype(np.intp), n_cal - 1)
+        pos = np.clip(np.asarray(u_unit), 0.0, 1.0) * (n_unit - 1)
+        lo = np.minimum(pos.astype(np.intp), max(n_unit - 2, 0))
+        hi = np.minimum(lo + 1, n_unit - 1)
+        w = pos - lo
+        out: npt.NDArray[np.float64] = (
+            self.table[row, lo] * (1.0 - w) + self.table[row, hi] * w
+        )
+        return out
 
 
 # ------------------------------------------------------------------ Monte Carlo
@@ -56,17 +193,28 @@ class Uncertainty:
     Attributes
     ----------
     draws : int
-        Number of draws (default 4096).
+        Number of draws, 16 to 1e6 (default 512): the first ``draws`` points of a
+        scrambled Sobol sequence (``scipy.stats.qmc.Sobol``; a power of 2 keeps its
+        balance).
     seed : int
-        Seed of the generator (fixed: answers are reproducible).
+        Seed of the scrambling (fixed: answers are reproducible).
     erosion_sigma_ln : float
         Log-standard deviation of the erosion-rate factor, lognormal with median 1
         (default 0.35). [1]
     threshold_sigma : float
-        Standard deviation of the threshold, normal (default 1 µm). [m]
+        Standard deviation of the threshold, normal (default 1 µm), used only when
+        no threshold distribution is given. [m]
     level_halfwidth : float
-        Half-width of each sample's level error, uniform (default 0.5, the lab's
-        class resolution). [1]
+        Half-width of a class-only sample's level error under the ``"centred"``
+        reading, uniform (default 0.5, the lab's class resolution). [1]
+    class_reading : {"centred", "upper_bound"}
+        How a sample given only as a class is read (:data:`CLASS_READINGS`):
+        ``"centred"`` (default) level :math:`k \\pm` ``level_halfwidth``;
+        ``"upper_bound"`` level uniform in :math:`(k-1, k]`. The deterministic
+        answer uses :math:`k` in both.
+    measured_halfwidth : float
+        Half-width of the level error of a sample whose level comes from particle
+        counts, uniform (default 0: the level as measured). [1]
     """
 
     draws: int = DEFAULT_DRAWS
@@ -74,6 +222,8 @@ class Uncertainty:
     erosion_sigma_ln: float = 0.35
     threshold_sigma: float = 1.0 * MICROMETRE
     level_halfwidth: float = 0.5
+    class_reading: str = "centred"
+    measured_halfwidth: float = 0.0
 
     def __post_init__(self) -> None:
         if (
@@ -88,13 +238,21 @@ class Uncertainty:
             or self.seed < 0
         ):
             raise InputRangeError("seed", self.seed, "an integer >= 0")
-        for name in ("erosion_sigma_ln", "threshold_sigma", "level_halfwidth"):
+        for name in (
+            "erosion_sigma_ln",
+            "threshold_sigma",
+            "level_halfwidth",
+            "measured_halfwidth",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise InputRangeError(name, value, "a finite number >= 0")
-        if self.level_halfwidth > 2.0:
+        for name in ("level_halfwidth", "measured_halfwidth"):
+            if getattr(self, name) > 2.0:
+                raise InputRangeError(name, getattr(self, name), "<= 2 levels")
+        if self.class_reading not in CLASS_READINGS:
             raise InputRangeError(
-                "level_halfwidth", self.level_halfwidth, "<= 2 levels"
+                "class_reading", self.class_reading, "'centred' or 'upper_bound'"
             )
 
 
@@ -133,43 +291,67 @@ class LifeDistribution:
     uncertainty: Uncertainty
 
 
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
+_GL_NODE = 1.0 / math.sqrt(3.0)
+"""Node of the two-point Gauss-Legendre rule on [-1, 1] (weights 1/2 each)."""
 
 
-def _standard_draws(
-    seed: int, n_draws: int, width: int
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The standard draws, cached when small (at most 35 MB held)."""
-    if width <= 32 and n_draws <= 8192:
-        return _cached_draws(seed, n_draws, width)
-    return _make_draws(seed, n_draws, width)
+@dataclass(frozen=True, slots=True, eq=False)
+class _Draws:
+    """The standard draws of one seed and count (read-only arrays).
+
+    ``z_factor``, ``z_early``: standard normals; ``u_calibration``, ``u_unit``:
+    uniforms on (0, 1); ``errors``: :math:`1 - 2u` on (-1, 1), one column per
+    sample counted back from the latest (``SOBOL_SAMPLES`` columns)."""
+
+    z_factor: FloatArray
+    u_calibration: FloatArray
+    u_unit: FloatArray
+    z_early: FloatArray
+    errors: FloatArray
+
+
+def _sobol_width(width: int) -> int:
+    """Sample columns of the Sobol block for ``width`` sampled errors (8, 16, 32
+    or ``SOBOL_SAMPLES``: few cached blocks)."""
+    cap = 8
+    while cap < width and cap < SOBOL_SAMPLES:
+        cap *= 2
+    return min(cap, SOBOL_SAMPLES)
 
 
 @functools.lru_cache(maxsize=16)
-def _cached_draws(
-    seed: int, n_draws: int, width: int
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    return _make_draws(seed, n_draws, width)
-
-
-def _make_draws(
-    seed: int, n_draws: int, width: int
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The Monte Carlo's standard draws for a seed (the same on every call, so
-    they are cached): normals for the erosion factor and the threshold, uniform
-    level errors on [-1, 1) for ``width`` samples (rows, the last sample first in
-    the stream, then reversed into sample order; a final zero row), and normals for
-    the early block."""
-    rng = np.random.default_rng(seed)
-    z_factor = rng.standard_normal(n_draws)
-    z_threshold = rng.standard_normal(n_draws)
-    block = rng.uniform(-1.0, 1.0, size=(width, n_draws))
-    unit_noise = np.zeros((width + 1, n_draws))
-    unit_noise[:-1] = block[::-1]
-    z_early = rng.standard_normal(n_draws)
-    for arr in (z_factor, z_threshold, unit_noise, z_early):
+def _sobol_draws(seed: int, n_draws: int, columns: int) -> _Draws:
+    """Scrambled Sobol points (the first ``n_draws`` of ``2**ceil(log2 n)``) in
+    ``4 + columns`` dimensions, transformed; the same on every call, so cached
+    (0.5 MB for 1024 draws and 60 columns)."""
+    sobol = qmc.Sobol(d=_HEAD + columns, scramble=True, seed=seed)
+    m = max(4, math.ceil(math.log2(n_draws)))
+    u = sobol.random_base2(m)[:n_draws]
+    np.clip(u, _U_EPS, 1.0 - _U_EPS, out=u)
+    errors = np.ascontiguousarray((1.0 - 2.0 * u[:, _HEAD:]).T)
+    out = _Draws(
+        z_factor=ndtri(u[:, 0]),
+        u_calibration=np.ascontiguousarray(u[:, 1]),
+        u_unit=np.ascontiguousarray(u[:, 2]),
+        z_early=ndtri(u[:, 3]),
+        errors=errors,
+    )
+    for arr in (out.z_factor, out.u_calibration, out.u_unit, out.z_early, errors):
         arr.setflags(write=False)
-    return z_factor, z_threshold, unit_noise, z_early
+    return out
+
+
+def _unit_errors(seed: int, d: _Draws, width: int) -> FloatArray:
+    """Errors on (-1, 1) for ``width`` samples in sample order (the last one
+    latest), plus a final zero row; beyond the block's columns pseudo-random."""
+    n = d.z_factor.size
+    out = np.zeros((width + 1, n))
+    k = min(width, d.errors.shape[0])
+    out[width - k : width] = d.errors[:k][::-1]
+    if width > k:
+        rng = np.random.default_rng((seed, width))
+        out[: width - k] = rng.uniform(-1.0, 1.0, size=(width - k, n))
+    return out
 
 
 def _quantiles(rows: FloatArray, qs: tuple[float, ...]) -> FloatArray:
@@ -186,30 +368,206 @@ def _quantiles(rows: FloatArray, qs: tuple[float, ...]) -> FloatArray:
 
 
 def _early_moments(
-    h: OilHistory, end_sample: int, halfwidth: float
+    h: OilHistory,
+    end_sample: int,
+    halfwidth: float | FloatArray,
+    offset: float | FloatArray = 0.0,
 ) -> tuple[float, float]:
     """Mean and variance of the exposure up to sample ``end_sample`` under
-    independent uniform level errors, by Gauss-Legendre quadrature."""
+    independent uniform level errors (sample ``i``'s on ``offset[i] +-
+    halfwidth[i]``), by two-point Gauss-Legendre quadrature per error (exact for
+    cubics; the exposure is an exponential of the errors, relative error < 1e-5
+    at +-0.5)."""
     c, lv = h.cycles, h.levels
-    z = _GL_NODES * halfwidth
-    w = _GL_WEIGHTS / 2.0
-    pre_n = c[0] - h.install_cycles
-    n = np.concatenate(([pre_n], np.diff(c[: end_sample + 1])))
-    ls = np.concatenate(([lv[0]], lv[:end_sample]))
-    le = lv[: end_sample + 1]
-    a = ls[:, None, None] + z[None, :, None]
-    b = le[:, None, None] + z[None, None, :]
-    f = _exposure(n[:, None, None], a, b)
-    # the pre-install segment depends on the first sample's error only (its end)
-    f[0] = n[0] * np.exp2(le[0] + z[None, :] - 6.0)
-    w2 = w[:, None] * w[None, :]
-    mean = (f * w2).sum(axis=(1, 2))
-    second = (f * f * w2).sum(axis=(1, 2))
-    by_end = (f * w[None, :, None]).sum(axis=1)  # a function of the end's error
-    by_start = (f * w[None, None, :]).sum(axis=2)  # a function of the start's error
-    cov = (by_end[:-1] * by_start[1:] * w).sum(axis=1) - mean[:-1] * mean[1:]
+    m = end_sample + 1
+    hw = np.broadcast_to(np.asarray(halfwidth, dtype=np.float64), lv.shape)[:m]
+    off = np.broadcast_to(np.asarray(offset, dtype=np.float64), lv.shape)[:m]
+    n = np.empty(m)
+    n[0] = c[0] - h.install_cycles
+    n[1:] = c[1:m] - c[: m - 1]
+    lo = lv[:m] + off - _GL_NODE * hw  # each sample's level at the two nodes
+    hi = lv[:m] + off + _GL_NODE * hw
+    # interval i >= 1 runs from sample i-1 to i: (start node, end node) pairs
+    a = np.stack((lo[:-1], lo[:-1], hi[:-1], hi[:-1]))
+    b = np.stack((lo[1:], hi[1:], lo[1:], hi[1:]))
+    f = _exposure(n[1:], a, b)
+    # the pre-install interval depends on the first sample's error only (its end)
+    pre = n[0] * np.exp2(np.array([lo[0], hi[0]]) - 6.0)
+    mean = np.concatenate(([0.5 * (pre[0] + pre[1])], 0.25 * f.sum(axis=0)))
+    second = np.concatenate(
+        ([0.5 * (pre[0] ** 2 + pre[1] ** 2)], 0.25 * (f * f).sum(axis=0))
+    )
+    # conditional means: on the end's node (interval i), on the start's (i + 1)
+    end_lo = np.concatenate(([pre[0]], 0.5 * (f[0] + f[2])))
+    end_hi = np.concatenate(([pre[1]], 0.5 * (f[1] + f[3])))
+    start_lo = 0.5 * (f[0] + f[1])
+    start_hi = 0.5 * (f[2] + f[3])
+    cov = 0.5 * (end_lo[:-1] * start_lo + end_hi[:-1] * start_hi) - mean[:-1] * mean[1:]
     variance = float(np.sum(second - mean * mean) + 2.0 * np.sum(cov))
     return float(np.sum(mean)), max(variance, 0.0)
+
+
+def _error_model(
+    h: OilHistory, measured: FloatArray | None, u: Uncertainty
+) -> tuple[FloatArray, FloatArray]:
+    """Per-sample (offset, half-width) of the level error, in history order: a
+    sample's level error is ``offset + halfwidth * e`` with ``e`` on (-1, 1)."""
+    m = h.cycles.size
+    if u.class_reading == "upper_bound":
+        off = np.full(m, -0.5)
+        hw = np.full(m, 0.5)
+    else:
+        off = np.zeros(m)
+        hw = np.full(m, u.level_halfwidth)
+    if measured is not None:
+        off[measured] = 0.0
+        hw[measured] = u.measured_halfwidth
+    return off, hw
+
+
+def _measured(
+    measured: npt.ArrayLike | None, h: OilHistory, n_input: int
+) -> FloatArray | None:
+    if measured is None:
+        return None
+    arr = np.asarray(measured).reshape(-1)
+    if arr.size != n_input or arr.dtype.kind not in "bi":
+        raise InputRangeError(
+            "measured", arr.shape, f"one boolean per sample ({n_input} given)"
+        )
+    out: FloatArray = arr.astype(bool)[h.order]
+    return out
+
+
+_LEVELS = np.array([0.05, 0.5, 0.95])
+_AROUND = np.array([-0.03, -0.01, 0.0, 0.01, 0.03])
+"""Probability offsets of the grid on which the smoothed CDF is evaluated."""
+
+
+_CDF_LO, _CDF_N = -8.5, 4096
+_CDF_STEP = 17.0 / _CDF_N
+_CDF_TABLE = ndtr(_CDF_LO + _CDF_STEP * np.arange(_CDF_N + 2))
+_CDF_TABLE.setflags(write=False)
+
+
+def _normal_cdf(z: FloatArray) -> FloatArray:
+    """The standard normal CDF, interpolated in a table on [-8.5, 8.5] (error
+    < 1e-6; five times faster than ``scipy.special.ndtr``). ``z`` is overwritten."""
+    t = np.subtract(z, _CDF_LO, out=z)
+    t *= 1.0 / _CDF_STEP
+    np.clip(t, 0.0, float(_CDF_N), out=t)
+    i = t.astype(np.intp)
+    t -= i
+    lo = _CDF_TABLE[i]
+    out: FloatArray = lo + (_CDF_TABLE[i + 1] - lo) * t
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Sample:
+    """The draws of one answer, and their quantiles by conditional Monte Carlo.
+
+    Given every coordinate but the erosion factor :math:`f` (lognormal,
+    :math:`\\sigma`), each answer is monotone in :math:`f`, so its conditional
+    CDF is a normal CDF in closed form: with :math:`E` the draw's past exposure,
+    :math:`G_f = G(x_{fail}) - G(x_0)` and :math:`F(q)` its future exposure over
+    :math:`q` cycles, ``clearance <= q`` iff :math:`fE \\le G(q) - G(x_0)`, and
+    ``remaining <= q`` iff :math:`f (E + F(q)) \\ge G_f`. The quantiles solve
+    mean conditional CDF = level (a smooth function of the other coordinates,
+    which the Sobol points integrate far better than the indicator of plain
+    sampling)."""
+
+    det: RemainingLife
+    x: FloatArray
+    left: FloatArray
+    health: FloatArray
+    threshold: FloatArray
+    sigma: float
+    x0: float
+    wear: WearMap
+    exposure: FloatArray
+    failure_exposure: FloatArray
+    future_length: FloatArray
+    future_a: FloatArray
+    future_b: FloatArray
+
+    def _above(self, needed: FloatArray, have: FloatArray) -> FloatArray:
+        """P(f * have >= needed) per element (f lognormal, median 1)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = np.log(np.maximum(needed, 0.0) / have)
+        z = np.where(have > 0.0, z, np.inf)
+        z = np.where(needed <= 0.0, -np.inf, z)
+        z *= -1.0 / self.sigma
+        return _normal_cdf(z)
+
+    def _future_exposure(self, q: FloatArray) -> FloatArray:
+        """Future exposure over ``q`` cycles, shape (len(q), draws)."""
+        length = self.future_length
+        finite = length[:-1]
+        before = np.concatenate(([0.0], np.cumsum(finite)))
+        # exposure of the whole segments before each one (segments x draws)
+        whole = _exposure(finite[:, None], self.future_a[:-1], self.future_b[:-1])
+        cum = np.concatenate((np.zeros((1, whole.shape[1])), np.cumsum(whole, axis=0)))
+        j = np.searchsorted(before, q, side="right") - 1  # the segment of each q
+        t = q - before[j]
+        seg = length[j]
+        bounded = np.isfinite(seg)
+        t = np.where(bounded, np.minimum(t, seg), t)
+        frac = np.where(bounded, t / np.where(bounded & (seg > 0), seg, 1.0), 0.0)
+        a = self.future_a[j]
+        end = a + (self.future_b[j] - a) * frac[:, None]
+        out: FloatArray = cum[j] + _exposure(t[:, None], a, end)
+        return out
+
+    def _cdf_clearance(self, q: FloatArray) -> FloatArray:
+        g = np.asarray(self.wear.exposure_between(self.x0, q), dtype=np.float64)
+        p = 1.0 - self._above(g[:, None], self.exposure[None, :])
+        return np.asarray(p.mean(axis=1))
+
+    def _cdf_health(self, q: FloatArray) -> FloatArray:
+        # health <= q iff the clearance >= th - q (th - x0), per draw
+        th = self.threshold[None, :]
+        xq = th - np.clip(q, 0.0, 1.0)[:, None] * (th - self.x0)
+        g = np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
+        p = self._above(g, self.exposure[None, :])
+        p = np.where(q[:, None] >= 1.0, 1.0, p)
+        return np.asarray(p.mean(axis=1))
+
+    def _cdf_remaining(self, q: FloatArray) -> FloatArray:
+        have = self.exposure[None, :] + self._future_exposure(np.maximum(q, 0.0))
+        p = self._above(self.failure_exposure[None, :], have)
+        return np.asarray(p.mean(axis=1))
+
+    def quantiles(self, levels: FloatArray) -> tuple[FloatArray, ...]:
+        """Quantiles of clearance, remaining cycles and health at ``levels``."""
+        ordered = np.sort(np.stack((self.x, self.left, self.health)), axis=1)
+        n = ordered.shape[1]
+        if self.sigma == 0.0:
+            raw = _quantiles(ordered, tuple(levels))
+            return raw[0], raw[1], raw[2]
+        # the smoothed CDF on a grid of order statistics around each level and at
+        # the smallest and largest draw, interpolated at the level
+        probs = np.concatenate(([0.0, 1.0], (levels[:, None] + _AROUND).ravel()))
+        index = np.unique(np.clip(np.rint(probs * (n - 1)), 0, n - 1).astype(np.intp))
+        out = []
+        for row, cdf in zip(
+            ordered,
+            (self._cdf_clearance, self._cdf_remaining, self._cdf_health),
+            strict=True,
+        ):
+            grid = np.unique(row[index])
+            p = np.maximum.accumulate(cdf(grid))
+            # beyond the grid's ends (the smallest and largest draw) the answer
+            # is the end itself: e.g. remaining 0 when the smoothed share of
+            # draws already failed exceeds the level
+            out.append(np.interp(levels, p, grid))
+        return out[0], out[1], out[2]
+
+    def probability_failed(self) -> float:
+        """Share of draws already past their threshold."""
+        if self.sigma == 0.0:
+            return float(np.mean(self.x >= self.threshold))
+        return float(self._above(self.failure_exposure, self.exposure).mean())
 
 
 def remaining_life_distribution(
@@ -226,6 +584,8 @@ def remaining_life_distribution(
     depth_per_cycle: float | None = None,
     sample_ids: Sequence[str] | None = None,
     uncertainty: Uncertainty | None = None,
+    measured: npt.ArrayLike | None = None,
+    threshold_distribution: ThresholdSampler | None = None,
 ) -> LifeDistribution:
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
@@ -250,15 +610,25 @@ def remaining_life_distribution(
     feedback : bool, optional
         Clearance feedback (eq 19).
     threshold : float or None, optional
-        Failure clearance. [m]
+        Failure clearance (the deterministic answer's). [m]
     depth_per_cycle : float or None, optional
         :math:`k` at level 6. [m per flight cycle]
     sample_ids : sequence of str, optional
         Sample identifiers for error messages.
     uncertainty : Uncertainty, optional
-        Draws, seed and spreads (default :class:`Uncertainty()`: 4096 draws,
-        erosion factor lognormal sigma_ln 0.35, threshold sigma 1 µm, levels
-        +-0.5 uniform).
+        Draws, seed, spreads and the class reading (default
+        :class:`Uncertainty()`: 512 Sobol draws, erosion factor lognormal
+        sigma_ln 0.35, levels of class-only samples +-0.5 uniform).
+    measured : array_like of bool, optional
+        Per sample (input order): True when its level comes from particle counts
+        (a continuous level, :func:`engine.contamination.measured_level`), which
+        is then drawn with ``measured_halfwidth``; default: every level is a class.
+    threshold_distribution : ThresholdSampler, optional
+        The type's threshold distribution
+        (:class:`engine.threshold_distribution.ThresholdDistribution`): each draw
+        takes its threshold from it, calibration and unit parts from two Sobol
+        coordinates, shifted by ``threshold - nominal`` when a threshold is
+        given. Default: normal around the threshold with ``threshold_sigma``.
 
     Returns
     -------
@@ -273,18 +643,78 @@ def remaining_life_distribution(
 
     Notes
     -----
-    Each draw takes an erosion-rate factor :math:`f` (multiplying the rate in the
-    past and the future), a threshold, and an error for each sample's level. The
-    level errors of the ``TAIL_SAMPLES`` (8) samples before the as-of count and of
-    every later one are drawn exactly; the exposure of the earlier intervals,
-    a sum of many independent bounded terms, is drawn from a normal distribution
-    with its exact mean and variance under the uniform errors (Gauss-Legendre
+    The draws are the first ``draws`` points of a scrambled Sobol sequence
+    (randomised quasi-Monte Carlo): coordinates 1-4 give the erosion-rate factor
+    :math:`f` (lognormal, multiplying the rate in the past and the future), the
+    threshold's calibration and unit parts, and the early block below; the next
+    ones the level errors of the samples, the latest first. The quantiles are
+    found by conditional Monte Carlo (:class:`_Sample`): the erosion factor is
+    integrated in closed form, so each draw contributes a smooth conditional CDF
+    rather than a step. At the default 512 draws the 10^6-draw reference CDF at
+    each reported quantile lies within +-0.004 of its level (tested to +-0.005;
+    plain Monte Carlo at 512 draws has a CDF standard error of 0.022 at the
+    median).
+
+    The level errors of the ``TAIL_SAMPLES`` (8) samples before the as-of count and
+    of every later one are drawn exactly; the exposure of the earlier intervals, a
+    sum of many independent bounded terms, is drawn from a normal distribution with
+    its exact mean and variance under the uniform errors (Gauss-Legendre
     quadrature, neighbour covariances included). With 9 samples or fewer every
-    error is drawn exactly. This keeps a 1000-sample history at a few
-    milliseconds; the one neglected covariance (between the last early interval and
-    the first drawn one) is below the Monte Carlo noise.
+    error is drawn exactly. The one neglected covariance (between the last early
+    interval and the first drawn one) is below the sampling noise.
     """
     u = Uncertainty() if uncertainty is None else uncertainty
+    s = _draws(
+        valve,
+        cycles,
+        levels,
+        install_cycles,
+        initial_clearance,
+        as_of_cycles,
+        forecast,
+        feedback,
+        threshold,
+        depth_per_cycle,
+        sample_ids,
+        u,
+        measured,
+        threshold_distribution,
+    )
+    cq, rq, hq = s.quantiles(_LEVELS)
+    return LifeDistribution(
+        deterministic=s.det,
+        clearance_p05=float(cq[0]),
+        clearance_p50=float(cq[1]),
+        clearance_p95=float(cq[2]),
+        remaining_p05=float(rq[0]),
+        remaining_p50=float(rq[1]),
+        remaining_p95=float(rq[2]),
+        health_p05=float(hq[0]),
+        health_p50=float(hq[1]),
+        health_p95=float(hq[2]),
+        probability_failed=s.probability_failed(),
+        uncertainty=u,
+    )
+
+
+def _draws(
+    valve: ValveType | None,
+    cycles: npt.ArrayLike,
+    levels: npt.ArrayLike,
+    install_cycles: float,
+    initial_clearance: float | None,
+    as_of_cycles: float | None,
+    forecast: Forecast,
+    feedback: bool,
+    threshold: float | None,
+    depth_per_cycle: float | None,
+    sample_ids: Sequence[str] | None,
+    u: Uncertainty,
+    measured: npt.ArrayLike | None,
+    threshold_distribution: ThresholdSampler | None,
+) -> _Sample:
+    """The deterministic answer and the draws (see
+    :func:`remaining_life_distribution`)."""
     p = _prepare(
         valve,
         cycles,
@@ -300,22 +730,28 @@ def remaining_life_distribution(
     )
     det = _deterministic(p)
     h, past, x0, wm = p.history, p.past, p.initial_clearance, p.wear
+    n_input = int(np.asarray(cycles).size)
+    offset, halfwidth = _error_model(h, _measured(measured, h, n_input), u)
     m = h.cycles.size
     n_draws = u.draws
     i_as_of = int(np.searchsorted(h.cycles, p.as_of, side="right")) - 1
     first = max(0, i_as_of - TAIL_SAMPLES)
-    z_factor, z_threshold, unit_noise, z_early = _standard_draws(
-        u.seed, n_draws, m - first
-    )
-    factor = np.exp(u.erosion_sigma_ln * z_factor)
-    th = p.threshold + u.threshold_sigma * z_threshold
+    d = _sobol_draws(u.seed, n_draws, _sobol_width(m - first))
+    factor = np.exp(u.erosion_sigma_ln * d.z_factor)
+    if threshold_distribution is None:
+        th = p.threshold + u.threshold_sigma * ndtri(d.u_calibration)
+    else:
+        th = threshold_distribution.sample(d.u_calibration, d.u_unit)
+        th = th + (p.threshold - float(threshold_distribution.nominal))
     early = np.zeros(n_draws)
-    noise = unit_noise * u.level_halfwidth
+    noise = _unit_errors(u.seed, d, m - first)
+    noise[:-1] *= halfwidth[first:, None]
+    noise[:-1] += offset[first:, None]
     sub = past
     if first >= 1:
         # intervals up to sample ``first``: a normal with their exact moments
-        mean, var = _early_moments(h, first, u.level_halfwidth)
-        early = np.maximum(mean + math.sqrt(var) * z_early, 0.0)
+        mean, var = _early_moments(h, first, halfwidth, offset)
+        early = np.maximum(mean + math.sqrt(var) * d.z_early, 0.0)
         exact = past.start + past.length > h.cycles[first]
         sub = _Segments(
             *(
@@ -329,18 +765,22 @@ def remaining_life_distribution(
     needed = wm.exposure_between(x, th) / factor
     left = _crossing(p.future, needed, noise, first)
     health = health_index(x, x0, th)
-    cq, rq, hq = _quantiles(np.stack((x, left, health)), (0.05, 0.5, 0.95))
-    return LifeDistribution(
-        deterministic=det,
-        clearance_p05=float(cq[0]),
-        clearance_p50=float(cq[1]),
-        clearance_p95=float(cq[2]),
-        remaining_p05=float(rq[0]),
-        remaining_p50=float(rq[1]),
-        remaining_p95=float(rq[2]),
-        health_p05=float(hq[0]),
-        health_p50=float(hq[1]),
-        health_p95=float(hq[2]),
-        probability_failed=float(np.mean(x >= th)),
-        uncertainty=u,
+    fa, fb = p.future.levels(noise, first)
+    if fa.ndim == 1:
+        fa = np.broadcast_to(fa[:, None], (fa.size, n_draws))
+        fb = np.broadcast_to(fb[:, None], (fb.size, n_draws))
+    return _Sample(
+        det=det,
+        x=x,
+        left=left,
+        health=health,
+        threshold=th,
+        sigma=u.erosion_sigma_ln,
+        x0=x0,
+        wear=wm,
+        exposure=expo,
+        failure_exposure=np.asarray(wm.exposure_between(x0, th), dtype=np.float64),
+        future_length=p.future.length,
+        future_a=fa,
+        future_b=fb,
     )

@@ -317,7 +317,7 @@ def test_monte_carlo_quantiles(scenario: str) -> None:
     assert d.health_p05 <= d.health_p50 <= d.health_p95
     assert d.remaining_p50 == pytest.approx(det.remaining_flight_cycles_exact, rel=0.02)
     assert d.clearance_p50 == pytest.approx(det.clearance, rel=0.02)
-    assert d.uncertainty.draws == 4096
+    assert d.uncertainty.draws == uncertainty.DEFAULT_DRAWS == 512
     again = dist(
         [0, 4000], [6, 8], as_of_cycles=5000, forecast=Forecast(scenario=scenario)
     )
