@@ -250,7 +250,25 @@ def fleet_remaining_life(
     rate_first = np.exp2(np.nan_to_num(l_first) - 6.0)
     onesl = np.exp2(np.nan_to_num(l_last) - 6.0)
     expo = between + (np.nan_to_num(c_first) - install) * rate_first
-    expo = np.where(has, expo + (as_of - np.nan_to_num(c_last)) * onesl, 0.0)
+    since = np.maximum(as_of - np.nan_to_num(c_last), 0.0)
+    if scenario == "schedule":
+        # the past after the last sample follows the schedule too (one level
+        # path for the past and the future, as engine.forecast)
+        n_steps = math.ceil(MAX_LEVEL - MIN_LEVEL) + 1
+        j_past = np.floor(since / period)
+        top = np.maximum(MAX_LEVEL, np.nan_to_num(l_last))
+        s = np.arange(n_steps)[None, :]
+        lvl_s = np.minimum(np.nan_to_num(l_last)[:, None] + s, top[:, None])
+        full = np.clip(j_past[:, None] - s, 0.0, 1.0)
+        after = (
+            period * np.sum(full * np.exp2(lvl_s - 6.0), axis=1)
+            + np.maximum(j_past - n_steps, 0.0) * period * np.exp2(top - 6.0)
+            + (since - j_past * period)
+            * np.exp2(np.minimum(np.nan_to_num(l_last) + j_past, top) - 6.0)
+        )
+    else:
+        after = since * onesl
+    expo = np.where(has, expo + after, 0.0)
 
     if feedback:
         if depth_per_cycle is not None:

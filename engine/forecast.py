@@ -24,7 +24,6 @@ from engine.history import (
     _concat,
     _known_segments,
     _make,
-    _past,
     _Segments,
     _setup,
 )
@@ -223,11 +222,18 @@ def _paths(
     future_cycles: FloatArray | None,
     future_levels: FloatArray | None,
 ) -> tuple[_Segments, _Segments]:
-    """History segments (install to as-of) and forecast segments (as-of onward)."""
+    """History segments (install to as-of) and forecast segments (as-of onward).
+
+    One level path for both: the known samples, then the scenario from the last
+    sample on. So under ``schedule`` an as-of count after the last sample sees the
+    scheduled levels in the past as well as in the future (a stale last sample
+    does not hold its level for the past while the forecast starts higher); under
+    ``hold`` this is the last level held, as in :func:`engine.history._past`.
+    """
     known = _known_segments(h)
     scen = _scenario_segments(h, scenario, period, future_cycles, future_levels)
-    future = _clip(_concat([known, scen]), as_of, math.inf)
-    return _past(h, known, as_of), future
+    path = _concat([known, scen])
+    return _clip(path, h.install_cycles, as_of), _clip(path, as_of, math.inf)
 
 
 def _crossing(

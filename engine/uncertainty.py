@@ -41,8 +41,6 @@ __all__ = [
     "DEFAULT_SEED",
     "LifeDistribution",
     "OrderedThreshold",
-    "ThresholdSampler",
-    "ThresholdTable",
     "Uncertainty",
     "remaining_life_distribution",
 ]
@@ -58,10 +56,11 @@ SOBOL_SAMPLES = 60
 """Sample-level errors drawn from the Sobol sequence (the latest first); errors of
 further samples (a long known future) are pseudo-random."""
 CLASS_READINGS: tuple[str, ...] = ("centred", "upper_bound")
-"""How a sample given only as a class is read in the Monte Carlo: ``"centred"``,
-level :math:`k \\pm` ``level_halfwidth`` (``nfpsv-paper``'s reading), or
-``"upper_bound"``, level in :math:`(k-1, k]` (a class is an upper bound on the
-counts)."""
+"""How a sample given only as a class is read in the Monte Carlo.
+
+``"centred"``: level :math:`k \\pm` ``level_halfwidth`` (``nfpsv-paper``'s reading);
+``"upper_bound"``: level uniform in :math:`(k-1, k]` (a class is an upper bound on
+the counts; the consistent preset ``nfpsv-steel``)."""
 
 _HEAD = 4  # Sobol dimensions before the sample errors
 _U_EPS = 1e-12
@@ -161,7 +160,7 @@ class OrderedThreshold:
     def sample(
         self, u_calibration: npt.NDArray[np.float64], u_unit: npt.NDArray[np.float64]
     ) -> npt.NDArray[np.float64]:
-        """Thresholds for uniforms in [0, 1).
+        """Draw thresholds for uniforms in [0, 1).
 
         Parameters
         ----------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -278,3 +279,77 @@ def test_class_reading_is_checked() -> None:
         Uncertainty(class_reading="middle")
     with pytest.raises(uncertainty.InputRangeError, match="measured_halfwidth"):
         Uncertainty(measured_halfwidth=-0.1)
+
+
+# ------------------------------------------------- schedule: one path, past and future
+def test_schedule_is_one_level_path_for_past_and_future() -> None:
+    # one class-6 sample at 0; the schedule steps one level every 1000 cycles
+    # (M = 100, n_i = 10); as of 2500, a stale sample. Hand computation in
+    # level-6-equivalent cycles (rate 2**(l - 6)): the past is 1000 x 1 (level 6)
+    # + 1000 x 2 (7) + 500 x 4 (8) = 5000, not 2500 x 1 (the old reading, which
+    # held level 6 for the past and then started the forecast at level 8).
+    from engine.forecast import remaining_life
+
+    f = Forecast(
+        scenario="schedule", flights_per_maintenance=100, maintenances_per_level=10
+    )
+    budget = (TH - X0) / K  # exposure to the threshold, 35,729.6 cycles at level 6
+    past = 1000 * 1 + 1000 * 2 + 500 * 4
+    rest = budget - past - 500 * 4 - 1000 * 8 - 1000 * 16  # after levels 8, 9, 10
+    expected = 500 + 1000 + 1000 + rest / 32  # into level 11: 2647.8 cycles
+    r = remaining_life(
+        None,
+        [0],
+        [6],
+        initial_clearance=X0,
+        depth_per_cycle=K,
+        threshold=TH,
+        as_of_cycles=2500,
+        forecast=f,
+    )
+    assert r.clearance == pytest.approx(X0 + K * past, rel=1e-12)
+    assert r.remaining_flight_cycles_exact == pytest.approx(expected, rel=1e-12)
+    assert math.floor(expected) == 2647
+    # so the predicted failure count does not depend on the as-of count
+    for as_of in (0, 700, 1000, 2500, 4321):
+        other = remaining_life(
+            None,
+            [0],
+            [6],
+            initial_clearance=X0,
+            depth_per_cycle=K,
+            threshold=TH,
+            as_of_cycles=as_of,
+            forecast=f,
+        )
+        assert other.predicted_failure_flight_cycles == pytest.approx(2500 + expected)
+    # the fleet (vectorised) agrees
+    from engine.fleet import fleet_remaining_life
+
+    res = fleet_remaining_life(
+        None,
+        np.array([0.0]),
+        np.array([6.0]),
+        np.array([0, 1]),
+        install_cycles=np.array([0.0]),
+        initial_clearance=np.array([X0]),
+        as_of_cycles=np.array([2500.0]),
+        forecast=f,
+        threshold=TH,
+        depth_per_cycle=np.array([K]),
+    )
+    assert res.remaining_flight_cycles_exact[0] == pytest.approx(expected, rel=1e-12)
+    assert res.clearance[0] == pytest.approx(X0 + K * past, rel=1e-12)
+    # and the Monte Carlo's median follows the same path
+    d = remaining_life_distribution(
+        None,
+        [0],
+        [6],
+        initial_clearance=X0,
+        depth_per_cycle=K,
+        threshold=TH,
+        as_of_cycles=2500,
+        forecast=f,
+    )
+    assert d.deterministic.remaining_flight_cycles_exact == pytest.approx(expected)
+    assert d.clearance_p50 == pytest.approx(X0 + K * past, rel=0.05)
