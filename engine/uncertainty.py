@@ -66,7 +66,7 @@ _HEAD = 4  # Sobol dimensions before the sample errors
 _U_EPS = 1e-12
 
 
-class ThresholdSampler(Protocol):
+class _ThresholdSampler(Protocol):
     """What the Monte Carlo needs of a threshold distribution.
 
     :class:`engine.threshold_distribution.ThresholdDistribution` is one: a point
@@ -86,7 +86,7 @@ class ThresholdSampler(Protocol):
         ...
 
 
-class ThresholdTable(Protocol):
+class _ThresholdTable(Protocol):
     """A threshold distribution as a table of draws (what
     :class:`OrderedThreshold` is made from)."""
 
@@ -124,12 +124,12 @@ class OrderedThreshold:
     table: npt.NDArray[np.float64]
 
     @classmethod
-    def of(cls, distribution: ThresholdTable) -> OrderedThreshold:
+    def of(cls, distribution: _ThresholdTable) -> OrderedThreshold:
         """Lay out a threshold distribution's table (do it once per type).
 
         Parameters
         ----------
-        distribution : ThresholdTable
+        distribution : ThresholdDistribution
             E.g. :class:`engine.threshold_distribution.ThresholdDistribution`.
 
         Returns
@@ -584,7 +584,7 @@ def remaining_life_distribution(
     sample_ids: Sequence[str] | None = None,
     uncertainty: Uncertainty | None = None,
     measured: npt.ArrayLike | None = None,
-    threshold_distribution: ThresholdSampler | None = None,
+    threshold_distribution: _ThresholdSampler | None = None,
 ) -> LifeDistribution:
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
@@ -622,7 +622,7 @@ def remaining_life_distribution(
         Per sample (input order): True when its level comes from particle counts
         (a continuous level, :func:`engine.contamination.measured_level`), which
         is then drawn with ``measured_halfwidth``; default: every level is a class.
-    threshold_distribution : ThresholdSampler, optional
+    threshold_distribution : OrderedThreshold or ThresholdDistribution, optional
         The type's threshold distribution
         (:class:`engine.threshold_distribution.ThresholdDistribution`): each draw
         takes its threshold from it, calibration and unit parts from two Sobol
@@ -710,7 +710,7 @@ def _draws(
     sample_ids: Sequence[str] | None,
     u: Uncertainty,
     measured: npt.ArrayLike | None,
-    threshold_distribution: ThresholdSampler | None,
+    threshold_distribution: _ThresholdSampler | None,
 ) -> _Sample:
     """The deterministic answer and the draws (see
     :func:`remaining_life_distribution`)."""
