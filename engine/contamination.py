@@ -65,6 +65,7 @@ __all__ = [
     "iso4406_code",
     "iso4406_range",
     "iso4406_scale_number",
+    "measured_level",
     "normalize_standard",
     "parse_class",
 ]
@@ -498,6 +499,88 @@ def class_from_counts(
     if std == "NAS1638" and name == "000":  # pragma: no cover - NAS has no 000
         name = "00"
     return ContaminationClass(std, name, float(_LEVEL_OF_CLASS[name]), exact=True)
+
+
+def measured_level(
+    standard: str,
+    counts_per_100ml: Mapping[str, float],
+    *,
+    basis: str | None = None,
+) -> float:
+    """Continuous contamination level of an oil sample from its particle counts.
+
+    Parameters
+    ----------
+    standard : {"GJB420B", "NAS1638", "AS4059", "ISO4406"}
+        Standard of the class.
+    counts_per_100ml : mapping of str to float
+        Particle counts per 100 mL by size bin, as :func:`class_from_counts`;
+        for ISO 4406 the cumulative counts at ``">4"`` (optional), ``">6"`` and
+        ``">14"`` µm(c). [count per 100 mL]
+    basis : {None, "differential", "cumulative"}, optional
+        As :func:`class_from_counts`.
+
+    Returns
+    -------
+    float
+        The level as measured, -2 to 12: the sample's class :math:`k` plus
+        :math:`\\log_2` of the governing bin's count over its class-:math:`k`
+        limit, so within :math:`(k-1, k]` (the limits double per class); the
+        governing bin is the one of the highest class, the nearest to its limit
+        among ties. ISO 4406: the highest over the sizes of the continuous
+        AS4059 level at which the Table 2 limit equals the count (log-linear
+        between the rows, as :func:`convert_class`). [1]
+
+    Raises
+    ------
+    InputRangeError
+        As :func:`class_from_counts` (or :func:`iso4406_code`): unknown bins or
+        standard, negative or non-finite counts, counts beyond class 12.
+
+    Notes
+    -----
+    A class is an upper bound on the counts: a sample of class :math:`k` lies
+    between the limits of :math:`k-1` and :math:`k`. Reading it as level
+    :math:`k` biases the erosion rate high (by :math:`1/\\ln 2 \\approx 1.44`
+    times on average for a level uniform within the class); the counts give the
+    level without that bias. Zero counts in every bin give the cleanest level,
+    -2.
+    """
+    std = normalize_standard(standard)
+    if std == "ISO4406":
+        sizes = {">4": ">1", ">6": ">5", ">14": ">15"}
+        unknown = sorted(set(counts_per_100ml) - set(sizes))
+        if unknown or ">6" not in counts_per_100ml or ">14" not in counts_per_100ml:
+            raise InputRangeError(
+                "counts_per_100ml",
+                dict(counts_per_100ml),
+                "ISO 4406 cumulative counts per 100 mL at '>4' (optional), '>6' "
+                "and '>14' µm(c)",
+            )
+        c4 = counts_per_100ml.get(">4")
+        iso4406_code(  # validates (cumulative, within the table)
+            None if c4 is None else c4 / 100.0,
+            counts_per_100ml[">6"] / 100.0,
+            counts_per_100ml[">14"] / 100.0,
+        )
+        levels = [
+            _level_at(sizes[key], float(value))
+            for key, value in counts_per_100ml.items()
+            if float(value) > 0.0
+        ]
+        best = max(levels, default=-math.inf)
+        return float(min(max(best, -2.0), 12.0))
+    cls = class_from_counts(std, counts_per_100ml, basis=basis)
+    basis, counts = _canonical_bins(counts_per_100ml, basis)
+    table = class_limits(basis)
+    name = "00" if cls.name == "000" and basis == "differential" else cls.name
+    limits = table[name]
+    ratios = [
+        count / limits[size] for size, count in counts.items() if count > 0.0
+    ]
+    if not ratios:
+        return -2.0
+    return float(max(cls.level + math.log2(max(ratios)), -2.0))
 
 
 # ----------------------------------------------------------------------- ISO 4406

@@ -19,6 +19,11 @@ class ValveType(Base):
     parameter set (failure threshold, dynamic erosion rate), computed once and kept
     here so every replica reuses it; ``derived_key`` identifies the parameter set
     and model version it was computed for.
+
+    ``status`` is ``computing`` while a new custom type's tables are computed in
+    the background, then ``ready`` or ``failed`` (``status_reason`` says why);
+    ``lease_until`` is when the replica computing it must have renewed its claim,
+    after which another replica (or a restart) takes the computation over.
     """
 
     __tablename__ = "valve_types"
@@ -32,4 +37,9 @@ class ValveType(Base):
     parameter_overrides_si: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     derived_key: Mapped[str | None] = mapped_column(String(64), nullable=True)
     derived: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    status: Mapped[str] = mapped_column(
+        String(16), default="ready", server_default="ready"
+    )
+    status_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

@@ -206,12 +206,19 @@ class _History:
     """A valve and its samples, read once."""
 
     def __init__(
-        self, valve: Any, cycles: list[int], levels: list[float], ids: list[str]
+        self,
+        valve: Any,
+        cycles: list[int],
+        levels: list[float],
+        ids: list[str],
+        measured: list[bool] | None = None,
     ) -> None:
         self.valve = valve
         self.cycles = cycles
         self.levels = levels
         self.ids = ids
+        # per sample: True when its level is measured by particle counts
+        self.measured = measured if measured is not None else [False] * len(cycles)
 
     @property
     def latest_counter(self) -> int:
@@ -223,7 +230,12 @@ _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
 _VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
 _HISTORY = (
-    select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
+    select(
+        _SAMPLES.c.flight_cycles,
+        _SAMPLES.c.level,
+        _SAMPLES.c.sample_id,
+        _SAMPLES.c.particle_counts_per_100ml,
+    )
     .where(_SAMPLES.c.valve_id == bindparam("valve_id"))
     .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
 )
@@ -256,6 +268,7 @@ def _load_history(conn: Connection, valve: Any) -> _History:
         [r.flight_cycles for r in rows],
         [float(r.level) for r in rows],
         [r.sample_id for r in rows],
+        [bool(r.particle_counts_per_100ml) for r in rows],
     )
 
 
@@ -294,7 +307,27 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
     return vt, th, k
 
 
+def monte_carlo_settings(
+    state: ServiceState, type_id: str, vt: ValveType
+) -> tuple[uncertainty.Uncertainty, uncertainty.OrderedThreshold | None]:
+    """The Monte Carlo settings of a type: the class reading of its preset family
+    (``upper_bound`` for ``nfpsv-steel`` and types built on it, ``centred`` for
+    ``nfpsv-paper``'s) and its threshold distribution, when one is stored."""
+    root = state.types.root_preset(type_id)
+    reading = CLASS_READING.get(root, "centred")
+    return uncertainty.Uncertainty(class_reading=reading), state.types.ordered_threshold(
+        type_id, vt
+    )
+
+
+CLASS_READING = {"nfpsv-paper": "centred", "nfpsv-steel": "upper_bound"}
+"""How each preset family reads a class-only sample in the Monte Carlo: the paper
+preset keeps k +- 0.5 (the paper's reading); the consistent preset reads a class
+as an upper bound, the level in (k - 1, k]."""
+
+
 def _distribution(
+    state: ServiceState,
     vt: ValveType,
     h: _History,
     as_of: int,
@@ -302,6 +335,7 @@ def _distribution(
     th: float,
     k: float,
 ) -> uncertainty.LifeDistribution:
+    settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     with api_fields(LIFE_FIELDS, ("query",)):
         return uncertainty.remaining_life_distribution(
             vt,
@@ -314,6 +348,9 @@ def _distribution(
             threshold=th,
             depth_per_cycle=k,
             sample_ids=h.ids,
+            uncertainty=settings,
+            measured=np.asarray(h.measured, dtype=bool),
+            threshold_distribution=distribution,
         )
 
 
@@ -351,7 +388,7 @@ def remaining_life(
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
-    dist = _distribution(vt, h, as_of, scenario, th, k)
+    dist = _distribution(state, vt, h, as_of, scenario, th, k)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     answer = {
@@ -437,7 +474,7 @@ def clearance(
             depth_per_cycle=k,
             sample_ids=h.ids,
         )
-    dist = _distribution(vt, h, as_of, "hold", th, k)
+    dist = _distribution(state, vt, h, as_of, "hold", th, k)
     ledger = est.ledger
     answer = {
         "valve_id": valve_id,

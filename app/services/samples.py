@@ -137,7 +137,12 @@ def classify(
     counts: dict[str, float] | None,
     index: int | None = None,
 ) -> tuple[str, float]:
-    """The class name and erosion level of a sample (422 on bad input)."""
+    """The class name and erosion level of a sample (422 on bad input).
+
+    With particle counts the level is the continuous one they measure
+    (:func:`engine.contamination.measured_level`); with a class only, the class's
+    level :math:`k`.
+    """
     derived = None
     if counts is not None:
         try:
@@ -183,6 +188,10 @@ def classify(
             )
     chosen = given if given is not None else derived
     assert chosen is not None  # the schema requires one of them
+    if counts is not None:
+        # the level as measured: continuous, within the class (model.md,
+        # "Contamination as measured"); the counts were validated above
+        return chosen.name, contamination.measured_level(standard, counts)
     return chosen.name, float(chosen.level)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from sqlalchemy import create_engine, event, inspect, pool, text
 
@@ -76,3 +78,68 @@ def test_migrations_dir_lookup(tmp_path, monkeypatch):
     )
     with pytest.raises(FileNotFoundError, match="VALVE_LIFE_MIGRATIONS_DIR"):
         migrations.migrations_dir()
+
+
+def test_0002_relevels_count_samples_and_adds_type_status(empty_db_url):
+    """0001 -> data -> 0002 (continuous levels, status) -> 0001 (class levels)."""
+    import json
+
+    migrations.upgrade(empty_db_url, "0001_create_valve_tables")
+    engine = create_engine(normalise_url(empty_db_url), poolclass=pool.NullPool)
+    counts = {"5-15": 20000, "15-25": 3000}  # NAS 7 (16000 < 20000 <= 32000)
+    try:
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO valves (valve_id, valve_type, flight_cycles_at_install,"
+                    " initial_clearance_um, flight_cycles, revision, created_at,"
+                    " updated_at) VALUES ('V1', 'nfpsv-paper', 0, 50, 0, 1,"
+                    " CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+                )
+            )
+            for sid, cls, c, level in (
+                ("S1", "7", json.dumps(counts), 7.0),
+                ("S2", "6", None, 6.0),
+            ):
+                conn.execute(
+                    text(
+                        "INSERT INTO oil_samples (sample_id, valve_id, sampled_at,"
+                        " flight_cycles, contamination_standard, contamination_class,"
+                        " particle_counts_per_100ml, level, created_at) VALUES (:s,"
+                        " 'V1', CURRENT_TIMESTAMP, :n, 'NAS1638', :c, :j, :l,"
+                        " CURRENT_TIMESTAMP)"
+                    ),
+                    {
+                        "s": sid,
+                        "n": 10 if sid == "S1" else 20,
+                        "c": cls,
+                        "j": c,
+                        "l": level,
+                    },
+                )
+
+        def levels() -> dict[str, float]:
+            with engine.connect() as conn:
+                rows = conn.execute(text("SELECT sample_id, level FROM oil_samples"))
+                return {r[0]: float(r[1]) for r in rows}
+
+        migrations.upgrade(empty_db_url, "head")
+        migrations.check(empty_db_url)
+        got = levels()
+        # 7 + log2(20000 / 32000), the governing 5-15 bin (15-25: 3000 / 5700)
+        assert got["S1"] == pytest.approx(7 + math.log2(20000 / 32000), abs=1e-12)
+        assert got["S2"] == 6.0
+        with engine.connect() as conn:
+            status = dict(
+                conn.execute(text("SELECT type_id, status FROM valve_types")).all()
+            )
+        assert status == {"nfpsv-paper": "ready", "nfpsv-steel": "ready"}
+        migrations.downgrade(empty_db_url, "0001_create_valve_tables")
+        assert levels() == {"S1": 7.0, "S2": 6.0}
+        with engine.connect() as conn:
+            cols = {c["name"] for c in inspect(conn).get_columns("valve_types")}
+        assert "status" not in cols and "lease_until" not in cols
+        migrations.upgrade(empty_db_url, "head")
+        assert levels()["S1"] == pytest.approx(6.321928094887363)
+    finally:
+        engine.dispose()
