@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import gc
 import logging
 from collections.abc import AsyncIterator
@@ -10,6 +11,7 @@ from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI
+from sqlalchemy.exc import SQLAlchemyError
 
 import app as app_package
 from app.api.routes import health, life, simulations, valve_types, valves
@@ -19,6 +21,7 @@ from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
 from app.core.errors import add_exception_handlers
 from app.core.limits import BodyLimitMiddleware
+from app.services import life as life_service
 from app.services.state import ServiceState
 from app.services.warm import warm_up
 
@@ -56,10 +59,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     )
     state = ServiceState(settings, db)
+    state.types.evaluate = functools.partial(
+        life_service.type_tables,
+        n_calibration=settings.type_calibration_draws,
+        n_unit=settings.type_unit_draws,
+    )
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        # a type left computing by a process that died is taken over (in the
+        # background; its lease must have expired)
+        try:
+            state.types.recover()
+        except SQLAlchemyError as exc:
+            logger.warning("could not look for valve types to recover: %s", exc)
         if settings.warm_up:
             warm_up(state)
             # A served process: everything imported and built so far lives as long

@@ -575,9 +575,7 @@ def measured_level(
     table = class_limits(basis)
     name = "00" if cls.name == "000" and basis == "differential" else cls.name
     limits = table[name]
-    ratios = [
-        count / limits[size] for size, count in counts.items() if count > 0.0
-    ]
+    ratios = [count / limits[size] for size, count in counts.items() if count > 0.0]
     if not ratios:
         return -2.0
     return float(max(cls.level + math.log2(max(ratios)), -2.0))

@@ -76,6 +76,30 @@ class Settings(BaseSettings):
         ge=0,
         description="Remaining-life and clearance answers memoised per process. [1]",
     )
+    type_calibration_draws: int = Field(
+        default=32,
+        ge=1,
+        le=4096,
+        description=(
+            "Calibration draws (rows) of a new valve type's threshold distribution."
+        ),
+    )
+    type_unit_draws: int = Field(
+        default=16,
+        ge=1,
+        le=4096,
+        description="Unit-to-unit draws per calibration draw of that distribution.",
+    )
+    type_lease_s: float = Field(
+        default=30.0,
+        gt=0,
+        le=3600,
+        description=(
+            "Seconds a replica's claim on computing a new type lasts without "
+            "renewal (renewed every third of it); after that another replica or "
+            "a restart takes the computation over."
+        ),
+    )
 
     @field_validator("api_keys", mode="before")
     @classmethod

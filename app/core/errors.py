@@ -113,6 +113,21 @@ class PayloadTooLarge(AppError):
     status_code = 413
 
 
+class TypeNotReady(AppError):
+    """The valve's type is still computing its tables (503, ``Retry-After``)."""
+
+    status_code = 503
+
+    def __init__(
+        self,
+        detail: str,
+        fields: Sequence[FieldError] | None = None,
+        retry_after_s: int = 5,
+    ) -> None:
+        super().__init__(detail, fields)
+        self.headers = {"Retry-After": str(retry_after_s)}
+
+
 class InternalServerError(AppError):
     """An unexpected failure (500); the details are in the server log."""
 
@@ -129,6 +144,9 @@ def envelope(
 def error_response(exc: AppError) -> JSONResponse:
     """The JSON response for ``exc``."""
     headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
+    extra = getattr(exc, "headers", None)
+    if extra:
+        headers = {**(headers or {}), **extra}
     return JSONResponse(
         envelope(exc.error, exc.detail, exc.fields),
         status_code=exc.status_code,

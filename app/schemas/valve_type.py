@@ -58,6 +58,17 @@ class ValveTypePublic(BaseModel):
     threshold_clearance_um: float | None = Field(
         description="Failure threshold (eq 24) if already computed, else null. [µm]"
     )
+    status: Literal["computing", "ready", "failed"] = Field(
+        description=(
+            "A new type's tables (threshold distribution, erosion rate) are computed "
+            "in the background after POST /valve-types (202): 'computing', then "
+            "'ready' (its valves are answered) or 'failed' (see status_reason). "
+            "Presets are always 'ready'."
+        )
+    )
+    status_reason: str | None = Field(
+        default=None, description="Why the type failed (null unless 'failed')."
+    )
     created_at: datetime
 
 

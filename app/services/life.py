@@ -31,13 +31,15 @@ from app.models import OilSample, Valve
 from app.schemas.life import RemainingLifePublic
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
-from app.services.valve_types import MODEL_VERSION
+from app.services.valve_types import DISTRIBUTION, MODEL_VERSION
 from engine import erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
+from engine import threshold_distribution as engine_td
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.forecast import Forecast
 from engine.parameters import ValveType
+from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MEGAPASCAL, MICROMETRE
 
 
@@ -72,9 +74,12 @@ def _compute_threshold(vt: ValveType) -> dict[str, Any]:
 
 
 def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
-    """Per-type results of a new custom type, or a 422 if the model cannot give them.
+    """The quick per-type results of a new type (threshold, erosion rate: about a
+    second), or a 422 if the model cannot give them.
 
-    Run once when the type is created (``POST /valve-types``); stored with it.
+    Run when the type is created (``POST /valve-types``): a type the model cannot
+    evaluate, or that cannot be healthy when new, is refused at once with the
+    reason. The slow tables follow in the background (:func:`type_tables`).
     """
     try:
         return {"threshold": _compute_threshold(vt), "rate6": _compute_rate6(vt)}
@@ -84,6 +89,31 @@ def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
         # Parameters far outside the model's range can fail anywhere in the
         # numerics; at creation that means "this parameter set is unusable".
         raise _unusable(vt, f"{type(exc).__name__}: {exc}") from None
+
+
+def type_tables(
+    vt: ValveType,
+    n_calibration: int = engine_td.DEFAULT_N_CALIBRATION,
+    n_unit: int = engine_td.DEFAULT_N_UNIT,
+) -> dict[str, Any]:
+    """The slow per-type tables of a new type: the eq 24 threshold distribution
+    (``n_calibration x n_unit`` draws, tens of seconds), or a 422 naming why not.
+
+    Computed in the background after ``POST /valve-types`` (a failure marks the
+    type ``failed`` with the detail) and by ``scripts/generate_preset_tables.py``
+    for the presets.
+    """
+    try:
+        dist = engine_td.threshold_distribution(
+            vt, n_calibration=n_calibration, n_unit=n_unit
+        )
+    except (InputRangeError, IntegrationError, ArithmeticError, ValueError) as exc:
+        raise UnprocessableInput(
+            f"the threshold distribution of valve type {vt.name!r} cannot be "
+            f"computed: {exc}",
+            [field_error(["type_id"], "threshold distribution not computable")],
+        ) from None
+    return {DISTRIBUTION: dist.to_dict()}
 
 
 def _unusable(vt: ValveType, why: str) -> UnprocessableInput:
@@ -309,13 +339,13 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
 
 def monte_carlo_settings(
     state: ServiceState, type_id: str, vt: ValveType
-) -> tuple[uncertainty.Uncertainty, uncertainty.OrderedThreshold | None]:
+) -> tuple[uncertainty.Uncertainty, ThresholdDistribution | None]:
     """The Monte Carlo settings of a type: the class reading of its preset family
     (``upper_bound`` for ``nfpsv-steel`` and types built on it, ``centred`` for
     ``nfpsv-paper``'s) and its threshold distribution, when one is stored."""
     root = state.types.root_preset(type_id)
     reading = CLASS_READING.get(root, "centred")
-    return uncertainty.Uncertainty(class_reading=reading), state.types.ordered_threshold(
+    return uncertainty.Uncertainty(class_reading=reading), state.types.distribution(
         type_id, vt
     )
 

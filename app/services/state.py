@@ -56,7 +56,7 @@ class ServiceState:
     def __init__(self, settings: Settings, db: Database) -> None:
         self.settings = settings
         self.db = db
-        self.types = TypeRegistry(db)
+        self.types = TypeRegistry(db, lease_s=settings.type_lease_s)
         self.answers = LRU(settings.result_cache_size)
         # Every change to a valve or its samples raises its revision, so a stored
         # answer keyed by (valve_id, revision) is current when the revision is.

@@ -7,25 +7,38 @@ parameter set (the eq 24 threshold, the dynamic erosion rate) is computed at mos
 once per parameter set and process, and persisted on the type's row under a key
 of the parameter set and model version, so other replicas (and restarts) read it
 instead of recomputing.
+
+A new custom type's tables take tens of seconds (the threshold distribution), so
+``POST /valve-types`` stores the type as ``computing`` and a background thread
+computes them; the type row holds the status and a lease that the computing
+thread renews, so when a process dies another replica (or the restarted process)
+takes the computation over. The presets' tables ship with the package
+(``app/data/preset_tables.json``, written by ``scripts/generate_preset_tables.py``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
+import json
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from datetime import timedelta
+from importlib import resources
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import or_, select, update
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 import app
 from app.core.db import Database
 from app.core.errors import (
+    AppError,
     InternalServerError,
+    TypeNotReady,
     UnprocessableInput,
     ValveTypeConflict,
     ValveTypeNotFound,
@@ -38,6 +51,7 @@ from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
 from engine.threshold import check_healthy_when_new
+from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
 
 logger = logging.getLogger("valve_life")
@@ -45,6 +59,14 @@ logger = logging.getLogger("valve_life")
 NOT_OVERRIDABLE = frozenset(
     {"wear.erosion_curve_distances", "wear.erosion_curve_rates"}
 )
+
+LEASE_S = 30.0
+"""Seconds a computing replica's claim on a type lasts without renewal."""
+RETRY_AFTER_S = 5
+"""``Retry-After`` of a 503 for a type still computing. [s]"""
+
+DISTRIBUTION = "threshold_distribution"
+"""Name of the stored threshold distribution among a type's derived results."""
 
 MODEL_VERSION = f"valve-life {app.__version__}"
 """Reported in answers, and part of the key of persisted per-type results."""
@@ -68,6 +90,24 @@ def flat_parameters(vt: parameters.ValveType) -> dict[str, float | str | None]:
     return out
 
 
+PRESET_TABLES = "preset_tables.json"
+"""The presets' tables shipped in ``app/data`` (by parameter key)."""
+
+
+@functools.cache
+def shipped_tables() -> Mapping[str, Mapping[str, Any]]:
+    """The shipped per-type results of the presets, by parameter key."""
+    path = resources.files("app") / "data" / PRESET_TABLES
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    return {entry["key"]: entry["derived"] for entry in data["presets"].values()}
+
+
+Evaluate = Callable[[parameters.ValveType], dict[str, Any]]
+
+
 class TypeRegistry:
     """Per-process cache of engine parameter sets and per-type results.
 
@@ -75,14 +115,27 @@ class TypeRegistry:
     ----------
     db : Database
         Where type rows live and per-type results are persisted.
+    evaluate : callable, optional
+        Computes a new type's tables (``app.services.life.evaluate_new_type``);
+        raising an :class:`AppError` marks the type ``failed`` with its detail.
+    lease_s : float, optional
+        How long a computing claim lasts without renewal. [s]
     """
 
-    def __init__(self, db: Database) -> None:
+    def __init__(
+        self, db: Database, evaluate: Evaluate | None = None, lease_s: float = LEASE_S
+    ) -> None:
         self.db = db
+        self.evaluate = evaluate
+        self.lease_s = lease_s
+        self._ready: set[str] = set(parameters.PRESETS)
+        self._running: dict[str, threading.Thread] = {}
         self._types: dict[str, parameters.ValveType] = {}
         self._derived: dict[tuple[str, str], Any] = {}
         self._locks: dict[tuple[str, str], threading.Lock] = {}
         self._guard = threading.Lock()
+        self._roots: dict[str, str] = {}
+        self._distributions: dict[str, ThresholdDistribution | None] = {}
 
     # ----------------------------------------------------------------- types
     def resolve(self, session: Session | None, type_id: str) -> parameters.ValveType:
@@ -142,6 +195,11 @@ class TypeRegistry:
         hit = self._derived.get((key, name))
         if hit is not None:
             return hit
+        shipped = shipped_tables().get(key)
+        if shipped is not None and name in shipped:
+            self._derived[(key, name)] = shipped[name]
+            return shipped[name]
+        self.require_ready(type_id)
         with self._guard:
             lock = self._locks.setdefault((key, name), threading.Lock())
         with lock:
@@ -163,6 +221,188 @@ class TypeRegistry:
             self._persist(type_id, key, name, value)
             self._derived[(key, name)] = value
             return value
+
+    def root_preset(self, type_id: str) -> str:
+        """The preset a type is built on (itself for a preset)."""
+        hit = self._roots.get(type_id)
+        if hit is not None:
+            return hit
+        seen = type_id
+        with self.db.read() as session:
+            for _ in range(64):
+                row = session.get(ValveTypeRow, seen)
+                if row is None or row.is_preset or row.base_type is None:
+                    break
+                seen = row.base_type
+        self._roots[type_id] = seen
+        return seen
+
+    def distribution(
+        self, type_id: str, vt: parameters.ValveType
+    ) -> ThresholdDistribution | None:
+        """The type's stored threshold distribution (None when it has none: the
+        Monte Carlo then uses a normal spread around the threshold)."""
+        key = parameter_key(vt)
+        if key in self._distributions:
+            return self._distributions[key]
+        data = self._derived.get((key, DISTRIBUTION))
+        if data is None:
+            with self.db.read() as session:
+                row = session.get(ValveTypeRow, type_id)
+                if row is not None and row.derived_key == key and row.derived:
+                    data = row.derived.get(DISTRIBUTION)
+        dist = None if data is None else ThresholdDistribution.from_dict(data)
+        self._distributions[key] = dist
+        return dist
+
+    # ------------------------------------------------ background computation
+    def require_ready(self, type_id: str) -> None:
+        """Return if the type's tables are ready; 503 while computing (taking
+        over an expired computation), 422 if it failed."""
+        if type_id in self._ready:
+            return
+        with self.db.read() as session:
+            row = session.get(ValveTypeRow, type_id)
+            if row is None:
+                raise ValveTypeNotFound(
+                    f"Valve type {type_id!r} does not exist; GET /valve-types "
+                    "lists them."
+                )
+            status, reason = row.status, row.status_reason
+        if status == "ready":
+            self._ready.add(type_id)
+            return
+        if status == "failed":
+            msg = (
+                f"valve type {type_id!r} failed when its tables were computed: {reason}"
+            )
+            raise UnprocessableInput(
+                f"{msg}. Create a corrected type.", [field_error(["valve_type"], msg)]
+            )
+        self.resume(type_id)
+        raise TypeNotReady(
+            f"Valve type {type_id!r} is still computing its tables (threshold "
+            "distribution, erosion rate), which takes up to a minute after it is "
+            f"created; retry in {RETRY_AFTER_S} s. GET /valve-types/{type_id} shows "
+            "its status.",
+            [field_error(["valve_type"], "computing")],
+            retry_after_s=RETRY_AFTER_S,
+        )
+
+    def resume(self, type_id: str) -> bool:
+        """Claim a computing type whose lease expired (or was never taken) and
+        compute it here; True when this process took it."""
+        now = utcnow()
+        with self._guard:
+            running = self._running.get(type_id)
+            if running is not None and running.is_alive():
+                return False
+        try:
+            with self.db.write() as session, session.begin():
+                claimed = session.execute(
+                    update(ValveTypeRow)
+                    .where(
+                        ValveTypeRow.type_id == type_id,
+                        ValveTypeRow.status == "computing",
+                        or_(
+                            ValveTypeRow.lease_until.is_(None),
+                            ValveTypeRow.lease_until < now,
+                        ),
+                    )
+                    .values(lease_until=now + timedelta(seconds=self.lease_s))
+                ).rowcount
+        except SQLAlchemyError as exc:
+            logger.warning("could not claim valve type %s: %s", type_id, exc)
+            return False
+        if claimed != 1:
+            return False
+        self.start(type_id)
+        return True
+
+    def recover(self) -> list[str]:
+        """Take over every computing type whose lease expired (at start-up: a
+        process that died while computing leaves its types so)."""
+        with self.db.read() as session:
+            ids = list(
+                session.scalars(
+                    select(ValveTypeRow.type_id).where(
+                        ValveTypeRow.status == "computing"
+                    )
+                )
+            )
+        return [t for t in ids if self.resume(t)]
+
+    def start(self, type_id: str) -> threading.Thread:
+        """Compute a claimed type's tables in a background thread."""
+        thread = threading.Thread(
+            target=self._compute, args=(type_id,), name=f"type-{type_id}", daemon=True
+        )
+        with self._guard:
+            self._running[type_id] = thread
+        thread.start()
+        return thread
+
+    def _renew(self, type_id: str, stop: threading.Event) -> None:
+        while not stop.wait(self.lease_s / 3.0):
+            try:
+                with self.db.write() as session, session.begin():
+                    session.execute(
+                        update(ValveTypeRow)
+                        .where(
+                            ValveTypeRow.type_id == type_id,
+                            ValveTypeRow.status == "computing",
+                        )
+                        .values(lease_until=utcnow() + timedelta(seconds=self.lease_s))
+                    )
+            except SQLAlchemyError as exc:  # the next renewal tries again
+                logger.warning("could not renew the lease of %s: %s", type_id, exc)
+
+    def _compute(self, type_id: str) -> None:
+        stop = threading.Event()
+        renewer = threading.Thread(
+            target=self._renew, args=(type_id, stop), daemon=True
+        )
+        renewer.start()
+        derived: dict[str, Any] | None = None
+        key: str | None = None
+        status, reason = "failed", "internal error"
+        try:
+            vt = self.resolve(None, type_id)
+            key = parameter_key(vt)
+            if self.evaluate is None:
+                raise InternalServerError("no evaluator configured")
+            derived = self.evaluate(vt)
+            status, reason = "ready", None
+        except AppError as exc:
+            reason = exc.detail
+        except Exception as exc:  # a background thread must record, not die
+            logger.exception("computing valve type %s failed", type_id)
+            reason = f"{type(exc).__name__}: {exc}"
+        finally:
+            stop.set()
+        try:
+            with self.db.write() as session, session.begin():
+                row = session.get(ValveTypeRow, type_id)
+                if row is not None and row.status == "computing":
+                    row.status = status
+                    row.status_reason = reason
+                    row.lease_until = None
+                    if derived is not None and key is not None:
+                        kept = dict(row.derived or {}) if row.derived_key == key else {}
+                        row.derived = {**kept, **derived}
+                        row.derived_key = key
+            if derived is not None and key is not None:
+                for name, value in derived.items():
+                    self._derived[(key, name)] = value
+        except SQLAlchemyError as exc:
+            # the lease runs out and another replica computes it again
+            logger.warning("could not store the tables of %s: %s", type_id, exc)
+
+    def wait(self, type_id: str, timeout: float | None = None) -> None:
+        """Wait for this process's computation of a type, if any (tests, CLI)."""
+        thread = self._running.get(type_id)
+        if thread is not None:
+            thread.join(timeout)
 
     def cached_derived(self, vt: parameters.ValveType, name: str) -> Any:
         """The in-memory result, or None."""
@@ -210,11 +450,14 @@ def create_type(
 ) -> tuple[ValveTypeRow, bool]:
     """Create a custom type; an identical re-send returns the stored one.
 
-    ``evaluate`` computes the new parameter set's per-type results (threshold,
-    erosion rate) before anything is stored: a type the model cannot evaluate is
-    a 422 now rather than on every later request, and the results are stored with
-    the row, so no replica computes them again. Returns the row and whether it was
-    created.
+    The overrides are checked now, and ``evaluate`` computes the quick per-type
+    results (threshold, erosion rate: about a second) before anything is stored:
+    a type the model cannot evaluate, or that cannot be healthy when new, is a
+    422 and nothing is stored. The type is then stored as ``computing`` with this
+    process's lease, and its slow tables (``registry.evaluate``: the threshold
+    distribution) are computed in a background thread, which marks it ``ready``
+    or ``failed`` (with the reason); a type with a fixed threshold has them at
+    once and is stored ``ready``. Returns the row and whether it was created.
     """
     overrides = dict(body.parameter_overrides_si)
     for key in overrides:
@@ -262,29 +505,43 @@ def create_type(
             f"{body.base_type} lists the parameter names.",
             [field_error(["parameter_overrides_si", key], msg)],
         ) from None
-    derived = evaluate(candidate) if evaluate is not None else None
+
+    derived = dict(evaluate(candidate)) if evaluate is not None else {}
     if evaluate is not None:
         refuse_if_failed_when_new(candidate)
+    fixed = candidate.wear.failure_threshold is not None
+    if fixed and registry.evaluate is not None:
+        derived.update(registry.evaluate(candidate))  # every draw the fixed value
 
     def attempt() -> tuple[ValveTypeRow, bool]:
         with db.write() as session, session.begin():
             existing = session.get(ValveTypeRow, body.type_id)
             if existing is not None:
                 return same_as(existing), False
+            now = utcnow()
+            ready = fixed and registry.evaluate is not None
             row = ValveTypeRow(
                 type_id=body.type_id,
                 base_type=body.base_type,
                 description=description,
                 is_preset=False,
                 parameter_overrides_si=overrides,
-                derived=derived,
-                derived_key=parameter_key(candidate) if derived is not None else None,
-                created_at=utcnow(),
+                derived=derived or None,
+                derived_key=parameter_key(candidate) if derived else None,
+                status="ready" if ready else "computing",
+                status_reason=None,
+                lease_until=None
+                if ready
+                else now + timedelta(seconds=registry.lease_s),
+                created_at=now,
             )
             session.add(row)
         return row, True
 
-    return retry_on_integrity_error(attempt)
+    row, created = retry_on_integrity_error(attempt)
+    if created and row.status == "computing":
+        registry.start(row.type_id)
+    return row, created
 
 
 def refuse_if_failed_when_new(vt: parameters.ValveType) -> None:
@@ -309,8 +566,13 @@ def public(
     """The API view of a type row."""
     vt = registry.resolve(session, row.type_id)
     threshold = registry.cached_derived(vt, "threshold")
-    if threshold is None and row.derived_key == parameter_key(vt) and row.derived:
+    key = parameter_key(vt)
+    if threshold is None and row.derived_key == key and row.derived:
         threshold = row.derived.get("threshold")
+    if threshold is None:
+        threshold = shipped_tables().get(key, {}).get("threshold")
+    if row.status == "computing":
+        registry.resume(row.type_id)  # a computation left by a dead process
     return {
         "type_id": row.type_id,
         "base_type": row.base_type,
@@ -322,6 +584,8 @@ def public(
         "threshold_clearance_um": None
         if threshold is None
         else threshold["threshold_clearance_um"],
+        "status": row.status,
+        "status_reason": row.status_reason,
         "created_at": row.created_at,
     }
 

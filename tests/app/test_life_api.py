@@ -124,7 +124,8 @@ def test_model_md_worked_example(client):
             "parameter_overrides_si": {"wear.failure_threshold": 61e-6},
         },
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
+    assert r.json()["status"] == "ready"  # a fixed threshold: no tables to compute
     create_valve(client, "BV-E", valve_type="paper-61")
     _post_batch(
         client,
@@ -273,7 +274,7 @@ def test_erosion_rate(client):
 
 
 def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
-    client = make_client()
+    client = make_client(type_calibration_draws=4, type_unit_draws=2)
     body = {
         "type_id": "tight-overlap",
         "base_type": "nfpsv-paper",
@@ -281,8 +282,12 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
         "parameter_overrides_si": {"spool.overlap": 3.0e-5},
     }
     r = client.post("/valve-types", json=body)
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
+    assert r.json()["status"] == "computing"
     assert r.json()["parameters_si"]["spool.overlap"] == 3.0e-5
+    client.app.state.service.types.wait("tight-overlap", timeout=120)
+    ready = client.get("/valve-types/tight-overlap").json()
+    assert ready["status"] == "ready", ready
     assert client.post("/valve-types", json=body).status_code == 200
     other = {**body, "parameter_overrides_si": {"spool.overlap": 3.1e-5}}
     assert_envelope(client.post("/valve-types", json=other), 409)
@@ -358,7 +363,7 @@ def test_type_that_fails_when_new_is_refused_with_the_reason(client):
 def test_flow_gain_override_takes_effect(client):
     body = {"type_id": "gain", "parameter_overrides_si": {"pilot.flow_gain": 0.085}}
     r = client.post("/valve-types", json=body)
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
     got = r.json()["parameters_si"]
     want = parameters.with_overrides(PAPER, {"pilot.flow_gain": 0.085})
     assert got["pilot.fixed_orifice_conductance"] == pytest.approx(

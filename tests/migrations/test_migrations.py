@@ -91,7 +91,8 @@ def test_0002_relevels_count_samples_and_adds_type_status(empty_db_url):
         with engine.begin() as conn:
             conn.execute(
                 text(
-                    "INSERT INTO valves (valve_id, valve_type, flight_cycles_at_install,"
+                    "INSERT INTO valves (valve_id, valve_type,"
+                    " flight_cycles_at_install,"
                     " initial_clearance_um, flight_cycles, revision, created_at,"
                     " updated_at) VALUES ('V1', 'nfpsv-paper', 0, 50, 0, 1,"
                     " CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
@@ -138,7 +139,8 @@ def test_0002_relevels_count_samples_and_adds_type_status(empty_db_url):
         assert levels() == {"S1": 7.0, "S2": 6.0}
         with engine.connect() as conn:
             cols = {c["name"] for c in inspect(conn).get_columns("valve_types")}
-        assert "status" not in cols and "lease_until" not in cols
+        assert "status" not in cols
+        assert "lease_until" not in cols
         migrations.upgrade(empty_db_url, "head")
         assert levels()["S1"] == pytest.approx(6.321928094887363)
     finally:

@@ -33,7 +33,7 @@ def list_types(state: StateDep) -> dict[str, Any]:
 @router.post(
     "",
     response_model=ValveTypePublic,
-    status_code=201,
+    status_code=202,
     dependencies=[WriterDep],
     summary="Create a custom valve type",
     responses={200: {"model": ValveTypePublic, "description": "Identical re-send."}}
@@ -42,9 +42,16 @@ def list_types(state: StateDep) -> dict[str, Any]:
 def create_type(body: ValveTypeCreate, state: StateDep, response: Response) -> Any:
     """A base type plus parameter overrides (SI). Types are immutable.
 
-    The new type's failure threshold (eq 24) and erosion rate are computed here,
-    once (about a second), and stored with it; a parameter set the model cannot
-    evaluate is a 422 and nothing is stored."""
+    Answers 202 with ``status: "computing"``: the new type's tables (the eq 24
+    threshold distribution, the erosion rate) are computed in the background (up
+    to a minute) and stored with it; ``GET /valve-types/{type_id}`` then shows
+    ``ready``, or ``failed`` with ``status_reason``. Until it is ready, its
+    valves' computed answers are a 503 with ``Retry-After``. The quick checks run
+    first (about a second): overrides that are not parameters or out of their
+    range, and a parameter set the model cannot evaluate or that cannot be
+    healthy when new, are a 422 and nothing is stored. A type with a fixed
+    threshold (``wear.failure_threshold``) is ``ready`` at once. An identical
+    re-send is a 200 with the type's current status."""
     row, created = service.create_type(
         state.db, state.types, body, evaluate=life.evaluate_new_type
     )
@@ -70,7 +77,7 @@ def get_type(state: StateDep, type_id: str = TypeId) -> Any:
     "/{type_id}/threshold",
     response_model=ThresholdPublic,
     summary="Failure threshold (eq 24)",
-    responses=error_responses(404, 422),
+    responses=error_responses(404, 422, 503),
 )
 def threshold(state: StateDep, type_id: str = TypeId) -> Any:
     """Computed once per parameter set (about a second), then cached and stored."""

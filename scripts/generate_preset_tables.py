@@ -1,0 +1,70 @@
+"""Write the presets' per-type tables shipped with the package.
+
+``app/data/preset_tables.json`` holds, for every engine preset, what the service
+would otherwise compute on first use (tens of seconds): the eq 24 threshold and
+its criteria, the threshold distribution (calibration x unit draws), the level-6
+dynamic erosion rate and the erosion-rate table over clearance. Each entry is
+keyed by the parameter set and model version (``parameter_key``), so a changed
+preset or model is recomputed rather than read stale. ``tests/app/
+test_preset_tables.py`` checks that regenerating gives the same file; run this
+after changing a preset, the engine's physics or the model version.
+
+Run: ``.venv/bin/python scripts/generate_preset_tables.py [--check]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from app.services import life
+from app.services.valve_types import MODEL_VERSION, PRESET_TABLES, parameter_key
+from engine import parameters
+
+TARGET = Path(__file__).resolve().parent.parent / "app" / "data" / PRESET_TABLES
+
+
+def build() -> dict[str, Any]:
+    """The file's content (deterministic: fixed seeds, sorted keys)."""
+    presets: dict[str, Any] = {}
+    for name, vt in sorted(parameters.PRESETS.items()):
+        derived = life.evaluate_new_type(vt)
+        derived.update(life.type_tables(vt))
+        derived["rate_table"] = life._compute_rate_table(vt)
+        presets[name] = {"key": parameter_key(vt), "derived": derived}
+    return {
+        "format": "valve-life preset tables 1",
+        "model_version": MODEL_VERSION,
+        "presets": presets,
+    }
+
+
+def dumps(data: dict[str, Any]) -> str:
+    """The file's text."""
+    return json.dumps(data, indent=1, sort_keys=True) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--check", action="store_true", help="compare with the file, write nothing"
+    )
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    text = dumps(build())
+    took = time.perf_counter() - t0
+    if args.check:
+        same = TARGET.is_file() and TARGET.read_text(encoding="utf-8") == text
+        print(f"{TARGET}: {'up to date' if same else 'DIFFERS'} ({took:.1f} s)")
+        return 0 if same else 1
+    TARGET.write_text(text, encoding="utf-8")
+    print(f"wrote {TARGET} ({len(text)} bytes, {took:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
