@@ -84,27 +84,9 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    """Drop the status columns (a type still computing or failed is deleted with
-    its valves' answers unaffected: such types have no valves); count samples get
-    their class's level back."""
-    conn = op.get_bind()
-    valve_types = sa.table(
-        "valve_types", sa.column("type_id"), sa.column("status"), sa.column("base_type")
-    )
-    valves = sa.table("valves", sa.column("valve_type"))
-    # a type that never became ready cannot exist before this revision
-    doomed = sa.select(valve_types.c.type_id).where(valve_types.c.status != "ready")
-    in_use = conn.execute(
-        sa.select(sa.func.count())
-        .select_from(valves)
-        .where(valves.c.valve_type.in_(doomed))
-    ).scalar_one()
-    if in_use:
-        raise RuntimeError(
-            f"{in_use} valve(s) use a valve type that is not ready; delete them or "
-            "wait for the type before downgrading"
-        )
-    conn.execute(valve_types.delete().where(valve_types.c.status != "ready"))
+    """Drop the status columns (every type row stays: before this revision a
+    type's results are computed on first use, so one still computing is simply
+    computed then); count samples get their class's level back."""
     with op.batch_alter_table("valve_types") as batch:
         batch.drop_column("lease_until")
         batch.drop_column("status_reason")
