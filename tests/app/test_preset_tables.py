@@ -1,0 +1,107 @@
+"""The presets' tables shipped with the package (issue 10 item 7)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from app.services import valve_types
+from engine import parameters
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _generator() -> Any:
+    spec = importlib.util.spec_from_file_location(
+        "generate_preset_tables", ROOT / "scripts" / "generate_preset_tables.py"
+    )
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _same(a: Any, b: Any, where: str = "") -> None:
+    if isinstance(a, dict):
+        assert isinstance(b, dict), where
+        assert sorted(a) == sorted(b), where
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list), where
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-300), where
+    else:
+        assert a == b, where
+
+
+def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
+    gen = _generator()
+    shipped = json.loads(gen.TARGET.read_text(encoding="utf-8"))
+    assert shipped["model_version"] == valve_types.MODEL_VERSION, (
+        "the model version changed: run scripts/generate_preset_tables.py"
+    )
+    _same(gen.build(), shipped)
+
+
+def test_every_preset_ships_its_tables_under_its_current_key() -> None:
+    tables = valve_types.shipped_tables()
+    for vt in parameters.PRESETS.values():
+        derived = tables[valve_types.parameter_key(vt)]
+        assert set(derived) == {
+            "threshold",
+            "rate6",
+            "rate_table",
+            valve_types.DISTRIBUTION,
+        }
+    paper = tables[valve_types.parameter_key(parameters.PAPER_VALVE)]
+    assert paper["threshold"]["threshold_clearance_um"] == pytest.approx(
+        61.02, abs=0.01
+    )
+
+
+def test_a_new_install_reads_the_shipped_tables_without_computing(
+    make_client: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from app.services import life
+
+    def no_compute(*_a: Any, **_k: Any) -> Any:
+        raise AssertionError("computed although shipped")
+
+    for name in ("_compute_threshold", "_compute_rate6", "_compute_rate_table"):
+        monkeypatch.setattr(life, name, no_compute)
+    client = make_client()
+    for preset in parameters.PRESETS:
+        th = client.get(f"/valve-types/{preset}/threshold")
+        assert th.status_code == 200, th.text
+        assert client.get(f"/valve-types/{preset}").json()["status"] == "ready"
+    r = client.post(
+        "/valves",
+        json={
+            "valve_id": "N-1",
+            "valve_type": "nfpsv-steel",
+            "initial_clearance_um": 49.0,
+        },
+    )
+    assert r.status_code == 201, r.text  # the rate table, shipped
+    r = client.post(
+        "/valves/N-1/oil-samples",
+        json={
+            "sample_id": "N-S1",
+            "sampled_at": "2026-01-10T09:00:00Z",
+            "flight_cycles": 0,
+            "contamination_standard": "GJB420B",
+            "contamination_class": "6",
+        },
+    )
+    assert r.status_code == 201, r.text
+    assert client.get("/valves/N-1/remaining-life").status_code == 200
