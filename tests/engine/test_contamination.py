@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from engine.contamination import (
@@ -206,3 +207,53 @@ def test_bad_count_shapes_raise() -> None:
         class_from_counts("NAS1638", {">100": 1025})
     with pytest.raises(InputRangeError, match="iso4406_code"):
         class_from_counts("ISO4406", {"5-15": 10})
+
+
+# ------------------------------------------------------- contamination as measured
+def test_measured_level_is_class_plus_log2_of_governing_ratio() -> None:
+    from engine.contamination import class_limits, measured_level
+
+    nas7 = class_limits("differential")["7"]
+    # exactly at the class-7 limits (the README's BV-0042 sample): level 7
+    assert measured_level("NAS1638", dict(nas7)) == 7.0
+    # 20000 in 5-15 (class 7: 16000 < 20000 <= 32000) governs; 15-25 at 3000 is
+    # class 6 (2850 < 3000 <= 5700) and does not
+    got = measured_level("NAS1638", {"5-15": 20000, "15-25": 3000})
+    assert got == pytest.approx(7 + math.log2(20000 / 32000), abs=1e-12)
+    # two bins of the class: the nearer to its limit governs
+    got = measured_level("NAS1638", {"5-15": 20000, "15-25": 5000})
+    assert got == pytest.approx(7 + math.log2(5000 / 5700), abs=1e-12)
+    # cumulative (GJB420B / AS4059 Table 2)
+    cum = class_limits("cumulative")
+    got = measured_level("GJB420B", {">5": 0.75 * cum["6"][">5"]})
+    assert got == pytest.approx(6 + math.log2(0.75), abs=1e-12)
+    assert measured_level("NAS1638", {"5-15": 0, ">100": 0}) == -2.0
+
+
+@pytest.mark.parametrize("k", range(1, 13))
+def test_measured_level_lies_within_its_class(k: int) -> None:
+    from engine.contamination import class_from_counts, class_limits, measured_level
+
+    table = class_limits("differential")
+    lo, hi = table[str(k - 1)]["5-15"], table[str(k)]["5-15"]
+    for count in np.linspace(lo * 1.0001, hi, 7):
+        level = measured_level("NAS1638", {"5-15": float(count)})
+        assert class_from_counts("NAS1638", {"5-15": float(count)}).name == str(k)
+        assert k - 1 < level <= k
+
+
+def test_measured_level_iso4406_and_refusals() -> None:
+    from engine.contamination import measured_level
+
+    # ISO 4406 counts per 100 mL at >4, >6, >14 µm(c): continuous, not rounded
+    a = measured_level("ISO4406", {">4": 160000, ">6": 80000, ">14": 10000})
+    b = measured_level("ISO4406", {">4": 160000, ">6": 90000, ">14": 10000})
+    assert 7.5 < a < b < 8.6
+    with pytest.raises(InputRangeError):
+        measured_level("NAS1638", {"5-15": -1})
+    with pytest.raises(InputRangeError):
+        measured_level("NAS1638", {"5-15": 1e12})  # beyond class 12
+    with pytest.raises(InputRangeError):
+        measured_level("NAS1638", {"2-5": 10})  # unknown bin
+    with pytest.raises(InputRangeError):
+        measured_level("ISO4406", {">6": 100, ">14": 1000})  # not cumulative
