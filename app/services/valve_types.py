@@ -247,6 +247,8 @@ class TypeRegistry:
             return self._distributions[key]
         data = self._derived.get((key, DISTRIBUTION))
         if data is None:
+            data = shipped_tables().get(key, {}).get(DISTRIBUTION)
+        if data is None:
             with self.db.read() as session:
                 row = session.get(ValveTypeRow, type_id)
                 if row is not None and row.derived_key == key and row.derived:

@@ -105,3 +105,9 @@ def test_a_new_install_reads_the_shipped_tables_without_computing(
     )
     assert r.status_code == 201, r.text
     assert client.get("/valves/N-1/remaining-life").status_code == 200
+    # the Monte Carlo draws the shipped threshold distribution
+    types = client.app.state.service.types
+    dist = types.distribution("nfpsv-paper", parameters.PAPER_VALVE)
+    assert dist is not None
+    assert dist.draws.shape == (32, 16)
+    assert dist.nominal == pytest.approx(61.0156e-6, rel=1e-5)
