@@ -79,6 +79,9 @@ def test_whole_workflow(client):
 
 
 def test_worsening_history_equals_engine(client):
+    from app.services.valve_types import DISTRIBUTION, parameter_key, shipped_tables
+    from engine.threshold_distribution import ThresholdDistribution
+
     create_valve(client, "BV-W", flight_cycles_at_install=100)
     history = [(100, 5), (1500, 6), (3200, 7), (4100, 7), (6000, 9)]
     _post_batch(
@@ -96,6 +99,11 @@ def test_worsening_history_equals_engine(client):
         as_of_cycles=6500,
         threshold=cached_failure_threshold(PAPER).clearance,
         depth_per_cycle=engine_life.valve_depth_per_cycle(PAPER),
+        # the service draws the type's threshold distribution (shipped for the
+        # presets; tests/app/test_preset_tables.py checks it against the engine)
+        threshold_distribution=ThresholdDistribution.from_dict(
+            shipped_tables()[parameter_key(PAPER)][DISTRIBUTION]
+        ),
     )
     det = expected.deterministic
     assert got["remaining_flight_cycles"] == det.remaining_flight_cycles
