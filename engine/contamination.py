@@ -507,7 +507,7 @@ def measured_level(
     *,
     basis: str | None = None,
 ) -> float:
-    """Continuous contamination level of an oil sample from its particle counts.
+    """Compute the continuous contamination level of a sample from its counts.
 
     Parameters
     ----------
