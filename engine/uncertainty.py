@@ -462,6 +462,16 @@ def _normal_cdf(z: FloatArray) -> FloatArray:
     return out
 
 
+_TINY = 1e-300
+
+
+def _log(x: FloatArray) -> FloatArray:
+    """ln(max(x, 1e-300)): an exposure of 0 becomes a very small one (no -inf,
+    so no NaN in differences)."""
+    out: FloatArray = np.log(np.maximum(x, _TINY))
+    return out
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class _Sample:
     """The draws of one answer, and their quantiles by conditional Monte Carlo.
@@ -490,13 +500,11 @@ class _Sample:
     future_a: FloatArray
     future_b: FloatArray
 
-    def _above(self, needed: FloatArray, have: FloatArray) -> FloatArray:
-        """P(f * have >= needed) per element (f lognormal, median 1)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.log(np.maximum(needed, 0.0) / have)
-        z = np.where(have > 0.0, z, np.inf)
-        z = np.where(needed <= 0.0, -np.inf, z)
-        z *= -1.0 / self.sigma
+    def _above(self, log_needed: FloatArray, log_have: FloatArray) -> FloatArray:
+        """P(f * have >= needed) per element (f lognormal, median 1), from the
+        logarithms (see :func:`_log`)."""
+        z = np.subtract(log_have, log_needed)
+        z *= 1.0 / self.sigma
         return _normal_cdf(z)
 
     def _future_exposure(self, q: FloatArray) -> FloatArray:
@@ -518,23 +526,24 @@ class _Sample:
         out: FloatArray = cum[j] + _exposure(t[:, None], a, end)
         return out
 
-    def _cdf_clearance(self, q: FloatArray) -> FloatArray:
+    def _cdf_clearance(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         g = np.asarray(self.wear.exposure_between(self.x0, q), dtype=np.float64)
-        p = 1.0 - self._above(g[:, None], self.exposure[None, :])
+        p = 1.0 - self._above(_log(g)[:, None], log_e[None, :])
         return np.asarray(p.mean(axis=1))
 
-    def _cdf_health(self, q: FloatArray) -> FloatArray:
+    def _cdf_health(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         # health <= q iff the clearance >= th - q (th - x0), per draw
         th = self.threshold[None, :]
         xq = th - np.clip(q, 0.0, 1.0)[:, None] * (th - self.x0)
         g = np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
-        p = self._above(g, self.exposure[None, :])
-        p = np.where(q[:, None] >= 1.0, 1.0, p)
+        p = self._above(_log(g), log_e[None, :])
+        p[q >= 1.0] = 1.0
         return np.asarray(p.mean(axis=1))
 
-    def _cdf_remaining(self, q: FloatArray) -> FloatArray:
-        have = self.exposure[None, :] + self._future_exposure(np.maximum(q, 0.0))
-        p = self._above(self.failure_exposure[None, :], have)
+    def _cdf_remaining(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
+        have = self._future_exposure(np.maximum(q, 0.0))
+        have += self.exposure[None, :]
+        p = self._above(_log(self.failure_exposure)[None, :], _log(have))
         return np.asarray(p.mean(axis=1))
 
     def quantiles(self, levels: FloatArray) -> tuple[FloatArray, ...]:
@@ -548,6 +557,7 @@ class _Sample:
         # the smallest and largest draw, interpolated at the level
         probs = np.concatenate(([0.0, 1.0], (levels[:, None] + _AROUND).ravel()))
         index = np.unique(np.clip(np.rint(probs * (n - 1)), 0, n - 1).astype(np.intp))
+        log_e = _log(self.exposure)
         out = []
         for row, cdf in zip(
             ordered,
@@ -555,7 +565,7 @@ class _Sample:
             strict=True,
         ):
             grid = np.unique(row[index])
-            p = np.maximum.accumulate(cdf(grid))
+            p = np.maximum.accumulate(cdf(grid, log_e))
             # beyond the grid's ends (the smallest and largest draw) the answer
             # is the end itself: e.g. remaining 0 when the smoothed share of
             # draws already failed exceeds the level
@@ -566,7 +576,8 @@ class _Sample:
         """Share of draws already past their threshold."""
         if self.sigma == 0.0:
             return float(np.mean(self.x >= self.threshold))
-        return float(self._above(self.failure_exposure, self.exposure).mean())
+        p = self._above(_log(self.failure_exposure), _log(self.exposure))
+        return float(p.mean())
 
 
 def remaining_life_distribution(
