@@ -32,6 +32,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, object]]:
         409: "Conflicts with stored data.",
         413: "Request body or batch too large.",
         422: "Invalid input.",
+        503: "The valve type is still computing its tables: retry after Retry-After s.",
     }
     return {
         c: {"model": ErrorEnvelope, "description": text.get(c, "Error")} for c in codes

@@ -511,8 +511,12 @@ def create_type(
     derived = dict(evaluate(candidate)) if evaluate is not None else {}
     if evaluate is not None:
         refuse_if_failed_when_new(candidate)
-    fixed = candidate.wear.failure_threshold is not None
-    if fixed and registry.evaluate is not None:
+    complete = candidate.wear.failure_threshold is not None  # nothing slow left
+    shipped = shipped_tables().get(parameter_key(candidate), {})
+    if DISTRIBUTION in shipped:  # a preset's parameter set under another name
+        derived.update(shipped)
+        complete = True
+    elif complete and registry.evaluate is not None:
         derived.update(registry.evaluate(candidate))  # every draw the fixed value
 
     def attempt() -> tuple[ValveTypeRow, bool]:
@@ -521,7 +525,9 @@ def create_type(
             if existing is not None:
                 return same_as(existing), False
             now = utcnow()
-            ready = fixed and registry.evaluate is not None
+            ready = complete and (
+                registry.evaluate is not None or DISTRIBUTION in derived
+            )
             row = ValveTypeRow(
                 type_id=body.type_id,
                 base_type=body.base_type,

@@ -136,7 +136,8 @@ def test_every_write_needs_a_valid_key(make_client: Callable[..., Any]) -> None:
     # The same requests with the key succeed: the key alone made the 401s.
     for method, path, body, kind in requests[:-1]:
         r = _send(client, method, path, body, kind, AUTH)
-        assert r.status_code in (200, 201), (method, path, r.text)
+        # (POST /valve-types answers 202: its tables are computed in the background)
+        assert r.status_code in (200, 201, 202), (method, path, r.text)
 
 
 LIMIT = 4096
