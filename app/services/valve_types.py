@@ -270,7 +270,7 @@ class TypeRegistry:
                     f"Valve type {type_id!r} does not exist; GET /valve-types "
                     "lists them."
                 )
-            status, reason = row.status, row.status_reason
+            status, reason, lease = row.status, row.status_reason, row.lease_until
         if status == "ready":
             self._ready.add(type_id)
             return
@@ -281,7 +281,8 @@ class TypeRegistry:
             raise UnprocessableInput(
                 f"{msg}. Create a corrected type.", [field_error(["valve_type"], msg)]
             )
-        self.resume(type_id)
+        if lease is None or lease < utcnow():
+            self.resume(type_id)  # left by a process that died
         raise TypeNotReady(
             f"Valve type {type_id!r} is still computing its tables (threshold "
             "distribution, erosion rate), which takes up to a minute after it is "
@@ -579,7 +580,9 @@ def public(
         threshold = row.derived.get("threshold")
     if threshold is None:
         threshold = shipped_tables().get(key, {}).get("threshold")
-    if row.status == "computing":
+    if row.status == "computing" and (
+        row.lease_until is None or row.lease_until < utcnow()
+    ):
         registry.resume(row.type_id)  # a computation left by a dead process
     return {
         "type_id": row.type_id,
