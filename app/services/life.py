@@ -33,13 +33,15 @@ from app.services import valve_history
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_history import History as _History
-from app.services.valve_types import MODEL_VERSION, parameter_key
+from app.services.valve_types import DISTRIBUTION, MODEL_VERSION, parameter_key
 from engine import duty, erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
+from engine import threshold_distribution as engine_td
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.forecast import Forecast
 from engine.parameters import ValveType
+from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MEGAPASCAL, MICROMETRE
 
 
@@ -77,9 +79,12 @@ def _compute_threshold(vt: ValveType) -> dict[str, Any]:
 
 
 def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
-    """Per-type results of a new custom type, or a 422 if the model cannot give them.
+    """The quick per-type results of a new type (threshold, erosion rate: about a
+    second), or a 422 if the model cannot give them.
 
-    Run once when the type is created (``POST /valve-types``); stored with it.
+    Run when the type is created (``POST /valve-types``): a type the model cannot
+    evaluate, or that cannot be healthy when new, is refused at once with the
+    reason. The slow tables follow in the background (:func:`type_tables`).
     """
     try:
         out = {"threshold": _compute_threshold(vt), "rate6": _compute_rate6(vt)}
@@ -92,6 +97,31 @@ def evaluate_new_type(vt: ValveType) -> dict[str, Any]:
         # Parameters far outside the model's range can fail anywhere in the
         # numerics; at creation that means "this parameter set is unusable".
         raise _unusable(vt, f"{type(exc).__name__}: {exc}") from None
+
+
+def type_tables(
+    vt: ValveType,
+    n_calibration: int = engine_td.DEFAULT_N_CALIBRATION,
+    n_unit: int = engine_td.DEFAULT_N_UNIT,
+) -> dict[str, Any]:
+    """The slow per-type tables of a new type: the eq 24 threshold distribution
+    (``n_calibration x n_unit`` draws, tens of seconds), or a 422 naming why not.
+
+    Computed in the background after ``POST /valve-types`` (a failure marks the
+    type ``failed`` with the detail) and by ``scripts/generate_preset_tables.py``
+    for the presets.
+    """
+    try:
+        dist = engine_td.threshold_distribution(
+            vt, n_calibration=n_calibration, n_unit=n_unit
+        )
+    except (InputRangeError, IntegrationError, ArithmeticError, ValueError) as exc:
+        raise UnprocessableInput(
+            f"the threshold distribution of valve type {vt.name!r} cannot be "
+            f"computed: {exc}",
+            [field_error(["type_id"], "threshold distribution not computable")],
+        ) from None
+    return {DISTRIBUTION: dist.to_dict()}
 
 
 def _unusable(vt: ValveType, why: str) -> UnprocessableInput:
@@ -378,7 +408,27 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
     return vt, th, k
 
 
+def monte_carlo_settings(
+    state: ServiceState, type_id: str, vt: ValveType
+) -> tuple[uncertainty.Uncertainty, ThresholdDistribution | None]:
+    """The Monte Carlo settings of a type: the class reading of its preset family
+    (``upper_bound`` for ``nfpsv-steel`` and types built on it, ``centred`` for
+    ``nfpsv-paper``'s) and its threshold distribution, when one is stored."""
+    root = state.types.root_preset(type_id)
+    reading = CLASS_READING.get(root, "centred")
+    return uncertainty.Uncertainty(class_reading=reading), state.types.distribution(
+        type_id, vt
+    )
+
+
+CLASS_READING = {"nfpsv-paper": "centred", "nfpsv-steel": "upper_bound"}
+"""How each preset family reads a class-only sample in the Monte Carlo: the paper
+preset keeps k +- 0.5 (the paper's reading); the consistent preset reads a class
+as an upper bound, the level in (k - 1, k]."""
+
+
 def _distribution(
+    state: ServiceState,
     vt: ValveType,
     h: _History,
     as_of: int,
@@ -386,6 +436,7 @@ def _distribution(
     th: float,
     k: float,
 ) -> uncertainty.LifeDistribution:
+    settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     with api_fields(LIFE_FIELDS, ("query",)):
         return uncertainty.remaining_life_distribution(
             vt,
@@ -399,6 +450,9 @@ def _distribution(
             depth_per_cycle=k,
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
+            uncertainty=settings,
+            measured=np.asarray(h.measured, dtype=bool),
+            threshold_distribution=distribution,
         )
 
 
@@ -463,7 +517,7 @@ def remaining_life(
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
-    dist = _distribution(vt, h, as_of, scenario, th, k)
+    dist = _distribution(state, vt, h, as_of, scenario, th, k)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -576,7 +630,7 @@ def clearance(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    dist = _distribution(vt, h, as_of, "hold", th, k)
+    dist = _distribution(state, vt, h, as_of, "hold", th, k)
     ledger = est.ledger
     answer = {
         "valve_id": valve_id,

@@ -130,7 +130,7 @@ class ServiceState:
     def __init__(self, settings: Settings, db: Database) -> None:
         self.settings = settings
         self.db = db
-        self.types = TypeRegistry(db)
+        self.types = TypeRegistry(db, lease_s=settings.type_lease_s)
         # Bounded in bytes too: distinct query values (at_flight_cycles) must not
         # grow the process without limit.
         self.answers = LRU(settings.result_cache_size, settings.result_cache_bytes)

@@ -40,7 +40,12 @@ _SYSTEM = AircraftOilSample.__table__
 _EVENTS = FluidEvent.__table__
 
 OWN = (
-    select(_SAMPLES.c.flight_cycles, _SAMPLES.c.level, _SAMPLES.c.sample_id)
+    select(
+        _SAMPLES.c.flight_cycles,
+        _SAMPLES.c.level,
+        _SAMPLES.c.sample_id,
+        _SAMPLES.c.particle_counts_per_100ml,
+    )
     .where(_SAMPLES.c.valve_id == bindparam("valve_id"), _SAMPLES.c.voided_at.is_(None))
     .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
 )
@@ -96,6 +101,8 @@ class History:
     initial_clearance_um: float
     latest: int
     level_steps: list[int] = field(default_factory=list)
+    measured: list[bool] = field(default_factory=list)
+    """Per sample: True when its level comes from particle counts (continuous)."""
 
     @property
     def latest_counter(self) -> int:
@@ -113,6 +120,8 @@ class ValveRecords:
     ids: list[str]
     restarts: list[Restart] = field(default_factory=list)
     level_steps: list[int] = field(default_factory=list)
+    measured: list[bool] = field(default_factory=list)
+    """Per sample: True when its level comes from particle counts (continuous)."""
 
     @property
     def latest_counter(self) -> int:
@@ -146,24 +155,28 @@ class ValveRecords:
         cycles = [self.cycles[i] for i in keep]
         levels = [self.levels[i] for i in keep]
         ids = [self.ids[i] for i in keep]
+        measured = [self.measured[i] for i in keep]
         if restarted and not cycles:
             # No sample since the restart yet: the oil last seen holds.
             before = [i for i, c in enumerate(self.cycles) if c <= start]
             if before:
                 j = before[-1]
                 cycles, levels, ids = [start], [self.levels[j]], [self.ids[j]]
+                measured = [self.measured[j]]
         latest = self.latest_counter
         if as_known:
             latest = min(latest, at)
         steps = [c for c in self.level_steps if c > start and (end is None or c <= end)]
-        return History(self.valve, cycles, levels, ids, start, x0, latest, steps)
+        return History(
+            self.valve, cycles, levels, ids, start, x0, latest, steps, measured
+        )
 
 
 def load(conn: Connection, valve: Any) -> ValveRecords:
     """Read a valve's samples, its systems' samples while installed and its
     restarts (one indexed range read each)."""
     vid = valve.valve_id
-    by_cycles: dict[int, tuple[float, str]] = {}
+    by_cycles: dict[int, tuple[float, str, bool]] = {}
     installs = conn.execute(REAL_INSTALLS, {"valve_id": vid}).all()
     if installs:
         windows = []
@@ -188,6 +201,7 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
                 _SYSTEM.c.aircraft_flight_cycles,
                 _SYSTEM.c.level,
                 _SYSTEM.c.sample_id,
+                _SYSTEM.c.particle_counts_per_100ml,
             ).where(_SYSTEM.c.voided_at.is_(None), or_(*windows))
         ).all()
         for r in rows:
@@ -203,7 +217,11 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
                     count = inst.flight_cycles_at_install + (
                         r.aircraft_flight_cycles - lo
                     )
-                    by_cycles[int(count)] = (float(r.level), r.sample_id)
+                    by_cycles[int(count)] = (
+                        float(r.level),
+                        r.sample_id,
+                        bool(r.particle_counts_per_100ml),
+                    )
     own = conn.execute(OWN, {"valve_id": vid}).all()
     steps: set[int] = set()
     if installs:
@@ -217,27 +235,33 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
         cycles = [r.flight_cycles for r in own]
         levels = [float(r.level) for r in own]
         ids = [r.sample_id for r in own]
+        measured = [bool(r.particle_counts_per_100ml) for r in own]
     else:
-        merged: dict[int, tuple[float, str]] = dict(by_cycles)
+        merged: dict[int, tuple[float, str, bool]] = dict(by_cycles)
         for r in own:
-            merged[int(r.flight_cycles)] = (float(r.level), r.sample_id)
+            merged[int(r.flight_cycles)] = (
+                float(r.level),
+                r.sample_id,
+                bool(r.particle_counts_per_100ml),
+            )
         keys = sorted(merged)
         cycles = keys
         levels = [merged[k][0] for k in keys]
         ids = [merged[k][1] for k in keys]
+        measured = [merged[k][2] for k in keys]
     restarts = [
         Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
         for r in conn.execute(RESTARTS, {"valve_id": vid})
     ]
-    return ValveRecords(valve, cycles, levels, ids, restarts, sorted(steps))
+    return ValveRecords(valve, cycles, levels, ids, restarts, sorted(steps), measured)
 
 
 def _fluid_events(
     conn: Connection, installs: list[Any], steps: set[int]
-) -> dict[int, tuple[float, str]]:
+) -> dict[int, tuple[float, str, bool]]:
     """Level steps (valve counts) at the fluid events of the systems while the
     valve was installed there, and the stated levels after them (anchors)."""
-    anchors: dict[int, tuple[float, str]] = {}
+    anchors: dict[int, tuple[float, str, bool]] = {}
     for inst in installs:
         query = select(
             _EVENTS.c.aircraft_flight_cycles, _EVENTS.c.level_after, _EVENTS.c.event_id
@@ -259,7 +283,11 @@ def _fluid_events(
             )
             steps.add(count)
             if e.level_after is not None:
-                anchors[count] = (float(e.level_after), f"{e.event_id} (class after)")
+                anchors[count] = (
+                    float(e.level_after),
+                    f"{e.event_id} (class after)",
+                    False,
+                )
     return anchors
 
 

@@ -1,7 +1,7 @@
 """oil_samples.lab_metadata: the extra columns of a lab file, kept with the sample.
 
-Revision ID: 0002_oil_sample_lab_metadata
-Revises: 0001_create_valve_tables
+Revision ID: 0003_oil_sample_lab_metadata
+Revises: 0002_fleet_records
 Create Date: 2026-12-15 04:40:00
 
 Existing samples keep their data; their lab_metadata is NULL (they came without

@@ -79,6 +79,9 @@ def test_whole_workflow(client):
 
 
 def test_worsening_history_equals_engine(client):
+    from app.services.valve_types import DISTRIBUTION, parameter_key, shipped_tables
+    from engine.threshold_distribution import ThresholdDistribution
+
     create_valve(client, "BV-W", flight_cycles_at_install=100)
     history = [(100, 5), (1500, 6), (3200, 7), (4100, 7), (6000, 9)]
     _post_batch(
@@ -96,6 +99,11 @@ def test_worsening_history_equals_engine(client):
         as_of_cycles=6500,
         threshold=cached_failure_threshold(PAPER).clearance,
         depth_per_cycle=engine_life.valve_depth_per_cycle(PAPER),
+        # the service draws the type's threshold distribution (shipped for the
+        # presets; tests/app/test_preset_tables.py checks it against the engine)
+        threshold_distribution=ThresholdDistribution.from_dict(
+            shipped_tables()[parameter_key(PAPER)][DISTRIBUTION]
+        ),
     )
     det = expected.deterministic
     assert got["remaining_flight_cycles"] == det.remaining_flight_cycles
@@ -124,7 +132,8 @@ def test_model_md_worked_example(client):
             "parameter_overrides_si": {"wear.failure_threshold": 61e-6},
         },
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
+    assert r.json()["status"] == "ready"  # a fixed threshold: no tables to compute
     create_valve(client, "BV-E", valve_type="paper-61")
     _post_batch(
         client,
@@ -273,7 +282,7 @@ def test_erosion_rate(client):
 
 
 def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
-    client = make_client()
+    client = make_client(type_calibration_draws=4, type_unit_draws=2)
     body = {
         "type_id": "tight-overlap",
         "base_type": "nfpsv-paper",
@@ -281,8 +290,12 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
         "parameter_overrides_si": {"spool.overlap": 3.0e-5},
     }
     r = client.post("/valve-types", json=body)
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
+    assert r.json()["status"] == "computing"
     assert r.json()["parameters_si"]["spool.overlap"] == 3.0e-5
+    client.app.state.service.types.wait("tight-overlap", timeout=120)
+    ready = client.get("/valve-types/tight-overlap").json()
+    assert ready["status"] == "ready", ready
     assert client.post("/valve-types", json=body).status_code == 200
     other = {**body, "parameter_overrides_si": {"spool.overlap": 3.1e-5}}
     assert_envelope(client.post("/valve-types", json=other), 409)
@@ -358,7 +371,7 @@ def test_type_that_fails_when_new_is_refused_with_the_reason(client):
 def test_flow_gain_override_takes_effect(client):
     body = {"type_id": "gain", "parameter_overrides_si": {"pilot.flow_gain": 0.085}}
     r = client.post("/valve-types", json=body)
-    assert r.status_code == 201, r.text
+    assert r.status_code == 202, r.text
     got = r.json()["parameters_si"]
     want = parameters.with_overrides(PAPER, {"pilot.flow_gain": 0.085})
     assert got["pilot.fixed_orifice_conductance"] == pytest.approx(
