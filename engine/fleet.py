@@ -31,6 +31,7 @@ from engine.life import (
 )
 from engine.parameters import ValveType
 from engine.threshold import health_index
+from engine.threshold_distribution import ThresholdDistribution
 from engine.uncertainty import Uncertainty
 
 __all__ = [
@@ -623,6 +624,7 @@ def fleet_life_distribution(
     valve_ids: Sequence[str] | None = None,
     uncertainty: Uncertainty | None = None,
     block: int = 512,
+    threshold_distribution: ThresholdDistribution | None = None,
 ) -> FleetLifeDistribution:
     """Remaining-life quantiles of many valves of one type in one vectorised pass.
 
@@ -657,6 +659,11 @@ def fleet_life_distribution(
     block : int, optional
         Valves per array operation (bounds memory: ``block x draws`` doubles per
         intermediate; default 512).
+    threshold_distribution : ThresholdDistribution, optional
+        The type's threshold distribution: each draw takes its threshold from it
+        (shifted by ``threshold - nominal``), as
+        :func:`engine.uncertainty.remaining_life_distribution` does; default
+        normal around the threshold with ``threshold_sigma``.
 
     Returns
     -------
@@ -716,8 +723,17 @@ def fleet_life_distribution(
     assert f.k is not None
     rng = np.random.default_rng(u.seed)
     factor = np.exp(u.erosion_sigma_ln * rng.standard_normal(u.draws))[None, :]
-    th = f.threshold + u.threshold_sigma * rng.standard_normal(u.draws)[None, :]
-    shift = u.level_halfwidth * rng.uniform(-1.0, 1.0, u.draws)
+    if threshold_distribution is None:
+        th = f.threshold + u.threshold_sigma * rng.standard_normal(u.draws)[None, :]
+    else:
+        u_cal, u_unit = rng.uniform(0.0, 1.0, (2, u.draws))
+        th = threshold_distribution.sample(u_cal, u_unit)[None, :] + (
+            f.threshold - float(threshold_distribution.nominal)
+        )
+    if u.class_reading == "upper_bound":  # the level lies in (k - 1, k]
+        shift = -rng.uniform(0.0, 1.0, u.draws)
+    else:
+        shift = u.level_halfwidth * rng.uniform(-1.0, 1.0, u.draws)
     tail_scale = np.exp2(shift)[None, :]
     n_valves = f.n_valves
     levels_q = QUANTILE_LEVELS

@@ -1,13 +1,25 @@
 """The due list (``GET /fleet/due``)."""
 
+import re
 from datetime import date, datetime
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, BeforeValidator, Field
 
 from app.schemas.life import Scenario, TypeNotEvaluated
 
 Basis = Literal["p05", "p50", "deterministic"]
+
+
+def _iso_date(value: Any) -> Any:
+    """Only ``YYYY-MM-DD`` (pydantic would also read ``0`` as a Unix time)."""
+    if isinstance(value, str) and not re.fullmatch(r"\d{4}-\d{2}-\d{2}", value):
+        raise ValueError("a date YYYY-MM-DD")
+    return value
+
+
+IsoDate = Annotated[date, BeforeValidator(_iso_date)]
+"""A calendar date written ``YYYY-MM-DD``."""
 Band = Literal["overdue", "due", "later"]
 DueSort = Literal[
     "planning_remaining_flight_cycles",

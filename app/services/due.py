@@ -18,6 +18,7 @@ dates are applied to the memoised forecast.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from dataclasses import dataclass
@@ -29,9 +30,10 @@ import pydantic_core
 from sqlalchemy import func, select
 
 from app.core.errors import AppError
-from app.models import OilSample, Valve
+from app.models import CounterReading, Installation, OilSample, Valve
+from app.services import valve_history
 from app.services.engine_errors import api_fields
-from app.services.life import depth_per_cycle, threshold_m
+from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
 from app.services.state import ServiceState
 from app.services.utilisation import Utilisation, utilisation
 from engine import fleet as engine_fleet
@@ -42,6 +44,8 @@ Basis = Literal["p05", "p50", "deterministic"]
 _INT_CAP = 2_000_000_000
 _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
+_READINGS = CounterReading.__table__
+_INSTALLS = Installation.__table__
 
 
 def _whole(value: float) -> int:
@@ -68,6 +72,9 @@ class FleetForecast:
     without_samples: int
     not_evaluated: list[dict[str, Any]]
     as_of: dict[str, int]
+    counter_offset: dict[str, int]
+    """Per valve: its count minus its aircraft's, where the aircraft's dated
+    counter readings give the utilisation (in aircraft counts); else absent."""
 
 
 def fleet_key(state: ServiceState) -> tuple[int, int]:
@@ -77,6 +84,10 @@ def fleet_key(state: ServiceState) -> tuple[int, int]:
             select(func.count(), func.coalesce(func.sum(_VALVES.c.revision), 0))
         ).one()
     return int(row[0]), int(row[1])
+
+
+def _aware(at: datetime) -> datetime:
+    return at if at.tzinfo is not None else at.replace(tzinfo=UTC)  # SQLite
 
 
 def _aircraft_key(valve: Any) -> str:
@@ -103,26 +114,74 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 _SAMPLES.c.flight_cycles,
                 _SAMPLES.c.level,
                 _SAMPLES.c.sampled_at,
-            ).order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles)
+            )
+            .where(_SAMPLES.c.voided_at.is_(None))
+            .order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles)
         ).all()
+        counters = conn.execute(
+            select(
+                _READINGS.c.registration, _READINGS.c.flight_cycles, _READINGS.c.read_at
+            ).where(_READINGS.c.read_at.is_not(None))
+        ).all()
+        open_installs = {
+            r.valve_id: int(r.flight_cycles_at_install)
+            - int(r.aircraft_flight_cycles_at_install)
+            for r in conn.execute(
+                select(
+                    _INSTALLS.c.valve_id,
+                    _INSTALLS.c.flight_cycles_at_install,
+                    _INSTALLS.c.aircraft_flight_cycles_at_install,
+                ).where(
+                    _INSTALLS.c.aircraft_registration.is_not(None),
+                    _INSTALLS.c.aircraft_flight_cycles_at_removal.is_(None),
+                )
+            )
+        }
+        # Valves whose path has more than their own samples (their systems'
+        # samples, fluid events, overhauls): their history as the records give it.
+        special = valve_history.with_records(conn)
+        paths = {
+            v.valve_id: valve_history.load(conn, v)
+            for v in valves
+            if v.valve_id in special
+        }
     by_valve: dict[str, list[Any]] = {}
     for r in rows:
         by_valve.setdefault(r.valve_id, []).append(r)
+    # Utilisation: an aircraft's dated counter readings, else (aircraft without
+    # them, valves without an aircraft) the dates and counts of the oil samples.
+    by_aircraft: dict[str, list[tuple[datetime, int]]] = {}
+    for r in counters:
+        by_aircraft.setdefault(r.registration, []).append(
+            (_aware(r.read_at), int(r.flight_cycles))
+        )
+    util: dict[str, Utilisation | None] = {
+        reg: utilisation(points, source="flight-cycle counter")
+        for reg, points in by_aircraft.items()
+    }
+    util = {k: u for k, u in util.items() if u is not None}
+    counter_offset = {
+        v.valve_id: open_installs[v.valve_id]
+        for v in valves
+        if v.valve_id in open_installs and _aircraft_key(v) in util
+    }
     readings: dict[str, list[tuple[datetime, int]]] = {}
     for v in valves:
+        if _aircraft_key(v) in util:
+            continue
         for r in by_valve.get(v.valve_id, ()):
-            at = r.sampled_at
-            if at.tzinfo is None:  # SQLite through a Core select
-                at = at.replace(tzinfo=UTC)
-            readings.setdefault(_aircraft_key(v), []).append((at, r.flight_cycles))
-    util = {
+            readings.setdefault(_aircraft_key(v), []).append(
+                (_aware(r.sampled_at), r.flight_cycles)
+            )
+    util |= {
         key: utilisation(points, source="oil samples")
         for key, points in readings.items()
     }
     groups: dict[str, list[int]] = {}
     without = 0
     for i, v in enumerate(valves):
-        if v.valve_id in by_valve:
+        path = paths.get(v.valve_id)
+        if v.valve_id in by_valve or (path is not None and path.cycles):
             groups.setdefault(v.valve_type, []).append(i)
         else:
             without += 1
@@ -134,12 +193,40 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         try:
             vt = state.types.resolve(None, type_id)
             th = threshold_m(state, type_id, vt)
+            settings, distribution = monte_carlo_settings(state, type_id, vt)
+            type_x0 = vt.pilot.initial_clearance / MICROMETRE
+            # (cycles, levels, install count, initial clearance, latest count)
+            histories = []
+            for v in members:
+                path = paths.get(v.valve_id)
+                if path is not None:
+                    h = path.view(None, type_x0)
+                    histories.append(
+                        (
+                            [float(c) for c in h.cycles],
+                            [float(lv) for lv in h.levels],
+                            float(h.install_cycles),
+                            float(h.initial_clearance_um),
+                            int(h.latest_counter),
+                        )
+                    )
+                    continue
+                own = by_valve[v.valve_id]
+                histories.append(
+                    (
+                        [float(r.flight_cycles) for r in own],
+                        [float(r.level) for r in own],
+                        float(v.flight_cycles_at_install),
+                        float(v.initial_clearance_um),
+                        int(max(v.flight_cycles, own[-1].flight_cycles)),
+                    )
+                )
             # one rate per installed clearance (most valves share the type's)
             k_of = {
                 x0: depth_per_cycle(state, type_id, vt, x0)
-                for x0 in {float(v.initial_clearance_um) for v in members}
+                for x0 in {h[3] for h in histories}
             }
-            ks = [k_of[float(v.initial_clearance_um)] for v in members]
+            ks = [k_of[h[3]] for h in histories]
         except AppError as exc:
             not_evaluated.append(
                 {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
@@ -149,12 +236,10 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         levels: list[float] = []
         offsets = [0]
         counts = []
-        for v in members:
-            samples = by_valve[v.valve_id]
-            cycles.extend(float(r.flight_cycles) for r in samples)
-            levels.extend(float(r.level) for r in samples)
+        for v, (c, lv, _, _, now) in zip(members, histories, strict=True):
+            cycles.extend(c)
+            levels.extend(lv)
             offsets.append(len(cycles))
-            now = int(max(v.flight_cycles, samples[-1].flight_cycles))
             counts.append(float(now))
             as_of[v.valve_id] = now
         with api_fields({}):
@@ -163,20 +248,22 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 np.asarray(cycles),
                 np.asarray(levels),
                 np.asarray(offsets),
-                install_cycles=np.asarray(
-                    [float(v.flight_cycles_at_install) for v in members]
-                ),
-                initial_clearance=np.asarray(
-                    [v.initial_clearance_um * MICROMETRE for v in members]
-                ),
+                install_cycles=np.asarray([h[2] for h in histories]),
+                initial_clearance=np.asarray([h[3] * MICROMETRE for h in histories]),
                 as_of_cycles=np.asarray(counts),
                 forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
                 threshold=th,
                 depth_per_cycle=np.asarray(ks),
                 valve_ids=[v.valve_id for v in members],
+                uncertainty=dataclasses.replace(
+                    settings, draws=engine_fleet.FLEET_DRAWS
+                ),
+                threshold_distribution=distribution,
             )
         out.append(_TypeForecast(type_id, index, dist, th / MICROMETRE))
-    return FleetForecast(valves, out, util, without, not_evaluated, as_of)
+    return FleetForecast(
+        valves, out, util, without, not_evaluated, as_of, counter_offset
+    )
 
 
 def fleet_forecast(state: ServiceState, scenario: str) -> FleetForecast:
@@ -240,7 +327,8 @@ def due_list(
                 u = fc.utilisation.get(_aircraft_key(fc.valves[i]))
                 if u is not None:
                     v = fc.valves[i]
-                    horizon[j] = u.cycles_at(before) - fc.as_of[v.valve_id]
+                    off = fc.counter_offset.get(v.valve_id, 0)
+                    horizon[j] = u.cycles_at(before) + off - fc.as_of[v.valve_id]
             with np.errstate(invalid="ignore"):
                 p_before = dist.probability_within(np.nan_to_num(horizon, nan=-1.0))
             p_before = np.where(np.isnan(horizon), np.nan, p_before)
@@ -269,7 +357,8 @@ def due_list(
             else:
                 failure_at = min(as_of + planning, _INT_CAP)
             u = fc.utilisation.get(_aircraft_key(v))
-            due_date = u.date_at(failure_at) if u is not None else None
+            off = fc.counter_offset.get(v.valve_id, 0)
+            due_date = u.date_at(failure_at - off) if u is not None else None
             prob = None
             if before is not None and not math.isnan(float(p_before[j])):
                 prob = 1.0 if failed else round(float(p_before[j]), 4)

@@ -146,7 +146,14 @@ def _subject(valve: Valve) -> str:
 
 
 def _has_samples(session: Session, valve_id: str) -> bool:
-    return bool(samples.list_samples(session, valve_id, limit=1, offset=0)["count"])
+    """Whether the valve has an oil sample that is not voided."""
+    table = OilSample.__table__
+    query = (
+        select(table.c.sample_id)
+        .where(table.c.valve_id == valve_id, table.c.voided_at.is_(None))
+        .limit(1)
+    )
+    return session.execute(query).first() is not None
 
 
 def _phi(a: float, b: float) -> float:
@@ -500,7 +507,7 @@ def _sample_points(
             table.c.contamination_standard,
             table.c.contamination_class,
         )
-        .where(table.c.valve_id == valve_id)
+        .where(table.c.valve_id == valve_id, table.c.voided_at.is_(None))
         .order_by(table.c.flight_cycles)  # the history index: no sort
         .limit(50_000)
     ).all()
@@ -539,7 +546,9 @@ def clearance_image(
         threshold_um = float(
             _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
         )
-        if not _has_samples(session, valve_id):
+        try:
+            answer = life.clearance(state, session, valve_id)
+        except NoSamples:  # none yet, or every one voided
             session.close()
             data = ClearancePlot(
                 subject=_subject(valve),
@@ -550,7 +559,6 @@ def clearance_image(
                 initial_clearance_um=float(valve.initial_clearance_um),
             )
             return plots.clearance(data, fmt)
-        answer = life.clearance(state, session, valve_id)
         xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
         points = _sample_points(session, valve_id, xs, ys)
         session.close()

@@ -15,10 +15,6 @@ Rules (api.md):
 
 from __future__ import annotations
 
-import csv
-import io
-import math
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -287,122 +283,6 @@ def _too_many(n: int, max_samples: int) -> PayloadTooLarge:
         f"The batch has {n} samples; at most {max_samples} are accepted in one "
         "request. Split it."
     )
-
-
-CSV_COLUMNS = (
-    "valve_id",
-    "sample_id",
-    "sampled_at",
-    "flight_cycles",
-    "contamination_standard",
-    "contamination_class",
-)
-AIRCRAFT_CSV_COLUMNS = ("aircraft_registration", "aircraft_flight_cycles", "system")
-EXTRA_CSV_COLUMNS = (*AIRCRAFT_CSV_COLUMNS, "supersedes")
-COUNT_PREFIX = "particle_counts_per_100ml."
-_INT_RE = re.compile(r"^[0-9]+$")
-_NUMBER_RE = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
-
-
-def parse_csv_batch(body: bytes, max_samples: int) -> list[Prepared]:
-    """Validate a CSV batch: a header with the JSON field names, one sample a row.
-
-    Particle counts go in columns named ``particle_counts_per_100ml.<bin>``
-    (``particle_counts_per_100ml.5-15`` ...); an empty cell is an absent value.
-    Cells are stored literally (no formula evaluation, no trimming of ids).
-    """
-    try:
-        text = body.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UnprocessableInput(
-            "The CSV body is not UTF-8.", [field_error(["body"], "not UTF-8")]
-        ) from None
-    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
-    try:
-        rows = list(reader)
-    except csv.Error as exc:
-        raise UnprocessableInput(
-            f"The CSV body is malformed: {exc}.", [field_error(["body"], str(exc))]
-        ) from None
-    rows = [r for r in rows if r and any(c != "" for c in r)]
-    if not rows:
-        raise UnprocessableInput(
-            "The CSV body has no header row.", [field_error(["body"], "empty")]
-        )
-    header, data = rows[0], rows[1:]
-    unknown = [
-        h
-        for h in header
-        if h not in CSV_COLUMNS
-        and h not in EXTRA_CSV_COLUMNS
-        and not h.startswith(COUNT_PREFIX)
-    ]
-    optional = {"contamination_class"}
-    if "aircraft_registration" in header:  # valve and aircraft rows may mix
-        optional |= {"valve_id", "flight_cycles"}
-    missing = [c for c in CSV_COLUMNS if c not in header and c not in optional]
-    if unknown or missing or len(set(header)) != len(header):
-        problems = []
-        if unknown:
-            problems.append(f"unknown columns {unknown}")
-        if missing:
-            problems.append(f"missing columns {missing}")
-        if len(set(header)) != len(header):
-            problems.append("repeated columns")
-        msg = "; ".join(problems) + (
-            f" (columns: {list(CSV_COLUMNS)} and {COUNT_PREFIX}<bin>)"
-        )
-        raise UnprocessableInput(f"CSV header: {msg}", [field_error(["header"], msg)])
-    if not data:
-        raise UnprocessableInput(
-            "The CSV body has no samples.", [field_error(["body"], "no rows")]
-        )
-    if len(data) > max_samples:
-        raise _too_many(len(data), max_samples)
-    items: list[Prepared] = []
-    errors: list[dict[str, Any]] = []
-    for index, cells in enumerate(data):
-        if len(cells) != len(header):
-            errors.append(
-                field_error(
-                    [index], f"has {len(cells)} cells, the header has {len(header)}"
-                )
-            )
-            continue
-        record: dict[str, Any] = {}
-        counts: dict[str, Any] = {}
-        for name, cell in zip(header, cells, strict=True):
-            if cell == "":
-                continue
-            if name.startswith(COUNT_PREFIX):
-                counts[name[len(COUNT_PREFIX) :]] = _number(cell)
-            elif name in ("flight_cycles", "aircraft_flight_cycles"):
-                record[name] = int(cell) if _INT_RE.match(cell) else cell
-            else:
-                record[name] = cell
-        if counts:
-            record["particle_counts_per_100ml"] = counts
-        try:
-            item = OilSampleBatchItem.model_validate(record)
-        except ValidationError as exc:
-            errors.extend(
-                field_error([index, *e["loc"]], e["msg"]) for e in exc.errors()
-            )
-            continue
-        try:
-            items.append(prepare_item(item, index))
-        except UnprocessableInput as exc:
-            errors.extend(exc.fields)
-    if errors:
-        raise UnprocessableInput(validation_detail(errors), errors)
-    return items
-
-
-def _number(cell: str) -> Any:
-    if not _NUMBER_RE.match(cell):
-        return cell  # left as text: the schema reports it
-    value = float(cell)
-    return value if math.isfinite(value) else cell
 
 
 # ------------------------------------------------------------------- ingestion

@@ -223,6 +223,14 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
                         bool(r.particle_counts_per_100ml),
                     )
     own = conn.execute(OWN, {"valve_id": vid}).all()
+    # A move to another aircraft (or a first installation after a spell without
+    # one) changes the oil: the level steps there, so the path never runs from
+    # one system's samples to another's.
+    moves = {
+        int(inst.flight_cycles_at_install)
+        for inst in installs
+        if inst.flight_cycles_at_install > valve.flight_cycles_at_install
+    }
     steps: set[int] = set()
     if installs:
         anchors = _fluid_events(conn, installs, steps)
@@ -249,6 +257,10 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
         levels = [merged[k][0] for k in keys]
         ids = [merged[k][1] for k in keys]
         measured = [merged[k][2] for k in keys]
+    # A sample at the move's count was drawn before it (on the old system): the
+    # step then comes one cycle later, so the new system's level holds from there.
+    seen = set(cycles)
+    steps |= {m + 1 if m in seen else m for m in moves}
     restarts = [
         Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
         for r in conn.execute(RESTARTS, {"valve_id": vid})

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from app.services import valve_types
-from engine import parameters
+from engine import duty, parameters
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -57,12 +57,10 @@ def test_every_preset_ships_its_tables_under_its_current_key() -> None:
     tables = valve_types.shipped_tables()
     for vt in parameters.PRESETS.values():
         derived = tables[valve_types.parameter_key(vt)]
-        assert set(derived) == {
-            "threshold",
-            "rate6",
-            "rate_table",
-            valve_types.DISTRIBUTION,
-        }
+        expected = {"threshold", "rate6", "rate_table", valve_types.DISTRIBUTION}
+        if duty.uses_duty_model(vt):  # per-nozzle erosion or a duty of segments
+            expected.add("duty_table")
+        assert set(derived) == expected
     paper = tables[valve_types.parameter_key(parameters.PAPER_VALVE)]
     assert paper["threshold"]["threshold_clearance_um"] == pytest.approx(
         61.02, abs=0.01

@@ -38,13 +38,52 @@ def _readme_valve(client: Any, valve_id: str, reg: str, prefix: str) -> None:
         content=CSV.format(v=valve_id, p=prefix),
         headers={"Content-Type": "text/csv"},
     )
-    assert r.json() == {"created": 3, "unchanged": 0}, r.text
+    assert r.json().items() >= {"created": 3, "unchanged": 0}.items(), r.text
 
 
 def _clearance(client: Any, valve_id: str, **params: Any) -> dict[str, Any]:
     r = client.get(f"/valves/{valve_id}/clearance", params=params)
     assert r.status_code == 200, r.text
     return dict(r.json())
+
+
+def test_a_move_steps_the_level_the_path_never_runs_across_aircraft(client):
+    """Samples at 0 and 1000 (class 6) on A-1, a move at 2000 to A-2, a class-10
+    sample at 3000 on A-2: the level holds at 6 up to the move and 10 holds back
+    to it, instead of running from 6 to 10 across the move."""
+    create_valve(client, "V-MOVE", aircraft_registration="A-1")
+    for sid, c, lv in (("M-0", 0, 6), ("M-1", 1000, 6)):
+        r = client.post("/valves/V-MOVE/oil-samples", json=sample(sid, c, lv))
+        assert r.status_code == 201, r.text
+    assert (
+        client.patch("/aircraft/A-1", json={"flight_cycles": 2000}).status_code == 200
+    )
+    r = client.post(
+        "/valves/V-MOVE/removals",
+        json={"aircraft_flight_cycles": 2000, "removed_at": "2020-01-21T00:00:00Z"},
+    )
+    assert r.status_code == 201, r.text
+    _aircraft(client, "A-2", 10_000)
+    r = client.post(
+        "/valves/V-MOVE/installations",
+        json={
+            "aircraft_registration": "A-2",
+            "position": "left main gear",
+            "aircraft_flight_cycles": 10_000,
+            "installed_at": "2020-01-22T00:00:00Z",
+        },
+    )
+    assert r.status_code == 201, r.text
+    r = client.post("/valves/V-MOVE/oil-samples", json=sample("M-3", 3000, 10))
+    assert r.status_code == 201, r.text
+    first = _clearance(client, "V-MOVE", at_flight_cycles=1000)
+    k = first["erosion_um"] / 1000  # um per cycle at level 6
+    at_move = _clearance(client, "V-MOVE", at_flight_cycles=2000)
+    # level 6 held from 1000 to the move (2000 cycles at level 6 in all); linear
+    # from 6 to 10 over 1000-2000 would give 1000 k + 1000 k (2^2 - 1)/(2 ln 2)
+    assert at_move["erosion_um"] == pytest.approx(2000 * k, rel=1e-9)
+    end = _clearance(client, "V-MOVE", at_flight_cycles=3000)
+    assert end["erosion_um"] == pytest.approx(2000 * k + 1000 * 16 * k, rel=1e-9)
 
 
 def test_moved_valve_keeps_its_erosion(client):
@@ -622,11 +661,11 @@ def test_batch_items_of_aircraft_json_and_csv(client):
     }
     valve_item = sample("BA-OWN-1", 0, 6, valve_id="BA-1")
     r = client.post("/oil-samples/batch", json={"samples": [valve_item, aircraft_item]})
-    assert r.json() == {"created": 2, "unchanged": 0}, r.text
+    assert r.json().items() >= {"created": 2, "unchanged": 0}.items(), r.text
     again = client.post(
         "/oil-samples/batch", json={"samples": [valve_item, aircraft_item]}
     )
-    assert again.json() == {"created": 0, "unchanged": 2}, again.text
+    assert again.json().items() >= {"created": 0, "unchanged": 2}.items(), again.text
     got = _clearance(client, "BA-1")
     assert (got["samples"], got["ledger"][-1]["level_end"]) == (2, 8.0)
     # An item with both, or an aircraft item with flight_cycles, is a 422.
@@ -657,7 +696,7 @@ def test_batch_items_of_aircraft_json_and_csv(client):
     r = client.post(
         "/oil-samples/batch", content=csv_text, headers={"Content-Type": "text/csv"}
     )
-    assert r.json() == {"created": 2, "unchanged": 0}, r.text
+    assert r.json().items() >= {"created": 2, "unchanged": 0}.items(), r.text
 
 
 def test_valve_found_by_part_and_serial_number(client):

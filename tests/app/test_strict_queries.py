@@ -20,7 +20,11 @@ def test_every_path_refuses_an_unknown_query_parameter(client):
         for method in operations:
             if method not in {"get", "post", "patch", "put", "delete"}:
                 continue
-            r = client.request(method, _concrete(path), params={"bogus_filter": "1"})
+            # writes carry a JSON body (without a Content-Type they are a 415)
+            body_kw = {"json": {}} if method in {"post", "patch", "put"} else {}
+            r = client.request(
+                method, _concrete(path), params={"bogus_filter": "1"}, **body_kw
+            )
             body = assert_envelope(r, 422, "UnprocessableInput")
             assert ["query", "bogus_filter"] in [f["loc"] for f in body["fields"]], (
                 path,

@@ -3,6 +3,8 @@ count of failed valves (FleetRemainingLife.failure_flight_cycles)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -74,9 +76,11 @@ def test_fleet_quantiles_agree_with_the_per_valve_monte_carlo(scenario):
         ):
             got = res.quantile(q)[v]
             assert got == pytest.approx(ref, rel=0.12, abs=400), (v, q)
-        assert res.probability_failed[v] == pytest.approx(
-            one.probability_failed, abs=0.02
-        )
+        # within 3 standard errors of the fleet's plain Monte Carlo share (the
+        # per-valve answer is the quasi-Monte Carlo one, accurate to ~0.005)
+        p = one.probability_failed
+        tol = 3.0 * math.sqrt(max(p * (1.0 - p), 0.01) / FLEET_DRAWS) + 0.005
+        assert res.probability_failed[v] == pytest.approx(p, abs=tol)
         assert res.deterministic.remaining_flight_cycles_exact[v] == pytest.approx(
             one.deterministic.remaining_flight_cycles, abs=1.0
         )

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from datetime import date
 from typing import Any, Literal
 
 from fastapi import APIRouter, Path, Query, Request, Response
 
 from app.api.deps import StateDep
 from app.schemas.common import ID_PATTERN
-from app.schemas.due import Basis, DuePublic, DueSort
+from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
 from app.schemas.errors import error_responses
 from app.schemas.life import (
     ClearancePublic,
@@ -195,7 +194,7 @@ def fleet_due(
         le=2_000_000_000,
         description="Due: at most this many cycles left on the basis. [flight cycles]",
     ),
-    before: date | None = Query(
+    before: IsoDate | None = Query(
         default=None,
         description=(
             "Due: the due date falls before this date (YYYY-MM-DD); also gives each "
