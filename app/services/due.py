@@ -21,6 +21,7 @@ import csv
 import dataclasses
 import io
 import math
+import typing
 from dataclasses import dataclass
 from datetime import UTC, date, datetime
 from typing import Any, Literal
@@ -31,6 +32,7 @@ from sqlalchemy import func, select
 
 from app.core.errors import AppError
 from app.models import CounterReading, Installation, OilSample, Valve
+from app.schemas.due import DueSort
 from app.services import valve_history
 from app.services.engine_errors import api_fields
 from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
@@ -415,24 +417,7 @@ def due_list(
     }
 
 
-SORT_KEYS = (
-    "planning_remaining_flight_cycles",
-    "valve_id",
-    "aircraft_registration",
-    "position",
-    "valve_type",
-    "band",
-    "as_of_flight_cycles",
-    "clearance_um",
-    "remaining_flight_cycles",
-    "remaining_flight_cycles_p05",
-    "remaining_flight_cycles_p50",
-    "remaining_flight_cycles_p95",
-    "predicted_failure_flight_cycles",
-    "due_date",
-    "probability_failure_before",
-    "cycles_per_day",
-)
+SORT_KEYS: tuple[str, ...] = typing.get_args(DueSort)
 """Row fields the due list can be sorted by."""
 _BAND_ORDER = {"overdue": 0, "due": 1, "later": 2}
 
