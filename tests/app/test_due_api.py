@@ -9,7 +9,7 @@ from datetime import date, timedelta
 
 import pytest
 
-from tests.app.factories import assert_envelope, create_valve
+from tests.app.factories import assert_envelope, create_valve, sample
 
 # three aircraft; each sample's date is day (cycles / 100): 100 cycles a day
 LAYOUT = [
@@ -247,3 +247,45 @@ def test_sort_and_order(client):
     ]
     assert bands == sorted(bands, key=["overdue", "due", "later"].index)
     assert_envelope(client.get("/fleet/due", params={"sort": "colour"}), 422)
+
+
+def test_due_dates_follow_the_aircraft_counter_readings(client):
+    """An aircraft with dated counter readings: the utilisation comes from them
+    (2000 cycles in 60 days), in aircraft counts, and the due date of a valve on
+    it follows through the valve's offset to the aircraft's counter."""
+    r = client.post(
+        "/aircraft",
+        json={"registration": "U-1", "aircraft_type": "A320", "flight_cycles": 1000},
+    )
+    assert r.status_code == 201, r.text
+    create_valve(client, "U-V1", aircraft_registration="U-1")
+    for sid, c, lv in (("U-S0", 0, 6), ("U-S1", 500, 8)):
+        r = client.post("/valves/U-V1/oil-samples", json=sample(sid, c, lv))
+        assert r.status_code == 201, r.text
+    readings = [
+        {
+            "registration": "U-1",
+            "flight_cycles": 2000,
+            "read_at": "2025-01-01T00:00:00Z",
+        },
+        {
+            "registration": "U-1",
+            "flight_cycles": 4000,
+            "read_at": "2025-03-02T00:00:00Z",
+        },
+    ]
+    r = client.post("/aircraft-counters", json={"readings": readings})
+    assert r.status_code in (200, 201), r.text
+    valve = client.get("/valves/U-V1").json()
+    offset = valve["flight_cycles"] - 4000  # the valve's count minus the aircraft's
+    row = next(
+        x for x in _due(client, include_later="true")["data"] if x["valve_id"] == "U-V1"
+    )
+    u = row["utilisation"]
+    assert u["source"] == "flight-cycle counter"
+    assert u["cycles_per_day"] == pytest.approx(2000 / 60, abs=1e-4)  # 4 decimals
+    assert u["anchor_flight_cycles"] == 4000
+    assert row["as_of_flight_cycles"] == 4000 + offset
+    days = (row["predicted_failure_flight_cycles"] - offset - 4000) / (2000 / 60)
+    expected = date(2025, 3, 2) + timedelta(days=days)
+    assert date.fromisoformat(row["due_date"]) == expected
