@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import gc
 import logging
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -77,7 +78,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
-        await _build_routes(_app)
+        # Build what pydantic builds lazily (every route's dependants, the OpenAPI
+        # document the write-route table reads) now, one app at a time: apps in one
+        # process (the tests' clients) share the routes' parameter objects, and
+        # pydantic's schema building on them is not thread-safe.
+        with _SCHEMA_BUILD_LOCK:
+            await _build_routes(_app)
+            _app.openapi()
         # a type left computing by a process that died is taken over (in the
         # background; its lease must have expired)
         try:
@@ -126,6 +133,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     _add_batch_schema(application)
     return application
+
+
+_SCHEMA_BUILD_LOCK = threading.Lock()
+"""Serialises the start-up schema building of the apps in one process."""
 
 
 async def _build_routes(application: FastAPI) -> None:
