@@ -23,7 +23,7 @@ import io
 import math
 import typing
 from dataclasses import dataclass
-from datetime import UTC, date, datetime
+from datetime import date, datetime
 from typing import Any, Literal
 
 import numpy as np
@@ -86,10 +86,6 @@ def fleet_key(state: ServiceState) -> tuple[int, int]:
             select(func.count(), func.coalesce(func.sum(_VALVES.c.revision), 0))
         ).one()
     return int(row[0]), int(row[1])
-
-
-def _aware(at: datetime) -> datetime:
-    return at if at.tzinfo is not None else at.replace(tzinfo=UTC)  # SQLite
 
 
 def _aircraft_key(valve: Any) -> str:
@@ -155,7 +151,7 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
     by_aircraft: dict[str, list[tuple[datetime, int]]] = {}
     for r in counters:
         by_aircraft.setdefault(r.registration, []).append(
-            (_aware(r.read_at), int(r.flight_cycles))
+            (r.read_at, int(r.flight_cycles))
         )
     util: dict[str, Utilisation | None] = {
         reg: utilisation(points, source="flight-cycle counter")
@@ -173,7 +169,7 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
             continue
         for r in by_valve.get(v.valve_id, ()):
             readings.setdefault(_aircraft_key(v), []).append(
-                (_aware(r.sampled_at), r.flight_cycles)
+                (r.sampled_at, r.flight_cycles)
             )
     util |= {
         key: utilisation(points, source="oil samples")
