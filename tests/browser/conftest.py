@@ -194,3 +194,18 @@ def artifacts() -> Path:
     """Where screenshots go (``test-artifacts/``, gitignored)."""
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+def click_and_load(browser: Any, css: str) -> None:
+    """Click a link or submit button and wait until the next page has replaced this
+    one: WebDriver's click returns before a navigation it starts has finished, so the
+    rows read straight after it may be the old page's or a half-parsed new one's."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as ec
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    old = browser.find_element(By.TAG_NAME, "html")
+    browser.find_element(By.CSS_SELECTOR, css).click()
+    wait = WebDriverWait(browser, 30)
+    wait.until(ec.staleness_of(old))
+    wait.until(lambda b: b.execute_script("return document.readyState") == "complete")

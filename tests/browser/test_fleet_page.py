@@ -12,7 +12,7 @@ from urllib.parse import urlencode
 import pytest
 
 from tests.app.factories import sample, valve
-from tests.browser.conftest import LiveServer
+from tests.browser.conftest import LiveServer, click_and_load
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
@@ -111,7 +111,7 @@ def test_filters_and_due_within_change_rows_as_the_api_says(
     box = browser.find_element(By.NAME, "within_flight_cycles")
     box.clear()
     box.send_keys("1000")
-    browser.find_element(By.CSS_SELECTOR, "#filters button[type=submit]").click()
+    click_and_load(browser, "#filters button[type=submit]")
     shown = _rows(browser)
     api = _api(live_server, aircraft_registration="B-7002", within_flight_cycles=1000)
     assert [r["valve_id"] for r in shown] == [r["valve_id"] for r in api]
@@ -120,7 +120,7 @@ def test_filters_and_due_within_change_rows_as_the_api_says(
     Select(browser.find_element(By.NAME, "position")).select_by_value("left main gear")
     Select(browser.find_element(By.NAME, "aircraft_registration")).select_by_value("")
     Select(browser.find_element(By.NAME, "valve_type")).select_by_value("nfpsv-paper")
-    browser.find_element(By.CSS_SELECTOR, "#filters button[type=submit]").click()
+    click_and_load(browser, "#filters button[type=submit]")
     shown = _rows(browser)
     api = _api(
         live_server,
@@ -138,11 +138,11 @@ def test_sorting_by_a_column_header_and_the_export_is_what_is_shown(
     from selenium.webdriver.common.by import By
 
     browser.get(f"{live_server.base_url}/ui/fleet?within_flight_cycles=2000")
-    browser.find_element(By.CSS_SELECTOR, 'th[data-sort="due_date"] a').click()
+    click_and_load(browser, 'th[data-sort="due_date"] a')
     asc = _rows(browser)
     api = _api(live_server, within_flight_cycles=2000, sort="due_date")
     assert [r["valve_id"] for r in asc] == [r["valve_id"] for r in api]
-    browser.find_element(By.CSS_SELECTOR, 'th[data-sort="due_date"] a').click()
+    click_and_load(browser, 'th[data-sort="due_date"] a')
     desc = _rows(browser)
     api_desc = _api(
         live_server, within_flight_cycles=2000, sort="due_date", order="desc"

@@ -14,7 +14,7 @@ from urllib.parse import quote
 import pytest
 
 from tests.app.factories import sample, valve
-from tests.browser.conftest import LiveServer
+from tests.browser.conftest import LiveServer, click_and_load
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
 
@@ -151,7 +151,7 @@ def test_fleet_page_ranks_like_the_api_and_links(
     assert "1 valve without oil samples" in browser.page_source
     _screenshot(browser, artifacts, "fleet-page")
     first = api["data"][0]["valve_id"]
-    rows[0].find_element(By.LINK_TEXT, first).click()
+    click_and_load(browser, f'#fleet a[href$="/ui/valves/{first}"]')
     assert browser.current_url.endswith(f"/ui/valves/{first}")
     assert browser.find_element(By.ID, "valve-id").text == first
 
