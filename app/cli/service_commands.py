@@ -206,6 +206,12 @@ def serve(
     cache_bytes: int | None = typer.Option(
         None, help="Memory of the answer caches (VALVE_LIFE_RESULT_CACHE_BYTES)."
     ),
+    worker_healthcheck_timeout: int = typer.Option(
+        60,
+        min=1,
+        help="Seconds a worker process may take to start or to answer the "
+        "supervisor's health check before it is restarted (with --workers > 1).",
+    ),
 ) -> None:
     """Check (and migrate) the database, then serve the API (docs at /docs)."""
     import uvicorn
@@ -263,6 +269,9 @@ def serve(
         h11_max_incomplete_event_size=settings.max_header_bytes,
         timeout_keep_alive=settings.keep_alive_timeout_s,
         limit_concurrency=settings.max_connections,
+        # uvicorn's default of 5 s restarts a worker that is still importing
+        # numpy/scipy on a loaded host, again and again: the service never starts.
+        timeout_worker_healthcheck=worker_healthcheck_timeout,
     )
 
 

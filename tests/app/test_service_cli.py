@@ -52,6 +52,8 @@ def test_serve_says_it_runs_open(env, monkeypatch):
     assert calls[0]["workers"] == 2
     assert calls[0]["host"] == "127.0.0.1"
     assert calls[0]["factory"] is True
+    # workers get a minute to start: uvicorn's 5 s restarts them forever on a busy host
+    assert calls[0]["timeout_worker_healthcheck"] == 60
     env.setenv("VALVE_LIFE_API_KEYS", "k1")
     get_settings.cache_clear()
     r = CliRunner().invoke(cli, ["serve", "--host", "0.0.0.0", "--no-migrate"])
