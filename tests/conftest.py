@@ -257,3 +257,24 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 30.0) -> None:
             return
         time.sleep(0.05)
     raise AssertionError("condition not met in time")
+
+
+# Figures that tests record for the end-of-run summary (fuzz cases, batches, kills):
+# they travel in each report's user_properties, so that under pytest-xdist the
+# controller, which prints the summary, receives them from the workers. These hooks
+# live in the top conftest because the controller collects nothing below it.
+FIGURES: list[str] = []
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Collect the figures of each finished test."""
+    if report.when == "call":
+        FIGURES.extend(str(v) for k, v in report.user_properties if k == "figure")
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Print the recorded figures."""
+    if FIGURES:
+        terminalreporter.section("reliability figures")
+        for line in FIGURES:
+            terminalreporter.write_line(line)

@@ -189,18 +189,15 @@ def sqlite_path(url: str) -> str:
     return url[len("sqlite:///") :]
 
 
-FIGURES: list[str] = []
-
-
 @pytest.fixture
-def figures() -> Callable[[str], None]:
-    """Record a line for the end-of-run summary (fuzz cases, batches, kills)."""
-    return FIGURES.append
+def figures(request: pytest.FixtureRequest) -> Callable[[str], None]:
+    """Record a line for the end-of-run summary (fuzz cases, batches, kills).
 
+    The line travels with the test's report (``user_properties``), so that under
+    pytest-xdist the controller, which prints the summary, receives it from the
+    worker that ran the test."""
 
-def pytest_terminal_summary(terminalreporter: Any) -> None:
-    """Print the recorded figures."""
-    if FIGURES:
-        terminalreporter.section("reliability figures")
-        for line in FIGURES:
-            terminalreporter.write_line(line)
+    def record(line: str) -> None:
+        request.node.user_properties.append(("figure", line))
+
+    return record
