@@ -3,11 +3,12 @@
 A fleet of nfpsv-paper valves with a known truth that the model does not know:
 
 - each valve's erosion-rate factor is lognormal, fleet median 1.6, log-sigma 0.5;
-- each unit's parameters are perturbed, uniform within +-5 % on the toleranced
-  parameters (engine.measurements.TOLERANCED_PARAMETERS), independently of the
-  table's Latin-hypercube units; its true threshold is eq 24 of the perturbed unit
-  (the search of engine.threshold.failure_threshold, stopped at the first
-  failing criterion);
+- each unit's parameters are perturbed, uniform within the type's tolerances
+  (PAPER_VALVE.tolerances: +-5 % on its nine parameters), pseudo-random and
+  independent of the table's units (the threshold distribution's Sobol draws);
+  its true threshold is eq 24 of the perturbed unit
+  (engine.threshold_distribution.fast_threshold, checked against the full search
+  of engine.threshold.failure_threshold in bench/threshold.py);
 - its initial clearance is normal, 50 um +- 1 um;
 - its oil has a constant true level (uniform 5.5 to 7.5, the stated future
   contamination process: it goes on at that level); the lab reports every 500
@@ -49,15 +50,13 @@ from engine.assimilation import (
 from engine.life import valve_depth_per_cycle
 from engine.measurements import (
     DEFAULT_SIGMA,
-    TOLERANCED_PARAMETERS,
     MeasurementTable,
     measure_unit,
     measurement_table,
 )
-from engine.metrics import pulse_metrics
 from engine.parameters import ValveType, with_overrides
 from engine.population import fit_population
-from engine.threshold import FailureCriteria, failure_threshold
+from engine.threshold_distribution import fast_threshold
 from engine.uncertainty import remaining_life_distribution
 from engine.units import MICROMETRE
 
@@ -73,52 +72,24 @@ BENCH_KINDS = (
 )
 
 
+TOLERANCED = PAPER_VALVE.tolerances.parameters
+TOLERANCE = PAPER_VALVE.tolerances.relative
+
+
 def perturbed(rel: np.ndarray) -> ValveType:
     v = PAPER_VALVE
     ov: dict[str, float | None] = {}
-    for name, r in zip(TOLERANCED_PARAMETERS, rel, strict=True):
+    for name, r in zip(TOLERANCED, rel, strict=True):
         comp, attr = name.split(".")
         ov[name] = float(getattr(getattr(v, comp), attr)) * (1.0 + float(r))
     return with_overrides(v, ov)
-
-
-def eq24(unit: ValveType) -> float:
-    """Eq 24 of a unit, as engine.threshold.failure_threshold (same pulse, same
-    limits, bisection to 0.05 um) but on the first clearance where any criterion
-    fails, scanning only to 80 um (the full search scans every criterion to
-    100 um; the smallest crossing is the same)."""
-    x_init = unit.pilot.initial_clearance
-    crit = FailureCriteria()
-
-    def fails(x: float) -> bool:
-        m = pulse_metrics(unit, x, width=0.2, duration=0.2)
-        return (
-            m.regulation_time > crit.regulation_time_factor * reg0
-            or m.overshoot > crit.overshoot
-            or m.steady_state_error > crit.steady_state_error
-        )
-
-    reg0 = pulse_metrics(unit, x_init, width=0.2, duration=0.2).regulation_time
-    lo = x_init
-    hi = lo + 2.5e-6
-    while not fails(hi):
-        lo, hi = hi, hi + 2.5e-6
-        if hi > 80e-6:
-            return failure_threshold(unit).clearance
-    while hi - lo > 0.05e-6:
-        mid = 0.5 * (lo + hi)
-        if fails(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
 
 
 def truth_of(args: tuple[int, np.ndarray, float | None]) -> tuple[float, list[float]]:
     """True threshold of a unit and its readings at the overhaul clearance."""
     _i, rel, x_overhaul = args
     unit = perturbed(rel)
-    th = eq24(unit) if x_overhaul is None else math.nan
+    th = fast_threshold(unit)[0] if x_overhaul is None else math.nan
     readings: list[float] = []
     if x_overhaul is not None:
         x = min(x_overhaul, 2.0 * unit.pilot.initial_clearance)
@@ -158,7 +129,7 @@ def main() -> None:
     f_true = np.exp(math.log(1.6) + 0.5 * rng.standard_normal(n_valves))
     x0_true = 50e-6 + 1e-6 * rng.standard_normal(n_valves)
     level = rng.uniform(5.5, 7.5, n_valves)
-    rel = 0.05 * (2.0 * rng.random((n_valves, len(TOLERANCED_PARAMETERS))) - 1.0)
+    rel = TOLERANCE * (2.0 * rng.random((n_valves, len(TOLERANCED))) - 1.0)
     overhauled = np.zeros(n_valves, dtype=bool)
     overhauled[rng.permutation(n_valves)[: n_valves // 2]] = True
     frac_overhaul = rng.uniform(0.3, 1.0, n_valves)
@@ -283,7 +254,7 @@ def main() -> None:
 
     print(
         f"synthetic fleet: {n_valves} nfpsv-paper valves, true factor median 1.6 "
-        f"log-sigma 0.5, units +-5 % ({len(TOLERANCED_PARAMETERS)} parameters), "
+        f"log-sigma 0.5, units +-{100 * TOLERANCE:g} % ({len(TOLERANCED)} parameters), "
         f"true eq 24 threshold {np.mean(th) / MICROMETRE:.2f} +- "
         f"{np.std(th) / MICROMETRE:.2f} um, evaluation at half the true life "
         f"(median {np.median(t_eval):.0f} cycles), {overhauled.sum()} overhauled "

@@ -34,7 +34,12 @@ from engine.exceptions import InputRangeError
 from engine.forecast import HOLD, Forecast
 from engine.history import validate_history
 from engine.life import failure_threshold_clearance, valve_depth_per_cycle
-from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
+from engine.measurements import (
+    DEFAULT_SIGMA,
+    KINDS,
+    MeasurementTable,
+    ObservableTable,
+)
 from engine.parameters import ValveType
 from engine.units import MICROMETRE
 
@@ -73,8 +78,9 @@ _TAIL = 8
 _LN2 = math.log(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
-_DEFENSIVE = 0.1
+_DEFENSIVE = 0.05
 _INFLATE = 1.25
+_MAX_ADAPT = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -381,19 +387,25 @@ def _early_moments(
     gradient wrt each error (pieces x errors, dense in two columns)."""
     z = _GL_X * h
     w = _GL_W / 2.0
-    za = np.broadcast_to(z[:, None], (4, 4)).reshape(-1)
-    zb = np.broadcast_to(z[None, :], (4, 4)).reshape(-1)
-    ww = (w[:, None] * w[None, :]).reshape(-1)
     same = p.ia == p.ib
-    a, b = _ends(p, lv, za[None, :] + 0 * p.n[:, None], zb[None, :] + 0 * p.n[:, None])
-    f2 = (_expo(p.n[:, None], a, b) * ww).sum(axis=1)
-    a1, b1 = _ends(p, lv, np.tile(z, (p.n.size, 1)), np.tile(z, (p.n.size, 1)))
-    f1 = (_expo(p.n[:, None], a1, b1) * w).sum(axis=1)
-    mean = np.where(same, f1, f2)
-    a0, b0 = _ends(p, lv, np.zeros(p.n.size), np.zeros(p.n.size))
+    la, lb = lv[p.ia], lv[p.ib]
+    s0 = la + (lb - la) * p.fs  # nominal levels at the piece's ends
+    e0 = la + (lb - la) * p.fe
+    # two independent errors (ends on two samples): 4 x 4 nodes; the error at
+    # the start is ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
+    za = np.repeat(z, 4)
+    zb = np.tile(z, 4)
+    ww = np.repeat(w, 4) * np.tile(w, 4)
+    fs, fe = p.fs[:, None], p.fe[:, None]
+    a = s0[:, None] + za * (1.0 - fs) + zb * fs
+    b = e0[:, None] + za * (1.0 - fe) + zb * fe
+    mean = _expo(p.n[:, None], a, b) @ ww
+    if same.any():
+        # one error shifts both ends: the exposure scales by 2^e
+        mean[same] = _expo(p.n[same], s0[same], e0[same]) * float(np.exp2(z) @ w)
     d = 1e-5
-    fa = (_expo(p.n, a0 + d, b0) - _expo(p.n, a0 - d, b0)) / (2 * d)
-    fb = (_expo(p.n, a0, b0 + d) - _expo(p.n, a0, b0 - d)) / (2 * d)
+    fa = (_expo(p.n, s0 + d, e0) - _expo(p.n, s0 - d, e0)) / (2 * d)
+    fb = (_expo(p.n, s0, e0 + d) - _expo(p.n, s0, e0 - d)) / (2 * d)
     ga = fa * (1.0 - p.fs) + fb * (1.0 - p.fe)
     gb = fa * p.fs + fb * p.fe
     return mean, np.stack((ga, gb))
@@ -469,34 +481,6 @@ def _evidence(
     return FactorEvidence(tuple(ll.tolist()), mean, sd, count)
 
 
-def _cholesky(b: FloatArray) -> FloatArray:
-    """Cholesky factors of a stack of small SPD matrices (draws x r x r), one
-    column at a time over the whole stack (faster here than LAPACK per matrix)."""
-    r = b.shape[1]
-    low = np.zeros_like(b)
-    for j in range(r):
-        s = b[:, j, j] - np.sum(low[:, j, :j] ** 2, axis=1)
-        d = np.sqrt(np.maximum(s, 1e-300))
-        low[:, j, j] = d
-        if j + 1 < r:
-            acc = (
-                b[:, j + 1 :, j]
-                - np.matmul(low[:, j + 1 :, :j], low[:, j, :j, None])[..., 0]
-            )
-            low[:, j + 1 :, j] = acc / d[:, None]
-    return low
-
-
-def _forward(low: FloatArray, rhs: FloatArray) -> FloatArray:
-    """Solve ``low @ y = rhs`` for a stack (draws x r x r, draws x r x m)."""
-    r = low.shape[1]
-    y = np.empty(np.broadcast_shapes(rhs.shape, (low.shape[0], r, rhs.shape[2])))
-    for j in range(r):
-        acc = rhs[:, j, :] - np.matmul(low[:, j : j + 1, :j], y[:, :j, :])[:, 0, :]
-        y[:, j, :] = acc / low[:, j, j, None]
-    return y
-
-
 def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatArray:
     """Small matrix products by numpy's own loops: multithreaded BLAS costs more
     than it gains at these sizes on a shared machine."""
@@ -547,7 +531,7 @@ def _check_measurements(
                 "clearance_um (this type has no measurement tables)",
                 f"measurement {name}",
             )
-        units = resid = None
+        obs = None
         in_range = math.isfinite(m.value)
         if table is not None:
             obs = table.observable(
@@ -555,32 +539,69 @@ def _check_measurements(
                 current_ma=m.current_ma,
                 supply_pressure_mpa=m.supply_pressure_mpa,
             )
-            in_range = table.in_range(
-                m.kind,
-                m.value,
-                current_ma=m.current_ma,
-                supply_pressure_mpa=m.supply_pressure_mpa,
-            )
-            if obs is not None:
-                units, resid = obs.units, obs.residual
+            if obs is None:
+                in_range = table.in_range(m.kind, m.value)
+            else:
+                lo, hi = _table_pieces(table).bounds[id(obs)]
+                in_range = in_range and lo <= m.value <= hi
         elif m.kind == "clearance_um":
             in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
-        out.append((m, float(sigma), units, resid, in_range))
+        out.append((m, float(sigma), obs, None, in_range))
     return out
 
 
-_Checked = tuple[
-    "Measurement",
-    float,
-    npt.NDArray[np.float64] | None,
-    npt.NDArray[np.float64] | None,
-    bool,
-]
+_Checked = tuple["Measurement", float, ObservableTable | None, None, bool]
 
 
-def _some(arr: FloatArray | None) -> FloatArray:
-    assert arr is not None
-    return arr
+@dataclass(frozen=True, slots=True, eq=False)
+class _TablePieces:
+    """What :class:`_Model` needs of a table, computed once per table."""
+
+    th_mean: float
+    th_load: FloatArray
+    th_res_var: float
+    n_parameters: int
+    # per observable (by id): ensemble mean (grid), loadings (grid x
+    # parameters, times the prior sd of the deviations), regression residual
+    # variance (grid)
+    readings: dict[int, tuple[FloatArray, FloatArray, FloatArray]]
+    bounds: dict[int, tuple[float, float]]
+
+
+@functools.lru_cache(maxsize=16)
+def _table_pieces(table: MeasurementTable) -> _TablePieces:
+    """The linear unit model of a table (docstring of :class:`_Model`); cached
+    per table object (tables are immutable)."""
+    r = np.asarray(table.unit_deviations)
+    r = r - r.mean(axis=0)
+    n_u, n_p = r.shape
+    pinv = np.linalg.pinv(r)  # parameters x units
+    dof = max(n_u - n_p - 1, 1)
+    prior_sd = table.unit_sd
+    th_u = np.asarray(table.unit_thresholds)
+    th_mean = float(th_u.mean())
+    dth = th_u - th_mean
+    beta = pinv @ dth
+    res = dth - r @ beta
+    readings = {}
+    bounds = {}
+    for obs in table.observables:
+        units = np.asarray(obs.units)  # unit x grid
+        mean = units.mean(axis=0)
+        dev = units - mean
+        load = pinv @ dev  # parameters x grid
+        rv = ((dev - r @ load) ** 2).sum(axis=0) / dof
+        readings[id(obs)] = (mean, (load * prior_sd[:, None]).T.copy(), rv)
+        pad = 3.0 * float(np.nanmax(obs.model_error))
+        bounds[id(obs)] = (obs.low - pad, obs.high + pad)
+    return _TablePieces(
+        th_mean=th_mean,
+        th_load=beta * prior_sd,
+        th_res_var=float(res @ res) / dof,
+        n_parameters=n_p,
+        readings=readings,
+        bounds=bounds,
+    )
 
 
 class _Model:
@@ -598,9 +619,7 @@ class _Model:
 
     def __init__(
         self,
-        checked: list[
-            tuple[Measurement, float, FloatArray | None, FloatArray | None, bool]
-        ],
+        checked: list[_Checked],
         stops: FloatArray,
         table: MeasurementTable | None,
         threshold_sigma: float,
@@ -626,39 +645,27 @@ class _Model:
         self.rank = 0
         if table is None:
             return
-        r = np.asarray(table.unit_deviations)
-        r = r - r.mean(axis=0)
-        n_u, n_p = r.shape
-        pinv = np.linalg.pinv(r)  # parameters x units
-        dof = max(n_u - n_p - 1, 1)
-        prior_sd = table.tolerance / math.sqrt(3.0)
-        th_u = np.asarray(table.unit_thresholds)
-        self.th_mean = float(th_u.mean())
-        dth = th_u - self.th_mean
-        beta = pinv @ dth
-        res = dth - r @ beta
-        self.th_load = beta * prior_sd
-        self.th_var = float(res @ res) / dof + threshold_sigma**2
-        self.rank = n_p
+        tp = _table_pieces(table)
+        self.th_mean = tp.th_mean
+        self.th_load = tp.th_load
+        self.th_var = tp.th_res_var + threshold_sigma**2
+        self.rank = tp.n_parameters
         tab = [j for j in g if checked[j][2] is not None]
+        # tabulated readings first: their block of the arrays is a view
+        g = tab + [j for j in g if checked[j][2] is None]
+        self.gauss = np.array(g, dtype=np.intp)
         self.tab = np.array(tab, dtype=np.intp)
-        self.tab_col = np.array([g.index(j) for j in tab], dtype=np.intp)
         if tab:
-            units = np.stack([_some(checked[j][2]) for j in tab])  # tab x unit x grid
-            floor = np.stack([_some(checked[j][3]) for j in tab])
-            mean = units.mean(axis=1)
-            dev = units - mean[:, None, :]
-            load = np.einsum("pu,tug->tgp", pinv, dev)  # tab x grid x parameter
-            fit = np.einsum("up,tgp->tug", r, load)
-            rv = ((dev - fit) ** 2).sum(axis=1) / dof  # tab x grid
+            obs = [checked[j][2] for j in tab]
+            pieces = [tp.readings[id(o)] for o in obs]
+            floor = np.stack([np.asarray(o.residual) for o in obs if o is not None])
             sig = self.sigma[self.tab][:, None]
-            self.mean = mean
-            self.mean_slope = np.diff(mean, axis=1)
-            self.load = load * prior_sd
-            self.var = sig * sig + floor * floor + rv
+            self.mean = np.stack([pc[0] for pc in pieces])  # tab x grid
+            self.load = np.stack([pc[1] for pc in pieces])  # tab x grid x param
+            self.var = sig * sig + floor * floor + np.stack([pc[2] for pc in pieces])
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
-            self.load_slope = np.diff(self.load, axis=1)
+            self._pack()
 
     def _project(self, x_typical: FloatArray) -> None:
         """Keep the parameter directions the readings resolve.
@@ -690,24 +697,47 @@ class _Model:
         self.th_load = self.th_load @ v
         self.rank = keep
 
+    def _pack(self) -> None:
+        """Per grid interval of each tabulated reading, its mean and loadings
+        (value and slope), flat over readings x intervals, and its variance flat
+        over readings x nodes: contiguous tables for one gather each."""
+        rk = self.rank
+        t, size = self.mean.shape
+        coef = np.empty((2 + 2 * rk, t, size - 1))
+        coef[0] = self.mean[:, :-1]
+        coef[1] = np.diff(self.mean, axis=1)
+        coef[2 : 2 + rk] = np.moveaxis(self.load[:, :-1, :], 2, 0)
+        coef[2 + rk :] = np.moveaxis(np.diff(self.load, axis=1), 2, 0)
+        self.coef = coef.reshape(coef.shape[0], -1)
+        self.dinv_flat = (1.0 / self.var).reshape(-1)
+        self.logv_flat = np.log(self.var).reshape(-1)
+        self.tab_off = (np.arange(t) * (size - 1))[:, None]
+        self.node_off = (np.arange(t) * size)[:, None]
+
     def evaluate(
-        self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray, loo: bool
-    ) -> tuple[
-        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
-    ]:
-        """Log-likelihood (draws), threshold draws and, with ``loo``, per
-        measurement: leave-one-out log-likelihood, tail statistic and prediction
-        (each measurements x draws)."""
+        self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray
+    ) -> tuple[FloatArray, FloatArray, _State]:
+        """Log-likelihood (draws), threshold draws, and the state
+        :meth:`leave_one_out` needs.
+
+        The unit's loadings enter by Woodbury with the draws on the last axis:
+        for rank :math:`r`, :math:`B = I + A^T D^{-1} A` (r x r per draw) is
+        factored by an unrolled Cholesky over whole arrays of draws, so the cost
+        is a few dozen vector operations, not a loop over draws.
+        """
         n = x.shape[1]
-        jj = self.count
         g = self.gauss
         mg = g.size
         rk = self.rank
-        xs = x[self.stop] if jj else np.zeros((0, n))
+        xs = x[self.stop] if self.count else np.zeros((0, n))
         mean = xs[g] / MICROMETRE  # direct readings; tabulated ones below
-        var = np.broadcast_to((self.sigma[g] ** 2)[:, None], (mg, n)).copy()
-        a = np.zeros((n, mg, rk))  # draws x readings x rank
-        if self.has_table and self.tab.size:
+        dinv = np.empty((mg, n))
+        dinv[:] = (self.sigma[g] ** -2)[:, None]
+        logv = np.empty((mg, n))
+        logv[:] = np.log(self.sigma[g] ** 2)[:, None]
+        loads: list[FloatArray] = []
+        nt = self.tab.size if self.has_table else 0
+        if nt:
             grid = self.grid
             assert grid is not None
             size = grid.size
@@ -716,62 +746,136 @@ class _Model:
             pos *= 1.0 / (grid[1] - grid[0])
             i = np.minimum(pos.astype(np.intp), size - 2)
             pos -= i
-            rows = np.arange(self.tab.size)[:, None]
-            cols = self.tab_col
-            mean[cols] = self.mean[rows, i] + self.mean_slope[rows, i] * pos
-            it, pt = i.T, pos.T[..., None]
-            a[:, cols] = self.load[rows.T, it] + self.load_slope[rows.T, it] * pt
-            var[cols] = self.var[rows, i + (pos > 0.5)]
-        ll = np.zeros(n)
-        out = None
-        th_mean = np.full(n, self.th_mean)
-        th_v = np.full(n, self.th_var + float(self.th_load @ self.th_load))
-        if mg:
-            e = self.values[g][:, None] - mean  # readings x draws
-            dinv = 1.0 / var
-            ll = -0.5 * np.sum(e * e * dinv + np.log(var), axis=0)
-            if rk:
-                adt = np.swapaxes(
-                    a * dinv.T[..., None], 1, 2
-                )  # draws x rank x readings
-                bmat = np.matmul(adt, a)
-                bmat[:, np.arange(rk), np.arange(rk)] += 1.0
-                low = _cholesky(bmat)
-                y = _forward(low, np.matmul(adt, e.T[..., None]))[..., 0]
-                ll += 0.5 * np.sum(y * y, axis=1)
-                ll -= np.sum(np.log(low[:, np.arange(rk), np.arange(rk)]), axis=1)
-                tl = _forward(
-                    low, np.broadcast_to(self.th_load[None, :, None], (n, rk, 1))
-                )[..., 0]
-                th_mean = th_mean + np.sum(tl * y, axis=1)
-                th_v = self.th_var + np.sum(tl * tl, axis=1)
-            if loo:
-                alpha = e * dinv
-                pjj = dinv.copy()
-                if rk:
-                    cmat = _forward(low, adt)  # draws x rank x readings
-                    alpha -= np.einsum("nrj,nr->jn", cmat, y)
-                    pjj -= np.einsum("nrj,nrj->jn", cmat, cmat)
-                pjj = np.maximum(pjj, 1e-300)
-                ll_loo = np.zeros((jj, n))
-                stat = np.zeros((jj, n))
-                pred = np.zeros((jj, n))
-                ll_loo[g] = -0.5 * alpha * alpha / pjj + 0.5 * np.log(pjj)
-                stat[g] = alpha / np.sqrt(pjj)
-                pred[g] = self.values[g][:, None] - alpha / pjj
-                out = (ll_loo, stat, pred)
+            flat = i + self.tab_off
+            coef = self.coef
+            # in place throughout: at these sizes numpy's temporaries cost
+            # more than the arithmetic
+            buf = np.empty_like(pos)
+
+            def interp(k: int, out: FloatArray) -> FloatArray:
+                np.take(coef[k], flat, out=out)
+                np.take(coef[k + 1 if k == 0 else k + rk], flat, out=buf)
+                np.multiply(buf, pos, out=buf)
+                np.add(out, buf, out=out)
+                return out
+
+            interp(0, mean[:nt])
+            node = i + (pos > 0.5) + self.node_off  # the nearer node's variance
+            np.take(self.dinv_flat, node, out=dinv[:nt])
+            np.take(self.logv_flat, node, out=logv[:nt])
+            loads = [interp(2 + p, np.empty_like(pos)) for p in range(rk)]
+        th_mean: FloatArray | float = self.th_mean
+        th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
+        e = np.subtract(self.values[g][:, None], mean, out=mean)  # readings x draws
+        ll = np.einsum("jn,jn,jn->n", e, e, dinv)
+        ll += logv.sum(axis=0)
+        ll *= -0.5
+        w: list[FloatArray] = []
+        low: list[list[FloatArray]] = []
+        y: list[FloatArray] = []
+        if loads:
+            et, dt = e[:nt], dinv[:nt]
+            w = [np.multiply(a, dt) for a in loads]
+            b = [np.einsum("tn,tn->n", wp, et) for wp in w]
+            low = _chol_unrolled(
+                [
+                    [np.einsum("tn,tn->n", w[p], loads[q]) for q in range(p + 1)]
+                    for p in range(rk)
+                ]
+            )
+            y = _solve_unrolled(low, b)
+            ll += 0.5 * sum(yp * yp for yp in y)
+            ll -= sum(np.log(low[p][p]) for p in range(rk))
+            tl = _solve_unrolled(low, [np.full(n, v) for v in self.th_load])
+            th_mean = self.th_mean + sum(tp * yp for tp, yp in zip(tl, y, strict=True))
+            th_v = self.th_var + sum(tp * tp for tp in tl)
         th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
-        if loo and out is None:
-            out = (np.zeros((jj, n)), np.zeros((jj, n)), np.zeros((jj, n)))
         for j in self.fail:
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            lf = log_ndtr(sgn * (xs[j] - th) / eps)
-            ll = ll + lf
-            if out is not None:
-                out[0][j] = lf
-                out[2][j] = ndtr((xs[j] - th) / eps)
-        return ll, th, out
+            ll = ll + log_ndtr(sgn * (xs[j] - th) / eps)
+        return ll, th, _State(xs, th, e, dinv, w, low, y)
+
+    def leave_one_out(self, s: _State) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Per measurement (measurements x draws): its leave-one-out
+        log-likelihood, tail statistic and prediction, from an evaluation's
+        state (:math:`\\Sigma^{-1}e` and the diagonal of :math:`\\Sigma^{-1}` by
+        Woodbury)."""
+        jj = self.count
+        n = s.th.size
+        g = self.gauss
+        ll_loo = np.zeros((jj, n))
+        stat = np.zeros((jj, n))
+        pred = np.zeros((jj, n))
+        if g.size:
+            alpha = s.e * s.dinv
+            pjj = s.dinv.copy()
+            if s.w:
+                cw = _solve_unrolled(s.low, s.w)  # rank x (tab x draws)
+                nt = self.tab.size
+                for cp, yp in zip(cw, s.y, strict=True):
+                    alpha[:nt] -= cp * yp
+                    cp *= cp
+                    pjj[:nt] -= cp
+            np.maximum(pjj, 1e-300, out=pjj)
+            z = alpha / np.sqrt(pjj)
+            stat[g] = z
+            z *= z
+            z -= np.log(pjj)
+            z *= -0.5
+            ll_loo[g] = z
+            alpha /= pjj
+            pred[g] = self.values[g][:, None] - alpha
+        for j in self.fail:
+            eps = self.sigma[j] * MICROMETRE
+            sgn = 1.0 if self.values[j] == 1.0 else -1.0
+            ll_loo[j] = log_ndtr(sgn * (s.xs[j] - s.th) / eps)
+            pred[j] = ndtr((s.xs[j] - s.th) / eps)
+        return ll_loo, stat, pred
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _State:
+    xs: FloatArray
+    th: FloatArray
+    e: FloatArray
+    dinv: FloatArray
+    w: list[FloatArray]
+    low: list[list[FloatArray]]
+    y: list[FloatArray]
+
+
+def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
+    """Cholesky factor of ``I + b`` (r x r, b positive semi-definite) per draw,
+    the lower triangle given as nested lists of arrays over the draws
+    (``b[p][q]``, q <= p)."""
+    r = len(b)
+    low: list[list[FloatArray]] = [[] for _ in range(r)]
+    for j in range(r):
+        s = b[j][j] + 1.0 - sum(low[j][k] * low[j][k] for k in range(j))
+        d = np.sqrt(np.maximum(s, 1e-300))
+        for i in range(j, r):
+            if i == j:
+                low[j].append(d)
+            else:
+                acc = b[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+                low[i].append(acc / d)
+    return low
+
+
+def _solve_unrolled(
+    low: list[list[FloatArray]], rhs: list[FloatArray]
+) -> list[FloatArray]:
+    """Forward substitution ``low @ y = rhs`` per draw (rhs: r arrays whose last
+    axis is the draws)."""
+    y: list[FloatArray] = []
+    for j, rj in enumerate(rhs):
+        acc = rj.copy()
+        for k in range(j):
+            acc -= low[j][k] * y[k]
+        acc /= low[j][j]
+        y.append(acc)
+    return y
 
 
 def assimilate(
@@ -850,12 +954,15 @@ def assimilate(
     means (Gauss-Legendre) and the first-order covariance of the errors. The
     likelihood of a reading is normal, its variance the reading's plus the
     table's residual model error of the draw's unit at its clearance; a bench
-    verdict is :math:`\\Phi(\\pm(x - x_{fail})/0.25\\,\\mu m)`. Importance
-    weights on the prior draws; while the Kish ESS is below ``ess_target`` (at
-    most 3 times) the continuous latents are redrawn from a Gaussian fitted to
-    the weighted draws (covariance times 1.25², 10 % of draws kept from the
-    prior, the defensive mixture) and the unit from its weighted frequencies
-    mixed with the uniform, with weights prior/proposal times likelihood.
+    verdict is :math:`\\Phi(\\pm(x - x_{fail})/0.25\\,\\mu m)`. The unit is
+    integrated out exactly (Gaussian in its parameter deviations, Woodbury per
+    draw). Importance weights on the prior draws; while the Kish ESS is below
+    ``ess_target`` (at most 3 times) the continuous latents are redrawn from a
+    Gaussian fitted to the weighted draws (covariance times 1.25², 5 % of draws
+    kept from the prior, the defensive mixture), with weights prior/proposal
+    times likelihood. The adaptation runs on a pilot, the first quarter of the
+    Sobol points, and all draws are evaluated once its proposal will do (a
+    proposal fitted to collapsed pilot weights is refitted once first).
     Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
     """
     pr = Prior() if prior is None else prior
@@ -917,19 +1024,22 @@ def assimilate(
         pe = _Pieces(*(getattr(pieces, f)[early_mask] for f in _Pieces.__slots__))
         mean, grad = _early_moments(pe, lv, hw)
         row_end = np.append(early_stops, c[first - 1])
-        g = np.zeros((rows, first))
-        mu = np.zeros(rows)
-        for r, t_end in enumerate(row_end):
-            sel = pe.end <= t_end + 1e-9
-            mu[r] = mean[sel].sum()
-            g[r] = np.bincount(pe.ia[sel], grad[0][sel], first) + np.bincount(
-                pe.ib[sel], grad[1][sel], first
-            )
+        # each row sums the pieces ending by its count: the pieces' increments
+        # binned by the first row that includes them, then summed over rows
+        row = np.searchsorted(row_end + 1e-9, pe.end, side="left")
+        inc = row < rows
+        mu = np.cumsum(np.bincount(row[inc], mean[inc], rows))
+        flat = np.concatenate((row * first + pe.ia, row * first + pe.ib))
+        both = np.concatenate((inc, inc))
+        g = np.bincount(
+            flat[both], np.concatenate((grad[0], grad[1]))[both], rows * first
+        ).reshape(rows, first)
+        g = np.cumsum(g, axis=0)
         gz = g[:, : first - 1]
-        cov = _matmul(gz * (hw * hw / 3.0), gz.T)
+        cov = (gz * (hw * hw / 3.0)) @ gz.T
         scale = max(float(np.max(np.diag(cov))), 1e-300)
         chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = mu[:, None] + _matmul(chol, z_early) + g[:, first - 1 : first] * noise[0]
+        vals = mu[:, None] + chol @ z_early + g[:, first - 1 : first] * noise[0]
         vals = np.maximum(vals, 0.0)
         for r, t_end in enumerate(early_stops):
             at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
@@ -969,31 +1079,46 @@ def assimilate(
     i_now = stops.size - 1
 
     def evaluate(
-        zx: FloatArray, zf: FloatArray, loo: bool
-    ) -> tuple[
-        FloatArray, FloatArray, tuple[FloatArray, FloatArray, FloatArray] | None
-    ]:
-        x0 = x0n + sx * zx
-        f = np.exp(mu_f + sf * zf)
-        x = x0 + (k * f) * at_stop  # stops x draws
-        ll, th, extra = model.evaluate(x, z_th, th_offset, loo)
-        return np.vstack((x0, f, th, x[i_now])), ll, extra
+        zx: FloatArray, zf: FloatArray, m: int = n
+    ) -> tuple[FloatArray, FloatArray, _State]:
+        # the first m draws (a pilot on a Sobol prefix, or all of them)
+        x0 = x0n + sx * zx[:m]
+        f = np.exp(mu_f + sf * zf[:m])
+        x = x0 + (k * f) * at_stop[:, :m]  # stops x draws
+        ll, th, state = model.evaluate(x, z_th[:m], th_offset[:m])
+        return np.vstack((x0, f, th, x[i_now])), ll, state
 
     used = model.used
     zx, zf = z_x0, z_f
     log_q = np.zeros(n)  # log prior - log proposal
-    lat, loglik, _ = evaluate(zx, zf, False)
     adaptations = 0
     target = min(pr.ess_target, n)
     active = np.array([sx, sf]) > 0.0
+    moving = bool(used.any() and active.any())
+    # the proposal is adapted on a pilot, the first quarter of the Sobol points
+    # (itself a balanced Sobol set), until its ESS share reaches the target's;
+    # then all the draws are evaluated (once in the common case), and adapted
+    # further only if their ESS still falls short
+    m = n // 4 if moving and n >= 256 else n
+    lat, loglik, state = evaluate(zx, zf, m)
+    fitted_well = True  # the proposal (the prior) needs no fit
     while True:
-        lw = loglik + log_q
+        lw = loglik + log_q[:m]
         w = np.exp(lw - lw.max())
         ess = _ess(w)
-        if ess >= target or adaptations >= 3 or not used.any() or not active.any():
+        enough = ess >= target * (m / n)
+        if m == n and (enough or adaptations >= _MAX_ADAPT or not moving):
             break
+        go_full = m < n and (enough or adaptations >= _MAX_ADAPT)
+        if go_full and (fitted_well or adaptations >= _MAX_ADAPT):
+            m = n  # the proposal will do: evaluate all the draws
+            lat, loglik, state = evaluate(zx, zf, m)
+            continue
+        # refit: a pilot good enough but weighed by a proposal fitted to
+        # collapsed weights is refitted once more before all draws are used
+        fitted_well = enough
         adaptations += 1
-        zs = np.vstack((zx, zf))[active]
+        zs = np.vstack((zx[:m], zf[:m]))[active]
         wn = w / w.sum()
         mean = zs @ wn
         dev = zs - mean[:, None]
@@ -1011,13 +1136,13 @@ def assimilate(
             math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
         )
         log_q = log_prior_z - log_mix
-        full = np.vstack((zx, zf))
+        full = np.vstack((z_x0, z_f))
         full[active] = new
         zx, zf = full[0], full[1]
-        lat, loglik, _ = evaluate(zx, zf, False)
-    lat, loglik, extra = evaluate(zx, zf, True)
-    assert extra is not None
-    ll_loo, stat, pred_loo = extra
+        if go_full:
+            m = n
+        lat, loglik, state = evaluate(zx, zf, m)
+    ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
     x0d, fd, thd, xnow = lat
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)

@@ -30,24 +30,33 @@ assimilation".
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.stats import qmc
+from scipy.stats import norm, qmc
 
 from engine import static_characteristic
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, pulse_metrics, static_metrics
 from engine.orifice import orifice_flow
-from engine.parameters import ValveType, with_overrides
+from engine.parameters import (
+    PARAMETER_RANGES,
+    UnitTolerances,
+    ValveType,
+    with_overrides,
+)
+from engine.threshold import cached_failure_threshold
+from engine.threshold_distribution import DEFAULT_N_UNIT, DEFAULT_SEED, fast_threshold
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
 
 __all__ = [
     "DEFAULT_SIGMA",
     "KINDS",
+    "TABLE_FORMAT",
     "TOLERANCED_PARAMETERS",
     "MeasurementTable",
     "ObservableTable",
@@ -78,7 +87,7 @@ DEFAULT_SIGMA: Mapping[str, float] = {
 }
 """Default measurement standard deviation of each kind, in the kind's unit."""
 
-TOLERANCED_PARAMETERS = (
+TOLERANCED_PARAMETERS = (  # the first version's units; now the type's tolerances
     "torque_motor.torque_constant",
     "torque_motor.spring_tube_stiffness",
     "pilot.nozzle_discharge_coefficient",
@@ -90,7 +99,9 @@ TOLERANCED_PARAMETERS = (
     "spool.spring_stiffness",
     "spool.overlap",
 )
-"""Parameters drawn within the unit-to-unit tolerance (the influential ones)."""
+"""Parameters of the first version's units (format 1 tables).
+
+New tables draw the type's own :class:`engine.parameters.UnitTolerances`."""
 
 _FLOORS = {
     "dead_zone_ma": 0.01,
@@ -103,41 +114,85 @@ _LPM = 1e-3 / 60.0  # one litre per minute in m³/s
 _DEFAULT_CURRENTS_MA = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
 
 
-def _unit_deviations(n_unit: int, tolerance: float, seed: int) -> FloatArray:
-    """Relative parameter deviations of the units (Latin hypercube), units x
-    parameters."""
-    lhs = qmc.LatinHypercube(d=len(TOLERANCED_PARAMETERS), seed=seed).random(n_unit)
-    out: FloatArray = tolerance * (2.0 * lhs - 1.0)
+TABLE_FORMAT = 2
+"""Version of :meth:`MeasurementTable.to_dict`'s form (1: the first version)."""
+_TRUNCATED_NORMAL_SD = 0.986580  # sd of a standard normal truncated at +-3
+
+
+def _tolerances(valve: ValveType, tolerance: float | None) -> UnitTolerances:
+    tol = valve.tolerances
+    if tolerance is None:
+        return tol
+    if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.2):
+        raise InputRangeError("tolerance", tolerance, "0 <= tolerance <= 0.2")
+    return UnitTolerances(tol.parameters, float(tolerance), tol.shape)
+
+
+def _unit_deviations(n_unit: int, tol: UnitTolerances, seed: int) -> FloatArray:
+    """Relative parameter deviations of the units, units x parameters: the unit
+    draws of the type's threshold distribution (the first ``n_unit`` of its
+    unit-to-unit Sobol stream, the columns of its first calibration row)."""
+    d = len(tol.parameters)
+    _cal, ss_unit = np.random.SeedSequence(int(seed)).spawn(2)
+    with warnings.catch_warnings():
+        # a count that is not a power of 2 loses Sobol's balance, not its validity
+        warnings.simplefilter("ignore", UserWarning)
+        gen = qmc.Sobol(d, scramble=True, seed=np.random.default_rng(ss_unit))
+        u = np.asarray(gen.random(n_unit), dtype=np.float64)
+    if tol.shape == "uniform":
+        out: FloatArray = tol.relative * (2.0 * u - 1.0)
+    else:
+        z = np.clip(norm.ppf(np.clip(u, 1e-12, 1 - 1e-12)), -3.0, 3.0)
+        out = 0.5 * tol.relative * z
     return out
+
+
+def _apply(valve: ValveType, names: Sequence[str], rel: FloatArray) -> ValveType:
+    """The type with each named parameter times ``1 + rel`` (kept within
+    :data:`engine.parameters.PARAMETER_RANGES`, as the threshold distribution)."""
+    overrides: dict[str, float | None] = {}
+    for name, r in zip(names, rel, strict=True):
+        comp, attr = name.split(".")
+        v = float(getattr(getattr(valve, comp), attr)) * (1.0 + float(r))
+        rng = PARAMETER_RANGES.get(name)
+        if rng is not None and not rng.contains(v):
+            v = min(max(v, rng.low * (1 + 1e-9) if rng.low_open else rng.low), rng.high)
+        overrides[name] = v
+    return with_overrides(valve, overrides)
 
 
 def unit_parameter_draws(
     valve: ValveType,
-    n_unit: int = 20,
+    n_unit: int = DEFAULT_N_UNIT,
     *,
-    tolerance: float = 0.05,
-    seed: int = 20_261_215,
+    tolerance: float | None = None,
+    seed: int = DEFAULT_SEED,
 ) -> tuple[ValveType, ...]:
-    """Draw perturbed units of a type within the declared parameter tolerance.
+    """Draw perturbed units of a type: its threshold distribution's unit draws.
 
     Parameters
     ----------
     valve : ValveType
-        The nominal type.
+        The nominal type; its ``tolerances`` (:class:`engine.parameters.
+        UnitTolerances`) say which parameters vary, by how much and in what shape.
     n_unit : int, optional
-        Number of units, 2 to 1000 (default 20).
-    tolerance : float, optional
-        Relative half-width of the uniform tolerance on each parameter of
-        :data:`TOLERANCED_PARAMETERS`, 0 to 0.2 (default 0.05, +-5 %). [1]
+        Number of units, 2 to 1000 (default 16, the threshold distribution's
+        units per calibration draw).
+    tolerance : float or None, optional
+        Relative half-width replacing the type's (0 to 0.2); default the type's
+        (``tolerances.relative``, ±5 % on the presets). [1]
     seed : int, optional
-        Seed of the Latin hypercube (scrambled, fixed: reproducible).
+        Seed of the scrambled Sobol points (default that of
+        :func:`engine.threshold_distribution.threshold_distribution`).
 
     Returns
     -------
     tuple of ValveType
-        The units, each the type with its parameters multiplied by ``1 + u``,
-        ``u`` uniform in ``[-tolerance, tolerance]`` (Latin hypercube over the
-        parameters, so that each one's range is covered evenly).
+        The units: the type with each toleranced parameter times ``1 + u``, the
+        first ``n_unit`` unit-to-unit draws of
+        :func:`engine.threshold_distribution.draw_valves` with the same seed
+        (uniform ``r(2v - 1)`` or normal ``(r/2)Φ⁻¹(v)`` clipped at ±3 sigma), on
+        the type's calibrated values rather than a calibration draw.
 
     Raises
     ------
@@ -150,17 +205,9 @@ def unit_parameter_draws(
         or not 2 <= n_unit <= 1000
     ):
         raise InputRangeError("n_unit", n_unit, "an integer 2 to 1000")
-    if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.2):
-        raise InputRangeError("tolerance", tolerance, "0 <= tolerance <= 0.2")
-    rel = _unit_deviations(n_unit, tolerance, seed)
-    units = []
-    for row in rel:
-        overrides: dict[str, float | None] = {}
-        for name, r in zip(TOLERANCED_PARAMETERS, row, strict=True):
-            comp, attr = name.split(".")
-            overrides[name] = float(getattr(getattr(valve, comp), attr)) * (1.0 + r)
-        units.append(with_overrides(valve, overrides))
-    return tuple(units)
+    tol = _tolerances(valve, tolerance)
+    rel = _unit_deviations(n_unit, tol, seed)
+    return tuple(_apply(valve, tol.parameters, row) for row in rel)
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,30 +343,6 @@ def _quiescent(valve: ValveType, clearance: float, supply_mpa: float) -> float:
     return q / _LPM
 
 
-def _grid_threshold(x: FloatArray, pulses: Sequence[StepMetrics]) -> float:
-    """Eq 24 on the clearance grid: the smallest clearance where a criterion
-    fails, linear between the grid's nodes (regulation time against its value at
-    the node nearest the type's initial clearance, given first)."""
-    reg0 = pulses[0].regulation_time
-    series = (
-        (np.array([p.steady_state_error for p in pulses[1:]]), 0.20),
-        (np.array([p.overshoot for p in pulses[1:]]), 0.25),
-        (np.array([p.regulation_time for p in pulses[1:]]), 2.0 * reg0),
-    )
-    best = math.inf
-    for y, limit in series:
-        above = np.flatnonzero(y > limit)
-        if above.size == 0:
-            continue
-        j = int(above[0])
-        if j == 0:
-            best = min(best, float(x[0]))
-            continue
-        f = (limit - y[j - 1]) / (y[j] - y[j - 1])
-        best = min(best, float(x[j - 1] + f * (x[j] - x[j - 1])))
-    return best
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class ObservableTable:
     """One measurement kind at one condition, tabulated over clearance.
@@ -429,9 +452,19 @@ class MeasurementTable:
     seed : int
         Seed of the unit draws.
     unit_deviations : ndarray, shape (n_unit, n_parameter)
-        Relative deviation of each unit's toleranced parameters. [1]
+        Relative deviation of each unit's toleranced parameters: the unit draws
+        of the type's threshold distribution (:func:`unit_parameter_draws`). [1]
     parameters : tuple of str
-        The toleranced parameters (:data:`TOLERANCED_PARAMETERS`).
+        The toleranced parameters (the type's ``tolerances.parameters``;
+        :data:`TOLERANCED_PARAMETERS` in a format 1 table).
+    unit_shape : str
+        Shape of the tolerance, ``"uniform"`` or ``"normal"`` (the type's
+        ``tolerances.shape``).
+    format : int
+        Version of the stored form: 1, units of the first version (their own
+        Latin hypercube on :data:`TOLERANCED_PARAMETERS`, grid thresholds); 2,
+        the threshold distribution's unit draws and thresholds
+        (:func:`engine.threshold_distribution.fast_threshold`).
     """
 
     valve_type: str
@@ -444,11 +477,31 @@ class MeasurementTable:
     seed: int
     unit_deviations: FloatArray
     parameters: tuple[str, ...] = field(default=TOLERANCED_PARAMETERS)
+    unit_shape: str = "uniform"
+    format: int = TABLE_FORMAT
 
     @property
     def n_unit(self) -> int:
         """Number of perturbed units. [1]"""
         return int(self.unit_thresholds.size)
+
+    @property
+    def unit_sd(self) -> FloatArray:
+        """Standard deviation of each parameter's relative deviation over units.
+
+        Returns
+        -------
+        ndarray, shape (n_parameter,)
+            ``t/√3`` for a uniform ``±t``, ``0.9866 t/2`` for the normal shape
+            (sd ``t/2`` truncated at ±3 sigma). [1]
+        """
+        t = self.tolerance
+        sd = (
+            t / math.sqrt(3.0)
+            if self.unit_shape == "uniform"
+            else (0.5 * t * _TRUNCATED_NORMAL_SD)
+        )
+        return np.full(len(self.parameters), sd)
 
     def observable(
         self,
@@ -613,7 +666,9 @@ class MeasurementTable:
         Returns
         -------
         dict
-            Every field; arrays as lists; clearances and thresholds in m.
+            Every field; arrays as lists; clearances and thresholds in m;
+            ``format`` the version (:data:`TABLE_FORMAT`; :meth:`from_dict` reads
+            format 1 too).
         """
         return {
             "valve_type": self.valve_type,
@@ -626,6 +681,8 @@ class MeasurementTable:
             "seed": self.seed,
             "unit_deviations": self.unit_deviations.tolist(),
             "parameters": list(self.parameters),
+            "unit_shape": self.unit_shape,
+            "format": self.format,
         }
 
     @classmethod
@@ -661,6 +718,9 @@ class MeasurementTable:
                 seed=int(data["seed"]),
                 unit_deviations=_frozen(data["unit_deviations"]),
                 parameters=tuple(str(p) for p in data["parameters"]),
+                # absent in format 1 (uniform units)
+                unit_shape=str(data.get("unit_shape", "uniform")),
+                format=int(data.get("format", 1)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InputRangeError(
@@ -672,9 +732,9 @@ def measurement_table(
     valve: ValveType,
     *,
     clearances: npt.ArrayLike | None = None,
-    n_unit: int = 20,
-    tolerance: float = 0.05,
-    seed: int = 20_261_215,
+    n_unit: int = DEFAULT_N_UNIT,
+    tolerance: float | None = None,
+    seed: int = DEFAULT_SEED,
     currents_ma: Sequence[float] = _DEFAULT_CURRENTS_MA,
     supply_pressures_mpa: Sequence[float] | None = None,
 ) -> MeasurementTable:
@@ -689,11 +749,11 @@ def measurement_table(
         the initial clearance (44-76 µm for nfpsv-paper). It must contain the
         initial clearance (eq 24's reference). [m]
     n_unit : int, optional
-        Perturbed units (default 20).
-    tolerance : float, optional
-        Relative parameter tolerance of the units (default 0.05). [1]
+        Perturbed units (default 16: the threshold distribution's first row).
+    tolerance : float or None, optional
+        Relative parameter tolerance of the units (default the type's). [1]
     seed : int, optional
-        Seed of the unit draws.
+        Seed of the unit draws (default the threshold distribution's).
     currents_ma : sequence of float, optional
         Currents at which ``brake_pressure_mpa`` is tabulated (default 10 to
         60 mA every 10 mA). [mA]
@@ -715,12 +775,13 @@ def measurement_table(
     Notes
     -----
     Every observable is computed for the nominal type and each unit of
-    :func:`unit_parameter_draws` at every grid clearance: one quasi-static sweep
-    (601 currents), one null-current settled state per supply pressure and one
-    rated-current pulse (0.2 s on, 0.2 s off) each. The unit threshold is eq 24 on
-    the grid: the first clearance where the pulse's steady-state error, overshoot
-    or regulation time (against the unit's own at the initial clearance) passes
-    its limit, linear between nodes.
+    :func:`unit_parameter_draws` (the type's threshold-distribution unit draws)
+    at every grid clearance: one quasi-static sweep (601 currents), one
+    null-current settled state per supply pressure and one rated-current pulse
+    (0.2 s on, 0.2 s off) each. Each unit's threshold is the threshold
+    distribution's own eq 24 search
+    (:func:`engine.threshold_distribution.fast_threshold`); the nominal one is
+    :func:`engine.threshold.cached_failure_threshold`.
     """
     x0 = valve.pilot.initial_clearance
     if clearances is None:
@@ -739,14 +800,13 @@ def measurement_table(
         else tuple(float(p) for p in supply_pressures_mpa)
     )
     currents = tuple(float(c) for c in currents_ma)
-    units = unit_parameter_draws(valve, n_unit, tolerance=tolerance, seed=seed)
+    tol = _tolerances(valve, tolerance)
+    units = unit_parameter_draws(valve, n_unit, tolerance=tol.relative, seed=seed)
     rows = []  # per valve (nominal first): readings per grid point
     for v in (valve, *units):
         rows.append([_read(v, float(x), currents, supplies) for x in grid])
-    thresholds = []
-    for readings in rows:
-        pulses = [readings[i0].pulse] + [r.pulse for r in readings[i0:]]
-        thresholds.append(_grid_threshold(grid[i0:], pulses))
+    nominal_threshold = cached_failure_threshold(valve).clearance
+    unit_thresholds = [fast_threshold(u)[0] for u in units]
 
     def build(
         kind: str, get: Any, cur: float | None, ps: float | None
@@ -781,10 +841,12 @@ def measurement_table(
         valve_type=valve.name,
         clearances=_frozen(grid),
         observables=tuple(obs),
-        unit_thresholds=_frozen(thresholds[1:]),
-        nominal_threshold=float(thresholds[0]),
+        unit_thresholds=_frozen(unit_thresholds),
+        nominal_threshold=float(nominal_threshold),
         rated_current_ma=rated_ma,
-        tolerance=float(tolerance),
+        tolerance=float(tol.relative),
         seed=int(seed),
-        unit_deviations=_frozen(_unit_deviations(n_unit, tolerance, seed)),
+        unit_deviations=_frozen(_unit_deviations(n_unit, tol, seed)),
+        parameters=tuple(tol.parameters),
+        unit_shape=tol.shape,
     )

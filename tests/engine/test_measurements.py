@@ -5,6 +5,7 @@ the refusal of kinds and conditions without a table."""
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ import pytest
 from engine.exceptions import InputRangeError
 from engine.measurements import (
     KINDS,
-    TOLERANCED_PARAMETERS,
+    TABLE_FORMAT,
     MeasurementTable,
     measure_unit,
     unit_parameter_draws,
@@ -20,6 +21,7 @@ from engine.measurements import (
 from engine.metrics import valve_static_metrics
 from engine.parameters import PAPER_VALVE
 from engine.threshold import cached_failure_threshold
+from engine.threshold_distribution import DEFAULT_SEED, draw_valves, fast_threshold
 from tests.engine._measurement_tables import small_table
 
 UM = 1e-6
@@ -78,26 +80,53 @@ def test_sensitivities_stated_in_model_md() -> None:
 
 def test_unit_thresholds_centre_on_eq_24() -> None:
     t = small_table()
-    # eq 24 on the grid (linear between nodes) against the full search
     assert t.nominal_threshold == pytest.approx(
-        cached_failure_threshold(PAPER_VALVE).clearance, abs=0.1 * UM
+        cached_failure_threshold(PAPER_VALVE).clearance, abs=1e-12
     )
     assert t.n_unit == 12
-    assert t.unit_deviations.shape == (12, len(TOLERANCED_PARAMETERS))
+    assert t.parameters == PAPER_VALVE.tolerances.parameters
+    assert t.unit_deviations.shape == (12, len(PAPER_VALVE.tolerances.parameters))
     assert np.all(np.abs(t.unit_deviations) <= 0.05)
     # +-5 % tolerances move the threshold by micrometres, not tenths
     assert 1.5 * UM < np.std(t.unit_thresholds) < 6 * UM
+    assert abs(np.mean(t.unit_thresholds) - t.nominal_threshold) < 3 * UM
+
+
+def test_units_are_the_threshold_distributions_unit_draws() -> None:
+    """The table's units are the first row of the type's threshold distribution
+    (same Sobol stream, tolerances and seed), applied to the calibrated values
+    instead of that row's calibration draw, and each unit's threshold is that
+    distribution's own eq 24 search."""
+    t = small_table()
+    row = draw_valves(PAPER_VALVE, 1, 12, DEFAULT_SEED)[0]
+    dev = np.asarray(t.unit_deviations)
+    for k, name in enumerate(t.parameters):
+        # units of a row share its calibration draw: their ratios are the
+        # ratios of their unit factors, whatever the base
+        got = np.array([_get(u, name) for u in row]) / _get(row[0], name)
+        assert got == pytest.approx((1 + dev[:, k]) / (1 + dev[0, k]), rel=1e-12)
+    units = unit_parameter_draws(PAPER_VALVE, 12)
+    for u, rel in zip(units[:2], dev[:2], strict=True):
+        for name, r in zip(t.parameters, rel, strict=True):
+            assert _get(u, name) == pytest.approx(_get(PAPER_VALVE, name) * (1 + r))
+    assert t.unit_thresholds[0] == pytest.approx(fast_threshold(units[0])[0], abs=1e-12)
+
+
+def _get(valve: Any, name: str) -> float:
+    comp, attr = name.split(".")
+    return float(getattr(getattr(valve, comp), attr))
 
 
 def test_unit_draws_are_within_tolerance() -> None:
     units = unit_parameter_draws(PAPER_VALVE, 8, tolerance=0.05, seed=3)
-    ratios = np.array([u.spool.spring_preload for u in units])
-    ratios /= PAPER_VALVE.spool.spring_preload
+    ratios = np.array([u.torque_motor.torque_constant for u in units])
+    ratios /= PAPER_VALVE.torque_motor.torque_constant
     assert np.all(np.abs(ratios - 1.0) <= 0.05 + 1e-12)
-    # Latin hypercube: one unit in each eighth of the range
+    # Sobol points: 8 units, one in each eighth of the range
     bins = np.floor((ratios - 0.95) / 0.1 * 8).astype(int)
     assert sorted(bins.tolist()) == list(range(8))
     assert units[0].pilot.initial_clearance == PAPER_VALVE.pilot.initial_clearance
+    assert units[0].spool.spring_preload == PAPER_VALVE.spool.spring_preload
 
 
 def test_round_trip_through_json() -> None:
@@ -110,6 +139,12 @@ def test_round_trip_through_json() -> None:
     assert float(e) == float(e0)
     with pytest.raises(InputRangeError, match="measurement_table"):
         MeasurementTable.from_dict({"valve_type": "x"})
+    assert t.to_dict()["format"] == TABLE_FORMAT == 2
+    # a table stored by the first version (no format, uniform units) still reads
+    old = {k: v for k, v in t.to_dict().items() if k not in ("format", "unit_shape")}
+    first = MeasurementTable.from_dict(old)
+    assert (first.format, first.unit_shape) == (1, "uniform")
+    assert first.unit_sd == pytest.approx(np.full(len(t.parameters), 0.05 / 3**0.5))
 
 
 def test_kinds_and_conditions_without_table_are_refused() -> None:
@@ -131,7 +166,7 @@ def test_kinds_and_conditions_without_table_are_refused() -> None:
 def test_values_outside_the_model_are_flagged_not_refused() -> None:
     t = small_table()
     assert t.in_range("brake_pressure_mpa", 19.0, current_ma=60.0)
-    assert not t.in_range("brake_pressure_mpa", 25.0, current_ma=60.0)
+    assert not t.in_range("brake_pressure_mpa", 30.0, current_ma=60.0)
     assert not t.in_range("dead_zone_ma", -1.0)
     assert t.in_range("clearance_um", 58.0)
     assert not t.in_range("clearance_um", 120.0)
