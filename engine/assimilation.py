@@ -80,7 +80,8 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
-_MAX_ADAPT = 3
+_MAX_ADAPT = 3  # per stage: on the pilot, then on all the draws
+_PILOT_MIN_ESS = 3.0  # a pilot weighed below this cannot fit a proposal
 
 
 @dataclass(frozen=True, slots=True)
@@ -962,7 +963,8 @@ def assimilate(
     kept from the prior, the defensive mixture), with weights prior/proposal
     times likelihood. The adaptation runs on a pilot, the first quarter of the
     Sobol points, and all draws are evaluated once its proposal will do (a
-    proposal fitted to collapsed pilot weights is refitted once first).
+    proposal fitted to collapsed pilot weights is refitted once first; a pilot
+    that cannot fit hands over to all the draws, adapted up to 3 more times).
     Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
     """
     pr = Prior() if prior is None else prior
@@ -1102,21 +1104,26 @@ def assimilate(
     m = n // 4 if moving and n >= 256 else n
     lat, loglik, state = evaluate(zx, zf, m)
     fitted_well = True  # the proposal (the prior) needs no fit
+    steps = 0  # adaptations on the current set of draws
     while True:
         lw = loglik + log_q[:m]
         w = np.exp(lw - lw.max())
         ess = _ess(w)
         enough = ess >= target * (m / n)
-        if m == n and (enough or adaptations >= _MAX_ADAPT or not moving):
+        if m == n and (enough or steps >= _MAX_ADAPT or not moving):
             break
-        go_full = m < n and (enough or adaptations >= _MAX_ADAPT)
-        if go_full and (fitted_well or adaptations >= _MAX_ADAPT):
-            m = n  # the proposal will do: evaluate all the draws
+        go_full = m < n and (enough or steps >= _MAX_ADAPT or ess < _PILOT_MIN_ESS)
+        if go_full and (fitted_well or not enough):
+            # the proposal will do, or the pilot cannot fit a better one (its
+            # weights collapsed): all the draws, adapted further on their own
+            m = n
+            steps = 0
             lat, loglik, state = evaluate(zx, zf, m)
             continue
         # refit: a pilot good enough but weighed by a proposal fitted to
         # collapsed weights is refitted once more before all draws are used
         fitted_well = enough
+        steps += 1
         adaptations += 1
         zs = np.vstack((zx[:m], zf[:m]))[active]
         wn = w / w.sum()
@@ -1141,6 +1148,7 @@ def assimilate(
         zx, zf = full[0], full[1]
         if go_full:
             m = n
+            steps = 0
         lat, loglik, state = evaluate(zx, zf, m)
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
