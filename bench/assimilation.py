@@ -25,7 +25,8 @@ measurements, default prior; (c) (b) with fleet learning (the population fitted
 from the measured valves' evidence is the prior of every valve).
 
 Run: ``.venv/bin/python bench/assimilation.py [n_valves]`` (default 1000; about
-two to four minutes on 2 shared cores).
+eight minutes on 2 shared cores, two to three with the truth cached: set
+VALVE_LIFE_BENCH_TRUTH to a .npz path).
 """
 
 from __future__ import annotations
