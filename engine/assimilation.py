@@ -715,36 +715,48 @@ class _Model:
         self.tab_off = (np.arange(t) * (size - 1))[:, None]
         self.node_off = (np.arange(t) * size)[:, None]
 
+    def set_exposure(self, at_stop: FloatArray) -> None:
+        """Keep each measurement's exposure per draw (stops x draws given): the
+        clearance of a reading is then ``x0 + k f exposure``, no gather per
+        evaluation."""
+        at = at_stop[self.stop] if self.count else np.zeros((0, at_stop.shape[1]))
+        self.at_gauss = at[self.gauss]
+        self.at_fail = at[self.fail]
+
     def evaluate(
-        self, x: FloatArray, z_th: FloatArray, th_offset: FloatArray
+        self, x0: FloatArray, kf: FloatArray, z_th: FloatArray, th_offset: FloatArray
     ) -> tuple[FloatArray, FloatArray, _State]:
         """Log-likelihood (draws), threshold draws, and the state
-        :meth:`leave_one_out` needs.
+        :meth:`leave_one_out` needs, for the first ``x0.size`` draws (initial
+        clearance ``x0``, ``kf`` = k times the factor).
 
         The unit's loadings enter by Woodbury with the draws on the last axis:
         for rank :math:`r`, :math:`B = I + A^T D^{-1} A` (r x r per draw) is
         factored by an unrolled Cholesky over whole arrays of draws, so the cost
         is a few dozen vector operations, not a loop over draws.
         """
-        n = x.shape[1]
+        n = x0.size
         g = self.gauss
         mg = g.size
         rk = self.rank
-        xs = x[self.stop] if self.count else np.zeros((0, n))
-        mean = xs[g] / MICROMETRE  # direct readings; tabulated ones below
+        nt = self.tab.size if self.has_table else 0
+        # clearance of the direct readings, in µm (tabulated ones below)
+        mean = self.at_gauss[:, :n] * (kf / MICROMETRE)
+        mean[nt:] += x0 / MICROMETRE
         dinv = np.empty((mg, n))
         dinv[:] = (self.sigma[g] ** -2)[:, None]
         logv = np.empty((mg, n))
         logv[:] = np.log(self.sigma[g] ** 2)[:, None]
         loads: list[FloatArray] = []
-        nt = self.tab.size if self.has_table else 0
         if nt:
             grid = self.grid
             assert grid is not None
             size = grid.size
-            pos = np.clip(xs[self.tab], grid[0], grid[-1])
-            pos -= grid[0]
-            pos *= 1.0 / (grid[1] - grid[0])
+            step = grid[1] - grid[0]
+            # position on the grid, in nodes
+            pos = self.at_gauss[:nt, :n] * (kf / step)
+            pos += (x0 - grid[0]) / step
+            np.clip(pos, 0.0, size - 1.0, out=pos)
             i = np.minimum(pos.astype(np.intp), size - 2)
             pos -= i
             flat = i + self.tab_off
@@ -791,11 +803,12 @@ class _Model:
             th_mean = self.th_mean + sum(tp * yp for tp, yp in zip(tl, y, strict=True))
             th_v = self.th_var + sum(tp * tp for tp in tl)
         th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
-        for j in self.fail:
+        xf = self.at_fail[:, :n] * kf + x0  # clearances of the bench verdicts
+        for r, j in enumerate(self.fail):
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll = ll + log_ndtr(sgn * (xs[j] - th) / eps)
-        return ll, th, _State(xs, th, e, dinv, w, low, y)
+            ll = ll + log_ndtr(sgn * (xf[r] - th) / eps)
+        return ll, th, _State(xf, th, e, dinv, w, low, y)
 
     def leave_one_out(self, s: _State) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Per measurement (measurements x draws): its leave-one-out
@@ -827,17 +840,17 @@ class _Model:
             ll_loo[g] = z
             alpha /= pjj
             pred[g] = self.values[g][:, None] - alpha
-        for j in self.fail:
+        for r, j in enumerate(self.fail):
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll_loo[j] = log_ndtr(sgn * (s.xs[j] - s.th) / eps)
-            pred[j] = ndtr((s.xs[j] - s.th) / eps)
+            ll_loo[j] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
+            pred[j] = ndtr((s.xf[r] - s.th) / eps)
         return ll_loo, stat, pred
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _State:
-    xs: FloatArray
+    xf: FloatArray
     th: FloatArray
     e: FloatArray
     dinv: FloatArray
@@ -1061,6 +1074,7 @@ def assimilate(
     sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
     typical = x0n + k * pr.erosion_factor_median * at_stop.mean(axis=1)
     model = _Model(checked, stops, table, st, typical)
+    model.set_exposure(at_stop)
     if table is None:
         if threshold is None:
             if valve is None:
@@ -1086,9 +1100,9 @@ def assimilate(
         # the first m draws (a pilot on a Sobol prefix, or all of them)
         x0 = x0n + sx * zx[:m]
         f = np.exp(mu_f + sf * zf[:m])
-        x = x0 + (k * f) * at_stop[:, :m]  # stops x draws
-        ll, th, state = model.evaluate(x, z_th[:m], th_offset[:m])
-        return np.vstack((x0, f, th, x[i_now])), ll, state
+        kf = k * f
+        ll, th, state = model.evaluate(x0, kf, z_th[:m], th_offset[:m])
+        return np.vstack((x0, f, th, x0 + kf * at_stop[i_now, :m])), ll, state
 
     used = model.used
     zx, zf = z_x0, z_f
