@@ -312,6 +312,36 @@ def test_measurements_through_the_table_inform_the_threshold() -> None:
     assert odd.remaining_p50 == pytest.approx(base.remaining_p50)
 
 
+def test_collapsed_pilot_hands_over_to_all_draws() -> None:
+    """A valve of the benchmark (bench/assimilation.py) whose teardown pulls
+    against its oil history and bench readings: the prior pilot's weights
+    collapse, and adapting on all the draws keeps the answer smooth (the pilot
+    alone left it at an ESS of 4)."""
+    readings = [
+        ("clearance_um", 55.2603, None),
+        ("dead_zone_ma", 3.7027, None),
+        ("brake_pressure_mpa", 19.215, 60.0),
+        ("brake_pressure_mpa", 9.0312, 30.0),
+        ("quiescent_flow_lpm", 0.5301, None),
+        ("rise_time_ms", 38.1549, None),
+        ("fall_time_ms", 42.8204, None),
+    ]
+    ms = [Measurement(k, v, 1984.0, current_ma=cur) for k, v, cur in readings]
+    p = assimilate(
+        PAPER_VALVE,
+        [500.0, 1000.0, 1500.0, 2000.0, 2500.0],
+        [7.0, 6.0, 6.0, 7.0, 5.0],
+        ms,
+        as_of_cycles=2603.9,
+        table=small_table(),
+    )
+    assert p.ess >= 500
+    assert p.adaptations >= 1
+    # the teardown is in tension with the rest, not flagged
+    assert 0.001 < p.checks[0].tail_probability < 0.05
+    assert not p.inconsistent_with_history
+
+
 def test_bad_input_is_refused() -> None:
     with pytest.raises(InputRangeError, match="no measurement tables"):
         _run([Measurement("dead_zone_ma", 3.2, 5000.0)], Prior())
