@@ -1054,8 +1054,10 @@ def assimilate(
         cov = (gz * (hw * hw / 3.0)) @ gz.T
         scale = max(float(np.max(np.diag(cov))), 1e-300)
         chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = mu[:, None] + chol @ z_early + g[:, first - 1 : first] * noise[0]
-        vals = np.maximum(vals, 0.0)
+        vals = chol @ z_early
+        vals += mu[:, None]
+        vals += g[:, first - 1 : first] * noise[0]
+        np.maximum(vals, 0.0, out=vals)
         for r, t_end in enumerate(early_stops):
             at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
         early_total = vals[-1]
