@@ -1,6 +1,7 @@
 """ORM models; importing this package registers every table on ``Base.metadata``."""
 
 from app.models.base import Base
+from app.models.measurement import Measurement
 from app.models.oil_sample import OilSample
 from app.models.records import (
     Aircraft,
@@ -22,6 +23,7 @@ __all__ = [
     "CounterReading",
     "FluidEvent",
     "Installation",
+    "Measurement",
     "OilSample",
     "ShopVisit",
     "Valve",

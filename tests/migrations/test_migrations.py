@@ -188,3 +188,66 @@ def test_0004_relevels_count_samples_and_adds_type_status(empty_db_url):
         assert levels()["S1"] == pytest.approx(6.321928094887363)
     finally:
         engine.dispose()
+
+
+def test_0005_measurements_up_and_down_with_data(empty_db_url):
+    """0004 with a valve and a sample -> 0005 (the valve and its sample kept, a
+    measurement stored) -> 0004 (the table gone, the rest kept) -> head."""
+    migrations.upgrade(empty_db_url, "0004_type_status_measured_levels")
+    engine = create_engine(normalise_url(empty_db_url), poolclass=pool.NullPool)
+    try:
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO valves (valve_id, valve_type,"
+                    " flight_cycles_at_install, initial_clearance_um, flight_cycles,"
+                    " revision, created_at, updated_at) VALUES ('V1', 'nfpsv-paper',"
+                    " 0, 50, 900, 3, CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+                )
+            )
+            conn.execute(
+                text(
+                    "INSERT INTO oil_samples (sample_id, valve_id, sampled_at,"
+                    " flight_cycles, contamination_standard, contamination_class,"
+                    " level, created_at) VALUES ('S1', 'V1', CURRENT_TIMESTAMP, 800,"
+                    " 'GJB420B', '6', 6.0, CURRENT_TIMESTAMP)"
+                )
+            )
+        migrations.upgrade(empty_db_url, "0005_measurements")
+        migrations.check(empty_db_url)
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO measurements (measurement_id, valve_id, kind, value,"
+                    " sigma, flight_cycles, measured_at, source, current_ma,"
+                    " in_model_range, created_at) VALUES ('M1', 'V1',"
+                    " 'brake_pressure_mpa', 20.5, 0.1, 900, CURRENT_TIMESTAMP,"
+                    " 'bite', 60.0, :t, CURRENT_TIMESTAMP)"
+                ),
+                {"t": True},
+            )
+            got = conn.execute(
+                text(
+                    "SELECT measurement_id, kind, value, current_ma, in_model_range"
+                    " FROM measurements"
+                )
+            ).all()
+            kept = (
+                conn.execute(text("SELECT valve_id, revision FROM valves")).all()
+                + conn.execute(text("SELECT sample_id, level FROM oil_samples")).all()
+            )
+        assert [tuple(r) for r in got] == [
+            ("M1", "brake_pressure_mpa", 20.5, 60.0, True)
+        ]
+        assert [tuple(r) for r in kept] == [("V1", 3), ("S1", 6.0)]
+        migrations.downgrade(empty_db_url, "0004_type_status_measured_levels")
+        assert "measurements" not in _tables(empty_db_url)
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT COUNT(*) FROM oil_samples")).scalar() == 1
+            assert conn.execute(text("SELECT COUNT(*) FROM valves")).scalar() == 1
+        migrations.upgrade(empty_db_url, "head")
+        migrations.check(empty_db_url)
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT COUNT(*) FROM measurements")).scalar() == 0
+    finally:
+        engine.dispose()
