@@ -18,6 +18,7 @@ from sqlalchemy.exc import SQLAlchemyError
 import app as app_package
 from app.api.routes import frequency as frequency_routes
 from app.api.routes import health, life, records, simulations, valve_types, valves
+from app.api.routes import measurements as measurement_routes
 from app.api.routes import plots as plot_routes
 from app.api.routes import ui as ui_routes
 from app.api.strict_query import STRICT_QUERY
@@ -73,6 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         life_service.type_tables,
         n_calibration=settings.type_calibration_draws,
         n_unit=settings.type_unit_draws,
+        n_measurement_units=settings.type_measurement_units,
     )
 
     @asynccontextmanager
@@ -121,6 +123,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.include_router(valves.router)
     application.include_router(life.router)
     application.include_router(records.router)
+    application.include_router(measurement_routes.router)
     application.include_router(frequency_routes.router)
     application.include_router(simulations.router)
     application.include_router(plot_routes.router)
@@ -179,6 +182,7 @@ def _add_batch_schema(application: FastAPI) -> None:
     """Put the models of the hand-parsed batch body into the OpenAPI components."""
     from pydantic.json_schema import models_json_schema
 
+    from app.api.routes.measurements import BODY_MODELS as MEASUREMENT_MODELS
     from app.api.routes.records import BODY_MODELS
     from app.api.routes.valves import BATCH_MODELS
 
@@ -189,7 +193,10 @@ def _add_batch_schema(application: FastAPI) -> None:
             return application.openapi_schema
         schema = original()
         _, defs = models_json_schema(
-            [(m, "validation") for m in (*BATCH_MODELS, *BODY_MODELS)],
+            [
+                (m, "validation")
+                for m in (*BATCH_MODELS, *BODY_MODELS, *MEASUREMENT_MODELS)
+            ],
             ref_template="#/components/schemas/{model}",
         )
         components = schema.setdefault("components", {}).setdefault("schemas", {})

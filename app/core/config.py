@@ -199,6 +199,15 @@ class Settings(BaseSettings):
         le=4096,
         description="Unit-to-unit draws per calibration draw of that distribution.",
     )
+    type_measurement_units: int = Field(
+        default=20,
+        ge=2,
+        le=1000,
+        description=(
+            "Perturbed units of a new valve type's measurement tables (issue 9; "
+            "each unit costs one simulation per clearance of the grid)."
+        ),
+    )
     type_lease_s: float = Field(
         default=30.0,
         gt=0,

@@ -19,6 +19,41 @@ class LedgerRow(BaseModel):
     erosion_um: float = Field(description="Erosion over the interval. [µm]")
 
 
+class Quantiles(BaseModel):
+    """5th, 50th and 95th percentiles."""
+
+    p05: float
+    p50: float
+    p95: float
+
+
+class MeasurementBasis(BaseModel):
+    """What the valve's measurements contribute (present when they weigh the
+    answer)."""
+
+    measurements: int = Field(description="Measurements that weigh the answer.")
+    erosion_factor: Quantiles = Field(
+        description="Posterior of the valve's erosion-rate factor. [1]"
+    )
+    prior: str = Field(description="The factor's prior: default or fleet.")
+    effective_sample_size: float = Field(
+        description="Kish effective sample size of the posterior's weights. [1]"
+    )
+    probability_failed: float = Field(
+        description="Posterior probability that the threshold is already reached."
+    )
+    measurements_out_of_model_range: list[str] = Field(
+        description="Ids of readings outside the model's range (kept, not used)."
+    )
+
+
+INCONSISTENT_DOC = (
+    "Present when measurements weigh the answer: true when a measurement's "
+    "leave-one-out posterior-predictive tail probability is below 0.001 (it "
+    "suggests another failure mode or a wrong sample)."
+)
+
+
 class ClearancePublic(BaseModel):
     """The nozzle-flapper clearance estimated from the oil-sample history."""
 
@@ -46,6 +81,19 @@ class ClearancePublic(BaseModel):
     )
     samples: int = Field(description="Samples used.")
     ledger: list[LedgerRow]
+    basis: MeasurementBasis | None = Field(
+        default=None,
+        description=(
+            "Present when measurements weigh the answer: the p05/p50/p95 are then "
+            "the posterior's given them."
+        ),
+    )
+    inconsistent_with_history: bool | None = Field(
+        default=None, description=INCONSISTENT_DOC
+    )
+    inconsistent_measurements: list[str] | None = Field(
+        default=None, description="Ids of the measurements flagged inconsistent."
+    )
 
 
 class Basis(BaseModel):
@@ -54,6 +102,30 @@ class Basis(BaseModel):
     samples: int
     last_sample_flight_cycles: int = Field(description="[flight cycles]")
     last_level: float = Field(description="[1]")
+    measurements: int | None = Field(
+        default=None,
+        description=(
+            "Measurements that weigh the answer (present only when some do: the "
+            "p05/p50/p95 are then the posterior's)."
+        ),
+    )
+    erosion_factor: Quantiles | None = Field(
+        default=None, description="Posterior of the valve's erosion-rate factor. [1]"
+    )
+    prior: str | None = Field(
+        default=None, description="The factor's prior: default or fleet."
+    )
+    effective_sample_size: float | None = Field(
+        default=None, description="Kish effective sample size of the weights. [1]"
+    )
+    probability_failed: float | None = Field(
+        default=None,
+        description="Posterior probability that the threshold is already reached.",
+    )
+    measurements_out_of_model_range: list[str] | None = Field(
+        default=None,
+        description="Ids of readings outside the model's range (kept, not used).",
+    )
 
 
 class ModelInfo(BaseModel):
@@ -94,6 +166,12 @@ class RemainingLifePublic(BaseModel):
     scenario: Scenario
     basis: Basis
     model: ModelInfo
+    inconsistent_with_history: bool | None = Field(
+        default=None, description=INCONSISTENT_DOC
+    )
+    inconsistent_measurements: list[str] | None = Field(
+        default=None, description="Ids of the measurements flagged inconsistent."
+    )
 
 
 class FleetEntry(BaseModel):

@@ -295,7 +295,7 @@ class HistoryEntry(BaseModel):
     kind: str = Field(
         description=(
             "installed, removed, shop_visit, oil_sample, system_oil_sample, "
-            "fluid_event or void"
+            "fluid_event, measurement or void"
         )
     )
     flight_cycles: int | None = Field(

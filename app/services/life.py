@@ -29,6 +29,7 @@ from app.core.errors import (
 )
 from app.models import OilSample, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
+from app.services import measurements as measurement_service
 from app.services import valve_history
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
@@ -103,13 +104,17 @@ def type_tables(
     vt: ValveType,
     n_calibration: int = engine_td.DEFAULT_N_CALIBRATION,
     n_unit: int = engine_td.DEFAULT_N_UNIT,
+    n_measurement_units: int | None = measurement_service.TABLE_UNITS,
 ) -> dict[str, Any]:
     """The slow per-type tables of a new type: the eq 24 threshold distribution
-    (``n_calibration x n_unit`` draws, tens of seconds), or a 422 naming why not.
+    (``n_calibration x n_unit`` draws, tens of seconds) and the measurement
+    models (``engine.measurements.measurement_table`` with
+    ``n_measurement_units`` units; None: left out), or a 422 naming why not.
 
     Computed in the background after ``POST /valve-types`` (a failure marks the
     type ``failed`` with the detail) and by ``scripts/generate_preset_tables.py``
-    for the presets.
+    for the presets. A type with a fixed threshold (ready at once) gets its
+    measurement tables on first use instead.
     """
     try:
         dist = engine_td.threshold_distribution(
@@ -121,7 +126,12 @@ def type_tables(
             f"computed: {exc}",
             [field_error(["type_id"], "threshold distribution not computable")],
         ) from None
-    return {DISTRIBUTION: dist.to_dict()}
+    out = {DISTRIBUTION: dist.to_dict()}
+    if n_measurement_units is not None and vt.wear.failure_threshold is None:
+        out[measurement_service.TABLE] = measurement_service.compute_table(
+            vt, n_measurement_units
+        )
+    return out
 
 
 def _unusable(vt: ValveType, why: str) -> UnprocessableInput:
@@ -489,14 +499,17 @@ def remaining_life(
     scenario: str = "hold",
     at_flight_cycles: int | None = None,
     as_known: bool = False,
+    use_measurements: bool = True,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/remaining-life``.
 
     ``session``: the caller's read session, or None to read through a pooled
     connection of its own (the route's hot path). ``as_known``: only the
-    samples and events at or before ``at_flight_cycles``.
+    samples and events at or before ``at_flight_cycles``. ``use_measurements``:
+    the posterior given the valve's measurements (``hold`` only), when it has
+    any; False gives the oil-only answer.
     """
-    tail = (scenario, at_flight_cycles, as_known)
+    tail = (scenario, at_flight_cycles, as_known, use_measurements)
     if session is None:
         # Hot path: one primary-key read decides whether the memoised answer for
         # this revision stands.
@@ -512,12 +525,18 @@ def remaining_life(
         if hit is not None:
             return hit
         records = _load_records(conn, valve)
+        readings = (
+            measurement_service.load(conn, valve_id)
+            if use_measurements and scenario == "hold"
+            else []
+        )
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     dist = _distribution(state, vt, h, as_of, scenario, th, k)
+    post = _posterior(state, vt, h, records, readings, as_of, th, k)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -550,8 +569,62 @@ def remaining_life(
         },
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
+    if post is not None:
+        p = post.posterior
+        answer["remaining_flight_cycles_p05"] = _cycles(p.remaining_p05)
+        answer["remaining_flight_cycles_p50"] = _cycles(p.remaining_p50)
+        answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
+        answer["basis"].update(post.basis())
+        answer.update(post.flags())
     state.answers.put(key, answer)
     return answer
+
+
+def _posterior(
+    state: ServiceState,
+    vt: ValveType,
+    h: _History,
+    records: valve_history.ValveRecords,
+    readings: list[measurement_service.Stored],
+    as_of: int,
+    th: float,
+    k: float,
+) -> measurement_service.ValvePosterior | None:
+    """The valve's posterior given its measurements (None without any in range
+    in the answer's stretch: the oil-only answer stands)."""
+    if not readings:
+        return None
+    _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
+    threshold: Any = th if distribution is None else distribution.draws
+    return measurement_service.posterior(
+        state, vt, h, records, readings, as_of, threshold, k
+    )
+
+
+MEASUREMENT_KEYS = {
+    "inconsistent_with_history": True,
+    "inconsistent_measurements": True,
+    "basis": {
+        "measurements",
+        "erosion_factor",
+        "prior",
+        "effective_sample_size",
+        "probability_failed",
+        "measurements_out_of_model_range",
+    },
+}
+"""Fields an answer has only when measurements weigh it (left out otherwise, so
+the answer of a valve without measurements is the same as before)."""
+
+
+def _dump(model: Any, answer: dict[str, Any]) -> bytes:
+    exclude: Any = None
+    if "inconsistent_with_history" not in answer:
+        exclude = dict(MEASUREMENT_KEYS)
+        if model is ClearancePublic:
+            exclude["basis"] = True
+    data: bytes = model.model_validate(answer).model_dump_json(exclude=exclude).encode()
+    return data
 
 
 def remaining_life_json(
@@ -561,6 +634,7 @@ def remaining_life_json(
     scenario: str = "hold",
     at_flight_cycles: int | None = None,
     as_known: bool = False,
+    use_measurements: bool = True,
 ) -> bytes:
     """The remaining-life answer as JSON bytes, memoised per valve revision.
 
@@ -579,6 +653,7 @@ def remaining_life_json(
         scenario,
         at_flight_cycles,
         as_known,
+        use_measurements,
     )
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
@@ -590,8 +665,9 @@ def remaining_life_json(
         scenario=scenario,
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
+        use_measurements=use_measurements,
     )
-    data = RemainingLifePublic.model_validate(answer).model_dump_json().encode()
+    data = _dump(RemainingLifePublic, answer)
     state.answers.put(key, data)
     return data
 
@@ -603,16 +679,25 @@ def clearance(
     *,
     at_flight_cycles: int | None = None,
     as_known: bool = False,
+    use_measurements: bool = True,
 ) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/clearance`` (``session`` and ``as_known`` as for
-    remaining life)."""
+    """``GET /valves/{valve_id}/clearance`` (``session``, ``as_known`` and
+    ``use_measurements`` as for remaining life)."""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
+        key = (
+            "clearance",
+            valve_id,
+            valve.revision,
+            at_flight_cycles,
+            as_known,
+            use_measurements,
+        )
         hit = state.answers.get(key)
         if hit is not None:
             return hit
         records = _load_records(conn, valve)
+        readings = measurement_service.load(conn, valve_id) if use_measurements else []
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
@@ -631,6 +716,7 @@ def clearance(
             level_steps=h.level_steps or None,
         )
     dist = _distribution(state, vt, h, as_of, "hold", th, k)
+    post = _posterior(state, vt, h, records, readings, as_of, th, k)
     ledger = est.ledger
     answer = {
         "valve_id": valve_id,
@@ -669,6 +755,13 @@ def clearance(
             )
         ],
     }
+    if post is not None:
+        p = post.posterior
+        answer["clearance_p05_um"] = p.clearance_p05 / MICROMETRE
+        answer["clearance_p50_um"] = p.clearance_p50 / MICROMETRE
+        answer["clearance_p95_um"] = p.clearance_p95 / MICROMETRE
+        answer["basis"] = post.basis()
+        answer.update(post.flags())
     if len(answer["ledger"]) <= LEDGER_MEMO_MAX:
         state.answers.put(key, answer)
     return answer
@@ -686,6 +779,7 @@ def clearance_json(
     *,
     at_flight_cycles: int | None = None,
     as_known: bool = False,
+    use_measurements: bool = True,
 ) -> bytes:
     """The clearance answer as JSON bytes, memoised per valve revision.
 
@@ -699,7 +793,14 @@ def clearance_json(
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
         )
-    key = ("clearance-json", valve_id, revision, at_flight_cycles, as_known)
+    key = (
+        "clearance-json",
+        valve_id,
+        revision,
+        at_flight_cycles,
+        as_known,
+        use_measurements,
+    )
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
         return hit
@@ -711,8 +812,9 @@ def clearance_json(
             valve_id,
             at_flight_cycles=at_flight_cycles,
             as_known=as_known,
+            use_measurements=use_measurements,
         )
-        data = ClearancePublic.model_validate(answer).model_dump_json().encode()
+        data = _dump(ClearancePublic, answer)
         state.answers.put(key, data)
         return data
 
@@ -898,7 +1000,10 @@ def fleet(
             )
     for v in singles:
         try:
-            one = remaining_life(state, None, v.valve_id, scenario=scenario)
+            # the ranking reads the deterministic fields only (oil only)
+            one = remaining_life(
+                state, None, v.valve_id, scenario=scenario, use_measurements=False
+            )
         except NoSamples:
             without += 1
             continue

@@ -10,6 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import AircraftOilSample, FluidEvent, Installation, OilSample, ShopVisit
+from app.services.measurements import timeline_entries as measurement_entries
 from app.services.records import _load_valve
 
 
@@ -185,6 +186,7 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     void_reason=e.void_reason,
                 )
             )
+    out.extend(measurement_entries(session, valve_id))
     # At one count: a removal, then a shop visit, then the next installation,
     # then the samples and events, then the voids.
     order = {
@@ -194,6 +196,7 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
         "oil_sample": 3,
         "system_oil_sample": 3,
         "fluid_event": 3,
+        "measurement": 3,
         "void": 4,
     }
     out.sort(

@@ -46,6 +46,16 @@ AsKnown = Query(
 )
 
 
+UseMeasurements = Query(
+    default=True,
+    description=(
+        "true (default): when the valve has measurements, the p05/p50/p95 are the "
+        "posterior given them (basis.measurements says how many); false: the "
+        "oil-only answer."
+    ),
+)
+
+
 def FilterText(description: str) -> Any:
     """An optional exact-match text filter of the query string."""
     return Query(
@@ -68,11 +78,17 @@ def clearance(
     valve_id: str = ValveId,
     at_flight_cycles: int | None = AtCycles,
     as_known: bool = AsKnown,
+    use_measurements: bool = UseMeasurements,
 ) -> Any:
     """Erosion integrated exactly over the samples, with the ledger per interval
-    and Monte Carlo quantiles. 409 when the valve has no samples."""
+    and Monte Carlo quantiles (the posterior's given the valve's measurements,
+    when it has any). 409 when the valve has no samples."""
     data = life.clearance_json(
-        state, valve_id, at_flight_cycles=at_flight_cycles, as_known=as_known
+        state,
+        valve_id,
+        at_flight_cycles=at_flight_cycles,
+        as_known=as_known,
+        use_measurements=use_measurements,
     )
     return Response(content=data, media_type="application/json")
 
@@ -95,14 +111,17 @@ def remaining_life(
     ),
     at_flight_cycles: int | None = AtCycles,
     as_known: bool = AsKnown,
+    use_measurements: bool = UseMeasurements,
 ) -> Any:
-    """Deterministic answer plus p05/p50/p95. 409 when the valve has no samples."""
+    """Deterministic answer plus p05/p50/p95 (with measurements and ``hold``: the
+    posterior's given them). 409 when the valve has no samples."""
     data = life.remaining_life_json(
         state,
         valve_id,
         scenario=scenario,
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
+        use_measurements=use_measurements,
     )
     return Response(content=data, media_type="application/json")
 
