@@ -542,6 +542,11 @@ def remaining_life(
     failure_at = as_of + remaining
     if det.failed:
         failure_at = _crossing_count(h, as_of, th, k)
+    det_basis = {
+        "samples": det.samples,
+        "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
+        "last_level": det.last_level,
+    }
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
@@ -562,11 +567,7 @@ def remaining_life(
         "failed": bool(det.failed),
         "health": float(det.health),
         "scenario": scenario,
-        "basis": {
-            "samples": det.samples,
-            "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
-            "last_level": det.last_level,
-        },
+        "basis": det_basis,
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
     if post is not None:
@@ -574,7 +575,7 @@ def remaining_life(
         answer["remaining_flight_cycles_p05"] = _cycles(p.remaining_p05)
         answer["remaining_flight_cycles_p50"] = _cycles(p.remaining_p50)
         answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
-        answer["basis"].update(post.basis())
+        answer["basis"] = {**det_basis, **post.basis()}
         answer.update(post.flags())
     state.answers.put(key, answer)
     return answer

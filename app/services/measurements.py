@@ -426,11 +426,11 @@ def ingest(
             ):
                 types[vid] = type_id
     for p in unique:
-        type_id = types.get(p.valve_id)
-        if type_id is None:
+        found = types.get(p.valve_id)
+        if found is None:
             raise _unknown_valve(p)
-        vt = state.types.resolve(None, type_id)
-        _check_against_table(p, table_of(state, type_id, vt))
+        vt = state.types.resolve(None, found)
+        _check_against_table(p, table_of(state, found, vt))
     for attempt in range(3):
         try:
             created = _store(state, unique, who)

@@ -282,7 +282,9 @@ def test_erosion_rate(client):
 
 
 def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
-    client = make_client(type_calibration_draws=4, type_unit_draws=2)
+    client = make_client(
+        type_calibration_draws=4, type_unit_draws=2, type_measurement_units=2
+    )
     body = {
         "type_id": "tight-overlap",
         "base_type": "nfpsv-paper",

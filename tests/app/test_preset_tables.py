@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from app.services import valve_types
+from app.services import measurements, valve_types
 from engine import duty, parameters
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,7 +57,13 @@ def test_every_preset_ships_its_tables_under_its_current_key() -> None:
     tables = valve_types.shipped_tables()
     for vt in parameters.PRESETS.values():
         derived = tables[valve_types.parameter_key(vt)]
-        expected = {"threshold", "rate6", "rate_table", valve_types.DISTRIBUTION}
+        expected = {
+            "threshold",
+            "rate6",
+            "rate_table",
+            valve_types.DISTRIBUTION,
+            measurements.TABLE,
+        }
         if duty.uses_duty_model(vt):  # per-nozzle erosion or a duty of segments
             expected.add("duty_table")
         assert set(derived) == expected
@@ -77,6 +83,7 @@ def test_a_new_install_reads_the_shipped_tables_without_computing(
 
     for name in ("_compute_threshold", "_compute_rate6", "_compute_rate_table"):
         monkeypatch.setattr(life, name, no_compute)
+    monkeypatch.setattr(measurements, "compute_table", no_compute)
     client = make_client()
     for preset in parameters.PRESETS:
         th = client.get(f"/valve-types/{preset}/threshold")
@@ -103,6 +110,21 @@ def test_a_new_install_reads_the_shipped_tables_without_computing(
     )
     assert r.status_code == 201, r.text
     assert client.get("/valves/N-1/remaining-life").status_code == 200
+    # a bench reading is checked against the shipped measurement table
+    r = client.post(
+        "/valves/N-1/measurements",
+        json={
+            "measurement_id": "N-M1",
+            "kind": "dead_zone_ma",
+            "value": 3.2,
+            "flight_cycles": 0,
+            "measured_at": "2026-01-10T10:00:00Z",
+            "source": "bench",
+        },
+    )
+    assert r.status_code == 201, r.text
+    rl = client.get("/valves/N-1/remaining-life").json()
+    assert rl["basis"]["measurements"] == 1
     # the Monte Carlo draws the shipped threshold distribution
     types = client.app.state.service.types
     dist = types.distribution("nfpsv-paper", parameters.PAPER_VALVE)

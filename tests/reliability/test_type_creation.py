@@ -21,6 +21,7 @@ from tests.reliability.conftest import AUTH
 ENV = {
     "VALVE_LIFE_TYPE_CALIBRATION_DRAWS": "4",
     "VALVE_LIFE_TYPE_UNIT_DRAWS": "4",
+    "VALVE_LIFE_TYPE_MEASUREMENT_UNITS": "2",
     "VALVE_LIFE_TYPE_LEASE_S": "3",
 }
 BODY = {
