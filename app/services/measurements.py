@@ -59,7 +59,7 @@ from app.services.valve_history import History, ValveRecords
 from app.services.valve_types import parameter_key
 from engine import measurements as engine_measurements
 from engine.assimilation import Measurement as EngineMeasurement
-from engine.assimilation import Posterior, assimilate
+from engine.assimilation import Posterior, Prior, assimilate
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
 from engine.parameters import ValveType
@@ -786,12 +786,42 @@ def _in_stretch(
     ]
 
 
-def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str]]:
-    """The samples up to ``as_of``; a later sample (hindsight) is replaced by the
-    path's level at ``as_of`` (linear between samples, as the history's)."""
+STEP_WIDTH = 0.5
+"""Cycles over which a level step is ramped in the posterior's path. [flight cycles]"""
+
+
+def _with_steps(h: History) -> tuple[list[float], list[float], list[str]]:
+    """The samples with each level step (a fluid event, a move) as the history
+    integrates it: the level before holds to the step, the next sample's level
+    from it. The assimilation interpolates between samples, so the step becomes
+    two path points (the level before at ``step - 0.5``, the level after at the
+    step), unless a sample (an event's class after) is at the step already."""
     cycles = [float(c) for c in h.cycles]
     levels = list(h.levels)
     ids = list(h.ids)
+    for step in sorted(h.level_steps):
+        s = float(step)
+        j = int(np.searchsorted(cycles, s))  # first sample at or after the step
+        if j == 0 or j >= len(cycles):
+            continue  # before the first sample or after the last: held anyway
+        before, after = levels[j - 1], levels[j]
+        if s - STEP_WIDTH <= cycles[j - 1]:
+            continue
+        add = [(s - STEP_WIDTH, before, f"{ids[j - 1]} (held to {step})")]
+        if cycles[j] != s:
+            add.append((s, after, f"{ids[j]} (held back to {step})"))
+        for k, (c, lv, name) in enumerate(add):
+            cycles.insert(j + k, c)
+            levels.insert(j + k, lv)
+            ids.insert(j + k, name)
+    return cycles, levels, ids
+
+
+def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str]]:
+    """The samples up to ``as_of`` (level steps as :func:`_with_steps`); a later
+    sample (hindsight) is replaced by the path's level at ``as_of`` (linear
+    between samples, as the history's)."""
+    cycles, levels, ids = _with_steps(h)
     if not cycles or cycles[-1] <= as_of:
         return cycles, levels, ids
     keep = [i for i, c in enumerate(cycles) if c <= as_of]
@@ -807,6 +837,13 @@ def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str
         out_l.append(level)
         out_i.append(f"{ids[j + 1]} (level at {as_of})")
     return out_c, out_l, out_i
+
+
+def prior_for(state: ServiceState, type_id: str) -> Prior:
+    """The prior of a valve of the type: the model's default (``source``
+    ``"default"``) until the type's fleet population is learned (issue 9 item 4:
+    the hook where the fleet prior goes)."""
+    return Prior()
 
 
 @dataclass(frozen=True, slots=True)
@@ -850,13 +887,15 @@ def posterior(
     as_of: int,
     threshold: float | np.ndarray,
     depth_per_cycle: float,
+    prior: Prior | None = None,
 ) -> ValvePosterior | None:
     """The valve's posterior at ``as_of`` given its readings, or None when no
     reading of its stretch is within its model's range (the oil-only answer
     then stands unchanged).
 
     ``threshold``: the type's threshold, or its distribution's draws [m];
-    ``depth_per_cycle``: the valve's k at level 6 [m].
+    ``depth_per_cycle``: the valve's k at level 6 [m]; ``prior``: the factor's
+    prior (default: the model's, :func:`prior_for`).
     """
     chosen = _in_stretch(readings, valve_records, as_of)
     if not any(m.in_model_range for m in chosen):
@@ -888,6 +927,7 @@ def posterior(
             threshold=threshold,
             depth_per_cycle=depth_per_cycle,
             table=table,
+            prior=prior_for(state, type_id) if prior is None else prior,
             sample_ids=ids,
         )
     inconsistent = [

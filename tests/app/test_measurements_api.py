@@ -380,3 +380,29 @@ def test_roles_shop_every_source_records_bite_only(make_client):
         ).status_code
         == 201
     )
+
+
+def test_the_posteriors_path_keeps_level_steps_and_cuts_at_the_count() -> None:
+    """A step at 1500 (between samples at 1000 and 2000): level 6 held to it, 9
+    from it; a hindsight answer at 2500 (a sample at 3000) ends at the path's level
+    there."""
+    from app.services.valve_history import History
+
+    h = History(
+        valve=None,
+        cycles=[0, 1000, 2000, 3000],
+        levels=[6.0, 6.0, 9.0, 7.0],
+        ids=["a", "b", "c", "d"],
+        install_cycles=0,
+        initial_clearance_um=50.0,
+        latest=3000,
+        level_steps=[1500],
+    )
+    c, lv, ids = service._path_to(h, 2500)
+    assert c == [0.0, 1000.0, 1499.5, 1500.0, 2000.0, 2500.0]
+    assert lv == [6.0, 6.0, 6.0, 9.0, 9.0, 8.0]
+    assert ids[2:4] == ["b (held to 1500)", "c (held back to 1500)"]
+    assert ids[-1] == "d (level at 2500)"
+    # the whole path, and no step past the last sample
+    h.level_steps = [1500, 3500]
+    assert service._path_to(h, 3000)[0] == [0.0, 1000.0, 1499.5, 1500.0, 2000.0, 3000.0]
