@@ -596,7 +596,7 @@ def _posterior(
     if not readings:
         return None
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
-    threshold: Any = th if distribution is None else distribution.draws
+    threshold: Any = th if distribution is None else distribution.draws.ravel()
     return measurement_service.posterior(
         state, vt, h, records, readings, as_of, threshold, k
     )

@@ -42,6 +42,18 @@ def _sample(sample_id: str, cycles: int, **fields: Any) -> dict[str, Any]:
 
 # One valid request per write route: with the key it succeeds, so a 401 without
 # it is the key's doing alone. (path, JSON body or CSV text, content type)
+def _measurement(mid: str, **extra: Any) -> dict[str, Any]:
+    return {
+        "measurement_id": mid,
+        "kind": "clearance_um",
+        "value": 50.5,
+        "flight_cycles": 0,
+        "measured_at": TS,
+        "source": "inspection",
+        **extra,
+    }
+
+
 WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
     ("POST", "/valves"): ("/valves", {"valve_id": "NEW-1"}, "json"),
     ("PATCH", "/valves/{valve_id}"): (
@@ -124,6 +136,22 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
     ("POST", "/valves/{valve_id}/shop-visits"): (
         "/valves/AUTH-1/shop-visits",
         {"visit_id": "AUTH-SV1", "performed_at": TS, "work": "inspection"},
+        "json",
+    ),
+    # Measurements (issue 9); the batch (sent first) stores AUTH-M1, then voided.
+    ("POST", "/measurements/batch"): (
+        "/measurements/batch",
+        {"measurements": [_measurement("AUTH-M1", valve_id="AUTH-1")]},
+        "json",
+    ),
+    ("POST", "/measurements/{measurement_id}/void"): (
+        "/measurements/AUTH-M1/void",
+        {"reason": "wrong valve"},
+        "json",
+    ),
+    ("POST", "/valves/{valve_id}/measurements"): (
+        "/valves/AUTH-1/measurements",
+        _measurement("AUTH-M2"),
         "json",
     ),
 }
