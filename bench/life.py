@@ -1,9 +1,12 @@
 """Benchmark of the remaining-life engine (issue 3's performance targets).
 
 Prints
-1. the median time of one remaining-life answer with the default Monte Carlo
-   draws (512 scrambled Sobol points) for a valve with 1000 oil samples
-   (target <= 1 ms, issue 10), with the machine's load average;
+1. the time of one remaining-life answer with the default Monte Carlo draws
+   (512 scrambled Sobol points) for a valve with 1000 oil samples (target
+   <= 1 ms median, issue 10), wall-clock and CPU (``time.process_time``), min
+   and median of 1000 calls, without and with a threshold distribution (the
+   service's call), with the machine's load average (the machine is shared:
+   the CPU time and the minimum are the steadier figures);
 2. the median time to rank a fleet of 10,000 valves x 20 samples by remaining
    cycles, vectorised (target <= 1 s), and its peak traced memory (target
    <= 500 MB, measured with tracemalloc, which sees numpy's buffers), and the
@@ -17,19 +20,24 @@ Run: ``.venv/bin/python bench/life.py``
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import statistics
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
 from engine.fleet import fleet_remaining_life
 from engine.forecast import Forecast
-from engine.life import failure_threshold_clearance
+from engine.life import failure_threshold_clearance, valve_depth_per_cycle
 from engine.parameters import PAPER_VALVE
+from engine.threshold_distribution import ThresholdDistribution
 from engine.uncertainty import remaining_life_distribution
+
+TABLES = Path(__file__).resolve().parents[1] / "app" / "data" / "preset_tables.json"
 
 
 def history(
@@ -43,13 +51,23 @@ def history(
 
 def median_ms(fn, repeat: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     """Median wall-clock and CPU time of ``fn`` over ``repeat`` calls. [ms]"""
+    wall, cpu = timings_ms(fn, repeat)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def timings_ms(fn, repeat: int) -> tuple[list[float], list[float]]:  # type: ignore[no-untyped-def]
+    """Wall-clock and CPU time of each of ``repeat`` calls of ``fn``. [ms]"""
     wall, cpu = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
+    return wall, cpu
+
+
+def _min_median(values: list[float]) -> str:
+    return f"min {min(values):.3f} / median {statistics.median(values):.3f} ms"
 
 
 def main() -> None:
@@ -69,13 +87,39 @@ def main() -> None:
         remaining_life_distribution(valve, c1, l1, as_of_cycles=float(c1[-1]) + 100)
 
     d = remaining_life_distribution(valve, c1, l1, as_of_cycles=float(c1[-1]) + 100)
-    ms, cpu = median_ms(single, 300)
+    wall, cpu = timings_ms(single, 1000)
     print(
-        f"remaining life, 1000 samples, {d.uncertainty.draws} Sobol draws: median "
-        f"{ms:.2f} ms wall, {cpu:.2f} ms CPU (target <= 1 ms); p05/p50/p95 = "
-        f"{d.remaining_p05:.0f}/"
+        f"remaining life, 1000 samples, {d.uncertainty.draws} Sobol draws "
+        f"(target <= 1 ms median), 1000 calls: wall {_min_median(wall)}, "
+        f"CPU {_min_median(cpu)}; p05/p50/p95 = {d.remaining_p05:.0f}/"
         f"{d.remaining_p50:.0f}/{d.remaining_p95:.0f} cycles, deterministic "
         f"{d.deterministic.remaining_flight_cycles}"
+    )
+    # as the service calls it: the type's shipped threshold distribution, a
+    # threshold and depth per cycle from the type's tables
+    shipped = json.loads(TABLES.read_text(encoding="utf-8"))
+    dist = ThresholdDistribution.from_dict(
+        shipped["presets"]["nfpsv-paper"]["derived"]["threshold_distribution"]
+    )
+    k = valve_depth_per_cycle(valve)
+
+    def service_like() -> None:
+        remaining_life_distribution(
+            valve,
+            c1,
+            l1,
+            as_of_cycles=float(c1[-1]) + 100,
+            threshold=threshold,
+            depth_per_cycle=k,
+            threshold_distribution=dist,
+        )
+
+    service_like()
+    wall, cpu = timings_ms(service_like, 1000)
+    print(
+        f"  the same with the shipped threshold distribution "
+        f"({dist.draws.shape[0]} x {dist.draws.shape[1]}), as the service calls it: "
+        f"wall {_min_median(wall)}, CPU {_min_median(cpu)}"
     )
 
     n_valves, per = 10_000, 20

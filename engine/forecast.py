@@ -21,7 +21,6 @@ from engine.exceptions import InputRangeError
 from engine.history import (
     OilHistory,
     _clip,
-    _concat,
     _known_segments,
     _make,
     _Segments,
@@ -230,9 +229,8 @@ def _paths(
     does not hold its level for the past while the forecast starts higher); under
     ``hold`` this is the last level held, as in :func:`engine.history._past`.
     """
-    known = _known_segments(h)
     scen = _scenario_segments(h, scenario, period, future_cycles, future_levels)
-    path = _concat([known, scen])
+    path = _known_segments(h, scen)
     return _clip(path, h.install_cycles, as_of), _clip(path, as_of, math.inf)
 
 
@@ -241,18 +239,22 @@ def _crossing(
     needed: FloatArray,
     noise: FloatArray | None,
     first: int = 0,
+    levels: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Cycles along ``future`` until the exposure reaches ``needed`` (per draw).
 
-    Levels are laid out segments x draws (``noise`` is samples x draws).
+    Levels are laid out segments x draws (``noise`` is samples x draws);
+    ``levels``: ``future.levels(noise, first)`` when the caller has it already.
     """
-    a, b = future.levels(noise, first)
+    a, b = future.levels(noise, first) if levels is None else levels
     draws = needed.shape[0]
     if a.ndim == 1:
         a = a[:, None]
         b = b[:, None]
-    a = np.broadcast_to(a, (a.shape[0], draws))
-    b = np.broadcast_to(b, (b.shape[0], draws))
+    if a.shape[1] != draws:
+        a = np.broadcast_to(a, (a.shape[0], draws))
+    if b.shape[1] != draws:
+        b = np.broadcast_to(b, (b.shape[0], draws))
     length = future.length
     finite = length[:-1]
     if finite.size:

@@ -285,10 +285,10 @@ def _make(
     )
 
 
-def _known_segments(h: OilHistory) -> _Segments:
+def _known_segments(h: OilHistory, then: _Segments | None = None) -> _Segments:
     """Install -> first sample (first level held), then sample to sample (linear;
     an interval with a level step holds its two ends' levels either side of the
-    first step in it)."""
+    first step in it); ``then``: segments to append (one concatenation)."""
     c, lv = h.cycles, h.levels
     m = c.size
     idx = np.arange(m - 1, dtype=np.intp)
@@ -298,7 +298,8 @@ def _known_segments(h: OilHistory) -> _Segments:
         s = np.where(has, h.level_steps[np.minimum(pos, h.level_steps.size - 1)], 0.0)
         split = has & (s <= c[1:])
         if split.any():
-            return _stepped_segments(h, split, s)
+            stepped = _stepped_segments(h, split, s)
+            return stepped if then is None else _concat([stepped, then])
     pre = _make(
         [h.install_cycles],
         [c[0] - h.install_cycles],
@@ -319,7 +320,7 @@ def _known_segments(h: OilHistory) -> _Segments:
         np.zeros(m - 1),
         np.ones(m - 1),
     )
-    return _concat([pre, between])
+    return _concat([pre, between] if then is None else [pre, between, then])
 
 
 def _stepped_segments(
@@ -360,21 +361,33 @@ def _clip(seg: _Segments, lo: float, hi: float) -> _Segments:
     s = np.maximum(seg.start, lo)
     e = np.minimum(end, hi)
     keep = e > s
-    start, length, s, e = seg.start[keep], seg.length[keep], s[keep], e[keep]
-    fs0, fe0 = seg.fs[keep], seg.fe[keep]
-    bounded = np.isfinite(length)
-    span = np.where(bounded, length, 1.0)
-    frac_s = np.where(bounded, np.clip((s - start) / span, 0.0, 1.0), 0.0)
-    frac_e = np.where(bounded, np.clip((e - start) / span, 0.0, 1.0), 0.0)
+    # this runs on every answer: index only when something is dropped, and
+    # np.where / np.clip written out (the same values, fewer passes)
+    if keep.all():
+        start, length, fs0, fe0 = seg.start, seg.length, seg.fs, seg.fe
+        base_a, base_b, ia, ib = seg.base_a, seg.base_b, seg.ia, seg.ib
+    else:
+        k = np.flatnonzero(keep)
+        start, length, s, e = seg.start[k], seg.length[k], s[k], e[k]
+        fs0, fe0 = seg.fs[k], seg.fe[k]
+        base_a, base_b, ia, ib = seg.base_a[k], seg.base_b[k], seg.ia[k], seg.ib[k]
+    open_ended = np.flatnonzero(~np.isfinite(length))
+    span = length.copy()
+    span[open_ended] = 1.0
+    frac_s = np.minimum(np.maximum((s - start) / span, 0.0), 1.0)
+    frac_s[open_ended] = 0.0
+    frac_e = np.minimum(np.maximum((e - start) / span, 0.0), 1.0)
+    frac_e[open_ended] = 0.0
+    dfs = fe0 - fs0
     return _Segments(
         s,
         e - s,
-        seg.base_a[keep],
-        seg.base_b[keep],
-        seg.ia[keep],
-        seg.ib[keep],
-        fs0 + (fe0 - fs0) * frac_s,
-        fs0 + (fe0 - fs0) * frac_e,
+        base_a,
+        base_b,
+        ia,
+        ib,
+        fs0 + dfs * frac_s,
+        fs0 + dfs * frac_e,
     )
 
 

@@ -76,8 +76,10 @@ def _phi(y: FloatArray) -> FloatArray:
     y = np.asarray(y, dtype=np.float64)
     out = np.expm1(y)
     zero = y == 0.0
-    np.divide(out, y, out=out, where=~zero)
-    out[zero] = 1.0
+    # divide by 1 where y is 0 (expm1(0) = 0), then set those to 1: the same
+    # values as a masked divide, faster (the Monte Carlo calls this per answer)
+    np.divide(out, np.where(zero, 1.0, y), out=out)
+    np.copyto(out, 1.0, where=zero)
     return out
 
 

@@ -480,7 +480,8 @@ def health_index(
     positive = th > x0
     span = np.where(positive, th - x0, 1.0)
     h = np.where(positive, (th - x) / span, np.where(x < th, 1.0, 0.0))
-    return np.asarray(np.clip(h, 0.0, 1.0))
+    # np.clip(h, 0, 1), without its Python wrapper (on every Monte Carlo answer)
+    return np.asarray(np.minimum(np.maximum(h, 0.0), 1.0))
 
 
 def threshold_met(

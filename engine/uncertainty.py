@@ -299,14 +299,18 @@ class _Draws:
     """The standard draws of one seed and count (read-only arrays).
 
     ``z_factor``, ``z_early``: standard normals; ``u_calibration``, ``u_unit``:
-    uniforms on (0, 1); ``errors``: :math:`1 - 2u` on (-1, 1), one column per
-    sample counted back from the latest (``SOBOL_SAMPLES`` columns)."""
+    uniforms on (0, 1); ``z_threshold``: the normal quantiles of
+    ``u_calibration`` (the threshold without a distribution; computed when
+    needed if None); ``errors``:
+    :math:`1 - 2u` on (-1, 1), one column per sample counted back from the
+    latest (``SOBOL_SAMPLES`` columns)."""
 
     z_factor: FloatArray
     u_calibration: FloatArray
     u_unit: FloatArray
     z_early: FloatArray
     errors: FloatArray
+    z_threshold: FloatArray | None = None
 
 
 def _sobol_width(width: int) -> int:
@@ -328,14 +332,24 @@ def _sobol_draws(seed: int, n_draws: int, columns: int) -> _Draws:
     u = sobol.random_base2(m)[:n_draws]
     np.clip(u, _U_EPS, 1.0 - _U_EPS, out=u)
     errors = np.ascontiguousarray((1.0 - 2.0 * u[:, _HEAD:]).T)
+    u_calibration = np.ascontiguousarray(u[:, 1])
+    z_threshold = ndtri(u_calibration)
     out = _Draws(
         z_factor=ndtri(u[:, 0]),
-        u_calibration=np.ascontiguousarray(u[:, 1]),
+        u_calibration=u_calibration,
         u_unit=np.ascontiguousarray(u[:, 2]),
         z_early=ndtri(u[:, 3]),
         errors=errors,
+        z_threshold=z_threshold,
     )
-    for arr in (out.z_factor, out.u_calibration, out.u_unit, out.z_early, errors):
+    for arr in (
+        out.z_factor,
+        out.u_calibration,
+        out.u_unit,
+        out.z_early,
+        errors,
+        z_threshold,
+    ):
         arr.setflags(write=False)
     return out
 
@@ -379,16 +393,22 @@ def _early_moments(
     at +-0.5)."""
     c, lv = h.cycles, h.levels
     m = end_sample + 1
-    hw = np.broadcast_to(np.asarray(halfwidth, dtype=np.float64), lv.shape)[:m]
-    off = np.broadcast_to(np.asarray(offset, dtype=np.float64), lv.shape)[:m]
+    hw = _per_sample(halfwidth, lv.shape)[:m]
+    off = _per_sample(offset, lv.shape)[:m]
     n = np.empty(m)
     n[0] = c[0] - h.install_cycles
-    n[1:] = c[1:m] - c[: m - 1]
-    lo = lv[:m] + off - _GL_NODE * hw  # each sample's level at the two nodes
-    hi = lv[:m] + off + _GL_NODE * hw
+    np.subtract(c[1:m], c[: m - 1], out=n[1:])
+    base = lv[:m] + off
+    node = _GL_NODE * hw
+    lo = base - node  # each sample's level at the two nodes
+    hi = base + node
     # interval i >= 1 runs from sample i-1 to i: (start node, end node) pairs
-    a = np.stack((lo[:-1], lo[:-1], hi[:-1], hi[:-1]))
-    b = np.stack((lo[1:], hi[1:], lo[1:], hi[1:]))
+    a = np.empty((4, m - 1))
+    a[0] = a[1] = lo[:-1]
+    a[2] = a[3] = hi[:-1]
+    b = np.empty((4, m - 1))
+    b[0] = b[2] = lo[1:]
+    b[1] = b[3] = hi[1:]
     f = _exposure(n[1:], a, b)
     # the pre-install interval depends on the first sample's error only (its end)
     pre = n[0] * np.exp2(np.array([lo[0], hi[0]]) - 6.0)
@@ -404,6 +424,15 @@ def _early_moments(
     cov = 0.5 * (end_lo[:-1] * start_lo + end_hi[:-1] * start_hi) - mean[:-1] * mean[1:]
     variance = float(np.sum(second - mean * mean) + 2.0 * np.sum(cov))
     return float(np.sum(mean)), max(variance, 0.0)
+
+
+def _per_sample(value: float | FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """``value`` as a float array of ``shape`` (broadcast when not already)."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == shape:
+        return arr
+    out: FloatArray = np.broadcast_to(arr, shape)
+    return out
 
 
 def _error_model(
@@ -447,6 +476,8 @@ _CDF_LO, _CDF_N = -8.5, 4096
 _CDF_STEP = 17.0 / _CDF_N
 _CDF_TABLE = ndtr(_CDF_LO + _CDF_STEP * np.arange(_CDF_N + 2))
 _CDF_TABLE.setflags(write=False)
+_CDF_DIFF = _CDF_TABLE[1:] - _CDF_TABLE[:-1]
+_CDF_DIFF.setflags(write=False)
 
 
 def _normal_cdf(z: FloatArray) -> FloatArray:
@@ -454,11 +485,44 @@ def _normal_cdf(z: FloatArray) -> FloatArray:
     < 1e-6; five times faster than ``scipy.special.ndtr``). ``z`` is overwritten."""
     t = np.subtract(z, _CDF_LO, out=z)
     t *= 1.0 / _CDF_STEP
-    np.clip(t, 0.0, float(_CDF_N), out=t)
+    np.maximum(t, 0.0, out=t)  # np.clip's result, without its Python wrapper
+    np.minimum(t, float(_CDF_N), out=t)
     i = t.astype(np.intp)
     t -= i
-    lo = _CDF_TABLE[i]
-    out: FloatArray = lo + (_CDF_TABLE[i + 1] - lo) * t
+    t *= _CDF_DIFF[i]  # the same differences as table[i + 1] - table[i]
+    t += _CDF_TABLE[i]
+    return t
+
+
+@functools.lru_cache(maxsize=32)
+def _grid_index(n: int, levels: tuple[float, ...]) -> npt.NDArray[np.intp]:
+    """Indices of the order statistics on which :meth:`_Sample.quantiles`
+    evaluates the smoothed CDF (around each level and both ends), sorted and
+    unique; they depend on the draw count only, so cached."""
+    lv = np.asarray(levels, dtype=np.float64)
+    probs = np.concatenate(([0.0, 1.0], (lv[:, None] + _AROUND).ravel()))
+    index = np.unique(np.clip(np.rint(probs * (n - 1)), 0, n - 1).astype(np.intp))
+    index.setflags(write=False)
+    return index
+
+
+def _sorted_unique(v: FloatArray) -> FloatArray:
+    """``numpy.unique`` of an ascending array (the same result, without its
+    sort)."""
+    if v.size < 2 or np.isnan(v[-1]):
+        out: FloatArray = np.unique(v)
+        return out
+    keep = np.empty(v.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(v[1:], v[:-1], out=keep[1:])
+    return v[keep]
+
+
+def _row_mean(p: FloatArray) -> FloatArray:
+    """``p.mean(axis=1)`` as numpy computes it (the sum, then one division by
+    the count), without ``ndarray.mean``'s Python wrapper."""
+    out: FloatArray = np.add.reduce(p, axis=1)
+    out /= p.shape[1]
     return out
 
 
@@ -468,7 +532,8 @@ _TINY = 1e-300
 def _log(x: FloatArray) -> FloatArray:
     """ln(max(x, 1e-300)): an exposure of 0 becomes a very small one (no -inf,
     so no NaN in differences)."""
-    out: FloatArray = np.log(np.maximum(x, _TINY))
+    out: FloatArray = np.maximum(x, _TINY)
+    np.log(out, out=out)
     return out
 
 
@@ -508,8 +573,16 @@ class _Sample:
         return _normal_cdf(z)
 
     def _future_exposure(self, q: FloatArray) -> FloatArray:
-        """Future exposure over ``q`` cycles, shape (len(q), draws)."""
+        """Future exposure over ``q`` cycles (``q >= 0``), shape (len(q), draws)."""
         length = self.future_length
+        if length.size == 1 and not math.isfinite(float(length[0])):
+            # one open-ended segment at a constant level (``hold``, or after the
+            # last known level): the general path below reduces to exactly this
+            # product (its level difference is 0, so expm1(y)/y is 1)
+            rate = np.subtract(self.future_a[0], 6.0)
+            np.exp2(rate, out=rate)
+            out1: FloatArray = rate[None, :] * q[:, None]
+            return out1
         finite = length[:-1]
         before = np.concatenate(([0.0], np.cumsum(finite)))
         # exposure of the whole segments before each one (segments x draws)
@@ -529,22 +602,22 @@ class _Sample:
     def _cdf_clearance(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         g = np.asarray(self.wear.exposure_between(self.x0, q), dtype=np.float64)
         p = 1.0 - self._above(_log(g)[:, None], log_e[None, :])
-        return np.asarray(p.mean(axis=1))
+        return _row_mean(p)
 
     def _cdf_health(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         # health <= q iff the clearance >= th - q (th - x0), per draw
         th = self.threshold[None, :]
-        xq = th - np.clip(q, 0.0, 1.0)[:, None] * (th - self.x0)
+        xq = th - np.minimum(np.maximum(q, 0.0), 1.0)[:, None] * (th - self.x0)
         g = np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
         p = self._above(_log(g), log_e[None, :])
         p[q >= 1.0] = 1.0
-        return np.asarray(p.mean(axis=1))
+        return _row_mean(p)
 
     def _cdf_remaining(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         have = self._future_exposure(np.maximum(q, 0.0))
         have += self.exposure[None, :]
         p = self._above(_log(self.failure_exposure)[None, :], _log(have))
-        return np.asarray(p.mean(axis=1))
+        return _row_mean(p)
 
     def quantiles(self, levels: FloatArray) -> tuple[FloatArray, ...]:
         """Quantiles of clearance, remaining cycles and health at ``levels``."""
@@ -555,8 +628,7 @@ class _Sample:
             return raw[0], raw[1], raw[2]
         # the smoothed CDF on a grid of order statistics around each level and at
         # the smallest and largest draw, interpolated at the level
-        probs = np.concatenate(([0.0, 1.0], (levels[:, None] + _AROUND).ravel()))
-        index = np.unique(np.clip(np.rint(probs * (n - 1)), 0, n - 1).astype(np.intp))
+        index = _grid_index(n, tuple(float(v) for v in levels))
         log_e = _log(self.exposure)
         out = []
         for row, cdf in zip(
@@ -564,7 +636,7 @@ class _Sample:
             (self._cdf_clearance, self._cdf_remaining, self._cdf_health),
             strict=True,
         ):
-            grid = np.unique(row[index])
+            grid = _sorted_unique(row[index])
             p = np.maximum.accumulate(cdf(grid, log_e))
             # beyond the grid's ends (the smallest and largest draw) the answer
             # is the end itself: e.g. remaining 0 when the smoothed share of
@@ -577,7 +649,7 @@ class _Sample:
         if self.sigma == 0.0:
             return float(np.mean(self.x >= self.threshold))
         p = self._above(_log(self.failure_exposure), _log(self.exposure))
-        return float(p.mean())
+        return float(np.add.reduce(p) / p.size)  # p.mean(), without its wrapper
 
 
 def remaining_life_distribution(
@@ -758,7 +830,8 @@ def _draws(
     d = _sobol_draws(u.seed, n_draws, _sobol_width(m - first))
     factor = np.exp(u.erosion_sigma_ln * d.z_factor)
     if threshold_distribution is None:
-        th = p.threshold + u.threshold_sigma * ndtri(d.u_calibration)
+        z = d.z_threshold if d.z_threshold is not None else ndtri(d.u_calibration)
+        th = p.threshold + u.threshold_sigma * z
     else:
         th = threshold_distribution.sample(d.u_calibration, d.u_unit)
         th = th + (p.threshold - float(threshold_distribution.nominal))
@@ -772,9 +845,14 @@ def _draws(
         mean, var = _early_moments(h, first, halfwidth, offset)
         early = np.maximum(mean + math.sqrt(var) * d.z_early, 0.0)
         exact = past.start + past.length > h.cycles[first]
+        # the segments are in time order, so ``exact`` is a tail: slice it
+        k = int(np.argmax(exact)) if exact.any() else exact.size
+        pick: slice | npt.NDArray[np.bool_] = slice(k, None)
+        if not exact[k:].all():
+            pick = exact
         sub = _Segments(
             *(
-                getattr(past, f)[exact]
+                getattr(past, f)[pick]
                 for f in ("start", "length", "base_a", "base_b", "ia", "ib", "fs", "fe")
             )
         )
@@ -782,9 +860,9 @@ def _draws(
     expo = early + np.sum(_exposure(sub.length[:, None], la, lb), axis=0)
     x = wm.clearance_after(x0, factor * expo)
     needed = wm.exposure_between(x, th) / factor
-    left = _crossing(p.future, needed, noise, first)
-    health = health_index(x, x0, th)
     fa, fb = p.future.levels(noise, first)
+    left = _crossing(p.future, needed, noise, first, (fa, fb))
+    health = health_index(x, x0, th)
     if fa.ndim == 1:
         fa = np.broadcast_to(fa[:, None], (fa.size, n_draws))
         fb = np.broadcast_to(fb[:, None], (fb.size, n_draws))
