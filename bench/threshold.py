@@ -15,7 +15,13 @@ Prints figures, asserts nothing:
    search against the direct one draw by draw.
 
 Run:  .venv/bin/python bench/threshold.py [--type nfpsv-paper] [--draws 2048]
-      [--jobs 1] [--quick]
+      [--jobs 1] [--quick] [--direct-cache FILE.npz]
+
+``--direct-cache``: the direct searches (the slow part: ~0.2 s of CPU a draw, about
+40 minutes for 2048 draws on the shared 2-core machine) are read from FILE when it
+exists and holds this type's draws, else computed and written there; they depend
+on ``engine.threshold`` and the draws only, so a change to the fast search can be
+re-checked against them.
 """
 
 from __future__ import annotations
@@ -44,6 +50,20 @@ def _fast(valve: ValveType) -> tuple[float, str]:
     return td.fast_threshold(valve)
 
 
+def _read_cache(
+    path: str | None, type_name: str, n: int
+) -> list[tuple[float, str]] | None:
+    """Direct results stored by an earlier run for these draws, or None."""
+    if not path or not os.path.isfile(path):
+        return None
+    data = np.load(path)
+    if str(data["type"]) != type_name or data["x"].size != n:
+        return None
+    return [
+        (float(x), str(g)) for x, g in zip(data["x"], data["governing"], strict=True)
+    ]
+
+
 def _shares(names: list[str]) -> str:
     return ", ".join(
         f"{g} {names.count(g) / len(names):.1%}" for g in sorted(set(names))
@@ -65,6 +85,7 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=2048)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="64 direct draws")
+    ap.add_argument("--direct-cache", default=None, help="npz file of direct results")
     args = ap.parse_args()
     valve = get_preset(args.type)
     n_direct = 64 if args.quick else args.draws
@@ -102,15 +123,20 @@ def main() -> None:
     wall = time.perf_counter()
     direct: list[tuple[float, str]] = []
     fast: list[tuple[float, str]] = []
+    cached = _read_cache(args.direct_cache, args.type, len(valves))
     pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
     chunk = 256
     for start in range(0, len(valves), chunk):
         part = valves[start : start + chunk]
-        if pool is not None:
+        if cached is not None:
+            direct += cached[start : start + chunk]
+        elif pool is not None:
             direct += list(pool.map(_direct, part, chunksize=4))
-            fast += list(pool.map(_fast, part, chunksize=4))
         else:
             direct += [_direct(v) for v in part]
+        if pool is not None:
+            fast += list(pool.map(_fast, part, chunksize=4))
+        else:
             fast += [_fast(v) for v in part]
         if len(direct) < len(valves):
             dx = np.array([d[0] for d in direct])
@@ -122,12 +148,24 @@ def main() -> None:
             )
     if pool is not None:
         pool.shutdown()
+    if cached is None and args.direct_cache:
+        np.savez(
+            args.direct_cache,
+            type=args.type,
+            x=np.array([d[0] for d in direct]),
+            governing=np.array([d[1] for d in direct]),
+        )
     wall = time.perf_counter() - wall
     dx = np.array([d[0] for d in direct])
     fx = np.array([f[0] for f in fast])
+    what = (
+        f"fast searches (direct ones read from {args.direct_cache})"
+        if cached is not None
+        else "direct + fast searches"
+    )
     print(
         f"direct check: {len(valves)} independent draws (seed {td.DEFAULT_SEED + 1}), "
-        f"direct + fast searches in {wall:.0f} s wall ({args.jobs} process(es))"
+        f"{what} in {wall:.0f} s wall ({args.jobs} process(es))"
     )
     print(_row("direct simulation", dx))
     print(_row("fast search, same draws", fx))
@@ -135,7 +173,8 @@ def main() -> None:
     print(
         "direct - stored quantiles [um]: "
         + " ".join(f"{v:+.2f}" for v in diff)
-        + f"   max |diff| over p05-p95 {np.abs(diff[1:-1]).max():.2f} um"
+        + f"   max |diff| over p05-p95 {np.abs(diff[1:-1]).max():.2f} um,"
+        f" over p01-p99 {np.abs(diff).max():.2f} um (target 0.5 um)"
     )
     d = (fx - dx) * 1e6
     print(

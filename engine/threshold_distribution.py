@@ -25,9 +25,13 @@ regulation time itself jumps). A scan finds the first interval where a margin
 turns positive, in steps of 1 µm, longer (up to 3 µm) while every margin is so far
 below zero that it cannot reach zero within the step at twice the steepest slope
 seen (0.0175 per µm for the steady-state error, 0.005 per µm for the
-regulation-time margin); a parabola through the last three scan points catches a
-margin that peaks above zero between them; Brent's method then finds the crossing
-to 0.01 µm. The draws keep their true shape: nothing is fitted to them.
+regulation-time margin), and shorter (down to the point search's 0.25 µm) while
+the regulation-time margin could reach zero within 1 µm: at 0.01 per µm, or 0.05
+per µm in the first 2 µm above the install clearance, where a new valve whose own
+regulation time sits at a jump fails within tenths of a µm (a slope of 0.034 per
+µm seen there); a parabola through the last three scan points catches a margin
+that peaks above zero between them; Brent's method then finds the crossing to
+0.01 µm. The draws keep their true shape: nothing is fitted to them.
 
 References
 ----------
@@ -85,6 +89,9 @@ DEFAULT_SEED = 10
 _FORMAT = "valve-life threshold distribution 1"
 _SCAN = 1.0 * MICROMETRE
 _SCAN_MAX = 3.0 * MICROMETRE
+_SCAN_FINE = 0.25 * MICROMETRE  # the point search's regulation-time scan
+_NEAR_INSTALL = 2.0 * MICROMETRE
+_RATE_NEAR_INSTALL = 0.05 / MICROMETRE
 _RATE = {
     "steady_state_error": 0.035 / MICROMETRE,
     "overshoot": 0.02 / MICROMETRE,
@@ -456,8 +463,9 @@ def fast_threshold(
        m_s = \\max_{t > T_\\alpha} \\frac{|P_b(t) - P_f|}{\\Delta} - 0.05.
 
     :math:`m_s > 0` exactly when the regulation time exceeds :math:`T_\\alpha`.
-    The scan is 1-3 µm with a parabola test between scan points, then Brent's
-    method to 0.01 µm (module docstring). The check against the direct search of
+    The scan is 1-3 µm, 0.25-1 µm while :math:`m_s` is near zero, with a
+    parabola test between scan points, then Brent's method to 0.01 µm (module
+    docstring). The check against the direct search of
     :func:`engine.threshold.failure_threshold` is ``bench/threshold.py``.
     """
     crit = FailureCriteria() if criteria is None else criteria
@@ -540,6 +548,15 @@ def fast_threshold(
         m = margins(xs[-1])
         room = min(-m[c] / _RATE[c] for c in CRITERIA)
         h = min(max(room, _SCAN), _SCAN_MAX)
+        # a regulation-time margin that may reach zero within the step: step no
+        # further than it can rise, down to the point search's 0.25 um scan (its
+        # windows can be narrower than 1 um, e.g. just above the install
+        # clearance when the new valve's regulation time is at a jump)
+        near = xs[-1] < x_init + _NEAR_INSTALL
+        rate_reg = _RATE_NEAR_INSTALL if near else _RATE["regulation_time"]
+        room_reg = -m["regulation_time"] / rate_reg
+        if room_reg < h:
+            h = max(room_reg, _SCAN_FINE)
         b = min(xs[-1] + h, x_max)
         a = xs[-1]
         xs.append(b)
@@ -633,8 +650,8 @@ def threshold_distribution(
     A type with a fixed threshold (``wear.failure_threshold``) has every draw at
     that value. At the defaults (32 calibration rows of 16 units: the
     calibration part, the larger source of sampling error in pooled quantiles,
-    gets more draws), about 10 simulations of 2-3 ms per draw: 512 draws in
-    15-25 s of CPU (``bench/threshold.py``).
+    gets more draws), about 12 simulations of 2-3 ms per draw: 512 draws in
+    18-26 s of CPU (``bench/threshold.py``).
     """
     nominal = cached_failure_threshold(valve).clearance
     n_cal = _check_count("n_calibration", n_calibration)

@@ -6,8 +6,11 @@ its criteria, the threshold distribution (calibration x unit draws), the level-6
 dynamic erosion rate and the erosion-rate table over clearance. Each entry is
 keyed by the parameter set and model version (``parameter_key``), so a changed
 preset or model is recomputed rather than read stale. ``tests/app/
-test_preset_tables.py`` checks that regenerating gives the same file; run this
-after changing a preset, the engine's physics or the model version.
+test_preset_tables.py`` checks that regenerating gives the same file (every
+table but the threshold distributions, and two calibration rows of each
+distribution: seconds); ``--check`` regenerates the whole file and compares (a
+minute). Run this after changing a preset, the engine's physics or the model
+version.
 
 Run: ``.venv/bin/python scripts/generate_preset_tables.py [--check]``
 """
@@ -28,14 +31,21 @@ from engine import parameters
 TARGET = Path(__file__).resolve().parent.parent / "app" / "data" / PRESET_TABLES
 
 
+def build_preset(vt: parameters.ValveType, distribution: bool = True) -> dict[str, Any]:
+    """One preset's tables; without its threshold distribution (the slow part,
+    ~15 s a preset) when ``distribution`` is False."""
+    derived = life.evaluate_new_type(vt)
+    if distribution:
+        derived.update(life.type_tables(vt))
+    derived["rate_table"] = life._compute_rate_table(vt)
+    return derived
+
+
 def build() -> dict[str, Any]:
     """The file's content (deterministic: fixed seeds, sorted keys)."""
     presets: dict[str, Any] = {}
     for name, vt in sorted(parameters.PRESETS.items()):
-        derived = life.evaluate_new_type(vt)
-        derived.update(life.type_tables(vt))
-        derived["rate_table"] = life._compute_rate_table(vt)
-        presets[name] = {"key": parameter_key(vt), "derived": derived}
+        presets[name] = {"key": parameter_key(vt), "derived": build_preset(vt)}
     return {
         "format": "valve-life preset tables 1",
         "model_version": MODEL_VERSION,

@@ -8,10 +8,14 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from app.services import valve_types
 from engine import duty, parameters
+from engine import threshold_distribution as td
+from engine.threshold_distribution import ThresholdDistribution
+from engine.units import MICROMETRE
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,12 +49,41 @@ def _same(a: Any, b: Any, where: str = "") -> None:
 
 
 def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
+    # Every table but the threshold distributions is regenerated for every preset
+    # and compared; of each distribution (32 x 16 draws, ~15 s a preset) the
+    # nominal and two calibration rows are recomputed and must be rows of the
+    # shipped table, with their governing criteria. The whole file, regenerated:
+    # ``scripts/generate_preset_tables.py --check``.
     gen = _generator()
     shipped = json.loads(gen.TARGET.read_text(encoding="utf-8"))
     assert shipped["model_version"] == valve_types.MODEL_VERSION, (
         "the model version changed: run scripts/generate_preset_tables.py"
     )
-    _same(gen.build(), shipped)
+    assert shipped["format"] == "valve-life preset tables 1"
+    assert sorted(shipped["presets"]) == sorted(parameters.PRESETS)
+    for name, vt in sorted(parameters.PRESETS.items()):
+        entry = shipped["presets"][name]
+        assert entry["key"] == valve_types.parameter_key(vt), name
+        stored = dict(entry["derived"])
+        dist = ThresholdDistribution.from_dict(stored.pop(valve_types.DISTRIBUTION))
+        derived = gen.build_preset(vt, distribution=False)
+        _same(derived, stored, name)
+        n_cal, n_unit = td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT
+        assert dist.draws.shape == (n_cal, n_unit)
+        th = derived["threshold"]["threshold_clearance_um"]
+        assert math.isclose(dist.nominal / MICROMETRE, th, rel_tol=1e-12)
+        rows = td.draw_valves(vt, n_cal, n_unit, seed=td.DEFAULT_SEED)
+        for i in (0, n_cal - 1):
+            got = sorted(td.fast_threshold(v) for v in rows[i])
+            values = np.array([g[0] for g in got])
+            found = [
+                r
+                for r in range(n_cal)
+                if np.allclose(dist.draws[r], values, rtol=1e-9, atol=0.0)
+            ]
+            assert found, f"{name}: calibration row {i} is not in the shipped table"
+            names = dist.governing[found[0] * n_unit : (found[0] + 1) * n_unit]
+            assert list(names) == [g[1] for g in got], f"{name}: row {i}"
 
 
 def test_every_preset_ships_its_tables_under_its_current_key() -> None:

@@ -1,6 +1,7 @@
 """Eq 24 threshold distribution: interface, round trip, and the direct check."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,22 +122,46 @@ def test_unit_draws_stay_within_the_declared_tolerance():
         assert max(areas) <= 1.05 + 1e-12
 
 
-@pytest.mark.slow
-def test_200_draws_by_direct_simulation_agree():
-    # issue 10: a 200-draw version of bench/threshold.py's direct check: the
-    # point search (0.25 um regulation-time scan, bisection to 0.05 um) on the
-    # same 200 parameter draws as the distribution, quantiles within 1.0 um
-    dist = td.threshold_distribution(PAPER_VALVE, n_calibration=8, n_unit=25)
-    rows = td.draw_valves(PAPER_VALVE, 8, 25)
+# Draws of bench/threshold.py's direct check (2048 draws, seed 11) where the old
+# fast search (a scan of at least 1 um, assuming the regulation-time margin rises
+# at most 0.01 per um) stepped over a regulation-time window just above the
+# install clearance and reported the next failure 4-7.6 um later: the point
+# search fails #73 at 50.38 um, #169 at 50.41, #753 at 50.03, #1582 at 50.16.
+MISSED_BY_THE_OLD_SCAN = (73, 169, 753, 1582)
+
+
+def test_direct_simulation_agrees_draw_by_draw():
+    # issue 10's direct check in small (the full one, 2048 draws with quantiles
+    # within 0.5 um, is bench/threshold.py): the point search (0.25 um
+    # regulation-time scan, bisection to 0.05 um) against the fast search of the
+    # distribution, draw by draw, on 16 draws of the distribution (2 x 8, the
+    # default seed) and on the four draws above
+    rows = td.draw_valves(PAPER_VALVE, 2, 8)
+    bench = [v for row in td.draw_valves(PAPER_VALVE, 26, 64, seed=11) for v in row]
+    valves = [v for row in rows for v in row] + [
+        bench[i] for i in MISSED_BY_THE_OLD_SCAN
+    ]
     direct = np.array(
-        [failure_threshold(v, report_all=False).clearance for r in rows for v in r]
+        [failure_threshold(v, report_all=False).clearance for v in valves]
     )
+    fast = np.array([td.fast_threshold(v)[0] for v in valves])
+    # the point search reports the upper end of its 0.05 um bracket
+    assert np.abs(fast - direct).max() < 0.25 * UM
+    assert np.all(direct[-4:] < 50.5 * UM)  # the windows are there
     q = np.array([0.05, 0.25, 0.5, 0.75, 0.95])
-    assert np.abs(dist.quantile(q) - np.quantile(direct, q)).max() < 1.0 * UM
-    # and it is not a lucky pooling: 98 % of the draws within 0.25 um one by one
-    fast = np.array([td.fast_threshold(v)[0] for r in rows for v in r])
-    assert np.mean(np.abs(fast - direct) < 0.25 * UM) >= 0.98
-    # the spread is the audit's: sd 3-4.5 um, p05-p95 about 55.6-66.9 um
-    assert 3.0 * UM < direct.std() < 4.5 * UM
-    assert 54 * UM < np.quantile(direct, 0.05) < 57.5 * UM
-    assert 64.5 * UM < np.quantile(direct, 0.95) < 68.5 * UM
+    assert np.abs(np.quantile(fast, q) - np.quantile(direct, q)).max() < 1.0 * UM
+
+
+def test_the_shipped_distribution_has_the_audits_spread():
+    # the audit's +-5 % on nine parameters: sd 3.56 um, p05-p95 55.6-66.9 um; the
+    # shipped nfpsv-paper table (512 draws; tests/app/test_preset_tables.py checks
+    # it against the code) with the calibration part on top
+    path = Path(__file__).resolve().parents[2] / "app" / "data" / "preset_tables.json"
+    data = json.loads(path.read_text(encoding="utf-8"))
+    derived = data["presets"]["nfpsv-paper"]["derived"]["threshold_distribution"]
+    dist = td.ThresholdDistribution.from_dict(derived)
+    flat = dist.draws.ravel()
+    assert 3.0 * UM < flat.std() < 4.5 * UM
+    assert 54 * UM < dist.quantile(0.05) < 57.5 * UM
+    assert 64.5 * UM < dist.quantile(0.95) < 68.5 * UM
+    assert 0.1 < dist.governing_shares()["regulation_time"] < 0.4
