@@ -14,6 +14,7 @@ import pytest
 from app.services import measurements, valve_types
 from engine import duty, parameters
 from engine import threshold_distribution as td
+from engine.measurements import TABLE_FORMAT, MeasurementTable, measurement_table
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
 
@@ -49,11 +50,13 @@ def _same(a: Any, b: Any, where: str = "") -> None:
 
 
 def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
-    # Every table but the threshold distributions is regenerated for every preset
-    # and compared; of each distribution (32 x 16 draws, ~15 s a preset) the
-    # nominal and two calibration rows are recomputed and must be rows of the
-    # shipped table, with their governing criteria. The whole file, regenerated:
-    # ``scripts/generate_preset_tables.py --check``.
+    # Every table but the threshold distributions and the measurement tables is
+    # regenerated for every preset and compared; of each distribution (32 x 16
+    # draws, ~15 s a preset) the nominal and two calibration rows are recomputed
+    # and must be rows of the shipped table, with their governing criteria; of
+    # each measurement table (20 units, a minute a preset) the nominal valve and
+    # the first two units are recomputed and must equal the shipped ones. The
+    # whole file, regenerated: ``scripts/generate_preset_tables.py --check``.
     gen = _generator()
     shipped = json.loads(gen.TARGET.read_text(encoding="utf-8"))
     assert shipped["model_version"] == valve_types.MODEL_VERSION, (
@@ -66,6 +69,7 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
         assert entry["key"] == valve_types.parameter_key(vt), name
         stored = dict(entry["derived"])
         dist = ThresholdDistribution.from_dict(stored.pop(valve_types.DISTRIBUTION))
+        table = MeasurementTable.from_dict(stored.pop(measurements.TABLE))
         derived = gen.build_preset(vt, distribution=False)
         _same(derived, stored, name)
         n_cal, n_unit = td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT
@@ -84,6 +88,24 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
             assert found, f"{name}: calibration row {i} is not in the shipped table"
             names = dist.governing[found[0] * n_unit : (found[0] + 1) * n_unit]
             assert list(names) == [g[1] for g in got], f"{name}: row {i}"
+        assert table.n_unit == measurements.TABLE_UNITS
+        assert table.format == TABLE_FORMAT
+        two = measurement_table(vt, n_unit=2)
+        np.testing.assert_allclose(two.clearances, table.clearances, rtol=1e-12)
+        np.testing.assert_allclose(
+            two.unit_deviations, table.unit_deviations[:2], rtol=1e-12
+        )
+        assert [(o.kind, o.current_ma) for o in two.observables] == [
+            (o.kind, o.current_ma) for o in table.observables
+        ], name
+        for new, old in zip(two.observables, table.observables, strict=True):
+            where = f"{name}: {new.kind} at {new.current_ma} mA"
+            np.testing.assert_allclose(
+                new.nominal, old.nominal, rtol=1e-9, err_msg=where
+            )
+            np.testing.assert_allclose(
+                new.units, old.units[:2], rtol=1e-9, err_msg=where
+            )
 
 
 def test_every_preset_ships_its_tables_under_its_current_key() -> None:
