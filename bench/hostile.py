@@ -66,7 +66,7 @@ def free_port() -> int:
 def sample(sid: str, cycles: int, day: int, level: int = 6) -> dict[str, Any]:
     return {
         "sample_id": sid,
-        "sampled_at": "2031-01-01T00:00:00Z" if day < 0 else _day(day),
+        "sampled_at": _day(day),
         "flight_cycles": cycles,
         "contamination_standard": "GJB420B",
         "contamination_class": str(level),
@@ -76,7 +76,9 @@ def sample(sid: str, cycles: int, day: int, level: int = 6) -> dict[str, Any]:
 def _day(day: int) -> str:
     from datetime import UTC, datetime, timedelta
 
-    return (datetime(2031, 1, 1, tzinfo=UTC) + timedelta(hours=day)).isoformat()
+    # In the past (future-dated samples are refused) and after the seeded
+    # histories (tests.reliability.clients.seed_history: 2024, a minute apart).
+    return (datetime(2025, 1, 1, tzinfo=UTC) + timedelta(hours=day)).isoformat()
 
 
 class Server:

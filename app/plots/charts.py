@@ -21,9 +21,11 @@ from app.plots.data import (
     FrequencyResponsePlot,
     PressureCurrentPlot,
     RemainingLifePlot,
+    SampleSeries,
     ServiceLifePlot,
     StepResponsePlot,
 )
+from app.plots.envelope import envelope_indices
 from app.plots.formats import NO_SAMPLES
 from app.plots.render import (
     BAND,
@@ -229,10 +231,23 @@ MAX_SAMPLE_MARKERS = 1000
 """Most oil-sample markers on the clearance picture."""
 
 
+def _thinned(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` as drawn: its min/max envelope per pixel column."""
+    keep = envelope_indices(x, y)
+    return x[keep], y[keep]
+
+
 def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
-    """Clearance history with each oil sample marked and the threshold line."""
+    """Clearance history with each oil sample marked and the threshold line.
+
+    Linear in the samples: every series is an array; a long curve is drawn
+    through its min/max envelope per pixel column (:mod:`app.plots.envelope`),
+    the same line at the picture's resolution, and at most
+    :data:`MAX_SAMPLE_MARKERS` samples are marked (one ``Line2D`` each series).
+    """
     title = f"Clearance history: {data.subject}"
-    if not data.samples:
+    n_samples = len(data.samples)
+    if not n_samples or not isinstance(data.samples, SampleSeries):
         return _no_data(
             title,
             f"{NO_SAMPLES} for {data.subject}: the clearance is estimated from oil "
@@ -241,27 +256,33 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
             f"{data.threshold_clearance_um:.2f} µm.",
             fmt,
         )
+    samples = data.samples
+    x = np.asarray(data.flight_cycles, dtype=np.float64)
+    y = np.asarray(data.clearance_um, dtype=np.float64)
+    gaps = None
+    if data.gap_1_um is not None and data.gap_2_um is not None:
+        gaps = (
+            np.asarray(data.gap_1_um, dtype=np.float64),
+            np.asarray(data.gap_2_um, dtype=np.float64),
+        )
     fig, (ax,) = new_figure(1)
     ax.plot(
-        data.flight_cycles,
-        data.clearance_um,
+        *_thinned(x, y),
         color=INK,
         linestyle="-",
         linewidth=1.6,
         label="estimated clearance",
     )
-    if data.gap_1_um is not None and data.gap_2_um is not None:
+    if gaps is not None:
         ax.plot(
-            data.flight_cycles,
-            data.gap_1_um,
+            *_thinned(x, gaps[0]),
             color=MID,
             linestyle="--",
             linewidth=1.2,
             label="gap of nozzle 1 (approached side)",
         )
         ax.plot(
-            data.flight_cycles,
-            data.gap_2_um,
+            *_thinned(x, gaps[1]),
             color=MID,
             linestyle="-.",
             linewidth=1.2,
@@ -269,14 +290,13 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         )
     # Beyond MAX_SAMPLE_MARKERS markers only overlap (and each is one SVG
     # element): every k-th sample is marked, and the legend says so.
-    step = max(1, math.ceil(len(data.samples) / MAX_SAMPLE_MARKERS))
-    marked = data.samples[::step]
-    label = f"oil samples ({len(data.samples)})"
+    step = max(1, math.ceil(n_samples / MAX_SAMPLE_MARKERS))
+    label = f"oil samples ({n_samples})"
     if step > 1:
-        label = f"oil samples ({len(data.samples)}; every {step}th marked)"
+        label = f"oil samples ({n_samples}; every {step}th marked)"
     ax.plot(
-        [s.flight_cycles for s in marked],
-        [s.clearance_um for s in marked],
+        samples.flight_cycles[::step],
+        samples.clearance_um[::step],
         linestyle="none",
         marker="o",
         markersize=6,
@@ -285,11 +305,16 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         markeredgewidth=1.3,
         label=label,
     )
-    if len(data.samples) <= 25:
-        for s in data.samples:
+    if n_samples <= 25:
+        for c, um, level in zip(
+            samples.flight_cycles.tolist(),
+            samples.clearance_um.tolist(),
+            samples.level.tolist(),
+            strict=True,
+        ):
             ax.annotate(
-                plain(f"L{s.level:g}"),
-                (s.flight_cycles, s.clearance_um),
+                plain(f"L{level:g}"),
+                (c, um),
                 textcoords="offset points",
                 xytext=(0, 8),
                 ha="center",
@@ -309,7 +334,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         and data.clearance_p05_um is not None
         and data.clearance_p95_um is not None
     ):
-        now = data.clearance_um[-1] if len(data.clearance_um) else math.nan
+        now = float(y[-1]) if y.size else math.nan
         ax.errorbar(
             [data.as_of_flight_cycles],
             [now],
@@ -323,12 +348,10 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
                 f"p95 {data.clearance_p95_um:.2f})"
             ),
         )
-    lo = min(data.initial_clearance_um, min(data.clearance_um, default=math.inf))
-    hi = max(data.threshold_clearance_um, max(data.clearance_um, default=-math.inf))
-    if data.gap_1_um is not None and data.gap_2_um is not None:
-        gaps = [*data.gap_1_um, *data.gap_2_um]
-        lo = min(lo, min(gaps, default=math.inf))
-        hi = max(hi, max(gaps, default=-math.inf))
+    drawn = [y, *(gaps or ())]
+    finite = [v[np.isfinite(v)] for v in drawn]
+    lo = min(data.initial_clearance_um, *(float(v.min()) for v in finite if v.size))
+    hi = max(data.threshold_clearance_um, *(float(v.max()) for v in finite if v.size))
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("Flight cycles")
@@ -340,13 +363,13 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     )
     desc = (
         f"Nozzle-flapper clearance [µm] against flight cycles with "
-        f"{len(data.samples)} oil samples; threshold "
+        f"{n_samples} oil samples; threshold "
         f"{data.threshold_clearance_um:.2f} µm."
     )
-    if data.gap_1_um is not None and data.gap_2_um is not None and data.gap_1_um:
+    if gaps is not None and gaps[0].size:
         desc += (
-            f" Per-nozzle erosion: nozzle 1 gap {data.gap_1_um[-1]:.2f} µm, "
-            f"nozzle 2 gap {data.gap_2_um[-1]:.2f} µm (the clearance is their mean)."
+            f" Per-nozzle erosion: nozzle 1 gap {gaps[0][-1]:.2f} µm, "
+            f"nozzle 2 gap {gaps[1][-1]:.2f} µm (the clearance is their mean)."
         )
     return _finish(fig, title, fmt, desc)
 
@@ -365,8 +388,10 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
         )
     fig, (ax,) = new_figure(1)
     ax.plot(
-        data.history.flight_cycles,
-        data.history.clearance_um,
+        *_thinned(
+            np.asarray(data.history.flight_cycles, dtype=np.float64),
+            np.asarray(data.history.clearance_um, dtype=np.float64),
+        ),
         color=INK,
         linewidth=1.6,
         label="clearance so far",

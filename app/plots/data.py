@@ -10,6 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 
 @dataclass(frozen=True, slots=True)
 class StepTrace:
@@ -125,29 +128,26 @@ class PressureCurrentPlot:
     note: str | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class SamplePoint:
-    """An oil sample on the clearance history.
+@dataclass(frozen=True, slots=True, eq=False)
+class SampleSeries:
+    """The oil samples on the clearance history, as arrays (one entry each).
 
     Attributes
     ----------
-    sample_id : str
-        Lab sample id.
-    flight_cycles : float
+    flight_cycles : ndarray
         Count at sampling. [flight cycles]
-    clearance_um : float
+    clearance_um : ndarray
         Estimated clearance at that count. [µm]
-    level : float
+    level : ndarray
         Erosion-law contamination level (GJB420B). [1]
-    contamination_class : str
-        The class as reported (``"NAS1638 7"``).
     """
 
-    sample_id: str
-    flight_cycles: float
-    clearance_um: float
-    level: float
-    contamination_class: str = ""
+    flight_cycles: NDArray[np.float64]
+    clearance_um: NDArray[np.float64]
+    level: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.flight_cycles.size)
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,11 +158,12 @@ class ClearancePlot:
     ----------
     subject : str
         What the plot is of.
-    flight_cycles : sequence of float
-        Counts of the clearance curve. [flight cycles]
-    clearance_um : sequence of float
+    flight_cycles : sequence of float or ndarray
+        Counts of the clearance curve, non-decreasing (drawn thinned to a
+        min/max envelope per pixel column when long). [flight cycles]
+    clearance_um : sequence of float or ndarray
         Clearance at those counts. [µm]
-    samples : sequence of SamplePoint
+    samples : SampleSeries or sequence
         The oil samples (empty: the plot says there are none).
     threshold_clearance_um : float
         Failure threshold (eq 24). [µm]
@@ -172,23 +173,23 @@ class ClearancePlot:
         Count of the estimate. [flight cycles]
     clearance_p05_um, clearance_p95_um : float or None
         Uncertainty of the present clearance. [µm]
-    gap_1_um, gap_2_um : sequence of float or None
+    gap_1_um, gap_2_um : sequence of float or ndarray or None
         Per-nozzle erosion: the gaps of nozzle 1 (the side a positive current
         approaches) and nozzle 2 at ``flight_cycles``, whose mean is
         ``clearance_um``; None for symmetric erosion. [µm]
     """
 
     subject: str
-    flight_cycles: Sequence[float]
-    clearance_um: Sequence[float]
-    samples: Sequence[SamplePoint]
+    flight_cycles: Sequence[float] | NDArray[np.float64]
+    clearance_um: Sequence[float] | NDArray[np.float64]
+    samples: SampleSeries | Sequence[object]
     threshold_clearance_um: float
     initial_clearance_um: float
     as_of_flight_cycles: float | None = None
     clearance_p05_um: float | None = None
     clearance_p95_um: float | None = None
-    gap_1_um: Sequence[float] | None = None
-    gap_2_um: Sequence[float] | None = None
+    gap_1_um: Sequence[float] | NDArray[np.float64] | None = None
+    gap_2_um: Sequence[float] | NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True, slots=True)

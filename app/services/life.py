@@ -603,16 +603,25 @@ def clearance(
     *,
     at_flight_cycles: int | None = None,
     as_known: bool = False,
+    records: valve_history.ValveRecords | None = None,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/clearance`` (``session`` and ``as_known`` as for
-    remaining life)."""
-    with _connection(state, session) as conn:
-        valve = read_valve(conn, valve_id)
+    remaining life; ``records``: the valve's records when the caller has read them
+    already, as the clearance picture does, so they are read once)."""
+    if records is None:
+        with _connection(state, session) as conn:
+            valve = read_valve(conn, valve_id)
+            key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
+            hit = state.answers.get(key)
+            if hit is not None:
+                return hit
+            records = _load_records(conn, valve)
+    else:
+        valve = records.valve
         key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
         hit = state.answers.get(key)
         if hit is not None:
             return hit
-        records = _load_records(conn, valve)
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)

@@ -37,6 +37,7 @@ from typing import Any, TypeVar
 from urllib.parse import quote
 
 import numpy as np
+from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -52,14 +53,14 @@ from app.plots.data import (
     PressureCurrentPlot,
     PressureCurve,
     RemainingLifePlot,
-    SamplePoint,
+    SampleSeries,
     ServiceLifeLevel,
     ServiceLifePlot,
     StepResponsePlot,
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.services import frequency, life, samples, simulation
+from app.services import frequency, life, samples, simulation, valve_history
 from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
 from app.services.state import LRU, ServiceState
@@ -210,18 +211,28 @@ def clearance_curve(
     return xs, ys
 
 
+def _entries_arrays(
+    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
+    n = len(ledger)
+    ends = np.fromiter((r["to_flight_cycles"] for r in ledger), np.float64, n)
+    erosion = np.fromiter((r["erosion_um"] for r in ledger), np.float64, n)
+    xs = np.empty(n + 1)
+    xs[0] = float(ledger[0]["from_flight_cycles"])
+    xs[1:] = ends
+    ys = np.empty(n + 1)
+    ys[0] = 0.0
+    np.cumsum(erosion, out=ys[1:])
+    ys += float(initial_clearance_um)
+    return xs, ys
+
+
 def _clearance_at_entries(
     initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
 ) -> tuple[list[float], list[float]]:
-    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
-    ends = np.fromiter(
-        (float(r["to_flight_cycles"]) for r in ledger), np.float64, len(ledger)
-    )
-    erosion = np.fromiter(
-        (float(r["erosion_um"]) for r in ledger), np.float64, len(ledger)
-    )
-    xs = np.concatenate(([float(ledger[0]["from_flight_cycles"])], ends))
-    ys = float(initial_clearance_um) + np.concatenate(([0.0], np.cumsum(erosion)))
+    """A long ledger: the clearance at each entry's end (linear time)."""
+    xs, ys = _entries_arrays(initial_clearance_um, ledger)
     return xs.tolist(), ys.tolist()
 
 
@@ -494,51 +505,50 @@ def pressure_current_image(
     return _cached_image(state, _render_key("static", valve, fmt), render)
 
 
-def _sample_points(
-    session: Session, valve_id: str, xs: list[float], ys: list[float]
-) -> list[SamplePoint]:
-    # Core rows of the four columns drawn (ORM objects cost 30 µs each).
-    table = OilSample.__table__
-    listed = session.execute(
-        select(
-            table.c.sample_id,
-            table.c.flight_cycles,
-            table.c.level,
-            table.c.contamination_standard,
-            table.c.contamination_class,
-        )
-        .where(table.c.valve_id == valve_id, table.c.voided_at.is_(None))
-        .order_by(table.c.flight_cycles)  # the history index: no sort
-        .limit(50_000)
-    ).all()
-    cycles = np.array([float(s.flight_cycles) for s in listed], dtype=np.float64)
-    # One vectorised interpolation (np.interp on Python lists once per sample
-    # converted the whole curve every time: quadratic in the samples).
-    at = (
-        np.interp(cycles, np.asarray(xs), np.asarray(ys))
-        if xs
-        else np.full(cycles.shape, math.nan)
-    )
-    out = []
-    for s, c, clearance_um in zip(listed, cycles.tolist(), at.tolist(), strict=True):
-        out.append(
-            SamplePoint(
-                sample_id=s.sample_id,
-                flight_cycles=c,
-                clearance_um=clearance_um,
-                level=float(s.level),
-                contamination_class=(
-                    f"{s.contamination_standard} {s.contamination_class}"
-                ),
-            )
-        )
-    return out
+def _curve_arrays(
+    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`clearance_curve` as arrays (a long ledger in one vectorised pass)."""
+    if len(ledger) > MAX_CURVE_INTERVALS:
+        return _entries_arrays(initial_clearance_um, ledger)
+    xs, ys = clearance_curve(initial_clearance_um, ledger)
+    return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+
+
+def _sample_series(
+    records: valve_history.ValveRecords,
+    xs: NDArray[np.float64],
+    ys: NDArray[np.float64],
+) -> SampleSeries:
+    """The samples on the drawn stretch (from the records the clearance answer
+    read: the valve's own and its systems' while installed), each at the
+    curve's clearance at its count (one vectorised interpolation)."""
+    cycles = np.asarray(records.cycles, dtype=np.float64)
+    levels = np.asarray(records.levels, dtype=np.float64)
+    if xs.size:
+        on = (cycles >= xs[0]) & (cycles <= xs[-1])
+        cycles, levels = cycles[on], levels[on]
+        at = np.interp(cycles, xs, ys)
+    else:
+        at = np.full(cycles.shape, math.nan)
+    return SampleSeries(flight_cycles=cycles, clearance_um=at, level=levels)
+
+
+def _read_records(session: Session, valve_id: str) -> valve_history.ValveRecords:
+    """The valve's records, read once for the answer and the markers."""
+    conn = session.connection()
+    return valve_history.load(conn, life.read_valve(conn, valve_id))
 
 
 def clearance_image(
     state: ServiceState, session: Session, valve_id: str, fmt: Format
 ) -> bytes:
-    """Clearance history with each oil sample marked and the threshold line."""
+    """Clearance history with each oil sample marked and the threshold line.
+
+    Linear in the samples: the records are read once (the clearance answer and
+    the markers share them), the curve and the markers are arrays, and the
+    chart draws a long curve through its per-pixel envelope.
+    """
     valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
@@ -546,8 +556,9 @@ def clearance_image(
         threshold_um = float(
             _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
         )
+        records = _read_records(session, valve_id)
         try:
-            answer = life.clearance(state, session, valve_id)
+            answer = life.clearance(state, session, valve_id, records=records)
         except NoSamples:  # none yet, or every one voided
             session.close()
             data = ClearancePlot(
@@ -559,26 +570,23 @@ def clearance_image(
                 initial_clearance_um=float(valve.initial_clearance_um),
             )
             return plots.clearance(data, fmt)
-        xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
-        points = _sample_points(session, valve_id, xs, ys)
         session.close()
-        gap_1: list[float] | None = None
-        gap_2: list[float] | None = None
+        x0 = float(answer["initial_clearance_um"])
+        xs, ys = _curve_arrays(x0, answer["ledger"])
+        points = _sample_series(records, xs, ys)
+        gap_1: NDArray[np.float64] | None = None
+        gap_2: NDArray[np.float64] | None = None
         if answer.get("clearance_by_nozzle_um") is not None:
-            x0 = float(answer["initial_clearance_um"])
-            pairs = [
-                life.clearance_by_nozzle_um(state, valve.valve_type, vt, x0, y)
-                for y in ys
-            ]
-            gap_1 = [p[0] for p in pairs if p is not None]
-            gap_2 = [p[1] for p in pairs if p is not None]
+            depths = life.nozzle_depths(state, valve.valve_type, vt, x0)
+            if depths is not None:
+                gap_1, gap_2 = engine_duty.nozzle_gaps(ys, x0, depths)
         data = ClearancePlot(
             subject=_subject(valve),
             flight_cycles=xs,
             clearance_um=ys,
             samples=points,
             threshold_clearance_um=float(answer["threshold_clearance_um"]),
-            initial_clearance_um=float(answer["initial_clearance_um"]),
+            initial_clearance_um=x0,
             as_of_flight_cycles=float(answer["as_of_flight_cycles"]),
             clearance_p05_um=float(answer["clearance_p05_um"]),
             clearance_p95_um=float(answer["clearance_p95_um"]),

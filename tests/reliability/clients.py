@@ -139,7 +139,9 @@ def seed_history(database_url: str, valve_id: str, n: int) -> None:
                     {
                         "sample_id": f"{valve_id}-S{i}",
                         "valve_id": valve_id,
-                        "sampled_at": BASE_TIME + timedelta(hours=i),
+                        # a minute apart: 50,000 samples end in 2024, so
+                        # samples posted now come after them
+                        "sampled_at": BASE_TIME + timedelta(minutes=i),
                         "flight_cycles": 2 * i,
                         "contamination_standard": "GJB420B",
                         "contamination_class": str(3 + i % 3),
