@@ -91,8 +91,8 @@ class Server:
             VALVE_LIFE_DATABASE_URL=f"sqlite:///{db}",
             VALVE_LIFE_API_KEYS=KEY,
             VALVE_LIFE_WARM_UP="false",
-            **(env or {}),
         )
+        full.update(env or {})
         self.log = db.with_suffix(".log")
         self.proc = subprocess.Popen(
             [VALVE_LIFE, "serve", "--port", str(self.port)],
@@ -377,36 +377,45 @@ def probe_lock(tmp: Path, hold: float) -> None:
         holder = sqlite3.connect(db, isolation_level=None)
         holder.execute("BEGIN IMMEDIATE")
         statuses: list[int] = []
+        # One client for all writers, made before the clock starts (each new
+        # httpx client builds an SSL context: 50 ms of CPU under this process's
+        # GIL, which the reads timed below would wait for).
+        writers = httpx.Client(base_url=server.url, headers=AUTH, timeout=120)
 
         def write(i: int) -> None:
-            r = httpx.post(
-                server.url + "/valves/L/oil-samples",
-                json=sample(f"L{i}", i, i),
-                headers=AUTH,
-                timeout=60,
-            )
+            r = writers.post("/valves/L/oil-samples", json=sample(f"L{i}", i, i))
             statuses.append(r.status_code)
 
         threads = [threading.Thread(target=write, args=(i,)) for i in range(32)]
         for t in threads:
             t.start()
         time.sleep(0.5)
-        lat = []
-        for _ in range(10):
-            t = time.perf_counter()
-            httpx.get(server.url + "/health", timeout=60)
-            httpx.get(server.url + "/valves/L", timeout=60)
-            lat.append((time.perf_counter() - t) / 2)
-        time.sleep(max(0.0, hold - 0.5))
+        lat: dict[str, list[float]] = {"/health": [], "/valves/L": []}
+        end = time.monotonic() + max(1.0, hold - 1.0)
+        with httpx.Client(base_url=server.url, timeout=60) as http:
+            while time.monotonic() < end:  # through the whole hold
+                for path, times in lat.items():
+                    t = time.perf_counter()
+                    r = http.get(path)
+                    times.append(time.perf_counter() - t)
+                    assert r.status_code == 200, r.text
+                time.sleep(0.05)
+        time.sleep(max(0.0, end + 1.0 - time.monotonic()))
         holder.execute("ROLLBACK")
         holder.close()
         for t in threads:
             t.join()
+        writers.close()
         codes = {s: statuses.count(s) for s in sorted(set(statuses))}
+        figures = "; ".join(
+            f"{path} median {statistics.median(v) * 1e3:.0f} ms, max "
+            f"{max(v) * 1e3:.0f} ms ({len(v)} reads)"
+            for path, v in lat.items()
+        )
         row(
             f"external BEGIN IMMEDIATE held {hold:g} s, 32 writers",
             "500 after the busy timeout; /health stalled 26-35 s",
-            f"writers {codes}; /health and GET valve max {max(lat) * 1e3:.0f} ms",
+            f"writers {codes}; {figures}; load {os.getloadavg()[0]:.1f}",
         )
     finally:
         server.stop()

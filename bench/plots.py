@@ -23,6 +23,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import shutil
 import statistics
@@ -44,9 +45,22 @@ def load() -> str:
     return f"load {os.getloadavg()[0]:.1f}"
 
 
+def idle(proc: psutil.Process, limit_s: float = 300.0) -> None:
+    """Wait until the process is idle (under 5 % of a core over half a second)."""
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        c0 = sum(proc.cpu_times()[:2])
+        time.sleep(0.5)
+        if sum(proc.cpu_times()[:2]) - c0 < 0.025:
+            return
+
+
 def over_http(tmp: Path, n: int, repeats: int) -> None:
-    server = Server(seeded(tmp, f"http{n}", n))
+    # As served: the warm-up on, so the process's start-up objects are frozen
+    # out of the cyclic GC's scans (app.main) before any picture is asked for.
+    server = Server(seeded(tmp, f"http{n}", n), {"VALVE_LIFE_WARM_UP": "true"})
     proc = psutil.Process(server.proc.pid)
+    idle(proc)  # the warm-up's CPU is not the pictures'
     try:
         url = server.url + "/valves/BIG/plots/clearance"
         assert httpx.get(url, timeout=600).status_code == 200
@@ -92,6 +106,10 @@ def phases(tmp: Path, n: int, repeats: int) -> None:
     state = app.state.service
     with state.db.read() as session:
         service.clearance_image(state, session, "BIG", "svg")  # warm-up
+    # As a served process after its warm-up (app.main): what exists so far is
+    # kept out of the cyclic GC's scans.
+    gc.collect()
+    gc.freeze()
     table = Valve.__table__
     figures: dict[str, list[tuple[float, float]]] = {}
 
@@ -115,6 +133,7 @@ def phases(tmp: Path, n: int, repeats: int) -> None:
                 session,
                 "BIG",
                 records=records,
+                ledger_arrays=True,
             )
         x0 = float(answer["initial_clearance_um"])
         xs, ys = timed("curve", service._curve_arrays, x0, answer["ledger"])
@@ -158,7 +177,7 @@ def main() -> int:
     args = parser.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="valve-life-plots-"))
-    print(f"{os.cpu_count()} CPUs; {load()}")
+    print(f"{os.cpu_count()} CPUs; {load()}", flush=True)
     try:
         for n in sizes:
             if not args.no_http:

@@ -24,7 +24,7 @@ import time
 from typing import Any
 from urllib.parse import quote
 
-from sqlalchemy import Engine, Select, create_engine, event
+from sqlalchemy import Engine, Select, create_engine, event, literal_column, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.storage import RECYCLE, SqliteFile, sqlite_code
@@ -200,6 +200,7 @@ class Database:
         write_engine = engine.execution_options(**{WRITE_OPTION: True})
         self.write_sessions = sessionmaker(bind=write_engine, expire_on_commit=False)
         self.single_read_engine = engine.execution_options(**{SINGLE_READ_OPTION: True})
+        self._ping = ScalarRead(engine, select(literal_column("1")))
 
     def read(self) -> Session:
         """A session for reads (deferred BEGIN on SQLite)."""
@@ -212,6 +213,16 @@ class Database:
     def single_read(self) -> Any:
         """A connection for ONE read statement (no BEGIN on SQLite)."""
         return self.single_read_engine.connect()
+
+    def ping(self) -> None:
+        """``SELECT 1`` (raises the driver's error as SQLAlchemy's).
+
+        On SQLite through a connection of the calling thread's own, outside the
+        pool (:class:`ScalarRead`): the health probe never waits for a pooled
+        connection that busy requests hold, opens no connection per probe and
+        takes no lock (no transaction; ``SELECT 1`` reads no page).
+        """
+        self._ping()
 
     def dispose(self) -> None:
         """Close every pooled connection."""

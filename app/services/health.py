@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 
-from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
 import app
@@ -20,8 +19,10 @@ def problem(db: Database, min_free_bytes: int = 0) -> str | None:
 
     On SQLite: the file is still the one opened (device and inode), readable and
     writable, with at least ``min_free_bytes`` free on its disk, and answers
-    ``SELECT 1`` in autocommit mode: no transaction, so never the write lock
-    (a held write lock does not stall the probe). On PostgreSQL: ``SELECT 1``.
+    ``SELECT 1`` in autocommit mode on the probe thread's own connection
+    (:meth:`Database.ping`): no transaction, so never the write lock, and no
+    wait for a pooled connection (a held write lock and the writers waiting for
+    it do not stall the probe). On PostgreSQL: ``SELECT 1``.
     """
     file = sqlite_file(db.engine)
     if file is not None:
@@ -29,8 +30,7 @@ def problem(db: Database, min_free_bytes: int = 0) -> str | None:
         if found is not None:
             return found
     try:
-        with db.single_read() as connection:
-            connection.execute(text("SELECT 1"))
+        db.ping()
     except (SQLAlchemyError, StorageUnavailable) as exc:
         return classify(exc) or type(exc).__name__
     return None

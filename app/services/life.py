@@ -604,22 +604,28 @@ def clearance(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     records: valve_history.ValveRecords | None = None,
+    ledger_arrays: bool = False,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/clearance`` (``session`` and ``as_known`` as for
-    remaining life; ``records``: the valve's records when the caller has read them
-    already, as the clearance picture does, so they are read once)."""
+    remaining life).
+
+    The clearance picture passes ``records`` (the valve's records, which it has
+    read already, so they are read once) and ``ledger_arrays``: the ledger as
+    one array per field in the same units instead of a row per entry (no Python
+    object per sample); such an answer is neither memoised nor read from the
+    memo."""
     if records is None:
         with _connection(state, session) as conn:
             valve = read_valve(conn, valve_id)
             key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
-            hit = state.answers.get(key)
+            hit = None if ledger_arrays else state.answers.get(key)
             if hit is not None:
                 return hit
             records = _load_records(conn, valve)
     else:
         valve = records.valve
         key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
-        hit = state.answers.get(key)
+        hit = None if ledger_arrays else state.answers.get(key)
         if hit is not None:
             return hit
     h = _view(state, records, at_flight_cycles, as_known)
@@ -641,6 +647,13 @@ def clearance(
         )
     dist = _distribution(state, vt, h, as_of, "hold", th, k)
     ledger = est.ledger
+    columns = {
+        "from_flight_cycles": np.asarray(ledger.from_flight_cycles, dtype=np.float64),
+        "to_flight_cycles": np.asarray(ledger.to_flight_cycles, dtype=np.float64),
+        "level_start": np.asarray(ledger.level_start, dtype=np.float64),
+        "level_end": np.asarray(ledger.level_end, dtype=np.float64),
+        "erosion_um": np.asarray(ledger.erosion, dtype=np.float64) / MICROMETRE,
+    }
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
@@ -660,27 +673,34 @@ def clearance(
         "threshold_clearance_um": th / MICROMETRE,
         "health": float(dist.deterministic.health),
         "samples": int(est.history.cycles.size),
-        "ledger": [
-            {
-                "from_flight_cycles": float(a),
-                "to_flight_cycles": float(b),
-                "level_start": float(c),
-                "level_end": float(d),
-                "erosion_um": float(e / MICROMETRE),
-            }
-            for a, b, c, d, e in zip(
-                ledger.from_flight_cycles,
-                ledger.to_flight_cycles,
-                ledger.level_start,
-                ledger.level_end,
-                ledger.erosion,
-                strict=True,
-            )
-        ],
+        "ledger": columns if ledger_arrays else _ledger_rows(columns),
     }
-    if len(answer["ledger"]) <= LEDGER_MEMO_MAX:
+    if not ledger_arrays and len(answer["ledger"]) <= LEDGER_MEMO_MAX:
         state.answers.put(key, answer)
     return answer
+
+
+def _ledger_rows(columns: dict[str, Any]) -> list[dict[str, float]]:
+    """The ledger's columns as rows (the JSON answer's ``ledger``)."""
+    # Python floats column by column (tolist), not a NumPy scalar per value: a
+    # third of the time at 50,000 entries.
+    return [
+        {
+            "from_flight_cycles": a,
+            "to_flight_cycles": b,
+            "level_start": c,
+            "level_end": d,
+            "erosion_um": e,
+        }
+        for a, b, c, d, e in zip(
+            columns["from_flight_cycles"].tolist(),
+            columns["to_flight_cycles"].tolist(),
+            columns["level_start"].tolist(),
+            columns["level_end"].tolist(),
+            columns["erosion_um"].tolist(),
+            strict=True,
+        )
+    ]
 
 
 def valve_row(state: ServiceState, session: Session | None, valve_id: str) -> Any:

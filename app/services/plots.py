@@ -211,28 +211,18 @@ def clearance_curve(
     return xs, ys
 
 
-def _entries_arrays(
-    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
-    n = len(ledger)
-    ends = np.fromiter((r["to_flight_cycles"] for r in ledger), np.float64, n)
-    erosion = np.fromiter((r["erosion_um"] for r in ledger), np.float64, n)
-    xs = np.empty(n + 1)
-    xs[0] = float(ledger[0]["from_flight_cycles"])
-    xs[1:] = ends
-    ys = np.empty(n + 1)
-    ys[0] = 0.0
-    np.cumsum(erosion, out=ys[1:])
-    ys += float(initial_clearance_um)
-    return xs, ys
-
-
 def _clearance_at_entries(
     initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
 ) -> tuple[list[float], list[float]]:
-    """A long ledger: the clearance at each entry's end (linear time)."""
-    xs, ys = _entries_arrays(initial_clearance_um, ledger)
+    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
+    ends = np.fromiter(
+        (float(r["to_flight_cycles"]) for r in ledger), np.float64, len(ledger)
+    )
+    erosion = np.fromiter(
+        (float(r["erosion_um"]) for r in ledger), np.float64, len(ledger)
+    )
+    xs = np.concatenate(([float(ledger[0]["from_flight_cycles"])], ends))
+    ys = float(initial_clearance_um) + np.concatenate(([0.0], np.cumsum(erosion)))
     return xs.tolist(), ys.tolist()
 
 
@@ -506,13 +496,30 @@ def pressure_current_image(
 
 
 def _curve_arrays(
-    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
+    initial_clearance_um: float, ledger: dict[str, NDArray[np.float64]]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """:func:`clearance_curve` as arrays (a long ledger in one vectorised pass)."""
-    if len(ledger) > MAX_CURVE_INTERVALS:
-        return _entries_arrays(initial_clearance_um, ledger)
-    xs, ys = clearance_curve(initial_clearance_um, ledger)
-    return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+    """:func:`clearance_curve` of a ledger given as columns (the clearance
+    answer's ``ledger_arrays``): a long one in one vectorised pass."""
+    ends = ledger["to_flight_cycles"]
+    n = int(ends.size)
+    if n == 0:
+        return np.empty(0), np.empty(0)
+    if n <= MAX_CURVE_INTERVALS:
+        names = tuple(ledger)
+        rows = [
+            dict(zip(names, values, strict=True))
+            for values in zip(*(ledger[k].tolist() for k in names), strict=True)
+        ]
+        xs, ys = clearance_curve(initial_clearance_um, rows)
+        return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+    xs = np.empty(n + 1)
+    xs[0] = ledger["from_flight_cycles"][0]
+    xs[1:] = ends
+    ys = np.empty(n + 1)
+    ys[0] = 0.0
+    np.cumsum(ledger["erosion_um"], out=ys[1:])
+    ys += float(initial_clearance_um)
+    return xs, ys
 
 
 def _sample_series(
@@ -558,7 +565,9 @@ def clearance_image(
         )
         records = _read_records(session, valve_id)
         try:
-            answer = life.clearance(state, session, valve_id, records=records)
+            answer = life.clearance(
+                state, session, valve_id, records=records, ledger_arrays=True
+            )
         except NoSamples:  # none yet, or every one voided
             session.close()
             data = ClearancePlot(

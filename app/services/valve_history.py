@@ -20,6 +20,7 @@ samples of that stretch (``as_known``: only those at or before the count).
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -123,7 +124,7 @@ class History:
 
 @dataclass(slots=True)
 class ValveRecords:
-    """All of a valve's path records, read once."""
+    """All of a valve's path records, read once (samples in order of cycles)."""
 
     valve: Any
     cycles: list[int]
@@ -156,17 +157,17 @@ class ValveRecords:
                 x0 = r.clearance_um if r.clearance_um is not None else type_initial_um
             elif end is None:
                 end = r.flight_cycles
-        keep = [
-            i
-            for i, c in enumerate(self.cycles)
-            if (c > start if restarted else c >= start)
-            and (end is None or c <= end)
-            and (not as_known or c <= at)
-        ]
-        cycles = [self.cycles[i] for i in keep]
-        levels = [self.levels[i] for i in keep]
-        ids = [self.ids[i] for i in keep]
-        measured = [self.measured[i] for i in keep]
+        # The cycles are sorted (load reads them in order): the stretch is one
+        # slice, found by bisection (not a pass over every sample).
+        lo = (bisect_right if restarted else bisect_left)(self.cycles, start)
+        hi = len(self.cycles) if end is None else bisect_right(self.cycles, end)
+        if as_known:
+            hi = min(hi, bisect_right(self.cycles, at))
+        hi = max(lo, hi)
+        cycles = self.cycles[lo:hi]
+        levels = self.levels[lo:hi]
+        ids = self.ids[lo:hi]
+        measured = self.measured[lo:hi]
         if restarted and not cycles:
             # No sample since the restart yet: the oil last seen holds.
             before = [i for i, c in enumerate(self.cycles) if c <= start]

@@ -230,13 +230,17 @@ def test_held_write_lock_gives_503_to_writers_while_reads_answer(
     holder = sqlite3.connect(sqlite_path(url), isolation_level=None)
     holder.execute("BEGIN IMMEDIATE")
     results: list[int] = []
+    # One client for the writers, made before the clock starts: each
+    # httpx.Client() builds an SSL context (about 50 ms of CPU holding this
+    # process's GIL), and 16 of them built during the reads below were most of
+    # the 0.3-0.8 s once measured for /health.
+    writers = httpx.Client(base_url=server.url, headers=AUTH, timeout=30)
 
     def write(i: int) -> None:
-        with httpx.Client(base_url=server.url, headers=AUTH, timeout=30) as c:
-            r = c.post("/valves/LOCK-1/oil-samples", json=sample(f"L{i}", 10 + i))
-            results.append(r.status_code)
-            if r.status_code != 201:
-                _assert_503(r)
+        r = writers.post("/valves/LOCK-1/oil-samples", json=sample(f"L{i}", 10 + i))
+        results.append(r.status_code)
+        if r.status_code != 201:
+            _assert_503(r)
 
     try:
         threads = [threading.Thread(target=write, args=(i,)) for i in range(16)]
@@ -244,20 +248,23 @@ def test_held_write_lock_gives_503_to_writers_while_reads_answer(
             t.start()
         time.sleep(0.3)
         # While 16 writers wait (more than the threads), reads and /health answer
-        # at once: no waiting writer holds the thread they need.
+        # at once: no waiting writer holds the thread they need. (The figure under
+        # a 40 s hold is bench/hostile.py's; this bound is loose for a loaded CI
+        # machine, and still far below the 1 s a waiting writer takes.)
         latencies = []
         for path in ("/health", "/valves/LOCK-1", "/health", "/valves"):
             t0 = time.monotonic()
             r = http.get(path)
             latencies.append(time.monotonic() - t0)
             assert r.status_code == 200, r.text
-        assert max(latencies) < 0.5, latencies  # the busy timeout is 1 s
+        assert max(latencies) < 0.3, latencies  # the busy timeout is 1 s
         for t in threads:
             t.join(timeout=30)
         time.sleep(1.0)  # held longer than the busy timeout
     finally:
         holder.execute("ROLLBACK")
         holder.close()
+        writers.close()
     assert results.count(503) == 16, results
     r = http.post("/valves/LOCK-1/oil-samples", json=sample("AFTER", 5000))
     assert r.status_code == 201, r.text
