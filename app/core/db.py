@@ -24,7 +24,7 @@ import time
 from typing import Any
 from urllib.parse import quote
 
-from sqlalchemy import Engine, Select, create_engine, event, literal_column, select
+from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.storage import RECYCLE, SqliteFile, sqlite_code
@@ -200,7 +200,10 @@ class Database:
         write_engine = engine.execution_options(**{WRITE_OPTION: True})
         self.write_sessions = sessionmaker(bind=write_engine, expire_on_commit=False)
         self.single_read_engine = engine.execution_options(**{SINGLE_READ_OPTION: True})
-        self._ping = ScalarRead(engine, select(literal_column("1")))
+        # The health probe's own pool, made like the engine's (the same creator
+        # and connection events: pragmas, file identity): requests holding every
+        # pooled connection never make the probe wait for one.
+        self._ping_pool = engine.pool.recreate()
 
     def read(self) -> Session:
         """A session for reads (deferred BEGIN on SQLite)."""
@@ -215,17 +218,33 @@ class Database:
         return self.single_read_engine.connect()
 
     def ping(self) -> None:
-        """``SELECT 1`` (raises the driver's error as SQLAlchemy's).
+        """``SELECT 1`` on a connection of the probe's own pool (the driver's
+        error raised as SQLAlchemy's).
 
-        On SQLite through a connection of the calling thread's own, outside the
-        pool (:class:`ScalarRead`): the health probe never waits for a pooled
-        connection that busy requests hold, opens no connection per probe and
-        takes no lock (no transaction; ``SELECT 1`` reads no page).
+        The health probe never waits for a pooled connection that busy requests
+        hold, reuses its connection, and takes no lock (autocommit on SQLite, so
+        no transaction; ``SELECT 1`` reads no page).
         """
-        self._ping()
+        try:
+            connection = self._ping_pool.connect()
+        except Exception as exc:
+            raise _wrapped(exc) from exc
+        try:
+            cursor = connection.cursor()
+            try:
+                cursor.execute("SELECT 1")
+                cursor.fetchone()
+            finally:
+                cursor.close()
+        except Exception as exc:
+            connection.invalidate()
+            raise _wrapped(exc) from exc
+        finally:
+            connection.close()
 
     def dispose(self) -> None:
         """Close every pooled connection."""
+        self._ping_pool.dispose()
         self.engine.dispose()
 
 

@@ -19,10 +19,11 @@ def problem(db: Database, min_free_bytes: int = 0) -> str | None:
 
     On SQLite: the file is still the one opened (device and inode), readable and
     writable, with at least ``min_free_bytes`` free on its disk, and answers
-    ``SELECT 1`` in autocommit mode on the probe thread's own connection
+    ``SELECT 1`` in autocommit mode through the probe's own pool
     (:meth:`Database.ping`): no transaction, so never the write lock, and no
-    wait for a pooled connection (a held write lock and the writers waiting for
-    it do not stall the probe). On PostgreSQL: ``SELECT 1``.
+    wait for a connection that requests hold (a held write lock and the writers
+    waiting for it do not stall the probe). On PostgreSQL: ``SELECT 1``, also
+    through the probe's own pool.
     """
     file = sqlite_file(db.engine)
     if file is not None:

@@ -183,3 +183,24 @@ def test_concurrent_db_upgrades_are_safe(
     assert status.relation == "current"
     if backend == "postgresql":
         server.admin(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@pytest.mark.parametrize("backend", ["sqlite"])
+def test_health_answers_while_every_pooled_connection_is_held(db_url: str) -> None:
+    from sqlalchemy.exc import TimeoutError as PoolTimeout
+
+    from app.core.db import Database, make_engine
+    from app.services import health
+
+    db = Database(make_engine(db_url, pool_size=1))
+    db.engine.pool._timeout = 0.2  # type: ignore[attr-defined]
+    held = [db.engine.connect() for _ in range(2)]  # pool_size + max_overflow
+    try:
+        with pytest.raises(PoolTimeout):
+            db.engine.connect()  # a pooled read would wait here
+        assert health.problem(db) is None  # the probe's own connection
+        assert health.problem(db) is None  # and again, reused
+    finally:
+        for c in held:
+            c.close()
+        db.dispose()
