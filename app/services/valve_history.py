@@ -20,10 +20,11 @@ samples of that stretch (``as_known``: only those at or before the count).
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import Connection, and_, bindparam, or_, select
+from sqlalchemy import Connection, String, and_, bindparam, or_, select, type_coerce
 
 from app.models import (
     AircraftOilSample,
@@ -39,12 +40,15 @@ _VISITS = ShopVisit.__table__
 _SYSTEM = AircraftOilSample.__table__
 _EVENTS = FluidEvent.__table__
 
+_COUNTS = _SAMPLES.c.particle_counts_per_100ml
 OWN = (
     select(
         _SAMPLES.c.flight_cycles,
         _SAMPLES.c.level,
         _SAMPLES.c.sample_id,
-        _SAMPLES.c.particle_counts_per_100ml,
+        # Only whether there are counts (:func:`_has_counts`), so the JSON is not
+        # decoded: that cost 1 µs a sample (50 ms at 50,000).
+        type_coerce(_COUNTS, String).label("particle_counts_per_100ml"),
     )
     .where(_SAMPLES.c.valve_id == bindparam("valve_id"), _SAMPLES.c.voided_at.is_(None))
     .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
@@ -77,6 +81,14 @@ RESTARTS = (
     )
     .order_by(_VISITS.c.flight_cycles, _VISITS.c.performed_at)
 )
+
+
+def _has_counts(value: Any) -> bool:
+    """Whether a sample's ``particle_counts_per_100ml`` holds counts: its JSON
+    text (SQLite) or its decoded value (psycopg decodes JSON itself)."""
+    if isinstance(value, str):
+        return value not in ("null", "{}", "")
+    return bool(value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +124,7 @@ class History:
 
 @dataclass(slots=True)
 class ValveRecords:
-    """All of a valve's path records, read once."""
+    """All of a valve's path records, read once (samples in order of cycles)."""
 
     valve: Any
     cycles: list[int]
@@ -145,17 +157,17 @@ class ValveRecords:
                 x0 = r.clearance_um if r.clearance_um is not None else type_initial_um
             elif end is None:
                 end = r.flight_cycles
-        keep = [
-            i
-            for i, c in enumerate(self.cycles)
-            if (c > start if restarted else c >= start)
-            and (end is None or c <= end)
-            and (not as_known or c <= at)
-        ]
-        cycles = [self.cycles[i] for i in keep]
-        levels = [self.levels[i] for i in keep]
-        ids = [self.ids[i] for i in keep]
-        measured = [self.measured[i] for i in keep]
+        # The cycles are sorted (load reads them in order): the stretch is one
+        # slice, found by bisection (not a pass over every sample).
+        lo = (bisect_right if restarted else bisect_left)(self.cycles, start)
+        hi = len(self.cycles) if end is None else bisect_right(self.cycles, end)
+        if as_known:
+            hi = min(hi, bisect_right(self.cycles, at))
+        hi = max(lo, hi)
+        cycles = self.cycles[lo:hi]
+        levels = self.levels[lo:hi]
+        ids = self.ids[lo:hi]
+        measured = self.measured[lo:hi]
         if restarted and not cycles:
             # No sample since the restart yet: the oil last seen holds.
             before = [i for i, c in enumerate(self.cycles) if c <= start]
@@ -240,17 +252,21 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
             if count not in own_counts and count not in by_cycles:
                 by_cycles[count] = value
     if not by_cycles:
-        cycles = [r.flight_cycles for r in own]
-        levels = [float(r.level) for r in own]
-        ids = [r.sample_id for r in own]
-        measured = [bool(r.particle_counts_per_100ml) for r in own]
+        # Column by column (one transposition, not four passes over the rows).
+        own_cycles, own_levels, own_ids, own_counts_json = (
+            zip(*own, strict=True) if own else ((), (), (), ())
+        )
+        cycles = list(own_cycles)
+        levels = list(map(float, own_levels))
+        ids = list(own_ids)
+        measured = list(map(_has_counts, own_counts_json))
     else:
         merged: dict[int, tuple[float, str, bool]] = dict(by_cycles)
         for r in own:
             merged[int(r.flight_cycles)] = (
                 float(r.level),
                 r.sample_id,
-                bool(r.particle_counts_per_100ml),
+                _has_counts(r.particle_counts_per_100ml),
             )
         keys = sorted(merged)
         cycles = keys
