@@ -48,6 +48,8 @@ from app.core.storage import describe
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
 from app.schemas.valve_type import ValveTypeCreate
+from app.services import audit
+from app.services.audit import Who
 from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
@@ -472,6 +474,7 @@ def create_type(
     registry: TypeRegistry,
     body: ValveTypeCreate,
     evaluate: Callable[[parameters.ValveType], dict[str, Any]] | None = None,
+    who: Who | None = None,
 ) -> tuple[ValveTypeRow, bool]:
     """Create a custom type; an identical re-send returns the stored one.
 
@@ -482,7 +485,9 @@ def create_type(
     process's lease, and its slow tables (``registry.evaluate``: the threshold
     distribution) are computed in a background thread, which marks it ``ready``
     or ``failed`` (with the reason); a type with a fixed threshold has them at
-    once and is stored ``ready``. Returns the row and whether it was created.
+    once and is stored ``ready``. The audit row (``valve_type.create``, by
+    ``who``) is written in the same transaction as the type's row: both commit
+    or neither. Returns the row and whether it was created.
     """
     overrides = dict(body.parameter_overrides_si)
     for key in overrides:
@@ -573,6 +578,15 @@ def create_type(
                 created_at=now,
             )
             session.add(row)
+            session.flush()
+            audit.record(
+                session,
+                who,
+                "valve_type.create",
+                "valve_type",
+                body.type_id,
+                changes=body.model_dump(),
+            )
         return row, True
 
     row, created = retry_on_integrity_error(attempt)

@@ -15,7 +15,7 @@ from app.schemas.valve_type import (
     ValveTypePublic,
     ValveTypesPublic,
 )
-from app.services import audit, life
+from app.services import life
 from app.services import valve_types as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
@@ -55,18 +55,8 @@ def create_type(
     threshold (``wear.failure_threshold``) is ``ready`` at once. An identical
     re-send is a 200 with the type's current status."""
     row, created = service.create_type(
-        state.db, state.types, body, evaluate=life.evaluate_new_type
+        state.db, state.types, body, evaluate=life.evaluate_new_type, who=who
     )
-    if created:
-        with state.db.write() as session, session.begin():
-            audit.record(
-                session,
-                who,
-                "valve_type.create",
-                "valve_type",
-                row.type_id,
-                changes=body.model_dump(),
-            )
     if not created:
         response.status_code = 200
     with state.db.read() as session:
