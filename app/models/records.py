@@ -63,7 +63,8 @@ class Installation(Base):
     """A valve on an aircraft's system from one count to another.
 
     A placeholder installation (``aircraft_registration`` null) carries a valve
-    registered without an aircraft: its counter is the valve's own.
+    registered without an aircraft: its counter is the valve's own. A voided
+    installation (``voided_at`` set) is kept and counts for nothing.
     """
 
     __tablename__ = "installations"
@@ -93,6 +94,9 @@ class Installation(Base):
     flight_cycles_at_removal: Mapped[int | None] = mapped_column(Integer, nullable=True)
     removal_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    voided_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    void_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    voided_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
 
 
 class AircraftOilSample(Base):

@@ -141,6 +141,10 @@ class InstallationPublic(BaseModel):
     )
     flight_cycles_at_removal: int | None = Field(description="[flight cycles, valve]")
     removal_reason: str | None
+    voided: bool = Field(
+        description="Voided (POST /installations/{id}/void): kept, counts for nothing."
+    )
+    void_reason: str | None
 
 
 class InstallationsPublic(BaseModel):

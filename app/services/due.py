@@ -132,6 +132,7 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 ).where(
                     _INSTALLS.c.aircraft_registration.is_not(None),
                     _INSTALLS.c.aircraft_flight_cycles_at_removal.is_(None),
+                    _INSTALLS.c.voided_at.is_(None),
                 )
             )
         }

@@ -91,6 +91,7 @@ def open_installation(session: Session, valve_id: str) -> Installation | None:
         .where(
             Installation.valve_id == valve_id,
             Installation.flight_cycles_at_removal.is_(None),
+            Installation.voided_at.is_(None),
         )
         .order_by(Installation.id.desc())
         .limit(1)
@@ -110,6 +111,7 @@ def aircraft_public(session: Session, registration: str) -> dict[str, Any]:
         .where(
             Installation.aircraft_registration == registration,
             Installation.flight_cycles_at_removal.is_(None),
+            Installation.voided_at.is_(None),
         )
         .order_by(Installation.valve_id)
     )
@@ -227,6 +229,7 @@ def _move_counter(
         ).where(
             Installation.aircraft_registration == ac.registration,
             Installation.flight_cycles_at_removal.is_(None),
+            Installation.voided_at.is_(None),
         )
     ).all()
     for r in rows:
@@ -480,6 +483,7 @@ def _bulk_readings(
             ).where(
                 Installation.aircraft_registration.in_(chunk),
                 Installation.flight_cycles_at_removal.is_(None),
+                Installation.voided_at.is_(None),
             )
         ):
             count = inst.flight_cycles_at_install + (
@@ -570,6 +574,8 @@ def installation_public(i: Installation) -> dict[str, Any]:
         "aircraft_flight_cycles_at_removal": i.aircraft_flight_cycles_at_removal,
         "flight_cycles_at_removal": i.flight_cycles_at_removal,
         "removal_reason": i.removal_reason,
+        "voided": i.voided_at is not None,
+        "void_reason": i.void_reason,
     }
 
 
@@ -723,6 +729,7 @@ def remove(
                 .where(
                     Installation.valve_id == valve_id,
                     Installation.aircraft_registration.is_not(None),
+                    Installation.voided_at.is_(None),
                 )
                 .order_by(Installation.id.desc())
                 .limit(1)
@@ -988,40 +995,46 @@ def store_aircraft_sample(
 
 
 # -------------------------------------------------------------------- voids
-def _void_sample_rows(
-    session: Session, sample_id: str, reason: str, who: Who | None, now: datetime
-) -> tuple[str, Any]:
-    """Void a valve or aircraft sample (404 if unknown). Returns (kind, row)."""
-    row: Any = session.get(OilSample, sample_id, with_for_update=True)
-    kind = "valve"
+# The void of every record kind is app.services.voids; these are its parts that
+# the sample writes here use too (a correction voids the sample it supersedes).
+def mark_void(row: Any, reason: str, who: Who | None, now: datetime) -> None:
+    """Set a record's void fields (kept, excluded from every answer)."""
+    row.voided_at = now
+    row.void_reason = reason
+    row.voided_by = None if who is None else who.name
+
+
+def touch_valve(session: Session, valve_id: str, now: datetime) -> None:
+    """Raise the valve's revision (every memoised answer is recomputed)."""
+    session.execute(
+        update(Valve)
+        .where(Valve.valve_id == valve_id)
+        .values(revision=Valve.revision + 1, updated_at=now)
+        .execution_options(synchronize_session=False)
+    )
+
+
+def find_sample(session: Session, sample_id: str, lock: bool = False) -> Any | None:
+    """A valve's or an aircraft system's sample, or None."""
+    row = session.get(OilSample, sample_id, with_for_update=lock)
     if row is None:
-        row = session.get(AircraftOilSample, sample_id, with_for_update=True)
-        kind = "aircraft"
-    if row is None:
-        raise NotFoundRecord(f"Oil sample {sample_id!r} does not exist.")
-    if row.voided_at is None:
-        row.voided_at = now
-        row.void_reason = reason
-        row.voided_by = None if who is None else who.name
-        if kind == "valve":
-            session.execute(
-                update(Valve)
-                .where(Valve.valve_id == row.valve_id)
-                .values(revision=Valve.revision + 1, updated_at=now)
-                .execution_options(synchronize_session=False)
-            )
-        else:
-            _bump_system(session, row.registration, row.system, now)
-    return kind, row
+        return session.get(AircraftOilSample, sample_id, with_for_update=lock)
+    return row
+
+
+def touch_sample(session: Session, row: Any, now: datetime) -> None:
+    """Raise the revision of the valves a sample applies to."""
+    if isinstance(row, OilSample):
+        touch_valve(session, row.valve_id, now)
+    else:
+        _bump_system(session, row.registration, row.system, now)
 
 
 def void_superseded(
     session: Session, sample_id: str, by: str, who: Who | None, now: datetime
 ) -> None:
     """Void the sample a correction names (404 if unknown, 409 if already voided)."""
-    row: Any = session.get(OilSample, sample_id) or session.get(
-        AircraftOilSample, sample_id
-    )
+    row = find_sample(session, sample_id, lock=True)
     if row is None:
         raise NotFoundRecord(
             f"Sample {by!r} supersedes {sample_id!r}, which does not exist. "
@@ -1034,7 +1047,9 @@ def void_superseded(
             f"({row.void_reason!r}). Nothing was stored.",
             [field_error(["supersedes"], "already voided")],
         )
-    _void_sample_rows(session, sample_id, f"superseded by {by}", who, now)
+    reason = f"superseded by {by}"
+    mark_void(row, reason, who, now)
+    touch_sample(session, row, now)
     audit.record(
         session,
         who,
@@ -1042,109 +1057,8 @@ def void_superseded(
         "oil_sample",
         sample_id,
         valve_id=getattr(row, "valve_id", None),
-        changes={"reason": f"superseded by {by}"},
+        changes={"reason": reason},
     )
-
-
-def _void_public(resource_type: str, resource_id: str, row: Any) -> dict[str, Any]:
-    return {
-        "resource_type": resource_type,
-        "resource_id": resource_id,
-        "voided": True,
-        "void_reason": row.void_reason,
-        "voided_by": row.voided_by,
-        "voided_at": row.voided_at,
-    }
-
-
-def void_sample(
-    db: Database, sample_id: str, reason: str, who: Any
-) -> tuple[dict[str, Any], bool]:
-    """``POST /oil-samples/{sample_id}/void``: a lab key may void only the
-    samples it posted; shop and admin keys any."""
-    from app.core.errors import Forbidden
-
-    with db.write() as session, session.begin():
-        row: Any = session.get(OilSample, sample_id) or session.get(
-            AircraftOilSample, sample_id
-        )
-        if row is None:
-            raise NotFoundRecord(f"Oil sample {sample_id!r} does not exist.")
-        if not who.allows("shop") and row.created_by != who.name:
-            raise Forbidden(
-                f"Key {who.name!r} may void only the samples it posted; voiding "
-                f"sample {sample_id!r} needs the 'shop' role (or 'admin')."
-            )
-        if row.voided_at is not None:
-            if row.void_reason == reason:
-                return _void_public("oil_sample", sample_id, row), False
-            raise RecordConflict(
-                f"Sample {sample_id!r} was already voided ({row.void_reason!r}).",
-                [field_error(["reason"], "already voided")],
-            )
-        now = utcnow()
-        _kind, row = _void_sample_rows(session, sample_id, reason, who, now)
-        audit.record(
-            session,
-            who,
-            "oil_sample.void",
-            "oil_sample",
-            sample_id,
-            valve_id=getattr(row, "valve_id", None),
-            changes={"reason": reason},
-        )
-        session.flush()
-        return _void_public("oil_sample", sample_id, row), True
-
-
-def void_record(
-    db: Database,
-    model: Any,
-    resource_type: str,
-    record_id: str,
-    reason: str,
-    who: Who | None,
-) -> tuple[dict[str, Any], bool]:
-    """Void a shop visit or fluid event (kept, excluded from every answer)."""
-    with db.write() as session, session.begin():
-        row = session.get(model, record_id, with_for_update=True)
-        if row is None:
-            raise NotFoundRecord(
-                f"{resource_type.replace('_', ' ').capitalize()} {record_id!r} "
-                "does not exist."
-            )
-        if row.voided_at is not None:
-            if row.void_reason == reason:
-                return _void_public(resource_type, record_id, row), False
-            raise RecordConflict(
-                f"{record_id!r} was already voided ({row.void_reason!r}).",
-                [field_error(["reason"], "already voided")],
-            )
-        now = utcnow()
-        row.voided_at = now
-        row.void_reason = reason
-        row.voided_by = None if who is None else who.name
-        valve_id = getattr(row, "valve_id", None)
-        if valve_id is not None:
-            session.execute(
-                update(Valve)
-                .where(Valve.valve_id == valve_id)
-                .values(revision=Valve.revision + 1, updated_at=now)
-                .execution_options(synchronize_session=False)
-            )
-        else:
-            _bump_system(session, row.registration, row.system, now)
-        audit.record(
-            session,
-            who,
-            f"{resource_type}.void",
-            resource_type,
-            record_id,
-            valve_id=valve_id,
-            changes={"reason": reason},
-        )
-        session.flush()
-        return _void_public(resource_type, record_id, row), True
 
 
 # ---------------------------------------------------------------- shop visits

@@ -34,6 +34,37 @@ def _window(inst: Installation, aircraft_count: int) -> int | None:
     return inst.flight_cycles_at_install + (aircraft_count - lo)
 
 
+def _record(
+    out: list[dict[str, Any]],
+    kind: str,
+    cycles: int | None,
+    at: Any,
+    rid: str,
+    row: Any,
+    /,
+    **detail: Any,
+) -> None:
+    """A record's entry, with its void state, and its void's entry if voided:
+    every record kind is listed so; each gives only its own details."""
+    voided = row.voided_at is not None
+    out.append(
+        _entry(
+            kind, cycles, at, rid, **detail, voided=voided, void_reason=row.void_reason
+        )
+    )
+    if voided:
+        out.append(
+            _entry(
+                "void",
+                cycles,
+                row.voided_at,
+                rid,
+                reason=row.void_reason,
+                by=row.voided_by,
+            )
+        )
+
+
 def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
     """Every record of the valve, ordered by its counter then date."""
     _load_valve(session, valve_id)
@@ -50,17 +81,17 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
             "system": i.system,
             "placeholder": i.aircraft_registration is None,
         }
-        out.append(
-            _entry(
-                "installed",
-                i.flight_cycles_at_install,
-                i.installed_at,
-                str(i.id),
-                aircraft_flight_cycles=i.aircraft_flight_cycles_at_install,
-                **where,
-            )
+        _record(
+            out,
+            "installed",
+            i.flight_cycles_at_install,
+            i.installed_at,
+            str(i.id),
+            i,
+            aircraft_flight_cycles=i.aircraft_flight_cycles_at_install,
+            **where,
         )
-        if i.flight_cycles_at_removal is not None:
+        if i.flight_cycles_at_removal is not None:  # its void is the installation's
             out.append(
                 _entry(
                     "removed",
@@ -70,62 +101,39 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     aircraft_flight_cycles=i.aircraft_flight_cycles_at_removal,
                     reason=i.removal_reason,
                     **where,
+                    voided=i.voided_at is not None,
+                    void_reason=i.void_reason,
                 )
             )
     for v in session.scalars(select(ShopVisit).where(ShopVisit.valve_id == valve_id)):
-        out.append(
-            _entry(
-                "shop_visit",
-                v.flight_cycles,
-                v.performed_at,
-                v.visit_id,
-                work=v.work,
-                clearance_found_um=v.clearance_found_um,
-                clearance_after_um=v.clearance_after_um,
-                findings=v.findings,
-                voided=v.voided_at is not None,
-                void_reason=v.void_reason,
-            )
+        _record(
+            out,
+            "shop_visit",
+            v.flight_cycles,
+            v.performed_at,
+            v.visit_id,
+            v,
+            work=v.work,
+            clearance_found_um=v.clearance_found_um,
+            clearance_after_um=v.clearance_after_um,
+            findings=v.findings,
         )
-        if v.voided_at is not None:
-            out.append(
-                _entry(
-                    "void",
-                    v.flight_cycles,
-                    v.voided_at,
-                    v.visit_id,
-                    reason=v.void_reason,
-                    by=v.voided_by,
-                )
-            )
     for s in session.scalars(select(OilSample).where(OilSample.valve_id == valve_id)):
-        out.append(
-            _entry(
-                "oil_sample",
-                s.flight_cycles,
-                s.sampled_at,
-                s.sample_id,
-                contamination_standard=s.contamination_standard,
-                contamination_class=s.contamination_class,
-                level=s.level,
-                supersedes=s.supersedes,
-                voided=s.voided_at is not None,
-                void_reason=s.void_reason,
-            )
+        _record(
+            out,
+            "oil_sample",
+            s.flight_cycles,
+            s.sampled_at,
+            s.sample_id,
+            s,
+            contamination_standard=s.contamination_standard,
+            contamination_class=s.contamination_class,
+            level=s.level,
+            supersedes=s.supersedes,
         )
-        if s.voided_at is not None:
-            out.append(
-                _entry(
-                    "void",
-                    s.flight_cycles,
-                    s.voided_at,
-                    s.sample_id,
-                    reason=s.void_reason,
-                    by=s.voided_by,
-                )
-            )
     for i in installs:
-        if i.aircraft_registration is None:
+        # A voided installation's systems never applied to the valve.
+        if i.aircraft_registration is None or i.voided_at is not None:
             continue
         for a in session.scalars(
             select(AircraftOilSample).where(
@@ -134,33 +142,19 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
             )
         ):
             count = _window(i, a.aircraft_flight_cycles)
-            if count is None:
-                continue
-            out.append(
-                _entry(
+            if count is not None:
+                _record(
+                    out,
                     "system_oil_sample",
                     count,
                     a.sampled_at,
                     a.sample_id,
+                    a,
                     aircraft_registration=a.registration,
                     system=a.system,
                     aircraft_flight_cycles=a.aircraft_flight_cycles,
                     contamination_class=a.contamination_class,
                     level=a.level,
-                    voided=a.voided_at is not None,
-                    void_reason=a.void_reason,
-                )
-            )
-            if a.voided_at is not None:
-                out.append(
-                    _entry(
-                        "void",
-                        count,
-                        a.voided_at,
-                        a.sample_id,
-                        reason=a.void_reason,
-                        by=a.voided_by,
-                    )
                 )
         for e in session.scalars(
             select(FluidEvent).where(
@@ -169,22 +163,19 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
             )
         ):
             count = _window(i, e.aircraft_flight_cycles)
-            if count is None:
-                continue
-            out.append(
-                _entry(
+            if count is not None:
+                _record(
+                    out,
                     "fluid_event",
                     count,
                     e.performed_at,
                     e.event_id,
+                    e,
                     kind=e.kind,
                     aircraft_registration=e.registration,
                     system=e.system,
                     contamination_class_after=e.contamination_class_after,
-                    voided=e.voided_at is not None,
-                    void_reason=e.void_reason,
                 )
-            )
     # At one count: a removal, then a shop visit, then the next installation,
     # then the samples and events, then the voids.
     order = {

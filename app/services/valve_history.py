@@ -60,6 +60,7 @@ REAL_INSTALLS = (
     .where(
         _INSTALLS.c.valve_id == bindparam("valve_id"),
         _INSTALLS.c.aircraft_registration.is_not(None),
+        _INSTALLS.c.voided_at.is_(None),
     )
     .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
 )
@@ -316,12 +317,16 @@ def with_records(session: Any) -> set[str]:
         )
         .subquery()
     )
-    on_systems = select(_INSTALLS.c.valve_id).join(
-        systems,
-        and_(
-            _INSTALLS.c.aircraft_registration == systems.c.registration,
-            _INSTALLS.c.system == systems.c.system,
-        ),
+    on_systems = (
+        select(_INSTALLS.c.valve_id)
+        .join(
+            systems,
+            and_(
+                _INSTALLS.c.aircraft_registration == systems.c.registration,
+                _INSTALLS.c.system == systems.c.system,
+            ),
+        )
+        .where(_INSTALLS.c.voided_at.is_(None))
     )
     restarted = select(_VISITS.c.valve_id).where(
         _VISITS.c.voided_at.is_(None),

@@ -176,3 +176,51 @@ def test_clearance_unchanged_by_the_migration(empty_db_url, tmp_path):
             as_of_cycles=float(counter),
         )
         assert after[vid][1] == pytest.approx(est.clearance / 1e-6, rel=1e-9)
+
+
+def test_installation_voids_revision_both_ways(empty_db_url):
+    """0005: installations gain void columns (none voided); the downgrade drops
+    the voided installations, leaving the valve as the void left it."""
+    from fastapi.testclient import TestClient
+
+    from app.core.config import Settings
+    from app.main import create_app
+
+    url = empty_db_url
+    migrations.upgrade(url, "head")
+    with TestClient(create_app(Settings(database_url=url))) as client:
+        client.post("/valves", json={"valve_id": "V-1", "aircraft_registration": "B-1"})
+        client.post("/aircraft", json={"registration": "B-2", "flight_cycles": 900})
+        r = client.post(
+            "/valves/V-1/removals",
+            json={"aircraft_flight_cycles": 0, "removed_at": "2026-01-02T00:00:00Z"},
+        )
+        assert r.status_code == 201, r.text
+        r = client.post(
+            "/valves/V-1/installations",
+            json={
+                "aircraft_registration": "B-2",
+                "aircraft_flight_cycles": 900,
+                "installed_at": "2026-01-03T00:00:00Z",
+            },
+        )
+        wrong = r.json()["id"]
+        r = client.post(f"/installations/{wrong}/void", json={"reason": "typo"})
+        assert r.status_code == 201, r.text
+    migrations.downgrade(url, "0004_type_status_measured_levels")
+    engine = _engine(url)
+    with engine.connect() as conn:
+        rows = conn.execute(
+            text("SELECT id, aircraft_registration FROM installations ORDER BY id")
+        ).all()
+    engine.dispose()
+    assert [tuple(r) for r in rows] == [(wrong - 1, "B-1")]
+    migrations.upgrade(url, "head")
+    migrations.check(url)
+    engine = _engine(url)
+    with engine.connect() as conn:
+        voided = conn.execute(
+            text("SELECT voided_at, void_reason, voided_by FROM installations")
+        ).all()
+    engine.dispose()
+    assert [tuple(v) for v in voided] == [(None, None, None)]

@@ -64,7 +64,7 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         {"type_id": "auth-type", "parameter_overrides_si": {}},
         "json",
     ),
-    # Fleet records (issue 12); AUTH-AC, AUTH-SV0 and AUTH-FE0 exist beforehand.
+    # Fleet records (issue 12): AUTH-AC, AUTH-2, AUTH-SV0, AUTH-FE0 exist beforehand.
     ("PATCH", "/aircraft/{registration}"): (
         "/aircraft/AUTH-AC",
         {"flight_cycles": 10},
@@ -95,6 +95,11 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
     ("POST", "/fluid-events/{event_id}/void"): (
         "/fluid-events/AUTH-FE0/void",
         {"reason": "entered twice"},
+        "json",
+    ),
+    ("POST", "/installations/{installation_id}/void"): (
+        "/installations/2/void",  # AUTH-2's installation on AUTH-AC
+        {"reason": "wrong aircraft"},
         "json",
     ),
     ("POST", "/oil-samples/{sample_id}/void"): (
@@ -182,6 +187,7 @@ def test_every_write_needs_a_valid_key(make_client: Callable[..., Any]) -> None:
     assert r.status_code == 201, r.text
     for path, body in [
         ("/aircraft", {"registration": "AUTH-AC"}),
+        ("/valves", {"valve_id": "AUTH-2", "aircraft_registration": "AUTH-AC"}),
         (
             "/valves/AUTH-1/shop-visits",
             {"visit_id": "AUTH-SV0", "performed_at": TS, "work": "inspection"},

@@ -4,19 +4,20 @@ fluid events, voids, a valve's history and the audit trail."""
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import (
+    Actor,
     LabActor,
     RecordsActor,
     SettingsDep,
     ShopActor,
     StateDep,
-    VoidActor,
     actor_of,
+    require,
     roles_doc,
 )
 from app.core.errors import (
@@ -25,7 +26,6 @@ from app.core.errors import (
     UnsupportedMediaType,
     field_error,
 )
-from app.models import FluidEvent, ShopVisit
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.records import (
@@ -49,7 +49,7 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import audit, records, timeline
+from app.services import audit, records, timeline, voids
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -57,15 +57,6 @@ Registration = Path(
 )
 ValveId = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
-SampleId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Sample id."
-)
-VisitId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Shop visit id."
-)
-EventId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Fluid event id."
 )
 ISO_PATTERN = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}([T ][0-9]{2}:[0-9]{2}.*)?$"
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422)
@@ -286,71 +277,108 @@ def add_shop_visit(
 
 
 # ------------------------------------------------------------------- voids
-@router.post(
+def _record_id(name: str, description: str) -> Any:
+    """The path parameter ``name``: a record id."""
+    return Path(
+        alias=name,
+        min_length=1,
+        max_length=128,
+        pattern=ID_PATTERN,
+        description=description,
+    )
+
+
+def _void_route(
+    path: str,
+    kind: voids.VoidKind,
+    id_param: Any,
+    roles: tuple[str, ...],
+    *,
+    name: str,
+    summary: str,
+    doc: str,
+    id_type: type = str,
+) -> None:
+    """Register ``POST <path>`` voiding a record of ``kind``: every record kind's
+    void takes a reason, answers 201 (200 for an identical re-send) and needs
+    one of ``roles``; only what differs is given here."""
+
+    def endpoint(
+        body: VoidRequest,
+        state: StateDep,
+        response: Response,
+        who: Actor,
+        record_id: str = id_param,
+    ) -> Any:
+        data, created = voids.void(state.db, kind, str(record_id), body.reason, who)
+        _status(response, created)
+        return data
+
+    endpoint.__doc__ = doc
+    endpoint.__annotations__.update(
+        who=Annotated[Actor, Depends(require(*roles))], record_id=id_type
+    )
+    router.add_api_route(
+        path,
+        endpoint,
+        methods=["POST"],
+        name=name,
+        response_model=VoidResult,
+        status_code=201,
+        summary=summary,
+        openapi_extra=roles_doc(*roles),
+        responses={200: {"description": "Already voided with that reason."}}
+        | WRITE_ERRORS,
+    )
+
+
+_void_route(
     "/oil-samples/{sample_id}/void",
-    response_model=VoidResult,
-    status_code=201,
+    voids.SAMPLE,
+    _record_id("sample_id", "Sample id."),
+    ("lab", "shop"),
+    name="void_sample",
     summary="Void an oil sample (kept, excluded from every answer)",
-    openapi_extra=roles_doc("lab", "shop"),
-    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+    doc="A 'lab' key voids only the samples it posted; 'shop' any.",
 )
-def void_sample(
-    body: VoidRequest,
-    state: StateDep,
-    response: Response,
-    who: VoidActor,
-    sample_id: str = SampleId,
-) -> Any:
-    """A 'lab' key voids only the samples it posted; 'shop' any."""
-    data, created = records.void_sample(state.db, sample_id, body.reason, who)
-    _status(response, created)
-    return data
-
-
-@router.post(
+_void_route(
     "/shop-visits/{visit_id}/void",
-    response_model=VoidResult,
-    status_code=201,
+    voids.SHOP_VISIT,
+    _record_id("visit_id", "Shop visit id."),
+    ("shop",),
+    name="void_visit",
     summary="Void a shop visit",
-    openapi_extra=roles_doc("shop"),
-    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+    doc="Needs the 'shop' role.",
 )
-def void_visit(
-    body: VoidRequest,
-    state: StateDep,
-    response: Response,
-    who: ShopActor,
-    visit_id: str = VisitId,
-) -> Any:
-    """Needs the 'shop' role."""
-    data, created = records.void_record(
-        state.db, ShopVisit, "shop_visit", visit_id, body.reason, who
-    )
-    _status(response, created)
-    return data
-
-
-@router.post(
+_void_route(
     "/fluid-events/{event_id}/void",
-    response_model=VoidResult,
-    status_code=201,
+    voids.FLUID_EVENT,
+    _record_id("event_id", "Fluid event id."),
+    ("shop",),
+    name="void_event",
     summary="Void a fluid event",
-    openapi_extra=roles_doc("shop"),
-    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+    doc="Needs the 'shop' role.",
 )
-def void_event(
-    body: VoidRequest,
-    state: StateDep,
-    response: Response,
-    who: ShopActor,
-    event_id: str = EventId,
-) -> Any:
-    """Needs the 'shop' role."""
-    data, created = records.void_record(
-        state.db, FluidEvent, "fluid_event", event_id, body.reason, who
-    )
-    _status(response, created)
-    return data
+_void_route(
+    "/installations/{installation_id}/void",
+    voids.INSTALLATION,
+    Path(
+        alias="installation_id",
+        ge=1,
+        le=2**31 - 1,
+        description="Installation id (GET /valves/{valve_id}/installations).",
+    ),
+    ("records", "shop"),
+    name="void_installation",
+    summary="Void an installation and its removal",
+    doc="""Only the valve's latest installation, while nothing recorded after it
+    counts through it (a later installation, a shop visit, the valve's own
+    samples above its start count: a 409 names the record to void first). The
+    valve is then as if it had never been recorded: its counter back at the
+    installation's start, the placeholder it ended open again, else removed.
+    Needs the 'records' or 'shop' role.""",
+    id_type=int,
+)
 
 
 # ---------------------------------------------------------- history, audit
