@@ -1022,10 +1022,13 @@ def find_sample(session: Session, sample_id: str, lock: bool = False) -> Any | N
     return row
 
 
-def touch_sample(session: Session, row: Any, now: datetime) -> None:
-    """Raise the revision of the valves a sample applies to."""
-    if isinstance(row, OilSample):
-        touch_valve(session, row.valve_id, now)
+def touch_record(session: Session, row: Any, now: datetime) -> None:
+    """Raise the revision of the valves a record applies to: its valve's (a
+    valve's sample, a shop visit), or every valve of its aircraft system's (a
+    system's sample, a fluid event)."""
+    valve_id = getattr(row, "valve_id", None)
+    if valve_id is not None:
+        touch_valve(session, valve_id, now)
     else:
         _bump_system(session, row.registration, row.system, now)
 
@@ -1049,7 +1052,7 @@ def void_superseded(
         )
     reason = f"superseded by {by}"
     mark_void(row, reason, who, now)
-    touch_sample(session, row, now)
+    touch_record(session, row, now)
     audit.record(
         session,
         who,

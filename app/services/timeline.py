@@ -4,6 +4,8 @@ events while it was installed there, and the voids, by the valve's counter."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import select
@@ -38,20 +40,16 @@ def _record(
     out: list[dict[str, Any]],
     kind: str,
     cycles: int | None,
+    row: Any,
     at: Any,
     rid: str,
-    row: Any,
-    /,
-    **detail: Any,
+    detail: dict[str, Any],
 ) -> None:
     """A record's entry, with its void state, and its void's entry if voided:
     every record kind is listed so; each gives only its own details."""
     voided = row.voided_at is not None
-    out.append(
-        _entry(
-            kind, cycles, at, rid, **detail, voided=voided, void_reason=row.void_reason
-        )
-    )
+    detail = {**detail, "voided": voided, "void_reason": row.void_reason}
+    out.append(_entry(kind, cycles, at, rid, **detail))
     if voided:
         out.append(
             _entry(
@@ -63,6 +61,83 @@ def _record(
                 by=row.voided_by,
             )
         )
+
+
+@dataclass(frozen=True, slots=True)
+class _Kind:
+    """How the records of one kind show in the timeline."""
+
+    kind: str
+    model: Any
+    describe: Callable[[Any], tuple[Any, str, dict[str, Any]]]
+    """A record's date, id and details."""
+
+
+VALVE_RECORDS = (
+    _Kind(
+        "shop_visit",
+        ShopVisit,
+        lambda v: (
+            v.performed_at,
+            v.visit_id,
+            {
+                "work": v.work,
+                "clearance_found_um": v.clearance_found_um,
+                "clearance_after_um": v.clearance_after_um,
+                "findings": v.findings,
+            },
+        ),
+    ),
+    _Kind(
+        "oil_sample",
+        OilSample,
+        lambda s: (
+            s.sampled_at,
+            s.sample_id,
+            {
+                "contamination_standard": s.contamination_standard,
+                "contamination_class": s.contamination_class,
+                "level": s.level,
+                "supersedes": s.supersedes,
+            },
+        ),
+    ),
+)
+"""The valve's own records, at its counter (``flight_cycles``)."""
+
+SYSTEM_RECORDS = (
+    _Kind(
+        "system_oil_sample",
+        AircraftOilSample,
+        lambda a: (
+            a.sampled_at,
+            a.sample_id,
+            {
+                "aircraft_registration": a.registration,
+                "system": a.system,
+                "aircraft_flight_cycles": a.aircraft_flight_cycles,
+                "contamination_class": a.contamination_class,
+                "level": a.level,
+            },
+        ),
+    ),
+    _Kind(
+        "fluid_event",
+        FluidEvent,
+        lambda e: (
+            e.performed_at,
+            e.event_id,
+            {
+                "kind": e.kind,
+                "aircraft_registration": e.registration,
+                "system": e.system,
+                "contamination_class_after": e.contamination_class_after,
+            },
+        ),
+    ),
+)
+"""An aircraft system's records, at its count: the valve's count while it was
+installed there."""
 
 
 def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
@@ -81,15 +156,15 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
             "system": i.system,
             "placeholder": i.aircraft_registration is None,
         }
+        at_install = {"aircraft_flight_cycles": i.aircraft_flight_cycles_at_install}
         _record(
             out,
             "installed",
             i.flight_cycles_at_install,
+            i,
             i.installed_at,
             str(i.id),
-            i,
-            aircraft_flight_cycles=i.aircraft_flight_cycles_at_install,
-            **where,
+            at_install | where,
         )
         if i.flight_cycles_at_removal is not None:  # its void is the installation's
             out.append(
@@ -105,77 +180,23 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     void_reason=i.void_reason,
                 )
             )
-    for v in session.scalars(select(ShopVisit).where(ShopVisit.valve_id == valve_id)):
-        _record(
-            out,
-            "shop_visit",
-            v.flight_cycles,
-            v.performed_at,
-            v.visit_id,
-            v,
-            work=v.work,
-            clearance_found_um=v.clearance_found_um,
-            clearance_after_um=v.clearance_after_um,
-            findings=v.findings,
-        )
-    for s in session.scalars(select(OilSample).where(OilSample.valve_id == valve_id)):
-        _record(
-            out,
-            "oil_sample",
-            s.flight_cycles,
-            s.sampled_at,
-            s.sample_id,
-            s,
-            contamination_standard=s.contamination_standard,
-            contamination_class=s.contamination_class,
-            level=s.level,
-            supersedes=s.supersedes,
-        )
+    for k in VALVE_RECORDS:
+        for row in session.scalars(select(k.model).where(k.model.valve_id == valve_id)):
+            _record(out, k.kind, row.flight_cycles, row, *k.describe(row))
     for i in installs:
         # A voided installation's systems never applied to the valve.
         if i.aircraft_registration is None or i.voided_at is not None:
             continue
-        for a in session.scalars(
-            select(AircraftOilSample).where(
-                AircraftOilSample.registration == i.aircraft_registration,
-                AircraftOilSample.system == i.system,
-            )
-        ):
-            count = _window(i, a.aircraft_flight_cycles)
-            if count is not None:
-                _record(
-                    out,
-                    "system_oil_sample",
-                    count,
-                    a.sampled_at,
-                    a.sample_id,
-                    a,
-                    aircraft_registration=a.registration,
-                    system=a.system,
-                    aircraft_flight_cycles=a.aircraft_flight_cycles,
-                    contamination_class=a.contamination_class,
-                    level=a.level,
+        for k in SYSTEM_RECORDS:
+            for row in session.scalars(
+                select(k.model).where(
+                    k.model.registration == i.aircraft_registration,
+                    k.model.system == i.system,
                 )
-        for e in session.scalars(
-            select(FluidEvent).where(
-                FluidEvent.registration == i.aircraft_registration,
-                FluidEvent.system == i.system,
-            )
-        ):
-            count = _window(i, e.aircraft_flight_cycles)
-            if count is not None:
-                _record(
-                    out,
-                    "fluid_event",
-                    count,
-                    e.performed_at,
-                    e.event_id,
-                    e,
-                    kind=e.kind,
-                    aircraft_registration=e.registration,
-                    system=e.system,
-                    contamination_class_after=e.contamination_class_after,
-                )
+            ):
+                count = _window(i, row.aircraft_flight_cycles)
+                if count is not None:
+                    _record(out, k.kind, count, row, *k.describe(row))
     # At one count: a removal, then a shop visit, then the next installation,
     # then the samples and events, then the voids.
     order = {

@@ -42,6 +42,11 @@ def _nothing(session: Session, row: Any, who: Any) -> None:
     return None
 
 
+def _touch(session: Session, row: Any, now: datetime) -> dict[str, Any]:
+    records.touch_record(session, row, now)
+    return {}
+
+
 @dataclass(frozen=True, slots=True)
 class VoidKind:
     """What differs between the record kinds a void applies to."""
@@ -52,13 +57,18 @@ class VoidKind:
     """The record's name in messages ("Shop visit")."""
     find: Callable[[Session, str], Any | None]
     """The record, locked for the write (None if unknown)."""
-    apply: Callable[[Session, Any, datetime], dict[str, Any]]
-    """What voiding it changes (revisions, counters); returns what the audit
-    row records besides the reason."""
+    apply: Callable[[Session, Any, datetime], dict[str, Any]] = _touch
+    """What voiding it changes (by default: the revision of the valves it
+    applies to); returns what the audit row records besides the reason."""
     allow: Callable[[Session, Any, Any], None] = _nothing
     """403 if the key may not void this record."""
     check: Callable[[Session, Any, Any], None] = _nothing
     """409 if voiding it would leave the history inconsistent."""
+
+
+def _locked(model: Any) -> Callable[[Session, str], Any | None]:
+    """Find a record of ``model`` by its primary key, locked."""
+    return lambda session, key: session.get(model, key, with_for_update=True)
 
 
 def public(kind: VoidKind, record_id: str, row: Any) -> dict[str, Any]:
@@ -115,44 +125,15 @@ def _sample_allow(session: Session, row: Any, who: Any) -> None:
         )
 
 
-def _sample_apply(session: Session, row: Any, now: datetime) -> dict[str, Any]:
-    records.touch_sample(session, row, now)
-    return {}
-
-
 SAMPLE = VoidKind(
     "oil_sample",
     "Oil sample",
     lambda session, sid: records.find_sample(session, sid, lock=True),
-    _sample_apply,
     allow=_sample_allow,
 )
 """A valve's or an aircraft system's oil sample ('lab' keys: their own)."""
-
-
-# --------------------------------------------------- shop visits, fluid events
-def _visit_apply(session: Session, row: Any, now: datetime) -> dict[str, Any]:
-    records.touch_valve(session, row.valve_id, now)
-    return {}
-
-
-def _event_apply(session: Session, row: Any, now: datetime) -> dict[str, Any]:
-    records._bump_system(session, row.registration, row.system, now)
-    return {}
-
-
-SHOP_VISIT = VoidKind(
-    "shop_visit",
-    "Shop visit",
-    lambda session, vid: session.get(ShopVisit, vid, with_for_update=True),
-    _visit_apply,
-)
-FLUID_EVENT = VoidKind(
-    "fluid_event",
-    "Fluid event",
-    lambda session, eid: session.get(FluidEvent, eid, with_for_update=True),
-    _event_apply,
-)
+SHOP_VISIT = VoidKind("shop_visit", "Shop visit", _locked(ShopVisit))
+FLUID_EVENT = VoidKind("fluid_event", "Fluid event", _locked(FluidEvent))
 
 
 # ------------------------------------------------------------- installations
@@ -279,7 +260,7 @@ INSTALLATION = VoidKind(
     "installation",
     "Installation",
     _installation_find,
-    _installation_apply,
+    apply=_installation_apply,
     check=_installation_check,
 )
 """An installation and its removal (the valve's latest, nothing after it)."""
