@@ -35,7 +35,6 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import (
     Forbidden,
-    NotFoundRecord,
     PayloadTooLarge,
     RecordConflict,
     UnprocessableInput,
@@ -51,7 +50,7 @@ from app.schemas.measurement import (
     MeasurementBatch,
     MeasurementBatchItem,
 )
-from app.services import audit, records
+from app.services import audit, records, voids
 from app.services.audit import Who
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
@@ -564,25 +563,31 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
         return len(new)
 
 
+def _void_allow(session: Session, row: Measurement, who: Any) -> None:
+    if who is not None and not who.allows("shop") and row.created_by != who.name:
+        raise Forbidden(
+            f"Key {who.name!r} may void only the measurements it posted; "
+            f"voiding measurement {row.measurement_id!r} needs the 'shop' role "
+            "(or 'admin')."
+        )
+
+
+VOID = voids.VoidKind(
+    "measurement",
+    "Measurement",
+    lambda session, mid: session.get(Measurement, mid, with_for_update=True),
+    allow=_void_allow,
+)
+"""A valve's measurement ('shop' voids any; a 'records' key the BITE readings
+it posted)."""
+
+
 def void(
     state: ServiceState, measurement_id: str, reason: str, who: Any
 ) -> tuple[dict[str, Any], bool]:
-    """``POST /measurements/{id}/void``: 'shop' voids any; a 'records' key only
-    the BITE readings it posted. Kept, listed with its reason, excluded from
-    every answer."""
-    with state.db.read() as session:
-        row = session.get(Measurement, measurement_id)
-        if row is None:
-            raise NotFoundRecord(f"Measurement {measurement_id!r} does not exist.")
-        if who is not None and not who.allows("shop") and row.created_by != who.name:
-            raise Forbidden(
-                f"Key {who.name!r} may void only the measurements it posted; "
-                f"voiding measurement {measurement_id!r} needs the 'shop' role "
-                "(or 'admin')."
-            )
-    return records.void_record(
-        state.db, Measurement, "measurement", measurement_id, reason, who
-    )
+    """``POST /measurements/{id}/void``: kept, listed with its reason, excluded
+    from every answer."""
+    return voids.void(state.db, VOID, measurement_id, reason, who)
 
 
 # ---------------------------------------------------------------------- reading
@@ -653,44 +658,6 @@ def list_for_valve(session: Session, valve_id: str) -> dict[str, Any]:
     ]
     rows.sort(key=lambda r: (r["flight_cycles"], r["measured_at"], r["measurement_id"]))
     return {"valve_id": valve_id, "data": rows, "count": len(rows)}
-
-
-def timeline_entries(session: Session, valve_id: str) -> list[dict[str, Any]]:
-    """The valve's measurements (and their voids) for its history."""
-    out: list[dict[str, Any]] = []
-    for m in session.scalars(
-        select(Measurement).where(Measurement.valve_id == valve_id)
-    ):
-        out.append(
-            {
-                "kind": "measurement",
-                "flight_cycles": m.flight_cycles,
-                "at": m.measured_at,
-                "record_id": m.measurement_id,
-                "detail": {
-                    "measurement_kind": m.kind,
-                    "value": m.value,
-                    "sigma": m.sigma,
-                    "source": m.source,
-                    "current_ma": m.current_ma,
-                    "supply_pressure_mpa": m.supply_pressure_mpa,
-                    "in_model_range": m.in_model_range,
-                    "voided": m.voided_at is not None,
-                    "void_reason": m.void_reason,
-                },
-            }
-        )
-        if m.voided_at is not None:
-            out.append(
-                {
-                    "kind": "void",
-                    "flight_cycles": m.flight_cycles,
-                    "at": m.voided_at,
-                    "record_id": m.measurement_id,
-                    "detail": {"reason": m.void_reason, "by": m.voided_by},
-                }
-            )
-    return out
 
 
 # -------------------------------------------------------------------- posterior

@@ -4,13 +4,21 @@ events while it was installed there, and the voids, by the valve's counter."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import AircraftOilSample, FluidEvent, Installation, OilSample, ShopVisit
-from app.services.measurements import timeline_entries as measurement_entries
+from app.models import (
+    AircraftOilSample,
+    FluidEvent,
+    Installation,
+    Measurement,
+    OilSample,
+    ShopVisit,
+)
 from app.services.records import _load_valve
 
 
@@ -35,6 +43,127 @@ def _window(inst: Installation, aircraft_count: int) -> int | None:
     return inst.flight_cycles_at_install + (aircraft_count - lo)
 
 
+def _record(
+    out: list[dict[str, Any]],
+    kind: str,
+    cycles: int | None,
+    row: Any,
+    at: Any,
+    rid: str,
+    detail: dict[str, Any],
+) -> None:
+    """A record's entry, with its void state, and its void's entry if voided:
+    every record kind is listed so; each gives only its own details."""
+    voided = row.voided_at is not None
+    detail = {**detail, "voided": voided, "void_reason": row.void_reason}
+    out.append(_entry(kind, cycles, at, rid, **detail))
+    if voided:
+        out.append(
+            _entry(
+                "void",
+                cycles,
+                row.voided_at,
+                rid,
+                reason=row.void_reason,
+                by=row.voided_by,
+            )
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class _Kind:
+    """How the records of one kind show in the timeline."""
+
+    kind: str
+    model: Any
+    describe: Callable[[Any], tuple[Any, str, dict[str, Any]]]
+    """A record's date, id and details."""
+
+
+VALVE_RECORDS = (
+    _Kind(
+        "shop_visit",
+        ShopVisit,
+        lambda v: (
+            v.performed_at,
+            v.visit_id,
+            {
+                "work": v.work,
+                "clearance_found_um": v.clearance_found_um,
+                "clearance_after_um": v.clearance_after_um,
+                "findings": v.findings,
+            },
+        ),
+    ),
+    _Kind(
+        "oil_sample",
+        OilSample,
+        lambda s: (
+            s.sampled_at,
+            s.sample_id,
+            {
+                "contamination_standard": s.contamination_standard,
+                "contamination_class": s.contamination_class,
+                "level": s.level,
+                "supersedes": s.supersedes,
+            },
+        ),
+    ),
+    _Kind(
+        "measurement",
+        Measurement,
+        lambda m: (
+            m.measured_at,
+            m.measurement_id,
+            {
+                "measurement_kind": m.kind,
+                "value": m.value,
+                "sigma": m.sigma,
+                "source": m.source,
+                "current_ma": m.current_ma,
+                "supply_pressure_mpa": m.supply_pressure_mpa,
+                "in_model_range": m.in_model_range,
+            },
+        ),
+    ),
+)
+"""The valve's own records, at its counter (``flight_cycles``)."""
+
+SYSTEM_RECORDS = (
+    _Kind(
+        "system_oil_sample",
+        AircraftOilSample,
+        lambda a: (
+            a.sampled_at,
+            a.sample_id,
+            {
+                "aircraft_registration": a.registration,
+                "system": a.system,
+                "aircraft_flight_cycles": a.aircraft_flight_cycles,
+                "contamination_class": a.contamination_class,
+                "level": a.level,
+            },
+        ),
+    ),
+    _Kind(
+        "fluid_event",
+        FluidEvent,
+        lambda e: (
+            e.performed_at,
+            e.event_id,
+            {
+                "kind": e.kind,
+                "aircraft_registration": e.registration,
+                "system": e.system,
+                "contamination_class_after": e.contamination_class_after,
+            },
+        ),
+    ),
+)
+"""An aircraft system's records, at its count: the valve's count while it was
+installed there."""
+
+
 def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
     """Every record of the valve, ordered by its counter then date."""
     _load_valve(session, valve_id)
@@ -51,17 +180,17 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
             "system": i.system,
             "placeholder": i.aircraft_registration is None,
         }
-        out.append(
-            _entry(
-                "installed",
-                i.flight_cycles_at_install,
-                i.installed_at,
-                str(i.id),
-                aircraft_flight_cycles=i.aircraft_flight_cycles_at_install,
-                **where,
-            )
+        at_install = {"aircraft_flight_cycles": i.aircraft_flight_cycles_at_install}
+        _record(
+            out,
+            "installed",
+            i.flight_cycles_at_install,
+            i,
+            i.installed_at,
+            str(i.id),
+            at_install | where,
         )
-        if i.flight_cycles_at_removal is not None:
+        if i.flight_cycles_at_removal is not None:  # its void is the installation's
             out.append(
                 _entry(
                     "removed",
@@ -71,122 +200,27 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     aircraft_flight_cycles=i.aircraft_flight_cycles_at_removal,
                     reason=i.removal_reason,
                     **where,
+                    voided=i.voided_at is not None,
+                    void_reason=i.void_reason,
                 )
             )
-    for v in session.scalars(select(ShopVisit).where(ShopVisit.valve_id == valve_id)):
-        out.append(
-            _entry(
-                "shop_visit",
-                v.flight_cycles,
-                v.performed_at,
-                v.visit_id,
-                work=v.work,
-                clearance_found_um=v.clearance_found_um,
-                clearance_after_um=v.clearance_after_um,
-                findings=v.findings,
-                voided=v.voided_at is not None,
-                void_reason=v.void_reason,
-            )
-        )
-        if v.voided_at is not None:
-            out.append(
-                _entry(
-                    "void",
-                    v.flight_cycles,
-                    v.voided_at,
-                    v.visit_id,
-                    reason=v.void_reason,
-                    by=v.voided_by,
-                )
-            )
-    for s in session.scalars(select(OilSample).where(OilSample.valve_id == valve_id)):
-        out.append(
-            _entry(
-                "oil_sample",
-                s.flight_cycles,
-                s.sampled_at,
-                s.sample_id,
-                contamination_standard=s.contamination_standard,
-                contamination_class=s.contamination_class,
-                level=s.level,
-                supersedes=s.supersedes,
-                voided=s.voided_at is not None,
-                void_reason=s.void_reason,
-            )
-        )
-        if s.voided_at is not None:
-            out.append(
-                _entry(
-                    "void",
-                    s.flight_cycles,
-                    s.voided_at,
-                    s.sample_id,
-                    reason=s.void_reason,
-                    by=s.voided_by,
-                )
-            )
+    for k in VALVE_RECORDS:
+        for row in session.scalars(select(k.model).where(k.model.valve_id == valve_id)):
+            _record(out, k.kind, row.flight_cycles, row, *k.describe(row))
     for i in installs:
-        if i.aircraft_registration is None:
+        # A voided installation's systems never applied to the valve.
+        if i.aircraft_registration is None or i.voided_at is not None:
             continue
-        for a in session.scalars(
-            select(AircraftOilSample).where(
-                AircraftOilSample.registration == i.aircraft_registration,
-                AircraftOilSample.system == i.system,
-            )
-        ):
-            count = _window(i, a.aircraft_flight_cycles)
-            if count is None:
-                continue
-            out.append(
-                _entry(
-                    "system_oil_sample",
-                    count,
-                    a.sampled_at,
-                    a.sample_id,
-                    aircraft_registration=a.registration,
-                    system=a.system,
-                    aircraft_flight_cycles=a.aircraft_flight_cycles,
-                    contamination_class=a.contamination_class,
-                    level=a.level,
-                    voided=a.voided_at is not None,
-                    void_reason=a.void_reason,
+        for k in SYSTEM_RECORDS:
+            for row in session.scalars(
+                select(k.model).where(
+                    k.model.registration == i.aircraft_registration,
+                    k.model.system == i.system,
                 )
-            )
-            if a.voided_at is not None:
-                out.append(
-                    _entry(
-                        "void",
-                        count,
-                        a.voided_at,
-                        a.sample_id,
-                        reason=a.void_reason,
-                        by=a.voided_by,
-                    )
-                )
-        for e in session.scalars(
-            select(FluidEvent).where(
-                FluidEvent.registration == i.aircraft_registration,
-                FluidEvent.system == i.system,
-            )
-        ):
-            count = _window(i, e.aircraft_flight_cycles)
-            if count is None:
-                continue
-            out.append(
-                _entry(
-                    "fluid_event",
-                    count,
-                    e.performed_at,
-                    e.event_id,
-                    kind=e.kind,
-                    aircraft_registration=e.registration,
-                    system=e.system,
-                    contamination_class_after=e.contamination_class_after,
-                    voided=e.voided_at is not None,
-                    void_reason=e.void_reason,
-                )
-            )
-    out.extend(measurement_entries(session, valve_id))
+            ):
+                count = _window(i, row.aircraft_flight_cycles)
+                if count is not None:
+                    _record(out, k.kind, count, row, *k.describe(row))
     # At one count: a removal, then a shop visit, then the next installation,
     # then the samples and events, then the voids.
     order = {
