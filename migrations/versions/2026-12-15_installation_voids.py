@@ -2,14 +2,14 @@
 ``voided_by`` (as the other records have them).
 
 Existing installations are not voided (the columns are null). The downgrade
-drops the columns and the voided installations with them: revision 0004 has no
+drops the columns and the voided installations with them: revision 0005 has no
 voids, and a voided installation kept there would count again. Nothing else
 changes on the way down: a void already put the valve back as it was without
 the installation (its counter, its placeholder), so the rows left are
-consistent for 0004.
+consistent for 0005.
 
-Revision ID: 0005_installation_voids
-Revises: 0004_type_status_measured_levels
+Revision ID: 0006_installation_voids
+Revises: 0005_measurements
 Create Date: 2026-12-15 08:00:00
 """
 
@@ -18,8 +18,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0005_installation_voids"
-down_revision: str | None = "0004_type_status_measured_levels"
+revision: str = "0006_installation_voids"
+down_revision: str | None = "0005_measurements"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

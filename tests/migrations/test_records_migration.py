@@ -179,7 +179,7 @@ def test_clearance_unchanged_by_the_migration(empty_db_url, tmp_path):
 
 
 def test_installation_voids_revision_both_ways(empty_db_url):
-    """0005: installations gain void columns (none voided); the downgrade drops
+    """0006: installations gain void columns (none voided); the downgrade drops
     the voided installations, leaving the valve as the void left it."""
     from fastapi.testclient import TestClient
 
@@ -207,7 +207,7 @@ def test_installation_voids_revision_both_ways(empty_db_url):
         wrong = r.json()["id"]
         r = client.post(f"/installations/{wrong}/void", json={"reason": "typo"})
         assert r.status_code == 201, r.text
-    migrations.downgrade(url, "0004_type_status_measured_levels")
+    migrations.downgrade(url, "0005_measurements")
     engine = _engine(url)
     with engine.connect() as conn:
         rows = conn.execute(
