@@ -846,17 +846,20 @@ def clearance_json(
     return data
 
 
-def current_state(
+def current_wear(
     state: ServiceState, session: Session | None, valve_id: str
-) -> tuple[ValveType, float]:
-    """A valve's type and its clearance now (the initial one without samples). [µm]"""
+) -> tuple[ValveType, float, float]:
+    """A valve's type, the clearance its wear starts from (at install, or the
+    clearance stated at its last overhaul) and its clearance now (that one
+    without samples). [µm]"""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
         records = _load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
     h = _view(state, records, None, False)
+    start = float(h.initial_clearance_um)
     if not h.cycles:
-        return vt, float(h.initial_clearance_um)
+        return vt, start, start
     # The clearance needs the erosion rate only, not the failure threshold.
     k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
     with api_fields(LIFE_FIELDS, ("query",)):
@@ -871,19 +874,26 @@ def current_state(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    return vt, est.clearance / MICROMETRE
+    return vt, start, est.clearance / MICROMETRE
+
+
+def current_state(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> tuple[ValveType, float]:
+    """A valve's type and its clearance now (the initial one without samples). [µm]"""
+    vt, _, now_um = current_wear(state, session, valve_id)
+    return vt, now_um
 
 
 def current_gaps(
     state: ServiceState, session: Session | None, valve_id: str
 ) -> tuple[ValveType, float, list[float] | None]:
     """A valve's type, its (mean) clearance now and, for a per-nozzle type, both
-    gaps now (None otherwise). [µm]"""
+    gaps now (None otherwise), on its wear path from install or from its last
+    overhaul's stated clearance. [µm]"""
     valve = valve_row(state, session, valve_id)
-    vt, now_um = current_state(state, session, valve_id)
-    gaps = clearance_by_nozzle_um(
-        state, valve.valve_type, vt, float(valve.initial_clearance_um), now_um
-    )
+    vt, start_um, now_um = current_wear(state, session, valve_id)
+    gaps = clearance_by_nozzle_um(state, valve.valve_type, vt, start_um, now_um)
     return vt, now_um, gaps
 
 

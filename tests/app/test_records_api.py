@@ -245,6 +245,57 @@ def test_aircraft_sample_applies_to_every_valve_on_the_system(client):
     assert after["OTHER"]["clearance_um"] == before["OTHER"]
 
 
+def test_an_overhauled_per_nozzle_valve_wears_both_gaps_from_the_stated_clearance(
+    client,
+):
+    """After an overhaul to 49.0 µm, both gaps of a per-nozzle valve grow from
+    49.0: the frequency response's gaps are the clearance answer's, and their
+    mean is the clearance."""
+    create_valve(
+        client, "BV-SO", aircraft_registration="B-6031", valve_type="nfpsv-steel"
+    )
+    for sid, c, lv in (("SO-0", 0, 6), ("SO-1", 2000, 8)):
+        r = client.post("/valves/BV-SO/oil-samples", json=sample(sid, c, lv))
+        assert r.status_code == 201, r.text
+    client.patch("/aircraft/B-6031", json={"flight_cycles": 3000})
+    client.post(
+        "/valves/BV-SO/removals",
+        json={"aircraft_flight_cycles": 3000, "removed_at": "2026-08-01T00:00:00Z"},
+    )
+    visit = {
+        "visit_id": "SV-SO",
+        "performed_at": "2026-08-05T00:00:00Z",
+        "work": "overhaul",
+        "clearance_after_um": 49.0,
+    }
+    assert client.post("/valves/BV-SO/shop-visits", json=visit).status_code == 201
+    _aircraft(client, "B-6032", 100)
+    r = client.post(
+        "/valves/BV-SO/installations",
+        json={
+            "aircraft_registration": "B-6032",
+            "aircraft_flight_cycles": 100,
+            "installed_at": "2026-08-10T00:00:00Z",
+        },
+    )
+    assert r.status_code == 201, r.text
+    r = client.post(
+        "/valves/BV-SO/oil-samples",
+        json=sample("SO-2", 3500, 8) | {"sampled_at": "2026-09-01T00:00:00Z"},
+    )
+    assert r.status_code == 201, r.text
+    client.patch("/aircraft/B-6032", json={"flight_cycles": 2100})
+    now = _clearance(client, "BV-SO")
+    assert now["initial_clearance_um"] == 49.0
+    g1, g2 = now["clearance_by_nozzle_um"]
+    assert min(g1, g2) > 49.0
+    assert 0.5 * (g1 + g2) == pytest.approx(now["clearance_um"], rel=1e-12)
+    fr = client.get("/valves/BV-SO/frequency-response")
+    assert fr.status_code == 200, fr.text
+    assert fr.json()["clearance_um"] == pytest.approx(now["clearance_um"], rel=1e-12)
+    assert fr.json()["clearance_by_nozzle_um"] == pytest.approx([g1, g2], rel=1e-12)
+
+
 def test_overhaul_restarts_from_the_stated_clearance(client):
     _readme_valve(client, "BV-O", "B-6021", "OVH")
     client.patch("/aircraft/B-6021", json={"flight_cycles": 4000})
