@@ -19,6 +19,7 @@ import app as app_package
 from app.api.routes import frequency as frequency_routes
 from app.api.routes import health, life, records, simulations, valve_types, valves
 from app.api.routes import plots as plot_routes
+from app.api.routes import population as population_routes
 from app.api.routes import ui as ui_routes
 from app.api.strict_query import STRICT_QUERY
 from app.core.config import Settings, get_settings
@@ -118,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     add_storage_fault_handler(application, settings.retry_after_s)
     application.include_router(health.router)
     application.include_router(valve_types.router)
+    application.include_router(population_routes.router)
     application.include_router(valves.router)
     application.include_router(life.router)
     application.include_router(records.router)

@@ -1,6 +1,7 @@
 """ORM models; importing this package registers every table on ``Base.metadata``."""
 
 from app.models.base import Base
+from app.models.fleet import FactorEvidenceRow, TypePopulation
 from app.models.oil_sample import OilSample
 from app.models.records import (
     Aircraft,
@@ -20,10 +21,12 @@ __all__ = [
     "AuditEvent",
     "Base",
     "CounterReading",
+    "FactorEvidenceRow",
     "FluidEvent",
     "Installation",
     "OilSample",
     "ShopVisit",
+    "TypePopulation",
     "Valve",
     "ValveType",
 ]

@@ -16,12 +16,14 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    Boolean,
     Float,
     ForeignKey,
     Index,
     Integer,
     String,
     Text,
+    false,
 )
 from sqlalchemy.orm import Mapped, mapped_column
 
@@ -92,6 +94,14 @@ class Installation(Base):
     )
     flight_cycles_at_removal: Mapped[int | None] = mapped_column(Integer, nullable=True)
     removal_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    # why it came off (fleet learning): for cause, or a confirmed failure (the
+    # bench found the threshold exceeded: failure-time data)
+    removed_for_cause: Mapped[bool] = mapped_column(
+        Boolean, default=False, server_default=false()
+    )
+    confirmed_failure: Mapped[bool] = mapped_column(
+        Boolean, default=False, server_default=false()
+    )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 

@@ -117,6 +117,17 @@ class RemovalCreate(BaseModel):
     )
     removed_at: Timestamp
     reason: LongText | None = None
+    for_cause: bool = Field(
+        default=False,
+        description="Removed for cause (a fault, not a schedule): its measurements "
+        "are left out of the type's erosion-factor fit (their factor is biased high).",
+    )
+    confirmed_failure: bool = Field(
+        default=False,
+        description="The shop confirmed the failure (threshold exceeded on the "
+        "bench): counted in the fit as failure-time data at the removal count. "
+        "Implies for_cause.",
+    )
 
 
 class InstallationPublic(BaseModel):
@@ -141,6 +152,8 @@ class InstallationPublic(BaseModel):
     )
     flight_cycles_at_removal: int | None = Field(description="[flight cycles, valve]")
     removal_reason: str | None
+    removed_for_cause: bool = False
+    confirmed_failure: bool = False
 
 
 class InstallationsPublic(BaseModel):

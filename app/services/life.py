@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, bindparam, select
+from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.orm import Session
 
 from app.core.errors import (
@@ -27,7 +27,7 @@ from app.core.errors import (
     ValveNotFound,
     field_error,
 )
-from app.models import OilSample, Valve
+from app.models import OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services import valve_history
 from app.services.engine_errors import api_fields
@@ -332,7 +332,19 @@ def _cycles(value: float) -> int:
 
 
 _VALVES = Valve.__table__
-_VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
+_POPULATIONS = TypePopulation.__table__
+# The valve row and its type's population revision (fleet learning): answers are
+# memoised per (valve revision, population revision).
+_VALVE_BY_ID = (
+    select(
+        _VALVES,
+        func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
+    )
+    .select_from(
+        _VALVES.outerjoin(_POPULATIONS, _POPULATIONS.c.type_id == _VALVES.c.valve_type)
+    )
+    .where(_VALVES.c.valve_id == bindparam("valve_id"))
+)
 
 
 @contextmanager
@@ -342,6 +354,11 @@ def _connection(state: ServiceState, session: Session | None) -> Iterator[Connec
         return
     with state.db.engine.connect() as conn:
         yield conn
+
+
+def _revisions(valve: Any) -> tuple[int, int]:
+    """The memo key's revisions: the valve's and its type's population's."""
+    return int(valve.revision), int(valve.population_revision)
 
 
 def read_valve(conn: Connection, valve_id: str) -> Any:
@@ -502,12 +519,12 @@ def remaining_life(
         # this revision stands.
         with state.db.single_read() as conn:
             valve = read_valve(conn, valve_id)
-        hit = state.answers.get(("remaining-life", valve_id, valve.revision, *tail))
+        hit = state.answers.get(("remaining-life", valve_id, *_revisions(valve), *tail))
         if hit is not None:
             return hit
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("remaining-life", valve_id, valve.revision, *tail)
+        key = ("remaining-life", valve_id, *_revisions(valve), *tail)
         hit = state.answers.get(key)
         if hit is not None:
             return hit
@@ -567,7 +584,7 @@ def remaining_life_json(
     The hot read path: one primary-key read of the valve, then the stored bytes
     (validated by the response schema when first computed).
     """
-    revision = state.valve_revision(valve_id=valve_id)
+    revision = state.answer_revision(valve_id=valve_id)
     if revision is None:
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
@@ -608,7 +625,13 @@ def clearance(
     remaining life)."""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("clearance", valve_id, valve.revision, at_flight_cycles, as_known)
+        key = (
+            "clearance",
+            valve_id,
+            *_revisions(valve),
+            at_flight_cycles,
+            as_known,
+        )
         hit = state.answers.get(key)
         if hit is not None:
             return hit
@@ -694,7 +717,7 @@ def clearance_json(
     response is sent in slices of these bytes, so a client that does not read
     holds no copy of its own.
     """
-    revision = state.valve_revision(valve_id=valve_id)
+    revision = state.answer_revision(valve_id=valve_id)
     if revision is None:
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."

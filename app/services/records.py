@@ -570,6 +570,8 @@ def installation_public(i: Installation) -> dict[str, Any]:
         "aircraft_flight_cycles_at_removal": i.aircraft_flight_cycles_at_removal,
         "flight_cycles_at_removal": i.flight_cycles_at_removal,
         "removal_reason": i.removal_reason,
+        "removed_for_cause": bool(i.removed_for_cause),
+        "confirmed_failure": bool(i.confirmed_failure),
     }
 
 
@@ -780,6 +782,8 @@ def remove(
         current.flight_cycles_at_removal = count
         current.removed_at = body.removed_at
         current.removal_reason = body.reason
+        current.removed_for_cause = bool(body.for_cause or body.confirmed_failure)
+        current.confirmed_failure = bool(body.confirmed_failure)
         valve.flight_cycles = max(count, valve.flight_cycles_at_install)
         valve.aircraft_registration = None
         valve.position = None

@@ -13,6 +13,7 @@ from sqlalchemy import bindparam, select
 from app.core.config import Settings
 from app.core.db import Database, ScalarRead
 from app.models import Valve
+from app.services.population import ANSWER_REVISION
 from app.services.valve_types import TypeRegistry
 
 
@@ -142,6 +143,9 @@ class ServiceState:
                 Valve.__table__.c.valve_id == bindparam("valve_id")
             ),
         )
+        # The answers that depend on the type's fleet prior key on this one: the
+        # valve's revision and its type's population revision, in one read.
+        self.answer_revision = ScalarRead(db.engine, ANSWER_REVISION)
         self.simulations = LRU(32, settings.result_cache_bytes // 4)
         self.health_limiter: Any = None
         self.render_limiter: Any = None
