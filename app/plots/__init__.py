@@ -25,6 +25,7 @@ if TYPE_CHECKING:
         service_life,
         step_response,
     )
+    from app.plots.measurements import erosion_factor
 
 _CHARTS = frozenset(
     {
@@ -37,6 +38,7 @@ _CHARTS = frozenset(
         "step_response",
     }
 )
+_MEASUREMENT_CHARTS = frozenset({"erosion_factor"})
 
 __all__ = [
     "FORMATS",
@@ -44,6 +46,7 @@ __all__ = [
     "NO_SAMPLES",
     "Format",
     "clearance",
+    "erosion_factor",
     "erosion_rate",
     "frequency_response",
     "pressure_current",
@@ -58,4 +61,8 @@ def __getattr__(name: str) -> Any:
         from app.plots import charts
 
         return getattr(charts, name)
+    if name in _MEASUREMENT_CHARTS:
+        from app.plots import measurements
+
+        return getattr(measurements, name)
     raise AttributeError(f"module 'app.plots' has no attribute {name!r}")

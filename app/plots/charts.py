@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from app.plots import measurements
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
@@ -297,6 +298,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
                 color=MID,
             )
     _threshold_line(ax, data.threshold_clearance_um)
+    m_lo, m_hi = measurements.draw_measurements(ax, data)
     ax.axhline(
         data.initial_clearance_um,
         color=LIGHT,
@@ -329,6 +331,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         gaps = [*data.gap_1_um, *data.gap_2_um]
         lo = min(lo, min(gaps, default=math.inf))
         hi = max(hi, max(gaps, default=-math.inf))
+    lo, hi = min(lo, m_lo), max(hi, m_hi)
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("Flight cycles")
@@ -348,6 +351,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
             f" Per-nozzle erosion: nozzle 1 gap {data.gap_1_um[-1]:.2f} µm, "
             f"nozzle 2 gap {data.gap_2_um[-1]:.2f} µm (the clearance is their mean)."
         )
+    desc += measurements.measurement_note(data)
     return _finish(fig, title, fmt, desc)
 
 
@@ -389,6 +393,7 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
                 linestyle=ls,
                 linewidth=1.0,
             )
+    measurements.draw_before(ax, data)
     if len(data.median.flight_cycles) >= 2:
         ax.plot(
             data.median.flight_cycles,

@@ -176,6 +176,10 @@ class ClearancePlot:
         Per-nozzle erosion: the gaps of nozzle 1 (the side a positive current
         approaches) and nozzle 2 at ``flight_cycles``, whose mean is
         ``clearance_um``; None for symmetric erosion. [µm]
+    measurements : sequence of MeasurementPoint
+        The valve's measurements mapped to clearance, with their intervals.
+    posterior : PosteriorBand or None
+        The clearance band given the measurements (None without any).
     """
 
     subject: str
@@ -189,6 +193,8 @@ class ClearancePlot:
     clearance_p95_um: float | None = None
     gap_1_um: Sequence[float] | None = None
     gap_2_um: Sequence[float] | None = None
+    measurements: Sequence[MeasurementPoint] = ()
+    posterior: PosteriorBand | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +241,9 @@ class RemainingLifePlot:
         The threshold is already passed.
     message : str or None
         Set when there is nothing to forecast (no samples): the figure says it.
+    before : FanBefore or None
+        The oil-only fan (before the measurements), drawn beside this one when
+        the answer uses measurements or the fleet prior.
     """
 
     subject: str
@@ -251,6 +260,7 @@ class RemainingLifePlot:
     remaining_p95: float | None = None
     failed: bool = False
     message: str | None = None
+    before: FanBefore | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,3 +399,111 @@ class FrequencyResponsePlot:
     bias_ma: float
     amplitude_ma: float
     note: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class MeasurementPoint:
+    """One measurement of a valve on the clearance picture.
+
+    Attributes
+    ----------
+    measurement_id : str
+        Its id.
+    kind : str
+        Its kind (``clearance_um``, ``dead_zone_ma``, ...).
+    flight_cycles : float
+        Count measured at. [flight cycles]
+    clearance_um : float
+        The clearance it indicates (a teardown: its value; a bench reading: the
+        nominal type's clearance that gives it). [µm]
+    clearance_p05_um, clearance_p95_um : float
+        The 90 % interval of that clearance (the reading's sigma and the model's
+        unit-to-unit error). [µm]
+    inconsistent : bool
+        Flagged by the leave-one-out check.
+    """
+
+    measurement_id: str
+    kind: str
+    flight_cycles: float
+    clearance_um: float
+    clearance_p05_um: float
+    clearance_p95_um: float
+    inconsistent: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class PosteriorBand:
+    """The clearance history given the measurements.
+
+    Attributes
+    ----------
+    flight_cycles : sequence of float
+        Counts. [flight cycles]
+    p05_um, p50_um, p95_um : sequence of float
+        The band's edges and median at those counts. [µm]
+    prior : str
+        The factor prior (``"fleet"`` or ``"default"``).
+    """
+
+    flight_cycles: Sequence[float]
+    p05_um: Sequence[float]
+    p50_um: Sequence[float]
+    p95_um: Sequence[float]
+    prior: str = "default"
+
+
+@dataclass(frozen=True, slots=True)
+class FanBefore:
+    """The oil-only forecast fan, for the before/after picture.
+
+    Attributes
+    ----------
+    median, early, late : ForecastPath
+        Paths reaching the threshold at its p50, p05 and p95 remaining life.
+    remaining_p05, remaining_p50, remaining_p95 : float
+        Its quantiles. [flight cycles]
+    """
+
+    median: ForecastPath
+    early: ForecastPath
+    late: ForecastPath
+    remaining_p05: float
+    remaining_p50: float
+    remaining_p95: float
+
+
+@dataclass(frozen=True, slots=True)
+class ErosionFactorPlot:
+    """A valve type's erosion-factor population.
+
+    Attributes
+    ----------
+    subject : str
+        What the plot is of.
+    median, log_sigma : float
+        The fitted population (lognormal). [1]
+    median_p05, median_p95 : float
+        90 % interval of its median. [1]
+    default_median, default_log_sigma : float
+        The model's default prior. [1]
+    valve_means, valve_sds : sequence of float
+        Each informing valve's evidence: mean and sd of its log factor. [1]
+    valves, measurements : int
+        Counts behind the fit.
+    enabled : bool
+        Whether it is the prior of the type's valves now.
+    """
+
+    subject: str
+    median: float
+    log_sigma: float
+    median_p05: float
+    median_p95: float
+    default_median: float
+    default_log_sigma: float
+    valve_means: Sequence[float]
+    valve_sds: Sequence[float]
+    valves: int
+    measurements: int
+    enabled: bool
