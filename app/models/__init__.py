@@ -2,6 +2,7 @@
 
 from app.models.base import Base
 from app.models.fleet import FactorEvidenceRow, TypePopulation
+from app.models.measurement import Measurement
 from app.models.oil_sample import OilSample
 from app.models.records import (
     Aircraft,
@@ -24,6 +25,7 @@ __all__ = [
     "FactorEvidenceRow",
     "FluidEvent",
     "Installation",
+    "Measurement",
     "OilSample",
     "ShopVisit",
     "TypePopulation",

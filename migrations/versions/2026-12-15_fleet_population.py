@@ -28,7 +28,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0006_fleet_population"
-down_revision: str | None = "0004_type_status_measured_levels"
+down_revision: str | None = "0005_measurements"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
