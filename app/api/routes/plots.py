@@ -9,6 +9,7 @@ Path                                            Picture
 ``GET /valves/{valve_id}/plots/remaining-life``  forecast fan (p05-p95, median)
 ``GET /valves/{valve_id}/plots/frequency-response``  Bode plot now beside new
 ``GET /valve-types/{type_id}/plots/erosion-rate``  erosion rate vs distance (Fig 11)
+``GET /valve-types/{type_id}/plots/erosion-factor``  erosion-factor population
 ``GET /plots/service-life``                     Table 4 as a clearance-vs-cycles chart
 ==============================================  =======================================
 
@@ -32,6 +33,7 @@ from app.plots import MEDIA_TYPES
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.life import Scenario, ServiceLifeRequest
+from app.services import fleet_plots
 from app.services import plots as service
 from app.services.state import ServiceState
 
@@ -202,6 +204,25 @@ async def erosion_rate(
     """Erosion rate [kg/(m²·s)] on a log scale against distance [µm], 10-90 µm, at
     levels 6-9, with the type's initial clearance and threshold (Fig 11)."""
     image = await _render(state, service.erosion_rate_image, type_id, fmt)
+    return _image(image, fmt)
+
+
+@router.get(
+    "/valve-types/{type_id}/plots/erosion-factor",
+    response_class=Response,
+    summary="Plot: the type's erosion-factor population (fleet learning)",
+    responses=_image_responses("Erosion-factor population", 404, 422),
+)
+async def erosion_factor(
+    state: StateDep,
+    type_id: str = TypeId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Density of the log erosion-rate factor over the type's valves as fitted
+    (``GET /valve-types/{type_id}/erosion-factor``) against the model's default
+    prior, each informing valve's own evidence as a bar (mean and 90 %), and
+    whether the fleet prior is on."""
+    image = await _render(state, fleet_plots.erosion_factor_image, type_id, fmt)
     return _image(image, fmt)
 
 
