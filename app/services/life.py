@@ -11,6 +11,7 @@ whichever replica wrote the change.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,6 +42,7 @@ from engine import threshold_distribution as engine_td
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.forecast import Forecast
 from engine.parameters import ValveType
+from engine.population import MIN_VALVES
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MEGAPASCAL, MICROMETRE
 
@@ -339,6 +341,10 @@ _VALVE_BY_ID = (
     select(
         _VALVES,
         func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
+        _POPULATIONS.c.enabled.label("population_enabled"),
+        _POPULATIONS.c.valves.label("population_valves"),
+        _POPULATIONS.c.median.label("population_median"),
+        _POPULATIONS.c.log_sigma.label("population_log_sigma"),
     )
     .select_from(
         _VALVES.outerjoin(_POPULATIONS, _POPULATIONS.c.type_id == _VALVES.c.valve_type)
@@ -359,6 +365,23 @@ def _connection(state: ServiceState, session: Session | None) -> Iterator[Connec
 def _revisions(valve: Any) -> tuple[int, int]:
     """The memo key's revisions: the valve's and its type's population's."""
     return int(valve.revision), int(valve.population_revision)
+
+
+def fleet_factor(valve: Any) -> tuple[float, float] | None:
+    """The type's fleet prior of the erosion-rate factor, ``(median, log_sigma)``,
+    when its switch is on (the row of :func:`read_valve`); else None.
+
+    A valve without measurements then erodes at ``median`` times the type's
+    depth per cycle, with the Monte Carlo's factor spread ``log_sigma``
+    (docs/model.md, fleet learning)."""
+    if valve.population_median is None:
+        return None
+    enabled = valve.population_enabled
+    if enabled is None:
+        enabled = int(valve.population_valves) >= MIN_VALVES
+    if not enabled:
+        return None
+    return float(valve.population_median), float(valve.population_log_sigma)
 
 
 def read_valve(conn: Connection, valve_id: str) -> Any:
@@ -452,8 +475,11 @@ def _distribution(
     scenario: str,
     th: float,
     k: float,
+    erosion_sigma_ln: float | None = None,
 ) -> uncertainty.LifeDistribution:
     settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
+    if erosion_sigma_ln is not None:  # the type's fleet prior
+        settings = dataclasses.replace(settings, erosion_sigma_ln=erosion_sigma_ln)
     with api_fields(LIFE_FIELDS, ("query",)):
         return uncertainty.remaining_life_distribution(
             vt,
@@ -533,8 +559,20 @@ def remaining_life(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    fleet_prior = fleet_factor(valve)
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
     as_of = _as_of(h, at_flight_cycles)
-    dist = _distribution(state, vt, h, as_of, scenario, th, k)
+    dist = _distribution(
+        state,
+        vt,
+        h,
+        as_of,
+        scenario,
+        th,
+        k,
+        None if fleet_prior is None else fleet_prior[1],
+    )
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -564,6 +602,7 @@ def remaining_life(
             "samples": det.samples,
             "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
             "last_level": det.last_level,
+            "prior": "default" if fleet_prior is None else "fleet",
         },
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
@@ -640,6 +679,9 @@ def clearance(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    fleet_prior = fleet_factor(valve)
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
     as_of = _as_of(h, at_flight_cycles)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
@@ -653,7 +695,16 @@ def clearance(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    dist = _distribution(state, vt, h, as_of, "hold", th, k)
+    dist = _distribution(
+        state,
+        vt,
+        h,
+        as_of,
+        "hold",
+        th,
+        k,
+        None if fleet_prior is None else fleet_prior[1],
+    )
     ledger = est.ledger
     answer = {
         "valve_id": valve_id,

@@ -1,0 +1,223 @@
+"""Fleet learning on write: a valve's factor evidence, then its type's refit.
+
+When a measurement of a valve is written or voided, or a removal is recorded as
+a confirmed failure, :func:`refresh` recomputes that valve's evidence about its
+log erosion-rate factor and refits its type's population in the same write
+transaction (:mod:`app.services.population`), so the fit is never stale and a
+read never refits.
+
+A valve's evidence is computed per wear stretch (install or the last restart to
+the next; a measurement at a restart's count is the as-found reading of the
+stretch it ends) with :func:`engine.assimilation.assimilate` under the wide
+reference prior (:data:`engine.assimilation.REFERENCE_PRIOR_SIGMA_LN`) and
+``with_evidence=True``: its consistent measurements only (the engine leaves
+the flagged ones out). The stretches' likelihoods multiply: the factor is taken
+as the valve's own and survives an overhaul or a new pilot stage (the
+exposure-scale errors it stands for, oil duty, ``T_0``, eroded density, belong to
+the valve's installation and type more than to its nozzle). A confirmed-failure
+removal adds a bench verdict :data:`engine.assimilation.FAILURE_KIND` (value 1)
+at the removal count: failure-time data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.models import Installation, Measurement, Valve
+from app.services import life, population
+from app.services.state import ServiceState
+from engine.assimilation import (
+    FAILURE_KIND,
+    LOG_FACTOR_GRID,
+    REFERENCE_PRIOR_SIGMA_LN,
+    FactorEvidence,
+    Prior,
+    assimilate,
+)
+from engine.assimilation import Measurement as EngineMeasurement
+from engine.exceptions import InputRangeError
+from engine.measurements import MeasurementTable
+from engine.units import MICROMETRE
+
+REFERENCE_PRIOR = Prior(erosion_sigma_ln=REFERENCE_PRIOR_SIGMA_LN)
+"""The evidence's prior: the default median, log-sigma 1 (the draws cover the
+likelihood's tails)."""
+
+_MEAS = Measurement.__table__
+_INST = Installation.__table__
+
+
+def combine(parts: Iterable[FactorEvidence]) -> FactorEvidence | None:
+    """The product of several likelihoods of one log factor (None for none).
+
+    Parameters
+    ----------
+    parts : iterable of FactorEvidence
+        Evidence of one valve from separate stretches.
+
+    Returns
+    -------
+    FactorEvidence or None
+        Summed log-likelihoods (maximum 0), their mean and sd on the grid, and the
+        measurements of all parts.
+    """
+    items = list(parts)
+    if not items:
+        return None
+    if len(items) == 1:
+        return items[0]
+    ll = np.sum([np.asarray(p.log_likelihood) for p in items], axis=0)
+    ll = ll - ll.max()
+    w = np.exp(ll)
+    w = w / w.sum()
+    mean = float(np.sum(w * LOG_FACTOR_GRID))
+    sd = float(math.sqrt(max(np.sum(w * (LOG_FACTOR_GRID - mean) ** 2), 1e-12)))
+    return FactorEvidence(
+        tuple(ll.tolist()), mean, sd, sum(p.measurements for p in items)
+    )
+
+
+def _engine_measurement(r: Any) -> EngineMeasurement:
+    return EngineMeasurement(
+        kind=r.kind,
+        value=float(r.value),
+        flight_cycles=float(r.flight_cycles),
+        sigma=float(r.sigma),
+        current_ma=r.current_ma,
+        supply_pressure_mpa=r.supply_pressure_mpa,
+        measurement_id=r.measurement_id,
+    )
+
+
+def measurement_table(
+    state: ServiceState, type_id: str, vt: Any
+) -> MeasurementTable | None:
+    """The type's measurement tables, when the service stores them (else None:
+    only teardown clearances then inform the evidence)."""
+    try:
+        from app.services import measurements as measurement_service
+    except ImportError:  # pragma: no cover - before the measurement service
+        return None
+    getter = getattr(measurement_service, "table_of", None)
+    if getter is None:
+        return None
+    table: MeasurementTable | None = getter(state, type_id, vt)
+    return table
+
+
+def valve_evidence(
+    state: ServiceState, session: Session, valve_id: str
+) -> tuple[FactorEvidence | None, bool, bool]:
+    """A valve's evidence and whether it was removed for cause / confirmed failed.
+
+    Returns
+    -------
+    tuple
+        ``(evidence or None, removed_for_cause, confirmed_failure)``.
+    """
+    conn = session.connection()
+    valve = life.read_valve(conn, valve_id)
+    removals = conn.execute(
+        select(
+            _INST.c.flight_cycles_at_removal,
+            _INST.c.removed_for_cause,
+            _INST.c.confirmed_failure,
+        ).where(
+            _INST.c.valve_id == valve_id, _INST.c.flight_cycles_at_removal.is_not(None)
+        )
+    ).all()
+    cause = any(bool(r.removed_for_cause) for r in removals)
+    failed = any(bool(r.confirmed_failure) for r in removals)
+    rows = conn.execute(
+        select(_MEAS)
+        .where(_MEAS.c.valve_id == valve_id, _MEAS.c.voided_at.is_(None))
+        .order_by(_MEAS.c.flight_cycles, _MEAS.c.measurement_id)
+    ).all()
+    readings = [_engine_measurement(r) for r in rows]
+    readings += [
+        EngineMeasurement(
+            kind=FAILURE_KIND,
+            value=1.0,
+            flight_cycles=float(r.flight_cycles_at_removal),
+            measurement_id=f"removal at {r.flight_cycles_at_removal}",
+        )
+        for r in removals
+        if r.confirmed_failure
+    ]
+    if not readings:
+        return None, cause, failed
+    records = life._load_records(conn, valve)
+    vt = state.types.resolve(session, valve.valve_type)
+    type_initial = vt.pilot.initial_clearance / MICROMETRE
+    table = measurement_table(state, valve.valve_type, vt)
+    th = life.threshold_m(state, valve.valve_type, vt)
+    stretches: dict[int, tuple[Any, list[EngineMeasurement]]] = {}
+    install = int(valve.flight_cycles_at_install)
+    for m in readings:
+        # a reading at a restart's count is the as-found of the stretch it ends
+        at = max(int(m.flight_cycles) - 1, install)
+        h = records.view(at, type_initial)
+        stretches.setdefault(h.install_cycles, (h, []))[1].append(m)
+    parts = []
+    for h, ms in stretches.values():
+        if not h.cycles:
+            continue  # no oil known over the stretch: no exposure to scale
+        k = life.depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
+        last = max(float(h.cycles[-1]), *(m.flight_cycles for m in ms))
+        try:
+            post = assimilate(
+                vt,
+                np.asarray(h.cycles, dtype=np.float64),
+                np.asarray(h.levels, dtype=np.float64),
+                ms,
+                install_cycles=float(h.install_cycles),
+                initial_clearance=h.initial_clearance_um * MICROMETRE,
+                as_of_cycles=last,
+                threshold=th,
+                depth_per_cycle=k,
+                table=table,
+                prior=REFERENCE_PRIOR,
+                sample_ids=h.ids,
+                with_evidence=True,
+            )
+        except InputRangeError:
+            continue  # a stretch the engine cannot take adds nothing
+        if post.evidence is not None:
+            parts.append(post.evidence)
+    return combine(parts), cause, failed
+
+
+def refresh(state: ServiceState, session: Session, valve_ids: Iterable[str]) -> None:
+    """Recompute the valves' evidence and refit their types (caller's transaction).
+
+    Parameters
+    ----------
+    state : ServiceState
+        The service state.
+    session : Session
+        The write session, in its transaction.
+    valve_ids : iterable of str
+        The valves whose measurements or removals changed.
+    """
+    types: set[str] = set()
+    for vid in sorted(set(valve_ids)):
+        vtype = session.execute(
+            select(Valve.__table__.c.valve_type).where(
+                Valve.__table__.c.valve_id == vid
+            )
+        ).scalar_one_or_none()
+        if vtype is None:
+            continue
+        ev, cause, failed = valve_evidence(state, session, vid)
+        population.store_evidence(
+            session, vid, vtype, ev, removed_for_cause=cause, confirmed_failure=failed
+        )
+        types.add(vtype)
+    for t in sorted(types):
+        population.refit(session, t)
