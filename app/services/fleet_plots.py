@@ -34,6 +34,7 @@ from app.plots.data import ErosionFactorPlot, PosteriorBand
 from app.plots.formats import Format
 from app.services import population
 from app.services.state import ServiceState
+from engine.exceptions import InputRangeError
 from engine.measurements import MeasurementTable
 from engine.units import MICROMETRE
 
@@ -72,9 +73,12 @@ def measurement_clearance(
         return value, value - _Z90 * sigma, value + _Z90 * sigma
     if table is None:
         return None
-    obs = table.observable(
-        kind, current_ma=current_ma, supply_pressure_mpa=supply_pressure_mpa
-    )
+    try:
+        obs = table.observable(
+            kind, current_ma=current_ma, supply_pressure_mpa=supply_pressure_mpa
+        )
+    except InputRangeError:
+        return None
     if obs is None:
         return None
     grid = np.asarray(table.clearances, dtype=np.float64)
