@@ -26,7 +26,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
+from typing import cast as type_cast
 
 import numpy as np
 import numpy.typing as npt
@@ -176,6 +178,18 @@ def fit(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class _Stored:
+    """A stored evidence row as :func:`engine.population.fit_population` reads it
+    (``log_likelihood`` a read-only view of the row's bytes: unpacking 10,000
+    rows into tuples of floats cost 0.2 s of CPU, the views 6 ms)."""
+
+    log_likelihood: FloatArray
+    mean: float
+    sd: float
+    measurements: int
+
+
 def _load_evidence(
     session: Session, type_id: str
 ) -> tuple[list[FactorEvidence], list[bool], list[bool]]:
@@ -191,8 +205,19 @@ def _load_evidence(
         .where(_EVIDENCE.c.valve_type == type_id)
         .order_by(_EVIDENCE.c.valve_id)
     ).all()
-    ev = [evidence_from_bytes(bytes(r[0]), r[1], r[2], r[3]) for r in rows]
-    return ev, [bool(r[4]) for r in rows], [bool(r[5]) for r in rows]
+    nodes = LOG_FACTOR_GRID.size
+    blob = b"".join(bytes(r[0]) for r in rows)
+    matrix = np.frombuffer(blob, dtype="<f8").reshape(len(rows), nodes)
+    ev = [
+        _Stored(matrix[i], float(r[1]), float(r[2]), int(r[3]))
+        for i, r in enumerate(rows)
+    ]
+    # duck-typed: the fit reads log_likelihood, mean and measurements only
+    return (
+        type_cast(list[FactorEvidence], ev),
+        [bool(r[4]) for r in rows],
+        [bool(r[5]) for r in rows],
+    )
 
 
 def population_row(session: Session | Connection, type_id: str) -> Any:
