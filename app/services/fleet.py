@@ -29,8 +29,9 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import Installation, Measurement, Valve
+from app.models import Installation, Valve
 from app.services import life, population
+from app.services import measurements as measurement_service
 from app.services.state import ServiceState
 from engine.assimilation import (
     FAILURE_KIND,
@@ -42,14 +43,12 @@ from engine.assimilation import (
 )
 from engine.assimilation import Measurement as EngineMeasurement
 from engine.exceptions import InputRangeError
-from engine.measurements import MeasurementTable
 from engine.units import MICROMETRE
 
 REFERENCE_PRIOR = Prior(erosion_sigma_ln=REFERENCE_PRIOR_SIGMA_LN)
 """The evidence's prior: the default median, log-sigma 1 (the draws cover the
 likelihood's tails)."""
 
-_MEAS = Measurement.__table__
 _INST = Installation.__table__
 
 
@@ -95,22 +94,6 @@ def _engine_measurement(r: Any) -> EngineMeasurement:
     )
 
 
-def measurement_table(
-    state: ServiceState, type_id: str, vt: Any
-) -> MeasurementTable | None:
-    """The type's measurement tables, when the service stores them (else None:
-    only teardown clearances then inform the evidence)."""
-    try:
-        from app.services import measurements as measurement_service
-    except ImportError:  # pragma: no cover - before the measurement service
-        return None
-    getter = getattr(measurement_service, "table_of", None)
-    if getter is None:
-        return None
-    table: MeasurementTable | None = getter(state, type_id, vt)
-    return table
-
-
 def valve_evidence(
     state: ServiceState, session: Session, valve_id: str
 ) -> tuple[FactorEvidence | None, bool, bool]:
@@ -134,12 +117,9 @@ def valve_evidence(
     ).all()
     cause = any(bool(r.removed_for_cause) for r in removals)
     failed = any(bool(r.confirmed_failure) for r in removals)
-    rows = conn.execute(
-        select(_MEAS)
-        .where(_MEAS.c.valve_id == valve_id, _MEAS.c.voided_at.is_(None))
-        .order_by(_MEAS.c.flight_cycles, _MEAS.c.measurement_id)
-    ).all()
-    readings = [_engine_measurement(r) for r in rows]
+    # its measurements and its shop visits' as-found clearances, none voided
+    stored = measurement_service.load(conn, valve_id)
+    readings = [_engine_measurement(r) for r in stored if r.in_model_range]
     readings += [
         EngineMeasurement(
             kind=FAILURE_KIND,
@@ -155,7 +135,7 @@ def valve_evidence(
     records = life._load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
     type_initial = vt.pilot.initial_clearance / MICROMETRE
-    table = measurement_table(state, valve.valve_type, vt)
+    table = measurement_service.table_of(state, valve.valve_type, vt)
     th = life.threshold_m(state, valve.valve_type, vt)
     stretches: dict[int, tuple[Any, list[EngineMeasurement]]] = {}
     install = int(valve.flight_cycles_at_install)
@@ -221,3 +201,13 @@ def refresh(state: ServiceState, session: Session, valve_ids: Iterable[str]) -> 
         types.add(vtype)
     for t in sorted(types):
         population.refit(session, t)
+
+
+def refresh_committed(state: ServiceState, valve_ids: Iterable[str]) -> None:
+    """:func:`refresh` in a write transaction of its own, after a write that
+    committed in another (a void, a shop visit, a removal)."""
+    ids = sorted(set(valve_ids))
+    if not ids:
+        return
+    with state.db.write() as session, session.begin():
+        refresh(state, session, ids)

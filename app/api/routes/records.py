@@ -49,7 +49,7 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import audit, records, timeline
+from app.services import audit, fleet, records, timeline
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -246,6 +246,8 @@ def removal(
     """The valve's counter stops (it erodes only while installed). Needs
     'records'."""
     data, created = records.remove(state.db, valve_id, body, who)
+    if created and (body.for_cause or body.confirmed_failure):
+        fleet.refresh_committed(state, [valve_id])  # the type's fit follows
     _status(response, created)
     return data
 
@@ -281,6 +283,8 @@ def add_shop_visit(
     pilot stage from it or the type's initial clearance; an inspection keeps it.
     Needs the 'shop' role."""
     data, created = records.add_shop_visit(state.db, valve_id, body, who)
+    if created and body.clearance_found_um is not None:
+        fleet.refresh_committed(state, [valve_id])  # an as-found teardown
     _status(response, created)
     return data
 
@@ -326,6 +330,12 @@ def void_visit(
     data, created = records.void_record(
         state.db, ShopVisit, "shop_visit", visit_id, body.reason, who
     )
+    if created:  # its as-found clearance no longer counts
+        with state.db.read() as session:
+            visit = session.get(ShopVisit, visit_id)
+            valve_id = None if visit is None else visit.valve_id
+        if valve_id is not None:
+            fleet.refresh_committed(state, [valve_id])
     _status(response, created)
     return data
 
