@@ -312,10 +312,15 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         and data.clearance_p95_um is not None
     ):
         now = data.clearance_um[-1] if len(data.clearance_um) else math.nan
+        if data.posterior is not None and len(data.posterior.p50_um):
+            now = data.posterior.p50_um[-1]  # the quantiles are the posterior's
         ax.errorbar(
             [data.as_of_flight_cycles],
             [now],
-            yerr=[[now - data.clearance_p05_um], [data.clearance_p95_um - now]],
+            yerr=[
+                [max(now - data.clearance_p05_um, 0.0)],
+                [max(data.clearance_p95_um - now, 0.0)],
+            ],
             fmt="s",
             color=INK,
             markersize=6,

@@ -23,15 +23,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app import plots
+from app.core.errors import AppError
 from app.models import FactorEvidenceRow
-from app.plots.data import ErosionFactorPlot, PosteriorBand
+from app.plots.data import ErosionFactorPlot, MeasurementPoint, PosteriorBand
 from app.plots.formats import Format
+from app.services import measurements as measurement_service
 from app.services import population
 from app.services.state import ServiceState
 from engine.exceptions import InputRangeError
@@ -187,3 +190,77 @@ def erosion_factor_image(
     image: bytes = plots.erosion_factor(data, fmt)
     state.answers.put(key, image)
     return image
+
+
+def measurement_points(
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    type_id: str,
+    vt: Any,
+    answer: dict[str, Any],
+    span: tuple[float, float],
+) -> list[MeasurementPoint]:
+    """The valve's measurements (not voided) in the drawn stretch ``span``,
+    mapped to clearance, flagged as the answer flags them."""
+    listed = measurement_service.list_for_valve(session, valve_id)["data"]
+    rows = [
+        m
+        for m in listed
+        if not m.get("voided") and span[0] <= float(m["flight_cycles"]) <= span[1]
+    ]
+    if not rows:
+        return []
+    table = None
+    if any(m["kind"] != "clearance_um" for m in rows):
+        try:
+            table = measurement_service.table_of(state, type_id, vt)
+        except AppError:
+            table = None  # no tables for this type: only teardowns are drawn
+    flagged = set(answer.get("inconsistent_measurements") or ())
+    out = []
+    for m in rows:
+        cond = m.get("conditions") or {}
+        mapped = measurement_clearance(
+            table,
+            m["kind"],
+            float(m["value"]),
+            float(m["sigma"]),
+            current_ma=cond.get("current_ma"),
+            supply_pressure_mpa=cond.get("supply_pressure_mpa"),
+        )
+        if mapped is None:
+            continue
+        out.append(
+            MeasurementPoint(
+                measurement_id=str(m["measurement_id"]),
+                kind=str(m["kind"]),
+                flight_cycles=float(m["flight_cycles"]),
+                clearance_um=mapped[0],
+                clearance_p05_um=mapped[1],
+                clearance_p95_um=mapped[2],
+                inconsistent=m["measurement_id"] in flagged,
+            )
+        )
+    return out
+
+
+def band_of(
+    answer: dict[str, Any], xs: Sequence[float], ys: Sequence[float]
+) -> PosteriorBand | None:
+    """The posterior band of a clearance answer weighed by measurements (None
+    for an oil-only answer)."""
+    basis = answer.get("basis")
+    if not basis or basis.get("measurements") is None:
+        return None
+    x0 = float(answer["initial_clearance_um"])
+    return posterior_band(
+        xs,
+        ys,
+        initial_clearance_um=x0,
+        posterior_initial_um=x0,
+        p05_um=float(answer["clearance_p05_um"]),
+        p50_um=float(answer["clearance_p50_um"]),
+        p95_um=float(answer["clearance_p95_um"]),
+        prior=str(basis.get("prior") or "default"),
+    )

@@ -47,6 +47,7 @@ from app.plots.data import (
     BodeCurve,
     ClearancePlot,
     ErosionRatePlot,
+    FanBefore,
     ForecastPath,
     FrequencyResponsePlot,
     PressureCurrentPlot,
@@ -59,7 +60,8 @@ from app.plots.data import (
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.services import frequency, life, samples, simulation
+from app.services import fleet_plots, frequency, life, population, samples, simulation
+from app.services import measurements as measurement_service
 from app.services import valves as valve_service
 from app.services.engine_errors import api_fields
 from app.services.state import LRU, ServiceState
@@ -561,6 +563,10 @@ def clearance_image(
             return plots.clearance(data, fmt)
         xs, ys = clearance_curve(answer["initial_clearance_um"], answer["ledger"])
         points = _sample_points(session, valve_id, xs, ys)
+        span = (xs[0], xs[-1]) if xs else (0.0, -1.0)
+        measured = fleet_plots.measurement_points(
+            state, session, valve_id, valve.valve_type, vt, answer, span
+        )
         session.close()
         gap_1: list[float] | None = None
         gap_2: list[float] | None = None
@@ -584,10 +590,13 @@ def clearance_image(
             clearance_p95_um=float(answer["clearance_p95_um"]),
             gap_1_um=gap_1,
             gap_2_um=gap_2,
+            measurements=measured,
+            posterior=fleet_plots.band_of(answer, xs, ys),
         )
         return plots.clearance(data, fmt)
 
-    return _cached_image(state, _render_key("clearance", valve, fmt), render)
+    key = _render_key("clearance", valve, fmt, _population_revision(session, valve))
+    return _cached_image(state, key, render)
 
 
 def _bode(label: str, trace: dict[str, Any]) -> BodeCurve:
@@ -669,6 +678,13 @@ def remaining_life_image(
             )
             return plots.remaining_life(data, fmt)
         cl = life.clearance(state, session, valve_id)
+        before_answer = cl_before = None
+        if "inconsistent_with_history" in rl:  # measurements weigh it
+            before_answer = life.remaining_life(
+                state, session, valve_id, scenario=scenario, use_measurements=False
+            )
+            cl_before = life.clearance(state, session, valve_id, use_measurements=False)
+        before = None
         k_um = (
             life.depth_per_cycle(
                 state, valve.valve_type, vt, float(valve.initial_clearance_um)
@@ -708,6 +724,24 @@ def remaining_life_image(
             )
         else:
             median = ForecastPath([as_of], [float(rl["clearance_um"])])
+        if before_answer is not None and not failed:
+            before = FanBefore(
+                median=path(
+                    float(before_answer["clearance_um"]),
+                    float(before_answer["remaining_flight_cycles_p50"]),
+                ),
+                early=path(
+                    float(cl_before["clearance_p95_um"]),
+                    float(before_answer["remaining_flight_cycles_p05"]),
+                ),
+                late=path(
+                    float(cl_before["clearance_p05_um"]),
+                    float(before_answer["remaining_flight_cycles_p95"]),
+                ),
+                remaining_p05=float(before_answer["remaining_flight_cycles_p05"]),
+                remaining_p50=float(before_answer["remaining_flight_cycles_p50"]),
+                remaining_p95=float(before_answer["remaining_flight_cycles_p95"]),
+            )
         data = RemainingLifePlot(
             subject=subject,
             scenario=scenario,
@@ -722,10 +756,21 @@ def remaining_life_image(
             remaining_p50=float(rl["remaining_flight_cycles_p50"]),
             remaining_p95=float(rl["remaining_flight_cycles_p95"]),
             failed=failed,
+            before=before,
         )
         return plots.remaining_life(data, fmt)
 
-    return _cached_image(state, _render_key("life", valve, fmt, scenario), render)
+    key = _render_key(
+        "life", valve, fmt, scenario, _population_revision(session, valve)
+    )
+    return _cached_image(state, key, render)
+
+
+def _population_revision(session: Session, valve: Valve) -> int:
+    """The valve's type's population revision (pictures drawn with the fleet
+    prior or the posterior key on it as well as on the valve's revision)."""
+    row = life.read_valve(session.connection(), valve.valve_id)
+    return int(row.population_revision)
 
 
 def erosion_rate_image(
@@ -882,6 +927,13 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         dynamics = frequency.valve_frequency_response(state, session, valve_id)
     except AppError as exc:
         dynamics_detail = exc.detail
+    measured = [
+        m
+        for m in measurement_service.list_for_valve(session, valve_id)["data"]
+        if not m.get("voided")
+    ]
+    inconsistent = list((remaining or {}).get("inconsistent_measurements") or [])
+    prior_answer = population.population_public(session, valve["valve_type"])
     session.close()
     base = f"/valves/{quote(valve_id, safe='')}/plots"
     plot_list = [
@@ -905,6 +957,9 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         "duty": duty_page,
         "dynamics": dynamics,
         "dynamics_detail": dynamics_detail,
+        "measurements": measured,
+        "inconsistent": inconsistent,
+        "fleet_prior": prior_answer,
     }
 
 
