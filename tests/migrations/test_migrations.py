@@ -213,7 +213,7 @@ def test_0005_measurements_up_and_down_with_data(empty_db_url):
                     " 'GJB420B', '6', 6.0, CURRENT_TIMESTAMP)"
                 )
             )
-        migrations.upgrade(empty_db_url, "0005_measurements")
+        migrations.upgrade(empty_db_url, "head")  # 0005 and those after it
         migrations.check(empty_db_url)
         with engine.begin() as conn:
             conn.execute(
