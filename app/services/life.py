@@ -753,11 +753,17 @@ def clearance(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     use_measurements: bool = True,
+    records: valve_history.ValveRecords | None = None,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/clearance`` (``session``, ``as_known`` and
-    ``use_measurements`` as for remaining life)."""
+    ``use_measurements`` as for remaining life; ``records``: the valve's records
+    when the caller has read them already, as the clearance picture does, so they
+    are read once)."""
     with _connection(state, session) as conn:
-        valve = read_valve(conn, valve_id)
+        if records is None:
+            valve = read_valve(conn, valve_id)
+        else:
+            valve = records.valve
         key = (
             "clearance",
             valve_id,
@@ -769,7 +775,8 @@ def clearance(
         hit = state.answers.get(key)
         if hit is not None:
             return hit
-        records = _load_records(conn, valve)
+        if records is None:
+            records = _load_records(conn, valve)
         readings = measurement_service.load(conn, valve_id) if use_measurements else []
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
