@@ -31,9 +31,15 @@ import pydantic_core
 from sqlalchemy import func, select
 
 from app.core.errors import AppError
-from app.models import CounterReading, Installation, OilSample, Valve
+from app.models import (
+    CounterReading,
+    Installation,
+    OilSample,
+    TypePopulation,
+    Valve,
+)
 from app.schemas.due import DueSort
-from app.services import valve_history
+from app.services import population, valve_history
 from app.services.engine_errors import api_fields
 from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
 from app.services.state import ServiceState
@@ -44,6 +50,7 @@ from engine.units import MICROMETRE
 
 Basis = Literal["p05", "p50", "deterministic"]
 _INT_CAP = 2_000_000_000
+_POPULATIONS = TypePopulation.__table__
 _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
 _READINGS = CounterReading.__table__
@@ -79,13 +86,17 @@ class FleetForecast:
     counter readings give the utilisation (in aircraft counts); else absent."""
 
 
-def fleet_key(state: ServiceState) -> tuple[int, int]:
-    """``(valves, sum of revisions)``: changes whenever any valve or sample does."""
+def fleet_key(state: ServiceState) -> tuple[int, int, int]:
+    """``(valves, sum of revisions, sum of population revisions)``: changes
+    whenever any valve or sample does, or a type's fleet prior."""
     with state.db.engine.connect() as conn:
         row = conn.execute(
             select(func.count(), func.coalesce(func.sum(_VALVES.c.revision), 0))
         ).one()
-    return int(row[0]), int(row[1])
+        pops = conn.execute(
+            select(func.coalesce(func.sum(_POPULATIONS.c.revision), 0))
+        ).scalar_one()
+    return int(row[0]), int(row[1]), int(pops)
 
 
 def _aircraft_key(valve: Any) -> str:
@@ -186,6 +197,8 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
     out: list[_TypeForecast] = []
     not_evaluated: list[dict[str, Any]] = []
     as_of: dict[str, int] = {}
+    with state.db.engine.connect() as conn:
+        pops = {r.type_id: r for r in conn.execute(select(_POPULATIONS))}
     for type_id, index in groups.items():
         members = [valves[i] for i in index]
         try:
@@ -225,6 +238,14 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 for x0 in {h[3] for h in histories}
             }
             ks = [k_of[h[3]] for h in histories]
+            # the type's fleet prior, when on (as in each valve's answer
+            # without measurements): depth per cycle x median, its log-sigma
+            pop = pops.get(type_id)
+            if population.is_enabled(pop):
+                ks = [k * float(pop.median) for k in ks]
+                settings = dataclasses.replace(
+                    settings, erosion_sigma_ln=float(pop.log_sigma)
+                )
         except AppError as exc:
             not_evaluated.append(
                 {"valve_type": type_id, "valves": len(members), "detail": exc.detail}

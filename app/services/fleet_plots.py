@@ -11,7 +11,7 @@
 - :func:`posterior_band`: the clearance history given the measurements, as an
   illustration of the reported quantiles: the oil-only curve's erosion
   ``x_det(t) - x0`` scaled so that the band passes through the posterior's
-  p05/p50/p95 clearance at the as-of count, from its posterior initial clearance
+  p05/p50/p95 clearance at the as-of count, from the initial clearance given
   (the engine's posterior is of the present; the scaling is exact in paper mode
   when the factor is the only latent, and the band collapses at install, where
   the initial clearance's ±1 µm is not drawn);

@@ -378,6 +378,14 @@ def _revisions(valve: Any) -> tuple[int, int]:
     return int(valve.revision), int(valve.population_revision)
 
 
+def fleet_factor_of(pop: Any) -> tuple[float, float] | None:
+    """As :func:`fleet_factor`, from a ``type_populations`` row."""
+    enabled = pop.enabled
+    if enabled is None:
+        enabled = int(pop.valves) >= MIN_VALVES
+    return (float(pop.median), float(pop.log_sigma)) if enabled else None
+
+
 def fleet_factor(valve: Any) -> tuple[float, float] | None:
     """The type's fleet prior of the erosion-rate factor, ``(median, log_sigma)``,
     when its switch is on (the row of :func:`read_valve`); else None.
@@ -1022,6 +1030,7 @@ def fleet(
             without += 1
     inputs = []
     not_evaluated: list[dict[str, Any]] = []
+    pops = {r.type_id: r for r in session.execute(select(_POPULATIONS)).all()}
     for type_id, members in groups.items():
         try:
             vt = state.types.resolve(session, type_id)
@@ -1030,6 +1039,9 @@ def fleet(
                 depth_per_cycle(state, type_id, vt, v.initial_clearance_um)
                 for v in members
             ]
+            pop = pops.get(type_id)
+            if pop is not None and fleet_factor_of(pop) is not None:
+                ks = [k * float(pop.median) for k in ks]  # the fleet prior
         except AppError as exc:
             # One unusable type must not hide the rest of the fleet.
             not_evaluated.append(

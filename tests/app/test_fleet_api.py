@@ -102,6 +102,11 @@ def test_the_fleet_prior_from_five_valves_moves_every_valve_of_the_type(make_cli
     assert clear_after["erosion_um"] == pytest.approx(
         clear_before["erosion_um"] * median, rel=1e-9
     )
+    # the fleet ranking answers B as its own remaining life does
+    ranked = _get(client, "/fleet/remaining-life?limit=100")["data"]
+    row = next(e for e in ranked if e["valve_id"] == b)
+    assert row["remaining_flight_cycles"] == life_after["remaining_flight_cycles"]
+    assert row["clearance_um"] == pytest.approx(clear_after["clearance_um"], rel=1e-9)
     # a measured valve's posterior uses the fleet prior too
     assert _get(client, f"/valves/{ids[0]}/remaining-life")["basis"]["prior"] == "fleet"
 
