@@ -150,11 +150,13 @@ def valve_evidence(
             continue  # no oil known over the stretch: no exposure to scale
         k = life.depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
         last = max(float(h.cycles[-1]), *(m.flight_cycles for m in ms))
+        # the path as the valve's posterior integrates it (level steps ramped)
+        cycles, levels, ids = measurement_service._path_to(h, math.ceil(last))
         try:
             post = assimilate(
                 vt,
-                np.asarray(h.cycles, dtype=np.float64),
-                np.asarray(h.levels, dtype=np.float64),
+                np.asarray(cycles, dtype=np.float64),
+                np.asarray(levels, dtype=np.float64),
                 ms,
                 install_cycles=float(h.install_cycles),
                 initial_clearance=h.initial_clearance_um * MICROMETRE,
@@ -163,7 +165,7 @@ def valve_evidence(
                 depth_per_cycle=k,
                 table=table,
                 prior=REFERENCE_PRIOR,
-                sample_ids=h.ids,
+                sample_ids=ids,
                 with_evidence=True,
             )
         except InputRangeError:

@@ -607,6 +607,11 @@ def remaining_life(
     failure_at = as_of + remaining
     if det.failed:
         failure_at = _crossing_count(h, as_of, th, k)
+    det_basis = {
+        "samples": det.samples,
+        "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
+        "last_level": det.last_level,
+    }
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
@@ -627,12 +632,7 @@ def remaining_life(
         "failed": bool(det.failed),
         "health": float(det.health),
         "scenario": scenario,
-        "basis": {
-            "samples": det.samples,
-            "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
-            "last_level": det.last_level,
-            "prior": "default" if fleet_prior is None else "fleet",
-        },
+        "basis": {**det_basis, "prior": "default" if fleet_prior is None else "fleet"},
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
     if post is not None:
@@ -640,7 +640,7 @@ def remaining_life(
         answer["remaining_flight_cycles_p05"] = _cycles(p.remaining_p05)
         answer["remaining_flight_cycles_p50"] = _cycles(p.remaining_p50)
         answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
-        answer["basis"].update(post.basis())
+        answer["basis"] = {**det_basis, **post.basis()}
         answer.update(post.flags())
     state.answers.put(key, answer)
     return answer
@@ -666,7 +666,7 @@ def _posterior(
     threshold: Any = th if distribution is None else distribution.draws
     fleet_prior = None if valve is None else fleet_factor(valve)
     prior = (
-        None
+        Prior()
         if fleet_prior is None
         else Prior(
             erosion_factor_median=fleet_prior[0],
