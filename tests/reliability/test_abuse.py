@@ -126,6 +126,47 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         {"visit_id": "AUTH-SV1", "performed_at": TS, "work": "inspection"},
         "json",
     ),
+    # Measurements and the fleet prior's switch (issue 9); sent in sorted order:
+    # the batch stores AUTH-M1 before its void.
+    ("POST", "/measurements/batch"): (
+        "/measurements/batch",
+        {
+            "measurements": [
+                {
+                    "valve_id": "AUTH-1",
+                    "measurement_id": "AUTH-M1",
+                    "kind": "clearance_um",
+                    "value": 50.5,
+                    "flight_cycles": 100,
+                    "measured_at": TS,
+                    "source": "inspection",
+                }
+            ]
+        },
+        "json",
+    ),
+    ("POST", "/measurements/{measurement_id}/void"): (
+        "/measurements/AUTH-M1/void",
+        {"reason": "entered twice"},
+        "json",
+    ),
+    ("POST", "/valves/{valve_id}/measurements"): (
+        "/valves/AUTH-1/measurements",
+        {
+            "measurement_id": "AUTH-M2",
+            "kind": "clearance_um",
+            "value": 50.5,
+            "flight_cycles": 100,
+            "measured_at": TS,
+            "source": "inspection",
+        },
+        "json",
+    ),
+    ("PATCH", "/valve-types/{type_id}/erosion-factor"): (
+        "/valve-types/nfpsv-paper/erosion-factor",
+        {"enabled": True},
+        "json",
+    ),
 }
 CSV_WRITE = (
     "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
