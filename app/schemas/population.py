@@ -3,7 +3,7 @@
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 
 class ErosionFactorPublic(BaseModel):
@@ -62,7 +62,7 @@ class ErosionFactorSwitch(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    enabled: bool | None = Field(
+    enabled: StrictBool | None = Field(
         description="true: on; false: off (the model's default prior); null: the "
         "default (on once min_valves valves inform it)."
     )

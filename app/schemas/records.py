@@ -4,7 +4,7 @@ fluid events, voids, the valve's history and the audit trail."""
 from datetime import datetime
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, model_validator
 
 from app.schemas.common import FlightCycles, Identifier, LongText, ShortText, Timestamp
 from app.schemas.oil_sample import OilSampleBase, Standard
@@ -117,12 +117,12 @@ class RemovalCreate(BaseModel):
     )
     removed_at: Timestamp
     reason: LongText | None = None
-    for_cause: bool = Field(
+    for_cause: StrictBool = Field(
         default=False,
         description="Removed for cause (a fault, not a schedule): its measurements "
         "are left out of the type's erosion-factor fit (their factor is biased high).",
     )
-    confirmed_failure: bool = Field(
+    confirmed_failure: StrictBool = Field(
         default=False,
         description="The shop confirmed the failure (threshold exceeded on the "
         "bench): counted in the fit as failure-time data at the removal count. "
