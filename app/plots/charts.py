@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from app.plots import measurements
 from app.plots.data import (
     ClearancePlot,
     ErosionRatePlot,
@@ -322,6 +323,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
                 color=MID,
             )
     _threshold_line(ax, data.threshold_clearance_um)
+    m_lo, m_hi = measurements.draw_measurements(ax, data)
     ax.axhline(
         data.initial_clearance_um,
         color=LIGHT,
@@ -335,10 +337,15 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         and data.clearance_p95_um is not None
     ):
         now = float(y[-1]) if y.size else math.nan
+        if data.posterior is not None and len(data.posterior.p50_um):
+            now = data.posterior.p50_um[-1]  # the quantiles are the posterior's
         ax.errorbar(
             [data.as_of_flight_cycles],
             [now],
-            yerr=[[now - data.clearance_p05_um], [data.clearance_p95_um - now]],
+            yerr=[
+                [max(now - data.clearance_p05_um, 0.0)],
+                [max(data.clearance_p95_um - now, 0.0)],
+            ],
             fmt="s",
             color=INK,
             markersize=6,
@@ -352,6 +359,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     finite = [v[np.isfinite(v)] for v in drawn]
     lo = min(data.initial_clearance_um, *(float(v.min()) for v in finite if v.size))
     hi = max(data.threshold_clearance_um, *(float(v.max()) for v in finite if v.size))
+    lo, hi = min(lo, m_lo), max(hi, m_hi)
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("Flight cycles")
@@ -371,6 +379,7 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
             f" Per-nozzle erosion: nozzle 1 gap {gaps[0][-1]:.2f} µm, "
             f"nozzle 2 gap {gaps[1][-1]:.2f} µm (the clearance is their mean)."
         )
+    desc += measurements.measurement_note(data)
     return _finish(fig, title, fmt, desc)
 
 
@@ -414,6 +423,7 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
                 linestyle=ls,
                 linewidth=1.0,
             )
+    measurements.draw_before(ax, data)
     if len(data.median.flight_cycles) >= 2:
         ax.plot(
             data.median.flight_cycles,

@@ -11,13 +11,14 @@ whichever replica wrote the change.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, bindparam, select
+from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.orm import Session
 
 from app.core.errors import (
@@ -27,7 +28,7 @@ from app.core.errors import (
     ValveNotFound,
     field_error,
 )
-from app.models import OilSample, Valve
+from app.models import OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services import measurements as measurement_service
 from app.services import valve_history
@@ -39,9 +40,11 @@ from engine import duty, erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import threshold as engine_threshold
 from engine import threshold_distribution as engine_td
+from engine.assimilation import Prior
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.forecast import Forecast
 from engine.parameters import ValveType
+from engine.population import MIN_VALVES
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MEGAPASCAL, MICROMETRE
 
@@ -342,7 +345,23 @@ def _cycles(value: float) -> int:
 
 
 _VALVES = Valve.__table__
-_VALVE_BY_ID = select(_VALVES).where(_VALVES.c.valve_id == bindparam("valve_id"))
+_POPULATIONS = TypePopulation.__table__
+# The valve row and its type's population revision (fleet learning): answers are
+# memoised per (valve revision, population revision).
+_VALVE_BY_ID = (
+    select(
+        _VALVES,
+        func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
+        _POPULATIONS.c.enabled.label("population_enabled"),
+        _POPULATIONS.c.valves.label("population_valves"),
+        _POPULATIONS.c.median.label("population_median"),
+        _POPULATIONS.c.log_sigma.label("population_log_sigma"),
+    )
+    .select_from(
+        _VALVES.outerjoin(_POPULATIONS, _POPULATIONS.c.type_id == _VALVES.c.valve_type)
+    )
+    .where(_VALVES.c.valve_id == bindparam("valve_id"))
+)
 
 
 @contextmanager
@@ -352,6 +371,43 @@ def _connection(state: ServiceState, session: Session | None) -> Iterator[Connec
         return
     with state.db.engine.connect() as conn:
         yield conn
+
+
+def _revisions(valve: Any) -> tuple[int, int]:
+    """The memo key's revisions: the valve's and its type's population's."""
+    return int(valve.revision), int(valve.population_revision)
+
+
+def fleet_factor_of(pop: Any) -> tuple[float, float] | None:
+    """As :func:`fleet_factor`, from a ``type_populations`` row."""
+    return _switched(pop.enabled, pop.valves, pop.median, pop.log_sigma)
+
+
+def fleet_factor(valve: Any) -> tuple[float, float] | None:
+    """The type's fleet prior of the erosion-rate factor, ``(median, log_sigma)``,
+    when its switch is on (the row of :func:`read_valve`); else None.
+
+    A valve without measurements then erodes at ``median`` times the type's
+    depth per cycle, with the Monte Carlo's factor spread ``log_sigma``
+    (docs/model.md, fleet learning)."""
+    if valve.population_median is None:
+        return None
+    return _switched(
+        valve.population_enabled,
+        valve.population_valves,
+        valve.population_median,
+        valve.population_log_sigma,
+    )
+
+
+def _switched(
+    enabled: bool | None, valves: int, median: float, log_sigma: float
+) -> tuple[float, float] | None:
+    """``(median, log_sigma)`` when the switch is on, or unset and at least
+    :data:`MIN_VALVES` valves inform the fit; else None."""
+    if enabled is None:
+        enabled = int(valves) >= MIN_VALVES
+    return (float(median), float(log_sigma)) if enabled else None
 
 
 def read_valve(conn: Connection, valve_id: str) -> Any:
@@ -445,8 +501,11 @@ def _distribution(
     scenario: str,
     th: float,
     k: float,
+    erosion_sigma_ln: float | None = None,
 ) -> uncertainty.LifeDistribution:
     settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
+    if erosion_sigma_ln is not None:  # the type's fleet prior
+        settings = dataclasses.replace(settings, erosion_sigma_ln=erosion_sigma_ln)
     with api_fields(LIFE_FIELDS, ("query",)):
         return uncertainty.remaining_life_distribution(
             vt,
@@ -515,12 +574,12 @@ def remaining_life(
         # this revision stands.
         with state.db.single_read() as conn:
             valve = read_valve(conn, valve_id)
-        hit = state.answers.get(("remaining-life", valve_id, valve.revision, *tail))
+        hit = state.answers.get(("remaining-life", valve_id, *_revisions(valve), *tail))
         if hit is not None:
             return hit
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("remaining-life", valve_id, valve.revision, *tail)
+        key = ("remaining-life", valve_id, *_revisions(valve), *tail)
         hit = state.answers.get(key)
         if hit is not None:
             return hit
@@ -534,9 +593,22 @@ def remaining_life(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    k_type = k  # the posterior's prior carries the fleet median itself
+    fleet_prior = fleet_factor(valve)
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
     as_of = _as_of(h, at_flight_cycles)
-    dist = _distribution(state, vt, h, as_of, scenario, th, k)
-    post = _posterior(state, vt, h, records, readings, as_of, th, k)
+    dist = _distribution(
+        state,
+        vt,
+        h,
+        as_of,
+        scenario,
+        th,
+        k,
+        None if fleet_prior is None else fleet_prior[1],
+    )
+    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -567,7 +639,7 @@ def remaining_life(
         "failed": bool(det.failed),
         "health": float(det.health),
         "scenario": scenario,
-        "basis": det_basis,
+        "basis": {**det_basis, "prior": "default" if fleet_prior is None else "fleet"},
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
     if post is not None:
@@ -590,15 +662,27 @@ def _posterior(
     as_of: int,
     th: float,
     k: float,
+    valve: Any = None,
 ) -> measurement_service.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
-    in the answer's stretch: the oil-only answer stands)."""
+    in the answer's stretch: the oil-only answer stands). ``valve``: the row of
+    :func:`read_valve`, whose type's fleet prior (when on) is the factor prior."""
     if not readings:
         return None
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     threshold: Any = th if distribution is None else distribution.draws.ravel()
+    fleet_prior = None if valve is None else fleet_factor(valve)
+    prior = (
+        Prior()
+        if fleet_prior is None
+        else Prior(
+            erosion_factor_median=fleet_prior[0],
+            erosion_sigma_ln=fleet_prior[1],
+            source="fleet",
+        )
+    )
     return measurement_service.posterior(
-        state, vt, h, records, readings, as_of, threshold, k
+        state, vt, h, records, readings, as_of, threshold, k, prior=prior
     )
 
 
@@ -624,6 +708,9 @@ def _dump(model: Any, answer: dict[str, Any]) -> bytes:
         exclude = dict(MEASUREMENT_KEYS)
         if model is ClearancePublic:
             exclude["basis"] = True
+        elif answer.get("basis", {}).get("prior") == "fleet":
+            # no measurement, but the type's fleet prior is on: say so
+            exclude["basis"] = MEASUREMENT_KEYS["basis"] - {"prior"}  # type: ignore[operator]
     data: bytes = model.model_validate(answer).model_dump_json(exclude=exclude).encode()
     return data
 
@@ -642,7 +729,7 @@ def remaining_life_json(
     The hot read path: one primary-key read of the valve, then the stored bytes
     (validated by the response schema when first computed).
     """
-    revision = state.valve_revision(valve_id=valve_id)
+    revision = state.answer_revision(valve_id=valve_id)
     if revision is None:
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
@@ -697,7 +784,7 @@ def clearance(
         key = (
             "clearance",
             valve_id,
-            valve.revision,
+            *_revisions(valve),
             at_flight_cycles,
             as_known,
             use_measurements,
@@ -712,6 +799,10 @@ def clearance(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    k_type = k  # the posterior's prior carries the fleet median itself
+    fleet_prior = fleet_factor(valve)
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
     as_of = _as_of(h, at_flight_cycles)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
@@ -725,8 +816,17 @@ def clearance(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    dist = _distribution(state, vt, h, as_of, "hold", th, k)
-    post = _posterior(state, vt, h, records, readings, as_of, th, k)
+    dist = _distribution(
+        state,
+        vt,
+        h,
+        as_of,
+        "hold",
+        th,
+        k,
+        None if fleet_prior is None else fleet_prior[1],
+    )
+    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve)
     ledger = est.ledger
     columns = {
         "from_flight_cycles": np.asarray(ledger.from_flight_cycles, dtype=np.float64),
@@ -812,7 +912,7 @@ def clearance_json(
     response is sent in slices of these bytes, so a client that does not read
     holds no copy of its own.
     """
-    revision = state.valve_revision(valve_id=valve_id)
+    revision = state.answer_revision(valve_id=valve_id)
     if revision is None:
         raise ValveNotFound(
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
@@ -860,8 +960,13 @@ def current_wear(
     start = float(h.initial_clearance_um)
     if not h.cycles:
         return vt, start, start
-    # The clearance needs the erosion rate only, not the failure threshold.
+    # The clearance needs the erosion rate only, not the failure threshold:
+    # the type's, times the fleet's median factor when its prior is on (as the
+    # clearance answer).
     k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
+    fleet_prior = fleet_factor(valve)
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
@@ -963,6 +1068,7 @@ def fleet(
             without += 1
     inputs = []
     not_evaluated: list[dict[str, Any]] = []
+    pops = {r.type_id: r for r in session.execute(select(_POPULATIONS)).all()}
     for type_id, members in groups.items():
         try:
             vt = state.types.resolve(session, type_id)
@@ -971,6 +1077,9 @@ def fleet(
                 depth_per_cycle(state, type_id, vt, v.initial_clearance_um)
                 for v in members
             ]
+            pop = pops.get(type_id)
+            if pop is not None and fleet_factor_of(pop) is not None:
+                ks = [k * float(pop.median) for k in ks]  # the fleet prior
         except AppError as exc:
             # One unusable type must not hide the rest of the fleet.
             not_evaluated.append(

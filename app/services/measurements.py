@@ -560,6 +560,11 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
                 .values(revision=Valve.revision + 1, updated_at=now)
                 .execution_options(synchronize_session=False)
             )
+        # fleet learning: the valves' evidence and their types' refit, in this
+        # transaction (app.services.fleet imports this module)
+        from app.services import fleet
+
+        fleet.refresh(state, session, touched)
         return len(new)
 
 
@@ -586,8 +591,18 @@ def void(
     state: ServiceState, measurement_id: str, reason: str, who: Any
 ) -> tuple[dict[str, Any], bool]:
     """``POST /measurements/{id}/void``: kept, listed with its reason, excluded
-    from every answer."""
-    return voids.void(state.db, VOID, measurement_id, reason, who)
+    from every answer; the valve's factor evidence and its type's population
+    are refitted without it."""
+    out = voids.void(state.db, VOID, measurement_id, reason, who)
+    if out[1]:
+        from app.services import fleet
+
+        with state.db.read() as session:
+            row = session.get(Measurement, measurement_id)
+            valve_id = None if row is None else row.valve_id
+        if valve_id is not None:
+            fleet.refresh_committed(state, [valve_id])
+    return out
 
 
 # ---------------------------------------------------------------------- reading
@@ -807,10 +822,14 @@ def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str
 
 
 def prior_for(state: ServiceState, type_id: str) -> Prior:
-    """The prior of a valve of the type: the model's default (``source``
-    ``"default"``) until the type's fleet population is learned (issue 9 item 4:
-    the hook where the fleet prior goes)."""
-    return Prior()
+    """The prior of a valve of the type: the type's fleet population when its
+    switch is on (``source`` ``"fleet"``, :mod:`app.services.population`), else
+    the model's default (one read of the type's population row)."""
+    from app.services import population
+
+    with state.db.engine.connect() as conn:
+        row = population.population_row(conn, type_id)
+    return population.apply_prior(Prior(), row)
 
 
 @dataclass(frozen=True, slots=True)

@@ -576,6 +576,8 @@ def installation_public(i: Installation) -> dict[str, Any]:
         "removal_reason": i.removal_reason,
         "voided": i.voided_at is not None,
         "void_reason": i.void_reason,
+        "removed_for_cause": bool(i.removed_for_cause),
+        "confirmed_failure": bool(i.confirmed_failure),
     }
 
 
@@ -787,6 +789,8 @@ def remove(
         current.flight_cycles_at_removal = count
         current.removed_at = body.removed_at
         current.removal_reason = body.reason
+        current.removed_for_cause = bool(body.for_cause or body.confirmed_failure)
+        current.confirmed_failure = bool(body.confirmed_failure)
         valve.flight_cycles = max(count, valve.flight_cycles_at_install)
         valve.aircraft_registration = None
         valve.position = None

@@ -159,6 +159,11 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         _measurement("AUTH-M2"),
         "json",
     ),
+    ("PATCH", "/valve-types/{type_id}/erosion-factor"): (
+        "/valve-types/nfpsv-paper/erosion-factor",
+        {"enabled": True},
+        "json",
+    ),
 }
 CSV_WRITE = (
     "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"

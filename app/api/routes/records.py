@@ -3,6 +3,7 @@ fluid events, voids, a valve's history and the audit trail."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
@@ -26,6 +27,7 @@ from app.core.errors import (
     UnsupportedMediaType,
     field_error,
 )
+from app.models import ShopVisit
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.records import (
@@ -49,7 +51,7 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import audit, records, timeline, voids
+from app.services import audit, fleet, records, timeline, voids
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -237,6 +239,8 @@ def removal(
     """The valve's counter stops (it erodes only while installed). Needs
     'records'."""
     data, created = records.remove(state.db, valve_id, body, who)
+    if created and (body.for_cause or body.confirmed_failure):
+        fleet.refresh_committed(state, [valve_id])  # the type's fit follows
     _status(response, created)
     return data
 
@@ -272,6 +276,8 @@ def add_shop_visit(
     pilot stage from it or the type's initial clearance; an inspection keeps it.
     Needs the 'shop' role."""
     data, created = records.add_shop_visit(state.db, valve_id, body, who)
+    if created and body.clearance_found_um is not None:
+        fleet.refresh_committed(state, [valve_id])  # an as-found teardown
     _status(response, created)
     return data
 
@@ -298,10 +304,12 @@ def _void_route(
     summary: str,
     doc: str,
     id_type: type = str,
+    after: Callable[[Any, str], None] | None = None,
 ) -> None:
     """Register ``POST <path>`` voiding a record of ``kind``: every record kind's
     void takes a reason, answers 201 (200 for an identical re-send) and needs
-    one of ``roles``; only what differs is given here."""
+    one of ``roles``; only what differs is given here (``after(state,
+    record_id)``: what follows a void once it is committed)."""
 
     def endpoint(
         body: VoidRequest,
@@ -311,6 +319,8 @@ def _void_route(
         record_id: str = id_param,
     ) -> Any:
         data, created = voids.void(state.db, kind, str(record_id), body.reason, who)
+        if created and after is not None:
+            after(state, str(record_id))
         _status(response, created)
         return data
 
@@ -332,6 +342,15 @@ def _void_route(
     )
 
 
+def _visit_voided(state: Any, visit_id: str) -> None:
+    """A voided visit's as-found clearance no longer informs the fleet."""
+    with state.db.read() as session:
+        visit = session.get(ShopVisit, visit_id)
+        valve_id = None if visit is None else visit.valve_id
+    if valve_id is not None:
+        fleet.refresh_committed(state, [valve_id])
+
+
 _void_route(
     "/oil-samples/{sample_id}/void",
     voids.SAMPLE,
@@ -349,6 +368,7 @@ _void_route(
     name="void_visit",
     summary="Void a shop visit",
     doc="Needs the 'shop' role.",
+    after=_visit_voided,
 )
 _void_route(
     "/fluid-events/{event_id}/void",
