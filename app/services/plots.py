@@ -589,13 +589,13 @@ def clearance_image(
                 initial_clearance_um=float(valve.initial_clearance_um),
             )
             return plots.clearance(data, fmt)
-        ledger = answer["ledger"]
+        ledger = answer["ledger"]  # columns (ledger_arrays)
         span = (
             (
-                float(ledger[0]["from_flight_cycles"]),
-                float(ledger[-1]["to_flight_cycles"]),
+                float(ledger["from_flight_cycles"][0]),
+                float(ledger["to_flight_cycles"][-1]),
             )
-            if ledger
+            if len(ledger["from_flight_cycles"])
             else (0.0, -1.0)
         )
         measured = fleet_plots.measurement_points(
