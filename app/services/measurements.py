@@ -22,14 +22,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
-from sqlalchemy import Connection, bindparam, func, insert, select, update
+from sqlalchemy import Connection, bindparam, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -95,7 +95,6 @@ CSV_COLUMNS = (
     "supply_pressure_mpa",
 )
 _FLOATS = ("value", "sigma", "current_ma", "supply_pressure_mpa")
-CHUNK = 500
 
 
 # ------------------------------------------------------------------ the tables
@@ -398,11 +397,6 @@ def _dedupe(items: Sequence[Prepared]) -> tuple[list[Prepared], int]:
     return list(seen.values()), duplicates
 
 
-def _chunks(values: Sequence[Any]) -> Iterable[Sequence[Any]]:
-    for start in range(0, len(values), CHUNK):
-        yield values[start : start + CHUNK]
-
-
 # ------------------------------------------------------------------- ingestion
 def ingest(
     state: ServiceState, items: Sequence[Prepared], who: Who | None = None
@@ -417,7 +411,7 @@ def ingest(
     valve_ids = sorted({p.valve_id for p in unique})
     types: dict[str, str] = {}
     with state.db.read() as session:
-        for chunk in _chunks(valve_ids):
+        for chunk in records.chunks(valve_ids):
             for vid, type_id in session.execute(
                 select(Valve.valve_id, Valve.valve_type).where(
                     Valve.valve_id.in_(chunk)
@@ -455,7 +449,7 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
     with state.db.write() as session, session.begin():
         valves: dict[str, Valve] = {}
         ids = sorted({p.valve_id for p in items})
-        for chunk in _chunks(ids):
+        for chunk in records.chunks(ids):
             query = (
                 select(Valve)
                 .where(Valve.valve_id.in_(chunk))
@@ -464,7 +458,7 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
             )
             valves.update((v.valve_id, v) for v in session.scalars(query))
         last: dict[str, int] = {}
-        for chunk in _chunks(ids):
+        for chunk in records.chunks(ids):
             for vid, count in session.execute(
                 select(OilSample.valve_id, func.max(OilSample.flight_cycles))
                 .where(OilSample.valve_id.in_(chunk), OilSample.voided_at.is_(None))
@@ -491,7 +485,7 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
                 )
         stored: dict[str, Any] = {}
         table = Measurement.__table__
-        for chunk in _chunks([p.measurement_id for p in items]):
+        for chunk in records.chunks([p.measurement_id for p in items]):
             for row in session.execute(
                 select(table).where(table.c.measurement_id.in_(chunk))
             ):
@@ -553,13 +547,7 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
                 },
             )
         touched = sorted({p.valve_id for p in new})
-        for chunk in _chunks(touched):
-            session.execute(
-                update(Valve)
-                .where(Valve.valve_id.in_(chunk))
-                .values(revision=Valve.revision + 1, updated_at=now)
-                .execution_options(synchronize_session=False)
-            )
+        records.touch_valves(session, touched, now)
         # fleet learning: the valves' evidence and their types' refit, in this
         # transaction (app.services.fleet imports this module)
         from app.services import fleet

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -1006,6 +1006,27 @@ def mark_void(row: Any, reason: str, who: Who | None, now: datetime) -> None:
     row.voided_at = now
     row.void_reason = reason
     row.voided_by = None if who is None else who.name
+
+
+CHUNK = 500
+"""Ids per ``IN (...)`` list of a bulk statement (well under every driver's limit)."""
+
+
+def chunks(values: Sequence[Any]) -> Iterator[Sequence[Any]]:
+    """``values`` in slices of :data:`CHUNK` (one bulk statement each)."""
+    for start in range(0, len(values), CHUNK):
+        yield values[start : start + CHUNK]
+
+
+def touch_valves(session: Session, valve_ids: Iterable[str], now: datetime) -> None:
+    """Raise the revision of every valve in ``valve_ids`` (a batch's writes)."""
+    for chunk in chunks(sorted(set(valve_ids))):
+        session.execute(
+            update(Valve)
+            .where(Valve.valve_id.in_(chunk))
+            .values(revision=Valve.revision + 1, updated_at=now)
+            .execution_options(synchronize_session=False)
+        )
 
 
 def touch_valve(session: Session, valve_id: str, now: datetime) -> None:

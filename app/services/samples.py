@@ -15,13 +15,13 @@ Rules (api.md):
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import and_, func, insert, select, update
+from sqlalchemy import and_, func, insert, select
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -42,13 +42,14 @@ from app.services import audit
 from app.services.audit import Who
 from app.services.records import (
     check_not_future,
+    chunks,
     store_aircraft_sample,
+    touch_valves,
     void_superseded,
 )
 from engine import contamination
 from engine.exceptions import InputRangeError
 
-CHUNK = 500
 ISO_COUNT_KEYS = {">4": "count_4um", ">6": "count_6um", ">14": "count_14um"}
 
 
@@ -330,11 +331,6 @@ def _dedupe(items: Sequence[Prepared]) -> tuple[list[Prepared], int]:
     return list(seen.values()), duplicates
 
 
-def _chunks(values: Sequence[Any]) -> Iterable[Sequence[Any]]:
-    for start in range(0, len(values), CHUNK):
-        yield values[start : start + CHUNK]
-
-
 def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
     with db.write() as session, session.begin():
         on_aircraft = [p for p in items if p.aircraft_registration is not None]
@@ -414,14 +410,7 @@ def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
                     "sample_ids": [p.sample_id for p in new],
                 },
             )
-        touched = sorted({p.valve_id for p in new})
-        for chunk in _chunks(touched):
-            session.execute(
-                update(Valve)
-                .where(Valve.valve_id.in_(chunk))
-                .values(revision=Valve.revision + 1, updated_at=now)
-                .execution_options(synchronize_session=False)
-            )
+        touch_valves(session, (p.valve_id for p in new), now)
         return len(new) + done
 
 
@@ -463,7 +452,7 @@ def _store_aircraft(
 
 def _lock_valves(session: Session, valve_ids: Sequence[str]) -> dict[str, Valve]:
     out: dict[str, Valve] = {}
-    for chunk in _chunks(valve_ids):
+    for chunk in chunks(valve_ids):
         query = (
             select(Valve)
             .where(Valve.valve_id.in_(chunk))
@@ -478,7 +467,7 @@ def _existing_by_id(session: Session, sample_ids: Sequence[str]) -> dict[str, An
     # Core rows, not ORM objects: a 10,000-sample re-send compares 10,000 rows.
     table = OilSample.__table__
     out: dict[str, Any] = {}
-    for chunk in _chunks(sample_ids):
+    for chunk in chunks(sample_ids):
         query = select(table).where(table.c.sample_id.in_(chunk))
         out.update((r.sample_id, r) for r in session.execute(query))
     return out
@@ -512,7 +501,7 @@ class _Entry:
 def _check_aircraft_ids(session: Session, new: Sequence[Prepared]) -> None:
     """A sample id is unique across valve and aircraft samples."""
     table = AircraftOilSample.__table__
-    for chunk in _chunks([p.sample_id for p in new]):
+    for chunk in chunks([p.sample_id for p in new]):
         hit = session.execute(
             select(table.c.sample_id).where(table.c.sample_id.in_(chunk)).limit(1)
         ).first()
@@ -536,7 +525,7 @@ def _check_histories(
     for valve_id in few:
         _add_neighbours(session, valve_id, by_valve[valve_id], replaced)
     many = sorted(v for v in by_valve if v not in set(few))
-    for chunk in _chunks(many):
+    for chunk in chunks(many):
         query = select(*_ENTRY_COLUMNS).where(
             OilSample.valve_id.in_(chunk), OilSample.voided_at.is_(None)
         )
