@@ -269,7 +269,21 @@ def parse_csv_batch(body: bytes, max_items: int) -> list[Prepared]:
             "The CSV body is not UTF-8 text.", [field_error(["body"], "not UTF-8")]
         ) from None
     reader = csv.DictReader(io.StringIO(text))
-    header = [(h or "").strip() for h in (reader.fieldnames or [])]
+    rows: list[tuple[int, dict[str, Any]]] = []  # (CSV line, row)
+    try:
+        fieldnames = list(reader.fieldnames or [])
+        for raw in reader:
+            if len(rows) >= max_items:
+                raise _too_many(len(rows) + 1, max_items)
+            rows.append((reader.line_num, raw))
+    except csv.Error as exc:
+        line = reader.line_num + 1  # the record that could not be read
+        raise UnprocessableInput(
+            f"The CSV body is malformed near line {line} ({exc}): a field that "
+            "holds a line break, a carriage return or a quote must be quoted.",
+            [field_error(["body"], str(exc)) | {"line": line}],
+        ) from None
+    header = [(h or "").strip() for h in fieldnames]
     names = [h.removeprefix("conditions.") for h in header]
     unknown = [h for h, n in zip(header, names, strict=True) if n not in CSV_COLUMNS]
     required = [c for c in CSV_COLUMNS[:8] if c != "sigma" and c not in names]
@@ -284,9 +298,7 @@ def parse_csv_batch(body: bytes, max_items: int) -> list[Prepared]:
             f"CSV header: {msg}.", [field_error(["body", "header"], msg)]
         )
     out: list[Prepared] = []
-    for i, raw in enumerate(reader):
-        if i >= max_items:
-            raise _too_many(i + 1, max_items)
+    for i, (line, raw) in enumerate(rows):
         row = {
             n: (v or "").strip()
             for n, v in zip(names, (raw.get(h) for h in header), strict=True)
@@ -306,7 +318,6 @@ def parse_csv_batch(body: bytes, max_items: int) -> list[Prepared]:
         try:
             m = MeasurementBatchItem.model_validate(item)
         except ValidationError as exc:
-            line = reader.line_num
             fields = validation_fields(
                 [{**e, "loc": (i, *e["loc"])} for e in exc.errors()]
             )

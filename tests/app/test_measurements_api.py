@@ -220,6 +220,17 @@ def test_batches_json_and_csv_all_or_nothing(client):
     )
     assert err["fields"][0]["loc"] == [1, "value"]
     assert "line 3" in err["detail"]
+    # a body the CSV reader cannot split (a bare carriage return inside a field,
+    # as the fuzzer sent) is a 422 naming the line, not a 500
+    err = assert_envelope(
+        client.post(
+            "/measurements/batch",
+            content=bad_csv.replace("C-6", "C\r6"),
+            headers={"Content-Type": "text/csv"},
+        ),
+        422,
+    )
+    assert "malformed near line 3" in err["detail"]
     assert "C-5" not in {
         m["measurement_id"] for m in _get(client, "/valves/BV-A/measurements")["data"]
     }
