@@ -204,41 +204,28 @@ def _installation_check(session: Session, inst: Installation, who: Any) -> None:
             "was recorded after it; void the shop visit first (POST /shop-visits/"
             f"{visit.visit_id}/void).",
         )
-    sample = session.execute(
-        select(OilSample.sample_id, OilSample.flight_cycles)
-        .where(
-            OilSample.valve_id == inst.valve_id,
-            OilSample.voided_at.is_(None),
-            OilSample.flight_cycles > start,
-        )
-        .order_by(OilSample.flight_cycles, OilSample.sample_id)
-        .limit(1)
-    ).first()
-    if sample is not None:
-        raise _conflict(
-            inst,
-            f"the valve's sample {sample.sample_id!r} at {sample.flight_cycles} "
-            f"flight cycles is counted on it (it starts at {start}); void the "
-            f"sample first (POST /oil-samples/{sample.sample_id}/void).",
-        )
-    reading = session.execute(
-        select(Measurement.measurement_id, Measurement.flight_cycles)
-        .where(
-            Measurement.valve_id == inst.valve_id,
-            Measurement.voided_at.is_(None),
-            Measurement.flight_cycles > start,
-        )
-        .order_by(Measurement.flight_cycles, Measurement.measurement_id)
-        .limit(1)
-    ).first()
-    if reading is not None:
-        raise _conflict(
-            inst,
-            f"the valve's measurement {reading.measurement_id!r} at "
-            f"{reading.flight_cycles} flight cycles is counted on it (it starts at "
-            f"{start}); void the measurement first (POST /measurements/"
-            f"{reading.measurement_id}/void).",
-        )
+    for model, key, what, path in (
+        (OilSample, OilSample.sample_id, "sample", "oil-samples"),
+        (Measurement, Measurement.measurement_id, "measurement", "measurements"),
+    ):
+        # the valve's own first record counted on the installation (above its start)
+        row = session.execute(
+            select(key, model.flight_cycles)
+            .where(
+                model.valve_id == inst.valve_id,
+                model.voided_at.is_(None),
+                model.flight_cycles > start,
+            )
+            .order_by(model.flight_cycles, key)
+            .limit(1)
+        ).first()
+        if row is not None:
+            raise _conflict(
+                inst,
+                f"the valve's {what} {row[0]!r} at {row[1]} flight cycles is "
+                f"counted on it (it starts at {start}); void the {what} first "
+                f"(POST /{path}/{row[0]}/void).",
+            )
 
 
 def _installation_apply(
