@@ -27,7 +27,7 @@ def _post_csv(client, body):
     )
 
 
-def _samples(client, valve_id="BV-0042"):
+def _samples(client, valve_id="BV-0043"):
     return client.get(f"/valves/{valve_id}/oil-samples").json()["data"]
 
 
@@ -37,7 +37,7 @@ def test_hamburg_file_semicolon_bom_decimal_comma_day_first_berlin(make_client):
         lab_date_order="day-first",
         lab_column_aliases=HAMBURG_ALIASES,
     )
-    create_valve(client, "BV-0042")
+    create_valve(client, "BV-0043")
     body = (LAB_FILES / "hamburg-semicolon.csv").read_bytes()
     assert body.startswith(b"\xef\xbb\xbf")
     r = _post_csv(client, body)
@@ -73,7 +73,7 @@ def test_day_first_is_never_guessed_and_errors_name_line_sample_and_column(
     make_client,
 ):
     client = make_client(lab_column_aliases=HAMBURG_ALIASES)
-    create_valve(client, "BV-0042")
+    create_valve(client, "BV-0043")
     body = (LAB_FILES / "hamburg-semicolon.csv").read_bytes()
     r = _post_csv(client, body)
     out = assert_envelope(r, 422, "UnprocessableInput")
@@ -88,7 +88,7 @@ def test_day_first_is_never_guessed_and_errors_name_line_sample_and_column(
 
 
 def test_acme_file_tab_builtin_aliases_iso_two_numbers_as4059_per_size(client):
-    create_valve(client, "BV-0042")
+    create_valve(client, "BV-0043")
     r = _post_csv(client, (LAB_FILES / "acme-tab.csv").read_bytes())
     assert r.status_code == 201, r.text
     assert r.json()["delimiter"] == "tab"
