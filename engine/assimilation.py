@@ -329,6 +329,38 @@ class Posterior:
     evidence: FactorEvidence | None
     prior: Prior
 
+    def point_remaining(
+        self, threshold: float, depth_per_cycle: float, level: float
+    ) -> float:
+        """Deterministic remaining flight cycles at the posterior medians.
+
+        The deterministic answer corrected by the measurements: the present
+        clearance at its posterior median erodes at ``depth_per_cycle`` times the
+        posterior median erosion factor, at the held ``level`` (eq 19: the rate
+        doubles per level), until it reaches the point ``threshold``.
+
+        Parameters
+        ----------
+        threshold : float
+            Point failure clearance (eq 24). [m]
+        depth_per_cycle : float
+            Erosion depth per flight cycle at level 6, before the valve's
+            factor. [m per flight cycle]
+        level : float
+            Contamination level held from now on. [1]
+
+        Returns
+        -------
+        float
+            :math:`(x_{fail} - x_{50}) / (k f_{50} 2^{L - 6})`: the flight cycles
+            left, negative when the median clearance is past the threshold (then
+            how long ago it was crossed at the present rate). [flight cycles]
+        """
+        rate = depth_per_cycle * self.erosion_factor_p50 * 2.0 ** (level - 6.0)
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 [m]")
+        return (threshold - self.clearance_p50) / rate
+
 
 # ---------------------------------------------------------------- exposure paths
 def _phi(y: FloatArray) -> FloatArray:

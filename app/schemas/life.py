@@ -27,6 +27,21 @@ class Quantiles(BaseModel):
     p95: float
 
 
+class ClearanceOilOnly(BaseModel):
+    """A measured valve's clearance from its oil history alone."""
+
+    clearance_um: float = Field(description="[µm]")
+    erosion_um: float = Field(description="[µm]")
+
+
+class RemainingOilOnly(BaseModel):
+    """A measured valve's deterministic answer from its oil history alone."""
+
+    clearance_um: float = Field(description="[µm]")
+    remaining_flight_cycles: int = Field(description="[flight cycles]")
+    predicted_failure_flight_cycles: int = Field(description="[flight cycles]")
+
+
 class MeasurementBasis(BaseModel):
     """What the valve's measurements contribute (present when they weigh the
     answer)."""
@@ -45,6 +60,12 @@ class MeasurementBasis(BaseModel):
     measurements_out_of_model_range: list[str] = Field(
         description="Ids of readings outside the model's range (kept, not used)."
     )
+    oil_only: ClearanceOilOnly = Field(
+        description=(
+            "The oil history's own clearance and erosion (the ledger's total), which "
+            "the measurements correct: clearance_um is the posterior median."
+        )
+    )
 
 
 INCONSISTENT_DOC = (
@@ -62,7 +83,10 @@ class ClearancePublic(BaseModel):
     initial_clearance_um: float = Field(description="[µm]")
     erosion_um: float = Field(description="Erosion since installation. [µm]")
     clearance_um: float = Field(
-        description="Initial clearance plus erosion (the mean of the two gaps). [µm]"
+        description=(
+            "Initial clearance plus erosion (the mean of the two gaps); with "
+            "measurements, the posterior median. [µm]"
+        )
     )
     clearance_by_nozzle_um: list[float] | None = Field(
         default=None,
@@ -126,6 +150,13 @@ class Basis(BaseModel):
         default=None,
         description="Ids of readings outside the model's range (kept, not used).",
     )
+    oil_only: RemainingOilOnly | None = Field(
+        default=None,
+        description=(
+            "Present when measurements weigh the answer: the deterministic fields "
+            "from the oil history alone, which the measurements correct."
+        ),
+    )
 
 
 class ModelInfo(BaseModel):
@@ -152,7 +183,10 @@ class RemainingLifePublic(BaseModel):
     threshold_clearance_um: float = Field(description="[µm]")
     remaining_flight_cycles: int = Field(
         description=(
-            "Deterministic answer (erosion factor 1), never negative. [flight cycles]"
+            "Deterministic answer, never negative: the point threshold and the "
+            "erosion factor 1 (the type's fleet median when its fleet prior is on); "
+            "with measurements, from the posterior median clearance at the "
+            "posterior median factor (basis.oil_only: without them). [flight cycles]"
         )
     )
     predicted_failure_flight_cycles: int = Field(

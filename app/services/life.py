@@ -644,13 +644,63 @@ def remaining_life(
     }
     if post is not None:
         p = post.posterior
+        oil_only = {
+            "clearance_um": answer["clearance_um"],
+            "remaining_flight_cycles": answer["remaining_flight_cycles"],
+            "predicted_failure_flight_cycles": answer[
+                "predicted_failure_flight_cycles"
+            ],
+        }
+        answer.update(
+            _measured_point(state, valve, vt, h, post, as_of, th, k_type, det)
+        )
         answer["remaining_flight_cycles_p05"] = _cycles(p.remaining_p05)
         answer["remaining_flight_cycles_p50"] = _cycles(p.remaining_p50)
         answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
-        answer["basis"] = {**det_basis, **post.basis()}
+        answer["basis"] = {**det_basis, **post.basis(), "oil_only": oil_only}
         answer.update(post.flags())
     state.answers.put(key, answer)
     return answer
+
+
+def _measured_point(
+    state: ServiceState,
+    valve: Any,
+    vt: ValveType,
+    h: _History,
+    post: measurement_service.ValvePosterior,
+    as_of: int,
+    th: float,
+    k_type: float,
+    det: Any,
+) -> dict[str, Any]:
+    """The deterministic fields of a measured valve's remaining life: the
+    present clearance at its posterior median, eroding at the posterior median
+    factor at the held level, against the point threshold (the oil-only values
+    go in ``basis.oil_only``; docs/model.md, "The headline of a measured valve").
+
+    A median clearance past the threshold is a failed valve, its failure count
+    where that clearance was crossed at the present rate (not before the
+    stretch's start)."""
+    p = post.posterior
+    left = p.point_remaining(th, k_type, det.last_level)
+    clearance_um = p.clearance_p50 / MICROMETRE
+    failed = p.clearance_p50 >= th
+    failure_at = as_of + left
+    if failed:
+        failure_at = min(max(failure_at, float(h.install_cycles)), float(as_of))
+    return {
+        "clearance_um": clearance_um,
+        "clearance_by_nozzle_um": clearance_by_nozzle_um(
+            state, valve.valve_type, vt, h.initial_clearance_um, clearance_um
+        ),
+        "remaining_flight_cycles": 0 if failed else _cycles(left),
+        "predicted_failure_flight_cycles": _cycles(failure_at),
+        "failed": bool(failed),
+        "health": float(
+            engine_threshold.health_index(p.clearance_p50, det.initial_clearance, th)
+        ),
+    }
 
 
 def _posterior(
@@ -696,6 +746,7 @@ MEASUREMENT_KEYS = {
         "effective_sample_size",
         "probability_failed",
         "measurements_out_of_model_range",
+        "oil_only",
     },
 }
 """Fields an answer has only when measurements weigh it (left out otherwise, so
@@ -858,10 +909,27 @@ def clearance(
     }
     if post is not None:
         p = post.posterior
+        oil_only = {
+            "clearance_um": answer["clearance_um"],
+            "erosion_um": answer["erosion_um"],
+        }
+        # the headline follows the posterior median (the ledger is the oil
+        # history's integration; its oil-only total is in basis.oil_only)
+        clearance_um = p.clearance_p50 / MICROMETRE
+        answer["erosion_um"] += clearance_um - answer["clearance_um"]
+        answer["clearance_um"] = clearance_um
+        answer["clearance_by_nozzle_um"] = clearance_by_nozzle_um(
+            state, valve.valve_type, vt, h.initial_clearance_um, clearance_um
+        )
+        answer["health"] = float(
+            engine_threshold.health_index(
+                p.clearance_p50, dist.deterministic.initial_clearance, th
+            )
+        )
         answer["clearance_p05_um"] = p.clearance_p05 / MICROMETRE
-        answer["clearance_p50_um"] = p.clearance_p50 / MICROMETRE
+        answer["clearance_p50_um"] = clearance_um
         answer["clearance_p95_um"] = p.clearance_p95 / MICROMETRE
-        answer["basis"] = post.basis()
+        answer["basis"] = {**post.basis(), "oil_only": oil_only}
         answer.update(post.flags())
     if not ledger_arrays and len(answer["ledger"]) <= LEDGER_MEMO_MAX:
         state.answers.put(key, answer)

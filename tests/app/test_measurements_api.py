@@ -267,8 +267,34 @@ def test_a_teardown_clearance_moves_the_answer_and_voiding_restores_it(client):
         rl["remaining_flight_cycles_p50"] < 0.8 * oil_rl["remaining_flight_cycles_p50"]
     )
     assert rl["basis"]["effective_sample_size"] >= 500
-    # the deterministic fields stay the oil-only ones (api.md: erosion factor 1)
-    assert rl["remaining_flight_cycles"] == oil_rl["remaining_flight_cycles"]
+    # the deterministic fields follow the posterior medians: the clearance at its
+    # median, eroding at the median factor at the held level; oil-only in basis
+    assert cl["clearance_um"] == rl["clearance_um"] == cl["clearance_p50_um"]
+    assert cl["erosion_um"] == pytest.approx(
+        oil_cl["erosion_um"] + cl["clearance_um"] - oil_cl["clearance_um"], abs=1e-9
+    )
+    assert cl["basis"]["oil_only"] == {
+        "clearance_um": oil_cl["clearance_um"],
+        "erosion_um": oil_cl["erosion_um"],
+    }
+    assert rl["basis"]["oil_only"] == {
+        "clearance_um": oil_rl["clearance_um"],
+        "remaining_flight_cycles": oil_rl["remaining_flight_cycles"],
+        "predicted_failure_flight_cycles": oil_rl["predicted_failure_flight_cycles"],
+    }
+    th = rl["threshold_clearance_um"]
+    # the oil-only rate at the held level, from the oil-only deterministic answer
+    oil_rate = (th - oil_rl["clearance_um"]) / oil_rl["remaining_flight_cycles"]
+    left = (th - rl["clearance_um"]) / (oil_rate * ef["p50"])
+    assert rl["remaining_flight_cycles"] == pytest.approx(left, abs=1.5)
+    assert (
+        rl["predicted_failure_flight_cycles"]
+        == rl["as_of_flight_cycles"] + rl["remaining_flight_cycles"]
+    )
+    assert rl["health"] == pytest.approx(
+        (th - rl["clearance_um"]) / (th - oil_cl["initial_clearance_um"])
+    )
+    assert rl["failed"] is False
     assert rl["model"] == oil_rl["model"]
 
     # use_measurements=false: the oil-only answer, byte for byte
