@@ -24,6 +24,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -82,6 +83,9 @@ _DEFENSIVE = 0.05
 _INFLATE = 1.25
 _MAX_ADAPT = 3  # per stage: on the pilot, then on all the draws
 _PILOT_MIN_ESS = 3.0  # a pilot weighed below this cannot fit a proposal
+_TEMPER_BELOW = 0.05  # ESS share under which a proposal is fitted to a tempered target
+_TEMPER_ESS = 0.2  # ESS share of the tempered weights the fit is made on
+_MAX_TEMPERED = 12  # adaptations per stage while the fits are tempered
 
 
 @dataclass(frozen=True, slots=True)
@@ -356,7 +360,7 @@ class Posterior:
             left, negative when the median clearance is past the threshold (then
             how long ago it was crossed at the present rate). [flight cycles]
         """
-        rate = depth_per_cycle * self.erosion_factor_p50 * 2.0 ** (level - 6.0)
+        rate = depth_per_cycle * self.erosion_factor_p50 * math.exp2(level - 6.0)
         if not (math.isfinite(rate) and rate > 0.0):
             raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 [m]")
         return (threshold - self.clearance_p50) / rate
@@ -523,6 +527,48 @@ def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatAr
 
 def _ess(w: FloatArray) -> float:
     return float(w.sum() ** 2 / np.sum(w * w))
+
+
+def _conditional_fit(
+    zs: FloatArray, covar: FloatArray, wn: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Weighted Gaussian of the latents ``zs`` (d x m) given covariates ``covar``
+    (r x m, fixed per draw): its mean at the covariates' mean, its conditional
+    covariance (d x d, floored), the regression gain (d x r) and the covariates'
+    mean (r)."""
+    d = zs.shape[0]
+    joint = np.vstack((zs, covar))
+    mean = joint @ wn
+    dev = joint - mean[:, None]
+    cov = _matmul(dev * wn, dev.T)
+    s_zz, s_zc, s_cc = cov[:d, :d], cov[:d, d:], cov[d:, d:]
+    if s_cc.size:
+        ridge = 1e-9 * (np.trace(s_cc) / s_cc.shape[0] + 1e-300) * np.eye(s_cc.shape[0])
+        gain = np.linalg.solve(s_cc + ridge, s_zc.T).T
+        s_zz = s_zz - gain @ s_zc.T
+    else:
+        gain = np.zeros((d, 0))
+    return mean[:d], s_zz + 1e-6 * np.eye(d), gain, mean[d:]
+
+
+def _tempered(loglik: FloatArray, log_q: FloatArray, target: float) -> float:
+    """The largest power :math:`\\beta \\le 1` of the likelihood whose weights
+    keep an ESS of ``target`` (bisection; 1 if the full weights do)."""
+
+    def ess_at(beta: float) -> float:
+        lw = log_q + beta * loglik
+        return _ess(np.exp(lw - lw.max()))
+
+    if ess_at(1.0) >= target:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if ess_at(mid) >= target:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def _check_measurements(
@@ -1139,65 +1185,97 @@ def assimilate(
         return np.vstack((x0, f, th, x0 + kf * at_stop[i_now, :m])), ll, state
 
     used = model.used
-    zx, zf = z_x0, z_f
-    log_q = np.zeros(n)  # log prior - log proposal
-    adaptations = 0
+    # covariates of the proposal: each draw's log exposure at the (latest three)
+    # measured counts; its level errors stay prior draws, so the proposal of the
+    # continuous latents is fitted conditional on them
+    cov_stops = np.unique(model.stop[used])[-3:] if model.count else model.stop
+    covariates = np.log(np.maximum(at_stop[cov_stops], 1e-300))
+    spread = np.ptp(covariates, axis=1)
+    covariates = covariates[spread > 1e-12 * (1.0 + np.abs(covariates).max(axis=1))]
     target = min(pr.ess_target, n)
     active = np.array([sx, sf]) > 0.0
     moving = bool(used.any() and active.any())
-    # the proposal is adapted on a pilot, the first quarter of the Sobol points
-    # (itself a balanced Sobol set), until its ESS share reaches the target's;
-    # then all the draws are evaluated (once in the common case), and adapted
-    # further only if their ESS still falls short
-    m = n // 4 if moving and n >= 256 else n
-    lat, loglik, state = evaluate(zx, zf, m)
-    fitted_well = True  # the proposal (the prior) needs no fit
-    steps = 0  # adaptations on the current set of draws
-    while True:
-        lw = loglik + log_q[:m]
-        w = np.exp(lw - lw.max())
-        ess = _ess(w)
-        enough = ess >= target * (m / n)
-        if m == n and (enough or steps >= _MAX_ADAPT or not moving):
-            break
-        go_full = m < n and (enough or steps >= _MAX_ADAPT or ess < _PILOT_MIN_ESS)
-        if go_full and (fitted_well or not enough):
-            # the proposal will do, or the pilot cannot fit a better one (its
-            # weights collapsed): all the draws, adapted further on their own
-            m = n
-            steps = 0
-            lat, loglik, state = evaluate(zx, zf, m)
-            continue
-        # refit: a pilot good enough but weighed by a proposal fitted to
-        # collapsed weights is refitted once more before all draws are used
-        fitted_well = enough
-        steps += 1
-        adaptations += 1
-        zs = np.vstack((zx[:m], zf[:m]))[active]
-        wn = w / w.sum()
-        mean = zs @ wn
-        dev = zs - mean[:, None]
-        cov = _matmul(dev * wn, dev.T) + 1e-6 * np.eye(zs.shape[0])
-        chol = np.linalg.cholesky(cov) * _INFLATE
-        base = np.vstack((z_x0, z_f))[active]
-        keep = u_mix < _DEFENSIVE  # these draws stay prior draws
-        new = np.where(keep, base, mean[:, None] + _matmul(chol, base))
-        inv = np.linalg.inv(cov * _INFLATE**2)
-        d = new - mean[:, None]
-        log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
-        log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
-        log_prior_z = -0.5 * np.sum(new * new, axis=0)
-        log_mix = np.logaddexp(
-            math.log(1.0 - _DEFENSIVE) + log_gauss, math.log(_DEFENSIVE) + log_prior_z
-        )
-        log_q = log_prior_z - log_mix
-        full = np.vstack((z_x0, z_f))
-        full[active] = new
-        zx, zf = full[0], full[1]
-        if go_full:
-            m = n
-            steps = 0
+
+    def adapt(robust: bool) -> tuple[Any, ...]:
+        # the proposal is adapted on a pilot, the first quarter of the Sobol
+        # points (itself a balanced Sobol set), until its ESS share reaches the
+        # target's; then all the draws are evaluated (once in the common case),
+        # and adapted further only if their ESS still falls short. ``robust``:
+        # fits conditional on the draws' exposures, tempered while the weights
+        # are collapsed (a reading far in the prior's tail)
+        covar = covariates if robust else covariates[:0]
+        zx, zf = z_x0, z_f
+        log_q = np.zeros(n)  # log prior - log proposal
+        adaptations = 0
+        m = n // 4 if moving and n >= 256 else n
         lat, loglik, state = evaluate(zx, zf, m)
+        fitted_well = True  # the proposal (the prior) needs no fit
+        steps = 0  # adaptations on the current set of draws
+        limit = _MAX_ADAPT
+        while True:
+            lw = loglik + log_q[:m]
+            w = np.exp(lw - lw.max())
+            ess = _ess(w)
+            enough = ess >= target * (m / n)
+            if m == n and (enough or steps >= limit or not moving):
+                break
+            go_full = m < n and (
+                enough
+                or steps >= limit
+                or (ess < _PILOT_MIN_ESS and limit == _MAX_ADAPT)
+            )
+            if go_full and (fitted_well or not enough):
+                # the proposal will do, or the pilot cannot fit a better one
+                # (its weights collapsed): all the draws, adapted on their own
+                m = n
+                steps = 0
+                lat, loglik, state = evaluate(zx, zf, m)
+                continue
+            # refit: a pilot good enough but weighed by a proposal fitted to
+            # collapsed weights is refitted once more before all draws are used
+            fitted_well = enough
+            steps += 1
+            adaptations += 1
+            zs = np.vstack((zx[:m], zf[:m]))[active]
+            wn = w / w.sum()
+            if robust and ess < _TEMPER_BELOW * m:
+                beta = _tempered(loglik, log_q[:m], _TEMPER_ESS * m)
+                lt = log_q[:m] + beta * loglik
+                wt = np.exp(lt - lt.max())
+                wn = wt / wt.sum()
+                limit = _MAX_TEMPERED
+            mean, cov, gain, c_mean = _conditional_fit(zs, covar[:, :m], wn)
+            centre = mean[:, None] + _matmul(gain, covar - c_mean[:, None])
+            chol = np.linalg.cholesky(cov) * _INFLATE
+            base = np.vstack((z_x0, z_f))[active]
+            keep = u_mix < _DEFENSIVE  # these draws stay prior draws
+            new = np.where(keep, base, centre + _matmul(chol, base))
+            inv = np.linalg.inv(cov * _INFLATE**2)
+            d = new - centre
+            log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
+            log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
+            log_prior_z = -0.5 * np.sum(new * new, axis=0)
+            log_mix = np.logaddexp(
+                math.log(1.0 - _DEFENSIVE) + log_gauss,
+                math.log(_DEFENSIVE) + log_prior_z,
+            )
+            log_q = log_prior_z - log_mix
+            full = np.vstack((z_x0, z_f))
+            full[active] = new
+            zx, zf = full[0], full[1]
+            if go_full:
+                m = n
+                steps = 0
+            lat, loglik, state = evaluate(zx, zf, m)
+        return lat, loglik, state, lw, w, ess, log_q, adaptations
+
+    lat, loglik, state, lw, w, ess, log_q, adaptations = adapt(False)
+    if moving and ess < target:
+        # the plain fit fell short: the robust one, kept if it does better
+        alt = adapt(True)
+        if alt[5] > ess:
+            lat, loglik, state, lw, w, ess, log_q = alt[:7]
+        adaptations += alt[7]
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
     x0d, fd, thd, xnow = lat

@@ -443,3 +443,34 @@ def test_the_posteriors_path_keeps_level_steps_and_cuts_at_the_count() -> None:
     # the whole path, and no step past the last sample
     h.level_steps = [1500, 3500]
     assert service._path_to(h, 3000)[0] == [0.0, 1000.0, 1499.5, 1500.0, 2000.0, 3000.0]
+
+
+def test_a_teardown_past_the_threshold_fails_the_valve_where_it_crossed(client):
+    _valve(client)
+    oil = _get(client, "/valves/BV-0042/remaining-life")
+    assert oil["failed"] is False
+    th = oil["threshold_clearance_um"]
+    r = client.post(
+        "/valves/BV-0042/measurements", json=_m("TD-X", value=th + 1.0, sigma=0.2)
+    )
+    assert r.status_code == 201, r.text
+    rl = _get(client, "/valves/BV-0042/remaining-life")
+    cl = _get(client, "/valves/BV-0042/clearance")
+    assert rl["clearance_um"] == cl["clearance_um"] > th
+    assert rl["failed"] is True
+    assert rl["remaining_flight_cycles"] == 0
+    assert rl["health"] == 0.0 == cl["health"]
+    # the unit threshold is uncertain (the type's distribution): mostly failed
+    assert rl["basis"]["probability_failed"] > 0.5
+    # crossed before the count of the answer, at the present (posterior) rate
+    oil_rate = (th - oil["clearance_um"]) / oil["remaining_flight_cycles"]
+    since = (rl["clearance_um"] - th) / (
+        oil_rate * rl["basis"]["erosion_factor"]["p50"]
+    )
+    assert rl["predicted_failure_flight_cycles"] == pytest.approx(
+        rl["as_of_flight_cycles"] - since, abs=1.5
+    )
+    assert (
+        rl["basis"]["oil_only"]["remaining_flight_cycles"]
+        == (oil["remaining_flight_cycles"])
+    )

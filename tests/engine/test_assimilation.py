@@ -76,7 +76,9 @@ def test_without_measurements_it_is_the_open_loop_monte_carlo() -> None:
 
 
 @pytest.mark.parametrize(
-    ("measured_um", "sigma_um"), [(53.0, 0.5), (54.5, 0.3), (52.2, 1.0)]
+    ("measured_um", "sigma_um"),
+    # the last two far in the prior's tail (ln f at 3.1 and 4.2 prior sigmas)
+    [(53.0, 0.5), (54.5, 0.3), (52.2, 1.0), (59.0, 0.5), (62.0, 0.5)],
 )
 def test_log_factor_posterior_is_the_analytic_product(
     measured_um: float, sigma_um: float
@@ -310,6 +312,24 @@ def test_measurements_through_the_table_inform_the_threshold() -> None:
     assert odd.measurements_used == 0
     assert not odd.checks[0].in_range
     assert odd.remaining_p50 == pytest.approx(base.remaining_p50)
+
+
+@pytest.mark.parametrize("measured_um", [59.0, 62.0, 64.0])
+def test_a_teardown_far_in_the_prior_tail_keeps_the_answer(measured_um: float) -> None:
+    """A precise teardown (sigma 0.5 um) far above the oil history's 53.9 um: the
+    plain adaptation's weights collapse onto the most extreme prior draws (the
+    clearance stuck near 60 um, ESS 1-450); the robust fit, conditional on each
+    draw's exposure and tempered while collapsed, follows the reading."""
+    p = _run([Measurement("clearance_um", measured_um, 5000.0, 0.5)], Prior())
+    assert p.clearance_p50 / UM == pytest.approx(measured_um, abs=0.35)
+    assert p.clearance_p05 < p.clearance_p50 < p.clearance_p95
+    # no wider than the reading alone (to Monte Carlo noise)
+    assert (p.clearance_p95 - p.clearance_p05) / UM < 1.1 * 2 * 1.645 * 0.5
+    assert p.ess >= (500 if measured_um < 63 else 400)
+    # ln f moves from the prior towards what the reading needs
+    lam = _exposure_worked_example()
+    needed = (measured_um - 50.0) / (K / UM * lam)
+    assert 1.0 < p.erosion_factor_p50 < needed
 
 
 def test_collapsed_pilot_hands_over_to_all_draws() -> None:
