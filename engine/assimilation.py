@@ -1056,6 +1056,11 @@ def assimilate(
     Sobol points, and all draws are evaluated once its proposal will do (a
     proposal fitted to collapsed pilot weights is refitted once first; a pilot
     that cannot fit hands over to all the draws, adapted up to 3 more times).
+    When that ends short of ``ess_target`` (a reading far in the prior's tail),
+    the adaptation runs again with the proposal conditional on each draw's log
+    exposure at the latest three measured counts, fitted to the likelihood
+    tempered to a 20 % ESS share while the weights are collapsed, and the result
+    with the larger ESS is kept.
     Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
     """
     pr = Prior() if prior is None else prior
