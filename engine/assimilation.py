@@ -33,7 +33,7 @@ from scipy.stats import qmc
 from engine.exceptions import InputRangeError
 from engine.forecast import HOLD, Forecast
 from engine.history import validate_history
-from engine.life import failure_threshold_clearance, valve_depth_per_cycle
+from engine.life import MAX_LEVEL, failure_threshold_clearance, valve_depth_per_cycle
 from engine.measurements import (
     DEFAULT_SIGMA,
     KINDS,
@@ -340,6 +340,54 @@ def _phi(y: FloatArray) -> FloatArray:
 def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
     return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Future:
+    """The nominal level path after the last sample, as its level-6-equivalent
+    exposure :math:`S(\\tau)` over the first :math:`\\tau` cycles after it
+    (piecewise linear: the levels are constant between the schedule's steps).
+
+    A draw's exposure is :math:`2^{e} S(\\tau)`, :math:`e` the last sample's
+    level error: every later level carries it (``engine.forecast``'s paths).
+    """
+
+    knots: FloatArray  # cycles after the last sample where the level steps
+    cum: FloatArray  # S at the knots
+    rate: float  # 2^(level - 6) after the last knot
+
+    @classmethod
+    def of(cls, forecast: Forecast, last_level: float) -> _Future:
+        if forecast.scenario == "hold":
+            return cls(np.zeros(1), np.zeros(1), 2.0 ** (last_level - 6.0))
+        # "schedule": one level worse every period, at most level 12 (as
+        # engine.forecast._scenario_segments)
+        steps = max(0, math.ceil(MAX_LEVEL - last_level))
+        j = np.arange(steps + 1, dtype=np.float64)
+        base = np.minimum(last_level + j, max(MAX_LEVEL, last_level))
+        knots = j * forecast.period
+        rates = np.exp2(base - 6.0)
+        cum = np.concatenate(([0.0], np.cumsum(rates[:-1] * forecast.period)))
+        return cls(knots, cum, float(rates[-1]))
+
+    def exposure(self, tau: FloatArray) -> FloatArray:
+        """:math:`S(\\tau)` for ``tau >= 0`` (any shape)."""
+        t = np.asarray(tau, dtype=np.float64)
+        last = float(self.knots[-1])
+        inside = np.interp(t, self.knots, self.cum) if self.knots.size > 1 else 0.0
+        out: FloatArray = np.where(
+            t > last, self.cum[-1] + (t - last) * self.rate, inside
+        )
+        return out
+
+    def cycles(self, s: FloatArray) -> FloatArray:
+        """The inverse, :math:`S^{-1}(s)` for ``s >= 0``."""
+        top = float(self.cum[-1])
+        inside = np.interp(s, self.cum, self.knots) if self.knots.size > 1 else 0.0
+        out: FloatArray = np.where(
+            s > top, self.knots[-1] + (s - top) / self.rate, inside
+        )
+        return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -928,7 +976,10 @@ def assimilate(
         Count of the answer, at or after the last sample; default the last sample
         or measurement. [flight cycles]
     forecast : Forecast, optional
-        Levels after the last sample; only the default ``hold`` is supported.
+        Levels after the last sample: ``hold`` (default) or ``schedule`` (one
+        level worse every ``period`` cycles from the last sample, at most 12, as
+        :func:`engine.forecast.remaining_life`; measurements after the last
+        sample see those levels too); ``future`` is refused.
     threshold : float or array_like or None, optional
         The type's threshold: a value, or an array of draws of the type's
         threshold distribution (drawn uniformly); default the unit thresholds of
@@ -978,12 +1029,18 @@ def assimilate(
     Sobol points, and all draws are evaluated once its proposal will do (a
     proposal fitted to collapsed pilot weights is refitted once first; a pilot
     that cannot fit hands over to all the draws, adapted up to 3 more times).
-    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
+    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`; under
+    ``schedule`` the cycles :math:`\\tau` with :math:`2^{e} (S(a + \\tau) - S(a))
+    = (x_{fail} - x)/(k f)`, :math:`S` the nominal schedule's level-6-equivalent
+    exposure after the last sample, :math:`a` the as-of count's distance from it
+    and :math:`e` the last sample's level error (every later level carries it).
     """
     pr = Prior() if prior is None else prior
-    if forecast.scenario != "hold":
+    if forecast.scenario not in ("hold", "schedule"):
         raise InputRangeError(
-            "forecast", forecast.scenario, "'hold' (measurements use the hold forecast)"
+            "forecast",
+            forecast.scenario,
+            "'hold' or 'schedule' (measurements use one of these forecasts)",
         )
     h = validate_history(cycles, levels, install_cycles, sample_ids)
     c, lv = h.cycles, h.levels
@@ -1064,9 +1121,19 @@ def assimilate(
     px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
     boundary = c[first - 1] if first >= 1 else install
     late = stops > boundary
+    future = _Future.of(forecast, float(lv[-1]))
+    scale_last = np.exp2(noise[-1])  # every later level carries the last error
     if px.n.size and late.any():
         la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
-        cum = early_total + np.cumsum(_expo(px.n[:, None], la, lb), axis=0)
+        expo = _expo(px.n[:, None], la, lb)
+        if forecast.scenario != "hold":
+            # the pieces after the last sample follow the scenario's levels
+            after = (px.ia == m_s - 1) & (px.ib == m_s - 1) & (px.end > c[-1])
+            if after.any():
+                t_end = px.end[after] - c[-1]
+                s_nom = future.exposure(t_end) - future.exposure(t_end - px.n[after])
+                expo[after] = s_nom[:, None] * scale_last
+        cum = early_total + np.cumsum(expo, axis=0)
         idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
         at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
     rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
@@ -1170,7 +1237,14 @@ def assimilate(
     wn = w / w.sum()
     x0d, fd, thd, xnow = lat
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)
-    remaining = needed / rate_last
+    if forecast.scenario == "hold":
+        remaining = needed / rate_last
+    else:
+        # cycles after the as-of count until the scenario's exposure reaches it
+        since = as_of - float(c[-1])
+        s_now = float(future.exposure(np.array(since)))
+        remaining = future.cycles(s_now + needed / scale_last) - since
+        np.maximum(remaining, 0.0, out=remaining)
     qs = (0.05, 0.5, 0.95)
     cq = _weighted_quantiles(xnow, wn, qs)
     rq = _weighted_quantiles(remaining, wn, qs)

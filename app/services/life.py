@@ -565,8 +565,8 @@ def remaining_life(
     ``session``: the caller's read session, or None to read through a pooled
     connection of its own (the route's hot path). ``as_known``: only the
     samples and events at or before ``at_flight_cycles``. ``use_measurements``:
-    the posterior given the valve's measurements (``hold`` only), when it has
-    any; False gives the oil-only answer.
+    the posterior given the valve's measurements (``hold`` or ``schedule``),
+    when it has any; False gives the oil-only answer.
     """
     tail = (scenario, at_flight_cycles, as_known, use_measurements)
     if session is None:
@@ -584,11 +584,7 @@ def remaining_life(
         if hit is not None:
             return hit
         records = _load_records(conn, valve)
-        readings = (
-            measurement_service.load(conn, valve_id)
-            if use_measurements and scenario == "hold"
-            else []
-        )
+        readings = measurement_service.load(conn, valve_id) if use_measurements else []
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
@@ -608,7 +604,9 @@ def remaining_life(
         k,
         None if fleet_prior is None else fleet_prior[1],
     )
-    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve)
+    post = _posterior(
+        state, vt, h, records, readings, as_of, th, k_type, valve, scenario
+    )
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -663,10 +661,12 @@ def _posterior(
     th: float,
     k: float,
     valve: Any = None,
+    scenario: str = "hold",
 ) -> measurement_service.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
     in the answer's stretch: the oil-only answer stands). ``valve``: the row of
-    :func:`read_valve`, whose type's fleet prior (when on) is the factor prior."""
+    :func:`read_valve`, whose type's fleet prior (when on) is the factor prior;
+    ``scenario``: the forecast (``hold`` or ``schedule``)."""
     if not readings:
         return None
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
@@ -682,7 +682,16 @@ def _posterior(
         )
     )
     return measurement_service.posterior(
-        state, vt, h, records, readings, as_of, threshold, k, prior=prior
+        state,
+        vt,
+        h,
+        records,
+        readings,
+        as_of,
+        threshold,
+        k,
+        prior=prior,
+        forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
     )
 
 

@@ -60,6 +60,7 @@ from engine import measurements as engine_measurements
 from engine.assimilation import Measurement as EngineMeasurement
 from engine.assimilation import Posterior, Prior, assimilate
 from engine.exceptions import InputRangeError, IntegrationError
+from engine.forecast import HOLD, Forecast
 from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
 from engine.parameters import ValveType
 from engine.units import MICROMETRE
@@ -873,6 +874,7 @@ def posterior(
     threshold: float | np.ndarray,
     depth_per_cycle: float,
     prior: Prior | None = None,
+    forecast: Forecast = HOLD,
 ) -> ValvePosterior | None:
     """The valve's posterior at ``as_of`` given its readings, or None when no
     reading of its stretch is within its model's range (the oil-only answer
@@ -880,7 +882,8 @@ def posterior(
 
     ``threshold``: the type's threshold, or its distribution's draws [m];
     ``depth_per_cycle``: the valve's k at level 6 [m]; ``prior``: the factor's
-    prior (default: the model's, :func:`prior_for`).
+    prior (default: the model's, :func:`prior_for`); ``forecast``: the
+    scenario (``hold`` or ``schedule``).
     """
     chosen = _in_stretch(readings, valve_records, as_of)
     if not any(m.in_model_range for m in chosen):
@@ -914,6 +917,7 @@ def posterior(
             table=table,
             prior=prior_for(state, type_id) if prior is None else prior,
             sample_ids=ids,
+            forecast=forecast,
         )
     inconsistent = [
         c.measurement_id or "" for c in post.checks if c.inconsistent and c.used

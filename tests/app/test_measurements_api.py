@@ -294,6 +294,41 @@ def test_a_teardown_clearance_moves_the_answer_and_voiding_restores_it(client):
     assert client.get("/valves/BV-0042/clearance").content == cl0.content
 
 
+@pytest.mark.parametrize("backend", ["sqlite"])
+def test_the_schedule_scenario_uses_the_posterior(client):
+    """``scenario=schedule`` with a teardown: the same posterior draws as under
+    ``hold`` (the reading is at the last sample), each draw's remaining life
+    mapped through the schedule: level 8 for the first period (5000 cycles from
+    the last sample, at the as-of count 4000), then level 9 at half the rate."""
+    _valve(client)
+    at = {"at_flight_cycles": 4000}
+    path = "/valves/BV-0042/remaining-life"
+    oil = _get(client, path, scenario="schedule", **at)
+    client.post("/valves/BV-0042/measurements", json=_m("TD-1", value=55.0))
+    hold = _get(client, path, **at)
+    sched = _get(client, path, scenario="schedule", **at)
+    assert sched["scenario"] == "schedule"
+    assert sched["basis"]["measurements"] == 1
+    assert sched["basis"]["erosion_factor"] == hold["basis"]["erosion_factor"]
+    assert sched["inconsistent_with_history"] is False
+
+    def mapped(r: float) -> float:  # hold's cycles -> the schedule's
+        return r if r <= 5000 else 5000 + (r - 5000) / 2
+
+    for q in ("p05", "p50", "p95"):
+        r = hold[f"remaining_flight_cycles_{q}"]
+        assert sched[f"remaining_flight_cycles_{q}"] == pytest.approx(
+            mapped(r), abs=1.0
+        ), q
+    assert hold["remaining_flight_cycles_p95"] > 5000  # the step is seen
+    assert sched["remaining_flight_cycles_p50"] < oil["remaining_flight_cycles_p50"]
+    # without the measurements: the oil-only schedule answer, unchanged
+    again = client.get(
+        path, params={"scenario": "schedule", "use_measurements": "false", **at}
+    )
+    assert again.json() == oil
+
+
 def test_an_absurd_reading_is_flagged_and_an_out_of_range_one_kept_unused(client):
     _valve(client)
     oil = client.get("/valves/BV-0042/remaining-life").content

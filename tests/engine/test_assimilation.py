@@ -17,7 +17,7 @@ from engine.assimilation import (
     assimilate,
 )
 from engine.exceptions import InputRangeError
-from engine.forecast import Forecast
+from engine.forecast import Forecast, remaining_life
 from engine.life import paper_depth_per_cycle
 from engine.parameters import PAPER_VALVE
 from engine.uncertainty import remaining_life_distribution
@@ -359,7 +359,112 @@ def test_bad_input_is_refused() -> None:
             [Measurement("brake_pressure_mpa", 20.0, 0.0, current_ma=33.0)],
             table=small_table(),
         )
-    with pytest.raises(InputRangeError, match="hold"):
-        _run([], Prior(), forecast=Forecast(scenario="schedule"))
+    with pytest.raises(InputRangeError, match="'hold' or 'schedule'"):
+        _run(
+            [],
+            Prior(),
+            forecast=Forecast(
+                scenario="future", future_cycles=[6000.0], future_levels=[9.0]
+            ),
+        )
     with pytest.raises(InputRangeError, match="draws"):
         Prior(draws=10)
+
+
+# ------------------------------------------------------------------ schedule
+FAST = Forecast(scenario="schedule", flights_per_maintenance=100)  # a step per 1000
+NO_SPREAD = Prior(
+    erosion_sigma_ln=0.0,
+    initial_clearance_sigma=0.0,
+    threshold_sigma=0.0,
+    level_halfwidth=0.0,
+    draws=64,
+)
+
+
+def _fast_cycles(exposure: float) -> float:
+    """Cycles after 6500 of the fast schedule (level 10 to 7000, then 11 to
+    8000, ...) to gather ``exposure`` level-6 cycles, by hand."""
+    if exposure <= 500 * 16:
+        return exposure / 16
+    if exposure <= 500 * 16 + 1000 * 32:
+        return 500 + (exposure - 500 * 16) / 32
+    return 1500 + (exposure - 500 * 16 - 1000 * 32) / 64
+
+
+@pytest.mark.parametrize("as_of", [4000.0, 4700.0, 6500.0])
+@pytest.mark.parametrize("forecast", [Forecast(scenario="schedule"), FAST])
+def test_schedule_without_spread_is_the_deterministic_schedule(
+    as_of: float, forecast: Forecast
+) -> None:
+    """Every spread zero: each draw is the deterministic schedule answer, the
+    levels after the last sample (4000) stepping up in the past (an as-of count
+    past a step) as in the future."""
+    p = _run([], NO_SPREAD, as_of_cycles=as_of, forecast=forecast)
+    d = remaining_life(
+        None,
+        [0.0, 4000.0],
+        [6.0, 8.0],
+        initial_clearance=X0,
+        threshold=TH,
+        depth_per_cycle=K,
+        as_of_cycles=as_of,
+        forecast=forecast,
+    )
+    assert p.remaining_p50 == pytest.approx(d.remaining_flight_cycles_exact, rel=1e-9)
+    assert p.clearance_p50 == pytest.approx(d.clearance, rel=1e-12)
+    # by hand, the fast schedule: from 4000 level 8, 9 at 5000, 10 at 6000 ...
+    if forecast is FAST and as_of == 6500.0:
+        lam = 4000 * 3 / (2 * math.log(2)) + 1000 * 4 + 1000 * 8 + 500 * 16
+        assert p.clearance_p50 == pytest.approx(X0 + K * lam, rel=1e-12)
+        left = (TH - X0) / K - lam  # exposure still to go
+        assert p.remaining_p50 == pytest.approx(_fast_cycles(left), rel=1e-9)
+
+
+def test_schedule_without_measurements_is_the_open_loop_schedule() -> None:
+    sched = Forecast(scenario="schedule")
+    p = _run(
+        [],
+        Prior(initial_clearance_sigma=0.0, threshold_sigma=1 * UM),
+        as_of_cycles=5000,
+        forecast=sched,
+    )
+    d = remaining_life_distribution(
+        None,
+        [0, 4000],
+        [6, 8],
+        as_of_cycles=5000,
+        initial_clearance=X0,
+        threshold=TH,
+        depth_per_cycle=K,
+        forecast=sched,
+    )
+    assert p.clearance_p50 == pytest.approx(d.clearance_p50, rel=2e-3)
+    assert p.remaining_p50 == pytest.approx(d.remaining_p50, rel=0.03)
+    assert p.remaining_p05 == pytest.approx(d.remaining_p05, rel=0.05)
+    assert p.remaining_p95 == pytest.approx(d.remaining_p95, rel=0.05)
+    hold = _run([], Prior(initial_clearance_sigma=0.0, threshold_sigma=1 * UM))
+    assert p.remaining_p50 < hold.remaining_p50  # the oil gets worse
+
+
+def test_schedule_posterior_of_the_log_factor_is_the_analytic_product() -> None:
+    """A teardown after the last sample, past a step of the schedule: the
+    posterior of ln f is the prior times the likelihood of the clearance whose
+    exposure carries the scheduled levels; the remaining life follows the
+    schedule from the posterior's clearance."""
+    lam = 4000 * 3 / (2 * math.log(2)) + 1000 * 4 + 1000 * 8 + 500 * 16
+    p = _run([Measurement("clearance_um", 57.0, 6500.0, 0.5)], FIXED, forecast=FAST)
+    assert p.as_of_flight_cycles == 6500.0
+    theta = np.linspace(-3, 3, 200_001)
+    dens = np.exp(-0.5 * (theta / 0.35) ** 2) * np.exp(
+        -0.5 * ((57.0 - (50.0 + K / UM * lam * np.exp(theta))) / 0.5) ** 2
+    )
+    cdf = np.cumsum(dens)
+    cdf /= cdf[-1]
+    want = math.exp(float(np.interp(0.5, cdf, theta)))
+    assert p.erosion_factor_p50 == pytest.approx(want, rel=0.01)
+    # the median draw: its clearance and what the schedule leaves it
+    f = p.erosion_factor_p50
+    assert p.clearance_p50 == pytest.approx(X0 + K * f * lam, rel=2e-3)
+    left = _fast_cycles((TH - X0) / (K * f) - lam)
+    assert p.remaining_p50 == pytest.approx(left, rel=0.02)
