@@ -24,6 +24,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -58,6 +59,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+Float32Array = npt.NDArray[np.float32]
 
 DEFAULT_DRAWS = 2048
 """Default number of Monte Carlo draws of :func:`assimilate`."""
@@ -332,14 +334,23 @@ class Posterior:
 
 # ---------------------------------------------------------------- exposure paths
 def _phi(y: FloatArray) -> FloatArray:
-    small = np.abs(y) < 1e-9
-    safe = np.where(small, 1.0, y)
-    return np.where(small, 1.0 + 0.5 * y, np.expm1(safe) / safe)
+    """:math:`(e^y - 1)/y`, 1 at 0 (``y`` is overwritten)."""
+    np.copyto(y, 1e-300, where=y == 0.0)  # expm1(1e-300)/1e-300 is exactly 1
+    out = np.expm1(y)
+    out /= y
+    return out
 
 
 def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
-    return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+    y = np.subtract(b, a)
+    y *= _LN2
+    out = _phi(y)
+    r = np.subtract(a, 6.0)
+    np.exp2(r, out=r)
+    out *= r
+    out *= n
+    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -442,13 +453,11 @@ def _early_moments(
     e0 = la + (lb - la) * p.fe
     # two independent errors (ends on two samples): 4 x 4 nodes; the error at
     # the start is ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
-    za = np.repeat(z, 4)
-    zb = np.tile(z, 4)
+    nodes = np.stack((np.ones(16), np.repeat(z, 4), np.tile(z, 4)))  # 1, za, zb
     ww = np.repeat(w, 4) * np.tile(w, 4)
-    fs, fe = p.fs[:, None], p.fe[:, None]
-    a = s0[:, None] + za * (1.0 - fs) + zb * fs
-    b = e0[:, None] + za * (1.0 - fe) + zb * fe
-    mean = _expo(p.n[:, None], a, b) @ ww
+    a = np.stack((s0, 1.0 - p.fs, p.fs), axis=1) @ nodes  # pieces x nodes
+    b = np.stack((e0, 1.0 - p.fe, p.fe), axis=1) @ nodes
+    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), ww)  # no threaded gemv
     if same.any():
         # one error shifts both ends: the exposure scales by 2^e
         mean[same] = _expo(p.n[same], s0[same], e0[same]) * float(np.exp2(z) @ w)
@@ -510,8 +519,8 @@ def _evidence(
     sd = math.sqrt(max(float(w @ (log_f - m) ** 2), 1e-12))
     h = min(max(0.3 * sd, 0.01), _KDE_BANDWIDTH)
     kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / h) ** 2)
-    den = kern @ p
-    num = kern @ (p * lik)
+    den = _gemm(kern, p[:, None])[:, 0]
+    num = _gemm(kern, (p * lik)[:, None])[:, 0]
     ok = den > 1e-3 * den.max()
     if ok.sum() < 3:
         return None
@@ -528,6 +537,66 @@ def _evidence(
     mean = float(wgt @ grid)
     sd = float(np.sqrt(max(wgt @ (grid - mean) ** 2, 1e-12)))
     return FactorEvidence(tuple(ll.tolist()), mean, sd, count)
+
+
+_AS_P = 0.3275911
+_AS_A = (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592)
+
+
+def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """Standard normal CDF in single precision, absolute error below 1e-7.
+
+    Abramowitz and Stegun 7.1.26 for erf (error 1.5e-7, halved in the CDF):
+    a tenth of scipy's ``ndtr`` in time, for the leave-one-out tail
+    probabilities (the caller recomputes tails below 1e-4 exactly).
+    """
+    f32 = np.float32
+    u = np.abs(x)
+    u *= f32(1.0 / math.sqrt(2.0))
+    t = u * f32(_AS_P)
+    t += f32(1.0)
+    np.reciprocal(t, out=t)
+    poly = np.full_like(t, _AS_A[0])
+    for c in _AS_A[1:]:
+        poly *= t
+        poly += f32(c)
+    poly *= t
+    np.square(u, out=u)
+    np.negative(u, out=u)
+    np.exp(u, out=u)
+    poly *= u
+    poly *= f32(0.5)  # the tail: 0.5 erfc(|x|/sqrt 2)
+    out: npt.NDArray[np.float32] = np.where(x >= 0, f32(1.0) - poly, poly)
+    return out
+
+
+_BLAS_SERIAL = 1 << 18  # OpenBLAS threads a gemm from m n k = 4 * 65536
+
+
+def _gemm(a: npt.NDArray[Any], b: npt.NDArray[Any]) -> FloatArray:
+    """``a @ b`` in blocks small enough for a serial BLAS call.
+
+    A multithreaded BLAS call on a machine shared by the service's requests
+    costs more than it gains (its threads wait for cores, then spin): the
+    product is cut along the shared or the column dimension so that each call
+    stays below OpenBLAS's threading threshold (:math:`mnk < 2^{18}`).
+    """
+    m, k = a.shape
+    n = b.shape[1]
+    if m * n * k < _BLAS_SERIAL:
+        out: FloatArray = a @ b
+        return out
+    if n >= k:  # cut the columns
+        step = max(1, _BLAS_SERIAL // max(m * k, 1) - 1)
+        out = np.empty((m, n))
+        for j in range(0, n, step):
+            np.matmul(a, b[:, j : j + step], out=out[:, j : j + step])
+        return out
+    step = max(1, _BLAS_SERIAL // max(m * n, 1) - 1)  # cut the shared one
+    out = a[:, :step] @ b[:step]
+    for j in range(step, k, step):
+        out += a[:, j : j + step] @ b[j : j + step]
+    return out
 
 
 def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatArray:
@@ -675,9 +744,9 @@ class _Model:
         typical: FloatArray | None = None,
     ) -> None:
         ms = [c[0] for c in checked]
-        self.stop = np.array(
-            [int(np.searchsorted(stops, m.flight_cycles)) for m in ms], dtype=np.intp
-        )
+        self.stop = np.searchsorted(
+            stops, np.array([float(m.flight_cycles) for m in ms], dtype=np.float64)
+        ).astype(np.intp)
         self.values = np.array([float(m.value) for m in ms])
         self.sigma = np.array([c[1] for c in checked])
         self.used = np.array([c[4] for c in checked], dtype=bool)
@@ -749,7 +818,8 @@ class _Model:
     def _pack(self) -> None:
         """Per grid interval of each tabulated reading, its mean and loadings
         (value and slope), flat over readings x intervals, and its variance flat
-        over readings x nodes: contiguous tables for one gather each."""
+        over readings x nodes: contiguous tables for one gather each, in single
+        precision (the per-draw arrays are; see :meth:`evaluate`)."""
         rk = self.rank
         t, size = self.mean.shape
         coef = np.empty((2 + 2 * rk, t, size - 1))
@@ -757,138 +827,212 @@ class _Model:
         coef[1] = np.diff(self.mean, axis=1)
         coef[2 : 2 + rk] = np.moveaxis(self.load[:, :-1, :], 2, 0)
         coef[2 + rk :] = np.moveaxis(np.diff(self.load, axis=1), 2, 0)
-        self.coef = coef.reshape(coef.shape[0], -1)
-        self.dinv_flat = (1.0 / self.var).reshape(-1)
-        self.logv_flat = np.log(self.var).reshape(-1)
-        self.tab_off = (np.arange(t) * (size - 1))[:, None]
-        self.node_off = (np.arange(t) * size)[:, None]
+        self.coef = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        self.dinv_flat = (1.0 / self.var).reshape(-1).astype(np.float32)
+        self.logv_flat = np.log(self.var).reshape(-1).astype(np.float32)
+        self.tab_off = (np.arange(t, dtype=np.intp) * (size - 1))[:, None]
+        self.node_off = (np.arange(t, dtype=np.intp) * size)[:, None]
 
     def set_exposure(self, at_stop: FloatArray) -> None:
         """Keep each measurement's exposure per draw (stops x draws given): the
         clearance of a reading is then ``x0 + k f exposure``, no gather per
-        evaluation."""
+        evaluation. The Gaussian readings' in single precision (what
+        :meth:`evaluate` needs), the bench verdicts' in double."""
         at = at_stop[self.stop] if self.count else np.zeros((0, at_stop.shape[1]))
-        self.at_gauss = at[self.gauss]
+        self.at_gauss = at[self.gauss].astype(np.float32)
         self.at_fail = at[self.fail]
+        # direct readings: 1/sigma and the constant part of their log-likelihood
+        g = self.gauss
+        nt = self.tab.size if self.has_table else 0
+        sd = self.sigma[g[nt:]]
+        self.direct_isd = (1.0 / sd).astype(np.float32)[:, None]
+        self.direct_logv = float(np.sum(np.log(sd * sd)))
+        self.values32 = self.values[g].astype(np.float32)[:, None]
 
     def evaluate(
         self, x0: FloatArray, kf: FloatArray, z_th: FloatArray, th_offset: FloatArray
-    ) -> tuple[FloatArray, FloatArray, _State]:
-        """Log-likelihood (draws), threshold draws, and the state
-        :meth:`leave_one_out` needs, for the first ``x0.size`` draws (initial
+    ) -> tuple[FloatArray, _State]:
+        """Log-likelihood (draws) and the state :meth:`leave_one_out` and
+        :meth:`threshold` need, for the first ``x0.size`` draws (initial
         clearance ``x0``, ``kf`` = k times the factor).
 
         The unit's loadings enter by Woodbury with the draws on the last axis:
         for rank :math:`r`, :math:`B = I + A^T D^{-1} A` (r x r per draw) is
         factored by an unrolled Cholesky over whole arrays of draws, so the cost
-        is a few dozen vector operations, not a loop over draws.
+        is a few dozen vector operations, not a loop over draws. The readings x
+        draws arrays are single precision (their gathers and products are the
+        cost; a reading's value and clearance to 1e-7 relative is far inside
+        its model error); the per-draw sums and the r x r algebra are double.
         """
         n = x0.size
         g = self.gauss
         mg = g.size
         rk = self.rank
         nt = self.tab.size if self.has_table else 0
-        # clearance of the direct readings, in µm (tabulated ones below)
-        mean = self.at_gauss[:, :n] * (kf / MICROMETRE)
-        mean[nt:] += x0 / MICROMETRE
-        dinv = np.empty((mg, n))
-        dinv[:] = (self.sigma[g] ** -2)[:, None]
-        logv = np.empty((mg, n))
-        logv[:] = np.log(self.sigma[g] ** 2)[:, None]
-        loads: list[FloatArray] = []
+        f32 = np.float32
+        kf_um = (kf / MICROMETRE).astype(f32)
+        x0_um = (x0 / MICROMETRE).astype(f32)
+        at = self.at_gauss[:, :n]
+        # residuals e = value - predicted mean, readings x draws; the direct
+        # readings (clearances, in µm) scaled by 1/sigma
+        e = np.empty((mg, n), f32)
+        ll = np.zeros(n)
+        if mg > nt:
+            ed = e[nt:]
+            np.multiply(at[nt:], kf_um, out=ed)
+            ed += x0_um
+            np.subtract(self.values32[nt:], ed, out=ed)
+            ed *= self.direct_isd
+            ll -= np.einsum("jn,jn->n", ed, ed)
+            ll -= self.direct_logv
+        w: list[npt.NDArray[np.float32]] = []
+        low: list[list[FloatArray]] = []
+        y: list[FloatArray] = []
+        dinv = np.empty((nt, n), f32)
         if nt:
             grid = self.grid
             assert grid is not None
             size = grid.size
             step = grid[1] - grid[0]
             # position on the grid, in nodes
-            pos = self.at_gauss[:nt, :n] * (kf / step)
-            pos += (x0 - grid[0]) / step
-            np.clip(pos, 0.0, size - 1.0, out=pos)
-            i = np.minimum(pos.astype(np.intp), size - 2)
-            pos -= i
-            flat = i + self.tab_off
+            pos = np.multiply(at[:nt], (kf_um * f32(MICROMETRE / step)), dtype=f32)
+            pos += ((x0 - grid[0]) / step).astype(f32)
+            np.maximum(pos, f32(0.0), out=pos)
+            # the top node's value is its interval's end (fraction 1 - 2^-10)
+            np.minimum(pos, f32(size - 1 - 2.0**-10), out=pos)
+            buf = np.add(pos, f32(0.5))
+            near = buf.astype(np.intp)  # the nearer node
+            near += self.node_off
+            np.floor(pos, out=buf)
+            i = buf.astype(np.intp)  # the interval
+            pos -= buf
+            i += self.tab_off
             coef = self.coef
-            # in place throughout: at these sizes numpy's temporaries cost
-            # more than the arithmetic
-            buf = np.empty_like(pos)
 
-            def interp(k: int, out: FloatArray) -> FloatArray:
-                np.take(coef[k], flat, out=out)
-                np.take(coef[k + 1 if k == 0 else k + rk], flat, out=buf)
+            def interp(k: int, out: npt.NDArray[np.float32]) -> None:
+                np.take(coef[k], i, out=out)
+                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf)
                 np.multiply(buf, pos, out=buf)
                 np.add(out, buf, out=out)
-                return out
 
-            interp(0, mean[:nt])
-            node = i + (pos > 0.5) + self.node_off  # the nearer node's variance
-            np.take(self.dinv_flat, node, out=dinv[:nt])
-            np.take(self.logv_flat, node, out=logv[:nt])
-            loads = [interp(2 + p, np.empty_like(pos)) for p in range(rk)]
+            et = e[:nt]
+            interp(0, et)
+            np.subtract(self.values32[:nt], et, out=et)
+            loads = np.empty((rk, nt, n), f32)
+            for p in range(rk):
+                interp(2 + p, loads[p])
+            # the nearer node's variance
+            np.take(self.dinv_flat, near, out=dinv)
+            np.take(self.logv_flat, near, out=buf)
+            ll -= np.add.reduce(buf, axis=0)
+            u = np.multiply(et, dinv, out=buf)  # D^-1 e
+            ll -= np.einsum("tn,tn->n", u, et)
+            if rk:
+                wl = np.multiply(loads, dinv)  # D^-1 A, rank x readings x draws
+                b = np.einsum("ptn,tn->pn", wl, et).astype(np.float64)
+                gram = np.einsum("ptn,qtn->pqn", wl, loads).astype(np.float64)
+                low = _chol_unrolled(
+                    [[gram[p, q] for q in range(p + 1)] for p in range(rk)]
+                )
+                y = _solve_unrolled(low, list(b))
+                det = low[0][0].copy()
+                for p in range(rk):
+                    ll += y[p] * y[p]
+                    if p:
+                        det *= low[p][p]
+                ll -= 2.0 * np.log(det)
+                w = list(wl)
+        ll *= 0.5
+        state = _State(n, None, e, dinv, w, low, y, None)
+        if self.fail.size:  # the bench verdicts need the threshold draws now
+            th = self.threshold(state, z_th, th_offset)
+            xf = self.at_fail[:, :n] * kf + x0  # their clearances
+            state = _State(n, xf, e, dinv, w, low, y, th)
+            for r, j in enumerate(self.fail):
+                eps = self.sigma[j] * MICROMETRE
+                sgn = 1.0 if self.values[j] == 1.0 else -1.0
+                ll = ll + log_ndtr(sgn * (xf[r] - th) / eps)
+        return ll, state
+
+    def threshold(
+        self, s: _State, z_th: FloatArray, th_offset: FloatArray
+    ) -> FloatArray:
+        """The threshold draws of an evaluation (its conditional given the
+        readings: mean and variance by the same Woodbury factors).
+
+        Parameters
+        ----------
+        s : _State
+            The evaluation's state.
+        z_th, th_offset : ndarray
+            Standard normals and offsets of the evaluated draws. [1], [m]
+
+        Returns
+        -------
+        ndarray
+            Thresholds. [m]
+        """
+        if s.th is not None:
+            return s.th
+        n = s.n
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
-        e = np.subtract(self.values[g][:, None], mean, out=mean)  # readings x draws
-        ll = np.einsum("jn,jn,jn->n", e, e, dinv)
-        ll += logv.sum(axis=0)
-        ll *= -0.5
-        w: list[FloatArray] = []
-        low: list[list[FloatArray]] = []
-        y: list[FloatArray] = []
-        if loads:
-            et, dt = e[:nt], dinv[:nt]
-            w = [np.multiply(a, dt) for a in loads]
-            b = [np.einsum("tn,tn->n", wp, et) for wp in w]
-            low = _chol_unrolled(
-                [
-                    [np.einsum("tn,tn->n", w[p], loads[q]) for q in range(p + 1)]
-                    for p in range(rk)
-                ]
+        if s.y:
+            tl = _solve_unrolled(s.low, [np.full(n, v) for v in self.th_load])
+            th_mean = self.th_mean + sum(
+                tp * yp for tp, yp in zip(tl, s.y, strict=True)
             )
-            y = _solve_unrolled(low, b)
-            ll += 0.5 * sum(yp * yp for yp in y)
-            ll -= sum(np.log(low[p][p]) for p in range(rk))
-            tl = _solve_unrolled(low, [np.full(n, v) for v in self.th_load])
-            th_mean = self.th_mean + sum(tp * yp for tp, yp in zip(tl, y, strict=True))
             th_v = self.th_var + sum(tp * tp for tp in tl)
-        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
-        xf = self.at_fail[:, :n] * kf + x0  # clearances of the bench verdicts
-        for r, j in enumerate(self.fail):
-            eps = self.sigma[j] * MICROMETRE
-            sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll = ll + log_ndtr(sgn * (xf[r] - th) / eps)
-        return ll, th, _State(xf, th, e, dinv, w, low, y)
+        out: FloatArray = (
+            th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
+        )
+        return out
 
-    def leave_one_out(self, s: _State) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def leave_one_out(
+        self, s: _State
+    ) -> tuple[Float32Array, Float32Array, Float32Array]:
         """Per measurement (measurements x draws): its leave-one-out
         log-likelihood, tail statistic and prediction, from an evaluation's
         state (:math:`\\Sigma^{-1}e` and the diagonal of :math:`\\Sigma^{-1}` by
-        Woodbury)."""
+        Woodbury; single precision like the state's arrays)."""
         jj = self.count
-        n = s.th.size
+        n = s.n
         g = self.gauss
-        ll_loo = np.zeros((jj, n))
-        stat = np.zeros((jj, n))
-        pred = np.zeros((jj, n))
+        nt = self.tab.size if self.has_table else 0
+        f32 = np.float32
+        ll_loo = np.zeros((jj, n), f32)
+        stat = np.zeros((jj, n), f32)
+        pred = np.zeros((jj, n), f32)
         if g.size:
-            alpha = s.e * s.dinv
-            pjj = s.dinv.copy()
+            # alpha = Sigma^-1 e and its diagonal pjj; the direct readings' e
+            # is already e / sigma (pjj = 1/sigma^2)
+            alpha = np.empty((g.size, n), f32)
+            pjj = np.empty((g.size, n), f32)
+            np.multiply(s.e[nt:], self.direct_isd, out=alpha[nt:])
+            pjj[nt:] = self.direct_isd * self.direct_isd
+            if nt:
+                np.multiply(s.e[:nt], s.dinv, out=alpha[:nt])
+                pjj[:nt] = s.dinv
             if s.w:
-                cw = _solve_unrolled(s.low, s.w)  # rank x (tab x draws)
-                nt = self.tab.size
+                low32 = [[v.astype(f32) for v in row] for row in s.low]
+                cw = _solve_unrolled(low32, s.w)  # rank x (tab x draws)
                 for cp, yp in zip(cw, s.y, strict=True):
-                    alpha[:nt] -= cp * yp
+                    alpha[:nt] -= cp * yp.astype(f32)
                     cp *= cp
                     pjj[:nt] -= cp
-            np.maximum(pjj, 1e-300, out=pjj)
-            z = alpha / np.sqrt(pjj)
+            np.maximum(pjj, f32(1e-30), out=pjj)
+            z = np.sqrt(pjj)
+            np.divide(alpha, z, out=z)
             stat[g] = z
             z *= z
             z -= np.log(pjj)
-            z *= -0.5
+            z *= f32(-0.5)
             ll_loo[g] = z
             alpha /= pjj
-            pred[g] = self.values[g][:, None] - alpha
+            pred[g] = self.values32 - alpha
         for r, j in enumerate(self.fail):
+            assert s.xf is not None
+            assert s.th is not None
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
             ll_loo[j] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
@@ -898,13 +1042,14 @@ class _Model:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _State:
-    xf: FloatArray
-    th: FloatArray
-    e: FloatArray
-    dinv: FloatArray
-    w: list[FloatArray]
+    n: int
+    xf: FloatArray | None  # the bench verdicts' clearances (None without any)
+    e: npt.NDArray[np.float32]
+    dinv: npt.NDArray[np.float32]
+    w: list[npt.NDArray[np.float32]]
     low: list[list[FloatArray]]
     y: list[FloatArray]
+    th: FloatArray | None  # the threshold draws, when the verdicts needed them
 
 
 def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
@@ -926,11 +1071,11 @@ def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
 
 
 def _solve_unrolled(
-    low: list[list[FloatArray]], rhs: list[FloatArray]
-) -> list[FloatArray]:
+    low: list[list[npt.NDArray[Any]]], rhs: list[npt.NDArray[Any]]
+) -> list[npt.NDArray[Any]]:
     """Forward substitution ``low @ y = rhs`` per draw (rhs: r arrays whose last
     axis is the draws)."""
-    y: list[FloatArray] = []
+    y: list[npt.NDArray[Any]] = []
     for j, rj in enumerate(rhs):
         acc = rj.copy()
         for k in range(j):
@@ -1108,15 +1253,14 @@ def assimilate(
         ).reshape(rows, first)
         g = np.cumsum(g, axis=0)
         gz = g[:, : first - 1]
-        cov = (gz * (hw * hw / 3.0)) @ gz.T
+        cov = _gemm(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
         chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = chol @ z_early
+        vals = _gemm(chol, z_early)
         vals += mu[:, None]
         vals += g[:, first - 1 : first] * noise[0]
         np.maximum(vals, 0.0, out=vals)
-        for r, t_end in enumerate(early_stops):
-            at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
+        at_stop[np.searchsorted(stops, early_stops)] = vals[: early_stops.size]
         early_total = vals[-1]
     px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
     boundary = c[first - 1] if first >= 1 else install
@@ -1165,13 +1309,12 @@ def assimilate(
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, m: int = n
-    ) -> tuple[FloatArray, FloatArray, _State]:
+    ) -> tuple[FloatArray, _State]:
         # the first m draws (a pilot on a Sobol prefix, or all of them)
         x0 = x0n + sx * zx[:m]
-        f = np.exp(mu_f + sf * zf[:m])
-        kf = k * f
-        ll, th, state = model.evaluate(x0, kf, z_th[:m], th_offset[:m])
-        return np.vstack((x0, f, th, x0 + kf * at_stop[i_now, :m])), ll, state
+        kf = np.exp(mu_f + sf * zf[:m])
+        kf *= k
+        return model.evaluate(x0, kf, z_th[:m], th_offset[:m])
 
     used = model.used
     zx, zf = z_x0, z_f
@@ -1185,7 +1328,7 @@ def assimilate(
     # then all the draws are evaluated (once in the common case), and adapted
     # further only if their ESS still falls short
     m = n // 4 if moving and n >= 256 else n
-    lat, loglik, state = evaluate(zx, zf, m)
+    loglik, state = evaluate(zx, zf, m)
     fitted_well = True  # the proposal (the prior) needs no fit
     steps = 0  # adaptations on the current set of draws
     while True:
@@ -1201,7 +1344,7 @@ def assimilate(
             # weights collapsed): all the draws, adapted further on their own
             m = n
             steps = 0
-            lat, loglik, state = evaluate(zx, zf, m)
+            loglik, state = evaluate(zx, zf, m)
             continue
         # refit: a pilot good enough but weighed by a proposal fitted to
         # collapsed weights is refitted once more before all draws are used
@@ -1232,10 +1375,15 @@ def assimilate(
         if go_full:
             m = n
             steps = 0
-        lat, loglik, state = evaluate(zx, zf, m)
+        loglik, state = evaluate(zx, zf, m)
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
-    x0d, fd, thd, xnow = lat
+    x0d = x0n + sx * zx
+    fd = np.exp(mu_f + sf * zf)
+    thd = model.threshold(state, z_th, th_offset)
+    xnow = at_stop[i_now] * fd
+    xnow *= k
+    xnow += x0d
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)
     if forecast.scenario == "hold":
         remaining = needed / rate_last
@@ -1253,13 +1401,19 @@ def assimilate(
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
     # leave-one-out posterior predictive of each measurement
-    lwj = lw[None, :] - ll_loo
-    wj = np.exp(lwj - lwj.max(axis=1, keepdims=True))
-    wj /= wj.sum(axis=1, keepdims=True)
+    # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
+    # below 1e-4 is recomputed exactly in double)
+    wj = np.subtract(lw.astype(np.float32)[None, :], ll_loo)
+    wj -= wj.max(axis=1, keepdims=True)
+    np.exp(wj, out=wj)
+    tot = wj.sum(axis=1, dtype=np.float64)
     fail = model.failure
-    cdf_y = np.sum(wj * ndtr(stat), axis=1)
+    cdf_y = np.einsum("jn,jn->j", wj, _fast_ndtr(stat)) / tot
+    for j in np.flatnonzero(np.minimum(cdf_y, 1.0 - cdf_y) < 1e-4):
+        cdf_y[j] = float(wj[j].astype(np.float64) @ ndtr(stat[j].astype(np.float64)))
+        cdf_y[j] /= tot[j]
     tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
-    p_mean = np.sum(wj * pred_loo, axis=1)
+    p_mean = np.einsum("jn,jn->j", wj, pred_loo) / tot
     tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
     tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
     flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
