@@ -40,8 +40,10 @@ import numpy.typing as npt
 from scipy.stats import norm, qmc
 
 from engine import static_characteristic
+from engine.commands import CurrentCommand
+from engine.dynamics import simulate
 from engine.exceptions import InputRangeError
-from engine.metrics import StepMetrics, pulse_metrics, static_metrics
+from engine.metrics import StepMetrics, static_metrics, step_metrics
 from engine.orifice import orifice_flow
 from engine.parameters import (
     PARAMETER_RANGES,
@@ -49,6 +51,7 @@ from engine.parameters import (
     ValveType,
     with_overrides,
 )
+from engine.quasi_static import StaticCharacteristic
 from engine.threshold import cached_failure_threshold
 from engine.threshold_distribution import DEFAULT_N_UNIT, DEFAULT_SEED, fast_threshold
 from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLISECOND
@@ -229,27 +232,59 @@ def _read(
     """Every observable of one unit at one clearance (model.md, measurements)."""
     rated = valve.supply.rated_current
     cur = np.linspace(0.0, rated, 601)
-    sc = static_characteristic(valve, cur, clearance=clearance)
-    sm = static_metrics(
-        sc,
-        desired_pressure=valve.supply.rated_pressure,
-        return_pressure=valve.supply.return_pressure,
-    )
+    # the rising branch gives the dead zone and the pressures (no falling sweep)
+    sc = static_characteristic(valve, cur, clearance=clearance, falling=False)
+    dead = _dead_zone(valve, sc)
     pressures = tuple(
         float(np.interp(c * MILLIAMPERE, cur, sc.rising)) / MEGAPASCAL
         for c in currents_ma
     )
     flows = [_quiescent(valve, clearance, ps) for ps in supplies_mpa]
-    pm = pulse_metrics(valve, clearance)
+    pm = _pulse(valve, clearance)
     fall = math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
     return _Reading(
-        dead_zone_ma=sm.dead_zone / MILLIAMPERE,
+        dead_zone_ma=dead / MILLIAMPERE,
         pressures_mpa=pressures,
         quiescent_lpm=tuple(flows),
         rise_ms=pm.rise_time / MILLISECOND,
         fall_ms=fall,
         pulse=pm,
     )
+
+
+_PULSE_SPACING = 2e-4  # s between the pulse's output points
+
+
+def _pulse(valve: ValveType, clearance: float) -> StepMetrics:
+    """The rated-current pulse of :func:`engine.metrics.pulse_metrics` (0.2 s on,
+    0.2 s off, the same tolerances), its rise and fall times from output points
+    0.2 ms apart instead of 20 µs: the integrator's steps do not depend on the
+    output times, and the 10-90 % crossings move by at most 0.0016 ms
+    (nfpsv-paper's table, 20 units x 17 clearances), a hundredth of their
+    0.2 ms solver floor; the simulation costs a quarter less."""
+    width = 0.2
+    command = CurrentCommand.square_wave(valve.supply.rated_current, width)
+    res = simulate(
+        valve,
+        command,
+        2.0 * width,
+        clearance=clearance,
+        rtol=1e-4,
+        atol=1e-4,
+        points=round(2.0 * width / _PULSE_SPACING) + 1,
+    )
+    return step_metrics(
+        res, desired_pressure=valve.supply.rated_pressure, on=0.0, off=width
+    )
+
+
+def _dead_zone(valve: ValveType, sc: StaticCharacteristic) -> float:
+    """Dead zone of a characteristic's rising branch (``static_metrics``'s). [A]"""
+    return static_metrics(
+        sc,
+        desired_pressure=valve.supply.rated_pressure,
+        return_pressure=valve.supply.return_pressure,
+    ).dead_zone
 
 
 def measure_unit(
@@ -317,7 +352,7 @@ def measure_unit(
             else supply_pressure_mpa
         )
         return _quiescent(valve, clearance, ps)
-    pm = pulse_metrics(valve, clearance)
+    pm = _pulse(valve, clearance)
     if kind == "rise_time_ms":
         return pm.rise_time / MILLISECOND
     return math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND

@@ -188,6 +188,7 @@ def static_characteristic(
     *,
     clearance: float | tuple[float, float] | None = None,
     model: ModelName = "nonlinear",
+    falling: bool = True,
 ) -> StaticCharacteristic:
     """Compute the quasi-static brake pressure against current, both directions.
 
@@ -205,6 +206,10 @@ def static_characteristic(
         [m]
     model : {"nonlinear", "linearised"}, optional
         Model variant.
+    falling : bool, optional
+        Compute the falling branch too (default True); False leaves it NaN
+        (what only needs the rising branch, e.g. the dead zone, saves its
+        sweep).
 
     Returns
     -------
@@ -239,13 +244,18 @@ def static_characteristic(
     drive = m.control_area * pp - m.preload
     rest = _initial(m)
     up, xv_up = _quasi_static_sweep(drive, m, rest[6])
-    down_r, xv_down_r = _quasi_static_sweep(drive[::-1].copy(), m, float(up[-1]))
+    if falling:
+        down_r, xv_down_r = _quasi_static_sweep(drive[::-1].copy(), m, float(up[-1]))
+        down, xv_down = down_r[::-1].copy(), xv_down_r[::-1].copy()
+    else:
+        down = np.full_like(up, math.nan)
+        xv_down = np.full_like(up, math.nan)
     return StaticCharacteristic(
         currents=cur,
         rising=up,
-        falling=down_r[::-1].copy(),
+        falling=down,
         spool_rising=xv_up,
-        spool_falling=xv_down_r[::-1].copy(),
+        spool_falling=xv_down,
         flapper_offset=theta * m.flapper_length,
         clearance=0.5 * (x[0] + x[1]),
         model=model,

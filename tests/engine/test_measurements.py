@@ -18,8 +18,9 @@ from engine.measurements import (
     measure_unit,
     unit_parameter_draws,
 )
-from engine.metrics import valve_static_metrics
+from engine.metrics import pulse_metrics, valve_static_metrics
 from engine.parameters import PAPER_VALVE
+from engine.quasi_static import static_characteristic
 from engine.threshold import cached_failure_threshold
 from engine.threshold_distribution import DEFAULT_SEED, draw_valves, fast_threshold
 from tests.engine._measurement_tables import small_table
@@ -60,6 +61,25 @@ def test_nominal_table_is_the_solvers_at_the_nodes() -> None:
             PAPER_VALVE, float(t.clearances[i60]), kind, current_ma=cur
         )
         assert obs.nominal[i60] == pytest.approx(direct, rel=1e-3), kind
+
+
+def test_the_tables_cheaper_solves_give_the_full_ones() -> None:
+    """The table's rising-only sweep is the full characteristic's rising branch,
+    bit for bit; its pulse (output points 0.2 ms apart) gives the rise and fall
+    times of ``pulse_metrics`` (20 µs) within 0.002 ms (docs/model.md)."""
+    cur = np.linspace(0.0, PAPER_VALVE.supply.rated_current, 601)
+    for x in (50 * UM, 58 * UM):
+        full = static_characteristic(PAPER_VALVE, cur, clearance=x)
+        rising = static_characteristic(PAPER_VALVE, cur, clearance=x, falling=False)
+        assert np.array_equal(rising.rising, full.rising)
+        assert np.isnan(rising.falling).all()
+    for x in (50 * UM, 62 * UM):
+        ref = pulse_metrics(PAPER_VALVE, x)
+        rise = measure_unit(PAPER_VALVE, x, "rise_time_ms")
+        fall = measure_unit(PAPER_VALVE, x, "fall_time_ms")
+        assert ref.fall_time is not None
+        assert rise == pytest.approx(ref.rise_time * 1e3, abs=2e-3)
+        assert fall == pytest.approx(ref.fall_time * 1e3, abs=2e-3)
 
 
 def test_sensitivities_stated_in_model_md() -> None:
