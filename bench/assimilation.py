@@ -26,7 +26,8 @@ from the measured valves' evidence is the prior of every valve).
 
 Run: ``.venv/bin/python bench/assimilation.py [n_valves]`` (default 1000; about
 eight minutes on 2 shared cores, two to three with the truth cached: set
-VALVE_LIFE_BENCH_TRUTH to a .npz path).
+VALVE_LIFE_BENCH_TRUTH to a .npz path); ``bench/assimilation.py performance``
+runs the speed part alone (about a minute).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from engine.assimilation import (
     Prior,
     assimilate,
 )
+from engine.forecast import Forecast
 from engine.life import valve_depth_per_cycle
 from engine.measurements import (
     DEFAULT_SIGMA,
@@ -118,6 +120,12 @@ def scores(
 
 
 def main() -> None:
+    if sys.argv[1:] == ["performance"]:
+        # the performance part alone (a minute): its own table
+        performance(
+            MeasurementTable.from_dict(measurement_table(PAPER_VALVE).to_dict())
+        )
+        return
     n_valves = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
     rng = np.random.default_rng(SEED)
     t_start = time.perf_counter()
@@ -368,6 +376,9 @@ def design_check() -> None:
 
 
 def performance(table: MeasurementTable) -> None:
+    print(
+        f"performance: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
     rng = np.random.default_rng(7)
     c = np.arange(1000) * 10.0
     lv = np.clip(np.round(6.0 + np.cumsum(0.05 * rng.standard_normal(1000))), 2, 10)
@@ -400,6 +411,17 @@ def performance(table: MeasurementTable) -> None:
         assimilate(PAPER_VALVE, c, lv, (), table=table)
         walls.append(time.perf_counter() - w0)
     print(f"  same valve without measurements: {np.median(walls) * 1e3:.2f} ms wall")
+    sched = Forecast(scenario="schedule")
+    walls, cpus = [], []
+    for _ in range(31):
+        w0, c0 = time.perf_counter(), time.process_time()
+        assimilate(PAPER_VALVE, c, lv, ms, table=table, forecast=sched)
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    print(
+        f"  same, scenario=schedule: median {np.median(walls) * 1e3:.2f} ms wall, "
+        f"{np.median(cpus) * 1e3:.2f} ms CPU"
+    )
     n = 10_000
     means = math.log(1.6) + 0.5 * rng.standard_normal(n) + 0.2 * rng.standard_normal(n)
     sds = rng.uniform(0.1, 0.4, n)

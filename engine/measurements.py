@@ -259,8 +259,8 @@ def _pulse(valve: ValveType, clearance: float) -> StepMetrics:
     """The rated-current pulse of :func:`engine.metrics.pulse_metrics` (0.2 s on,
     0.2 s off, the same tolerances), its rise and fall times from output points
     0.2 ms apart instead of 20 µs: the integrator's steps do not depend on the
-    output times, and the 10-90 % crossings move by at most 0.0016 ms
-    (nfpsv-paper's table, 20 units x 17 clearances), a hundredth of their
+    output times, and the 10-90 % crossings move by at most 0.0017 ms (the
+    presets' tables, 20 units x 17 clearances), a hundredth of their
     0.2 ms solver floor; the simulation costs a quarter less."""
     width = 0.2
     command = CurrentCommand.square_wave(valve.supply.rated_current, width)
