@@ -78,7 +78,7 @@ The draws then cover the likelihood's tails."""
 _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
@@ -451,16 +451,20 @@ def _early_moments(
     la, lb = lv[p.ia], lv[p.ib]
     s0 = la + (lb - la) * p.fs  # nominal levels at the piece's ends
     e0 = la + (lb - la) * p.fe
-    # two independent errors (ends on two samples): 4 x 4 nodes; the error at
-    # the start is ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
-    nodes = np.stack((np.ones(16), np.repeat(z, 4), np.tile(z, 4)))  # 1, za, zb
-    ww = np.repeat(w, 4) * np.tile(w, 4)
+    # two independent errors (ends on two samples): 3 x 3 nodes (the exposure
+    # is smooth in them: 2^e over +-0.5 to 1e-8); the error at the start is
+    # ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
+    q = z.size
+    nodes = np.stack((np.ones(q * q), np.repeat(z, q), np.tile(z, q)))  # 1, za, zb
+    ww = np.repeat(w, q) * np.tile(w, q)
     a = np.stack((s0, 1.0 - p.fs, p.fs), axis=1) @ nodes  # pieces x nodes
     b = np.stack((e0, 1.0 - p.fe, p.fe), axis=1) @ nodes
     mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), ww)  # no threaded gemv
     if same.any():
         # one error shifts both ends: the exposure scales by 2^e
-        mean[same] = _expo(p.n[same], s0[same], e0[same]) * float(np.exp2(z) @ w)
+        c = h * _LN2
+        shift = math.sinh(c) / c if c > 0.0 else 1.0  # E[2^e], e ~ U(-h, h)
+        mean[same] = _expo(p.n[same], s0[same], e0[same]) * shift
     d = 1e-5
     fa = (_expo(p.n, s0 + d, e0) - _expo(p.n, s0 - d, e0)) / (2 * d)
     fb = (_expo(p.n, s0, e0 + d) - _expo(p.n, s0, e0 - d)) / (2 * d)
