@@ -913,9 +913,11 @@ class _Model:
             i += self.tab_off
             coef = self.coef
 
+            # (the indices are in range by construction: mode "clip" spares
+            # numpy's bounds check and its buffered copy of ``out``)
             def interp(k: int, out: npt.NDArray[np.float32]) -> None:
-                np.take(coef[k], i, out=out)
-                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf)
+                np.take(coef[k], i, out=out, mode="clip")
+                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf, mode="clip")
                 np.multiply(buf, pos, out=buf)
                 np.add(out, buf, out=out)
 
@@ -926,8 +928,8 @@ class _Model:
             for p in range(rk):
                 interp(2 + p, loads[p])
             # the nearer node's variance
-            np.take(self.dinv_flat, near, out=dinv)
-            np.take(self.logv_flat, near, out=buf)
+            np.take(self.dinv_flat, near, out=dinv, mode="clip")
+            np.take(self.logv_flat, near, out=buf, mode="clip")
             ll -= np.add.reduce(buf, axis=0)
             u = np.multiply(et, dinv, out=buf)  # D^-1 e
             ll -= np.einsum("tn,tn->n", u, et)
