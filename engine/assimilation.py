@@ -34,7 +34,7 @@ from scipy.stats import qmc
 from engine.exceptions import InputRangeError
 from engine.forecast import HOLD, Forecast
 from engine.history import validate_history
-from engine.life import failure_threshold_clearance, valve_depth_per_cycle
+from engine.life import MAX_LEVEL, failure_threshold_clearance, valve_depth_per_cycle
 from engine.measurements import (
     DEFAULT_SIGMA,
     KINDS,
@@ -59,6 +59,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+Float32Array = npt.NDArray[np.float32]
 
 DEFAULT_DRAWS = 2048
 """Default number of Monte Carlo draws of :func:`assimilate`."""
@@ -77,7 +78,7 @@ The draws then cover the likelihood's tails."""
 _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
@@ -334,14 +335,19 @@ class Posterior:
     prior: Prior
 
     def point_remaining(
-        self, threshold: float, depth_per_cycle: float, level: float
+        self,
+        threshold: float,
+        depth_per_cycle: float,
+        level: float,
+        forecast: Forecast = HOLD,
+        since_last_sample: float = 0.0,
     ) -> float:
         """Deterministic remaining flight cycles at the posterior medians.
 
         The deterministic answer corrected by the measurements: the present
         clearance at its posterior median erodes at ``depth_per_cycle`` times the
-        posterior median erosion factor, at the held ``level`` (eq 19: the rate
-        doubles per level), until it reaches the point ``threshold``.
+        posterior median erosion factor along the forecast's nominal levels (eq
+        19: the rate doubles per level) until it reaches the point ``threshold``.
 
         Parameters
         ----------
@@ -351,31 +357,103 @@ class Posterior:
             Erosion depth per flight cycle at level 6, before the valve's
             factor. [m per flight cycle]
         level : float
-            Contamination level held from now on. [1]
+            The last sample's level, where the forecast starts. [1]
+        forecast : Forecast, optional
+            ``hold`` (default: ``level`` from now on) or ``schedule`` (one level
+            worse every period from the last sample, as :func:`assimilate`).
+        since_last_sample : float, optional
+            Flight cycles from the last sample to the answer's count (where the
+            schedule stands now). [flight cycles]
 
         Returns
         -------
         float
-            :math:`(x_{fail} - x_{50}) / (k f_{50} 2^{L - 6})`: the flight cycles
-            left, negative when the median clearance is past the threshold (then
-            how long ago it was crossed at the present rate). [flight cycles]
+            The flight cycles left, negative when the median clearance is past the
+            threshold (then how long ago it was crossed at the present rate):
+            :math:`(x_{fail} - x_{50}) / (k f_{50} 2^{L - 6})` under ``hold``.
+            [flight cycles]
         """
-        rate = depth_per_cycle * self.erosion_factor_p50 * math.exp2(level - 6.0)
+        rate = depth_per_cycle * self.erosion_factor_p50
         if not (math.isfinite(rate) and rate > 0.0):
             raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 [m]")
-        return (threshold - self.clearance_p50) / rate
+        needed = (threshold - self.clearance_p50) / rate  # level-6 cycles
+        future = _Future.of(forecast, float(level))
+        since = max(float(since_last_sample), 0.0)
+        if needed < 0.0:
+            now = float(future.exposure(np.array(since + 1.0)))
+            now -= float(future.exposure(np.array(since)))
+            return needed / now  # at the present level's rate
+        s_now = float(future.exposure(np.array(since)))
+        return float(future.cycles(np.array(s_now + needed))) - since
 
 
 # ---------------------------------------------------------------- exposure paths
 def _phi(y: FloatArray) -> FloatArray:
-    small = np.abs(y) < 1e-9
-    safe = np.where(small, 1.0, y)
-    return np.where(small, 1.0 + 0.5 * y, np.expm1(safe) / safe)
+    """:math:`(e^y - 1)/y`, 1 at 0 (``y`` is overwritten)."""
+    np.copyto(y, 1e-300, where=y == 0.0)  # expm1(1e-300)/1e-300 is exactly 1
+    out = np.expm1(y)
+    out /= y
+    return out
 
 
 def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
-    return n * np.exp2(a - 6.0) * _phi((b - a) * _LN2)
+    y = np.subtract(b, a)
+    y *= _LN2
+    out = _phi(y)
+    r = np.subtract(a, 6.0)
+    np.exp2(r, out=r)
+    out *= r
+    out *= n
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Future:
+    """The nominal level path after the last sample, as its level-6-equivalent
+    exposure :math:`S(\\tau)` over the first :math:`\\tau` cycles after it
+    (piecewise linear: the levels are constant between the schedule's steps).
+
+    A draw's exposure is :math:`2^{e} S(\\tau)`, :math:`e` the last sample's
+    level error: every later level carries it (``engine.forecast``'s paths).
+    """
+
+    knots: FloatArray  # cycles after the last sample where the level steps
+    cum: FloatArray  # S at the knots
+    rate: float  # 2^(level - 6) after the last knot
+
+    @classmethod
+    def of(cls, forecast: Forecast, last_level: float) -> _Future:
+        if forecast.scenario == "hold":
+            return cls(np.zeros(1), np.zeros(1), 2.0 ** (last_level - 6.0))
+        # "schedule": one level worse every period, at most level 12 (as
+        # engine.forecast._scenario_segments)
+        steps = max(0, math.ceil(MAX_LEVEL - last_level))
+        j = np.arange(steps + 1, dtype=np.float64)
+        base = np.minimum(last_level + j, max(MAX_LEVEL, last_level))
+        knots = j * forecast.period
+        rates = np.exp2(base - 6.0)
+        cum = np.concatenate(([0.0], np.cumsum(rates[:-1] * forecast.period)))
+        return cls(knots, cum, float(rates[-1]))
+
+    def exposure(self, tau: FloatArray) -> FloatArray:
+        """:math:`S(\\tau)` for ``tau >= 0`` (any shape)."""
+        t = np.asarray(tau, dtype=np.float64)
+        last = float(self.knots[-1])
+        inside = np.interp(t, self.knots, self.cum) if self.knots.size > 1 else 0.0
+        out: FloatArray = np.where(
+            t > last, self.cum[-1] + (t - last) * self.rate, inside
+        )
+        return out
+
+    def cycles(self, s: FloatArray) -> FloatArray:
+        """The inverse, :math:`S^{-1}(s)` for ``s >= 0``."""
+        top = float(self.cum[-1])
+        inside = np.interp(s, self.cum, self.knots) if self.knots.size > 1 else 0.0
+        out: FloatArray = np.where(
+            s > top, self.knots[-1] + (s - top) / self.rate, inside
+        )
+        return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -428,18 +506,20 @@ def _early_moments(
     la, lb = lv[p.ia], lv[p.ib]
     s0 = la + (lb - la) * p.fs  # nominal levels at the piece's ends
     e0 = la + (lb - la) * p.fe
-    # two independent errors (ends on two samples): 4 x 4 nodes; the error at
-    # the start is ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
-    za = np.repeat(z, 4)
-    zb = np.tile(z, 4)
-    ww = np.repeat(w, 4) * np.tile(w, 4)
-    fs, fe = p.fs[:, None], p.fe[:, None]
-    a = s0[:, None] + za * (1.0 - fs) + zb * fs
-    b = e0[:, None] + za * (1.0 - fe) + zb * fe
-    mean = _expo(p.n[:, None], a, b) @ ww
+    # two independent errors (ends on two samples): 3 x 3 nodes (the exposure
+    # is smooth in them: 2^e over +-0.5 to 1e-8); the error at the start is
+    # ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
+    q = z.size
+    nodes = np.stack((np.ones(q * q), np.repeat(z, q), np.tile(z, q)))  # 1, za, zb
+    ww = np.repeat(w, q) * np.tile(w, q)
+    a = np.stack((s0, 1.0 - p.fs, p.fs), axis=1) @ nodes  # pieces x nodes
+    b = np.stack((e0, 1.0 - p.fe, p.fe), axis=1) @ nodes
+    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), ww)  # no threaded gemv
     if same.any():
         # one error shifts both ends: the exposure scales by 2^e
-        mean[same] = _expo(p.n[same], s0[same], e0[same]) * float(np.exp2(z) @ w)
+        c = h * _LN2
+        shift = math.sinh(c) / c if c > 0.0 else 1.0  # E[2^e], e ~ U(-h, h)
+        mean[same] = _expo(p.n[same], s0[same], e0[same]) * shift
     d = 1e-5
     fa = (_expo(p.n, s0 + d, e0) - _expo(p.n, s0 - d, e0)) / (2 * d)
     fb = (_expo(p.n, s0, e0 + d) - _expo(p.n, s0, e0 - d)) / (2 * d)
@@ -498,8 +578,8 @@ def _evidence(
     sd = math.sqrt(max(float(w @ (log_f - m) ** 2), 1e-12))
     h = min(max(0.3 * sd, 0.01), _KDE_BANDWIDTH)
     kern = np.exp(-0.5 * ((grid[:, None] - log_f[None, :]) / h) ** 2)
-    den = kern @ p
-    num = kern @ (p * lik)
+    den = _gemm(kern, p[:, None])[:, 0]
+    num = _gemm(kern, (p * lik)[:, None])[:, 0]
     ok = den > 1e-3 * den.max()
     if ok.sum() < 3:
         return None
@@ -516,6 +596,66 @@ def _evidence(
     mean = float(wgt @ grid)
     sd = float(np.sqrt(max(wgt @ (grid - mean) ** 2, 1e-12)))
     return FactorEvidence(tuple(ll.tolist()), mean, sd, count)
+
+
+_AS_P = 0.3275911
+_AS_A = (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592)
+
+
+def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """Standard normal CDF in single precision, absolute error below 1e-7.
+
+    Abramowitz and Stegun 7.1.26 for erf (error 1.5e-7, halved in the CDF):
+    a tenth of scipy's ``ndtr`` in time, for the leave-one-out tail
+    probabilities (the caller recomputes tails below 1e-4 exactly).
+    """
+    f32 = np.float32
+    u = np.abs(x)
+    u *= f32(1.0 / math.sqrt(2.0))
+    t = u * f32(_AS_P)
+    t += f32(1.0)
+    np.reciprocal(t, out=t)
+    poly = np.full_like(t, _AS_A[0])
+    for c in _AS_A[1:]:
+        poly *= t
+        poly += f32(c)
+    poly *= t
+    np.square(u, out=u)
+    np.negative(u, out=u)
+    np.exp(u, out=u)
+    poly *= u
+    poly *= f32(0.5)  # the tail: 0.5 erfc(|x|/sqrt 2)
+    out: npt.NDArray[np.float32] = np.where(x >= 0, f32(1.0) - poly, poly)
+    return out
+
+
+_BLAS_SERIAL = 1 << 18  # OpenBLAS threads a gemm from m n k = 4 * 65536
+
+
+def _gemm(a: npt.NDArray[Any], b: npt.NDArray[Any]) -> FloatArray:
+    """``a @ b`` in blocks small enough for a serial BLAS call.
+
+    A multithreaded BLAS call on a machine shared by the service's requests
+    costs more than it gains (its threads wait for cores, then spin): the
+    product is cut along the shared or the column dimension so that each call
+    stays below OpenBLAS's threading threshold (:math:`mnk < 2^{18}`).
+    """
+    m, k = a.shape
+    n = b.shape[1]
+    if m * n * k < _BLAS_SERIAL:
+        out: FloatArray = a @ b
+        return out
+    if n >= k:  # cut the columns
+        step = max(1, _BLAS_SERIAL // max(m * k, 1) - 1)
+        out = np.empty((m, n))
+        for j in range(0, n, step):
+            np.matmul(a, b[:, j : j + step], out=out[:, j : j + step])
+        return out
+    step = max(1, _BLAS_SERIAL // max(m * n, 1) - 1)  # cut the shared one
+    out = a[:, :step] @ b[:step]
+    for j in range(step, k, step):
+        out += a[:, j : j + step] @ b[j : j + step]
+    return out
 
 
 def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatArray:
@@ -705,9 +845,9 @@ class _Model:
         typical: FloatArray | None = None,
     ) -> None:
         ms = [c[0] for c in checked]
-        self.stop = np.array(
-            [int(np.searchsorted(stops, m.flight_cycles)) for m in ms], dtype=np.intp
-        )
+        self.stop = np.searchsorted(
+            stops, np.array([float(m.flight_cycles) for m in ms], dtype=np.float64)
+        ).astype(np.intp)
         self.values = np.array([float(m.value) for m in ms])
         self.sigma = np.array([c[1] for c in checked])
         self.used = np.array([c[4] for c in checked], dtype=bool)
@@ -779,7 +919,8 @@ class _Model:
     def _pack(self) -> None:
         """Per grid interval of each tabulated reading, its mean and loadings
         (value and slope), flat over readings x intervals, and its variance flat
-        over readings x nodes: contiguous tables for one gather each."""
+        over readings x nodes: contiguous tables for one gather each, in single
+        precision (the per-draw arrays are; see :meth:`evaluate`)."""
         rk = self.rank
         t, size = self.mean.shape
         coef = np.empty((2 + 2 * rk, t, size - 1))
@@ -787,138 +928,214 @@ class _Model:
         coef[1] = np.diff(self.mean, axis=1)
         coef[2 : 2 + rk] = np.moveaxis(self.load[:, :-1, :], 2, 0)
         coef[2 + rk :] = np.moveaxis(np.diff(self.load, axis=1), 2, 0)
-        self.coef = coef.reshape(coef.shape[0], -1)
-        self.dinv_flat = (1.0 / self.var).reshape(-1)
-        self.logv_flat = np.log(self.var).reshape(-1)
-        self.tab_off = (np.arange(t) * (size - 1))[:, None]
-        self.node_off = (np.arange(t) * size)[:, None]
+        self.coef = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        self.dinv_flat = (1.0 / self.var).reshape(-1).astype(np.float32)
+        self.logv_flat = np.log(self.var).reshape(-1).astype(np.float32)
+        self.tab_off = (np.arange(t, dtype=np.intp) * (size - 1))[:, None]
+        self.node_off = (np.arange(t, dtype=np.intp) * size)[:, None]
 
     def set_exposure(self, at_stop: FloatArray) -> None:
         """Keep each measurement's exposure per draw (stops x draws given): the
         clearance of a reading is then ``x0 + k f exposure``, no gather per
-        evaluation."""
+        evaluation. The Gaussian readings' in single precision (what
+        :meth:`evaluate` needs), the bench verdicts' in double."""
         at = at_stop[self.stop] if self.count else np.zeros((0, at_stop.shape[1]))
-        self.at_gauss = at[self.gauss]
+        self.at_gauss = at[self.gauss].astype(np.float32)
         self.at_fail = at[self.fail]
+        # direct readings: 1/sigma and the constant part of their log-likelihood
+        g = self.gauss
+        nt = self.tab.size if self.has_table else 0
+        sd = self.sigma[g[nt:]]
+        self.direct_isd = (1.0 / sd).astype(np.float32)[:, None]
+        self.direct_logv = float(np.sum(np.log(sd * sd)))
+        self.values32 = self.values[g].astype(np.float32)[:, None]
 
     def evaluate(
         self, x0: FloatArray, kf: FloatArray, z_th: FloatArray, th_offset: FloatArray
-    ) -> tuple[FloatArray, FloatArray, _State]:
-        """Log-likelihood (draws), threshold draws, and the state
-        :meth:`leave_one_out` needs, for the first ``x0.size`` draws (initial
+    ) -> tuple[FloatArray, _State]:
+        """Log-likelihood (draws) and the state :meth:`leave_one_out` and
+        :meth:`threshold` need, for the first ``x0.size`` draws (initial
         clearance ``x0``, ``kf`` = k times the factor).
 
         The unit's loadings enter by Woodbury with the draws on the last axis:
         for rank :math:`r`, :math:`B = I + A^T D^{-1} A` (r x r per draw) is
         factored by an unrolled Cholesky over whole arrays of draws, so the cost
-        is a few dozen vector operations, not a loop over draws.
+        is a few dozen vector operations, not a loop over draws. The readings x
+        draws arrays are single precision (their gathers and products are the
+        cost; a reading's value and clearance to 1e-7 relative is far inside
+        its model error); the per-draw sums and the r x r algebra are double.
         """
         n = x0.size
         g = self.gauss
         mg = g.size
         rk = self.rank
         nt = self.tab.size if self.has_table else 0
-        # clearance of the direct readings, in µm (tabulated ones below)
-        mean = self.at_gauss[:, :n] * (kf / MICROMETRE)
-        mean[nt:] += x0 / MICROMETRE
-        dinv = np.empty((mg, n))
-        dinv[:] = (self.sigma[g] ** -2)[:, None]
-        logv = np.empty((mg, n))
-        logv[:] = np.log(self.sigma[g] ** 2)[:, None]
-        loads: list[FloatArray] = []
+        f32 = np.float32
+        kf_um = (kf / MICROMETRE).astype(f32)
+        x0_um = (x0 / MICROMETRE).astype(f32)
+        at = self.at_gauss[:, :n]
+        # residuals e = value - predicted mean, readings x draws; the direct
+        # readings (clearances, in µm) scaled by 1/sigma
+        e = np.empty((mg, n), f32)
+        ll = np.zeros(n)
+        if mg > nt:
+            ed = e[nt:]
+            np.multiply(at[nt:], kf_um, out=ed)
+            ed += x0_um
+            np.subtract(self.values32[nt:], ed, out=ed)
+            ed *= self.direct_isd
+            ll -= np.einsum("jn,jn->n", ed, ed)
+            ll -= self.direct_logv
+        w: list[npt.NDArray[np.float32]] = []
+        low: list[list[FloatArray]] = []
+        y: list[FloatArray] = []
+        dinv = np.empty((nt, n), f32)
         if nt:
             grid = self.grid
             assert grid is not None
             size = grid.size
             step = grid[1] - grid[0]
             # position on the grid, in nodes
-            pos = self.at_gauss[:nt, :n] * (kf / step)
-            pos += (x0 - grid[0]) / step
-            np.clip(pos, 0.0, size - 1.0, out=pos)
-            i = np.minimum(pos.astype(np.intp), size - 2)
-            pos -= i
-            flat = i + self.tab_off
+            pos = np.multiply(at[:nt], (kf_um * f32(MICROMETRE / step)), dtype=f32)
+            pos += ((x0 - grid[0]) / step).astype(f32)
+            np.maximum(pos, f32(0.0), out=pos)
+            # the top node's value is its interval's end (fraction 1 - 2^-10)
+            np.minimum(pos, f32(size - 1 - 2.0**-10), out=pos)
+            buf = np.add(pos, f32(0.5))
+            near = buf.astype(np.intp)  # the nearer node
+            near += self.node_off
+            np.floor(pos, out=buf)
+            i = buf.astype(np.intp)  # the interval
+            pos -= buf
+            i += self.tab_off
             coef = self.coef
-            # in place throughout: at these sizes numpy's temporaries cost
-            # more than the arithmetic
-            buf = np.empty_like(pos)
 
-            def interp(k: int, out: FloatArray) -> FloatArray:
-                np.take(coef[k], flat, out=out)
-                np.take(coef[k + 1 if k == 0 else k + rk], flat, out=buf)
+            # (the indices are in range by construction: mode "clip" spares
+            # numpy's bounds check and its buffered copy of ``out``)
+            def interp(k: int, out: npt.NDArray[np.float32]) -> None:
+                np.take(coef[k], i, out=out, mode="clip")
+                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf, mode="clip")
                 np.multiply(buf, pos, out=buf)
                 np.add(out, buf, out=out)
-                return out
 
-            interp(0, mean[:nt])
-            node = i + (pos > 0.5) + self.node_off  # the nearer node's variance
-            np.take(self.dinv_flat, node, out=dinv[:nt])
-            np.take(self.logv_flat, node, out=logv[:nt])
-            loads = [interp(2 + p, np.empty_like(pos)) for p in range(rk)]
+            et = e[:nt]
+            interp(0, et)
+            np.subtract(self.values32[:nt], et, out=et)
+            loads = np.empty((rk, nt, n), f32)
+            for p in range(rk):
+                interp(2 + p, loads[p])
+            # the nearer node's variance
+            np.take(self.dinv_flat, near, out=dinv, mode="clip")
+            np.take(self.logv_flat, near, out=buf, mode="clip")
+            ll -= np.add.reduce(buf, axis=0)
+            u = np.multiply(et, dinv, out=buf)  # D^-1 e
+            ll -= np.einsum("tn,tn->n", u, et)
+            if rk:
+                wl = np.multiply(loads, dinv)  # D^-1 A, rank x readings x draws
+                b = np.einsum("ptn,tn->pn", wl, et).astype(np.float64)
+                gram = np.einsum("ptn,qtn->pqn", wl, loads).astype(np.float64)
+                low = _chol_unrolled(
+                    [[gram[p, q] for q in range(p + 1)] for p in range(rk)]
+                )
+                y = _solve_unrolled(low, list(b))
+                det = low[0][0].copy()
+                for p in range(rk):
+                    ll += y[p] * y[p]
+                    if p:
+                        det *= low[p][p]
+                ll -= 2.0 * np.log(det)
+                w = list(wl)
+        ll *= 0.5
+        state = _State(n, None, e, dinv, w, low, y, None)
+        if self.fail.size:  # the bench verdicts need the threshold draws now
+            th = self.threshold(state, z_th, th_offset)
+            xf = self.at_fail[:, :n] * kf + x0  # their clearances
+            state = _State(n, xf, e, dinv, w, low, y, th)
+            for r, j in enumerate(self.fail):
+                eps = self.sigma[j] * MICROMETRE
+                sgn = 1.0 if self.values[j] == 1.0 else -1.0
+                ll = ll + log_ndtr(sgn * (xf[r] - th) / eps)
+        return ll, state
+
+    def threshold(
+        self, s: _State, z_th: FloatArray, th_offset: FloatArray
+    ) -> FloatArray:
+        """The threshold draws of an evaluation (its conditional given the
+        readings: mean and variance by the same Woodbury factors).
+
+        Parameters
+        ----------
+        s : _State
+            The evaluation's state.
+        z_th, th_offset : ndarray
+            Standard normals and offsets of the evaluated draws. [1], [m]
+
+        Returns
+        -------
+        ndarray
+            Thresholds. [m]
+        """
+        if s.th is not None:
+            return s.th
+        n = s.n
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
-        e = np.subtract(self.values[g][:, None], mean, out=mean)  # readings x draws
-        ll = np.einsum("jn,jn,jn->n", e, e, dinv)
-        ll += logv.sum(axis=0)
-        ll *= -0.5
-        w: list[FloatArray] = []
-        low: list[list[FloatArray]] = []
-        y: list[FloatArray] = []
-        if loads:
-            et, dt = e[:nt], dinv[:nt]
-            w = [np.multiply(a, dt) for a in loads]
-            b = [np.einsum("tn,tn->n", wp, et) for wp in w]
-            low = _chol_unrolled(
-                [
-                    [np.einsum("tn,tn->n", w[p], loads[q]) for q in range(p + 1)]
-                    for p in range(rk)
-                ]
+        if s.y:
+            tl = _solve_unrolled(s.low, [np.full(n, v) for v in self.th_load])
+            th_mean = self.th_mean + sum(
+                tp * yp for tp, yp in zip(tl, s.y, strict=True)
             )
-            y = _solve_unrolled(low, b)
-            ll += 0.5 * sum(yp * yp for yp in y)
-            ll -= sum(np.log(low[p][p]) for p in range(rk))
-            tl = _solve_unrolled(low, [np.full(n, v) for v in self.th_load])
-            th_mean = self.th_mean + sum(tp * yp for tp, yp in zip(tl, y, strict=True))
             th_v = self.th_var + sum(tp * tp for tp in tl)
-        th = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th + th_offset
-        xf = self.at_fail[:, :n] * kf + x0  # clearances of the bench verdicts
-        for r, j in enumerate(self.fail):
-            eps = self.sigma[j] * MICROMETRE
-            sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll = ll + log_ndtr(sgn * (xf[r] - th) / eps)
-        return ll, th, _State(xf, th, e, dinv, w, low, y)
+        out: FloatArray = (
+            th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
+        )
+        return out
 
-    def leave_one_out(self, s: _State) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def leave_one_out(
+        self, s: _State
+    ) -> tuple[Float32Array, Float32Array, Float32Array]:
         """Per measurement (measurements x draws): its leave-one-out
         log-likelihood, tail statistic and prediction, from an evaluation's
         state (:math:`\\Sigma^{-1}e` and the diagonal of :math:`\\Sigma^{-1}` by
-        Woodbury)."""
+        Woodbury; single precision like the state's arrays)."""
         jj = self.count
-        n = s.th.size
+        n = s.n
         g = self.gauss
-        ll_loo = np.zeros((jj, n))
-        stat = np.zeros((jj, n))
-        pred = np.zeros((jj, n))
+        nt = self.tab.size if self.has_table else 0
+        f32 = np.float32
+        ll_loo = np.zeros((jj, n), f32)
+        stat = np.zeros((jj, n), f32)
+        pred = np.zeros((jj, n), f32)
         if g.size:
-            alpha = s.e * s.dinv
-            pjj = s.dinv.copy()
+            # alpha = Sigma^-1 e and its diagonal pjj; the direct readings' e
+            # is already e / sigma (pjj = 1/sigma^2)
+            alpha = np.empty((g.size, n), f32)
+            pjj = np.empty((g.size, n), f32)
+            np.multiply(s.e[nt:], self.direct_isd, out=alpha[nt:])
+            pjj[nt:] = self.direct_isd * self.direct_isd
+            if nt:
+                np.multiply(s.e[:nt], s.dinv, out=alpha[:nt])
+                pjj[:nt] = s.dinv
             if s.w:
-                cw = _solve_unrolled(s.low, s.w)  # rank x (tab x draws)
-                nt = self.tab.size
+                low32 = [[v.astype(f32) for v in row] for row in s.low]
+                cw = _solve_unrolled(low32, s.w)  # rank x (tab x draws)
                 for cp, yp in zip(cw, s.y, strict=True):
-                    alpha[:nt] -= cp * yp
+                    alpha[:nt] -= cp * yp.astype(f32)
                     cp *= cp
                     pjj[:nt] -= cp
-            np.maximum(pjj, 1e-300, out=pjj)
-            z = alpha / np.sqrt(pjj)
+            np.maximum(pjj, f32(1e-30), out=pjj)
+            z = np.sqrt(pjj)
+            np.divide(alpha, z, out=z)
             stat[g] = z
             z *= z
             z -= np.log(pjj)
-            z *= -0.5
+            z *= f32(-0.5)
             ll_loo[g] = z
             alpha /= pjj
-            pred[g] = self.values[g][:, None] - alpha
+            pred[g] = self.values32 - alpha
         for r, j in enumerate(self.fail):
+            assert s.xf is not None
+            assert s.th is not None
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
             ll_loo[j] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
@@ -928,13 +1145,14 @@ class _Model:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _State:
-    xf: FloatArray
-    th: FloatArray
-    e: FloatArray
-    dinv: FloatArray
-    w: list[FloatArray]
+    n: int
+    xf: FloatArray | None  # the bench verdicts' clearances (None without any)
+    e: npt.NDArray[np.float32]
+    dinv: npt.NDArray[np.float32]
+    w: list[npt.NDArray[np.float32]]
     low: list[list[FloatArray]]
     y: list[FloatArray]
+    th: FloatArray | None  # the threshold draws, when the verdicts needed them
 
 
 def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
@@ -956,11 +1174,11 @@ def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
 
 
 def _solve_unrolled(
-    low: list[list[FloatArray]], rhs: list[FloatArray]
-) -> list[FloatArray]:
+    low: list[list[npt.NDArray[Any]]], rhs: list[npt.NDArray[Any]]
+) -> list[npt.NDArray[Any]]:
     """Forward substitution ``low @ y = rhs`` per draw (rhs: r arrays whose last
     axis is the draws)."""
-    y: list[FloatArray] = []
+    y: list[npt.NDArray[Any]] = []
     for j, rj in enumerate(rhs):
         acc = rj.copy()
         for k in range(j):
@@ -1006,7 +1224,10 @@ def assimilate(
         Count of the answer, at or after the last sample; default the last sample
         or measurement. [flight cycles]
     forecast : Forecast, optional
-        Levels after the last sample; only the default ``hold`` is supported.
+        Levels after the last sample: ``hold`` (default) or ``schedule`` (one
+        level worse every ``period`` cycles from the last sample, at most 12, as
+        :func:`engine.forecast.remaining_life`; measurements after the last
+        sample see those levels too); ``future`` is refused.
     threshold : float or array_like or None, optional
         The type's threshold: a value, or an array of draws of the type's
         threshold distribution (drawn uniformly); default the unit thresholds of
@@ -1061,12 +1282,18 @@ def assimilate(
     exposure at the latest three measured counts, fitted to the likelihood
     tempered to a 20 % ESS share while the weights are collapsed, and the result
     with the larger ESS is kept.
-    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`.
+    Remaining life under ``hold``: :math:`(x_{fail} - x)/(k f 2^{l - 6})`; under
+    ``schedule`` the cycles :math:`\\tau` with :math:`2^{e} (S(a + \\tau) - S(a))
+    = (x_{fail} - x)/(k f)`, :math:`S` the nominal schedule's level-6-equivalent
+    exposure after the last sample, :math:`a` the as-of count's distance from it
+    and :math:`e` the last sample's level error (every later level carries it).
     """
     pr = Prior() if prior is None else prior
-    if forecast.scenario != "hold":
+    if forecast.scenario not in ("hold", "schedule"):
         raise InputRangeError(
-            "forecast", forecast.scenario, "'hold' (measurements use the hold forecast)"
+            "forecast",
+            forecast.scenario,
+            "'hold' or 'schedule' (measurements use one of these forecasts)",
         )
     h = validate_history(cycles, levels, install_cycles, sample_ids)
     c, lv = h.cycles, h.levels
@@ -1134,22 +1361,31 @@ def assimilate(
         ).reshape(rows, first)
         g = np.cumsum(g, axis=0)
         gz = g[:, : first - 1]
-        cov = (gz * (hw * hw / 3.0)) @ gz.T
+        cov = _gemm(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
         chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = chol @ z_early
+        vals = _gemm(chol, z_early)
         vals += mu[:, None]
         vals += g[:, first - 1 : first] * noise[0]
         np.maximum(vals, 0.0, out=vals)
-        for r, t_end in enumerate(early_stops):
-            at_stop[int(np.searchsorted(stops, t_end))] = vals[r]
+        at_stop[np.searchsorted(stops, early_stops)] = vals[: early_stops.size]
         early_total = vals[-1]
     px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
     boundary = c[first - 1] if first >= 1 else install
     late = stops > boundary
+    future = _Future.of(forecast, float(lv[-1]))
+    scale_last = np.exp2(noise[-1])  # every later level carries the last error
     if px.n.size and late.any():
         la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
-        cum = early_total + np.cumsum(_expo(px.n[:, None], la, lb), axis=0)
+        expo = _expo(px.n[:, None], la, lb)
+        if forecast.scenario != "hold":
+            # the pieces after the last sample follow the scenario's levels
+            after = (px.ia == m_s - 1) & (px.ib == m_s - 1) & (px.end > c[-1])
+            if after.any():
+                t_end = px.end[after] - c[-1]
+                s_nom = future.exposure(t_end) - future.exposure(t_end - px.n[after])
+                expo[after] = s_nom[:, None] * scale_last
+        cum = early_total + np.cumsum(expo, axis=0)
         idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
         at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
     rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
@@ -1181,13 +1417,12 @@ def assimilate(
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, m: int = n
-    ) -> tuple[FloatArray, FloatArray, _State]:
+    ) -> tuple[FloatArray, _State]:
         # the first m draws (a pilot on a Sobol prefix, or all of them)
         x0 = x0n + sx * zx[:m]
-        f = np.exp(mu_f + sf * zf[:m])
-        kf = k * f
-        ll, th, state = model.evaluate(x0, kf, z_th[:m], th_offset[:m])
-        return np.vstack((x0, f, th, x0 + kf * at_stop[i_now, :m])), ll, state
+        kf = np.exp(mu_f + sf * zf[:m])
+        kf *= k
+        return model.evaluate(x0, kf, z_th[:m], th_offset[:m])
 
     used = model.used
     # covariates of the proposal: each draw's log exposure at the (latest three)
@@ -1213,7 +1448,7 @@ def assimilate(
         log_q = np.zeros(n)  # log prior - log proposal
         adaptations = 0
         m = n // 4 if moving and n >= 256 else n
-        lat, loglik, state = evaluate(zx, zf, m)
+        loglik, state = evaluate(zx, zf, m)
         fitted_well = True  # the proposal (the prior) needs no fit
         steps = 0  # adaptations on the current set of draws
         limit = _MAX_ADAPT
@@ -1234,7 +1469,7 @@ def assimilate(
                 # (its weights collapsed): all the draws, adapted on their own
                 m = n
                 steps = 0
-                lat, loglik, state = evaluate(zx, zf, m)
+                loglik, state = evaluate(zx, zf, m)
                 continue
             # refit: a pilot good enough but weighed by a proposal fitted to
             # collapsed weights is refitted once more before all draws are used
@@ -1271,21 +1506,33 @@ def assimilate(
             if go_full:
                 m = n
                 steps = 0
-            lat, loglik, state = evaluate(zx, zf, m)
-        return lat, loglik, state, lw, w, ess, log_q, adaptations
+            loglik, state = evaluate(zx, zf, m)
+        return zx, zf, loglik, state, lw, w, ess, log_q, adaptations
 
-    lat, loglik, state, lw, w, ess, log_q, adaptations = adapt(False)
+    zx, zf, loglik, state, lw, w, ess, log_q, adaptations = adapt(False)
     if moving and ess < target:
         # the plain fit fell short: the robust one, kept if it does better
         alt = adapt(True)
-        if alt[5] > ess:
-            lat, loglik, state, lw, w, ess, log_q = alt[:7]
-        adaptations += alt[7]
+        if alt[6] > ess:
+            zx, zf, loglik, state, lw, w, ess, log_q = alt[:8]
+        adaptations += alt[8]
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
-    x0d, fd, thd, xnow = lat
+    x0d = x0n + sx * zx
+    fd = np.exp(mu_f + sf * zf)
+    thd = model.threshold(state, z_th, th_offset)
+    xnow = at_stop[i_now] * fd
+    xnow *= k
+    xnow += x0d
     needed = np.maximum(thd - xnow, 0.0) / (k * fd)
-    remaining = needed / rate_last
+    if forecast.scenario == "hold":
+        remaining = needed / rate_last
+    else:
+        # cycles after the as-of count until the scenario's exposure reaches it
+        since = as_of - float(c[-1])
+        s_now = float(future.exposure(np.array(since)))
+        remaining = future.cycles(s_now + needed / scale_last) - since
+        np.maximum(remaining, 0.0, out=remaining)
     qs = (0.05, 0.5, 0.95)
     cq = _weighted_quantiles(xnow, wn, qs)
     rq = _weighted_quantiles(remaining, wn, qs)
@@ -1294,13 +1541,19 @@ def assimilate(
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
     # leave-one-out posterior predictive of each measurement
-    lwj = lw[None, :] - ll_loo
-    wj = np.exp(lwj - lwj.max(axis=1, keepdims=True))
-    wj /= wj.sum(axis=1, keepdims=True)
+    # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
+    # below 1e-4 is recomputed exactly in double)
+    wj = np.subtract(lw.astype(np.float32)[None, :], ll_loo)
+    wj -= wj.max(axis=1, keepdims=True)
+    np.exp(wj, out=wj)
+    tot = wj.sum(axis=1, dtype=np.float64)
     fail = model.failure
-    cdf_y = np.sum(wj * ndtr(stat), axis=1)
+    cdf_y = np.einsum("jn,jn->j", wj, _fast_ndtr(stat)) / tot
+    for j in np.flatnonzero(np.minimum(cdf_y, 1.0 - cdf_y) < 1e-4):
+        cdf_y[j] = float(wj[j].astype(np.float64) @ ndtr(stat[j].astype(np.float64)))
+        cdf_y[j] /= tot[j]
     tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
-    p_mean = np.sum(wj * pred_loo, axis=1)
+    p_mean = np.einsum("jn,jn->j", wj, pred_loo) / tot
     tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
     tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
     flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
