@@ -49,6 +49,7 @@ __all__ = [
     "INCONSISTENT_BELOW",
     "LOG_FACTOR_GRID",
     "REFERENCE_PRIOR_SIGMA_LN",
+    "REMAINING_LEVELS",
     "FactorEvidence",
     "Measurement",
     "MeasurementCheck",
@@ -73,6 +74,11 @@ REFERENCE_PRIOR_SIGMA_LN = 1.0
 """Log-sigma of the wide factor prior for the fleet fit's evidence. [1]
 
 The draws then cover the likelihood's tails."""
+REMAINING_LEVELS = np.linspace(0.0, 1.0, 101)
+"""Probability levels of :attr:`Posterior.remaining_quantiles`. [1]
+
+The levels of :data:`engine.fleet.QUANTILE_LEVELS`."""
+_REMAINING_LEVELS = tuple(REMAINING_LEVELS.tolist())
 _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
@@ -303,6 +309,10 @@ class Posterior:
         consistent measurements).
     prior : Prior
         The prior used.
+    remaining_quantiles : tuple of float
+        Posterior quantiles of the remaining flight cycles at
+        :data:`REMAINING_LEVELS` (the fleet's due list reads the probability of
+        failure within a horizon off them). [flight cycles]
     """
 
     as_of_flight_cycles: float
@@ -328,6 +338,7 @@ class Posterior:
     inconsistent_with_history: bool
     evidence: FactorEvidence | None
     prior: Prior
+    remaining_quantiles: tuple[float, ...] = ()
 
 
 # ---------------------------------------------------------------- exposure paths
@@ -1232,4 +1243,7 @@ def assimilate(
         inconsistent_with_history=bool(flagged.any()),
         evidence=evidence,
         prior=pr,
+        remaining_quantiles=tuple(
+            _weighted_quantiles(remaining, wn, _REMAINING_LEVELS).tolist()
+        ),
     )
