@@ -187,6 +187,24 @@ class FleetEntry(BaseModel):
     remaining_flight_cycles: int = Field(description="[flight cycles]")
     predicted_failure_flight_cycles: int = Field(description="[flight cycles]")
     failed: bool
+    remaining_flight_cycles_p05: int | None = Field(
+        default=None,
+        description=(
+            "As GET /fleet/due gives it: the fleet Monte Carlo's, or for a valve "
+            "with measurements its own posterior (its GET "
+            "/valves/{valve_id}/remaining-life). [flight cycles]"
+        ),
+    )
+    remaining_flight_cycles_p50: int | None = Field(
+        default=None, description="As the p05. [flight cycles]"
+    )
+    remaining_flight_cycles_p95: int | None = Field(
+        default=None, description="As the p05. [flight cycles]"
+    )
+    measurements: int = Field(
+        default=0,
+        description="Measurements weighing the p05/p50/p95 (0: oil only). [1]",
+    )
 
 
 class TypeNotEvaluated(BaseModel):

@@ -34,12 +34,14 @@ from app.core.errors import AppError
 from app.models import (
     CounterReading,
     Installation,
+    Measurement,
     OilSample,
+    ShopVisit,
     TypePopulation,
     Valve,
 )
 from app.schemas.due import DueSort
-from app.services import population, valve_history
+from app.services import life, population, valve_history
 from app.services.engine_errors import api_fields
 from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
 from app.services.state import ServiceState
@@ -55,6 +57,8 @@ _VALVES = Valve.__table__
 _SAMPLES = OilSample.__table__
 _READINGS = CounterReading.__table__
 _INSTALLS = Installation.__table__
+_MEASUREMENTS = Measurement.__table__
+_VISITS = ShopVisit.__table__
 
 
 def _whole(value: float) -> int:
@@ -69,6 +73,10 @@ class _TypeForecast:
     index: list[int]  # positions in the fleet's valve list
     dist: engine_fleet.FleetLifeDistribution
     threshold_um: float
+    own: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Rows of valves whose own answer is weighed by measurements (position in
+    ``index`` -> that answer): their quantiles are the answer's, and ``dist``
+    holds their posterior's quantile grid and probability already failed."""
 
 
 @dataclass(slots=True)
@@ -155,6 +163,20 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
             for v in valves
             if v.valve_id in special
         }
+        # Valves with readings (measurements, shop visits' as-found clearances):
+        # their rows are their own answers (the posterior), not the fleet's.
+        measured = set(
+            conn.execute(
+                select(_MEASUREMENTS.c.valve_id)
+                .where(_MEASUREMENTS.c.voided_at.is_(None))
+                .union(
+                    select(_VISITS.c.valve_id).where(
+                        _VISITS.c.voided_at.is_(None),
+                        _VISITS.c.clearance_found_um.is_not(None),
+                    )
+                )
+            ).scalars()
+        )
     by_valve: dict[str, list[Any]] = {}
     for r in rows:
         by_valve.setdefault(r.valve_id, []).append(r)
@@ -280,10 +302,59 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 ),
                 threshold_distribution=distribution,
             )
-        out.append(_TypeForecast(type_id, index, dist, th / MICROMETRE))
+        own = _own_answers(state, members, measured, scenario)
+        if own:
+            dist = _with_posteriors(dist, own)
+        out.append(
+            _TypeForecast(
+                type_id,
+                index,
+                dist,
+                th / MICROMETRE,
+                {j: answer for j, (answer, _) in own.items()},
+            )
+        )
     return FleetForecast(
         valves, out, util, without, not_evaluated, as_of, counter_offset
     )
+
+
+def _own_answers(
+    state: ServiceState, members: list[Any], measured: set[str], scenario: str
+) -> dict[int, tuple[dict[str, Any], tuple[float, ...]]]:
+    """The measured members' own remaining-life answers weighed by their
+    measurements (position in ``members`` -> the answer and its posterior's
+    quantile grid), memoised with the valve's own ``GET`` answer. A valve whose
+    answer is oil only (no reading in its stretch or range, or a scenario the
+    assimilation does not take) keeps the fleet's row."""
+    out = {}
+    for j, v in enumerate(members):
+        if v.valve_id not in measured:
+            continue
+        try:
+            answer, grid = life.remaining_life_entry(
+                state, None, v.valve_id, scenario=scenario
+            )
+        except AppError:
+            continue  # its own answer fails: the fleet's row stands
+        if grid is not None:
+            out[j] = (answer, grid)
+    return out
+
+
+def _with_posteriors(
+    dist: engine_fleet.FleetLifeDistribution,
+    own: dict[int, tuple[dict[str, Any], tuple[float, ...]]],
+) -> engine_fleet.FleetLifeDistribution:
+    """``dist`` with the rows of ``own`` replaced by their posteriors' quantile
+    grids (the same 0.01 levels) and probabilities already failed, so the
+    probability of failure before a date is read off the posterior."""
+    quantiles = dist.quantiles.copy()
+    failed = dist.probability_failed.copy()
+    for j, (answer, grid) in own.items():
+        quantiles[j] = grid
+        failed[j] = answer["basis"]["probability_failed"]
+    return dataclasses.replace(dist, quantiles=quantiles, probability_failed=failed)
 
 
 def fleet_forecast(state: ServiceState, scenario: str) -> FleetForecast:
@@ -294,6 +365,45 @@ def fleet_forecast(state: ServiceState, scenario: str) -> FleetForecast:
         hit = _forecast(state, scenario)
         state.answers.put(key, hit)
     return hit
+
+
+def _quantiles(
+    g: _TypeForecast, j: int, p05: Any, p50: Any, p95: Any
+) -> dict[str, int]:
+    """Row ``j`` of a type's forecast: remaining cycles p05/p50/p95 (the
+    fleet Monte Carlo's, or a measured valve's own posterior answer) and
+    deterministic (0 once failed)."""
+    det = g.dist.deterministic
+    failed = bool(det.failed[j])
+    own = g.own.get(j)
+    if own is not None:  # its posterior: the valve's own answer
+        q = {
+            name: int(own[f"remaining_flight_cycles_{name}"])
+            for name in ("p05", "p50", "p95")
+        }
+    else:
+        q = {
+            "p05": 0 if failed else _whole(p05[j]),
+            "p50": 0 if failed else _whole(p50[j]),
+            "p95": 0 if failed else _whole(p95[j]),
+        }
+    q["deterministic"] = 0 if failed else _whole(det.remaining_flight_cycles_exact[j])
+    q["measurements"] = 0 if own is None else int(own["basis"]["measurements"])
+    return q
+
+
+def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, int]]:
+    """Per valve of the memoised fleet forecast: remaining cycles p05/p50/p95
+    and the measurements weighing them (0: the fleet Monte Carlo), as the due
+    list's rows give them (``GET /fleet/remaining-life`` adds them)."""
+    fc = fleet_forecast(state, scenario)
+    out: dict[str, dict[str, int]] = {}
+    for g in fc.groups:
+        dist = g.dist
+        p05, p50, p95 = dist.quantile(0.05), dist.quantile(0.5), dist.quantile(0.95)
+        for j, i in enumerate(g.index):
+            out[fc.valves[i].valve_id] = _quantiles(g, j, p05, p50, p95)
+    return out
 
 
 def _util_public(u: Utilisation | None) -> dict[str, Any] | None:
@@ -364,13 +474,8 @@ def due_list(
                 continue
             failed = bool(det.failed[j])
             as_of = fc.as_of[v.valve_id]
-            det_left = 0 if failed else _whole(det.remaining_flight_cycles_exact[j])
-            q = {
-                "p05": 0 if failed else _whole(p05[j]),
-                "p50": 0 if failed else _whole(p50[j]),
-                "p95": 0 if failed else _whole(p95[j]),
-                "deterministic": det_left,
-            }
+            q = _quantiles(g, j, p05, p50, p95)
+            det_left = q["deterministic"]
             planning = q[basis]
             if failed:
                 failure_at = _whole(det.failure_flight_cycles[j])

@@ -568,21 +568,48 @@ def remaining_life(
     the posterior given the valve's measurements (``hold`` only), when it has
     any; False gives the oil-only answer.
     """
+    return remaining_life_entry(
+        state,
+        session,
+        valve_id,
+        scenario=scenario,
+        at_flight_cycles=at_flight_cycles,
+        as_known=as_known,
+        use_measurements=use_measurements,
+    )[0]
+
+
+def remaining_life_entry(
+    state: ServiceState,
+    session: Session | None,
+    valve_id: str,
+    *,
+    scenario: str = "hold",
+    at_flight_cycles: int | None = None,
+    as_known: bool = False,
+    use_measurements: bool = True,
+) -> tuple[dict[str, Any], tuple[float, ...] | None]:
+    """:func:`remaining_life` and, when measurements weigh it, the posterior's
+    remaining-life quantiles at :data:`engine.assimilation.REMAINING_LEVELS`
+    (None for an oil-only answer), memoised together: the fleet's due list
+    reads a measured valve's row off them, so its row is its own answer."""
     tail = (scenario, at_flight_cycles, as_known, use_measurements)
     if session is None:
         # Hot path: one primary-key read decides whether the memoised answer for
         # this revision stands.
         with state.db.single_read() as conn:
             valve = read_valve(conn, valve_id)
-        hit = state.answers.get(("remaining-life", valve_id, *_revisions(valve), *tail))
+        hit: Any = state.answers.get(
+            ("remaining-life", valve_id, *_revisions(valve), *tail)
+        )
         if hit is not None:
-            return hit
+            return hit  # type: ignore[no-any-return]
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
         key = ("remaining-life", valve_id, *_revisions(valve), *tail)
         hit = state.answers.get(key)
         if hit is not None:
-            return hit
+            return hit  # type: ignore[no-any-return]
         records = _load_records(conn, valve)
         readings = (
             measurement_service.load(conn, valve_id)
@@ -649,8 +676,9 @@ def remaining_life(
         answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
         answer["basis"] = {**det_basis, **post.basis()}
         answer.update(post.flags())
-    state.answers.put(key, answer)
-    return answer
+    entry = (answer, None if post is None else post.posterior.remaining_quantiles)
+    state.answers.put(key, entry)
+    return entry
 
 
 def _posterior(
@@ -1174,6 +1202,16 @@ def fleet(
                 },
             }
         )
+    # p05/p50/p95 as the due list gives them: the fleet Monte Carlo, or a
+    # measured valve's own posterior answer (memoised per fleet state)
+    from app.services import due
+
+    spread = due.ranking_quantiles(state, scenario)
+    for e in entries:
+        q = spread.get(e["valve_id"])
+        e["measurements"] = 0 if q is None else q["measurements"]
+        for name in ("p05", "p50", "p95"):
+            e[f"remaining_flight_cycles_{name}"] = None if q is None else q[name]
     entries.sort(key=lambda e: (e["remaining_flight_cycles"], e["valve_id"]))
     if below_flight_cycles is not None:
         entries = [
