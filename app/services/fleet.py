@@ -22,13 +22,15 @@ at the removal count: failure-time data.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.core.errors import AppError
 from app.models import Installation, Valve
 from app.services import life, population
 from app.services import measurements as measurement_service
@@ -95,15 +97,31 @@ def _engine_measurement(r: Any) -> EngineMeasurement:
 
 
 def valve_evidence(
-    state: ServiceState, session: Session, valve_id: str
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    extra: Sequence[measurement_service.Stored] = (),
 ) -> tuple[FactorEvidence | None, bool, bool]:
     """A valve's evidence and whether it was removed for cause / confirmed failed.
+
+    ``extra``: readings not stored yet (a batch's, before its write
+    transaction), counted with the stored ones (a stored id wins).
 
     Returns
     -------
     tuple
         ``(evidence or None, removed_for_cause, confirmed_failure)``.
     """
+    return _valve_evidence(state, session, valve_id, extra)[1:]
+
+
+def _valve_evidence(
+    state: ServiceState,
+    session: Session,
+    valve_id: str,
+    extra: Sequence[measurement_service.Stored] = (),
+) -> tuple[int, FactorEvidence | None, bool, bool]:
+    """:func:`valve_evidence` with the valve's revision it was computed at."""
     conn = session.connection()
     valve = life.read_valve(conn, valve_id)
     removals = conn.execute(
@@ -118,7 +136,7 @@ def valve_evidence(
     cause = any(bool(r.removed_for_cause) for r in removals)
     failed = any(bool(r.confirmed_failure) for r in removals)
     # its measurements and its shop visits' as-found clearances, none voided
-    stored = measurement_service.load(conn, valve_id)
+    stored = measurement_service.load(conn, valve_id, extra)
     readings = [_engine_measurement(r) for r in stored if r.in_model_range]
     readings += [
         EngineMeasurement(
@@ -130,8 +148,9 @@ def valve_evidence(
         for r in removals
         if r.confirmed_failure
     ]
+    revision = int(valve.revision)
     if not readings:
-        return None, cause, failed
+        return revision, None, cause, failed
     records = life._load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
     type_initial = vt.pilot.initial_clearance / MICROMETRE
@@ -172,10 +191,62 @@ def valve_evidence(
             continue  # a stretch the engine cannot take adds nothing
         if post.evidence is not None:
             parts.append(post.evidence)
-    return combine(parts), cause, failed
+    return revision, combine(parts), cause, failed
 
 
-def refresh(state: ServiceState, session: Session, valve_ids: Iterable[str]) -> None:
+@dataclass(frozen=True, slots=True)
+class Precomputed:
+    """A valve's evidence computed before a write, from its stored state at
+    ``revision`` and the write's new readings ``readings`` (ids)."""
+
+    revision: int
+    readings: frozenset[str]
+    evidence: FactorEvidence | None
+    removed_for_cause: bool
+    confirmed_failure: bool
+
+
+def precompute(
+    state: ServiceState, new: dict[str, list[measurement_service.Stored]]
+) -> dict[str, Precomputed]:
+    """The evidence each valve of a batch will have once the batch is stored,
+    computed before its write transaction (no write lock held), one short
+    read per valve.
+
+    Parameters
+    ----------
+    state : ServiceState
+        The service state.
+    new : dict
+        Per valve id, the batch's readings of that valve (stored ones among them
+        count once).
+
+    Returns
+    -------
+    dict
+        Per valve id whose evidence could be computed: :class:`Precomputed`.
+        :func:`refresh` uses it only if the valve's revision is still
+        ``revision`` inside the write (else it recomputes there), so the stored
+        evidence is always that of the committed measurements.
+    """
+    out: dict[str, Precomputed] = {}
+    for vid in sorted(new):
+        try:
+            with state.db.read() as session:
+                rev, ev, cause, failed = _valve_evidence(state, session, vid, new[vid])
+        except AppError:
+            continue  # unknown valve, type not ready...: the write decides
+        ids = frozenset(r.measurement_id for r in new[vid])
+        out[vid] = Precomputed(rev, ids, ev, cause, failed)
+    return out
+
+
+def refresh(
+    state: ServiceState,
+    session: Session,
+    valve_ids: Iterable[str],
+    ready: dict[str, Precomputed] | None = None,
+) -> None:
     """Recompute the valves' evidence and refit their types (caller's transaction).
 
     Parameters
@@ -186,8 +257,13 @@ def refresh(state: ServiceState, session: Session, valve_ids: Iterable[str]) -> 
         The write session, in its transaction.
     valve_ids : iterable of str
         The valves whose measurements or removals changed.
+    ready : dict, optional
+        Evidence computed before the transaction (:func:`precompute`) that the
+        caller checked against the locked rows (:func:`still_valid`): stored as
+        it is; every other valve is computed here.
     """
     types: set[str] = set()
+    ready = ready or {}
     for vid in sorted(set(valve_ids)):
         vtype = session.execute(
             select(Valve.__table__.c.valve_type).where(
@@ -196,13 +272,38 @@ def refresh(state: ServiceState, session: Session, valve_ids: Iterable[str]) -> 
         ).scalar_one_or_none()
         if vtype is None:
             continue
-        ev, cause, failed = valve_evidence(state, session, vid)
+        pre = ready.get(vid)
+        if pre is None:
+            ev, cause, failed = valve_evidence(state, session, vid)
+        else:
+            ev, cause, failed = (
+                pre.evidence,
+                pre.removed_for_cause,
+                pre.confirmed_failure,
+            )
         population.store_evidence(
             session, vid, vtype, ev, removed_for_cause=cause, confirmed_failure=failed
         )
         types.add(vtype)
     for t in sorted(types):
         population.refit(session, t)
+
+
+def still_valid(
+    precomputed: dict[str, Precomputed],
+    revisions: dict[str, int],
+    readings: dict[str, frozenset[str]],
+) -> dict[str, Precomputed]:
+    """The precomputed evidence that stands inside the write: the valve's
+    revision under the write lock (before the write raises it) is the one it was
+    computed at, and the write's readings of the valve are the ones it counted.
+    Any other change in between (a sample, a void, a concurrent batch) raised
+    the revision, so that valve is recomputed under the lock."""
+    return {
+        vid: pre
+        for vid, pre in precomputed.items()
+        if revisions.get(vid) == pre.revision and readings.get(vid) == pre.readings
+    }
 
 
 def refresh_committed(state: ServiceState, valve_ids: Iterable[str]) -> None:

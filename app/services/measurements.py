@@ -161,6 +161,19 @@ class Prepared:
             self.supply_pressure_mpa,
         )
 
+    def stored(self) -> Stored:
+        """The reading as the posterior and the evidence use it."""
+        return Stored(
+            self.measurement_id,
+            self.kind,
+            float(self.value),
+            float(self.sigma),
+            int(self.flight_cycles),
+            self.current_ma,
+            self.supply_pressure_mpa,
+            bool(self.in_model_range),
+        )
+
     def row(self, now: datetime, author: str | None) -> dict[str, Any]:
         """Column values for the insert."""
         return {
@@ -435,9 +448,19 @@ def ingest(
             raise _unknown_valve(p)
         vt = state.types.resolve(None, found)
         _check_against_table(p, table_of(state, found, vt))
+    # fleet learning: each valve's evidence with these readings, computed
+    # before the write transaction (no write lock held while the posteriors
+    # run); the write stores it with the readings, or recomputes a valve that
+    # changed in between (app.services.fleet imports this module)
+    from app.services import fleet
+
+    by_valve: dict[str, list[Stored]] = {}
+    for p in unique:
+        by_valve.setdefault(p.valve_id, []).append(p.stored())
+    ready = fleet.precompute(state, by_valve)
     for attempt in range(3):
         try:
-            created = _store(state, unique, who)
+            created = _store(state, unique, who, ready)
             break
         except IntegrityError:
             # a concurrent writer stored one of these ids first (PostgreSQL);
@@ -456,7 +479,14 @@ def _unknown_valve(p: Prepared) -> ValveNotFound:
     )
 
 
-def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
+def _store(
+    state: ServiceState,
+    items: list[Prepared],
+    who: Who | None,
+    precomputed: dict[str, Any],
+) -> int:
+    from app.services import fleet
+
     with state.db.write() as session, session.begin():
         valves: dict[str, Valve] = {}
         ids = sorted({p.valve_id for p in items})
@@ -468,6 +498,16 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
                 .with_for_update()
             )
             valves.update((v.valve_id, v) for v in session.scalars(query))
+        batch: dict[str, set[str]] = {}
+        for p in items:
+            batch.setdefault(p.valve_id, set()).add(p.measurement_id)
+        batch_ids = {vid: frozenset(ms) for vid, ms in batch.items()}
+        # the revisions under the lock, before this write raises them
+        ready = fleet.still_valid(
+            precomputed,
+            {vid: int(v.revision) for vid, v in valves.items()},
+            batch_ids,
+        )
         last: dict[str, int] = {}
         for chunk in records.chunks(ids):
             for vid, count in session.execute(
@@ -559,11 +599,10 @@ def _store(state: ServiceState, items: list[Prepared], who: Who | None) -> int:
             )
         touched = sorted({p.valve_id for p in new})
         records.touch_valves(session, touched, now)
-        # fleet learning: the valves' evidence and their types' refit, in this
-        # transaction (app.services.fleet imports this module)
-        from app.services import fleet
-
-        fleet.refresh(state, session, touched)
+        # fleet learning: the valves' evidence (computed before, or here for a
+        # valve that changed since) and their types' refit, committed with the
+        # readings: no crash can leave a reading without its evidence
+        fleet.refresh(state, session, touched, ready)
         return len(new)
 
 
@@ -716,9 +755,12 @@ class Stored:
     in_model_range: bool
 
 
-def load(conn: Connection, valve_id: str) -> list[Stored]:
+def load(conn: Connection, valve_id: str, extra: Sequence[Stored] = ()) -> list[Stored]:
     """A valve's readings that weigh its answers: its measurements and its shop
-    visits' as-found clearances, none voided (two indexed reads)."""
+    visits' as-found clearances, none voided (two indexed reads).
+
+    ``extra``: measurements not stored yet (a batch's, before its write), in
+    the order they will have once stored (a stored id wins)."""
     out = [
         Stored(
             r.measurement_id,
@@ -732,6 +774,10 @@ def load(conn: Connection, valve_id: str) -> list[Stored]:
         )
         for r in conn.execute(_OWN, {"valve_id": valve_id})
     ]
+    if extra:
+        known = {r.measurement_id for r in out}
+        out += [r for r in extra if r.measurement_id not in known]
+        out.sort(key=lambda r: (r.flight_cycles, r.measurement_id))
     out += [
         Stored(
             r.visit_id + AS_FOUND,

@@ -73,13 +73,15 @@ def test_a_measured_valve_is_ranked_and_listed_on_its_own_posterior(
         for q in names:
             key = f"remaining_flight_cycles_{q}"
             assert row[key] == own[key], (basis, q)
-        assert row["planning_remaining_flight_cycles"] == own[
-            f"remaining_flight_cycles_{basis}"
-        ]
+        assert (
+            row["planning_remaining_flight_cycles"]
+            == own[f"remaining_flight_cycles_{basis}"]
+        )
         assert row["as_of_flight_cycles"] == own["as_of_flight_cycles"] == 4000
-        assert row["predicted_failure_flight_cycles"] == 4000 + row[
-            "planning_remaining_flight_cycles"
-        ]
+        assert (
+            row["predicted_failure_flight_cycles"]
+            == 4000 + row["planning_remaining_flight_cycles"]
+        )
     # the deterministic fields stay the oil-only answer's, as in its own answer
     row = _row(_get(client, due_all), "M-1")
     assert row["remaining_flight_cycles"] == own["remaining_flight_cycles"]
