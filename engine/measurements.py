@@ -40,8 +40,10 @@ import numpy.typing as npt
 from scipy.stats import norm, qmc
 
 from engine import static_characteristic
+from engine.duty import wear_path
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, pulse_metrics, static_metrics
+from engine.model import Gaps
 from engine.orifice import orifice_flow
 from engine.parameters import (
     PARAMETER_RANGES,
@@ -222,11 +224,12 @@ class _Reading:
 
 def _read(
     valve: ValveType,
-    clearance: float,
+    clearance: float | Gaps,
     currents_ma: Sequence[float],
     supplies_mpa: Sequence[float],
 ) -> _Reading:
-    """Every observable of one unit at one clearance (model.md, measurements)."""
+    """Every observable of one unit at one clearance, or at both nozzle gaps
+    (model.md, measurements)."""
     rated = valve.supply.rated_current
     cur = np.linspace(0.0, rated, 601)
     sc = static_characteristic(valve, cur, clearance=clearance)
@@ -254,7 +257,7 @@ def _read(
 
 def measure_unit(
     valve: ValveType,
-    clearance: float,
+    clearance: float | Gaps,
     kind: str,
     *,
     current_ma: float | None = None,
@@ -266,8 +269,9 @@ def measure_unit(
     ----------
     valve : ValveType
         The unit (a type, or a perturbed unit of it).
-    clearance : float
-        Its present zero-position clearance. [m]
+    clearance : float or tuple of float
+        Its present zero-position clearance, or both nozzle gaps (a per-nozzle
+        type's; ``clearance_um`` is then their mean). [m]
     kind : str
         One of :data:`KINDS`.
     current_ma : float or None, optional
@@ -286,7 +290,7 @@ def measure_unit(
         On an unknown kind or a missing condition.
     """
     if kind == "clearance_um":
-        return clearance / MICROMETRE
+        return float(np.mean(clearance)) / MICROMETRE
     if kind == "brake_pressure_mpa" and current_ma is None:
         raise InputRangeError("current_ma", None, "a current for brake_pressure_mpa")
     if kind not in KINDS:
@@ -323,23 +327,29 @@ def measure_unit(
     return math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
 
 
-def _quiescent(valve: ValveType, clearance: float, supply_mpa: float) -> float:
+def _quiescent(valve: ValveType, clearance: float | Gaps, supply_mpa: float) -> float:
     """Pilot-stage flow at null current, in L/min.
 
     Both fixed orifices at the blocked-load nozzle pressures of the centred
-    flapper, :math:`P_{1,2} = P_r + (P_h - P_r) C_j^2A_j^2/(C_j^2A_j^2 +
-    (C_p \\pi d_N x_{d0})^2)` (model.md sec 2.1; what
-    ``engine.dynamics.settled_state`` gives at 0 mA).
+    flapper, :math:`P_{j} = P_r + (P_h - P_r) C_j^2A_j^2/(C_j^2A_j^2 +
+    (C_p \\pi d_N x_{d0j})^2)` (model.md sec 2.1; what
+    ``engine.dynamics.settled_state`` gives at 0 mA with equal gaps), each
+    nozzle at its own gap.
     """
     pilot = valve.pilot
     ph = supply_mpa * MEGAPASCAL
     pr = valve.supply.return_pressure
     cj2 = pilot.fixed_orifice_conductance**2
     curtain = pilot.nozzle_discharge_coefficient * math.pi * pilot.nozzle_diameter
-    p1 = pr + (ph - pr) * cj2 / (cj2 + (curtain * clearance) ** 2)
-    q = 2.0 * float(
-        orifice_flow(pilot.fixed_orifice_conductance, ph - p1, valve.oil.density)
+    gaps: Gaps = (
+        (clearance, clearance) if isinstance(clearance, int | float) else clearance
     )
+    q = 0.0
+    for gap in gaps:
+        pj = pr + (ph - pr) * cj2 / (cj2 + (curtain * gap) ** 2)
+        q += float(
+            orifice_flow(pilot.fixed_orifice_conductance, ph - pj, valve.oil.density)
+        )
     return q / _LPM
 
 
@@ -802,9 +812,15 @@ def measurement_table(
     currents = tuple(float(c) for c in currents_ma)
     tol = _tolerances(valve, tolerance)
     units = unit_parameter_draws(valve, n_unit, tolerance=tol.relative, seed=seed)
+    # a per-nozzle type's grid is its mean gap, both gaps on the type's wear
+    # path from the initial clearance (as its threshold and every answer)
+    path = wear_path(valve)
+    at: list[float | Gaps] = [
+        float(x) if path is None else path[0](float(x)) for x in grid
+    ]
     rows = []  # per valve (nominal first): readings per grid point
     for v in (valve, *units):
-        rows.append([_read(v, float(x), currents, supplies) for x in grid])
+        rows.append([_read(v, x, currents, supplies) for x in at])
     nominal_threshold = cached_failure_threshold(valve).clearance
     unit_thresholds = [fast_threshold(u)[0] for u in units]
 
