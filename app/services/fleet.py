@@ -314,3 +314,24 @@ def refresh_committed(state: ServiceState, valve_ids: Iterable[str]) -> None:
         return
     with state.db.write() as session, session.begin():
         refresh(state, session, ids)
+
+
+def refresh_after_void(state: ServiceState, model: Any, record_id: str) -> None:
+    """After a committed void of a record that informs the fleet (a
+    measurement, a shop visit's as-found clearance): its valve's evidence
+    without it and its type's refit (:func:`refresh_committed`).
+
+    Parameters
+    ----------
+    state : ServiceState
+        The service state.
+    model : type
+        The record's ORM class (its rows carry ``valve_id``).
+    record_id : str
+        Its primary key.
+    """
+    with state.db.read() as session:
+        row = session.get(model, record_id)
+        valve_id = None if row is None else row.valve_id
+    if valve_id is not None:
+        refresh_committed(state, [valve_id])

@@ -625,24 +625,6 @@ VOID = voids.VoidKind(
 it posted)."""
 
 
-def void(
-    state: ServiceState, measurement_id: str, reason: str, who: Any
-) -> tuple[dict[str, Any], bool]:
-    """``POST /measurements/{id}/void``: kept, listed with its reason, excluded
-    from every answer; the valve's factor evidence and its type's population
-    are refitted without it."""
-    out = voids.void(state.db, VOID, measurement_id, reason, who)
-    if out[1]:
-        from app.services import fleet
-
-        with state.db.read() as session:
-            row = session.get(Measurement, measurement_id)
-            valve_id = None if row is None else row.valve_id
-        if valve_id is not None:
-            fleet.refresh_committed(state, [valve_id])
-    return out
-
-
 # ---------------------------------------------------------------------- reading
 def public(m: Measurement) -> dict[str, Any]:
     """The API view of a stored measurement."""

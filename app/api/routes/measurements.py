@@ -8,7 +8,9 @@ from fastapi import APIRouter, Depends, Path, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import StateDep, require, roles_doc
+from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
+from app.models import Measurement
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.measurement import (
@@ -18,7 +20,7 @@ from app.schemas.measurement import (
     MeasurementPublic,
     MeasurementsPublic,
 )
-from app.schemas.records import VoidRequest, VoidResult
+from app.services import fleet
 from app.services import measurements as service
 
 router = APIRouter(tags=["measurements"])
@@ -130,26 +132,30 @@ async def add_batch(
     return {"created": created, "unchanged": unchanged, "out_of_model_range": flagged}
 
 
-@router.post(
+def _measurement_voided(state: Any, measurement_id: str) -> None:
+    """The valve's factor evidence and its type's population without it."""
+    fleet.refresh_after_void(state, Measurement, measurement_id)
+
+
+_void_route(
     "/measurements/{measurement_id}/void",
-    response_model=VoidResult,
-    status_code=201,
+    service.VOID,
+    Path(
+        alias="measurement_id",
+        min_length=1,
+        max_length=128,
+        pattern=ID_PATTERN,
+        description="Measurement id.",
+    ),
+    ("shop", "records"),
+    name="void_measurement",
     summary="Void a measurement (kept, excluded from every answer)",
+    doc="'shop' voids any measurement; a 'records' key the ones it posted.",
+    after=_measurement_voided,
+    on=router,
     openapi_extra=ROLES,
-    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+    errors=WRITE_ERRORS,
 )
-def void_measurement(
-    body: VoidRequest,
-    state: StateDep,
-    response: Response,
-    measurement_id: str = MeasurementId,
-    who: Any = MeasurementActor,
-) -> Any:
-    """'shop' voids any measurement; a 'records' key the ones it posted."""
-    data, created = service.void(state, measurement_id, body.reason, who)
-    if not created:
-        response.status_code = 200
-    return data
 
 
 # Models of hand-parsed bodies, for the OpenAPI components.

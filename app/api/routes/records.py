@@ -305,11 +305,16 @@ def _void_route(
     doc: str,
     id_type: type = str,
     after: Callable[[Any, str], None] | None = None,
+    on: APIRouter = router,
+    openapi_extra: dict[str, Any] | None = None,
+    errors: dict[int | str, dict[str, Any]] = WRITE_ERRORS,
 ) -> None:
     """Register ``POST <path>`` voiding a record of ``kind``: every record kind's
     void takes a reason, answers 201 (200 for an identical re-send) and needs
     one of ``roles``; only what differs is given here (``after(state,
-    record_id)``: what follows a void once it is committed)."""
+    record_id)``: what follows a void once it is committed; ``on``: the router,
+    another module's for its own record kind; ``openapi_extra``: default the
+    roles; ``errors``: the documented error responses)."""
 
     def endpoint(
         body: VoidRequest,
@@ -328,7 +333,7 @@ def _void_route(
     endpoint.__annotations__.update(
         who=Annotated[Actor, Depends(require(*roles))], record_id=id_type
     )
-    router.add_api_route(
+    on.add_api_route(
         path,
         endpoint,
         methods=["POST"],
@@ -336,19 +341,14 @@ def _void_route(
         response_model=VoidResult,
         status_code=201,
         summary=summary,
-        openapi_extra=roles_doc(*roles),
-        responses={200: {"description": "Already voided with that reason."}}
-        | WRITE_ERRORS,
+        openapi_extra=roles_doc(*roles) if openapi_extra is None else openapi_extra,
+        responses={200: {"description": "Already voided with that reason."}} | errors,
     )
 
 
 def _visit_voided(state: Any, visit_id: str) -> None:
     """A voided visit's as-found clearance no longer informs the fleet."""
-    with state.db.read() as session:
-        visit = session.get(ShopVisit, visit_id)
-        valve_id = None if visit is None else visit.valve_id
-    if valve_id is not None:
-        fleet.refresh_committed(state, [valve_id])
+    fleet.refresh_after_void(state, ShopVisit, visit_id)
 
 
 _void_route(
