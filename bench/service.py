@@ -330,8 +330,12 @@ def fetch(url: str, accept: str = "application/json") -> tuple[int, bytes, float
         return r.status, body, time.perf_counter() - t0
 
 
-def due_list_bench(base: str, n_valves: int, n_aircraft: int) -> list:
-    """Seed the fleet over HTTP, then time GET /fleet/due cold and memoised."""
+def due_list_bench(
+    base: str, n_valves: int, n_aircraft: int, n_measured: int = 0
+) -> list:
+    """Seed the fleet over HTTP, then time GET /fleet/due cold and memoised;
+    with ``n_measured``, again once that many valves have a teardown clearance
+    (their rows are then their own posteriors)."""
     from concurrent.futures import ThreadPoolExecutor
 
     t0 = time.perf_counter()
@@ -388,11 +392,61 @@ def due_list_bench(base: str, n_valves: int, n_aircraft: int) -> list:
         f"  CSV ({len(csv_body) / 1e6:.1f} MB): first {csv_first * 1e3:.0f} ms, "
         f"memoised {csv_warm * 1e3:.0f} ms"
     )
-    return [
+    checks = [
         (f"due list cold {cold:.2f} s <= 5 s", cold <= 5.0),
         (f"due list memoised {warm:.2f} s <= 1 s", warm <= 1.0),
         (f"due list CSV memoised {csv_warm:.2f} s <= 1 s", csv_warm <= 1.0),
     ]
+    if n_measured:
+        step = max(n_valves // n_measured, 1)
+        chosen = list(range(0, n_valves, step))[:n_measured]
+        batch = [
+            {
+                "measurement_id": f"FM-{i:05d}",
+                "valve_id": f"FV-{i:05d}",
+                "kind": "clearance_um",
+                "value": 52.0 + 0.01 * (i % 200),
+                "flight_cycles": 3000 + (i % n_aircraft) % 900,
+                "measured_at": "2026-08-05T10:00:00Z",
+                "source": "inspection",
+            }
+            for i in chosen
+        ]
+        t0 = time.perf_counter()
+        status, body = request(
+            "POST", f"{base}/measurements/batch", {"measurements": batch}
+        )
+        assert status == 201, body
+        posted = time.perf_counter() - t0
+        status, body, m_cold = fetch(url)
+        assert status == 200, body[:500]
+        n_rows = json.loads(body)["count"]
+        status, _, m_warm = fetch(url)
+        # one more reading refits the type: every measured valve's posterior anew
+        one = dict(batch[0], measurement_id="FM-extra", value=batch[0]["value"] + 0.5)
+        status, body = request(
+            "POST", f"{base}/measurements/batch", {"measurements": [one]}
+        )
+        assert status == 201, body
+        status, body, m_again = fetch(url)
+        assert status == 200, body[:500]
+        print(
+            f"  {len(batch)} valves measured (one teardown each, batch posted in "
+            f"{posted:.1f} s): GET /fleet/due ({n_rows} rows) cold {m_cold:.2f} s, "
+            f"memoised {m_warm * 1e3:.0f} ms; after one more reading (the type "
+            f"refitted) {m_again:.2f} s"
+        )
+        checks += [
+            (
+                f"due list with {len(batch)} measured, cold {m_cold:.2f} s <= 5 s",
+                m_cold <= 5.0,
+            ),
+            (
+                f"due list with {len(batch)} measured, memoised {m_warm:.2f} s <= 1 s",
+                m_warm <= 1.0,
+            ),
+        ]
+    return checks
 
 
 def main() -> int:
@@ -406,6 +460,12 @@ def main() -> int:
     )
     parser.add_argument("--due-valves", type=int, default=10_000)
     parser.add_argument("--due-aircraft", type=int, default=2_000)
+    parser.add_argument(
+        "--due-measured",
+        type=int,
+        default=0,
+        help="Then give this many valves a teardown clearance and time again.",
+    )
     parser.add_argument(
         "--due-only", action="store_true", help="Only the due-list part."
     )
@@ -454,7 +514,9 @@ def main() -> int:
             time.sleep(0.2)
         watcher.start()
         if args.due_only:
-            checks = due_list_bench(base, args.due_valves, args.due_aircraft)
+            checks = due_list_bench(
+                base, args.due_valves, args.due_aircraft, args.due_measured
+            )
             print("\ntargets:")
             for text, ok in checks:
                 print(f"  [{'ok' if ok else 'MISS'}] {text}")
