@@ -316,22 +316,19 @@ def refresh_committed(state: ServiceState, valve_ids: Iterable[str]) -> None:
         refresh(state, session, ids)
 
 
-def refresh_after_void(state: ServiceState, model: Any, record_id: str) -> None:
-    """After a committed void of a record that informs the fleet (a
-    measurement, a shop visit's as-found clearance): its valve's evidence
-    without it and its type's refit (:func:`refresh_committed`).
+def refresh_after_void(state: ServiceState, session: Session, row: Any) -> None:
+    """In a void's write transaction: the voided record's valve's evidence
+    without it and its type's refit (a measurement, a shop visit: its as-found
+    clearance and its restart of the wear), committed with the void, so no
+    crash can leave the evidence counting a voided reading.
 
     Parameters
     ----------
     state : ServiceState
         The service state.
-    model : type
-        The record's ORM class (its rows carry ``valve_id``).
-    record_id : str
-        Its primary key.
+    session : Session
+        The void's write session, the void flushed.
+    row : object
+        The voided record (it carries ``valve_id``).
     """
-    with state.db.read() as session:
-        row = session.get(model, record_id)
-        valve_id = None if row is None else row.valve_id
-    if valve_id is not None:
-        refresh_committed(state, [valve_id])
+    refresh(state, session, [row.valve_id])

@@ -84,9 +84,17 @@ def public(kind: VoidKind, record_id: str, row: Any) -> dict[str, Any]:
 
 
 def void(
-    db: Database, kind: VoidKind, record_id: str, reason: str, who: Any
+    db: Database,
+    kind: VoidKind,
+    record_id: str,
+    reason: str,
+    who: Any,
+    then: Callable[[Session, Any], None] | None = None,
 ) -> tuple[dict[str, Any], bool]:
-    """Void one record of ``kind``; returns (the voided record, created)."""
+    """Void one record of ``kind``; returns (the voided record, created).
+
+    ``then(session, row)``: what follows the void in its transaction (the
+    fleet's refit of the valve's evidence), after the void is flushed."""
     with db.write() as session, session.begin():
         row = kind.find(session, record_id)
         if row is None:
@@ -113,6 +121,8 @@ def void(
             changes={"reason": reason, **changes},
         )
         session.flush()
+        if then is not None:
+            then(session, row)
         return public(kind, record_id, row), True
 
 

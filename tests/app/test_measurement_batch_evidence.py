@@ -148,3 +148,29 @@ def test_a_refused_batch_stores_neither_readings_nor_evidence(client: Any) -> No
     assert _stored_evidence(state) == before
     with state.db.read() as session:
         assert session.query(Measurement).count() == 1  # TD-0 only
+
+
+def test_a_void_and_its_refit_commit_together(
+    make_client: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    client = make_client(raise_server_exceptions=False)
+    _fleet(client)
+    state = client.app.state.service
+    r = client.post("/measurements/batch", json={"measurements": _batch()})
+    assert r.status_code == 201, r.text
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise RuntimeError("storage fault during the refit")
+
+    monkeypatch.setattr(population, "refit", broken)
+    r = client.post("/measurements/E-1-TD/void", json={"reason": "wrong valve"})
+    assert r.status_code == 500
+    monkeypatch.undo()
+    with state.db.read() as session:
+        assert session.get(Measurement, "E-1-TD").voided_at is None  # rolled back
+    assert _stored_evidence(state)["E-1"][1] == 4
+    r = client.post("/measurements/E-1-TD/void", json={"reason": "wrong valve"})
+    assert r.status_code == 201, r.text
+    stored = _stored_evidence(state)
+    assert stored["E-1"][1] == 3
+    assert stored == _recomputed(state)

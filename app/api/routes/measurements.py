@@ -10,7 +10,6 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import StateDep, require, roles_doc
 from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
-from app.models import Measurement
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.measurement import (
@@ -20,7 +19,6 @@ from app.schemas.measurement import (
     MeasurementPublic,
     MeasurementsPublic,
 )
-from app.services import fleet
 from app.services import measurements as service
 
 router = APIRouter(tags=["measurements"])
@@ -132,11 +130,6 @@ async def add_batch(
     return {"created": created, "unchanged": unchanged, "out_of_model_range": flagged}
 
 
-def _measurement_voided(state: Any, measurement_id: str) -> None:
-    """The valve's factor evidence and its type's population without it."""
-    fleet.refresh_after_void(state, Measurement, measurement_id)
-
-
 _void_route(
     "/measurements/{measurement_id}/void",
     service.VOID,
@@ -151,7 +144,7 @@ _void_route(
     name="void_measurement",
     summary="Void a measurement (kept, excluded from every answer)",
     doc="'shop' voids any measurement; a 'records' key the ones it posted.",
-    after=_measurement_voided,
+    refit=True,
     on=router,
     openapi_extra=ROLES,
     errors=WRITE_ERRORS,

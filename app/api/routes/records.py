@@ -3,7 +3,6 @@ fluid events, voids, a valve's history and the audit trail."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
@@ -27,7 +26,6 @@ from app.core.errors import (
     UnsupportedMediaType,
     field_error,
 )
-from app.models import ShopVisit
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.records import (
@@ -304,15 +302,17 @@ def _void_route(
     summary: str,
     doc: str,
     id_type: type = str,
-    after: Callable[[Any, str], None] | None = None,
+    refit: bool = False,
     on: APIRouter = router,
     openapi_extra: dict[str, Any] | None = None,
     errors: dict[int | str, dict[str, Any]] = WRITE_ERRORS,
 ) -> None:
     """Register ``POST <path>`` voiding a record of ``kind``: every record kind's
     void takes a reason, answers 201 (200 for an identical re-send) and needs
-    one of ``roles``; only what differs is given here (``after(state,
-    record_id)``: what follows a void once it is committed; ``on``: the router,
+    one of ``roles``; only what differs is given here (``refit``: the record
+    informs the fleet, so the void refits its valve's evidence and its type in
+    its own transaction, :func:`app.services.fleet.refresh_after_void`; ``on``:
+    the router,
     another module's for its own record kind; ``openapi_extra``: default the
     roles; ``errors``: the documented error responses)."""
 
@@ -323,9 +323,15 @@ def _void_route(
         who: Actor,
         record_id: str = id_param,
     ) -> Any:
-        data, created = voids.void(state.db, kind, str(record_id), body.reason, who)
-        if created and after is not None:
-            after(state, str(record_id))
+        then = None
+        if refit:
+
+            def then(session: Any, row: Any) -> None:
+                fleet.refresh_after_void(state, session, row)
+
+        data, created = voids.void(
+            state.db, kind, str(record_id), body.reason, who, then
+        )
         _status(response, created)
         return data
 
@@ -346,11 +352,6 @@ def _void_route(
     )
 
 
-def _visit_voided(state: Any, visit_id: str) -> None:
-    """A voided visit's as-found clearance no longer informs the fleet."""
-    fleet.refresh_after_void(state, ShopVisit, visit_id)
-
-
 _void_route(
     "/oil-samples/{sample_id}/void",
     voids.SAMPLE,
@@ -368,7 +369,7 @@ _void_route(
     name="void_visit",
     summary="Void a shop visit",
     doc="Needs the 'shop' role.",
-    after=_visit_voided,
+    refit=True,  # its as-found clearance, its restart of the wear
 )
 _void_route(
     "/fluid-events/{event_id}/void",
