@@ -328,17 +328,21 @@ def _own_answers(
     answer is oil only (no reading in its stretch or range, or a scenario the
     assimilation does not take) keeps the fleet's row."""
     out = {}
-    for j, v in enumerate(members):
-        if v.valve_id not in measured:
-            continue
-        try:
-            answer, grid = life.remaining_life_entry(
-                state, None, v.valve_id, scenario=scenario
-            )
-        except AppError:
-            continue  # its own answer fails: the fleet's row stands
-        if grid is not None:
-            out[j] = (answer, grid)
+    chosen = [(j, v) for j, v in enumerate(members) if v.valve_id in measured]
+    if not chosen:
+        return out
+    # one read session for all of them (a connection and a snapshot, not one
+    # per valve); each answer reads its valve, records and readings through it
+    with state.db.read() as session:
+        for j, v in chosen:
+            try:
+                answer, grid = life.remaining_life_entry(
+                    state, session, v.valve_id, scenario=scenario
+                )
+            except AppError:
+                continue  # its own answer fails: the fleet's row stands
+            if grid is not None:
+                out[j] = (answer, grid)
     return out
 
 
