@@ -2,12 +2,15 @@
 
 For every valve with samples: remaining flight cycles (deterministic and the
 fleet Monte Carlo's p05/p50/p95, :func:`engine.fleet.fleet_life_distribution`, one
-vectorised pass per valve type), the count at failure on the planning basis
-(p05 by default: plan on the cautious side), the date it is reached at the
-aircraft's utilisation (:mod:`app.services.utilisation`; until aircraft carry a
-counter history, from the dates and counts of the oil samples of the valves on the
-aircraft), and the probability of failure before a date. Rows are grouped by
-aircraft as work packages.
+vectorised pass per valve type; a valve whose own answer is weighed by its
+measurements takes that answer's p05/p50/p95 and its posterior's quantile grid,
+so its row is its own ``GET /valves/{id}/remaining-life``), the count at
+failure on the planning basis (p05 by default: plan on the cautious side), the
+date it is reached at the aircraft's utilisation
+(:mod:`app.services.utilisation`; until aircraft carry a counter history, from
+the dates and counts of the oil samples of the valves on the aircraft), and the
+probability of failure before a date. Rows are grouped by aircraft as work
+packages.
 
 The fleet's forecast is computed once per fleet state and scenario: the key is
 the number of valves and the sum of their revisions (every change to a valve or

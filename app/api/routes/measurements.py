@@ -25,9 +25,6 @@ router = APIRouter(tags=["measurements"])
 ValveId = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
 )
-MeasurementId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Measurement id."
-)
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422, 503)
 # 'shop' writes every source; 'records' BITE readings only (checked per item)
 MeasurementActor = Depends(require("shop", "records"))
