@@ -8,6 +8,7 @@ from fastapi import APIRouter, Depends, Path, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import StateDep, require, roles_doc
+from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
@@ -18,15 +19,11 @@ from app.schemas.measurement import (
     MeasurementPublic,
     MeasurementsPublic,
 )
-from app.schemas.records import VoidRequest, VoidResult
 from app.services import measurements as service
 
 router = APIRouter(tags=["measurements"])
 ValveId = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
-MeasurementId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Measurement id."
 )
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422, 503)
 # 'shop' writes every source; 'records' BITE readings only (checked per item)
@@ -130,26 +127,25 @@ async def add_batch(
     return {"created": created, "unchanged": unchanged, "out_of_model_range": flagged}
 
 
-@router.post(
+_void_route(
     "/measurements/{measurement_id}/void",
-    response_model=VoidResult,
-    status_code=201,
+    service.VOID,
+    Path(
+        alias="measurement_id",
+        min_length=1,
+        max_length=128,
+        pattern=ID_PATTERN,
+        description="Measurement id.",
+    ),
+    ("shop", "records"),
+    name="void_measurement",
     summary="Void a measurement (kept, excluded from every answer)",
+    doc="'shop' voids any measurement; a 'records' key the ones it posted.",
+    refit=True,
+    on=router,
     openapi_extra=ROLES,
-    responses={200: {"description": "Already voided with that reason."}} | WRITE_ERRORS,
+    errors=WRITE_ERRORS,
 )
-def void_measurement(
-    body: VoidRequest,
-    state: StateDep,
-    response: Response,
-    measurement_id: str = MeasurementId,
-    who: Any = MeasurementActor,
-) -> Any:
-    """'shop' voids any measurement; a 'records' key the ones it posted."""
-    data, created = service.void(state, measurement_id, body.reason, who)
-    if not created:
-        response.status_code = 200
-    return data
 
 
 # Models of hand-parsed bodies, for the OpenAPI components.
