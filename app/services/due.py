@@ -396,20 +396,41 @@ def _quantiles(
         }
     q["deterministic"] = 0 if failed else _whole(det.remaining_flight_cycles_exact[j])
     q["measurements"] = 0 if own is None else int(own["basis"]["measurements"])
+    if own is not None:  # its headline too (docs/model.md, a measured valve's)
+        q["deterministic"] = int(own["remaining_flight_cycles"])
     return q
 
 
-def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, int]]:
+HEADLINE = (
+    "clearance_um",
+    "remaining_flight_cycles",
+    "predicted_failure_flight_cycles",
+    "failed",
+)
+"""The deterministic fields a measured valve's row takes from its own answer."""
+
+
+def own_headline(g: _TypeForecast, j: int) -> dict[str, Any] | None:
+    """Row ``j``'s deterministic fields from its own answer when measurements
+    weigh it (the posterior medians), else None (the fleet forecast's)."""
+    own = g.own.get(j)
+    return None if own is None else {k: own[k] for k in HEADLINE}
+
+
+def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, Any]]:
     """Per valve of the memoised fleet forecast: remaining cycles p05/p50/p95
     and the measurements weighing them (0: the fleet Monte Carlo), as the due
-    list's rows give them (``GET /fleet/remaining-life`` adds them)."""
+    list's rows give them (``GET /fleet/remaining-life`` adds them), and a
+    measured valve's ``headline`` (:func:`own_headline`, None otherwise)."""
     fc = fleet_forecast(state, scenario)
-    out: dict[str, dict[str, int]] = {}
+    out: dict[str, dict[str, Any]] = {}
     for g in fc.groups:
         dist = g.dist
         p05, p50, p95 = dist.quantile(0.05), dist.quantile(0.5), dist.quantile(0.95)
         for j, i in enumerate(g.index):
-            out[fc.valves[i].valve_id] = _quantiles(g, j, p05, p50, p95)
+            q: dict[str, Any] = dict(_quantiles(g, j, p05, p50, p95))
+            q["headline"] = own_headline(g, j)
+            out[fc.valves[i].valve_id] = q
     return out
 
 
@@ -480,13 +501,19 @@ def due_list(
             if valve_type is not None and v.valve_type != valve_type:
                 continue
             failed = bool(det.failed[j])
+            clearance_um = float(det.clearance[j] / MICROMETRE)
             as_of = fc.as_of[v.valve_id]
             q = _quantiles(g, j, p05, p50, p95)
             det_left = q["deterministic"]
             planning = q[basis]
             if failed:
                 failure_at = _whole(det.failure_flight_cycles[j])
-            else:
+            head = own_headline(g, j)
+            if head is not None:  # a measured valve: its own answer's
+                failed, clearance_um = head["failed"], head["clearance_um"]
+                if failed:
+                    failure_at = head["predicted_failure_flight_cycles"]
+            if not failed:
                 failure_at = min(as_of + planning, _INT_CAP)
             u = fc.utilisation.get(_aircraft_key(v))
             off = fc.counter_offset.get(v.valve_id, 0)
@@ -514,7 +541,7 @@ def due_list(
                     "band": band,
                     "failed": failed,
                     "as_of_flight_cycles": as_of,
-                    "clearance_um": float(det.clearance[j] / MICROMETRE),
+                    "clearance_um": clearance_um,
                     "threshold_clearance_um": g.threshold_um,
                     "remaining_flight_cycles": det_left,
                     "remaining_flight_cycles_p05": q["p05"],

@@ -1293,6 +1293,8 @@ def fleet(
     spread = due.ranking_quantiles(state, scenario)
     for e in entries:
         q = spread.get(e["valve_id"])
+        if q is not None and q["headline"] is not None:
+            e.update(q["headline"])  # a measured valve's own deterministic fields
         e["measurements"] = 0 if q is None else q["measurements"]
         for name in ("p05", "p50", "p95"):
             e[f"remaining_flight_cycles_{name}"] = None if q is None else q[name]
