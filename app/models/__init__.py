@@ -6,6 +6,7 @@ from app.models.measurement import Measurement
 from app.models.oil_sample import OilSample
 from app.models.records import (
     Aircraft,
+    AircraftDutyTable,
     AircraftOilSample,
     AuditEvent,
     CounterReading,
@@ -18,6 +19,7 @@ from app.models.valve_type import ValveType
 
 __all__ = [
     "Aircraft",
+    "AircraftDutyTable",
     "AircraftOilSample",
     "AuditEvent",
     "Base",

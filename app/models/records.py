@@ -42,6 +42,27 @@ class Aircraft(Base):
     revision: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    # the aircraft's own duty (issue 11), {"segments": [{"name", "current_ma",
+    # "time_s"}]}; null: each valve's type's duty
+    duty: Mapped[dict[str, Any] | None] = mapped_column(
+        JSON(none_as_null=True), nullable=True
+    )
+
+
+class AircraftDutyTable(Base):
+    """Derived: a valve type's wear tables under an aircraft's duty.
+
+    ``key`` is the parameter key of the type with the duty (model version
+    included); ``data`` holds the depth-per-cycle table and, for a per-nozzle
+    type, the eq 24 threshold on that duty's wear path.
+    """
+
+    __tablename__ = "aircraft_duty_tables"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    type_id: Mapped[str] = mapped_column(String(128))
+    data: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
 class CounterReading(Base):

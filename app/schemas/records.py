@@ -17,6 +17,41 @@ ClearanceUm = Annotated[
 ]
 
 
+class DutySegmentIn(BaseModel):
+    """One segment of an aircraft's duty: a current held while pressurised."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: Annotated[
+        str, Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]+$")
+    ] = Field(description="What the segment is, e.g. 'landing braking'.")
+    current_ma: float = Field(
+        strict=False,
+        allow_inf_nan=False,
+        description="Coil current held, within the valve types' rated range. [mA]",
+    )
+    time_s: float = Field(
+        ge=0.0,
+        allow_inf_nan=False,
+        description="Pressurised time at that current per flight cycle. [s]",
+    )
+
+
+class AircraftDuty(BaseModel):
+    """An aircraft's duty per flight cycle (overrides its valves' type duty)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    segments: list[DutySegmentIn] = Field(
+        min_length=1,
+        max_length=16,
+        description=(
+            "Segments of pressurised time at a held current (names unique, at "
+            "least one with time > 0, at most 86400 s in all)."
+        ),
+    )
+
+
 class AircraftCreate(BaseModel):
     """An aircraft to register."""
 
@@ -32,6 +67,13 @@ class AircraftCreate(BaseModel):
     )
     flight_cycles: FlightCycles = Field(
         default=0, description="The aircraft's counter now. [flight cycles]"
+    )
+    duty: AircraftDuty | None = Field(
+        default=None,
+        description=(
+            "The aircraft's own duty per flight cycle (default: each valve's "
+            "type's duty); PUT /aircraft/{registration}/duty changes it."
+        ),
     )
 
 
@@ -86,6 +128,13 @@ class AircraftPublic(BaseModel):
     )
     installed_valves: list[dict[str, Any]] = Field(
         description="Valves installed now: {valve_id, position, system}."
+    )
+    duty: dict[str, Any] | None = Field(
+        default=None,
+        description=(
+            "The aircraft's own duty, {segments: [{name, current_ma, time_s}], "
+            "total_time_s}; null: each valve erodes at its type's duty."
+        ),
     )
     created_at: datetime
     updated_at: datetime

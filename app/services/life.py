@@ -30,8 +30,8 @@ from app.core.errors import (
 )
 from app.models import OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
+from app.services import aircraft_duty, valve_history
 from app.services import measurements as measurement_service
-from app.services import valve_history
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_history import History as _History
@@ -474,6 +474,121 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
     return vt, th, k
 
 
+def _aircraft_wear(
+    state: ServiceState,
+    vt: ValveType,
+    h: _History,
+    k: float,
+    th: float,
+    as_of: int,
+) -> aircraft_duty.ValveWear | None:
+    """The valve's wear inputs when an installation of it is on an aircraft with
+    its own duty (None otherwise: the type's duty, answers as before).
+
+    Each installation's stretch erodes at its aircraft's duty (the type's when
+    the aircraft has none), the rates taken at the stretch's install clearance;
+    the forecast runs at the duty of the aircraft holding the as-of count.
+    """
+    if not h.duties:
+        return None
+    type_id = h.valve.valve_type
+    x0_um = h.initial_clearance_um
+    type_depths = nozzle_depths(state, type_id, vt, x0_um) or (k, k)
+    starts = [d[0] for d in h.duties]
+    per: list[tuple[tuple[float, float], float]] = []
+    for _, registration, own in h.duties:
+        if own is None or registration is None:
+            per.append((type_depths, th))
+            continue
+        tables = aircraft_duty.tables(state, type_id, vt, own, registration)
+        depths = tables.table(_checked_install(tables.table.clearances, x0_um))
+        per.append((depths, th if tables.threshold_m is None else tables.threshold_m))
+    c = aircraft_duty.stretch_index(starts, as_of)
+    depths_c, th_c = per[c]
+    k_c = 0.5 * (depths_c[0] + depths_c[1])
+    involved = {j for j, _ in aircraft_duty.overlaps(h.install_cycles, as_of, starts)}
+    if not h.cycles or all(per[j][0] == depths_c for j in involved):
+        return aircraft_duty.ValveWear(k_c, 0.0, 0.0, None, depths_c, th_c, th_c - th)
+    # Moved between duties: the exposure of each stretch (level-6-equivalent
+    # cycles) from the ledger at the type's k, each row split over its stretches.
+    with api_fields(LIFE_FIELDS, ("query",)):
+        est = history.clearance_history(
+            vt,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            install_cycles=float(h.install_cycles),
+            initial_clearance=x0_um * MICROMETRE,
+            as_of_cycles=float(as_of),
+            depth_per_cycle=k,
+            sample_ids=h.ids,
+            level_steps=h.level_steps or None,
+        )
+    led = est.ledger
+    u = np.zeros(len(per))
+    scale = []
+    means = [0.5 * (d[0] + d[1]) for d, _ in per]
+    for a, b, e in zip(
+        np.asarray(led.from_flight_cycles, dtype=np.float64).tolist(),
+        np.asarray(led.to_flight_cycles, dtype=np.float64).tolist(),
+        np.asarray(led.erosion, dtype=np.float64).tolist(),
+        strict=True,
+    ):
+        row_k = 0.0
+        for j, f in aircraft_duty.overlaps(a, b, starts):
+            u[j] += e * f / k
+            row_k += f * means[j]
+        scale.append(row_k / k_c)
+    exposure = float(u.sum())
+    past_gaps = (
+        float(sum(u[j] * per[j][0][0] for j in range(len(per)))),
+        float(sum(u[j] * per[j][0][1] for j in range(len(per)))),
+    )
+    return aircraft_duty.ValveWear(
+        k_c,
+        float(np.dot(u, means)) - k_c * exposure,
+        exposure,
+        past_gaps,
+        depths_c,
+        th_c,
+        th_c - th,
+        np.asarray(scale, dtype=np.float64),
+    )
+
+
+def _on_duty(
+    h: _History, wear: aircraft_duty.ValveWear | None, factor: float
+) -> _History:
+    """The history the engine integrates: with a moved valve's past erosion
+    beyond its current duty's carried in a shifted start clearance (exact for
+    the deterministic answer; the Monte Carlo then spreads that part with the
+    factor of the current duty)."""
+    if wear is None or wear.excess_m == 0.0:
+        return h
+    return dataclasses.replace(
+        h,
+        initial_clearance_um=h.initial_clearance_um
+        + factor * wear.excess_m / MICROMETRE,
+    )
+
+
+def _gaps_on_duty(
+    state: ServiceState,
+    vt: ValveType,
+    h: _History,
+    wear: aircraft_duty.ValveWear | None,
+    factor: float,
+    clearance_um: float,
+) -> list[float] | None:
+    """``clearance_by_nozzle_um`` at a mean clearance, on the valve's path."""
+    if wear is None:
+        return clearance_by_nozzle_um(
+            state, h.valve.valve_type, vt, h.initial_clearance_um, clearance_um
+        )
+    if vt.wear.erosion != "per_nozzle":
+        return None
+    return wear.gaps_um(h.initial_clearance_um, clearance_um, factor)
+
+
 def monte_carlo_settings(
     state: ServiceState, type_id: str, vt: ValveType
 ) -> tuple[uncertainty.Uncertainty, ThresholdDistribution | None]:
@@ -502,8 +617,10 @@ def _distribution(
     th: float,
     k: float,
     erosion_sigma_ln: float | None = None,
+    threshold_shift: float = 0.0,
 ) -> uncertainty.LifeDistribution:
     settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
+    distribution = aircraft_duty.shifted(distribution, threshold_shift)
     if erosion_sigma_ln is not None:  # the type's fleet prior
         settings = dataclasses.replace(settings, erosion_sigma_ln=erosion_sigma_ln)
     with api_fields(LIFE_FIELDS, ("query",)):
@@ -593,11 +710,17 @@ def remaining_life(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    as_of = _as_of(h, at_flight_cycles)
+    wear = _aircraft_wear(state, vt, h, k, th, as_of)
+    if wear is not None:  # the aircraft's own duty (issue 11)
+        k, th = wear.depth_per_cycle, wear.threshold_m
+    shift = 0.0 if wear is None else wear.threshold_shift_m
     k_type = k  # the posterior's prior carries the fleet median itself
     fleet_prior = fleet_factor(valve)
+    factor = 1.0 if fleet_prior is None else fleet_prior[0]
     if fleet_prior is not None:
         k *= fleet_prior[0]
-    as_of = _as_of(h, at_flight_cycles)
+    h_own, h = h, _on_duty(h, wear, factor)
     dist = _distribution(
         state,
         vt,
@@ -607,8 +730,9 @@ def remaining_life(
         th,
         k,
         None if fleet_prior is None else fleet_prior[1],
+        shift,
     )
-    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve)
+    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve, shift)
     det = dist.deterministic
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
@@ -623,12 +747,8 @@ def remaining_life(
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
         "clearance_um": det.clearance / MICROMETRE,
-        "clearance_by_nozzle_um": clearance_by_nozzle_um(
-            state,
-            valve.valve_type,
-            vt,
-            h.initial_clearance_um,
-            det.clearance / MICROMETRE,
+        "clearance_by_nozzle_um": _gaps_on_duty(
+            state, vt, h_own, wear, factor, det.clearance / MICROMETRE
         ),
         "threshold_clearance_um": th / MICROMETRE,
         "remaining_flight_cycles": _cycles(remaining),
@@ -637,7 +757,7 @@ def remaining_life(
         "remaining_flight_cycles_p50": _cycles(dist.remaining_p50),
         "remaining_flight_cycles_p95": _cycles(dist.remaining_p95),
         "failed": bool(det.failed),
-        "health": float(det.health),
+        "health": _health(det.health, det.clearance, h_own, h, th),
         "scenario": scenario,
         "basis": {**det_basis, "prior": "default" if fleet_prior is None else "fleet"},
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
@@ -653,6 +773,20 @@ def remaining_life(
     return answer
 
 
+def _health(
+    engine_health: float, clearance: float, h_own: _History, h: _History, th: float
+) -> float:
+    """The health index from the valve's own start clearance (the engine's start
+    is shifted for a valve moved between duties)."""
+    if h is h_own:
+        return float(engine_health)
+    return float(
+        engine_threshold.health_index(
+            clearance, h_own.initial_clearance_um * MICROMETRE, th
+        )
+    )
+
+
 def _posterior(
     state: ServiceState,
     vt: ValveType,
@@ -663,6 +797,7 @@ def _posterior(
     th: float,
     k: float,
     valve: Any = None,
+    threshold_shift: float = 0.0,
 ) -> measurement_service.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
     in the answer's stretch: the oil-only answer stands). ``valve``: the row of
@@ -670,6 +805,7 @@ def _posterior(
     if not readings:
         return None
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
+    distribution = aircraft_duty.shifted(distribution, threshold_shift)
     threshold: Any = th if distribution is None else distribution.draws.ravel()
     fleet_prior = None if valve is None else fleet_factor(valve)
     prior = (
@@ -799,11 +935,17 @@ def clearance(
     if not h.cycles:
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
+    as_of = _as_of(h, at_flight_cycles)
+    wear = _aircraft_wear(state, vt, h, k, th, as_of)
+    if wear is not None:  # the aircraft's own duty (issue 11)
+        k, th = wear.depth_per_cycle, wear.threshold_m
+    shift = 0.0 if wear is None else wear.threshold_shift_m
     k_type = k  # the posterior's prior carries the fleet median itself
     fleet_prior = fleet_factor(valve)
+    factor = 1.0 if fleet_prior is None else fleet_prior[0]
     if fleet_prior is not None:
         k *= fleet_prior[0]
-    as_of = _as_of(h, at_flight_cycles)
+    h_own, h = h, _on_duty(h, wear, factor)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
@@ -825,8 +967,9 @@ def clearance(
         th,
         k,
         None if fleet_prior is None else fleet_prior[1],
+        shift,
     )
-    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve)
+    post = _posterior(state, vt, h, records, readings, as_of, th, k_type, valve, shift)
     ledger = est.ledger
     columns = {
         "from_flight_cycles": np.asarray(ledger.from_flight_cycles, dtype=np.float64),
@@ -835,24 +978,24 @@ def clearance(
         "level_end": np.asarray(ledger.level_end, dtype=np.float64),
         "erosion_um": np.asarray(ledger.erosion, dtype=np.float64) / MICROMETRE,
     }
+    if wear is not None and wear.row_scale is not None:
+        columns["erosion_um"] = columns["erosion_um"] * wear.row_scale
     answer = {
         "valve_id": valve_id,
         "as_of_flight_cycles": as_of,
-        "initial_clearance_um": h.initial_clearance_um,
-        "erosion_um": est.erosion / MICROMETRE,
+        "initial_clearance_um": h_own.initial_clearance_um,
+        "erosion_um": est.clearance / MICROMETRE - h_own.initial_clearance_um
+        if h is not h_own
+        else est.erosion / MICROMETRE,
         "clearance_um": est.clearance / MICROMETRE,
-        "clearance_by_nozzle_um": clearance_by_nozzle_um(
-            state,
-            valve.valve_type,
-            vt,
-            h.initial_clearance_um,
-            est.clearance / MICROMETRE,
+        "clearance_by_nozzle_um": _gaps_on_duty(
+            state, vt, h_own, wear, factor, est.clearance / MICROMETRE
         ),
         "clearance_p05_um": dist.clearance_p05 / MICROMETRE,
         "clearance_p50_um": dist.clearance_p50 / MICROMETRE,
         "clearance_p95_um": dist.clearance_p95 / MICROMETRE,
         "threshold_clearance_um": th / MICROMETRE,
-        "health": float(dist.deterministic.health),
+        "health": _health(dist.deterministic.health, est.clearance, h_own, h, th),
         "samples": int(est.history.cycles.size),
         "ledger": columns if ledger_arrays else _ledger_rows(columns),
     }
@@ -952,6 +1095,14 @@ def current_wear(
     """A valve's type, the clearance its wear starts from (at install, or the
     clearance stated at its last overhaul) and its clearance now (that one
     without samples). [µm]"""
+    vt, start, now, _ = _current(state, session, valve_id)
+    return vt, start, now
+
+
+def _current(
+    state: ServiceState, session: Session | None, valve_id: str
+) -> tuple[ValveType, float, float, list[float] | None]:
+    """As :func:`current_wear`, with both gaps now (per-nozzle types). [µm]"""
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
         records = _load_records(conn, valve)
@@ -959,14 +1110,21 @@ def current_wear(
     h = _view(state, records, None, False)
     start = float(h.initial_clearance_um)
     if not h.cycles:
-        return vt, start, start
+        return vt, start, start, _gaps_on_duty(state, vt, h, None, 1.0, start)
     # The clearance needs the erosion rate only, not the failure threshold:
     # the type's, times the fleet's median factor when its prior is on (as the
     # clearance answer).
     k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
+    wear = None
+    if h.duties:  # the aircraft's own duty (issue 11)
+        th = threshold_m(state, valve.valve_type, vt)
+        wear = _aircraft_wear(state, vt, h, k, th, h.latest_counter)
+        assert wear is not None
+        k = wear.depth_per_cycle
     fleet_prior = fleet_factor(valve)
-    if fleet_prior is not None:
-        k *= fleet_prior[0]
+    factor = 1.0 if fleet_prior is None else fleet_prior[0]
+    k *= factor
+    h_own, h = h, _on_duty(h, wear, factor)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
@@ -979,7 +1137,8 @@ def current_wear(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    return vt, start, est.clearance / MICROMETRE
+    now = est.clearance / MICROMETRE
+    return vt, start, now, _gaps_on_duty(state, vt, h_own, wear, factor, now)
 
 
 def current_state(
@@ -996,9 +1155,7 @@ def current_gaps(
     """A valve's type, its (mean) clearance now and, for a per-nozzle type, both
     gaps now (None otherwise), on its wear path from install or from its last
     overhaul's stated clearance. [µm]"""
-    valve = valve_row(state, session, valve_id)
-    vt, start_um, now_um = current_wear(state, session, valve_id)
-    gaps = clearance_by_nozzle_um(state, valve.valve_type, vt, start_um, now_um)
+    vt, _, now_um, gaps = _current(state, session, valve_id)
     return vt, now_um, gaps
 
 

@@ -51,7 +51,7 @@ from app.schemas.records import (
     RemovalCreate,
     ShopVisitCreate,
 )
-from app.services import audit
+from app.services import aircraft_duty, audit
 from app.services.audit import Who
 
 CLOCK_TOLERANCE = timedelta(minutes=10)
@@ -127,6 +127,7 @@ def aircraft_public(session: Session, registration: str) -> dict[str, Any]:
             {"valve_id": i.valve_id, "position": i.position, "system": i.system}
             for i in installed
         ],
+        "duty": aircraft_duty.public(ac.duty),
         "created_at": ac.created_at,
         "updated_at": ac.updated_at,
     }
@@ -139,6 +140,7 @@ def new_aircraft(
     *,
     aircraft_type: str | None = None,
     systems: Sequence[str] = ("brake",),
+    duty: dict[str, Any] | None = None,
 ) -> Aircraft:
     """Add an aircraft row and its first counter reading (in the caller's txn)."""
     now = utcnow()
@@ -150,6 +152,7 @@ def new_aircraft(
         revision=0,
         created_at=now,
         updated_at=now,
+        duty=duty,
     )
     session.add(ac)
     session.add(
@@ -173,6 +176,11 @@ def create_aircraft(
             "systems: a system is named twice.",
             [field_error(["systems"], "repeated system")],
         )
+    duty = (
+        None
+        if body.duty is None
+        else aircraft_duty.stored(body.duty, aircraft_duty.preset_rated_currents())
+    )
     with db.write() as session, session.begin():
         existing = session.get(Aircraft, body.registration, with_for_update=True)
         if existing is not None:
@@ -182,6 +190,7 @@ def create_aircraft(
                     ("aircraft_type", body.aircraft_type),
                     ("systems", body.systems),
                     ("flight_cycles", body.flight_cycles),
+                    ("duty", duty),
                 )
                 if getattr(existing, k) != v
             ]
@@ -202,6 +211,7 @@ def create_aircraft(
             body.flight_cycles,
             aircraft_type=body.aircraft_type,
             systems=body.systems,
+            duty=duty,
         )
         audit.record(
             session,

@@ -150,3 +150,6 @@ class ServiceState:
         self.health_limiter: Any = None
         self.render_limiter: Any = None
         self.flights = SingleFlight()
+        # aircraft-duty tables computing in this process (app.services.aircraft_duty)
+        self.duty_jobs: dict[Hashable, threading.Thread] = {}
+        self.duty_lock = threading.Lock()

@@ -27,6 +27,7 @@ from typing import Any
 from sqlalchemy import Connection, String, and_, bindparam, or_, select, type_coerce
 
 from app.models import (
+    Aircraft,
     AircraftOilSample,
     FluidEvent,
     Installation,
@@ -39,6 +40,7 @@ _INSTALLS = Installation.__table__
 _VISITS = ShopVisit.__table__
 _SYSTEM = AircraftOilSample.__table__
 _EVENTS = FluidEvent.__table__
+_AIRCRAFT = Aircraft.__table__
 
 _COUNTS = _SAMPLES.c.particle_counts_per_100ml
 OWN = (
@@ -65,6 +67,24 @@ REAL_INSTALLS = (
         _INSTALLS.c.valve_id == bindparam("valve_id"),
         _INSTALLS.c.aircraft_registration.is_not(None),
         _INSTALLS.c.voided_at.is_(None),
+    )
+    .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
+)
+# Every installation's start and its aircraft's own duty (null: the type's), for
+# the valves of aircraft with a duty of their own (issue 11).
+DUTIES = (
+    select(
+        _INSTALLS.c.flight_cycles_at_install,
+        _INSTALLS.c.aircraft_registration,
+        _AIRCRAFT.c.duty,
+    )
+    .select_from(
+        _INSTALLS.outerjoin(
+            _AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration
+        )
+    )
+    .where(
+        _INSTALLS.c.valve_id == bindparam("valve_id"), _INSTALLS.c.voided_at.is_(None)
     )
     .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
 )
@@ -116,6 +136,9 @@ class History:
     level_steps: list[int] = field(default_factory=list)
     measured: list[bool] = field(default_factory=list)
     """Per sample: True when its level comes from particle counts (continuous)."""
+    duties: list[tuple[int, str | None, Any]] = field(default_factory=list)
+    """Per installation, ``(valve count at install, registration, the aircraft's
+    own duty or None)``; empty when no aircraft of the valve has its own duty."""
 
     @property
     def latest_counter(self) -> int:
@@ -135,6 +158,8 @@ class ValveRecords:
     level_steps: list[int] = field(default_factory=list)
     measured: list[bool] = field(default_factory=list)
     """Per sample: True when its level comes from particle counts (continuous)."""
+    duties: list[tuple[int, str | None, Any]] = field(default_factory=list)
+    """As :attr:`History.duties`."""
 
     @property
     def latest_counter(self) -> int:
@@ -181,7 +206,16 @@ class ValveRecords:
             latest = min(latest, at)
         steps = [c for c in self.level_steps if c > start and (end is None or c <= end)]
         return History(
-            self.valve, cycles, levels, ids, start, x0, latest, steps, measured
+            self.valve,
+            cycles,
+            levels,
+            ids,
+            start,
+            x0,
+            latest,
+            steps,
+            measured,
+            self.duties,
         )
 
 
@@ -282,7 +316,15 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
         Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
         for r in conn.execute(RESTARTS, {"valve_id": vid})
     ]
-    return ValveRecords(valve, cycles, levels, ids, restarts, sorted(steps), measured)
+    duties = [
+        (int(r.flight_cycles_at_install), r.aircraft_registration, r.duty)
+        for r in conn.execute(DUTIES, {"valve_id": vid})
+    ]
+    if all(d is None for _, _, d in duties):
+        duties = []  # every stretch at the type's duty: answers as before
+    return ValveRecords(
+        valve, cycles, levels, ids, restarts, sorted(steps), measured, duties
+    )
 
 
 def _fluid_events(
@@ -322,7 +364,8 @@ def _fluid_events(
 
 def with_records(session: Any) -> set[str]:
     """Ids of the valves whose path has more than their own samples: installed
-    (now or before) on a system with samples or fluid events, or restarted."""
+    (now or before) on a system with samples or fluid events, or on an aircraft
+    with its own duty, or restarted."""
     systems = (
         select(_SYSTEM.c.registration, _SYSTEM.c.system)
         .where(_SYSTEM.c.voided_at.is_(None))
@@ -348,4 +391,9 @@ def with_records(session: Any) -> set[str]:
         _VISITS.c.voided_at.is_(None),
         _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
     )
-    return {r[0] for r in session.execute(on_systems.union(restarted))}
+    on_duty = (
+        select(_INSTALLS.c.valve_id)
+        .join(_AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration)
+        .where(_INSTALLS.c.voided_at.is_(None), _AIRCRAFT.c.duty.is_not(None))
+    )
+    return {r[0] for r in session.execute(on_systems.union(restarted).union(on_duty))}

@@ -33,6 +33,7 @@ from app.schemas.errors import error_responses
 from app.schemas.records import (
     AircraftCounter,
     AircraftCreate,
+    AircraftDuty,
     AircraftOilSampleCreate,
     AircraftOilSamplePublic,
     AircraftPublic,
@@ -51,7 +52,7 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import audit, fleet, records, timeline, voids
+from app.services import aircraft_duty, audit, fleet, records, timeline, voids
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -117,6 +118,43 @@ def patch_aircraft(
     below it with a ``read_at`` consistent with the other readings is stored in
     its place."""
     return records.patch_aircraft(state.db, registration, body, who)
+
+
+@router.put(
+    "/aircraft/{registration}/duty",
+    response_model=AircraftPublic,
+    summary="Set the aircraft's own duty per flight cycle",
+    openapi_extra=roles_doc("records"),
+    responses=WRITE_ERRORS | error_responses(503),
+)
+def put_aircraft_duty(
+    body: AircraftDuty,
+    state: StateDep,
+    who: RecordsActor,
+    registration: str = Registration,
+) -> Any:
+    """Segments of pressurised time at a held current (``name``, ``current_ma``,
+    ``time_s``), replacing its valves' type duty: every valve installed on it (now
+    or before) erodes at this duty over its installation here. Currents within
+    the rated range of the valves' types, times >= 0 s (one > 0), names unique, at
+    most 86400 s in all. Needs the 'records' role; the same duty again changes
+    nothing."""
+    return aircraft_duty.set_duty(state, registration, body, who)
+
+
+@router.delete(
+    "/aircraft/{registration}/duty",
+    response_model=AircraftPublic,
+    summary="Back to each valve's type duty",
+    openapi_extra=roles_doc("records"),
+    responses=WRITE_ERRORS,
+)
+def delete_aircraft_duty(
+    state: StateDep, who: RecordsActor, registration: str = Registration
+) -> Any:
+    """Its valves erode at their type's duty again (their answers are exactly as
+    without an override). Needs the 'records' role."""
+    return aircraft_duty.set_duty(state, registration, None, who)
 
 
 _IMPORT_CSV = "registration,flight_cycles,read_at\nB-1234,8200,2026-03-01T00:00:00Z\n"
