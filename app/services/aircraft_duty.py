@@ -99,7 +99,7 @@ def types_on(session: Session, registration: str) -> list[str]:
 
 
 def stored(
-    body: AircraftDuty, rated: Sequence[float], loc: Sequence[str] = ("duty",)
+    body: AircraftDuty, rated: Sequence[float], loc: Sequence[str] = ()
 ) -> dict[str, Any]:
     """Check a duty and give its stored form, or a 422 naming the field.
 
@@ -157,7 +157,7 @@ def _dotted(loc: Sequence[str | int]) -> str:
     out = ""
     for part in loc:
         out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
-    return out
+    return out or "body"
 
 
 def set_duty(

@@ -179,7 +179,9 @@ def create_aircraft(
     duty = (
         None
         if body.duty is None
-        else aircraft_duty.stored(body.duty, aircraft_duty.preset_rated_currents())
+        else aircraft_duty.stored(
+            body.duty, aircraft_duty.preset_rated_currents(), ("duty",)
+        )
     )
     with db.write() as session, session.begin():
         existing = session.get(Aircraft, body.registration, with_for_update=True)

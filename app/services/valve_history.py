@@ -24,7 +24,16 @@ from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import Connection, String, and_, bindparam, or_, select, type_coerce
+from sqlalchemy import (
+    Connection,
+    String,
+    and_,
+    bindparam,
+    or_,
+    select,
+    type_coerce,
+    union,
+)
 
 from app.models import (
     Aircraft,
@@ -396,4 +405,4 @@ def with_records(session: Any) -> set[str]:
         .join(_AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration)
         .where(_INSTALLS.c.voided_at.is_(None), _AIRCRAFT.c.duty.is_not(None))
     )
-    return {r[0] for r in session.execute(on_systems.union(restarted).union(on_duty))}
+    return {r[0] for r in session.execute(union(on_systems, restarted, on_duty))}
