@@ -9,7 +9,11 @@ nothing.
   as of 5000, installed at 50 µm) through the HTTP stack on SQLite, on an
   aircraft without and with its own duty, for nfpsv-paper and nfpsv-steel;
 - a memoised and an unmemoised ``GET /valves/{id}/remaining-life`` of a valve on
-  an aircraft with its own duty against one without, median.
+  an aircraft with its own duty against one without, median;
+- nfpsv-steel's eq 24 threshold on the straight wear paths of its type duty and
+  the alternative duty, and on the bent path of a valve that moves between them
+  at a mean gap of 54 µm (the engine's scan and bisection along that path: what
+  the service's approximation, the current duty's straight path, leaves out).
 
 Run:  .venv/bin/python bench/aircraft_duty.py [repeats]
 """
@@ -29,7 +33,7 @@ from engine import threshold as engine_threshold
 PAPER_DUTY = {
     "segments": [
         {"name": "parking brake", "current_ma": 60, "time_s": 120},
-        {"name": "landing braking", "current_ma": 30, "time_s": 300},
+        {"name": "landing braking", "current_ma": 30, "time_s": 60},
     ]
 }
 STEEL_DUTY = {
@@ -128,11 +132,18 @@ def _service(repeat: int) -> None:
                 aircraft_duty.wait(state)
                 ready = time.perf_counter() - t
                 own = client.get(f"/valves/{reg}-1/remaining-life").json()
-                print(f"BV-0042 as {vtype} (duty tables ready {ready:.2f} s after PUT):")
+                print(
+                    f"BV-0042 as {vtype} (duty tables ready {ready:.2f} s after PUT):"
+                )
                 _show("type duty", plain)
-                _show("aircraft duty " + ", ".join(
-                    f"{s['current_ma']} mA {s['time_s']} s" for s in body["segments"]
-                ), own)
+                _show(
+                    "aircraft duty "
+                    + ", ".join(
+                        f"{s['current_ma']} mA {s['time_s']} s"
+                        for s in body["segments"]
+                    ),
+                    own,
+                )
             for label, vid in (("type duty", "S-0"), ("aircraft duty", "S-1")):
                 times = []
                 for _ in range(repeat):
@@ -152,11 +163,58 @@ def _service(repeat: int) -> None:
                 )
 
 
+def _bent_paths() -> None:
+    from app.services import aircraft_duty
+    from engine.units import MICROMETRE
+
+    steel = parameters.get_preset("nfpsv-steel")
+    other = aircraft_duty.duty_type(steel, STEEL_DUTY)
+    x0 = steel.pilot.initial_clearance
+    for label, vt in (("type duty", steel), ("alternative duty", other)):
+        k = duty.nozzle_depth_per_cycle(vt, x0)
+        res = engine_threshold.cached_failure_threshold(vt)
+        gaps = res.clearance_by_nozzle or (res.clearance, res.clearance)
+        print(
+            f"nfpsv-steel, {label}: k = {k[0]:.4g} / {k[1]:.4g} m per cycle "
+            f"(ratio {k[0] / k[1]:.2f}), threshold {res.clearance / MICROMETRE:.2f} "
+            f"µm (gaps {gaps[0] / MICROMETRE:.2f} / {gaps[1] / MICROMETRE:.2f})"
+        )
+    straight = engine_threshold.wear_path
+    bend = 54.0 * MICROMETRE
+    for first, then, label in (
+        (steel, other, "type duty, then the alternative"),
+        (other, steel, "alternative duty, then the type's"),
+    ):
+        k_a = duty.nozzle_depth_per_cycle(first, x0)
+        k_b = duty.nozzle_depth_per_cycle(then, x0)
+        at_bend = duty.nozzle_gaps(bend, x0, k_a)
+
+        def gaps_at(x: float, k_a: Any = k_a, k_b: Any = k_b, g: Any = at_bend) -> Any:
+            if x <= bend:
+                g1, g2 = duty.nozzle_gaps(x, x0, k_a)
+                return float(g1), float(g2)
+            w = 2.0 * (x - bend) / (k_b[0] + k_b[1])
+            return float(g[0] + w * k_b[0]), float(g[1] + w * k_b[1])
+
+        top = straight(then)[1]  # type: ignore[index]
+        engine_threshold.wear_path = lambda _v, f=gaps_at, t=top: (f, t)  # type: ignore[assignment]
+        try:
+            res = engine_threshold.failure_threshold(then)
+        finally:
+            engine_threshold.wear_path = straight
+        gaps = res.clearance_by_nozzle or (res.clearance, res.clearance)
+        print(
+            f"bent at 54 µm, {label}: threshold {res.clearance / MICROMETRE:.2f} µm "
+            f"(gaps {gaps[0] / MICROMETRE:.2f} / {gaps[1] / MICROMETRE:.2f})"
+        )
+
+
 def main() -> None:
     repeat = int(sys.argv[1]) if len(sys.argv) > 1 else 50
     print(f"load average {os.getloadavg()[0]:.1f}")
     _tables_cold()
     _service(repeat)
+    _bent_paths()
 
 
 if __name__ == "__main__":

@@ -609,6 +609,10 @@ def clearance_image(
         gap_2: NDArray[np.float64] | None = None
         if answer.get("clearance_by_nozzle_um") is not None:
             depths = life.nozzle_depths(state, valve.valve_type, vt, x0)
+            grown = [g - x0 for g in answer["clearance_by_nozzle_um"]]
+            if records.duties and min(grown) > 0.0:
+                # on an aircraft with its own duty: the gaps' ratio of the answer
+                depths = (grown[0], grown[1])
             if depths is not None:
                 gap_1, gap_2 = engine_duty.nozzle_gaps(ys, x0, depths)
         data = ClearancePlot(
