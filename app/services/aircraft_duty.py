@@ -267,7 +267,7 @@ def _cached(state: Any, key: str) -> DutyTables | None:
     with state.db.read() as session:
         row = session.get(AircraftDutyTable, key)
         data = None if row is None else row.data
-    if data is None:
+    if data is None or "failed" in data:
         return None
     tables = DutyTables(
         engine_duty.DutyRateTable.from_dict(data["duty_table"]), data["threshold_m"]

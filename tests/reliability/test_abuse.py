@@ -83,6 +83,16 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         "json",
     ),
     ("POST", "/aircraft"): ("/aircraft", {"registration": "AUTH-AC2"}, "json"),
+    ("PUT", "/aircraft/{registration}/duty"): (
+        "/aircraft/AUTH-AC/duty",
+        {"segments": [{"name": "parking brake", "current_ma": 60, "time_s": 240}]},
+        "json",
+    ),
+    ("DELETE", "/aircraft/{registration}/duty"): (
+        "/aircraft/AUTH-AC/duty",
+        None,
+        "json",
+    ),
     ("POST", "/aircraft-counters"): (
         "/aircraft-counters",
         {"readings": [{"registration": "AUTH-AC", "flight_cycles": 20}]},
