@@ -93,13 +93,13 @@ def valve_frequency_response(
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/frequency-response``: now beside new."""
     valve = life.valve_row(state, session, valve_id)
-    vt, start_um, now_um = life.current_wear(state, session, valve_id)
+    # both gaps on the wear path from install, or from the last overhaul (at
+    # its aircraft's duty when it has its own)
+    vt, now_um, gaps = life.current_gaps(state, session, valve_id)
     table = table_of(state, valve.valve_type, vt)
     initial_um = float(valve.initial_clearance_um)
     new = _trace(table, initial_um, "installed")
     now = _trace(table, now_um, "estimated")
-    # both gaps on the wear path from install, or from the last overhaul
-    gaps = life.clearance_by_nozzle_um(state, valve.valve_type, vt, start_um, now_um)
     if gaps is not None:
         now["clearance_by_nozzle_um"] = gaps
     new["clearance_by_nozzle_um"] = [initial_um, initial_um]

@@ -111,6 +111,11 @@ def test_symmetric_type_scales_by_the_duties_rates_and_comes_back_exactly(client
     expected = (rl["threshold_clearance_um"] - rl["clearance_um"]) / (rate8 * ratio)
     assert abs(rl["remaining_flight_cycles"] - expected) <= 1.0
     assert rl["remaining_flight_cycles"] < 5780
+    # the fleet ranking takes the valve's own answer (its records path)
+    ranked = _get(client, "/fleet/remaining-life").json()["data"]
+    assert [(e["valve_id"], e["remaining_flight_cycles"]) for e in ranked] == [
+        ("BV-0042", rl["remaining_flight_cycles"])
+    ]
 
     r = client.delete("/aircraft/B-1/duty")
     assert r.status_code == 200, r.text
