@@ -342,3 +342,34 @@ def test_duty_validation_roles_and_audit(make_client):
     schema = client.get("/openapi.json").json()
     put_doc = schema["paths"]["/aircraft/{registration}/duty"]["put"]
     assert put_doc["x-required-roles"] == ["records", "admin"]
+
+
+def test_a_duty_the_model_cannot_evaluate_is_a_422_naming_the_aircraft(client):
+    """A stored failed table (the model could not evaluate the duty on the type)
+    is a 422 for that type's valves on the aircraft, not a 500 or a 503 loop."""
+    from app.models import AircraftDutyTable
+    from app.models.base import utcnow
+    from app.services.valve_types import parameter_key
+
+    odd = {"segments": [{"name": "odd", "current_ma": 42, "time_s": 17}]}
+    r = client.post(
+        "/aircraft", json={"registration": "F-1", "flight_cycles": 0, "duty": odd}
+    )
+    assert r.status_code == 201, r.text
+    create_valve(client, "V-F", aircraft_registration="F-1")
+    assert client.post("/valves/V-F/oil-samples", json=sample("F-0", 0)).status_code
+    state = client.app.state.service
+    key = parameter_key(aircraft_duty.duty_type(PAPER, r.json()["duty"]))
+    with state.db.write() as session, session.begin():
+        session.add(
+            AircraftDutyTable(
+                key=key,
+                type_id="nfpsv-paper",
+                data={"failed": "IntegrationError: the step response diverged"},
+                created_at=utcnow(),
+            )
+        )
+    body = assert_envelope(client.get("/valves/V-F/remaining-life"), 422)
+    assert "'F-1'" in body["detail"]
+    assert "diverged" in body["detail"]
+    assert body["fields"][0]["loc"] == ["aircraft", "F-1", "duty"]
