@@ -548,11 +548,12 @@ _AS_A = (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592)
 
 
 def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-    """Standard normal CDF in single precision, absolute error below 1e-7.
+    """Standard normal CDF in single precision, absolute error about 3e-7.
 
-    Abramowitz and Stegun 7.1.26 for erf (error 1.5e-7, halved in the CDF):
-    a tenth of scipy's ``ndtr`` in time, for the leave-one-out tail
-    probabilities (the caller recomputes tails below 1e-4 exactly).
+    Abramowitz and Stegun 7.1.26 for erf (error 1.5e-7, halved in the CDF; the
+    rest is single precision's): cheaper than scipy's ``ndtr`` for the
+    leave-one-out tail probabilities (the caller recomputes tails below 1e-4
+    exactly).
     """
     f32 = np.float32
     u = np.abs(x)
