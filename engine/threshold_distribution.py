@@ -25,7 +25,9 @@ regulation time itself jumps). A scan finds the first interval where a margin
 turns positive, in steps of 1 µm, longer (up to 3 µm) while every margin is so far
 below zero that it cannot reach zero within the step at twice the steepest slope
 seen (0.0175 per µm for the steady-state error, 0.005 per µm for the
-regulation-time margin), and shorter (down to the point search's 0.25 µm) while
+regulation-time margin), or, for the steady-state error (smooth and rising: a
+step past its crossing only brackets it), to 0.2 µm beyond where the chord through
+its last two scan points crosses zero; and shorter (down to the point search's 0.25 µm) while
 the regulation-time margin could reach zero within 1 µm: at 0.01 per µm, or 0.05
 per µm in the first 2 µm above the install clearance, where a new valve whose own
 regulation time sits at a jump fails within tenths of a µm (a slope of 0.034 per
@@ -46,8 +48,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import warnings
 from collections.abc import Callable, Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +72,7 @@ from engine.units import MICROMETRE
 __all__ = [
     "DEFAULT_N_CALIBRATION",
     "DEFAULT_N_UNIT",
+    "DEFAULT_PROCESSES",
     "DEFAULT_SEED",
     "ThresholdDistribution",
     "draw_valves",
@@ -77,7 +82,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-DEFAULT_N_CALIBRATION = 32
+DEFAULT_N_CALIBRATION = 128
 """Calibration draws of a type's threshold distribution (rows)."""
 
 DEFAULT_N_UNIT = 16
@@ -85,6 +90,9 @@ DEFAULT_N_UNIT = 16
 
 DEFAULT_SEED = 10
 """Seed of the scrambled Sobol points (the distribution is reproducible)."""
+
+DEFAULT_PROCESSES = 2
+"""Worker processes of :func:`threshold_distribution` (the machine's two cores)."""
 
 _FORMAT = "valve-life threshold distribution 1"
 _SCAN = 1.0 * MICROMETRE
@@ -98,6 +106,9 @@ _RATE = {
     "regulation_time": 0.01 / MICROMETRE,
 }
 _XTOL = 0.01 * MICROMETRE
+_BEYOND = 0.2 * MICROMETRE  # step past the steady-state error's chord crossing
+_PARALLEL_FROM = 256  # draws; fewer run in the calling process
+_CHUNK = 16  # draws a worker takes at a time
 _POINTS = 401  # 0.5 ms output spacing of the 0.2 s pulse
 _RTOL = 1e-4
 
@@ -315,6 +326,12 @@ def _with(valve: ValveType, values: Mapping[str, float]) -> ValveType:
             out, **{component: dataclasses.replace(getattr(out, component), **attrs)}
         )
     return out
+
+
+def _check_processes(n: int) -> int:
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= 64:
+        raise InputRangeError("processes", n, "an integer 1 to 64")
+    return int(n)
 
 
 def _check_count(name: str, n: int) -> int:
@@ -546,8 +563,17 @@ def fast_threshold(
         # the step may grow while every margin is far below zero: no margin
         # rises faster than _RATE per metre (2x the largest slope seen)
         m = margins(xs[-1])
-        room = min(-m[c] / _RATE[c] for c in CRITERIA)
-        h = min(max(room, _SCAN), _SCAN_MAX)
+        room = min(-m[c] / _RATE[c] for c in CRITERIA if c != "steady_state_error")
+        # the steady-state error margin rises smoothly: past its crossing is no
+        # harm (the step brackets it), so it may step to just beyond where the
+        # chord through the last two points says it crosses
+        sse = "steady_state_error"
+        room_sse = -m[sse] / _RATE[sse]
+        if len(xs) >= 2:
+            slope = (m[sse] - margins(xs[-2])[sse]) / (xs[-1] - xs[-2])
+            if slope > 0.0:
+                room_sse = max(room_sse, -m[sse] / slope + _BEYOND)
+        h = min(max(min(room, room_sse), _SCAN), _SCAN_MAX)
         # a regulation-time margin that may reach zero within the step: step no
         # further than it can rise, down to the point search's 0.25 um scan (its
         # windows can be narrower than 1 um, e.g. just above the install
@@ -618,6 +644,7 @@ def threshold_distribution(
     n_calibration: int = DEFAULT_N_CALIBRATION,
     n_unit: int = DEFAULT_N_UNIT,
     seed: int = DEFAULT_SEED,
+    processes: int = DEFAULT_PROCESSES,
 ) -> ThresholdDistribution:
     """Compute a type's eq 24 threshold distribution (model.md section 7).
 
@@ -631,6 +658,10 @@ def threshold_distribution(
         Unit-to-unit draws per calibration draw (columns), 1-4096 (default 16).
     seed : int, optional
         Seed of the scrambled Sobol points.
+    processes : int, optional
+        Worker processes sharing the draws' searches, 1-64 (default 2; one
+        process below 256 draws, where starting workers costs more than it
+        saves). The result does not depend on it.
 
     Returns
     -------
@@ -640,7 +671,8 @@ def threshold_distribution(
     Raises
     ------
     InputRangeError
-        On bad counts, or if the nominal threshold cannot be computed.
+        On bad counts or a bad ``processes``, or if the nominal threshold cannot
+        be computed.
     IntegrationError
         If a simulation fails.
 
@@ -660,11 +692,21 @@ def threshold_distribution(
         return ThresholdDistribution(
             nominal, np.full((n_cal, n_u), nominal), ("fixed",) * (n_cal * n_u)
         )
+    jobs = _check_processes(processes)
     rows = draw_valves(valve, n_cal, n_u, seed)
+    flat = [v for row in rows for v in row]
+    if jobs > 1 and len(flat) >= _PARALLEL_FROM:
+        # each draw's search is a pure function of its parameters: the same
+        # values in any process, in draw order (pool.map keeps it)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
+            found = list(pool.map(fast_threshold, flat, chunksize=_CHUNK))
+    else:
+        found = [fast_threshold(v) for v in flat]
     values = np.empty((n_cal, n_u))
     names: list[list[str]] = []
-    for i, row in enumerate(rows):
-        got = [fast_threshold(v) for v in row]
+    for i in range(n_cal):
+        got = found[i * n_u : (i + 1) * n_u]
         order = sorted(range(n_u), key=lambda j: got[j][0])
         values[i] = [got[j][0] for j in order]
         names.append([got[j][1] for j in order])

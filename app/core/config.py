@@ -186,7 +186,7 @@ class Settings(BaseSettings):
         ),
     )
     type_calibration_draws: int = Field(
-        default=32,
+        default=128,
         ge=1,
         le=4096,
         description=(
