@@ -3,8 +3,9 @@
 Prints figures, asserts nothing:
 
 1. the time to compute a type's threshold distribution at the defaults
-   (``engine.threshold_distribution.threshold_distribution``; target <= 30 s on
-   one core), wall and CPU time, and its quantiles, mean, standard deviation and
+   (``engine.threshold_distribution.threshold_distribution``, 2048 draws in
+   ``--processes`` worker processes, default 2; target <= 30 s), wall and CPU
+   time (the workers' included), and its quantiles, mean, standard deviation and
    governing criteria, with the calibration (between rows) and unit-to-unit
    (within rows) parts apart;
 2. an independent check by direct simulation: ``--draws`` (default 2048) parameter
@@ -12,10 +13,15 @@ Prints figures, asserts nothing:
    ``engine.threshold.failure_threshold`` (0.25 um regulation-time scan, bisection
    to 0.05 um on ``pulse_metrics``), their quantiles against the stored
    distribution's (target: within 0.5 um), and, on those same draws, the fast
-   search against the direct one draw by draw.
+   search against the direct one draw by draw; the direct quantiles' own sampling
+   sd (bootstrap) and the share of near-install failures (thresholds within
+   0.8 um of the install clearance: the rare cluster that decides p01) in each;
+3. with ``--near-install N``: that share in N more draws (seed 12), by the fast
+   search stopped 0.8 um above the install clearance (a few simulations a draw).
 
 Run:  .venv/bin/python bench/threshold.py [--type nfpsv-paper] [--draws 2048]
-      [--jobs 1] [--quick] [--direct-cache FILE.npz]
+      [--jobs 1] [--processes 2] [--quick] [--direct-cache FILE.npz]
+      [--near-install 8192]
 
 ``--direct-cache``: the direct searches (the slow part: ~0.2 s of CPU a draw, about
 40 minutes for 2048 draws on the shared 2-core machine) are read from FILE when it
@@ -39,6 +45,7 @@ from engine.parameters import ValveType, get_preset
 from engine.threshold import failure_threshold
 
 Q = (0.01, 0.05, 0.10, 0.25, 0.50, 0.75, 0.90, 0.95, 0.99)
+NEAR = 0.8e-6  # a near-install failure: threshold below the install clearance + this
 
 
 def _direct(valve: ValveType) -> tuple[float, str]:
@@ -79,6 +86,32 @@ def _row(label: str, values: np.ndarray) -> str:
     )
 
 
+def _cpu() -> float:
+    """CPU time of this process and its finished children (the workers). [s]"""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _near_install(valve: ValveType) -> tuple[float, str]:
+    # the fast search, stopped 0.8 um above the install clearance
+    # (run in a pool of its own: it changes the module's limit in the worker)
+    x_init = valve.pilot.initial_clearance
+    td.MAX_CLEARANCE_FACTOR = (x_init + NEAR) / x_init  # type: ignore[misc]
+    return td.fast_threshold(valve)
+
+
+def _bootstrap_sd(values: np.ndarray, n: int = 2000) -> np.ndarray:
+    """Sampling sd of the quantiles Q of ``values`` (plain bootstrap, seed 0)."""
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, values.size, size=(n, values.size))
+    return np.asarray(np.quantile(values[idx], Q, axis=1).std(axis=1, ddof=1))
+
+
+def _share_near(values: np.ndarray, x_init: float) -> str:
+    k = int(np.sum(values < x_init + NEAR))
+    return f"{k} of {values.size} ({k / values.size:.2%})"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--type", default="nfpsv-paper")
@@ -86,18 +119,26 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="64 direct draws")
     ap.add_argument("--direct-cache", default=None, help="npz file of direct results")
+    ap.add_argument("--processes", type=int, default=td.DEFAULT_PROCESSES)
+    ap.add_argument(
+        "--near-install",
+        type=int,
+        default=0,
+        help="screen this many more draws (seed 12) for near-install failures",
+    )
     args = ap.parse_args()
     valve = get_preset(args.type)
     n_direct = 64 if args.quick else args.draws
     print(f"type {args.type}; load average {os.getloadavg()[0]:.1f} on 2 cores")
 
-    wall, cpu = time.perf_counter(), time.process_time()
-    dist = td.threshold_distribution(valve)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    wall, cpu = time.perf_counter(), _cpu()
+    dist = td.threshold_distribution(valve, processes=args.processes)
+    wall, cpu = time.perf_counter() - wall, _cpu() - cpu
     n_cal, n_unit = dist.draws.shape
     print(
         f"threshold_distribution: {n_cal} x {n_unit} = {dist.draws.size} draws in "
-        f"{wall:.1f} s wall, {cpu:.1f} s CPU (one process)"
+        f"{wall:.1f} s wall, {cpu:.1f} s CPU ({args.processes} process(es); "
+        f"load average {os.getloadavg()[0]:.1f} after)"
     )
     print(f"nominal eq 24 threshold {dist.nominal * 1e6:.2f} um", flush=True)
     print(
@@ -183,6 +224,34 @@ def main() -> None:
         "0.25 um"
     )
     print(f"direct governing: {_shares([g for _, g in direct])}")
+    x_init = valve.pilot.initial_clearance
+    sd = _bootstrap_sd(dx) * 1e6
+    print(
+        "direct quantiles' own sampling sd (bootstrap) [um]: "
+        + " ".join(f"{v:.2f}" for v in sd)
+    )
+    print(
+        f"near-install failures (below {(x_init + NEAR) * 1e6:.1f} um): stored "
+        f"{_share_near(flat, x_init)}, direct {_share_near(dx, x_init)}, "
+        f"fast on the direct draws {_share_near(fx, x_init)}"
+    )
+    if args.near_install:
+        n_s = args.near_install
+        rows = td.draw_valves(valve, max(1, math.ceil(n_s / 16)), 16, seed=12)
+        more = [v for row in rows for v in row][:n_s]
+        wall = time.perf_counter()
+        with ProcessPoolExecutor(max(1, args.jobs)) as screen:
+            near = np.array(
+                [x for x, _ in screen.map(_near_install, more, chunksize=32)]
+            )
+        k = int(np.sum(near < x_init + NEAR - 1e-12))
+        p = k / near.size
+        se = math.sqrt(p * (1 - p) / near.size)
+        print(
+            f"near-install screen: {k} of {near.size} more draws (seed 12) fail below "
+            f"{(x_init + NEAR) * 1e6:.1f} um: {p:.2%} +- {se:.2%}"
+            f" ({time.perf_counter() - wall:.0f} s wall)"
+        )
 
 
 if __name__ == "__main__":

@@ -102,6 +102,18 @@ def test_same_seed_same_distribution(small):
     assert np.array_equal(again.draws, small.draws)
 
 
+def test_worker_processes_give_the_same_distribution(small, monkeypatch):
+    # the draws' searches shared by two spawned workers (the defaults' 2048
+    # draws are; here the 8-draw table with the pool's lower limit removed):
+    # the same table, bit for bit, and the same governing criteria
+    monkeypatch.setattr(td, "_PARALLEL_FROM", 1)
+    two = td.threshold_distribution(PAPER_VALVE, n_calibration=2, n_unit=4, processes=2)
+    assert np.array_equal(two.draws, small.draws)
+    assert two.governing == small.governing
+    with pytest.raises(InputRangeError):
+        td.threshold_distribution(PAPER_VALVE, n_calibration=2, processes=0)
+
+
 def test_fixed_threshold_type_has_a_point_distribution():
     v = with_overrides(PAPER_VALVE, {"wear.failure_threshold": 65e-6})
     dist = td.threshold_distribution(v, n_calibration=2, n_unit=3)
@@ -154,7 +166,7 @@ def test_direct_simulation_agrees_draw_by_draw():
 
 def test_the_shipped_distribution_has_the_audits_spread():
     # the audit's +-5 % on nine parameters: sd 3.56 um, p05-p95 55.6-66.9 um; the
-    # shipped nfpsv-paper table (512 draws; tests/app/test_preset_tables.py checks
+    # shipped nfpsv-paper table (2048 draws; tests/app/test_preset_tables.py checks
     # it against the code) with the calibration part on top
     path = Path(__file__).resolve().parents[2] / "app" / "data" / "preset_tables.json"
     data = json.loads(path.read_text(encoding="utf-8"))
