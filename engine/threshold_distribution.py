@@ -82,7 +82,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-DEFAULT_N_CALIBRATION = 128
+DEFAULT_N_CALIBRATION = 64
 """Calibration draws of a type's threshold distribution (rows)."""
 
 DEFAULT_N_UNIT = 16

@@ -186,7 +186,7 @@ class Settings(BaseSettings):
         ),
     )
     type_calibration_draws: int = Field(
-        default=128,
+        default=64,
         ge=1,
         le=4096,
         description=(

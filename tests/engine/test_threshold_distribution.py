@@ -166,7 +166,7 @@ def test_direct_simulation_agrees_draw_by_draw():
 
 def test_the_shipped_distribution_has_the_audits_spread():
     # the audit's +-5 % on nine parameters: sd 3.56 um, p05-p95 55.6-66.9 um; the
-    # shipped nfpsv-paper table (2048 draws; tests/app/test_preset_tables.py checks
+    # shipped nfpsv-paper table (1024 draws; tests/app/test_preset_tables.py checks
     # it against the code) with the calibration part on top
     path = Path(__file__).resolve().parents[2] / "app" / "data" / "preset_tables.json"
     data = json.loads(path.read_text(encoding="utf-8"))
