@@ -3,8 +3,8 @@
 Prints figures, asserts nothing:
 
 1. the time to compute a type's threshold distribution at the defaults
-   (``engine.threshold_distribution.threshold_distribution``, 2048 draws in
-   ``--processes`` worker processes, default 2; target <= 30 s), wall and CPU
+   (``engine.threshold_distribution.threshold_distribution``, 64 x 16 = 1024
+   draws in ``--processes`` worker processes, default 2; target <= 30 s), wall and CPU
    time (the workers' included), and its quantiles, mean, standard deviation and
    governing criteria, with the calibration (between rows) and unit-to-unit
    (within rows) parts apart;

@@ -26,14 +26,15 @@ turns positive, in steps of 1 µm, longer (up to 3 µm) while every margin is so
 below zero that it cannot reach zero within the step at twice the steepest slope
 seen (0.0175 per µm for the steady-state error, 0.005 per µm for the
 regulation-time margin), or, for the steady-state error (smooth and rising: a
-step past its crossing only brackets it), to 0.2 µm beyond where the chord through
-its last two scan points crosses zero; and shorter (down to the point search's 0.25 µm) while
-the regulation-time margin could reach zero within 1 µm: at 0.01 per µm, or 0.05
-per µm in the first 2 µm above the install clearance, where a new valve whose own
-regulation time sits at a jump fails within tenths of a µm (a slope of 0.034 per
-µm seen there); a parabola through the last three scan points catches a margin
-that peaks above zero between them; Brent's method then finds the crossing to
-0.01 µm. The draws keep their true shape: nothing is fitted to them.
+step past its crossing only brackets it), to 0.2 µm beyond where the chord
+through its last two scan points crosses zero; and shorter (down to the point
+search's 0.25 µm) while the regulation-time margin could reach zero within 1 µm:
+at 0.01 per µm, or 0.05 per µm in the first 2 µm above the install clearance,
+where a new valve whose own regulation time sits at a jump fails within tenths
+of a µm (a slope of 0.034 per µm seen there); a parabola through the last three
+scan points catches a margin that peaks above zero between them; Brent's method
+then finds the crossing to 0.01 µm. The draws keep their true shape: nothing is
+fitted to them.
 
 References
 ----------
@@ -480,8 +481,9 @@ def fast_threshold(
        m_s = \\max_{t > T_\\alpha} \\frac{|P_b(t) - P_f|}{\\Delta} - 0.05.
 
     :math:`m_s > 0` exactly when the regulation time exceeds :math:`T_\\alpha`.
-    The scan is 1-3 µm, 0.25-1 µm while :math:`m_s` is near zero, with a
-    parabola test between scan points, then Brent's method to 0.01 µm (module
+    The scan is 1-3 µm (for :math:`m_E`, up to 0.2 µm past its chord's
+    crossing), 0.25-1 µm while :math:`m_s` is near zero, with a parabola test
+    between scan points, then Brent's method to 0.01 µm (module
     docstring). The check against the direct search of
     :func:`engine.threshold.failure_threshold` is ``bench/threshold.py``.
     """
@@ -680,10 +682,11 @@ def threshold_distribution(
     -----
     The draws are :func:`draw_valves`; each threshold is :func:`fast_threshold`.
     A type with a fixed threshold (``wear.failure_threshold``) has every draw at
-    that value. At the defaults (32 calibration rows of 16 units: the
+    that value. At the defaults (64 calibration rows of 16 units: the
     calibration part, the larger source of sampling error in pooled quantiles,
-    gets more draws), about 12 simulations of 2-3 ms per draw: 512 draws in
-    18-26 s of CPU (``bench/threshold.py``).
+    gets more draws; the first 32 rows are a 32-row table's), about 12
+    simulations of 2-3 ms per draw: 1024 draws in 25-45 s of CPU, shared by two
+    processes (``bench/threshold.py``).
     """
     nominal = cached_failure_threshold(valve).clearance
     n_cal = _check_count("n_calibration", n_calibration)
