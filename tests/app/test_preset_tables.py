@@ -51,7 +51,7 @@ def _same(a: Any, b: Any, where: str = "") -> None:
 
 def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
     # Every table but the threshold distributions and the measurement tables is
-    # regenerated for every preset and compared; of each distribution (32 x 16
+    # regenerated for every preset and compared; of each distribution (64 x 16
     # draws, ~15 s a preset) the nominal and two calibration rows are recomputed
     # and must be rows of the shipped table, with their governing criteria; of
     # each measurement table (20 units, a minute a preset) the nominal valve and
@@ -184,5 +184,5 @@ def test_a_new_install_reads_the_shipped_tables_without_computing(
     types = client.app.state.service.types
     dist = types.distribution("nfpsv-paper", parameters.PAPER_VALVE)
     assert dist is not None
-    assert dist.draws.shape == (32, 16)
+    assert dist.draws.shape == (td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT) == (64, 16)
     assert dist.nominal == pytest.approx(61.0156e-6, rel=1e-5)
