@@ -655,7 +655,7 @@ def threshold_distribution(
     valve : ValveType
         The type.
     n_calibration : int, optional
-        Calibration draws (rows), 1-4096 (default 32).
+        Calibration draws (rows), 1-4096 (default 64).
     n_unit : int, optional
         Unit-to-unit draws per calibration draw (columns), 1-4096 (default 16).
     seed : int, optional
