@@ -44,7 +44,7 @@ from app.models import (
     Valve,
 )
 from app.schemas.due import DueSort
-from app.services import life, population, valve_history
+from app.services import aircraft_duty, life, population, valve_history
 from app.services.engine_errors import api_fields
 from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
 from app.services.state import ServiceState
@@ -234,10 +234,12 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
             type_x0 = vt.pilot.initial_clearance / MICROMETRE
             # (cycles, levels, install count, initial clearance, latest count)
             histories = []
+            views: list[Any] = []  # a records path's view, for its aircraft duty
             for v in members:
                 path = paths.get(v.valve_id)
                 if path is not None:
                     h = path.view(None, type_x0)
+                    views.append(h)
                     histories.append(
                         (
                             [float(c) for c in h.cycles],
@@ -248,6 +250,7 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                         )
                     )
                     continue
+                views.append(None)
                 own = by_valve[v.valve_id]
                 histories.append(
                     (
@@ -267,58 +270,108 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
             # the type's fleet prior, when on (as in each valve's answer
             # without measurements): depth per cycle x median, its log-sigma
             pop = pops.get(type_id)
+            factor = 1.0
             if population.is_enabled(pop):
-                ks = [k * float(pop.median) for k in ks]
+                factor = float(pop.median)
                 settings = dataclasses.replace(
                     settings, erosion_sigma_ln=float(pop.log_sigma)
                 )
+            # a valve on an aircraft with its own duty: that duty's rate, the
+            # past beyond it in its start clearance, its threshold (as its own
+            # answer, life.aircraft_wear); the members grouped by threshold
+            shifts = [0.0] * len(members)
+            for j, h in enumerate(views):
+                wear = None
+                if h is not None:
+                    wear = life.aircraft_wear(state, vt, h, ks[j], th, histories[j][4])
+                if wear is not None:
+                    ks[j] = wear.depth_per_cycle
+                    shifts[j] = wear.threshold_shift_m
+                    x0_on = life.on_duty(h, wear, factor).initial_clearance_um
+                    histories[j] = (*histories[j][:3], x0_on, histories[j][4])
+            ks = [k * factor for k in ks]
         except AppError as exc:
             not_evaluated.append(
                 {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
             )
             continue
-        cycles: list[float] = []
-        levels: list[float] = []
-        offsets = [0]
-        counts = []
-        for v, (c, lv, _, _, now) in zip(members, histories, strict=True):
-            cycles.extend(c)
-            levels.extend(lv)
-            offsets.append(len(cycles))
-            counts.append(float(now))
-            as_of[v.valve_id] = now
-        with api_fields({}):
-            dist = engine_fleet.fleet_life_distribution(
-                vt,
-                np.asarray(cycles),
-                np.asarray(levels),
-                np.asarray(offsets),
-                install_cycles=np.asarray([h[2] for h in histories]),
-                initial_clearance=np.asarray([h[3] * MICROMETRE for h in histories]),
-                as_of_cycles=np.asarray(counts),
-                forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
-                threshold=th,
-                depth_per_cycle=np.asarray(ks),
-                valve_ids=[v.valve_id for v in members],
-                uncertainty=dataclasses.replace(
-                    settings, draws=engine_fleet.FLEET_DRAWS
-                ),
-                threshold_distribution=distribution,
+        for shift in sorted(set(shifts)):
+            part = [j for j, sh in enumerate(shifts) if sh == shift]
+            out.append(
+                _type_forecast(
+                    state,
+                    type_id,
+                    vt,
+                    [index[j] for j in part],
+                    [members[j] for j in part],
+                    [histories[j] for j in part],
+                    [ks[j] for j in part],
+                    th + shift,
+                    settings,
+                    aircraft_duty.shifted(distribution, shift),
+                    measured,
+                    scenario,
+                    as_of,
+                )
             )
-        own = _own_answers(state, members, measured, scenario)
-        if own:
-            dist = _with_posteriors(dist, own)
-        out.append(
-            _TypeForecast(
-                type_id,
-                index,
-                dist,
-                th / MICROMETRE,
-                {j: answer for j, (answer, _) in own.items()},
-            )
-        )
     return FleetForecast(
         valves, out, util, without, not_evaluated, as_of, counter_offset
+    )
+
+
+def _type_forecast(
+    state: ServiceState,
+    type_id: str,
+    vt: Any,
+    index: list[int],
+    members: list[Any],
+    histories: list[tuple[list[float], list[float], float, float, int]],
+    ks: list[float],
+    th: float,
+    settings: Any,
+    distribution: Any,
+    measured: set[str],
+    scenario: str,
+    as_of: dict[str, int],
+) -> _TypeForecast:
+    """The fleet Monte Carlo of valves of one type sharing a threshold (the
+    type's, or a per-nozzle type's on an aircraft duty's wear path), with the
+    measured ones' own posterior rows."""
+    cycles: list[float] = []
+    levels: list[float] = []
+    offsets = [0]
+    counts = []
+    for v, (c, lv, _, _, now) in zip(members, histories, strict=True):
+        cycles.extend(c)
+        levels.extend(lv)
+        offsets.append(len(cycles))
+        counts.append(float(now))
+        as_of[v.valve_id] = now
+    with api_fields({}):
+        dist = engine_fleet.fleet_life_distribution(
+            vt,
+            np.asarray(cycles),
+            np.asarray(levels),
+            np.asarray(offsets),
+            install_cycles=np.asarray([h[2] for h in histories]),
+            initial_clearance=np.asarray([h[3] * MICROMETRE for h in histories]),
+            as_of_cycles=np.asarray(counts),
+            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
+            threshold=th,
+            depth_per_cycle=np.asarray(ks),
+            valve_ids=[v.valve_id for v in members],
+            uncertainty=dataclasses.replace(settings, draws=engine_fleet.FLEET_DRAWS),
+            threshold_distribution=distribution,
+        )
+    own = _own_answers(state, members, measured, scenario)
+    if own:
+        dist = _with_posteriors(dist, own)
+    return _TypeForecast(
+        type_id,
+        index,
+        dist,
+        th / MICROMETRE,
+        {j: answer for j, (answer, _) in own.items()},
     )
 
 

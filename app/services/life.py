@@ -474,7 +474,7 @@ def _engine_inputs(state: ServiceState, h: _History) -> tuple[ValveType, float, 
     return vt, th, k
 
 
-def _aircraft_wear(
+def aircraft_wear(
     state: ServiceState,
     vt: ValveType,
     h: _History,
@@ -555,7 +555,7 @@ def _aircraft_wear(
     )
 
 
-def _on_duty(
+def on_duty(
     h: _History, wear: aircraft_duty.ValveWear | None, factor: float
 ) -> _History:
     """The history the engine integrates: with a moved valve's past erosion
@@ -734,7 +734,7 @@ def remaining_life_entry(
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
-    wear = _aircraft_wear(state, vt, h, k, th, as_of)
+    wear = aircraft_wear(state, vt, h, k, th, as_of)
     if wear is not None:  # the aircraft's own duty (issue 11)
         k, th = wear.depth_per_cycle, wear.threshold_m
     shift = 0.0 if wear is None else wear.threshold_shift_m
@@ -743,7 +743,7 @@ def remaining_life_entry(
     factor = 1.0 if fleet_prior is None else fleet_prior[0]
     if fleet_prior is not None:
         k *= fleet_prior[0]
-    h_own, h = h, _on_duty(h, wear, factor)
+    h_own, h = h, on_duty(h, wear, factor)
     dist = _distribution(
         state,
         vt,
@@ -1030,7 +1030,7 @@ def clearance(
         raise _need_samples(valve_id)
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
-    wear = _aircraft_wear(state, vt, h, k, th, as_of)
+    wear = aircraft_wear(state, vt, h, k, th, as_of)
     if wear is not None:  # the aircraft's own duty (issue 11)
         k, th = wear.depth_per_cycle, wear.threshold_m
     shift = 0.0 if wear is None else wear.threshold_shift_m
@@ -1039,7 +1039,7 @@ def clearance(
     factor = 1.0 if fleet_prior is None else fleet_prior[0]
     if fleet_prior is not None:
         k *= fleet_prior[0]
-    h_own, h = h, _on_duty(h, wear, factor)
+    h_own, h = h, on_duty(h, wear, factor)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
@@ -1227,13 +1227,13 @@ def _current(
     wear = None
     if h.duties:  # the aircraft's own duty (issue 11)
         th = threshold_m(state, valve.valve_type, vt)
-        wear = _aircraft_wear(state, vt, h, k, th, h.latest_counter)
+        wear = aircraft_wear(state, vt, h, k, th, h.latest_counter)
         assert wear is not None
         k = wear.depth_per_cycle
     fleet_prior = fleet_factor(valve)
     factor = 1.0 if fleet_prior is None else fleet_prior[0]
     k *= factor
-    h_own, h = h, _on_duty(h, wear, factor)
+    h_own, h = h, on_duty(h, wear, factor)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,

@@ -116,6 +116,11 @@ def test_symmetric_type_scales_by_the_duties_rates_and_comes_back_exactly(client
     assert [(e["valve_id"], e["remaining_flight_cycles"]) for e in ranked] == [
         ("BV-0042", rl["remaining_flight_cycles"])
     ]
+    # and the due list's Monte Carlo runs at the aircraft's duty
+    (row,) = _get(client, "/fleet/due").json()["data"]
+    assert row["clearance_um"] == pytest.approx(rl["clearance_um"], rel=1e-9)
+    assert abs(row["remaining_flight_cycles"] - rl["remaining_flight_cycles"]) <= 1
+    assert row["remaining_flight_cycles_p50"] < 0.9 * 4760  # the README's, no duty
 
     r = client.delete("/aircraft/B-1/duty")
     assert r.status_code == 200, r.text
@@ -154,6 +159,16 @@ def test_per_nozzle_type_grows_each_gap_at_the_duty_k1_k2(client):
     assert clearance["clearance_by_nozzle_um"] == pytest.approx(
         now["clearance_by_nozzle_um"], rel=1e-12
     )
+    # the due list runs the fleet Monte Carlo at the aircraft's duty and its
+    # threshold: the deterministic fields are the valve's own answer's
+    (row,) = _get(client, "/fleet/due").json()["data"]
+    assert row["threshold_clearance_um"] == pytest.approx(
+        now["threshold_clearance_um"], rel=1e-12
+    )
+    assert row["clearance_um"] == pytest.approx(now["clearance_um"], rel=1e-9)
+    assert abs(row["remaining_flight_cycles"] - now["remaining_flight_cycles"]) <= 1
+    assert row["remaining_flight_cycles_p05"] < row["remaining_flight_cycles_p95"]
+    assert row["remaining_flight_cycles_p95"] < base["remaining_flight_cycles_p95"]
     r = client.delete("/aircraft/B-2/duty")
     assert r.status_code == 200, r.text
     assert _get(client, "/valves/S-1/remaining-life").json() == base
