@@ -175,6 +175,20 @@ def main() -> None:
                 read_arr[i] = r[1]
         if cache:
             np.savez(cache, th=th, readings=read_arr)
+    # a unit whose true threshold is at or below its own initial clearance fails
+    # its acceptance test when new: it never enters service (the threshold
+    # distribution's near-install cluster, docs/model.md); the fleet is the rest
+    alive = th > x0_true
+    dead = int(n_valves - alive.sum())
+    f_true, x0_true, level, rel = (
+        f_true[alive],
+        x0_true[alive],
+        level[alive],
+        rel[alive],
+    )
+    overhauled, frac_overhaul = overhauled[alive], frac_overhaul[alive]
+    th, read_arr, rate = th[alive], read_arr[alive], rate[alive]
+    n_valves = int(alive.sum())
     life = (th - x0_true) / rate
     t_eval = 0.5 * life
     t_over = np.floor(frac_overhaul * t_eval)
@@ -267,7 +281,8 @@ def main() -> None:
         f"true eq 24 threshold {np.mean(th) / MICROMETRE:.2f} +- "
         f"{np.std(th) / MICROMETRE:.2f} um, evaluation at half the true life "
         f"(median {np.median(t_eval):.0f} cycles), {overhauled.sum()} overhauled "
-        f"(bench + teardown, {len(BENCH_KINDS)} readings each, direct simulation)"
+        f"(bench + teardown, {len(BENCH_KINDS)} readings each, direct simulation); "
+        f"{dead} units failing when new left out"
     )
     print(
         f"fleet fit: median {pop.median:.3f} [{pop.median_p05:.3f}, "
