@@ -38,6 +38,7 @@ from app.services.valve_history import History as _History
 from app.services.valve_types import DISTRIBUTION, MODEL_VERSION, parameter_key
 from engine import duty, erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
+from engine import forecast as forecast_engine
 from engine import threshold as engine_threshold
 from engine import threshold_distribution as engine_td
 from engine.assimilation import Prior
@@ -667,6 +668,36 @@ def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
     return min(value, float(as_of)) if math.isfinite(value) else float(as_of)
 
 
+def _deterministic(
+    vt: ValveType, h: _History, as_of: int, scenario: str, th: float, k: float
+) -> Any:
+    """The oil-only deterministic answer alone (``_distribution``'s
+    ``deterministic``, without its Monte Carlo)."""
+    with api_fields(LIFE_FIELDS, ("query",)):
+        return forecast_engine.remaining_life(
+            vt,
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
+            install_cycles=float(h.install_cycles),
+            initial_clearance=h.initial_clearance_um * MICROMETRE,
+            as_of_cycles=float(as_of),
+            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
+            threshold=th,
+            depth_per_cycle=k,
+            sample_ids=h.ids,
+            level_steps=h.level_steps or None,
+        )
+
+
+def _remaining_quantiles(q: Any) -> dict[str, int]:
+    """The p05/p50/p95 fields of a Monte Carlo or a posterior."""
+    return {
+        "remaining_flight_cycles_p05": _cycles(q.remaining_p05),
+        "remaining_flight_cycles_p50": _cycles(q.remaining_p50),
+        "remaining_flight_cycles_p95": _cycles(q.remaining_p95),
+    }
+
+
 def remaining_life(
     state: ServiceState,
     session: Session | None,
@@ -744,21 +775,26 @@ def remaining_life_entry(
     if fleet_prior is not None:
         k *= fleet_prior[0]
     h_own, h = h, on_duty(h, wear, factor)
-    dist = _distribution(
-        state,
-        vt,
-        h,
-        as_of,
-        scenario,
-        th,
-        k,
-        None if fleet_prior is None else fleet_prior[1],
-        shift,
-    )
     post = _posterior(
         state, vt, h, records, readings, as_of, th, k_type, valve, scenario, shift
     )
-    det = dist.deterministic
+    # the oil-only Monte Carlo only when no posterior replaces its quantiles
+    dist = None
+    if post is None:
+        dist = _distribution(
+            state,
+            vt,
+            h,
+            as_of,
+            scenario,
+            th,
+            k,
+            None if fleet_prior is None else fleet_prior[1],
+            shift,
+        )
+        det = dist.deterministic
+    else:
+        det = _deterministic(vt, h, as_of, scenario, th, k)
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
     if det.failed:
@@ -778,9 +814,7 @@ def remaining_life_entry(
         "threshold_clearance_um": th / MICROMETRE,
         "remaining_flight_cycles": _cycles(remaining),
         "predicted_failure_flight_cycles": _cycles(failure_at),
-        "remaining_flight_cycles_p05": _cycles(dist.remaining_p05),
-        "remaining_flight_cycles_p50": _cycles(dist.remaining_p50),
-        "remaining_flight_cycles_p95": _cycles(dist.remaining_p95),
+        **_remaining_quantiles(dist if post is None else post.posterior),
         "failed": bool(det.failed),
         "health": _health(det.health, det.clearance, h_own, h, th),
         "scenario": scenario,
@@ -802,9 +836,6 @@ def remaining_life_entry(
         )
         point["health"] = _own_health(p.clearance_p50, h_own, th)
         answer.update(point)
-        answer["remaining_flight_cycles_p05"] = _cycles(p.remaining_p05)
-        answer["remaining_flight_cycles_p50"] = _cycles(p.remaining_p50)
-        answer["remaining_flight_cycles_p95"] = _cycles(p.remaining_p95)
         answer["basis"] = {**det_basis, **post.basis(), "oil_only": oil_only}
         answer.update(post.flags())
     entry = (answer, None if post is None else post.posterior.remaining_quantiles)
@@ -1052,20 +1083,25 @@ def clearance(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
-    dist = _distribution(
-        state,
-        vt,
-        h,
-        as_of,
-        "hold",
-        th,
-        k,
-        None if fleet_prior is None else fleet_prior[1],
-        shift,
-    )
     post = _posterior(
         state, vt, h, records, readings, as_of, th, k_type, valve, threshold_shift=shift
     )
+    # the oil-only Monte Carlo only when no posterior replaces its quantiles
+    spread: Any = None if post is None else post.posterior
+    health = math.nan
+    if post is None:
+        spread = _distribution(
+            state,
+            vt,
+            h,
+            as_of,
+            "hold",
+            th,
+            k,
+            None if fleet_prior is None else fleet_prior[1],
+            shift,
+        )
+        health = _health(spread.deterministic.health, est.clearance, h_own, h, th)
     ledger = est.ledger
     columns = {
         "from_flight_cycles": np.asarray(ledger.from_flight_cycles, dtype=np.float64),
@@ -1087,11 +1123,11 @@ def clearance(
         "clearance_by_nozzle_um": _gaps_on_duty(
             state, vt, h_own, wear, factor, est.clearance / MICROMETRE
         ),
-        "clearance_p05_um": dist.clearance_p05 / MICROMETRE,
-        "clearance_p50_um": dist.clearance_p50 / MICROMETRE,
-        "clearance_p95_um": dist.clearance_p95 / MICROMETRE,
+        "clearance_p05_um": spread.clearance_p05 / MICROMETRE,
+        "clearance_p50_um": spread.clearance_p50 / MICROMETRE,
+        "clearance_p95_um": spread.clearance_p95 / MICROMETRE,
         "threshold_clearance_um": th / MICROMETRE,
-        "health": _health(dist.deterministic.health, est.clearance, h_own, h, th),
+        "health": health,
         "samples": int(est.history.cycles.size),
         "ledger": columns if ledger_arrays else _ledger_rows(columns),
     }
