@@ -239,7 +239,14 @@ def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
         return client
 
     yield make
+    from app.services import aircraft_duty
+
     for c in clients:
+        # the background computations (types, aircraft duties) end before the
+        # database goes: none may outlive its test with connections open
+        service = c.app.state.service
+        service.types.wait_all(timeout=300)
+        aircraft_duty.wait(service, timeout=300)
         c.__exit__(None, None, None)
 
 

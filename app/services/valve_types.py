@@ -429,6 +429,14 @@ class TypeRegistry:
         if thread is not None:
             thread.join(timeout)
 
+    def wait_all(self, timeout: float | None = None) -> None:
+        """Wait for every computation this process started (tests: before the
+        database goes, so no background thread outlives it)."""
+        with self._guard:
+            threads = list(self._running.values())
+        for thread in threads:
+            thread.join(timeout)
+
     def cached_derived(self, vt: parameters.ValveType, name: str) -> Any:
         """The in-memory result, or None."""
         return self._derived.get((parameter_key(vt), name))

@@ -370,7 +370,10 @@ def test_type_that_fails_when_new_is_refused_with_the_reason(client):
     assert_envelope(client.get("/valve-types/weak"), 404)
 
 
-def test_flow_gain_override_takes_effect(client):
+def test_flow_gain_override_takes_effect(make_client):
+    client = make_client(
+        type_calibration_draws=4, type_unit_draws=2, type_measurement_units=2
+    )
     body = {"type_id": "gain", "parameter_overrides_si": {"pilot.flow_gain": 0.085}}
     r = client.post("/valve-types", json=body)
     assert r.status_code == 202, r.text

@@ -219,7 +219,12 @@ def test_type_and_its_audit_row_commit_together(make_client, monkeypatch):
     type's creation then writes exactly one audit row."""
     from app.services import audit
 
-    client = make_client(raise_server_exceptions=False)
+    client = make_client(
+        raise_server_exceptions=False,
+        type_calibration_draws=4,
+        type_unit_draws=2,
+        type_measurement_units=2,
+    )
     body = {"type_id": "tx-type", "parameter_overrides_si": {}}
     real = audit.record
 
