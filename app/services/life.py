@@ -627,20 +627,36 @@ def _distribution(
     with api_fields(LIFE_FIELDS, ("query",)):
         return uncertainty.remaining_life_distribution(
             vt,
-            np.asarray(h.cycles, dtype=np.float64),
-            np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(h.install_cycles),
-            initial_clearance=h.initial_clearance_um * MICROMETRE,
-            as_of_cycles=float(as_of),
-            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
-            threshold=th,
-            depth_per_cycle=k,
-            sample_ids=h.ids,
-            level_steps=h.level_steps or None,
+            *_history_arrays(h),
+            **_forecast_inputs(h, as_of, scenario, th, k),
             uncertainty=settings,
             measured=np.asarray(h.measured, dtype=bool),
             threshold_distribution=distribution,
         )
+
+
+def _history_arrays(h: _History) -> tuple[np.ndarray, np.ndarray]:
+    """The stretch's sample counts and levels as the engine takes them."""
+    return (
+        np.asarray(h.cycles, dtype=np.float64),
+        np.asarray(h.levels, dtype=np.float64),
+    )
+
+
+def _forecast_inputs(
+    h: _History, as_of: int, scenario: str, th: float, k: float
+) -> dict[str, Any]:
+    """The keyword inputs the deterministic answer and the Monte Carlo share."""
+    return {
+        "install_cycles": float(h.install_cycles),
+        "initial_clearance": h.initial_clearance_um * MICROMETRE,
+        "as_of_cycles": float(as_of),
+        "forecast": Forecast(scenario=scenario),  # type: ignore[arg-type]
+        "threshold": th,
+        "depth_per_cycle": k,
+        "sample_ids": h.ids,
+        "level_steps": h.level_steps or None,
+    }
 
 
 def _crossing_count(h: _History, as_of: int, th: float, k: float) -> float:
@@ -675,17 +691,7 @@ def _deterministic(
     ``deterministic``, without its Monte Carlo)."""
     with api_fields(LIFE_FIELDS, ("query",)):
         return forecast_engine.remaining_life(
-            vt,
-            np.asarray(h.cycles, dtype=np.float64),
-            np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(h.install_cycles),
-            initial_clearance=h.initial_clearance_um * MICROMETRE,
-            as_of_cycles=float(as_of),
-            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
-            threshold=th,
-            depth_per_cycle=k,
-            sample_ids=h.ids,
-            level_steps=h.level_steps or None,
+            vt, *_history_arrays(h), **_forecast_inputs(h, as_of, scenario, th, k)
         )
 
 
