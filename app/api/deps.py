@@ -7,7 +7,7 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
@@ -15,6 +15,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.core.errors import Forbidden, Unauthorized
 from app.core.security import ROLES, authenticate
+from app.schemas.common import ID_PATTERN
 from app.services.state import ServiceState
 
 
@@ -168,3 +169,10 @@ ShopActor = Annotated[Actor, Depends(require("shop"))]
 RecordsActor = Annotated[Actor, Depends(require("records"))]
 AdminActor = Annotated[Actor, Depends(require("admin"))]
 VoidActor = Annotated[Actor, Depends(require("lab", "shop"))]
+
+
+# Path parameters shared by the routers (one definition, one OpenAPI wording).
+ValveId = Path(
+    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
+)
+TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Type id.")

@@ -4,18 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter
 
-from app.api.deps import StateDep
-from app.schemas.common import ID_PATTERN
+from app.api.deps import StateDep, ValveId
 from app.schemas.errors import error_responses
 from app.schemas.frequency import FrequencyResponsePublic
 from app.services import frequency
 
 router = APIRouter(tags=["life"])
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
 
 
 @router.get(

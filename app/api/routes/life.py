@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 
-from app.api.deps import StateDep
-from app.schemas.common import ID_PATTERN
+from app.api.deps import StateDep, ValveId
 from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
 from app.schemas.errors import error_responses
 from app.schemas.life import (
@@ -24,9 +23,6 @@ from app.schemas.simulation import StepResponsePublic
 from app.services import due, life, simulation
 
 router = APIRouter(tags=["life"])
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
 AtCycles = Query(
     default=None,
     ge=0,

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Path, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import StateDep, require, roles_doc
+from app.api.deps import StateDep, ValveId, require, roles_doc
 from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
 from app.schemas.common import ID_PATTERN
@@ -22,9 +22,6 @@ from app.schemas.measurement import (
 from app.services import measurements as service
 
 router = APIRouter(tags=["measurements"])
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422, 503)
 # 'shop' writes every source; 'records' BITE readings only (checked per item)
 MeasurementActor = Depends(require("shop", "records"))

@@ -24,10 +24,10 @@ from typing import Any, Literal
 
 import anyio
 import anyio.to_thread
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, Query, Response
 from pydantic import ValidationError
 
-from app.api.deps import StateDep
+from app.api.deps import StateDep, TypeId, ValveId
 from app.core.errors import UnprocessableInput, validation_detail, validation_fields
 from app.plots import MEDIA_TYPES
 from app.schemas.common import ID_PATTERN
@@ -40,10 +40,6 @@ from app.services.state import ServiceState
 router = APIRouter(tags=["plots"])
 
 PlotFormat = Literal["svg", "png"]
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
-TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Type id.")
 FormatQuery = Query(
     default="svg",
     alias="format",

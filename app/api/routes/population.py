@@ -4,16 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter
 
-from app.api.deps import AdminActor, StateDep, roles_doc
-from app.schemas.common import ID_PATTERN
+from app.api.deps import AdminActor, StateDep, TypeId, roles_doc
 from app.schemas.errors import error_responses
 from app.schemas.population import ErosionFactorPublic, ErosionFactorSwitch
 from app.services import population as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
-TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Type id.")
 
 
 @router.get(

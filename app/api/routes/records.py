@@ -16,6 +16,7 @@ from app.api.deps import (
     SettingsDep,
     ShopActor,
     StateDep,
+    ValveId,
     actor_of,
     require,
     roles_doc,
@@ -55,9 +56,6 @@ from app.services import aircraft_duty, audit, fleet, records, timeline, voids
 router = APIRouter(tags=["records"])
 Registration = Path(
     min_length=1, max_length=128, pattern=ID_PATTERN, description="Registration."
-)
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
 )
 ISO_PATTERN = r"^[0-9]{4}-[0-9]{2}-[0-9]{2}([T ][0-9]{2}:[0-9]{2}.*)?$"
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422)

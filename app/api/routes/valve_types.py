@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path, Response
+from fastapi import APIRouter, Response
 
-from app.api.deps import AdminActor, StateDep, roles_doc
-from app.schemas.common import ID_PATTERN
+from app.api.deps import AdminActor, StateDep, TypeId, roles_doc
 from app.schemas.errors import error_responses
 from app.schemas.valve_type import (
     ThresholdPublic,
@@ -19,7 +18,6 @@ from app.services import life
 from app.services import valve_types as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
-TypeId = Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="Type id.")
 
 
 @router.get("", response_model=ValveTypesPublic, summary="List valve types")

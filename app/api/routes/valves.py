@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import LabActor, RecordsActor, StateDep, roles_doc
+from app.api.deps import LabActor, RecordsActor, StateDep, ValveId, roles_doc
 from app.core.errors import AppError, UnsupportedMediaType, field_error
-from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.oil_sample import (
     BatchResult,
@@ -24,9 +23,6 @@ from app.services import samples as sample_service
 from app.services import valves as service
 
 router = APIRouter(tags=["valves"])
-ValveId = Path(
-    min_length=1, max_length=128, pattern=ID_PATTERN, description="Valve id."
-)
 
 
 @router.post(
