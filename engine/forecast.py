@@ -38,7 +38,6 @@ from engine.life import (
     failure_threshold_clearance,
 )
 from engine.parameters import ValveType
-from engine.threshold import health_index
 
 __all__ = [
     "HOLD",
@@ -248,6 +247,14 @@ def _crossing(
     """
     a, b = future.levels(noise, first) if levels is None else levels
     draws = needed.shape[0]
+    if future.length.size == 1 and not math.isfinite(float(future.length[0])):
+        # one open-ended segment at a constant level (``hold``, or after the last
+        # known level): the general path below reduces to exactly this quotient
+        # (its slope is 0, so the log1p factor of _cycles_for is 1)
+        rate = np.exp2(np.subtract(a[0], 6.0))
+        held: FloatArray = np.divide(needed, rate)
+        held[needed <= 0.0] = 0.0
+        return held
     if a.ndim == 1:
         a = a[:, None]
         b = b[:, None]
@@ -476,6 +483,14 @@ def _prepare(
     return _Prepared(h, a, x0, wm, th, forecast.scenario, feedback, past, future)
 
 
+def _health(x: float, x0: float, th: float) -> float:
+    """:func:`engine.threshold.health_index` of one clearance, in floats (the same
+    arithmetic, without the array calls; on every answer)."""
+    if th > x0:
+        return min(max((th - x) / (th - x0), 0.0), 1.0)
+    return 1.0 if x < th else 0.0
+
+
 def _deterministic(p: _Prepared) -> RemainingLife:
     la, lb = p.past.levels(None)
     expo = float(np.sum(_exposure(p.past.length, la, lb)))
@@ -493,7 +508,7 @@ def _deterministic(p: _Prepared) -> RemainingLife:
         erosion=x - x0,
         initial_clearance=x0,
         threshold=th,
-        health=float(health_index(x, x0, th)),
+        health=_health(x, x0, th),
         failed=x >= th,
         scenario=p.scenario,
         feedback=p.feedback,

@@ -71,8 +71,13 @@ class _ThresholdSampler(Protocol):
 
     :class:`engine.threshold_distribution.ThresholdDistribution` is one: a point
     (nominal) threshold and a map from two uniforms, the calibration's and the
-    unit's, to thresholds.
+    unit's, to thresholds. Hashable (by identity: the draws it gives are cached
+    per distribution object).
     """
+
+    def __hash__(self) -> int:
+        """Identity hash (frozen dataclasses with ``eq=False`` have it)."""
+        ...
 
     @property
     def nominal(self) -> float:
@@ -354,6 +359,16 @@ def _sobol_draws(seed: int, n_draws: int, columns: int) -> _Draws:
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _threshold_draws(sampler: _ThresholdSampler, d: _Draws) -> FloatArray:
+    """The thresholds a type's distribution gives the draws ``d`` (read-only):
+    they depend on the type and the draws only, so cached (keyed on the two
+    objects, which compare by identity)."""
+    th = np.asarray(sampler.sample(d.u_calibration, d.u_unit), dtype=np.float64)
+    th.setflags(write=False)
+    return th
+
+
 def _unit_errors(seed: int, d: _Draws, width: int) -> FloatArray:
     """Errors on (-1, 1) for ``width`` samples in sample order (the last one
     latest), plus a final zero row; beyond the block's columns pseudo-random."""
@@ -468,8 +483,13 @@ def _measured(
 
 
 _LEVELS = np.array([0.05, 0.5, 0.95])
-_AROUND = np.array([-0.03, -0.01, 0.0, 0.01, 0.03])
+_AROUND = (-0.03, -0.01, 0.0, 0.01, 0.03)
 """Probability offsets of the grid on which the smoothed CDF is evaluated."""
+_NEAR = (-0.01, 0.0, 0.01)
+"""The offsets evaluated first (see :meth:`_Sample.quantiles`)."""
+_NEAR_FROM = 256
+"""Draws from which the near offsets' order statistics are distinct from the
+farther ones' (below, the whole grid is evaluated at once)."""
 
 
 _CDF_LO, _CDF_N = -8.5, 4096
@@ -480,11 +500,11 @@ _CDF_DIFF = _CDF_TABLE[1:] - _CDF_TABLE[:-1]
 _CDF_DIFF.setflags(write=False)
 
 
-def _normal_cdf(z: FloatArray) -> FloatArray:
+def _normal_cdf(t: FloatArray) -> FloatArray:
     """The standard normal CDF, interpolated in a table on [-8.5, 8.5] (error
-    < 1e-6; five times faster than ``scipy.special.ndtr``). ``z`` is overwritten."""
-    t = np.subtract(z, _CDF_LO, out=z)
-    t *= 1.0 / _CDF_STEP
+    < 1e-6; five times faster than ``scipy.special.ndtr``), of ``z`` given as the
+    table position ``t = (z + 8.5) / step`` (:func:`_table_position`: the
+    callers fold the scaling into their own subtraction). ``t`` is overwritten."""
     np.maximum(t, 0.0, out=t)  # np.clip's result, without its Python wrapper
     np.minimum(t, float(_CDF_N), out=t)
     i = t.astype(np.intp)
@@ -494,16 +514,43 @@ def _normal_cdf(z: FloatArray) -> FloatArray:
     return t
 
 
+def _table_position(have: FloatArray, needed: FloatArray, sigma: float) -> FloatArray:
+    """Table position (see :func:`_normal_cdf`) of ``z = (have - needed) /
+    sigma`` for broadcastable ``have`` and ``needed``: both scaled first (the
+    smaller arrays), then one subtraction makes the result."""
+    scale = 1.0 / (sigma * _CDF_STEP)
+    a = np.multiply(have, scale)
+    a -= _CDF_LO / _CDF_STEP
+    b = np.multiply(needed, scale)
+    out: FloatArray = np.subtract(a, b)
+    return out
+
+
 @functools.lru_cache(maxsize=32)
-def _grid_index(n: int, levels: tuple[float, ...]) -> npt.NDArray[np.intp]:
+def _grid_index(
+    n: int, levels: tuple[float, ...], around: tuple[float, ...] = _AROUND
+) -> npt.NDArray[np.intp]:
     """Indices of the order statistics on which :meth:`_Sample.quantiles`
-    evaluates the smoothed CDF (around each level and both ends), sorted and
-    unique; they depend on the draw count only, so cached."""
+    evaluates the smoothed CDF (``around`` each level, and both ends with the
+    whole grid), sorted and unique; they depend on the draw count only, so
+    cached."""
     lv = np.asarray(levels, dtype=np.float64)
-    probs = np.concatenate(([0.0, 1.0], (lv[:, None] + _AROUND).ravel()))
+    probs = (lv[:, None] + np.asarray(around)).ravel()
+    if around == _AROUND:
+        probs = np.concatenate(([0.0, 1.0], probs))
     index = np.unique(np.clip(np.rint(probs * (n - 1)), 0, n - 1).astype(np.intp))
     index.setflags(write=False)
     return index
+
+
+def _bracketed(p: FloatArray, levels: FloatArray) -> bool:
+    """Whether each level lies within the CDF values ``p`` of its own three
+    near points (``p`` in grid order: three per level, fewer where order
+    statistics tie, which then falls back to the whole grid)."""
+    if p.size != 3 * levels.size:
+        return False
+    tri = p.reshape(levels.size, 3)
+    return bool(np.all((tri[:, 0] <= levels) & (levels <= tri[:, 2])))
 
 
 def _sorted_unique(v: FloatArray) -> FloatArray:
@@ -568,9 +615,7 @@ class _Sample:
     def _above(self, log_needed: FloatArray, log_have: FloatArray) -> FloatArray:
         """P(f * have >= needed) per element (f lognormal, median 1), from the
         logarithms (see :func:`_log`)."""
-        z = np.subtract(log_have, log_needed)
-        z *= 1.0 / self.sigma
-        return _normal_cdf(z)
+        return _normal_cdf(_table_position(log_have, log_needed, self.sigma))
 
     def _future_exposure(self, q: FloatArray) -> FloatArray:
         """Future exposure over ``q`` cycles (``q >= 0``), shape (len(q), draws)."""
@@ -606,10 +651,20 @@ class _Sample:
 
     def _cdf_health(self, q: FloatArray, log_e: FloatArray) -> FloatArray:
         # health <= q iff the clearance >= th - q (th - x0), per draw
-        th = self.threshold[None, :]
-        xq = th - np.minimum(np.maximum(q, 0.0), 1.0)[:, None] * (th - self.x0)
-        g = np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
-        p = self._above(_log(g), log_e[None, :])
+        qc = np.minimum(np.maximum(q, 0.0), 1.0)
+        if self.wear.depth_per_cycle is not None:
+            # paper mode: the exposure to there is (th - x0)(1 - q)/k, so its
+            # logarithm is a sum of a per-draw and a per-grid-point term
+            span = _log(self.threshold - self.x0)
+            span -= math.log(self.wear.depth_per_cycle)
+            log_g = _log(1.0 - qc)[:, None] + span[None, :]
+        else:
+            th = self.threshold[None, :]
+            xq = th - qc[:, None] * (th - self.x0)
+            log_g = _log(
+                np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
+            )
+        p = self._above(log_g, log_e[None, :])
         p[q >= 1.0] = 1.0
         return _row_mean(p)
 
@@ -620,15 +675,24 @@ class _Sample:
         return _row_mean(p)
 
     def quantiles(self, levels: FloatArray) -> tuple[FloatArray, ...]:
-        """Quantiles of clearance, remaining cycles and health at ``levels``."""
+        """Quantiles of clearance, remaining cycles and health at ``levels``.
+
+        The smoothed CDF is evaluated on a grid of order statistics around each
+        level (offsets :data:`_AROUND`) and at the smallest and largest draw, and
+        interpolated at the level. The interpolation uses only the two grid
+        points around the level, so the points at the near offsets
+        (:data:`_NEAR`) are evaluated first; when they bracket every level the
+        answer is the one the whole grid gives, and the rest of the grid is
+        evaluated only when they do not (a level beyond them, e.g. remaining 0
+        at p05)."""
         ordered = np.sort(np.stack((self.x, self.left, self.health)), axis=1)
         n = ordered.shape[1]
+        lv = tuple(float(v) for v in levels)
         if self.sigma == 0.0:
-            raw = _quantiles(ordered, tuple(levels))
+            raw = _quantiles(ordered, lv)
             return raw[0], raw[1], raw[2]
-        # the smoothed CDF on a grid of order statistics around each level and at
-        # the smallest and largest draw, interpolated at the level
-        index = _grid_index(n, tuple(float(v) for v in levels))
+        index = _grid_index(n, lv)
+        near = _grid_index(n, lv, _NEAR) if n >= _NEAR_FROM else None
         log_e = _log(self.exposure)
         out = []
         for row, cdf in zip(
@@ -637,7 +701,21 @@ class _Sample:
             strict=True,
         ):
             grid = _sorted_unique(row[index])
-            p = np.maximum.accumulate(cdf(grid, log_e))
+            if near is None:
+                p = cdf(grid, log_e)
+            else:
+                at = _sorted_unique(row[near])
+                p_at = cdf(at, log_e)
+                p_near = np.maximum.accumulate(p_at)
+                if _bracketed(p_near, levels):
+                    out.append(np.interp(levels, p_near, at))
+                    continue
+                # the rest of the grid (each point's CDF is its own mean)
+                p = np.empty(grid.size)
+                inner = np.isin(grid, at, assume_unique=True)
+                p[inner] = p_at
+                p[~inner] = cdf(grid[~inner], log_e)
+            p = np.maximum.accumulate(p)
             # beyond the grid's ends (the smallest and largest draw) the answer
             # is the end itself: e.g. remaining 0 when the smoothed share of
             # draws already failed exceeds the level
@@ -833,7 +911,7 @@ def _draws(
         z = d.z_threshold if d.z_threshold is not None else ndtri(d.u_calibration)
         th = p.threshold + u.threshold_sigma * z
     else:
-        th = threshold_distribution.sample(d.u_calibration, d.u_unit)
+        th = _threshold_draws(threshold_distribution, d)
         th = th + (p.threshold - float(threshold_distribution.nominal))
     early = np.zeros(n_draws)
     noise = _unit_errors(u.seed, d, m - first)
