@@ -353,3 +353,59 @@ def test_schedule_is_one_level_path_for_past_and_future() -> None:
     )
     assert d.deterministic.remaining_flight_cycles_exact == pytest.approx(expected)
     assert d.clearance_p50 == pytest.approx(X0 + K * past, rel=0.05)
+
+
+_FAILED_EARLY = {
+    # half-failed at the as-of count: remaining p05 is 0, beyond the near points
+    "cycles": [0, 2000, 4000],
+    "levels": [8, 9, 10],
+    "as_of_cycles": 9000,
+    "threshold_distribution": ORDERED,
+}
+
+
+@pytest.mark.parametrize("name", [*sorted(CASES), "failed-early"])
+def test_near_points_first_give_the_whole_grid_quantiles(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the quantiles evaluate the smoothed CDF at the order statistics next to each
+    # level first and the rest of the grid only when those do not bracket it:
+    # the answer must be the one of the whole grid evaluated at once
+    case = dict(_FAILED_EARLY if name == "failed-early" else CASES[name])
+    reading = case.pop("reading", "centred")
+    s = _sample(case, Uncertainty(class_reading=reading))
+    calls = {"bracketed": 0, "beyond": 0}
+    bracketed = uncertainty._bracketed
+
+    def counting(p: np.ndarray, levels: np.ndarray) -> bool:
+        inside = bracketed(p, levels)
+        calls["bracketed" if inside else "beyond"] += 1
+        return inside
+
+    with monkeypatch.context() as mp:
+        mp.setattr(uncertainty, "_bracketed", counting)
+        lazy = s.quantiles(np.asarray(LEVELS))
+    with monkeypatch.context() as mp:
+        mp.setattr(uncertainty, "_NEAR_FROM", 10**9)
+        whole = s.quantiles(np.asarray(LEVELS))
+    assert calls["bracketed"] + calls["beyond"] == 3
+    if name == "failed-early":
+        assert calls["beyond"] >= 1  # remaining p05 = 0: the whole grid was needed
+        assert lazy[1][0] == 0.0
+    for a, b in zip(lazy, whole, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_health_cdf_is_the_mean_conditional_normal_cdf() -> None:
+    # P(health <= q) = mean over draws of P(f E >= G(x_fail - q (x_fail - x0))),
+    # f lognormal: Phi((ln E - ln g) / sigma), here with scipy's exact ndtr
+    from scipy.special import ndtr
+
+    s = _sample(dict(CASES["worked-distribution"]), Uncertainty())
+    q = np.array([0.0, 0.2, 0.5, 0.8, 0.99])
+    th = s.threshold[None, :]
+    # (a draw whose threshold is at or below x0 needs no exposure: g <= 0, P = 1)
+    g = np.maximum((th - q[:, None] * (th - X0) - X0) / K, 1e-300)
+    expected = ndtr((np.log(s.exposure)[None, :] - np.log(g)) / s.sigma).mean(axis=1)
+    got = s._cdf_health(q, np.log(s.exposure))
+    np.testing.assert_allclose(got, expected, atol=2e-6)
