@@ -24,7 +24,10 @@ server's peak RSS over the whole run.
 Then the due list (issue 13): 10,000 valves on 2,000 aircraft (3 samples each,
 posted over HTTP), ``GET /fleet/due`` at p05 cold (the fleet Monte Carlo), the
 same again (memoised), another query on the memoised forecast, and the CSV.
-Targets: <= 1 s memoised, <= 5 s cold. ``--due-only`` runs this part alone.
+Targets: <= 1 s memoised, <= 5 s cold. ``--due-only`` runs this part alone;
+``--due-measured 300 --due-readings 3-7`` then gives 300 of the valves 3 to 7
+clearance readings each (one batch) and times the list again, cold (every
+measured valve's own posterior answer) and memoised.
 
 Targets (issue 4): remaining-life >= 0.8x GET valve >= 0.2x /health/live
 throughput; p99 <= 5x p50; batch <= 2 s; re-send no slower; RSS <= 300 MB.
@@ -35,6 +38,8 @@ most 20 % more time.
 Usage::
 
     .venv/bin/python bench/service.py [--duration 5] [--rounds 3] [--threads 4]
+    .venv/bin/python -u bench/service.py --due-only --due-measured 300 \\
+        --due-readings 3-7
 
 Needs ``wrk`` (Debian package ``wrk``).
 """
@@ -330,12 +335,53 @@ def fetch(url: str, accept: str = "application/json") -> tuple[int, bytes, float
         return r.status, body, time.perf_counter() - t0
 
 
+def parse_readings(text: str) -> tuple[int, int]:
+    """``"3-7"`` -> (3, 7); ``"1"`` -> (1, 1): readings per measured valve."""
+    lo, _, hi = text.partition("-")
+    out = (int(lo), int(hi or lo))
+    if not 1 <= out[0] <= out[1]:
+        raise argparse.ArgumentTypeError(f"{text!r}: give N or LO-HI, 1 <= LO <= HI")
+    return out
+
+
+def measurement_items(
+    chosen: list[int], n_aircraft: int, readings: tuple[int, int]
+) -> list[dict[str, object]]:
+    """Clearance readings of the measured valves: valve ``i`` gets
+    ``lo + i % (hi - lo + 1)`` of them, spread up to its last sample's count,
+    near what its oil history gives (about 2 µm of wear by then)."""
+    lo, hi = readings
+    items: list[dict[str, object]] = []
+    for i in chosen:
+        last = 3000 + (i % n_aircraft) % 900
+        n = lo + i % (hi - lo + 1)
+        for r in range(n):
+            c = last if n == 1 else 1000 + (last - 1000) * r // (n - 1)
+            items.append(
+                {
+                    "measurement_id": f"FM-{i:05d}-{r}",
+                    "valve_id": f"FV-{i:05d}",
+                    "kind": "clearance_um",
+                    "value": round(50.0 + (2.0 + 0.01 * (i % 200)) * c / last, 3),
+                    "flight_cycles": c,
+                    "measured_at": "2026-08-05T10:00:00Z",
+                    "source": "inspection",
+                }
+            )
+    return items
+
+
 def due_list_bench(
-    base: str, n_valves: int, n_aircraft: int, n_measured: int = 0
+    base: str,
+    n_valves: int,
+    n_aircraft: int,
+    n_measured: int = 0,
+    readings: tuple[int, int] = (1, 1),
 ) -> list:
     """Seed the fleet over HTTP, then time GET /fleet/due cold and memoised;
-    with ``n_measured``, again once that many valves have a teardown clearance
-    (their rows are then their own posteriors)."""
+    with ``n_measured``, again once that many valves have clearance readings
+    (``readings``: how many per valve, lo-hi; their rows are then their own
+    posteriors)."""
     from concurrent.futures import ThreadPoolExecutor
 
     t0 = time.perf_counter()
@@ -400,18 +446,7 @@ def due_list_bench(
     if n_measured:
         step = max(n_valves // n_measured, 1)
         chosen = list(range(0, n_valves, step))[:n_measured]
-        batch = [
-            {
-                "measurement_id": f"FM-{i:05d}",
-                "valve_id": f"FV-{i:05d}",
-                "kind": "clearance_um",
-                "value": 52.0 + 0.01 * (i % 200),
-                "flight_cycles": 3000 + (i % n_aircraft) % 900,
-                "measured_at": "2026-08-05T10:00:00Z",
-                "source": "inspection",
-            }
-            for i in chosen
-        ]
+        batch = measurement_items(chosen, n_aircraft, readings)
         t0 = time.perf_counter()
         status, body = request(
             "POST", f"{base}/measurements/batch", {"measurements": batch}
@@ -430,19 +465,18 @@ def due_list_bench(
         assert status == 201, body
         status, body, m_again = fetch(url)
         assert status == 200, body[:500]
+        n = len(chosen)
         print(
-            f"  {len(batch)} valves measured (one teardown each, batch posted in "
-            f"{posted:.1f} s): GET /fleet/due ({n_rows} rows) cold {m_cold:.2f} s, "
+            f"  {n} valves measured ({readings[0]}-{readings[1]} clearance readings "
+            f"each, {len(batch)} in all, batch posted in {posted:.1f} s): "
+            f"GET /fleet/due ({n_rows} rows) cold {m_cold:.2f} s, "
             f"memoised {m_warm * 1e3:.0f} ms; after one more reading (the type "
             f"refitted) {m_again:.2f} s"
         )
         checks += [
+            (f"due list with {n} measured, cold {m_cold:.2f} s <= 5 s", m_cold <= 5.0),
             (
-                f"due list with {len(batch)} measured, cold {m_cold:.2f} s <= 5 s",
-                m_cold <= 5.0,
-            ),
-            (
-                f"due list with {len(batch)} measured, memoised {m_warm:.2f} s <= 1 s",
+                f"due list with {n} measured, memoised {m_warm:.2f} s <= 1 s",
                 m_warm <= 1.0,
             ),
         ]
@@ -465,6 +499,12 @@ def main() -> int:
         type=int,
         default=0,
         help="Then give this many valves a teardown clearance and time again.",
+    )
+    parser.add_argument(
+        "--due-readings",
+        type=parse_readings,
+        default=(1, 1),
+        help="Clearance readings per measured valve: N or LO-HI (e.g. 3-7).",
     )
     parser.add_argument(
         "--due-only", action="store_true", help="Only the due-list part."
@@ -515,7 +555,11 @@ def main() -> int:
         watcher.start()
         if args.due_only:
             checks = due_list_bench(
-                base, args.due_valves, args.due_aircraft, args.due_measured
+                base,
+                args.due_valves,
+                args.due_aircraft,
+                args.due_measured,
+                args.due_readings,
             )
             print("\ntargets:")
             for text, ok in checks:
