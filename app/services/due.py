@@ -44,7 +44,7 @@ from app.models import (
     Valve,
 )
 from app.schemas.due import DueSort
-from app.services import aircraft_duty, life, population, valve_history
+from app.services import aircraft_duty, life, measurements, population, valve_history
 from app.services.engine_errors import api_fields
 from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
 from app.services.state import ServiceState
@@ -161,11 +161,9 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         # Valves whose path has more than their own samples (their systems'
         # samples, fluid events, overhauls): their history as the records give it.
         special = valve_history.with_records(conn)
-        paths = {
-            v.valve_id: valve_history.load(conn, v)
-            for v in valves
-            if v.valve_id in special
-        }
+        paths = valve_history.load_many(
+            conn, [v for v in valves if v.valve_id in special]
+        )
         # Valves with readings (measurements, shop visits' as-found clearances):
         # their rows are their own answers (the posterior), not the fleet's.
         measured = set(
@@ -383,22 +381,37 @@ def _own_answers(
     quantile grid), memoised with the valve's own ``GET`` answer. A valve whose
     answer is oil only (no reading in its stretch or range, or a scenario the
     assimilation does not take) keeps the fleet's row."""
-    out = {}
-    chosen = [(j, v) for j, v in enumerate(members) if v.valve_id in measured]
+    out: dict[int, tuple[dict[str, Any], tuple[float, ...]]] = {}
+    chosen = {v.valve_id: j for j, v in enumerate(members) if v.valve_id in measured}
     if not chosen:
         return out
-    # one read session for all of them (a connection and a snapshot, not one
-    # per valve); each answer reads its valve, records and readings through it
-    with state.db.read() as session:
-        for j, v in chosen:
+    # All of them read at once: their valve rows, then the records and
+    # readings of those whose answer is not memoised, one read per table (not
+    # one per valve).
+    with state.db.engine.connect() as conn:
+        rows = life.read_valves(conn, list(chosen))
+        known = {r.valve_id: life.memoised_entry(state, r, scenario) for r in rows}
+        todo = [r for r in rows if known[r.valve_id] is None]
+        records = valve_history.load_many(conn, todo)
+        readings = measurements.load_many(conn, [r.valve_id for r in todo])
+    for row in rows:
+        vid = row.valve_id
+        entry = known[vid]
+        if entry is None:
             try:
-                answer, grid = life.remaining_life_entry(
-                    state, session, v.valve_id, scenario=scenario
+                entry = life.remaining_life_entry(
+                    state,
+                    None,
+                    vid,
+                    scenario=scenario,
+                    records=records[vid],
+                    readings=readings[vid],
                 )
             except AppError:
                 continue  # its own answer fails: the fleet's row stands
-            if grid is not None:
-                out[j] = (answer, grid)
+        answer, grid = entry
+        if grid is not None:
+            out[chosen[vid]] = (answer, grid)
     return out
 
 

@@ -32,6 +32,7 @@ from app.models import OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services import aircraft_duty, valve_history
 from app.services import measurements as measurement_service
+from app.services import records as records_service
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_history import History as _History
@@ -349,20 +350,17 @@ _VALVES = Valve.__table__
 _POPULATIONS = TypePopulation.__table__
 # The valve row and its type's population revision (fleet learning): answers are
 # memoised per (valve revision, population revision).
-_VALVE_BY_ID = (
-    select(
-        _VALVES,
-        func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
-        _POPULATIONS.c.enabled.label("population_enabled"),
-        _POPULATIONS.c.valves.label("population_valves"),
-        _POPULATIONS.c.median.label("population_median"),
-        _POPULATIONS.c.log_sigma.label("population_log_sigma"),
-    )
-    .select_from(
-        _VALVES.outerjoin(_POPULATIONS, _POPULATIONS.c.type_id == _VALVES.c.valve_type)
-    )
-    .where(_VALVES.c.valve_id == bindparam("valve_id"))
+_VALVE_ROWS = select(
+    _VALVES,
+    func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
+    _POPULATIONS.c.enabled.label("population_enabled"),
+    _POPULATIONS.c.valves.label("population_valves"),
+    _POPULATIONS.c.median.label("population_median"),
+    _POPULATIONS.c.log_sigma.label("population_log_sigma"),
+).select_from(
+    _VALVES.outerjoin(_POPULATIONS, _POPULATIONS.c.type_id == _VALVES.c.valve_type)
 )
+_VALVE_BY_ID = _VALVE_ROWS.where(_VALVES.c.valve_id == bindparam("valve_id"))
 
 
 @contextmanager
@@ -419,6 +417,19 @@ def read_valve(conn: Connection, valve_id: str) -> Any:
             f"Valve {valve_id!r} does not exist; register it with POST /valves."
         )
     return row
+
+
+def read_valves(conn: Connection, valve_ids: list[str]) -> list[Any]:
+    """The rows of :func:`read_valve` of many valves in order of id, in one
+    read per :data:`app.services.records.CHUNK` ids (unknown ids left out)."""
+    query = _VALVE_ROWS.where(
+        _VALVES.c.valve_id.in_(bindparam("ids", expanding=True))
+    ).order_by(_VALVES.c.valve_id)
+    return [
+        row
+        for chunk in records_service.chunks(sorted(set(valve_ids)))
+        for row in conn.execute(query, {"ids": list(chunk)})
+    ]
 
 
 def _load_records(conn: Connection, valve: Any) -> valve_history.ValveRecords:
@@ -742,30 +753,90 @@ def remaining_life_entry(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     use_measurements: bool = True,
+    records: valve_history.ValveRecords | None = None,
+    readings: list[measurement_service.Stored] | None = None,
 ) -> tuple[dict[str, Any], tuple[float, ...] | None]:
     """:func:`remaining_life` and, when measurements weigh it, the posterior's
     remaining-life quantiles at :data:`engine.assimilation.REMAINING_LEVELS`
     (None for an oil-only answer), memoised together: the fleet's due list
-    reads a measured valve's row off them, so its row is its own answer."""
+    reads a measured valve's row off them, so its row is its own answer.
+
+    ``records`` and ``readings``: the valve's records (their ``valve`` the row
+    of :func:`read_valve`) and readings, both, when the caller read them
+    already for many valves at once (:func:`read_valves`,
+    ``valve_history.load_many``, ``measurements.load_many``): nothing is then
+    read here."""
     tail = (scenario, at_flight_cycles, as_known, use_measurements)
+    if records is not None:  # read by the caller
+        key = _life_key(records.valve, tail)
+        hit: Any = state.answers.get(key)
+        if hit is not None:
+            return hit  # type: ignore[no-any-return]
+        evidence = _evidence(
+            state,
+            None,
+            records.valve,
+            at_flight_cycles,
+            as_known,
+            scenario,
+            use_measurements,
+            readings,
+        )
+        return _remaining_life_of(
+            state, key, records, evidence, scenario, at_flight_cycles, as_known
+        )
     if session is None:
         # Hot path: one primary-key read decides whether the memoised answer for
         # this revision stands.
         with state.db.single_read() as conn:
             valve = read_valve(conn, valve_id)
-        hit: Any = state.answers.get(
-            ("remaining-life", valve_id, *_revisions(valve), *tail)
-        )
+        hit = state.answers.get(_life_key(valve, tail))
         if hit is not None:
             return hit  # type: ignore[no-any-return]
     with _connection(state, session) as conn:
         valve = read_valve(conn, valve_id)
-        key = ("remaining-life", valve_id, *_revisions(valve), *tail)
+        key = _life_key(valve, tail)
         hit = state.answers.get(key)
         if hit is not None:
             return hit  # type: ignore[no-any-return]
         records = _load_records(conn, valve)
-        readings = measurement_service.load(conn, valve_id) if use_measurements else []
+        evidence = _evidence(
+            state, conn, valve, at_flight_cycles, as_known, scenario, use_measurements
+        )
+    return _remaining_life_of(
+        state, key, records, evidence, scenario, at_flight_cycles, as_known
+    )
+
+
+def _life_key(valve: Any, tail: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The memo key of :func:`remaining_life_entry` (``tail``: its scenario,
+    as-of count, ``as_known``, ``use_measurements``)."""
+    return ("remaining-life", valve.valve_id, *_revisions(valve), *tail)
+
+
+def memoised_entry(
+    state: ServiceState, valve: Any, scenario: str = "hold"
+) -> tuple[dict[str, Any], tuple[float, ...] | None] | None:
+    """The memoised :func:`remaining_life_entry` of a valve row
+    (:func:`read_valves`) at its latest count with its measurements, or None.
+    """
+    hit: Any = state.answers.get(_life_key(valve, (scenario, None, False, True)))
+    return hit  # type: ignore[no-any-return]
+
+
+def _remaining_life_of(
+    state: ServiceState,
+    key: tuple[Any, ...],
+    records: valve_history.ValveRecords,
+    evidence: _Evidence,
+    scenario: str,
+    at_flight_cycles: int | None,
+    as_known: bool,
+) -> tuple[dict[str, Any], tuple[float, ...] | None]:
+    """:func:`remaining_life_entry` from the valve's records and readings,
+    memoised under ``key``."""
+    valve = records.valve
+    valve_id = valve.valve_id
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
@@ -782,7 +853,7 @@ def remaining_life_entry(
         k *= fleet_prior[0]
     h_own, h = h, on_duty(h, wear, factor)
     post = _posterior(
-        state, vt, h, records, readings, as_of, th, k_type, valve, scenario, shift
+        state, vt, h, records, evidence, as_of, th, k_type, valve, scenario, shift
     )
     # the oil-only Monte Carlo only when no posterior replaces its quantiles
     dist = None
@@ -906,12 +977,64 @@ def _health(
     return _own_health(clearance, h_own, th)
 
 
+_Known = tuple[measurement_service.ValvePosterior | None]
+"""A memoised posterior, boxed (None is an answer too: no reading in range)."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Evidence:
+    """What a valve's posterior for one answer needs: its memo key and either
+    the posterior memoised under it (``known``) or the valve's readings."""
+
+    key: tuple[Any, ...]
+    readings: list[measurement_service.Stored]
+    known: _Known | None = None
+
+
+def _evidence(
+    state: ServiceState,
+    conn: Connection | None,
+    valve: Any,
+    at_flight_cycles: int | None,
+    as_known: bool,
+    scenario: str,
+    use_measurements: bool,
+    readings: list[measurement_service.Stored] | None = None,
+) -> _Evidence:
+    """The valve's posterior memoised for this answer, or its readings to
+    compute it (read through ``conn`` unless given).
+
+    The posterior is shared by the clearance and remaining-life answers (and
+    the fleet's rows, which are those answers): one computation per valve
+    revision, population revision, as-of count, ``as_known`` and scenario
+    (its forecast), the inputs it depends on; ``use_measurements=False``
+    needs none.
+    """
+    key = (
+        "posterior",
+        valve.valve_id,
+        *_revisions(valve),
+        at_flight_cycles,
+        as_known,
+        scenario,
+    )
+    if not use_measurements:
+        return _Evidence(key, [], (None,))
+    known: _Known | None = state.answers.get(key)
+    if known is not None:
+        return _Evidence(key, [], known)
+    if readings is None:
+        assert conn is not None
+        readings = measurement_service.load(conn, valve.valve_id)
+    return _Evidence(key, readings)
+
+
 def _posterior(
     state: ServiceState,
     vt: ValveType,
     h: _History,
     records: valve_history.ValveRecords,
-    readings: list[measurement_service.Stored],
+    evidence: _Evidence,
     as_of: int,
     th: float,
     k: float,
@@ -920,11 +1043,52 @@ def _posterior(
     threshold_shift: float = 0.0,
 ) -> measurement_service.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
-    in the answer's stretch: the oil-only answer stands). ``valve``: the row of
-    :func:`read_valve`, whose type's fleet prior (when on) is the factor prior;
-    ``scenario``: the forecast (``hold`` or ``schedule``)."""
-    if not readings:
-        return None
+    in the answer's stretch: the oil-only answer stands), memoised under
+    ``evidence.key`` (concurrent callers share one computation). ``valve``: the
+    row of :func:`read_valve`, whose type's fleet prior (when on) is the factor
+    prior; ``scenario``: the forecast (``hold`` or ``schedule``)."""
+    if evidence.known is not None:
+        return evidence.known[0]
+    if not evidence.readings:
+        return None  # no reading: nothing to memoise
+
+    def compute() -> measurement_service.ValvePosterior | None:
+        post = _assimilated(
+            state,
+            vt,
+            h,
+            records,
+            evidence.readings,
+            as_of,
+            th,
+            k,
+            valve,
+            scenario,
+            threshold_shift,
+        )
+        state.answers.put(evidence.key, (post,))
+        return post
+
+    post: measurement_service.ValvePosterior | None = state.flights.run(
+        evidence.key, compute
+    )
+    return post
+
+
+def _assimilated(
+    state: ServiceState,
+    vt: ValveType,
+    h: _History,
+    records: valve_history.ValveRecords,
+    readings: list[measurement_service.Stored],
+    as_of: int,
+    th: float,
+    k: float,
+    valve: Any,
+    scenario: str,
+    threshold_shift: float,
+) -> measurement_service.ValvePosterior | None:
+    """The posterior of :func:`_posterior`, computed."""
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     distribution = aircraft_duty.shifted(distribution, threshold_shift)
     threshold: Any = th if distribution is None else distribution.draws.ravel()
@@ -1061,7 +1225,10 @@ def clearance(
             return hit
         if records is None:
             records = _load_records(conn, valve)
-        readings = measurement_service.load(conn, valve_id) if use_measurements else []
+        # the clearance's posterior is the one of the remaining life at "hold"
+        evidence = _evidence(
+            state, conn, valve, at_flight_cycles, as_known, "hold", use_measurements
+        )
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
         raise _need_samples(valve_id)
@@ -1090,7 +1257,7 @@ def clearance(
             level_steps=h.level_steps or None,
         )
     post = _posterior(
-        state, vt, h, records, readings, as_of, th, k_type, valve, threshold_shift=shift
+        state, vt, h, records, evidence, as_of, th, k_type, valve, threshold_shift=shift
     )
     # the oil-only Monte Carlo only when no posterior replaces its quantiles
     spread: Any = None if post is None else post.posterior
@@ -1395,6 +1562,14 @@ def fleet(
             )
             continue
         inputs.append((type_id, vt, th, ks, members))
+    # the singles' answers: memoised, or from their records read at once (one
+    # read per table, not one per valve)
+    tail = (scenario, None, False, False)  # the ranking's: oil only
+    single_rows = read_valves(session.connection(), [v.valve_id for v in singles])
+    known = {r.valve_id: state.answers.get(_life_key(r, tail)) for r in single_rows}
+    single_records = valve_history.load_many(
+        session.connection(), [r for r in single_rows if known[r.valve_id] is None]
+    )
     session.close()
     entries: list[dict[str, Any]] = []
     for type_id, vt, th, ks, members in inputs:
@@ -1449,12 +1624,21 @@ def fleet(
                     "failed": failed,
                 }
             )
-    for v in singles:
+    for v in single_rows:
         try:
             # the ranking reads the deterministic fields only (oil only)
-            one = remaining_life(
-                state, None, v.valve_id, scenario=scenario, use_measurements=False
-            )
+            one = (
+                known[v.valve_id]
+                or remaining_life_entry(
+                    state,
+                    None,
+                    v.valve_id,
+                    scenario=scenario,
+                    use_measurements=False,
+                    records=single_records[v.valve_id],
+                    readings=[],
+                )
+            )[0]
         except NoSamples:
             without += 1
             continue

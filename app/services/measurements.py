@@ -699,29 +699,48 @@ def list_for_valve(session: Session, valve_id: str) -> dict[str, Any]:
 # -------------------------------------------------------------------- posterior
 _M = Measurement.__table__
 _V = ShopVisit.__table__
-_OWN = (
-    select(
-        _M.c.measurement_id,
-        _M.c.kind,
-        _M.c.value,
-        _M.c.sigma,
-        _M.c.flight_cycles,
-        _M.c.current_ma,
-        _M.c.supply_pressure_mpa,
-        _M.c.in_model_range,
+
+
+def _own_query(valve: Any) -> Any:
+    return (
+        select(
+            _M.c.measurement_id,
+            _M.c.kind,
+            _M.c.value,
+            _M.c.sigma,
+            _M.c.flight_cycles,
+            _M.c.current_ma,
+            _M.c.supply_pressure_mpa,
+            _M.c.in_model_range,
+            _M.c.valve_id,
+        )
+        .where(valve, _M.c.voided_at.is_(None))
+        .order_by(_M.c.valve_id, _M.c.flight_cycles, _M.c.measurement_id)
     )
-    .where(_M.c.valve_id == bindparam("valve_id"), _M.c.voided_at.is_(None))
-    .order_by(_M.c.flight_cycles, _M.c.measurement_id)
-)
-_AS_FOUND = (
-    select(_V.c.visit_id, _V.c.clearance_found_um, _V.c.flight_cycles)
-    .where(
-        _V.c.valve_id == bindparam("valve_id"),
-        _V.c.voided_at.is_(None),
-        _V.c.clearance_found_um.is_not(None),
+
+
+def _as_found_query(valve: Any) -> Any:
+    return (
+        select(
+            _V.c.visit_id,
+            _V.c.clearance_found_um,
+            _V.c.flight_cycles,
+            _V.c.valve_id,
+        )
+        .where(
+            valve,
+            _V.c.voided_at.is_(None),
+            _V.c.clearance_found_um.is_not(None),
+        )
+        .order_by(_V.c.valve_id, _V.c.flight_cycles, _V.c.visit_id)
     )
-    .order_by(_V.c.flight_cycles, _V.c.visit_id)
-)
+
+
+_OWN = _own_query(_M.c.valve_id == bindparam("valve_id"))
+_AS_FOUND = _as_found_query(_V.c.valve_id == bindparam("valve_id"))
+_MANY = bindparam("valve_ids", expanding=True)
+_OWN_MANY = _own_query(_M.c.valve_id.in_(_MANY))
+_AS_FOUND_MANY = _as_found_query(_V.c.valve_id.in_(_MANY))
 
 
 @dataclass(frozen=True, slots=True)
@@ -738,42 +757,72 @@ class Stored:
     in_model_range: bool
 
 
+def _stored(r: Any) -> Stored:
+    """A measurement row as the posterior uses it."""
+    return Stored(
+        r.measurement_id,
+        r.kind,
+        float(r.value),
+        float(r.sigma),
+        int(r.flight_cycles),
+        r.current_ma,
+        r.supply_pressure_mpa,
+        bool(r.in_model_range),
+    )
+
+
+def _as_found(r: Any) -> Stored:
+    """A shop visit's as-found clearance as a teardown reading."""
+    return Stored(
+        r.visit_id + AS_FOUND,
+        "clearance_um",
+        float(r.clearance_found_um),
+        DEFAULT_SIGMA["clearance_um"],
+        int(r.flight_cycles),
+        None,
+        None,
+        True,
+    )
+
+
 def load(conn: Connection, valve_id: str, extra: Sequence[Stored] = ()) -> list[Stored]:
     """A valve's readings that weigh its answers: its measurements and its shop
     visits' as-found clearances, none voided (two indexed reads).
 
     ``extra``: measurements not stored yet (a batch's, before its write), in
     the order they will have once stored (a stored id wins)."""
-    out = [
-        Stored(
-            r.measurement_id,
-            r.kind,
-            float(r.value),
-            float(r.sigma),
-            int(r.flight_cycles),
-            r.current_ma,
-            r.supply_pressure_mpa,
-            bool(r.in_model_range),
-        )
-        for r in conn.execute(_OWN, {"valve_id": valve_id})
-    ]
+    out = [_stored(r) for r in conn.execute(_OWN, {"valve_id": valve_id})]
     if extra:
         known = {r.measurement_id for r in out}
         out += [r for r in extra if r.measurement_id not in known]
         out.sort(key=lambda r: (r.flight_cycles, r.measurement_id))
-    out += [
-        Stored(
-            r.visit_id + AS_FOUND,
-            "clearance_um",
-            float(r.clearance_found_um),
-            DEFAULT_SIGMA["clearance_um"],
-            int(r.flight_cycles),
-            None,
-            None,
-            True,
-        )
-        for r in conn.execute(_AS_FOUND, {"valve_id": valve_id})
-    ]
+    out += [_as_found(r) for r in conn.execute(_AS_FOUND, {"valve_id": valve_id})]
+    return out
+
+
+def load_many(conn: Connection, valve_ids: Sequence[str]) -> dict[str, list[Stored]]:
+    """:func:`load` of many valves: two reads for all of them (in ``IN`` lists
+    of :data:`app.services.records.CHUNK` ids), not two per valve.
+
+    Parameters
+    ----------
+    conn : Connection
+        The connection to read through (one snapshot for all the valves).
+    valve_ids : sequence of str
+        The valves.
+
+    Returns
+    -------
+    dict of str to list of Stored
+        Every valve's readings in :func:`load`'s order (empty for a valve
+        without any), by valve id.
+    """
+    out: dict[str, list[Stored]] = {v: [] for v in valve_ids}
+    ids = sorted(out)
+    for query, row in ((_OWN_MANY, _stored), (_AS_FOUND_MANY, _as_found)):
+        for chunk in records.chunks(ids):
+            for r in conn.execute(query, {"valve_ids": list(chunk)}):
+                out[r.valve_id].append(row(r))
     return out
 
 

@@ -21,11 +21,13 @@ samples of that stretch (``as_known``: only those at or before the count).
 from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from sqlalchemy import (
     Connection,
+    Select,
     String,
     and_,
     bindparam,
@@ -43,6 +45,7 @@ from app.models import (
     OilSample,
     ShopVisit,
 )
+from app.services.records import chunks
 
 _SAMPLES = OilSample.__table__
 _INSTALLS = Installation.__table__
@@ -52,65 +55,137 @@ _EVENTS = FluidEvent.__table__
 _AIRCRAFT = Aircraft.__table__
 
 _COUNTS = _SAMPLES.c.particle_counts_per_100ml
-OWN = (
-    select(
-        _SAMPLES.c.flight_cycles,
-        _SAMPLES.c.level,
-        _SAMPLES.c.sample_id,
-        # Only whether there are counts (:func:`_has_counts`), so the JSON is not
-        # decoded: that cost 1 µs a sample (50 ms at 50,000).
-        type_coerce(_COUNTS, String).label("particle_counts_per_100ml"),
+_ONE = bindparam("valve_id")
+_MANY = bindparam("valve_ids", expanding=True)
+
+
+def _own(valve: Any) -> Select[Any]:
+    return (
+        select(
+            _SAMPLES.c.flight_cycles,
+            _SAMPLES.c.level,
+            _SAMPLES.c.sample_id,
+            # Only whether there are counts (:func:`_has_counts`), so the JSON is
+            # not decoded: that cost 1 µs a sample (50 ms at 50,000).
+            type_coerce(_COUNTS, String).label("particle_counts_per_100ml"),
+            _SAMPLES.c.valve_id,
+        )
+        .where(valve, _SAMPLES.c.voided_at.is_(None))
+        .order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
     )
-    .where(_SAMPLES.c.valve_id == bindparam("valve_id"), _SAMPLES.c.voided_at.is_(None))
-    .order_by(_SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
-)
-REAL_INSTALLS = (
-    select(
-        _INSTALLS.c.aircraft_registration,
-        _INSTALLS.c.system,
-        _INSTALLS.c.aircraft_flight_cycles_at_install,
-        _INSTALLS.c.aircraft_flight_cycles_at_removal,
-        _INSTALLS.c.flight_cycles_at_install,
-    )
-    .where(
-        _INSTALLS.c.valve_id == bindparam("valve_id"),
-        _INSTALLS.c.aircraft_registration.is_not(None),
-        _INSTALLS.c.voided_at.is_(None),
-    )
-    .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
-)
-# Every installation's start and its aircraft's own duty (null: the type's), for
-# the valves of aircraft with a duty of their own (issue 11).
-DUTIES = (
-    select(
-        _INSTALLS.c.flight_cycles_at_install,
-        _INSTALLS.c.aircraft_registration,
-        _AIRCRAFT.c.duty,
-    )
-    .select_from(
-        _INSTALLS.outerjoin(
-            _AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration
+
+
+def _real_installs(valve: Any) -> Select[Any]:
+    return (
+        select(
+            _INSTALLS.c.aircraft_registration,
+            _INSTALLS.c.system,
+            _INSTALLS.c.aircraft_flight_cycles_at_install,
+            _INSTALLS.c.aircraft_flight_cycles_at_removal,
+            _INSTALLS.c.flight_cycles_at_install,
+            _INSTALLS.c.valve_id,
+        )
+        .where(
+            valve,
+            _INSTALLS.c.aircraft_registration.is_not(None),
+            _INSTALLS.c.voided_at.is_(None),
+        )
+        .order_by(
+            _INSTALLS.c.valve_id, _INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id
         )
     )
-    .where(
-        _INSTALLS.c.valve_id == bindparam("valve_id"), _INSTALLS.c.voided_at.is_(None)
+
+
+def _duties(valve: Any) -> Select[Any]:
+    # Every installation's start and its aircraft's own duty (null: the type's),
+    # for the valves of aircraft with a duty of their own (issue 11).
+    return (
+        select(
+            _INSTALLS.c.flight_cycles_at_install,
+            _INSTALLS.c.aircraft_registration,
+            _AIRCRAFT.c.duty,
+            _INSTALLS.c.valve_id,
+        )
+        .select_from(
+            _INSTALLS.outerjoin(
+                _AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration
+            )
+        )
+        .where(valve, _INSTALLS.c.voided_at.is_(None))
+        .order_by(
+            _INSTALLS.c.valve_id, _INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id
+        )
     )
-    .order_by(_INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id)
+
+
+def _restarts(valve: Any) -> Select[Any]:
+    return (
+        select(
+            _VISITS.c.flight_cycles,
+            _VISITS.c.clearance_after_um,
+            _VISITS.c.visit_id,
+            _VISITS.c.work,
+            _VISITS.c.valve_id,
+        )
+        .where(
+            valve,
+            _VISITS.c.voided_at.is_(None),
+            _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
+        )
+        .order_by(_VISITS.c.valve_id, _VISITS.c.flight_cycles, _VISITS.c.performed_at)
+    )
+
+
+# One valve's rows (``{"valve_id": ...}``) and many valves' (``{"valve_ids":
+# [...]}``, :func:`load_many`), each ordered by valve, then as the path needs.
+OWN = _own(_SAMPLES.c.valve_id == _ONE)
+REAL_INSTALLS = _real_installs(_INSTALLS.c.valve_id == _ONE)
+DUTIES = _duties(_INSTALLS.c.valve_id == _ONE)
+RESTARTS = _restarts(_VISITS.c.valve_id == _ONE)
+_BULK = (
+    ("own", _own(_SAMPLES.c.valve_id.in_(_MANY))),
+    ("installs", _real_installs(_INSTALLS.c.valve_id.in_(_MANY))),
+    ("duties", _duties(_INSTALLS.c.valve_id.in_(_MANY))),
+    ("restarts", _restarts(_VISITS.c.valve_id.in_(_MANY))),
 )
-RESTARTS = (
-    select(
-        _VISITS.c.flight_cycles,
-        _VISITS.c.clearance_after_um,
-        _VISITS.c.visit_id,
-        _VISITS.c.work,
-    )
-    .where(
-        _VISITS.c.valve_id == bindparam("valve_id"),
-        _VISITS.c.voided_at.is_(None),
-        _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
-    )
-    .order_by(_VISITS.c.flight_cycles, _VISITS.c.performed_at)
+# The samples and fluid events of aircraft systems, in one order whichever
+# valves ask (at one valve count, the later row wins).
+_SYSTEM_ROWS = select(
+    _SYSTEM.c.registration,
+    _SYSTEM.c.system,
+    _SYSTEM.c.aircraft_flight_cycles,
+    _SYSTEM.c.level,
+    _SYSTEM.c.sample_id,
+    _SYSTEM.c.particle_counts_per_100ml,
+).order_by(
+    _SYSTEM.c.registration,
+    _SYSTEM.c.system,
+    _SYSTEM.c.aircraft_flight_cycles,
+    _SYSTEM.c.sample_id,
 )
+_EVENT_ROWS = select(
+    _EVENTS.c.registration,
+    _EVENTS.c.system,
+    _EVENTS.c.aircraft_flight_cycles,
+    _EVENTS.c.level_after,
+    _EVENTS.c.event_id,
+).order_by(
+    _EVENTS.c.registration,
+    _EVENTS.c.system,
+    _EVENTS.c.aircraft_flight_cycles,
+    _EVENTS.c.event_id,
+)
+
+
+_RECORDED_SYSTEMS = union(
+    select(_SYSTEM.c.registration, _SYSTEM.c.system).where(
+        _SYSTEM.c.voided_at.is_(None)
+    ),
+    select(_EVENTS.c.registration, _EVENTS.c.system).where(
+        _EVENTS.c.voided_at.is_(None)
+    ),
+)
+"""The aircraft systems with samples or fluid events (not voided)."""
 
 
 def _has_counts(value: Any) -> bool:
@@ -231,54 +306,144 @@ class ValveRecords:
 def load(conn: Connection, valve: Any) -> ValveRecords:
     """Read a valve's samples, its systems' samples while installed and its
     restarts (one indexed range read each)."""
-    vid = valve.valve_id
+    vid = {"valve_id": valve.valve_id}
+    installs = conn.execute(REAL_INSTALLS, vid).all()
+    systems, events = _system_records(conn, installs)
+    return _assemble(
+        valve,
+        installs,
+        conn.execute(OWN, vid).all(),
+        conn.execute(RESTARTS, vid).all(),
+        conn.execute(DUTIES, vid).all(),
+        systems,
+        events,
+    )
+
+
+def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords]:
+    """:func:`load` of many valves at once: one read per table for all of them
+    (in ``IN`` lists of :data:`app.services.records.CHUNK` ids), not one per
+    valve; the same records, valve id -> records.
+
+    Parameters
+    ----------
+    conn : Connection
+        The connection to read through (one snapshot for all the valves).
+    valves : sequence of rows
+        The valve rows (as for :func:`load`; each record's ``valve``).
+
+    Returns
+    -------
+    dict of str to ValveRecords
+        Every valve's records, by valve id.
+    """
+    rows: dict[str, dict[str, list[Any]]] = {name: {} for name, _ in _BULK}
+    ids = sorted({v.valve_id for v in valves})
+    for chunk in chunks(ids):
+        for name, query in _BULK:
+            for r in conn.execute(query, {"valve_ids": list(chunk)}):
+                rows[name].setdefault(r.valve_id, []).append(r)
+    installs = rows["installs"]
+    on_systems = [i for v in installs.values() for i in v]
+    if on_systems:
+        # only the installations on systems with records need their windows read
+        recorded = {(r[0], r[1]) for r in conn.execute(_RECORDED_SYSTEMS)}
+        on_systems = [
+            i for i in on_systems if (i.aircraft_registration, i.system) in recorded
+        ]
+    systems, events = _system_records(conn, on_systems)
+    return {
+        v.valve_id: _assemble(
+            v,
+            installs.get(v.valve_id, []),
+            rows["own"].get(v.valve_id, []),
+            rows["restarts"].get(v.valve_id, []),
+            rows["duties"].get(v.valve_id, []),
+            systems,
+            events,
+        )
+        for v in valves
+    }
+
+
+_Pair = tuple[str, str]
+
+
+def _system_records(
+    conn: Connection, installs: Sequence[Any]
+) -> tuple[dict[_Pair, list[Any]], dict[_Pair, list[Any]]]:
+    """The samples and fluid events (not voided) of the aircraft systems of
+    ``installs`` within their windows, by ``(registration, system)``: one read
+    of each table per :data:`WINDOWS` installations (:func:`_assemble` then
+    matches each row to its valve's installations)."""
+    found: tuple[dict[str, Any], dict[str, Any]] = ({}, {})
+    for start in range(0, len(installs), WINDOWS):
+        part = installs[start : start + WINDOWS]
+        for table, query, key, out in (
+            (_SYSTEM, _SYSTEM_ROWS, "sample_id", found[0]),
+            (_EVENTS, _EVENT_ROWS, "event_id", found[1]),
+        ):
+            windows = [_window(table, inst) for inst in part]
+            where = (table.c.voided_at.is_(None), or_(*windows))
+            out.update((getattr(r, key), r) for r in conn.execute(query.where(*where)))
+    systems: dict[_Pair, list[Any]] = {}
+    events: dict[_Pair, list[Any]] = {}
+    for rows, by_pair in ((found[0], systems), (found[1], events)):
+        # each row once, in the queries' order (overlapping windows of several
+        # installations read some rows more than once)
+        for r in sorted(rows.values(), key=lambda r: (r[0], r[1], r[2], r[4])):
+            by_pair.setdefault((r.registration, r.system), []).append(r)
+    return systems, events
+
+
+WINDOWS = 100
+"""Installations per read of the systems' records (one ``OR`` term each)."""
+
+
+def _window(table: Any, inst: Any) -> Any:
+    """The rows of ``table`` on the installation's system while installed."""
+    cond = and_(
+        table.c.registration == inst.aircraft_registration,
+        table.c.system == inst.system,
+        table.c.aircraft_flight_cycles >= inst.aircraft_flight_cycles_at_install,
+    )
+    if inst.aircraft_flight_cycles_at_removal is not None:
+        cond = and_(
+            cond,
+            table.c.aircraft_flight_cycles <= inst.aircraft_flight_cycles_at_removal,
+        )
+    return cond
+
+
+def _in_window(inst: Any, aircraft_flight_cycles: int) -> bool:
+    """Whether an aircraft count is within an installation (ends included)."""
+    hi = inst.aircraft_flight_cycles_at_removal
+    return inst.aircraft_flight_cycles_at_install <= aircraft_flight_cycles and (
+        hi is None or aircraft_flight_cycles <= hi
+    )
+
+
+def _assemble(
+    valve: Any,
+    installs: Sequence[Any],
+    own: Sequence[Any],
+    restart_rows: Sequence[Any],
+    duty_rows: Sequence[Any],
+    systems: dict[_Pair, list[Any]],
+    events: dict[_Pair, list[Any]],
+) -> ValveRecords:
+    """A valve's records from its rows (:func:`load`, :func:`load_many`)."""
     by_cycles: dict[int, tuple[float, str, bool]] = {}
-    installs = conn.execute(REAL_INSTALLS, {"valve_id": vid}).all()
-    if installs:
-        windows = []
-        for inst in installs:
-            cond = and_(
-                _SYSTEM.c.registration == inst.aircraft_registration,
-                _SYSTEM.c.system == inst.system,
-                _SYSTEM.c.aircraft_flight_cycles
-                >= inst.aircraft_flight_cycles_at_install,
-            )
-            if inst.aircraft_flight_cycles_at_removal is not None:
-                cond = and_(
-                    cond,
-                    _SYSTEM.c.aircraft_flight_cycles
-                    <= inst.aircraft_flight_cycles_at_removal,
+    for inst in installs:  # later installations win at a shared count
+        lo = inst.aircraft_flight_cycles_at_install
+        for r in systems.get((inst.aircraft_registration, inst.system), ()):
+            if _in_window(inst, r.aircraft_flight_cycles):
+                count = inst.flight_cycles_at_install + (r.aircraft_flight_cycles - lo)
+                by_cycles[int(count)] = (
+                    float(r.level),
+                    r.sample_id,
+                    bool(r.particle_counts_per_100ml),
                 )
-            windows.append(cond)
-        rows = conn.execute(
-            select(
-                _SYSTEM.c.registration,
-                _SYSTEM.c.system,
-                _SYSTEM.c.aircraft_flight_cycles,
-                _SYSTEM.c.level,
-                _SYSTEM.c.sample_id,
-                _SYSTEM.c.particle_counts_per_100ml,
-            ).where(_SYSTEM.c.voided_at.is_(None), or_(*windows))
-        ).all()
-        for r in rows:
-            for inst in installs:  # later installations win at a shared count
-                lo = inst.aircraft_flight_cycles_at_install
-                hi = inst.aircraft_flight_cycles_at_removal
-                if (
-                    r.registration == inst.aircraft_registration
-                    and r.system == inst.system
-                    and lo <= r.aircraft_flight_cycles
-                    and (hi is None or r.aircraft_flight_cycles <= hi)
-                ):
-                    count = inst.flight_cycles_at_install + (
-                        r.aircraft_flight_cycles - lo
-                    )
-                    by_cycles[int(count)] = (
-                        float(r.level),
-                        r.sample_id,
-                        bool(r.particle_counts_per_100ml),
-                    )
-    own = conn.execute(OWN, {"valve_id": vid}).all()
     # A move to another aircraft (or a first installation after a spell without
     # one) changes the oil: the level steps there, so the path never runs from
     # one system's samples to another's.
@@ -289,7 +454,7 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
     }
     steps: set[int] = set()
     if installs:
-        anchors = _fluid_events(conn, installs, steps)
+        anchors = _fluid_events(installs, events, steps)
         own_counts = {int(r.flight_cycles) for r in own}
         for count, value in anchors.items():
             # A real sample at the event's count is taken after it: it wins.
@@ -298,7 +463,9 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
     if not by_cycles:
         # Column by column (one transposition, not four passes over the rows).
         own_cycles, own_levels, own_ids, own_counts_json = (
-            zip(*own, strict=True) if own else ((), (), (), ())
+            zip(*((r[0], r[1], r[2], r[3]) for r in own), strict=True)
+            if own
+            else ((), (), (), ())
         )
         cycles = list(own_cycles)
         levels = list(map(float, own_levels))
@@ -323,11 +490,11 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
     steps |= {m + 1 if m in seen else m for m in moves}
     restarts = [
         Restart(int(r.flight_cycles), r.clearance_after_um, r.visit_id)
-        for r in conn.execute(RESTARTS, {"valve_id": vid})
+        for r in restart_rows
     ]
     duties = [
         (int(r.flight_cycles_at_install), r.aircraft_registration, r.duty)
-        for r in conn.execute(DUTIES, {"valve_id": vid})
+        for r in duty_rows
     ]
     if all(d is None for _, _, d in duties):
         duties = []  # every stretch at the type's duty: answers as before
@@ -337,26 +504,15 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
 
 
 def _fluid_events(
-    conn: Connection, installs: list[Any], steps: set[int]
+    installs: Sequence[Any], events: dict[_Pair, list[Any]], steps: set[int]
 ) -> dict[int, tuple[float, str, bool]]:
     """Level steps (valve counts) at the fluid events of the systems while the
     valve was installed there, and the stated levels after them (anchors)."""
     anchors: dict[int, tuple[float, str, bool]] = {}
     for inst in installs:
-        query = select(
-            _EVENTS.c.aircraft_flight_cycles, _EVENTS.c.level_after, _EVENTS.c.event_id
-        ).where(
-            _EVENTS.c.registration == inst.aircraft_registration,
-            _EVENTS.c.system == inst.system,
-            _EVENTS.c.voided_at.is_(None),
-            _EVENTS.c.aircraft_flight_cycles >= inst.aircraft_flight_cycles_at_install,
-        )
-        if inst.aircraft_flight_cycles_at_removal is not None:
-            query = query.where(
-                _EVENTS.c.aircraft_flight_cycles
-                <= inst.aircraft_flight_cycles_at_removal
-            )
-        for e in conn.execute(query):
+        for e in events.get((inst.aircraft_registration, inst.system), ()):
+            if not _in_window(inst, e.aircraft_flight_cycles):
+                continue
             count = int(
                 inst.flight_cycles_at_install
                 + (e.aircraft_flight_cycles - inst.aircraft_flight_cycles_at_install)
