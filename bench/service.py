@@ -371,6 +371,21 @@ def measurement_items(
     return items
 
 
+def pair_times(base: str, valve_ids: list[str]) -> dict[str, float]:
+    """Median seconds of GET clearance, then GET remaining-life, of each valve
+    at an as-of count of its own not asked before (nothing memoised for it but
+    what the first answer leaves: the posterior both need)."""
+    times: dict[str, list[float]] = {"clearance": [], "remaining-life": []}
+    for k, vid in enumerate(valve_ids):
+        at = 2500 + k  # between its samples, before its last readings
+        for name in times:
+            status, _, t = fetch(f"{base}/valves/{vid}/{name}?at_flight_cycles={at}")
+            assert status == 200, (vid, name)
+            times[name].append(t)
+    out = {name: statistics.median(t) for name, t in times.items()}
+    return {**out, "valves": len(valve_ids)}
+
+
 def due_list_bench(
     base: str,
     n_valves: int,
@@ -472,6 +487,13 @@ def due_list_bench(
             f"GET /fleet/due ({n_rows} rows) cold {m_cold:.2f} s, "
             f"memoised {m_warm * 1e3:.0f} ms; after one more reading (the type "
             f"refitted) {m_again:.2f} s"
+        )
+        pair = pair_times(base, [f"FV-{i:05d}" for i in chosen[:40]])
+        print(
+            "  a measured valve's clearance, then its remaining life, at an as-of "
+            f"count not asked before (median of {pair['valves']} valves): clearance "
+            f"{pair['clearance'] * 1e3:.1f} ms, remaining life "
+            f"{pair['remaining-life'] * 1e3:.1f} ms"
         )
         checks += [
             (f"due list with {n} measured, cold {m_cold:.2f} s <= 5 s", m_cold <= 5.0),
