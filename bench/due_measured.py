@@ -12,6 +12,9 @@ each in one batch (``bench/service.py``'s fleet and readings). Then, alternated
   the fleet forecast dropped (what a write to the measured valves costs);
 - memoised: nothing dropped.
 
+Then a measured valve's clearance and its remaining life, in that order, at as-of
+counts not asked before (``life.clearance_json``, ``life.remaining_life_json``).
+
 Usage::
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/due_measured.py \\
@@ -125,8 +128,37 @@ def main() -> int:
     for arm, ts in times.items():
         runs = " ".join(f"{t:.3f}" for t in ts)
         print(f"  {arm:<14} {statistics.median(ts):.3f}   runs: {runs}")
+    pair = _pair_times(state, [f"FV-{i:05d}" for i in chosen[:40]], args.repeats)
+    print(
+        "a measured valve's clearance, then its remaining life, at an as-of count "
+        f"not asked before (service functions, median of {pair['calls']:.0f} "
+        f"calls): clearance {pair['clearance'] * 1e3:.2f} ms, remaining life "
+        f"{pair['remaining-life'] * 1e3:.2f} ms"
+    )
     client.__exit__(None, None, None)
     return 0
+
+
+def _pair_times(state: Any, valve_ids: list[str], repeats: int) -> dict[str, float]:
+    """Median seconds of ``life.clearance_json`` then ``life.remaining_life_json``
+    of each valve at an as-of count of its own not asked before (the second
+    finds the posterior the first computed)."""
+    from app.services import life
+
+    calls = {
+        "clearance": life.clearance_json,
+        "remaining-life": life.remaining_life_json,
+    }
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for rep in range(repeats):
+        for k, vid in enumerate(valve_ids):
+            at = 2500 + 50 * rep + k  # between its samples, before its last readings
+            for name, call in calls.items():
+                t0 = time.perf_counter()
+                call(state, vid, at_flight_cycles=at)
+                times[name].append(time.perf_counter() - t0)
+    out = {name: statistics.median(t) for name, t in times.items()}
+    return {**out, "calls": float(len(times["clearance"]))}
 
 
 if __name__ == "__main__":
