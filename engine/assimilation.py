@@ -496,14 +496,16 @@ def _pieces(c: FloatArray, install: float, stops: FloatArray) -> _Pieces:
     return _Pieces(e - s, ia.astype(np.intp), ib.astype(np.intp), fs, fe, e)
 
 
-def _ends(
-    p: _Pieces, lv: FloatArray, ea: FloatArray, eb: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    la = lv[p.ia][..., None] + ea if ea.ndim == 2 else lv[p.ia] + ea
-    lb = lv[p.ib][..., None] + eb if eb.ndim == 2 else lv[p.ib] + eb
-    fs = p.fs[:, None] if ea.ndim == 2 else p.fs
-    fe = p.fe[:, None] if ea.ndim == 2 else p.fe
-    return la + (lb - la) * fs, la + (lb - la) * fe
+def _cumsum_rows(a: FloatArray) -> FloatArray:
+    """Cumulative sum along the first axis, in place.
+
+    Row by row: numpy's ``cumsum(axis=0)`` of a C-ordered array runs a strided
+    loop per column, 3-5 times slower at these sizes; the sums are the same bit
+    for bit.
+    """
+    for r in range(1, a.shape[0]):
+        a[r] += a[r - 1]
+    return a
 
 
 def _early_moments(
@@ -548,14 +550,18 @@ def _standard(
     # every latent on scrambled Sobol points (smaller quantile error than
     # pseudo-random draws): 3 normals, 2 uniforms, the exactly drawn level errors
     # (the last sample first, so that a sample's error does not depend on how
-    # many older ones there are) and the normals of the older exposure
+    # many older ones there are) and the normals of the older exposure (with
+    # two more rows: see below)
     sob = qmc.Sobol(d=5 + width + rows, scramble=True, seed=seed)
     pts = sob.random_base2(max(1, math.ceil(math.log2(draws))))[:draws].T
     pts = np.clip(pts, 1e-12, 1.0 - 1e-12)
     z = ndtri(pts[:3])
     u_unit, u_mix = pts[3].copy(), pts[4].copy()
     tail = (2.0 * pts[5 : 5 + width] - 1.0)[::-1].copy()
-    early = ndtri(pts[5 + width :])
+    # the older exposure's normals, then the oldest exactly drawn error's
+    # uniform and ones: the older exposure is one product with them (its
+    # Cholesky factor, its gradient wrt that error and its mean side by side)
+    early = np.vstack((ndtri(pts[5 + width :]), tail[:1], np.ones((1, draws))))
     for arr in (z, u_unit, tail, early, u_mix):
         arr.setflags(write=False)
     return z[0], z[1], z[2], u_unit, u_mix, tail, early
@@ -1371,16 +1377,19 @@ def assimilate(
         g = np.bincount(
             flat[both], np.concatenate((grad[0], grad[1]))[both], rows * first
         ).reshape(rows, first)
-        g = np.cumsum(g, axis=0)
+        g = _cumsum_rows(g)
         gz = g[:, : first - 1]
         cov = _gemm(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
-        chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = _gemm(chol, z_early)
-        vals += mu[:, None]
-        vals += g[:, first - 1 : first] * noise[0]
+        # the exposure at each row: chol z + g_last e_last + mu, one product
+        # with the standard draws' rows (z, the last error's uniform, ones)
+        basis = np.empty((rows, rows + 2))
+        basis[:, :rows] = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
+        basis[:, rows] = g[:, first - 1] * hw
+        basis[:, rows + 1] = mu
+        vals = _gemm(basis, z_early)
         np.maximum(vals, 0.0, out=vals)
-        at_stop[np.searchsorted(stops, early_stops)] = vals[: early_stops.size]
+        at_stop[: early_stops.size] = vals[: early_stops.size]  # the first stops
         early_total = vals[-1]
     px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
     boundary = c[first - 1] if first >= 1 else install
@@ -1388,8 +1397,16 @@ def assimilate(
     future = _Future.of(forecast, float(lv[-1]))
     scale_last = np.exp2(noise[-1])  # every later level carries the last error
     if px.n.size and late.any():
-        la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
-        expo = _expo(px.n[:, None], la, lb)
+        # the exactly drawn samples' levels per draw, then the pieces' end levels
+        # (a piece starts on its sample unless a stop cut it; a whole interval
+        # ends on the next sample)
+        lvl = lv[exact_from:, None] + noise
+        la = lvl[px.ia - exact_from]
+        span = lvl[px.ib - exact_from] - la
+        start = la + span * px.fs[:, None] if px.fs.any() else la
+        whole = (px.fe == 1.0) | (px.ia == px.ib)  # (the latter: span 0)
+        end = la + (span if whole.all() else span * px.fe[:, None])
+        expo = _expo(px.n[:, None], start, end)
         if forecast.scenario != "hold":
             # the pieces after the last sample follow the scenario's levels
             after = (px.ia == m_s - 1) & (px.ib == m_s - 1) & (px.end > c[-1])
@@ -1397,9 +1414,9 @@ def assimilate(
                 t_end = px.end[after] - c[-1]
                 s_nom = future.exposure(t_end) - future.exposure(t_end - px.n[after])
                 expo[after] = s_nom[:, None] * scale_last
-        cum = early_total + np.cumsum(expo, axis=0)
+        cum = _cumsum_rows(expo)
         idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
-        at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
+        at_stop[late] = early_total + cum[np.minimum(idx, cum.shape[0] - 1)]
     rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
 
     # the latent quantities as functions of the standard draws
