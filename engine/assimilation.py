@@ -572,11 +572,11 @@ def _weighted_quantiles(
     values: FloatArray, w: FloatArray, qs: Sequence[float]
 ) -> FloatArray:
     order = np.argsort(values)
-    v = values[order]
-    cw = np.cumsum(w[order])
-    cw -= 0.5 * w[order]
-    cw /= cw[-1] + 0.5 * w[order][-1]
-    out: FloatArray = np.interp(np.asarray(qs), cw, v)
+    wo = w[order]
+    cw = np.cumsum(wo)
+    cw -= 0.5 * wo
+    cw /= cw[-1] + 0.5 * wo[-1]
+    out: FloatArray = np.interp(np.asarray(qs), cw, values[order])
     return out
 
 
@@ -1564,7 +1564,8 @@ def assimilate(
         np.maximum(remaining, 0.0, out=remaining)
     qs = (0.05, 0.5, 0.95)
     cq = _weighted_quantiles(xnow, wn, qs)
-    rq = _weighted_quantiles(remaining, wn, qs)
+    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
+    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
     fq = _weighted_quantiles(fd, wn, qs)
     tq = _weighted_quantiles(thd, wn, qs)
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
@@ -1629,7 +1630,5 @@ def assimilate(
         inconsistent_with_history=bool(flagged.any()),
         evidence=evidence,
         prior=pr,
-        remaining_quantiles=tuple(
-            _weighted_quantiles(remaining, wn, _REMAINING_LEVELS).tolist()
-        ),
+        remaining_quantiles=tuple(rq[3:].tolist()),
     )
