@@ -887,6 +887,7 @@ class _Model:
         self.th_load = np.zeros(0)
         self.th_var = threshold_sigma**2
         self.rank = 0
+        self.loo_rows = np.concatenate((self.gauss, self.fail))
         if table is None:
             return
         tp = _table_pieces(table)
@@ -899,6 +900,7 @@ class _Model:
         g = tab + [j for j in g if checked[j][2] is None]
         self.gauss = np.array(g, dtype=np.intp)
         self.tab = np.array(tab, dtype=np.intp)
+        self.loo_rows = np.concatenate((self.gauss, self.fail))
         if tab:
             obs = [checked[j][2] for j in tab]
             pieces = [tp.readings[id(o)] for o in obs]
@@ -1118,23 +1120,25 @@ class _Model:
     def leave_one_out(
         self, s: _State
     ) -> tuple[Float32Array, Float32Array, Float32Array]:
-        """Per measurement (measurements x draws): its leave-one-out
+        """Per measurement used (rows x draws): its leave-one-out
         log-likelihood, tail statistic and prediction, from an evaluation's
         state (:math:`\\Sigma^{-1}e` and the diagonal of :math:`\\Sigma^{-1}` by
-        Woodbury; single precision like the state's arrays)."""
-        jj = self.count
+        Woodbury; single precision like the state's arrays). The rows are
+        :attr:`loo_rows`: the Gaussian readings in :attr:`gauss` order, then
+        the bench verdicts (the arrays are written in place, no scatter)."""
         n = s.n
-        g = self.gauss
+        ng = self.gauss.size
+        rows = ng + self.fail.size
         nt = self.tab.size if self.has_table else 0
         f32 = np.float32
-        ll_loo = np.zeros((jj, n), f32)
-        stat = np.zeros((jj, n), f32)
-        pred = np.zeros((jj, n), f32)
-        if g.size:
-            # alpha = Sigma^-1 e and its diagonal pjj; the direct readings' e
-            # is already e / sigma (pjj = 1/sigma^2)
-            alpha = np.empty((g.size, n), f32)
-            pjj = np.empty((g.size, n), f32)
+        ll_loo = np.empty((rows, n), f32)
+        stat = np.empty((rows, n), f32)
+        pred = np.empty((rows, n), f32)
+        if ng:
+            # alpha = Sigma^-1 e (in pred's rows) and its diagonal pjj (in
+            # ll_loo's); the direct readings' e is already e / sigma (pjj =
+            # 1/sigma^2)
+            alpha, pjj = pred[:ng], ll_loo[:ng]
             np.multiply(s.e[nt:], self.direct_isd, out=alpha[nt:])
             pjj[nt:] = self.direct_isd * self.direct_isd
             if nt:
@@ -1148,22 +1152,22 @@ class _Model:
                     cp *= cp
                     pjj[:nt] -= cp
             np.maximum(pjj, f32(1e-30), out=pjj)
-            z = np.sqrt(pjj)
+            z = stat[:ng]
+            np.sqrt(pjj, out=z)
             np.divide(alpha, z, out=z)
-            stat[g] = z
-            z *= z
-            z -= np.log(pjj)
-            z *= f32(-0.5)
-            ll_loo[g] = z
+            ll = np.square(z)
+            ll -= np.log(pjj)
             alpha /= pjj
-            pred[g] = self.values32 - alpha
+            np.subtract(self.values32, alpha, out=alpha)
+            np.multiply(ll, f32(-0.5), out=ll_loo[:ng])
         for r, j in enumerate(self.fail):
             assert s.xf is not None
             assert s.th is not None
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll_loo[j] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
-            pred[j] = ndtr((s.xf[r] - s.th) / eps)
+            ll_loo[ng + r] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
+            pred[ng + r] = ndtr((s.xf[r] - s.th) / eps)
+            stat[ng + r] = 0.0  # (unused: its tail is the prediction's)
         return ll_loo, stat, pred
 
 
@@ -1579,19 +1583,26 @@ def assimilate(
     # leave-one-out posterior predictive of each measurement
     # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
     # below 1e-4 is recomputed exactly in double)
+    # (rows: the measurements used, in model.loo_rows order)
     wj = np.subtract(lw.astype(np.float32)[None, :], ll_loo)
     wj -= wj.max(axis=1, keepdims=True)
     np.exp(wj, out=wj)
     tot = wj.sum(axis=1, dtype=np.float64)
-    fail = model.failure
+    rows = model.loo_rows
     cdf_y = np.einsum("jn,jn->j", wj, _fast_ndtr(stat)) / tot
     for j in np.flatnonzero(np.minimum(cdf_y, 1.0 - cdf_y) < 1e-4):
         cdf_y[j] = float(wj[j].astype(np.float64) @ ndtr(stat[j].astype(np.float64)))
         cdf_y[j] /= tot[j]
-    tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
-    p_mean = np.einsum("jn,jn->j", wj, pred_loo) / tot
-    tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
-    tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
+    tail_r = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
+    mean_r = np.einsum("jn,jn->j", wj, pred_loo) / tot
+    verdict = model.failure[rows]
+    tail_r = np.where(
+        verdict, np.where(model.values[rows] == 1.0, mean_r, 1.0 - mean_r), tail_r
+    )
+    tail_p = np.full(model.count, math.nan)
+    tail_p[rows] = np.clip(tail_r, 0.0, 1.0)
+    p_mean = np.full(model.count, math.nan)
+    p_mean[rows] = mean_r
     flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
     checks = tuple(
         MeasurementCheck(
@@ -1610,7 +1621,9 @@ def assimilate(
     evidence = None
     good = used & ~flagged
     if with_evidence and good.any() and sf > 0.0:
-        ll_good = loglik - ll_loo[flagged].sum(axis=0)
+        row_of = np.empty(model.count, np.intp)
+        row_of[rows] = np.arange(rows.size)
+        ll_good = loglik - ll_loo[row_of[flagged]].sum(axis=0)
         evidence = _evidence(np.log(fd), ll_good, log_q, int(good.sum()))
     return Posterior(
         as_of_flight_cycles=as_of,
