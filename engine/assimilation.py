@@ -85,6 +85,10 @@ _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
+# the 3 x 3 tensor nodes of two errors (rows 1, za, zb; scaled by the half
+# width) and their weights (of the uniform densities)
+_GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
+_GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
@@ -513,8 +517,6 @@ def _early_moments(
 ) -> tuple[FloatArray, FloatArray]:
     """Per-piece mean exposure under the uniform errors (Gauss-Legendre) and the
     gradient wrt each error (pieces x errors, dense in two columns)."""
-    z = _GL_X * h
-    w = _GL_W / 2.0
     same = p.ia == p.ib
     la, lb = lv[p.ia], lv[p.ib]
     s0 = la + (lb - la) * p.fs  # nominal levels at the piece's ends
@@ -522,20 +524,23 @@ def _early_moments(
     # two independent errors (ends on two samples): 3 x 3 nodes (the exposure
     # is smooth in them: 2^e over +-0.5 to 1e-8); the error at the start is
     # ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
-    q = z.size
-    nodes = np.stack((np.ones(q * q), np.repeat(z, q), np.tile(z, q)))  # 1, za, zb
-    ww = np.repeat(w, q) * np.tile(w, q)
+    nodes = _GL_NODES * np.array([[1.0], [h], [h]])  # 1, za, zb
     a = np.stack((s0, 1.0 - p.fs, p.fs), axis=1) @ nodes  # pieces x nodes
     b = np.stack((e0, 1.0 - p.fe, p.fe), axis=1) @ nodes
-    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), ww)  # no threaded gemv
+    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), _GL_WEIGHTS)  # no gemv
     if same.any():
         # one error shifts both ends: the exposure scales by 2^e
         c = h * _LN2
         shift = math.sinh(c) / c if c > 0.0 else 1.0  # E[2^e], e ~ U(-h, h)
         mean[same] = _expo(p.n[same], s0[same], e0[same]) * shift
-    d = 1e-5
-    fa = (_expo(p.n, s0 + d, e0) - _expo(p.n, s0 - d, e0)) / (2 * d)
-    fb = (_expo(p.n, s0, e0 + d) - _expo(p.n, s0, e0 - d)) / (2 * d)
+    d = 1e-5  # central differences, the four shifted exposures in one call
+    f4 = _expo(
+        np.tile(p.n, 4),
+        np.concatenate((s0 + d, s0 - d, s0, s0)),
+        np.concatenate((e0, e0, e0 + d, e0 - d)),
+    ).reshape(4, -1)
+    fa = (f4[0] - f4[1]) / (2 * d)
+    fb = (f4[2] - f4[3]) / (2 * d)
     ga = fa * (1.0 - p.fs) + fb * (1.0 - p.fe)
     gb = fa * p.fs + fb * p.fe
     return mean, np.stack((ga, gb))
@@ -966,9 +971,8 @@ class _Model:
         clearance of a reading is then ``x0 + k f exposure``, no gather per
         evaluation. The Gaussian readings' in single precision (what
         :meth:`evaluate` needs), the bench verdicts' in double."""
-        at = at_stop[self.stop] if self.count else np.zeros((0, at_stop.shape[1]))
-        self.at_gauss = at[self.gauss].astype(np.float32)
-        self.at_fail = at[self.fail]
+        self.at_gauss = at_stop[self.stop[self.gauss]].astype(np.float32)
+        self.at_fail = at_stop[self.stop[self.fail]]
         # direct readings: 1/sigma and the constant part of their log-likelihood
         g = self.gauss
         nt = self.tab.size if self.has_table else 0
@@ -1524,15 +1528,19 @@ def assimilate(
                 wn = wt / wt.sum()
                 limit = _MAX_TEMPERED
             mean, cov, gain, c_mean = _conditional_fit(zs, covar[:, :m], wn)
-            centre = mean[:, None] + _matmul(gain, covar - c_mean[:, None])
-            chol = np.linalg.cholesky(cov) * _INFLATE
+            centre = mean[:, None]
+            if covar.shape[0]:
+                centre = centre + _matmul(gain, covar - c_mean[:, None])
+            chol = np.linalg.cholesky(cov) * _INFLATE  # the proposal's factor
             base = np.vstack((z_x0, z_f))[active]
             keep = u_mix < _DEFENSIVE  # these draws stay prior draws
             new = np.where(keep, base, centre + _matmul(chol, base))
-            inv = np.linalg.inv(cov * _INFLATE**2)
-            d = new - centre
-            log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
-            log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
+            # the proposal's log density (but 2 pi): the whitened deviations by
+            # forward substitution, the log determinant from the factor
+            low = [list(row[: j + 1]) for j, row in enumerate(chol)]
+            white = _solve_unrolled(low, list(new - centre))
+            log_gauss = -0.5 * sum(v * v for v in white)
+            log_gauss -= float(np.sum(np.log(np.diag(chol))))
             log_prior_z = -0.5 * np.sum(new * new, axis=0)
             log_mix = np.logaddexp(
                 math.log(1.0 - _DEFENSIVE) + log_gauss,
