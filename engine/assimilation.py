@@ -1063,10 +1063,15 @@ class _Model:
             if rk:
                 wl = np.multiply(loads, dinv)  # D^-1 A, rank x readings x draws
                 b = np.einsum("ptn,tn->pn", wl, et).astype(np.float64)
-                gram = np.einsum("ptn,qtn->pqn", wl, loads).astype(np.float64)
-                low = _chol_unrolled(
-                    [[gram[p, q] for q in range(p + 1)] for p in range(rk)]
-                )
+                # A^T D^-1 A, its lower triangle (the same sums as one einsum)
+                gram = [
+                    [
+                        np.einsum("tn,tn->n", wl[p], loads[q]).astype(np.float64)
+                        for q in range(p + 1)
+                    ]
+                    for p in range(rk)
+                ]
+                low = _chol_unrolled(gram)
                 y = _solve_unrolled(low, list(b))
                 det = low[0][0].copy()
                 for p in range(rk):
@@ -1111,7 +1116,7 @@ class _Model:
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
         if s.y:
-            tl = _solve_unrolled(s.low, [np.full(n, v) for v in self.th_load])
+            tl = _solve_unrolled(s.low, [float(v) for v in self.th_load])
             th_mean = self.th_mean + sum(
                 tp * yp for tp, yp in zip(tl, s.y, strict=True)
             )
@@ -1194,28 +1199,40 @@ def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
     r = len(b)
     low: list[list[FloatArray]] = [[] for _ in range(r)]
     for j in range(r):
-        s = b[j][j] + 1.0 - sum(low[j][k] * low[j][k] for k in range(j))
-        d = np.sqrt(np.maximum(s, 1e-300))
-        for i in range(j, r):
-            if i == j:
-                low[j].append(d)
-            else:
-                acc = b[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
-                low[i].append(acc / d)
+        s = b[j][j] + 1.0
+        if j:
+            s -= _dot_rows(low[j], low[j], j)
+        np.maximum(s, 1e-300, out=s)
+        d = np.sqrt(s, out=s)
+        low[j].append(d)
+        for i in range(j + 1, r):
+            acc = b[i][j] - _dot_rows(low[i], low[j], j) if j else b[i][j]
+            low[i].append(acc / d)
     return low
 
 
+def _dot_rows(a: list[FloatArray], b: list[FloatArray], k: int) -> FloatArray:
+    """:math:`\\sum_{q<k} a_q b_q` per draw (the first ``k`` entries, k >= 1)."""
+    out = a[0] * b[0]
+    for q in range(1, k):
+        out += a[q] * b[q]
+    return out
+
+
 def _solve_unrolled(
-    low: list[list[npt.NDArray[Any]]], rhs: list[npt.NDArray[Any]]
+    low: list[list[npt.NDArray[Any]]], rhs: Sequence[npt.NDArray[Any] | float]
 ) -> list[npt.NDArray[Any]]:
     """Forward substitution ``low @ y = rhs`` per draw (rhs: r arrays whose last
-    axis is the draws)."""
+    axis is the draws, or numbers)."""
     y: list[npt.NDArray[Any]] = []
     for j, rj in enumerate(rhs):
-        acc = rj.copy()
-        for k in range(j):
-            acc -= low[j][k] * y[k]
-        acc /= low[j][j]
+        if j:
+            acc = rj - low[j][0] * y[0]
+            for k in range(1, j):
+                acc -= low[j][k] * y[k]
+            acc /= low[j][j]
+        else:
+            acc = rj / low[0][0]
         y.append(acc)
     return y
 
