@@ -650,9 +650,10 @@ def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
     # 1 - tail where x >= 0, chosen bit by bit (tail ^ ((tail ^ upper) & mask),
     # mask all ones there): np.where on a sign mask in random order costs five
     # times the whole polynomial here (a mispredicted branch per element)
-    upper = np.subtract(f32(1.0), poly)
-    mask = np.negative((x >= 0).astype(np.int32))
-    bits, alt = poly.view(np.int32), upper.view(np.int32)
+    # (in the buffers of u and t, no longer needed)
+    mask = np.greater_equal(x, f32(0.0), out=u.view(np.int32))
+    np.negative(mask, out=mask)
+    bits, alt = poly.view(np.int32), np.subtract(f32(1.0), poly, out=t).view(np.int32)
     np.bitwise_xor(alt, bits, out=alt)
     np.bitwise_and(alt, mask, out=alt)
     np.bitwise_xor(bits, alt, out=bits)
