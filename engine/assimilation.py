@@ -696,6 +696,17 @@ def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatAr
     return out
 
 
+def _logaddexp(a: FloatArray, b: FloatArray) -> FloatArray:
+    """:math:`\\log(e^a + e^b)`, as ``np.logaddexp`` (to 1e-15) without its
+    branch per element (which mispredicts on draws in random order)."""
+    out = np.abs(a - b)
+    np.negative(out, out=out)
+    np.exp(out, out=out)
+    np.log1p(out, out=out)
+    out += np.maximum(a, b)
+    return out
+
+
 def _ess(w: FloatArray) -> float:
     return float(w.sum() ** 2 / np.sum(w * w))
 
@@ -941,10 +952,9 @@ class _Model:
         if keep >= self.rank:
             return
         v, vd = vt[:keep].T, vt[keep:].T
-        self.var = self.var + np.sum(
-            np.einsum("tgp,pk->tgk", self.load, vd) ** 2, axis=2
-        )
-        self.load = np.einsum("tgp,pk->tgk", self.load, v)
+        # (tiny stacked products: far below BLAS's threading sizes)
+        self.var = self.var + np.sum((self.load @ vd) ** 2, axis=2)
+        self.load = self.load @ v
         self.th_var += float(np.sum((self.th_load @ vd) ** 2))
         self.th_load = self.th_load @ v
         self.rank = keep
@@ -1153,14 +1163,15 @@ class _Model:
             pjj[nt:] = self.direct_isd * self.direct_isd
             if nt:
                 np.multiply(s.e[:nt], s.dinv, out=alpha[:nt])
-                pjj[:nt] = s.dinv
             if s.w:
                 low32 = [[v.astype(f32) for v in row] for row in s.low]
                 cw = _solve_unrolled(low32, s.w)  # rank x (tab x draws)
-                for cp, yp in zip(cw, s.y, strict=True):
+                for p, (cp, yp) in enumerate(zip(cw, s.y, strict=True)):
                     alpha[:nt] -= cp * yp.astype(f32)
                     cp *= cp
-                    pjj[:nt] -= cp
+                    np.subtract(s.dinv if p == 0 else pjj[:nt], cp, out=pjj[:nt])
+            elif nt:
+                pjj[:nt] = s.dinv
             np.maximum(pjj, f32(1e-30), out=pjj)
             z = stat[:ng]
             np.sqrt(pjj, out=z)
@@ -1497,6 +1508,9 @@ def assimilate(
     active = np.array([sx, sf]) > 0.0
     moving = bool(used.any() and active.any())
 
+    prior_z = np.vstack((z_x0, z_f))[active]  # the prior draws of the moved latents
+    keep = u_mix < _DEFENSIVE  # these draws stay prior draws
+
     def adapt(robust: bool) -> tuple[Any, ...]:
         # the proposal is adapted on a pilot, the first quarter of the Sobol
         # points (itself a balanced Sobol set), until its ESS share reaches the
@@ -1550,8 +1564,7 @@ def assimilate(
             if covar.shape[0]:
                 centre = centre + _matmul(gain, covar - c_mean[:, None])
             chol = np.linalg.cholesky(cov) * _INFLATE  # the proposal's factor
-            base = np.vstack((z_x0, z_f))[active]
-            keep = u_mix < _DEFENSIVE  # these draws stay prior draws
+            base = prior_z
             new = np.where(keep, base, centre + _matmul(chol, base))
             # the proposal's log density (but 2 pi): the whitened deviations by
             # forward substitution, the log determinant from the factor
@@ -1560,7 +1573,7 @@ def assimilate(
             log_gauss = -0.5 * sum(v * v for v in white)
             log_gauss -= float(np.sum(np.log(np.diag(chol))))
             log_prior_z = -0.5 * np.sum(new * new, axis=0)
-            log_mix = np.logaddexp(
+            log_mix = _logaddexp(
                 math.log(1.0 - _DEFENSIVE) + log_gauss,
                 math.log(_DEFENSIVE) + log_prior_z,
             )
