@@ -822,10 +822,15 @@ class _TablePieces:
     th_load: FloatArray
     th_res_var: float
     n_parameters: int
-    # per observable (by id): ensemble mean (grid), loadings (grid x
-    # parameters, times the prior sd of the deviations), regression residual
-    # variance (grid)
-    readings: dict[int, tuple[FloatArray, FloatArray, FloatArray]]
+    # per observable, at its position (by id) in the stacked arrays: ensemble
+    # mean (observables x grid), loadings (observables x grid x parameters,
+    # times the prior sd of the deviations), regression residual variance and
+    # the squared residual floor (observables x grid)
+    position: dict[int, int]
+    mean: FloatArray
+    load: FloatArray
+    res_var: FloatArray
+    floor_sq: FloatArray
     bounds: dict[int, tuple[float, float]]
 
 
@@ -844,15 +849,18 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
     dth = th_u - th_mean
     beta = pinv @ dth
     res = dth - r @ beta
-    readings = {}
+    means, loads, rvs, floors = [], [], [], []
     bounds = {}
     for obs in table.observables:
         units = np.asarray(obs.units)  # unit x grid
         mean = units.mean(axis=0)
         dev = units - mean
         load = pinv @ dev  # parameters x grid
-        rv = ((dev - r @ load) ** 2).sum(axis=0) / dof
-        readings[id(obs)] = (mean, (load * prior_sd[:, None]).T.copy(), rv)
+        means.append(mean)
+        loads.append((load * prior_sd[:, None]).T)
+        rvs.append(((dev - r @ load) ** 2).sum(axis=0) / dof)
+        floor = np.asarray(obs.residual)
+        floors.append(floor * floor)
         pad = 3.0 * float(np.nanmax(obs.model_error))
         bounds[id(obs)] = (obs.low - pad, obs.high + pad)
     return _TablePieces(
@@ -860,7 +868,11 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
         th_load=beta * prior_sd,
         th_res_var=float(res @ res) / dof,
         n_parameters=n_p,
-        readings=readings,
+        position={id(obs): j for j, obs in enumerate(table.observables)},
+        mean=np.stack(means),
+        load=np.stack(loads),
+        res_var=np.stack(rvs),
+        floor_sq=np.stack(floors),
         bounds=bounds,
     )
 
@@ -919,13 +931,11 @@ class _Model:
         self.tab = np.array(tab, dtype=np.intp)
         self.loo_rows = np.concatenate((self.gauss, self.fail))
         if tab:
-            obs = [checked[j][2] for j in tab]
-            pieces = [tp.readings[id(o)] for o in obs]
-            floor = np.stack([np.asarray(o.residual) for o in obs if o is not None])
+            at = np.array([tp.position[id(checked[j][2])] for j in tab], np.intp)
             sig = self.sigma[self.tab][:, None]
-            self.mean = np.stack([pc[0] for pc in pieces])  # tab x grid
-            self.load = np.stack([pc[1] for pc in pieces])  # tab x grid x param
-            self.var = sig * sig + floor * floor + np.stack([pc[2] for pc in pieces])
+            self.mean = tp.mean[at]  # tab x grid
+            self.load = tp.load[at]  # tab x grid x param
+            self.var = sig * sig + tp.floor_sq[at] + tp.res_var[at]
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
             self._pack()
