@@ -488,16 +488,19 @@ def _pieces(c: FloatArray, install: float, stops: FloatArray) -> _Pieces:
     s, e = b[:-1], b[1:]
     mid = 0.5 * (s + e)
     m = c.size
-    j = np.searchsorted(c, mid, side="right") - 1
-    before = j < 0
-    after = j >= m - 1
-    jj = np.clip(j, 0, max(m - 2, 0))
-    ia = np.where(before, 0, np.where(after, m - 1, jj))
-    ib = np.where(before, 0, np.where(after, m - 1, jj + 1))
-    span = np.where(ia == ib, 1.0, c[ib] - c[ia])
-    fs = np.where(ia == ib, 0.0, (s - c[ia]) / span)
-    fe = np.where(ia == ib, 0.0, (e - c[ia]) / span)
-    return _Pieces(e - s, ia.astype(np.intp), ib.astype(np.intp), fs, fe, e)
+    j = np.searchsorted(c, mid, side="right") - 1  # the sample before (-1: none)
+    # its samples: the same one (0) before the first, the last one after it
+    ia = np.clip(j, 0, m - 1)
+    ib = np.clip(j + 1, 0, m - 1)
+    same = ia == ib
+    ca = c[ia]
+    span = c[ib] - ca
+    span[same] = 1.0
+    fs = (s - ca) / span
+    fs[same] = 0.0
+    fe = (e - ca) / span
+    fe[same] = 0.0
+    return _Pieces(e - s, ia, ib, fs, fe, e)
 
 
 def _cumsum_rows(a: FloatArray) -> FloatArray:
