@@ -1655,19 +1655,26 @@ def assimilate(
     tail_p[rows] = np.clip(tail_r, 0.0, 1.0)
     p_mean = np.full(model.count, math.nan)
     p_mean[rows] = mean_r
-    flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
+    flagged = used & (tail_p < INCONSISTENT_BELOW)  # (NaN: not used, not flagged)
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
             kind=m.kind,
             value=float(m.value),
-            predicted_mean=float(p_mean[j]) if used[j] else math.nan,
-            tail_probability=float(tail_p[j]),
-            inconsistent=bool(flagged[j]),
-            in_range=bool(used[j]),
-            used=bool(used[j]),
+            predicted_mean=pm,  # NaN when not used
+            tail_probability=tp,
+            inconsistent=fl,
+            in_range=u,
+            used=u,
         )
-        for j, (m, *_rest) in enumerate(checked)
+        for (m, *_rest), pm, tp, fl, u in zip(
+            checked,
+            p_mean.tolist(),
+            tail_p.tolist(),
+            flagged.tolist(),
+            used.tolist(),
+            strict=True,
+        )
     )
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
