@@ -763,6 +763,8 @@ def _check_measurements(
     as_of: float,
 ) -> list[_Checked]:
     out: list[_Checked] = []
+    found: dict[tuple[str, float | None, float | None], ObservableTable | None] = {}
+    bounds = _table_pieces(table).bounds if table is not None else {}
     for k, m in enumerate(measurements):
         name = m.measurement_id or f"#{k}"
         if not isinstance(m, Measurement):
@@ -798,15 +800,18 @@ def _check_measurements(
         obs = None
         in_range = math.isfinite(m.value)
         if table is not None:
-            obs = table.observable(
-                m.kind,
-                current_ma=m.current_ma,
-                supply_pressure_mpa=m.supply_pressure_mpa,
-            )
+            key = (m.kind, m.current_ma, m.supply_pressure_mpa)
+            if key not in found:  # (readings of one kind at one condition)
+                found[key] = table.observable(
+                    m.kind,
+                    current_ma=m.current_ma,
+                    supply_pressure_mpa=m.supply_pressure_mpa,
+                )
+            obs = found[key]
             if obs is None:
                 in_range = table.in_range(m.kind, m.value)
             else:
-                lo, hi = _table_pieces(table).bounds[id(obs)]
+                lo, hi = bounds[id(obs)]
                 in_range = in_range and lo <= m.value <= hi
         elif m.kind == "clearance_um":
             in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
