@@ -1515,13 +1515,18 @@ def assimilate(
         return model.evaluate(x0, kf, z_th[:m], th_offset[:m])
 
     used = model.used
-    # covariates of the proposal: each draw's log exposure at the (latest three)
-    # measured counts; its level errors stay prior draws, so the proposal of the
-    # continuous latents is fitted conditional on them
-    cov_stops = np.unique(model.stop[used])[-3:] if model.count else model.stop
-    covariates = np.log(np.maximum(at_stop[cov_stops], 1e-300))
-    spread = np.ptp(covariates, axis=1)
-    covariates = covariates[spread > 1e-12 * (1.0 + np.abs(covariates).max(axis=1))]
+
+    def covariates() -> FloatArray:
+        # covariates of the robust proposal: each draw's log exposure at the
+        # (latest three) measured counts; its level errors stay prior draws, so
+        # the proposal of the continuous latents is fitted conditional on them
+        # (computed only when the robust fit runs)
+        cov_stops = np.unique(model.stop[used])[-3:] if model.count else model.stop
+        out = np.log(np.maximum(at_stop[cov_stops], 1e-300))
+        spread = np.ptp(out, axis=1)
+        kept: FloatArray = out[spread > 1e-12 * (1.0 + np.abs(out).max(axis=1))]
+        return kept
+
     target = min(pr.ess_target, n)
     active = np.array([sx, sf]) > 0.0
     moving = bool(used.any() and active.any())
@@ -1536,7 +1541,7 @@ def assimilate(
         # and adapted further only if their ESS still falls short. ``robust``:
         # fits conditional on the draws' exposures, tempered while the weights
         # are collapsed (a reading far in the prior's tail)
-        covar = covariates if robust else covariates[:0]
+        covar = covariates() if robust else np.zeros((0, n))
         zx, zf = z_x0, z_f
         log_q = np.zeros(n)  # log prior - log proposal
         adaptations = 0
