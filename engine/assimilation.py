@@ -413,7 +413,12 @@ def _phi(y: FloatArray) -> FloatArray:
 
 def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
-    y = np.subtract(b, a)
+    return _expo_rise(n, a, np.subtract(b, a))
+
+
+def _expo_rise(n: FloatArray, a: FloatArray, rise: FloatArray) -> FloatArray:
+    """:func:`_expo` given the level's rise ``b - a`` (``rise`` is overwritten)."""
+    y = rise
     y *= _LN2
     out = _phi(y)
     r = np.subtract(a, 6.0)
@@ -1464,10 +1469,12 @@ def assimilate(
         lvl = lv[exact_from:, None] + noise
         la = lvl[px.ia - exact_from]
         span = lvl[px.ib - exact_from] - la
-        start = la + span * px.fs[:, None] if px.fs.any() else la
         whole = (px.fe == 1.0) | (px.ia == px.ib)  # (the latter: span 0)
-        end = la + (span if whole.all() else span * px.fe[:, None])
-        expo = _expo(px.n[:, None], start, end)
+        if px.fs.any() or not whole.all():
+            start = la + span * px.fs[:, None]
+            expo = _expo(px.n[:, None], start, la + span * px.fe[:, None])
+        else:  # whole intervals (or after the last sample): the rise is the span
+            expo = _expo_rise(px.n[:, None], la, span)
         if forecast.scenario != "hold":
             # the pieces after the last sample follow the scenario's levels
             after = (px.ia == m_s - 1) & (px.ib == m_s - 1) & (px.end > c[-1])
