@@ -24,7 +24,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -1440,10 +1440,10 @@ def assimilate(
         mu = np.cumsum(np.bincount(row[inc], mean[inc], rows))
         flat = np.concatenate((row * first + pe.ia, row * first + pe.ib))
         both = np.concatenate((inc, inc))
-        g = np.bincount(
+        weighted = np.bincount(
             flat[both], np.concatenate((grad[0], grad[1]))[both], rows * first
-        ).reshape(rows, first)
-        g = _cumsum_rows(g)
+        )  # (weighted: float64, whatever the stubs say)
+        g = _cumsum_rows(cast(FloatArray, weighted).reshape(rows, first))
         gz = g[:, : first - 1]
         cov = _gemm(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
@@ -1657,21 +1657,21 @@ def assimilate(
     wj -= wj.max(axis=1, keepdims=True)
     np.exp(wj, out=wj)
     tot = wj.sum(axis=1, dtype=np.float64)
-    rows = model.loo_rows
+    loo_rows = model.loo_rows
     cdf_y = np.einsum("jn,jn->j", wj, _fast_ndtr(stat)) / tot
     for j in np.flatnonzero(np.minimum(cdf_y, 1.0 - cdf_y) < 1e-4):
         cdf_y[j] = float(wj[j].astype(np.float64) @ ndtr(stat[j].astype(np.float64)))
         cdf_y[j] /= tot[j]
     tail_r = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
     mean_r = np.einsum("jn,jn->j", wj, pred_loo) / tot
-    verdict = model.failure[rows]
+    verdict = model.failure[loo_rows]
     tail_r = np.where(
-        verdict, np.where(model.values[rows] == 1.0, mean_r, 1.0 - mean_r), tail_r
+        verdict, np.where(model.values[loo_rows] == 1.0, mean_r, 1.0 - mean_r), tail_r
     )
     tail_p = np.full(model.count, math.nan)
-    tail_p[rows] = np.clip(tail_r, 0.0, 1.0)
+    tail_p[loo_rows] = np.clip(tail_r, 0.0, 1.0)
     p_mean = np.full(model.count, math.nan)
-    p_mean[rows] = mean_r
+    p_mean[loo_rows] = mean_r
     flagged = used & (tail_p < INCONSISTENT_BELOW)  # (NaN: not used, not flagged)
     checks = tuple(
         MeasurementCheck(
@@ -1698,7 +1698,7 @@ def assimilate(
     good = used & ~flagged
     if with_evidence and good.any() and sf > 0.0:
         row_of = np.empty(model.count, np.intp)
-        row_of[rows] = np.arange(rows.size)
+        row_of[loo_rows] = np.arange(loo_rows.size)
         ll_good = loglik - ll_loo[row_of[flagged]].sum(axis=0)
         evidence = _evidence(np.log(fd), ll_good, log_q, int(good.sum()))
     return Posterior(
