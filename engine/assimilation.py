@@ -1151,10 +1151,8 @@ class _Model:
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
         if s.y:
             tl = _solve_unrolled(s.low, [float(v) for v in self.th_load])
-            th_mean = self.th_mean + sum(
-                tp * yp for tp, yp in zip(tl, s.y, strict=True)
-            )
-            th_v = self.th_var + sum(tp * tp for tp in tl)
+            th_mean = self.th_mean + _dot_rows(tl, s.y, len(tl))
+            th_v = self.th_var + _dot_rows(tl, tl, len(tl))
         out: FloatArray = (
             th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
         )
