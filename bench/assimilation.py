@@ -27,7 +27,8 @@ from the measured valves' evidence is the prior of every valve).
 Run: ``.venv/bin/python bench/assimilation.py [n_valves]`` (default 1000; about
 eight minutes on 2 shared cores, two to three with the truth cached: set
 VALVE_LIFE_BENCH_TRUTH to a .npz path); ``bench/assimilation.py performance``
-runs the speed part alone (about a minute).
+runs the speed part alone (about ten seconds, the new type's tables included;
+``OMP_NUM_THREADS=1`` for the figures of docs/model.md, "Speed, third pass").
 """
 
 from __future__ import annotations
