@@ -994,7 +994,10 @@ class _Model:
         coef[1] = np.diff(self.mean, axis=1)
         coef[2 : 2 + rk] = np.moveaxis(self.load[:, :-1, :], 2, 0)
         coef[2 + rk :] = np.moveaxis(np.diff(self.load, axis=1), 2, 0)
-        self.coef = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        flat = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        # values (mean, then the loadings) and their slopes, each one table
+        self.coef_value = np.ascontiguousarray(flat[[0, *range(2, 2 + rk)]])
+        self.coef_slope = np.ascontiguousarray(flat[[1, *range(2 + rk, 2 + 2 * rk)]])
         self.dinv_flat = (1.0 / self.var).reshape(-1).astype(np.float32)
         self.logv_flat = np.log(self.var).reshape(-1).astype(np.float32)
         self.tab_off = (np.arange(t, dtype=np.intp) * (size - 1))[:, None]
@@ -1072,22 +1075,16 @@ class _Model:
             i = buf.astype(np.intp)  # the interval
             pos -= buf
             i += self.tab_off
-            coef = self.coef
-
-            # (the indices are in range by construction: mode "clip" spares
-            # numpy's bounds check and its buffered copy of ``out``)
-            def interp(k: int, out: npt.NDArray[np.float32]) -> None:
-                np.take(coef[k], i, out=out, mode="clip")
-                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf, mode="clip")
-                np.multiply(buf, pos, out=buf)
-                np.add(out, buf, out=out)
-
+            # the mean and the loadings interpolated: value + slope x fraction,
+            # each gathered for all of them at once (the indices are in range by
+            # construction: mode "clip" spares numpy's bounds check)
+            vals = np.take(self.coef_value, i, axis=1, mode="clip")
+            slope = np.take(self.coef_slope, i, axis=1, mode="clip")
+            slope *= pos
+            vals += slope
             et = e[:nt]
-            interp(0, et)
-            np.subtract(self.values32[:nt], et, out=et)
-            loads = np.empty((rk, nt, n), f32)
-            for p in range(rk):
-                interp(2 + p, loads[p])
+            np.subtract(self.values32[:nt], vals[0], out=et)
+            loads = vals[1:]  # rank x readings x draws
             # the nearer node's variance
             np.take(self.dinv_flat, near, out=dinv, mode="clip")
             np.take(self.logv_flat, near, out=buf, mode="clip")
