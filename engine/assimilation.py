@@ -1092,7 +1092,8 @@ class _Model:
             u = np.multiply(et, dinv, out=buf)  # D^-1 e
             ll -= np.einsum("tn,tn->n", u, et)
             if rk:
-                wl = np.multiply(loads, dinv)  # D^-1 A, rank x readings x draws
+                # D^-1 A, rank x readings x draws (in the slopes' buffer, done with)
+                wl = np.multiply(loads, dinv, out=slope[1:])
                 b = np.einsum("ptn,tn->pn", wl, et).astype(np.float64)
                 # A^T D^-1 A, its lower triangle (the same sums as one einsum)
                 gram = [
