@@ -584,9 +584,9 @@ def _standard(
 def _weighted_quantiles(
     values: FloatArray, w: FloatArray, qs: Sequence[float]
 ) -> FloatArray:
-    order = np.argsort(values)
+    order = values.argsort()
     wo = w[order]
-    cw = np.cumsum(wo)
+    cw = wo.cumsum()
     cw -= 0.5 * wo
     cw /= cw[-1] + 0.5 * wo[-1]
     out: FloatArray = np.interp(np.asarray(qs), cw, values[order])
@@ -716,7 +716,7 @@ def _logaddexp(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def _ess(w: FloatArray) -> float:
-    return float(w.sum() ** 2 / np.sum(w * w))
+    return float(w.sum() ** 2 / (w * w).sum())
 
 
 def _conditional_fit(
@@ -1078,16 +1078,16 @@ class _Model:
             # the mean and the loadings interpolated: value + slope x fraction,
             # each gathered for all of them at once (the indices are in range by
             # construction: mode "clip" spares numpy's bounds check)
-            vals = np.take(self.coef_value, i, axis=1, mode="clip")
-            slope = np.take(self.coef_slope, i, axis=1, mode="clip")
+            vals = self.coef_value.take(i, axis=1, mode="clip")
+            slope = self.coef_slope.take(i, axis=1, mode="clip")
             slope *= pos
             vals += slope
             et = e[:nt]
             np.subtract(self.values32[:nt], vals[0], out=et)
             loads = vals[1:]  # rank x readings x draws
             # the nearer node's variance
-            np.take(self.dinv_flat, near, out=dinv, mode="clip")
-            np.take(self.logv_flat, near, out=buf, mode="clip")
+            self.dinv_flat.take(near, out=dinv, mode="clip")
+            self.logv_flat.take(near, out=buf, mode="clip")
             ll -= np.add.reduce(buf, axis=0)
             u = np.multiply(et, dinv, out=buf)  # D^-1 e
             ll -= np.einsum("tn,tn->n", u, et)
@@ -1598,7 +1598,7 @@ def assimilate(
             white = _solve_unrolled(low, list(new - centre))
             log_gauss = -0.5 * sum(v * v for v in white)
             log_gauss -= float(np.sum(np.log(np.diag(chol))))
-            log_prior_z = -0.5 * np.sum(new * new, axis=0)
+            log_prior_z = -0.5 * (new * new).sum(axis=0)
             log_mix = _logaddexp(
                 math.log(1.0 - _DEFENSIVE) + log_gauss,
                 math.log(_DEFENSIVE) + log_prior_z,
