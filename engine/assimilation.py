@@ -656,9 +656,9 @@ def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
     poly *= u
     poly *= f32(0.5)  # the tail: 0.5 erfc(|x|/sqrt 2)
     # 1 - tail where x >= 0, chosen bit by bit (tail ^ ((tail ^ upper) & mask),
-    # mask all ones there): np.where on a sign mask in random order costs five
-    # times the whole polynomial here (a mispredicted branch per element)
-    # (in the buffers of u and t, no longer needed)
+    # mask all ones there; in the buffers of u and t, no longer needed):
+    # np.where on a sign mask in random order cost more than all the rest of
+    # this function (a mispredicted branch per element)
     mask = np.greater_equal(x, f32(0.0), out=u.view(np.int32))
     np.negative(mask, out=mask)
     bits, alt = poly.view(np.int32), np.subtract(f32(1.0), poly, out=t).view(np.int32)
