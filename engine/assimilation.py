@@ -24,7 +24,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -85,6 +85,10 @@ _KDE_BANDWIDTH = 0.08
 _TAIL = 8
 _LN2 = math.log(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
+# the 3 x 3 tensor nodes of two errors (rows 1, za, zb; scaled by the half
+# width) and their weights (of the uniform densities)
+_GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
+_GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
@@ -409,7 +413,12 @@ def _phi(y: FloatArray) -> FloatArray:
 
 def _expo(n: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Level-6-equivalent cycles of ``n`` cycles, level linear from a to b."""
-    y = np.subtract(b, a)
+    return _expo_rise(n, a, np.subtract(b, a))
+
+
+def _expo_rise(n: FloatArray, a: FloatArray, rise: FloatArray) -> FloatArray:
+    """:func:`_expo` given the level's rise ``b - a`` (``rise`` is overwritten)."""
+    y = rise
     y *= _LN2
     out = _phi(y)
     r = np.subtract(a, 6.0)
@@ -484,26 +493,31 @@ def _pieces(c: FloatArray, install: float, stops: FloatArray) -> _Pieces:
     s, e = b[:-1], b[1:]
     mid = 0.5 * (s + e)
     m = c.size
-    j = np.searchsorted(c, mid, side="right") - 1
-    before = j < 0
-    after = j >= m - 1
-    jj = np.clip(j, 0, max(m - 2, 0))
-    ia = np.where(before, 0, np.where(after, m - 1, jj))
-    ib = np.where(before, 0, np.where(after, m - 1, jj + 1))
-    span = np.where(ia == ib, 1.0, c[ib] - c[ia])
-    fs = np.where(ia == ib, 0.0, (s - c[ia]) / span)
-    fe = np.where(ia == ib, 0.0, (e - c[ia]) / span)
-    return _Pieces(e - s, ia.astype(np.intp), ib.astype(np.intp), fs, fe, e)
+    j = np.searchsorted(c, mid, side="right") - 1  # the sample before (-1: none)
+    # its samples: the same one (0) before the first, the last one after it
+    ia = np.clip(j, 0, m - 1)
+    ib = np.clip(j + 1, 0, m - 1)
+    same = ia == ib
+    ca = c[ia]
+    span = c[ib] - ca
+    span[same] = 1.0
+    fs = (s - ca) / span
+    fs[same] = 0.0
+    fe = (e - ca) / span
+    fe[same] = 0.0
+    return _Pieces(e - s, ia, ib, fs, fe, e)
 
 
-def _ends(
-    p: _Pieces, lv: FloatArray, ea: FloatArray, eb: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    la = lv[p.ia][..., None] + ea if ea.ndim == 2 else lv[p.ia] + ea
-    lb = lv[p.ib][..., None] + eb if eb.ndim == 2 else lv[p.ib] + eb
-    fs = p.fs[:, None] if ea.ndim == 2 else p.fs
-    fe = p.fe[:, None] if ea.ndim == 2 else p.fe
-    return la + (lb - la) * fs, la + (lb - la) * fe
+def _cumsum_rows(a: FloatArray) -> FloatArray:
+    """Cumulative sum along the first axis, in place.
+
+    Row by row: numpy's ``cumsum(axis=0)`` of a C-ordered array runs a strided
+    loop per column, 3-5 times slower at these sizes; the sums are the same bit
+    for bit.
+    """
+    for r in range(1, a.shape[0]):
+        a[r] += a[r - 1]
+    return a
 
 
 def _early_moments(
@@ -511,8 +525,6 @@ def _early_moments(
 ) -> tuple[FloatArray, FloatArray]:
     """Per-piece mean exposure under the uniform errors (Gauss-Legendre) and the
     gradient wrt each error (pieces x errors, dense in two columns)."""
-    z = _GL_X * h
-    w = _GL_W / 2.0
     same = p.ia == p.ib
     la, lb = lv[p.ia], lv[p.ib]
     s0 = la + (lb - la) * p.fs  # nominal levels at the piece's ends
@@ -520,20 +532,23 @@ def _early_moments(
     # two independent errors (ends on two samples): 3 x 3 nodes (the exposure
     # is smooth in them: 2^e over +-0.5 to 1e-8); the error at the start is
     # ea (1 - fs) + eb fs, at the end ea (1 - fe) + eb fe
-    q = z.size
-    nodes = np.stack((np.ones(q * q), np.repeat(z, q), np.tile(z, q)))  # 1, za, zb
-    ww = np.repeat(w, q) * np.tile(w, q)
+    nodes = _GL_NODES * np.array([[1.0], [h], [h]])  # 1, za, zb
     a = np.stack((s0, 1.0 - p.fs, p.fs), axis=1) @ nodes  # pieces x nodes
     b = np.stack((e0, 1.0 - p.fe, p.fe), axis=1) @ nodes
-    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), ww)  # no threaded gemv
+    mean = np.einsum("pk,k->p", _expo(p.n[:, None], a, b), _GL_WEIGHTS)  # no gemv
     if same.any():
         # one error shifts both ends: the exposure scales by 2^e
         c = h * _LN2
         shift = math.sinh(c) / c if c > 0.0 else 1.0  # E[2^e], e ~ U(-h, h)
         mean[same] = _expo(p.n[same], s0[same], e0[same]) * shift
-    d = 1e-5
-    fa = (_expo(p.n, s0 + d, e0) - _expo(p.n, s0 - d, e0)) / (2 * d)
-    fb = (_expo(p.n, s0, e0 + d) - _expo(p.n, s0, e0 - d)) / (2 * d)
+    d = 1e-5  # central differences, the four shifted exposures in one call
+    f4 = _expo(
+        np.tile(p.n, 4),
+        np.concatenate((s0 + d, s0 - d, s0, s0)),
+        np.concatenate((e0, e0, e0 + d, e0 - d)),
+    ).reshape(4, -1)
+    fa = (f4[0] - f4[1]) / (2 * d)
+    fb = (f4[2] - f4[3]) / (2 * d)
     ga = fa * (1.0 - p.fs) + fb * (1.0 - p.fe)
     gb = fa * p.fs + fb * p.fe
     return mean, np.stack((ga, gb))
@@ -548,14 +563,18 @@ def _standard(
     # every latent on scrambled Sobol points (smaller quantile error than
     # pseudo-random draws): 3 normals, 2 uniforms, the exactly drawn level errors
     # (the last sample first, so that a sample's error does not depend on how
-    # many older ones there are) and the normals of the older exposure
+    # many older ones there are) and the normals of the older exposure (with
+    # two more rows: see below)
     sob = qmc.Sobol(d=5 + width + rows, scramble=True, seed=seed)
     pts = sob.random_base2(max(1, math.ceil(math.log2(draws))))[:draws].T
     pts = np.clip(pts, 1e-12, 1.0 - 1e-12)
     z = ndtri(pts[:3])
     u_unit, u_mix = pts[3].copy(), pts[4].copy()
     tail = (2.0 * pts[5 : 5 + width] - 1.0)[::-1].copy()
-    early = ndtri(pts[5 + width :])
+    # the older exposure's normals, then the oldest exactly drawn error's
+    # uniform and ones: the older exposure is one product with them (its
+    # Cholesky factor, its gradient wrt that error and its mean side by side)
+    early = np.vstack((ndtri(pts[5 + width :]), tail[:1], np.ones((1, draws))))
     for arr in (z, u_unit, tail, early, u_mix):
         arr.setflags(write=False)
     return z[0], z[1], z[2], u_unit, u_mix, tail, early
@@ -565,12 +584,12 @@ def _standard(
 def _weighted_quantiles(
     values: FloatArray, w: FloatArray, qs: Sequence[float]
 ) -> FloatArray:
-    order = np.argsort(values)
-    v = values[order]
-    cw = np.cumsum(w[order])
-    cw -= 0.5 * w[order]
-    cw /= cw[-1] + 0.5 * w[order][-1]
-    out: FloatArray = np.interp(np.asarray(qs), cw, v)
+    order = values.argsort()
+    wo = w[order]
+    cw = wo.cumsum()
+    cw -= 0.5 * wo
+    cw /= cw[-1] + 0.5 * wo[-1]
+    out: FloatArray = np.interp(np.asarray(qs), cw, values[order])
     return out
 
 
@@ -627,18 +646,26 @@ def _fast_ndtr(x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
     t = u * f32(_AS_P)
     t += f32(1.0)
     np.reciprocal(t, out=t)
-    poly = np.full_like(t, _AS_A[0])
+    poly = t * f32(_AS_A[0])  # Horner's scheme
     for c in _AS_A[1:]:
-        poly *= t
         poly += f32(c)
-    poly *= t
+        poly *= t
     np.square(u, out=u)
     np.negative(u, out=u)
     np.exp(u, out=u)
     poly *= u
     poly *= f32(0.5)  # the tail: 0.5 erfc(|x|/sqrt 2)
-    out: npt.NDArray[np.float32] = np.where(x >= 0, f32(1.0) - poly, poly)
-    return out
+    # 1 - tail where x >= 0, chosen bit by bit (tail ^ ((tail ^ upper) & mask),
+    # mask all ones there; in the buffers of u and t, no longer needed):
+    # np.where on a sign mask in random order cost more than all the rest of
+    # this function (a mispredicted branch per element)
+    mask = np.greater_equal(x, f32(0.0), out=u.view(np.int32))
+    np.negative(mask, out=mask)
+    bits, alt = poly.view(np.int32), np.subtract(f32(1.0), poly, out=t).view(np.int32)
+    np.bitwise_xor(alt, bits, out=alt)
+    np.bitwise_and(alt, mask, out=alt)
+    np.bitwise_xor(bits, alt, out=bits)
+    return poly
 
 
 _BLAS_SERIAL = 1 << 18  # OpenBLAS threads a gemm from m n k = 4 * 65536
@@ -677,8 +704,19 @@ def _matmul(a: npt.NDArray[np.floating], b: npt.NDArray[np.floating]) -> FloatAr
     return out
 
 
+def _logaddexp(a: FloatArray, b: FloatArray) -> FloatArray:
+    """:math:`\\log(e^a + e^b)`, as ``np.logaddexp`` (to 1e-15) without its
+    branch per element (which mispredicts on draws in random order)."""
+    out = np.abs(a - b)
+    np.negative(out, out=out)
+    np.exp(out, out=out)
+    np.log1p(out, out=out)
+    out += np.maximum(a, b)
+    return out
+
+
 def _ess(w: FloatArray) -> float:
-    return float(w.sum() ** 2 / np.sum(w * w))
+    return float(w.sum() ** 2 / (w * w).sum())
 
 
 def _conditional_fit(
@@ -730,6 +768,8 @@ def _check_measurements(
     as_of: float,
 ) -> list[_Checked]:
     out: list[_Checked] = []
+    found: dict[tuple[str, float | None, float | None], ObservableTable | None] = {}
+    bounds = _table_pieces(table).bounds if table is not None else {}
     for k, m in enumerate(measurements):
         name = m.measurement_id or f"#{k}"
         if not isinstance(m, Measurement):
@@ -765,15 +805,18 @@ def _check_measurements(
         obs = None
         in_range = math.isfinite(m.value)
         if table is not None:
-            obs = table.observable(
-                m.kind,
-                current_ma=m.current_ma,
-                supply_pressure_mpa=m.supply_pressure_mpa,
-            )
+            key = (m.kind, m.current_ma, m.supply_pressure_mpa)
+            if key not in found:  # (readings of one kind at one condition)
+                found[key] = table.observable(
+                    m.kind,
+                    current_ma=m.current_ma,
+                    supply_pressure_mpa=m.supply_pressure_mpa,
+                )
+            obs = found[key]
             if obs is None:
                 in_range = table.in_range(m.kind, m.value)
             else:
-                lo, hi = _table_pieces(table).bounds[id(obs)]
+                lo, hi = bounds[id(obs)]
                 in_range = in_range and lo <= m.value <= hi
         elif m.kind == "clearance_um":
             in_range = math.isfinite(m.value) and 0.0 < m.value < 1000.0
@@ -792,10 +835,15 @@ class _TablePieces:
     th_load: FloatArray
     th_res_var: float
     n_parameters: int
-    # per observable (by id): ensemble mean (grid), loadings (grid x
-    # parameters, times the prior sd of the deviations), regression residual
-    # variance (grid)
-    readings: dict[int, tuple[FloatArray, FloatArray, FloatArray]]
+    # per observable, at its position (by id) in the stacked arrays: ensemble
+    # mean (observables x grid), loadings (observables x grid x parameters,
+    # times the prior sd of the deviations), regression residual variance and
+    # the squared residual floor (observables x grid)
+    position: dict[int, int]
+    mean: FloatArray
+    load: FloatArray
+    res_var: FloatArray
+    floor_sq: FloatArray
     bounds: dict[int, tuple[float, float]]
 
 
@@ -814,15 +862,18 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
     dth = th_u - th_mean
     beta = pinv @ dth
     res = dth - r @ beta
-    readings = {}
+    means, loads, rvs, floors = [], [], [], []
     bounds = {}
     for obs in table.observables:
         units = np.asarray(obs.units)  # unit x grid
         mean = units.mean(axis=0)
         dev = units - mean
         load = pinv @ dev  # parameters x grid
-        rv = ((dev - r @ load) ** 2).sum(axis=0) / dof
-        readings[id(obs)] = (mean, (load * prior_sd[:, None]).T.copy(), rv)
+        means.append(mean)
+        loads.append((load * prior_sd[:, None]).T)
+        rvs.append(((dev - r @ load) ** 2).sum(axis=0) / dof)
+        floor = np.asarray(obs.residual)
+        floors.append(floor * floor)
         pad = 3.0 * float(np.nanmax(obs.model_error))
         bounds[id(obs)] = (obs.low - pad, obs.high + pad)
     return _TablePieces(
@@ -830,7 +881,11 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
         th_load=beta * prior_sd,
         th_res_var=float(res @ res) / dof,
         n_parameters=n_p,
-        readings=readings,
+        position={id(obs): j for j, obs in enumerate(table.observables)},
+        mean=np.stack(means),
+        load=np.stack(loads),
+        res_var=np.stack(rvs),
+        floor_sq=np.stack(floors),
         bounds=bounds,
     )
 
@@ -874,6 +929,7 @@ class _Model:
         self.th_load = np.zeros(0)
         self.th_var = threshold_sigma**2
         self.rank = 0
+        self.loo_rows = np.concatenate((self.gauss, self.fail))
         if table is None:
             return
         tp = _table_pieces(table)
@@ -886,14 +942,13 @@ class _Model:
         g = tab + [j for j in g if checked[j][2] is None]
         self.gauss = np.array(g, dtype=np.intp)
         self.tab = np.array(tab, dtype=np.intp)
+        self.loo_rows = np.concatenate((self.gauss, self.fail))
         if tab:
-            obs = [checked[j][2] for j in tab]
-            pieces = [tp.readings[id(o)] for o in obs]
-            floor = np.stack([np.asarray(o.residual) for o in obs if o is not None])
+            at = np.array([tp.position[id(checked[j][2])] for j in tab], np.intp)
             sig = self.sigma[self.tab][:, None]
-            self.mean = np.stack([pc[0] for pc in pieces])  # tab x grid
-            self.load = np.stack([pc[1] for pc in pieces])  # tab x grid x param
-            self.var = sig * sig + floor * floor + np.stack([pc[2] for pc in pieces])
+            self.mean = tp.mean[at]  # tab x grid
+            self.load = tp.load[at]  # tab x grid x param
+            self.var = sig * sig + tp.floor_sq[at] + tp.res_var[at]
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
             self._pack()
@@ -920,10 +975,9 @@ class _Model:
         if keep >= self.rank:
             return
         v, vd = vt[:keep].T, vt[keep:].T
-        self.var = self.var + np.sum(
-            np.einsum("tgp,pk->tgk", self.load, vd) ** 2, axis=2
-        )
-        self.load = np.einsum("tgp,pk->tgk", self.load, v)
+        # (tiny stacked products: far below BLAS's threading sizes)
+        self.var = self.var + np.sum((self.load @ vd) ** 2, axis=2)
+        self.load = self.load @ v
         self.th_var += float(np.sum((self.th_load @ vd) ** 2))
         self.th_load = self.th_load @ v
         self.rank = keep
@@ -940,7 +994,10 @@ class _Model:
         coef[1] = np.diff(self.mean, axis=1)
         coef[2 : 2 + rk] = np.moveaxis(self.load[:, :-1, :], 2, 0)
         coef[2 + rk :] = np.moveaxis(np.diff(self.load, axis=1), 2, 0)
-        self.coef = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        flat = coef.reshape(coef.shape[0], -1).astype(np.float32)
+        # values (mean, then the loadings) and their slopes, each one table
+        self.coef_value = np.ascontiguousarray(flat[[0, *range(2, 2 + rk)]])
+        self.coef_slope = np.ascontiguousarray(flat[[1, *range(2 + rk, 2 + 2 * rk)]])
         self.dinv_flat = (1.0 / self.var).reshape(-1).astype(np.float32)
         self.logv_flat = np.log(self.var).reshape(-1).astype(np.float32)
         self.tab_off = (np.arange(t, dtype=np.intp) * (size - 1))[:, None]
@@ -951,9 +1008,8 @@ class _Model:
         clearance of a reading is then ``x0 + k f exposure``, no gather per
         evaluation. The Gaussian readings' in single precision (what
         :meth:`evaluate` needs), the bench verdicts' in double."""
-        at = at_stop[self.stop] if self.count else np.zeros((0, at_stop.shape[1]))
-        self.at_gauss = at[self.gauss].astype(np.float32)
-        self.at_fail = at[self.fail]
+        self.at_gauss = at_stop[self.stop[self.gauss]].astype(np.float32)
+        self.at_fail = at_stop[self.stop[self.fail]]
         # direct readings: 1/sigma and the constant part of their log-likelihood
         g = self.gauss
         nt = self.tab.size if self.has_table else 0
@@ -1010,9 +1066,8 @@ class _Model:
             # position on the grid, in nodes
             pos = np.multiply(at[:nt], (kf_um * f32(MICROMETRE / step)), dtype=f32)
             pos += ((x0 - grid[0]) / step).astype(f32)
-            np.maximum(pos, f32(0.0), out=pos)
             # the top node's value is its interval's end (fraction 1 - 2^-10)
-            np.minimum(pos, f32(size - 1 - 2.0**-10), out=pos)
+            np.clip(pos, f32(0.0), f32(size - 1 - 2.0**-10), out=pos)
             buf = np.add(pos, f32(0.5))
             near = buf.astype(np.intp)  # the nearer node
             near += self.node_off
@@ -1020,35 +1075,35 @@ class _Model:
             i = buf.astype(np.intp)  # the interval
             pos -= buf
             i += self.tab_off
-            coef = self.coef
-
-            # (the indices are in range by construction: mode "clip" spares
-            # numpy's bounds check and its buffered copy of ``out``)
-            def interp(k: int, out: npt.NDArray[np.float32]) -> None:
-                np.take(coef[k], i, out=out, mode="clip")
-                np.take(coef[k + 1 if k == 0 else k + rk], i, out=buf, mode="clip")
-                np.multiply(buf, pos, out=buf)
-                np.add(out, buf, out=out)
-
+            # the mean and the loadings interpolated: value + slope x fraction,
+            # each gathered for all of them at once (the indices are in range by
+            # construction: mode "clip" spares numpy's bounds check)
+            vals = self.coef_value.take(i, axis=1, mode="clip")
+            slope = self.coef_slope.take(i, axis=1, mode="clip")
+            slope *= pos
+            vals += slope
             et = e[:nt]
-            interp(0, et)
-            np.subtract(self.values32[:nt], et, out=et)
-            loads = np.empty((rk, nt, n), f32)
-            for p in range(rk):
-                interp(2 + p, loads[p])
+            np.subtract(self.values32[:nt], vals[0], out=et)
+            loads = vals[1:]  # rank x readings x draws
             # the nearer node's variance
-            np.take(self.dinv_flat, near, out=dinv, mode="clip")
-            np.take(self.logv_flat, near, out=buf, mode="clip")
+            self.dinv_flat.take(near, out=dinv, mode="clip")
+            self.logv_flat.take(near, out=buf, mode="clip")
             ll -= np.add.reduce(buf, axis=0)
             u = np.multiply(et, dinv, out=buf)  # D^-1 e
             ll -= np.einsum("tn,tn->n", u, et)
             if rk:
-                wl = np.multiply(loads, dinv)  # D^-1 A, rank x readings x draws
+                # D^-1 A, rank x readings x draws (in the slopes' buffer, done with)
+                wl = np.multiply(loads, dinv, out=slope[1:])
                 b = np.einsum("ptn,tn->pn", wl, et).astype(np.float64)
-                gram = np.einsum("ptn,qtn->pqn", wl, loads).astype(np.float64)
-                low = _chol_unrolled(
-                    [[gram[p, q] for q in range(p + 1)] for p in range(rk)]
-                )
+                # A^T D^-1 A, its lower triangle (the same sums as one einsum)
+                gram = [
+                    [
+                        np.einsum("tn,tn->n", wl[p], loads[q]).astype(np.float64)
+                        for q in range(p + 1)
+                    ]
+                    for p in range(rk)
+                ]
+                low = _chol_unrolled(gram)
                 y = _solve_unrolled(low, list(b))
                 det = low[0][0].copy()
                 for p in range(rk):
@@ -1093,11 +1148,9 @@ class _Model:
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
         if s.y:
-            tl = _solve_unrolled(s.low, [np.full(n, v) for v in self.th_load])
-            th_mean = self.th_mean + sum(
-                tp * yp for tp, yp in zip(tl, s.y, strict=True)
-            )
-            th_v = self.th_var + sum(tp * tp for tp in tl)
+            tl = _solve_unrolled(s.low, [float(v) for v in self.th_load])
+            th_mean = self.th_mean + _dot_rows(tl, s.y, len(tl))
+            th_v = self.th_var + _dot_rows(tl, tl, len(tl))
         out: FloatArray = (
             th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
         )
@@ -1106,52 +1159,55 @@ class _Model:
     def leave_one_out(
         self, s: _State
     ) -> tuple[Float32Array, Float32Array, Float32Array]:
-        """Per measurement (measurements x draws): its leave-one-out
+        """Per measurement used (rows x draws): its leave-one-out
         log-likelihood, tail statistic and prediction, from an evaluation's
         state (:math:`\\Sigma^{-1}e` and the diagonal of :math:`\\Sigma^{-1}` by
-        Woodbury; single precision like the state's arrays)."""
-        jj = self.count
+        Woodbury; single precision like the state's arrays). The rows are
+        :attr:`loo_rows`: the Gaussian readings in :attr:`gauss` order, then
+        the bench verdicts (the arrays are written in place, no scatter)."""
         n = s.n
-        g = self.gauss
+        ng = self.gauss.size
+        rows = ng + self.fail.size
         nt = self.tab.size if self.has_table else 0
         f32 = np.float32
-        ll_loo = np.zeros((jj, n), f32)
-        stat = np.zeros((jj, n), f32)
-        pred = np.zeros((jj, n), f32)
-        if g.size:
-            # alpha = Sigma^-1 e and its diagonal pjj; the direct readings' e
-            # is already e / sigma (pjj = 1/sigma^2)
-            alpha = np.empty((g.size, n), f32)
-            pjj = np.empty((g.size, n), f32)
+        ll_loo = np.empty((rows, n), f32)
+        stat = np.empty((rows, n), f32)
+        pred = np.empty((rows, n), f32)
+        if ng:
+            # alpha = Sigma^-1 e (in pred's rows) and its diagonal pjj (in
+            # ll_loo's); the direct readings' e is already e / sigma (pjj =
+            # 1/sigma^2)
+            alpha, pjj = pred[:ng], ll_loo[:ng]
             np.multiply(s.e[nt:], self.direct_isd, out=alpha[nt:])
             pjj[nt:] = self.direct_isd * self.direct_isd
             if nt:
                 np.multiply(s.e[:nt], s.dinv, out=alpha[:nt])
-                pjj[:nt] = s.dinv
             if s.w:
                 low32 = [[v.astype(f32) for v in row] for row in s.low]
                 cw = _solve_unrolled(low32, s.w)  # rank x (tab x draws)
-                for cp, yp in zip(cw, s.y, strict=True):
+                for p, (cp, yp) in enumerate(zip(cw, s.y, strict=True)):
                     alpha[:nt] -= cp * yp.astype(f32)
                     cp *= cp
-                    pjj[:nt] -= cp
+                    np.subtract(s.dinv if p == 0 else pjj[:nt], cp, out=pjj[:nt])
+            elif nt:
+                pjj[:nt] = s.dinv
             np.maximum(pjj, f32(1e-30), out=pjj)
-            z = np.sqrt(pjj)
+            z = stat[:ng]
+            np.sqrt(pjj, out=z)
             np.divide(alpha, z, out=z)
-            stat[g] = z
-            z *= z
-            z -= np.log(pjj)
-            z *= f32(-0.5)
-            ll_loo[g] = z
+            ll = np.square(z)
+            ll -= np.log(pjj)
             alpha /= pjj
-            pred[g] = self.values32 - alpha
+            np.subtract(self.values32, alpha, out=alpha)
+            np.multiply(ll, f32(-0.5), out=ll_loo[:ng])
         for r, j in enumerate(self.fail):
             assert s.xf is not None
             assert s.th is not None
             eps = self.sigma[j] * MICROMETRE
             sgn = 1.0 if self.values[j] == 1.0 else -1.0
-            ll_loo[j] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
-            pred[j] = ndtr((s.xf[r] - s.th) / eps)
+            ll_loo[ng + r] = log_ndtr(sgn * (s.xf[r] - s.th) / eps)
+            pred[ng + r] = ndtr((s.xf[r] - s.th) / eps)
+            stat[ng + r] = 0.0  # (unused: its tail is the prediction's)
         return ll_loo, stat, pred
 
 
@@ -1174,28 +1230,40 @@ def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
     r = len(b)
     low: list[list[FloatArray]] = [[] for _ in range(r)]
     for j in range(r):
-        s = b[j][j] + 1.0 - sum(low[j][k] * low[j][k] for k in range(j))
-        d = np.sqrt(np.maximum(s, 1e-300))
-        for i in range(j, r):
-            if i == j:
-                low[j].append(d)
-            else:
-                acc = b[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
-                low[i].append(acc / d)
+        s = b[j][j] + 1.0
+        if j:
+            s -= _dot_rows(low[j], low[j], j)
+        np.maximum(s, 1e-300, out=s)
+        d = np.sqrt(s, out=s)
+        low[j].append(d)
+        for i in range(j + 1, r):
+            acc = b[i][j] - _dot_rows(low[i], low[j], j) if j else b[i][j]
+            low[i].append(acc / d)
     return low
 
 
+def _dot_rows(a: list[FloatArray], b: list[FloatArray], k: int) -> FloatArray:
+    """:math:`\\sum_{q<k} a_q b_q` per draw (the first ``k`` entries, k >= 1)."""
+    out = a[0] * b[0]
+    for q in range(1, k):
+        out += a[q] * b[q]
+    return out
+
+
 def _solve_unrolled(
-    low: list[list[npt.NDArray[Any]]], rhs: list[npt.NDArray[Any]]
+    low: list[list[npt.NDArray[Any]]], rhs: Sequence[npt.NDArray[Any] | float]
 ) -> list[npt.NDArray[Any]]:
     """Forward substitution ``low @ y = rhs`` per draw (rhs: r arrays whose last
-    axis is the draws)."""
+    axis is the draws, or numbers)."""
     y: list[npt.NDArray[Any]] = []
     for j, rj in enumerate(rhs):
-        acc = rj.copy()
-        for k in range(j):
-            acc -= low[j][k] * y[k]
-        acc /= low[j][j]
+        if j:
+            acc = rj - low[j][0] * y[0]
+            for k in range(1, j):
+                acc -= low[j][k] * y[k]
+            acc /= low[j][j]
+        else:
+            acc = rj / low[0][0]
         y.append(acc)
     return y
 
@@ -1368,19 +1436,22 @@ def assimilate(
         mu = np.cumsum(np.bincount(row[inc], mean[inc], rows))
         flat = np.concatenate((row * first + pe.ia, row * first + pe.ib))
         both = np.concatenate((inc, inc))
-        g = np.bincount(
+        weighted = np.bincount(
             flat[both], np.concatenate((grad[0], grad[1]))[both], rows * first
-        ).reshape(rows, first)
-        g = np.cumsum(g, axis=0)
+        )  # (weighted: float64, whatever the stubs say)
+        g = _cumsum_rows(cast(FloatArray, weighted).reshape(rows, first))
         gz = g[:, : first - 1]
         cov = _gemm(gz * (hw * hw / 3.0), gz.T)
         scale = max(float(np.max(np.diag(cov))), 1e-300)
-        chol = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
-        vals = _gemm(chol, z_early)
-        vals += mu[:, None]
-        vals += g[:, first - 1 : first] * noise[0]
+        # the exposure at each row: chol z + g_last e_last + mu, one product
+        # with the standard draws' rows (z, the last error's uniform, ones)
+        basis = np.empty((rows, rows + 2))
+        basis[:, :rows] = np.linalg.cholesky(cov + np.eye(rows) * 1e-12 * scale)
+        basis[:, rows] = g[:, first - 1] * hw
+        basis[:, rows + 1] = mu
+        vals = _gemm(basis, z_early)
         np.maximum(vals, 0.0, out=vals)
-        at_stop[np.searchsorted(stops, early_stops)] = vals[: early_stops.size]
+        at_stop[: early_stops.size] = vals[: early_stops.size]  # the first stops
         early_total = vals[-1]
     px = _Pieces(*(getattr(pieces, f)[~early_mask] for f in _Pieces.__slots__))
     boundary = c[first - 1] if first >= 1 else install
@@ -1388,8 +1459,18 @@ def assimilate(
     future = _Future.of(forecast, float(lv[-1]))
     scale_last = np.exp2(noise[-1])  # every later level carries the last error
     if px.n.size and late.any():
-        la, lb = _ends(px, lv, noise[px.ia - exact_from], noise[px.ib - exact_from])
-        expo = _expo(px.n[:, None], la, lb)
+        # the exactly drawn samples' levels per draw, then the pieces' end levels
+        # (a piece starts on its sample unless a stop cut it; a whole interval
+        # ends on the next sample)
+        lvl = lv[exact_from:, None] + noise
+        la = lvl[px.ia - exact_from]
+        span = lvl[px.ib - exact_from] - la
+        whole = (px.fe == 1.0) | (px.ia == px.ib)  # (the latter: span 0)
+        if px.fs.any() or not whole.all():
+            start = la + span * px.fs[:, None]
+            expo = _expo(px.n[:, None], start, la + span * px.fe[:, None])
+        else:  # whole intervals (or after the last sample): the rise is the span
+            expo = _expo_rise(px.n[:, None], la, span)
         if forecast.scenario != "hold":
             # the pieces after the last sample follow the scenario's levels
             after = (px.ia == m_s - 1) & (px.ib == m_s - 1) & (px.end > c[-1])
@@ -1397,9 +1478,9 @@ def assimilate(
                 t_end = px.end[after] - c[-1]
                 s_nom = future.exposure(t_end) - future.exposure(t_end - px.n[after])
                 expo[after] = s_nom[:, None] * scale_last
-        cum = early_total + np.cumsum(expo, axis=0)
+        cum = _cumsum_rows(expo)
         idx = np.searchsorted(px.end, stops[late] - 1e-9 * (1.0 + abs(as_of)))
-        at_stop[late] = cum[np.minimum(idx, cum.shape[0] - 1)]
+        at_stop[late] = early_total + cum[np.minimum(idx, cum.shape[0] - 1)]
     rate_last = np.exp2(lv[-1] + noise[-1] - 6.0)
 
     # the latent quantities as functions of the standard draws
@@ -1437,16 +1518,24 @@ def assimilate(
         return model.evaluate(x0, kf, z_th[:m], th_offset[:m])
 
     used = model.used
-    # covariates of the proposal: each draw's log exposure at the (latest three)
-    # measured counts; its level errors stay prior draws, so the proposal of the
-    # continuous latents is fitted conditional on them
-    cov_stops = np.unique(model.stop[used])[-3:] if model.count else model.stop
-    covariates = np.log(np.maximum(at_stop[cov_stops], 1e-300))
-    spread = np.ptp(covariates, axis=1)
-    covariates = covariates[spread > 1e-12 * (1.0 + np.abs(covariates).max(axis=1))]
+
+    def covariates() -> FloatArray:
+        # covariates of the robust proposal: each draw's log exposure at the
+        # (latest three) measured counts; its level errors stay prior draws, so
+        # the proposal of the continuous latents is fitted conditional on them
+        # (computed only when the robust fit runs)
+        cov_stops = np.unique(model.stop[used])[-3:] if model.count else model.stop
+        out = np.log(np.maximum(at_stop[cov_stops], 1e-300))
+        spread = np.ptp(out, axis=1)
+        kept: FloatArray = out[spread > 1e-12 * (1.0 + np.abs(out).max(axis=1))]
+        return kept
+
     target = min(pr.ess_target, n)
     active = np.array([sx, sf]) > 0.0
     moving = bool(used.any() and active.any())
+
+    prior_z = np.vstack((z_x0, z_f))[active]  # the prior draws of the moved latents
+    keep = u_mix < _DEFENSIVE  # these draws stay prior draws
 
     def adapt(robust: bool) -> tuple[Any, ...]:
         # the proposal is adapted on a pilot, the first quarter of the Sobol
@@ -1455,7 +1544,7 @@ def assimilate(
         # and adapted further only if their ESS still falls short. ``robust``:
         # fits conditional on the draws' exposures, tempered while the weights
         # are collapsed (a reading far in the prior's tail)
-        covar = covariates if robust else covariates[:0]
+        covar = covariates() if robust else np.zeros((0, n))
         zx, zf = z_x0, z_f
         log_q = np.zeros(n)  # log prior - log proposal
         adaptations = 0
@@ -1497,17 +1586,20 @@ def assimilate(
                 wn = wt / wt.sum()
                 limit = _MAX_TEMPERED
             mean, cov, gain, c_mean = _conditional_fit(zs, covar[:, :m], wn)
-            centre = mean[:, None] + _matmul(gain, covar - c_mean[:, None])
-            chol = np.linalg.cholesky(cov) * _INFLATE
-            base = np.vstack((z_x0, z_f))[active]
-            keep = u_mix < _DEFENSIVE  # these draws stay prior draws
+            centre = mean[:, None]
+            if covar.shape[0]:
+                centre = centre + _matmul(gain, covar - c_mean[:, None])
+            chol = np.linalg.cholesky(cov) * _INFLATE  # the proposal's factor
+            base = prior_z
             new = np.where(keep, base, centre + _matmul(chol, base))
-            inv = np.linalg.inv(cov * _INFLATE**2)
-            d = new - centre
-            log_det = float(np.linalg.slogdet(cov * _INFLATE**2)[1])
-            log_gauss = -0.5 * np.sum(d * _matmul(inv, d), axis=0) - 0.5 * log_det
-            log_prior_z = -0.5 * np.sum(new * new, axis=0)
-            log_mix = np.logaddexp(
+            # the proposal's log density (but 2 pi): the whitened deviations by
+            # forward substitution, the log determinant from the factor
+            low = [list(row[: j + 1]) for j, row in enumerate(chol)]
+            white = _solve_unrolled(low, list(new - centre))
+            log_gauss = -0.5 * sum(v * v for v in white)
+            log_gauss -= float(np.sum(np.log(np.diag(chol))))
+            log_prior_z = -0.5 * (new * new).sum(axis=0)
+            log_mix = _logaddexp(
                 math.log(1.0 - _DEFENSIVE) + log_gauss,
                 math.log(_DEFENSIVE) + log_prior_z,
             )
@@ -1547,7 +1639,8 @@ def assimilate(
         np.maximum(remaining, 0.0, out=remaining)
     qs = (0.05, 0.5, 0.95)
     cq = _weighted_quantiles(xnow, wn, qs)
-    rq = _weighted_quantiles(remaining, wn, qs)
+    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
+    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
     fq = _weighted_quantiles(fd, wn, qs)
     tq = _weighted_quantiles(thd, wn, qs)
     x0q = _weighted_quantiles(x0d, wn, (0.5,))
@@ -1555,38 +1648,54 @@ def assimilate(
     # leave-one-out posterior predictive of each measurement
     # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
     # below 1e-4 is recomputed exactly in double)
+    # (rows: the measurements used, in model.loo_rows order)
     wj = np.subtract(lw.astype(np.float32)[None, :], ll_loo)
     wj -= wj.max(axis=1, keepdims=True)
     np.exp(wj, out=wj)
     tot = wj.sum(axis=1, dtype=np.float64)
-    fail = model.failure
+    loo_rows = model.loo_rows
     cdf_y = np.einsum("jn,jn->j", wj, _fast_ndtr(stat)) / tot
     for j in np.flatnonzero(np.minimum(cdf_y, 1.0 - cdf_y) < 1e-4):
         cdf_y[j] = float(wj[j].astype(np.float64) @ ndtr(stat[j].astype(np.float64)))
         cdf_y[j] /= tot[j]
-    tail_p = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
-    p_mean = np.einsum("jn,jn->j", wj, pred_loo) / tot
-    tail_p = np.where(fail, np.where(model.values == 1.0, p_mean, 1.0 - p_mean), tail_p)
-    tail_p = np.where(used, np.clip(tail_p, 0.0, 1.0), math.nan)
-    flagged = used & (np.nan_to_num(tail_p, nan=1.0) < INCONSISTENT_BELOW)
+    tail_r = 2.0 * np.minimum(cdf_y, 1.0 - cdf_y)
+    mean_r = np.einsum("jn,jn->j", wj, pred_loo) / tot
+    verdict = model.failure[loo_rows]
+    tail_r = np.where(
+        verdict, np.where(model.values[loo_rows] == 1.0, mean_r, 1.0 - mean_r), tail_r
+    )
+    tail_p = np.full(model.count, math.nan)
+    tail_p[loo_rows] = np.clip(tail_r, 0.0, 1.0)
+    p_mean = np.full(model.count, math.nan)
+    p_mean[loo_rows] = mean_r
+    flagged = used & (tail_p < INCONSISTENT_BELOW)  # (NaN: not used, not flagged)
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
             kind=m.kind,
             value=float(m.value),
-            predicted_mean=float(p_mean[j]) if used[j] else math.nan,
-            tail_probability=float(tail_p[j]),
-            inconsistent=bool(flagged[j]),
-            in_range=bool(used[j]),
-            used=bool(used[j]),
+            predicted_mean=pm,  # NaN when not used
+            tail_probability=tp,
+            inconsistent=fl,
+            in_range=u,
+            used=u,
         )
-        for j, (m, *_rest) in enumerate(checked)
+        for (m, *_rest), pm, tp, fl, u in zip(
+            checked,
+            p_mean.tolist(),
+            tail_p.tolist(),
+            flagged.tolist(),
+            used.tolist(),
+            strict=True,
+        )
     )
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
     good = used & ~flagged
     if with_evidence and good.any() and sf > 0.0:
-        ll_good = loglik - ll_loo[flagged].sum(axis=0)
+        row_of = np.empty(model.count, np.intp)
+        row_of[loo_rows] = np.arange(loo_rows.size)
+        ll_good = loglik - ll_loo[row_of[flagged]].sum(axis=0)
         evidence = _evidence(np.log(fd), ll_good, log_q, int(good.sum()))
     return Posterior(
         as_of_flight_cycles=as_of,
@@ -1612,7 +1721,5 @@ def assimilate(
         inconsistent_with_history=bool(flagged.any()),
         evidence=evidence,
         prior=pr,
-        remaining_quantiles=tuple(
-            _weighted_quantiles(remaining, wn, _REMAINING_LEVELS).tolist()
-        ),
+        remaining_quantiles=tuple(rq[3:].tolist()),
     )
