@@ -700,16 +700,17 @@ class _Sample:
             (self._cdf_clearance, self._cdf_remaining, self._cdf_health),
             strict=True,
         ):
-            grid = _sorted_unique(row[index])
-            if near is None:
-                p = cdf(grid, log_e)
-            else:
+            if near is not None:
                 at = _sorted_unique(row[near])
                 p_at = cdf(at, log_e)
                 p_near = np.maximum.accumulate(p_at)
                 if _bracketed(p_near, levels):
                     out.append(np.interp(levels, p_near, at))
                     continue
+            grid = _sorted_unique(row[index])
+            if near is None:
+                p = cdf(grid, log_e)
+            else:
                 # the rest of the grid (each point's CDF is its own mean)
                 p = np.empty(grid.size)
                 inner = np.isin(grid, at, assume_unique=True)
