@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -28,6 +28,7 @@ from engine.forecast import (
     _crossing,
     _deterministic,
     _prepare,
+    _Prepared,
 )
 from engine.history import OilHistory, _Segments
 from engine.life import FloatArray, WearMap, _exposure
@@ -276,9 +277,16 @@ class LifeDistribution:
     health_p05, health_p50, health_p95 : float
         Quantiles of the health index. [1]
     probability_failed : float
-        Share of draws already past their threshold. [1]
+        Probability that the threshold is already reached (given survival to
+        ``survived_to_cycles`` when that is set: 0 when it is the as-of count). [1]
     uncertainty : Uncertainty
         The settings used.
+    probability_failed_unconditioned : float
+        The same without the survival condition (the prior's share of draws
+        already past their threshold). [1]
+    survived_to_cycles : float or None
+        The count the answer is conditioned on having survived to (None: not
+        conditioned). [flight cycles]
     """
 
     deterministic: RemainingLife
@@ -293,6 +301,8 @@ class LifeDistribution:
     health_p95: float
     probability_failed: float
     uncertainty: Uncertainty
+    probability_failed_unconditioned: float = math.nan
+    survived_to_cycles: float | None = None
 
 
 _GL_NODE = 1.0 / math.sqrt(3.0)
@@ -487,6 +497,9 @@ _AROUND = (-0.03, -0.01, 0.0, 0.01, 0.03)
 """Probability offsets of the grid on which the smoothed CDF is evaluated."""
 _NEAR = (-0.01, 0.0, 0.01)
 """The offsets evaluated first (see :meth:`_Sample.quantiles`)."""
+_AROUND_CONDITIONED = (-0.1, -0.03, -0.01, 0.0, 0.01, 0.03, 0.1)
+"""Probability offsets of the conditioned CDF's grid (the raw draws' weighted
+order statistics approximate the conditioned quantiles, so the grid is wider)."""
 _NEAR_FROM = 256
 """Draws from which the near offsets' order statistics are distinct from the
 farther ones' (below, the whole grid is evaluated at once)."""
@@ -553,6 +566,18 @@ def _bracketed(p: FloatArray, levels: FloatArray) -> bool:
     return bool(np.all((tri[:, 0] <= levels) & (levels <= tri[:, 2])))
 
 
+def _weighted_quantile(
+    values: FloatArray, weights: FloatArray, probs: FloatArray
+) -> FloatArray:
+    """Quantiles of ``values`` weighted by ``weights`` (mid-point rule)."""
+    order = np.argsort(values)
+    w = weights[order]
+    cw = np.cumsum(w) - 0.5 * w
+    cw /= float(cw[-1] + 0.5 * w[-1])
+    out: FloatArray = np.interp(probs, cw, values[order])
+    return out
+
+
 def _sorted_unique(v: FloatArray) -> FloatArray:
     """``numpy.unique`` of an ascending array (the same result, without its
     sort)."""
@@ -596,7 +621,12 @@ class _Sample:
     ``remaining <= q`` iff :math:`f (E + F(q)) \\ge G_f`. The quantiles solve
     mean conditional CDF = level (a smooth function of the other coordinates,
     which the Sobol points integrate far better than the indicator of plain
-    sampling)."""
+    sampling).
+
+    Survival to a count (``survival_exposure`` :math:`E_s`, the draw's
+    exposure there) is the event :math:`f E_s < G_f`, also closed form in
+    :math:`f`: each CDF becomes the joint probability of its event and survival
+    divided by the mean survival probability (:meth:`quantiles`)."""
 
     det: RemainingLife
     x: FloatArray
@@ -611,6 +641,7 @@ class _Sample:
     future_length: FloatArray
     future_a: FloatArray
     future_b: FloatArray
+    survival_exposure: FloatArray | None = None
 
     def _above(self, log_needed: FloatArray, log_have: FloatArray) -> FloatArray:
         """P(f * have >= needed) per element (f lognormal, median 1), from the
@@ -723,6 +754,111 @@ class _Sample:
             out.append(np.interp(levels, p, grid))
         return out[0], out[1], out[2]
 
+    def _failed_by_survival(self) -> FloatArray:
+        """P(f E_s >= G_f) per draw: failed by the survival count."""
+        assert self.survival_exposure is not None
+        return self._above(_log(self.failure_exposure), _log(self.survival_exposure))
+
+    def _joint_cdfs(
+        self, gone: FloatArray
+    ) -> tuple[
+        Callable[[FloatArray, FloatArray], FloatArray],
+        Callable[[FloatArray, FloatArray], FloatArray],
+        Callable[[FloatArray, FloatArray], FloatArray],
+    ]:
+        """The three CDFs jointly with survival (``gone``: per draw, failed by
+        the survival count), unnormalised: each the draws' mean of
+        P(answer <= q and f E_s < G_f)."""
+        assert self.survival_exposure is not None
+        log_s = _log(self.survival_exposure)
+        log_gf = _log(self.failure_exposure)
+        bound = log_gf - log_s  # survival: ln f < bound
+
+        def clearance(q: FloatArray, log_e: FloatArray) -> FloatArray:
+            g = np.asarray(self.wear.exposure_between(self.x0, q), dtype=np.float64)
+            t = np.minimum(_log(g)[:, None] - log_e[None, :], bound[None, :])
+            p = 1.0 - self._above(t, np.zeros(1))
+            return _row_mean(p)
+
+        def remaining(q: FloatArray, log_e: FloatArray) -> FloatArray:
+            have = self._future_exposure(np.maximum(q, 0.0))
+            have += self.exposure[None, :]
+            p = self._above(log_gf[None, :], _log(have))
+            p -= gone[None, :]
+            np.maximum(p, 0.0, out=p)
+            return _row_mean(p)
+
+        def health(q: FloatArray, log_e: FloatArray) -> FloatArray:
+            qc = np.minimum(np.maximum(q, 0.0), 1.0)
+            th = self.threshold[None, :]
+            xq = th - qc[:, None] * (th - self.x0)
+            log_g = _log(
+                np.asarray(self.wear.exposure_between(self.x0, xq), dtype=np.float64)
+            )
+            p = self._above(log_g, log_e[None, :])
+            p -= gone[None, :]
+            np.maximum(p, 0.0, out=p)
+            return _row_mean(p)
+
+        return clearance, remaining, health
+
+    def conditioned_quantiles(self, levels: FloatArray) -> tuple[FloatArray, ...]:
+        """:meth:`quantiles` given survival to the survival count.
+
+        Each draw weighs by its survival probability :math:`1 - P(f E_s \\ge
+        G_f)`; the smoothed joint CDF (:meth:`_joint_cdfs`) divided by the mean
+        survival probability is evaluated at the weighted order statistics of
+        the raw draws around each level (offsets :data:`_AROUND_CONDITIONED`)
+        and at the ends, and interpolated at the level."""
+        gone = self._failed_by_survival()
+        keep = 1.0 - gone
+        total = float(np.add.reduce(keep))
+        if self.sigma == 0.0 or total <= 0.0:
+            alive = (
+                (self.x < self.threshold).astype(np.float64)
+                if (self.sigma == 0.0)
+                else np.ones(self.x.size)
+            )
+            if self.sigma == 0.0 and self.survival_exposure is not None:
+                xs = self.wear.clearance_after(self.x0, self.survival_exposure)
+                alive = (np.asarray(xs) < self.threshold).astype(np.float64)
+            if not alive.any():
+                alive = np.ones(self.x.size)
+            return tuple(
+                _weighted_quantile(row, alive, levels)
+                for row in (self.x, self.left, self.health)
+            )
+        norm = total / keep.size
+        probs = np.clip(
+            np.concatenate(
+                (
+                    [0.0, 1.0],
+                    (levels[:, None] + np.asarray(_AROUND_CONDITIONED)).ravel(),
+                )
+            ),
+            0.0,
+            1.0,
+        )
+        log_e = _log(self.exposure)
+        out = []
+        for row, cdf in zip(
+            (self.x, self.left, self.health), self._joint_cdfs(gone), strict=True
+        ):
+            grid = np.unique(_weighted_quantile(row, keep, probs))
+            p = np.maximum.accumulate(np.minimum(cdf(grid, log_e) / norm, 1.0))
+            out.append(np.interp(levels, p, grid))
+        return out[0], out[1], out[2]
+
+    def conditioned_probability_failed(self) -> float:
+        """P(threshold reached by the as-of count | survived to the survival
+        count)."""
+        gone = self._failed_by_survival()
+        keep = float(np.add.reduce(1.0 - gone))
+        if keep <= 0.0:
+            return 1.0
+        now = self._above(_log(self.failure_exposure), _log(self.exposure))
+        return float(np.add.reduce(np.maximum(now - gone, 0.0)) / keep)
+
     def probability_failed(self) -> float:
         """Share of draws already past their threshold."""
         if self.sigma == 0.0:
@@ -748,6 +884,7 @@ def remaining_life_distribution(
     measured: npt.ArrayLike | None = None,
     threshold_distribution: _ThresholdSampler | None = None,
     level_steps: npt.ArrayLike | None = None,
+    survived_to_cycles: float | None = None,
 ) -> LifeDistribution:
     """Remaining life with Monte Carlo uncertainty (model.md sec 7).
 
@@ -794,6 +931,12 @@ def remaining_life_distribution(
     level_steps : array_like, optional
         Counts where the level steps (flush, fluid change); see
         :func:`engine.history.validate_history`. [flight cycles]
+    survived_to_cycles : float or None, optional
+        A count the valve is known to have survived to (in service without a
+        failure report, where a failure would be seen): the answer is
+        conditioned on its threshold exceeding its clearance there. From the
+        last sample to the as-of count; default None (not conditioned).
+        [flight cycles]
 
     Returns
     -------
@@ -829,6 +972,7 @@ def remaining_life_distribution(
     interval and the first drawn one) is below the sampling noise.
     """
     u = Uncertainty() if uncertainty is None else uncertainty
+    survived = None if survived_to_cycles is None else float(survived_to_cycles)
     s = _draws(
         valve,
         cycles,
@@ -845,8 +989,15 @@ def remaining_life_distribution(
         measured,
         threshold_distribution,
         level_steps,
+        survived_to_cycles,
     )
-    cq, rq, hq = s.quantiles(_LEVELS)
+    unconditioned = s.probability_failed()
+    if s.survival_exposure is None:
+        cq, rq, hq = s.quantiles(_LEVELS)
+        failed = unconditioned
+    else:
+        cq, rq, hq = s.conditioned_quantiles(_LEVELS)
+        failed = s.conditioned_probability_failed()
     return LifeDistribution(
         deterministic=s.det,
         clearance_p05=float(cq[0]),
@@ -858,8 +1009,10 @@ def remaining_life_distribution(
         health_p05=float(hq[0]),
         health_p50=float(hq[1]),
         health_p95=float(hq[2]),
-        probability_failed=s.probability_failed(),
+        probability_failed=failed,
         uncertainty=u,
+        probability_failed_unconditioned=unconditioned,
+        survived_to_cycles=None if s.survival_exposure is None else survived,
     )
 
 
@@ -879,6 +1032,7 @@ def _draws(
     measured: npt.ArrayLike | None,
     threshold_distribution: _ThresholdSampler | None,
     level_steps: npt.ArrayLike | None = None,
+    survived_to_cycles: float | None = None,
 ) -> _Sample:
     """The deterministic answer and the draws (see
     :func:`remaining_life_distribution`)."""
@@ -937,6 +1091,11 @@ def _draws(
         )
     la, lb = sub.levels(noise, first)
     expo = early + np.sum(_exposure(sub.length[:, None], la, lb), axis=0)
+    expo_s = None
+    if survived_to_cycles is not None:
+        expo_s = expo - _exposure_after(
+            sub, la, lb, _survival_count(p, survived_to_cycles)
+        )
     x = wm.clearance_after(x0, factor * expo)
     needed = wm.exposure_between(x, th) / factor
     fa, fb = p.future.levels(noise, first)
@@ -959,4 +1118,35 @@ def _draws(
         future_length=p.future.length,
         future_a=fa,
         future_b=fb,
+        survival_exposure=expo_s,
     )
+
+
+def _survival_count(p: _Prepared, survived_to_cycles: float) -> float:
+    """The survival count, checked: from the last sample to the as-of count."""
+    s = float(survived_to_cycles)
+    last = float(p.history.cycles[-1])
+    if not (math.isfinite(s) and min(last, p.as_of) <= s <= p.as_of):
+        raise InputRangeError(
+            "survived_to_cycles",
+            survived_to_cycles,
+            f"a count from the last sample ({last:g}) to the as-of count ({p.as_of:g})",
+        )
+    return s
+
+
+def _exposure_after(
+    seg: _Segments, la: FloatArray, lb: FloatArray, count: float
+) -> FloatArray:
+    """Exposure of the past segments after ``count`` per draw (levels ``la``,
+    ``lb`` at the segments' ends, linear between)."""
+    end = seg.start + seg.length
+    after = end > count
+    if not after.any():
+        return np.zeros(la.shape[1] if la.ndim == 2 else 1)
+    st, ln = seg.start[after], seg.length[after]
+    a, b = la[after], lb[after]
+    frac = np.clip((count - st) / np.where(ln > 0, ln, 1.0), 0.0, 1.0)
+    start = a + (b - a) * frac[:, None]
+    out: FloatArray = np.sum(_exposure((ln * (1.0 - frac))[:, None], start, b), axis=0)
+    return out
