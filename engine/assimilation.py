@@ -90,6 +90,7 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 _GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
 _GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
+_SURVIVAL_SIGMA = 0.05  # µm, the survival condition's (a fact, kept smooth)
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
 _MAX_ADAPT = 3  # per stage: on the pilot, then on all the draws
@@ -322,6 +323,11 @@ class Posterior:
         Posterior quantiles of the remaining flight cycles at
         :data:`REMAINING_LEVELS` (the fleet's due list reads the probability of
         failure within a horizon off them). [flight cycles]
+    probability_failed_unconditioned : float
+        :attr:`probability_failed` without the survival condition. [1]
+    survived_to_cycles : float or None
+        The count the posterior is conditioned on having survived to (None:
+        not conditioned). [flight cycles]
     """
 
     as_of_flight_cycles: float
@@ -348,6 +354,8 @@ class Posterior:
     evidence: FactorEvidence | None
     prior: Prior
     remaining_quantiles: tuple[float, ...] = ()
+    probability_failed_unconditioned: float = math.nan
+    survived_to_cycles: float | None = None
 
     def point_remaining(
         self,
@@ -766,12 +774,14 @@ def _check_measurements(
     table: MeasurementTable | None,
     install: float,
     as_of: float,
+    given: int,
 ) -> list[_Checked]:
     out: list[_Checked] = []
     found: dict[tuple[str, float | None, float | None], ObservableTable | None] = {}
     bounds = _table_pieces(table).bounds if table is not None else {}
     for k, m in enumerate(measurements):
         name = m.measurement_id or f"#{k}"
+        field = "flight_cycles" if k < given else "survived_to_cycles"
         if not isinstance(m, Measurement):
             raise InputRangeError("measurements", m, "Measurement objects")
         if m.kind not in (*KINDS, FAILURE_KIND):
@@ -780,10 +790,10 @@ def _check_measurements(
             )
         if not (math.isfinite(m.flight_cycles) and install <= m.flight_cycles <= as_of):
             raise InputRangeError(
-                "flight_cycles",
+                field,
                 m.flight_cycles,
                 f"a count from install ({install:g}) to the as-of count ({as_of:g})",
-                f"measurement {name}",
+                f"measurement {name}" if k < given else "",
             )
         sigma = (
             DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
@@ -1284,6 +1294,7 @@ def assimilate(
     prior: Prior | None = None,
     sample_ids: Sequence[str] | None = None,
     with_evidence: bool = False,
+    survived_to_cycles: float | None = None,
 ) -> Posterior:
     """Posterior of a valve's clearance and remaining life given its measurements.
 
@@ -1325,6 +1336,12 @@ def assimilate(
     with_evidence : bool, optional
         Also tabulate the factor evidence for the fleet fit (default False; best
         with a wide factor prior, :data:`REFERENCE_PRIOR_SIGMA_LN`).
+    survived_to_cycles : float or None, optional
+        A count the valve is known to have survived to (in service without a
+        failure report, where a failure would be seen), from install to the
+        as-of count: the posterior is conditioned on its threshold exceeding its
+        clearance there (a passed bench verdict there, not listed in the
+        checks); default None. [flight cycles]
 
     Returns
     -------
@@ -1378,6 +1395,12 @@ def assimilate(
     h = validate_history(cycles, levels, install_cycles, sample_ids)
     c, lv = h.cycles, h.levels
     install = h.install_cycles
+    given = len(measurements)
+    if survived_to_cycles is not None:
+        measurements = [
+            *measurements,
+            Measurement(FAILURE_KIND, 0.0, float(survived_to_cycles), _SURVIVAL_SIGMA),
+        ]
     meas_counts = [float(m.flight_cycles) for m in measurements]
     if as_of_cycles is None:
         as_of = max([float(c[-1]), *meas_counts])
@@ -1403,7 +1426,7 @@ def assimilate(
         k = float(depth_per_cycle)
         if not (math.isfinite(k) and k > 0):
             raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 m")
-    checked = _check_measurements(measurements, table, install, as_of)
+    checked = _check_measurements(measurements, table, install, as_of, given)
 
     n = pr.draws
     m_s = c.size
@@ -1669,6 +1692,14 @@ def assimilate(
     p_mean = np.full(model.count, math.nan)
     p_mean[loo_rows] = mean_r
     flagged = used & (tail_p < INCONSISTENT_BELOW)  # (NaN: not used, not flagged)
+    flagged[given:] = False  # the survival verdict is a condition, not a reading
+    wn_plain = wn
+    if given < model.count:
+        # the unconditioned weights: the survival verdict's factor divided out
+        row = int(np.flatnonzero(loo_rows == given)[0])
+        lw_plain = lw - ll_loo[row].astype(np.float64)
+        w_plain = np.exp(lw_plain - lw_plain.max())
+        wn_plain = w_plain / w_plain.sum()
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
@@ -1681,17 +1712,18 @@ def assimilate(
             used=u,
         )
         for (m, *_rest), pm, tp, fl, u in zip(
-            checked,
-            p_mean.tolist(),
-            tail_p.tolist(),
-            flagged.tolist(),
-            used.tolist(),
+            checked[:given],
+            p_mean.tolist()[:given],
+            tail_p.tolist()[:given],
+            flagged.tolist()[:given],
+            used.tolist()[:given],
             strict=True,
         )
     )
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
     good = used & ~flagged
+    good[given:] = False
     if with_evidence and good.any() and sf > 0.0:
         row_of = np.empty(model.count, np.intp)
         row_of[loo_rows] = np.arange(loo_rows.size)
@@ -1713,10 +1745,14 @@ def assimilate(
         threshold_p95=float(tq[2]),
         initial_clearance_p50=float(x0q[0]),
         probability_failed=float(np.sum(wn * (xnow >= thd))),
+        probability_failed_unconditioned=float(np.sum(wn_plain * (xnow >= thd))),
+        survived_to_cycles=(
+            None if survived_to_cycles is None else float(survived_to_cycles)
+        ),
         ess=ess,
         draws=n,
         adaptations=adaptations,
-        measurements_used=int(used.sum()),
+        measurements_used=int(used[:given].sum()),
         checks=checks,
         inconsistent_with_history=bool(flagged.any()),
         evidence=evidence,

@@ -120,6 +120,38 @@ class ClearancePublic(BaseModel):
     )
 
 
+class Conditioning(BaseModel):
+    """How the answer is conditioned on the valve's survival."""
+
+    conditioning: str = Field(
+        description=(
+            "survival: conditioned on the threshold exceeding the clearance at "
+            "survived_to_flight_cycles (in service, no failure report); "
+            "failure_report: the valve has one (failed is true); none: not "
+            "conditioned (the type does not see failures, or "
+            "condition_on_survival=false)."
+        )
+    )
+    failures_seen: bool = Field(
+        description="The type's setting: an in-service failure would be seen."
+    )
+    survived_to_flight_cycles: int | None = Field(
+        description="The count survived to (conditioning survival). [flight cycles]"
+    )
+    failure_report_flight_cycles: int | None = Field(
+        description=(
+            "The count of the valve's failure report at or before the as-of count "
+            "(a removal with confirmed_failure). [flight cycles]"
+        )
+    )
+    probability_failed: float = Field(
+        description="Probability that the threshold is reached, as conditioned. [1]"
+    )
+    probability_failed_unconditioned: float = Field(
+        description="The same without the survival condition. [1]"
+    )
+
+
 class Basis(BaseModel):
     """What the answer rests on."""
 
@@ -156,6 +188,9 @@ class Basis(BaseModel):
             "Present when measurements weigh the answer: the deterministic fields "
             "from the oil history alone, which the measurements correct."
         ),
+    )
+    conditioning: Conditioning | None = Field(
+        default=None, description="The survival conditioning of the answer."
     )
 
 
@@ -195,7 +230,14 @@ class RemainingLifePublic(BaseModel):
     remaining_flight_cycles_p05: int = Field(description="[flight cycles]")
     remaining_flight_cycles_p50: int = Field(description="[flight cycles]")
     remaining_flight_cycles_p95: int = Field(description="[flight cycles]")
-    failed: bool = Field(description="True when the threshold is already passed.")
+    failed: bool = Field(
+        description=(
+            "Where the type sees failures and the answer is conditioned on "
+            "survival (the default): true on a failure report only (a removal "
+            "with confirmed_failure); otherwise true when the clearance is past "
+            "the point threshold."
+        )
+    )
     health: float = Field(description="1 new, 0 at the threshold. [1]")
     scenario: Scenario
     basis: Basis

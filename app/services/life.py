@@ -28,7 +28,7 @@ from app.core.errors import (
     ValveNotFound,
     field_error,
 )
-from app.models import OilSample, TypePopulation, Valve
+from app.models import Installation, OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services import aircraft_duty, valve_history
 from app.services import measurements as measurement_service
@@ -350,8 +350,20 @@ _VALVES = Valve.__table__
 _POPULATIONS = TypePopulation.__table__
 # The valve row and its type's population revision (fleet learning): answers are
 # memoised per (valve revision, population revision).
+_INSTALLATIONS = Installation.__table__
+# the first failure report of the valve: a removal with a confirmed failure
+_FAILURE_REPORT = (
+    select(func.min(_INSTALLATIONS.c.flight_cycles_at_removal))
+    .where(
+        _INSTALLATIONS.c.valve_id == _VALVES.c.valve_id,
+        _INSTALLATIONS.c.confirmed_failure.is_(True),
+        _INSTALLATIONS.c.flight_cycles_at_removal.is_not(None),
+    )
+    .scalar_subquery()
+)
 _VALVE_ROWS = select(
     _VALVES,
+    _FAILURE_REPORT.label("failure_report_flight_cycles"),
     func.coalesce(_POPULATIONS.c.revision, 0).label("population_revision"),
     _POPULATIONS.c.enabled.label("population_enabled"),
     _POPULATIONS.c.valves.label("population_valves"),
@@ -614,6 +626,87 @@ def monte_carlo_settings(
     )
 
 
+FAILURES_SEEN = {"nfpsv-paper": True, "nfpsv-steel": True}
+"""Whether an in-service failure of a type's valve would be seen, per preset
+family: for the brake valves, yes (the brake control unit's built-in test
+reports a 20 % brake-pressure error, docs/model.md, "Still working is
+evidence"); a valve in service without a failure report has then survived to its
+latest recorded count."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Survival:
+    """How an answer is conditioned on the valve's survival.
+
+    Attributes
+    ----------
+    failures_seen : bool
+        The type's setting (:data:`FAILURES_SEEN`).
+    requested : bool
+        ``condition_on_survival`` of the request.
+    failure_report : int or None
+        The count of the valve's failure report at or before the as-of count
+        (a removal with ``confirmed_failure``), or None. [flight cycles]
+    survived_to : int or None
+        The count the answer is conditioned on having survived to (the latest
+        recorded count up to the as-of count), or None when not conditioned.
+        [flight cycles]
+    """
+
+    failures_seen: bool
+    requested: bool
+    failure_report: int | None
+    survived_to: int | None
+
+    @property
+    def applies(self) -> bool:
+        """Whether ``failed`` follows the failure report (the conditioning's
+        rule) rather than the clearance against the point threshold."""
+        return self.failures_seen and self.requested
+
+    def basis(self, unconditioned: float, conditioned: float) -> dict[str, Any]:
+        """The answer's ``basis.conditioning``."""
+        if self.survived_to is not None:
+            name = "survival"
+        elif self.applies and self.failure_report is not None:
+            name = "failure_report"
+        else:
+            name = "none"
+        return {
+            "conditioning": name,
+            "failures_seen": self.failures_seen,
+            "survived_to_flight_cycles": self.survived_to,
+            "failure_report_flight_cycles": self.failure_report,
+            "probability_failed": conditioned,
+            "probability_failed_unconditioned": unconditioned,
+        }
+
+
+def survival_of(
+    state: ServiceState,
+    records: valve_history.ValveRecords,
+    h: _History,
+    as_of: int,
+    requested: bool,
+) -> Survival:
+    """The survival conditioning of an answer at ``as_of``: on when the type
+    sees failures, the request asks for it and no failure report is at or
+    before ``as_of``; then the valve survived to its latest recorded count (at
+    most ``as_of``, at least the stretch's last sample)."""
+    valve = records.valve
+    root = state.types.root_preset(valve.valve_type)
+    seen = FAILURES_SEEN.get(root, False)
+    report = getattr(valve, "failure_report_flight_cycles", None)
+    if report is not None and int(report) > as_of:
+        report = None  # it failed later: working at as_of
+    survived = None
+    if seen and requested and report is None:
+        survived = min(as_of, records.latest_counter)
+        survived = max(survived, int(h.cycles[-1]) if h.cycles else survived)
+        survived = min(survived, as_of)
+    return Survival(seen, requested, None if report is None else int(report), survived)
+
+
 CLASS_READING = {"nfpsv-paper": "centred", "nfpsv-steel": "upper_bound"}
 """How each preset family reads a class-only sample in the Monte Carlo: the paper
 preset keeps k +- 0.5 (the paper's reading); the consistent preset reads a class
@@ -630,6 +723,7 @@ def _distribution(
     k: float,
     erosion_sigma_ln: float | None = None,
     threshold_shift: float = 0.0,
+    survived_to: int | None = None,
 ) -> uncertainty.LifeDistribution:
     settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     distribution = aircraft_duty.shifted(distribution, threshold_shift)
@@ -643,6 +737,7 @@ def _distribution(
             uncertainty=settings,
             measured=np.asarray(h.measured, dtype=bool),
             threshold_distribution=distribution,
+            survived_to_cycles=None if survived_to is None else float(survived_to),
         )
 
 
@@ -724,6 +819,7 @@ def remaining_life(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     use_measurements: bool = True,
+    condition_on_survival: bool = True,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/remaining-life``.
 
@@ -731,7 +827,10 @@ def remaining_life(
     connection of its own (the route's hot path). ``as_known``: only the
     samples and events at or before ``at_flight_cycles``. ``use_measurements``:
     the posterior given the valve's measurements (``hold`` or ``schedule``),
-    when it has any; False gives the oil-only answer.
+    when it has any; False gives the oil-only answer. ``condition_on_survival``:
+    a valve of a type that sees failures, without a failure report, is known to
+    work at its latest recorded count (:func:`survival_of`); False gives the
+    unconditioned answer.
     """
     return remaining_life_entry(
         state,
@@ -741,6 +840,7 @@ def remaining_life(
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
         use_measurements=use_measurements,
+        condition_on_survival=condition_on_survival,
     )[0]
 
 
@@ -755,6 +855,7 @@ def remaining_life_entry(
     use_measurements: bool = True,
     records: valve_history.ValveRecords | None = None,
     readings: list[measurement_service.Stored] | None = None,
+    condition_on_survival: bool = True,
 ) -> tuple[dict[str, Any], tuple[float, ...] | None]:
     """:func:`remaining_life` and, when measurements weigh it, the posterior's
     remaining-life quantiles at :data:`engine.assimilation.REMAINING_LEVELS`
@@ -766,7 +867,13 @@ def remaining_life_entry(
     already for many valves at once (:func:`read_valves`,
     ``valve_history.load_many``, ``measurements.load_many``): nothing is then
     read here."""
-    tail = (scenario, at_flight_cycles, as_known, use_measurements)
+    tail = (
+        scenario,
+        at_flight_cycles,
+        as_known,
+        use_measurements,
+        condition_on_survival,
+    )
     if records is not None:  # read by the caller
         key = _life_key(records.valve, tail)
         hit: Any = state.answers.get(key)
@@ -781,9 +888,17 @@ def remaining_life_entry(
             scenario,
             use_measurements,
             readings,
+            condition_on_survival,
         )
         return _remaining_life_of(
-            state, key, records, evidence, scenario, at_flight_cycles, as_known
+            state,
+            key,
+            records,
+            evidence,
+            scenario,
+            at_flight_cycles,
+            as_known,
+            condition_on_survival,
         )
     if session is None:
         # Hot path: one primary-key read decides whether the memoised answer for
@@ -801,16 +916,30 @@ def remaining_life_entry(
             return hit  # type: ignore[no-any-return]
         records = _load_records(conn, valve)
         evidence = _evidence(
-            state, conn, valve, at_flight_cycles, as_known, scenario, use_measurements
+            state,
+            conn,
+            valve,
+            at_flight_cycles,
+            as_known,
+            scenario,
+            use_measurements,
+            condition=condition_on_survival,
         )
     return _remaining_life_of(
-        state, key, records, evidence, scenario, at_flight_cycles, as_known
+        state,
+        key,
+        records,
+        evidence,
+        scenario,
+        at_flight_cycles,
+        as_known,
+        condition_on_survival,
     )
 
 
 def _life_key(valve: Any, tail: tuple[Any, ...]) -> tuple[Any, ...]:
     """The memo key of :func:`remaining_life_entry` (``tail``: its scenario,
-    as-of count, ``as_known``, ``use_measurements``)."""
+    as-of count, ``as_known``, ``use_measurements``, ``condition_on_survival``)."""
     return ("remaining-life", valve.valve_id, *_revisions(valve), *tail)
 
 
@@ -820,7 +949,7 @@ def memoised_entry(
     """The memoised :func:`remaining_life_entry` of a valve row
     (:func:`read_valves`) at its latest count with its measurements, or None.
     """
-    hit: Any = state.answers.get(_life_key(valve, (scenario, None, False, True)))
+    hit: Any = state.answers.get(_life_key(valve, (scenario, None, False, True, True)))
     return hit  # type: ignore[no-any-return]
 
 
@@ -832,6 +961,7 @@ def _remaining_life_of(
     scenario: str,
     at_flight_cycles: int | None,
     as_known: bool,
+    condition_on_survival: bool = True,
 ) -> tuple[dict[str, Any], tuple[float, ...] | None]:
     """:func:`remaining_life_entry` from the valve's records and readings,
     memoised under ``key``."""
@@ -852,8 +982,20 @@ def _remaining_life_of(
     if fleet_prior is not None:
         k *= fleet_prior[0]
     h_own, h = h, on_duty(h, wear, factor)
+    surv = survival_of(state, records, h, as_of, condition_on_survival)
     post = _posterior(
-        state, vt, h, records, evidence, as_of, th, k_type, valve, scenario, shift
+        state,
+        vt,
+        h,
+        records,
+        evidence,
+        as_of,
+        th,
+        k_type,
+        valve,
+        scenario,
+        shift,
+        surv.survived_to,
     )
     # the oil-only Monte Carlo only when no posterior replaces its quantiles
     dist = None
@@ -868,6 +1010,7 @@ def _remaining_life_of(
             k,
             None if fleet_prior is None else fleet_prior[1],
             shift,
+            surv.survived_to,
         )
         det = dist.deterministic
     else:
@@ -898,6 +1041,7 @@ def _remaining_life_of(
         "basis": {**det_basis, "prior": "default" if fleet_prior is None else "fleet"},
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},
     }
+    spread: Any = dist if post is None else post.posterior
     if post is not None:
         p = post.posterior
         oil_only = {
@@ -915,9 +1059,28 @@ def _remaining_life_of(
         answer.update(point)
         answer["basis"] = {**det_basis, **post.basis(), "oil_only": oil_only}
         answer.update(post.flags())
+    _apply_survival(answer, surv, spread)
     entry = (answer, None if post is None else post.posterior.remaining_quantiles)
     state.answers.put(key, entry)
     return entry
+
+
+def _apply_survival(answer: dict[str, Any], surv: Survival, spread: Any) -> None:
+    """``failed`` and ``basis.conditioning`` of an answer under its survival
+    conditioning: where the type sees failures and the request conditions,
+    ``failed`` is true on a failure report only (then no cycles are left, the
+    failure at the report's count)."""
+    unconditioned = float(spread.probability_failed_unconditioned)
+    answer["basis"]["conditioning"] = surv.basis(
+        unconditioned, float(spread.probability_failed)
+    )
+    if not surv.applies:
+        return
+    failed = surv.failure_report is not None
+    answer["failed"] = failed
+    if failed:
+        answer["remaining_flight_cycles"] = 0
+        answer["predicted_failure_flight_cycles"] = surv.failure_report
 
 
 def _measured_point(
@@ -1000,6 +1163,7 @@ def _evidence(
     scenario: str,
     use_measurements: bool,
     readings: list[measurement_service.Stored] | None = None,
+    condition: bool = True,
 ) -> _Evidence:
     """The valve's posterior memoised for this answer, or its readings to
     compute it (read through ``conn`` unless given).
@@ -1017,6 +1181,7 @@ def _evidence(
         at_flight_cycles,
         as_known,
         scenario,
+        condition,
     )
     if not use_measurements:
         return _Evidence(key, [], (None,))
@@ -1041,6 +1206,7 @@ def _posterior(
     valve: Any = None,
     scenario: str = "hold",
     threshold_shift: float = 0.0,
+    survived_to: int | None = None,
 ) -> measurement_service.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
     in the answer's stretch: the oil-only answer stands), memoised under
@@ -1065,6 +1231,7 @@ def _posterior(
             valve,
             scenario,
             threshold_shift,
+            survived_to,
         )
         state.answers.put(evidence.key, (post,))
         return post
@@ -1087,6 +1254,7 @@ def _assimilated(
     valve: Any,
     scenario: str,
     threshold_shift: float,
+    survived_to: int | None = None,
 ) -> measurement_service.ValvePosterior | None:
     """The posterior of :func:`_posterior`, computed."""
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
@@ -1113,6 +1281,7 @@ def _assimilated(
         k,
         prior=prior,
         forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
+        survived_to=survived_to,
     )
 
 
@@ -1154,6 +1323,7 @@ def remaining_life_json(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     use_measurements: bool = True,
+    condition_on_survival: bool = True,
 ) -> bytes:
     """The remaining-life answer as JSON bytes, memoised per valve revision.
 
@@ -1173,6 +1343,7 @@ def remaining_life_json(
         at_flight_cycles,
         as_known,
         use_measurements,
+        condition_on_survival,
     )
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
@@ -1185,6 +1356,7 @@ def remaining_life_json(
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
         use_measurements=use_measurements,
+        condition_on_survival=condition_on_survival,
     )
     data = _dump(RemainingLifePublic, answer)
     state.answers.put(key, data)
@@ -1201,6 +1373,7 @@ def clearance(
     use_measurements: bool = True,
     records: valve_history.ValveRecords | None = None,
     ledger_arrays: bool = False,
+    condition_on_survival: bool = True,
 ) -> dict[str, Any]:
     """``GET /valves/{valve_id}/clearance`` (``session``, ``as_known`` and
     ``use_measurements`` as for remaining life).
@@ -1219,6 +1392,7 @@ def clearance(
             at_flight_cycles,
             as_known,
             use_measurements,
+            condition_on_survival,
         )
         hit = None if ledger_arrays else state.answers.get(key)
         if hit is not None:
@@ -1227,7 +1401,14 @@ def clearance(
             records = _load_records(conn, valve)
         # the clearance's posterior is the one of the remaining life at "hold"
         evidence = _evidence(
-            state, conn, valve, at_flight_cycles, as_known, "hold", use_measurements
+            state,
+            conn,
+            valve,
+            at_flight_cycles,
+            as_known,
+            "hold",
+            use_measurements,
+            condition=condition_on_survival,
         )
     h = _view(state, records, at_flight_cycles, as_known)
     if not h.cycles:
@@ -1256,8 +1437,19 @@ def clearance(
             sample_ids=h.ids,
             level_steps=h.level_steps or None,
         )
+    surv = survival_of(state, records, h, as_of, condition_on_survival)
     post = _posterior(
-        state, vt, h, records, evidence, as_of, th, k_type, valve, threshold_shift=shift
+        state,
+        vt,
+        h,
+        records,
+        evidence,
+        as_of,
+        th,
+        k_type,
+        valve,
+        threshold_shift=shift,
+        survived_to=surv.survived_to,
     )
     # the oil-only Monte Carlo only when no posterior replaces its quantiles
     spread: Any = None if post is None else post.posterior
@@ -1273,6 +1465,7 @@ def clearance(
             k,
             None if fleet_prior is None else fleet_prior[1],
             shift,
+            surv.survived_to,
         )
         health = _health(spread.deterministic.health, est.clearance, h_own, h, th)
     ledger = est.ledger
@@ -1365,6 +1558,7 @@ def clearance_json(
     at_flight_cycles: int | None = None,
     as_known: bool = False,
     use_measurements: bool = True,
+    condition_on_survival: bool = True,
 ) -> bytes:
     """The clearance answer as JSON bytes, memoised per valve revision.
 
@@ -1385,6 +1579,7 @@ def clearance_json(
         at_flight_cycles,
         as_known,
         use_measurements,
+        condition_on_survival,
     )
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
@@ -1398,6 +1593,7 @@ def clearance_json(
             at_flight_cycles=at_flight_cycles,
             as_known=as_known,
             use_measurements=use_measurements,
+            condition_on_survival=condition_on_survival,
         )
         data = _dump(ClearancePublic, answer)
         state.answers.put(key, data)

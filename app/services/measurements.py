@@ -929,7 +929,7 @@ class ValvePosterior:
             },
             "prior": p.prior.source,
             "effective_sample_size": p.ess,
-            "probability_failed": p.probability_failed,
+            "probability_failed": p.probability_failed_unconditioned,
             "measurements_out_of_model_range": self.out_of_range,
         }
 
@@ -952,6 +952,7 @@ def posterior(
     depth_per_cycle: float,
     prior: Prior | None = None,
     forecast: Forecast = HOLD,
+    survived_to: int | None = None,
 ) -> ValvePosterior | None:
     """The valve's posterior at ``as_of`` given its readings, or None when no
     reading of its stretch is within its model's range (the oil-only answer
@@ -960,7 +961,8 @@ def posterior(
     ``threshold``: the type's threshold, or its distribution's draws [m];
     ``depth_per_cycle``: the valve's k at level 6 [m]; ``prior``: the factor's
     prior (default: the model's, :func:`prior_for`); ``forecast``: the
-    scenario (``hold`` or ``schedule``).
+    scenario (``hold`` or ``schedule``); ``survived_to``: the count the valve
+    is known to have survived to (None: not conditioned).
     """
     chosen = _in_stretch(readings, valve_records, as_of)
     if not any(m.in_model_range for m in chosen):
@@ -995,6 +997,7 @@ def posterior(
             prior=prior_for(state, type_id) if prior is None else prior,
             sample_ids=ids,
             forecast=forecast,
+            survived_to_cycles=None if survived_to is None else float(survived_to),
         )
     inconsistent = [
         c.measurement_id or "" for c in post.checks if c.inconsistent and c.used

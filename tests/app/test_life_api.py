@@ -57,11 +57,18 @@ def test_whole_workflow(client):
         <= rl["remaining_flight_cycles_p50"]
         <= rl["remaining_flight_cycles_p95"]
     )
+    conditioning = rl["basis"].pop("conditioning")
     assert rl["basis"] == {
         "samples": 3,
         "last_sample_flight_cycles": 4000,
         "last_level": 8.0,
     }
+    # in service, no failure report: known to work at its counter, 5000
+    assert conditioning["conditioning"] == "survival"
+    assert conditioning["survived_to_flight_cycles"] == 5000
+    assert conditioning["failure_report_flight_cycles"] is None
+    assert conditioning["probability_failed"] == 0.0
+    assert 0.0 < conditioning["probability_failed_unconditioned"] < 0.1
     assert rl["model"]["valve_type"] == "nfpsv-paper"
     assert rl["failed"] is False
     schedule = client.get(
@@ -90,21 +97,42 @@ def test_worsening_history_equals_engine(client):
     )
     client.patch("/valves/BV-W", json={"flight_cycles": 6500})
     got = client.get("/valves/BV-W/remaining-life").json()
-    expected = engine_uncertainty.remaining_life_distribution(
-        PAPER,
-        [c for c, _ in history],
-        [float(lv) for _, lv in history],
-        install_cycles=100,
-        initial_clearance=50 * MICROMETRE,
-        as_of_cycles=6500,
-        threshold=cached_failure_threshold(PAPER).clearance,
-        depth_per_cycle=engine_life.valve_depth_per_cycle(PAPER),
+    engine_inputs = {
+        "install_cycles": 100,
+        "initial_clearance": 50 * MICROMETRE,
+        "as_of_cycles": 6500,
+        "threshold": cached_failure_threshold(PAPER).clearance,
+        "depth_per_cycle": engine_life.valve_depth_per_cycle(PAPER),
         # the service draws the type's threshold distribution (shipped for the
         # presets; tests/app/test_preset_tables.py checks it against the engine)
-        threshold_distribution=ThresholdDistribution.from_dict(
+        "threshold_distribution": ThresholdDistribution.from_dict(
             shipped_tables()[parameter_key(PAPER)][DISTRIBUTION]
         ),
+    }
+    args = ([c for c, _ in history], [float(lv) for _, lv in history])
+    # in service without a failure report: conditioned on working at 6500
+    expected = engine_uncertainty.remaining_life_distribution(
+        PAPER, *args, **engine_inputs, survived_to_cycles=6500
     )
+    plain = engine_uncertainty.remaining_life_distribution(
+        PAPER, *args, **engine_inputs
+    )
+    unconditioned = client.get(
+        "/valves/BV-W/remaining-life", params={"condition_on_survival": "false"}
+    ).json()
+    assert unconditioned["remaining_flight_cycles_p05"] == math.floor(
+        plain.remaining_p05
+    )
+    assert unconditioned["remaining_flight_cycles_p50"] == math.floor(
+        plain.remaining_p50
+    )
+    assert unconditioned["basis"]["conditioning"]["conditioning"] == "none"
+    assert got["basis"]["conditioning"]["probability_failed_unconditioned"] == (
+        pytest.approx(plain.probability_failed)
+    )
+    assert got["remaining_flight_cycles_p50"] > unconditioned[
+        "remaining_flight_cycles_p50"
+    ]
     det = expected.deterministic
     assert got["remaining_flight_cycles"] == det.remaining_flight_cycles
     assert got["clearance_um"] == pytest.approx(det.clearance / MICROMETRE, rel=1e-12)
@@ -220,10 +248,33 @@ def test_failed_valve_has_zero_remaining(client):
             sample("F-1", 5000, 12, valve_id="BV-F"),
         ],
     )
-    rl = client.get("/valves/BV-F/remaining-life").json()
+    # unconditioned: the clearance is past the point threshold
+    rl = client.get(
+        "/valves/BV-F/remaining-life", params={"condition_on_survival": "false"}
+    ).json()
     assert rl["failed"] is True
     assert rl["remaining_flight_cycles"] == 0
     assert rl["health"] == 0.0
+    # in service without a failure report it works: its threshold is higher
+    working = client.get("/valves/BV-F/remaining-life").json()
+    assert working["failed"] is False
+    assert working["basis"]["conditioning"]["conditioning"] == "survival"
+    # a removal for a confirmed failure is the failure report
+    r = client.post(
+        "/valves/BV-F/removals",
+        json={
+            "aircraft_flight_cycles": 5000,
+            "removed_at": "2026-08-01T10:00:00Z",
+            "reason": "brake pressure error",
+            "confirmed_failure": True,
+        },
+    )
+    assert r.status_code in (200, 201), r.text
+    reported = client.get("/valves/BV-F/remaining-life").json()
+    assert reported["failed"] is True
+    assert reported["remaining_flight_cycles"] == 0
+    assert reported["basis"]["conditioning"]["conditioning"] == "failure_report"
+    assert reported["basis"]["conditioning"]["failure_report_flight_cycles"] == 5000
 
 
 def test_fleet_ranking(client):

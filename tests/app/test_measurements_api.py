@@ -494,8 +494,16 @@ def test_a_teardown_past_the_threshold_fails_the_valve_where_it_crossed(client):
         "/valves/BV-0042/measurements", json=_m("TD-X", value=th + 1.0, sigma=0.2)
     )
     assert r.status_code == 201, r.text
-    rl = _get(client, "/valves/BV-0042/remaining-life")
-    cl = _get(client, "/valves/BV-0042/clearance")
+    # in service without a failure report it works: its unit's threshold is
+    # above the measured clearance, so it is not failed
+    working = _get(client, "/valves/BV-0042/remaining-life")
+    assert working["failed"] is False
+    assert working["basis"]["conditioning"]["conditioning"] == "survival"
+    assert working["basis"]["conditioning"]["probability_failed"] < 0.05
+    # unconditioned: past the point threshold, failed
+    plain = {"condition_on_survival": "false"}
+    rl = _get(client, "/valves/BV-0042/remaining-life", **plain)
+    cl = _get(client, "/valves/BV-0042/clearance", **plain)
     assert rl["clearance_um"] == cl["clearance_um"] > th
     assert rl["failed"] is True
     assert rl["remaining_flight_cycles"] == 0

@@ -12,7 +12,7 @@ import pytest
 import engine.uncertainty as uncertainty
 from engine.forecast import Forecast
 from engine.uncertainty import Uncertainty, remaining_life_distribution
-from tests.engine.test_uncertainty import CASES, K, LEVELS, TH, X0, _plain, _sample
+from tests.engine.test_uncertainty import CASES, LEVELS, TH, X0, K, _plain, _sample
 
 UM = 1e-6
 
@@ -82,7 +82,7 @@ def test_conditioned_quantiles_match_rejection_sampling(
 def test_conditioning_lifts_p05_of_a_valve_near_its_threshold() -> None:
     # a valve whose unconditioned p05 is 0 (over 5 % of its draws already past
     # their threshold) gets a p05 > 0 once known to be working now
-    kw = dict(initial_clearance=X0, depth_per_cycle=K, threshold=TH)
+    kw = {"initial_clearance": X0, "depth_per_cycle": K, "threshold": TH}
     args = ([0.0, 2000.0, 4000.0, 6000.0], [6.0, 7.0, 8.0, 8.0])
     plain = remaining_life_distribution(None, *args, as_of_cycles=7000.0, **kw)
     alive = remaining_life_distribution(
@@ -101,7 +101,7 @@ def test_conditioning_lifts_p05_of_a_valve_near_its_threshold() -> None:
 
 
 def test_no_condition_is_the_plain_answer() -> None:
-    kw = dict(initial_clearance=X0, depth_per_cycle=K, threshold=TH)
+    kw = {"initial_clearance": X0, "depth_per_cycle": K, "threshold": TH}
     args = ([0.0, 2000.0, 4000.0], [6.0, 7.0, 8.0])
     plain = remaining_life_distribution(None, *args, as_of_cycles=5000.0, **kw)
     assert plain.survived_to_cycles is None
@@ -109,7 +109,7 @@ def test_no_condition_is_the_plain_answer() -> None:
 
 
 def test_survival_count_is_checked() -> None:
-    kw = dict(initial_clearance=X0, depth_per_cycle=K, threshold=TH)
+    kw = {"initial_clearance": X0, "depth_per_cycle": K, "threshold": TH}
     args = ([0.0, 2000.0, 4000.0], [6.0, 7.0, 8.0])
     with pytest.raises(uncertainty.InputRangeError, match="survived_to_cycles"):
         remaining_life_distribution(

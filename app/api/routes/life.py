@@ -52,6 +52,19 @@ UseMeasurements = Query(
 )
 
 
+ConditionOnSurvival = Query(
+    default=True,
+    description=(
+        "true (default): where the valve's type would see an in-service failure "
+        "(the brake presets: the brake control unit reports a 20 % pressure "
+        "error), a valve without a failure report (a removal with "
+        "confirmed_failure) has survived to its latest recorded count and the "
+        "answer is conditioned on it (basis.conditioning says how); false: the "
+        "unconditioned answer."
+    ),
+)
+
+
 def FilterText(description: str) -> Any:
     """An optional exact-match text filter of the query string."""
     return Query(
@@ -75,6 +88,7 @@ def clearance(
     at_flight_cycles: int | None = AtCycles,
     as_known: bool = AsKnown,
     use_measurements: bool = UseMeasurements,
+    condition_on_survival: bool = ConditionOnSurvival,
 ) -> Any:
     """Erosion integrated exactly over the samples, with the ledger per interval
     and Monte Carlo quantiles (the posterior's given the valve's measurements,
@@ -85,6 +99,7 @@ def clearance(
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
         use_measurements=use_measurements,
+        condition_on_survival=condition_on_survival,
     )
     return Response(content=data, media_type="application/json")
 
@@ -108,6 +123,7 @@ def remaining_life(
     at_flight_cycles: int | None = AtCycles,
     as_known: bool = AsKnown,
     use_measurements: bool = UseMeasurements,
+    condition_on_survival: bool = ConditionOnSurvival,
 ) -> Any:
     """Deterministic answer plus p05/p50/p95 (with measurements and ``hold``: the
     posterior's given them). 409 when the valve has no samples."""
@@ -118,6 +134,7 @@ def remaining_life(
         at_flight_cycles=at_flight_cycles,
         as_known=as_known,
         use_measurements=use_measurements,
+        condition_on_survival=condition_on_survival,
     )
     return Response(content=data, media_type="application/json")
 
