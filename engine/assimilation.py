@@ -49,6 +49,7 @@ __all__ = [
     "FAILURE_KIND",
     "INCONSISTENT_BELOW",
     "LOG_FACTOR_GRID",
+    "OUTLIER_SHARE",
     "REFERENCE_PRIOR_SIGMA_LN",
     "REMAINING_LEVELS",
     "FactorEvidence",
@@ -89,6 +90,11 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 # width) and their weights (of the uniform densities)
 _GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
 _GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
+OUTLIER_SHARE = 0.001
+"""Prior share :math:`\\epsilon` of a reading that the model does not explain (a
+wrong unit, a mislabelled part, another failure mode): its likelihood is flat
+over the reading's physical range (a clearance: 0 to twice the initial one).
+[1]"""
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _SURVIVAL_SIGMA = 0.05  # µm, the survival condition's (a fact, kept smooth)
 _DEFENSIVE = 0.05
@@ -328,6 +334,10 @@ class Posterior:
     survived_to_cycles : float or None
         The count the posterior is conditioned on having survived to (None:
         not conditioned). [flight cycles]
+    out_of_model_range : bool
+        Whether the posterior clearance (p05-p95) leaves the model's range: the
+        measurement tables' clearance grid, or 0 to twice the initial clearance
+        without tables (the answer is then an extrapolation).
     """
 
     as_of_flight_cycles: float
@@ -356,6 +366,7 @@ class Posterior:
     remaining_quantiles: tuple[float, ...] = ()
     probability_failed_unconditioned: float = math.nan
     survived_to_cycles: float | None = None
+    out_of_model_range: bool = False
 
     def point_remaining(
         self,
@@ -769,6 +780,22 @@ def _tempered(loglik: FloatArray, log_q: FloatArray, target: float) -> float:
     return lo
 
 
+def _outside(
+    low: float, high: float, table: MeasurementTable | None, x0: float
+) -> bool:
+    """Whether clearances ``low``-``high`` leave the model's range (the table's
+    grid; without one, 0 to twice the initial clearance ``x0``). [m]"""
+    lo, hi = (
+        (0.0, 2.0 * x0)
+        if table is None
+        else (
+            float(table.clearances[0]),
+            float(table.clearances[-1]),
+        )
+    )
+    return bool(low < lo or high > hi)
+
+
 def _check_measurements(
     measurements: Sequence[Measurement],
     table: MeasurementTable | None,
@@ -842,6 +869,8 @@ class _TablePieces:
     """What :class:`_Model` needs of a table, computed once per table."""
 
     th_mean: float
+    th_low: float
+    th_high: float
     th_load: FloatArray
     th_res_var: float
     n_parameters: int
@@ -888,6 +917,8 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
         bounds[id(obs)] = (obs.low - pad, obs.high + pad)
     return _TablePieces(
         th_mean=th_mean,
+        th_low=float(th_u.min()),
+        th_high=float(th_u.max()),
         th_load=beta * prior_sd,
         th_res_var=float(res @ res) / dof,
         n_parameters=n_p,
@@ -920,8 +951,10 @@ class _Model:
         table: MeasurementTable | None,
         threshold_sigma: float,
         typical: FloatArray | None = None,
+        outlier_range_um: float = 100.0,
     ) -> None:
         ms = [c[0] for c in checked]
+        self.outlier_range_um = float(outlier_range_um)
         self.stop = np.searchsorted(
             stops, np.array([float(m.flight_cycles) for m in ms], dtype=np.float64)
         ).astype(np.intp)
@@ -938,11 +971,17 @@ class _Model:
         self.th_mean = 0.0
         self.th_load = np.zeros(0)
         self.th_var = threshold_sigma**2
+        self.th_range = (-math.inf, math.inf)
         self.rank = 0
         self.loo_rows = np.concatenate((self.gauss, self.fail))
         if table is None:
             return
         tp = _table_pieces(table)
+        # the thresholds of units within the type's tolerances (the table's
+        # units), widened by the residual threshold error: no reading moves
+        # the unit outside them
+        spread = 3.0 * threshold_sigma
+        self.th_range = (tp.th_low - spread, tp.th_high + spread)
         self.th_mean = tp.th_mean
         self.th_load = tp.th_load
         self.th_var = tp.th_res_var + threshold_sigma**2
@@ -955,12 +994,22 @@ class _Model:
         self.loo_rows = np.concatenate((self.gauss, self.fail))
         if tab:
             at = np.array([tp.position[id(checked[j][2])] for j in tab], np.intp)
+            width = np.array(
+                [np.subtract(*tp.bounds[id(checked[j][2])][::-1]) for j in tab]
+            )
+            self.tab_inlier = np.float32(
+                math.log(1.0 - OUTLIER_SHARE) - 0.5 * math.log(2.0 * math.pi)
+            )
+            self.tab_outlier = (math.log(OUTLIER_SHARE) - np.log(width)).astype(
+                np.float32
+            )[:, None]
             sig = self.sigma[self.tab][:, None]
             self.mean = tp.mean[at]  # tab x grid
             self.load = tp.load[at]  # tab x grid x param
             self.var = sig * sig + tp.floor_sq[at] + tp.res_var[at]
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
+            self._share(at, sig * sig)
             self._pack()
 
     def _project(self, x_typical: FloatArray) -> None:
@@ -991,6 +1040,33 @@ class _Model:
         self.th_var += float(np.sum((self.th_load @ vd) ** 2))
         self.th_load = self.th_load @ v
         self.rank = keep
+
+    def _share(self, at: npt.NDArray[np.intp], noise: FloatArray) -> None:
+        """Repeated readings of one observable share its model error.
+
+        The model error of a reading once the unit's resolved deviations are
+        known (the table's residual floor, the regression residual and the
+        unresolved directions :meth:`_project` moved to the variance) is the
+        unit's and the model's, not the reading's: readings of one kind at one
+        condition on one unit repeat it. Each group of two or more gets one
+        more column of loadings, the square root of that variance at each grid
+        node (a shared standard normal per group, marginalised like the
+        parameter deviations), and keeps only its reading noise ``noise`` on
+        the diagonal: n identical readings then carry at most one reading's
+        information at the model error's floor.
+        """
+        groups = [np.flatnonzero(at == a) for a in np.unique(at)]
+        groups = [g for g in groups if g.size > 1]
+        if not groups:
+            return
+        shared = np.sqrt(np.maximum(self.var - noise, 0.0))  # tab x grid
+        extra = np.zeros((*self.var.shape, len(groups)))
+        for j, g in enumerate(groups):
+            extra[g, :, j] = shared[g]
+            self.var[g] = noise[g]
+        self.load = np.concatenate((self.load, extra), axis=2)
+        self.th_load = np.concatenate((self.th_load, np.zeros(len(groups))))
+        self.rank += len(groups)
 
     def _pack(self) -> None:
         """Per grid interval of each tabulated reading, its mean and loadings
@@ -1025,8 +1101,54 @@ class _Model:
         nt = self.tab.size if self.has_table else 0
         sd = self.sigma[g[nt:]]
         self.direct_isd = (1.0 / sd).astype(np.float32)[:, None]
-        self.direct_logv = float(np.sum(np.log(sd * sd)))
+        # the mixture's two log densities but the Gaussian's exponent (per µm)
+        self.direct_inlier = (
+            math.log(1.0 - OUTLIER_SHARE) - np.log(sd) - 0.5 * math.log(2.0 * math.pi)
+        ).astype(np.float32)[:, None]
+        self.direct_outlier = np.float32(
+            math.log(OUTLIER_SHARE) - math.log(self.outlier_range_um)
+        )
         self.values32 = self.values[g].astype(np.float32)[:, None]
+
+    def _robust_direct(self, ed: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Each direct reading's log-likelihood (readings x draws) from its
+        scaled residuals ``ed``: the mixture of its Gaussian, weight
+        :math:`1 - \\epsilon`, and the flat outlier density over the reading's
+        physical range, weight :math:`\\epsilon` (:data:`OUTLIER_SHARE`)."""
+        g = np.square(ed)
+        g *= np.float32(-0.5)
+        g += self.direct_inlier
+        out: npt.NDArray[np.float32] = np.logaddexp(g, self.direct_outlier, out=g)
+        return out
+
+    def _tab_loo(
+        self,
+        et: npt.NDArray[np.float32],
+        dinv: npt.NDArray[np.float32],
+        w: list[npt.NDArray[np.float32]],
+        low: list[list[FloatArray]],
+        y: list[FloatArray],
+    ) -> npt.NDArray[np.float32]:
+        r"""Each tabulated reading's Gaussian log density given the others
+        (readings x draws, but :math:`\ln 2\pi / 2`): :math:`\Sigma^{-1} e`
+        and the diagonal of :math:`\Sigma^{-1}` by Woodbury, as
+        :meth:`leave_one_out`."""
+        f32 = np.float32
+        alpha = np.multiply(et, dinv)
+        pjj = dinv.copy()
+        if w:
+            low32 = [[v.astype(f32) for v in row] for row in low]
+            for cp, yp in zip(_solve_unrolled(low32, w), y, strict=True):
+                alpha -= cp * yp.astype(f32)
+                cp *= cp
+                pjj -= cp
+        np.maximum(pjj, f32(1e-30), out=pjj)
+        np.square(alpha, out=alpha)
+        alpha /= pjj
+        np.log(pjj, out=pjj)
+        alpha -= pjj
+        alpha *= f32(-0.5)
+        return alpha
 
     def evaluate(
         self, x0: FloatArray, kf: FloatArray, z_th: FloatArray, th_offset: FloatArray
@@ -1061,9 +1183,7 @@ class _Model:
             np.multiply(at[nt:], kf_um, out=ed)
             ed += x0_um
             np.subtract(self.values32[nt:], ed, out=ed)
-            ed *= self.direct_isd
-            ll -= np.einsum("jn,jn->n", ed, ed)
-            ll -= self.direct_logv
+            ed *= self.direct_isd  # (into ll below, as the robust mixture)
         w: list[npt.NDArray[np.float32]] = []
         low: list[list[FloatArray]] = []
         y: list[FloatArray] = []
@@ -1123,11 +1243,23 @@ class _Model:
                 ll -= 2.0 * np.log(det)
                 w = list(wl)
         ll *= 0.5
-        state = _State(n, None, e, dinv, w, low, y, None)
+        direct = tab_mix = None
+        if nt:
+            # each tabulated reading's factor given the others (its Gaussian
+            # leave-one-out density) replaced by its robust mixture
+            g = self._tab_loo(e[:nt], dinv, w, low, y)
+            tab_mix = np.add(g, self.tab_inlier)
+            np.logaddexp(tab_mix, self.tab_outlier, out=tab_mix)
+            ll += np.add.reduce(tab_mix, axis=0, dtype=np.float64)
+            ll -= np.add.reduce(g, axis=0, dtype=np.float64)
+        if mg > nt:
+            direct = self._robust_direct(e[nt:])
+            ll += np.add.reduce(direct, axis=0, dtype=np.float64)
+        state = _State(n, None, e, dinv, w, low, y, None, direct, tab_mix)
         if self.fail.size:  # the bench verdicts need the threshold draws now
             th = self.threshold(state, z_th, th_offset)
             xf = self.at_fail[:, :n] * kf + x0  # their clearances
-            state = _State(n, xf, e, dinv, w, low, y, th)
+            state = _State(n, xf, e, dinv, w, low, y, th, direct, tab_mix)
             for r, j in enumerate(self.fail):
                 eps = self.sigma[j] * MICROMETRE
                 sgn = 1.0 if self.values[j] == 1.0 else -1.0
@@ -1161,9 +1293,10 @@ class _Model:
             tl = _solve_unrolled(s.low, [float(v) for v in self.th_load])
             th_mean = self.th_mean + _dot_rows(tl, s.y, len(tl))
             th_v = self.th_var + _dot_rows(tl, tl, len(tl))
-        out: FloatArray = (
-            th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
-        )
+        out: FloatArray = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n]
+        if s.y:
+            np.clip(out, *self.th_range, out=out)
+        out += th_offset[:n]
         return out
 
     def leave_one_out(
@@ -1210,6 +1343,10 @@ class _Model:
             alpha /= pjj
             np.subtract(self.values32, alpha, out=alpha)
             np.multiply(ll, f32(-0.5), out=ll_loo[:ng])
+            if s.direct is not None:  # the direct readings' own (robust) factor
+                ll_loo[nt:ng] = s.direct
+            if s.tab_mix is not None:  # the tabulated readings' (given the others)
+                ll_loo[:nt] = s.tab_mix
         for r, j in enumerate(self.fail):
             assert s.xf is not None
             assert s.th is not None
@@ -1231,6 +1368,8 @@ class _State:
     low: list[list[FloatArray]]
     y: list[FloatArray]
     th: FloatArray | None  # the threshold draws, when the verdicts needed them
+    direct: npt.NDArray[np.float32] | None = None  # direct readings' log-lik
+    tab_mix: npt.NDArray[np.float32] | None = None  # tabulated readings' (robust)
 
 
 def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
@@ -1510,7 +1649,7 @@ def assimilate(
     mu_f = math.log(pr.erosion_factor_median)
     sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
     typical = x0n + k * pr.erosion_factor_median * at_stop.mean(axis=1)
-    model = _Model(checked, stops, table, st, typical)
+    model = _Model(checked, stops, table, st, typical, 2.0 * x0n / MICROMETRE)
     model.set_exposure(at_stop)
     if table is None:
         if threshold is None:
@@ -1645,28 +1784,6 @@ def assimilate(
         adaptations += alt[8]
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
-    x0d = x0n + sx * zx
-    fd = np.exp(mu_f + sf * zf)
-    thd = model.threshold(state, z_th, th_offset)
-    xnow = at_stop[i_now] * fd
-    xnow *= k
-    xnow += x0d
-    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
-    if forecast.scenario == "hold":
-        remaining = needed / rate_last
-    else:
-        # cycles after the as-of count until the scenario's exposure reaches it
-        since = as_of - float(c[-1])
-        s_now = float(future.exposure(np.array(since)))
-        remaining = future.cycles(s_now + needed / scale_last) - since
-        np.maximum(remaining, 0.0, out=remaining)
-    qs = (0.05, 0.5, 0.95)
-    cq = _weighted_quantiles(xnow, wn, qs)
-    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
-    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
-    fq = _weighted_quantiles(fd, wn, qs)
-    tq = _weighted_quantiles(thd, wn, qs)
-    x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
     # leave-one-out posterior predictive of each measurement
     # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
@@ -1700,6 +1817,41 @@ def assimilate(
         lw_plain = lw - ll_loo[row].astype(np.float64)
         w_plain = np.exp(lw_plain - lw_plain.max())
         wn_plain = w_plain / w_plain.sum()
+    x0d = x0n + sx * zx
+    fd = np.exp(mu_f + sf * zf)
+    thd = model.threshold(state, z_th, th_offset)
+    if model.has_table and flagged[model.tab].any():
+        # a reading flagged inconsistent (the mixture's outlier part carries
+        # it) does not steer the unit's threshold either: the threshold's
+        # conditional given the other readings
+        kept = [
+            (m, sg, obs, none, ok and not bool(flagged[j]))
+            for j, (m, sg, obs, none, ok) in enumerate(checked)
+        ]
+        alone = _Model(kept, stops, table, st, typical, 2.0 * x0n / MICROMETRE)
+        alone.set_exposure(at_stop)
+        thd = alone.threshold(
+            alone.evaluate(x0d, fd * k, z_th, th_offset)[1], z_th, th_offset
+        )
+    xnow = at_stop[i_now] * fd
+    xnow *= k
+    xnow += x0d
+    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
+    if forecast.scenario == "hold":
+        remaining = needed / rate_last
+    else:
+        # cycles after the as-of count until the scenario's exposure reaches it
+        since = as_of - float(c[-1])
+        s_now = float(future.exposure(np.array(since)))
+        remaining = future.cycles(s_now + needed / scale_last) - since
+        np.maximum(remaining, 0.0, out=remaining)
+    qs = (0.05, 0.5, 0.95)
+    cq = _weighted_quantiles(xnow, wn, qs)
+    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
+    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
+    fq = _weighted_quantiles(fd, wn, qs)
+    tq = _weighted_quantiles(thd, wn, qs)
+    x0q = _weighted_quantiles(x0d, wn, (0.5,))
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
@@ -1755,6 +1907,7 @@ def assimilate(
         measurements_used=int(used[:given].sum()),
         checks=checks,
         inconsistent_with_history=bool(flagged.any()),
+        out_of_model_range=_outside(cq[0], cq[2], table, x0n),
         evidence=evidence,
         prior=pr,
         remaining_quantiles=tuple(rq[3:].tolist()),

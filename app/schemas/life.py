@@ -60,6 +60,14 @@ class MeasurementBasis(BaseModel):
     measurements_out_of_model_range: list[str] = Field(
         description="Ids of readings outside the model's range (kept, not used)."
     )
+    posterior_out_of_model_range: bool = Field(
+        default=False,
+        description=(
+            "True when the posterior clearance (p05-p95) leaves the model's range "
+            "(its measurement tables' clearances): an extrapolation, check the "
+            "readings."
+        ),
+    )
     oil_only: ClearanceOilOnly = Field(
         description=(
             "The oil history's own clearance and erosion (the ledger's total), which "
@@ -181,6 +189,14 @@ class Basis(BaseModel):
     measurements_out_of_model_range: list[str] | None = Field(
         default=None,
         description="Ids of readings outside the model's range (kept, not used).",
+    )
+    posterior_out_of_model_range: bool | None = Field(
+        default=None,
+        description=(
+            "True when the posterior clearance (p05-p95) leaves the model's range "
+            "(its measurement tables' clearances): an extrapolation, check the "
+            "readings."
+        ),
     )
     oil_only: RemainingOilOnly | None = Field(
         default=None,

@@ -1295,6 +1295,7 @@ MEASUREMENT_KEYS = {
         "effective_sample_size",
         "probability_failed",
         "measurements_out_of_model_range",
+        "posterior_out_of_model_range",
         "oil_only",
     },
 }

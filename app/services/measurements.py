@@ -931,6 +931,7 @@ class ValvePosterior:
             "effective_sample_size": p.ess,
             "probability_failed": p.probability_failed_unconditioned,
             "measurements_out_of_model_range": self.out_of_range,
+            "posterior_out_of_model_range": p.out_of_model_range,
         }
 
     def flags(self) -> dict[str, Any]:

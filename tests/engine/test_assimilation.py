@@ -12,6 +12,7 @@ from engine.assimilation import (
     FAILURE_KIND,
     INCONSISTENT_BELOW,
     LOG_FACTOR_GRID,
+    OUTLIER_SHARE,
     Measurement,
     Prior,
     assimilate,
@@ -84,13 +85,16 @@ def test_log_factor_posterior_is_the_analytic_product(
     measured_um: float, sigma_um: float
 ) -> None:
     """Initial clearance, threshold and levels fixed: the posterior of ln f is the
-    normal prior times the normal likelihood of the clearance, exactly (1-D)."""
+    normal prior times the likelihood of the clearance, exactly (1-D): the
+    normal's, mixed with the flat outlier density over 0 to twice the initial
+    clearance (share OUTLIER_SHARE)."""
     lam = _exposure_worked_example()
     p = _run([Measurement("clearance_um", measured_um, 5000.0, sigma_um)], FIXED)
     theta = np.linspace(-3, 3, 200_001)
-    dens = np.exp(-0.5 * (theta / 0.35) ** 2) * np.exp(
-        -0.5 * ((measured_um - (50.0 + K / UM * lam * np.exp(theta))) / sigma_um) ** 2
-    )
+    z = (measured_um - (50.0 + K / UM * lam * np.exp(theta))) / sigma_um
+    eps = OUTLIER_SHARE
+    lik = (1 - eps) * np.exp(-0.5 * z**2) / (sigma_um * math.sqrt(2 * math.pi))
+    dens = np.exp(-0.5 * (theta / 0.35) ** 2) * (lik + eps / (2 * X0 / UM))
     cdf = np.cumsum(dens)
     cdf /= cdf[-1]
     for q, got in zip(
@@ -325,7 +329,9 @@ def test_a_teardown_far_in_the_prior_tail_keeps_the_answer(measured_um: float) -
     assert p.clearance_p05 < p.clearance_p50 < p.clearance_p95
     # no wider than the reading alone (to Monte Carlo noise)
     assert (p.clearance_p95 - p.clearance_p05) / UM < 1.1 * 2 * 1.645 * 0.5
-    assert p.ess >= (500 if measured_um < 63 else 400)
+    # (the reading's outlier floor flattens the tempered fits' target: fewer
+    # effective draws than the pure Gaussian's 500, the same quantiles)
+    assert p.ess >= (500 if measured_um < 60 else 100)
     # ln f moves from the prior towards what the reading needs
     lam = _exposure_worked_example()
     needed = (measured_um - 50.0) / (K / UM * lam)
