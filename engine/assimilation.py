@@ -20,6 +20,7 @@ See ``docs/model.md``, "Measurements and assimilation".
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -334,6 +335,11 @@ class Posterior:
     survived_to_cycles : float or None
         The count the posterior is conditioned on having survived to (None:
         not conditioned). [flight cycles]
+    anchor_flight_cycles : float
+        The latest count with evidence (a measurement or the survival
+        condition). [flight cycles]
+    anchor_clearance_p50 : float
+        Posterior median of the clearance there. [m]
     out_of_model_range : bool
         Whether the posterior clearance (p05-p95) leaves the model's range: the
         measurement tables' clearance grid, or 0 to twice the initial clearance
@@ -367,6 +373,44 @@ class Posterior:
     probability_failed_unconditioned: float = math.nan
     survived_to_cycles: float | None = None
     out_of_model_range: bool = False
+    anchor_flight_cycles: float = math.nan
+    anchor_clearance_p50: float = math.nan
+
+    def point_failure_count(
+        self,
+        threshold: float,
+        depth_per_cycle: float,
+        level: float,
+        last_sample: float,
+        forecast: Forecast = HOLD,
+    ) -> float:
+        """Deterministic failure count from the latest evidence.
+
+        :meth:`point_remaining` from the anchor (the latest measurement or
+        survival count, :attr:`anchor_flight_cycles`) and its median clearance,
+        plus the anchor's count: an answer at a later count with no new record
+        keeps this failure count (the forecast alone moves the clearance
+        there).
+
+        Parameters
+        ----------
+        threshold, depth_per_cycle, level, forecast
+            As :meth:`point_remaining`.
+        last_sample : float
+            Count of the last oil sample. [flight cycles]
+
+        Returns
+        -------
+        float
+            The flight-cycle count where the median clearance reaches the
+            threshold. [flight cycles]
+        """
+        anchor = self.anchor_flight_cycles
+        at = dataclasses.replace(self, clearance_p50=self.anchor_clearance_p50)
+        left = at.point_remaining(
+            threshold, depth_per_cycle, level, forecast, anchor - last_sample
+        )
+        return anchor + left
 
     def point_remaining(
         self,
@@ -734,6 +778,13 @@ def _logaddexp(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
+def _log_mean_exp(a: FloatArray) -> float:
+    r""":math:`\ln` of the mean of :math:`e^a` (the importance-sampling evidence
+    estimate from log weights)."""
+    top = float(a.max())
+    return top + math.log(float(np.mean(np.exp(a - top))))
+
+
 def _ess(w: FloatArray) -> float:
     return float(w.sum() ** 2 / (w * w).sum())
 
@@ -955,6 +1006,10 @@ class _Model:
     ) -> None:
         ms = [c[0] for c in checked]
         self.outlier_range_um = float(outlier_range_um)
+        self.robust = True  # False: the readings' Gaussian parts alone
+        # whether the tabulated readings' mixtures are evaluated (off once the
+        # prior's weights show none of them near its outlier part)
+        self.tab_robust = True
         self.stop = np.searchsorted(
             stops, np.array([float(m.flight_cycles) for m in ms], dtype=np.float64)
         ).astype(np.intp)
@@ -1009,7 +1064,7 @@ class _Model:
             self.var = sig * sig + tp.floor_sq[at] + tp.res_var[at]
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
-            self._share(at, sig * sig)
+            self._share(at * stops.size + self.stop[self.tab], sig * sig)
             self._pack()
 
     def _project(self, x_typical: FloatArray) -> None:
@@ -1042,17 +1097,20 @@ class _Model:
         self.rank = keep
 
     def _share(self, at: npt.NDArray[np.intp], noise: FloatArray) -> None:
-        """Repeated readings of one observable share its model error.
+        """Repeated readings of one observable at one count share its model
+        error (``at``: the group of each tabulated reading).
 
         The model error of a reading once the unit's resolved deviations are
         known (the table's residual floor, the regression residual and the
         unresolved directions :meth:`_project` moved to the variance) is the
         unit's and the model's, not the reading's: readings of one kind at one
-        condition on one unit repeat it. Each group of two or more gets one
-        more column of loadings, the square root of that variance at each grid
-        node (a shared standard normal per group, marginalised like the
-        parameter deviations), and keeps only its reading noise ``noise`` on
-        the diagonal: n identical readings then carry at most one reading's
+        condition on one unit at one clearance repeat it (readings at other
+        counts, other clearances, are taken as independent draws of it).
+        Each group of two or more gets one more column of loadings, the square
+        root of that variance at each grid node (a shared standard normal per
+        group, marginalised like the parameter deviations), and keeps only its
+        reading noise ``noise`` on the diagonal: n identical readings then
+        carry at most one reading's
         information at the model error's floor.
         """
         groups = [np.flatnonzero(at == a) for a in np.unique(at)]
@@ -1118,8 +1176,35 @@ class _Model:
         g = np.square(ed)
         g *= np.float32(-0.5)
         g += self.direct_inlier
+        if not self.robust:
+            return g
         out: npt.NDArray[np.float32] = np.logaddexp(g, self.direct_outlier, out=g)
         return out
+
+    def settle(self, s: _State, w: FloatArray) -> None:
+        """Stop evaluating the tabulated readings' mixtures when, under the
+        weights ``w`` (of a first evaluation), every one's outlier share is
+        below 1e-3: the mixture's log-likelihood is then its Gaussian part's
+        plus a near-constant under 1e-3 (its share)."""
+        if s.tab_mix is None or s.tab_in is None:
+            return
+        wn = (w / w.sum()).astype(np.float32)
+        out_share = 1.0 - np.exp(s.tab_in - s.tab_mix) @ wn
+        if float(out_share.max()) < 1e-3:
+            self.tab_robust = False
+
+    def outlier_dominated(self, s: _State, w: FloatArray) -> bool:
+        """Whether, under the weights ``w``, some reading is more likely an
+        outlier than not (the mixture's outlier part carries it)."""
+        wn = (w / w.sum()).astype(np.float32)
+        nt = self.tab.size if self.has_table else 0
+        shares = []
+        if s.direct is not None:
+            g = np.square(s.e[nt:]) * np.float32(-0.5) + self.direct_inlier
+            shares.append(np.exp(g - s.direct) @ wn)
+        if s.tab_mix is not None and s.tab_in is not None:
+            shares.append(np.exp(s.tab_in - s.tab_mix) @ wn)
+        return bool(shares and np.concatenate(shares).min() < 0.5)
 
     def _tab_loo(
         self,
@@ -1243,23 +1328,25 @@ class _Model:
                 ll -= 2.0 * np.log(det)
                 w = list(wl)
         ll *= 0.5
-        direct = tab_mix = None
-        if nt:
+        direct = tab_mix = tab_in = None
+        if nt and self.tab_robust:
             # each tabulated reading's factor given the others (its Gaussian
             # leave-one-out density) replaced by its robust mixture
             g = self._tab_loo(e[:nt], dinv, w, low, y)
-            tab_mix = np.add(g, self.tab_inlier)
-            np.logaddexp(tab_mix, self.tab_outlier, out=tab_mix)
-            ll += np.add.reduce(tab_mix, axis=0, dtype=np.float64)
-            ll -= np.add.reduce(g, axis=0, dtype=np.float64)
+            tab_in = np.add(g, self.tab_inlier)
+            tab_mix = tab_in.copy()
+            if self.robust:
+                np.logaddexp(tab_mix, self.tab_outlier, out=tab_mix)
+                ll += np.add.reduce(tab_mix, axis=0, dtype=np.float64)
+                ll -= np.add.reduce(g, axis=0, dtype=np.float64)
         if mg > nt:
             direct = self._robust_direct(e[nt:])
             ll += np.add.reduce(direct, axis=0, dtype=np.float64)
-        state = _State(n, None, e, dinv, w, low, y, None, direct, tab_mix)
+        state = _State(n, None, e, dinv, w, low, y, None, direct, tab_mix, tab_in)
         if self.fail.size:  # the bench verdicts need the threshold draws now
             th = self.threshold(state, z_th, th_offset)
             xf = self.at_fail[:, :n] * kf + x0  # their clearances
-            state = _State(n, xf, e, dinv, w, low, y, th, direct, tab_mix)
+            state = _State(n, xf, e, dinv, w, low, y, th, direct, tab_mix, tab_in)
             for r, j in enumerate(self.fail):
                 eps = self.sigma[j] * MICROMETRE
                 sgn = 1.0 if self.values[j] == 1.0 else -1.0
@@ -1370,6 +1457,7 @@ class _State:
     th: FloatArray | None  # the threshold draws, when the verdicts needed them
     direct: npt.NDArray[np.float32] | None = None  # direct readings' log-lik
     tab_mix: npt.NDArray[np.float32] | None = None  # tabulated readings' (robust)
+    tab_in: npt.NDArray[np.float32] | None = None  # their inlier parts
 
 
 def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
@@ -1669,6 +1757,7 @@ def assimilate(
             shift = float(np.mean(th_arr)) - table.nominal_threshold
         th_offset = np.full(n, shift)
     i_now = stops.size - 1
+    i_anchor = int(np.searchsorted(stops, max(meas_counts, default=as_of)))
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, m: int = n
@@ -1712,6 +1801,7 @@ def assimilate(
         adaptations = 0
         m = n // 4 if moving and n >= 256 else n
         loglik, state = evaluate(zx, zf, m)
+        model.settle(state, np.exp(loglik - loglik.max()))
         fitted_well = True  # the proposal (the prior) needs no fit
         steps = 0  # adaptations on the current set of draws
         limit = _MAX_ADAPT
@@ -1775,13 +1865,41 @@ def assimilate(
             loglik, state = evaluate(zx, zf, m)
         return zx, zf, loglik, state, lw, w, ess, log_q, adaptations
 
-    zx, zf, loglik, state, lw, w, ess, log_q, adaptations = adapt(False)
-    if moving and ess < target:
-        # the plain fit fell short: the robust one, kept if it does better
-        alt = adapt(True)
-        if alt[6] > ess:
-            zx, zf, loglik, state, lw, w, ess, log_q = alt[:8]
+    def fit() -> tuple[Any, ...]:
+        got = adapt(False)
+        if moving and got[6] < target:
+            # the plain fit fell short: the robust one, kept if it does better
+            alt = adapt(True)
+            steps = got[8] + alt[8]
+            got = (*(alt if alt[6] > got[6] else got)[:8], steps)
+        return got
+
+    zx, zf, loglik, state, lw, w, ess, log_q, adaptations = fit()
+    if moving and model.outlier_dominated(state, w):
+        # the answer calls a reading an outlier: a second candidate fitted to
+        # the readings' Gaussian parts (their inlier mode, which the robust
+        # fit may miss: its outlier floor keeps the prior's draws weighed),
+        # weighed by the robust likelihood; the one with the larger evidence
+        # estimate keeps (it found the mass the other missed)
+        model.robust = False
+        try:
+            alt = fit()
+        finally:
+            model.robust = True
+        loglik2, state2 = evaluate(alt[0], alt[1])
+        lw2 = loglik2 + alt[7]
         adaptations += alt[8]
+        if _log_mean_exp(lw2) > _log_mean_exp(lw):
+            zx, zf, loglik, state, lw, log_q = (
+                alt[0],
+                alt[1],
+                loglik2,
+                state2,
+                lw2,
+                alt[7],
+            )
+            w = np.exp(lw - lw.max())
+            ess = _ess(w)
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
 
@@ -1908,6 +2026,10 @@ def assimilate(
         checks=checks,
         inconsistent_with_history=bool(flagged.any()),
         out_of_model_range=_outside(cq[0], cq[2], table, x0n),
+        anchor_flight_cycles=float(stops[i_anchor]),
+        anchor_clearance_p50=float(
+            _weighted_quantiles(x0d + k * fd * at_stop[i_anchor], wn, (0.5,))[0]
+        ),
         evidence=evidence,
         prior=pr,
         remaining_quantiles=tuple(rq[3:].tolist()),

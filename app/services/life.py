@@ -1102,15 +1102,17 @@ def _measured_point(
     where that clearance was crossed at the present rate (not before the
     stretch's start)."""
     p = post.posterior
-    left = p.point_remaining(
+    # from the latest evidence: a later count with no new record moves only
+    # the remaining cycles, as the forecast says
+    failure_at = p.point_failure_count(
         th,
         k_type,
         det.last_level,
+        float(det.last_sample_flight_cycles),
         Forecast(scenario=scenario),  # type: ignore[arg-type]
-        as_of - det.last_sample_flight_cycles,
     )
+    left = failure_at - as_of
     failed = p.clearance_p50 >= th
-    failure_at = as_of + left
     if failed:
         failure_at = min(max(failure_at, float(h.install_cycles)), float(as_of))
     return {
@@ -1626,34 +1628,13 @@ def _current(
     start = float(h.initial_clearance_um)
     if not h.cycles:
         return vt, start, start, _gaps_on_duty(state, vt, h, None, 1.0, start)
-    # The clearance needs the erosion rate only, not the failure threshold:
-    # the type's, times the fleet's median factor when its prior is on (as the
-    # clearance answer).
-    k = depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
-    wear = None
-    if h.duties:  # the aircraft's own duty (issue 11)
-        th = threshold_m(state, valve.valve_type, vt)
-        wear = aircraft_wear(state, vt, h, k, th, h.latest_counter)
-        assert wear is not None
-        k = wear.depth_per_cycle
-    fleet_prior = fleet_factor(valve)
-    factor = 1.0 if fleet_prior is None else fleet_prior[0]
-    k *= factor
-    h_own, h = h, on_duty(h, wear, factor)
-    with api_fields(LIFE_FIELDS, ("query",)):
-        est = history.clearance_history(
-            vt,
-            np.asarray(h.cycles, dtype=np.float64),
-            np.asarray(h.levels, dtype=np.float64),
-            install_cycles=float(h.install_cycles),
-            initial_clearance=h.initial_clearance_um * MICROMETRE,
-            as_of_cycles=float(h.latest_counter),
-            depth_per_cycle=k,
-            sample_ids=h.ids,
-            level_steps=h.level_steps or None,
-        )
-    now = est.clearance / MICROMETRE
-    return vt, start, now, _gaps_on_duty(state, vt, h_own, wear, factor, now)
+    # The valve's one answer: the clearance of its remaining life at its latest
+    # count (the posterior median given its measurements when it has any, the
+    # oil history's otherwise), so that the simulated and frequency responses,
+    # the pictures and the remaining life read the same clearance.
+    answer = remaining_life(state, session, valve_id)
+    gaps = answer["clearance_by_nozzle_um"]
+    return vt, start, float(answer["clearance_um"]), gaps
 
 
 def current_state(

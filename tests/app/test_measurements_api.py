@@ -522,3 +522,45 @@ def test_a_teardown_past_the_threshold_fails_the_valve_where_it_crossed(client):
         rl["basis"]["oil_only"]["remaining_flight_cycles"]
         == (oil["remaining_flight_cycles"])
     )
+
+
+def test_one_answer_per_valve_across_endpoints(client):
+    # after a teardown, every endpoint reads the posterior clearance (not the
+    # oil history's), the same as the remaining life's
+    _valve(client)
+    client.patch("/valves/BV-0042", json={"flight_cycles": 5500})
+    oil = _get(client, "/valves/BV-0042/remaining-life")
+    r = client.post(
+        "/valves/BV-0042/measurements",
+        json=_m("TD-1", value=57.0, flight_cycles=5500),
+    )
+    assert r.status_code == 201, r.text
+    rl = _get(client, "/valves/BV-0042/remaining-life")
+    cl = _get(client, "/valves/BV-0042/clearance")
+    sim = _get(client, "/valves/BV-0042/simulated-response", points=51)
+    fr = _get(client, "/valves/BV-0042/frequency-response")
+    assert rl["clearance_um"] > oil["clearance_um"] + 1.0  # the teardown moved it
+    assert sim["clearance_um"] == pytest.approx(rl["clearance_um"], abs=1e-9)
+    assert fr["clearance_um"] == pytest.approx(rl["clearance_um"], abs=1e-9)
+    assert cl["clearance_um"] == pytest.approx(rl["clearance_um"], abs=1e-9)
+
+
+def test_a_later_count_moves_the_failure_count_only_as_the_forecast_says(client):
+    # no new record: under hold the predicted failure count stays where the
+    # valve's own answer puts it; the remaining cycles shrink by the difference
+    _valve(client)
+    client.patch("/valves/BV-0042", json={"flight_cycles": 5500})
+    r = client.post(
+        "/valves/BV-0042/measurements",
+        json=_m("TD-1", value=57.0, flight_cycles=5500),
+    )
+    assert r.status_code == 201, r.text
+    now = _get(client, "/valves/BV-0042/remaining-life")
+    for later in (5600, 6000, 7000):
+        at = _get(client, "/valves/BV-0042/remaining-life", at_flight_cycles=later)
+        assert at["predicted_failure_flight_cycles"] == pytest.approx(
+            now["predicted_failure_flight_cycles"], abs=1
+        ), later
+        assert at["remaining_flight_cycles"] == pytest.approx(
+            now["predicted_failure_flight_cycles"] - later, abs=1
+        )
