@@ -31,7 +31,7 @@ import dataclasses
 import json
 import math
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -356,9 +356,13 @@ class CalibrationReport:
     evaluations : int
         Model evaluations used.
     success : bool
-        Whether the optimiser reported convergence.
+        Whether the optimiser converged and every target it fits (weight > 0)
+        and the eq 24 threshold (from the full search) is met, within its
+        tolerance.
     message : str
-        The optimiser's message.
+        The optimiser's message, and the target missed when one is.
+    missed : str or None
+        The first target missed, in priority order (None when all are met).
     """
 
     valve: ValveType
@@ -370,6 +374,38 @@ class CalibrationReport:
     evaluations: int
     success: bool
     message: str
+    missed: str | None = None
+
+
+def first_missed(
+    results: Sequence[TargetResult], targets: CalibrationTargets
+) -> str | None:
+    """The first target a report misses, in priority order, or None.
+
+    A target is met when its achieved value is within its tolerance of its
+    value. The targets the fit weighs (weight > 0) count, and the eq 24
+    threshold always (its line comes from the full threshold search, which the
+    fit only approximates through the governing criterion).
+
+    Parameters
+    ----------
+    results : sequence of TargetResult
+        The report's lines (:func:`evaluate_targets`).
+    targets : CalibrationTargets
+        The targets.
+
+    Returns
+    -------
+    str or None
+        The missed target's name.
+    """
+    for r in results:
+        t = getattr(targets, r.name)
+        if t.weight <= 0.0 and r.name != "threshold_clearance":
+            continue
+        if not abs(r.achieved - r.target) <= t.tolerance:
+            return r.name
+    return None
 
 
 def _achieved(
@@ -526,6 +562,14 @@ def calibrate(
     results = evaluate_targets(fitted, tg)
     thr = failure_threshold(symmetric_erosion(fitted))
     params = {n: float(v) for n, v in zip(names, np.exp(sol.x), strict=True)}
+    missed = first_missed(results, tg)
+    message = str(sol.message)
+    if missed is not None:
+        line = next(r for r in results if r.name == missed)
+        message += (
+            f"; target {missed} missed: achieved {line.achieved:.6g} against "
+            f"{line.target:.6g} +- {getattr(tg, missed).tolerance:.3g} (SI)"
+        )
     return CalibrationReport(
         valve=fitted,
         parameters=MappingProxyType(params),
@@ -536,8 +580,9 @@ def calibrate(
         governing_criterion=thr.governing_criterion,
         cost=float(sol.cost),
         evaluations=count[0],
-        success=bool(sol.success),
-        message=str(sol.message),
+        success=bool(sol.success) and missed is None,
+        message=message,
+        missed=missed,
     )
 
 

@@ -177,6 +177,7 @@ def calibrate_command(
         "cost": rep.cost,
         "evaluations": rep.evaluations,
         "success": rep.success,
+        "missed": rep.missed,
         "message": rep.message,
     }
     if as_json:

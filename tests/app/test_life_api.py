@@ -130,9 +130,10 @@ def test_worsening_history_equals_engine(client):
     assert got["basis"]["conditioning"]["probability_failed_unconditioned"] == (
         pytest.approx(plain.probability_failed)
     )
-    assert got["remaining_flight_cycles_p50"] > unconditioned[
-        "remaining_flight_cycles_p50"
-    ]
+    assert (
+        got["remaining_flight_cycles_p50"]
+        > unconditioned["remaining_flight_cycles_p50"]
+    )
     det = expected.deterministic
     assert got["remaining_flight_cycles"] == det.remaining_flight_cycles
     assert got["clearance_um"] == pytest.approx(det.clearance / MICROMETRE, rel=1e-12)

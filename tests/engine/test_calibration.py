@@ -14,6 +14,7 @@ from engine.calibration import (
     CalibrationTargets,
     calibrate,
     evaluate_targets,
+    first_missed,
     parameter_covariance,
 )
 from engine.exceptions import InputRangeError
@@ -102,3 +103,28 @@ def test_parameter_covariance_reports_identifiability():
     assert EXPERIMENT_TARGETS.linearity.weight == 0.0
     with pytest.raises(InputRangeError, match="prior_log_sd"):
         parameter_covariance(PAPER_VALVE, prior_log_sd=0.0)
+
+
+def test_success_only_when_every_reported_target_is_met():
+    tg = CalibrationTargets()
+    lines = evaluate_targets(PAPER_VALVE, tg)
+    # every line at its target: nothing missed
+    exact = tuple(dataclasses.replace(t, achieved=t.target) for t in lines)
+    assert first_missed(exact, tg) is None
+    # a 58.37 um threshold (the full eq 24 check of a fit whose linearised
+    # criterion looked fine) misses its 61 +- 0.1 um target: named
+    low = tuple(
+        dataclasses.replace(t, achieved=58.37e-6)
+        if t.name == "threshold_clearance"
+        else t
+        for t in exact
+    )
+    assert first_missed(low, tg) == "threshold_clearance"
+    # the paper's preset meets eq 24 (61.02 um) and the dynamics, but not the
+    # published 2.8 % linearity (1.12 %, docs/model.md: unreachable here), the
+    # first missed in priority order
+    assert first_missed(lines, tg) == "linearity"
+    rep = calibrate(PAPER_VALVE, tg, max_evaluations=1)
+    assert rep.success is False
+    assert rep.missed == "linearity"
+    assert "linearity missed" in rep.message
