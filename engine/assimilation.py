@@ -1332,13 +1332,13 @@ class _Model:
         if nt and self.tab_robust:
             # each tabulated reading's factor given the others (its Gaussian
             # leave-one-out density) replaced by its robust mixture
-            g = self._tab_loo(e[:nt], dinv, w, low, y)
-            tab_in = np.add(g, self.tab_inlier)
+            g_loo = self._tab_loo(e[:nt], dinv, w, low, y)
+            tab_in = np.add(g_loo, self.tab_inlier)
             tab_mix = tab_in.copy()
             if self.robust:
                 np.logaddexp(tab_mix, self.tab_outlier, out=tab_mix)
                 ll += np.add.reduce(tab_mix, axis=0, dtype=np.float64)
-                ll -= np.add.reduce(g, axis=0, dtype=np.float64)
+                ll -= np.add.reduce(g_loo, axis=0, dtype=np.float64)
         if mg > nt:
             direct = self._robust_direct(e[nt:])
             ll += np.add.reduce(direct, axis=0, dtype=np.float64)
@@ -1931,8 +1931,8 @@ def assimilate(
     wn_plain = wn
     if given < model.count:
         # the unconditioned weights: the survival verdict's factor divided out
-        row = int(np.flatnonzero(loo_rows == given)[0])
-        lw_plain = lw - ll_loo[row].astype(np.float64)
+        surv_row = int(np.flatnonzero(loo_rows == given)[0])
+        lw_plain = lw - ll_loo[surv_row].astype(np.float64)
         w_plain = np.exp(lw_plain - lw_plain.max())
         wn_plain = w_plain / w_plain.sum()
     x0d = x0n + sx * zx
