@@ -713,21 +713,6 @@ preset keeps k +- 0.5 (the paper's reading); the consistent preset reads a class
 as an upper bound, the level in (k - 1, k]."""
 
 
-def headline_history(state: ServiceState, h: _History) -> _History:
-    """The history the headline (deterministic) answer and the posterior read:
-    a class-only sample's level as the type's Monte Carlo reads it. Where a
-    class is an upper bound (``upper_bound``: the level in (k - 1, k]), its
-    level is the interval's centre, k - 0.5 (the posterior's level error, +-0.5
-    about it, is then that interval too); a level from particle counts, and
-    every level of a ``centred`` type, stays."""
-    root = state.types.root_preset(h.valve.valve_type)
-    if CLASS_READING.get(root, "centred") != "upper_bound":
-        return h
-    measured = h.measured or [False] * len(h.levels)
-    levels = [lv if m else lv - 0.5 for lv, m in zip(h.levels, measured, strict=True)]
-    return dataclasses.replace(h, levels=levels)
-
-
 def _distribution(
     state: ServiceState,
     vt: ValveType,
@@ -998,11 +983,10 @@ def _remaining_life_of(
         k *= fleet_prior[0]
     h_own, h = h, on_duty(h, wear, factor)
     surv = survival_of(state, records, h, as_of, condition_on_survival)
-    h_head = headline_history(state, h)
     post = _posterior(
         state,
         vt,
-        h_head,
+        h,
         records,
         evidence,
         as_of,
@@ -1029,12 +1013,12 @@ def _remaining_life_of(
             surv.survived_to,
         )
         det = dist.deterministic
-    if post is not None or h_head is not h:
-        det = _deterministic(vt, h_head, as_of, scenario, th, k)
+    else:
+        det = _deterministic(vt, h, as_of, scenario, th, k)
     remaining = det.remaining_flight_cycles if not det.failed else 0
     failure_at = as_of + remaining
     if det.failed:
-        failure_at = _crossing_count(h_head, as_of, th, k)
+        failure_at = _crossing_count(h, as_of, th, k)
     det_basis = {
         "samples": det.samples,
         "last_sample_flight_cycles": int(det.last_sample_flight_cycles),
@@ -1067,7 +1051,7 @@ def _remaining_life_of(
                 "predicted_failure_flight_cycles"
             ],
         }
-        point = _measured_point(post, as_of, th, k_type, det, scenario, h_head)
+        point = _measured_point(post, as_of, th, k_type, det, scenario, h)
         point["clearance_by_nozzle_um"] = _gaps_on_duty(
             state, vt, h_own, wear, factor, point["clearance_um"]
         )
@@ -1444,12 +1428,11 @@ def clearance(
     if fleet_prior is not None:
         k *= fleet_prior[0]
     h_own, h = h, on_duty(h, wear, factor)
-    h_head = headline_history(state, h)
     with api_fields(LIFE_FIELDS, ("query",)):
         est = history.clearance_history(
             vt,
-            np.asarray(h_head.cycles, dtype=np.float64),
-            np.asarray(h_head.levels, dtype=np.float64),
+            np.asarray(h.cycles, dtype=np.float64),
+            np.asarray(h.levels, dtype=np.float64),
             install_cycles=float(h.install_cycles),
             initial_clearance=h.initial_clearance_um * MICROMETRE,
             as_of_cycles=float(as_of),
@@ -1461,7 +1444,7 @@ def clearance(
     post = _posterior(
         state,
         vt,
-        h_head,
+        h,
         records,
         evidence,
         as_of,
@@ -1488,8 +1471,6 @@ def clearance(
             surv.survived_to,
         )
         health = _health(spread.deterministic.health, est.clearance, h_own, h, th)
-        if h_head is not h:  # the headline's levels, not the Monte Carlo's
-            health = _own_health(est.clearance, h_own, th)
     ledger = est.ledger
     columns = {
         "from_flight_cycles": np.asarray(ledger.from_flight_cycles, dtype=np.float64),

@@ -489,29 +489,3 @@ def test_stored_type_outside_the_physical_ranges_is_a_422(make_client, db_url):
     assert "torque_motor.flow_force_sign" in err["detail"]
     assert "exactly -1 or 1" in err["detail"]
     assert err["fields"][0]["loc"] == ["type_id"]
-
-
-def test_the_steel_headline_reads_classes_as_its_monte_carlo(client):
-    # nfpsv-steel reads a class as an upper bound (level in (k - 1, k]) in its
-    # Monte Carlo; the headline reads it the same way (the interval's centre),
-    # so it sits where the Monte Carlo's median does, not at its lower tail
-    create_valve(client, "ST-H", valve_type="nfpsv-steel")
-    _post_batch(
-        client,
-        [
-            sample(f"ST-H-{i}", c, lv, valve_id="ST-H")
-            for i, (c, lv) in enumerate(((0, 6), (2000, 7), (4000, 8)))
-        ],
-    )
-    client.patch("/valves/ST-H", json={"flight_cycles": 5000})
-    q = {"condition_on_survival": "false"}
-    rl = client.get("/valves/ST-H/remaining-life", params=q).json()
-    cl = client.get("/valves/ST-H/clearance", params=q).json()
-    p05, p50, p95 = (rl[f"remaining_flight_cycles_p{p}"] for p in ("05", "50", "95"))
-    assert p05 < rl["remaining_flight_cycles"] < p95
-    # the headline uses the median factor (1) and the nominal threshold: within
-    # the Monte Carlo's spread about its median (a quarter of p05-p95)
-    assert abs(rl["remaining_flight_cycles"] - p50) < 0.25 * (p95 - p05)
-    # one clearance for the valve: the clearance answer's is the headline's
-    assert cl["clearance_um"] == pytest.approx(rl["clearance_um"], abs=1e-9)
-    assert cl["clearance_p05_um"] < cl["clearance_um"] < cl["clearance_p95_um"]
