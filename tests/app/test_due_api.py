@@ -65,8 +65,13 @@ def test_rows_agree_with_the_valves_answers_and_dates_follow_utilisation(client)
     assert {r["valve_id"] for r in body["data"]} == {v[0] for v in LAYOUT}
     lefts = [r["planning_remaining_flight_cycles"] for r in body["data"]]
     assert lefts == sorted(lefts)
+    # (the due list's Monte Carlo is not conditioned on survival: its rows
+    # agree with the valves' unconditioned answers)
+    plain = {"condition_on_survival": "false"}
     for row in body["data"]:
-        one = client.get(f"/valves/{row['valve_id']}/remaining-life").json()
+        one = client.get(
+            f"/valves/{row['valve_id']}/remaining-life", params=plain
+        ).json()
         assert row["remaining_flight_cycles"] == one["remaining_flight_cycles"]
         assert row["as_of_flight_cycles"] == one["as_of_flight_cycles"] == 3000
         assert row["remaining_flight_cycles_p50"] == pytest.approx(
@@ -217,7 +222,9 @@ def test_memoised_due_list_follows_every_change_and_failed_valves_count_back(cli
     row = second["V-B1"]
     assert row["failed"] is True
     assert row["band"] == "overdue"
-    one = client.get("/valves/V-B1/remaining-life").json()
+    one = client.get(
+        "/valves/V-B1/remaining-life", params={"condition_on_survival": "false"}
+    ).json()
     assert one["failed"] is True
     # failed: the count where the threshold was crossed, not today's count
     assert row["predicted_failure_flight_cycles"] < row["as_of_flight_cycles"]

@@ -380,7 +380,10 @@ def test_valve_worn_beyond_the_model_still_gets_pictures(client: Any) -> None:
     create_valve(client, "BV-OLD", initial_clearance_um=60.0)
     r = client.post("/valves/BV-OLD/oil-samples", json=sample("S-OLD", 90_000, 12))
     assert r.status_code == 201, r.text
-    assert client.get("/valves/BV-OLD/remaining-life").json()["failed"] is True
+    worn = client.get(
+        "/valves/BV-OLD/remaining-life", params={"condition_on_survival": "false"}
+    )
+    assert worn.json()["failed"] is True
     for kind in VALVE_PLOTS:
         r = client.get(f"/valves/BV-OLD/plots/{kind}")
         assert r.status_code == 200, (kind, r.text)
