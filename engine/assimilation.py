@@ -20,6 +20,7 @@ See ``docs/model.md``, "Measurements and assimilation".
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -49,6 +50,7 @@ __all__ = [
     "FAILURE_KIND",
     "INCONSISTENT_BELOW",
     "LOG_FACTOR_GRID",
+    "OUTLIER_SHARE",
     "REFERENCE_PRIOR_SIGMA_LN",
     "REMAINING_LEVELS",
     "FactorEvidence",
@@ -89,7 +91,13 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 # width) and their weights (of the uniform densities)
 _GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
 _GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
+OUTLIER_SHARE = 0.001
+"""Prior share :math:`\\epsilon` of a reading that the model does not explain (a
+wrong unit, a mislabelled part, another failure mode): its likelihood is flat
+over the reading's physical range (a clearance: 0 to twice the initial one).
+[1]"""
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
+_SURVIVAL_SIGMA = 0.05  # µm, the survival condition's (a fact, kept smooth)
 _DEFENSIVE = 0.05
 _INFLATE = 1.25
 _MAX_ADAPT = 3  # per stage: on the pilot, then on all the draws
@@ -322,6 +330,20 @@ class Posterior:
         Posterior quantiles of the remaining flight cycles at
         :data:`REMAINING_LEVELS` (the fleet's due list reads the probability of
         failure within a horizon off them). [flight cycles]
+    probability_failed_unconditioned : float
+        :attr:`probability_failed` without the survival condition. [1]
+    survived_to_cycles : float or None
+        The count the posterior is conditioned on having survived to (None:
+        not conditioned). [flight cycles]
+    anchor_flight_cycles : float
+        The latest count with evidence (a measurement or the survival
+        condition). [flight cycles]
+    anchor_clearance_p50 : float
+        Posterior median of the clearance there. [m]
+    out_of_model_range : bool
+        Whether the posterior clearance (p05-p95) leaves the model's range: the
+        measurement tables' clearance grid, or 0 to twice the initial clearance
+        without tables (the answer is then an extrapolation).
     """
 
     as_of_flight_cycles: float
@@ -348,6 +370,47 @@ class Posterior:
     evidence: FactorEvidence | None
     prior: Prior
     remaining_quantiles: tuple[float, ...] = ()
+    probability_failed_unconditioned: float = math.nan
+    survived_to_cycles: float | None = None
+    out_of_model_range: bool = False
+    anchor_flight_cycles: float = math.nan
+    anchor_clearance_p50: float = math.nan
+
+    def point_failure_count(
+        self,
+        threshold: float,
+        depth_per_cycle: float,
+        level: float,
+        last_sample: float,
+        forecast: Forecast = HOLD,
+    ) -> float:
+        """Deterministic failure count from the latest evidence.
+
+        :meth:`point_remaining` from the anchor (the latest measurement or
+        survival count, :attr:`anchor_flight_cycles`) and its median clearance,
+        plus the anchor's count: an answer at a later count with no new record
+        keeps this failure count (the forecast alone moves the clearance
+        there).
+
+        Parameters
+        ----------
+        threshold, depth_per_cycle, level, forecast
+            As :meth:`point_remaining`.
+        last_sample : float
+            Count of the last oil sample. [flight cycles]
+
+        Returns
+        -------
+        float
+            The flight-cycle count where the median clearance reaches the
+            threshold. [flight cycles]
+        """
+        anchor = self.anchor_flight_cycles
+        at = dataclasses.replace(self, clearance_p50=self.anchor_clearance_p50)
+        left = at.point_remaining(
+            threshold, depth_per_cycle, level, forecast, anchor - last_sample
+        )
+        return anchor + left
 
     def point_remaining(
         self,
@@ -715,6 +778,13 @@ def _logaddexp(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
+def _log_mean_exp(a: FloatArray) -> float:
+    r""":math:`\ln` of the mean of :math:`e^a` (the importance-sampling evidence
+    estimate from log weights)."""
+    top = float(a.max())
+    return top + math.log(float(np.mean(np.exp(a - top))))
+
+
 def _ess(w: FloatArray) -> float:
     return float(w.sum() ** 2 / (w * w).sum())
 
@@ -761,17 +831,35 @@ def _tempered(loglik: FloatArray, log_q: FloatArray, target: float) -> float:
     return lo
 
 
+def _outside(
+    low: float, high: float, table: MeasurementTable | None, x0: float
+) -> bool:
+    """Whether clearances ``low``-``high`` leave the model's range (the table's
+    grid; without one, 0 to twice the initial clearance ``x0``). [m]"""
+    lo, hi = (
+        (0.0, 2.0 * x0)
+        if table is None
+        else (
+            float(table.clearances[0]),
+            float(table.clearances[-1]),
+        )
+    )
+    return bool(low < lo or high > hi)
+
+
 def _check_measurements(
     measurements: Sequence[Measurement],
     table: MeasurementTable | None,
     install: float,
     as_of: float,
+    given: int,
 ) -> list[_Checked]:
     out: list[_Checked] = []
     found: dict[tuple[str, float | None, float | None], ObservableTable | None] = {}
     bounds = _table_pieces(table).bounds if table is not None else {}
     for k, m in enumerate(measurements):
         name = m.measurement_id or f"#{k}"
+        field = "flight_cycles" if k < given else "survived_to_cycles"
         if not isinstance(m, Measurement):
             raise InputRangeError("measurements", m, "Measurement objects")
         if m.kind not in (*KINDS, FAILURE_KIND):
@@ -780,10 +868,10 @@ def _check_measurements(
             )
         if not (math.isfinite(m.flight_cycles) and install <= m.flight_cycles <= as_of):
             raise InputRangeError(
-                "flight_cycles",
+                field,
                 m.flight_cycles,
                 f"a count from install ({install:g}) to the as-of count ({as_of:g})",
-                f"measurement {name}",
+                f"measurement {name}" if k < given else "",
             )
         sigma = (
             DEFAULT_SIGMA.get(m.kind, _FAILURE_SIGMA) if m.sigma is None else m.sigma
@@ -832,6 +920,8 @@ class _TablePieces:
     """What :class:`_Model` needs of a table, computed once per table."""
 
     th_mean: float
+    th_low: float
+    th_high: float
     th_load: FloatArray
     th_res_var: float
     n_parameters: int
@@ -878,6 +968,8 @@ def _table_pieces(table: MeasurementTable) -> _TablePieces:
         bounds[id(obs)] = (obs.low - pad, obs.high + pad)
     return _TablePieces(
         th_mean=th_mean,
+        th_low=float(th_u.min()),
+        th_high=float(th_u.max()),
         th_load=beta * prior_sd,
         th_res_var=float(res @ res) / dof,
         n_parameters=n_p,
@@ -910,8 +1002,14 @@ class _Model:
         table: MeasurementTable | None,
         threshold_sigma: float,
         typical: FloatArray | None = None,
+        outlier_range_um: float = 100.0,
     ) -> None:
         ms = [c[0] for c in checked]
+        self.outlier_range_um = float(outlier_range_um)
+        self.robust = True  # False: the readings' Gaussian parts alone
+        # whether the tabulated readings' mixtures are evaluated (off once the
+        # prior's weights show none of them near its outlier part)
+        self.tab_robust = True
         self.stop = np.searchsorted(
             stops, np.array([float(m.flight_cycles) for m in ms], dtype=np.float64)
         ).astype(np.intp)
@@ -928,11 +1026,17 @@ class _Model:
         self.th_mean = 0.0
         self.th_load = np.zeros(0)
         self.th_var = threshold_sigma**2
+        self.th_range = (-math.inf, math.inf)
         self.rank = 0
         self.loo_rows = np.concatenate((self.gauss, self.fail))
         if table is None:
             return
         tp = _table_pieces(table)
+        # the thresholds of units within the type's tolerances (the table's
+        # units), widened by the residual threshold error: no reading moves
+        # the unit outside them
+        spread = 3.0 * threshold_sigma
+        self.th_range = (tp.th_low - spread, tp.th_high + spread)
         self.th_mean = tp.th_mean
         self.th_load = tp.th_load
         self.th_var = tp.th_res_var + threshold_sigma**2
@@ -945,12 +1049,22 @@ class _Model:
         self.loo_rows = np.concatenate((self.gauss, self.fail))
         if tab:
             at = np.array([tp.position[id(checked[j][2])] for j in tab], np.intp)
+            width = np.array(
+                [np.subtract(*tp.bounds[id(checked[j][2])][::-1]) for j in tab]
+            )
+            self.tab_inlier = np.float32(
+                math.log(1.0 - OUTLIER_SHARE) - 0.5 * math.log(2.0 * math.pi)
+            )
+            self.tab_outlier = (math.log(OUTLIER_SHARE) - np.log(width)).astype(
+                np.float32
+            )[:, None]
             sig = self.sigma[self.tab][:, None]
             self.mean = tp.mean[at]  # tab x grid
             self.load = tp.load[at]  # tab x grid x param
             self.var = sig * sig + tp.floor_sq[at] + tp.res_var[at]
             if typical is not None:
                 self._project(typical[self.stop[self.tab]])
+            self._share(at * stops.size + self.stop[self.tab], sig * sig)
             self._pack()
 
     def _project(self, x_typical: FloatArray) -> None:
@@ -981,6 +1095,36 @@ class _Model:
         self.th_var += float(np.sum((self.th_load @ vd) ** 2))
         self.th_load = self.th_load @ v
         self.rank = keep
+
+    def _share(self, at: npt.NDArray[np.intp], noise: FloatArray) -> None:
+        """Repeated readings of one observable at one count share its model
+        error (``at``: the group of each tabulated reading).
+
+        The model error of a reading once the unit's resolved deviations are
+        known (the table's residual floor, the regression residual and the
+        unresolved directions :meth:`_project` moved to the variance) is the
+        unit's and the model's, not the reading's: readings of one kind at one
+        condition on one unit at one clearance repeat it (readings at other
+        counts, other clearances, are taken as independent draws of it).
+        Each group of two or more gets one more column of loadings, the square
+        root of that variance at each grid node (a shared standard normal per
+        group, marginalised like the parameter deviations), and keeps only its
+        reading noise ``noise`` on the diagonal: n identical readings then
+        carry at most one reading's
+        information at the model error's floor.
+        """
+        groups = [np.flatnonzero(at == a) for a in np.unique(at)]
+        groups = [g for g in groups if g.size > 1]
+        if not groups:
+            return
+        shared = np.sqrt(np.maximum(self.var - noise, 0.0))  # tab x grid
+        extra = np.zeros((*self.var.shape, len(groups)))
+        for j, g in enumerate(groups):
+            extra[g, :, j] = shared[g]
+            self.var[g] = noise[g]
+        self.load = np.concatenate((self.load, extra), axis=2)
+        self.th_load = np.concatenate((self.th_load, np.zeros(len(groups))))
+        self.rank += len(groups)
 
     def _pack(self) -> None:
         """Per grid interval of each tabulated reading, its mean and loadings
@@ -1015,8 +1159,81 @@ class _Model:
         nt = self.tab.size if self.has_table else 0
         sd = self.sigma[g[nt:]]
         self.direct_isd = (1.0 / sd).astype(np.float32)[:, None]
-        self.direct_logv = float(np.sum(np.log(sd * sd)))
+        # the mixture's two log densities but the Gaussian's exponent (per µm)
+        self.direct_inlier = (
+            math.log(1.0 - OUTLIER_SHARE) - np.log(sd) - 0.5 * math.log(2.0 * math.pi)
+        ).astype(np.float32)[:, None]
+        self.direct_outlier = np.float32(
+            math.log(OUTLIER_SHARE) - math.log(self.outlier_range_um)
+        )
         self.values32 = self.values[g].astype(np.float32)[:, None]
+
+    def _robust_direct(self, ed: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Each direct reading's log-likelihood (readings x draws) from its
+        scaled residuals ``ed``: the mixture of its Gaussian, weight
+        :math:`1 - \\epsilon`, and the flat outlier density over the reading's
+        physical range, weight :math:`\\epsilon` (:data:`OUTLIER_SHARE`)."""
+        g = np.square(ed)
+        g *= np.float32(-0.5)
+        g += self.direct_inlier
+        if not self.robust:
+            return g
+        out: npt.NDArray[np.float32] = np.logaddexp(g, self.direct_outlier, out=g)
+        return out
+
+    def settle(self, s: _State, w: FloatArray) -> None:
+        """Stop evaluating the tabulated readings' mixtures when, under the
+        weights ``w`` (of a first evaluation), every one's outlier share is
+        below 1e-3: the mixture's log-likelihood is then its Gaussian part's
+        plus a near-constant under 1e-3 (its share)."""
+        if s.tab_mix is None or s.tab_in is None:
+            return
+        wn = (w / w.sum()).astype(np.float32)
+        out_share = 1.0 - np.exp(s.tab_in - s.tab_mix) @ wn
+        if float(out_share.max()) < 1e-3:
+            self.tab_robust = False
+
+    def outlier_dominated(self, s: _State, w: FloatArray) -> bool:
+        """Whether, under the weights ``w``, some reading is more likely an
+        outlier than not (the mixture's outlier part carries it)."""
+        wn = (w / w.sum()).astype(np.float32)
+        nt = self.tab.size if self.has_table else 0
+        shares = []
+        if s.direct is not None:
+            g = np.square(s.e[nt:]) * np.float32(-0.5) + self.direct_inlier
+            shares.append(np.exp(g - s.direct) @ wn)
+        if s.tab_mix is not None and s.tab_in is not None:
+            shares.append(np.exp(s.tab_in - s.tab_mix) @ wn)
+        return bool(shares and np.concatenate(shares).min() < 0.5)
+
+    def _tab_loo(
+        self,
+        et: npt.NDArray[np.float32],
+        dinv: npt.NDArray[np.float32],
+        w: list[npt.NDArray[np.float32]],
+        low: list[list[FloatArray]],
+        y: list[FloatArray],
+    ) -> npt.NDArray[np.float32]:
+        r"""Each tabulated reading's Gaussian log density given the others
+        (readings x draws, but :math:`\ln 2\pi / 2`): :math:`\Sigma^{-1} e`
+        and the diagonal of :math:`\Sigma^{-1}` by Woodbury, as
+        :meth:`leave_one_out`."""
+        f32 = np.float32
+        alpha = np.multiply(et, dinv)
+        pjj = dinv.copy()
+        if w:
+            low32 = [[v.astype(f32) for v in row] for row in low]
+            for cp, yp in zip(_solve_unrolled(low32, w), y, strict=True):
+                alpha -= cp * yp.astype(f32)
+                cp *= cp
+                pjj -= cp
+        np.maximum(pjj, f32(1e-30), out=pjj)
+        np.square(alpha, out=alpha)
+        alpha /= pjj
+        np.log(pjj, out=pjj)
+        alpha -= pjj
+        alpha *= f32(-0.5)
+        return alpha
 
     def evaluate(
         self, x0: FloatArray, kf: FloatArray, z_th: FloatArray, th_offset: FloatArray
@@ -1051,9 +1268,7 @@ class _Model:
             np.multiply(at[nt:], kf_um, out=ed)
             ed += x0_um
             np.subtract(self.values32[nt:], ed, out=ed)
-            ed *= self.direct_isd
-            ll -= np.einsum("jn,jn->n", ed, ed)
-            ll -= self.direct_logv
+            ed *= self.direct_isd  # (into ll below, as the robust mixture)
         w: list[npt.NDArray[np.float32]] = []
         low: list[list[FloatArray]] = []
         y: list[FloatArray] = []
@@ -1113,11 +1328,25 @@ class _Model:
                 ll -= 2.0 * np.log(det)
                 w = list(wl)
         ll *= 0.5
-        state = _State(n, None, e, dinv, w, low, y, None)
+        direct = tab_mix = tab_in = None
+        if nt and self.tab_robust:
+            # each tabulated reading's factor given the others (its Gaussian
+            # leave-one-out density) replaced by its robust mixture
+            g_loo = self._tab_loo(e[:nt], dinv, w, low, y)
+            tab_in = np.add(g_loo, self.tab_inlier)
+            tab_mix = tab_in.copy()
+            if self.robust:
+                np.logaddexp(tab_mix, self.tab_outlier, out=tab_mix)
+                ll += np.add.reduce(tab_mix, axis=0, dtype=np.float64)
+                ll -= np.add.reduce(g_loo, axis=0, dtype=np.float64)
+        if mg > nt:
+            direct = self._robust_direct(e[nt:])
+            ll += np.add.reduce(direct, axis=0, dtype=np.float64)
+        state = _State(n, None, e, dinv, w, low, y, None, direct, tab_mix, tab_in)
         if self.fail.size:  # the bench verdicts need the threshold draws now
             th = self.threshold(state, z_th, th_offset)
             xf = self.at_fail[:, :n] * kf + x0  # their clearances
-            state = _State(n, xf, e, dinv, w, low, y, th)
+            state = _State(n, xf, e, dinv, w, low, y, th, direct, tab_mix, tab_in)
             for r, j in enumerate(self.fail):
                 eps = self.sigma[j] * MICROMETRE
                 sgn = 1.0 if self.values[j] == 1.0 else -1.0
@@ -1151,9 +1380,10 @@ class _Model:
             tl = _solve_unrolled(s.low, [float(v) for v in self.th_load])
             th_mean = self.th_mean + _dot_rows(tl, s.y, len(tl))
             th_v = self.th_var + _dot_rows(tl, tl, len(tl))
-        out: FloatArray = (
-            th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n] + th_offset[:n]
-        )
+        out: FloatArray = th_mean + np.sqrt(np.maximum(th_v, 0.0)) * z_th[:n]
+        if s.y:
+            np.clip(out, *self.th_range, out=out)
+        out += th_offset[:n]
         return out
 
     def leave_one_out(
@@ -1200,6 +1430,10 @@ class _Model:
             alpha /= pjj
             np.subtract(self.values32, alpha, out=alpha)
             np.multiply(ll, f32(-0.5), out=ll_loo[:ng])
+            if s.direct is not None:  # the direct readings' own (robust) factor
+                ll_loo[nt:ng] = s.direct
+            if s.tab_mix is not None:  # the tabulated readings' (given the others)
+                ll_loo[:nt] = s.tab_mix
         for r, j in enumerate(self.fail):
             assert s.xf is not None
             assert s.th is not None
@@ -1221,6 +1455,9 @@ class _State:
     low: list[list[FloatArray]]
     y: list[FloatArray]
     th: FloatArray | None  # the threshold draws, when the verdicts needed them
+    direct: npt.NDArray[np.float32] | None = None  # direct readings' log-lik
+    tab_mix: npt.NDArray[np.float32] | None = None  # tabulated readings' (robust)
+    tab_in: npt.NDArray[np.float32] | None = None  # their inlier parts
 
 
 def _chol_unrolled(b: list[list[FloatArray]]) -> list[list[FloatArray]]:
@@ -1284,6 +1521,7 @@ def assimilate(
     prior: Prior | None = None,
     sample_ids: Sequence[str] | None = None,
     with_evidence: bool = False,
+    survived_to_cycles: float | None = None,
 ) -> Posterior:
     """Posterior of a valve's clearance and remaining life given its measurements.
 
@@ -1325,6 +1563,12 @@ def assimilate(
     with_evidence : bool, optional
         Also tabulate the factor evidence for the fleet fit (default False; best
         with a wide factor prior, :data:`REFERENCE_PRIOR_SIGMA_LN`).
+    survived_to_cycles : float or None, optional
+        A count the valve is known to have survived to (in service without a
+        failure report, where a failure would be seen), from install to the
+        as-of count: the posterior is conditioned on its threshold exceeding its
+        clearance there (a passed bench verdict there, not listed in the
+        checks); default None. [flight cycles]
 
     Returns
     -------
@@ -1378,6 +1622,12 @@ def assimilate(
     h = validate_history(cycles, levels, install_cycles, sample_ids)
     c, lv = h.cycles, h.levels
     install = h.install_cycles
+    given = len(measurements)
+    if survived_to_cycles is not None:
+        measurements = [
+            *measurements,
+            Measurement(FAILURE_KIND, 0.0, float(survived_to_cycles), _SURVIVAL_SIGMA),
+        ]
     meas_counts = [float(m.flight_cycles) for m in measurements]
     if as_of_cycles is None:
         as_of = max([float(c[-1]), *meas_counts])
@@ -1403,7 +1653,7 @@ def assimilate(
         k = float(depth_per_cycle)
         if not (math.isfinite(k) and k > 0):
             raise InputRangeError("depth_per_cycle", depth_per_cycle, "> 0 m")
-    checked = _check_measurements(measurements, table, install, as_of)
+    checked = _check_measurements(measurements, table, install, as_of, given)
 
     n = pr.draws
     m_s = c.size
@@ -1487,7 +1737,7 @@ def assimilate(
     mu_f = math.log(pr.erosion_factor_median)
     sf, sx, st = pr.erosion_sigma_ln, pr.initial_clearance_sigma, pr.threshold_sigma
     typical = x0n + k * pr.erosion_factor_median * at_stop.mean(axis=1)
-    model = _Model(checked, stops, table, st, typical)
+    model = _Model(checked, stops, table, st, typical, 2.0 * x0n / MICROMETRE)
     model.set_exposure(at_stop)
     if table is None:
         if threshold is None:
@@ -1507,6 +1757,7 @@ def assimilate(
             shift = float(np.mean(th_arr)) - table.nominal_threshold
         th_offset = np.full(n, shift)
     i_now = stops.size - 1
+    i_anchor = int(np.searchsorted(stops, max(meas_counts, default=as_of)))
 
     def evaluate(
         zx: FloatArray, zf: FloatArray, m: int = n
@@ -1550,6 +1801,7 @@ def assimilate(
         adaptations = 0
         m = n // 4 if moving and n >= 256 else n
         loglik, state = evaluate(zx, zf, m)
+        model.settle(state, np.exp(loglik - loglik.max()))
         fitted_well = True  # the proposal (the prior) needs no fit
         steps = 0  # adaptations on the current set of draws
         limit = _MAX_ADAPT
@@ -1613,37 +1865,43 @@ def assimilate(
             loglik, state = evaluate(zx, zf, m)
         return zx, zf, loglik, state, lw, w, ess, log_q, adaptations
 
-    zx, zf, loglik, state, lw, w, ess, log_q, adaptations = adapt(False)
-    if moving and ess < target:
-        # the plain fit fell short: the robust one, kept if it does better
-        alt = adapt(True)
-        if alt[6] > ess:
-            zx, zf, loglik, state, lw, w, ess, log_q = alt[:8]
+    def fit() -> tuple[Any, ...]:
+        got = adapt(False)
+        if moving and got[6] < target:
+            # the plain fit fell short: the robust one, kept if it does better
+            alt = adapt(True)
+            steps = got[8] + alt[8]
+            got = (*(alt if alt[6] > got[6] else got)[:8], steps)
+        return got
+
+    zx, zf, loglik, state, lw, w, ess, log_q, adaptations = fit()
+    if moving and model.outlier_dominated(state, w):
+        # the answer calls a reading an outlier: a second candidate fitted to
+        # the readings' Gaussian parts (their inlier mode, which the robust
+        # fit may miss: its outlier floor keeps the prior's draws weighed),
+        # weighed by the robust likelihood; the one with the larger evidence
+        # estimate keeps (it found the mass the other missed)
+        model.robust = False
+        try:
+            alt = fit()
+        finally:
+            model.robust = True
+        loglik2, state2 = evaluate(alt[0], alt[1])
+        lw2 = loglik2 + alt[7]
         adaptations += alt[8]
+        if _log_mean_exp(lw2) > _log_mean_exp(lw):
+            zx, zf, loglik, state, lw, log_q = (
+                alt[0],
+                alt[1],
+                loglik2,
+                state2,
+                lw2,
+                alt[7],
+            )
+            w = np.exp(lw - lw.max())
+            ess = _ess(w)
     ll_loo, stat, pred_loo = model.leave_one_out(state)
     wn = w / w.sum()
-    x0d = x0n + sx * zx
-    fd = np.exp(mu_f + sf * zf)
-    thd = model.threshold(state, z_th, th_offset)
-    xnow = at_stop[i_now] * fd
-    xnow *= k
-    xnow += x0d
-    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
-    if forecast.scenario == "hold":
-        remaining = needed / rate_last
-    else:
-        # cycles after the as-of count until the scenario's exposure reaches it
-        since = as_of - float(c[-1])
-        s_now = float(future.exposure(np.array(since)))
-        remaining = future.cycles(s_now + needed / scale_last) - since
-        np.maximum(remaining, 0.0, out=remaining)
-    qs = (0.05, 0.5, 0.95)
-    cq = _weighted_quantiles(xnow, wn, qs)
-    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
-    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
-    fq = _weighted_quantiles(fd, wn, qs)
-    tq = _weighted_quantiles(thd, wn, qs)
-    x0q = _weighted_quantiles(x0d, wn, (0.5,))
 
     # leave-one-out posterior predictive of each measurement
     # (single precision: the weights to 1e-6, the normal CDF to 1e-7; a tail
@@ -1669,6 +1927,49 @@ def assimilate(
     p_mean = np.full(model.count, math.nan)
     p_mean[loo_rows] = mean_r
     flagged = used & (tail_p < INCONSISTENT_BELOW)  # (NaN: not used, not flagged)
+    flagged[given:] = False  # the survival verdict is a condition, not a reading
+    wn_plain = wn
+    if given < model.count:
+        # the unconditioned weights: the survival verdict's factor divided out
+        surv_row = int(np.flatnonzero(loo_rows == given)[0])
+        lw_plain = lw - ll_loo[surv_row].astype(np.float64)
+        w_plain = np.exp(lw_plain - lw_plain.max())
+        wn_plain = w_plain / w_plain.sum()
+    x0d = x0n + sx * zx
+    fd = np.exp(mu_f + sf * zf)
+    thd = model.threshold(state, z_th, th_offset)
+    if model.has_table and flagged[model.tab].any():
+        # a reading flagged inconsistent (the mixture's outlier part carries
+        # it) does not steer the unit's threshold either: the threshold's
+        # conditional given the other readings
+        kept = [
+            (m, sg, obs, none, ok and not bool(flagged[j]))
+            for j, (m, sg, obs, none, ok) in enumerate(checked)
+        ]
+        alone = _Model(kept, stops, table, st, typical, 2.0 * x0n / MICROMETRE)
+        alone.set_exposure(at_stop)
+        thd = alone.threshold(
+            alone.evaluate(x0d, fd * k, z_th, th_offset)[1], z_th, th_offset
+        )
+    xnow = at_stop[i_now] * fd
+    xnow *= k
+    xnow += x0d
+    needed = np.maximum(thd - xnow, 0.0) / (k * fd)
+    if forecast.scenario == "hold":
+        remaining = needed / rate_last
+    else:
+        # cycles after the as-of count until the scenario's exposure reaches it
+        since = as_of - float(c[-1])
+        s_now = float(future.exposure(np.array(since)))
+        remaining = future.cycles(s_now + needed / scale_last) - since
+        np.maximum(remaining, 0.0, out=remaining)
+    qs = (0.05, 0.5, 0.95)
+    cq = _weighted_quantiles(xnow, wn, qs)
+    # the remaining life's three and its grid (REMAINING_LEVELS) from one sort
+    rq = _weighted_quantiles(remaining, wn, (*qs, *_REMAINING_LEVELS))
+    fq = _weighted_quantiles(fd, wn, qs)
+    tq = _weighted_quantiles(thd, wn, qs)
+    x0q = _weighted_quantiles(x0d, wn, (0.5,))
     checks = tuple(
         MeasurementCheck(
             measurement_id=m.measurement_id,
@@ -1681,17 +1982,18 @@ def assimilate(
             used=u,
         )
         for (m, *_rest), pm, tp, fl, u in zip(
-            checked,
-            p_mean.tolist(),
-            tail_p.tolist(),
-            flagged.tolist(),
-            used.tolist(),
+            checked[:given],
+            p_mean.tolist()[:given],
+            tail_p.tolist()[:given],
+            flagged.tolist()[:given],
+            used.tolist()[:given],
             strict=True,
         )
     )
     # the factor evidence for the fleet fit: consistent measurements only
     evidence = None
     good = used & ~flagged
+    good[given:] = False
     if with_evidence and good.any() and sf > 0.0:
         row_of = np.empty(model.count, np.intp)
         row_of[loo_rows] = np.arange(loo_rows.size)
@@ -1713,12 +2015,21 @@ def assimilate(
         threshold_p95=float(tq[2]),
         initial_clearance_p50=float(x0q[0]),
         probability_failed=float(np.sum(wn * (xnow >= thd))),
+        probability_failed_unconditioned=float(np.sum(wn_plain * (xnow >= thd))),
+        survived_to_cycles=(
+            None if survived_to_cycles is None else float(survived_to_cycles)
+        ),
         ess=ess,
         draws=n,
         adaptations=adaptations,
-        measurements_used=int(used.sum()),
+        measurements_used=int(used[:given].sum()),
         checks=checks,
         inconsistent_with_history=bool(flagged.any()),
+        out_of_model_range=_outside(cq[0], cq[2], table, x0n),
+        anchor_flight_cycles=float(stops[i_anchor]),
+        anchor_clearance_p50=float(
+            _weighted_quantiles(x0d + k * fd * at_stop[i_anchor], wn, (0.5,))[0]
+        ),
         evidence=evidence,
         prior=pr,
         remaining_quantiles=tuple(rq[3:].tolist()),
