@@ -3,14 +3,18 @@
 Counts and flight cycles are strict integers (``true``, ``12.5`` and ``"12"`` are
 422s; ``12.0`` is the JSON integer 12, as JSON Schema says); numbers are strict
 floats (integers accepted, booleans and strings not) and finite; timestamps are
-ISO 8601 strings with a time zone (a bare number is not a timestamp); identifiers
-and text are valid Unicode without control characters.
+ISO 8601 strings with a time zone (a bare number, or digits in a string such as
+``"20260110"``, is not a timestamp); identifiers are normalised
+(:mod:`app.core.identifiers`) and text is valid Unicode without control characters.
 """
 
+import re
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, AwareDatetime, BeforeValidator, Field
+
+from app.core.identifiers import normalise_identifier
 
 ID_PATTERN = r"^[^/\x00-\x1f\x7f]+$"
 
@@ -25,25 +29,38 @@ def _valid_unicode(value: str) -> str:
     return value
 
 
-def _identifier(value: str) -> str:
+def _identifier(value: Any) -> Any:
+    if not isinstance(value, str):
+        return value  # strict str reports it
     _valid_unicode(value)
-    if value in (".", ".."):  # "..." and longer are ordinary path segments
-        raise ValueError("must not be '.' or '..' (it would not survive a URL path)")
-    return value
+    return normalise_identifier(value)
+
+
+ISO_DATETIME = re.compile(
+    r"^\d{4}-\d{2}-\d{2}[Tt ]\d{2}:\d{2}(:\d{2}(\.\d{1,9})?)?([Zz]|[+-]\d{2}:?\d{2})$"
+)
+"""ISO 8601 (RFC 3339) date and time with an offset: the only timestamp text."""
 
 
 def _timestamp_string(value: Any) -> Any:
-    if not isinstance(value, str | datetime):
-        raise ValueError("must be an ISO 8601 date-time string with a time zone")
+    if isinstance(value, datetime):
+        return value
+    if not isinstance(value, str) or not ISO_DATETIME.match(value.strip()):
+        raise ValueError(
+            "must be an ISO 8601 date-time string with a time zone, e.g. "
+            "2026-01-10T09:00:00Z (a bare number or '20260110' is not a timestamp)"
+        )
     return value
 
 
 Identifier = Annotated[
     str,
+    BeforeValidator(_identifier),
     Field(strict=True, min_length=1, max_length=128, pattern=ID_PATTERN),
-    AfterValidator(_identifier),
 ]
-"""An id chosen by the client: 1-128 characters, no '/', no control characters."""
+"""An id chosen by the client, normalised (NFKC): 1-128 characters, no '/', no
+control, zero-width or direction characters, no leading or trailing space, not
+'.' or '..' (:func:`app.core.identifiers.normalise_identifier`)."""
 
 ShortText = Annotated[
     str, Field(strict=True, max_length=128), AfterValidator(_valid_unicode)

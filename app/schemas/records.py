@@ -26,7 +26,7 @@ class DutySegmentIn(BaseModel):
         str, Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]+$")
     ] = Field(description="What the segment is, e.g. 'landing braking'.")
     current_ma: float = Field(
-        strict=False,
+        strict=True,
         allow_inf_nan=False,
         description="Coil current held, within the valve types' rated range. [mA]",
     )

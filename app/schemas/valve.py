@@ -21,7 +21,7 @@ class ValveCreate(BaseModel):
     valve_type: Identifier = Field(default="nfpsv-paper", description="Valve type id.")
     part_number: ShortText | None = None
     serial_number: ShortText | None = None
-    aircraft_registration: ShortText | None = Field(
+    aircraft_registration: Identifier | None = Field(
         default=None, description="Aircraft it is fitted to (filter of GET /valves)."
     )
     position: ShortText | None = Field(
@@ -65,7 +65,7 @@ class ValveUpdate(BaseModel):
     )
     part_number: ShortText | None = None
     serial_number: ShortText | None = None
-    aircraft_registration: ShortText | None = None
+    aircraft_registration: Identifier | None = None
     position: ShortText | None = None
 
 

@@ -33,6 +33,7 @@ import numpy as np
 import pydantic_core
 from sqlalchemy import func, select
 
+from app.core.csv_guard import guard_text
 from app.core.errors import AppError
 from app.models import (
     CounterReading,
@@ -756,14 +757,14 @@ CSV_COLUMNS = (
     "clearance_um",
     "threshold_clearance_um",
 )
-_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
 def safe_cell(value: Any) -> Any:
     """A CSV cell a spreadsheet will not run as a formula.
 
-    Text beginning with ``=``, ``+``, ``-``, ``@`` (or a tab or carriage return)
-    gets a leading apostrophe (OWASP's advice for CSV injection); numbers stay
+    Text that would start a formula gets an apostrophe before it
+    (:func:`app.core.csv_guard.guard_text`: also after leading spaces and
+    after ``;``, OWASP's advice for CSV injection); numbers stay
     numbers, booleans are ``true``/``false``, None is an empty cell.
     """
     if value is None:
@@ -776,10 +777,7 @@ def safe_cell(value: Any) -> Any:
         return value.isoformat().replace("+00:00", "Z")
     if isinstance(value, date):
         return value.isoformat()
-    text = str(value)
-    if text.startswith(_FORMULA_START):
-        return "'" + text
-    return text
+    return guard_text(str(value))
 
 
 def due_csv(answer: dict[str, Any]) -> str:

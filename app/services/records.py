@@ -53,6 +53,7 @@ from app.schemas.records import (
 )
 from app.services import aircraft_duty, audit
 from app.services.audit import Who
+from app.services.supersedes import check_not_itself, check_supersedes
 
 CLOCK_TOLERANCE = timedelta(minutes=10)
 """How far in the future a sample or event date may be (clock skew)."""
@@ -1073,7 +1074,9 @@ def touch_record(session: Session, row: Any, now: datetime) -> None:
 def void_superseded(
     session: Session, sample_id: str, by: str, who: Who | None, now: datetime
 ) -> None:
-    """Void the sample a correction names (404 if unknown, 409 if already voided)."""
+    """Void the sample a correction names (404 if unknown, 409 if already voided;
+    the void rules of :mod:`app.services.supersedes`)."""
+    check_not_itself(by, sample_id, ["supersedes"])
     row = find_sample(session, sample_id, lock=True)
     if row is None:
         raise NotFoundRecord(
@@ -1081,6 +1084,9 @@ def void_superseded(
             "Nothing was stored.",
             [field_error(["supersedes"], "unknown sample")],
         )
+    new = find_sample(session, by)
+    if new is not None:
+        check_supersedes(row, new, who)
     if row.voided_at is not None:
         raise RecordConflict(
             f"Sample {by!r} supersedes {sample_id!r}, which is already voided "

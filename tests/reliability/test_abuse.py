@@ -16,6 +16,7 @@ from urllib.parse import quote
 
 import pytest
 
+from app.core.identifiers import normalise_identifier
 from tests.app.factories import assert_envelope
 from tests.reliability.conftest import API_KEY, AUTH
 
@@ -471,7 +472,7 @@ CSV_CELLS = [  # as sample ids: anything but '/' and control characters
     'quote " and comma , inside',
     "<b>bold",
     "'; DROP TABLE oil_samples; --",
-    "  spaces  ",
+    "inner  spaces  kept",
 ]
 
 
@@ -493,13 +494,21 @@ def test_injection_strings_are_stored_and_returned_literally(
 def _injections(client: Any) -> None:
     ids = []
     for i, text in enumerate(INJECTIONS):
-        # Ids may hold anything but '/' and control characters (documented).
-        valve_id = text.replace("/", "\\")
-        if valve_id != text:
+        # Ids may hold anything but '/', control, zero-width and direction
+        # characters and leading or trailing space; they are stored in NFKC.
+        sent = text.replace("/", "\\")
+        if sent != text:
             r = client.post("/valves", json={"valve_id": text}, headers=AUTH)
             assert_envelope(r, 422, "UnprocessableInput")
+        try:
+            valve_id = normalise_identifier(sent)
+        except ValueError:
+            r = client.post("/valves", json={"valve_id": sent}, headers=AUTH)
+            assert_envelope(r, 422, "UnprocessableInput")
+            continue
         ids.append(valve_id)
-        body = {"valve_id": valve_id, "aircraft_registration": text, "position": text}
+        registration = valve_id
+        body = {"valve_id": sent, "aircraft_registration": sent, "position": text}
         r = client.post("/valves", json=body, headers=AUTH)
         assert r.status_code == 201, (text, r.text)
         assert r.json()["valve_id"] == valve_id
@@ -509,7 +518,9 @@ def _injections(client: Any) -> None:
         assert got.headers["content-type"].startswith("application/json")
         assert got.json()["valve_id"] == valve_id
         assert got.json()["position"] == text
-        listed = client.get("/valves", params={"aircraft_registration": text}).json()
+        listed = client.get(
+            "/valves", params={"aircraft_registration": registration}
+        ).json()
         assert [v["valve_id"] for v in listed["data"]] == [valve_id], text
         sid = f"{valve_id}#{i}"[-128:]
         r = client.post(f"{path}/oil-samples", json=_sample(sid, 100 + i), headers=AUTH)
@@ -555,7 +566,7 @@ def _injections(client: Any) -> None:
         assert_envelope(r, r.status_code)
     # And the tables are intact.
     assert len(client.get("/valves", params={"limit": 1000}).json()["data"]) == (
-        len(INJECTIONS) + 1
+        len(ids) + 1
     )
 
 
