@@ -108,6 +108,45 @@ class Settings(BaseSettings):
         gt=0,
         description="Time a client has to send a whole request body (408). [s]",
     )
+    keyless_max_body_bytes: int = Field(
+        default=64 * 1024,
+        gt=0,
+        description=(
+            "Largest body of a request that needs no key (the calculators: "
+            "/service-life, /simulations/*, /erosion-rate; a few hundred bytes "
+            "each); beyond it a 413. [bytes]"
+        ),
+    )
+    keyless_body_timeout_s: float = Field(
+        default=5.0,
+        gt=0,
+        description="Time a keyless request has to send its whole body (408). [s]",
+    )
+    max_keyless_receiving: int = Field(
+        default=16,
+        gt=0,
+        description=(
+            "Keyless requests receiving their body at once per worker; more are a "
+            "503 at once. Requests still receiving a body never count against "
+            "max_concurrent_requests, so they never take a read's or a keyed "
+            "write's slot. [1]"
+        ),
+    )
+    keyless_rate_per_minute: int = Field(
+        default=0,
+        ge=0,
+        description=(
+            "Keyless requests with a body each client address may send per minute "
+            "per worker, with a burst of as many (429 beyond); 0: no limit. [1/min]"
+        ),
+    )
+    request_log_format: Literal["text", "json"] = Field(
+        default="text",
+        description=(
+            "Log lines as text or as one JSON object a line (with the request id "
+            "of the request they belong to)."
+        ),
+    )
     keep_alive_timeout_s: float = Field(
         default=5.0, gt=0, description="Idle keep-alive connection lifetime. [s]"
     )

@@ -4,21 +4,29 @@ In the order a request meets them:
 
 1. more than ``max_headers`` headers: 431 (their total size is bounded earlier,
    by the HTTP parser: see :mod:`app.core.protocol`);
-2. more than ``max_concurrent_requests`` requests in progress: 503 with
-   ``Retry-After``, except the health probes, which always answer;
-3. on a write route (one that declares the bearer scheme), when keys are set:
+2. on a write route (one that declares the bearer scheme), when keys are set:
    the key is checked from the headers alone, before any byte of the body is
    read (401), so a keyless upload costs nothing;
-4. a ``POST`` to a write route must say its body is JSON or CSV (415): a browser
+3. a ``POST`` to a write route must say its body is JSON or CSV (415): a browser
    sends ``text/plain``, a form type or nothing from another site without asking
    first (a CORS preflight), and this service never answers a preflight;
-5. the body: larger than ``max_body_bytes`` is a 413, whether or not the client
-   sent ``Content-Length`` (a declared length over the limit is refused before
-   anything is read, a chunked or lying body as soon as the count passes it);
-   not complete within ``body_timeout_s`` is a 408 and the connection is closed.
-   The body is held until it is complete and then replayed to the application,
-   so the application never sees a partial body;
-6. a write waits for one of ``max_concurrent_writes`` writer slots, at most
+4. a keyless request with a body (the calculators) is one of at most
+   ``max_keyless_receiving`` receiving at once (else 503), and, when
+   ``keyless_rate_per_minute`` is set, within its client's rate (else 429);
+5. the body: larger than ``max_body_bytes`` (``keyless_max_body_bytes`` for a
+   keyless request) is a 413, whether or not the client sent ``Content-Length``
+   (a declared length over the limit is refused before anything is read, a
+   chunked or lying body as soon as the count passes it); not complete within
+   ``body_timeout_s`` (``keyless_body_timeout_s``) is a 408 and the connection
+   is closed. The body is spooled (in memory up to ``SPOOL_BYTES``, then in a
+   temporary file) until it is complete and then replayed to the application,
+   so the application never sees a partial body and a large batch costs its
+   reader's memory, not its size (:func:`body_file`);
+6. only a request whose body is in counts against ``max_concurrent_requests``
+   (503 with ``Retry-After`` beyond it, except the health probes, which always
+   answer): clients still sending a body never hold the slots that reads and
+   keyed writes need;
+7. a write waits for one of ``max_concurrent_writes`` writer slots, at most
    ``write_wait_s`` (then 503), so waiting writers never hold every worker thread
    and reads always find one.
 """
@@ -28,9 +36,11 @@ from __future__ import annotations
 import asyncio
 import json
 import re
+import tempfile
 import time
+from collections import OrderedDict
 from collections.abc import Callable
-from typing import Any
+from typing import IO, Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -38,7 +48,11 @@ from app.core.config import Settings
 from app.core.errors import envelope
 from app.core.security import authenticate
 
-EXEMPT_PATHS = frozenset({"/health", "/health/live"})
+EXEMPT_PATHS = frozenset({"/health", "/health/live", "/metrics"})
+BODY_FILE_KEY = "valve_life.body_file"
+"""Scope key of the spooled request body (:func:`body_file`)."""
+SPOOL_BYTES = 256 * 1024
+"""A body larger than this is spooled to a temporary file, not held in memory."""
 BODY_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 WRITE_CONTENT_TYPES = frozenset({"application/json", "text/csv", "application/csv"})
 
@@ -107,7 +121,9 @@ class RequestLimitMiddleware:
         self.settings = settings
         self.is_write = is_write
         self.in_progress = 0
+        self.keyless_receiving = 0
         self._writers: asyncio.Semaphore | None = None
+        self._rate = ClientRate(settings.keyless_rate_per_minute)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -125,21 +141,6 @@ class RequestLimitMiddleware:
         if scope["path"] in EXEMPT_PATHS:
             await self.app(scope, receive, send)
             return
-        if self.in_progress >= s.max_concurrent_requests:
-            await self._unavailable(
-                send,
-                f"The service is at its limit of {s.max_concurrent_requests} "
-                "requests in progress; retry shortly.",
-            )
-            return
-        self.in_progress += 1
-        try:
-            await self._limited(scope, receive, send)
-        finally:
-            self.in_progress -= 1
-
-    async def _limited(self, scope: Scope, receive: Receive, send: Send) -> None:
-        s = self.settings
         write = self.is_write(scope)
         if write and s.api_keys:
             if authenticate(_header(scope, b"authorization"), s) is None:
@@ -163,74 +164,148 @@ class RequestLimitMiddleware:
                     "application/json (or text/csv for a batch).",
                 )
                 return
-        if scope["method"] in BODY_METHODS:
-            body = await self._read_body(scope, receive, send)
-            if body is None:
-                return
-            receive = _replay(body, receive)
-        if not write:
-            await self.app(scope, receive, send)
+        if scope["method"] not in BODY_METHODS:
+            await self._admitted(scope, receive, send, write)
             return
-        if self._writers is None:
-            self._writers = asyncio.Semaphore(s.max_concurrent_writes)
+        if write:
+            spooled = await self._read_body(
+                scope, receive, send, s.max_body_bytes, s.body_timeout_s
+            )
+        else:
+            if self.keyless_receiving >= s.max_keyless_receiving:
+                await self._unavailable(
+                    send,
+                    f"{s.max_keyless_receiving} requests without a key are sending "
+                    "their body; retry shortly.",
+                )
+                return
+            if not self._rate.allow(_client(scope)):
+                await send_error(
+                    send,
+                    429,
+                    "TooManyRequests",
+                    f"More than {s.keyless_rate_per_minute} requests without a key "
+                    "from this client in a minute; retry later.",
+                    [(b"retry-after", str(self._rate.retry_after_s).encode())],
+                )
+                return
+            self.keyless_receiving += 1
+            try:
+                spooled = await self._read_body(
+                    scope,
+                    receive,
+                    send,
+                    min(s.keyless_max_body_bytes, s.max_body_bytes),
+                    min(s.keyless_body_timeout_s, s.body_timeout_s),
+                )
+            finally:
+                self.keyless_receiving -= 1
+        if spooled is None:
+            return
         try:
-            await asyncio.wait_for(self._writers.acquire(), timeout=s.write_wait_s)
-        except TimeoutError:
+            scope[BODY_FILE_KEY] = spooled
+            await self._admitted(scope, _replay(spooled, receive), send, write)
+        finally:
+            spooled.close()
+
+    async def _admitted(
+        self, scope: Scope, receive: Receive, send: Send, write: bool
+    ) -> None:
+        """Run a request whose body is in, within the request and writer limits."""
+        s = self.settings
+        if self.in_progress >= s.max_concurrent_requests:
             await self._unavailable(
                 send,
-                f"{s.max_concurrent_writes} writes are in progress and this one "
-                f"waited {s.write_wait_s:g} s; retry shortly.",
+                f"The service is at its limit of {s.max_concurrent_requests} "
+                "requests in progress; retry shortly.",
             )
             return
+        self.in_progress += 1
         try:
-            await self.app(scope, receive, send)
+            if not write:
+                await self.app(scope, receive, send)
+                return
+            if self._writers is None:
+                self._writers = asyncio.Semaphore(s.max_concurrent_writes)
+            try:
+                await asyncio.wait_for(self._writers.acquire(), timeout=s.write_wait_s)
+            except TimeoutError:
+                await self._unavailable(
+                    send,
+                    f"{s.max_concurrent_writes} writes are in progress and this one "
+                    f"waited {s.write_wait_s:g} s; retry shortly.",
+                )
+                return
+            try:
+                await self.app(scope, receive, send)
+            finally:
+                self._writers.release()
         finally:
-            self._writers.release()
+            self.in_progress -= 1
 
-    async def _read_body(self, scope: Scope, receive: Receive, send: Send) -> Any:
-        """The whole body, or None when an error was sent (or the client left)."""
-        s = self.settings
+    async def _read_body(
+        self,
+        scope: Scope,
+        receive: Receive,
+        send: Send,
+        limit: int,
+        timeout_s: float,
+    ) -> IO[bytes] | None:
+        """The whole body, spooled and rewound, or None when an error was sent
+        (or the client left)."""
         declared = _content_length(scope)
         if declared == -1:
             await send_error(send, 400, "BadRequest", "Content-Length is not a number.")
             return None
-        if declared is not None and declared > s.max_body_bytes:
-            await self._too_large(send)
+        if declared is not None and declared > limit:
+            await self._too_large(send, limit)
             return None
-        chunks: list[bytes] = []
+        spooled: IO[bytes] = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)
         total = 0
-        deadline = time.monotonic() + s.body_timeout_s
-        while True:
-            try:
-                message = await asyncio.wait_for(
-                    receive(), timeout=max(0.0, deadline - time.monotonic())
-                )
-            except TimeoutError:
-                await send_error(
-                    send,
-                    408,
-                    "RequestTimeout",
-                    f"The request body did not arrive within {s.body_timeout_s:g} s.",
-                )
-                return None
-            if message["type"] == "http.disconnect":
-                return None
-            body = message.get("body", b"")
-            total += len(body)
-            if total > s.max_body_bytes:
-                await self._too_large(send)
-                return None
-            chunks.append(body)
-            if not message.get("more_body", False):
-                return b"".join(chunks)
+        deadline = time.monotonic() + timeout_s
+        complete = False
+        try:
+            while True:
+                try:
+                    message = await asyncio.wait_for(
+                        receive(), timeout=max(0.0, deadline - time.monotonic())
+                    )
+                except TimeoutError:
+                    await send_error(
+                        send,
+                        408,
+                        "RequestTimeout",
+                        f"The request body did not arrive within {timeout_s:g} s.",
+                    )
+                    return None
+                if message["type"] == "http.disconnect":
+                    return None
+                body = message.get("body", b"")
+                total += len(body)
+                if total > limit:
+                    await self._too_large(send, limit)
+                    return None
+                if body:
+                    spooled.write(body)
+                if not message.get("more_body", False):
+                    spooled.seek(0)
+                    complete = True
+                    return spooled
+        finally:
+            if not complete:
+                spooled.close()
 
-    async def _too_large(self, send: Send) -> None:
+    async def _too_large(self, send: Send, limit: int) -> None:
+        hint = (
+            "split it into smaller batches."
+            if limit == self.settings.max_body_bytes
+            else "a request without a key (a calculator) has a small body."
+        )
         await send_error(
             send,
             413,
             "PayloadTooLarge",
-            f"The request body is larger than {self.settings.max_body_bytes} bytes; "
-            "split it into smaller batches.",
+            f"The request body is larger than {limit} bytes; {hint}",
         )
 
     async def _unavailable(self, send: Send, detail: str) -> None:
@@ -240,17 +315,80 @@ class RequestLimitMiddleware:
         )
 
 
-def _replay(whole: bytes, receive: Receive) -> Receive:
-    replayed = False
+REPLAY_CHUNK_BYTES = 64 * 1024
+
+
+def _replay(spooled: IO[bytes], receive: Receive) -> Receive:
+    """The spooled body as ``http.request`` messages, then the client's."""
+    done = False
+    position = 0
 
     async def replay() -> Message:
-        nonlocal replayed
-        if not replayed:
-            replayed = True
-            return {"type": "http.request", "body": whole, "more_body": False}
+        nonlocal done, position
+        if not done:
+            spooled.seek(position)
+            chunk = spooled.read(REPLAY_CHUNK_BYTES)
+            position += len(chunk)
+            more = len(chunk) == REPLAY_CHUNK_BYTES and spooled.read(1) != b""
+            done = not more
+            return {"type": "http.request", "body": chunk, "more_body": more}
         return await receive()
 
     return replay
+
+
+def body_file(scope: Scope) -> IO[bytes] | None:
+    """The request's whole body as a binary file rewound to its start (spooled by
+    :class:`RequestLimitMiddleware`), or None outside it.
+
+    A batch route reads it as a stream (:mod:`app.services.batch_stream`), so a
+    16 MiB upload never becomes a 16 MiB string and a list of every row."""
+    found: IO[bytes] | None = scope.get(BODY_FILE_KEY)
+    if found is not None:
+        found.seek(0)
+    return found
+
+
+class ClientRate:
+    """Requests per minute per client address: a token bucket each (burst: the
+    rate), in a bounded table (the least recently seen clients leave first).
+
+    Parameters
+    ----------
+    per_minute : int
+        The rate; 0: no limit.
+    max_clients : int
+        Clients remembered at once.
+    """
+
+    def __init__(self, per_minute: int, max_clients: int = 10_000) -> None:
+        self.per_minute = per_minute
+        self.max_clients = max_clients
+        self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
+
+    @property
+    def retry_after_s(self) -> int:
+        """Seconds until a client at its limit has a token again."""
+        return max(1, round(60.0 / max(self.per_minute, 1)))
+
+    def allow(self, client: str, now: float | None = None) -> bool:
+        """Take a token of ``client``'s bucket; False when it has none."""
+        if self.per_minute <= 0:
+            return True
+        now = time.monotonic() if now is None else now
+        tokens, last = self._buckets.pop(client, (float(self.per_minute), now))
+        refill = (now - last) * self.per_minute / 60.0
+        tokens = min(float(self.per_minute), tokens + refill)
+        allowed = tokens >= 1.0
+        self._buckets[client] = (tokens - 1.0 if allowed else tokens, now)
+        while len(self._buckets) > self.max_clients:
+            self._buckets.popitem(last=False)
+        return allowed
+
+
+def _client(scope: Scope) -> str:
+    client = scope.get("client")
+    return str(client[0]) if client else "-"
 
 
 def _header(scope: Scope, name: bytes) -> str | None:

@@ -27,26 +27,25 @@ still stored all or nothing.
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import date, datetime, time
-from typing import Any, Literal
+from typing import IO, Any, Literal
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import ValidationError
 
 from app.core.errors import (
     AppError,
-    PayloadTooLarge,
     UnprocessableInput,
     field_error,
     validation_detail,
 )
 from app.schemas.oil_sample import OilSampleBatchItem
+from app.services.batch_stream import CsvRows
 from app.services.samples import Prepared, prepare_item
 from engine import contamination
 from engine.exceptions import InputRangeError
@@ -186,12 +185,6 @@ class LabFile:
         return exc
 
 
-def _sniff(header_line: str) -> str:
-    counts = {d: header_line.count(d) for d in (",", ";", "\t")}
-    best = max(counts, key=lambda d: counts[d])
-    return best if counts[best] > 0 else ","
-
-
 _DECIMAL_COMMA = re.compile(r"^[+-]?[0-9]+,[0-9]+$")
 _NUMBER_RE = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
 _INT_RE = re.compile(r"^[0-9]+$")
@@ -296,47 +289,18 @@ def read_class(standard: str | None, cell: str) -> tuple[str, str | None]:
     return text, None
 
 
-def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFile:
-    """Parse and validate a lab CSV file (422 listing every bad cell)."""
+def parse_lab_csv(
+    body: bytes | IO[bytes], settings: LabSettings, max_samples: int
+) -> LabFile:
+    """Parse and validate a lab CSV file (422 listing every bad cell), read as a
+    stream: the header is checked before any row is read, and row
+    ``max_samples + 1`` is a 413 at once (:class:`batch_stream.CsvRows`)."""
     zone = settings.zone()
-    try:
-        text = body.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UnprocessableInput(
-            "The CSV body is not UTF-8 (save the lab file as UTF-8).",
-            [field_error(["body"], "not UTF-8")],
-        ) from None
-    first = text.split("\n", 1)[0]
-    delimiter = _sniff(first)
+    stream = io.BytesIO(body) if isinstance(body, bytes | bytearray) else body
+    rows = CsvRows(stream, max_samples)
+    header, delimiter = rows.header, rows.delimiter
     decimal_comma = delimiter in (";", "\t")
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, strict=True)
-    raw: list[tuple[int, list[str]]] = []
-    try:
-        line = 1
-        for cells in reader:
-            raw.append((line, cells))
-            line = reader.line_num + 1
-    except csv.Error as exc:
-        raise UnprocessableInput(
-            f"The CSV body is malformed near line {reader.line_num}: {exc}.",
-            [field_error(["body"], str(exc)) | {"line": reader.line_num}],
-        ) from None
-    raw = [(n, r) for n, r in raw if r and any(c.strip() != "" for c in r)]
-    if not raw:
-        raise UnprocessableInput(
-            "The CSV body has no header row.", [field_error(["body"], "empty")]
-        )
-    (_, header), data = raw[0], raw[1:]
     columns, metadata_columns = _map_header(header, settings)
-    if not data:
-        raise UnprocessableInput(
-            "The CSV body has no samples.", [field_error(["body"], "no rows")]
-        )
-    if len(data) > max_samples:
-        raise PayloadTooLarge(
-            f"The batch has {len(data)} samples; at most {max_samples} are accepted "
-            "in one request. Split it."
-        )
     target = dict(enumerate(_targets(header, columns)))
     out = LabFile(
         rows=[],
@@ -347,7 +311,7 @@ def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFi
         date_order=settings.date_order,
     )
     errors: list[dict[str, Any]] = []
-    for index, (line, cells) in enumerate(data):
+    for index, (line, cells) in enumerate(rows):
         row = LabRow(index, line, {}, {})
         out.rows.append(row)
         if len(cells) != len(header):
@@ -419,6 +383,10 @@ def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFi
             continue
         prepared.lab_metadata = row.metadata or None
         out.items.append(prepared)
+    if not out.rows:
+        raise UnprocessableInput(
+            "The CSV body has no samples.", [field_error(["body"], "no rows")]
+        )
     if errors:
         fields = out.enrich(errors)
         raise UnprocessableInput(_detail(fields), fields)

@@ -15,12 +15,13 @@ Rules (api.md):
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import IO, Any
 
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import and_, func, insert, select
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
@@ -37,8 +38,8 @@ from app.core.errors import (
 )
 from app.models import AircraftOilSample, OilSample, Valve
 from app.models.base import utcnow
-from app.schemas.oil_sample import OilSampleBase, OilSampleBatch, OilSampleBatchItem
-from app.services import audit
+from app.schemas.oil_sample import OilSampleBase, OilSampleBatchItem
+from app.services import audit, batch_stream
 from app.services.audit import Who
 from app.services.records import (
     check_not_future,
@@ -265,18 +266,33 @@ def prepare_item(item: OilSampleBatchItem, index: int) -> Prepared:
     )
 
 
-def parse_json_batch(body: bytes, max_samples: int) -> list[Prepared]:
-    """Validate a JSON batch body."""
-    try:
-        batch = OilSampleBatch.model_validate_json(body)
-    except ValidationError as exc:
-        fields = validation_fields(
-            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
-        )
+def parse_json_batch(body: bytes | IO[bytes], max_samples: int) -> list[Prepared]:
+    """Validate a JSON batch body, read as a stream (:func:`batch_stream.json_items`:
+    the opening first, a 413 at item ``max_samples + 1``)."""
+    stream = io.BytesIO(body) if isinstance(body, bytes | bytearray) else body
+    errors: list[dict[str, Any]] = []
+    prepared: list[Prepared] = []
+    for index, text in batch_stream.json_items(stream, "samples", max_samples):
+        try:
+            item = _BATCH_ITEM.validate_json(text)
+        except ValidationError as exc:
+            errors.extend(
+                {**e, "loc": ("body", "samples", index, *e["loc"])}
+                for e in exc.errors()
+            )
+            continue
+        if not errors:
+            prepared.append(prepare_item(item, index))
+    if errors:
+        fields = validation_fields(errors)
         raise UnprocessableInput(validation_detail(fields), fields) from None
-    if len(batch.samples) > max_samples:
-        raise _too_many(len(batch.samples), max_samples)
-    return [prepare_item(s, i) for i, s in enumerate(batch.samples)]
+    if not prepared:
+        fields = [field_error(["body", "samples"], "List should have at least 1 item")]
+        raise UnprocessableInput(validation_detail(fields), fields)
+    return prepared
+
+
+_BATCH_ITEM: TypeAdapter[OilSampleBatchItem] = TypeAdapter(OilSampleBatchItem)
 
 
 def _too_many(n: int, max_samples: int) -> PayloadTooLarge:

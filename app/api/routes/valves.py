@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+import io
+from typing import IO, Any
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import LabActor, RecordsActor, StateDep, ValveId, roles_doc
 from app.core.errors import AppError, UnsupportedMediaType, field_error
+from app.core.limits import body_file
 from app.schemas.errors import error_responses
 from app.schemas.oil_sample import (
     BatchResult,
@@ -191,7 +193,7 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
 
     Stored all or nothing; identical re-sends count as ``unchanged``.
     """
-    body = await request.body()
+    body = body_file(request.scope) or io.BytesIO(await request.body())
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):
@@ -211,7 +213,7 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
     return {"created": created, "unchanged": unchanged}
 
 
-def _add_lab_file(state: Any, body: bytes, who: Any) -> dict[str, Any]:
+def _add_lab_file(state: Any, body: IO[bytes], who: Any) -> dict[str, Any]:
     """A lab CSV file: parsed as labs write it, stored all or nothing."""
     s = state.settings
     lab = lab_intake.parse_lab_csv(
