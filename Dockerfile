@@ -38,9 +38,13 @@ USER valvelife
 VOLUME ["/data"]
 EXPOSE 8000
 
-HEALTHCHECK --interval=30s --timeout=3s --start-period=30s --retries=3 \
-    CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health/live', timeout=2).status == 200 else 1)"]
+# Readiness, not liveness: /health is 503 while the type tables load ("warming")
+# and when the database file, its -wal or -shm was deleted or replaced, or the
+# schema moved; the start period covers the tables' first computation.
+HEALTHCHECK --interval=30s --timeout=5s --start-period=180s --retries=3 \
+    CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4).status == 200 else 1)"]
 
-# Migrate (creating the database on the first start: --create), then serve. Plain
-# `serve` refuses a missing database file; drop --create once the volume holds one.
+# Migrate, creating the database on the first start only: --create writes a marker
+# (/data/valve-life.db.created) beside it, and refuses to start an empty database
+# where that marker says one was (deleted: restore it) or beside a stray -wal/-shm.
 CMD ["valve-life", "serve", "--host", "0.0.0.0", "--port", "8000", "--create"]

@@ -21,6 +21,7 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import quote
 
@@ -204,6 +205,12 @@ class Database:
         # and connection events: pragmas, file identity): requests holding every
         # pooled connection never make the probe wait for one.
         self._ping_pool = engine.pool.recreate()
+        self.schema = SchemaWatch(self._ping_pool.connect)
+        event.listen(engine, "commit", self._before_commit)
+
+    def _before_commit(self, connection: Any) -> None:
+        if connection.get_execution_options().get(WRITE_OPTION):
+            self.schema.check()
 
     def read(self) -> Session:
         """A session for reads (deferred BEGIN on SQLite)."""
@@ -236,6 +243,7 @@ class Database:
                 cursor.fetchone()
             finally:
                 cursor.close()
+            self.schema.observe(connection)
         except Exception as exc:
             connection.invalidate()
             raise _wrapped(exc) from exc
@@ -246,6 +254,84 @@ class Database:
         """Close every pooled connection."""
         self._ping_pool.dispose()
         self.engine.dispose()
+
+
+SCHEMA_CHECK_S = 1.0
+"""How often (at most) a write re-reads the schema revision."""
+
+
+class SchemaWatch:
+    """The schema revision the service started on, re-read before writes.
+
+    A newer (or older) code's ``db upgrade`` (or ``downgrade``) run beside a
+    serving process changes the tables under it; its writes would then follow
+    the wrong schema. The revision is read when the service first writes; then,
+    before a write's COMMIT, at most every :data:`SCHEMA_CHECK_S`, and in
+    ``/health``; once it moved, every write is refused (503) until a restart.
+
+    Parameters
+    ----------
+    connect : callable
+        A DB-API connection of a pool of its own (the health probe's): the
+        revision is never read inside the write's own transaction.
+    """
+
+    def __init__(self, connect: Callable[[], Any]) -> None:
+        self._connect = connect
+        self.started: str | None = None
+        self.known = False
+        self.moved_to: str | None = None
+        self._checked = 0.0
+
+    def _read(self, dbapi_connection: Any) -> str | None:
+        cursor = dbapi_connection.cursor()
+        try:
+            cursor.execute("SELECT version_num FROM alembic_version")
+            row = cursor.fetchone()
+        except Exception:
+            return None  # no Alembic table (a schema built without migrations)
+        finally:
+            cursor.close()
+        return None if row is None else str(row[0])
+
+    def observe(self, dbapi_connection: Any) -> None:
+        """Read the revision now; remember it the first time, else compare."""
+        revision = self._read(dbapi_connection)
+        self._checked = time.monotonic()
+        if not self.known:
+            self.started, self.known = revision, True
+        elif revision != self.started and self.moved_to is None:
+            self.moved_to = revision or "none"
+            logger.error(
+                "DATABASE SCHEMA MOVED from revision %s to %s while serving; "
+                "refusing writes until a restart",
+                self.started,
+                self.moved_to,
+            )
+
+    def problem(self) -> str | None:
+        """Why writes are refused (the schema moved), or None."""
+        if self.moved_to is None:
+            return None
+        return (
+            f"the database schema moved from revision {self.started} to "
+            f"{self.moved_to} while the service ran; restart it with the code "
+            "of that revision"
+        )
+
+    def check(self) -> None:
+        """Before a write's COMMIT: raise when the schema moved."""
+        from app.core.storage import StorageUnavailable
+
+        if not self.known or time.monotonic() - self._checked >= SCHEMA_CHECK_S:
+            connection = self._connect()
+            try:
+                self.observe(connection)
+            finally:
+                connection.close()
+        problem = self.problem()
+        if problem is not None:
+            raise StorageUnavailable(f"{problem}; writes are refused.")
 
 
 class ScalarRead:

@@ -153,6 +153,8 @@ class SqliteFile:
         self.reported = False
         self.fault_until = 0.0  # time.monotonic() until which faults are recent
         self.identity: tuple[int, int] | None = self._identity()
+        self.companions: dict[str, int] = {}
+        """-wal/-shm name -> inode of the file this process has open."""
 
     def _identity(self) -> tuple[int, int] | None:
         try:
@@ -162,17 +164,53 @@ class SqliteFile:
         return st.st_dev, st.st_ino
 
     def remember(self) -> None:
-        """Record the file's identity, if none is recorded yet."""
+        """Record the file's identity, if none is recorded yet, and its open
+        companions'."""
         if self.identity is None:
             self.identity = self._identity()
+        self.companion_problem()
 
     def problem(self) -> str | None:
-        """Why the file is not the one opened (deleted, replaced), or None."""
+        """Why the file is not the one opened (deleted, replaced), or None.
+
+        The main file is compared with the identity recorded when it was first
+        opened; the ``-wal`` and ``-shm`` files with the ones this process has
+        open (:func:`open_companions`): a log deleted or replaced under the
+        service would take every write committed into it with it."""
         now = self._identity()
         if now is None:
             return f"the database file {self.path} was deleted"
         if self.identity is not None and now != self.identity:
             return f"the database file {self.path} was replaced by another file"
+        return self.companion_problem()
+
+    def companion_problem(self) -> str | None:
+        """Why a ``-wal`` or ``-shm`` this process has open is not the file at
+        its name (deleted, renamed away, another inode there), or None.
+
+        Each companion seen open by its name is remembered with its inode for as
+        long as the process keeps it open (SQLite itself removes the log when
+        its last connection closes: a log no longer open is forgotten)."""
+        names = {self.path + suffix for suffix in COMPANION_SUFFIXES}
+        files = open_files(os.path.dirname(self.path))
+        inodes = {inode for _, inode in files}
+        for target, inode in files:
+            if target in names:
+                self.companions.setdefault(target, inode)
+            elif target.endswith(_DELETED) and target[: -len(_DELETED)] in names:
+                return (
+                    f"the database's {target[: -len(_DELETED)]} was deleted while open"
+                )
+        for name, inode in list(self.companions.items()):
+            if inode not in inodes:
+                self.companions.pop(name, None)  # closed: SQLite's own doing
+                continue
+            try:
+                now = os.stat(name).st_ino
+            except OSError:
+                return f"the database's {name} was deleted while open"
+            if now != inode:
+                return f"the database's {name} was replaced by another file"
         return None
 
     def check(self) -> None:
@@ -203,6 +241,54 @@ class SqliteFile:
                         f"{min_free_bytes}"
                     )
         return FileState(problem, free)
+
+
+COMPANION_SUFFIXES = ("-wal", "-shm")
+"""The files SQLite keeps beside a database in WAL mode."""
+_DELETED = " (deleted)"
+_FD_DIR = "/proc/self/fd"
+
+
+def open_files(prefix: str = "/") -> list[tuple[str, int]]:
+    """The files under ``prefix`` this process has open: each path (as
+    ``/proc/self/fd`` names it,
+    `` (deleted)`` appended once unlinked) and inode. Linux; elsewhere none.
+
+    Never opens a file of the database (closing any descriptor of it would drop
+    this process's SQLite locks)."""
+    found: list[tuple[str, int]] = []
+    try:
+        fds = os.listdir(_FD_DIR)
+    except OSError:
+        return found
+    for fd in fds:
+        try:
+            target = os.readlink(f"{_FD_DIR}/{fd}")
+            if target.startswith(prefix):  # not the sockets, pipes
+                found.append((target, os.fstat(int(fd)).st_ino))
+        except (OSError, ValueError):
+            continue
+    return found
+
+
+def open_companions(path: str) -> list[tuple[str, int | None]]:
+    """The ``-wal`` and ``-shm`` files of ``path`` this process has open by their
+    names: each name with the inode of the open file, or None when it was
+    deleted."""
+    names = {path + suffix for suffix in COMPANION_SUFFIXES}
+    found: list[tuple[str, int | None]] = []
+    for target, inode in open_files(os.path.dirname(path)):
+        if target in names:
+            found.append((target, inode))
+        elif target.endswith(_DELETED) and target[: -len(_DELETED)] in names:
+            found.append((target[: -len(_DELETED)], None))
+    return found
+
+
+def stray_companions(path: str) -> list[str]:
+    """The ``-wal`` and ``-shm`` files beside ``path`` (for a missing database:
+    the log of a deleted file, which must not be taken over by a new one)."""
+    return [path + s for s in COMPANION_SUFFIXES if os.path.exists(path + s)]
 
 
 def describe(exc: BaseException) -> str:

@@ -34,7 +34,7 @@ def problem(db: Database, min_free_bytes: int = 0) -> str | None:
         db.ping()
     except (SQLAlchemyError, StorageUnavailable) as exc:
         return classify(exc) or type(exc).__name__
-    return None
+    return db.schema.problem()
 
 
 def check(db: Database) -> bool:
