@@ -13,6 +13,7 @@ from typing import Any
 import anyio.to_thread
 from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
+from sqlalchemy import event
 from sqlalchemy.exc import SQLAlchemyError
 
 import app as app_package
@@ -31,6 +32,8 @@ from app.core.limits import (
     RequestLimitMiddleware,
     WriteRoutes,
 )
+from app.core.metrics import Metrics, MetricsMiddleware
+from app.core.request_log import RequestIdMiddleware, install_filter
 from app.services import life as life_service
 from app.services.state import ServiceState
 from app.services.warm import warm_up
@@ -71,6 +74,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     )
     state = ServiceState(settings, db)
+    metrics = Metrics(state.gauges)
+    event.listen(
+        db.engine,
+        "handle_error",
+        lambda context: metrics.database_error(context.original_exception),
+    )
+    install_filter()
     state.types.evaluate = functools.partial(
         life_service.type_tables,
         n_calibration=settings.type_calibration_draws,
@@ -94,7 +104,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             state.types.recover()
         except SQLAlchemyError as exc:
             logger.warning("could not look for valve types to recover: %s", exc)
-        if settings.warm_up:
+        if not settings.warm_up:
+            state.warm.set()
+        else:
             warm_up(state)
             # A served process: everything imported and built so far lives as long
             # as it does; keep it out of the cyclic GC's scans, so collections stay
@@ -136,6 +148,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings=settings,
         is_write=WriteRoutes(lambda: application.openapi()),
     )
+    application.add_middleware(MetricsMiddleware, metrics=metrics)
+    application.add_middleware(RequestIdMiddleware, access_log=settings.access_log)
+    application.state.metrics = metrics
     _add_batch_schema(application)
     return application
 

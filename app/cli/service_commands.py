@@ -33,10 +33,21 @@ def _migrate(revision: str = "head") -> None:
 
     from app.core import migrations
     from app.core.db import Database, make_engine
+    from app.core.storage import stray_companions
     from app.services.valve_types import ensure_presets
 
     settings = _settings()
     where = _redact(settings.database_url)
+    path = migrations.sqlite_path(settings.database_url)
+    if path is not None and not os.path.exists(path):
+        stray = stray_companions(os.path.abspath(path))
+        if stray:
+            raise _fail(
+                f"no database file at {os.path.abspath(path)}, but {stray} are "
+                "there: the write-ahead log of a deleted database, holding its "
+                "last writes. Restore the database file beside them (or move "
+                "them away to start an empty database); nothing was created."
+            )
     try:
         if revision == "head":
             status = migrations.schema_status(
@@ -69,7 +80,12 @@ def db_upgrade(
     revision: str = typer.Argument("head", help="Target revision."),
 ) -> None:
     """Migrate the database (VALVE_LIFE_DATABASE_URL) up to a revision."""
+    from app.core import first_run, migrations
+
     _migrate(revision)
+    path = migrations.sqlite_path(_settings().database_url)
+    if path is not None:
+        first_run.write_marker(path)
     typer.echo(f"database at revision {revision}: {_redact(_settings().database_url)}")
 
 
@@ -108,7 +124,7 @@ def _check_database(create: bool, migrate: bool) -> None:
     """
     from sqlalchemy.exc import SQLAlchemyError
 
-    from app.core import migrations
+    from app.core import first_run, migrations
 
     settings = _settings()
     url = settings.database_url
@@ -121,8 +137,20 @@ def _check_database(create: bool, migrate: bool) -> None:
                 "never created). Restore it, or create an empty one with "
                 "`valve-life db upgrade` or `valve-life serve --create`."
             )
+        marker = first_run.marker_path(path)
+        if os.path.exists(marker):
+            raise _fail(
+                f"no database file at {os.path.abspath(path)}, but one was created "
+                f"there before ({marker} says when): it was deleted or moved. "
+                "Restore it (or its backup: `valve-life db backup`); to start an "
+                "EMPTY database on purpose, delete that marker file first."
+            )
         _migrate("head")
+        first_run.write_marker(path)
         return
+    if path is not None and create:
+        # created before markers existed: mark it, so --create never replaces it
+        first_run.write_marker(path)
     try:
         status = migrations.schema_status(url, settings.migrations_dir)
     except FileNotFoundError as exc:
@@ -175,7 +203,9 @@ def serve(
         True, help="Apply migrations before serving (else only check the revision)."
     ),
     create: bool = typer.Option(
-        False, help="Create the database when it does not exist (else refuse)."
+        False,
+        help="Create the database on the first start (else refuse); never over a "
+        "deleted one (its first-run marker stays) nor beside a stray -wal/-shm.",
     ),
     max_header_bytes: int | None = typer.Option(
         None, help="Largest request headers, else 431 (VALVE_LIFE_MAX_HEADER_BYTES)."
@@ -232,6 +262,8 @@ def serve(
         if value is not None:
             # The environment carries them to every worker process.
             os.environ[f"VALVE_LIFE_{name}"] = str(value)
+    if access_log:
+        os.environ["VALVE_LIFE_ACCESS_LOG"] = "true"
     _settings_cache_clear()
     os.environ.setdefault("VALVE_LIFE_WARM_UP", "true")
     settings = _settings()
@@ -255,13 +287,19 @@ def serve(
         f"valve-life on http://{host}:{port} (docs /docs), database "
         f"{_redact(settings.database_url)}, {workers} worker(s)"
     )
+    from app.core.request_log import log_config
+
+    if workers > 1:
+        _share_metrics()
     uvicorn.run(
         "app.main:create_app",
         factory=True,
         host=host,
         port=port,
         workers=workers,
-        access_log=access_log,
+        # the access line is the service's own (request id, secrets redacted)
+        access_log=False,
+        log_config=log_config(settings.request_log_format),
         log_level="info",
         timeout_graceful_shutdown=10,
         # h11, not httptools: h11 bounds the request line plus headers.
@@ -273,6 +311,22 @@ def serve(
         # numpy/scipy on a loaded host, again and again: the service never starts.
         timeout_worker_healthcheck=worker_healthcheck_timeout,
     )
+
+
+def _share_metrics() -> None:
+    """Give the worker processes one empty metrics directory (Prometheus
+    multi-process mode), unless PROMETHEUS_MULTIPROC_DIR names one already."""
+    import shutil
+    import tempfile
+
+    from app.core.metrics import MULTIPROC_ENV
+
+    directory = os.environ.get(MULTIPROC_ENV)
+    if directory:
+        shutil.rmtree(directory, ignore_errors=True)
+        os.makedirs(directory, exist_ok=True)
+    else:
+        os.environ[MULTIPROC_ENV] = tempfile.mkdtemp(prefix="valve-life-metrics-")
 
 
 def register(cli: typer.Typer) -> None:

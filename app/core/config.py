@@ -140,6 +140,13 @@ class Settings(BaseSettings):
             "per worker, with a burst of as many (429 beyond); 0: no limit. [1/min]"
         ),
     )
+    access_log: bool = Field(
+        default=False,
+        description=(
+            "One log line per request (logger valve_life.access: client, method, "
+            "path with secret query values as ***, status, time, request id)."
+        ),
+    )
     request_log_format: Literal["text", "json"] = Field(
         default="text",
         description=(

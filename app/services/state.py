@@ -54,6 +54,9 @@ class LRU:
         self._sizes: dict[Hashable, int] = {}
         self._lock = threading.Lock()
 
+    def __len__(self) -> int:
+        return len(self._data)
+
     def get(self, key: Hashable) -> Any:
         """The value, or None."""
         with self._lock:
@@ -153,3 +156,20 @@ class ServiceState:
         # aircraft-duty tables computing in this process (app.services.aircraft_duty)
         self.duty_jobs: dict[Hashable, threading.Thread] = {}
         self.duty_lock = threading.Lock()
+        # set once the start-up warm-up loaded the presets' tables (/health is
+        # 503 "warming" until then)
+        self.warm = threading.Event()
+
+    def gauges(self) -> dict[tuple[str, str], float]:
+        """The scraped metrics of this process (app.core.metrics)."""
+        with self.duty_lock:
+            duty = sum(1 for t in self.duty_jobs.values() if t.is_alive())
+        return {
+            ("cache_entries", "answers"): float(len(self.answers)),
+            ("cache_bytes", "answers"): float(self.answers.bytes),
+            ("cache_entries", "simulations"): float(len(self.simulations)),
+            ("cache_bytes", "simulations"): float(self.simulations.bytes),
+            ("background_jobs", "type_tables"): float(self.types.running()),
+            ("background_jobs", "aircraft_duty_tables"): float(duty),
+            ("background_jobs", "warm_up"): 0.0 if self.warm.is_set() else 1.0,
+        }

@@ -429,6 +429,11 @@ class TypeRegistry:
         if thread is not None:
             thread.join(timeout)
 
+    def running(self) -> int:
+        """How many type computations this process runs now."""
+        with self._guard:
+            return sum(1 for t in self._running.values() if t.is_alive())
+
     def wait_all(self, timeout: float | None = None) -> None:
         """Wait for every computation this process started (tests: before the
         database goes, so no background thread outlives it)."""

@@ -31,6 +31,7 @@ def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread
             except (AppError, Exception) as exc:
                 logger.warning("warm-up of %s failed: %s", type_id, describe(exc))
         logger.info("warm-up done")
+        state.warm.set()
 
     if not background:
         run()

@@ -26,11 +26,18 @@ async def live() -> dict[str, str]:
     "/health",
     response_model=Health,
     summary="Readiness: the database answers",
-    responses={503: {"model": ErrorEnvelope, "description": "Database unavailable."}},
+    responses={
+        503: {
+            "model": ErrorEnvelope,
+            "description": "Database unavailable, or warming up at start "
+            '(`"status": "warming"`).',
+        }
+    },
 )
 async def health(state: StateDep) -> object:
-    """The database file is the one opened, writable, with free space, and the
-    database answers ``SELECT 1`` (without taking the write lock).
+    """The start-up tables are loaded, the database file (and its -wal and -shm)
+    is the one opened, writable, with free space, its schema did not move, and
+    the database answers ``SELECT 1`` (without taking the write lock).
 
     The check runs in a thread of its own small pool, so it answers even when
     every request thread is busy."""
@@ -42,10 +49,22 @@ async def health(state: StateDep) -> object:
         state.settings.min_free_disk_bytes,
         limiter=state.health_limiter,
     )
+    retry = {"Retry-After": str(state.settings.retry_after_s)}
     if problem is not None:
         return JSONResponse(
             envelope("DatabaseUnavailable", f"The database cannot serve: {problem}."),
             status_code=503,
-            headers={"Retry-After": str(state.settings.retry_after_s)},
+            headers=retry,
+        )
+    if not state.warm.is_set():
+        return JSONResponse(
+            envelope(
+                "ServiceWarming",
+                "The service is loading the valve types' tables at start-up; it "
+                "answers once they are in (/health/live says the process runs).",
+            )
+            | {"status": "warming"},
+            status_code=503,
+            headers=retry,
         )
     return health_service.report(state)
