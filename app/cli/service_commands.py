@@ -111,6 +111,59 @@ def db_current() -> None:
     typer.echo(f"current: {current}  head: {head}")
 
 
+@db_cli.command("backup")
+def db_backup(
+    file: str = typer.Argument(..., help="The backup file to write (a new file)."),
+    force: bool = typer.Option(False, help="Replace FILE if it exists."),
+) -> None:
+    """Back up the SQLite database while the service runs (SQLite's online
+    backup API); for PostgreSQL, print how to use pg_dump."""
+    from app.core import backup, migrations
+
+    settings = _settings()
+    path = migrations.sqlite_path(settings.database_url)
+    if path is None:
+        typer.echo(backup.PG_DUMP_GUIDANCE)
+        raise typer.Exit(2)
+    try:
+        done = backup.backup_sqlite(os.path.abspath(path), file, overwrite=force)
+    except backup.BackupError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(
+        f"backed up {os.path.abspath(path)} to {done.path} ({done.pages} pages, "
+        f"{done.bytes} bytes, integrity ok). Restore it with the service "
+        f"stopped: valve-life db restore {done.path}"
+    )
+
+
+@db_cli.command("restore")
+def db_restore(
+    file: str = typer.Argument(..., help="A backup file from `valve-life db backup`."),
+    yes: bool = typer.Option(
+        False, "--yes", help="Replace the database that is there (stop the service)."
+    ),
+) -> None:
+    """Replace the SQLite database with a backup (with the service stopped)."""
+    from app.core import backup, first_run, migrations
+
+    settings = _settings()
+    path = migrations.sqlite_path(settings.database_url)
+    if path is None:
+        typer.echo(backup.PG_DUMP_GUIDANCE)
+        raise typer.Exit(2)
+    path = os.path.abspath(path)
+    if os.path.exists(path) and not yes:
+        raise _fail(
+            f"{path} exists; stop the service and pass --yes to replace it with {file}"
+        )
+    try:
+        done = backup.restore_sqlite(file, path)
+    except backup.BackupError as exc:
+        raise _fail(str(exc)) from None
+    first_run.write_marker(path)
+    typer.echo(f"restored {file} into {done.path} ({done.pages} pages)")
+
+
 def _one_line(exc: BaseException) -> str:
     orig = getattr(exc, "orig", None) or exc
     return " ".join(str(orig).split())[:300]
