@@ -111,6 +111,27 @@ def db_current() -> None:
     typer.echo(f"current: {current}  head: {head}")
 
 
+@db_cli.command("check")
+def db_check() -> None:
+    """List stored records that break the service's rules, with what to do
+    (exit status 1 when there are any)."""
+    from app.core.db import Database, make_engine
+    from app.services.identifier_check import check_identifiers
+
+    settings = _settings()
+    db = Database(make_engine(settings.database_url))
+    try:
+        with db.read() as session:
+            findings = [f.line() for f in check_identifiers(session)]
+    finally:
+        db.dispose()
+    for line in findings:
+        typer.echo(line)
+    typer.echo(f"{len(findings)} finding(s) in {_redact(settings.database_url)}")
+    if findings:
+        raise typer.Exit(1)
+
+
 @db_cli.command("backup")
 def db_backup(
     file: str = typer.Argument(..., help="The backup file to write (a new file)."),
