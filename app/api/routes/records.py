@@ -52,6 +52,7 @@ from app.schemas.records import (
     VoidResult,
 )
 from app.services import aircraft_duty, audit, fleet, records, timeline, voids
+from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -113,7 +114,9 @@ def patch_aircraft(
     """Moves every valve installed on it. A counter never goes back; a reading
     below it with a ``read_at`` consistent with the other readings is stored in
     its place."""
-    return records.patch_aircraft(state.db, registration, body, who)
+    return retry_on_lock_conflict(
+        lambda: records.patch_aircraft(state.db, registration, body, who)
+    )
 
 
 @router.put(
@@ -186,7 +189,10 @@ async def import_counters(request: Request, state: StateDep, who: RecordsActor) 
             [field_error(["header", "content-type"], "unsupported")],
         )
     batch = await run_in_threadpool(records.parse_counter_import, body, content_type)
-    return await run_in_threadpool(records.import_counters, state.db, batch, who)
+    return await run_in_threadpool(
+        retry_on_lock_conflict,
+        lambda: records.import_counters(state.db, batch, who),
+    )
 
 
 @router.post(
@@ -250,7 +256,9 @@ def install(
 ) -> Any:
     """The valve's counter continues from where it stopped; it advances with the
     aircraft's from here. A placeholder installation ends here. Needs 'records'."""
-    data, created = records.install(state.db, valve_id, body, who)
+    data, created = retry_on_lock_conflict(
+        lambda: records.install(state.db, valve_id, body, who)
+    )
     _status(response, created)
     return data
 
@@ -272,7 +280,9 @@ def removal(
 ) -> Any:
     """The valve's counter stops (it erodes only while installed). Needs
     'records'."""
-    data, created = records.remove(state.db, valve_id, body, who)
+    data, created = retry_on_lock_conflict(
+        lambda: records.remove(state.db, valve_id, body, who)
+    )
     if created and (body.for_cause or body.confirmed_failure):
         fleet.refresh_committed(state, [valve_id])  # the type's fit follows
     _status(response, created)

@@ -23,6 +23,7 @@ from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdat
 from app.services import lab_intake
 from app.services import samples as sample_service
 from app.services import valves as service
+from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["valves"])
 
@@ -112,7 +113,7 @@ def patch_valve(
 ) -> Any:
     """``flight_cycles`` never decreases (409); on an installed valve it is a
     reading of its aircraft's counter. Needs the 'records' role."""
-    return service.patch(state.db, valve_id, body, who)
+    return retry_on_lock_conflict(lambda: service.patch(state.db, valve_id, body, who))
 
 
 @router.post(
