@@ -17,9 +17,16 @@ red-team probes of issue 14, printing one table: the figure the red team measure
 - read-only and full disk (on an ext4 loop mount: needs root);
 - a database newer than the code (lines printed, exit status).
 
+Issue 24's probes (``keyless``, ``lab``, ``wal``): 64 keyless 1-byte bodies while
+reads and keyed writes run (their status and p99), 60 keyless 16 MiB bodies and 4
+parallel 16 MiB lab files (RSS), a 200k-row lab file, the ``-wal`` deleted under
+write load then kill -9 (acknowledged writes lost, per run), and the ``--create``
+restart on a deleted file.
+
 Usage::
 
-    .venv/bin/python bench/hostile.py [--reads 1000] [--lock-hold 6]
+    .venv/bin/python bench/hostile.py [--reads 1000] [--lock-hold 6] [--wal-runs 4]
+        [--only keyless,lab,wal]
 """
 
 from __future__ import annotations
@@ -500,6 +507,200 @@ def probe_disk(tmp: Path) -> None:
             server.stop()
 
 
+def _p99(values: list[float]) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+
+
+def probe_keyless(tmp: Path) -> None:
+    db = fresh_db(tmp, "keyless")
+    server = Server(db)
+    try:
+        with httpx.Client(base_url=server.url, headers=AUTH, timeout=60) as http:
+            http.post("/valves", json={"valve_id": "K1"})
+        slow = []
+        for _ in range(64):
+            c = socket.create_connection(("127.0.0.1", server.port))
+            c.sendall(
+                b"POST /service-life HTTP/1.1\r\nHost: x\r\nContent-Type: "
+                b"application/json\r\nContent-Length: 1000\r\n\r\n{"
+            )
+            slow.append(c)
+        time.sleep(0.5)
+        statuses: list[int] = []
+        times: list[float] = []
+        with httpx.Client(base_url=server.url, headers=AUTH, timeout=60) as http:
+            for _ in range(20):
+                t = time.perf_counter()
+                statuses.append(http.get("/valves/K1").status_code)
+                times.append(time.perf_counter() - t)
+            for i in range(5):
+                t = time.perf_counter()
+                r = http.patch("/valves/K1", json={"flight_cycles": 10 * (i + 1)})
+                statuses.append(r.status_code)
+                times.append(time.perf_counter() - t)
+        for c in slow:
+            c.close()
+        ok = sum(1 for s in statuses if 200 <= s < 300)
+        row(
+            "64 keyless 1-byte bodies; 20 reads + 5 keyed writes meanwhile",
+            "20/20 reads and 5/5 writes 503 for 30 s; /health 200",
+            f"{ok}/25 2xx, p99 {_p99(times) * 1000:.0f} ms",
+        )
+        idle = server.rss()
+        peak = idle
+        uploads = []
+        for _ in range(60):
+            u = socket.create_connection(("127.0.0.1", server.port))
+            u.sendall(
+                b"POST /simulations/step-response HTTP/1.1\r\nHost: x\r\n"
+                b"Content-Type: application/json\r\nTransfer-Encoding: chunked"
+                b"\r\n\r\n"
+            )
+            uploads.append(u)
+        chunk = b"%x\r\n" % (1024 * 1024) + b" " * (1024 * 1024) + b"\r\n"
+        for _ in range(16):
+            for u in uploads:
+                with contextlib.suppress(OSError):
+                    u.sendall(chunk)
+            peak = max(peak, server.rss())
+        for u in uploads:
+            u.close()
+        time.sleep(1)
+        row(
+            "60 keyless 16 MiB bodies (chunked)",
+            "RSS 263 -> 1,267 MB, 1.0-1.2 GB kept",
+            f"RSS {idle:.0f} -> peak {peak:.0f} -> {server.rss():.0f} MB (413 at "
+            "64 KiB)",
+        )
+    finally:
+        server.stop()
+
+
+def probe_lab(tmp: Path) -> None:
+    db = fresh_db(tmp, "lab")
+    server = Server(db)
+    header = (
+        "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
+        "contamination_class\n"
+    )
+    try:
+        with httpx.Client(base_url=server.url, headers=AUTH, timeout=300) as http:
+            http.post("/valves", json={"valve_id": "L1"})
+        ab = b"a,b\n" + b"1,2\n" * (4 * 1024 * 1024 - 1)
+        idle = server.rss()
+        peak = idle
+        results: list[tuple[int, float]] = []
+
+        def post(body: bytes) -> None:
+            t = time.perf_counter()
+            r = httpx.post(
+                server.url + "/oil-samples/batch",
+                content=body,
+                headers={**AUTH, "Content-Type": "text/csv"},
+                timeout=300,
+            )
+            results.append((r.status_code, time.perf_counter() - t))
+
+        threads = [threading.Thread(target=post, args=(ab,)) for _ in range(4)]
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads):
+            peak = max(peak, server.rss())
+            time.sleep(0.05)
+        row(
+            "4 parallel 16 MiB lab files of a,b rows",
+            "RSS 573 -> 5,032 MB (2,382 kept); /health 4.7 s",
+            f"{[s for s, _ in results]} in <= {max(d for _, d in results):.1f} s; "
+            f"RSS {idle:.0f} -> peak {peak:.0f} -> {server.rss():.0f} MB",
+        )
+        rows = "".join(
+            f"L1,L-{i},2025-01-01T00:00:00Z,{i},GJB420B,6\n" for i in range(200_000)
+        )
+        body = (header + rows).encode()
+        idle = server.rss()
+        results.clear()
+        post(body)
+        row(
+            "a 200k-row lab file",
+            "413 after 4.2 s, +98 MB",
+            f"{results[0][0]} after {results[0][1]:.1f} s, RSS {idle:.0f} -> "
+            f"{server.rss():.0f} MB",
+        )
+    finally:
+        server.stop()
+
+
+def probe_wal(tmp: Path, runs: int) -> None:
+    lost_runs: list[str] = []
+    after_runs: list[int] = []
+    for run in range(runs):
+        db = fresh_db(tmp, f"wal{run}")
+        server = Server(db)
+        acked: list[str] = []
+        stop = threading.Event()
+
+        def writer(
+            k: int,
+            server: Server = server,
+            acked: list[str] = acked,
+            stop: threading.Event = stop,
+        ) -> None:
+            with httpx.Client(base_url=server.url, headers=AUTH, timeout=60) as http:
+                http.post("/valves", json={"valve_id": f"W{k}"})
+                i = 0
+                while not stop.is_set():
+                    i += 1
+                    sid = f"W{k}-{i}"
+                    with contextlib.suppress(httpx.HTTPError):
+                        r = http.post(
+                            f"/valves/W{k}/oil-samples", json=sample(sid, i, i)
+                        )
+                        if r.status_code in (200, 201):
+                            acked.append(sid)
+
+        threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        time.sleep(2)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(str(db) + "-wal")
+        at_delete = len(acked)
+        time.sleep(2)
+        after_runs.append(len(acked) - at_delete)
+        server.proc.kill()  # kill -9
+        server.proc.wait()
+        stop.set()
+        for t in threads:
+            t.join()
+        with sqlite3.connect(db) as conn:
+            stored = {
+                sid for (sid,) in conn.execute("SELECT sample_id FROM oil_samples")
+            }
+        lost = [sid for sid in acked if sid not in stored]
+        lost_runs.append(f"{len(lost)}/{len(acked)}")
+    row(
+        f"-wal deleted under write load, then kill -9 ({runs} runs)",
+        "130 acknowledged after it; lost 1/140, 0/82, 45/91, 30/30",
+        f"acknowledged after it: {after_runs}; lost: {', '.join(lost_runs)}",
+    )
+    db = fresh_db(tmp, "gone")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VALVE_LIFE_")}
+    env.update(VALVE_LIFE_DATABASE_URL=f"sqlite:///{db}", VALVE_LIFE_API_KEYS=KEY)
+    os.unlink(db)
+    r = subprocess.run(
+        [VALVE_LIFE, "serve", "--port", "1", "--create"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    row(
+        "restart with --create (Dockerfile, scripts/serve) on a deleted file",
+        "came up empty (34/34 batches gone), stray 2.7 MB -wal truncated",
+        f"exit {r.returncode}; file {'created' if db.exists() else 'not created'}",
+    )
+
+
 def probe_newer(tmp: Path) -> None:
     db = fresh_db(tmp, "newer")
     with sqlite3.connect(db) as conn:
@@ -520,15 +721,22 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reads", type=int, default=1000)
     parser.add_argument("--lock-hold", type=float, default=6.0)
+    parser.add_argument("--wal-runs", type=int, default=4)
     parser.add_argument(
         "--only",
-        default="clients,plots,delete,lock,disk,newer",
+        default="keyless,lab,wal,clients,plots,delete,lock,disk,newer",
         help="Comma-separated probes to run.",
     )
     args = parser.parse_args()
     only = set(args.only.split(","))
     tmp = Path(tempfile.mkdtemp(prefix="valve-life-hostile-"))
     try:
+        if "keyless" in only:
+            probe_keyless(tmp)
+        if "lab" in only:
+            probe_lab(tmp)
+        if "wal" in only:
+            probe_wal(tmp, args.wal_runs)
         if "clients" in only:
             probe_clients(tmp, args.reads)
         if "plots" in only:

@@ -51,15 +51,19 @@ def _valves(url: str, ids: list[str]) -> None:
     engine.dispose()
 
 
-@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
-def test_db_check_lists_old_ids_that_break_the_rules(db_url, make_client, monkeypatch):
-    _valves(db_url, ["BV-0042", "ＢＶ－００４２", "BV-7 ", "BV\u200b8", "OK-1"])
+def _db_check(db_url, monkeypatch):
     monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
     get_settings.cache_clear()
     try:
-        r = CliRunner().invoke(cli, ["db", "check"])
+        return CliRunner().invoke(cli, ["db", "check"])
     finally:
         get_settings.cache_clear()
+
+
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
+def test_db_check_lists_old_ids_that_break_the_rules(db_url, make_client, monkeypatch):
+    _valves(db_url, ["BV-0042", "ＢＶ－００４２", "BV-7 ", "BV\u200b8", "OK-1"])
+    r = _db_check(db_url, monkeypatch)
     assert r.exit_code == 1, r.output
     lines = r.output.splitlines()
     assert lines[-1].startswith("5 finding(s)")
@@ -78,11 +82,6 @@ def test_db_check_lists_old_ids_that_break_the_rules(db_url, make_client, monkey
 
 @pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
 def test_db_check_of_a_clean_database_exits_0(db_url, monkeypatch):
-    monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
-    get_settings.cache_clear()
-    try:
-        r = CliRunner().invoke(cli, ["db", "check"])
-    finally:
-        get_settings.cache_clear()
+    r = _db_check(db_url, monkeypatch)
     assert r.exit_code == 0, r.output
     assert r.output.startswith("0 finding(s)")
