@@ -174,6 +174,8 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
             if connection.get_execution_options().get(WRITE_OPTION):
                 problem = file.problem()
                 if problem is not None:
+                    if file.companion_problem() is not None:
+                        _rescue_log(connection.connection.dbapi_connection)
                     if not file.reported:
                         file.reported = True
                         logger.error(
@@ -183,6 +185,30 @@ def _configure_sqlite(engine: Engine, busy_timeout_ms: int) -> None:
                             os.getpid(),
                         )
                     file.check()
+
+
+def _rescue_log(dbapi_connection: Any) -> None:
+    """Fold a deleted (or replaced) ``-wal`` into the main file, before the
+    write that found it is refused.
+
+    The writer's connection still holds the log it wrote (the deleted inode):
+    its transaction is rolled back (the write is refused anyway), a ``TRUNCATE``
+    checkpoint copies every committed frame into the main file, which survives
+    a kill -9, and an empty transaction is begun again for SQLAlchemy to roll
+    back. Writers are serialised (``BEGIN IMMEDIATE``), so every write
+    acknowledged before this one is in that log."""
+    try:
+        dbapi_connection.execute("ROLLBACK")
+        row = dbapi_connection.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()
+        dbapi_connection.execute("BEGIN")
+    except Exception as exc:
+        logger.error("could not fold the log into the database file: %s", exc)
+        return
+    logger.error(
+        "the database's log was deleted or replaced: its committed writes were "
+        "copied into the database file (checkpoint %s); writes are refused",
+        tuple(row) if row is not None else None,
+    )
 
 
 class Database:

@@ -37,6 +37,14 @@ def test_a_deleted_log_refuses_writes_and_fails_health(client, db_url, suffix):
     assert suffix in health.json()["detail"]
     # nothing was acknowledged: the valve has no sample
     assert client.get("/valves/W-1/oil-samples").json()["data"] == []
+    # what was acknowledged before is in the main file itself now (the log it
+    # was in is gone): it survives a kill -9
+    main = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+    try:
+        stored = [v for (v,) in main.execute("SELECT valve_id FROM valves")]
+    finally:
+        main.close()
+    assert stored == ["W-1"]
 
 
 @pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
