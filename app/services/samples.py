@@ -28,7 +28,6 @@ from sqlalchemy.orm import Session
 
 from app.core.db import Database
 from app.core.errors import (
-    PayloadTooLarge,
     SampleConflict,
     UnprocessableInput,
     ValveNotFound,
@@ -293,13 +292,6 @@ def parse_json_batch(body: bytes | IO[bytes], max_samples: int) -> list[Prepared
 
 
 _BATCH_ITEM: TypeAdapter[OilSampleBatchItem] = TypeAdapter(OilSampleBatchItem)
-
-
-def _too_many(n: int, max_samples: int) -> PayloadTooLarge:
-    return PayloadTooLarge(
-        f"The batch has {n} samples; at most {max_samples} are accepted in one "
-        "request. Split it."
-    )
 
 
 # ------------------------------------------------------------------- ingestion
