@@ -176,3 +176,38 @@ def test_health_is_warming_until_the_tables_are_in(client):
     assert client.get("/health/live").status_code == 200
     state.warm.set()
     assert client.get("/health").status_code == 200
+
+
+def test_metrics_of_several_worker_processes_add_up(tmp_path):
+    """prometheus-client's multi-process mode, as `serve --workers N` sets it up:
+    each worker counts into the shared directory, any worker's scrape sums them."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PROMETHEUS_MULTIPROC_DIR": str(tmp_path)}
+    count = (
+        "import sys\n"
+        "from app.core.metrics import Metrics\n"
+        "m = Metrics(lambda: {})\n"
+        "for _ in range(int(sys.argv[1])):\n"
+        "    m.requests.labels('GET', '/valves', '200').inc()\n"
+        "    m.latency.labels('GET', '/valves').observe(0.02)\n"
+    )
+    for n in (3, 4):
+        subprocess.run([sys.executable, "-c", count, str(n)], env=env, check=True)
+    scrape = (
+        "from app.core.metrics import Metrics\n"
+        "print(Metrics(lambda: {}).exposition().decode())\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", scrape],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    f = _families(out)
+    key = (("method", "GET"), ("route", "/valves"), ("status", "200"))
+    assert f["valve_life_requests_total"][key] == 7
+    assert f["valve_life_request_duration_seconds_count"][key[:2]] == 7
