@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+import io
+from typing import IO, Any
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import LabActor, RecordsActor, StateDep, ValveId, roles_doc
 from app.core.errors import AppError, UnsupportedMediaType, field_error
+from app.core.limits import body_file
 from app.schemas.errors import error_responses
 from app.schemas.oil_sample import (
     BatchResult,
@@ -21,6 +23,7 @@ from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdat
 from app.services import lab_intake
 from app.services import samples as sample_service
 from app.services import valves as service
+from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["valves"])
 
@@ -110,7 +113,7 @@ def patch_valve(
 ) -> Any:
     """``flight_cycles`` never decreases (409); on an installed valve it is a
     reading of its aircraft's counter. Needs the 'records' role."""
-    return service.patch(state.db, valve_id, body, who)
+    return retry_on_lock_conflict(lambda: service.patch(state.db, valve_id, body, who))
 
 
 @router.post(
@@ -191,7 +194,7 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
 
     Stored all or nothing; identical re-sends count as ``unchanged``.
     """
-    body = await request.body()
+    body = body_file(request.scope) or io.BytesIO(await request.body())
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):
@@ -211,7 +214,7 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
     return {"created": created, "unchanged": unchanged}
 
 
-def _add_lab_file(state: Any, body: bytes, who: Any) -> dict[str, Any]:
+def _add_lab_file(state: Any, body: IO[bytes], who: Any) -> dict[str, Any]:
     """A lab CSV file: parsed as labs write it, stored all or nothing."""
     s = state.settings
     lab = lab_intake.parse_lab_csv(
