@@ -20,11 +20,15 @@ RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin valvelife \
 
 WORKDIR /app
 
-# Dependencies and the package (engine + app) first, for the layer cache.
+# The pinned dependencies first (requirements/lock.txt, the versions CI tested;
+# `bash scripts/lock` re-resolves them), for the layer cache; then the package
+# (engine + app) without resolving anything again.
+COPY requirements/lock.txt ./requirements/lock.txt
+RUN pip install -r requirements/lock.txt
 COPY pyproject.toml README.md ./
 COPY engine ./engine
 COPY app ./app
-RUN pip install .
+RUN pip install --no-deps .
 
 # The wheel carries engine/ and app/ only; the Alembic migrations stay a top-level
 # directory (the project's layout) and are found through VALVE_LIFE_MIGRATIONS_DIR.
