@@ -31,6 +31,8 @@ from typing import Any
 
 import pytest
 
+from tests import kernels
+
 IS_CI = os.environ.get("CI", "").lower() == "true"
 _counter = itertools.count()
 
@@ -285,3 +287,16 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         terminalreporter.section("reliability figures")
         for line in FIGURES:
             terminalreporter.write_line(line)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under ``scripts/test-other-kernels``: check, in the controller and in every
+    worker, that numpy and OpenBLAS run the requested kernels (``tests/kernels.py``)
+    before any test runs."""
+    if os.environ.get(kernels.REQUEST) == "1":
+        kernels.check_baseline_kernels()
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    """The kernels numpy and OpenBLAS run, on the session's first lines."""
+    return kernels.describe()
