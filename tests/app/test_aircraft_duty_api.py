@@ -16,6 +16,7 @@ from engine import duty as engine_duty
 from engine import erosion, parameters
 from engine import threshold as engine_threshold
 from engine.units import MICROMETRE, MILLIAMPERE
+from tests import accuracy
 from tests.app.factories import assert_envelope, create_valve, sample
 
 PAPER = parameters.get_preset("nfpsv-paper")
@@ -144,9 +145,11 @@ def test_per_nozzle_type_grows_each_gap_at_the_duty_k1_k2(client):
     k_duty = engine_duty.nozzle_depth_per_cycle(vt_d, X0)
     now = _get(client, "/valves/S-1/remaining-life").json()
     for j in (0, 1):
+        # grown: from the shipped duty table; k_type: computed here, each within
+        # the integrator's accuracy (tests/accuracy.py)
         grown = base["clearance_by_nozzle_um"][j] - 50.0
         assert now["clearance_by_nozzle_um"][j] - 50.0 == pytest.approx(
-            grown * k_duty[j] / k_type[j], rel=1e-9
+            grown * k_duty[j] / k_type[j], rel=2 * accuracy.DEPTH_REL
         )
     assert now["clearance_um"] == pytest.approx(
         sum(now["clearance_by_nozzle_um"]) / 2, rel=1e-12

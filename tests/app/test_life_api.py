@@ -11,7 +11,6 @@ import pytest
 from engine import life as engine_life
 from engine import parameters
 from engine import uncertainty as engine_uncertainty
-from engine.threshold import cached_failure_threshold
 from engine.units import MICROMETRE
 from tests.app.factories import assert_envelope, create_valve, sample
 
@@ -97,10 +96,14 @@ def test_worsening_history_equals_engine(client):
         install_cycles=100,
         initial_clearance=50 * MICROMETRE,
         as_of_cycles=6500,
-        threshold=cached_failure_threshold(PAPER).clearance,
+        # the service reads the type's threshold and draws its threshold
+        # distribution from the shipped tables (tests/app/test_preset_tables.py
+        # checks both against the engine's, within the searches' accuracy)
+        threshold=shipped_tables()[parameter_key(PAPER)]["threshold"][
+            "threshold_clearance_um"
+        ]
+        * MICROMETRE,
         depth_per_cycle=engine_life.valve_depth_per_cycle(PAPER),
-        # the service draws the type's threshold distribution (shipped for the
-        # presets; tests/app/test_preset_tables.py checks it against the engine)
         threshold_distribution=ThresholdDistribution.from_dict(
             shipped_tables()[parameter_key(PAPER)][DISTRIBUTION]
         ),

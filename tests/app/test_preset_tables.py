@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from engine import threshold_distribution as td
 from engine.measurements import TABLE_FORMAT, MeasurementTable, measurement_table
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
+from tests import accuracy
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -32,31 +34,63 @@ def _generator() -> Any:
     return module
 
 
-def _same(a: Any, b: Any, where: str = "") -> None:
+# Each regenerated field that passes through the integrator or a search is
+# compared within that method's accuracy (tests/accuracy.py says where each figure
+# comes from); every other field (parameters, nodes, names, counts) exactly. Keys:
+# the field's path with list positions left out.
+TOLERANCE: dict[str, tuple[float, float]] = {  # path: (relative, absolute)
+    "threshold.threshold_clearance_um": (0.0, accuracy.SEARCH_UM),
+    # each gap moves at most twice as far as the mean gap (k_j <= 2 x mean)
+    "threshold.threshold_clearance_by_nozzle_um": (0.0, 2 * accuracy.SEARCH_UM),
+    "threshold.criteria.overshoot.threshold_clearance_um": (0.0, accuracy.SEARCH_UM),
+    "threshold.criteria.regulation_time.threshold_clearance_um": (
+        0.0,
+        accuracy.SEARCH_UM,
+    ),
+    "threshold.criteria.steady_state_error.threshold_clearance_um": (
+        0.0,
+        accuracy.SEARCH_UM,
+    ),
+    "threshold.criteria.regulation_time.limit": (accuracy.REGULATION_TIME_REL, 0.0),
+    "threshold.brake_pressure_mpa": (accuracy.PULSE_PRESSURE_REL, 0.0),
+    "rate6.rate_kg_m2_s": (accuracy.DYNAMIC_RATE_REL, 0.0),
+    "rate_table.rates_kg_m2_s": (accuracy.RATE_TABLE_REL, 0.0),
+    "duty_table.depth_1_m": (accuracy.DEPTH_REL, 0.0),
+    "duty_table.depth_2_m": (accuracy.DEPTH_REL, 0.0),
+}
+
+
+def _same(a: Any, b: Any, where: str = "", field: str = "") -> None:
     if isinstance(a, dict):
         assert isinstance(b, dict), where
         assert sorted(a) == sorted(b), where
         for k in a:
-            _same(a[k], b[k], f"{where}.{k}")
+            sub = f"{field}.{k}" if field else str(k)
+            _same(a[k], b[k], f"{where}.{k}", sub)
     elif isinstance(a, list):
         assert isinstance(b, list), where
         assert len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _same(x, y, f"{where}[{i}]")
-    elif isinstance(a, float) and isinstance(b, float):
-        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-300), where
+            _same(x, y, f"{where}[{i}]", field)
+    elif isinstance(a, float) and isinstance(b, float) and field in TOLERANCE:
+        rel, abs_ = TOLERANCE[field]
+        assert math.isclose(a, b, rel_tol=rel, abs_tol=abs_), (
+            f"{where}: regenerated {a!r}, shipped {b!r} (rel {rel:g}, abs {abs_:g})"
+        )
     else:
-        assert a == b, where
+        assert a == b, f"{where}: regenerated {a!r}, shipped {b!r} (exact)"
 
 
 def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
     # Every table but the threshold distributions and the measurement tables is
-    # regenerated for every preset and compared; of each distribution (64 x 16
-    # draws, ~15 s a preset) the nominal and two calibration rows are recomputed
-    # and must be rows of the shipped table, with their governing criteria; of
-    # each measurement table (20 units, a minute a preset) the nominal valve and
-    # the first two units are recomputed and must equal the shipped ones. The
-    # whole file, regenerated: ``scripts/generate_preset_tables.py --check``.
+    # regenerated for every preset and compared field by field (TOLERANCE); of
+    # each distribution (64 x 16 draws, ~15 s a preset) the nominal and two
+    # calibration rows are recomputed and must be rows of the shipped table
+    # within the fast search's accuracy, with their governing criteria; of each
+    # measurement table (20 units, a minute a preset) the nominal valve and the
+    # first two units are recomputed and must equal the shipped ones within the
+    # integrator's accuracy. The whole file, regenerated:
+    # ``scripts/generate_preset_tables.py --check``.
     gen = _generator()
     shipped = json.loads(gen.TARGET.read_text(encoding="utf-8"))
     assert shipped["model_version"] == valve_types.MODEL_VERSION, (
@@ -75,19 +109,21 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
         n_cal, n_unit = td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT
         assert dist.draws.shape == (n_cal, n_unit)
         th = derived["threshold"]["threshold_clearance_um"]
-        assert math.isclose(dist.nominal / MICROMETRE, th, rel_tol=1e-12)
+        assert math.isclose(dist.nominal / MICROMETRE, th, abs_tol=accuracy.SEARCH_UM)
         rows = td.draw_valves(vt, n_cal, n_unit, seed=td.DEFAULT_SEED)
         for i in (0, n_cal - 1):
             got = sorted(td.fast_threshold(v) for v in rows[i])
             values = np.array([g[0] for g in got])
+            fast = accuracy.FAST_SEARCH_UM * MICROMETRE
             found = [
                 r
                 for r in range(n_cal)
-                if np.allclose(dist.draws[r], values, rtol=1e-9, atol=0.0)
+                if np.allclose(dist.draws[r], values, rtol=0.0, atol=fast)
             ]
             assert found, f"{name}: calibration row {i} is not in the shipped table"
             names = dist.governing[found[0] * n_unit : (found[0] + 1) * n_unit]
-            assert list(names) == [g[1] for g in got], f"{name}: row {i}"
+            # two draws within the search's accuracy may swap places in the sort
+            assert Counter(names) == Counter(g[1] for g in got), f"{name}: row {i}"
         assert table.n_unit == measurements.TABLE_UNITS
         assert table.format == TABLE_FORMAT
         two = measurement_table(vt, n_unit=2)
@@ -100,11 +136,12 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
         ], name
         for new, old in zip(two.observables, table.observables, strict=True):
             where = f"{name}: {new.kind} at {new.current_ma} mA"
+            rtol = accuracy.MEASUREMENT_REL[new.kind]
             np.testing.assert_allclose(
-                new.nominal, old.nominal, rtol=1e-9, err_msg=where
+                new.nominal, old.nominal, rtol=rtol, err_msg=where
             )
             np.testing.assert_allclose(
-                new.units, old.units[:2], rtol=1e-9, err_msg=where
+                new.units, old.units[:2], rtol=rtol, err_msg=where
             )
 
 

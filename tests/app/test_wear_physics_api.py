@@ -8,6 +8,7 @@ import pytest
 from engine import duty, frequency, parameters
 from engine.threshold import cached_failure_threshold
 from engine.units import MICROMETRE
+from tests import accuracy
 from tests.app.factories import assert_envelope, create_valve, sample
 
 STEEL = parameters.get_preset("nfpsv-steel")
@@ -36,13 +37,19 @@ def test_per_nozzle_clearance_gives_both_gaps(client):
     g1, g2 = cl["clearance_by_nozzle_um"]
     assert 0.5 * (g1 + g2) == pytest.approx(cl["clearance_um"], rel=1e-12)
     k1, k2 = duty.nozzle_depth_per_cycle(STEEL)
-    # each gap's growth is in the ratio of its face's depth per cycle
-    assert (g1 - 50.0) / (g2 - 50.0) == pytest.approx(k1 / k2, rel=1e-9)
+    # each gap's growth is in the ratio of its face's depth per cycle: the
+    # service's from the shipped duty table, k1/k2 computed here, each within
+    # the integrator's accuracy (tests/accuracy.py)
+    assert (g1 - 50.0) / (g2 - 50.0) == pytest.approx(
+        k1 / k2, rel=2 * accuracy.DEPTH_REL
+    )
     assert g1 > cl["clearance_um"] > g2 > 50.0
     rl = client.get("/valves/BV-S1/remaining-life").json()
     assert rl["clearance_by_nozzle_um"] == pytest.approx([g1, g2], rel=1e-12)
-    th = cached_failure_threshold(STEEL)
-    assert rl["threshold_clearance_um"] == pytest.approx(th.clearance / MICROMETRE)
+    th = cached_failure_threshold(STEEL)  # the shipped one searched again
+    assert rl["threshold_clearance_um"] == pytest.approx(
+        th.clearance / MICROMETRE, abs=accuracy.SEARCH_UM
+    )
     paper = client.get("/valves/BV-P1/clearance").json()
     assert paper["clearance_by_nozzle_um"] is None
     assert (

@@ -72,6 +72,11 @@ def test_simulation_with_silting_friction_runs() -> None:
     res = d.simulate(valve, cm.CurrentCommand.square_wave(), 0.4)
     free = d.simulate(PAPER_VALVE, cm.CurrentCommand.square_wave(), 0.4)
     assert np.all(np.isfinite(res.states))
-    # friction slows the spool: the brake pressure at the end of the pulse is lower
-    k = int(np.searchsorted(res.t, 0.2)) - 1
-    assert res.brake_pressure[k] < free.brake_pressure[k]
+    # friction slows the spool: 20 ms into the rise the brake pressure is 65 kPa
+    # lower, against the integrator's global error there of 0.3 kPa (rtol = atol
+    # = 1e-4 against a run at 1e-6); by the end of the pulse both have settled
+    # to the same pressure, within that error (30 Pa measured, 1 kPa allowed)
+    rise = int(np.searchsorted(res.t, 0.02)) - 1
+    assert free.brake_pressure[rise] - res.brake_pressure[rise] > 30e3
+    end = int(np.searchsorted(res.t, 0.2)) - 1
+    assert res.brake_pressure[end] == pytest.approx(free.brake_pressure[end], abs=1e3)

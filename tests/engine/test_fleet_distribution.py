@@ -21,6 +21,7 @@ from engine.life import valve_depth_per_cycle
 from engine.parameters import get_preset
 from engine.uncertainty import Uncertainty, remaining_life_distribution
 from engine.units import MICROMETRE
+from tests import accuracy
 
 VT = get_preset("nfpsv-paper")
 TH = failure_threshold_clearance(VT)
@@ -185,4 +186,5 @@ def test_failure_count_of_a_failed_valve_is_where_the_threshold_was_crossed():
     assert ok.failure_flight_cycles[0] == pytest.approx(
         100.0 + ok.remaining_flight_cycles_exact[0]
     )
-    assert TH / MICROMETRE == pytest.approx(61.016, abs=0.01)
+    # the shipped tables' 61.0156 um, to the point search's bracket
+    assert TH / MICROMETRE == pytest.approx(61.015625, abs=accuracy.SEARCH_UM)

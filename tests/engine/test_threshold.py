@@ -5,11 +5,13 @@ import pytest
 from engine.exceptions import InputRangeError
 from engine.parameters import PAPER_VALVE, with_overrides
 from engine.threshold import check_healthy_when_new
+from tests import accuracy
 
 
 def test_paper_valve_is_healthy_when_new():
     res = check_healthy_when_new(PAPER_VALVE)
-    assert res.clearance == pytest.approx(61.02e-6, abs=0.03e-6)
+    # 61.0156 um (the shipped tables'), to the point search's bracket
+    assert res.clearance == pytest.approx(61.015625e-6, abs=accuracy.SEARCH_UM * 1e-6)
 
 
 def test_weak_torque_motor_fails_when_new_and_is_refused():

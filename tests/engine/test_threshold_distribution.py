@@ -11,6 +11,7 @@ from engine.exceptions import InputRangeError
 from engine.metrics import pulse_metrics
 from engine.parameters import PAPER_VALVE, with_overrides
 from engine.threshold import CRITERIA, failure_threshold
+from tests import accuracy
 
 UM = 1e-6
 
@@ -56,7 +57,8 @@ def small():
 
 
 def test_small_distribution_shape_and_order(small):
-    assert small.nominal == pytest.approx(61.02 * UM, abs=0.01 * UM)
+    # the shipped tables' 61.0156 um, to the point search's bracket
+    assert small.nominal == pytest.approx(61.015625 * UM, abs=accuracy.SEARCH_UM * UM)
     assert small.draws.shape == (2, 4)
     assert np.all(np.diff(small.draws, axis=1) >= 0.0)  # rows sorted
     med = np.median(small.draws, axis=1)
