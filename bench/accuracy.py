@@ -57,7 +57,7 @@ def _tighten(factor: float) -> None:
 
 
 def _compute(name: str, factor: float) -> dict[str, Any]:
-    import importlib.util
+    import runpy
 
     import numpy as np
 
@@ -65,18 +65,14 @@ def _compute(name: str, factor: float) -> dict[str, Any]:
     from engine import threshold_distribution as td
     from engine.measurements import measurement_table
 
-    spec = importlib.util.spec_from_file_location(
-        "generate_preset_tables", ROOT / "scripts" / "generate_preset_tables.py"
-    )
-    assert spec is not None
-    assert spec.loader is not None
-    gen = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gen)
+    gen = runpy.run_path(str(ROOT / "scripts" / "generate_preset_tables.py"))
     if factor != 1.0:
         _tighten(factor)
     vt = parameters.get_preset(name)
-    out: dict[str, Any] = gen.build_preset(vt, distribution=False)
-    rows = td.draw_valves(vt, td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT, seed=0)
+    out: dict[str, Any] = gen["build_preset"](vt, distribution=False)
+    rows = td.draw_valves(
+        vt, td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT, seed=td.DEFAULT_SEED
+    )
     out["fast_threshold_row_m"] = [td.fast_threshold(v)[0] for v in rows[0]]
     two = measurement_table(vt, n_unit=2)
     out["measurement_observables"] = {

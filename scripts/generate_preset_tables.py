@@ -6,11 +6,13 @@ its criteria, the threshold distribution (calibration x unit draws), the level-6
 dynamic erosion rate and the erosion-rate table over clearance. Each entry is
 keyed by the parameter set and model version (``parameter_key``), so a changed
 preset or model is recomputed rather than read stale. ``tests/app/
-test_preset_tables.py`` checks that regenerating gives the same file (every
-table but the threshold distributions, and two calibration rows of each
-distribution: seconds); ``--check`` regenerates the whole file and compares (a
-minute). Run this after changing a preset, the engine's physics or the model
-version.
+test_preset_tables.py`` checks that regenerating gives the same tables, field by
+field within each method's accuracy (``tests/accuracy.py``; every table but the
+threshold distributions, and two calibration rows of each distribution:
+seconds); ``--check`` regenerates the whole file and compares its text (a
+minute; byte for byte, so on another CPU than the one that wrote the file it
+differs in the last digits). Run this after changing a preset, the engine's
+physics or the model version.
 
 Run: ``.venv/bin/python scripts/generate_preset_tables.py [--check]``
 """
