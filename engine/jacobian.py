@@ -76,6 +76,7 @@ def _compile_jac(m: _Coefficients) -> JacFunction:
     jac[0, 1] = 1.0
     jac[1, 2] = -r * m.nozzle_area * inv_j
     jac[1, 3] = r * m.nozzle_area * inv_j
+    jac[1, 4] = -m.spool_feedback * inv_j
     jac[4, 5] = 1.0
     jac[5, 2] = av * im
     jac[5, 3] = -av * im

@@ -106,6 +106,7 @@ class _Coefficients(NamedTuple):
     torque_constant: float
     net_stiffness: float
     armature_damping: float
+    spool_feedback: float  # K_w, torque on the armature per spool travel [N m/m]
     flapper_length: float
     nozzle_area: float
     clearance: float  # gap of nozzle 1 [m]
@@ -264,6 +265,7 @@ def _coefficients(
         torque_constant=tm.torque_constant,
         net_stiffness=net,
         armature_damping=tm.armature_damping,
+        spool_feedback=tm.spool_feedback_stiffness,
         flapper_length=pi_.flapper_length,
         nozzle_area=pi_.nozzle_area,
         clearance=gap_1,
@@ -333,6 +335,7 @@ def _compile_rhs(m: _Coefficients) -> RhsFunction:
     kn = m.net_stiffness * inv_j
     ba = m.armature_damping * inv_j
     rap = m.flapper_length * m.nozzle_area * inv_j
+    kw = m.spool_feedback * inv_j
     r = m.flapper_length
     rj = r * inv_j  # contact force on the tip -> angular acceleration
     x0 = m.clearance
@@ -366,7 +369,7 @@ def _compile_rhs(m: _Coefficients) -> RhsFunction:
         th, om, p1, p2, xv, vv, pb = y.tolist()
         xd = r * th
         pp = p1 - p2
-        dom = kt * (i0 + slope * (t - t0)) - kn * th - ba * om - rap * pp
+        dom = kt * (i0 + slope * (t - t0)) - kn * th - ba * om - rap * pp - kw * xv
         # flapper-nozzle contact: penalty on the tip, continuous at first touch
         pen = xd - x0
         if pen > 0.0:
@@ -531,18 +534,89 @@ def _blocked_null(m: _Coefficients, gap: float) -> float:
     return p0
 
 
+def _spool_rest(net: float, m: _Coefficients) -> float:
+    """Spool position where ``net`` (drive minus preload) meets spring and stops."""
+    xv = net / m.spring
+    if xv < -m.stop_neg:
+        xv = (net - m.stop_k * m.stop_neg) / (m.spring + m.stop_k)
+    elif xv > m.stop_pos:
+        xv = (net + m.stop_k * m.stop_pos) / (m.spring + m.stop_k)
+    return xv
+
+
+def _blocked_difference(theta: float, m: _Coefficients) -> float:
+    """Blocked-load :math:`P_1 - P_2` at flapper angle ``theta`` (eq 20, unsmoothed)."""
+    if m.linear:
+        return m.kqp / m.kcp * m.flapper_length * theta
+    xd = m.flapper_length * theta
+    cj2 = m.fixed * m.fixed
+    c1 = (m.perimeter * max(m.clearance - xd, 0.0)) ** 2
+    c2 = (m.perimeter * max(m.clearance_2 + xd, 0.0)) ** 2
+    return (m.supply - m.ret) * (cj2 / (cj2 + c1) - cj2 / (cj2 + c2))
+
+
+def _wired_rest_angle(m: _Coefficients) -> tuple[float, float]:
+    r"""Flapper angle and spool position at rest with a spool feedback spring.
+
+    Nested bisection: for a spool position :math:`x_v` the armature balance
+    :math:`K_{net}\theta + r A_p P_p(\theta) = -K_w x_v` (zero current) fixes
+    :math:`\theta`; the spool balance :math:`A_v P_p - F_0 - k x_v + F_{stop} = 0`
+    then fixes :math:`x_v` (both monotone).
+    """
+    r = m.flapper_length
+    lim = 4.0 * max(m.clearance, m.clearance_2) / r
+
+    def angle(xv: float) -> float:
+        lo, hi = -lim, lim
+        for _ in range(60):
+            th = 0.5 * (lo + hi)
+            tq = -m.spool_feedback * xv - m.net_stiffness * th
+            tq -= r * m.nozzle_area * _blocked_difference(th, m)
+            xd = r * th
+            tq -= r * m.contact_k * (max(xd - m.clearance, 0.0))
+            tq += r * m.contact_k * (max(-xd - m.clearance_2, 0.0))
+            if tq > 0.0:
+                lo = th
+            else:
+                hi = th
+        return 0.5 * (lo + hi)
+
+    lo, hi = -m.stop_neg - 1e-5, m.stop_pos + 1e-5
+    for _ in range(60):
+        xv = 0.5 * (lo + hi)
+        net = m.control_area * _blocked_difference(angle(xv), m) - m.preload
+        if _spool_rest(net, m) > xv:
+            lo = xv
+        else:
+            hi = xv
+    xv = 0.5 * (lo + hi)
+    return angle(xv), xv
+
+
+@functools.lru_cache(maxsize=128)
+def _initial_cached(m: _Coefficients) -> tuple[float, ...]:
+    th, xv = _wired_rest_angle(m)
+    xd = m.flapper_length * th
+    if m.linear:
+        pp = _blocked_difference(th, m)
+        p0, p02 = m.null_pressure + 0.5 * pp, m.null_pressure - 0.5 * pp
+    else:
+        p0 = _blocked_null(m, max(m.clearance - xd, 0.0))
+        p02 = _blocked_null(m, max(m.clearance_2 + xd, 0.0))
+        # the spool balance on the smoothed pressures (a shift of picometres)
+        xv = _spool_rest(m.control_area * (p0 - p02) - m.preload, m)
+    return (th, 0.0, p0, p02, xv, 0.0, m.ret)
+
+
 def _initial(m: _Coefficients) -> list[float]:
+    if m.spool_feedback:
+        return list(_initial_cached(m))
     if m.linear:
         p0 = p02 = m.null_pressure
     else:
         p0 = _blocked_null(m, m.clearance)
         p02 = p0 if m.clearance_2 == m.clearance else _blocked_null(m, m.clearance_2)
-    xv = -m.preload / m.spring
-    if xv < -m.stop_neg:
-        xv = -(m.preload + m.stop_k * m.stop_neg) / (m.spring + m.stop_k)
-    elif xv > m.stop_pos:
-        xv = (-m.preload + m.stop_k * m.stop_pos) / (m.spring + m.stop_k)
-    return [0.0, 0.0, p0, p02, xv, 0.0, m.ret]
+    return [0.0, 0.0, p0, p02, _spool_rest(-m.preload, m), 0.0, m.ret]
 
 
 def initial_state(

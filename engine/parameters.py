@@ -83,6 +83,14 @@ class TorqueMotor:
         Sign :math:`s_f` of the flow-force stiffness term of eq 3,
         :math:`T_L = r A_p P_p - s_f K_f \\theta`: +1 reads eq 3 literally
         (de-centring), -1 is the centring reading. The paper is ambiguous. [1]
+    spool_feedback_stiffness : float
+        Torque on the armature per metre of spool travel, :math:`K_w`, of a
+        feedback spring between flapper and spool: :math:`T_w = -K_w x_v`.
+        Not in the paper (eqs 1-10 have no spool-position feedback; 0 keeps
+        them). It closes the inner spool-position loop of two-stage servo
+        valves, without which the spool integrates the pilot flow and the
+        brake-pressure loop rings (docs/model.md, "Mid-range steps").
+        [N m m⁻¹]
     """
 
     # Calibrated values below: output of `valve-life calibrate` (engine.calibration,
@@ -96,6 +104,7 @@ class TorqueMotor:
     armature_damping: float = 2.60000e-3
     spring_tube_stiffness: float = 20.85
     flow_force_sign: float = 1.0
+    spool_feedback_stiffness: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -529,17 +538,18 @@ STEEL_VALVE = dataclasses.replace(
     # 61 um), armature_damping (assumed; the fit would drive it to any cap, see
     # docs/model.md section 5).
     torque_motor=TorqueMotor(
-        torque_constant=0.418424,
+        torque_constant=0.418307,
         magnetic_stiffness=11.4,
         armature_damping=1.9e-3,
         flow_force_sign=-1.0,
+        spool_feedback_stiffness=35.0,
     ),
     spool=dataclasses.replace(
         PAPER_VALVE.spool,
-        spring_preload=2.69139,
-        overlap=33.8249 * MICROMETRE,
-        stroke_positive=114.070 * MICROMETRE,
-        stroke_negative=112.278 * MICROMETRE,
+        spring_preload=2.76012,
+        overlap=5.30111 * MICROMETRE,
+        stroke_positive=85.6384 * MICROMETRE,
+        stroke_negative=83.8477 * MICROMETRE,
     ),
     wear=Wear(
         eroded_density=7850.0,
@@ -831,6 +841,9 @@ PARAMETER_RANGES: Mapping[str, ParameterRange] = MappingProxyType(
             1.0,
             "the sign of eq 3's flow-force stiffness term (+1 literal, -1 centring)",
             choices=(-1.0, 1.0),
+        ),
+        "torque_motor.spool_feedback_stiffness": _r(
+            0.0, 1000.0, "a feedback spring of 0-1000 N m per m of spool travel"
         ),
         "pilot.flapper_length": _r(1e-3, 0.1, "flapper of a servo valve, mm to cm"),
         "pilot.nozzle_area": _r(

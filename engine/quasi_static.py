@@ -152,7 +152,8 @@ class StaticCharacteristic:
     spool_rising, spool_falling : ndarray
         Spool position on each branch. [m]
     flapper_offset : ndarray
-        Settled flapper offset (the same on both branches). [m]
+        Settled flapper offset on the rising branch (the same on both branches
+        without a spool feedback spring). [m]
     clearance : float
         Zero-position clearance (the mean of the two gaps). [m]
     model : str
@@ -170,6 +171,76 @@ class StaticCharacteristic:
     clearance: float
     model: str
     clearance_by_nozzle: tuple[float, float] = (math.nan, math.nan)
+    flapper_offset_falling: FloatArray | None = None
+    """Settled flapper offset on the falling branch; ``None``: ``flapper_offset``."""
+
+
+def _wired_sweep(
+    cur: FloatArray, m: _Coefficients, pb0: float, falling: bool
+) -> tuple[FloatArray, ...]:
+    r"""Quasi-static sweep with a spool feedback spring (torque :math:`-K_w x_v`).
+
+    The armature balance at current :math:`i` and spool position :math:`x_v` is
+    the one without the spring at the effective current :math:`i - K_w x_v/K_t`.
+    The supply edge closes (:math:`x_v = x_0`) at
+    :math:`P_b^{\uparrow}(i) = P_r + (D(i - K_w x_0/K_t) - k x_0)/A_f` and the
+    return edge (:math:`x_v = -x_0`) at
+    :math:`P_b^{\downarrow}(i) = P_r + (D(i + K_w x_0/K_t) + k x_0)/A_f`, with the
+    spool drive :math:`D = A_v P_p - F_0`; between them the cavity holds its
+    pressure. Spool position and flapper angle then solve the spool balance by
+    bisection on a fine table of :math:`D`.
+    """
+    w = m.spool_feedback / m.torque_constant
+    x0, k, af = m.overlap, m.spring, m.feedback_area
+
+    def drive(i_eff: FloatArray) -> FloatArray:
+        th = _equilibrium_angle(i_eff, m)
+        return np.asarray(
+            m.control_area * _pilot_pressure_difference(th, m) - m.preload, dtype=float
+        )
+
+    up_edge = m.ret + (drive(cur - w * x0) - k * x0) / af
+    down_edge = m.ret + (drive(cur + w * x0) + k * x0) / af
+    span = w * (max(m.stop_pos, m.stop_neg) + 1e-5)
+    table_i = np.linspace(float(cur[0]) - span, float(cur[-1]) + span, 4001)
+    table_d = drive(table_i)
+
+    def branch(order: FloatArray, start: float) -> tuple[FloatArray, FloatArray]:
+        pbs = np.empty(order.size)
+        pb = start
+        for n in order.astype(int).tolist():
+            if pb < up_edge[n]:
+                pb = min(float(up_edge[n]), m.supply)
+            elif pb > down_edge[n]:
+                pb = max(float(down_edge[n]), m.ret)
+            pbs[n] = pb
+        lo = np.full(cur.shape, -m.stop_neg - 1e-5)
+        hi = np.full(cur.shape, m.stop_pos + 1e-5)
+        for _ in range(50):
+            xv = 0.5 * (lo + hi)
+            net = np.interp(cur - w * xv, table_i, table_d) - af * (pbs - m.ret)
+            bal = net / m.spring
+            bal = np.where(
+                bal > m.stop_pos, (net + m.stop_k * m.stop_pos) / (k + m.stop_k), bal
+            )
+            bal = np.where(
+                bal < -m.stop_neg, (net - m.stop_k * m.stop_neg) / (k + m.stop_k), bal
+            )
+            ahead = bal > xv
+            lo = np.where(ahead, xv, lo)
+            hi = np.where(ahead, hi, xv)
+        return pbs, 0.5 * (lo + hi)
+
+    idx = np.arange(cur.size, dtype=float)
+    up, xv_up = branch(idx, pb0)
+    if falling:
+        down, xv_down = branch(idx[::-1].copy(), float(up[-1]))
+    else:
+        down = np.full_like(up, math.nan)
+        xv_down = np.full_like(up, math.nan)
+    th_up = _equilibrium_angle(cur - w * xv_up, m)
+    th_down = _equilibrium_angle(cur - w * np.nan_to_num(xv_down), m)
+    return up, down, xv_up, xv_down, th_up, th_down
 
 
 def _check_currents(currents: npt.ArrayLike) -> FloatArray:
@@ -239,6 +310,22 @@ def static_characteristic(
     x = check_gaps(valve, clearance)
     m = _coefficients(valve, x, _check_model(model))
     cur = _check_currents(currents)
+    if m.spool_feedback:
+        up, down, xv_up, xv_down, th_up, th_down = _wired_sweep(
+            cur, m, _initial(m)[6], falling
+        )
+        return StaticCharacteristic(
+            currents=cur,
+            rising=up,
+            falling=down,
+            spool_rising=xv_up,
+            spool_falling=xv_down,
+            flapper_offset=th_up * m.flapper_length,
+            clearance=0.5 * (x[0] + x[1]),
+            model=model,
+            clearance_by_nozzle=x,
+            flapper_offset_falling=th_down * m.flapper_length if falling else None,
+        )
     theta = _equilibrium_angle(cur, m)
     pp = _pilot_pressure_difference(theta, m)
     drive = m.control_area * pp - m.preload
@@ -355,7 +442,8 @@ def settled_state(
         k = int(np.searchsorted(grid, c))
         pb = float(sc.falling[k])
         xv = float(sc.spool_falling[k])
-        xd = float(sc.flapper_offset[k])
+        offsets = sc.flapper_offset_falling
+        xd = float((sc.flapper_offset if offsets is None else offsets)[k])
     m = _coefficients(valve, sc.clearance_by_nozzle, model)
     theta = np.array([xd / m.flapper_length])
     p1, p2 = _nozzle_pressures(theta, m)
