@@ -32,6 +32,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -40,18 +41,19 @@ import numpy as np
 import numpy.typing as npt
 
 from engine.commands import CurrentCommand, _finite
-from engine.exceptions import InputRangeError
+from engine.exceptions import InputRangeError, IntegrationError
 from engine.integrators import _hermite, _integrate, _integrate_odepack
 from engine.model import (
     ModelName,
     _check_model,
+    _check_state,
     _coefficients,
     _initial,
     check_gaps,
 )
 from engine.parameters import ValveType
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["SimulationResult", "held_state", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -127,6 +129,7 @@ def simulate(
     atol: float = 1e-4,
     method: Literal["bdf", "rosenbrock"] = "bdf",
     max_steps: int = 100_000,
+    initial_state: npt.ArrayLike | None = None,
 ) -> SimulationResult:
     """Simulate the valve's response to a coil-current command (eqs 1-10).
 
@@ -164,6 +167,10 @@ def simulate(
     max_steps : int, optional
         Step budget per piece of the command; exceeding it raises
         :class:`IntegrationError`.
+    initial_state : array_like, shape (7,), optional
+        State at t = 0, ordered as :data:`engine.model.STATE_NAMES`; default the
+        rest state (:func:`engine.model.initial_state`). :func:`held_state` gives
+        the state settled at a held current. [SI]
 
     Returns
     -------
@@ -219,13 +226,14 @@ def simulate(
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise InputRangeError("max_steps", max_steps, "an integer >= 1")
     m = _coefficients(valve, gaps, model)
+    y0 = _initial(m) if initial_state is None else _check_state(initial_state)
     t_out = np.linspace(0.0, dur, n)
     if method == "bdf":
         ys, steps, nfe, nje = _integrate_odepack(
-            m, command, _initial(m), t_out, rt, at, max_steps
+            m, command, y0, t_out, rt, at, max_steps
         )
     else:
-        traj = _integrate(m, command, _initial(m), dur, rt, at, max_steps)
+        traj = _integrate(m, command, y0, dur, rt, at, max_steps)
         ys = _hermite(traj, t_out)
         steps = traj.steps
         nfe = 1 + 3 * (traj.steps + traj.rejected)
@@ -248,3 +256,93 @@ def simulate(
         jacobian_evaluations=nje,
         clearance_by_nozzle=gaps,
     )
+
+
+HOLD_PIECE = 0.5
+"""Length of each piece of a hold in :func:`held_state`. [s]"""
+
+HOLD_LIMIT = 5.0
+"""Longest hold :func:`held_state` simulates before it gives up. [s]"""
+
+
+@functools.lru_cache(maxsize=256)
+def _held(
+    valve: ValveType, gaps: tuple[float, float], current: float, model: ModelName
+) -> tuple[float, ...]:
+    y = np.array(_initial(_coefficients(valve, gaps, model)))
+    hold = CurrentCommand((0.0, 0.0), (current, current))
+    scale = np.array([1e-3, 1.0, 1e6, 1e6, 1e-4, 1e-2, 1e6])
+    elapsed = 0.0
+    while elapsed < HOLD_LIMIT:
+        r = simulate(
+            valve,
+            hold,
+            HOLD_PIECE,
+            clearance=gaps,
+            model=model,
+            points=11,
+            initial_state=y,
+        )
+        elapsed += HOLD_PIECE
+        moved = np.abs(r.states[-1] - r.states[-6]) / scale
+        y = r.states[-1]
+        # settled: the last quarter second moved the brake pressure by < 1 kPa
+        # and the other states by < 1e-3 of their scales
+        if abs(r.brake_pressure[-1] - r.brake_pressure[-6]) < 1e3 and np.all(
+            moved[:6] < 1e-3
+        ):
+            return tuple(float(v) for v in y)
+    raise IntegrationError(
+        f"the valve did not settle within {HOLD_LIMIT:g} s at {current:g} A"
+    )
+
+
+def held_state(
+    valve: ValveType,
+    current: float,
+    *,
+    clearance: float | tuple[float, float] | None = None,
+    model: ModelName = "nonlinear",
+) -> FloatArray:
+    """The state reached by holding ``current`` from rest until it settles.
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters.
+    current : float
+        Held coil current, ``|current| <= 10 x rated``. [A]
+    clearance : float, pair of float, or None, optional
+        Clearance or the two nozzle gaps; default the initial one. [m]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        The settled state (the start of a step from a held current), ordered as
+        :data:`engine.model.STATE_NAMES`. [SI]
+
+    Raises
+    ------
+    InputRangeError
+        On a bad current, clearance or model name.
+    IntegrationError
+        If the valve has not settled after :data:`HOLD_LIMIT` s (the last
+        quarter second moving the brake pressure by 1 kPa or more).
+
+    Notes
+    -----
+    The step from rest is simulated in pieces of :data:`HOLD_PIECE` s until a
+    quarter second changes the brake pressure by less than 1 kPa (the cavity
+    held between the metering edges, eq 10). A slow sweep would end on a
+    quasi-static branch instead (:func:`engine.quasi_static.settled_state`);
+    this is the state a held step leaves.
+    """
+    rated = valve.supply.rated_current
+    c = _finite("current", current, f"|current| <= {10 * rated:g} A")
+    if not abs(c) <= 10 * rated:
+        raise InputRangeError("current", current, f"|current| <= {10 * rated:g} A")
+    gaps = check_gaps(valve, clearance)
+    y = np.array(_held(valve, gaps, c, _check_model(model)))
+    return y

@@ -17,7 +17,7 @@ The equations, in SI (paper symbols):
 .. math::
 
    J_a \\dot\\omega &= K_t i - (K_a - K_m - s_f K_f)\\theta - B_a \\omega
-       - r A_p (P_1 - P_2) + T_c  \\qquad (1\\text{-}4),
+       - r A_p (P_1 - P_2) - K_w x_v + T_c  \\qquad (1\\text{-}4),
        \\quad K_f = 8 \\pi r^2 C_p^2 (P_h - P_r) x_{d0}\\\\
    \\dot P_1 &= \\frac{E_y}{V_p + A_v x_v}(Q_{j1} - Q_{n1} - A_v v_v), \\quad
    \\dot P_2 = \\frac{E_y}{V_p - A_v x_v}(Q_{j2} - Q_{n2} + A_v v_v)\\\\
@@ -25,7 +25,9 @@ The equations, in SI (paper symbols):
        - B_v v_v - F_f \\tanh(v_v / v_0) + F_{stop}  \\qquad (7)\\\\
    \\dot P_b &= \\frac{E_y}{V_t}(Q_s - Q_r)  \\qquad (9, 10)
 
-with :math:`Q_{n1} \\propto x_{d0} - x_d` (positive :math:`x_d = r\\theta` closes
+with :math:`K_w x_v` the torque of a spool feedback spring (not in the paper;
+:math:`K_w = 0` keeps eqs 1-4; ``TorqueMotor.spool_feedback_stiffness``),
+:math:`Q_{n1} \\propto x_{d0} - x_d` (positive :math:`x_d = r\\theta` closes
 nozzle 1), :math:`Q_s = C_v W \\max(x_v - x_0, 0)\\sqrt{2/\\rho}\\,
 \\mathrm{ssqrt}(P_h - P_b)` and :math:`Q_r = C_v W \\max(-x_v - x_0, 0)
 \\sqrt{2/\\rho}\\,\\mathrm{ssqrt}(P_b - P_r)`. Contact and stop forces are stiff
@@ -501,7 +503,7 @@ def rhs(
 
        \\dot\\theta &= \\omega, \\qquad
        J_a \\dot\\omega = K_t i - K_{net}\\theta - B_a\\omega - r A_p (P_1 - P_2)
-           + T_c \\qquad (1\\text{-}4)\\\\
+           - K_w x_v + T_c \\qquad (1\\text{-}4)\\\\
        \\dot P_{1,2} &= \\frac{E_y}{V_p \\pm A_v x_v}
            (Q_{j1,2} - Q_{n1,2} \\mp A_v v_v)\\\\
        \\dot x_v &= v_v, \\qquad

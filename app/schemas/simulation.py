@@ -27,6 +27,15 @@ class StepResponseRequest(BaseModel):
         default=50.0, description="Zero-position nozzle-flapper clearance. [µm]"
     )
     current_ma: CurrentMa = Field(default=60.0, description="Pulse amplitude. [mA]")
+    initial_current_ma: CurrentMa = Field(
+        default=0.0,
+        description=(
+            "Current held before the pulse (the valve settled at it from rest "
+            "first) and after it; a current_ma below it is a down step, whose "
+            "metrics are those of the mirrored response (its fall as rise_time_ms, "
+            "its undershoot as overshoot_pct). [mA]"
+        ),
+    )
     pulse_width_s: PulseWidth = Field(default=0.2, description="Pulse width. [s]")
     duration_s: Duration = Field(default=0.4, description="Simulated time. [s]")
     points: Points = Field(default=401, description="Output samples (uniform in time).")

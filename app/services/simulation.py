@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -28,6 +29,7 @@ MEMO_MAX_POINTS = 2001
 STEP_FIELDS = {
     "clearance": "clearance_um",
     "amplitude": "current_ma",
+    "current": "initial_current_ma",
     "width": "pulse_width_s",
     "duration": "duration_s",
     "points": "points",
@@ -79,6 +81,11 @@ def _integration_failed(exc: IntegrationError) -> UnprocessableInput:
     )
 
 
+def _mirrored(res: dynamics.SimulationResult) -> dynamics.SimulationResult:
+    """The response with the brake pressure negated (a down step as a rise)."""
+    return dataclasses.replace(res, brake_pressure=-res.brake_pressure)
+
+
 def step_response(
     state: ServiceState,
     vt: ValveType,
@@ -89,11 +96,15 @@ def step_response(
     duration_s: float,
     points: int,
     gaps_um: Sequence[float] | None = None,
+    initial_current_ma: float = 0.0,
 ) -> dict[str, Any]:
     """Simulate a square-wave pulse and its metrics (memoised per input).
 
     ``gaps_um``: the two nozzle gaps of a per-nozzle valve (their mean is
     ``clearance_um``), simulated instead of one clearance.
+    ``initial_current_ma``: the current held (the valve settled at it) before
+    the pulse and after it; a pulse below it is a down step, measured on the
+    mirrored response (its fall as the rise, its undershoot as the overshoot).
     """
     gaps = None if gaps_um is None else (float(gaps_um[0]), float(gaps_um[1]))
     key = (
@@ -105,6 +116,7 @@ def step_response(
         pulse_width_s,
         duration_s,
         points,
+        initial_current_ma,
     )
     hit = state.simulations.get(key)
     if hit is not None:
@@ -116,28 +128,51 @@ def step_response(
             # Sub-denormal widths divide by zero in the command's segments.
             msg = f"{value:g} s is shorter than the smallest step, {MIN_TIME_S:g} s"
             raise UnprocessableInput(f"{field}: {msg}", [field_error([field], msg)])
+    i0 = initial_current_ma * MILLIAMPERE
     with api_fields(STEP_FIELDS):
         command = commands.CurrentCommand.square_wave(
             current_ma * MILLIAMPERE, pulse_width_s
         )
         try:
+            start = None
+            if i0 != 0.0:
+                start = dynamics.held_state(vt, i0, clearance=where)
+                command = commands.CurrentCommand(
+                    command.times, (i0, command.currents[1], command.currents[2], i0)
+                )
             res = dynamics.simulate(
-                vt, command, duration_s, clearance=where, points=points
+                vt,
+                command,
+                duration_s,
+                clearance=where,
+                points=points,
+                initial_state=start,
             )
         except IntegrationError as exc:
             raise _integration_failed(exc) from None
     off = min(pulse_width_s, duration_s)
+    down = current_ma < initial_current_ma
     try:
         m = metrics.step_metrics(
-            res, desired_pressure=vt.supply.rated_pressure, on=0.0, off=off
+            _mirrored(res) if down else res,
+            desired_pressure=vt.supply.rated_pressure,
+            on=0.0,
+            off=off,
         )
         metric_values: dict[str, float | None] = {
             "rise_time_ms": _opt(m.rise_time, MILLISECOND),
             "fall_time_ms": _opt(m.fall_time, MILLISECOND),
             "overshoot_pct": _opt(m.overshoot, 1e-2),
-            "steady_state_error_pct": _opt(m.steady_state_error, 1e-2),
+            "steady_state_error_pct": _opt(
+                (vt.supply.rated_pressure + m.final_pressure) / vt.supply.rated_pressure
+                if down
+                else m.steady_state_error,
+                1e-2,
+            ),
             "regulation_time_ms": _opt(m.regulation_time, MILLISECOND),
-            "final_pressure_mpa": _opt(m.final_pressure, MEGAPASCAL),
+            "final_pressure_mpa": _opt(
+                -m.final_pressure if down else m.final_pressure, MEGAPASCAL
+            ),
             "flapper_peak_um": _opt(m.flapper_peak, MICROMETRE),
             "flapper_steady_um": _opt(m.flapper_steady, MICROMETRE),
         }

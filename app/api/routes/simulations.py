@@ -26,7 +26,8 @@ router = APIRouter(prefix="/simulations", tags=["simulations"])
     responses=error_responses(404, 413, 422),
 )
 def step_response(body: StepResponseRequest, state: StateDep) -> Any:
-    """Brake pressure, flapper offset and spool displacement, with the metrics."""
+    """Brake pressure, flapper offset and spool displacement, with the metrics,
+    for a pulse from rest or from a held ``initial_current_ma`` (up or down)."""
     with state.db.read() as session:
         vt = state.types.resolve(session, body.valve_type)
     return simulation.step_response(
@@ -37,6 +38,7 @@ def step_response(body: StepResponseRequest, state: StateDep) -> Any:
         pulse_width_s=body.pulse_width_s,
         duration_s=body.duration_s,
         points=body.points,
+        initial_current_ma=body.initial_current_ma,
     )
 
 
