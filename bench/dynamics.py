@@ -23,7 +23,8 @@ other processes on this shared 2-core machine falls on all alike; the figures ar
 medians over the rounds and the median of the per-round ratios. Every arm's
 accuracy is printed as max |dP_b| against a tight reference (valve-life at
 rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to about 1 Pa, printed).
-Last, the cold eq 24 threshold search (caches cleared).
+Then the cold eq 24 threshold search (caches cleared), and last the step table
+of both presets with the speed figures (``bench/step_table.py``).
 
 Run:  .venv/bin/python bench/dynamics.py [repeats]
 """
@@ -39,6 +40,7 @@ import warnings
 from collections.abc import Callable
 
 import numpy as np
+import step_table  # bench/step_table.py, beside this script
 from scipy.integrate import odeint, solve_ivp
 
 from engine import commands as cm
@@ -232,6 +234,7 @@ def main() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout.split()
     print(f"fresh process: imports {imp} s + threshold search {search} s -> {um} um")
+    step_table.main()
 
 
 if __name__ == "__main__":

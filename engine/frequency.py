@@ -55,6 +55,7 @@ __all__ = [
     "DEFAULT_AMPLITUDE",
     "DEFAULT_BIAS",
     "DEFAULT_FREQUENCIES",
+    "TABULATED_AMPLITUDES",
     "FrequencyResponse",
     "FrequencyTable",
     "PilotResponse",
@@ -70,6 +71,14 @@ DEFAULT_BIAS = 30.0 * MILLIAMPERE
 
 DEFAULT_AMPLITUDE = 6.0 * MILLIAMPERE
 """Amplitude of the sine test (about ±2 MPa of brake pressure). [A]"""
+
+TABULATED_AMPLITUDES = tuple(a * MILLIAMPERE for a in (1.5, 3.0, 6.0, 12.0))
+"""Sine amplitudes about the bias a type's frequency table is computed for. [A]
+
+The brake-pressure response is a harmonic (describing-function) figure: the
+linearised current -> brake pressure response is zero (blind cavity), so the
+gain, bandwidth and -90° frequency depend on the amplitude and are stated with
+it."""
 
 DEFAULT_FREQUENCIES = (
     1.0,
@@ -571,14 +580,44 @@ FREQUENCY_TABLE_STEP = 2.0 * MICROMETRE
 """Node spacing of the frequency table. [m]"""
 
 
+def check_amplitude(amplitude: float) -> float:
+    """Return ``amplitude`` if it is one of :data:`TABULATED_AMPLITUDES`.
+
+    Parameters
+    ----------
+    amplitude : float
+        Sine amplitude about the bias. [A]
+
+    Returns
+    -------
+    float
+        The tabulated amplitude (exactly as in the tuple). [A]
+
+    Raises
+    ------
+    InputRangeError
+        If it is not one of them (within 1e-9 relative).
+    """
+    for a in TABULATED_AMPLITUDES:
+        if math.isfinite(amplitude) and abs(float(amplitude) - a) <= 1e-9 * a:
+            return a
+    allowed = ", ".join(f"{a / MILLIAMPERE:g}" for a in TABULATED_AMPLITUDES)
+    raise InputRangeError("amplitude", amplitude, f"one of {allowed} mA (in A)")
+
+
 @functools.lru_cache(maxsize=32)
-def frequency_table(valve: ValveType) -> FrequencyTable:
+def frequency_table(
+    valve: ValveType, amplitude: float = DEFAULT_AMPLITUDE
+) -> FrequencyTable:
     """Tabulate the brake-pressure frequency response over clearance, once a type.
 
     Parameters
     ----------
     valve : ValveType
         Valve type.
+    amplitude : float, optional
+        Sine amplitude about the 30 mA bias, one of :data:`TABULATED_AMPLITUDES`
+        (default 6 mA). [A]
 
     Returns
     -------
@@ -586,15 +625,19 @@ def frequency_table(valve: ValveType) -> FrequencyTable:
         Nodes every 2 µm from 6 µm below to 30 µm above the initial clearance
         (mean gap; above the initial clearance a per-nozzle type's nodes lie on
         its wear path, :func:`engine.duty.nozzle_gaps`, below it both gaps are
-        equal, a new valve set tighter), at the default test (30 ± 6 mA over
-        :data:`DEFAULT_FREQUENCIES`); gains relative to the new valve's gain at
-        the lowest frequency.
+        equal, a new valve set tighter), at 30 mA ± ``amplitude`` over
+        :data:`DEFAULT_FREQUENCIES`; gains relative to the new valve's gain at
+        the lowest frequency, bandwidth and -90° frequency relative to each
+        node's own.
 
     Raises
     ------
+    InputRangeError
+        If the amplitude is not tabulated.
     IntegrationError
         If a simulation fails.
     """
+    amp = check_amplitude(amplitude)
     x0 = valve.pilot.initial_clearance
     below = round(FREQUENCY_TABLE_BELOW / FREQUENCY_TABLE_STEP)
     above = round(FREQUENCY_TABLE_SPAN / FREQUENCY_TABLE_STEP)
@@ -612,7 +655,7 @@ def frequency_table(valve: ValveType) -> FrequencyTable:
     keep = [k for k, p in enumerate(pairs) if max(p) <= top]
     means = [means[k] for k in keep]
     pairs = [pairs[k] for k in keep]
-    responses = [frequency_response(valve, p) for p in pairs]
+    responses = [frequency_response(valve, p, amplitude=amp) for p in pairs]
     ref = responses[below].gain[0]
     return FrequencyTable(
         clearances=tuple(means),

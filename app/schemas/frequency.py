@@ -29,6 +29,18 @@ class BodeTrace(BaseModel):
     )
 
 
+class AmplitudeFigures(BaseModel):
+    """-3 dB and -90° frequencies at one tabulated sine amplitude."""
+
+    amplitude_ma: float = Field(description="Sine amplitude about the bias. [mA]")
+    bandwidth_hz: float | None = Field(description="-3 dB frequency now. [Hz]")
+    bandwidth_new_hz: float | None = Field(
+        description="-3 dB frequency at the installed clearance. [Hz]"
+    )
+    phase_90_hz: float | None = Field(description="-90° frequency now. [Hz]")
+    phase_90_new_hz: float | None = Field(description="-90° frequency new. [Hz]")
+
+
 class FrequencyResponsePublic(BaseModel):
     """The valve's frequency response at its clearance now beside new."""
 
@@ -46,6 +58,14 @@ class FrequencyResponsePublic(BaseModel):
     bias_ma: float = Field(description="Bias current of the sine test. [mA]")
     amplitude_ma: float = Field(description="Amplitude of the sine test. [mA]")
     frequencies_hz: list[float] = Field(description="Frequency grid. [Hz]")
+    by_amplitude: list[AmplitudeFigures] = Field(
+        description=(
+            "-3 dB and -90° frequencies now and new at each tabulated amplitude "
+            "(1.5, 3, 6, 12 mA): the figures are harmonic, amplitude-dependent "
+            "(the linearised current -> brake pressure response of the blind "
+            "cavity is zero)."
+        )
+    )
     now: BodeTrace
     new: BodeTrace
     model: ModelInfo

@@ -27,10 +27,36 @@ _PARSED = LRU(64)
 """Parsed tables per parameter key (process-wide; the key covers the model)."""
 
 
-def _compute_table(vt: ValveType) -> dict[str, Any]:
+AMPLITUDES_MA = tuple(a / MILLIAMPERE for a in frequency.TABULATED_AMPLITUDES)
+"""Sine amplitudes about the bias a type's frequency response is tabulated for."""
+
+
+def check_amplitude_ma(amplitude_ma: float) -> float:
+    """The amplitude in A if it is tabulated, else a 422 naming the allowed ones."""
+    try:
+        return frequency.check_amplitude(amplitude_ma * MILLIAMPERE)
+    except InputRangeError:
+        allowed = ", ".join(f"{a:g}" for a in AMPLITUDES_MA)
+        msg = (
+            f"{amplitude_ma:g} mA is not a tabulated sine amplitude; the frequency "
+            f"response is tabulated at {allowed} mA about the 30 mA bias"
+        )
+        raise UnprocessableInput(
+            f"amplitude_ma: {msg}", [field_error(["amplitude_ma"], msg)]
+        ) from None
+
+
+def _table_name(amplitude: float) -> str:
+    """Name of the type table at one amplitude (the 6 mA one keeps its name)."""
+    if amplitude == frequency.DEFAULT_AMPLITUDE:
+        return "frequency_table"
+    return f"frequency_table_{amplitude / MILLIAMPERE:g}ma"
+
+
+def _compute_table(vt: ValveType, amplitude: float) -> dict[str, Any]:
     with api_fields({}):
         try:
-            return frequency.frequency_table(vt).to_dict()
+            return frequency.frequency_table(vt, amplitude).to_dict()
         except (InputRangeError, IntegrationError) as exc:
             raise UnprocessableInput(
                 f"The frequency response of valve type {vt.name!r} cannot be "
@@ -40,13 +66,20 @@ def _compute_table(vt: ValveType) -> dict[str, Any]:
 
 
 def table_of(
-    state: ServiceState, type_id: str, vt: ValveType
+    state: ServiceState,
+    type_id: str,
+    vt: ValveType,
+    amplitude: float = frequency.DEFAULT_AMPLITUDE,
 ) -> frequency.FrequencyTable:
-    """The type's frequency table (computed once, persisted, parsed once)."""
+    """The type's frequency table at a tabulated amplitude [A] (computed once,
+    persisted, parsed once)."""
     # through the registry first (memory, else the type's row, else computed and
     # persisted there), then parsed once per parameter set
-    data = state.types.derived(type_id, vt, "frequency_table", _compute_table)
-    key = ("frequency-table", parameter_key(vt))
+    name = _table_name(amplitude)
+    data = state.types.derived(
+        type_id, vt, name, lambda v: _compute_table(v, amplitude)
+    )
+    key = (name, parameter_key(vt))
     hit: frequency.FrequencyTable | None = _PARSED.get(key)
     if hit is not None:
         return hit
@@ -89,15 +122,33 @@ def _trace(
 
 
 def valve_frequency_response(
-    state: ServiceState, session: Session | None, valve_id: str
+    state: ServiceState,
+    session: Session | None,
+    valve_id: str,
+    amplitude_ma: float = frequency.DEFAULT_AMPLITUDE / MILLIAMPERE,
 ) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/frequency-response``: now beside new."""
+    """``GET /valves/{valve_id}/frequency-response``: now beside new, at one
+    tabulated amplitude, with the -3 dB and -90° frequencies at every one."""
+    amplitude = check_amplitude_ma(amplitude_ma)
     valve = life.valve_row(state, session, valve_id)
     # both gaps on the wear path from install, or from the last overhaul (at
     # its aircraft's duty when it has its own)
     vt, now_um, gaps = life.current_gaps(state, session, valve_id)
-    table = table_of(state, valve.valve_type, vt)
     initial_um = float(valve.initial_clearance_um)
+    by_amplitude = []
+    for a in frequency.TABULATED_AMPLITUDES:
+        t = table_of(state, valve.valve_type, vt, a)
+        n, w = _trace(t, initial_um, "installed"), _trace(t, now_um, "estimated")
+        by_amplitude.append(
+            {
+                "amplitude_ma": a / MILLIAMPERE,
+                "bandwidth_hz": w["bandwidth_hz"],
+                "bandwidth_new_hz": n["bandwidth_hz"],
+                "phase_90_hz": w["phase_90_hz"],
+                "phase_90_new_hz": n["phase_90_hz"],
+            }
+        )
+    table = table_of(state, valve.valve_type, vt, amplitude)
     new = _trace(table, initial_um, "installed")
     now = _trace(table, now_um, "estimated")
     if gaps is not None:
@@ -114,6 +165,7 @@ def valve_frequency_response(
         "bias_ma": table.bias / MILLIAMPERE,
         "amplitude_ma": table.amplitude / MILLIAMPERE,
         "frequencies_hz": list(table.frequencies),
+        "by_amplitude": by_amplitude,
         "now": now,
         "new": new,
         "model": {"valve_type": valve.valve_type, "version": MODEL_VERSION},

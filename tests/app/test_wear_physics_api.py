@@ -101,8 +101,11 @@ def test_frequency_response_now_and_new(client):
     )
     expected = table.at(clearance["clearance_um"] * MICROMETRE)["bandwidth"]
     assert worn["bandwidth_hz"] == pytest.approx(expected, rel=1e-12)
-    # wear lowers the bandwidth
-    assert worn["bandwidth_hz"] < worn["bandwidth_new_hz"]
+    # wear lowers the gain against the new valve's (with the spool feedback
+    # spring the -3 dB frequency, normalised to the valve's own 1 Hz gain, rises
+    # slightly: the low-frequency gain falls most; docs/model.md)
+    assert worn["now"]["gain_db"][0] < -0.1
+    assert worn["bandwidth_hz"] > worn["bandwidth_new_hz"]
     assert worn["bandwidth_new_hz"] == pytest.approx(fresh["bandwidth_new_hz"])
 
 
