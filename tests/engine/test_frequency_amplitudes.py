@@ -13,7 +13,7 @@ def test_only_tabulated_amplitudes_are_accepted():
     assert frequency.TABULATED_AMPLITUDES == pytest.approx((1.5e-3, 3e-3, 6e-3, 12e-3))
     assert frequency.check_amplitude(3.0 * MILLIAMPERE) == 3e-3
     for bad in (5e-3, 0.0, -6e-3, float("nan")):
-        with pytest.raises(InputRangeError, match="1.5, 3, 6, 12 mA"):
+        with pytest.raises(InputRangeError, match=r"1\.5, 3, 6, 12 mA"):
             frequency.check_amplitude(bad)
     with pytest.raises(InputRangeError):
         frequency.frequency_table(STEEL_VALVE, 5e-3)
