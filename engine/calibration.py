@@ -41,9 +41,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from engine.commands import CurrentCommand
 from engine.duty import symmetric_erosion
+from engine.dynamics import held_state, simulate
 from engine.exceptions import InputRangeError
-from engine.metrics import pulse_metrics, valve_static_metrics
+from engine.metrics import pulse_metrics, step_metrics, valve_static_metrics
 from engine.parameters import ValveType, override_names, with_overrides
 from engine.threshold import FailureCriteria, failure_threshold
 from engine.units import MICROMETRE, MILLIAMPERE, MILLISECOND, PERCENT
@@ -52,6 +54,7 @@ __all__ = [
     "DEFAULT_BOUNDS",
     "DEFAULT_PARAMETERS",
     "EXPERIMENT_TARGETS",
+    "MID_STEP",
     "STEEL_PARAMETERS",
     "CalibrationReport",
     "CalibrationTargets",
@@ -60,6 +63,7 @@ __all__ = [
     "TargetResult",
     "calibrate",
     "evaluate_targets",
+    "mid_step_metrics",
     "parameter_covariance",
 ]
 
@@ -86,8 +90,9 @@ STEEL_PARAMETERS = (
 """Parameters fitted for the ``nfpsv-steel`` preset (model.md section 5).
 
 Each lands inside its search bound (:data:`DEFAULT_BOUNDS`), none on it:
-:math:`K_t` 0.418 in 0.1-1.5 N m/A, :math:`F_0` 2.69 in 0.1-10 N, :math:`x_0`
-33.8 in 5-80 µm, :math:`x_v^+` 114.1 and :math:`x_v^-` 112.3 in 50-300 µm.
+:math:`K_t` 0.418 in 0.1-1.5 N m/A, :math:`F_0` 2.76 in 0.1-10 N, :math:`x_0`
+5.30 in 5-80 µm (a servo valve's lap: the spool feedback spring carries most of
+the hysteresis), :math:`x_v^+` 85.6 and :math:`x_v^-` 83.8 in 50-300 µm.
 """
 
 DEFAULT_BOUNDS: Mapping[str, tuple[float, float]] = MappingProxyType(
@@ -128,6 +133,8 @@ _KEYS: Mapping[str, tuple[str, float]] = MappingProxyType(
         "linearity_pct": ("linearity", PERCENT),
         "flapper_steady_um": ("flapper_steady", MICROMETRE),
         "flapper_peak_um": ("flapper_peak", MICROMETRE),
+        "mid_step_rise_time_ms": ("mid_step_rise_time", MILLISECOND),
+        "mid_step_overshoot_pct": ("mid_step_overshoot", PERCENT),
     }
 )
 
@@ -181,6 +188,14 @@ class CalibrationTargets:
         2 % and 2.8 %. [1]
     flapper_steady, flapper_peak : Target
         Fig 12: 14 and 24 µm. [m]
+    mid_step_rise_time : Target
+        10-90 % rise time of the 25 -> 35 mA step from the valve settled at
+        25 mA (:func:`mid_step_metrics`). Not in the paper: weight 0 (reported)
+        until a bench measures it. [s]
+    mid_step_overshoot : Target
+        The larger overshoot of the 25 -> 35 and 35 -> 25 mA steps, as a fraction
+        of the pressure change; the brake-valve requirement is at most 10 %.
+        Weight 0 (reported) until measured. [1]
     parameters : tuple of str
         Parameters to fit (dotted names, :func:`engine.parameters.override_names`).
     """
@@ -195,6 +210,8 @@ class CalibrationTargets:
     linearity: Target = Target(2.8 * PERCENT, 0.1 * PERCENT, 0.05)
     flapper_steady: Target = Target(14.0 * MICROMETRE, 0.5 * MICROMETRE, 1.0)
     flapper_peak: Target = Target(24.0 * MICROMETRE, 1.0 * MICROMETRE, 1.0)
+    mid_step_rise_time: Target = Target(15.0 * MILLISECOND, 2.0 * MILLISECOND, 0.0)
+    mid_step_overshoot: Target = Target(0.0, 10.0 * PERCENT, 0.0)
     parameters: tuple[str, ...] = DEFAULT_PARAMETERS
 
     def __post_init__(self) -> None:
@@ -372,6 +389,43 @@ class CalibrationReport:
     message: str
 
 
+MID_STEP = (25.0 * MILLIAMPERE, 35.0 * MILLIAMPERE)
+"""Currents of the mid-range step targets: held, then stepped to. [A]"""
+
+
+def mid_step_metrics(valve: ValveType, *, rtol: float = _RTOL) -> tuple[float, float]:
+    """Rise time and overshoot of the mid-range steps (from a held current).
+
+    Parameters
+    ----------
+    valve : ValveType
+        Valve parameters (at its initial clearance).
+    rtol : float, optional
+        Integrator tolerance (rtol = atol).
+
+    Returns
+    -------
+    tuple of float
+        The 10-90 % rise time of the 25 -> 35 mA step [s], and the larger
+        overshoot of the 25 -> 35 and 35 -> 25 mA steps as a fraction of the
+        pressure change [1], each from the valve settled at its start
+        (:func:`engine.dynamics.held_state`), 0.15 s after the step.
+    """
+    rise = math.nan
+    worst = 0.0
+    for a, b in (MID_STEP, MID_STEP[::-1]):
+        start = held_state(valve, a)
+        cmd = CurrentCommand((0.0, 0.0), (a, b))
+        r = simulate(valve, cmd, 0.15, rtol=rtol, atol=rtol, initial_state=start)
+        if b < a:
+            r = dataclasses.replace(r, brake_pressure=-r.brake_pressure)
+        m = step_metrics(r, desired_pressure=valve.supply.rated_pressure, on=0.0)
+        worst = max(worst, m.overshoot)
+        if b > a:
+            rise = m.rise_time
+    return rise, worst
+
+
 def _achieved(
     valve: ValveType, targets: CalibrationTargets, *, full_threshold: bool
 ) -> tuple[dict[str, float], str]:
@@ -406,7 +460,14 @@ def _achieved(
         "linearity": static.linearity,
         "flapper_steady": pulse.flapper_steady,
         "flapper_peak": pulse.flapper_peak,
+        "mid_step_rise_time": math.nan,
+        "mid_step_overshoot": math.nan,
     }
+    mid = targets.mid_step_rise_time.weight or targets.mid_step_overshoot.weight
+    if full_threshold or mid:
+        rise, over = mid_step_metrics(valve)
+        values["mid_step_rise_time"] = rise
+        values["mid_step_overshoot"] = over
     return values, governing
 
 
@@ -414,6 +475,10 @@ def _residuals(values: Mapping[str, float], targets: CalibrationTargets) -> Floa
     out = []
     for name in CalibrationTargets.names():
         t: Target = getattr(targets, name)
+        if not t.weight:
+            # a reported target (weight 0) is no residual, even when not computed
+            out.append(0.0)
+            continue
         out.append(t.weight * (values[name] - t.value) / t.tolerance)
     return np.asarray(np.nan_to_num(np.array(out), nan=1e3), dtype=float)
 

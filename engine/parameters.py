@@ -508,7 +508,11 @@ PAPER_VALVE = ValveType(
     name="nfpsv-paper",
     description=(
         "The paper's valve (Table 1, unit-corrected and calibrated); wear settings "
-        "reproduce Table 4 (eroded density 1070 kg/m3, 120 s of erosion per flight)."
+        "reproduce Table 4 (eroded density 1070 kg/m3, 120 s of erosion per flight). "
+        "It keeps what reproduces the paper: the magnetic stiffness on its 0.1 N m/rad "
+        "lower bound, the armature damping on its cap, and eqs 1-10 as printed "
+        "(no spool feedback), so its mid-range steps ring; start a fleet from "
+        "nfpsv-steel."
     ),
 )
 """The paper's valve: reproduces Table 2, the 61 µm threshold and Table 4."""
@@ -527,7 +531,9 @@ STEEL_VALVE = dataclasses.replace(
     description=(
         "Physically consistent preset: Table 1's magnetic stiffness (11.4 N m/rad) "
         "with the centring flow-force reading of eq 3, an underdamped armature "
-        "(damping ratio about 0.5), calibrated to Table 2 and 61 um; steel flapper "
+        "(damping ratio about 0.5), a spool feedback spring (35 N m/m) so that "
+        "mid-range steps settle without ringing, calibrated to Table 2 and 61 um; "
+        "steel flapper "
         "(7850 kg/m3), 20 min pressurised per flight (the mission profile, Fig 18) "
         "split into a typical duty, and per-nozzle (one-sided) erosion."
     ),
@@ -536,7 +542,8 @@ STEEL_VALVE = dataclasses.replace(
     # (tests/engine/test_calibration.py). Not fitted: magnetic_stiffness (Table 1),
     # flow_force_sign (the reading under which Table 1's K_m meets Table 2 and
     # 61 um), armature_damping (assumed; the fit would drive it to any cap, see
-    # docs/model.md section 5).
+    # docs/model.md section 5), spool_feedback_stiffness (assumed: the spring that
+    # damps the mid-range steps, docs/model.md "Mid-range steps").
     torque_motor=TorqueMotor(
         torque_constant=0.418307,
         magnetic_stiffness=11.4,
@@ -564,7 +571,9 @@ STEEL_VALVE = dataclasses.replace(
 
 Table 1's :math:`K_m` = 11.4 N m/rad with the centring reading of eq 3
 (:math:`s_f = -1`), :math:`B_a` = 1.9e-3 N m s/rad (damping ratio about 0.5 with
-the armature's 29 N m/rad: Fig 12's flapper fluctuates before it settles), and
+the armature's 29 N m/rad: Fig 12's flapper fluctuates before it settles), a spool
+feedback spring :math:`K_w` = 35 N m/m (not in the paper: without it the spool
+integrates the pilot flow and mid-range steps ring, damping ratio 0.09), and
 :math:`K_t, F_0, x_0, x_v^\\pm` fitted inside their physical ranges to Table 2
 and the 61 µm threshold; steel flapper; per-nozzle erosion under a typical duty.
 

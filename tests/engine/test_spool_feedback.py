@@ -202,3 +202,31 @@ def test_step_metrics_of_a_step_from_a_held_current():
     assert m.initial_pressure > 5 * MEGAPASCAL
     assert m.overshoot <= 0.10
     assert math.isfinite(m.rise_time)
+
+
+def test_mid_step_targets_are_reported_and_fit_when_weighted():
+    from engine.calibration import (
+        CalibrationTargets,
+        Target,
+        _achieved,
+        _residuals,
+        mid_step_metrics,
+    )
+
+    rise, over = mid_step_metrics(STEEL_VALVE)
+    assert 5e-3 < rise < 30e-3
+    assert over <= 0.10
+    _, paper_over = mid_step_metrics(PAPER_VALVE)
+    assert paper_over > 0.25
+    # weight 0 (the default): not computed in the fit, no residual
+    tg = CalibrationTargets()
+    values, _ = _achieved(STEEL_VALVE, tg, full_threshold=False)
+    assert math.isnan(values["mid_step_rise_time"])
+    names = CalibrationTargets.names()
+    res = _residuals(values, tg)
+    assert res[names.index("mid_step_rise_time")] == 0.0
+    # weighted: the residual of a measured rise 1 ms slower, tolerance 1 ms
+    weighted = CalibrationTargets(mid_step_rise_time=Target(rise + 1e-3, 1e-3, 1.0))
+    values, _ = _achieved(STEEL_VALVE, weighted, full_threshold=False)
+    res = _residuals(values, weighted)
+    assert res[names.index("mid_step_rise_time")] == pytest.approx(-1.0, abs=1e-3)
