@@ -59,6 +59,7 @@ __all__ = [
     "FrequencyResponse",
     "FrequencyTable",
     "PilotResponse",
+    "check_amplitude",
     "frequency_response",
     "frequency_table",
     "pilot_response",

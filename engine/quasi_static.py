@@ -160,6 +160,9 @@ class StaticCharacteristic:
         Model variant.
     clearance_by_nozzle : tuple of float
         Gaps of nozzle 1 and nozzle 2 (equal unless eroded one-sidedly). [m]
+    flapper_offset_falling : ndarray or None
+        Settled flapper offset on the falling branch with a spool feedback
+        spring; ``None``: ``flapper_offset`` (the same on both branches). [m]
     """
 
     currents: FloatArray
@@ -172,7 +175,6 @@ class StaticCharacteristic:
     model: str
     clearance_by_nozzle: tuple[float, float] = (math.nan, math.nan)
     flapper_offset_falling: FloatArray | None = None
-    """Settled flapper offset on the falling branch; ``None``: ``flapper_offset``."""
 
 
 def _wired_sweep(
