@@ -312,33 +312,27 @@ def static_characteristic(
     x = check_gaps(valve, clearance)
     m = _coefficients(valve, x, _check_model(model))
     cur = _check_currents(currents)
+    offset_falling = None
     if m.spool_feedback:
-        up, down, xv_up, xv_down, th_up, th_down = _wired_sweep(
+        up, down, xv_up, xv_down, theta, th_down = _wired_sweep(
             cur, m, _initial(m)[6], falling
         )
-        return StaticCharacteristic(
-            currents=cur,
-            rising=up,
-            falling=down,
-            spool_rising=xv_up,
-            spool_falling=xv_down,
-            flapper_offset=th_up * m.flapper_length,
-            clearance=0.5 * (x[0] + x[1]),
-            model=model,
-            clearance_by_nozzle=x,
-            flapper_offset_falling=th_down * m.flapper_length if falling else None,
-        )
-    theta = _equilibrium_angle(cur, m)
-    pp = _pilot_pressure_difference(theta, m)
-    drive = m.control_area * pp - m.preload
-    rest = _initial(m)
-    up, xv_up = _quasi_static_sweep(drive, m, rest[6])
-    if falling:
-        down_r, xv_down_r = _quasi_static_sweep(drive[::-1].copy(), m, float(up[-1]))
-        down, xv_down = down_r[::-1].copy(), xv_down_r[::-1].copy()
+        if falling:
+            offset_falling = th_down * m.flapper_length
     else:
-        down = np.full_like(up, math.nan)
-        xv_down = np.full_like(up, math.nan)
+        theta = _equilibrium_angle(cur, m)
+        pp = _pilot_pressure_difference(theta, m)
+        drive = m.control_area * pp - m.preload
+        rest = _initial(m)
+        up, xv_up = _quasi_static_sweep(drive, m, rest[6])
+        if falling:
+            down_r, xv_down_r = _quasi_static_sweep(
+                drive[::-1].copy(), m, float(up[-1])
+            )
+            down, xv_down = down_r[::-1].copy(), xv_down_r[::-1].copy()
+        else:
+            down = np.full_like(up, math.nan)
+            xv_down = np.full_like(up, math.nan)
     return StaticCharacteristic(
         currents=cur,
         rising=up,
@@ -349,6 +343,7 @@ def static_characteristic(
         clearance=0.5 * (x[0] + x[1]),
         model=model,
         clearance_by_nozzle=x,
+        flapper_offset_falling=offset_falling,
     )
 
 

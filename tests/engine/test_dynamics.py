@@ -15,7 +15,7 @@ from engine import model as mo
 from engine import quasi_static as qs
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.orifice import orifice_flow
-from engine.parameters import PAPER_VALVE, with_overrides
+from engine.parameters import PAPER_VALVE, STEEL_VALVE, with_overrides
 
 X0 = PAPER_VALVE.pilot.initial_clearance
 
@@ -204,16 +204,15 @@ def test_settled_state_matches_long_dynamic_hold():
     assert_allclose(f[[0, 1, 4, 5, 6]] / ig._SCALE[[0, 1, 4, 5, 6]], 0.0, atol=1e-3)
 
 
-def test_static_solver_matches_slow_sweep():
+@pytest.mark.parametrize("valve", [PAPER_VALVE, STEEL_VALVE], ids=lambda v: v.name)
+def test_static_solver_matches_slow_sweep(valve):
     # the algebraic quasi-static solver against the paper's 1.2 mA/s dynamic sweep
-    # 0 -> 60 -> 0 mA (100 s simulated)
+    # 0 -> 60 -> 0 mA (100 s simulated); nfpsv-steel with its spool feedback spring
     from engine.metrics import static_metrics
 
     cur = np.linspace(0.0, 0.06, 1201)
-    sc = qs.static_characteristic(PAPER_VALVE, cur)
-    r = d.simulate(
-        PAPER_VALVE, cm.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001
-    )
+    sc = qs.static_characteristic(valve, cur)
+    r = d.simulate(valve, cm.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001)
     up, down = r.t <= 50.0, r.t >= 50.0
     rising = np.interp(cur, r.current[up], r.brake_pressure[up])
     falling = np.interp(cur, r.current[down][::-1], r.brake_pressure[down][::-1])

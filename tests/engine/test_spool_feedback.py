@@ -99,28 +99,6 @@ def test_rest_state_is_an_equilibrium_with_the_spring():
     assert_allclose(r.states[-1] / ig._SCALE, y / ig._SCALE, atol=1e-4)
 
 
-def test_static_solver_matches_slow_sweep_with_the_spring():
-    from engine.metrics import static_metrics
-
-    cur = np.linspace(0.0, 0.06, 1201)
-    sc = qs.static_characteristic(STEEL_VALVE, cur)
-    r = d.simulate(
-        STEEL_VALVE, cm.CurrentCommand.triangle(0.06, 1.2e-3), 100.0, points=20001
-    )
-    up, down = r.t <= 50.0, r.t >= 50.0
-    rising = np.interp(cur, r.current[up], r.brake_pressure[up])
-    falling = np.interp(cur, r.current[down][::-1], r.brake_pressure[down][::-1])
-    assert_allclose(rising[80:1100], sc.rising[80:1100], atol=0.01 * 21e6)
-    assert_allclose(falling[80:1100], sc.falling[80:1100], atol=0.01 * 21e6)
-    dyn = qs.StaticCharacteristic(
-        cur, rising, falling, cur * 0, cur * 0, cur * 0, sc.clearance, "nonlinear"
-    )
-    kw = {"desired_pressure": 21e6, "return_pressure": 0.5e6}
-    a, b = static_metrics(sc, **kw), static_metrics(dyn, **kw)
-    assert a.dead_zone == pytest.approx(b.dead_zone, abs=0.02e-3)
-    assert a.hysteresis == pytest.approx(b.hysteresis, abs=0.002)
-
-
 def test_settled_states_are_equilibria_with_the_spring():
     for branch in ("rising", "falling"):
         s = qs.settled_state(STEEL_VALVE, 0.03, branch=branch)
