@@ -659,7 +659,11 @@ def initial_state(
     :math:`P_0 = P_r + (P_h - P_r)/(1 + a^2)`, eq 23); the linearised model uses the
     unsmoothed null. The spool rests where eq 7 balances with :math:`P_p = 0`,
     :math:`P_b = P_r`: :math:`x_v = -F_0/(k_h + k_s)`, or on a stop's penalty if
-    that is beyond the stroke.
+    that is beyond the stroke. With a spool feedback spring
+    (:math:`K_w \ne 0`) the spring's torque :math:`-K_w x_v` deflects the
+    flapper at rest: flapper angle and spool position solve the coupled balance
+    by nested bisection, the nozzle pressures are the blocked nulls of the two
+    deflected gaps.
     """
     x = check_gaps(valve, clearance)
     return np.array(_initial(_coefficients(valve, x, _check_model(model))))
