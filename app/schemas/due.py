@@ -20,7 +20,7 @@ def _iso_date(value: Any) -> Any:
 
 IsoDate = Annotated[date, BeforeValidator(_iso_date)]
 """A calendar date written ``YYYY-MM-DD``."""
-Band = Literal["overdue", "due", "later"]
+Band = Literal["overdue", "due", "later", "off-wing"]
 DueSort = Literal[
     "planning_remaining_flight_cycles",
     "valve_id",
@@ -36,6 +36,7 @@ DueSort = Literal[
     "remaining_flight_cycles_p95",
     "predicted_failure_flight_cycles",
     "due_date",
+    "days_to_due",
     "probability_failure_before",
     "cycles_per_day",
 ]
@@ -62,26 +63,53 @@ class DueRow(BaseModel):
 
     valve_id: str
     valve_type: str
+    part_number: str | None
+    serial_number: str | None
     aircraft_registration: str | None
     position: str | None
     band: Band = Field(
         description=(
-            "overdue: failed, or no cycles left on the basis; due: within the "
-            "window asked for; later: beyond it."
+            "overdue: failed, no cycles left on the basis, or a due date before "
+            "today; due: within the window asked for; later: beyond it; "
+            "off-wing: removed from its aircraft (listed with include_off_wing)."
         )
+    )
+    off_wing: bool = Field(
+        description="Removed from its last aircraft and not installed on another."
     )
     failed: bool = Field(description="The deterministic clearance is past threshold.")
     as_of_flight_cycles: int = Field(description="[flight cycles]")
-    clearance_um: float = Field(description="[µm]")
+    clearance_um: float = Field(
+        description="The valve's own answer's (clearance_basis says which). [µm]"
+    )
+    clearance_basis: Literal["deterministic", "p50"] = Field(
+        description=(
+            "deterministic: the oil-only clearance; p50: the posterior median "
+            "given the valve's measurements."
+        )
+    )
     threshold_clearance_um: float = Field(description="[µm]")
     remaining_flight_cycles: int = Field(description="Deterministic. [flight cycles]")
+    remaining_flight_cycles_deterministic: int = Field(
+        description="The same as remaining_flight_cycles, named by its basis. "
+        "[flight cycles]"
+    )
     remaining_flight_cycles_p05: int = Field(
-        description="Fleet Monte Carlo 5th percentile. [flight cycles]"
+        description=(
+            "5th percentile: the valve's own GET /valves/{id}/remaining-life "
+            "answer's. [flight cycles]"
+        )
     )
     remaining_flight_cycles_p50: int = Field(description="[flight cycles]")
     remaining_flight_cycles_p95: int = Field(description="[flight cycles]")
     planning_remaining_flight_cycles: int = Field(
         description="The remaining cycles on the basis asked for. [flight cycles]"
+    )
+    planning_basis: Basis = Field(
+        description=(
+            "The basis of planning_remaining_flight_cycles, "
+            "predicted_failure_flight_cycles and due_date."
+        )
     )
     predicted_failure_flight_cycles: int = Field(
         description=(
@@ -92,8 +120,17 @@ class DueRow(BaseModel):
     due_date: date | None = Field(
         description="When the counter reaches it at the aircraft's utilisation."
     )
+    days_to_due: int | None = Field(
+        description="due_date minus today (negative: overdue). [days]"
+    )
     probability_failure_before: float | None = Field(
-        description="P(failure before `before`), with the utilisation. [1]"
+        description=(
+            "P(failure before `before`), with the utilisation (4 significant "
+            "digits). [1]"
+        )
+    )
+    measurements: int = Field(
+        description="Measurements weighing the valve's answer (0: oil only)."
     )
     cycles_per_day: float | None = Field(description="[flight cycles / day]")
     utilisation: UtilisationPublic | None
@@ -126,9 +163,21 @@ class DuePublic(BaseModel):
     """Valves due for replacement, fewest remaining cycles (on the basis) first."""
 
     basis: Basis
+    bases: dict[str, str] = Field(
+        description=(
+            "Each row quantity's basis (p05, p50, p95 or deterministic), by field."
+        )
+    )
     scenario: Scenario
+    today: date = Field(
+        description="The date a due date before which is overdue (today= or the "
+        "server's UTC date)."
+    )
     within_flight_cycles: int | None
-    before: date | None
+    before: date | None = Field(
+        description="The date asked for, or today + within_days."
+    )
+    within_days: int | None = Field(description="[days]")
     count: int
     data: list[DueRow]
     work_packages: list[WorkPackage]
@@ -139,4 +188,8 @@ class DuePublic(BaseModel):
         )
     )
     valves_without_samples: int
+    valves_off_wing: int = Field(
+        description="Valves the filters match that are off-wing (listed only "
+        "with include_off_wing)."
+    )
     types_not_evaluated: list[TypeNotEvaluated]

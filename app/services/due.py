@@ -33,7 +33,7 @@ import numpy as np
 import pydantic_core
 from sqlalchemy import func, select
 
-from app.core.errors import AppError
+from app.core.errors import AppError, NoSamples
 from app.models import (
     CounterReading,
     Installation,
@@ -76,10 +76,6 @@ class _TypeForecast:
     index: list[int]  # positions in the fleet's valve list
     dist: engine_fleet.FleetLifeDistribution
     threshold_um: float
-    own: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
-    """Rows of valves whose own answer is weighed by measurements (position in
-    ``index`` -> that answer): their quantiles are the answer's, and ``dist``
-    holds their posterior's quantile grid and probability already failed."""
 
 
 @dataclass(slots=True)
@@ -95,6 +91,8 @@ class FleetForecast:
     counter_offset: dict[str, int]
     """Per valve: its count minus its aircraft's, where the aircraft's dated
     counter readings give the utilisation (in aircraft counts); else absent."""
+    off_wing: frozenset[str] = frozenset()
+    """Valves removed from their last aircraft and not installed on another."""
 
 
 def fleet_key(state: ServiceState) -> tuple[int, int, int]:
@@ -115,12 +113,16 @@ def _aircraft_key(valve: Any) -> str:
     return reg if reg else f"valve {valve.valve_id}"
 
 
-def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
+def _forecast(state: ServiceState, scenario: str, monte_carlo: bool) -> FleetForecast:
+    """The fleet's valves, utilisation and (``monte_carlo``) the vectorised
+    fleet Monte Carlo per valve type."""
     with state.db.engine.connect() as conn:
         valves = conn.execute(
             select(
                 _VALVES.c.valve_id,
                 _VALVES.c.valve_type,
+                _VALVES.c.part_number,
+                _VALVES.c.serial_number,
                 _VALVES.c.aircraft_registration,
                 _VALVES.c.position,
                 _VALVES.c.flight_cycles_at_install,
@@ -158,25 +160,19 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                 )
             )
         }
+        on_aircraft = set(
+            conn.execute(
+                select(_INSTALLS.c.valve_id).where(
+                    _INSTALLS.c.aircraft_registration.is_not(None),
+                    _INSTALLS.c.voided_at.is_(None),
+                )
+            ).scalars()
+        )
         # Valves whose path has more than their own samples (their systems'
         # samples, fluid events, overhauls): their history as the records give it.
         special = valve_history.with_records(conn)
         paths = valve_history.load_many(
             conn, [v for v in valves if v.valve_id in special]
-        )
-        # Valves with readings (measurements, shop visits' as-found clearances):
-        # their rows are their own answers (the posterior), not the fleet's.
-        measured = set(
-            conn.execute(
-                select(_MEASUREMENTS.c.valve_id)
-                .where(_MEASUREMENTS.c.voided_at.is_(None))
-                .union(
-                    select(_VISITS.c.valve_id).where(
-                        _VISITS.c.voided_at.is_(None),
-                        _VISITS.c.clearance_found_um.is_not(None),
-                    )
-                )
-            ).scalars()
         )
     by_valve: dict[str, list[Any]] = {}
     for r in rows:
@@ -210,6 +206,11 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         key: utilisation(points, source="oil samples")
         for key, points in readings.items()
     }
+    off_wing = frozenset(
+        v.valve_id
+        for v in valves
+        if v.valve_id in on_aircraft and v.valve_id not in open_installs
+    )
     groups: dict[str, list[int]] = {}
     without = 0
     for i, v in enumerate(valves):
@@ -223,7 +224,7 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
     as_of: dict[str, int] = {}
     with state.db.engine.connect() as conn:
         pops = {r.type_id: r for r in conn.execute(select(_POPULATIONS))}
-    for type_id, index in groups.items():
+    for type_id, index in groups.items() if monte_carlo else ():
         members = [valves[i] for i in index]
         try:
             vt = state.types.resolve(None, type_id)
@@ -307,13 +308,12 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
                     th + shift,
                     settings,
                     aircraft_duty.shifted(distribution, shift),
-                    measured,
                     scenario,
                     as_of,
                 )
             )
     return FleetForecast(
-        valves, out, util, without, not_evaluated, as_of, counter_offset
+        list(valves), out, util, without, not_evaluated, as_of, counter_offset, off_wing
     )
 
 
@@ -328,13 +328,13 @@ def _type_forecast(
     th: float,
     settings: Any,
     distribution: Any,
-    measured: set[str],
     scenario: str,
     as_of: dict[str, int],
 ) -> _TypeForecast:
     """The fleet Monte Carlo of valves of one type sharing a threshold (the
-    type's, or a per-nozzle type's on an aircraft duty's wear path), with the
-    measured ones' own posterior rows."""
+    type's, or a per-nozzle type's on an aircraft duty's wear path): the
+    probability of failure before a date of valves whose own answer carries no
+    quantile grid."""
     cycles: list[float] = []
     levels: list[float] = []
     offsets = [0]
@@ -361,110 +361,103 @@ def _type_forecast(
             uncertainty=dataclasses.replace(settings, draws=engine_fleet.FLEET_DRAWS),
             threshold_distribution=distribution,
         )
-    own = _own_answers(state, members, measured, scenario)
-    if own:
-        dist = _with_posteriors(dist, own)
-    return _TypeForecast(
-        type_id,
-        index,
-        dist,
-        th / MICROMETRE,
-        {j: answer for j, (answer, _) in own.items()},
-    )
+    return _TypeForecast(type_id, index, dist, th / MICROMETRE)
 
 
-def _own_answers(
-    state: ServiceState, members: list[Any], measured: set[str], scenario: str
-) -> dict[int, tuple[dict[str, Any], tuple[float, ...]]]:
-    """The measured members' own remaining-life answers weighed by their
-    measurements (position in ``members`` -> the answer and its posterior's
-    quantile grid), memoised with the valve's own ``GET`` answer. A valve whose
-    answer is oil only (no reading in its stretch or range, or a scenario the
-    assimilation does not take) keeps the fleet's row."""
-    out: dict[int, tuple[dict[str, Any], tuple[float, ...]]] = {}
-    chosen = {v.valve_id: j for j, v in enumerate(members) if v.valve_id in measured}
-    if not chosen:
-        return out
-    # All of them read at once: their valve rows, then the records and
-    # readings of those whose answer is not memoised, one read per table (not
-    # one per valve).
-    with state.db.engine.connect() as conn:
-        rows = life.read_valves(conn, list(chosen))
-        known = {r.valve_id: life.memoised_entry(state, r, scenario) for r in rows}
-        todo = [r for r in rows if known[r.valve_id] is None]
-        records = valve_history.load_many(conn, todo)
-        readings = measurements.load_many(conn, [r.valve_id for r in todo])
-    for row in rows:
-        vid = row.valve_id
-        entry = known[vid]
-        if entry is None:
-            try:
-                entry = life.remaining_life_entry(
-                    state,
-                    None,
-                    vid,
-                    scenario=scenario,
-                    records=records[vid],
-                    readings=readings[vid],
-                )
-            except AppError:
-                continue  # its own answer fails: the fleet's row stands
-        answer, grid = entry
-        if grid is not None:
-            out[chosen[vid]] = (answer, grid)
-    return out
-
-
-def _with_posteriors(
-    dist: engine_fleet.FleetLifeDistribution,
-    own: dict[int, tuple[dict[str, Any], tuple[float, ...]]],
-) -> engine_fleet.FleetLifeDistribution:
-    """``dist`` with the rows of ``own`` replaced by their posteriors' quantile
-    grids (the same 0.01 levels) and probabilities already failed, so the
-    probability of failure before a date is read off the posterior."""
-    quantiles = dist.quantiles.copy()
-    failed = dist.probability_failed.copy()
-    for j, (answer, grid) in own.items():
-        quantiles[j] = grid
-        failed[j] = answer["basis"]["probability_failed"]
-    return dataclasses.replace(dist, quantiles=quantiles, probability_failed=failed)
-
-
-def fleet_forecast(state: ServiceState, scenario: str) -> FleetForecast:
-    """The fleet's forecast, memoised per fleet state and scenario."""
-    key = ("fleet-forecast", *fleet_key(state), scenario)
+def fleet_forecast(
+    state: ServiceState, scenario: str, monte_carlo: bool = False
+) -> FleetForecast:
+    """The fleet's valves and utilisation (``monte_carlo``: with the fleet
+    Monte Carlo per type), memoised per fleet state and scenario."""
+    key = ("fleet-forecast", *fleet_key(state), scenario, monte_carlo)
     hit: FleetForecast | None = state.answers.get(key)
     if hit is None:
-        hit = _forecast(state, scenario)
+        hit = _forecast(state, scenario, monte_carlo)
         state.answers.put(key, hit)
     return hit
 
 
-def _quantiles(
-    g: _TypeForecast, j: int, p05: Any, p50: Any, p95: Any
-) -> dict[str, int]:
-    """Row ``j`` of a type's forecast: remaining cycles p05/p50/p95 (the
-    fleet Monte Carlo's, or a measured valve's own posterior answer) and
-    deterministic (0 once failed)."""
-    det = g.dist.deterministic
-    failed = bool(det.failed[j])
-    own = g.own.get(j)
-    if own is not None:  # its posterior: the valve's own answer
-        q = {
-            name: int(own[f"remaining_flight_cycles_{name}"])
-            for name in ("p05", "p50", "p95")
+@dataclass(frozen=True, slots=True)
+class OwnAnswers:
+    """Every valve's own remaining-life answer (``GET
+    /valves/{id}/remaining-life`` at its latest count), as the due list and the
+    ranking read them."""
+
+    entries: dict[str, tuple[dict[str, Any], tuple[float, ...] | None]]
+    """Valve id -> its answer and, when it has one, its posterior's quantile
+    grid of remaining cycles (levels 0, 0.01, ..., 1)."""
+    without_samples: frozenset[str]
+    failures: dict[str, str]
+    """Valve id -> why its own answer could not be given."""
+
+
+_READ_CHUNK = 2000
+"""Valves whose records are read together when their answers are computed."""
+
+
+def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
+    """Each valve's own remaining-life answer, memoised per fleet state and
+    scenario; the answers themselves are memoised per valve revision and shared
+    with the valve's own ``GET``, so a change to one valve recomputes only that
+    valve's answer (and, where a type's fleet prior changes, that type's)."""
+    key = ("fleet-own-answers", *fleet_key(state), scenario)
+    hit: OwnAnswers | None = state.answers.get(key)
+    if hit is not None:
+        return hit
+    entries: dict[str, tuple[dict[str, Any], tuple[float, ...] | None]] = {}
+    without: set[str] = set()
+    failures: dict[str, str] = {}
+    with state.db.engine.connect() as conn:
+        ids = list(conn.execute(select(_VALVES.c.valve_id)).scalars())
+    for start in range(0, len(ids), _READ_CHUNK):
+        chunk = ids[start : start + _READ_CHUNK]
+        # one read per table for the valves whose answer is not memoised
+        with state.db.engine.connect() as conn:
+            rows = life.read_valves(conn, chunk)
+            known = {r.valve_id: life.memoised_entry(state, r, scenario) for r in rows}
+            todo = [r for r in rows if known[r.valve_id] is None]
+            records = valve_history.load_many(conn, todo)
+            readings = measurements.load_many(conn, [r.valve_id for r in todo])
+        for row in rows:
+            vid = row.valve_id
+            entry = known[vid]
+            if entry is None:
+                try:
+                    entry = life.remaining_life_entry(
+                        state,
+                        None,
+                        vid,
+                        scenario=scenario,
+                        records=records[vid],
+                        readings=readings[vid],
+                    )
+                except NoSamples:
+                    without.add(vid)
+                    continue
+                except AppError as exc:
+                    failures[vid] = exc.detail
+                    continue
+            entries[vid] = entry
+    hit = OwnAnswers(entries, frozenset(without), failures)
+    state.answers.put(key, hit)
+    return hit
+
+
+def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, Any]]:
+    """Per valve: remaining cycles p05/p50/p95, the measurements weighing them
+    and its ``headline`` (clearance, deterministic remaining cycles, failure
+    count, failed), all from its own remaining-life answer as the due list's
+    rows give them (``GET /fleet/remaining-life`` adds them)."""
+    out: dict[str, dict[str, Any]] = {}
+    for vid, (answer, _) in own_answers(state, scenario).entries.items():
+        out[vid] = {
+            "p05": int(answer["remaining_flight_cycles_p05"]),
+            "p50": int(answer["remaining_flight_cycles_p50"]),
+            "p95": int(answer["remaining_flight_cycles_p95"]),
+            "measurements": int(answer["basis"].get("measurements", 0)),
+            "headline": {k: answer[k] for k in HEADLINE},
         }
-    else:
-        q = {
-            "p05": 0 if failed else _whole(p05[j]),
-            "p50": 0 if failed else _whole(p50[j]),
-            "p95": 0 if failed else _whole(p95[j]),
-        }
-    q["deterministic"] = 0 if failed else _whole(det.remaining_flight_cycles_exact[j])
-    q["measurements"] = 0 if own is None else int(own["basis"]["measurements"])
-    if own is not None:  # its headline too (docs/model.md, a measured valve's)
-        q["deterministic"] = int(own["remaining_flight_cycles"])
-    return q
+    return out
 
 
 HEADLINE = (
@@ -473,31 +466,7 @@ HEADLINE = (
     "predicted_failure_flight_cycles",
     "failed",
 )
-"""The deterministic fields a measured valve's row takes from its own answer."""
-
-
-def own_headline(g: _TypeForecast, j: int) -> dict[str, Any] | None:
-    """Row ``j``'s deterministic fields from its own answer when measurements
-    weigh it (the posterior medians), else None (the fleet forecast's)."""
-    own = g.own.get(j)
-    return None if own is None else {k: own[k] for k in HEADLINE}
-
-
-def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, Any]]:
-    """Per valve of the memoised fleet forecast: remaining cycles p05/p50/p95
-    and the measurements weighing them (0: the fleet Monte Carlo), as the due
-    list's rows give them (``GET /fleet/remaining-life`` adds them), and a
-    measured valve's ``headline`` (:func:`own_headline`, None otherwise)."""
-    fc = fleet_forecast(state, scenario)
-    out: dict[str, dict[str, Any]] = {}
-    for g in fc.groups:
-        dist = g.dist
-        p05, p50, p95 = dist.quantile(0.05), dist.quantile(0.5), dist.quantile(0.95)
-        for j, i in enumerate(g.index):
-            q: dict[str, Any] = dict(_quantiles(g, j, p05, p50, p95))
-            q["headline"] = own_headline(g, j)
-            out[fc.valves[i].valve_id] = q
-    return out
+"""The deterministic fields of a valve's ranking entry taken from its answer."""
 
 
 def _util_public(u: Utilisation | None) -> dict[str, Any] | None:
@@ -514,14 +483,127 @@ def _util_public(u: Utilisation | None) -> dict[str, Any] | None:
     }
 
 
+def _grid_probability(grid: tuple[float, ...], failed: float, cycles: float) -> float:
+    """P(remaining <= ``cycles``) off a quantile grid of remaining cycles at
+    levels 0, 0.01, ..., 1 (linear between grid points; ``failed`` for a
+    negative horizon). [1]"""
+    if cycles < 0:
+        return failed
+    q = np.asarray(grid, dtype=np.float64)
+    levels = np.linspace(0.0, 1.0, q.size)
+    below = int(np.sum(q <= cycles))
+    if below == 0:
+        return 0.0
+    if below >= q.size:
+        return 1.0
+    lo, hi = below - 1, below
+    span = q[hi] - q[lo]
+    frac = (cycles - q[lo]) / span if span > 0 else 0.0
+    return float(levels[lo] + frac * (levels[hi] - levels[lo]))
+
+
+def _fleet_probabilities(
+    state: ServiceState, scenario: str, fc: FleetForecast, before: date
+) -> dict[str, float]:
+    """P(failure before ``before``) per valve from the fleet Monte Carlo, for
+    the valves whose own answer carries no quantile grid."""
+    mc = fleet_forecast(state, scenario, monte_carlo=True)
+    out: dict[str, float] = {}
+    for g in mc.groups:
+        horizon = np.full(len(g.index), np.nan)
+        for j, i in enumerate(g.index):
+            v = mc.valves[i]
+            u = mc.utilisation.get(_aircraft_key(v))
+            if u is not None:
+                off = mc.counter_offset.get(v.valve_id, 0)
+                horizon[j] = u.cycles_at(before) + off - mc.as_of[v.valve_id]
+        with np.errstate(invalid="ignore"):
+            p = g.dist.probability_within(np.nan_to_num(horizon, nan=-1.0))
+        for j, i in enumerate(g.index):
+            if not math.isnan(horizon[j]):
+                out[mc.valves[i].valve_id] = float(p[j])
+    return out
+
+
+def _matcher(
+    name: str, wanted: list[str] | None, known: set[str], fold: bool
+) -> set[str] | None:
+    """The set of values a repeated filter accepts (any of them; casefolded
+    when ``fold``), or None for no filter; a value matching nothing known is a
+    404 naming it."""
+    if not wanted:
+        return None
+
+    def norm(x: str) -> str:
+        return x.casefold() if fold else x
+
+    have = {norm(k) for k in known}
+    unknown = [w for w in wanted if norm(w) not in have]
+    if unknown:
+        from app.core.errors import NotFoundRecord, ValveTypeNotFound, field_error
+
+        what = {"aircraft_registration": "aircraft", "valve_type": "valve type"}[name]
+        names = ", ".join(repr(w) for w in unknown)
+        kind = ValveTypeNotFound if name == "valve_type" else NotFoundRecord
+        raise kind(
+            f"{name}: no {what} {names} is known; known: "
+            f"{', '.join(sorted(known)[:20]) or 'none'}"
+            f"{' ...' if len(known) > 20 else ''}.",
+            [field_error(["query", name], f"unknown {what} {w!r}") for w in unknown],
+        )
+    return {norm(w) for w in wanted}
+
+
+def _known_filters(state: ServiceState) -> tuple[set[str], set[str]]:
+    """Aircraft registrations and valve types a filter may name."""
+    from app.models import Aircraft, ValveType
+
+    with state.db.engine.connect() as conn:
+        regs = set(conn.execute(select(Aircraft.__table__.c.registration)).scalars())
+        regs |= {
+            r
+            for r in conn.execute(
+                select(_VALVES.c.aircraft_registration).distinct()
+            ).scalars()
+            if r
+        }
+        types = set(
+            conn.execute(select(ValveType.__table__.c.type_id)).scalars()
+        ) | set(conn.execute(select(_VALVES.c.valve_type).distinct()).scalars())
+    return regs, types
+
+
+def _as_list(value: str | list[str] | tuple[str, ...] | None) -> list[str] | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        return [value]
+    return list(value) or None
+
+
+BASIS_OF = {
+    "remaining_flight_cycles": "deterministic",
+    "remaining_flight_cycles_deterministic": "deterministic",
+    "remaining_flight_cycles_p05": "p05",
+    "remaining_flight_cycles_p50": "p50",
+    "remaining_flight_cycles_p95": "p95",
+}
+"""The fixed basis of the due row's quantities; the planning fields
+(``planning_remaining_flight_cycles``, ``predicted_failure_flight_cycles``,
+``due_date``) are on the answer's ``basis``."""
+
+
 def due_list(
     state: ServiceState,
     *,
     within_flight_cycles: int | None = None,
     before: date | None = None,
-    aircraft_registration: str | None = None,
-    position: str | None = None,
-    valve_type: str | None = None,
+    within_days: int | None = None,
+    today: date | None = None,
+    aircraft_registration: str | list[str] | tuple[str, ...] | None = None,
+    position: str | list[str] | tuple[str, ...] | None = None,
+    valve_type: str | list[str] | tuple[str, ...] | None = None,
+    include_off_wing: bool = False,
     basis: Basis = "p05",
     scenario: str = "hold",
     only_due: bool | None = None,
@@ -530,119 +612,193 @@ def due_list(
 ) -> dict[str, Any]:
     """``GET /fleet/due`` as a dict (see the module docstring).
 
+    Every row is the valve's own ``GET /valves/{id}/remaining-life`` answer
+    (the same memoised answer: clearance, deterministic and p05/p50/p95
+    remaining cycles), dated at its aircraft's utilisation. ``today``: the
+    date a due date before which is overdue (default: the server's UTC date).
+    ``within_days``: due before ``today`` + that many days (as ``before``).
+    Filters: a list means any of its values; registrations match whatever
+    their case; an unknown aircraft or valve type is a 404. ``include_off_wing``:
+    also list the valves removed from their aircraft (band ``off-wing``).
     ``only_due``: list only overdue and due valves (default: when
-    ``within_flight_cycles`` or ``before`` is given). ``sort``: one of
-    :data:`SORT_KEYS` (ties by the planning remaining cycles, then valve id;
-    empty values last either way).
+    ``within_flight_cycles``, ``before`` or ``within_days`` is given).
+    ``sort``: one of :data:`SORT_KEYS` (ties by the planning remaining cycles,
+    then valve id; empty values last either way).
     """
+    from datetime import UTC, timedelta
+
+    if today is None:
+        today = datetime.now(UTC).date()
+    if within_days is not None:
+        if before is not None:
+            from app.core.errors import UnprocessableInput, field_error
+
+            msg = "give before or within_days, not both"
+            raise UnprocessableInput(
+                f"within_days: {msg}", [field_error(["query", "within_days"], msg)]
+            )
+        before = today + timedelta(days=within_days)
+    regs, types = _known_filters(state)
+    want_reg = _matcher(
+        "aircraft_registration", _as_list(aircraft_registration), regs, True
+    )
+    want_type = _matcher("valve_type", _as_list(valve_type), types, False)
+    positions = _as_list(position)
+    want_pos = None if positions is None else {p.casefold() for p in positions}
     fc = fleet_forecast(state, scenario)
+    own = own_answers(state, scenario)
     if only_due is None:
         only_due = within_flight_cycles is not None or before is not None
+    fleet_p: dict[str, float] | None = None
     rows: list[dict[str, Any]] = []
     expected = 0.0
-    for g in fc.groups:
-        dist = g.dist
-        det = dist.deterministic
-        p05, p50, p95 = dist.quantile(0.05), dist.quantile(0.5), dist.quantile(0.95)
-        horizon = None
-        if before is not None:
-            horizon = np.full(len(g.index), np.nan)
-            for j, i in enumerate(g.index):
-                u = fc.utilisation.get(_aircraft_key(fc.valves[i]))
-                if u is not None:
-                    v = fc.valves[i]
-                    off = fc.counter_offset.get(v.valve_id, 0)
-                    horizon[j] = u.cycles_at(before) + off - fc.as_of[v.valve_id]
-            with np.errstate(invalid="ignore"):
-                p_before = dist.probability_within(np.nan_to_num(horizon, nan=-1.0))
-            p_before = np.where(np.isnan(horizon), np.nan, p_before)
-        for j, i in enumerate(g.index):
-            v = fc.valves[i]
-            if aircraft_registration is not None and (
-                v.aircraft_registration != aircraft_registration
-            ):
-                continue
-            if position is not None and v.position != position:
-                continue
-            if valve_type is not None and v.valve_type != valve_type:
-                continue
-            failed = bool(det.failed[j])
-            clearance_um = float(det.clearance[j] / MICROMETRE)
-            as_of = fc.as_of[v.valve_id]
-            q = _quantiles(g, j, p05, p50, p95)
-            det_left = q["deterministic"]
-            planning = q[basis]
-            if failed:
-                failure_at = _whole(det.failure_flight_cycles[j])
-            head = own_headline(g, j)
-            if head is not None:  # a measured valve: its own answer's
-                failed, clearance_um = head["failed"], head["clearance_um"]
-                if failed:
-                    failure_at = head["predicted_failure_flight_cycles"]
-            if not failed:
-                failure_at = min(as_of + planning, _INT_CAP)
-            u = fc.utilisation.get(_aircraft_key(v))
-            off = fc.counter_offset.get(v.valve_id, 0)
-            due_date = u.date_at(failure_at - off) if u is not None else None
-            prob = None
-            if before is not None and not math.isnan(float(p_before[j])):
-                prob = 1.0 if failed else round(float(p_before[j]), 4)
-                expected += prob
-            if failed or planning <= 0:
-                band = "overdue"
-            elif (
-                within_flight_cycles is not None and planning <= within_flight_cycles
-            ) or (before is not None and due_date is not None and due_date < before):
-                band = "due"
-            else:
-                band = "later"
-            if only_due and band == "later":
-                continue
-            rows.append(
-                {
-                    "valve_id": v.valve_id,
-                    "valve_type": v.valve_type,
-                    "aircraft_registration": v.aircraft_registration,
-                    "position": v.position,
-                    "band": band,
-                    "failed": failed,
-                    "as_of_flight_cycles": as_of,
-                    "clearance_um": clearance_um,
-                    "threshold_clearance_um": g.threshold_um,
-                    "remaining_flight_cycles": det_left,
-                    "remaining_flight_cycles_p05": q["p05"],
-                    "remaining_flight_cycles_p50": q["p50"],
-                    "remaining_flight_cycles_p95": q["p95"],
-                    "planning_remaining_flight_cycles": planning,
-                    "predicted_failure_flight_cycles": failure_at,
-                    "due_date": due_date,
-                    "probability_failure_before": prob,
-                    "cycles_per_day": (
-                        round(u.cycles_per_day, 4) if u is not None else None
-                    ),
-                    "utilisation": _util_public(u),
-                }
+    off_wing_count = 0
+    not_evaluated: dict[str, dict[str, Any]] = {}
+    for v in fc.valves:
+        if want_reg is not None and (
+            (v.aircraft_registration or "").casefold() not in want_reg
+        ):
+            continue
+        if want_pos is not None and (v.position or "").casefold() not in want_pos:
+            continue
+        if want_type is not None and v.valve_type not in want_type:
+            continue
+        vid = v.valve_id
+        if vid in own.failures:
+            ne = not_evaluated.setdefault(
+                v.valve_type,
+                {"valve_type": v.valve_type, "valves": 0, "detail": own.failures[vid]},
             )
-    rows.sort(key=lambda r: (r["planning_remaining_flight_cycles"], r["valve_id"]))
+            ne["valves"] += 1
+            continue
+        entry = own.entries.get(vid)
+        if entry is None:
+            continue
+        off_wing = vid in fc.off_wing
+        if off_wing:
+            off_wing_count += 1
+            if not include_off_wing:
+                continue
+        answer, grid = entry
+        failed = bool(answer["failed"])
+        as_of = int(answer["as_of_flight_cycles"])
+        q = {
+            "p05": int(answer["remaining_flight_cycles_p05"]),
+            "p50": int(answer["remaining_flight_cycles_p50"]),
+            "p95": int(answer["remaining_flight_cycles_p95"]),
+            "deterministic": int(answer["remaining_flight_cycles"]),
+        }
+        planning = q[basis]
+        if failed:
+            failure_at = int(answer["predicted_failure_flight_cycles"])
+        else:
+            failure_at = min(as_of + planning, _INT_CAP)
+        u = fc.utilisation.get(_aircraft_key(v))
+        off = fc.counter_offset.get(vid, 0)
+        due_date = u.date_at(failure_at - off) if u is not None else None
+        prob = None
+        if before is not None and u is not None:
+            if failed:
+                prob = 1.0
+            elif grid is not None:
+                horizon = u.cycles_at(before) + off - as_of
+                prob = _grid_probability(
+                    grid, float(answer["basis"]["probability_failed"]), horizon
+                )
+            else:
+                if fleet_p is None:
+                    fleet_p = _fleet_probabilities(state, scenario, fc, before)
+                prob = fleet_p.get(vid)
+            if prob is not None:
+                prob = float(f"{prob:.4g}")
+                expected += prob
+        if off_wing:
+            band = "off-wing"
+        elif failed or planning <= 0 or (due_date is not None and due_date < today):
+            band = "overdue"
+        elif (
+            within_flight_cycles is not None and planning <= within_flight_cycles
+        ) or (before is not None and due_date is not None and due_date < before):
+            band = "due"
+        else:
+            band = "later"
+        if only_due and band in ("later", "off-wing"):
+            continue
+        oil_only = "oil_only" in answer["basis"]
+        rows.append(
+            {
+                "valve_id": vid,
+                "valve_type": v.valve_type,
+                "part_number": v.part_number,
+                "serial_number": v.serial_number,
+                "aircraft_registration": v.aircraft_registration,
+                "position": v.position,
+                "band": band,
+                "off_wing": off_wing,
+                "failed": failed,
+                "as_of_flight_cycles": as_of,
+                "clearance_um": float(answer["clearance_um"]),
+                "clearance_basis": "p50" if oil_only else "deterministic",
+                "threshold_clearance_um": float(answer["threshold_clearance_um"]),
+                "remaining_flight_cycles": q["deterministic"],
+                "remaining_flight_cycles_deterministic": q["deterministic"],
+                "remaining_flight_cycles_p05": q["p05"],
+                "remaining_flight_cycles_p50": q["p50"],
+                "remaining_flight_cycles_p95": q["p95"],
+                "planning_remaining_flight_cycles": planning,
+                "planning_basis": basis,
+                "predicted_failure_flight_cycles": failure_at,
+                "due_date": due_date,
+                "days_to_due": (
+                    (due_date - today).days if due_date is not None else None
+                ),
+                "probability_failure_before": prob,
+                "measurements": int(answer["basis"].get("measurements", 0)),
+                "cycles_per_day": (
+                    round(u.cycles_per_day, 4) if u is not None else None
+                ),
+                "utilisation": _util_public(u),
+            }
+        )
+    rows.sort(
+        key=lambda r: (
+            _BAND_ORDER[r["band"]] == _BAND_ORDER["off-wing"],
+            r["planning_remaining_flight_cycles"],
+            r["valve_id"],
+        )
+    )
     if sort != "planning_remaining_flight_cycles" or order != "asc":
         rows = sort_rows(rows, sort, order)
+    fc_without = sum(1 for v in fc.valves if v.valve_id in own.without_samples)
     return {
         "basis": basis,
+        "bases": {**BASIS_OF, **dict.fromkeys(PLANNED, basis)},
         "scenario": scenario,
+        "today": today,
         "within_flight_cycles": within_flight_cycles,
         "before": before,
+        "within_days": within_days,
         "count": len(rows),
         "data": rows,
         "work_packages": _work_packages(rows),
-        "expected_failures_before": round(expected, 4) if before else None,
-        "valves_without_samples": fc.without_samples,
-        "types_not_evaluated": fc.not_evaluated,
+        "expected_failures_before": (float(f"{expected:.4g}") if before else None),
+        "valves_without_samples": fc_without,
+        "valves_off_wing": off_wing_count,
+        "types_not_evaluated": [*fc.not_evaluated, *not_evaluated.values()],
     }
+
+
+PLANNED = (
+    "planning_remaining_flight_cycles",
+    "predicted_failure_flight_cycles",
+    "due_date",
+)
+"""The row fields on the answer's planning ``basis``."""
 
 
 SORT_KEYS: tuple[str, ...] = typing.get_args(DueSort)
 """Row fields the due list can be sorted by."""
-_BAND_ORDER = {"overdue": 0, "due": 1, "later": 2}
+_BAND_ORDER = {"overdue": 0, "due": 1, "later": 2, "off-wing": 3}
 
 
 def sort_rows(
@@ -719,6 +875,10 @@ def due_body(state: ServiceState, fmt: Literal["json", "csv"], **params: Any) ->
     (``app.schemas.due.DuePublic`` documents it; the tests check every answer
     against it): validating 10,000 rows would double the cold time.
     """
+    if params.get("today") is None:  # the memo key carries the date
+        from datetime import UTC
+
+        params["today"] = datetime.now(UTC).date()
     key = ("fleet-due", *fleet_key(state), fmt, tuple(sorted(params.items())))
     hit: bytes | None = state.answers.get(key)
     if hit is not None:
@@ -735,27 +895,39 @@ def due_body(state: ServiceState, fmt: Literal["json", "csv"], **params: Any) ->
 # ----------------------------------------------------------------------- CSV
 CSV_COLUMNS = (
     "valve_id",
+    "part_number",
+    "serial_number",
     "aircraft_registration",
     "position",
     "valve_type",
     "band",
+    "off_wing",
     "failed",
     "as_of_flight_cycles",
-    "remaining_flight_cycles",
+    "due_date_{basis}",
+    "days_to_due_{basis}",
+    "planning_remaining_flight_cycles_{basis}",
+    "predicted_failure_flight_cycles_{basis}",
+    "remaining_flight_cycles_deterministic",
     "remaining_flight_cycles_p05",
     "remaining_flight_cycles_p50",
     "remaining_flight_cycles_p95",
-    "planning_remaining_flight_cycles",
-    "predicted_failure_flight_cycles",
-    "due_date",
     "probability_failure_before",
+    "measurements",
     "cycles_per_day",
     "utilisation_window_start",
     "utilisation_window_end",
     "utilisation_source",
     "clearance_um",
+    "clearance_basis",
     "threshold_clearance_um",
 )
+"""The CSV's columns; ``{basis}`` is the answer's planning basis (the header
+names it, e.g. ``due_date_p05``)."""
+CSV_DIGITS = {"clearance_um": 3, "threshold_clearance_um": 3, "cycles_per_day": 4}
+"""Decimals of the CSV's non-integer numbers: µm to the nanometre, the
+utilisation as the JSON gives it (cycles are whole, probabilities 4 significant
+digits already)."""
 _FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
@@ -783,10 +955,14 @@ def safe_cell(value: Any) -> Any:
 
 
 def due_csv(answer: dict[str, Any]) -> str:
-    """The due list's rows as CSV (one valve a row, ``CSV_COLUMNS``)."""
+    """The due list's rows as CSV (one valve a row, ``CSV_COLUMNS``; the
+    planning columns' headers name the basis)."""
+    basis = answer["basis"]
+    header = [c.format(basis=basis) for c in CSV_COLUMNS]
+    fields = [c.replace("_{basis}", "") for c in CSV_COLUMNS]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\r\n")
-    writer.writerow(CSV_COLUMNS)
+    writer.writerow(header)
     for r in answer["data"]:
         u = r["utilisation"] or {}
         flat = {
@@ -795,27 +971,47 @@ def due_csv(answer: dict[str, Any]) -> str:
             "utilisation_window_end": u.get("window_end"),
             "utilisation_source": u.get("source"),
         }
-        writer.writerow([safe_cell(flat[c]) for c in CSV_COLUMNS])
+        for name, digits in CSV_DIGITS.items():
+            if flat[name] is not None:
+                flat[name] = round(float(flat[name]), digits)
+        writer.writerow([safe_cell(flat[c]) for c in fields])
     return out.getvalue()
 
 
 # ------------------------------------------------------------- the fleet page
 PAGE_COLUMNS = (
     ("band", "Band", False),
+    ("due_date", "Due date ({basis})", False),
     ("valve_id", "Valve", False),
-    ("valve_type", "Type", False),
-    ("aircraft_registration", "Aircraft", False),
-    ("position", "Position", False),
-    ("as_of_flight_cycles", "As of [flight cycles]", True),
-    ("clearance_um", "Clearance [µm]", True),
-    ("remaining_flight_cycles", "Remaining [flight cycles]", True),
+    ("aircraft_registration", "Aircraft / position", False),
     ("remaining_flight_cycles_p05", "p05 [flight cycles]", True),
     ("remaining_flight_cycles_p50", "p50 [flight cycles]", True),
-    ("predicted_failure_flight_cycles", "Failure at [flight cycles]", True),
-    ("due_date", "Due date", False),
-    ("cycles_per_day", "Utilisation [cycles/day]", True),
 )
-"""The fleet page's columns: (row field, heading, numeric)."""
+"""The fleet page's columns: (row field, heading, numeric); the rest of a row is
+in its details."""
+DETAIL_FIELDS = (
+    ("valve_type", "Type", None),
+    ("part_number", "Part number", None),
+    ("serial_number", "Serial number", None),
+    ("position", "Position", None),
+    ("as_of_flight_cycles", "As of [flight cycles]", 0),
+    ("clearance_um", "Clearance ({clearance_basis}) [µm]", 3),
+    ("threshold_clearance_um", "Threshold [µm]", 3),
+    (
+        "remaining_flight_cycles_deterministic",
+        "Remaining (deterministic) [flight cycles]",
+        0,
+    ),
+    ("remaining_flight_cycles_p95", "p95 [flight cycles]", 0),
+    ("planning_remaining_flight_cycles", "Remaining ({basis}) [flight cycles]", 0),
+    ("predicted_failure_flight_cycles", "Failure at ({basis}) [flight cycles]", 0),
+    ("days_to_due", "Days to due ({basis}) [days]", 0),
+    ("probability_failure_before", "P(failure before {before}) [1]", 4),
+    ("cycles_per_day", "Utilisation [flight cycles/day]", 1),
+    ("measurements", "Measurements", 0),
+)
+"""A row's details on the fleet page: (row field, label, decimals or None for
+text); labels name the basis of each quantity."""
 
 
 def _page_error(name: str, value: str, allowed: str) -> AppError:
@@ -825,22 +1021,47 @@ def _page_error(name: str, value: str, allowed: str) -> AppError:
     return UnprocessableInput(f"{name}: {msg}", [field_error(["query", name], msg)])
 
 
+def _page_date(name: str, value: str) -> date | None:
+    text = value.strip()
+    if not text:
+        return None
+    try:
+        if len(text) != 10:
+            raise ValueError(text)
+        return date.fromisoformat(text)
+    except ValueError:
+        raise _page_error(name, text, "a date YYYY-MM-DD") from None
+
+
+def _page_count(name: str, value: str, unit: str) -> int | None:
+    text = value.strip()
+    if not text:
+        return None
+    if not (text.isdigit() and int(text) <= _INT_CAP):
+        raise _page_error(name, text, f"a whole number of {unit} >= 0")
+    return int(text)
+
+
 def fleet_page(
     state: ServiceState,
     *,
     scenario: str = "hold",
     basis: str = "p05",
     within_flight_cycles: str = "",
+    before: str = "",
+    within_days: str = "",
+    today: str = "",
     aircraft_registration: str = "",
     position: str = "",
     valve_type: str = "",
+    include_off_wing: str = "",
     sort: str = "planning_remaining_flight_cycles",
     order: str = "asc",
 ) -> dict[str, Any]:
     """What ``/ui/fleet`` shows: the due list with every valve (bands overdue,
-    due within N, later), its filters, sort links and the export of exactly the
-    rows shown. Text inputs as a form sends them (empty: not set); a bad value is
-    a 422 naming it."""
+    due, later; off-wing on request), its filters, sort links and the export of
+    exactly the rows shown. Text inputs as a form sends them (empty: not set); a
+    bad value is a 422 naming it."""
     if scenario not in ("hold", "schedule"):
         raise _page_error("scenario", scenario, "hold or schedule")
     if basis not in ("p05", "p50", "deterministic"):
@@ -849,18 +1070,24 @@ def fleet_page(
         raise _page_error("sort", sort, "a column of the table")
     if order not in ("asc", "desc"):
         raise _page_error("order", order, "asc or desc")
-    within = within_flight_cycles.strip()
-    if within and not (within.isdigit() and int(within) <= _INT_CAP):
-        raise _page_error(
-            "within_flight_cycles", within, "a whole number of flight cycles >= 0"
-        )
+    if include_off_wing not in ("", "true", "false"):
+        raise _page_error("include_off_wing", include_off_wing, "true or false")
+    days = _page_count("within_days", within_days, "days")
+    if days is not None and days > 36_500:
+        raise _page_error("within_days", within_days, "at most 36500 days")
     query: dict[str, Any] = {
         "scenario": scenario,
         "basis": basis,
-        "within_flight_cycles": int(within) if within else None,
+        "within_flight_cycles": _page_count(
+            "within_flight_cycles", within_flight_cycles, "flight cycles"
+        ),
+        "before": _page_date("before", before),
+        "within_days": days,
+        "today": _page_date("today", today),
         "aircraft_registration": aircraft_registration or None,
         "position": position or None,
         "valve_type": valve_type or None,
+        "include_off_wing": include_off_wing == "true",
     }
     answer = due_list(
         state,
@@ -870,7 +1097,8 @@ def fleet_page(
         order=order,  # type: ignore[arg-type]
     )
     fc = fleet_forecast(state, scenario)
-    with_samples = [fc.valves[i] for g in fc.groups for i in g.index]
+    own = own_answers(state, scenario)
+    with_samples = [v for v in fc.valves if v.valve_id in own.entries]
     options = {
         "aircraft_registration": sorted(
             {v.aircraft_registration for v in with_samples if v.aircraft_registration}
@@ -878,19 +1106,31 @@ def fleet_page(
         "position": sorted({v.position for v in with_samples if v.position}),
         "valve_type": sorted({v.valve_type for v in with_samples}),
     }
-    shown = {k: v for k, v in query.items() if v is not None}
+    shown = {
+        k: (v.isoformat() if isinstance(v, date) else "true" if v is True else v)
+        for k, v in query.items()
+        if v is not None and v is not False
+    }
     sort_links = {}
     for field, _, _ in PAGE_COLUMNS:
         flip = "desc" if (field == sort and order == "asc") else "asc"
         sort_links[field] = {**shown, "sort": field, "order": flip}
     export = {**shown, "sort": sort, "order": order, "include_later": "true"}
+    if "today" not in export:
+        export["today"] = answer["today"].isoformat()
     bands = {b: sum(1 for r in answer["data"] if r["band"] == b) for b in _BAND_ORDER}
+    heads = {"basis": basis, "before": answer["before"] or "the date asked"}
     return {
         "rows": answer["data"],
         "packages": answer["work_packages"],
-        "columns": PAGE_COLUMNS,
+        "columns": [(f, h.format(**heads), n) for f, h, n in PAGE_COLUMNS],
+        "details": DETAIL_FIELDS,
+        "heads": heads,
         "bands": bands,
+        "today": answer["today"],
+        "before": answer["before"],
         "without": answer["valves_without_samples"],
+        "off_wing": answer["valves_off_wing"],
         "not_evaluated": answer["types_not_evaluated"],
         "query": query,
         "sort": sort,

@@ -47,9 +47,13 @@ def _fleet(client):
     create_valve(client, "V-NONE", aircraft_registration="B-6030")
 
 
+TODAY = DAY0 + timedelta(days=30)  # the latest sample's date: nothing overdue by date
+
+
 def _due(client, **params):
     from app.schemas.due import DuePublic
 
+    params.setdefault("today", TODAY.isoformat())
     r = client.get("/fleet/due", params=params)
     assert r.status_code == 200, r.text
     body = r.json()
@@ -69,12 +73,11 @@ def test_rows_agree_with_the_valves_answers_and_dates_follow_utilisation(client)
         one = client.get(f"/valves/{row['valve_id']}/remaining-life").json()
         assert row["remaining_flight_cycles"] == one["remaining_flight_cycles"]
         assert row["as_of_flight_cycles"] == one["as_of_flight_cycles"] == 3000
-        assert row["remaining_flight_cycles_p50"] == pytest.approx(
-            one["remaining_flight_cycles_p50"], rel=0.06, abs=100
-        )
-        assert row["remaining_flight_cycles_p05"] == pytest.approx(
-            one["remaining_flight_cycles_p05"], rel=0.15, abs=400
-        )
+        for name in ("p05", "p50", "p95"):  # the valve's own answer, exactly
+            field = f"remaining_flight_cycles_{name}"
+            assert row[field] == one[field]
+        assert row["clearance_um"] == one["clearance_um"]
+        assert row["threshold_clearance_um"] == one["threshold_clearance_um"]
         assert (
             row["planning_remaining_flight_cycles"]
             == row["remaining_flight_cycles_p05"]
@@ -167,8 +170,9 @@ def test_filters_and_work_packages(client):
 def test_csv_by_accept_or_format_is_formula_safe_and_numbers_stay_numbers(client):
     _fleet(client)
     json_rows = {r["valve_id"]: r for r in _due(client)["data"]}
-    by_accept = client.get("/fleet/due", headers={"Accept": "text/csv"})
-    by_format = client.get("/fleet/due", params={"format": "csv"})
+    today = {"today": TODAY.isoformat()}
+    by_accept = client.get("/fleet/due", params=today, headers={"Accept": "text/csv"})
+    by_format = client.get("/fleet/due", params={"format": "csv", **today})
     for r in (by_accept, by_format):
         assert r.status_code == 200, r.text
         assert r.headers["content-type"].startswith("text/csv")
@@ -179,10 +183,10 @@ def test_csv_by_accept_or_format_is_formula_safe_and_numbers_stay_numbers(client
         j = json_rows[r["valve_id"]]
         assert int(r["remaining_flight_cycles_p05"]) == j["remaining_flight_cycles_p05"]
         assert (
-            int(r["predicted_failure_flight_cycles"])
+            int(r["predicted_failure_flight_cycles_p05"])
             == (j["predicted_failure_flight_cycles"])
         )
-        assert r["due_date"] == j["due_date"]
+        assert r["due_date_p05"] == j["due_date"]
     steel = next(r for r in rows if r["valve_id"] == "V-C1")
     assert steel["aircraft_registration"] == "'@SUM(1+1)"
     assert steel["position"] == "'=cmd|' /C calc'!A0"

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
+from pydantic import StringConstraints
 
 from app.api.deps import StateDep, ValveId
 from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
@@ -50,6 +51,18 @@ UseMeasurements = Query(
         "oil-only answer."
     ),
 )
+
+
+FilterItem = Annotated[
+    str, StringConstraints(min_length=1, max_length=128, pattern=r"^[^\x00]*$")
+]
+"""One value of a repeatable text filter."""
+
+
+def FilterList(description: str) -> Any:
+    """An optional repeatable text filter of the query string (any of its
+    values)."""
+    return Query(default=None, max_length=100, description=description)
 
 
 def FilterText(description: str) -> Any:
@@ -198,7 +211,7 @@ def fleet(
             "description": "JSON, or CSV with Accept: text/csv or format=csv.",
         }
     }
-    | error_responses(422),
+    | error_responses(404, 422),
 )
 def fleet_due(
     request: Request,
@@ -217,9 +230,34 @@ def fleet_due(
             "either makes a valve due."
         ),
     ),
-    aircraft_registration: str | None = FilterText("Only valves of this aircraft."),
-    position: str | None = FilterText("Only valves at this position."),
-    valve_type: str | None = FilterText("Only valves of this type."),
+    within_days: int | None = Query(
+        default=None,
+        ge=0,
+        le=36_500,
+        description="Due: the due date falls within this many days of today "
+        "(as before = today + within_days). [days]",
+    ),
+    today: IsoDate | None = Query(
+        default=None,
+        description=(
+            "The date a due date before which is overdue (YYYY-MM-DD; default the "
+            "server's UTC date): for what-ifs."
+        ),
+    ),
+    aircraft_registration: list[FilterItem] | None = FilterList(
+        "Only valves of these aircraft (repeat for any of several; any case)."
+    ),
+    position: list[FilterItem] | None = FilterList(
+        "Only valves at these positions (repeat for any of several; any case)."
+    ),
+    valve_type: list[FilterItem] | None = FilterList(
+        "Only valves of these types (repeat for any of several)."
+    ),
+    include_off_wing: bool = Query(
+        default=False,
+        description="Also list the valves removed from their aircraft (band "
+        "'off-wing'; valves_off_wing counts them either way).",
+    ),
     basis: Basis = Query(
         default="p05",
         description=(
@@ -255,9 +293,14 @@ def fleet_due(
         "csv" if wants_csv else "json",
         within_flight_cycles=within_flight_cycles,
         before=before,
-        aircraft_registration=aircraft_registration,
-        position=position,
-        valve_type=valve_type,
+        within_days=within_days,
+        today=today,
+        aircraft_registration=None
+        if not aircraft_registration
+        else tuple(aircraft_registration),
+        position=None if not position else tuple(position),
+        valve_type=None if not valve_type else tuple(valve_type),
+        include_off_wing=include_off_wing,
         basis=basis,
         scenario=scenario,
         only_due=False if include_later else None,

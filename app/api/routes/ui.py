@@ -122,23 +122,32 @@ def fleet(
     scenario: str = Query(default="hold", max_length=32),
     basis: str = Query(default="p05", max_length=32),
     within_flight_cycles: str = Query(default="", max_length=16),
+    before: str = Query(default="", max_length=16),
+    within_days: str = Query(default="", max_length=16),
+    today: str = Query(default="", max_length=16),
     aircraft_registration: str = Query(default="", max_length=128),
     position: str = Query(default="", max_length=128),
     valve_type: str = Query(default="", max_length=128),
+    include_off_wing: str = Query(default="", max_length=8),
     sort: str = Query(default="planning_remaining_flight_cycles", max_length=64),
     order: str = Query(default="asc", max_length=8),
 ) -> HTMLResponse:
     """The planner's page: every valve by remaining cycles on the planning basis,
-    bands overdue / due within N / later, filters, sort, export."""
+    bands overdue / due / later (off-wing on request), date and cycle windows,
+    filters, sort, export."""
     try:
         page = due.fleet_page(
             state,
             scenario=scenario,
             basis=basis,
             within_flight_cycles=within_flight_cycles,
+            before=before,
+            within_days=within_days,
+            today=today,
             aircraft_registration=aircraft_registration,
             position=position,
             valve_type=valve_type,
+            include_off_wing=include_off_wing,
             sort=sort,
             order=order,
         )
