@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 
 from app.plots import measurements
 from app.plots.data import (
+    Calendar,
     ClearancePlot,
     ErosionRatePlot,
     FrequencyResponsePlot,
@@ -388,14 +389,68 @@ def _polygon(early: Sequence[float], late: Sequence[float]) -> list[float]:
     return [*early, *reversed(late)]
 
 
-def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
-    """The forecast fan: p05-p95 band and the median path to the threshold."""
-    title = f"Remaining-life forecast ({data.scenario}): {data.subject}"
-    if data.message is not None or data.median is None or data.history is None:
-        return _no_data(
-            title, data.message or f"{NO_SAMPLES}: nothing to forecast.", fmt
+def _calendar_axis(ax: Axes, cal: Calendar) -> None:
+    """Dates along the top of ``ax`` at the utilisation (counts below)."""
+    from matplotlib import dates as mdates
+
+    epoch = 719163.0  # 1970-01-01 as a proleptic Gregorian ordinal
+
+    def to_date(c: np.ndarray) -> np.ndarray:
+        days = (np.asarray(c) - cal.anchor_flight_cycles) / cal.cycles_per_day
+        return cal.anchor_ordinal - epoch + days
+
+    def to_cycles(d: np.ndarray) -> np.ndarray:
+        days = np.asarray(d) - (cal.anchor_ordinal - epoch)
+        return cal.anchor_flight_cycles + days * cal.cycles_per_day
+
+    top = ax.secondary_xaxis("top", functions=(to_date, to_cycles))
+    locator = mdates.AutoDateLocator(maxticks=4)
+    top.xaxis.set_major_locator(locator)
+    top.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
+
+
+def _failure_panel(ax: Axes, data: RemainingLifePlot, as_of: float) -> None:
+    """P(failure) against the count, p05/p50/p95 and deterministic marked."""
+    cdf = data.failure_cdf
+    assert cdf is not None
+    x = as_of + np.asarray(cdf.remaining_flight_cycles, dtype=np.float64)
+    p = np.asarray(cdf.probability, dtype=np.float64)
+    ax.plot(x, p, color=INK, linewidth=1.6, label="P(failed by)")
+    marks = (
+        (data.remaining_p05, 0.05, "v", "p05"),
+        (data.remaining_p50, 0.50, "o", "p50"),
+        (data.remaining_p95, 0.95, "^", "p95"),
+    )
+    for value, level, marker, name in marks:
+        if value is None or not math.isfinite(value):
+            continue
+        ax.plot(
+            [as_of + value],
+            [level],
+            linestyle="none",
+            marker=marker,
+            markersize=7,
+            markerfacecolor="white",
+            markeredgecolor=INK,
+            label=f"{name}: {value:,.0f} left",
         )
-    fig, (ax,) = new_figure(1)
+    if data.remaining_flight_cycles is not None and not data.failed:
+        ax.axvline(
+            as_of + data.remaining_flight_cycles,
+            color=MID,
+            linestyle="--",
+            linewidth=1.2,
+            label=f"deterministic: {data.remaining_flight_cycles:,} left",
+        )
+    ax.set_ylim(0.0, 1.0)
+    ax.set_ylabel("P(failed) [1]")
+    ax.legend(loc="lower right", framealpha=0.9)
+
+
+def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
+    """The clearance so far, its forecast band against the threshold's."""
+    assert data.history is not None
+    assert data.median is not None
     ax.plot(
         *_thinned(
             np.asarray(data.history.flight_cycles, dtype=np.float64),
@@ -405,24 +460,28 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
         linewidth=1.6,
         label="clearance so far",
     )
-    if data.early is not None and data.late is not None:
-        ax.fill(
-            _polygon(data.early.flight_cycles, data.late.flight_cycles),
-            _polygon(data.early.clearance_um, data.late.clearance_um),
-            facecolor=BAND,
+    if data.threshold_band_um is not None:
+        lo, hi = data.threshold_band_um
+        ax.axhspan(
+            lo,
+            hi,
+            facecolor="0.93",
             edgecolor=LIGHT,
+            hatch="..",
+            linewidth=0.6,
+            label=f"threshold p05-p95 {lo:.1f}-{hi:.1f} µm",
+        )
+    if data.clearance_band is not None:
+        low, high = data.clearance_band
+        ax.fill(
+            _polygon(low.flight_cycles, high.flight_cycles),
+            _polygon(low.clearance_um, high.clearance_um),
+            facecolor=BAND,
+            edgecolor=MID,
             hatch="\\\\",
             linewidth=0.8,
-            label="p05-p95 of the remaining life",
+            label="clearance p05-p95",
         )
-        for path, ls in ((data.early, "-."), (data.late, ":")):
-            ax.plot(
-                path.flight_cycles,
-                path.clearance_um,
-                color=MID,
-                linestyle=ls,
-                linewidth=1.0,
-            )
     measurements.draw_before(ax, data)
     if len(data.median.flight_cycles) >= 2:
         ax.plot(
@@ -430,12 +489,10 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
             data.median.clearance_um,
             color=INK,
             linestyle="--",
-            linewidth=1.6,
-            label="median forecast",
+            linewidth=1.4,
+            label="clearance forecast",
         )
     else:
-        # A failed valve has no path ahead: mark where it is now instead of a
-        # legend entry for a line that is not drawn.
         ax.plot(
             data.median.flight_cycles,
             data.median.clearance_um,
@@ -446,42 +503,56 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
             label="now: past the threshold",
         )
     _threshold_line(ax, data.threshold_clearance_um)
-    marks = [
-        (data.remaining_p05, "v", "p05"),
-        (data.remaining_p50, "o", "p50"),
-        (data.remaining_p95, "^", "p95"),
-    ]
-    as_of = data.as_of_flight_cycles or 0.0
-    for value, marker, name in marks:
-        if value is None or not math.isfinite(value):
-            continue
-        ax.plot(
-            [as_of + value],
-            [data.threshold_clearance_um],
-            linestyle="none",
-            marker=marker,
-            markersize=7,
-            markerfacecolor="white",
-            markeredgecolor=INK,
-            label=f"{name}: {value:,.0f} cycles left",
-        )
-    ax.axvline(as_of, color=LIGHT, linewidth=0.8, linestyle="-")
     ax.set_xlabel("Flight cycles")
-    ax.set_ylabel("Nozzle-flapper clearance [µm]")
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+    ax.set_ylabel("Clearance [µm]")
+    ax.legend(loc="lower right", framealpha=0.9)
+
+
+def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
+    """The remaining-life picture: the probability of failure against the
+    count (p05/p50/p95 and the deterministic count marked; dates on top where
+    the utilisation is known), and below it the clearance forecast band
+    against the threshold's distribution; today marked on both."""
+    title = f"Remaining life ({data.scenario}): {data.subject}"
+    if data.message is not None or data.median is None or data.history is None:
+        return _no_data(
+            title, data.message or f"{NO_SAMPLES}: nothing to forecast.", fmt
+        )
+    as_of = data.as_of_flight_cycles or 0.0
+    if data.failure_cdf is None:
+        fig, (ax_c,) = new_figure(1)
+        axes = [ax_c]
+    else:
+        fig, (ax_p, ax_c) = new_figure(2, sharex=True)
+        _failure_panel(ax_p, data, as_of)
+        axes = [ax_p, ax_c]
+    _clearance_panel(ax_c, data)
+    now = data.today_flight_cycles if data.today_flight_cycles is not None else as_of
+    for ax in axes:
+        ax.axvline(now, color=INK, linewidth=1.0, linestyle=":")
+    axes[0].annotate(
+        "today" if data.today_flight_cycles is not None else "now",
+        (now, 1.0),
+        xycoords=("data", "axes fraction"),
+        xytext=(3, -3),
+        textcoords="offset points",
+        va="top",
+    )
+    if data.calendar is not None:
+        _calendar_axis(axes[0], data.calendar)
     if data.failed:
         sub = "The threshold is already passed: 0 cycles left."
     else:
         sub = (
-            f"From {as_of:,.0f} cycles: {data.remaining_flight_cycles:,} cycles left "
-            "(deterministic); vertical line: now"
+            f"From {as_of:,.0f} cycles: {data.remaining_flight_cycles:,} left "
+            "(deterministic)"
         )
-    ax.set_title(sub, fontsize=9)
+    fig.suptitle(plain(f"Remaining life: {data.subject}\n{sub}"))
     desc = (
-        f"Forecast nozzle-flapper clearance [µm] against flight cycles under "
-        f"the {data.scenario} scenario: {sub}"
+        f"Probability of failure and forecast nozzle-flapper clearance [µm] "
+        f"against flight cycles under the {data.scenario} scenario: {sub}"
     )
-    return _finish(fig, title, fmt, desc)
+    return to_bytes(fig, fmt, title=title, description=desc)
 
 
 # ---------------------------------------------------------------- erosion rate

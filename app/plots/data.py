@@ -245,6 +245,17 @@ class RemainingLifePlot:
     before : FanBefore or None
         The oil-only fan (before the measurements), drawn beside this one when
         the answer uses measurements or the fleet prior.
+    failure_cdf : FailureCdf or None
+        The probability of failure against the count.
+    clearance_band : (ForecastPath, ForecastPath) or None
+        The clearance forecast's p05 and p95 edges from the as-of count (there
+        they are the answer's clearance p05 and p95).
+    threshold_band_um : (float, float) or None
+        The threshold distribution's p05 and p95. [µm]
+    today_flight_cycles : float or None
+        The count today at the utilisation (None: not known). [flight cycles]
+    calendar : Calendar or None
+        Dates of the counts, where the utilisation is known.
     """
 
     subject: str
@@ -262,6 +273,51 @@ class RemainingLifePlot:
     failed: bool = False
     message: str | None = None
     before: FanBefore | None = None
+    failure_cdf: FailureCdf | None = None
+    clearance_band: tuple[ForecastPath, ForecastPath] | None = None
+    threshold_band_um: tuple[float, float] | None = None
+    today_flight_cycles: float | None = None
+    calendar: Calendar | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class FailureCdf:
+    """The probability of failure by a count: the answer's distribution of
+    the remaining life, from the as-of count.
+
+    Attributes
+    ----------
+    remaining_flight_cycles : sequence of float
+        Remaining cycles, increasing. [flight cycles]
+    probability : sequence of float
+        P(remaining <= each), non-decreasing. [1]
+    source : str
+        ``posterior grid`` (the answer's quantile grid) or ``quantiles`` (a
+        line through the answer's probability already failed, p05, p50, p95).
+    """
+
+    remaining_flight_cycles: Sequence[float]
+    probability: Sequence[float]
+    source: str
+
+
+@dataclass(frozen=True, slots=True)
+class Calendar:
+    """Dates of the valve's counts at its aircraft's utilisation.
+
+    Attributes
+    ----------
+    anchor_ordinal : float
+        The anchor reading's date as a proleptic Gregorian ordinal. [days]
+    anchor_flight_cycles : float
+        The valve's count at the anchor. [flight cycles]
+    cycles_per_day : float
+        [flight cycles / day]
+    """
+
+    anchor_ordinal: float
+    anchor_flight_cycles: float
+    cycles_per_day: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -30,10 +30,17 @@ from app.plots.formats import FORMATS, Format
 matplotlib.rcParams["svg.hashsalt"] = "valve-life"
 matplotlib.rcParams["svg.fonttype"] = "none"
 
-FIGSIZE = (8.0, 4.8)
+FIGSIZE = (5.0, 3.75)
 """Default figure size. [inch]"""
-DPI = 100
-"""Resolution of PNG output. [dot/inch]"""
+DPI = 160
+"""Resolution of PNG output (800 px wide). [dot/inch]"""
+ROW_HEIGHT = 2.5
+"""Height of each axes of a figure with stacked axes. [inch]"""
+PHONE_WIDTH_PX = 360
+"""The width a picture must stay readable at (a phone's column). [px]"""
+MIN_TEXT_PX = 10
+"""The least height of any text of a picture drawn :data:`PHONE_WIDTH_PX`
+wide. [px]"""
 
 # Grey-print palette: every series differs by line style and marker as well as
 # by grey level, so a black-and-white print keeps them apart.
@@ -93,7 +100,7 @@ def plain(text: str) -> str:
 
 def new_figure(nrows: int = 1, *, sharex: bool = False) -> tuple[Figure, list[Axes]]:
     """A figure with ``nrows`` stacked axes, constrained layout, light grid."""
-    height = FIGSIZE[1] if nrows == 1 else 2.9 * nrows
+    height = FIGSIZE[1] if nrows == 1 else ROW_HEIGHT * nrows
     fig = Figure(figsize=(FIGSIZE[0], height), dpi=DPI, layout="constrained")
     axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
     out: list[Axes] = []
@@ -128,6 +135,7 @@ def to_bytes(fig: Figure, fmt: Format, *, title: str, description: str = "") -> 
     description : str, optional
         Accessible description (the SVG ``<desc>``; PNG ``Description``).
     """
+    readable(fig)
     buf = io.BytesIO()
     if fmt == "svg":
         fig.savefig(buf, format="svg", metadata={"Date": None})
@@ -141,6 +149,31 @@ def to_bytes(fig: Figure, fmt: Format, *, title: str, description: str = "") -> 
         )
         return buf.getvalue()
     raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+
+
+def min_font_pt(fig: Figure) -> float:
+    """The least font size [pt] whose text is :data:`MIN_TEXT_PX` high when
+    ``fig`` is drawn :data:`PHONE_WIDTH_PX` wide (an SVG's user unit is the
+    point, so the figure's width in points maps onto that width)."""
+    width_pt = float(fig.get_figwidth()) * 72.0
+    return MIN_TEXT_PX * width_pt / PHONE_WIDTH_PX
+
+
+def readable(fig: Figure) -> None:
+    """Raise every text of ``fig`` (titles, labels, legends, annotations, tick
+    labels) to at least :func:`min_font_pt`."""
+    from matplotlib.text import Text
+
+    least = min_font_pt(fig)
+    for text in fig.findobj(Text):
+        if text.get_fontsize() < least:
+            text.set_fontsize(least)
+    axes = [*fig.axes, *(c for ax in fig.axes for c in ax.child_axes)]
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for ticks in (axis.get_major_ticks(), axis.get_minor_ticks()):
+                if ticks and ticks[0].label1.get_fontsize() < least:
+                    axis.set_tick_params(which="both", labelsize=least)
 
 
 def message_figure(title: str, message: str) -> Figure:

@@ -22,16 +22,21 @@ COUNTS_DESCRIPTION = (
 
 
 # The schema states the rule of _class_or_counts, so clients and generated
-# clients know a sample needs a class or counts (or both).
+# clients know a sample needs a class or counts (or both). Each branch says
+# "present and not null" without a type of its own: a branch type narrower
+# than the property's (string against string-or-null) is a conflict to
+# renderers that merge the branches into the object (ReDoc).
 CLASS_OR_COUNTS = {
     "anyOf": [
         {
+            "title": "with a class",
             "required": ["contamination_class"],
-            "properties": {"contamination_class": {"type": "string"}},
+            "properties": {"contamination_class": {"not": {"type": "null"}}},
         },
         {
+            "title": "with particle counts",
             "required": ["particle_counts_per_100ml"],
-            "properties": {"particle_counts_per_100ml": {"type": "object"}},
+            "properties": {"particle_counts_per_100ml": {"not": {"type": "null"}}},
         },
     ]
 }

@@ -86,8 +86,20 @@ class CriterionPublic(BaseModel):
         description=(
             "The criterion's limit: regulation time [s] (alpha_s times the new "
             "valve's), overshoot and steady-state error as fractions [1]; null for a "
-            "fixed threshold."
+            "fixed threshold. Kept for existing clients: limit_s or "
+            "limit_fraction gives it with its unit in the name."
         )
+    )
+    limit_s: float | None = Field(
+        default=None,
+        description="The limit when it is a time (regulation time), else null. [s]",
+    )
+    limit_fraction: float | None = Field(
+        default=None,
+        description=(
+            "The limit when it is a fraction (overshoot, steady-state error), "
+            "else null. [1]"
+        ),
     )
     threshold_clearance_um: float | None = Field(
         description=(

@@ -377,6 +377,22 @@ def fleet_forecast(
     return hit
 
 
+def valve_utilisation(
+    state: ServiceState, valve_id: str, scenario: str = "hold"
+) -> tuple[Utilisation, int] | None:
+    """The utilisation the due list dates a valve by and the valve's count
+    minus its aircraft's counter (0 where the dates come from oil samples),
+    or None where it is not known."""
+    fc = fleet_forecast(state, scenario)
+    for v in fc.valves:
+        if v.valve_id == valve_id:
+            u = fc.utilisation.get(_aircraft_key(v))
+            if u is None or not u.cycles_per_day > 0:
+                return None
+            return u, fc.counter_offset.get(valve_id, 0)
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class OwnAnswers:
     """Every valve's own remaining-life answer (``GET

@@ -163,7 +163,26 @@ def threshold_public(
     session.close()
     with api_fields({}):
         data = threshold_of(state, type_id, vt)
-    return {"type_id": type_id, **data}
+    return {"type_id": type_id, **data, "criteria": criteria_with_units(data)}
+
+
+LIMIT_UNITS = {"regulation_time": "s"}
+"""The unit of each eq 24 criterion's limit (the rest are fractions)."""
+
+
+def criteria_with_units(threshold: dict[str, Any]) -> dict[str, Any]:
+    """A threshold's criteria with each limit also under a name carrying its
+    unit: ``limit_s`` (a time) or ``limit_fraction`` (a ratio), the other
+    null; ``limit`` as before."""
+    out = {}
+    for name, c in threshold["criteria"].items():
+        timed = LIMIT_UNITS.get(name) == "s"
+        out[name] = {
+            **c,
+            "limit_s": c["limit"] if timed else None,
+            "limit_fraction": None if timed else c["limit"],
+        }
+    return out
 
 
 # ------------------------------------------------------------ per-type wear data

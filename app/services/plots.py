@@ -46,8 +46,10 @@ from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import OilSample, Valve
 from app.plots.data import (
     BodeCurve,
+    Calendar,
     ClearancePlot,
     ErosionRatePlot,
+    FailureCdf,
     FanBefore,
     ForecastPath,
     FrequencyResponsePlot,
@@ -680,6 +682,44 @@ def frequency_response_image(
     return _cached_image(state, _render_key("frequency", valve, fmt), render)
 
 
+def _failure_cdf(answer: dict[str, Any], grid: tuple[float, ...] | None) -> FailureCdf:
+    """The answer's probability of failure against the remaining cycles: its
+    posterior's quantile grid when it has one, else a line through its
+    probability already failed and its p05, p50 and p95."""
+    if grid is not None:
+        q = np.maximum.accumulate(np.maximum(np.asarray(grid, dtype=np.float64), 0.0))
+        levels = np.linspace(0.0, 1.0, q.size)
+        keep = np.isfinite(q)
+        return FailureCdf(
+            [float(v) for v in q[keep]],
+            [float(v) for v in levels[keep]],
+            "posterior grid",
+        )
+    p05, p50, p95 = (
+        float(answer[f"remaining_flight_cycles_{n}"]) for n in ("p05", "p50", "p95")
+    )
+    failed = float(answer["basis"].get("probability_failed", 0.0) or 0.0)
+    xs = [0.0, p05, p50, p95, p95 + (p95 - p50)]
+    ps = [min(failed, 0.05), 0.05, 0.5, 0.95, 1.0]
+    return FailureCdf(xs, ps, "quantiles")
+
+
+def _threshold_band(
+    state: ServiceState, type_id: str, vt: ValveType, threshold_um: float
+) -> tuple[float, float]:
+    """The threshold distribution's p05 and p95 around the answer's threshold
+    (its draws shifted by the answer's threshold minus their nominal; without
+    stored draws, the Monte Carlo's normal spread). [µm]"""
+    settings, distribution = life.monte_carlo_settings(state, type_id, vt)
+    if distribution is None:
+        half = 1.6448536269514722 * settings.threshold_sigma / MICROMETRE
+        return threshold_um - half, threshold_um + half
+    draws = np.asarray(distribution.draws, dtype=np.float64).ravel() / MICROMETRE
+    shift = threshold_um - float(distribution.nominal) / MICROMETRE
+    lo, hi = np.quantile(draws, [0.05, 0.95])
+    return float(lo + shift), float(hi + shift)
+
+
 def remaining_life_image(
     state: ServiceState,
     session: Session,
@@ -687,14 +727,19 @@ def remaining_life_image(
     fmt: Format,
     scenario: str = "hold",
 ) -> bytes:
-    """The remaining-life fan: p05-p95 band and median path to the threshold."""
+    """The remaining-life picture: the probability of failure against the
+    count (and dates), p05/p50/p95 and deterministic marked, today marked;
+    below it the clearance forecast band against the threshold's distribution,
+    which at the as-of count is the answer's clearance p05-p95."""
     valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
         subject = _subject(valve)
         try:
-            rl = life.remaining_life(state, session, valve_id, scenario=scenario)
+            rl, grid = life.remaining_life_entry(
+                state, session, valve_id, scenario=scenario
+            )
         except NoSamples as exc:
             session.close()
             threshold_um = float(
@@ -732,35 +777,49 @@ def remaining_life_image(
         xs, ys = clearance_curve(cl["initial_clearance_um"], cl["ledger"])
         as_of = float(rl["as_of_flight_cycles"])
         th = float(rl["threshold_clearance_um"])
+        band_um = _threshold_band(state, valve.valve_type, vt, th)
         history = ForecastPath(xs, ys)
         failed = bool(rl.get("failed", False))
-        median = early = late = None
-        if not failed:
+        x0 = float(cl["initial_clearance_um"])
+        now_um = float(rl["clearance_um"])
 
-            def path(start_um: float, remaining: float) -> ForecastPath:
-                det = forecast_path(
-                    scenario=scenario,
-                    as_of=as_of,
-                    clearance_um=min(start_um, th),
-                    threshold_um=th,
-                    last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
-                    last_level=float(rl["basis"]["last_level"]),
-                    depth_per_cycle_um=k_um,
-                )
-                return _stretched(det, as_of, remaining)
-
-            now_um = float(rl["clearance_um"])
-            median = path(now_um, float(rl["remaining_flight_cycles_p50"]))
-            # The band opens at today's clearance p05-p95: the early edge starts
-            # high, the late edge low.
-            early = path(
-                float(cl["clearance_p95_um"]), float(rl["remaining_flight_cycles_p05"])
+        def path(start_um: float, remaining: float, factor: float = 1.0) -> Any:
+            det = forecast_path(
+                scenario=scenario,
+                as_of=as_of,
+                clearance_um=min(start_um, th),
+                threshold_um=th,
+                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
+                last_level=float(rl["basis"]["last_level"]),
+                depth_per_cycle_um=k_um * factor,
             )
-            late = path(
-                float(cl["clearance_p05_um"]), float(rl["remaining_flight_cycles_p95"])
+            return _stretched(det, as_of, remaining)
+
+        def edge(start_um: float, until: float) -> ForecastPath:
+            # a clearance quantile eroding at the factor its wear so far implies
+            worn = now_um - x0
+            factor = (start_um - x0) / worn if worn > 0 else 1.0
+            det = forecast_path(
+                scenario=scenario,
+                as_of=as_of,
+                clearance_um=start_um,
+                threshold_um=max(band_um[1], start_um),
+                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
+                last_level=float(rl["basis"]["last_level"]),
+                depth_per_cycle_um=k_um * max(factor, 0.0),
+            )
+            return _until(det, until)
+
+        median = clearance_band = None
+        horizon = as_of + 1.15 * max(float(rl["remaining_flight_cycles_p95"]), 1.0)
+        if not failed:
+            median = path(now_um, float(rl["remaining_flight_cycles"]))
+            clearance_band = (
+                edge(float(cl["clearance_p05_um"]), horizon),
+                edge(float(cl["clearance_p95_um"]), horizon),
             )
         else:
-            median = ForecastPath([as_of], [float(rl["clearance_um"])])
+            median = ForecastPath([as_of], [now_um])
         if before_answer is not None and not failed:
             before = FanBefore(
                 median=path(
@@ -779,13 +838,14 @@ def remaining_life_image(
                 remaining_p50=float(before_answer["remaining_flight_cycles_p50"]),
                 remaining_p95=float(before_answer["remaining_flight_cycles_p95"]),
             )
+        calendar, today = _calendar(state, valve_id, scenario)
         data = RemainingLifePlot(
             subject=subject,
             scenario=scenario,
             history=history,
             median=median,
-            early=early,
-            late=late,
+            early=None,
+            late=None,
             threshold_clearance_um=th,
             as_of_flight_cycles=as_of,
             remaining_flight_cycles=int(rl["remaining_flight_cycles"]),
@@ -794,13 +854,70 @@ def remaining_life_image(
             remaining_p95=float(rl["remaining_flight_cycles_p95"]),
             failed=failed,
             before=before,
+            failure_cdf=_failure_cdf(rl, grid),
+            clearance_band=clearance_band,
+            threshold_band_um=band_um,
+            today_flight_cycles=today,
+            calendar=calendar,
         )
         return plots.remaining_life(data, fmt)
 
     key = _render_key(
-        "life", valve, fmt, scenario, _population_revision(session, valve)
+        "life",
+        valve,
+        fmt,
+        scenario,
+        _population_revision(session, valve),
+        _today().isoformat(),
     )
     return _cached_image(state, key, render)
+
+
+def _today() -> Any:
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC).date()
+
+
+def _calendar(
+    state: ServiceState, valve_id: str, scenario: str
+) -> tuple[Calendar | None, float | None]:
+    """The valve's dates at its aircraft's utilisation and today's count, as
+    the due list dates it (None, None where the utilisation is not known)."""
+    from app.services import due
+
+    known = due.valve_utilisation(state, valve_id, scenario)
+    if known is None:
+        return None, None
+    u, offset = known
+    anchor = (
+        u.window_end.date().toordinal()
+        + (
+            u.window_end
+            - u.window_end.replace(hour=0, minute=0, second=0, microsecond=0)
+        ).total_seconds()
+        / 86400.0
+    )
+    cal = Calendar(
+        float(anchor), float(u.anchor_flight_cycles + offset), u.cycles_per_day
+    )
+    return cal, float(u.cycles_at(_today()) + offset)
+
+
+def _until(path: ForecastPath, until: float) -> ForecastPath:
+    """``path`` cut at the count ``until`` (or ending where it ends)."""
+    xs, ys = list(path.flight_cycles), list(path.clearance_um)
+    out_x, out_y = [xs[0]], [ys[0]]
+    for i in range(1, len(xs)):
+        xa, ya, xb, yb = xs[i - 1], ys[i - 1], xs[i], ys[i]
+        if xb >= until:
+            t = (until - xa) / (xb - xa) if xb > xa else 0.0
+            out_x.append(until)
+            out_y.append(ya + t * (yb - ya))
+            break
+        out_x.append(xb)
+        out_y.append(yb)
+    return ForecastPath(out_x, out_y)
 
 
 def _population_revision(session: Session, valve: Valve) -> int:
@@ -913,11 +1030,11 @@ def service_life_image(
 # ------------------------------------------------------------------- the pages
 LATEST_SAMPLES = 10
 VALVE_PLOTS = (
-    ("step-response", "Pulse response now vs new", 580),
-    ("pressure-current", "Pressure-current curve", 480),
-    ("clearance", "Clearance history", 480),
-    ("remaining-life", "Remaining-life forecast", 480),
-    ("frequency-response", "Frequency response now vs new", 480),
+    ("step-response", "Pulse response now vs new", 800),
+    ("pressure-current", "Pressure-current curve", 600),
+    ("clearance", "Clearance history", 600),
+    ("remaining-life", "Remaining-life forecast", 800),
+    ("frequency-response", "Frequency response now vs new", 800),
 )
 
 
