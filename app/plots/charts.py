@@ -404,7 +404,7 @@ def _calendar_axis(ax: Axes, cal: Calendar) -> None:
         return cal.anchor_flight_cycles + days * cal.cycles_per_day
 
     top = ax.secondary_xaxis("top", functions=(to_date, to_cycles))
-    locator = mdates.AutoDateLocator(maxticks=4)
+    locator = mdates.AutoDateLocator(minticks=2, maxticks=6)
     top.xaxis.set_major_locator(locator)
     top.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
 
@@ -444,7 +444,7 @@ def _failure_panel(ax: Axes, data: RemainingLifePlot, as_of: float) -> None:
         )
     ax.set_ylim(0.0, 1.0)
     ax.set_ylabel("P(failed) [1]")
-    ax.legend(loc="lower right", framealpha=0.9)
+    ax.legend(loc="best", framealpha=0.8)
 
 
 def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
@@ -503,9 +503,14 @@ def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
             label="now: past the threshold",
         )
     _threshold_line(ax, data.threshold_clearance_um)
+    if data.threshold_band_um is not None:
+        bottom = min(min(data.history.clearance_um), data.threshold_band_um[0])
+        top = max(data.threshold_band_um[1], data.threshold_clearance_um)
+        pad = 0.05 * (top - bottom)
+        ax.set_ylim(bottom - pad, top + pad)
     ax.set_xlabel("Flight cycles")
     ax.set_ylabel("Clearance [µm]")
-    ax.legend(loc="lower right", framealpha=0.9)
+    ax.legend(loc="best", framealpha=0.8)
 
 
 def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:

@@ -151,6 +151,19 @@ def to_bytes(fig: Figure, fmt: Format, *, title: str, description: str = "") -> 
     raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
 
 
+def _plain_power(value: float, _pos: int | None = None) -> str:
+    """A log axis's tick label in plain text: ``1e-9`` at powers of ten,
+    nothing between them (as the mathtext formatter's default)."""
+    import math
+
+    if value <= 0 or not math.isfinite(value):
+        return ""
+    exponent = math.log10(value)
+    if abs(exponent - round(exponent)) > 1e-9:
+        return ""
+    return f"1e{round(exponent)}"
+
+
 def min_font_pt(fig: Figure) -> float:
     """The least font size [pt] whose text is :data:`MIN_TEXT_PX` high when
     ``fig`` is drawn :data:`PHONE_WIDTH_PX` wide (an SVG's user unit is the
@@ -168,9 +181,19 @@ def readable(fig: Figure) -> None:
     for text in fig.findobj(Text):
         if text.get_fontsize() < least:
             text.set_fontsize(least)
+    from matplotlib.ticker import FuncFormatter, LogFormatterMathtext
+
     axes = [*fig.axes, *(c for ax in fig.axes for c in ax.child_axes)]
     for ax in axes:
         for axis in (ax.xaxis, ax.yaxis):
+            for fmt, setter in (
+                (axis.get_major_formatter(), axis.set_major_formatter),
+                (axis.get_minor_formatter(), axis.set_minor_formatter),
+            ):
+                # powers of ten in plain text ("1e-9"): mathtext draws the
+                # exponent at 70 % of the label's size
+                if isinstance(fmt, LogFormatterMathtext):
+                    setter(FuncFormatter(_plain_power))
             for ticks in (axis.get_major_ticks(), axis.get_minor_ticks()):
                 if ticks and ticks[0].label1.get_fontsize() < least:
                     axis.set_tick_params(which="both", labelsize=least)

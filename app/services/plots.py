@@ -803,7 +803,8 @@ def remaining_life_image(
                 scenario=scenario,
                 as_of=as_of,
                 clearance_um=start_um,
-                threshold_um=max(band_um[1], start_um),
+                # beyond the picture's top: the edge runs to the horizon
+                threshold_um=max(band_um[1], start_um) + 4.0 * (band_um[1] - x0),
                 last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
                 last_level=float(rl["basis"]["last_level"]),
                 depth_per_cycle_um=k_um * max(factor, 0.0),
