@@ -405,6 +405,9 @@ class OwnAnswers:
     without_samples: frozenset[str]
     failures: dict[str, str]
     """Valve id -> why its own answer could not be given."""
+    keys: dict[str, tuple[Any, ...]] = dataclasses.field(default_factory=dict)
+    """Valve id -> the memo key of its answer (its revisions): an entry whose
+    key is unchanged is carried into the next fleet state as it is."""
 
 
 _READ_CHUNK = 2000
@@ -420,7 +423,9 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
     hit: OwnAnswers | None = state.answers.get(key)
     if hit is not None:
         return hit
+    last: OwnAnswers | None = state.answers.get(("fleet-own-answers", scenario))
     entries: dict[str, tuple[dict[str, Any], tuple[float, ...] | None]] = {}
+    keys: dict[str, tuple[Any, ...]] = {}
     without: set[str] = set()
     failures: dict[str, str] = {}
     with state.db.engine.connect() as conn:
@@ -430,7 +435,13 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
         # one read per table for the valves whose answer is not memoised
         with state.db.engine.connect() as conn:
             rows = life.read_valves(conn, chunk)
-            known = {r.valve_id: life.memoised_entry(state, r, scenario) for r in rows}
+            known = {}
+            for r in rows:
+                keys[r.valve_id] = life.answer_key(r, scenario)
+                carried = None
+                if last is not None and last.keys.get(r.valve_id) == keys[r.valve_id]:
+                    carried = last.entries.get(r.valve_id)
+                known[r.valve_id] = carried or life.memoised_entry(state, r, scenario)
             todo = [r for r in rows if known[r.valve_id] is None]
             records = valve_history.load_many(conn, todo)
             readings = measurements.load_many(conn, [r.valve_id for r in todo])
@@ -454,8 +465,9 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
                     failures[vid] = exc.detail
                     continue
             entries[vid] = entry
-    hit = OwnAnswers(entries, frozenset(without), failures)
+    hit = OwnAnswers(entries, frozenset(without), failures, keys)
     state.answers.put(key, hit)
+    state.answers.put(("fleet-own-answers", scenario), hit)
     return hit
 
 
@@ -1014,7 +1026,7 @@ DETAIL_FIELDS = (
     ("clearance_um", "Clearance ({clearance_basis}) [µm]", 3),
     ("threshold_clearance_um", "Threshold [µm]", 3),
     (
-        "remaining_flight_cycles_deterministic",
+        "remaining_flight_cycles",
         "Remaining (deterministic) [flight cycles]",
         0,
     ),

@@ -833,6 +833,13 @@ def _life_key(valve: Any, tail: tuple[Any, ...]) -> tuple[Any, ...]:
     return ("remaining-life", valve.valve_id, *_revisions(valve), *tail)
 
 
+def answer_key(valve: Any, scenario: str = "hold") -> tuple[Any, ...]:
+    """The memo key of a valve row's (:func:`read_valves`) answer at its
+    latest count with its measurements: it changes with every record of the
+    valve and its type's fleet prior."""
+    return _life_key(valve, (scenario, None, False, True))
+
+
 def memoised_entry(
     state: ServiceState, valve: Any, scenario: str = "hold"
 ) -> tuple[dict[str, Any], tuple[float, ...] | None] | None:

@@ -83,9 +83,26 @@ MODEL_VERSION = f"valve-life {app.__version__}"
 
 
 def parameter_key(vt: parameters.ValveType) -> str:
-    """Key of a parameter set and model version (hex, 64 characters)."""
+    """Key of a parameter set and model version (hex, 64 characters).
+
+    A frozen parameter set's key never changes, so it is kept per object (the
+    registry hands out the same object per type): the hot paths ask for it
+    several times per answer."""
+    hit = _KEYS.get(id(vt))
+    if hit is not None and hit[0] is vt:
+        return hit[1]
     text = repr(dataclasses.replace(vt, name="", description="")) + MODEL_VERSION
-    return hashlib.sha256(text.encode()).hexdigest()
+    key = hashlib.sha256(text.encode()).hexdigest()
+    if len(_KEYS) >= _KEYS_HELD:
+        _KEYS.clear()
+    _KEYS[id(vt)] = (vt, key)  # the object held: its id is not reused
+    return key
+
+
+_KEYS: dict[int, tuple[parameters.ValveType, str]] = {}
+"""Parameter keys by the id of their (frozen) parameter set."""
+_KEYS_HELD = 256
+"""Most parameter sets whose keys are kept."""
 
 
 def flat_parameters(vt: parameters.ValveType) -> dict[str, float | str | None]:

@@ -52,15 +52,21 @@ def _rows(browser: Any) -> list[dict[str, str]]:
             row[str(td.get_attribute("data-field"))] = str(
                 td.get_attribute("data-value")
             )
-            row[f"{td.get_attribute('data-field')}:text"] = td.text
+            # the text as shown, or as a row's details show it when opened
+            text = str(td.get_attribute("textContent")).strip()
+            row[f"{td.get_attribute('data-field')}:text"] = text
         out.append(row)
     return out
 
 
+TODAY = "2026-03-01"  # the day of the fleet's latest samples: a what-if today
+
+
 def _api(live_server: LiveServer, **params: Any) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = live_server.get(
-        "/fleet/due?" + urlencode({**params, "include_later": "true"})
-    )["data"]
+    query = {"today": TODAY, **params, "include_later": "true"}
+    rows: list[dict[str, Any]] = live_server.get("/fleet/due?" + urlencode(query))[
+        "data"
+    ]
     return [r for r in rows if r["valve_id"] in PLANNER]
 
 
@@ -71,7 +77,9 @@ def _ours(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 def test_numbers_and_bands_equal_the_api(
     live_server: LiveServer, browser: Any, planner_fleet: None, artifacts: Any
 ) -> None:
-    browser.get(f"{live_server.base_url}/ui/fleet?within_flight_cycles=3000")
+    browser.get(
+        f"{live_server.base_url}/ui/fleet?within_flight_cycles=3000&today={TODAY}"
+    )
     shown = _ours(_rows(browser))
     api = _api(live_server, within_flight_cycles=3000)
     assert [r["valve_id"] for r in shown] == [r["valve_id"] for r in api]
@@ -104,7 +112,7 @@ def test_filters_and_due_within_change_rows_as_the_api_says(
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import Select
 
-    browser.get(f"{live_server.base_url}/ui/fleet")
+    browser.get(f"{live_server.base_url}/ui/fleet?today={TODAY}")
     Select(browser.find_element(By.NAME, "aircraft_registration")).select_by_value(
         "B-7002"
     )
@@ -137,7 +145,9 @@ def test_sorting_by_a_column_header_and_the_export_is_what_is_shown(
 ) -> None:
     from selenium.webdriver.common.by import By
 
-    browser.get(f"{live_server.base_url}/ui/fleet?within_flight_cycles=2000")
+    browser.get(
+        f"{live_server.base_url}/ui/fleet?within_flight_cycles=2000&today={TODAY}"
+    )
     click_and_load(browser, 'th[data-sort="due_date"] a')
     asc = _rows(browser)
     api = _api(live_server, within_flight_cycles=2000, sort="due_date")
@@ -161,7 +171,7 @@ def test_sorting_by_a_column_header_and_the_export_is_what_is_shown(
         assert int(e["remaining_flight_cycles_p05"]) == int(
             s["remaining_flight_cycles_p05"]
         )
-        assert e["due_date"] == s["due_date"]
+        assert e["due_date_p05"] == s["due_date"]
 
 
 def test_positions_do_not_wrap(
@@ -172,7 +182,7 @@ def test_positions_do_not_wrap(
     browser.set_window_size(1280, 1000)
     browser.get(f"{live_server.base_url}/ui/fleet")
     for cell in browser.find_elements(
-        By.CSS_SELECTOR, '#fleet td[data-field="position"]'
+        By.CSS_SELECTOR, '#fleet [data-field="position"]'
     ):
         lines = browser.execute_script(
             "const r = arguments[0].getClientRects(); const cs = "

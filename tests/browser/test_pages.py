@@ -145,7 +145,8 @@ def test_fleet_page_ranks_like_the_api_and_links(
             int(str(cell.get_attribute("data-value")))
             == entry["remaining_flight_cycles"]
         )
-        assert cell.text == f"{entry['remaining_flight_cycles']:,}"
+        shown = str(cell.get_attribute("textContent")).strip()  # in its details
+        assert shown == f"{entry['remaining_flight_cycles']:,}"
         clr = row.find_element(By.CSS_SELECTOR, '[data-field="clearance_um"]')
         assert float(str(clr.get_attribute("data-value"))) == entry["clearance_um"]
     assert "1 valve without oil samples" in browser.page_source

@@ -29,7 +29,7 @@ PHONE = {"width": 390, "height": 844, "deviceScaleFactor": 3, "mobile": True}
 FLEET = {
     f"PL-{i:02d}": (
         f"B-{8000 + i // 2}",
-        ("left main gear", "right main gear, brake servo valve")[i % 2],
+        ("left brake (PL)", "right brake, servo valve (PL)")[i % 2],
         (6, 6 + i % 5, 6 + i % 6),
     )
     for i in range(12)
@@ -197,7 +197,8 @@ def test_desk_fleet_page_fits_and_shows_overdue_by_date(
     for tr in desk.find_elements(By.CSS_SELECTOR, "#fleet tbody tr"):
         due = tr.find_element(By.CSS_SELECTOR, 'td[data-field="due_date"]')
         r = _rect(desk, due)
-        assert 0 <= r["left"] and r["right"] <= w["client"], r
+        assert r["left"] >= 0, r
+        assert r["right"] <= w["client"], r
     heads = [th.text for th in desk.find_elements(By.CSS_SELECTOR, "#fleet thead th")]
     assert heads[:2] == ["Band", "Due date (p05)"]
     # a details row opens without widening the page
@@ -260,7 +261,8 @@ def test_phone_fleet_page_is_one_card_per_valve(
     assert not phone.find_element(By.CSS_SELECTOR, "#fleet thead").is_displayed()
     for card in cards:
         box = _rect(phone, card)
-        assert 0 <= box["left"] and box["right"] <= w["client"], box
+        assert box["left"] >= 0, box
+        assert box["right"] <= w["client"], box
         assert (
             phone.execute_script("return getComputedStyle(arguments[0]).display", card)
             == "grid"
@@ -277,7 +279,9 @@ def test_phone_fleet_page_is_one_card_per_valve(
             el = card.find_element(By.CSS_SELECTOR, css)
             assert el.is_displayed(), css
             r = _rect(phone, el)
-            assert r["width"] > 0 and 0 <= r["left"] and r["right"] <= w["client"], css
+            assert r["width"] > 0, css
+            assert r["left"] >= 0, css
+            assert r["right"] <= w["client"], css
     off = phone.find_element(By.CSS_SELECTOR, f'tr[data-valve-id="{OFF_WING}"]')
     assert off.get_attribute("data-band") == "off-wing"
     assert "off-wing" in off.find_element(By.CSS_SELECTOR, "td.band").text
@@ -344,10 +348,7 @@ def test_due_list_csv_and_page_agree_row_for_row_with_each_valves_answer(
             int(c["remaining_flight_cycles_deterministic"])
             == own["remaining_flight_cycles"]
         )
-        assert (
-            int(p["remaining_flight_cycles_deterministic"])
-            == own["remaining_flight_cycles"]
-        )
+        assert int(p["remaining_flight_cycles"]) == own["remaining_flight_cycles"]
         assert row["clearance_um"] == own["clearance_um"]
         assert float(p["clearance_um"]) == own["clearance_um"]
         assert float(c["clearance_um"]) == round(own["clearance_um"], 3)
