@@ -432,7 +432,7 @@ def _failure_panel(ax: Axes, data: RemainingLifePlot, as_of: float) -> None:
             markersize=7,
             markerfacecolor="white",
             markeredgecolor=INK,
-            label=f"{name}: {value:,.0f} left",
+            label=f"{name}: {value:,.0f} cycles left",
         )
     if data.remaining_flight_cycles is not None and not data.failed:
         ax.axvline(
@@ -440,7 +440,7 @@ def _failure_panel(ax: Axes, data: RemainingLifePlot, as_of: float) -> None:
             color=MID,
             linestyle="--",
             linewidth=1.2,
-            label=f"deterministic: {data.remaining_flight_cycles:,} left",
+            label=f"deterministic: {data.remaining_flight_cycles:,} cycles left",
         )
     ax.set_ylim(0.0, 1.0)
     ax.set_ylabel("P(failed) [1]")
@@ -509,7 +509,7 @@ def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
         pad = 0.05 * (top - bottom)
         ax.set_ylim(bottom - pad, top + pad)
     ax.set_xlabel("Flight cycles")
-    ax.set_ylabel("Clearance [µm]")
+    ax.set_ylabel("Nozzle-flapper clearance [µm]")
     ax.legend(loc="best", framealpha=0.8)
 
 
@@ -549,7 +549,7 @@ def remaining_life(data: RemainingLifePlot, fmt: Format = "svg") -> bytes:
         sub = "The threshold is already passed: 0 cycles left."
     else:
         sub = (
-            f"From {as_of:,.0f} cycles: {data.remaining_flight_cycles:,} left "
+            f"From {as_of:,.0f} cycles: {data.remaining_flight_cycles:,} cycles left "
             "(deterministic)"
         )
     fig.suptitle(plain(f"Remaining life: {data.subject}\n{sub}"))

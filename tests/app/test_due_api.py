@@ -293,3 +293,137 @@ def test_due_dates_follow_the_aircraft_counter_readings(client):
     days = (row["predicted_failure_flight_cycles"] - offset - 4000) / (2000 / 60)
     expected = date(2025, 3, 2) + timedelta(days=days)
     assert date.fromisoformat(row["due_date"]) == expected
+
+
+def test_overdue_by_date_against_today_and_within_days(client):
+    _fleet(client)
+    rows = {r["valve_id"]: r for r in _due(client, include_later="true")["data"]}
+    later = [r for r in rows.values() if r["band"] == "later"]
+    assert later
+    # a what-if today after a valve's due date makes it overdue, not due
+    first = min(later, key=lambda r: r["due_date"])
+    after = date.fromisoformat(first["due_date"]) + timedelta(days=1)
+    then = _due(client, today=after.isoformat(), include_later="true")
+    assert then["today"] == after.isoformat()
+    moved = {r["valve_id"]: r for r in then["data"]}
+    assert moved[first["valve_id"]]["band"] == "overdue"
+    assert moved[first["valve_id"]]["days_to_due"] == -1
+    for r in then["data"]:
+        if r["due_date"] is not None and date.fromisoformat(r["due_date"]) < after:
+            assert r["band"] == "overdue", r
+    # within_days is before = today + that many days
+    days = (date.fromisoformat(first["due_date"]) - TODAY).days + 1
+    within = _due(client, within_days=days)
+    assert within["before"] == (TODAY + timedelta(days=days)).isoformat()
+    assert within["within_days"] == days
+    same = _due(client, before=within["before"])
+    assert [r["valve_id"] for r in within["data"]] == [
+        r["valve_id"] for r in same["data"]
+    ]
+    assert first["valve_id"] in {r["valve_id"] for r in within["data"]}
+    assert_envelope(
+        client.get("/fleet/due", params={"within_days": 3, "before": "2025-01-01"}),
+        422,
+    )
+
+
+def test_filters_repeat_ignore_case_and_name_the_unknown(client):
+    _fleet(client)
+    both = _due(client, aircraft_registration=["b-6030", "B-6021"])
+    assert {r["valve_id"] for r in both["data"]} == {"V-A1", "V-A2", "V-B1"}
+    lower = _due(client, aircraft_registration="b-6021")
+    assert [r["valve_id"] for r in lower["data"]] == ["V-B1"]
+    types = _due(client, valve_type=["nfpsv-steel", "nfpsv-paper"])
+    assert types["count"] == len(LAYOUT)
+    body = assert_envelope(
+        client.get("/fleet/due", params={"aircraft_registration": "B-0000"}), 404
+    )
+    assert "B-0000" in body["detail"]
+    body = assert_envelope(
+        client.get("/fleet/due", params={"valve_type": "nfpsv-brass"}), 404
+    )
+    assert "nfpsv-brass" in body["detail"]
+
+
+def test_bases_named_and_csv_rounded_with_part_and_serial(client):
+    _fleet(client)
+    r = client.patch(
+        "/valves/V-A1", json={"part_number": "PN-1", "serial_number": "S-9"}
+    )
+    assert r.status_code == 200, r.text
+    body = _due(client, basis="p50", before=(TODAY + timedelta(days=40)).isoformat())
+    assert body["bases"]["planning_remaining_flight_cycles"] == "p50"
+    assert body["bases"]["due_date"] == "p50"
+    assert body["bases"]["remaining_flight_cycles"] == "deterministic"
+    assert body["bases"]["remaining_flight_cycles_p05"] == "p05"
+    row = next(r for r in body["data"] if r["valve_id"] == "V-A1")
+    assert row["planning_basis"] == "p50"
+    assert (
+        row["remaining_flight_cycles_deterministic"] == row["remaining_flight_cycles"]
+    )
+    text = client.get(
+        "/fleet/due",
+        params={
+            "format": "csv",
+            "basis": "p50",
+            "today": TODAY.isoformat(),
+            "before": (TODAY + timedelta(days=40)).isoformat(),
+        },
+    ).text
+    header = text.splitlines()[0].split(",")
+    for name in (
+        "part_number",
+        "serial_number",
+        "due_date_p50",
+        "planning_remaining_flight_cycles_p50",
+        "predicted_failure_flight_cycles_p50",
+        "remaining_flight_cycles_deterministic",
+    ):
+        assert name in header
+    out = {r["valve_id"]: r for r in csv.DictReader(io.StringIO(text))}
+    a1 = out["V-A1"]
+    assert (a1["part_number"], a1["serial_number"]) == ("PN-1", "S-9")
+    for r in body["data"]:
+        c = out[r["valve_id"]]
+        assert float(c["clearance_um"]) == round(r["clearance_um"], 3)
+        assert len(c["clearance_um"].split(".")[-1]) <= 3
+        assert float(c["threshold_clearance_um"]) == round(
+            r["threshold_clearance_um"], 3
+        )
+        p = c["probability_failure_before"]
+        if p:
+            assert float(p) == r["probability_failure_before"]
+            assert len(p.replace("0.", "").lstrip("0")) <= 4
+
+
+def test_off_wing_valves_band_of_their_own(client):
+    _fleet(client)
+    r = client.post(
+        "/valves/V-A2/removals",
+        json={
+            "aircraft_flight_cycles": 3000,
+            "removed_at": f"{_day(3000).isoformat()}T12:00:00Z",
+            "reason": "shop",
+        },
+    )
+    assert r.status_code in (200, 201), r.text
+    default = _due(client)
+    assert "V-A2" not in {r["valve_id"] for r in default["data"]}
+    assert default["valves_off_wing"] == 1
+    shown = _due(client, include_off_wing="true")
+    row = next(r for r in shown["data"] if r["valve_id"] == "V-A2")
+    assert row["band"] == "off-wing"
+    assert row["off_wing"] is True
+    assert shown["data"][-1]["valve_id"] == "V-A2"  # after every on-wing valve
+
+
+def test_threshold_limits_carry_their_units(client):
+    t = client.get("/valve-types/nfpsv-paper/threshold").json()
+    c = t["criteria"]
+    assert c["regulation_time"]["limit_s"] == c["regulation_time"]["limit"] > 0
+    assert c["regulation_time"]["limit_fraction"] is None
+    for name in ("overshoot", "steady_state_error"):
+        assert c[name]["limit_fraction"] == c[name]["limit"]
+        assert 0 < c[name]["limit_fraction"] < 1
+        assert c[name]["limit_s"] is None
+    assert t["threshold_clearance_um"] == pytest.approx(61.0, abs=0.05)

@@ -443,8 +443,8 @@ def test_remaining_life_picture_marks_the_answer(
     texts = _labels(svg)
     for name in ("p05", "p50", "p95"):
         value = own[f"remaining_flight_cycles_{name}"]
-        assert f"{name}: {value:,} left" in texts, name
-    assert f"deterministic: {own['remaining_flight_cycles']:,} left" in texts
+        assert f"{name}: {value:,} cycles left" in texts, name
+    assert f"deterministic: {own['remaining_flight_cycles']:,} cycles left" in texts
     assert "today" in texts
     assert "clearance p05-p95" in texts
     assert any(t.startswith("threshold p05-p95 ") for t in texts)
