@@ -182,7 +182,7 @@ def test_positions_do_not_wrap(
     browser.set_window_size(1280, 1000)
     browser.get(f"{live_server.base_url}/ui/fleet")
     for cell in browser.find_elements(
-        By.CSS_SELECTOR, '#fleet [data-field="position"]'
+        By.CSS_SELECTOR, '#fleet td.where [data-field="position"]'
     ):
         lines = browser.execute_script(
             "const r = arguments[0].getClientRects(); const cs = "
@@ -190,4 +190,4 @@ def test_positions_do_not_wrap(
             ".getBoundingClientRect().height / parseFloat(cs.lineHeight))",
             cell,
         )
-        assert lines <= 1, cell.text
+        assert lines <= 1, cell.get_attribute("outerHTML")

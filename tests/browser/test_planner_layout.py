@@ -356,8 +356,9 @@ def test_due_list_csv_and_page_agree_row_for_row_with_each_valves_answer(
         assert row["threshold_clearance_um"] == own["threshold_clearance_um"]
         assert c["due_date_p05"] == (row["due_date"] or "") == p["due_date"]
         assert c["band"] == row["band"] == p["band"]
-        assert c["part_number"] == "P/N 4711-02"
-        assert c["serial_number"] == f"SN{vid[-2:]}"
+        if vid in FLEET:  # other modules' valves have none
+            assert c["part_number"] == "P/N 4711-02"
+            assert c["serial_number"] == f"SN{vid[-2:]}"
     # rounded to what the numbers mean
     for c in table.values():
         for field in ("clearance_um", "threshold_clearance_um"):
