@@ -428,6 +428,7 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
     keys: dict[str, tuple[Any, ...]] = {}
     without: set[str] = set()
     failures: dict[str, str] = {}
+    transient = False
     with state.db.engine.connect() as conn:
         ids = list(conn.execute(select(_VALVES.c.valve_id)).scalars())
     for start in range(0, len(ids), _READ_CHUNK):
@@ -463,10 +464,12 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
                     continue
                 except AppError as exc:
                     failures[vid] = exc.detail
+                    transient = transient or exc.status_code == 503
                     continue
             entries[vid] = entry
     hit = OwnAnswers(entries, frozenset(without), failures, keys)
-    state.answers.put(key, hit)
+    if not transient:  # a type still computing its tables: ask again next time
+        state.answers.put(key, hit)
     state.answers.put(("fleet-own-answers", scenario), hit)
     return hit
 
@@ -916,7 +919,8 @@ def due_body(state: ServiceState, fmt: Literal["json", "csv"], **params: Any) ->
         body = due_csv(answer).encode()
     else:
         body = pydantic_core.to_json(answer)
-    state.answers.put(key, body)
+    if not answer["types_not_evaluated"]:  # else a type may be ready next time
+        state.answers.put(key, body)
     return body
 
 
