@@ -966,7 +966,7 @@ def answer_key(valve: Any, scenario: str = "hold") -> tuple[Any, ...]:
     """The memo key of a valve row's (:func:`read_valves`) answer at its
     latest count with its measurements: it changes with every record of the
     valve and its type's fleet prior."""
-    return _life_key(valve, (scenario, None, False, True))
+    return _life_key(valve, (scenario, None, False, True, True))
 
 
 def memoised_entry(

@@ -69,13 +69,8 @@ def test_rows_agree_with_the_valves_answers_and_dates_follow_utilisation(client)
     assert {r["valve_id"] for r in body["data"]} == {v[0] for v in LAYOUT}
     lefts = [r["planning_remaining_flight_cycles"] for r in body["data"]]
     assert lefts == sorted(lefts)
-    # (the due list's Monte Carlo is not conditioned on survival: its rows
-    # agree with the valves' unconditioned answers)
-    plain = {"condition_on_survival": "false"}
-    for row in body["data"]:
-        one = client.get(
-            f"/valves/{row['valve_id']}/remaining-life", params=plain
-        ).json()
+    for row in body["data"]:  # the valve's own (survival-conditioned) answer
+        one = client.get(f"/valves/{row['valve_id']}/remaining-life").json()
         assert row["remaining_flight_cycles"] == one["remaining_flight_cycles"]
         assert row["as_of_flight_cycles"] == one["as_of_flight_cycles"] == 3000
         for name in ("p05", "p50", "p95"):  # the valve's own answer, exactly
@@ -224,17 +219,22 @@ def test_memoised_due_list_follows_every_change_and_failed_valves_count_back(cli
     second = {r["valve_id"]: r for r in _due(client)["data"]}
     assert first["V-B1"]["failed"] is False
     row = second["V-B1"]
-    assert row["failed"] is True
-    assert row["band"] == "overdue"
-    one = client.get(
+    # in service without a failure report: the row is the valve's own
+    # survival-conditioned answer, not failed, and planned for at once
+    one = client.get("/valves/V-B1/remaining-life").json()
+    assert row["failed"] is one["failed"] is False
+    assert row["remaining_flight_cycles_p05"] == one["remaining_flight_cycles_p05"]
+    assert (
+        row["remaining_flight_cycles_p05"]
+        < first["V-B1"]["remaining_flight_cycles_p05"]
+    )
+    assert row["band"] in {"overdue", "due"}
+    plain = client.get(
         "/valves/V-B1/remaining-life", params={"condition_on_survival": "false"}
     ).json()
-    assert one["failed"] is True
+    assert plain["failed"] is True
     # failed: the count where the threshold was crossed, not today's count
-    assert row["predicted_failure_flight_cycles"] < row["as_of_flight_cycles"]
-    assert (
-        row["predicted_failure_flight_cycles"] == one["predicted_failure_flight_cycles"]
-    )
+    assert plain["predicted_failure_flight_cycles"] < plain["as_of_flight_cycles"]
     assert second["V-A1"] == first["V-A1"]
 
 
