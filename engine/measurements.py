@@ -40,6 +40,7 @@ import numpy.typing as npt
 from scipy.stats import norm, qmc
 
 from engine import static_characteristic
+from engine.acceptance import acceptance_limits, screen
 from engine.commands import CurrentCommand
 from engine.duty import wear_path
 from engine.dynamics import simulate
@@ -194,9 +195,10 @@ def unit_parameter_draws(
     -------
     tuple of ValveType
         The units: the type with each toleranced parameter times ``1 + u``, the
-        first ``n_unit`` unit-to-unit draws of
+        first ``n_unit`` draws of the unit-to-unit stream of
         :func:`engine.threshold_distribution.draw_valves` with the same seed
-        (uniform ``r(2v - 1)`` or normal ``(r/2)Φ⁻¹(v)`` clipped at ±3 sigma), on
+        (uniform ``r(2v - 1)`` or normal ``(r/2)Φ⁻¹(v)`` clipped at ±3 sigma)
+        that pass the type's acceptance test (:mod:`engine.acceptance`), on
         the type's calibrated values rather than a calibration draw.
 
     Raises
@@ -210,9 +212,38 @@ def unit_parameter_draws(
         or not 2 <= n_unit <= 1000
     ):
         raise InputRangeError("n_unit", n_unit, "an integer 2 to 1000")
-    tol = _tolerances(valve, tolerance)
-    rel = _unit_deviations(n_unit, tol, seed)
-    return tuple(_apply(valve, tol.parameters, row) for row in rel)
+    return _accepted(valve, n_unit, _tolerances(valve, tolerance), seed)[0]
+
+
+_ROUNDS = 6  # candidates screened for a table's units: at most 6 per unit
+
+
+def _accepted(
+    valve: ValveType, n_unit: int, tol: UnitTolerances, seed: int
+) -> tuple[tuple[ValveType, ...], FloatArray]:
+    """The first ``n_unit`` units of the unit-to-unit stream that pass the
+    type's acceptance test on its calibrated values, and their deviations
+    (rejection sampling in stream order; the whole stream's first ``n_unit``
+    when the type tests nothing)."""
+    if not valve.acceptance.tested:
+        rel = _unit_deviations(n_unit, tol, seed)
+        return tuple(_apply(valve, tol.parameters, row) for row in rel), rel
+    limits = acceptance_limits(valve)
+    rel = _unit_deviations(_ROUNDS * n_unit, tol, seed)
+    units: list[ValveType] = []
+    keep: list[int] = []
+    for k, row in enumerate(rel):
+        unit = _apply(valve, tol.parameters, row)
+        if screen((unit, limits)):
+            units.append(unit)
+            keep.append(k)
+            if len(units) == n_unit:
+                return tuple(units), rel[keep]
+    raise InputRangeError(
+        "acceptance",
+        f"{len(units)} of {rel.shape[0]} units pass",
+        f"an acceptance test that {n_unit} of the first {rel.shape[0]} units pass",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -846,7 +877,7 @@ def measurement_table(
     )
     currents = tuple(float(c) for c in currents_ma)
     tol = _tolerances(valve, tolerance)
-    units = unit_parameter_draws(valve, n_unit, tolerance=tol.relative, seed=seed)
+    units, deviations = _accepted(valve, n_unit, tol, seed)
     # a per-nozzle type's grid is its mean gap, both gaps on the type's wear
     # path from the initial clearance (as its threshold and every answer)
     path = wear_path(valve)
@@ -897,7 +928,7 @@ def measurement_table(
         rated_current_ma=rated_ma,
         tolerance=float(tol.relative),
         seed=int(seed),
-        unit_deviations=_frozen(_unit_deviations(n_unit, tol, seed)),
+        unit_deviations=_frozen(deviations),
         parameters=tuple(tol.parameters),
         unit_shape=tol.shape,
     )

@@ -29,14 +29,16 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from engine.exceptions import InputRangeError
-from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLILITRE
+from engine.units import MEGAPASCAL, MICROMETRE, MILLIAMPERE, MILLILITRE, MILLISECOND
 
 __all__ = [
     "INFLUENTIAL_PARAMETERS",
+    "NO_ACCEPTANCE_TEST",
     "PAPER_VALVE",
     "PARAMETER_RANGES",
     "PRESETS",
     "STEEL_VALVE",
+    "AcceptanceTest",
     "BrakeCavity",
     "Oil",
     "ParameterRange",
@@ -403,6 +405,81 @@ class UnitTolerances:
 
 
 @dataclass(frozen=True, slots=True)
+class AcceptanceTest:
+    """The factory's acceptance test of a new unit, at the install clearance.
+
+    A unit is built within the type's :class:`UnitTolerances`; it is fitted only
+    if it passes this test, made at the type's initial clearance with its own
+    parameters. The threshold distribution, the measurement tables and every
+    Monte Carlo draw are of units that pass (:mod:`engine.acceptance`). A limit
+    of ``None`` is not tested.
+
+    Attributes
+    ----------
+    brake_pressure_fraction : float or None
+        Least settled brake pressure at the rated current, as a fraction of the
+        rated pressure (default 0.98: eq 24's 2 % steady-state error; Table 2
+        gives 0 %). [1]
+    rise_time_min, rise_time_max : float or None
+        Window of the 10-90 % rise time of the rated-current step (default
+        39.6-48.4 ms: Table 2's 44 ms within the paper's own 10 %). [s]
+    regulation_time_max : float or None
+        Longest regulation time (±5 % band) of the rated-current step (default
+        None: Table 2 gives none). [s]
+    dead_zone_max : float or None
+        Largest dead zone of the rising pressure-current characteristic (default
+        3.85 mA: Table 2's bench 3.5 mA plus 10 %). [A]
+    quiescent_flow_relative : float or None
+        Largest relative departure of the pilot's null-current flow from the
+        nominal type's at the install clearance and rated supply (default 0.10,
+        a stated choice: Table 2 gives no flow). [1]
+
+    Raises
+    ------
+    InputRangeError
+        On a limit that is not a finite positive number (or None), or a rise
+        time window whose ends are reversed.
+    """
+
+    brake_pressure_fraction: float | None = 0.98
+    rise_time_min: float | None = 39.6 * MILLISECOND
+    rise_time_max: float | None = 48.4 * MILLISECOND
+    regulation_time_max: float | None = None
+    dead_zone_max: float | None = 3.85 * MILLIAMPERE
+    quiescent_flow_relative: float | None = 0.10
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise InputRangeError(f"acceptance.{f.name}", v, "a number or None")
+            if not (math.isfinite(v) and v > 0.0):
+                raise InputRangeError(f"acceptance.{f.name}", v, "a number > 0 or None")
+        lo, hi = self.rise_time_min, self.rise_time_max
+        if lo is not None and hi is not None and lo >= hi:
+            raise InputRangeError(
+                "acceptance.rise_time_min", lo, f"below rise_time_max ({hi:g} s)"
+            )
+        if self.brake_pressure_fraction is not None and self.brake_pressure_fraction > 1:
+            raise InputRangeError(
+                "acceptance.brake_pressure_fraction",
+                self.brake_pressure_fraction,
+                "a fraction of the rated pressure <= 1",
+            )
+
+    @property
+    def tested(self) -> bool:
+        """Whether any limit is set."""
+        return any(getattr(self, f.name) is not None for f in dataclasses.fields(self))
+
+
+NO_ACCEPTANCE_TEST = AcceptanceTest(None, None, None, None, None, None)
+"""An acceptance test that tests nothing (every unit within tolerance is fitted)."""
+
+
+@dataclass(frozen=True, slots=True)
 class ValveType:
     """A complete, immutable valve-type parameter set.
 
@@ -428,6 +505,8 @@ class ValveType:
         Erosion and service-life settings (eqs 19, 25-27).
     tolerances : UnitTolerances
         Unit-to-unit tolerances of the type (the spread of eq 24's threshold).
+    acceptance : AcceptanceTest
+        The factory's acceptance test of a new unit (which units are fitted).
     """
 
     name: str
@@ -440,6 +519,7 @@ class ValveType:
     supply: Supply = field(default_factory=Supply)
     wear: Wear = field(default_factory=Wear)
     tolerances: UnitTolerances = field(default_factory=UnitTolerances)
+    acceptance: AcceptanceTest = field(default_factory=AcceptanceTest)
 
 
 def fixed_orifice_conductance_from_flow_gain(

@@ -52,6 +52,7 @@ import math
 import multiprocessing
 import warnings
 from collections.abc import Callable, Mapping
+from typing import Any
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -60,6 +61,7 @@ import numpy.typing as npt
 from scipy.optimize import brentq
 from scipy.stats import norm, qmc
 
+from engine.acceptance import acceptance_limits, screen
 from engine.calibration import parameter_covariance
 from engine.commands import CurrentCommand
 from engine.duty import wear_path
@@ -75,9 +77,11 @@ __all__ = [
     "DEFAULT_N_UNIT",
     "DEFAULT_PROCESSES",
     "DEFAULT_SEED",
+    "ScreenedUnits",
     "ThresholdDistribution",
     "draw_valves",
     "fast_threshold",
+    "screened_valves",
     "threshold_distribution",
 ]
 
@@ -95,7 +99,10 @@ DEFAULT_SEED = 10
 DEFAULT_PROCESSES = 2
 """Worker processes of :func:`threshold_distribution` (the machine's two cores)."""
 
-_FORMAT = "valve-life threshold distribution 1"
+_FORMAT = "valve-life threshold distribution 2"
+_FORMATS = ("valve-life threshold distribution 1", _FORMAT)  # 1: unscreened
+_ROUNDS = 6  # candidate rounds of n_unit units per calibration row, at most
+_YIELD_ROUNDS = 2  # rounds screened for every row (the yield's sample)
 _SCAN = 1.0 * MICROMETRE
 _SCAN_MAX = 3.0 * MICROMETRE
 _SCAN_FINE = 0.25 * MICROMETRE  # the point search's regulation-time scan
@@ -130,6 +137,19 @@ class ThresholdDistribution:
         Governing criterion of each draw (one of
         :data:`engine.threshold.CRITERIA`, or ``"fixed"``), row-major in the order
         of ``draws``; empty when not recorded.
+    deviations : ndarray, shape (n_calibration, n_unit, n_parameter) or None
+        Each draw's relative unit deviations of the toleranced ``parameters``
+        (the unit's factor minus 1, on its calibration draw), in the order of
+        ``draws``; None when not recorded (a fixed threshold, or an old table). [1]
+    parameters : tuple of str
+        The toleranced parameters of ``deviations``.
+    acceptance_yield : float or None
+        Share of the units built within tolerance that pass the type's
+        acceptance test (:mod:`engine.acceptance`); None when nothing is tested. [1]
+    screened : int
+        Candidate units whose share passing is ``acceptance_yield``. [1]
+    rows_dropped : int
+        Calibration draws left out because too few of their units pass. [1]
 
     Raises
     ------
@@ -141,6 +161,11 @@ class ThresholdDistribution:
     nominal: float
     draws: FloatArray
     governing: tuple[str, ...] = ()
+    deviations: FloatArray | None = None
+    parameters: tuple[str, ...] = ()
+    acceptance_yield: float | None = None
+    screened: int = 0
+    rows_dropped: int = 0
 
     def __post_init__(self) -> None:
         arr = np.array(self.draws, dtype=float)
@@ -163,6 +188,21 @@ class ThresholdDistribution:
         object.__setattr__(self, "draws", arr)
         object.__setattr__(self, "nominal", float(nominal))
         object.__setattr__(self, "governing", gov)
+        if self.deviations is not None:
+            dev = np.array(self.deviations, dtype=float)
+            names = tuple(str(p) for p in self.parameters)
+            if dev.shape != (*arr.shape, len(names)) or not np.all(np.isfinite(dev)):
+                raise InputRangeError(
+                    "deviations",
+                    dev.shape,
+                    f"finite, one row of {len(names)} per draw {arr.shape}",
+                )
+            dev.setflags(write=False)
+            object.__setattr__(self, "deviations", dev)
+            object.__setattr__(self, "parameters", names)
+        y = self.acceptance_yield
+        if y is not None and not (math.isfinite(y) and 0.0 < y <= 1.0):
+            raise InputRangeError("acceptance_yield", y, "a share 0 < yield <= 1")
 
     def quantile(self, q: npt.ArrayLike) -> FloatArray:
         """Compute quantiles of all draws pooled.
@@ -250,15 +290,25 @@ class ThresholdDistribution:
         Returns
         -------
         dict
-            ``format``, ``nominal_m``, ``draws_m`` (list of rows) and
-            ``governing``.
+            ``format``, ``nominal_m``, ``draws_m`` (list of rows),
+            ``governing``, the screening's ``acceptance_yield``, ``screened``
+            and ``rows_dropped``, and ``deviations`` with their ``parameters``
+            when recorded.
         """
-        return {
+        out: dict[str, object] = {
             "format": _FORMAT,
             "nominal_m": self.nominal,
             "draws_m": [[float(v) for v in row] for row in self.draws],
             "governing": list(self.governing),
+            "acceptance_yield": self.acceptance_yield,
+            "screened": self.screened,
+            "rows_dropped": self.rows_dropped,
         }
+        if self.deviations is not None:
+            # 7 digits: far below the tolerances' 1e-2 (and the file's size)
+            out["deviations"] = np.round(self.deviations, 7).tolist()
+            out["parameters"] = list(self.parameters)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, object]) -> ThresholdDistribution:
@@ -279,7 +329,7 @@ class ThresholdDistribution:
         InputRangeError
             If the data is not of this format or malformed.
         """
-        if not isinstance(data, Mapping) or data.get("format") != _FORMAT:
+        if not isinstance(data, Mapping) or data.get("format") not in _FORMATS:
             raise InputRangeError("data", type(data).__name__, f"format {_FORMAT!r}")
         nominal = data.get("nominal_m")
         draws = data.get("draws_m")
@@ -292,7 +342,29 @@ class ThresholdDistribution:
             arr = np.array(draws, dtype=float)
         except (TypeError, ValueError) as exc:
             raise InputRangeError("draws_m", "rows", "rows of numbers") from exc
-        return cls(float(nominal), arr, tuple(str(g) for g in governing))
+        dev = data.get("deviations")
+        params = data.get("parameters", [])
+        y = data.get("acceptance_yield")
+        screened, dropped = data.get("screened", 0), data.get("rows_dropped", 0)
+        ok = isinstance(params, list) and isinstance(screened, int)
+        if not ok or not isinstance(dropped, int):
+            raise InputRangeError("data", "parameters/screened", "a list and counts")
+        if y is not None and not isinstance(y, int | float):
+            raise InputRangeError("acceptance_yield", y, "a share or null")
+        try:
+            deviations = None if dev is None else np.array(dev, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputRangeError("deviations", "rows", "rows of numbers") from exc
+        return cls(
+            float(nominal),
+            arr,
+            tuple(str(g) for g in governing),
+            deviations,
+            tuple(str(p) for p in params),
+            None if y is None else float(y),
+            screened,
+            dropped,
+        )
 
 
 # --------------------------------------------------------------------------------------
@@ -386,43 +458,54 @@ def draw_valves(
     """
     n_cal = _check_count("n_calibration", n_calibration)
     n_u = _check_count("n_unit", n_unit)
-    ss_cal, ss_unit = np.random.SeedSequence(int(seed)).spawn(2)
+    cals = _calibration_draws(valve, n_cal, seed)
+    factors = _unit_factors(valve, n_cal * n_u, seed)
+    names = valve.tolerances.parameters
+    return [
+        [_unit(cals[i], names, factors[i * n_u + j]) for j in range(n_u)]
+        for i in range(n_cal)
+    ]
+
+
+def _calibration_draws(valve: ValveType, n_cal: int, seed: int) -> list[ValveType]:
+    """The type at each calibration draw (part a)."""
+    ss_cal, _ss_unit = np.random.SeedSequence(int(seed)).spawn(2)
     cov = parameter_covariance(valve)
     chol = np.linalg.cholesky(cov.covariance)
     names_cal = cov.parameters
     z = norm.ppf(np.clip(_sobol(len(names_cal), n_cal, ss_cal), 1e-12, 1 - 1e-12))
     log_cal = np.log(cov.values)[None, :] + z @ chol.T
-    tol = valve.tolerances
-    names_unit = tol.parameters
-    rows: list[list[ValveType]] = []
-    if names_unit:
-        u = _sobol(len(names_unit), n_cal * n_u, ss_unit).reshape(n_cal, n_u, -1)
-        if tol.shape == "uniform":
-            factors = 1.0 + tol.relative * (2.0 * u - 1.0)
-        else:
-            zz = np.clip(norm.ppf(np.clip(u, 1e-12, 1 - 1e-12)), -3.0, 3.0)
-            factors = 1.0 + 0.5 * tol.relative * zz
-    else:
-        factors = np.ones((n_cal, n_u, 0))
-    for i in range(n_cal):
-        cal = _with(
+    return [
+        _with(
             valve,
             {n: float(math.exp(v)) for n, v in zip(names_cal, log_cal[i], strict=True)},
         )
-        base = {n: _get(cal, n) for n in names_unit}
-        rows.append(
-            [
-                _with(
-                    cal,
-                    {
-                        n: base[n] * float(f)
-                        for n, f in zip(names_unit, factors[i, j], strict=True)
-                    },
-                )
-                for j in range(n_u)
-            ]
-        )
-    return rows
+        for i in range(n_cal)
+    ]
+
+
+def _unit_factors(valve: ValveType, n_points: int, seed: int) -> FloatArray:
+    """The unit-to-unit stream (part b): the first ``n_points`` scrambled Sobol
+    points as factors of the toleranced parameters, points x parameters."""
+    _ss_cal, ss_unit = np.random.SeedSequence(int(seed)).spawn(2)
+    tol = valve.tolerances
+    if not tol.parameters:
+        return np.ones((n_points, 0))
+    u = _sobol(len(tol.parameters), n_points, ss_unit)
+    if tol.shape == "uniform":
+        out: FloatArray = 1.0 + tol.relative * (2.0 * u - 1.0)
+        return out
+    zz = np.clip(norm.ppf(np.clip(u, 1e-12, 1 - 1e-12)), -3.0, 3.0)
+    out = 1.0 + 0.5 * tol.relative * zz
+    return out
+
+
+def _unit(cal: ValveType, names: tuple[str, ...], factors: FloatArray) -> ValveType:
+    """The unit of a calibration draw with its factors on ``names``."""
+    return _with(
+        cal,
+        {n: _get(cal, n) * float(f) for n, f in zip(names, factors, strict=True)},
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -640,6 +723,140 @@ def _hidden_peak(
 # --------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class ScreenedUnits:
+    """The units of a threshold distribution that pass the acceptance test.
+
+    Attributes
+    ----------
+    rows : list of list of ValveType
+        Per kept calibration draw, its first ``n_unit`` candidate units that
+        pass, in candidate order.
+    deviations : list of ndarray
+        Per kept row, the units' relative deviations (factor minus 1), units x
+        toleranced parameters. [1]
+    kept : tuple of int
+        Index of each kept calibration draw.
+    acceptance_yield : float or None
+        Share passing of the candidates screened for every row (the first two
+        rounds); None when the type tests nothing. [1]
+    screened : int
+        Those candidates. [1]
+    """
+
+    rows: list[list[ValveType]]
+    deviations: list[FloatArray]
+    kept: tuple[int, ...]
+    acceptance_yield: float | None
+    screened: int
+
+
+def _map(fn: Callable[[Any], Any], items: list[Any], pool: Any) -> list[Any]:
+    """``map`` in draw order, in a process pool when one is given."""
+    if pool is None or len(items) < _PARALLEL_FROM // 2:
+        return [fn(v) for v in items]
+    return list(pool.map(fn, items, chunksize=_CHUNK))
+
+
+def screened_valves(
+    valve: ValveType,
+    n_calibration: int = DEFAULT_N_CALIBRATION,
+    n_unit: int = DEFAULT_N_UNIT,
+    seed: int = DEFAULT_SEED,
+    *,
+    rows: tuple[int, ...] | None = None,
+    pool: Any = None,
+) -> ScreenedUnits:
+    """Draw the units of the threshold distribution that pass the acceptance test.
+
+    Parameters
+    ----------
+    valve : ValveType
+        The type (its ``tolerances`` and ``acceptance``).
+    n_calibration, n_unit : int, optional
+        Calibration draws and accepted units per draw, 1-4096.
+    seed : int, optional
+        Seed of the scrambled Sobol points.
+    rows : tuple of int or None, optional
+        Only these calibration draws (default all; each row's units do not
+        depend on which others are drawn).
+    pool : Executor or None, optional
+        A process pool for the screening (None: in this process).
+
+    Returns
+    -------
+    ScreenedUnits
+        The accepted units, their deviations, the kept rows and the yield.
+
+    Notes
+    -----
+    Rejection sampling on the unit-to-unit Sobol stream, deterministic: the
+    candidates of calibration row :math:`i` come in rounds of ``n_unit``, round
+    :math:`r`'s slot :math:`j` the stream's point :math:`r N n_u + i n_u + j`
+    (:math:`N` rows), so round 0 is :func:`draw_valves`' draw. Every row's first
+    two rounds are screened (their share passing is the yield), then further
+    rounds, up to 6, for the rows still short; a row keeps its first ``n_unit``
+    passing candidates in stream order, and a row that has fewer after 6 rounds
+    (a calibration draw under which less than a sixth of the units pass) is
+    left out. A type that tests nothing keeps round 0 whole.
+    """
+    n_cal = _check_count("n_calibration", n_calibration)
+    n_u = _check_count("n_unit", n_unit)
+    which = tuple(range(n_cal)) if rows is None else tuple(int(r) for r in rows)
+    test = valve.acceptance
+    rounds = _ROUNDS if test.tested else 1
+    cals = _calibration_draws(valve, n_cal, seed)
+    factors = _unit_factors(valve, n_cal * n_u * rounds, seed)
+    names = valve.tolerances.parameters
+
+    def point(i: int, r: int, j: int) -> int:
+        return r * n_cal * n_u + i * n_u + j
+
+    if not test.tested:
+        picked = {i: [point(i, 0, j) for j in range(n_u)] for i in which}
+        return ScreenedUnits(
+            [[_unit(cals[i], names, factors[k]) for k in picked[i]] for i in which],
+            [factors[picked[i]] - 1.0 for i in which],
+            which,
+            None,
+            0,
+        )
+    limits = acceptance_limits(valve)
+    passed: dict[int, list[int]] = {i: [] for i in which}
+
+    def run(batch: list[tuple[int, int]]) -> None:
+        jobs = [(_unit(cals[i], names, factors[k]), limits) for i, k in batch]
+        for (i, k), ok in zip(batch, _map(screen, jobs, pool), strict=True):
+            if ok:
+                passed[i].append(k)
+
+    first = [(i, point(i, r, j)) for i in which for r in range(2) for j in range(n_u)]
+    run(first)
+    screened = len(first)
+    total_passed = sum(len(v) for v in passed.values())
+    for r in range(_YIELD_ROUNDS, rounds):
+        short = [i for i in which if len(passed[i]) < n_u]
+        if not short:
+            break
+        run([(i, point(i, r, j)) for i in short for j in range(n_u)])
+    kept = tuple(i for i in which if len(passed[i]) >= n_u)
+    if not kept:
+        raise InputRangeError(
+            "acceptance",
+            f"{total_passed} of {screened} units pass",
+            "an acceptance test that a sixth of the units within tolerance pass",
+        )
+    for i in kept:
+        passed[i] = sorted(passed[i])[:n_u]  # stream order
+    return ScreenedUnits(
+        [[_unit(cals[i], names, factors[k]) for k in passed[i]] for i in kept],
+        [factors[passed[i]] - 1.0 for i in kept],
+        kept,
+        total_passed / screened if screened else None,
+        screened,
+    )
+
+
 def threshold_distribution(
     valve: ValveType,
     *,
@@ -696,24 +913,39 @@ def threshold_distribution(
             nominal, np.full((n_cal, n_u), nominal), ("fixed",) * (n_cal * n_u)
         )
     jobs = _check_processes(processes)
-    rows = draw_valves(valve, n_cal, n_u, seed)
-    flat = [v for row in rows for v in row]
-    if jobs > 1 and len(flat) >= _PARALLEL_FROM:
-        # each draw's search is a pure function of its parameters: the same
-        # values in any process, in draw order (pool.map keeps it)
+    if jobs > 1 and n_cal * n_u >= _PARALLEL_FROM:
+        # each draw's screening and search is a pure function of its
+        # parameters: the same values in any process, in draw order (pool.map
+        # keeps it)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-            found = list(pool.map(fast_threshold, flat, chunksize=_CHUNK))
+            units = screened_valves(valve, n_cal, n_u, seed, pool=pool)
+            flat = [v for row in units.rows for v in row]
+            found = _map(fast_threshold, flat, pool)
     else:
+        units = screened_valves(valve, n_cal, n_u, seed)
+        flat = [v for row in units.rows for v in row]
         found = [fast_threshold(v) for v in flat]
-    values = np.empty((n_cal, n_u))
+    n_kept = len(units.kept)
+    values = np.empty((n_kept, n_u))
+    devs = np.empty((n_kept, n_u, len(valve.tolerances.parameters)))
     names: list[list[str]] = []
-    for i in range(n_cal):
+    for i in range(n_kept):
         got = found[i * n_u : (i + 1) * n_u]
         order = sorted(range(n_u), key=lambda j: got[j][0])
         values[i] = [got[j][0] for j in order]
+        devs[i] = units.deviations[i][order]
         names.append([got[j][1] for j in order])
     order_rows = np.argsort(np.median(values, axis=1), kind="stable")
     values = values[order_rows]
     governing = tuple(g for i in order_rows for g in names[i])
-    return ThresholdDistribution(nominal, values, governing)
+    return ThresholdDistribution(
+        nominal,
+        values,
+        governing,
+        devs[order_rows],
+        tuple(valve.tolerances.parameters),
+        units.acceptance_yield,
+        units.screened,
+        n_cal - n_kept,
+    )

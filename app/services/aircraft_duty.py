@@ -433,8 +433,8 @@ def shifted(
     the point thresholds on the aircraft's and the type's wear paths). [m]"""
     if dist is None or shift_m == 0.0:
         return dist
-    return ThresholdDistribution(
-        dist.nominal + shift_m, np.asarray(dist.draws) + shift_m, dist.governing
+    return dataclasses.replace(
+        dist, nominal=dist.nominal + shift_m, draws=np.asarray(dist.draws) + shift_m
     )
 
 
