@@ -42,6 +42,7 @@ from engine.measurements import (
     ObservableTable,
 )
 from engine.parameters import ValveType
+from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
 
 __all__ = [
@@ -930,6 +931,12 @@ class _Model:
         self.th_var = threshold_sigma**2
         self.rank = 0
         self.loo_rows = np.concatenate((self.gauss, self.fail))
+        # the prior's threshold draws and whitened unit deviations (parameters x
+        # draws), set by :meth:`set_prior_units`; the kept directions of
+        # :meth:`_project` (parameters x rank; None: all)
+        self.prior_th: FloatArray | None = None
+        self.prior_w: FloatArray | None = None
+        self.proj: FloatArray | None = None
         if table is None:
             return
         tp = _table_pieces(table)
@@ -980,7 +987,16 @@ class _Model:
         self.load = self.load @ v
         self.th_var += float(np.sum((self.th_load @ vd) ** 2))
         self.th_load = self.th_load @ v
+        self.proj = v
         self.rank = keep
+
+    def set_prior_units(self, th: FloatArray, white: FloatArray) -> None:
+        """Give each draw its unit of the prior: its threshold (draws) and its
+        whitened parameter deviations (parameters x draws), drawn jointly from
+        the type's accepted units; :meth:`threshold` then moves each draw's
+        threshold with its unit's posterior."""
+        self.prior_th = th
+        self.prior_w = white
 
     def _pack(self) -> None:
         """Per grid interval of each tabulated reading, its mean and loadings
@@ -1145,6 +1161,20 @@ class _Model:
         if s.th is not None:
             return s.th
         n = s.n
+        if self.prior_th is not None and self.prior_w is not None:
+            # the draw's unit moved to the posterior of the deviations (the
+            # Gaussian transport w' = L^-T (y + w) of the whitened deviations
+            # w in the kept directions), its threshold by the loadings:
+            # th' = th + b (w' - w); no reading leaves every draw's own
+            th = self.prior_th[:n] + th_offset[:n]
+            if s.y:
+                w = self.prior_w[:, :n]
+                wk = w if self.proj is None else _matmul(self.proj.T, w)
+                b = [float(v) for v in self.th_load]
+                tl = _solve_unrolled(s.low, b)
+                for p in range(len(tl)):
+                    th = th + tl[p] * (s.y[p] + wk[p]) - b[p] * wk[p]
+            return th
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)
         if s.y:
@@ -1268,6 +1298,48 @@ def _solve_unrolled(
     return y
 
 
+def _prior_units(
+    threshold: float | npt.ArrayLike | ThresholdDistribution | None,
+    table: MeasurementTable,
+    u_unit: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Each draw's unit of the prior: its threshold and whitened deviations
+    (parameters x draws).
+
+    The units are the type's threshold distribution's draws, each with its own
+    deviations (default the table's units and their thresholds), sorted by
+    threshold and picked by the draw's unit uniform (inverse CDF: the Sobol
+    coordinate integrates the threshold well). The deviations are whitened as
+    the table's linear unit model is: minus its units' mean, over the
+    tolerance's sd. A distribution without deviations (an older table, or
+    plain threshold draws) gives its thresholds with deviations 0 (then a
+    reading moves the threshold by its posterior mean only).
+    """
+    n_p = len(table.parameters)
+    if threshold is None:
+        th = np.asarray(table.unit_thresholds, dtype=np.float64)
+        dev: FloatArray | None = np.asarray(table.unit_deviations, dtype=np.float64)
+    elif isinstance(threshold, ThresholdDistribution):
+        th = threshold.draws.ravel()
+        dev = None
+        if threshold.deviations is not None and threshold.parameters == tuple(
+            table.parameters
+        ):
+            dev = threshold.deviations.reshape(-1, n_p)
+    else:
+        th = np.atleast_1d(np.asarray(threshold, dtype=np.float64)).ravel()
+        dev = None
+    if not np.all(np.isfinite(th) & (th > 0)):
+        raise InputRangeError("threshold", threshold, "positive clearances [m]")
+    order = np.argsort(th, kind="stable")
+    pick = order[np.minimum((u_unit * th.size).astype(np.intp), th.size - 1)]
+    if dev is None:
+        return th[pick], np.zeros((n_p, u_unit.size))
+    centre = np.asarray(table.unit_deviations).mean(axis=0)
+    white = (dev[pick] - centre) / table.unit_sd
+    return th[pick], np.ascontiguousarray(white.T)
+
+
 def assimilate(
     valve: ValveType | None,
     cycles: npt.ArrayLike,
@@ -1278,7 +1350,7 @@ def assimilate(
     initial_clearance: float | None = None,
     as_of_cycles: float | None = None,
     forecast: Forecast = HOLD,
-    threshold: float | npt.ArrayLike | None = None,
+    threshold: float | npt.ArrayLike | ThresholdDistribution | None = None,
     depth_per_cycle: float | None = None,
     table: MeasurementTable | None = None,
     prior: Prior | None = None,
@@ -1308,10 +1380,14 @@ def assimilate(
         level worse every ``period`` cycles from the last sample, at most 12, as
         :func:`engine.forecast.remaining_life`; measurements after the last
         sample see those levels too); ``future`` is refused.
-    threshold : float or array_like or None, optional
-        The type's threshold: a value, or an array of draws of the type's
-        threshold distribution (drawn uniformly); default the unit thresholds of
-        ``table`` when given, else eq 24 of ``valve``. [m]
+    threshold : float or array_like or ThresholdDistribution or None, optional
+        The type's threshold: a value, an array of draws of the type's
+        threshold distribution (drawn uniformly), or the distribution itself,
+        whose draws come with their units' deviations; default the unit
+        thresholds of ``table`` when given (with their deviations), else eq 24
+        of ``valve``. With a table, each draw's threshold is the prior's (one
+        of these draws, as the oil-only answer draws it), moved with its unit's
+        posterior given the readings (:func:`_prior_units`). [m]
     depth_per_cycle : float or None, optional
         :math:`k` at level 6; default the valve's at its initial clearance.
         [m per flight cycle]
@@ -1495,17 +1571,16 @@ def assimilate(
                 raise InputRangeError("threshold", None, "a threshold or a valve")
             base_th = np.array([failure_threshold_clearance(valve)])
         else:
+            if isinstance(threshold, ThresholdDistribution):
+                threshold = threshold.draws.ravel()
             base_th = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
             if base_th.ndim != 1 or not np.all(np.isfinite(base_th) & (base_th > 0)):
                 raise InputRangeError("threshold", threshold, "positive clearances [m]")
         pick = np.minimum((u_unit * base_th.size).astype(np.intp), base_th.size - 1)
         th_offset = base_th[pick]
     else:
-        shift = 0.0
-        if threshold is not None:
-            th_arr = np.atleast_1d(np.asarray(threshold, dtype=np.float64))
-            shift = float(np.mean(th_arr)) - table.nominal_threshold
-        th_offset = np.full(n, shift)
+        model.set_prior_units(*_prior_units(threshold, table, u_unit))
+        th_offset = np.zeros(n)
     i_now = stops.size - 1
 
     def evaluate(
