@@ -12,6 +12,7 @@ from engine.assimilation import (
     FAILURE_KIND,
     INCONSISTENT_BELOW,
     LOG_FACTOR_GRID,
+    REMAINING_LEVELS,
     Measurement,
     Prior,
     assimilate,
@@ -20,6 +21,7 @@ from engine.exceptions import InputRangeError
 from engine.forecast import Forecast, remaining_life
 from engine.life import paper_depth_per_cycle
 from engine.parameters import PAPER_VALVE
+from engine.threshold_distribution import ThresholdDistribution
 from engine.uncertainty import remaining_life_distribution
 from tests.engine._measurement_tables import small_table
 
@@ -120,13 +122,16 @@ def test_measuring_the_prior_median_narrows_as_analytic() -> None:
     assert after.ess >= 500  # a precise teardown does not degenerate the answer
 
 
-def _reference(n: int, measured_um: float, sigma_um: float, seed: int = 5):  # type: ignore[no-untyped-def]
+def _reference(n: int, measured_um: float, sigma_um: float, seed: int = 5, th_draws=None):  # type: ignore[no-untyped-def]
     """Brute force: 1e6 prior draws of the same model, importance weighted
-    (written independently of the engine's exposure code)."""
+    (written independently of the engine's exposure code); the threshold
+    normal about 61 um, or drawn uniformly from ``th_draws``."""
     rng = np.random.default_rng(seed)
     x0 = X0 + 1 * UM * rng.standard_normal(n)
     f = np.exp(0.35 * rng.standard_normal(n))
     th = TH + 0.5 * UM * rng.standard_normal(n)
+    if th_draws is not None:
+        th = np.asarray(th_draws)[rng.integers(0, np.size(th_draws), n)]
     e0, e1 = rng.uniform(-0.5, 0.5, (2, n))
     a, b = 6.0 + e0, 8.0 + e1
     lam_hist = 4000 * (2 ** (b - 6) - 2 ** (a - 6)) / (
@@ -506,3 +511,82 @@ def test_point_remaining_hold_and_schedule_by_hand() -> None:
     assert p.point_remaining(p.clearance_p50 - 1 * UM, K, 8.0) == pytest.approx(
         -1 * UM / rate8, rel=1e-12
     )
+
+
+def _remaining_cdf_gap(a, b) -> float:  # type: ignore[no-untyped-def]
+    """Largest gap in CDF between two posteriors' remaining life: answer ``a``'s
+    CDF at ``b``'s quantiles, against their levels (interior levels)."""
+    qa, qb = np.array(a.remaining_quantiles), np.array(b.remaining_quantiles)
+    cdf = np.interp(qb[1:-1], qa, REMAINING_LEVELS)
+    return float(np.max(np.abs(cdf - REMAINING_LEVELS[1:-1])))
+
+
+@pytest.mark.parametrize(
+    "reading",
+    [
+        Measurement("clearance_um", 55.0, 4500.0, 1e4),
+        Measurement("rise_time_ms", 44.0, 4500.0, 1e4),
+        Measurement("brake_pressure_mpa", 21.0, 4500.0, 1e4, current_ma=60.0),
+    ],
+    ids=lambda m: m.kind,
+)
+def test_a_reading_that_says_nothing_leaves_the_answer(reading: Measurement) -> None:
+    """Measured and unmeasured share one prior: a reading of sigma 1e4 leaves
+    every quantile within 0.001 in CDF of the answer without it, on the same
+    draws (the threshold draws of the table's accepted units, jointly with
+    their deviations)."""
+    t = small_table()
+    c, lv = [0.0, 2000.0, 4000.0], [6.0, 7.0, 8.0]
+    base = assimilate(PAPER_VALVE, c, lv, table=t, as_of_cycles=5000)
+    p = assimilate(PAPER_VALVE, c, lv, [reading], table=t, as_of_cycles=5000)
+    assert _remaining_cdf_gap(base, p) <= 1e-3
+    assert _remaining_cdf_gap(p, base) <= 1e-3
+    # clearance and threshold: three quantiles each; 0.001 in CDF at the
+    # central 90 %'s mean density
+    for qa, qb in (
+        (
+            (base.clearance_p05, base.clearance_p50, base.clearance_p95),
+            (p.clearance_p05, p.clearance_p50, p.clearance_p95),
+        ),
+        (
+            (base.threshold_p05, base.threshold_p50, base.threshold_p95),
+            (p.threshold_p05, p.threshold_p50, p.threshold_p95),
+        ),
+    ):
+        tol = 1e-3 * (qa[2] - qa[0]) / 0.9
+        np.testing.assert_allclose(qb, qa, rtol=0, atol=tol)
+
+
+def test_the_threshold_prior_is_the_distribution_not_a_shifted_normal() -> None:
+    """With a table, a teardown's posterior draws the threshold from the type's
+    distribution as it is (skewed, its mean away from the nominal): against
+    brute force, 1e6 prior draws of the same model weighted by the reading."""
+    t = small_table()
+    rng = np.random.default_rng(3)
+    # a skewed distribution, its mean 1.4 um below the table's units'
+    draws = (58.0 + rng.gamma(2.0, 1.3, (16, 16))) * UM
+    dist = ThresholdDistribution(61.0 * UM, np.sort(draws, axis=1))
+    c, lv = [0.0, 4000.0], [6.0, 8.0]
+    ms = [Measurement("clearance_um", 55.0, 5000.0, 0.5)]
+    p = assimilate(
+        None,
+        c,
+        lv,
+        ms,
+        initial_clearance=X0,
+        threshold=dist,
+        depth_per_cycle=K,
+        table=t,
+    )
+    th = dist.draws.ravel()
+    w, x, remaining, f = _reference(1_000_000, 55.0, 0.5, th_draws=th)
+    # (the reference's threshold draws: the same stream again)
+    rng = np.random.default_rng(5)
+    rng.standard_normal((3, w.size))
+    th_ref = th[rng.integers(0, th.size, w.size)]
+    for values, qs in (
+        (th_ref, (p.threshold_p05, p.threshold_p50, p.threshold_p95)),
+        (remaining, (p.remaining_p05, p.remaining_p50, p.remaining_p95)),
+    ):
+        for level, q in zip((0.05, 0.5, 0.95), qs, strict=True):
+            assert _weighted_cdf(values, w, q) == pytest.approx(level, abs=0.01)
