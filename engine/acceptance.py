@@ -191,4 +191,3 @@ def screen(job: tuple[ValveType, dict[str, float | None]]) -> bool:
         return passes(limits, acceptance_readings(unit))
     except (IntegrationError, ArithmeticError, ValueError, RuntimeError):
         return False
-

@@ -462,7 +462,10 @@ class AcceptanceTest:
             raise InputRangeError(
                 "acceptance.rise_time_min", lo, f"below rise_time_max ({hi:g} s)"
             )
-        if self.brake_pressure_fraction is not None and self.brake_pressure_fraction > 1:
+        if (
+            self.brake_pressure_fraction is not None
+            and self.brake_pressure_fraction > 1
+        ):
             raise InputRangeError(
                 "acceptance.brake_pressure_fraction",
                 self.brake_pressure_fraction,

@@ -52,9 +52,9 @@ import math
 import multiprocessing
 import warnings
 from collections.abc import Callable, Mapping
-from typing import Any
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -346,8 +346,11 @@ class ThresholdDistribution:
         params = data.get("parameters", [])
         y = data.get("acceptance_yield")
         screened, dropped = data.get("screened", 0), data.get("rows_dropped", 0)
-        ok = isinstance(params, list) and isinstance(screened, int)
-        if not ok or not isinstance(dropped, int):
+        if not (
+            isinstance(params, list)
+            and isinstance(screened, int)
+            and isinstance(dropped, int)
+        ):
             raise InputRangeError("data", "parameters/screened", "a list and counts")
         if y is not None and not isinstance(y, int | float):
             raise InputRangeError("acceptance_yield", y, "a share or null")

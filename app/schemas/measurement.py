@@ -17,7 +17,7 @@ MeasurementKind = Literal[
 ]
 """What was measured; the unit of ``value`` and ``sigma`` is in the name."""
 
-MeasurementSource = Literal["bench", "bite", "inspection"]
+MeasurementSource = Literal["acceptance", "bench", "bite", "inspection"]
 
 Reading = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
 Sigma = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e6)]
@@ -73,7 +73,8 @@ class MeasurementBase(BaseModel):
     measured_at: Timestamp
     source: MeasurementSource = Field(
         description="bench (overhaul bench test), bite (the brake control unit's "
-        "built-in test) or inspection (teardown)."
+        "built-in test), inspection (teardown) or acceptance (the factory's test "
+        "of the new unit, at the valve's install count)."
     )
     conditions: Conditions | None = None
 

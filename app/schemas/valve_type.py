@@ -104,6 +104,63 @@ class CriteriaPublic(BaseModel):
     steady_state_error: CriterionPublic
 
 
+class AcceptancePublic(BaseModel):
+    """The type's acceptance test of a new unit, at its install clearance."""
+
+    tested: bool = Field(description="Whether any limit is set.")
+    at_clearance_um: float = Field(description="Clearance of the test (new). [µm]")
+    brake_pressure_min_mpa: float | None = Field(
+        description="Least settled brake pressure at at_current_ma. [MPa]"
+    )
+    at_current_ma: float = Field(description="The rated current. [mA]")
+    rise_time_min_ms: float | None = Field(
+        description="Shortest 10-90 % rise time of the rated step. [ms]"
+    )
+    rise_time_max_ms: float | None = Field(
+        description="Longest 10-90 % rise time of the rated step. [ms]"
+    )
+    regulation_time_max_ms: float | None = Field(
+        description="Longest regulation time (±5 %) of the rated step. [ms]"
+    )
+    dead_zone_max_ma: float | None = Field(
+        description="Largest dead zone of the pressure-current curve. [mA]"
+    )
+    quiescent_flow_min_lpm: float | None = Field(
+        description="Least pilot flow at null current. [L/min]"
+    )
+    quiescent_flow_max_lpm: float | None = Field(
+        description="Largest pilot flow at null current. [L/min]"
+    )
+    acceptance_yield: float | None = Field(
+        description=(
+            "Share of the units built within tolerance that pass (null: nothing "
+            "tested). [1]"
+        )
+    )
+    units_screened: int = Field(description="Units whose share is the yield. [1]")
+    calibration_draws_dropped: int = Field(
+        description=(
+            "Calibration draws left out because fewer than a sixth of their units "
+            "pass. [1]"
+        )
+    )
+
+
+class ThresholdDistributionPublic(BaseModel):
+    """The eq 24 threshold over calibration and the units that pass acceptance."""
+
+    draws: int = Field(description="Threshold draws (calibration x unit). [1]")
+    quantiles_um: dict[str, float] = Field(
+        description="Quantiles p01, p05, p10, p25, p50, p75, p90, p95, p99. [µm]"
+    )
+    mean_um: float = Field(description="Mean of the draws. [µm]")
+    sd_um: float = Field(description="Standard deviation of the draws. [µm]")
+    governing_shares: dict[str, float] = Field(
+        description="Share of the draws each eq 24 criterion governs. [1]"
+    )
+    acceptance: AcceptancePublic
+
+
 class ThresholdPublic(BaseModel):
     """Failure threshold of a valve type (eq 24)."""
 
@@ -125,3 +182,11 @@ class ThresholdPublic(BaseModel):
         ),
     )
     criteria: CriteriaPublic
+    distribution: ThresholdDistributionPublic | None = Field(
+        default=None,
+        description=(
+            "The threshold distribution the Monte Carlo draws from (null until the "
+            "type's tables are computed); its picture is "
+            "GET /valve-types/{type_id}/plots/threshold."
+        ),
+    )

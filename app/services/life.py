@@ -33,6 +33,7 @@ from app.schemas.life import ClearancePublic, RemainingLifePublic
 from app.services import aircraft_duty, valve_history
 from app.services import measurements as measurement_service
 from app.services import records as records_service
+from app.services import threshold_distribution as threshold_published
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
 from app.services.valve_history import History as _History
@@ -163,7 +164,10 @@ def threshold_public(
     session.close()
     with api_fields({}):
         data = threshold_of(state, type_id, vt)
-    return {"type_id": type_id, **data}
+    distribution = threshold_published.summary(
+        vt, state.types.distribution(type_id, vt)
+    )
+    return {"type_id": type_id, **data, "distribution": distribution}
 
 
 # ------------------------------------------------------------ per-type wear data
@@ -1091,7 +1095,7 @@ def _assimilated(
     """The posterior of :func:`_posterior`, computed."""
     _settings, distribution = monte_carlo_settings(state, h.valve.valve_type, vt)
     distribution = aircraft_duty.shifted(distribution, threshold_shift)
-    threshold: Any = th if distribution is None else distribution.draws.ravel()
+    threshold: Any = th if distribution is None else distribution
     fleet_prior = None if valve is None else fleet_factor(valve)
     prior = (
         Prior()

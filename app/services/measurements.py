@@ -63,6 +63,7 @@ from engine.exceptions import InputRangeError, IntegrationError
 from engine.forecast import HOLD, Forecast
 from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
 from engine.parameters import ValveType
+from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
 
 TABLE = "measurement_table"
@@ -525,6 +526,17 @@ def _store(
                 p.measured_at, "measured_at", _loc(p.index, "measured_at")
             )
             latest = max(valve.flight_cycles, last.get(p.valve_id) or 0)
+            if p.source == "acceptance" and p.flight_cycles != int(
+                valve.flight_cycles_at_install
+            ):
+                raise _bad(
+                    p.index,
+                    ("flight_cycles",),
+                    f"{p.flight_cycles} is not the valve's install count "
+                    f"{valve.flight_cycles_at_install}: an acceptance reading is the "
+                    "factory's test of the new unit, made at its install count; "
+                    f"measurement {p.measurement_id!r}, nothing was stored",
+                )
             if not valve.flight_cycles_at_install <= p.flight_cycles <= latest:
                 raise _bad(
                     p.index,
@@ -948,7 +960,7 @@ def posterior(
     valve_records: ValveRecords,
     readings: Sequence[Stored],
     as_of: int,
-    threshold: float | np.ndarray,
+    threshold: float | np.ndarray | ThresholdDistribution,
     depth_per_cycle: float,
     prior: Prior | None = None,
     forecast: Forecast = HOLD,
@@ -957,7 +969,8 @@ def posterior(
     reading of its stretch is within its model's range (the oil-only answer
     then stands unchanged).
 
-    ``threshold``: the type's threshold, or its distribution's draws [m];
+    ``threshold``: the type's threshold, or its distribution (its draws
+    with their units' deviations: the oil-only answer's prior) [m];
     ``depth_per_cycle``: the valve's k at level 6 [m]; ``prior``: the factor's
     prior (default: the model's, :func:`prior_for`); ``forecast``: the
     scenario (``hold`` or ``schedule``).

@@ -73,16 +73,23 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
         derived = gen.build_preset(vt, distribution=False)
         _same(derived, stored, name)
         n_cal, n_unit = td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT
-        assert dist.draws.shape == (n_cal, n_unit)
+        assert dist.draws.shape == (n_cal - dist.rows_dropped, n_unit)
+        assert dist.deviations is not None
+        assert dist.acceptance_yield is not None
+        assert 0 < dist.acceptance_yield < 1
+        assert dist.screened == 2 * n_cal * n_unit
         th = derived["threshold"]["threshold_clearance_um"]
         assert math.isclose(dist.nominal / MICROMETRE, th, rel_tol=1e-12)
-        rows = td.draw_valves(vt, n_cal, n_unit, seed=td.DEFAULT_SEED)
-        for i in (0, n_cal - 1):
-            got = sorted(td.fast_threshold(v) for v in rows[i])
+        units = td.screened_valves(
+            vt, n_cal, n_unit, seed=td.DEFAULT_SEED, rows=(0, n_cal - 1)
+        )
+        assert units.kept, f"{name}: neither checked calibration row is kept"
+        for i, row in enumerate(units.rows):
+            got = sorted(td.fast_threshold(v) for v in row)
             values = np.array([g[0] for g in got])
             found = [
                 r
-                for r in range(n_cal)
+                for r in range(dist.draws.shape[0])
                 if np.allclose(dist.draws[r], values, rtol=1e-9, atol=0.0)
             ]
             assert found, f"{name}: calibration row {i} is not in the shipped table"

@@ -122,7 +122,9 @@ def test_measuring_the_prior_median_narrows_as_analytic() -> None:
     assert after.ess >= 500  # a precise teardown does not degenerate the answer
 
 
-def _reference(n: int, measured_um: float, sigma_um: float, seed: int = 5, th_draws=None):  # type: ignore[no-untyped-def]
+def _reference(
+    n: int, measured_um: float, sigma_um: float, seed: int = 5, th_draws=None
+):  # type: ignore[no-untyped-def]
     """Brute force: 1e6 prior draws of the same model, importance weighted
     (written independently of the engine's exposure code); the threshold
     normal about 61 um, or drawn uniformly from ``th_draws``."""
@@ -579,7 +581,7 @@ def test_the_threshold_prior_is_the_distribution_not_a_shifted_normal() -> None:
         table=t,
     )
     th = dist.draws.ravel()
-    w, x, remaining, f = _reference(1_000_000, 55.0, 0.5, th_draws=th)
+    w, _x, remaining, _f = _reference(1_000_000, 55.0, 0.5, th_draws=th)
     # (the reference's threshold draws: the same stream again)
     rng = np.random.default_rng(5)
     rng.standard_normal((3, w.size))

@@ -4,22 +4,26 @@ the refusal of kinds and conditions without a table."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from typing import Any
 
 import numpy as np
 import pytest
 
+from engine.acceptance import acceptance_limits, screen
 from engine.exceptions import InputRangeError
 from engine.measurements import (
     KINDS,
     TABLE_FORMAT,
     MeasurementTable,
+    _apply,
+    _unit_deviations,
     measure_unit,
     unit_parameter_draws,
 )
 from engine.metrics import pulse_metrics, valve_static_metrics
-from engine.parameters import PAPER_VALVE
+from engine.parameters import NO_ACCEPTANCE_TEST, PAPER_VALVE
 from engine.quasi_static import static_characteristic
 from engine.threshold import cached_failure_threshold
 from engine.threshold_distribution import DEFAULT_SEED, draw_valves, fast_threshold
@@ -113,18 +117,28 @@ def test_unit_thresholds_centre_on_eq_24() -> None:
 
 
 def test_units_are_the_threshold_distributions_unit_draws() -> None:
-    """The table's units are the first row of the type's threshold distribution
-    (same Sobol stream, tolerances and seed), applied to the calibrated values
-    instead of that row's calibration draw, and each unit's threshold is that
-    distribution's own eq 24 search."""
+    """The table's units are the first of the type's unit-to-unit Sobol stream
+    (the threshold distribution's: same tolerances and seed) that pass its
+    acceptance test, applied to the calibrated values; each unit's threshold
+    is that distribution's own eq 24 search."""
     t = small_table()
-    row = draw_valves(PAPER_VALVE, 1, 12, DEFAULT_SEED)[0]
+    tol = PAPER_VALVE.tolerances
+    stream = _unit_deviations(6 * 12, tol, DEFAULT_SEED)
     dev = np.asarray(t.unit_deviations)
+    at = [int(np.flatnonzero(np.all(stream == d, axis=1))[0]) for d in dev]
+    assert at == sorted(at)  # in stream order
+    limits = acceptance_limits(PAPER_VALVE)
+    passed = {
+        k: screen((_apply(PAPER_VALVE, tol.parameters, stream[k]), limits))
+        for k in range(at[-1] + 1)
+    }
+    assert [k for k, ok in passed.items() if ok] == at  # none skipped that passes
+    # the same stream as the distribution's round 0 (its first row)
+    row = draw_valves(PAPER_VALVE, 1, 12, DEFAULT_SEED)[0]
     for k, name in enumerate(t.parameters):
-        # units of a row share its calibration draw: their ratios are the
-        # ratios of their unit factors, whatever the base
         got = np.array([_get(u, name) for u in row]) / _get(row[0], name)
-        assert got == pytest.approx((1 + dev[:, k]) / (1 + dev[0, k]), rel=1e-12)
+        want = (1 + stream[:12, k]) / (1 + stream[0, k])
+        assert got == pytest.approx(want, rel=1e-12)
     units = unit_parameter_draws(PAPER_VALVE, 12)
     for u, rel in zip(units[:2], dev[:2], strict=True):
         for name, r in zip(t.parameters, rel, strict=True):
@@ -138,7 +152,8 @@ def _get(valve: Any, name: str) -> float:
 
 
 def test_unit_draws_are_within_tolerance() -> None:
-    units = unit_parameter_draws(PAPER_VALVE, 8, tolerance=0.05, seed=3)
+    untested = dataclasses.replace(PAPER_VALVE, acceptance=NO_ACCEPTANCE_TEST)
+    units = unit_parameter_draws(untested, 8, tolerance=0.05, seed=3)
     ratios = np.array([u.torque_motor.torque_constant for u in units])
     ratios /= PAPER_VALVE.torque_motor.torque_constant
     assert np.all(np.abs(ratios - 1.0) <= 0.05 + 1e-12)

@@ -10,6 +10,7 @@ Path                                            Picture
 ``GET /valves/{valve_id}/plots/frequency-response``  Bode plot now beside new
 ``GET /valve-types/{type_id}/plots/erosion-rate``  erosion rate vs distance (Fig 11)
 ``GET /valve-types/{type_id}/plots/erosion-factor``  erosion-factor population
+``GET /valve-types/{type_id}/plots/threshold``  threshold distribution, yield
 ``GET /plots/service-life``                     Table 4 as a clearance-vs-cycles chart
 ==============================================  =======================================
 
@@ -35,6 +36,7 @@ from app.schemas.errors import error_responses
 from app.schemas.life import Scenario, ServiceLifeRequest
 from app.services import fleet_plots
 from app.services import plots as service
+from app.services import threshold_distribution as threshold_published
 from app.services.state import ServiceState
 
 router = APIRouter(tags=["plots"])
@@ -219,6 +221,25 @@ async def erosion_factor(
     prior, each informing valve's own evidence as a bar (mean and 90 %), and
     whether the fleet prior is on."""
     image = await _render(state, fleet_plots.erosion_factor_image, type_id, fmt)
+    return _image(image, fmt)
+
+
+@router.get(
+    "/valve-types/{type_id}/plots/threshold",
+    response_class=Response,
+    summary="Plot: the type's eq 24 threshold distribution",
+    responses=_image_responses("Threshold distribution", 404, 422),
+)
+async def threshold(
+    state: StateDep,
+    type_id: str = TypeId,
+    fmt: PlotFormat = FormatQuery,
+) -> Response:
+    """Histogram of the threshold draws [µm] of the units that pass the type's
+    acceptance test (``GET /valve-types/{type_id}/threshold``'s
+    ``distribution``), with the point threshold, the initial clearance and
+    p05/p50/p95 marked, and the acceptance yield."""
+    image = await _render(state, threshold_published.image, type_id, fmt)
     return _image(image, fmt)
 
 
