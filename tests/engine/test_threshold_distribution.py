@@ -57,11 +57,17 @@ def small():
 
 def test_small_distribution_shape_and_order(small):
     assert small.nominal == pytest.approx(61.02 * UM, abs=0.01 * UM)
-    assert small.draws.shape == (2, 4)
+    # a calibration draw under which fewer than a sixth of its units pass the
+    # acceptance test is left out
+    assert small.draws.shape == (2 - small.rows_dropped, 4)
+    assert small.deviations is not None
+    assert small.deviations.shape == (*small.draws.shape, 9)
+    assert small.screened == 2 * 2 * 4
+    assert small.acceptance_yield is not None
     assert np.all(np.diff(small.draws, axis=1) >= 0.0)  # rows sorted
     med = np.median(small.draws, axis=1)
     assert np.all(np.diff(med) >= 0.0)  # rows ordered by median
-    assert len(small.governing) == 8
+    assert len(small.governing) == small.draws.size
     assert set(small.governing) <= set(CRITERIA)
     assert 50 * UM < small.draws.min()
     assert small.draws.max() < 75 * UM
@@ -74,6 +80,12 @@ def test_round_trip_through_json(small):
     assert back.nominal == small.nominal
     assert np.array_equal(back.draws, small.draws)
     assert back.governing == small.governing
+    assert np.allclose(back.deviations, small.deviations, rtol=0, atol=1e-7)
+    assert (back.acceptance_yield, back.screened, back.rows_dropped) == (
+        small.acceptance_yield,
+        small.screened,
+        small.rows_dropped,
+    )
     with pytest.raises(InputRangeError):
         td.ThresholdDistribution.from_dict({"format": "other"})
     with pytest.raises(InputRangeError):
@@ -83,7 +95,7 @@ def test_round_trip_through_json(small):
 def test_sample_and_quantile(small):
     d = small.draws
     assert small.sample(0.0, 0.0) == d[0, 0]
-    assert small.sample(0.999, 0.9999) == pytest.approx(d[1, 3], rel=1e-3)
+    assert small.sample(0.999, 0.9999) == pytest.approx(d[-1, 3], rel=1e-3)
     u = np.linspace(0, 0.999, 50)
     s = small.sample(0.7, u)
     assert np.all(np.diff(s) >= 0.0)  # inverse CDF: monotone in u
@@ -110,6 +122,8 @@ def test_worker_processes_give_the_same_distribution(small, monkeypatch):
     two = td.threshold_distribution(PAPER_VALVE, n_calibration=2, n_unit=4, processes=2)
     assert np.array_equal(two.draws, small.draws)
     assert two.governing == small.governing
+    assert np.array_equal(two.deviations, small.deviations)
+    assert two.acceptance_yield == small.acceptance_yield
     with pytest.raises(InputRangeError):
         td.threshold_distribution(PAPER_VALVE, n_calibration=2, processes=0)
 
