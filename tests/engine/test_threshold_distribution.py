@@ -179,15 +179,21 @@ def test_direct_simulation_agrees_draw_by_draw():
 
 
 def test_the_shipped_distribution_has_the_audits_spread():
-    # the audit's +-5 % on nine parameters: sd 3.56 um, p05-p95 55.6-66.9 um; the
-    # shipped nfpsv-paper table (1024 draws; tests/app/test_preset_tables.py checks
-    # it against the code) with the calibration part on top
+    # the audit of the units that pass a factory test (194 of 300 units drawn
+    # within +-5 % on nine parameters): p05 57.1, p50 61.9, sd 3.1 um, none
+    # within 0.8 um of install; the shipped nfpsv-paper table (its accepted
+    # units; tests/app/test_preset_tables.py checks it against the code) with
+    # the calibration part on top
     path = Path(__file__).resolve().parents[2] / "app" / "data" / "preset_tables.json"
     data = json.loads(path.read_text(encoding="utf-8"))
     derived = data["presets"]["nfpsv-paper"]["derived"]["threshold_distribution"]
     dist = td.ThresholdDistribution.from_dict(derived)
     flat = dist.draws.ravel()
-    assert 3.0 * UM < flat.std() < 4.5 * UM
-    assert 54 * UM < dist.quantile(0.05) < 57.5 * UM
-    assert 64.5 * UM < dist.quantile(0.95) < 68.5 * UM
+    assert 2.5 * UM < flat.std() < 3.6 * UM
+    assert 56.0 * UM < dist.quantile(0.05) < 58.0 * UM
+    assert 60.5 * UM < dist.quantile(0.5) < 62.5 * UM
+    assert 65.0 * UM < dist.quantile(0.95) < 68.5 * UM
+    assert np.mean(flat < 50.8 * UM) < 0.002  # no near-install cluster
+    assert dist.acceptance_yield is not None
+    assert 0.5 < dist.acceptance_yield < 0.85
     assert 0.1 < dist.governing_shares()["regulation_time"] < 0.4
