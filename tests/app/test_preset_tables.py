@@ -191,5 +191,9 @@ def test_a_new_install_reads_the_shipped_tables_without_computing(
     types = client.app.state.service.types
     dist = types.distribution("nfpsv-paper", parameters.PAPER_VALVE)
     assert dist is not None
-    assert dist.draws.shape == (td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT) == (64, 16)
+    # (a calibration draw whose units mostly fail the acceptance test is left out)
+    n_cal = td.DEFAULT_N_CALIBRATION - dist.rows_dropped
+    assert dist.draws.shape == (n_cal, td.DEFAULT_N_UNIT)
+    assert (td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT) == (64, 16)
+    assert dist.rows_dropped <= 2
     assert dist.nominal == pytest.approx(61.0156e-6, rel=1e-5)
