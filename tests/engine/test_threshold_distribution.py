@@ -59,11 +59,17 @@ def small():
 def test_small_distribution_shape_and_order(small):
     # the shipped tables' 61.0156 um, to the point search's bracket
     assert small.nominal == pytest.approx(61.015625 * UM, abs=accuracy.SEARCH_UM * UM)
-    assert small.draws.shape == (2, 4)
+    # a calibration draw under which fewer than a sixth of its units pass the
+    # acceptance test is left out
+    assert small.draws.shape == (2 - small.rows_dropped, 4)
+    assert small.deviations is not None
+    assert small.deviations.shape == (*small.draws.shape, 9)
+    assert small.screened == 2 * 2 * 4
+    assert small.acceptance_yield is not None
     assert np.all(np.diff(small.draws, axis=1) >= 0.0)  # rows sorted
     med = np.median(small.draws, axis=1)
     assert np.all(np.diff(med) >= 0.0)  # rows ordered by median
-    assert len(small.governing) == 8
+    assert len(small.governing) == small.draws.size
     assert set(small.governing) <= set(CRITERIA)
     assert 50 * UM < small.draws.min()
     assert small.draws.max() < 75 * UM
@@ -76,6 +82,12 @@ def test_round_trip_through_json(small):
     assert back.nominal == small.nominal
     assert np.array_equal(back.draws, small.draws)
     assert back.governing == small.governing
+    assert np.allclose(back.deviations, small.deviations, rtol=0, atol=1e-7)
+    assert (back.acceptance_yield, back.screened, back.rows_dropped) == (
+        small.acceptance_yield,
+        small.screened,
+        small.rows_dropped,
+    )
     with pytest.raises(InputRangeError):
         td.ThresholdDistribution.from_dict({"format": "other"})
     with pytest.raises(InputRangeError):
@@ -85,7 +97,7 @@ def test_round_trip_through_json(small):
 def test_sample_and_quantile(small):
     d = small.draws
     assert small.sample(0.0, 0.0) == d[0, 0]
-    assert small.sample(0.999, 0.9999) == pytest.approx(d[1, 3], rel=1e-3)
+    assert small.sample(0.999, 0.9999) == pytest.approx(d[-1, 3], rel=1e-3)
     u = np.linspace(0, 0.999, 50)
     s = small.sample(0.7, u)
     assert np.all(np.diff(s) >= 0.0)  # inverse CDF: monotone in u
@@ -112,6 +124,8 @@ def test_worker_processes_give_the_same_distribution(small, monkeypatch):
     two = td.threshold_distribution(PAPER_VALVE, n_calibration=2, n_unit=4, processes=2)
     assert np.array_equal(two.draws, small.draws)
     assert two.governing == small.governing
+    assert np.array_equal(two.deviations, small.deviations)
+    assert two.acceptance_yield == small.acceptance_yield
     with pytest.raises(InputRangeError):
         td.threshold_distribution(PAPER_VALVE, n_calibration=2, processes=0)
 
@@ -167,15 +181,21 @@ def test_direct_simulation_agrees_draw_by_draw():
 
 
 def test_the_shipped_distribution_has_the_audits_spread():
-    # the audit's +-5 % on nine parameters: sd 3.56 um, p05-p95 55.6-66.9 um; the
-    # shipped nfpsv-paper table (1024 draws; tests/app/test_preset_tables.py checks
-    # it against the code) with the calibration part on top
+    # the audit of the units that pass a factory test (194 of 300 units drawn
+    # within +-5 % on nine parameters): p05 57.1, p50 61.9, sd 3.1 um, none
+    # within 0.8 um of install; the shipped nfpsv-paper table (its accepted
+    # units; tests/app/test_preset_tables.py checks it against the code) with
+    # the calibration part on top
     path = Path(__file__).resolve().parents[2] / "app" / "data" / "preset_tables.json"
     data = json.loads(path.read_text(encoding="utf-8"))
     derived = data["presets"]["nfpsv-paper"]["derived"]["threshold_distribution"]
     dist = td.ThresholdDistribution.from_dict(derived)
     flat = dist.draws.ravel()
-    assert 3.0 * UM < flat.std() < 4.5 * UM
-    assert 54 * UM < dist.quantile(0.05) < 57.5 * UM
-    assert 64.5 * UM < dist.quantile(0.95) < 68.5 * UM
+    assert 2.5 * UM < flat.std() < 3.6 * UM
+    assert 56.0 * UM < dist.quantile(0.05) < 58.0 * UM
+    assert 60.5 * UM < dist.quantile(0.5) < 62.5 * UM
+    assert 65.0 * UM < dist.quantile(0.95) < 68.5 * UM
+    assert np.mean(flat < 50.8 * UM) < 0.002  # no near-install cluster
+    assert dist.acceptance_yield is not None
+    assert 0.5 < dist.acceptance_yield < 0.85
     assert 0.1 < dist.governing_shares()["regulation_time"] < 0.4
