@@ -4,7 +4,7 @@ Prints figures, asserts nothing. Every quantity of ``app/data/preset_tables.json
 that passes through the ODE solver (the eq 24 threshold and its criteria, the
 level-6 erosion rate, the erosion-rate and per-nozzle duty tables, the
 measurement models of the first two units, the fast threshold search of the
-first calibration row of the threshold distribution) is computed three times,
+first row of a draw of the threshold distribution, seed 0) is computed three times,
 each in a fresh process:
 
 1. ``as shipped``: the solver tolerances the code uses (``rtol = atol = 1e-4``
@@ -70,9 +70,7 @@ def _compute(name: str, factor: float) -> dict[str, Any]:
         _tighten(factor)
     vt = parameters.get_preset(name)
     out: dict[str, Any] = gen["build_preset"](vt, distribution=False)
-    rows = td.draw_valves(
-        vt, td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT, seed=td.DEFAULT_SEED
-    )
+    rows = td.draw_valves(vt, td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT, seed=0)
     out["fast_threshold_row_m"] = [td.fast_threshold(v)[0] for v in rows[0]]
     two = measurement_table(vt, n_unit=2)
     out["measurement_observables"] = {
