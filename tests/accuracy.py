@@ -26,9 +26,10 @@ less than that.
 
 from __future__ import annotations
 
-DYNAMIC_RATE_REL = 5e-6
+DYNAMIC_RATE_REL = 1e-5
 """Level-6 dynamic erosion rate (eq 16 over the 0.2 s step), ``rate6``:
-e = 8.2e-7 (nfpsv-steel)."""
+e = 3.1e-6 (nfpsv-steel as refitted with the spool-feedback stiffness; 8.2e-7
+before)."""
 
 RATE_TABLE_REL = 1e-4
 """Erosion-rate table over clearance (``engine.erosion.dynamic_rate_table``):
