@@ -1401,14 +1401,23 @@ class _Model:
                 wk = w if self.proj is None else _matmul(self.proj.T, w)
                 b = [float(v) for v in self.th_load]
                 tl = _solve_unrolled(s.low, b)
-                # the latents past the unit's kept directions are the shared
-                # model errors of repeated readings (:meth:`_share`): no part
-                # of the unit, their prior draw is taken at its mean
-                for p in range(len(tl)):
-                    if p < wk.shape[0]:
-                        th = th + tl[p] * (s.y[p] + wk[p]) - b[p] * wk[p]
-                    else:
-                        th = th + tl[p] * s.y[p]
+                k = wk.shape[0]
+                for p in range(k):
+                    th = th + tl[p] * (s.y[p] + wk[p]) - b[p] * wk[p]
+                if len(tl) > k:
+                    # the latents past the unit's directions are the shared
+                    # model errors of repeated readings (:meth:`_share`, no
+                    # loading on the threshold): their prior draws enter as
+                    # one normal of their summed variance (z_th, which this
+                    # path draws for nothing else)
+                    th = th + _dot_rows(tl[k:], s.y[k:], len(tl) - k)
+                    var = _dot_rows(tl[k:], tl[k:], len(tl) - k)
+                    th = th + np.sqrt(var) * z_th[:n]
+                # no reading moves a unit outside its tolerances' range; a
+                # draw already outside it is moved no further out
+                th0 = self.prior_th[:n] + th_offset[:n]
+                lo, hi = self.th_range
+                th = np.clip(th, np.minimum(th0, lo), np.maximum(th0, hi))
             return th
         th_mean: FloatArray | float = self.th_mean
         th_v: FloatArray | float = self.th_var + float(self.th_load @ self.th_load)

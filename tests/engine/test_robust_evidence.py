@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engine.assimilation import Measurement, assimilate
+from engine.assimilation import Measurement, Prior, assimilate
 from engine.parameters import PAPER_VALVE
 from tests.engine._measurement_tables import small_table
 
@@ -54,21 +54,25 @@ def test_a_teardown_below_the_install_clearance_does_not_steer() -> None:
 
 def test_repeated_readings_share_their_model_error() -> None:
     table = small_table()
+    prior = Prior(draws=16_384)  # widths to about 1 % (Monte Carlo)
     one = Measurement("rise_time_ms", 44.0, 5500.0)
-    single = _post([one], table=table)
-    hundred = _post([one] * 100, table=table)
+    hundred = _post([one] * 100, table=table, prior=prior)
     # one reading with no noise at all: the model error's floor alone
-    floor = _post([Measurement("rise_time_ms", 44.0, 5500.0, sigma=1e-4)], table=table)
+    floor = _post(
+        [Measurement("rise_time_ms", 44.0, 5500.0, sigma=1e-4)],
+        table=table,
+        prior=prior,
+    )
     width = {
-        name: p.clearance_p95 - p.clearance_p05
-        for name, p in (("single", single), ("hundred", hundred), ("floor", floor))
+        name: (p.clearance_p95 - p.clearance_p05, p.threshold_p95 - p.threshold_p05)
+        for name, p in (("hundred", hundred), ("floor", floor))
     }
     # a hundred copies carry at most the floor's information (to Monte Carlo
-    # noise, 3 % of a width), and more than one noisy copy
-    assert width["hundred"] >= 0.97 * width["floor"]
-    assert width["hundred"] <= width["single"] * 1.03
-    th_width = hundred.threshold_p95 - hundred.threshold_p05
-    assert th_width >= 0.97 * (floor.threshold_p95 - floor.threshold_p05)
+    # noise, 3 % of a width): their shared model error is not averaged away
+    for k in (0, 1):  # clearance, threshold
+        assert width["hundred"][k] >= 0.97 * width["floor"][k]
+    # and about that much: the copies' reading noise is averaged
+    assert width["hundred"][0] <= 1.05 * width["floor"][0]
 
 
 @pytest.mark.parametrize("rise_ms", [5.0, 30.0, 80.0])
