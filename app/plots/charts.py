@@ -248,7 +248,8 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     """
     title = f"Clearance history: {data.subject}"
     n_samples = len(data.samples)
-    if not n_samples or not isinstance(data.samples, SampleSeries):
+    curve = len(data.flight_cycles) > 0
+    if not isinstance(data.samples, SampleSeries) or not (n_samples or curve):
         return _no_data(
             title,
             f"{NO_SAMPLES} for {data.subject}: the clearance is estimated from oil "
@@ -293,6 +294,8 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
     # element): every k-th sample is marked, and the legend says so.
     step = max(1, math.ceil(n_samples / MAX_SAMPLE_MARKERS))
     label = f"oil samples ({n_samples})"
+    if not n_samples:
+        label = "no oil samples on this stretch"
     if step > 1:
         label = f"oil samples ({n_samples}; every {step}th marked)"
     ax.plot(
@@ -357,8 +360,10 @@ def clearance(data: ClearancePlot, fmt: Format = "svg") -> bytes:
         )
     drawn = [y, *(gaps or ())]
     finite = [v[np.isfinite(v)] for v in drawn]
-    lo = min(data.initial_clearance_um, *(float(v.min()) for v in finite if v.size))
-    hi = max(data.threshold_clearance_um, *(float(v.max()) for v in finite if v.size))
+    # Lists, not star-args: with a single drawn value (every sample at one
+    # count) there is nothing to unpack besides the bound itself.
+    lo = min([data.initial_clearance_um, *(float(v.min()) for v in finite if v.size)])
+    hi = max([data.threshold_clearance_um, *(float(v.max()) for v in finite if v.size)])
     lo, hi = min(lo, m_lo), max(hi, m_hi)
     pad = 0.08 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)

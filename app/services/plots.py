@@ -604,6 +604,9 @@ def clearance_image(
         session.close()
         x0 = float(answer["initial_clearance_um"])
         xs, ys = _curve_arrays(x0, answer["ledger"])
+        if not xs.size:  # no interval yet (every sample at one count): one point
+            xs = np.array([float(answer["as_of_flight_cycles"])])
+            ys = np.array([x0])
         points = _sample_series(records, xs, ys)
         gap_1: NDArray[np.float64] | None = None
         gap_2: NDArray[np.float64] | None = None
