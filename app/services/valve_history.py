@@ -21,8 +21,9 @@ samples of that stretch (``as_known``: only those at or before the count).
 from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import (
@@ -157,6 +158,7 @@ _SYSTEM_ROWS = select(
     _SYSTEM.c.level,
     _SYSTEM.c.sample_id,
     _SYSTEM.c.particle_counts_per_100ml,
+    _SYSTEM.c.sampled_at,
 ).order_by(
     _SYSTEM.c.registration,
     _SYSTEM.c.system,
@@ -169,6 +171,7 @@ _EVENT_ROWS = select(
     _EVENTS.c.aircraft_flight_cycles,
     _EVENTS.c.level_after,
     _EVENTS.c.event_id,
+    _EVENTS.c.performed_at,
 ).order_by(
     _EVENTS.c.registration,
     _EVENTS.c.system,
@@ -317,6 +320,7 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
         conn.execute(DUTIES, vid).all(),
         systems,
         events,
+        _own_dates(conn, valve.valve_id),
     )
 
 
@@ -361,12 +365,31 @@ def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords
             rows["duties"].get(v.valve_id, []),
             systems,
             events,
+            _own_dates(conn, v.valve_id),
         )
         for v in valves
     }
 
 
 _Pair = tuple[str, str]
+_OWN_DATES = select(_SAMPLES.c.flight_cycles, _SAMPLES.c.sampled_at).where(
+    _SAMPLES.c.valve_id == bindparam("valve_id"),
+    _SAMPLES.c.voided_at.is_(None),
+    _SAMPLES.c.flight_cycles.in_(bindparam("counts", expanding=True)),
+)
+
+
+def _own_dates(
+    conn: Connection, valve_id: str
+) -> Callable[[list[int]], dict[int, datetime]]:
+    """When the valve's own samples at some counts were drawn (read only for
+    the counts of fluid events that share a count with a sample)."""
+
+    def at(counts: list[int]) -> dict[int, datetime]:
+        rows = conn.execute(_OWN_DATES, {"valve_id": valve_id, "counts": counts})
+        return {int(r.flight_cycles): r.sampled_at for r in rows}
+
+    return at
 
 
 def _system_records(
@@ -431,9 +454,12 @@ def _assemble(
     duty_rows: Sequence[Any],
     systems: dict[_Pair, list[Any]],
     events: dict[_Pair, list[Any]],
+    own_dates: Callable[[list[int]], dict[int, datetime]] | None = None,
 ) -> ValveRecords:
-    """A valve's records from its rows (:func:`load`, :func:`load_many`)."""
+    """A valve's records from its rows (:func:`load`, :func:`load_many`);
+    ``own_dates``: when its own samples at given counts were drawn."""
     by_cycles: dict[int, tuple[float, str, bool]] = {}
+    drawn: dict[int, datetime] = {}  # the systems' samples' dates, by valve count
     for inst in installs:  # later installations win at a shared count
         lo = inst.aircraft_flight_cycles_at_install
         for r in systems.get((inst.aircraft_registration, inst.system), ()):
@@ -444,6 +470,7 @@ def _assemble(
                     r.sample_id,
                     bool(r.particle_counts_per_100ml),
                 )
+                drawn[int(count)] = r.sampled_at
     # A move to another aircraft (or a first installation after a spell without
     # one) changes the oil: the level steps there, so the path never runs from
     # one system's samples to another's.
@@ -454,12 +481,22 @@ def _assemble(
     }
     steps: set[int] = set()
     if installs:
-        anchors = _fluid_events(installs, events, steps)
+        at_events, anchors = _fluid_events(installs, events)
         own_counts = {int(r.flight_cycles) for r in own}
-        for count, value in anchors.items():
-            # A real sample at the event's count is taken after it: it wins.
-            if count not in own_counts and count not in by_cycles:
-                by_cycles[count] = value
+        shared = sorted(c for c in at_events if c in own_counts)
+        if shared and own_dates is not None:
+            drawn.update(own_dates(shared))  # the valve's own sample wins
+        for count, performed_at in at_events.items():
+            # A sample at the event's count is on the side its date puts it:
+            # drawn before the event, or at the same time, its level holds to
+            # the event and the step comes one cycle later; drawn after it, it
+            # is the level after the event.
+            when = drawn.get(count)
+            before = when is not None and when <= performed_at
+            step = count + 1 if before else count
+            steps.add(step)
+            if count in anchors and step not in own_counts and step not in by_cycles:
+                by_cycles[step] = anchors[count]  # a real sample there wins
     if not by_cycles:
         # Column by column (one transposition, not four passes over the rows).
         own_cycles, own_levels, own_ids, own_counts_json = (
@@ -504,10 +541,11 @@ def _assemble(
 
 
 def _fluid_events(
-    installs: Sequence[Any], events: dict[_Pair, list[Any]], steps: set[int]
-) -> dict[int, tuple[float, str, bool]]:
-    """Level steps (valve counts) at the fluid events of the systems while the
-    valve was installed there, and the stated levels after them (anchors)."""
+    installs: Sequence[Any], events: dict[_Pair, list[Any]]
+) -> tuple[dict[int, datetime], dict[int, tuple[float, str, bool]]]:
+    """The fluid events of the systems while the valve was installed there (valve
+    count -> when performed), and the stated levels after them (anchors)."""
+    at: dict[int, datetime] = {}
     anchors: dict[int, tuple[float, str, bool]] = {}
     for inst in installs:
         for e in events.get((inst.aircraft_registration, inst.system), ()):
@@ -517,14 +555,14 @@ def _fluid_events(
                 inst.flight_cycles_at_install
                 + (e.aircraft_flight_cycles - inst.aircraft_flight_cycles_at_install)
             )
-            steps.add(count)
+            at[count] = e.performed_at
             if e.level_after is not None:
                 anchors[count] = (
                     float(e.level_after),
                     f"{e.event_id} (class after)",
                     False,
                 )
-    return anchors
+    return at, anchors
 
 
 def with_records(session: Any) -> set[str]:
