@@ -185,6 +185,22 @@ class Settings(BaseSettings):
             '"sample_id", "Zyklen": "flight_cycles"}; added to the built-in ones.'
         ),
     )
+    max_cycles_per_day: float = Field(
+        default=40.0,
+        gt=0.0,
+        description=(
+            "Flight cycles per day above which a counter reading (or a record's "
+            "aircraft count) contradicts the aircraft's other dated readings "
+            "(409)."
+        ),
+    )
+    max_cycles_per_day_by_aircraft_type: dict[str, float] = Field(
+        default_factory=dict,
+        description=(
+            'Per aircraft type, a JSON object: {"ATR72": 14, "A320": 10}; other '
+            "types use max_cycles_per_day."
+        ),
+    )
     type_calibration_draws: int = Field(
         default=64,
         ge=1,

@@ -66,11 +66,19 @@ class AircraftDutyTable(Base):
 
 
 class CounterReading(Base):
-    """One reading of an aircraft's counter (a flight-log entry)."""
+    """One reading of an aircraft's counter (a flight-log entry).
+
+    Every reading is dated: a reading sent without a date carries the time it
+    was written. ``read_at_estimated`` marks a date that is a guess (a
+    registration's count, a reading carried over from before readings were
+    dated): such a reading enters no contradiction check. A voided reading
+    (``voided_at`` set) is kept and counts for nothing.
+    """
 
     __tablename__ = "aircraft_counter_readings"
     __table_args__ = (
         Index("ix_counter_readings_aircraft_cycles", "registration", "flight_cycles"),
+        Index("ix_counter_readings_aircraft_read_at", "registration", "read_at"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
@@ -79,7 +87,13 @@ class CounterReading(Base):
     )
     flight_cycles: Mapped[int] = mapped_column(Integer)
     read_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    read_at_estimated: Mapped[bool] = mapped_column(
+        Boolean, default=False, server_default=false()
+    )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    voided_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    void_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    voided_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
 
 
 class Installation(Base):

@@ -116,6 +116,34 @@ class CounterImportResult(BaseModel):
     unchanged: int = Field(description="Readings already stored.")
 
 
+class CounterReadingPublic(BaseModel):
+    """One counter reading."""
+
+    id: int
+    registration: str
+    flight_cycles: int = Field(description="The aircraft's counter. [flight cycles]")
+    read_at: datetime | None
+    read_at_estimated: bool = Field(
+        description=(
+            "The date is a guess (the registration's, or carried over from before "
+            "readings were dated): the reading enters no contradiction check."
+        )
+    )
+    created_at: datetime
+    voided: bool
+    void_reason: str | None
+    voided_by: str | None
+    voided_at: datetime | None
+
+
+class CounterReadingsPublic(BaseModel):
+    """An aircraft's counter readings in ``read_at`` order."""
+
+    registration: str
+    data: list[CounterReadingPublic]
+    count: int
+
+
 class AircraftPublic(BaseModel):
     """An aircraft."""
 
@@ -124,7 +152,17 @@ class AircraftPublic(BaseModel):
     systems: list[str]
     flight_cycles: int = Field(description="The aircraft's counter. [flight cycles]")
     readings: list[dict[str, Any]] = Field(
-        description="Counter readings by count: {flight_cycles, read_at}."
+        description=(
+            "Counter readings by count, voided ones left out: {id, flight_cycles, "
+            "read_at, read_at_estimated}."
+        )
+    )
+    read_at_source: Literal["given", "server clock"] | None = Field(
+        default=None,
+        description=(
+            "On a counter reading (PATCH): whether its read_at was given or is the "
+            "service's clock at the write."
+        ),
     )
     installed_valves: list[dict[str, Any]] = Field(
         description="Valves installed now: {valve_id, position, system}."

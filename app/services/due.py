@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 import pydantic_core
-from sqlalchemy import func, select
+from sqlalchemy import false, func, select
 
 from app.core.errors import AppError
 from app.models import (
@@ -141,7 +141,11 @@ def _forecast(state: ServiceState, scenario: str) -> FleetForecast:
         counters = conn.execute(
             select(
                 _READINGS.c.registration, _READINGS.c.flight_cycles, _READINGS.c.read_at
-            ).where(_READINGS.c.read_at.is_not(None))
+            ).where(
+                _READINGS.c.read_at.is_not(None),
+                _READINGS.c.read_at_estimated.is_(false()),
+                _READINGS.c.voided_at.is_(None),
+            )
         ).all()
         open_installs = {
             r.valve_id: int(r.flight_cycles_at_install)

@@ -11,6 +11,7 @@ memoised answer is recomputed).
 
 from __future__ import annotations
 
+import bisect
 import csv
 import io
 from collections.abc import Iterable, Iterator, Sequence
@@ -18,7 +19,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import bindparam, insert, or_, select, update
+from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.core.db import Database
@@ -51,8 +52,12 @@ from app.schemas.records import (
     RemovalCreate,
     ShopVisitCreate,
 )
-from app.services import aircraft_duty, audit
+from app.services import aircraft_duty, audit, counter_readings
 from app.services.audit import Who
+from app.services.counter_readings import CounterRules
+
+DEFAULT_RULES = CounterRules()
+"""The utilisation limit when the caller has no settings at hand."""
 
 CLOCK_TOLERANCE = timedelta(minutes=10)
 """How far in the future a sample or event date may be (clock skew)."""
@@ -103,7 +108,10 @@ def aircraft_public(session: Session, registration: str) -> dict[str, Any]:
     ac = load_aircraft(session, registration)
     readings = session.scalars(
         select(CounterReading)
-        .where(CounterReading.registration == registration)
+        .where(
+            CounterReading.registration == registration,
+            CounterReading.voided_at.is_(None),
+        )
         .order_by(CounterReading.flight_cycles, CounterReading.id)
     )
     installed = session.scalars(
@@ -121,7 +129,13 @@ def aircraft_public(session: Session, registration: str) -> dict[str, Any]:
         "systems": list(ac.systems),
         "flight_cycles": ac.flight_cycles,
         "readings": [
-            {"flight_cycles": r.flight_cycles, "read_at": r.read_at} for r in readings
+            {
+                "id": r.id,
+                "flight_cycles": r.flight_cycles,
+                "read_at": r.read_at,
+                "read_at_estimated": bool(r.read_at_estimated),
+            }
+            for r in readings
         ],
         "installed_valves": [
             {"valve_id": i.valve_id, "position": i.position, "system": i.system}
@@ -142,7 +156,11 @@ def new_aircraft(
     systems: Sequence[str] = ("brake",),
     duty: dict[str, Any] | None = None,
 ) -> Aircraft:
-    """Add an aircraft row and its first counter reading (in the caller's txn)."""
+    """Add an aircraft row and its first counter reading (in the caller's txn).
+
+    The registration's count is the counter as registered; its date is the
+    registration's, an estimate (``read_at_estimated``): it enters no
+    contradiction check."""
     now = utcnow()
     ac = Aircraft(
         registration=registration,
@@ -159,7 +177,8 @@ def new_aircraft(
         CounterReading(
             registration=registration,
             flight_cycles=flight_cycles,
-            read_at=None,
+            read_at=now,
+            read_at_estimated=True,
             created_at=now,
         )
     )
@@ -262,59 +281,48 @@ def reading(
     flight_cycles: int,
     read_at: datetime | None,
     loc: Sequence[str | int] = ("flight_cycles",),
+    rules: CounterRules = DEFAULT_RULES,
 ) -> str:
     """Store one counter reading: ``"moved"``, ``"stored"`` (out of order, in its
-    place) or ``"unchanged"`` (already stored); 409 if it contradicts."""
+    place) or ``"unchanged"`` (already stored); 409 if it contradicts the
+    aircraft's dated readings (:mod:`app.services.counter_readings`).
+
+    A reading without ``read_at`` is dated with the service's clock; a future
+    date is a 422."""
+    at_loc = [*list(loc)[:-1], "read_at"]
+    if read_at is not None:
+        check_not_future(read_at, "read_at", at_loc)
     same = session.scalars(
         select(CounterReading).where(
             CounterReading.registration == ac.registration,
             CounterReading.flight_cycles == flight_cycles,
+            CounterReading.voided_at.is_(None),
         )
     ).first()
-    if same is not None and (read_at is None or same.read_at in (None, read_at)):
+    if same is not None and (read_at is None or same.read_at == read_at):
         return "unchanged"
     now = utcnow()
-    if flight_cycles < ac.flight_cycles:
-        if read_at is None:
-            raise RecordConflict(
-                f"Aircraft {ac.registration!r} is at {ac.flight_cycles} flight cycles; "
-                f"the counter never goes back (got {flight_cycles}). Give read_at to "
-                "store an older reading in its place.",
-                [field_error(list(loc), "below the aircraft's counter")],
-            )
-        clash = session.scalars(
-            select(CounterReading).where(
-                CounterReading.registration == ac.registration,
-                CounterReading.read_at.is_not(None),
-                or_(
-                    (CounterReading.read_at <= read_at)
-                    & (CounterReading.flight_cycles > flight_cycles),
-                    (CounterReading.read_at >= read_at)
-                    & (CounterReading.flight_cycles < flight_cycles),
-                ),
-            )
-        ).first()
-        if clash is not None:
-            raise RecordConflict(
-                f"Aircraft {ac.registration!r}: a reading of {flight_cycles} flight "
-                f"cycles at {read_at.isoformat()} contradicts the stored reading of "
-                f"{clash.flight_cycles} at {_iso(clash.read_at)}.",
-                [field_error(list(loc), "contradicts a stored reading")],
-            )
-        session.add(
-            CounterReading(
-                registration=ac.registration,
-                flight_cycles=flight_cycles,
-                read_at=read_at,
-                created_at=now,
-            )
+    if flight_cycles < ac.flight_cycles and read_at is None:
+        raise RecordConflict(
+            f"Aircraft {ac.registration!r} is at {ac.flight_cycles} flight cycles; "
+            f"the counter never goes back (got {flight_cycles}). Give read_at to "
+            "store an older reading in its place.",
+            [field_error(list(loc), "below the aircraft's counter")],
         )
-        return "stored"
+    at = now if read_at is None else read_at
+    counter_readings.check_reading(
+        session,
+        ac.registration,
+        counter_readings.Dated(at, flight_cycles),
+        rules.limit(ac.aircraft_type),
+        list(loc),
+    )
     session.add(
         CounterReading(
             registration=ac.registration,
             flight_cycles=flight_cycles,
-            read_at=read_at,
+            read_at=at,
+            read_at_estimated=False,
             created_at=now,
         )
     )
@@ -324,18 +332,20 @@ def reading(
     return "stored"
 
 
-def _iso(at: datetime | None) -> str:
-    return "an unknown date" if at is None else at.isoformat()
-
-
 def patch_aircraft(
-    db: Database, registration: str, body: AircraftCounter, who: Who | None
+    db: Database,
+    registration: str,
+    body: AircraftCounter,
+    who: Who | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> dict[str, Any]:
-    """``PATCH /aircraft/{registration}``: a counter reading."""
+    """``PATCH /aircraft/{registration}``: a counter reading (one sent without
+    ``read_at`` is dated by the service's clock, and the answer's
+    ``read_at_source`` says so)."""
     with db.write() as session, session.begin():
         ac = load_aircraft(session, registration, lock=True)
         before = ac.flight_cycles
-        outcome = reading(session, ac, body.flight_cycles, body.read_at)
+        outcome = reading(session, ac, body.flight_cycles, body.read_at, rules=rules)
         if outcome != "unchanged":
             audit.record(
                 session,
@@ -351,7 +361,10 @@ def patch_aircraft(
                 },
             )
         session.flush()
-        return aircraft_public(session, registration)
+        return {
+            **aircraft_public(session, registration),
+            "read_at_source": "given" if body.read_at is not None else "server clock",
+        }
 
 
 COUNTER_CSV_COLUMNS = ("registration", "flight_cycles", "read_at")
@@ -388,7 +401,12 @@ def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
                 if cell == "":
                     continue
                 rec[name] = (
-                    int(cell) if name == "flight_cycles" and cell.isdigit() else cell
+                    int(cell)
+                    if name == "flight_cycles"
+                    and cell.isascii()
+                    and cell.isdigit()
+                    and len(cell) <= 12
+                    else cell
                 )
             items.append(rec)
         data: Any = {"readings": items}
@@ -409,24 +427,34 @@ def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
 
 
 def _bulk_readings(
-    session: Session, batch: CounterImport, found: dict[str, Aircraft]
+    session: Session,
+    batch: CounterImport,
+    found: dict[str, Aircraft],
+    rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[dict[str, int], int, int]:
-    """Store an import's readings with a few set-wise statements: readings that
-    move a counter forward or repeat a stored one are the common case; a reading
-    below its aircraft's counter takes :func:`reading`'s checks one by one."""
+    """Store an import's readings with a few set-wise statements: each
+    aircraft's dated readings are read once, and every reading of the import is
+    checked against them and the import's earlier items in memory (the rules of
+    :func:`reading`), then all are inserted at once."""
     now = utcnow()
     regs = sorted(found)
-    known: set[tuple[str, int]] = set()
+    known: dict[tuple[str, int], datetime | None] = {}
+    dated: dict[str, list[counter_readings.Dated]] = {reg: [] for reg in regs}
+    t = CounterReading.__table__.c
     for start in range(0, len(regs), 500):
         chunk = regs[start : start + 500]
-        known.update(
-            (r.registration, r.flight_cycles)
-            for r in session.execute(
-                select(CounterReading.registration, CounterReading.flight_cycles).where(
-                    CounterReading.registration.in_(chunk)
+        for r in session.execute(
+            select(
+                t.id, t.registration, t.flight_cycles, t.read_at, t.read_at_estimated
+            ).where(t.registration.in_(chunk), t.voided_at.is_(None))
+        ):
+            known.setdefault((r.registration, r.flight_cycles), r.read_at)
+            if r.read_at is not None and not r.read_at_estimated:
+                dated[r.registration].append(
+                    counter_readings.Dated(r.read_at, r.flight_cycles, r.id)
                 )
-            )
-        )
+    for items in dated.values():
+        items.sort(key=_dated_key)
     order = sorted(
         range(len(batch.readings)),
         key=lambda i: (batch.readings[i].registration, batch.readings[i].flight_cycles),
@@ -437,29 +465,50 @@ def _bulk_readings(
     for i in order:
         r = batch.readings[i]
         key = (r.registration, r.flight_cycles)
-        if key in known:
+        if key in known and (r.read_at is None or known[key] == r.read_at):
             unchanged += 1
             continue
-        if r.flight_cycles < counters[r.registration]:
-            outcome = reading(
-                session,
-                found[r.registration],
-                r.flight_cycles,
-                r.read_at,
-                (i, "flight_cycles"),
+        if r.read_at is not None:
+            check_not_future(r.read_at, "read_at", [i, "read_at"])
+        elif r.flight_cycles < counters[r.registration]:
+            raise RecordConflict(
+                f"Item {i}: aircraft {r.registration!r} is at "
+                f"{counters[r.registration]} flight cycles; the counter never goes "
+                f"back (got {r.flight_cycles}). Give read_at to store an older "
+                "reading in its place. Nothing was stored.",
+                [field_error([i, "flight_cycles"], "below the aircraft's counter")],
             )
-            if outcome == "unchanged":
-                unchanged += 1
-            else:
-                stored += 1
-            continue
-        known.add(key)
-        counters[r.registration] = r.flight_cycles
+        new = counter_readings.Dated(
+            now if r.read_at is None else r.read_at, r.flight_cycles, item=i
+        )
+        items = dated[r.registration]
+        lo = bisect.bisect_right(items, new.read_at, key=_read_at)
+        hi = bisect.bisect_left(items, new.read_at, key=_read_at)
+        why = counter_readings.reading_contradiction(
+            new,
+            items[lo - 1] if lo else None,
+            items[hi] if hi < len(items) else None,
+            rules.limit(found[r.registration].aircraft_type),
+        )
+        if why is not None:
+            raise RecordConflict(
+                f"Aircraft {r.registration!r}: {why}. Nothing was stored.",
+                [
+                    field_error(
+                        [i, "flight_cycles"],
+                        "contradicts the aircraft's dated counter readings",
+                    )
+                ],
+            )
+        items.insert(lo, new)
+        known[key] = new.read_at
+        counters[r.registration] = max(counters[r.registration], r.flight_cycles)
         rows.append(
             {
                 "registration": r.registration,
                 "flight_cycles": r.flight_cycles,
-                "read_at": r.read_at,
+                "read_at": new.read_at,
+                "read_at_estimated": False,
                 "created_at": now,
             }
         )
@@ -521,8 +570,19 @@ def _bulk_readings(
     return moved, stored, unchanged
 
 
+def _read_at(d: counter_readings.Dated) -> datetime:
+    return d.read_at
+
+
+def _dated_key(d: counter_readings.Dated) -> tuple[datetime, int]:
+    return d.read_at, d.flight_cycles
+
+
 def import_counters(
-    db: Database, batch: CounterImport, who: Who | None
+    db: Database,
+    batch: CounterImport,
+    who: Who | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> dict[str, Any]:
     """Store a counter import all or nothing."""
     regs = sorted({r.registration for r in batch.readings})
@@ -552,7 +612,7 @@ def import_counters(
                     for i in missing[:20]
                 ],
             )
-        moved, stored, unchanged = _bulk_readings(session, batch, found)
+        moved, stored, unchanged = _bulk_readings(session, batch, found, rules)
         if stored:
             audit.record(
                 session,
@@ -666,10 +726,44 @@ def add_placeholder(session: Session, valve: Valve) -> Installation:
     return inst
 
 
+def _position_taken(
+    session: Session, ac: Aircraft, system: str, position: str | None, valve_id: str
+) -> None:
+    """409 when another valve is installed at that position of that system."""
+    if position is None:
+        return
+    other = session.scalars(
+        select(Installation)
+        .where(
+            Installation.aircraft_registration == ac.registration,
+            Installation.system == system,
+            Installation.position == position,
+            Installation.valve_id != valve_id,
+            Installation.flight_cycles_at_removal.is_(None),
+            Installation.voided_at.is_(None),
+        )
+        .limit(1)
+    ).first()
+    if other is not None:
+        raise RecordConflict(
+            f"Valve {other.valve_id!r} is installed at {position!r} of "
+            f"{ac.registration!r}'s {system} system (installation {other.id}, since "
+            f"{other.aircraft_flight_cycles_at_install} aircraft flight cycles); one "
+            "valve per position at a time: record its removal first (POST "
+            f"/valves/{other.valve_id}/removals).",
+            [field_error(["position"], f"taken by valve {other.valve_id!r}")],
+        )
+
+
 def install(
-    db: Database, valve_id: str, body: InstallationCreate, who: Who | None
+    db: Database,
+    valve_id: str,
+    body: InstallationCreate,
+    who: Who | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[dict[str, Any], bool]:
-    """``POST /valves/{valve_id}/installations``."""
+    """``POST /valves/{valve_id}/installations``: one valve per position of a
+    system at a time, at an aircraft count its dated readings allow."""
     check_not_future(body.installed_at, "installed_at", ["installed_at"])
     with db.write() as session, session.begin():
         valve = _load_valve(session, valve_id, lock=True)
@@ -691,13 +785,30 @@ def install(
                 "cycles; record its removal first (POST /valves/{valve_id}/removals).",
                 [field_error(["aircraft_registration"], "valve already installed")],
             )
+        _position_taken(session, ac, system, body.position, valve_id)
+        counter_readings.check_record(
+            session,
+            ac.registration,
+            "the installation",
+            body.installed_at,
+            body.aircraft_flight_cycles,
+            rules.limit(ac.aircraft_type),
+            ["aircraft_flight_cycles"],
+        )
         now = utcnow()
         if current is not None:  # the placeholder ends here
             current.flight_cycles_at_removal = valve.flight_cycles
             current.removed_at = body.installed_at
             current.removal_reason = "replaced by a real installation"
         if body.aircraft_flight_cycles > ac.flight_cycles:
-            reading(session, ac, body.aircraft_flight_cycles, body.installed_at)
+            reading(
+                session,
+                ac,
+                body.aircraft_flight_cycles,
+                body.installed_at,
+                ("aircraft_flight_cycles",),
+                rules,
+            )
         inst = add_installation(
             session,
             valve,
@@ -730,9 +841,14 @@ def install(
 
 
 def remove(
-    db: Database, valve_id: str, body: RemovalCreate, who: Who | None
+    db: Database,
+    valve_id: str,
+    body: RemovalCreate,
+    who: Who | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[dict[str, Any], bool]:
-    """``POST /valves/{valve_id}/removals``."""
+    """``POST /valves/{valve_id}/removals``: never before its installation, at
+    an aircraft count its dated readings allow."""
     check_not_future(body.removed_at, "removed_at", ["removed_at"])
     with db.write() as session, session.begin():
         valve = _load_valve(session, valve_id, lock=True)
@@ -771,9 +887,34 @@ def remove(
                 f"aircraft_flight_cycles: {msg}",
                 [field_error(["aircraft_flight_cycles"], msg)],
             )
+        if current.installed_at is not None and body.removed_at < current.installed_at:
+            msg = (
+                f"{body.removed_at.isoformat()} is before the installation on "
+                f"{current.installed_at.isoformat()} (installation {current.id})"
+            )
+            raise RecordConflict(
+                f"removed_at: {msg}; check the date.",
+                [field_error(["removed_at"], msg)],
+            )
         ac = load_aircraft(session, current.aircraft_registration, lock=True)
+        counter_readings.check_record(
+            session,
+            ac.registration,
+            "the removal",
+            body.removed_at,
+            body.aircraft_flight_cycles,
+            rules.limit(ac.aircraft_type),
+            ["aircraft_flight_cycles"],
+        )
         if body.aircraft_flight_cycles > ac.flight_cycles:
-            reading(session, ac, body.aircraft_flight_cycles, body.removed_at)
+            reading(
+                session,
+                ac,
+                body.aircraft_flight_cycles,
+                body.removed_at,
+                ("aircraft_flight_cycles",),
+                rules,
+            )
         count = current.flight_cycles_at_install + (
             body.aircraft_flight_cycles - current.aircraft_flight_cycles_at_install
         )
@@ -858,7 +999,11 @@ def _bump_system(
 
 
 def add_aircraft_sample(
-    db: Database, registration: str, body: AircraftOilSampleCreate, who: Who | None
+    db: Database,
+    registration: str,
+    body: AircraftOilSampleCreate,
+    who: Who | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[dict[str, Any], bool]:
     """``POST /aircraft/{registration}/oil-samples``."""
     from app.services.samples import classify
@@ -888,6 +1033,7 @@ def add_aircraft_sample(
             supersedes=body.supersedes,
             who=who,
             index=None,
+            rules=rules,
         )
         if created:
             audit.record(
@@ -917,9 +1063,11 @@ def store_aircraft_sample(
     supersedes: str | None,
     who: Who | None,
     index: int | None,
+    rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[AircraftOilSample, bool]:
     """Store one aircraft-system sample in the caller's transaction (a re-send
-    is a no-op). Returns (row, created)."""
+    is a no-op; its aircraft count within what the aircraft's dated counter
+    readings allow at its date). Returns (row, created)."""
 
     def loc(field: str) -> list[str | int]:
         return [field] if index is None else [index, field]
@@ -970,6 +1118,15 @@ def store_aircraft_sample(
             f"Sample id {sample_id!r} is already a valve's sample.",
             [field_error(loc("sample_id"), "already used")],
         )
+    counter_readings.check_record(
+        session,
+        registration,
+        f"sample {sample_id!r}",
+        sampled_at,
+        aircraft_flight_cycles,
+        rules.limit(ac.aircraft_type),
+        loc("aircraft_flight_cycles"),
+    )
     same = session.scalars(
         select(AircraftOilSample).where(
             AircraftOilSample.registration == registration,

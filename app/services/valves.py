@@ -19,6 +19,7 @@ from app.models.base import utcnow
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
 from app.services import audit, life, records
 from app.services.audit import Who
+from app.services.counter_readings import CounterRules
 from app.services.retry import retry_on_integrity_error
 from app.services.state import ServiceState
 from app.services.valve_types import TypeRegistry
@@ -237,7 +238,11 @@ def list_valves(
 
 
 def patch(
-    db: Database, valve_id: str, body: ValveUpdate, who: Who | None = None
+    db: Database,
+    valve_id: str,
+    body: ValveUpdate,
+    who: Who | None = None,
+    rules: CounterRules = records.DEFAULT_RULES,
 ) -> dict[str, Any]:
     """Update identity fields and/or the counter (which never decreases).
 
@@ -282,6 +287,14 @@ def patch(
         changed = {k: v for k, v in changes.items() if getattr(valve, k) != v}
         inst = records.open_installation(session, valve_id)
         installed = inst is not None and inst.aircraft_registration is not None
+        if "aircraft_registration" in changed and not installed:
+            raise ValveConflict(
+                f"Valve {valve_id!r} is not installed on an aircraft; a valve is on "
+                "an aircraft only through an installation: POST "
+                "/valves/{valve_id}/installations with the aircraft_registration, "
+                "position, aircraft_flight_cycles and installed_at.",
+                [field_error(["aircraft_registration"], "valve not installed")],
+            )
         if "aircraft_registration" in changed and installed:
             assert inst is not None
             raise ValveConflict(
@@ -307,7 +320,13 @@ def patch(
             offset = (
                 inst.flight_cycles_at_install - inst.aircraft_flight_cycles_at_install
             )
-            records.reading(session, ac, changed.pop("flight_cycles") - offset, None)
+            records.reading(
+                session,
+                ac,
+                changed.pop("flight_cycles") - offset,
+                None,
+                rules=rules,
+            )
             session.flush()
             session.refresh(valve)
         if "flight_cycles" in changed:

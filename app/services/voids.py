@@ -35,7 +35,7 @@ from app.core.db import Database
 from app.core.errors import Forbidden, NotFoundRecord, RecordConflict, field_error
 from app.models import FluidEvent, Installation, Measurement, OilSample, ShopVisit
 from app.models.base import utcnow
-from app.services import audit, records
+from app.services import audit, counter_readings, records
 
 
 def _nothing(session: Session, row: Any, who: Any) -> None:
@@ -279,3 +279,13 @@ INSTALLATION = VoidKind(
     check=_installation_check,
 )
 """An installation and its removal (the valve's latest, nothing after it)."""
+
+
+COUNTER_READING = VoidKind(
+    "counter_reading",
+    "Counter reading",
+    counter_readings.find_locked,
+    apply=counter_readings.apply_void,
+    check=counter_readings.check_void,
+)
+"""An aircraft's counter reading (its counter falls back to the others')."""

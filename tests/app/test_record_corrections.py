@@ -81,7 +81,14 @@ def test_a_voided_move_leaves_the_valve_as_before_it(make_client):
             headers=LAB,
         )
     )
-    _ok(client.patch("/aircraft/B-2", json={"flight_cycles": 31000}, headers=REC), 200)
+    _ok(
+        client.patch(
+            "/aircraft/B-2",
+            json={"flight_cycles": 31000, "read_at": "2026-10-01T00:00:00Z"},
+            headers=REC,
+        ),
+        200,
+    )
     assert client.get("/valves/BV-V").json()["flight_cycles"] == 5000
     worn = _ok(client.get("/valves/BV-V/clearance"), 200)
     assert worn["clearance_um"] > before["clearance_um"]

@@ -449,8 +449,16 @@ def test_counter_readings_and_import(client):
         "/aircraft-counters",
         json={
             "readings": [
-                {"registration": "B-10", "flight_cycles": 800},
-                {"registration": "B-11", "flight_cycles": 900},
+                {
+                    "registration": "B-10",
+                    "flight_cycles": 800,
+                    "read_at": "2026-11-01T00:00:00Z",
+                },
+                {
+                    "registration": "B-11",
+                    "flight_cycles": 900,
+                    "read_at": "2026-11-01T00:00:00Z",
+                },
             ]
         },
     )
@@ -620,7 +628,11 @@ def test_flush_steps_the_level_and_keeps_the_wear_before_it(client):
     create_valve(client, "F-1", aircraft_registration="B-F")
     client.post("/valves/F-1/oil-samples", json=sample("F-S1", 0, 9))
     client.post("/valves/F-1/oil-samples", json=sample("F-S2", 2000, 9))
-    client.patch("/aircraft/B-F", json={"flight_cycles": 3000})
+    r = client.patch(
+        "/aircraft/B-F",
+        json={"flight_cycles": 3000, "read_at": "2026-05-01T00:00:00Z"},
+    )
+    assert r.status_code == 200, r.text
     flush = {
         "event_id": "FL-1",
         "kind": "flush",
@@ -651,7 +663,8 @@ def test_flush_steps_the_level_and_keeps_the_wear_before_it(client):
         "contamination_standard": "GJB420B",
         "contamination_class_after": "3",
     }
-    client.patch("/aircraft/B-F", json={"flight_cycles": 5000})
+    r = client.patch("/aircraft/B-F", json={"flight_cycles": 5000})
+    assert r.status_code == 200, r.text
     assert client.post("/aircraft/B-F/fluid-events", json=change).status_code == 201
     later = _clearance(client, "F-1")
     assert later["ledger"][-1]["level_start"] == 3.0

@@ -39,6 +39,7 @@ from app.schemas.records import (
     AuditPublic,
     CounterImport,
     CounterImportResult,
+    CounterReadingsPublic,
     FluidEventCreate,
     FluidEventPublic,
     InstallationCreate,
@@ -51,7 +52,16 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import aircraft_duty, audit, fleet, records, timeline, voids
+from app.services import (
+    aircraft_duty,
+    audit,
+    counter_readings,
+    fleet,
+    records,
+    timeline,
+    voids,
+)
+from app.services.counter_readings import CounterRules
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -113,7 +123,24 @@ def patch_aircraft(
     """Moves every valve installed on it. A counter never goes back; a reading
     below it with a ``read_at`` consistent with the other readings is stored in
     its place."""
-    return records.patch_aircraft(state.db, registration, body, who)
+    return records.patch_aircraft(
+        state.db, registration, body, who, CounterRules.of(state.settings)
+    )
+
+
+@router.get(
+    "/aircraft/{registration}/counter-readings",
+    response_model=CounterReadingsPublic,
+    summary="The aircraft's counter readings, voided ones included",
+    responses=error_responses(404, 422),
+)
+def list_counter_readings(state: StateDep, registration: str = Registration) -> Any:
+    """Every reading in ``read_at`` order, with ``read_at_estimated`` (a date
+    that is a guess: the registration's, or carried over from before readings
+    were dated; it enters no contradiction check) and its void."""
+    with state.db.read() as session:
+        records.load_aircraft(session, registration)
+        return counter_readings.list_readings(session, registration)
 
 
 @router.put(
@@ -186,7 +213,13 @@ async def import_counters(request: Request, state: StateDep, who: RecordsActor) 
             [field_error(["header", "content-type"], "unsupported")],
         )
     batch = await run_in_threadpool(records.parse_counter_import, body, content_type)
-    return await run_in_threadpool(records.import_counters, state.db, batch, who)
+    return await run_in_threadpool(
+        records.import_counters,
+        state.db,
+        batch,
+        who,
+        CounterRules.of(state.settings),
+    )
 
 
 @router.post(
@@ -206,7 +239,9 @@ def add_aircraft_sample(
 ) -> Any:
     """Post it once: every valve installed on that system at that count uses it.
     Needs the 'lab' role."""
-    data, created = records.add_aircraft_sample(state.db, registration, body, who)
+    data, created = records.add_aircraft_sample(
+        state.db, registration, body, who, CounterRules.of(state.settings)
+    )
     _status(response, created)
     return data
 
@@ -250,7 +285,9 @@ def install(
 ) -> Any:
     """The valve's counter continues from where it stopped; it advances with the
     aircraft's from here. A placeholder installation ends here. Needs 'records'."""
-    data, created = records.install(state.db, valve_id, body, who)
+    data, created = records.install(
+        state.db, valve_id, body, who, CounterRules.of(state.settings)
+    )
     _status(response, created)
     return data
 
@@ -272,7 +309,9 @@ def removal(
 ) -> Any:
     """The valve's counter stops (it erodes only while installed). Needs
     'records'."""
-    data, created = records.remove(state.db, valve_id, body, who)
+    data, created = records.remove(
+        state.db, valve_id, body, who, CounterRules.of(state.settings)
+    )
     if created and (body.for_cause or body.confirmed_failure):
         fleet.refresh_committed(state, [valve_id])  # the type's fit follows
     _status(response, created)
@@ -435,6 +474,26 @@ _void_route(
     valve is then as if it had never been recorded: its counter back at the
     installation's start, the placeholder it ended open again, else removed.
     Needs the 'records' or 'shop' role.""",
+    id_type=int,
+)
+
+_void_route(
+    "/counter-readings/{reading_id}/void",
+    voids.COUNTER_READING,
+    Path(
+        alias="reading_id",
+        ge=1,
+        le=2**31 - 1,
+        description="Reading id (GET /aircraft/{registration}/counter-readings).",
+    ),
+    ("records",),
+    name="void_counter_reading",
+    summary="Void a counter reading",
+    doc="""Every answer is then as if it had never been posted: the aircraft's
+    counter is the highest of its other readings, and every valve installed on it
+    moves with it. Refused (409) for the aircraft's only reading, or when a
+    valve's open installation starts above what the other readings reach.
+    Needs the 'records' role.""",
     id_type=int,
 )
 

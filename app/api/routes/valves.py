@@ -21,6 +21,7 @@ from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdat
 from app.services import lab_intake
 from app.services import samples as sample_service
 from app.services import valves as service
+from app.services.counter_readings import CounterRules
 
 router = APIRouter(tags=["valves"])
 
@@ -110,7 +111,7 @@ def patch_valve(
 ) -> Any:
     """``flight_cycles`` never decreases (409); on an installed valve it is a
     reading of its aircraft's counter. Needs the 'records' role."""
-    return service.patch(state.db, valve_id, body, who)
+    return service.patch(state.db, valve_id, body, who, CounterRules.of(state.settings))
 
 
 @router.post(
