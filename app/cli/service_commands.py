@@ -95,6 +95,26 @@ def db_current() -> None:
     typer.echo(f"current: {current}  head: {head}")
 
 
+@db_cli.command("check")
+def db_check() -> None:
+    """List stored records that break the records' rules, with what to do
+    (exit status 1 when there are any)."""
+    from app.core.db import Database, make_engine
+    from app.services import record_checks
+
+    db = Database(make_engine(_settings().database_url))
+    try:
+        with db.read() as session:
+            found = record_checks.findings(session)
+    finally:
+        db.dispose()
+    for f in found:
+        typer.echo(f.line())
+    typer.echo(f"{len(found)} record(s) break the records' rules")
+    if found:
+        raise typer.Exit(1)
+
+
 def _one_line(exc: BaseException) -> str:
     orig = getattr(exc, "orig", None) or exc
     return " ".join(str(orig).split())[:300]
