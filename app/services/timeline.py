@@ -165,7 +165,7 @@ installed there."""
 
 
 def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
-    """Every record of the valve, ordered by its counter then date."""
+    """Every record of the valve in time order (date, then count)."""
     _load_valve(session, valve_id)
     out: list[dict[str, Any]] = []
     installs = session.scalars(
@@ -199,6 +199,8 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                     str(i.id),
                     aircraft_flight_cycles=i.aircraft_flight_cycles_at_removal,
                     reason=i.removal_reason,
+                    for_cause=bool(i.removed_for_cause),
+                    confirmed_failure=bool(i.confirmed_failure),
                     **where,
                     voided=i.voided_at is not None,
                     void_reason=i.void_reason,
@@ -221,8 +223,10 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
                 count = _window(i, row.aircraft_flight_cycles)
                 if count is not None:
                     _record(out, k.kind, count, row, *k.describe(row))
-    # At one count: a removal, then a shop visit, then the next installation,
-    # then the samples and events, then the voids.
+    # In time order: by date, then count; at one date and count a removal,
+    # then a shop visit, then the next installation, then the samples and
+    # events, then the voids. An undated record (an installation registered
+    # without a date) takes the date of the record before it by count.
     order = {
         "removed": 0,
         "shop_visit": 1,
@@ -233,11 +237,24 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
         "measurement": 3,
         "void": 4,
     }
+    def count(e: dict[str, Any]) -> int:
+        return -1 if e["flight_cycles"] is None else int(e["flight_cycles"])
+
     out.sort(
         key=lambda e: (
-            -1 if e["flight_cycles"] is None else e["flight_cycles"],
-            order.get(e["kind"], 5),
+            count(e),
             e["at"].isoformat() if e["at"] is not None else "",
+            order.get(e["kind"], 5),
         )
     )
-    return {"valve_id": valve_id, "data": out, "count": len(out)}
+    dated: list[str] = []
+    last = ""
+    for e in out:
+        last = e["at"].isoformat() if e["at"] is not None else last
+        dated.append(last)
+    ranked = sorted(
+        range(len(out)),
+        key=lambda n: (dated[n], count(out[n]), order.get(out[n]["kind"], 5)),
+    )
+    data = [out[n] for n in ranked]
+    return {"valve_id": valve_id, "data": data, "count": len(data)}
