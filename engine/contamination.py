@@ -222,7 +222,9 @@ def normalize_standard(standard: str) -> str:
     ----------
     standard : str
         A standard's name; case, spaces, hyphens and an ``SAE`` prefix are ignored
-        (``"NAS 1638"``, ``"sae-as4059"``, ``"iso4406"``).
+        (``"NAS 1638"``, ``"sae-as4059"``, ``"iso4406"``), and so are an ISO 4406
+        edition year (``"ISO 4406:1999"``, ``":2021"``) and an AS4059 revision
+        letter E or F (``"AS4059F"``, ``"SAE AS4059 Rev F"``).
 
     Returns
     -------
@@ -236,9 +238,12 @@ def normalize_standard(standard: str) -> str:
     """
     if not isinstance(standard, str):
         raise InputRangeError("standard", standard, f"one of {list(STANDARDS)}")
-    key = re.sub(r"[\s_\-/.]", "", standard).upper()
+    # ISO 4406:1999 and :2021 are one code; AS4059 revisions E and F one table
+    key = re.sub(r":\s*(19|20)\d\d\s*$", "", standard.strip())
+    key = re.sub(r"[\s_\-/.]", "", key).upper()
     if key.startswith("SAE"):
         key = key[3:]
+    key = re.sub(r"^AS4059(?:REV)?[EF]$", "AS4059", key)
     key = {"AS4059E": "AS4059", "GJB420": "GJB420B", "GJB420B2006": "GJB420B"}.get(
         key, key
     )

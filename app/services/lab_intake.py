@@ -31,6 +31,7 @@ import csv
 import io
 import math
 import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import date, datetime, time
@@ -103,8 +104,11 @@ REPORTED_CLASS_KEY = "contamination_class as reported"
 
 
 def column_key(name: str) -> str:
-    """How column names are compared: case, spaces, ``-`` and ``_`` ignored."""
-    return re.sub(r"[\s_\-]+", "", name.strip().lstrip("\ufeff")).lower()
+    """How column names are compared: case, spaces, ``-`` and ``_`` ignored, and
+    look-alike characters made one (NFKC: the micro sign ``µ`` is the Greek
+    ``μ``)."""
+    text = unicodedata.normalize("NFKC", name.strip().lstrip("\ufeff"))
+    return re.sub(r"[\s_\-]+", "", text).lower()
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,9 +282,21 @@ def read_standard(cell: str) -> str:
 _AS_PER_SIZE = re.compile(r"^\s*(\d{1,3})\s*([A-F])\s*(/\s*\d{1,3}\s*[A-F]\s*)+$")
 
 
+_CLASS_WORDS = re.compile(
+    r"^(?:(?:sae\s*)?(?:nas\s*(?:1638)?|as\s*4059\s*(?:rev\s*)?[a-f]?|gjb\s*420b?|"
+    r"iso\s*4406(?:\s*:\s*(?:19|20)\d\d)?)\s*)?(?:class|cl\.|klasse)?\s*(?=\S)",
+    re.IGNORECASE,
+)
+"""A standard's name and the word "class" before a class (``NAS 7``, ``NAS1638
+class 7``, ``Class 7``), dropped."""
+
+
 def read_class(standard: str | None, cell: str) -> tuple[str, str | None]:
-    """The class text to validate, and the text as reported if it was rewritten."""
-    text = cell.strip()
+    """The class text to validate, and the text as reported if it was rewritten
+    (a standard's name or "class" before it dropped, ``07`` read as ``7``)."""
+    text = _CLASS_WORDS.sub("", cell.strip(), count=1)
+    if text.isascii() and text.isdigit() and text.strip("0") and text[0] == "0":
+        text = text.lstrip("0")
     if standard == "ISO4406" and re.fullmatch(r"\d{1,2}\s*/\s*\d{1,2}", text):
         return "-/" + re.sub(r"\s", "", text), None
     if standard == "AS4059" and _AS_PER_SIZE.match(text):
@@ -294,6 +310,21 @@ def read_class(standard: str | None, cell: str) -> tuple[str, str | None]:
         worst = max(parts, key=lambda p: (rank(p), p[-1]))
         return worst, text
     return text, None
+
+
+def _quoted(error: Mapping[str, Any], unrecognised: Sequence[str]) -> str:
+    """A schema error on a CSV row, quoting the offending cell; when neither a
+    class nor counts were found, naming the columns that were not recognised."""
+    msg = str(error["msg"])
+    if error.get("loc") and isinstance(error.get("input"), str):
+        msg += f" (got {error['input']!r})"
+    if "contamination_class" in msg and COUNT_FIELD in msg:
+        msg += (
+            f"; columns not recognised (kept as metadata): {list(unrecognised)}"
+            if unrecognised
+            else "; every column was recognised"
+        )
+    return msg
 
 
 def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFile:
@@ -409,7 +440,8 @@ def parse_lab_csv(body: bytes, settings: LabSettings, max_samples: int) -> LabFi
             item = OilSampleBatchItem.model_validate(row.record)
         except ValidationError as exc:
             errors.extend(
-                field_error([index, *e["loc"]], e["msg"]) for e in exc.errors()
+                field_error([index, *e["loc"]], _quoted(e, metadata_columns))
+                for e in exc.errors()
             )
             continue
         try:

@@ -1,0 +1,81 @@
+"""Lab files with the class and standard spellings labs use, Greek-mu count
+headers, and errors that quote the offending value and list the columns not
+recognised. Through the real HTTP stack on SQLite and PostgreSQL."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from tests.app.factories import assert_envelope, create_valve
+
+HEADER = "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,class\n"
+
+
+def _post_csv(client: Any, text: str) -> Any:
+    return client.post(
+        "/oil-samples/batch",
+        content=text.encode(),
+        headers={"content-type": "text/csv"},
+    )
+
+
+@pytest.mark.parametrize(
+    ("standard", "cell", "stored_standard", "stored_class"),
+    [
+        ("NAS1638", "NAS 7", "NAS1638", "7"),
+        ("NAS1638", "NAS1638 class 7", "NAS1638", "7"),
+        ("NAS1638", "Class 7", "NAS1638", "7"),
+        ("NAS1638", "07", "NAS1638", "7"),
+        ("ISO 4406:1999", "18/16/13", "ISO4406", "18/16/13"),
+        ("ISO 4406:2021", "18/16/13", "ISO4406", "18/16/13"),
+        ("AS4059F", "7", "AS4059", "7"),
+        ("SAE AS4059 Rev F", "7B", "AS4059", "7B"),
+    ],
+)
+def test_class_and_standard_spellings_are_read(
+    client: Any, standard: str, cell: str, stored_standard: str, stored_class: str
+) -> None:
+    create_valve(client, "BV-SP")
+    r = _post_csv(
+        client, HEADER + f"BV-SP,SP-1,2026-01-10T09:00:00Z,0,{standard},{cell}\n"
+    )
+    assert r.status_code == 201, r.text
+    (got,) = client.get("/valves/BV-SP/oil-samples").json()["data"]
+    assert (got["contamination_standard"], got["contamination_class"]) == (
+        stored_standard,
+        stored_class,
+    )
+
+
+def test_greek_mu_and_micro_sign_count_headers_are_counts(client: Any) -> None:
+    create_valve(client, "BV-MU")
+    sizes = ("5-15", "15-25", "25-50", "50-100", ">100")
+    header = "valve_id,sample_id,sampled_at,flight_cycles,standard," + ",".join(
+        f"{s} {'μm' if n % 2 else 'µm'}" for n, s in enumerate(sizes)
+    )
+    row = "BV-MU,MU-1,2026-01-10T09:00:00Z,0,NAS1638,16000,2850,506,90,16"
+    r = _post_csv(client, header + "\n" + row + "\n")
+    assert r.status_code == 201, r.text
+    assert r.json()["metadata_columns"] == []
+    (got,) = client.get("/valves/BV-MU/oil-samples").json()["data"]
+    assert got["particle_counts_per_100ml"]["15-25"] == 2850.0
+    assert got["contamination_class"] == "6"
+
+
+def test_errors_quote_the_value_and_list_unrecognised_columns(client: Any) -> None:
+    create_valve(client, "BV-ER")
+    r = _post_csv(client, HEADER + "BV-ER,ER-1,2026-01-10T09:00:00Z,11 073,NAS1638,7\n")
+    body = assert_envelope(r, 422)
+    assert "'11 073'" in body["fields"][0]["msg"], body
+    header = "valve_id,sample_id,sampled_at,flight_cycles,standard,5-15 mu,Klasse\n"
+    r = _post_csv(
+        client, header + "BV-ER,ER-2,2026-01-10T09:00:00Z,0,NAS1638,16000,7\n"
+    )
+    body = assert_envelope(r, 422)
+    msg = " ".join(f["msg"] for f in body["fields"])
+    assert "columns not recognised" in msg, body
+    assert "'5-15 mu'" in msg
+    assert "'Klasse'" in msg
+    assert client.get("/valves/BV-ER/oil-samples").json()["data"] == []
