@@ -131,6 +131,17 @@ class LabSettings:
             ) from None
 
 
+def check_zone(timezone: str) -> None:
+    """422 quoting a request's ``timezone`` unless it is an IANA zone."""
+    try:
+        ZoneInfo(timezone)
+    except (ZoneInfoNotFoundError, ValueError):
+        msg = f"{timezone!r} is not an IANA time zone (e.g. UTC, Europe/Berlin)"
+        raise UnprocessableInput(
+            f"timezone: {msg}.", [field_error(["query", "timezone"], msg)]
+        ) from None
+
+
 @dataclass(slots=True)
 class LabRow:
     """One data row: its record for the schema and its lab metadata."""
@@ -237,14 +248,22 @@ def read_date(cell: str, settings: LabSettings, zone: ZoneInfo) -> str:
                 "10:00:00 or 2026-02-05 (read in VALVE_LIFE_LAB_TIMEZONE), or "
                 "05.02.2026 with VALVE_LIFE_LAB_DATE_ORDER=day-first"
             )
-        if settings.date_order == "iso":
-            raise _bad_cell(
-                f"{cell!r} could be day-first or month-first; the service does not "
-                "guess: set VALVE_LIFE_LAB_DATE_ORDER=day-first (05.02.2026 is 5 "
-                "February) or month-first, or write 2026-02-05"
-            )
         a, b, y = int(m[1]), int(m[3]), int(m[4])
-        d, mo = (a, b) if settings.date_order == "day-first" else (b, a)
+        order = settings.date_order
+        if order == "iso":
+            # a day above 12 decides it; otherwise the service does not guess
+            if a > 12 >= b:
+                order = "day-first"
+            elif b > 12 >= a:
+                order = "month-first"
+            else:
+                raise _bad_cell(
+                    f"{cell!r} could be day-first or month-first; the service does "
+                    "not guess: send ?date_order=day-first (05.02.2026 is 5 "
+                    "February) or month-first with the file, set "
+                    "VALVE_LIFE_LAB_DATE_ORDER, or write 2026-02-05"
+                )
+        d, mo = (a, b) if order == "day-first" else (b, a)
         hh, mm, ss = m[5], m[6], m[7]
         try:
             at = datetime.combine(

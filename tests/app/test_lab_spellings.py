@@ -79,3 +79,40 @@ def test_errors_quote_the_value_and_list_unrecognised_columns(client: Any) -> No
     assert "'5-15 mu'" in msg
     assert "'Klasse'" in msg
     assert client.get("/valves/BV-ER/oil-samples").json()["data"] == []
+
+
+def test_dates_a_day_decides_and_per_request_order_and_zone(client: Any) -> None:
+    create_valve(client, "BV-DT")
+    std = "valve_id,sample_id,sampled_at,flight_cycles,standard,class\n"
+    # 29/01/2024: the day above 12 decides, whatever the order
+    r = _post_csv(client, std + "BV-DT,DT-1,29/01/2024 08:00,0,NAS1638,7\n")
+    assert r.status_code == 201, r.text
+    # 02/05/2024 is ambiguous: a clear 422 quoting it, unless the request says
+    body = assert_envelope(
+        _post_csv(client, std + "BV-DT,DT-2,02/05/2024 08:00,100,NAS1638,7\n"), 422
+    )
+    assert "'02/05/2024 08:00'" in body["fields"][0]["msg"]
+    assert "date_order" in body["fields"][0]["msg"]
+    r = client.post(
+        "/oil-samples/batch?date_order=month-first&timezone=America/Chicago",
+        content=(std + "BV-DT,DT-2,02/05/2024 08:00,100,NAS1638,7\n").encode(),
+        headers={"content-type": "text/csv"},
+    )
+    assert r.status_code == 201, r.text
+    assert (r.json()["date_order"], r.json()["lab_timezone"]) == (
+        "month-first",
+        "America/Chicago",
+    )
+    first, second = client.get("/valves/BV-DT/oil-samples").json()["data"]
+    assert first["sampled_at"].startswith("2024-01-29T08:00:00")
+    # 5 February 08:00 in Chicago (CST, UTC-6) is 14:00 UTC
+    assert second["sampled_at"].startswith("2024-02-05T14:00:00")
+    body = assert_envelope(
+        client.post(
+            "/oil-samples/batch?timezone=Mars/Olympus",
+            content=(std + "BV-DT,DT-3,2024-02-01,200,NAS1638,7\n").encode(),
+            headers={"content-type": "text/csv"},
+        ),
+        422,
+    )
+    assert "'Mars/Olympus'" in body["detail"]

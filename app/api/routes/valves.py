@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
@@ -186,7 +186,31 @@ _CSV_EXAMPLE = (
         }
     },
 )
-async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
+async def add_batch(
+    request: Request,
+    state: StateDep,
+    who: LabActor,
+    date_order: Annotated[
+        Literal["iso", "day-first", "month-first"] | None,
+        Query(
+            description=(
+                "CSV only: how dates like 05.02.2026 are read in this file "
+                "(default VALVE_LIFE_LAB_DATE_ORDER; a day above 12 decides "
+                "whatever the order)."
+            )
+        ),
+    ] = None,
+    timezone: Annotated[
+        str | None,
+        Query(
+            max_length=64,
+            description=(
+                "CSV only: IANA zone of this file's dates written without one "
+                "(default VALVE_LIFE_LAB_TIMEZONE)."
+            ),
+        ),
+    ] = None,
+) -> Any:
     """JSON ``{"samples": [...]}`` (each with ``valve_id``) or ``text/csv`` with the
     same fields as columns (counts as ``particle_counts_per_100ml.<bin>``).
 
@@ -196,7 +220,9 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):
-        return await run_in_threadpool(_add_lab_file, state, body, who)
+        return await run_in_threadpool(
+            _add_lab_file, state, body, who, date_order, timezone
+        )
     if content_type in ("application/json", "") or content_type.endswith("+json"):
         parse = sample_service.parse_json_batch
     else:
@@ -212,14 +238,23 @@ async def add_batch(request: Request, state: StateDep, who: LabActor) -> Any:
     return {"created": created, "unchanged": unchanged}
 
 
-def _add_lab_file(state: Any, body: bytes, who: Any) -> dict[str, Any]:
-    """A lab CSV file: parsed as labs write it, stored all or nothing."""
+def _add_lab_file(
+    state: Any,
+    body: bytes,
+    who: Any,
+    date_order: str | None = None,
+    timezone: str | None = None,
+) -> dict[str, Any]:
+    """A lab CSV file: parsed as labs write it (this request's date order and
+    zone, else the settings'), stored all or nothing."""
     s = state.settings
+    if timezone is not None:
+        lab_intake.check_zone(timezone)
     lab = lab_intake.parse_lab_csv(
         body,
         lab_intake.LabSettings(
-            timezone=s.lab_timezone,
-            date_order=s.lab_date_order,
+            timezone=timezone or s.lab_timezone,
+            date_order=date_order or s.lab_date_order,  # type: ignore[arg-type]
             aliases=s.lab_column_aliases,
         ),
         s.max_batch_samples,
