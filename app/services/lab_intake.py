@@ -261,7 +261,8 @@ def read_date(cell: str, settings: LabSettings, zone: ZoneInfo) -> str:
                     f"{cell!r} could be day-first or month-first; the service does "
                     "not guess: send ?date_order=day-first (05.02.2026 is 5 "
                     "February) or month-first with the file, set "
-                    "VALVE_LIFE_LAB_DATE_ORDER, or write 2026-02-05"
+                    "VALVE_LIFE_LAB_DATE_ORDER=day-first (or month-first), or "
+                    "write 2026-02-05"
                 )
         d, mo = (a, b) if order == "day-first" else (b, a)
         hh, mm, ss = m[5], m[6], m[7]

@@ -127,10 +127,43 @@ def _stored_content(s: Any) -> tuple[Any, ...]:
     )
 
 
-def _stored_label(s: Any) -> str:
-    return (
-        f"stored sample {s.sample_id!r}: {s.flight_cycles} flight cycles, "
-        f"sampled {s.sampled_at.isoformat()}"
+_CONTENT_FIELDS = (
+    "valve_id",
+    "sampled_at",
+    "flight_cycles",
+    "contamination_standard",
+    "contamination_class",
+    "particle_counts_per_100ml",
+)
+
+
+def _shown(value: Any) -> str:
+    return value.isoformat() if isinstance(value, datetime) else repr(value)
+
+
+def _resent_conflict(old: Any, p: Prepared) -> SampleConflict:
+    """409 for a sample id re-sent with other content, naming each field that
+    differs with the stored and the sent value (a change of the lab metadata
+    alone included: a re-send never corrects it silently)."""
+    stored = dict(zip(_CONTENT_FIELDS, _stored_content(old), strict=True))
+    sent = dict(zip(_CONTENT_FIELDS, p.content(), strict=True))
+    stored["lab_metadata"] = old.lab_metadata or None
+    sent["lab_metadata"] = p.lab_metadata or None
+    differing = [k for k in stored if stored[k] != sent[k]]
+    what = "; ".join(
+        f"{k}: stored {_shown(stored[k])}, sent {_shown(sent[k])}" for k in differing
+    )
+    return SampleConflict(
+        f"Sample {p.sample_id!r} is already stored with other content ({what}); a "
+        "sample id cannot be reused: void it and post the correction under a new id "
+        "naming it in supersedes. Nothing was stored.",
+        [
+            field_error(
+                _loc(p.index, k),
+                f"stored {_shown(stored[k])}, sent {_shown(sent[k])}",
+            )
+            for k in differing
+        ],
     )
 
 
@@ -363,17 +396,10 @@ def _store(db: Database, items: list[Prepared], who: Who | None = None) -> int:
             old = stored.get(p.sample_id)
             if old is None:
                 new.append(p)
-            elif _stored_content(old) != p.content():
-                raise SampleConflict(
-                    f"Sample {p.sample_id!r} is already stored with other content "
-                    f"({_stored_label(old)}, valve {old.valve_id!r}); a sample id "
-                    "cannot be reused. Nothing was stored.",
-                    [
-                        field_error(
-                            _loc(p.index, "sample_id"), "stored with other content"
-                        )
-                    ],
-                )
+            elif _stored_content(old) != p.content() or (
+                (old.lab_metadata or None) != (p.lab_metadata or None)
+            ):
+                raise _resent_conflict(old, p)
         if not new:
             return done
         _check_aircraft_ids(session, new)

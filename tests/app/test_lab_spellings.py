@@ -116,3 +116,25 @@ def test_dates_a_day_decides_and_per_request_order_and_zone(client: Any) -> None
         422,
     )
     assert "'Mars/Olympus'" in body["detail"]
+
+
+def test_a_resent_file_names_each_differing_field(client: Any) -> None:
+    create_valve(client, "BV-RS")
+    head = "valve_id,sample_id,sampled_at,flight_cycles,standard,class,Comment\n"
+    first = "BV-RS,RS-1,2026-01-10T09:00:00Z,500,NAS1638,7,as received\n"
+    assert _post_csv(client, head + first).status_code == 201
+    assert _post_csv(client, head + first).json()["unchanged"] == 1
+    # one class changed: the 409 names the class with both values
+    body = assert_envelope(
+        _post_csv(client, head + first.replace(",7,", ",8,")), 409, "SampleConflict"
+    )
+    assert "contamination_class: stored '7', sent '8'" in body["detail"], body
+    assert [f["loc"] for f in body["fields"]] == [[0, "contamination_class"]]
+    # a corrected comment only: refused, never silently dropped
+    body = assert_envelope(
+        _post_csv(client, head + first.replace("as received", "re-tested")), 409
+    )
+    assert "lab_metadata: stored {'Comment': 'as received'}" in body["detail"]
+    assert "sent {'Comment': 're-tested'}" in body["detail"]
+    (got,) = client.get("/valves/BV-RS/oil-samples").json()["data"]
+    assert got["contamination_class"] == "7"
