@@ -1,15 +1,16 @@
 """Benchmark of the records' intake with the counter checks: prints figures.
 
 Posting 10,000 counter readings (one import, 1,000 a day-apart reading on each
-of 10 aircraft, then 500 single ``PATCH /aircraft`` readings) and 10,000
-aircraft oil samples (one batch, each between two readings, then 500 single
+of 10 aircraft, then 200 single ``PATCH /aircraft`` readings) and 10,000
+aircraft oil samples (one batch, each between two readings, then 200 single
 ``POST /aircraft/{registration}/oil-samples``), in process through the HTTP
 stack on a fresh SQLite database each run.
 
 Run ``bench/records.py --base DIR`` to time the code in DIR (a checkout of
 main, say) and this tree back to back, alternated, ``--repeats`` times each, in
 child processes (``OMP_NUM_THREADS=1``); it prints each run, the medians, the
-ratio of this tree to DIR, and the load average.
+ratio of this tree to DIR, and the load average. The figures are CPU seconds
+of the run's process (the client, the service and SQLite in it).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 AIRCRAFT = 10
 PER_AIRCRAFT = 1000
-SINGLES = 500
+SINGLES = 200
 START = datetime(2023, 1, 1, tzinfo=UTC)
 
 
@@ -37,7 +38,9 @@ def _day(k: int, hours: int = 0) -> str:
 
 
 def one_run() -> dict[str, float]:
-    """Seconds of each phase on a fresh database (the code on ``sys.path``)."""
+    """CPU seconds of this process (every thread: the client, the app and
+    SQLite) of each phase on a fresh database (the code on ``sys.path``): on a
+    busy machine the wall time is mostly waiting for a core."""
     from fastapi.testclient import TestClient
 
     from app.core import migrations
@@ -47,7 +50,8 @@ def one_run() -> dict[str, float]:
     tmp = Path(tempfile.mkdtemp(prefix="valve-life-bench-records-"))
     url = f"sqlite:///{tmp / 'r.db'}"
     migrations.upgrade(url)
-    client = TestClient(create_app(Settings(database_url=url)))
+    # no warm-up of the type tables in the background: only the intake is timed
+    client = TestClient(create_app(Settings(database_url=url, warm_up=False)))
     client.__enter__()
     try:
         for i in range(AIRCRAFT):
@@ -71,11 +75,11 @@ def one_run() -> dict[str, float]:
             for i in range(AIRCRAFT)
             for k in range(PER_AIRCRAFT)
         ]
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = client.post("/aircraft-counters", json={"readings": readings})
-        out["import 10,000 readings"] = time.perf_counter() - t0
+        out["import 10,000 readings"] = time.process_time() - t0
         assert r.status_code == 200, r.text
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(SINGLES):
             i, step = k % AIRCRAFT, PER_AIRCRAFT + k // AIRCRAFT
             r = client.patch(
@@ -83,7 +87,7 @@ def one_run() -> dict[str, float]:
                 json={"flight_cycles": 10 * (step + 1), "read_at": _day(step)},
             )
             assert r.status_code == 200, r.text
-        out[f"{SINGLES} PATCH readings"] = time.perf_counter() - t0
+        out[f"{SINGLES} PATCH readings"] = time.process_time() - t0
         samples = [
             {
                 "sample_id": f"S-{i}-{k}",
@@ -96,11 +100,11 @@ def one_run() -> dict[str, float]:
             for i in range(AIRCRAFT)
             for k in range(PER_AIRCRAFT)
         ]
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = client.post("/oil-samples/batch", json={"samples": samples})
-        out["batch 10,000 aircraft samples"] = time.perf_counter() - t0
+        out["batch 10,000 aircraft samples"] = time.process_time() - t0
         assert r.status_code == 201, r.text
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(SINGLES):
             i, step = k % AIRCRAFT, PER_AIRCRAFT + k // AIRCRAFT
             r = client.post(
@@ -114,7 +118,7 @@ def one_run() -> dict[str, float]:
                 },
             )
             assert r.status_code == 201, r.text
-        out[f"{SINGLES} single aircraft samples"] = time.perf_counter() - t0
+        out[f"{SINGLES} single aircraft samples"] = time.process_time() - t0
         return out
     finally:
         client.__exit__(None, None, None)
