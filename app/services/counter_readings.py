@@ -113,33 +113,20 @@ def reading_contradiction(
         The aircraft type's utilisation limit. [flight cycles / day]
     """
     m = _margin_days()
-    if before is not None:
-        if before.flight_cycles > new.flight_cycles:
+    for earlier, later in ((before, new), (new, after)):
+        if earlier is None or later is None:
+            continue
+        if later.flight_cycles < earlier.flight_cycles:
             return (
-                f"{new.describe()} is below {before.describe()}, read no later: the "
-                "counter never goes back in read_at order"
+                f"{later.describe()} is below {earlier.describe()}, read no later "
+                "than it: the counter never goes back in read_at order"
             )
-        gained = new.flight_cycles - before.flight_cycles
-        days = _days(before.read_at, new.read_at)
+        gained = later.flight_cycles - earlier.flight_cycles
+        days = _days(earlier.read_at, later.read_at)
         if gained > limit * (days + m):
             return (
-                f"{new.describe()} is {gained} flight cycles above "
-                f"{before.describe()}, {days:.2f} days earlier: more than the "
-                f"{limit:g} flight cycles a day (plus one day's margin) an aircraft "
-                "of this type flies"
-            )
-    if after is not None:
-        if after.flight_cycles < new.flight_cycles:
-            return (
-                f"{new.describe()} is above {after.describe()}, read no earlier: the "
-                "counter never goes back in read_at order"
-            )
-        gained = after.flight_cycles - new.flight_cycles
-        days = _days(new.read_at, after.read_at)
-        if gained > limit * (days + m):
-            return (
-                f"{after.describe()} is {gained} flight cycles above "
-                f"{new.describe()}, {days:.2f} days earlier: more than the "
+                f"{later.describe()} is {gained} flight cycles above "
+                f"{earlier.describe()}, {days:.2f} days earlier: more than the "
                 f"{limit:g} flight cycles a day (plus one day's margin) an aircraft "
                 "of this type flies"
             )

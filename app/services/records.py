@@ -755,6 +755,46 @@ def _position_taken(
         )
 
 
+def _check_count(
+    session: Session,
+    ac: Aircraft,
+    what: str,
+    at: datetime,
+    body: InstallationCreate | RemovalCreate,
+    rules: CounterRules,
+) -> None:
+    """An installation's or removal's aircraft count against the readings."""
+    counter_readings.check_record(
+        session,
+        ac.registration,
+        what,
+        at,
+        body.aircraft_flight_cycles,
+        rules.limit(ac.aircraft_type),
+        ["aircraft_flight_cycles"],
+    )
+
+
+def _read_on(
+    session: Session,
+    ac: Aircraft,
+    at: datetime,
+    body: InstallationCreate | RemovalCreate,
+    rules: CounterRules,
+) -> None:
+    """An installation's or removal's aircraft count above the counter is a
+    reading of it, dated by the record."""
+    if body.aircraft_flight_cycles > ac.flight_cycles:
+        reading(
+            session,
+            ac,
+            body.aircraft_flight_cycles,
+            at,
+            ("aircraft_flight_cycles",),
+            rules,
+        )
+
+
 def install(
     db: Database,
     valve_id: str,
@@ -786,29 +826,13 @@ def install(
                 [field_error(["aircraft_registration"], "valve already installed")],
             )
         _position_taken(session, ac, system, body.position, valve_id)
-        counter_readings.check_record(
-            session,
-            ac.registration,
-            "the installation",
-            body.installed_at,
-            body.aircraft_flight_cycles,
-            rules.limit(ac.aircraft_type),
-            ["aircraft_flight_cycles"],
-        )
+        _check_count(session, ac, "the installation", body.installed_at, body, rules)
         now = utcnow()
         if current is not None:  # the placeholder ends here
             current.flight_cycles_at_removal = valve.flight_cycles
             current.removed_at = body.installed_at
             current.removal_reason = "replaced by a real installation"
-        if body.aircraft_flight_cycles > ac.flight_cycles:
-            reading(
-                session,
-                ac,
-                body.aircraft_flight_cycles,
-                body.installed_at,
-                ("aircraft_flight_cycles",),
-                rules,
-            )
+        _read_on(session, ac, body.installed_at, body, rules)
         inst = add_installation(
             session,
             valve,
@@ -897,24 +921,8 @@ def remove(
                 [field_error(["removed_at"], msg)],
             )
         ac = load_aircraft(session, current.aircraft_registration, lock=True)
-        counter_readings.check_record(
-            session,
-            ac.registration,
-            "the removal",
-            body.removed_at,
-            body.aircraft_flight_cycles,
-            rules.limit(ac.aircraft_type),
-            ["aircraft_flight_cycles"],
-        )
-        if body.aircraft_flight_cycles > ac.flight_cycles:
-            reading(
-                session,
-                ac,
-                body.aircraft_flight_cycles,
-                body.removed_at,
-                ("aircraft_flight_cycles",),
-                rules,
-            )
+        _check_count(session, ac, "the removal", body.removed_at, body, rules)
+        _read_on(session, ac, body.removed_at, body, rules)
         count = current.flight_cycles_at_install + (
             body.aircraft_flight_cycles - current.aircraft_flight_cycles_at_install
         )

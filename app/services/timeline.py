@@ -237,6 +237,7 @@ def valve_timeline(session: Session, valve_id: str) -> dict[str, Any]:
         "measurement": 3,
         "void": 4,
     }
+
     def count(e: dict[str, Any]) -> int:
         return -1 if e["flight_cycles"] is None else int(e["flight_cycles"])
 

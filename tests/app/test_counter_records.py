@@ -286,7 +286,8 @@ def test_one_valve_per_position_and_installations_only_by_installation(
         "installed_at": "2026-06-15T00:00:00Z",
     }
     body = assert_envelope(client.post("/valves/BV-P2/installations", json=inst), 409)
-    assert "BV-P1" in body["detail"] and "/valves/BV-P1/removals" in body["detail"]
+    assert "BV-P1" in body["detail"]
+    assert "/valves/BV-P1/removals" in body["detail"]
     assert body["fields"][0]["loc"] == ["position"]
     _ok(
         client.post(
