@@ -114,6 +114,11 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         | {"flight_cycles": None},
         "json",
     ),
+    ("POST", "/counter-readings/{reading_id}/void"): (
+        "/counter-readings/1/void",  # AUTH-AC's registration reading
+        {"reason": "registered with the wrong count"},
+        "json",
+    ),
     ("POST", "/fluid-events/{event_id}/void"): (
         "/fluid-events/AUTH-FE0/void",
         {"reason": "entered twice"},
