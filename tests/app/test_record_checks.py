@@ -73,6 +73,16 @@ def _break_rules(client: Any, db_url: str) -> None:
         db.dispose()
 
 
+def _db_check(db_url: str, monkeypatch: Any) -> Any:
+    """``valve-life db check`` on the test's database."""
+    monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
+    get_settings.cache_clear()
+    try:
+        return CliRunner().invoke(cli, ["db", "check"])
+    finally:
+        get_settings.cache_clear()
+
+
 def test_db_check_lists_what_breaks_the_rules(client, db_url, monkeypatch):
     _break_rules(client, db_url)
     # the records stay readable
@@ -102,12 +112,7 @@ def test_db_check_lists_what_breaks_the_rules(client, db_url, monkeypatch):
     assert "500 flight cycles" in back.detail
     assert "900" in back.detail
     assert "/void" in back.action
-    monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
-    get_settings.cache_clear()
-    try:
-        r = CliRunner().invoke(cli, ["db", "check"])
-    finally:
-        get_settings.cache_clear()
+    r = _db_check(db_url, monkeypatch)
     assert r.exit_code == 1, r.output
     assert "4 record(s) break the records' rules" in r.output
     assert "valve BV-K3" in r.output
@@ -115,11 +120,6 @@ def test_db_check_lists_what_breaks_the_rules(client, db_url, monkeypatch):
 
 def test_db_check_of_clean_records_is_quiet(client, db_url, monkeypatch):
     create_valve(client, "BV-C1", aircraft_registration="B-C1")
-    monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
-    get_settings.cache_clear()
-    try:
-        r = CliRunner().invoke(cli, ["db", "check"])
-    finally:
-        get_settings.cache_clear()
+    r = _db_check(db_url, monkeypatch)
     assert r.exit_code == 0, r.output
     assert "0 record(s)" in r.output

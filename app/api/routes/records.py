@@ -367,6 +367,11 @@ def _record_id(name: str, description: str) -> Any:
     )
 
 
+def _row_id(name: str, description: str) -> Any:
+    """The path parameter ``name``: a record's integer row id."""
+    return Path(alias=name, ge=1, le=2**31 - 1, description=description)
+
+
 def _void_route(
     path: str,
     kind: voids.VoidKind,
@@ -458,11 +463,8 @@ _void_route(
 _void_route(
     "/installations/{installation_id}/void",
     voids.INSTALLATION,
-    Path(
-        alias="installation_id",
-        ge=1,
-        le=2**31 - 1,
-        description="Installation id (GET /valves/{valve_id}/installations).",
+    _row_id(
+        "installation_id", "Installation id (GET /valves/{valve_id}/installations)."
     ),
     ("records", "shop"),
     name="void_installation",
@@ -480,11 +482,8 @@ _void_route(
 _void_route(
     "/counter-readings/{reading_id}/void",
     voids.COUNTER_READING,
-    Path(
-        alias="reading_id",
-        ge=1,
-        le=2**31 - 1,
-        description="Reading id (GET /aircraft/{registration}/counter-readings).",
+    _row_id(
+        "reading_id", "Reading id (GET /aircraft/{registration}/counter-readings)."
     ),
     ("records",),
     name="void_counter_reading",
