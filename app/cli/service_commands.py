@@ -113,9 +113,10 @@ def db_current() -> None:
 
 @db_cli.command("check")
 def db_check() -> None:
-    """List stored records that break the service's rules, with what to do
-    (exit status 1 when there are any)."""
+    """List stored records that break the service's rules (identifiers and the
+    records' rules), with what to do (exit status 1 when there are any)."""
     from app.core.db import Database, make_engine
+    from app.services import record_checks
     from app.services.identifier_check import check_identifiers
 
     settings = _settings()
@@ -123,6 +124,7 @@ def db_check() -> None:
     try:
         with db.read() as session:
             findings = [f.line() for f in check_identifiers(session)]
+            findings += [f.line() for f in record_checks.findings(session)]
     finally:
         db.dispose()
     for line in findings:

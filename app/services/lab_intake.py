@@ -30,6 +30,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import date, datetime, time
@@ -102,8 +103,11 @@ REPORTED_CLASS_KEY = "contamination_class as reported"
 
 
 def column_key(name: str) -> str:
-    """How column names are compared: case, spaces, ``-`` and ``_`` ignored."""
-    return re.sub(r"[\s_\-]+", "", name.strip().lstrip("\ufeff")).lower()
+    """How column names are compared: case, spaces, ``-`` and ``_`` ignored, and
+    look-alike characters made one (NFKC: the micro sign ``µ`` is the Greek
+    ``μ``)."""
+    text = unicodedata.normalize("NFKC", name.strip().lstrip("\ufeff"))
+    return re.sub(r"[\s_\-]+", "", text).lower()
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +128,17 @@ class LabSettings:
                 "(e.g. UTC, Europe/Berlin); fix the service setting.",
                 [field_error(["settings", "lab_timezone"], "unknown time zone")],
             ) from None
+
+
+def check_zone(timezone: str) -> None:
+    """422 quoting a request's ``timezone`` unless it is an IANA zone."""
+    try:
+        ZoneInfo(timezone)
+    except (ZoneInfoNotFoundError, ValueError):
+        msg = f"{timezone!r} is not an IANA time zone (e.g. UTC, Europe/Berlin)"
+        raise UnprocessableInput(
+            f"timezone: {msg}.", [field_error(["query", "timezone"], msg)]
+        ) from None
 
 
 @dataclass(slots=True)
@@ -226,14 +241,23 @@ def read_date(cell: str, settings: LabSettings, zone: ZoneInfo) -> str:
                 "10:00:00 or 2026-02-05 (read in VALVE_LIFE_LAB_TIMEZONE), or "
                 "05.02.2026 with VALVE_LIFE_LAB_DATE_ORDER=day-first"
             )
-        if settings.date_order == "iso":
-            raise _bad_cell(
-                f"{cell!r} could be day-first or month-first; the service does not "
-                "guess: set VALVE_LIFE_LAB_DATE_ORDER=day-first (05.02.2026 is 5 "
-                "February) or month-first, or write 2026-02-05"
-            )
         a, b, y = int(m[1]), int(m[3]), int(m[4])
-        d, mo = (a, b) if settings.date_order == "day-first" else (b, a)
+        order = settings.date_order
+        if order == "iso":
+            # a day above 12 decides it; otherwise the service does not guess
+            if a > 12 >= b:
+                order = "day-first"
+            elif b > 12 >= a:
+                order = "month-first"
+            else:
+                raise _bad_cell(
+                    f"{cell!r} could be day-first or month-first; the service does "
+                    "not guess: send ?date_order=day-first (05.02.2026 is 5 "
+                    "February) or month-first with the file, set "
+                    "VALVE_LIFE_LAB_DATE_ORDER=day-first (or month-first), or "
+                    "write 2026-02-05"
+                )
+        d, mo = (a, b) if order == "day-first" else (b, a)
         hh, mm, ss = m[5], m[6], m[7]
         try:
             at = datetime.combine(
@@ -271,9 +295,21 @@ def read_standard(cell: str) -> str:
 _AS_PER_SIZE = re.compile(r"^\s*(\d{1,3})\s*([A-F])\s*(/\s*\d{1,3}\s*[A-F]\s*)+$")
 
 
+_CLASS_WORDS = re.compile(
+    r"^(?:(?:sae\s*)?(?:nas\s*(?:1638)?|as\s*4059\s*(?:rev\s*)?[a-f]?|gjb\s*420b?|"
+    r"iso\s*4406(?:\s*:\s*(?:19|20)\d\d)?)\s*)?(?:class|cl\.|klasse)?\s*(?=\S)",
+    re.IGNORECASE,
+)
+"""A standard's name and the word "class" before a class (``NAS 7``, ``NAS1638
+class 7``, ``Class 7``), dropped."""
+
+
 def read_class(standard: str | None, cell: str) -> tuple[str, str | None]:
-    """The class text to validate, and the text as reported if it was rewritten."""
-    text = cell.strip()
+    """The class text to validate, and the text as reported if it was rewritten
+    (a standard's name or "class" before it dropped, ``07`` read as ``7``)."""
+    text = _CLASS_WORDS.sub("", cell.strip(), count=1)
+    if text.isascii() and text.isdigit() and text.strip("0") and text[0] == "0":
+        text = text.lstrip("0")
     if standard == "ISO4406" and re.fullmatch(r"\d{1,2}\s*/\s*\d{1,2}", text):
         return "-/" + re.sub(r"\s", "", text), None
     if standard == "AS4059" and _AS_PER_SIZE.match(text):
@@ -287,6 +323,21 @@ def read_class(standard: str | None, cell: str) -> tuple[str, str | None]:
         worst = max(parts, key=lambda p: (rank(p), p[-1]))
         return worst, text
     return text, None
+
+
+def _quoted(error: Mapping[str, Any], unrecognised: Sequence[str]) -> str:
+    """A schema error on a CSV row, quoting the offending cell; when neither a
+    class nor counts were found, naming the columns that were not recognised."""
+    msg = str(error["msg"])
+    if error.get("loc") and isinstance(error.get("input"), str):
+        msg += f" (got {error['input']!r})"
+    if "contamination_class" in msg and COUNT_FIELD in msg:
+        msg += (
+            f"; columns not recognised (kept as metadata): {list(unrecognised)}"
+            if unrecognised
+            else "; every column was recognised"
+        )
+    return msg
 
 
 def parse_lab_csv(
@@ -373,7 +424,8 @@ def parse_lab_csv(
             item = OilSampleBatchItem.model_validate(row.record)
         except ValidationError as exc:
             errors.extend(
-                field_error([index, *e["loc"]], e["msg"]) for e in exc.errors()
+                field_error([index, *e["loc"]], _quoted(e, metadata_columns))
+                for e in exc.errors()
             )
             continue
         try:

@@ -39,6 +39,7 @@ from app.schemas.records import (
     AuditPublic,
     CounterImport,
     CounterImportResult,
+    CounterReadingsPublic,
     FluidEventCreate,
     FluidEventPublic,
     InstallationCreate,
@@ -51,7 +52,16 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import aircraft_duty, audit, fleet, records, timeline, voids
+from app.services import (
+    aircraft_duty,
+    audit,
+    counter_readings,
+    fleet,
+    records,
+    timeline,
+    voids,
+)
+from app.services.counter_readings import CounterRules
 from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["records"])
@@ -114,9 +124,25 @@ def patch_aircraft(
     """Moves every valve installed on it. A counter never goes back; a reading
     below it with a ``read_at`` consistent with the other readings is stored in
     its place."""
+    rules = CounterRules.of(state.settings)
     return retry_on_lock_conflict(
-        lambda: records.patch_aircraft(state.db, registration, body, who)
+        lambda: records.patch_aircraft(state.db, registration, body, who, rules)
     )
+
+
+@router.get(
+    "/aircraft/{registration}/counter-readings",
+    response_model=CounterReadingsPublic,
+    summary="The aircraft's counter readings, voided ones included",
+    responses=error_responses(404, 422),
+)
+def list_counter_readings(state: StateDep, registration: str = Registration) -> Any:
+    """Every reading in ``read_at`` order, with ``read_at_estimated`` (a date
+    that is a guess: the registration's, or carried over from before readings
+    were dated; it enters no contradiction check) and its void."""
+    with state.db.read() as session:
+        records.load_aircraft(session, registration)
+        return counter_readings.list_readings(session, registration)
 
 
 @router.put(
@@ -191,7 +217,9 @@ async def import_counters(request: Request, state: StateDep, who: RecordsActor) 
     batch = await run_in_threadpool(records.parse_counter_import, body, content_type)
     return await run_in_threadpool(
         retry_on_lock_conflict,
-        lambda: records.import_counters(state.db, batch, who),
+        lambda: records.import_counters(
+            state.db, batch, who, CounterRules.of(state.settings)
+        ),
     )
 
 
@@ -212,7 +240,9 @@ def add_aircraft_sample(
 ) -> Any:
     """Post it once: every valve installed on that system at that count uses it.
     Needs the 'lab' role."""
-    data, created = records.add_aircraft_sample(state.db, registration, body, who)
+    data, created = records.add_aircraft_sample(
+        state.db, registration, body, who, CounterRules.of(state.settings)
+    )
     _status(response, created)
     return data
 
@@ -256,8 +286,9 @@ def install(
 ) -> Any:
     """The valve's counter continues from where it stopped; it advances with the
     aircraft's from here. A placeholder installation ends here. Needs 'records'."""
+    rules = CounterRules.of(state.settings)
     data, created = retry_on_lock_conflict(
-        lambda: records.install(state.db, valve_id, body, who)
+        lambda: records.install(state.db, valve_id, body, who, rules)
     )
     _status(response, created)
     return data
@@ -280,8 +311,9 @@ def removal(
 ) -> Any:
     """The valve's counter stops (it erodes only while installed). Needs
     'records'."""
+    rules = CounterRules.of(state.settings)
     data, created = retry_on_lock_conflict(
-        lambda: records.remove(state.db, valve_id, body, who)
+        lambda: records.remove(state.db, valve_id, body, who, rules)
     )
     if created and (body.for_cause or body.confirmed_failure):
         fleet.refresh_committed(state, [valve_id])  # the type's fit follows
@@ -336,6 +368,11 @@ def _record_id(name: str, description: str) -> Any:
         pattern=ID_PATTERN,
         description=description,
     )
+
+
+def _row_id(name: str, description: str) -> Any:
+    """The path parameter ``name``: a record's integer row id."""
+    return Path(alias=name, ge=1, le=2**31 - 1, description=description)
 
 
 def _void_route(
@@ -429,11 +466,8 @@ _void_route(
 _void_route(
     "/installations/{installation_id}/void",
     voids.INSTALLATION,
-    Path(
-        alias="installation_id",
-        ge=1,
-        le=2**31 - 1,
-        description="Installation id (GET /valves/{valve_id}/installations).",
+    _row_id(
+        "installation_id", "Installation id (GET /valves/{valve_id}/installations)."
     ),
     ("records", "shop"),
     name="void_installation",
@@ -445,6 +479,23 @@ _void_route(
     valve is then as if it had never been recorded: its counter back at the
     installation's start, the placeholder it ended open again, else removed.
     Needs the 'records' or 'shop' role.""",
+    id_type=int,
+)
+
+_void_route(
+    "/counter-readings/{reading_id}/void",
+    voids.COUNTER_READING,
+    _row_id(
+        "reading_id", "Reading id (GET /aircraft/{registration}/counter-readings)."
+    ),
+    ("records",),
+    name="void_counter_reading",
+    summary="Void a counter reading",
+    doc="""Every answer is then as if it had never been posted: the aircraft's
+    counter is the highest of its other readings, and every valve installed on it
+    moves with it. Refused (409) for the aircraft's only reading, or when a
+    valve's open installation starts above what the other readings reach.
+    Needs the 'records' role.""",
     id_type=int,
 )
 
