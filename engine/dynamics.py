@@ -9,14 +9,17 @@ module a concept:
   right-hand side and the rest state;
 - :mod:`engine.contact`: the flapper-nozzle contact and stroke-stop penalties;
 - :mod:`engine.jacobian`: the analytic Jacobian;
-- :mod:`engine.integrators`: ODEPACK's LSODA and the pure-Python Rosenbrock pair;
+- :mod:`engine.integrators`: ODEPACK's LSODA and the Rosenbrock pair (pure Python
+  and compiled, :mod:`engine.compiled`);
 - :mod:`engine.quasi_static`: the static characteristic and settled states.
 
-Integration: by default ODEPACK's LSODA [2]_ through :func:`scipy.integrate.odeint`
-with the analytic Jacobian (:func:`engine.jacobian.jacobian`), which runs implicit
-BDF formulas with Newton iteration while the problem is stiff; or
-(``method="rosenbrock"``) a pure-Python Rosenbrock method, Shampine's L-stable
-ode23s pair [1]_, with the same Jacobian on scaled states and cubic Hermite output.
+Integration: by default Shampine's L-stable Rosenbrock pair ode23s [1]_ with the
+analytic Jacobian on scaled states and cubic Hermite output, compiled
+(:mod:`engine.compiled`); or the same pair in pure Python
+(``method="rosenbrock"``, the reference), or ODEPACK's LSODA [2]_ through
+:func:`scipy.integrate.odeint` (``method="bdf"``) with the analytic Jacobian
+(:func:`engine.jacobian.jacobian`), which runs implicit BDF formulas with Newton
+iteration while the problem is stiff.
 Both step exactly onto the breakpoints of the piecewise-linear current. A failed
 integration raises :class:`~engine.exceptions.IntegrationError`; nothing is
 returned.
@@ -41,7 +44,14 @@ import numpy.typing as npt
 
 from engine.commands import CurrentCommand, _finite
 from engine.exceptions import InputRangeError
-from engine.integrators import _hermite, _integrate, _integrate_odepack
+from engine.integrators import (
+    _hermite,
+    _integrate,
+    _integrate_compiled,
+    _integrate_odepack,
+    _local_tolerance,
+    _sampled_current,
+)
 from engine.model import (
     ModelName,
     _check_model,
@@ -85,7 +95,7 @@ class SimulationResult:
     states : ndarray, shape (n, 7)
         Every state at every sample (columns :data:`STATE_NAMES`).
     method : str
-        Integrator used (``"bdf"`` or ``"rosenbrock"``).
+        Integrator used (``"compiled"``, ``"bdf"`` or ``"rosenbrock"``).
     steps : int
         Accepted integrator steps.
     function_evaluations : int
@@ -125,7 +135,7 @@ def simulate(
     points: int | None = None,
     rtol: float = 1e-4,
     atol: float = 1e-4,
-    method: Literal["bdf", "rosenbrock"] = "bdf",
+    method: Literal["bdf", "rosenbrock", "compiled"] = "compiled",
     max_steps: int = 100_000,
 ) -> SimulationResult:
     """Simulate the valve's response to a coil-current command (eqs 1-10).
@@ -153,14 +163,19 @@ def simulate(
     atol : float, optional
         Absolute tolerance on the scaled states (1 mrad, 1 rad/s, 1 MPa, 0.1 mm,
         1 cm/s, 1 MPa per unit), ``1e-10 <= atol <= 1e-1``.
-    method : {"bdf", "rosenbrock"}, optional
-        ``"bdf"`` (default): ODEPACK's LSODA through :func:`scipy.integrate.odeint`
-        with the analytic Jacobian (compiled per coefficient set, filled in
-        place), which runs the implicit BDF formulas (Newton iteration on
-        :func:`jacobian`) while the problem is stiff and Adams formulas where it
-        is not, its step loop compiled. ``"rosenbrock"``: the
-        pure-Python L-stable Rosenbrock pair ode23s [2]_, also with the analytic
-        Jacobian (an independent cross-check, slower).
+    method : {"compiled", "bdf", "rosenbrock"}, optional
+        ``"compiled"`` (default): the L-stable Rosenbrock pair ode23s [1]_ with
+        the analytic Jacobian, its step loop, dense output and breakpoints in
+        compiled code (:mod:`engine.compiled`), its local test at
+        :func:`engine.integrators._local_tolerance` of ``rtol`` and ``atol``
+        (tighter, so that its global error is about LSODA's at the same
+        tolerances). ``"bdf"``: ODEPACK's LSODA through
+        :func:`scipy.integrate.odeint` with the analytic Jacobian (compiled per
+        coefficient set, filled in place), which runs the implicit BDF formulas
+        (Newton iteration on :func:`jacobian`) while the problem is stiff and
+        Adams formulas where it is not. ``"rosenbrock"``: the same pair as
+        ``"compiled"`` in pure Python, the reference the compiled one is tested
+        against (slower).
     max_steps : int, optional
         Step budget per piece of the command; exceeding it raises
         :class:`IntegrationError`.
@@ -214,8 +229,8 @@ def simulate(
     at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
     if not 1e-10 <= at <= 1e-1:
         raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
-    if method not in ("bdf", "rosenbrock"):
-        raise InputRangeError("method", method, "'bdf' or 'rosenbrock'")
+    if method not in ("bdf", "rosenbrock", "compiled"):
+        raise InputRangeError("method", method, "'bdf', 'rosenbrock' or 'compiled'")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise InputRangeError("max_steps", max_steps, "an integer >= 1")
     m = _coefficients(valve, gaps, model)
@@ -224,15 +239,37 @@ def simulate(
         ys, steps, nfe, nje = _integrate_odepack(
             m, command, _initial(m), t_out, rt, at, max_steps
         )
+    elif method == "compiled":
+        ys, steps, nfe, nje = _integrate_compiled(
+            m,
+            command,
+            _initial(m),
+            t_out,
+            _local_tolerance(rt),
+            _local_tolerance(at),
+            max_steps,
+        )
     else:
-        traj = _integrate(m, command, _initial(m), dur, rt, at, max_steps)
+        traj = _integrate(
+            m,
+            command,
+            _initial(m),
+            dur,
+            _local_tolerance(rt),
+            _local_tolerance(at),
+            max_steps,
+        )
         ys = _hermite(traj, t_out)
         steps = traj.steps
         nfe = 1 + 3 * (traj.steps + traj.rejected)
         nje = traj.steps + traj.rejected
     return SimulationResult(
         t=t_out,
-        current=np.asarray(command.current(t_out), dtype=float),
+        current=(
+            _sampled_current(command, t_out)
+            if method == "compiled"
+            else np.asarray(command.current(t_out), dtype=float)
+        ),
         brake_pressure=ys[:, 6].copy(),
         flapper_offset=ys[:, 0] * m.flapper_length,
         spool_position=ys[:, 4].copy(),

@@ -5,10 +5,12 @@ onto each breakpoint, with the analytic Jacobian (:mod:`engine.jacobian`):
 
 - :func:`_integrate_odepack`: ODEPACK's LSODA [1]_ through
   :func:`scipy.integrate.odeint` (implicit BDF formulas with Newton iteration
-  while the problem is stiff, Adams otherwise); the default.
+  while the problem is stiff, Adams otherwise).
 - :func:`_integrate`: a pure-Python Rosenbrock method, Shampine's L-stable ode23s
-  pair [2]_, on scaled states, with cubic Hermite output (:func:`_hermite`); an
-  independent cross-check.
+  pair [2]_, on scaled states, with cubic Hermite output (:func:`_hermite`); the
+  reference of the compiled pair.
+- :func:`_integrate_compiled`: the same pair compiled (:mod:`engine.compiled`),
+  its dense output taken inside the step loop; the default.
 
 A failed integration raises :class:`~engine.exceptions.IntegrationError`. The
 public entry point is :func:`engine.dynamics.simulate`.
@@ -32,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.integrate import odeint
 
+from engine import compiled
 from engine.commands import CurrentCommand
 from engine.exceptions import IntegrationError
 from engine.jacobian import _compile_jac, _jac_array
@@ -44,8 +47,36 @@ FloatArray = npt.NDArray[np.float64]
 _SCALE = np.array([1e-3, 1.0, 1e6, 1e6, 1e-4, 1e-2, 1e6])
 """Scale of each state for the integrator (a typical magnitude)."""
 
+_LOCAL_FACTOR = 2.5
+"""Factor :math:`c` of the Rosenbrock pair's local tolerance c tol^1.5."""
+
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
+
+
+def _local_tolerance(tol: float) -> float:
+    """Local error tolerance of the Rosenbrock pair for a requested ``tol``.
+
+    The pair is of order 2, so its global error grows about as
+    :math:`\\mathrm{tol}^{2/3}` where LSODA's grows about as :math:`\\mathrm{tol}`;
+    its local test runs at :math:`\\min(\\mathrm{tol}, c\\,\\mathrm{tol}^{3/2})`,
+    :math:`c` = :data:`_LOCAL_FACTOR`, so that at a given ``tol`` its global error
+    is no larger than LSODA's (the paper's pulse at 1e-3 and 1e-4:
+    ``bench/dynamics.py``, ``tests/engine/test_compiled.py``).
+    """
+    return min(tol, _LOCAL_FACTOR * float(tol**1.5))
+
+
+def _sampled_current(command: CurrentCommand, t: FloatArray) -> FloatArray:
+    """Coil current on the increasing grid ``t`` (compiled, as ``command.current``)."""
+    out = np.empty(len(t))
+    compiled.current(
+        np.asarray(command.times, dtype=float),
+        np.asarray(command.currents, dtype=float),
+        t,
+        out,
+    )
+    return out
 
 
 class _Trajectory(NamedTuple):
@@ -144,6 +175,61 @@ def _integrate(
     if not np.all(np.isfinite(ya)):
         raise IntegrationError("integration produced non-finite states")
     return _Trajectory(ta, ya, fa, steps, rejected)
+
+
+_FAILURES = {
+    compiled.TOO_MANY_STEPS: "integration did not finish: more than {max_steps} steps",
+    compiled.STEP_UNDERFLOW: "step size underflow",
+    compiled.SINGULAR: "singular iteration matrix",
+    compiled.NOT_FINITE: "integration produced non-finite states",
+}
+
+
+def _compiled_failure(
+    status: int, reached: float, duration: float, clearance: float, max_steps: int
+) -> IntegrationError:
+    what = _FAILURES[status].format(max_steps=max_steps)
+    return IntegrationError(
+        f"{what} at t = {reached:.6g} s of {duration:g} s (clearance {clearance:.4g} m)"
+    )
+
+
+def _integrate_compiled(
+    m: _Coefficients,
+    command: CurrentCommand,
+    y0: list[float],
+    t_out: FloatArray,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> tuple[FloatArray, int, int, int]:
+    """Integrate with the compiled Rosenbrock pair (:func:`engine.compiled.integrate`).
+
+    The scheme of :func:`_integrate` with its dense output taken on ``t_out``
+    inside the compiled step loop; returns the states on ``t_out``, accepted
+    steps, right-hand-side and Jacobian evaluations.
+    """
+    duration = float(t_out[-1])
+    seg = compiled.segments_array(command.segments(0.0, duration))
+    out = np.empty((len(t_out), 7))
+    counts = np.zeros(5, dtype=np.int64)
+    reached = compiled.integrate(
+        compiled.pack(m),
+        seg,
+        np.asarray(y0, dtype=float),
+        _SCALE,
+        rtol,
+        atol,
+        max_steps,
+        t_out,
+        out,
+        counts,
+    )
+    if counts[4] != compiled.OK:
+        raise _compiled_failure(
+            int(counts[4]), float(reached), duration, m.clearance, max_steps
+        )
+    return out, int(counts[0]), int(counts[2]), int(counts[3])
 
 
 def _integrate_odepack(

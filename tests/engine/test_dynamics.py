@@ -327,7 +327,7 @@ def test_tiny_pulse_width_is_handled():
 
 def test_rosenbrock_and_bdf_agree():
     cmd = cm.CurrentCommand.square_wave(0.06, 0.05)
-    a = d.simulate(PAPER_VALVE, cmd, 0.1, points=201)
+    a = d.simulate(PAPER_VALVE, cmd, 0.1, points=201, method="bdf")
     b = d.simulate(PAPER_VALVE, cmd, 0.1, points=201, method="rosenbrock")
     assert a.method == "bdf"
     assert b.method == "rosenbrock"

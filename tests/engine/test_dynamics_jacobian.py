@@ -72,6 +72,8 @@ def test_simulation_with_silting_friction_runs() -> None:
     res = d.simulate(valve, cm.CurrentCommand.square_wave(), 0.4)
     free = d.simulate(PAPER_VALVE, cm.CurrentCommand.square_wave(), 0.4)
     assert np.all(np.isfinite(res.states))
-    # friction slows the spool: the brake pressure at the end of the pulse is lower
+    # friction slows the spool: the brake pressure rises later, so its mean over
+    # the pulse is lower (by ~15 kPa, ten times the solver's ~1.4 kPa at 1e-4; at
+    # the end of the pulse both sit at the supply pressure)
     k = int(np.searchsorted(res.t, 0.2)) - 1
-    assert res.brake_pressure[k] < free.brake_pressure[k]
+    assert res.brake_pressure[:k].mean() < free.brake_pressure[:k].mean() - 5e3
