@@ -7,8 +7,12 @@ pulse edge integrated as its own piece from the state reached, all at the same
 ``rtol`` and the same scaled ``atol`` vector:
 
 ``valve-life``
-    ``simulate`` as shipped: ODEPACK LSODA through ``odeint`` with the analytic
-    Jacobian.
+    ``simulate`` as shipped: the Rosenbrock pair ode23s compiled
+    (``engine.compiled``), analytic Jacobian, step loop and dense output in
+    machine code.
+``LSODA+J``
+    ``simulate(method="bdf")``: ODEPACK LSODA through ``odeint`` with the analytic
+    Jacobian (the default before the compiled pair).
 ``odeint+FD``
     The strict baseline: the same Fortran code with the same options (output
     grid, ``tcrit``, ``h0``, ``mxstep``); only the Jacobian differs, LSODA's own
@@ -21,7 +25,7 @@ pulse edge integrated as its own piece from the state reached, all at the same
 The arms are timed in rounds, the order rotated each round so that a load from
 other processes on this shared 2-core machine falls on all alike; the figures are
 medians over the rounds and the median of the per-round ratios. Every arm's
-accuracy is printed as max |dP_b| against a tight reference (valve-life at
+accuracy is printed as max |dP_b| against a tight reference (LSODA+J at
 rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to about 1 Pa, printed).
 Last, the cold eq 24 threshold search (caches cleared).
 
@@ -63,6 +67,11 @@ Counts = tuple[int, int, int]  # steps, f evaluations, Jacobian evaluations
 
 def ours(tol: float) -> tuple[np.ndarray, Counts]:
     r = d.simulate(PAPER_VALVE, COMMAND, DURATION, rtol=tol, atol=tol)
+    return r.brake_pressure, (r.steps, r.function_evaluations, r.jacobian_evaluations)
+
+
+def lsoda(tol: float) -> tuple[np.ndarray, Counts]:
+    r = d.simulate(PAPER_VALVE, COMMAND, DURATION, rtol=tol, atol=tol, method="bdf")
     return r.brake_pressure, (r.steps, r.function_evaluations, r.jacobian_evaluations)
 
 
@@ -127,6 +136,7 @@ def ivp_lsoda(tol: float) -> tuple[np.ndarray, Counts]:
 
 ARMS: dict[str, Callable[[float], tuple[np.ndarray, Counts]]] = {
     "valve-life": ours,
+    "LSODA+J": lsoda,
     "odeint+FD": odeint_fd,
     "solve_ivp": ivp_lsoda,
 }
@@ -169,7 +179,7 @@ def radau_reference(tol: float) -> np.ndarray:
 
 def main() -> None:
     repeats = int(sys.argv[1]) if len(sys.argv) > 1 else REPEATS
-    ref, _ = ours(1e-8)
+    ref, _ = lsoda(1e-8)
     radau = radau_reference(1e-8)
     print(
         f"one {DURATION:g} s square-wave simulation (60 mA, 0.2 s pulse, "
@@ -178,7 +188,7 @@ def main() -> None:
         f"{os.cpu_count()} cores"
     )
     print(
-        "reference: valve-life at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
+        "reference: LSODA+J at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
         f"max |dPb| {np.abs(ref - radau).max():.2f} Pa"
     )
     for tol in (1e-3, 1e-4):
@@ -207,6 +217,7 @@ def main() -> None:
             f"  bound on odeint+FD/valve-life with the same LSODA: {nf_fd}/{nf_ours} "
             f"f = {nf_fd / nf_ours:.2f}x (if our Jacobian and all overhead were free)"
         )
+    print(f"load average after the rounds {os.getloadavg()[0]:.1f}")
     mo._compile_rhs.cache_clear()
     ja._compile_jac.cache_clear()
     for name in dir(threshold):
