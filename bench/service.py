@@ -41,6 +41,10 @@ Usage::
     .venv/bin/python -u bench/service.py --due-only --due-measured 300 \\
         --due-readings 3-7
 
+``--step-only N``: only ``POST /simulations/step-response``, N requests each with
+a new clearance (never memoised), alternated with the engine's simulation of the
+same inputs in this process; target: at most 2x the engine's time.
+
 Needs ``wrk`` (Debian package ``wrk``).
 """
 
@@ -505,6 +509,82 @@ def due_list_bench(
     return checks
 
 
+def step_response_bench(port: int, pid: int, n: int) -> list[tuple[str, bool]]:
+    """``POST /simulations/step-response`` (0.4 s, 401 points, a new clearance
+    each request: never the memo) against the engine's simulation of the same
+    inputs in this process, alternated request by request; medians of wall
+    time, and CPU time per request (the server process's, all threads) against
+    per simulation (this process's): on a loaded machine the wall time of a
+    request also holds the waits for a core at each hand-over between the
+    server's event loop and its thread pool."""
+    import http.client
+
+    from engine import commands, dynamics
+    from engine.parameters import PAPER_VALVE
+
+    server = psutil.Process(pid)
+    # the start-up warm-up (the presets' tables, in a background thread) done:
+    # the server idle for a second
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and server.cpu_percent(interval=1.0) > 5.0:
+        pass
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+    command = commands.CurrentCommand.square_wave(0.06, 0.2)
+
+    def post(k: int) -> None:
+        body = json.dumps({"clearance_um": 50.0 + k * 1e-4}).encode()
+        conn.request(
+            "POST",
+            "/simulations/step-response",
+            body,
+            {"content-type": "application/json"},
+        )
+        r = conn.getresponse()
+        r.read()
+        assert r.status == 200, r.status
+
+    def engine(k: int) -> None:
+        dynamics.simulate(
+            PAPER_VALVE, command, 0.4, clearance=(50.0 + k * 1e-4) * 1e-6, points=401
+        )
+
+    for k in range(5):  # warm both
+        post(-1 - k)
+        engine(-1 - k)
+    http_s: list[float] = []
+    engine_s: list[float] = []
+    cpu_server = cpu_engine = 0.0
+    for k in range(n):
+        c0 = server.cpu_times()
+        t0 = time.perf_counter()
+        post(k)
+        http_s.append(time.perf_counter() - t0)
+        c1 = server.cpu_times()
+        cpu_server += (c1.user + c1.system) - (c0.user + c0.system)
+        p0 = time.process_time()
+        t0 = time.perf_counter()
+        engine(k)
+        engine_s.append(time.perf_counter() - t0)
+        cpu_engine += time.process_time() - p0
+    conn.close()
+    h = statistics.median(http_s) * 1e3
+    e = statistics.median(engine_s) * 1e3
+    hc = cpu_server / n * 1e3
+    ec = cpu_engine / n * 1e3
+    print(
+        f"POST /simulations/step-response (0.4 s, 401 points, {n} requests, new "
+        f"clearance each, keep-alive), load {os.getloadavg()[0]:.1f}:\n"
+        f"  wall: median {h:.2f} ms; engine simulate of the same inputs "
+        f"{e:.2f} ms; ratio {h / e:.2f}x\n"
+        f"  CPU: server {hc:.2f} ms per request; engine {ec:.2f} ms per "
+        f"simulation; ratio {hc / ec:.2f}x"
+    )
+    return [
+        (f"step-response wall {h / e:.2f}x the engine's simulation <= 2x", h <= 2 * e),
+        (f"step-response CPU {hc / ec:.2f}x the engine's <= 2x", hc <= 2 * ec),
+    ]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=int, default=5, help="Seconds per arm.")
@@ -531,8 +611,15 @@ def main() -> int:
     parser.add_argument(
         "--due-only", action="store_true", help="Only the due-list part."
     )
+    parser.add_argument(
+        "--step-only",
+        type=int,
+        default=0,
+        metavar="N",
+        help="Only POST /simulations/step-response, N requests, against the engine.",
+    )
     args = parser.parse_args()
-    if not args.due_only and shutil.which("wrk") is None:
+    if not (args.due_only or args.step_only) and shutil.which("wrk") is None:
         print("wrk not found: apt-get install wrk", file=sys.stderr)
         return 2
 
@@ -575,6 +662,11 @@ def main() -> int:
                 raise SystemExit("server did not start")
             time.sleep(0.2)
         watcher.start()
+        if args.step_only:
+            checks = step_response_bench(port, server.pid, args.step_only)
+            for text, ok in checks:
+                print(f"  [{'ok' if ok else 'MISS'}] {text}")
+            return 0
         if args.due_only:
             checks = due_list_bench(
                 base,

@@ -35,7 +35,8 @@ STEP_FIELDS = {
 
 
 def _round(values: np.ndarray, scale: float, digits: int = 6) -> list[float]:
-    return [float(v) for v in np.round(values / scale, digits)]
+    rounded: list[float] = np.round(values / scale, digits).tolist()
+    return rounded
 
 
 def _opt(value: float | None, scale: float) -> float | None:

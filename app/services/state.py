@@ -16,6 +16,8 @@ from app.models import Valve
 from app.services.population import ANSWER_REVISION
 from app.services.valve_types import TypeRegistry
 
+_FLOAT_BYTES = sys.getsizeof(0.0)
+
 
 def approximate_bytes(value: Any, depth: int = 0) -> int:
     """Memory a cached value holds, roughly (exact for ``bytes``). [bytes]"""
@@ -29,6 +31,9 @@ def approximate_bytes(value: Any, depth: int = 0) -> int:
             approximate_bytes(k, depth + 1) + approximate_bytes(v, depth + 1)
             for k, v in value.items()
         )
+    if isinstance(value, list | tuple) and value and type(value[0]) is float:
+        # a series of numbers (a simulated response): a float's size each
+        return size + len(value) * _FLOAT_BYTES
     if isinstance(value, list | tuple | set | frozenset):
         return size + sum(approximate_bytes(v, depth + 1) for v in value)
     return size

@@ -5,6 +5,7 @@ clearance curve of a long ledger, concurrent ``db upgrade``."""
 from __future__ import annotations
 
 import multiprocessing
+import sys
 import threading
 import time
 from pathlib import Path
@@ -75,6 +76,10 @@ def test_answer_cache_is_bounded_in_bytes() -> None:
     assert cache.get("huge") is None
     answer = {"ledger": [{"a": float(i), "b": float(i)} for i in range(1000)]}
     assert approximate_bytes(answer) > 1000 * 2 * 24
+    # a series of floats (a simulated response) counts each float, as item by item
+    series = [i / 7 for i in range(401)]
+    each = sys.getsizeof(series) + sum(sys.getsizeof(v) for v in series)
+    assert approximate_bytes(series) == each
 
 
 def test_single_flight_runs_one_computation_per_key() -> None:
