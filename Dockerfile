@@ -35,6 +35,10 @@ ENV VALVE_LIFE_DATABASE_URL=sqlite:////data/valve-life.db \
     VALVE_LIFE_MIGRATIONS_DIR=/app/migrations
 
 USER valvelife
+# The compiled model and integrator (numba), compiled once here into an on-disk
+# cache the service user owns: a started container loads it, never compiles.
+ENV NUMBA_CACHE_DIR=/home/valvelife/.cache/numba
+RUN python -c "from engine.compiled import warm_up; warm_up()"
 VOLUME ["/data"]
 EXPOSE 8000
 

@@ -828,3 +828,51 @@ def integrate_batch(
         reached[p] = integrate(
             c[p], seg, y0[p], scale, rtol, atol, max_steps, t_out, out[p], counts[p]
         )
+
+
+def warm_up() -> float:
+    """Load (or compile once and cache on disk) every compiled function.
+
+    Run at service start and by the test session before its workers start, so
+    that no request or test compiles; a fresh process with the on-disk cache in
+    place loads the machine code in a fraction of a second.
+
+    Returns
+    -------
+    float
+        Time it took. [s]
+    """
+    import time
+
+    from engine.integrators import _SCALE
+    from engine.model import _coefficients, _initial
+    from engine.parameters import PAPER_VALVE
+
+    t0 = time.perf_counter()
+    x = PAPER_VALVE.pilot.initial_clearance
+    m = _coefficients(PAPER_VALVE, (x, x), "nonlinear")
+    c = pack(m)
+    y0 = np.array(_initial(m))
+    seg = np.array([[0.0, 1e-4, 0.06, 0.0]])
+    t_out = np.linspace(0.0, 1e-4, 3)
+    out = np.empty((1, 3, 7))
+    counts = np.zeros((1, 5), dtype=np.int64)
+    integrate(c, seg, y0, _SCALE, 1e-3, 1e-3, 1000, t_out, out[0], counts[0])
+    integrate_batch(
+        c[None, :],
+        seg,
+        y0[None, :],
+        _SCALE,
+        1e-3,
+        1e-3,
+        1000,
+        t_out,
+        out,
+        counts,
+        np.empty(1),
+    )
+    current(np.array([0.0, 0.0]), np.array([0.0, 0.06]), t_out, np.empty(3))
+    k = fold(c)
+    rhs(y0, 0.0, 0.06, 0.0, 0.0, k, np.empty(7))
+    jac(y0, k, np.empty((7, 7)))
+    return time.perf_counter() - t0

@@ -35,6 +35,19 @@ IS_CI = os.environ.get("CI", "").lower() == "true"
 _counter = itertools.count()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Load (or compile once) the engine's compiled code before any worker starts.
+
+    In the controlling process (the only one without ``-n``), so that numba's
+    on-disk cache is in place when the pytest-xdist workers import the engine:
+    each then loads the machine code instead of compiling it again.
+    """
+    if not hasattr(config, "workerinput"):
+        from engine import compiled
+
+        compiled.warm_up()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -9,14 +9,21 @@ from app.core.errors import AppError
 from app.core.storage import describe
 from app.services import frequency, life
 from app.services.state import ServiceState
-from engine import parameters
+from engine import compiled, parameters
 
 logger = logging.getLogger("valve_life")
 
 
 def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread | None:
     """Load (or compute once and persist) each preset's threshold, erosion rate,
-    duty table and frequency table."""
+    duty table and frequency table.
+
+    First, before returning (so before the service takes a request), the
+    engine's compiled model and integrator are loaded from numba's on-disk cache
+    (compiled and cached on the very first start): no request compiles.
+    """
+    took = compiled.warm_up()
+    logger.info("compiled dynamics loaded in %.2f s", took)
 
     def run() -> None:
         for type_id in parameters.PRESETS:
