@@ -36,15 +36,19 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from engine import compiled
 from engine.commands import CurrentCommand, _finite
 from engine.exceptions import InputRangeError
 from engine.integrators import (
+    _SCALE,
+    _compiled_failure,
     _hermite,
     _integrate,
     _integrate_compiled,
@@ -53,15 +57,17 @@ from engine.integrators import (
     _sampled_current,
 )
 from engine.model import (
+    Gaps,
     ModelName,
     _check_model,
+    _Coefficients,
     _coefficients,
     _initial,
     check_gaps,
 )
 from engine.parameters import ValveType
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["SimulationResult", "simulate", "simulate_batch"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -210,29 +216,10 @@ def simulate(
     section 3).
     """
     gaps = check_gaps(valve, clearance)
-    x = 0.5 * (gaps[0] + gaps[1])
     _check_model(model)
-    dur = _finite("duration", duration, "1e-9 s <= duration <= 1e4 s")
-    if not 1e-9 <= dur <= 1e4:
-        raise InputRangeError("duration", duration, "1e-9 s <= duration <= 1e4 s")
-    if points is None:
-        n = int(min(20001, max(201, round(dur / 1e-4) + 1)))
-    else:
-        if isinstance(points, bool) or not isinstance(points, int | np.integer):
-            raise InputRangeError("points", points, "an integer >= 2")
-        n = int(points)
-        if n < 2 or n > 10_000_000:
-            raise InputRangeError("points", points, "an integer 2 <= points <= 1e7")
-    rt = _finite("rtol", rtol, "1e-8 <= rtol <= 1e-1")
-    if not 1e-8 <= rt <= 1e-1:
-        raise InputRangeError("rtol", rtol, "1e-8 <= rtol <= 1e-1")
-    at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
-    if not 1e-10 <= at <= 1e-1:
-        raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
+    dur, n, rt, at = _check_run(duration, points, rtol, atol, max_steps)
     if method not in ("bdf", "rosenbrock", "compiled"):
         raise InputRangeError("method", method, "'bdf', 'rosenbrock' or 'compiled'")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise InputRangeError("max_steps", max_steps, "an integer >= 1")
     m = _coefficients(valve, gaps, model)
     t_out = np.linspace(0.0, dur, n)
     if method == "bdf":
@@ -263,19 +250,164 @@ def simulate(
         steps = traj.steps
         nfe = 1 + 3 * (traj.steps + traj.rejected)
         nje = traj.steps + traj.rejected
+    current = (
+        _sampled_current(command, t_out)
+        if method == "compiled"
+        else np.asarray(command.current(t_out), dtype=float)
+    )
+    return _result(
+        m, command, t_out, current, ys, (steps, nfe, nje), gaps, model, method
+    )
+
+
+def simulate_batch(
+    problems: Sequence[tuple[ValveType, float | Gaps | None]],
+    command: CurrentCommand,
+    duration: float,
+    *,
+    model: ModelName = "nonlinear",
+    points: int | None = None,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    max_steps: int = 100_000,
+) -> list[SimulationResult]:
+    """Simulate many valves or clearances under one command in one compiled call.
+
+    Parameters
+    ----------
+    problems : sequence of (ValveType, clearance)
+        Each a valve and its clearance, pair of nozzle gaps or None (as
+        :func:`simulate`'s ``valve`` and ``clearance``); at least one. [-, m]
+    command : CurrentCommand
+        Coil current :math:`i(t)`, shared.
+    duration : float
+        Simulated time, shared (as :func:`simulate`). [s]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+    points : int or None, optional
+        Output samples, shared (as :func:`simulate`).
+    rtol, atol : float, optional
+        Tolerances (as :func:`simulate`).
+    max_steps : int, optional
+        Step budget of each problem.
+
+    Returns
+    -------
+    list of SimulationResult
+        One per problem, in order, each equal to ``simulate(valve, command,
+        duration, clearance=..., method="compiled", ...)``'s.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad argument of any problem (nothing is simulated).
+    IntegrationError
+        If any simulation fails (no partial result).
+
+    Notes
+    -----
+    The problems are independent and spread over the cores
+    (:func:`engine.compiled.integrate_batch`, numba's ``prange``); each is
+    integrated by the same sequential code as :func:`simulate`, so the results
+    do not depend on the number of threads.
+    """
+    if len(problems) < 1:
+        raise InputRangeError("problems", problems, "at least one (valve, clearance)")
+    _check_model(model)
+    dur, n, rt, at = _check_run(duration, points, rtol, atol, max_steps)
+    gaps = [check_gaps(v, c) for v, c in problems]
+    ms = [_coefficients(v, g, model) for (v, _), g in zip(problems, gaps, strict=True)]
+    t_out = np.linspace(0.0, dur, n)
+    seg = compiled.segments_array(command.segments(0.0, dur))
+    out = np.empty((len(ms), n, 7))
+    counts = np.zeros((len(ms), 5), dtype=np.int64)
+    reached = np.empty(len(ms))
+    compiled.integrate_batch(
+        np.array([compiled.pack(m) for m in ms]),
+        seg,
+        np.array([_initial(m) for m in ms]),
+        _SCALE,
+        _local_tolerance(rt),
+        _local_tolerance(at),
+        max_steps,
+        t_out,
+        out,
+        counts,
+        reached,
+    )
+    for k, m in enumerate(ms):
+        if counts[k, 4] != compiled.OK:
+            raise _compiled_failure(
+                int(counts[k, 4]), float(reached[k]), dur, m.clearance, max_steps
+            )
+    current = _sampled_current(command, t_out)
+    return [
+        _result(
+            m,
+            command,
+            t_out,
+            current,
+            out[k],
+            (int(counts[k, 0]), int(counts[k, 2]), int(counts[k, 3])),
+            g,
+            model,
+            "compiled",
+        )
+        for k, (m, g) in enumerate(zip(ms, gaps, strict=True))
+    ]
+
+
+def _check_run(
+    duration: float,
+    points: int | None,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> tuple[float, int, float, float]:
+    """Validated duration, output points and tolerances of :func:`simulate`."""
+    dur = _finite("duration", duration, "1e-9 s <= duration <= 1e4 s")
+    if not 1e-9 <= dur <= 1e4:
+        raise InputRangeError("duration", duration, "1e-9 s <= duration <= 1e4 s")
+    if points is None:
+        n = int(min(20001, max(201, round(dur / 1e-4) + 1)))
+    else:
+        if isinstance(points, bool) or not isinstance(points, int | np.integer):
+            raise InputRangeError("points", points, "an integer >= 2")
+        n = int(points)
+        if n < 2 or n > 10_000_000:
+            raise InputRangeError("points", points, "an integer 2 <= points <= 1e7")
+    rt = _finite("rtol", rtol, "1e-8 <= rtol <= 1e-1")
+    if not 1e-8 <= rt <= 1e-1:
+        raise InputRangeError("rtol", rtol, "1e-8 <= rtol <= 1e-1")
+    at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
+    if not 1e-10 <= at <= 1e-1:
+        raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise InputRangeError("max_steps", max_steps, "an integer >= 1")
+    return dur, n, rt, at
+
+
+def _result(
+    m: _Coefficients,
+    command: CurrentCommand,
+    t_out: FloatArray,
+    current: FloatArray,
+    ys: FloatArray,
+    counts: tuple[int, int, int],
+    gaps: Gaps,
+    model: str,
+    method: str,
+) -> SimulationResult:
+    steps, nfe, nje = counts
     return SimulationResult(
         t=t_out,
-        current=(
-            _sampled_current(command, t_out)
-            if method == "compiled"
-            else np.asarray(command.current(t_out), dtype=float)
-        ),
+        current=current,
         brake_pressure=ys[:, 6].copy(),
         flapper_offset=ys[:, 0] * m.flapper_length,
         spool_position=ys[:, 4].copy(),
         nozzle_pressure_1=ys[:, 2].copy(),
         nozzle_pressure_2=ys[:, 3].copy(),
-        clearance=x,
+        clearance=0.5 * (gaps[0] + gaps[1]),
         model=model,
         command=command,
         states=ys,

@@ -19,7 +19,7 @@ from engine import dynamics as d
 from engine import integrators as ig
 from engine import jacobian as ja
 from engine import model as mo
-from engine.exceptions import IntegrationError
+from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import PAPER_VALVE, PRESETS, with_overrides
 
 # the same formulas in the same order: agreement to a few units of round-off
@@ -181,3 +181,32 @@ def test_batch_equals_one_by_one_whatever_the_thread_count() -> None:
             m, cmd, mo._initial(m), t_out, tol, tol, 10_000
         )
         assert np.array_equal(one, runs[0][p])
+
+
+def test_simulate_batch_is_simulate_for_each_problem() -> None:
+    cmd = cm.CurrentCommand.square_wave(0.06, 0.03)
+    steel = PRESETS["nfpsv-steel"]
+    problems = [
+        (PAPER_VALVE, None),
+        (PAPER_VALVE, 63e-6),
+        (PAPER_VALVE, (58e-6, 49e-6)),
+        (with_overrides(PAPER_VALVE, {"spool.friction_force": 3.0}), 52e-6),
+        (steel, None),
+    ]
+    batch = d.simulate_batch(problems, cmd, 0.05, points=101)
+    assert len(batch) == len(problems)
+    for (valve, clearance), got in zip(problems, batch, strict=True):
+        one = d.simulate(valve, cmd, 0.05, clearance=clearance, points=101)
+        assert np.array_equal(got.states, one.states)
+        assert np.array_equal(got.current, one.current)
+        assert got.clearance_by_nozzle == one.clearance_by_nozzle
+        assert (got.steps, got.function_evaluations) == (
+            one.steps,
+            one.function_evaluations,
+        )
+    with pytest.raises(InputRangeError, match="clearance"):
+        d.simulate_batch([(PAPER_VALVE, None), (PAPER_VALVE, -1e-6)], cmd, 0.05)
+    with pytest.raises(InputRangeError, match="problems"):
+        d.simulate_batch([], cmd, 0.05)
+    with pytest.raises(IntegrationError, match="more than 20 steps"):
+        d.simulate_batch([(PAPER_VALVE, None)], cmd, 0.05, max_steps=20)
