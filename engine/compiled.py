@@ -579,7 +579,8 @@ def integrate(
         :math:`|e_k| \\le \\mathrm{atol} + \\mathrm{rtol} \\max(|z_k|, |z_k'|)`
         (RMS norm).
     max_steps : int
-        Budget of attempted steps over the whole run.
+        Budget of attempted steps between two output times (as ODEPACK's
+        ``mxstep``).
     t_out : ndarray
         Increasing output times within the pieces. [s]
     out : ndarray, shape (len(t_out), 7)
@@ -618,6 +619,7 @@ def integrate(
     piv = np.empty(n, dtype=np.int64)
     steps = 0
     rejected = 0
+    attempts = 0  # since the last output time
     nfe = 0
     nje = 0
     h = 1e-6
@@ -640,13 +642,14 @@ def integrate(
         tdz[1] = k[_TQ] * slope * inv[1]
         h = min(max(h, 1e-7), b - a)
         while t < b:
-            if steps + rejected > max_steps:
+            if attempts > max_steps:
                 counts[0] = steps
                 counts[1] = rejected
                 counts[2] = nfe
                 counts[3] = nje
                 counts[4] = TOO_MANY_STEPS
                 return t
+            attempts += 1
             last = False
             if t + h >= b - 1e-12 * max(1.0, abs(b)):
                 h = b - t
@@ -720,6 +723,7 @@ def integrate(
                             + h11 * hh * f2[i]
                         ) * scale[i]
                     j_out += 1
+                    attempts = 0
                 t = t_new
                 for i in range(n):
                     z[i] = zn[i]
@@ -814,7 +818,7 @@ def integrate_batch(
     rtol, atol : float
         Local error test (:func:`integrate`).
     max_steps : int
-        Budget of attempted steps per problem.
+        Budget of attempted steps between two output times.
     t_out : ndarray
         Output times, shared. [s]
     out : ndarray, shape (p, len(t_out), 7)

@@ -183,8 +183,9 @@ def simulate(
         ``"compiled"`` in pure Python, the reference the compiled one is tested
         against (slower).
     max_steps : int, optional
-        Step budget per piece of the command; exceeding it raises
-        :class:`IntegrationError`.
+        Step budget between two output times (``"compiled"``, ``"bdf"``: as
+        ODEPACK's ``mxstep``) or over the run (``"rosenbrock"``); exceeding it
+        raises :class:`IntegrationError`.
 
     Returns
     -------
@@ -289,7 +290,7 @@ def simulate_batch(
     rtol, atol : float, optional
         Tolerances (as :func:`simulate`).
     max_steps : int, optional
-        Step budget of each problem.
+        Step budget of each problem between two output times.
 
     Returns
     -------

@@ -151,7 +151,7 @@ def test_breakpoints_and_dense_output() -> None:
 def test_compiled_failure_raises() -> None:
     cmd = cm.CurrentCommand.square_wave(0.06, 0.05)
     with pytest.raises(IntegrationError, match="more than 20 steps"):
-        d.simulate(PAPER_VALVE, cmd, 0.1, max_steps=20)
+        d.simulate(PAPER_VALVE, cmd, 0.1, points=2, max_steps=20)
 
 
 def test_batch_equals_one_by_one_whatever_the_thread_count() -> None:
@@ -209,4 +209,4 @@ def test_simulate_batch_is_simulate_for_each_problem() -> None:
     with pytest.raises(InputRangeError, match="problems"):
         d.simulate_batch([], cmd, 0.05)
     with pytest.raises(IntegrationError, match="more than 20 steps"):
-        d.simulate_batch([(PAPER_VALVE, None)], cmd, 0.05, max_steps=20)
+        d.simulate_batch([(PAPER_VALVE, None)], cmd, 0.05, points=2, max_steps=20)
