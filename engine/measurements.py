@@ -42,7 +42,7 @@ from scipy.stats import norm, qmc
 from engine import static_characteristic
 from engine.commands import CurrentCommand
 from engine.duty import wear_path
-from engine.dynamics import simulate
+from engine.dynamics import simulate, simulate_batch
 from engine.exceptions import InputRangeError
 from engine.metrics import StepMetrics, static_metrics, step_metrics
 from engine.model import Gaps
@@ -230,9 +230,11 @@ def _read(
     clearance: float | Gaps,
     currents_ma: Sequence[float],
     supplies_mpa: Sequence[float],
+    pulse: StepMetrics | None = None,
 ) -> _Reading:
     """Every observable of one unit at one clearance, or at both nozzle gaps
-    (model.md, measurements)."""
+    (model.md, measurements); ``pulse``: its :func:`_pulse`, if computed
+    already (:func:`_pulses`)."""
     rated = valve.supply.rated_current
     cur = np.linspace(0.0, rated, 601)
     # the rising branch gives the dead zone and the pressures (no falling sweep)
@@ -243,7 +245,7 @@ def _read(
         for c in currents_ma
     )
     flows = [_quiescent(valve, clearance, ps) for ps in supplies_mpa]
-    pm = _pulse(valve, clearance)
+    pm = _pulse(valve, clearance) if pulse is None else pulse
     fall = math.nan if pm.fall_time is None else pm.fall_time / MILLISECOND
     return _Reading(
         dead_zone_ma=dead / MILLIAMPERE,
@@ -279,6 +281,34 @@ def _pulse(valve: ValveType, clearance: float | Gaps) -> StepMetrics:
     return step_metrics(
         res, desired_pressure=valve.supply.rated_pressure, on=0.0, off=width
     )
+
+
+def _pulses(problems: Sequence[tuple[ValveType, float | Gaps]]) -> list[StepMetrics]:
+    """:func:`_pulse` of many units and clearances, in one compiled call per rated
+    current (:func:`engine.dynamics.simulate_batch`, on every core); each the
+    same as :func:`_pulse`'s."""
+    width = 0.2
+    out: list[StepMetrics | None] = [None] * len(problems)
+    groups: dict[float, list[int]] = {}
+    for k, (v, _) in enumerate(problems):
+        groups.setdefault(v.supply.rated_current, []).append(k)
+    for current, index in groups.items():
+        runs = simulate_batch(
+            [problems[k] for k in index],
+            CurrentCommand.square_wave(current, width),
+            2.0 * width,
+            rtol=1e-4,
+            atol=1e-4,
+            points=round(2.0 * width / _PULSE_SPACING) + 1,
+        )
+        for k, res in zip(index, runs, strict=True):
+            out[k] = step_metrics(
+                res,
+                desired_pressure=problems[k][0].supply.rated_pressure,
+                on=0.0,
+                off=width,
+            )
+    return [pm for pm in out if pm is not None]
 
 
 def _dead_zone(valve: ValveType, sc: StaticCharacteristic) -> float:
@@ -853,9 +883,11 @@ def measurement_table(
     at: list[float | Gaps] = [
         float(x) if path is None else path[0](float(x)) for x in grid
     ]
+    valves = (valve, *units)
+    pulses = iter(_pulses([(v, x) for v in valves for x in at]))
     rows = []  # per valve (nominal first): readings per grid point
-    for v in (valve, *units):
-        rows.append([_read(v, x, currents, supplies) for x in at])
+    for v in valves:
+        rows.append([_read(v, x, currents, supplies, next(pulses)) for x in at])
     nominal_threshold = cached_failure_threshold(valve).clearance
     unit_thresholds = [fast_threshold(u)[0] for u in units]
 

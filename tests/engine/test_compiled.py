@@ -210,3 +210,13 @@ def test_simulate_batch_is_simulate_for_each_problem() -> None:
         d.simulate_batch([], cmd, 0.05)
     with pytest.raises(IntegrationError, match="more than 20 steps"):
         d.simulate_batch([(PAPER_VALVE, None)], cmd, 0.05, points=2, max_steps=20)
+
+
+def test_measurement_pulses_in_one_batch_are_the_pulses_one_by_one() -> None:
+    from engine import measurements
+
+    units = measurements.unit_parameter_draws(PAPER_VALVE, 2)
+    problems = [(v, x) for v in (PAPER_VALVE, *units) for x in (50e-6, 57e-6)]
+    problems.append((PRESETS["nfpsv-steel"], (55e-6, 47e-6)))
+    batch = measurements._pulses(problems)
+    assert batch == [measurements._pulse(v, x) for v, x in problems]
