@@ -21,7 +21,9 @@ Prints figures, asserts nothing:
 
 Run:  .venv/bin/python bench/threshold.py [--type nfpsv-paper] [--draws 2048]
       [--jobs 1] [--processes 2] [--quick] [--direct-cache FILE.npz]
-      [--near-install 8192]
+      [--near-install 8192] [--n-calibration 64] [--n-unit 16]
+
+``--n-calibration 512`` makes the distribution 512 x 16 = 8192 draws.
 
 ``--direct-cache``: the direct searches (the slow part: ~0.2 s of CPU a draw, about
 40 minutes for 2048 draws on the shared 2-core machine) are read from FILE when it
@@ -120,6 +122,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="64 direct draws")
     ap.add_argument("--direct-cache", default=None, help="npz file of direct results")
     ap.add_argument("--processes", type=int, default=td.DEFAULT_PROCESSES)
+    ap.add_argument("--n-calibration", type=int, default=td.DEFAULT_N_CALIBRATION)
+    ap.add_argument("--n-unit", type=int, default=td.DEFAULT_N_UNIT)
     ap.add_argument(
         "--near-install",
         type=int,
@@ -132,7 +136,12 @@ def main() -> None:
     print(f"type {args.type}; load average {os.getloadavg()[0]:.1f} on 2 cores")
 
     wall, cpu = time.perf_counter(), _cpu()
-    dist = td.threshold_distribution(valve, processes=args.processes)
+    dist = td.threshold_distribution(
+        valve,
+        n_calibration=args.n_calibration,
+        n_unit=args.n_unit,
+        processes=args.processes,
+    )
     wall, cpu = time.perf_counter() - wall, _cpu() - cpu
     n_cal, n_unit = dist.draws.shape
     print(
