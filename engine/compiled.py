@@ -545,6 +545,23 @@ def _solve(
         b[i] = s / a[i, i]
 
 
+@_jit
+def _report(
+    counts: npt.NDArray[np.int64],
+    steps: int,
+    rejected: int,
+    nfe: int,
+    nje: int,
+    status: int,
+) -> None:  # pragma: no cover - compiled
+    """Write the counts and the status of :func:`integrate`."""
+    counts[0] = steps
+    counts[1] = rejected
+    counts[2] = nfe
+    counts[3] = nje
+    counts[4] = status
+
+
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 
@@ -643,11 +660,7 @@ def integrate(
         h = min(max(h, 1e-7), b - a)
         while t < b:
             if attempts > max_steps:
-                counts[0] = steps
-                counts[1] = rejected
-                counts[2] = nfe
-                counts[3] = nje
-                counts[4] = TOO_MANY_STEPS
+                _report(counts, steps, rejected, nfe, nje, TOO_MANY_STEPS)
                 return t
             attempts += 1
             last = False
@@ -664,11 +677,7 @@ def integrate(
                     w[i, j] = -hd * jm[i, j] * jscale[i, j]
                 w[i, i] += 1.0
             if not _lu(w, piv):
-                counts[0] = steps
-                counts[1] = rejected
-                counts[2] = nfe
-                counts[3] = nje
-                counts[4] = SINGULAR
+                _report(counts, steps, rejected, nfe, nje, SINGULAR)
                 return t
             for i in range(n):
                 k1[i] = fz[i] + hd * tdz[i]
@@ -747,11 +756,7 @@ def integrate(
         for i in range(n):
             if not math.isfinite(z[i]):
                 status = NOT_FINITE
-    counts[0] = steps
-    counts[1] = rejected
-    counts[2] = nfe
-    counts[3] = nje
-    counts[4] = status
+    _report(counts, steps, rejected, nfe, nje, status)
     return t
 
 

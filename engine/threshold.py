@@ -17,7 +17,7 @@ clearance (``engine.model.MAX_CLEARANCE_FACTOR`` times the initial) in steps of
 clearance ``None``. The regulation time is not monotone in the clearance (it
 jumps up when a late ripple of the response leaves the ±5 % band: on
 ``nfpsv-paper`` 50 ms at 52.5 µm, 97 ms at 53 µm, 73 ms at 58.5 µm, 107 ms at
-59 µm), so below the other criteria's smallest clearance it is scanned in steps of
+59.1 µm), so below the other criteria's smallest clearance it is scanned in steps of
 0.25 µm before bisecting. The test is the 60 mA, 0.2 s pulse, simulated to the end of
 the pulse. Also here: the prognostics contract (progpy style), the health index
 (:func:`health_index`, and :func:`health` for a valve type: 1 new, 0 at the

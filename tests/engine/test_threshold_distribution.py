@@ -17,16 +17,17 @@ UM = 1e-6
 
 def test_regulation_time_is_not_monotone_in_clearance():
     # the reason for the 0.25 um scan (issue 10): 50 ms at 52.5 um, 97 at 53,
-    # 73 at 58.5, 107 at 59, against a limit of 2 x 56.4 = 112.9 ms
+    # 73 at 58.5, 107 at 59.1, against a limit of 2 x 56.4 = 112.9 ms (the jump
+    # lies between 59.0 and 59.1 um: converged, 71.3 ms at 59.0 and 107.5 at 59.1)
     rt = {
         x: pulse_metrics(PAPER_VALVE, x * UM, duration=0.2).regulation_time * 1e3
-        for x in (50.0, 52.5, 53.0, 58.5, 59.0)
+        for x in (50.0, 52.5, 53.0, 58.5, 59.1)
     }
     assert rt[50.0] == pytest.approx(56.4, abs=0.2)
     assert rt[52.5] == pytest.approx(50.3, abs=1.0)
     assert rt[53.0] == pytest.approx(97.2, abs=1.0)
     assert rt[58.5] == pytest.approx(72.5, abs=1.0)
-    assert rt[59.0] == pytest.approx(107.2, abs=1.0)
+    assert rt[59.1] == pytest.approx(107.5, abs=1.0)
 
 
 def test_first_only_search_gives_the_same_threshold():
