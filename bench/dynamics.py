@@ -142,16 +142,22 @@ ARMS: dict[str, Callable[[float], tuple[np.ndarray, Counts]]] = {
 }
 
 
-def timed_rounds(tol: float, repeats: int) -> dict[str, list[float]]:
+def timed_rounds(
+    tol: float, repeats: int
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Wall and CPU time (this process's) of every arm, rounds rotated."""
     names = list(ARMS)
     times: dict[str, list[float]] = {n: [] for n in names}
+    cpu: dict[str, list[float]] = {n: [] for n in names}
     for k in range(repeats):
         order = names[k % len(names) :] + names[: k % len(names)]
         for n in order:
+            c0 = time.process_time()
             t0 = time.perf_counter()
             ARMS[n](tol)
             times[n].append(time.perf_counter() - t0)
-    return times
+            cpu[n].append(time.process_time() - c0)
+    return times, cpu
 
 
 def radau_reference(tol: float) -> np.ndarray:
@@ -193,8 +199,9 @@ def main() -> None:
     )
     for tol in (1e-3, 1e-4):
         results = {n: f(tol) for n, f in ARMS.items()}  # warm-up and accuracy
-        times = timed_rounds(tol, repeats)
+        times, cpu = timed_rounds(tol, repeats)
         med = {n: statistics.median(v) for n, v in times.items()}
+        med_cpu = {n: statistics.median(v) for n, v in cpu.items()}
         print(f"rtol = atol = {tol:g}")
         for n, (pb, (st, nf, nj)) in results.items():
             err = np.abs(pb - ref).max() / 1e6
@@ -208,7 +215,8 @@ def main() -> None:
                 )
                 line += (
                     f"  {n}/valve-life {med[n] / med['valve-life']:.2f}x "
-                    f"(median of round ratios {pair:.2f}x)"
+                    f"(median of round ratios {pair:.2f}x; CPU time "
+                    f"{med_cpu[n] / med_cpu['valve-life']:.2f}x)"
                 )
             print(line)
         nf_ours = results["valve-life"][1][1]
