@@ -111,7 +111,9 @@ def _bootstrap_sd(values: np.ndarray, n: int = 2000) -> np.ndarray:
 
 def _share_near(values: np.ndarray, x_init: float) -> str:
     k = int(np.sum(values < x_init + NEAR))
-    return f"{k} of {values.size} ({k / values.size:.2%})"
+    p = k / values.size
+    se = math.sqrt(p * (1 - p) / values.size)
+    return f"{k} of {values.size} ({p:.2%} +- {se:.2%})"
 
 
 def main() -> None:
