@@ -7,8 +7,12 @@ pulse edge integrated as its own piece from the state reached, all at the same
 ``rtol`` and the same scaled ``atol`` vector:
 
 ``valve-life``
-    ``simulate`` as shipped: ODEPACK LSODA through ``odeint`` with the analytic
-    Jacobian.
+    ``simulate`` as shipped: the Rosenbrock pair ode23s compiled
+    (``engine.compiled``), analytic Jacobian, step loop and dense output in
+    machine code.
+``LSODA+J``
+    ``simulate(method="bdf")``: ODEPACK LSODA through ``odeint`` with the analytic
+    Jacobian (the default before the compiled pair).
 ``odeint+FD``
     The strict baseline: the same Fortran code with the same options (output
     grid, ``tcrit``, ``h0``, ``mxstep``); only the Jacobian differs, LSODA's own
@@ -21,7 +25,7 @@ pulse edge integrated as its own piece from the state reached, all at the same
 The arms are timed in rounds, the order rotated each round so that a load from
 other processes on this shared 2-core machine falls on all alike; the figures are
 medians over the rounds and the median of the per-round ratios. Every arm's
-accuracy is printed as max |dP_b| against a tight reference (valve-life at
+accuracy is printed as max |dP_b| against a tight reference (LSODA+J at
 rtol = atol = 1e-8; it agrees with scipy's Radau at 1e-8 to about 1 Pa, printed).
 Then the cold eq 24 threshold search (caches cleared), and last the step table
 of both presets with the speed figures (``bench/step_table.py``).
@@ -65,6 +69,11 @@ Counts = tuple[int, int, int]  # steps, f evaluations, Jacobian evaluations
 
 def ours(tol: float) -> tuple[np.ndarray, Counts]:
     r = d.simulate(PAPER_VALVE, COMMAND, DURATION, rtol=tol, atol=tol)
+    return r.brake_pressure, (r.steps, r.function_evaluations, r.jacobian_evaluations)
+
+
+def lsoda(tol: float) -> tuple[np.ndarray, Counts]:
+    r = d.simulate(PAPER_VALVE, COMMAND, DURATION, rtol=tol, atol=tol, method="bdf")
     return r.brake_pressure, (r.steps, r.function_evaluations, r.jacobian_evaluations)
 
 
@@ -129,21 +138,28 @@ def ivp_lsoda(tol: float) -> tuple[np.ndarray, Counts]:
 
 ARMS: dict[str, Callable[[float], tuple[np.ndarray, Counts]]] = {
     "valve-life": ours,
+    "LSODA+J": lsoda,
     "odeint+FD": odeint_fd,
     "solve_ivp": ivp_lsoda,
 }
 
 
-def timed_rounds(tol: float, repeats: int) -> dict[str, list[float]]:
+def timed_rounds(
+    tol: float, repeats: int
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Wall and CPU time (this process's) of every arm, rounds rotated."""
     names = list(ARMS)
     times: dict[str, list[float]] = {n: [] for n in names}
+    cpu: dict[str, list[float]] = {n: [] for n in names}
     for k in range(repeats):
         order = names[k % len(names) :] + names[: k % len(names)]
         for n in order:
+            c0 = time.process_time()
             t0 = time.perf_counter()
             ARMS[n](tol)
             times[n].append(time.perf_counter() - t0)
-    return times
+            cpu[n].append(time.process_time() - c0)
+    return times, cpu
 
 
 def radau_reference(tol: float) -> np.ndarray:
@@ -171,7 +187,7 @@ def radau_reference(tol: float) -> np.ndarray:
 
 def main() -> None:
     repeats = int(sys.argv[1]) if len(sys.argv) > 1 else REPEATS
-    ref, _ = ours(1e-8)
+    ref, _ = lsoda(1e-8)
     radau = radau_reference(1e-8)
     print(
         f"one {DURATION:g} s square-wave simulation (60 mA, 0.2 s pulse, "
@@ -180,13 +196,14 @@ def main() -> None:
         f"{os.cpu_count()} cores"
     )
     print(
-        "reference: valve-life at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
+        "reference: LSODA+J at rtol=atol=1e-8; vs scipy Radau at 1e-8: "
         f"max |dPb| {np.abs(ref - radau).max():.2f} Pa"
     )
     for tol in (1e-3, 1e-4):
         results = {n: f(tol) for n, f in ARMS.items()}  # warm-up and accuracy
-        times = timed_rounds(tol, repeats)
+        times, cpu = timed_rounds(tol, repeats)
         med = {n: statistics.median(v) for n, v in times.items()}
+        med_cpu = {n: statistics.median(v) for n, v in cpu.items()}
         print(f"rtol = atol = {tol:g}")
         for n, (pb, (st, nf, nj)) in results.items():
             err = np.abs(pb - ref).max() / 1e6
@@ -200,7 +217,8 @@ def main() -> None:
                 )
                 line += (
                     f"  {n}/valve-life {med[n] / med['valve-life']:.2f}x "
-                    f"(median of round ratios {pair:.2f}x)"
+                    f"(median of round ratios {pair:.2f}x; CPU time "
+                    f"{med_cpu[n] / med_cpu['valve-life']:.2f}x)"
                 )
             print(line)
         nf_ours = results["valve-life"][1][1]
@@ -209,6 +227,7 @@ def main() -> None:
             f"  bound on odeint+FD/valve-life with the same LSODA: {nf_fd}/{nf_ours} "
             f"f = {nf_fd / nf_ours:.2f}x (if our Jacobian and all overhead were free)"
         )
+    print(f"load average after the rounds {os.getloadavg()[0]:.1f}")
     mo._compile_rhs.cache_clear()
     ja._compile_jac.cache_clear()
     for name in dir(threshold):

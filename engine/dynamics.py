@@ -9,14 +9,17 @@ module a concept:
   right-hand side and the rest state;
 - :mod:`engine.contact`: the flapper-nozzle contact and stroke-stop penalties;
 - :mod:`engine.jacobian`: the analytic Jacobian;
-- :mod:`engine.integrators`: ODEPACK's LSODA and the pure-Python Rosenbrock pair;
+- :mod:`engine.integrators`: ODEPACK's LSODA and the Rosenbrock pair (pure Python
+  and compiled, :mod:`engine.compiled`);
 - :mod:`engine.quasi_static`: the static characteristic and settled states.
 
-Integration: by default ODEPACK's LSODA [2]_ through :func:`scipy.integrate.odeint`
-with the analytic Jacobian (:func:`engine.jacobian.jacobian`), which runs implicit
-BDF formulas with Newton iteration while the problem is stiff; or
-(``method="rosenbrock"``) a pure-Python Rosenbrock method, Shampine's L-stable
-ode23s pair [1]_, with the same Jacobian on scaled states and cubic Hermite output.
+Integration: by default Shampine's L-stable Rosenbrock pair ode23s [1]_ with the
+analytic Jacobian on scaled states and cubic Hermite output, compiled
+(:mod:`engine.compiled`); or the same pair in pure Python
+(``method="rosenbrock"``, the reference), or ODEPACK's LSODA [2]_ through
+:func:`scipy.integrate.odeint` (``method="bdf"``) with the analytic Jacobian
+(:func:`engine.jacobian.jacobian`), which runs implicit BDF formulas with Newton
+iteration while the problem is stiff.
 Both step exactly onto the breakpoints of the piecewise-linear current. A failed
 integration raises :class:`~engine.exceptions.IntegrationError`; nothing is
 returned.
@@ -34,26 +37,39 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from engine import compiled
 from engine.commands import CurrentCommand, _finite
 from engine.exceptions import InputRangeError, IntegrationError
-from engine.integrators import _hermite, _integrate, _integrate_odepack
+from engine.integrators import (
+    _SCALE,
+    _compiled_failure,
+    _hermite,
+    _integrate,
+    _integrate_compiled,
+    _integrate_odepack,
+    _local_tolerance,
+    _sampled_current,
+)
 from engine.model import (
+    Gaps,
     ModelName,
     _check_model,
     _check_state,
+    _Coefficients,
     _coefficients,
     _initial,
     check_gaps,
 )
 from engine.parameters import ValveType
 
-__all__ = ["SimulationResult", "held_state", "simulate"]
+__all__ = ["SimulationResult", "held_state", "simulate", "simulate_batch"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -87,7 +103,7 @@ class SimulationResult:
     states : ndarray, shape (n, 7)
         Every state at every sample (columns :data:`STATE_NAMES`).
     method : str
-        Integrator used (``"bdf"`` or ``"rosenbrock"``).
+        Integrator used (``"compiled"``, ``"bdf"`` or ``"rosenbrock"``).
     steps : int
         Accepted integrator steps.
     function_evaluations : int
@@ -127,7 +143,7 @@ def simulate(
     points: int | None = None,
     rtol: float = 1e-4,
     atol: float = 1e-4,
-    method: Literal["bdf", "rosenbrock"] = "bdf",
+    method: Literal["bdf", "rosenbrock", "compiled"] = "compiled",
     max_steps: int = 100_000,
     initial_state: npt.ArrayLike | None = None,
 ) -> SimulationResult:
@@ -156,17 +172,23 @@ def simulate(
     atol : float, optional
         Absolute tolerance on the scaled states (1 mrad, 1 rad/s, 1 MPa, 0.1 mm,
         1 cm/s, 1 MPa per unit), ``1e-10 <= atol <= 1e-1``.
-    method : {"bdf", "rosenbrock"}, optional
-        ``"bdf"`` (default): ODEPACK's LSODA through :func:`scipy.integrate.odeint`
-        with the analytic Jacobian (compiled per coefficient set, filled in
-        place), which runs the implicit BDF formulas (Newton iteration on
-        :func:`jacobian`) while the problem is stiff and Adams formulas where it
-        is not, its step loop compiled. ``"rosenbrock"``: the
-        pure-Python L-stable Rosenbrock pair ode23s [2]_, also with the analytic
-        Jacobian (an independent cross-check, slower).
+    method : {"compiled", "bdf", "rosenbrock"}, optional
+        ``"compiled"`` (default): the L-stable Rosenbrock pair ode23s [1]_ with
+        the analytic Jacobian, its step loop, dense output and breakpoints in
+        compiled code (:mod:`engine.compiled`), its local test at
+        :func:`engine.integrators._local_tolerance` of ``rtol`` and ``atol``
+        (tighter, so that its global error is about LSODA's at the same
+        tolerances). ``"bdf"``: ODEPACK's LSODA through
+        :func:`scipy.integrate.odeint` with the analytic Jacobian (compiled per
+        coefficient set, filled in place), which runs the implicit BDF formulas
+        (Newton iteration on :func:`jacobian`) while the problem is stiff and
+        Adams formulas where it is not. ``"rosenbrock"``: the same pair as
+        ``"compiled"`` in pure Python, the reference the compiled one is tested
+        against (slower).
     max_steps : int, optional
-        Step budget per piece of the command; exceeding it raises
-        :class:`IntegrationError`.
+        Step budget between two output times (``"compiled"``, ``"bdf"``: as
+        ODEPACK's ``mxstep``) or over the run (``"rosenbrock"``); exceeding it
+        raises :class:`IntegrationError`.
     initial_state : array_like, shape (7,), optional
         State at t = 0, ordered as :data:`engine.model.STATE_NAMES`; default the
         rest state (:func:`engine.model.initial_state`). :func:`held_state` gives
@@ -202,8 +224,156 @@ def simulate(
     section 3).
     """
     gaps = check_gaps(valve, clearance)
-    x = 0.5 * (gaps[0] + gaps[1])
     _check_model(model)
+    dur, n, rt, at = _check_run(duration, points, rtol, atol, max_steps)
+    if method not in ("bdf", "rosenbrock", "compiled"):
+        raise InputRangeError("method", method, "'bdf', 'rosenbrock' or 'compiled'")
+    m = _coefficients(valve, gaps, model)
+    y0 = _initial(m) if initial_state is None else _check_state(initial_state)
+    t_out = np.linspace(0.0, dur, n)
+    if method == "bdf":
+        ys, steps, nfe, nje = _integrate_odepack(
+            m, command, y0, t_out, rt, at, max_steps
+        )
+    elif method == "compiled":
+        ys, steps, nfe, nje = _integrate_compiled(
+            m,
+            command,
+            y0,
+            t_out,
+            _local_tolerance(rt),
+            _local_tolerance(at),
+            max_steps,
+        )
+    else:
+        traj = _integrate(
+            m,
+            command,
+            y0,
+            dur,
+            _local_tolerance(rt),
+            _local_tolerance(at),
+            max_steps,
+        )
+        ys = _hermite(traj, t_out)
+        steps = traj.steps
+        nfe = 1 + 3 * (traj.steps + traj.rejected)
+        nje = traj.steps + traj.rejected
+    current = (
+        _sampled_current(command, t_out)
+        if method == "compiled"
+        else np.asarray(command.current(t_out), dtype=float)
+    )
+    return _result(
+        m, command, t_out, current, ys, (steps, nfe, nje), gaps, model, method
+    )
+
+
+def simulate_batch(
+    problems: Sequence[tuple[ValveType, float | Gaps | None]],
+    command: CurrentCommand,
+    duration: float,
+    *,
+    model: ModelName = "nonlinear",
+    points: int | None = None,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    max_steps: int = 100_000,
+) -> list[SimulationResult]:
+    """Simulate many valves or clearances under one command in one compiled call.
+
+    Parameters
+    ----------
+    problems : sequence of (ValveType, clearance)
+        Each a valve and its clearance, pair of nozzle gaps or None (as
+        :func:`simulate`'s ``valve`` and ``clearance``); at least one. [-, m]
+    command : CurrentCommand
+        Coil current :math:`i(t)`, shared.
+    duration : float
+        Simulated time, shared (as :func:`simulate`). [s]
+    model : {"nonlinear", "linearised"}, optional
+        Model variant.
+    points : int or None, optional
+        Output samples, shared (as :func:`simulate`).
+    rtol, atol : float, optional
+        Tolerances (as :func:`simulate`).
+    max_steps : int, optional
+        Step budget of each problem between two output times.
+
+    Returns
+    -------
+    list of SimulationResult
+        One per problem, in order, each equal to ``simulate(valve, command,
+        duration, clearance=..., method="compiled", ...)``'s.
+
+    Raises
+    ------
+    InputRangeError
+        On a bad argument of any problem (nothing is simulated).
+    IntegrationError
+        If any simulation fails (no partial result).
+
+    Notes
+    -----
+    The problems are independent and spread over the cores
+    (:func:`engine.compiled.integrate_batch`, numba's ``prange``); each is
+    integrated by the same sequential code as :func:`simulate`, so the results
+    do not depend on the number of threads.
+    """
+    if len(problems) < 1:
+        raise InputRangeError("problems", problems, "at least one (valve, clearance)")
+    _check_model(model)
+    dur, n, rt, at = _check_run(duration, points, rtol, atol, max_steps)
+    gaps = [check_gaps(v, c) for v, c in problems]
+    ms = [_coefficients(v, g, model) for (v, _), g in zip(problems, gaps, strict=True)]
+    t_out = np.linspace(0.0, dur, n)
+    seg = compiled.segments_array(command.segments(0.0, dur))
+    out = np.empty((len(ms), n, 7))
+    counts = np.zeros((len(ms), 5), dtype=np.int64)
+    reached = np.empty(len(ms))
+    compiled.integrate_batch(
+        np.array([compiled.pack(m) for m in ms]),
+        seg,
+        np.array([_initial(m) for m in ms]),
+        _SCALE,
+        _local_tolerance(rt),
+        _local_tolerance(at),
+        max_steps,
+        t_out,
+        out,
+        counts,
+        reached,
+    )
+    for k, m in enumerate(ms):
+        if counts[k, 4] != compiled.OK:
+            raise _compiled_failure(
+                int(counts[k, 4]), float(reached[k]), dur, m.clearance, max_steps
+            )
+    current = _sampled_current(command, t_out)
+    return [
+        _result(
+            m,
+            command,
+            t_out,
+            current,
+            out[k],
+            (int(counts[k, 0]), int(counts[k, 2]), int(counts[k, 3])),
+            g,
+            model,
+            "compiled",
+        )
+        for k, (m, g) in enumerate(zip(ms, gaps, strict=True))
+    ]
+
+
+def _check_run(
+    duration: float,
+    points: int | None,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+) -> tuple[float, int, float, float]:
+    """Validated duration, output points and tolerances of :func:`simulate`."""
     dur = _finite("duration", duration, "1e-9 s <= duration <= 1e4 s")
     if not 1e-9 <= dur <= 1e4:
         raise InputRangeError("duration", duration, "1e-9 s <= duration <= 1e4 s")
@@ -221,32 +391,32 @@ def simulate(
     at = _finite("atol", atol, "1e-10 <= atol <= 1e-1")
     if not 1e-10 <= at <= 1e-1:
         raise InputRangeError("atol", atol, "1e-10 <= atol <= 1e-1")
-    if method not in ("bdf", "rosenbrock"):
-        raise InputRangeError("method", method, "'bdf' or 'rosenbrock'")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise InputRangeError("max_steps", max_steps, "an integer >= 1")
-    m = _coefficients(valve, gaps, model)
-    y0 = _initial(m) if initial_state is None else _check_state(initial_state)
-    t_out = np.linspace(0.0, dur, n)
-    if method == "bdf":
-        ys, steps, nfe, nje = _integrate_odepack(
-            m, command, y0, t_out, rt, at, max_steps
-        )
-    else:
-        traj = _integrate(m, command, y0, dur, rt, at, max_steps)
-        ys = _hermite(traj, t_out)
-        steps = traj.steps
-        nfe = 1 + 3 * (traj.steps + traj.rejected)
-        nje = traj.steps + traj.rejected
+    return dur, n, rt, at
+
+
+def _result(
+    m: _Coefficients,
+    command: CurrentCommand,
+    t_out: FloatArray,
+    current: FloatArray,
+    ys: FloatArray,
+    counts: tuple[int, int, int],
+    gaps: Gaps,
+    model: str,
+    method: str,
+) -> SimulationResult:
+    steps, nfe, nje = counts
     return SimulationResult(
         t=t_out,
-        current=np.asarray(command.current(t_out), dtype=float),
+        current=current,
         brake_pressure=ys[:, 6].copy(),
         flapper_offset=ys[:, 0] * m.flapper_length,
         spool_position=ys[:, 4].copy(),
         nozzle_pressure_1=ys[:, 2].copy(),
         nozzle_pressure_2=ys[:, 3].copy(),
-        clearance=x,
+        clearance=0.5 * (gaps[0] + gaps[1]),
         model=model,
         command=command,
         states=ys,
