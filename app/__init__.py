@@ -1,3 +1,3 @@
 """valve-life service: a thin FastAPI layer over :mod:`engine`."""
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"

@@ -50,6 +50,7 @@ CLEARANCE_FIELDS = (
 )
 DUE_FIELDS = (
     "band",
+    "days_to_due",
     "remaining_flight_cycles",
     "remaining_flight_cycles_p05",
     "remaining_flight_cycles_p50",
@@ -128,7 +129,11 @@ def run(database: Path) -> dict[str, Any]:
         due = _ok(
             c.get(
                 "/fleet/due",
-                params={"within_flight_cycles": 3000, "before": "2026-08-01"},
+                params={
+                    "within_flight_cycles": 3000,
+                    "before": "2026-08-01",
+                    "today": "2026-07-20",
+                },
             )
         )
         out["plan_due"] = [_pick(row, DUE_FIELDS) for row in due["data"]]
