@@ -191,6 +191,9 @@ def run(database: Path) -> dict[str, Any]:
                 },
             )
         )
+        out["step9_clearance"] = _pick(
+            _ok(c.get("/valves/BV-0042/clearance")), CLEARANCE_FIELDS
+        )
         life = _ok(c.get("/valves/BV-0042/remaining-life"))
         out["step9_remaining_life"] = _pick(life, LIFE_FIELDS)
         basis = life.get("basis", {})
@@ -208,6 +211,12 @@ def run(database: Path) -> dict[str, Any]:
             LIFE_FIELDS,
         )
         out["model_version"] = life.get("model", {}).get("version")
+        for name in ("nfpsv-paper", "nfpsv-steel"):
+            th = _ok(c.get(f"/valve-types/{name}/threshold"))
+            out[f"threshold_{name}"] = {
+                "threshold_clearance_um": th.get("threshold_clearance_um"),
+                "distribution": th.get("distribution"),
+            }
     return out
 
 

@@ -266,7 +266,7 @@ class Settings(BaseSettings):
         ge=2,
         le=1000,
         description=(
-            "Perturbed units of a new valve type's measurement tables (issue 9; "
+            "Perturbed units of a new valve type's measurement tables ("
             "each unit costs one simulation per clearance of the grid)."
         ),
     )

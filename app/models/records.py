@@ -42,7 +42,7 @@ class Aircraft(Base):
     revision: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
-    # the aircraft's own duty (issue 11), {"segments": [{"name", "current_ma",
+    # the aircraft's own duty, {"segments": [{"name", "current_ma",
     # "time_s"}]}; null: each valve's type's duty
     duty: Mapped[dict[str, Any] | None] = mapped_column(
         JSON(none_as_null=True), nullable=True

@@ -1,4 +1,4 @@
-"""Measurements in the pictures (issue 9): layers on the clearance history and the
+"""Measurements in the pictures: layers on the clearance history and the
 remaining-life fan, and the chart of a type's erosion-factor population.
 
 - :func:`draw_measurements`: the posterior clearance band (p05-p95 and median)

@@ -1,4 +1,4 @@
-"""Measurements of a valve: bench, BITE and teardown readings (issue 9)."""
+"""Measurements of a valve: bench, BITE and teardown readings."""
 
 from datetime import datetime
 from typing import Annotated, Literal

@@ -1,4 +1,4 @@
-"""A valve type's erosion-factor population (fleet learning, issue 9)."""
+"""A valve type's erosion-factor population (fleet learning)."""
 
 from datetime import datetime
 from typing import Literal

@@ -1,4 +1,4 @@
-"""Per-aircraft duty (issue 11, item 2): an aircraft's own duty profile.
+"""Per-aircraft duty: an aircraft's own duty profile.
 
 An aircraft may carry its own duty per flight cycle (segments of pressurised
 time at a held current, like a type's ``wear.duty_*``). A valve installed on it

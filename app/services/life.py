@@ -1008,7 +1008,7 @@ def _remaining_life_of(
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     wear = aircraft_wear(state, vt, h, k, th, as_of)
-    if wear is not None:  # the aircraft's own duty (issue 11)
+    if wear is not None:  # the aircraft's own duty
         k, th = wear.depth_per_cycle, wear.threshold_m
     shift = 0.0 if wear is None else wear.threshold_shift_m
     k_type = k  # the posterior's prior carries the fleet median itself
@@ -1454,7 +1454,7 @@ def clearance(
     vt, th, k = _engine_inputs(state, h)
     as_of = _as_of(h, at_flight_cycles)
     wear = aircraft_wear(state, vt, h, k, th, as_of)
-    if wear is not None:  # the aircraft's own duty (issue 11)
+    if wear is not None:  # the aircraft's own duty
         k, th = wear.depth_per_cycle, wear.threshold_m
     shift = 0.0 if wear is None else wear.threshold_shift_m
     k_type = k  # the posterior's prior carries the fleet median itself

@@ -1,4 +1,4 @@
-"""Measurements of valves (issue 9): storage, validation and the posterior.
+"""Measurements of valves: storage, validation and the posterior.
 
 A measurement is a bench, BITE or teardown reading of a valve at a count of its
 own counter (docs/service.md, "Measurements"). Writes follow the oil samples'

@@ -99,7 +99,7 @@ def _real_installs(valve: Any) -> Select[Any]:
 
 def _duties(valve: Any) -> Select[Any]:
     # Every installation's start and its aircraft's own duty (null: the type's),
-    # for the valves of aircraft with a duty of their own (issue 11).
+    # for the valves of aircraft with a duty of their own.
     return (
         select(
             _INSTALLS.c.flight_cycles_at_install,

@@ -1,4 +1,4 @@
-"""Per-aircraft duty (issue 11, item 2) through the real HTTP stack, on SQLite and
+"""Per-aircraft duty through the real HTTP stack, on SQLite and
 PostgreSQL: an aircraft's own duty scales its valves' wear by the hand-computed
 ratio of the duties' rates, per installation for a valve that moved; removing it
 gives the old answer byte for byte; validation, roles and the audit trail."""
@@ -136,7 +136,7 @@ def test_per_nozzle_type_grows_each_gap_at_the_duty_k1_k2(client):
     aircraft duty's wear path."""
     _readme_valve(client, "S-1", "B-2", "nfpsv-steel")
     base = _get(client, "/valves/S-1/remaining-life").json()
-    assert base["remaining_flight_cycles"] == 7875  # docs/model.md, issue 11
+    assert base["remaining_flight_cycles"] == 7875  # docs/model.md
     r = client.put("/aircraft/B-2/duty", json=STEEL_LONG_PARK)
     assert r.status_code == 200, r.text
     _ready(client)

@@ -1,4 +1,4 @@
-"""Issue 14 in process: cross-site writes refused, caches bounded in bytes, one
+"""In process: cross-site writes refused, caches bounded in bytes, one
 computation per key, a new sample checked against its neighbours by index, the
 clearance curve of a long ledger, concurrent ``db upgrade``."""
 

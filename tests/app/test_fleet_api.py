@@ -1,4 +1,4 @@
-"""Fleet learning (issue 9, item 4) and the pictures of measurements (item 6),
+"""Fleet learning and the pictures of measurements,
 through real HTTP on SQLite and PostgreSQL.
 
 Every valve is the README's BV-0042 history (levels 6, 7, 8 at 0, 2000, 4000

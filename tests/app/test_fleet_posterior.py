@@ -1,4 +1,4 @@
-"""Measured valves' own posterior in the fleet answers (issue 9, service gaps):
+"""Measured valves' own posterior in the fleet answers:
 ``GET /fleet/due`` and ``GET /fleet/remaining-life`` give a valve with
 measurements the quantiles of its own ``GET /valves/{id}/remaining-life``,
 through real HTTP on SQLite and PostgreSQL.

@@ -1,4 +1,4 @@
-"""Contamination as measured (issue 10 item 3) through the service."""
+"""Contamination as measured through the service."""
 
 from __future__ import annotations
 

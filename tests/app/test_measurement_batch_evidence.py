@@ -1,5 +1,5 @@
 """A measurement batch's factor evidence is computed before its write
-transaction (issue 9, service gaps): no posterior runs under the write lock,
+transaction: no posterior runs under the write lock,
 the evidence commits with the readings (so no crash can leave one without the
 other), a valve changed in between is recomputed under the lock, and the batch
 stays all or nothing. Through real HTTP on SQLite and PostgreSQL.

@@ -1,4 +1,4 @@
-"""Measurements (issue 9, service): storage, batches, roles, the posterior in the
+"""Measurements: storage, batches, roles, the posterior in the
 clearance and remaining-life answers, through real HTTP on SQLite and PostgreSQL.
 
 The valve is the README's BV-0042 (levels 6, 7, 8 at 0, 2000, 4000 cycles; the

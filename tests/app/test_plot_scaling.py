@@ -1,4 +1,4 @@
-"""Issue 14: the clearance picture scales (records read once, arrays, a long curve
+"""The clearance picture scales (records read once, arrays, a long curve
 drawn through its per-pixel envelope)."""
 
 from __future__ import annotations

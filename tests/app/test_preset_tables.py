@@ -1,4 +1,4 @@
-"""The presets' tables shipped with the package (issue 10 item 7)."""
+"""The presets' tables shipped with the package."""
 
 from __future__ import annotations
 

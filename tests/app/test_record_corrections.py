@@ -1,5 +1,5 @@
-"""Corrections through the real HTTP stack, on SQLite and PostgreSQL (issue 12
-leftovers): a voided installation leaves the valve as if it had never been
+"""Corrections through the real HTTP stack, on SQLite and PostgreSQL: a
+voided installation leaves the valve as if it had never been
 recorded, or is refused while later records count through it; a valve type and
 its audit row commit together or not at all."""
 

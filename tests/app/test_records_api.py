@@ -1,4 +1,4 @@
-"""Fleet records through the real HTTP stack, on SQLite and PostgreSQL (issue 12):
+"""Fleet records through the real HTTP stack, on SQLite and PostgreSQL:
 aircraft and counters, installations and moves, aircraft samples, shop visits,
 voids, the audit trail and scoped keys."""
 

@@ -1,5 +1,5 @@
 """One posterior per valve state for every answer that needs it, and the fleet's
-bulk reads of measured valves (issue 9, service leftovers), through real HTTP on
+bulk reads of measured valves, through real HTTP on
 SQLite and PostgreSQL.
 
 A second client on the same database is a second replica with an empty memo:

@@ -1,4 +1,4 @@
-"""The smaller faults of issue 13, each with its test (through the real stack)."""
+"""Small faults, each with its test (through the real stack)."""
 
 from __future__ import annotations
 

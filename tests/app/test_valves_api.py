@@ -104,7 +104,7 @@ def test_counter_never_decreases(client):
         client.patch("/valves/BV-1", json={"flight_cycles": 9e3 + 0.5}), 422
     )
     assert_envelope(client.patch("/valves/BV-1", json={"valve_type": "x"}), 422)
-    # An installed valve moves by a removal and an installation (issue 12).
+    # An installed valve moves by a removal and an installation.
     body = assert_envelope(
         client.patch("/valves/BV-1", json={"aircraft_registration": "B-9"}),
         409,

@@ -17,7 +17,7 @@ UM = 1e-6
 
 
 def test_regulation_time_is_not_monotone_in_clearance():
-    # the reason for the 0.25 um scan (issue 10): 50 ms at 52.5 um, 97 at 53,
+    # the reason for the 0.25 um scan: 50 ms at 52.5 um, 97 at 53,
     # 73 at 58.5, 107 at 59.1, against a limit of 2 x 56.4 = 112.9 ms (the jump
     # lies between 59.0 and 59.1 um: converged, 71.3 ms at 59.0 and 107.5 at 59.1)
     rt = {

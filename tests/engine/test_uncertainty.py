@@ -1,4 +1,4 @@
-"""Monte Carlo accuracy (issue 10 item 5) and the threshold and level draws."""
+"""Monte Carlo accuracy and the threshold and level draws."""
 
 from __future__ import annotations
 

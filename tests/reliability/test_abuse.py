@@ -77,7 +77,7 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         {"type_id": "auth-type", "parameter_overrides_si": {}},
         "json",
     ),
-    # Fleet records (issue 12): AUTH-AC, AUTH-2, AUTH-SV0, AUTH-FE0 exist beforehand.
+    # Fleet records: AUTH-AC, AUTH-2, AUTH-SV0, AUTH-FE0 exist beforehand.
     ("PATCH", "/aircraft/{registration}"): (
         "/aircraft/AUTH-AC",
         {"flight_cycles": 10},
@@ -159,7 +159,7 @@ WRITES: dict[tuple[str, str], tuple[str, Any, str]] = {
         {"visit_id": "AUTH-SV1", "performed_at": TS, "work": "inspection"},
         "json",
     ),
-    # Measurements (issue 9); the batch (sent first) stores AUTH-M1, then voided.
+    # Measurements; the batch (sent first) stores AUTH-M1, then voided.
     ("POST", "/measurements/batch"): (
         "/measurements/batch",
         {"measurements": [_measurement("AUTH-M1", valve_id="AUTH-1")]},
@@ -424,7 +424,7 @@ def test_unknown_fields_are_422(make_client: Any) -> None:
         r = client.request(method, path, json=body, headers=AUTH)
         env = assert_envelope(r, 422, "UnprocessableInput")
         assert any(f["loc"] == loc for f in env["fields"]), (path, env)
-    # A lab file's extra columns are kept as lab metadata (issue 13), and named in
+    # A lab file's extra columns are kept as lab metadata, and named in
     # the answer; a mistyped required column leaves it missing: a 422.
     csv_text = (
         "valve_id,sample_id,sampled_at,flight_cycle,contamination_standard,"

@@ -1,5 +1,5 @@
 """Hostile clients against a live ``valve-life serve``: endless headers, slow
-bodies, keyless uploads, clients that never read (issue 14).
+bodies, keyless uploads, clients that never read.
 
 Memory is the server process's resident set (psutil), compared with the same
 process idle; bounds are the issue's (50 MB, 100 MB). The server runs one worker

@@ -1,6 +1,6 @@
 """Failing storage under a live ``valve-life serve``: every fault is a 503 with
 ``Retry-After`` (never a 500), logged in one line, and the service recovers by
-itself when the fault clears (issue 14).
+itself when the fault clears.
 
 A full disk is a small ext4 loop mount; a read-only database is its files made
 immutable there (``chattr +i``: root ignores file modes, and on ext4 an immutable

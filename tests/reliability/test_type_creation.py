@@ -1,4 +1,4 @@
-"""Slow type creation (issue 10 item 7), through real HTTP on both databases.
+"""Slow type creation, through real HTTP on both databases.
 
 ``POST /valve-types`` answers 202 ``computing``; the type's threshold
 distribution is computed in the background; until it is ready its valves get a

@@ -1,4 +1,4 @@
-"""Measurements of valves: bench, BITE and teardown readings (issue 9)."""
+"""Measurements of valves: bench, BITE and teardown readings."""
 
 from __future__ import annotations
 
