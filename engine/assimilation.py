@@ -93,10 +93,11 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(3)  # exact to 1e-8 here
 _GL_NODES = np.stack((np.ones(9), np.repeat(_GL_X, 3), np.tile(_GL_X, 3)))
 _GL_WEIGHTS = np.repeat(_GL_W / 2.0, 3) * np.tile(_GL_W / 2.0, 3)
 OUTLIER_SHARE = 0.001
-"""Prior share :math:`\\epsilon` of a reading that the model does not explain (a
-wrong unit, a mislabelled part, another failure mode): its likelihood is flat
-over the reading's physical range (a clearance: 0 to twice the initial one).
-[1]"""
+"""Prior share :math:`\\epsilon` of a reading that the model does not explain.
+
+A wrong unit, a mislabelled part, another failure mode: its likelihood is flat
+over the reading's physical range (a clearance: 0 to twice the initial one). [1]
+"""
 _FAILURE_SIGMA = 0.25  # µm, the bench verdict's softness
 _SURVIVAL_SIGMA = 0.05  # µm, the survival condition's (a fact, kept smooth)
 _DEFENSIVE = 0.05
@@ -395,10 +396,17 @@ class Posterior:
 
         Parameters
         ----------
-        threshold, depth_per_cycle, level, forecast
-            As :meth:`point_remaining`.
+        threshold : float
+            Point failure clearance (eq 24). [m]
+        depth_per_cycle : float
+            Erosion depth per flight cycle at level 6, before the valve's
+            factor. [m per flight cycle]
+        level : float
+            The last sample's level, where the forecast starts. [1]
         last_sample : float
             Count of the last oil sample. [flight cycles]
+        forecast : Forecast, optional
+            As :meth:`point_remaining`.
 
         Returns
         -------

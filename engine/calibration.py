@@ -63,6 +63,7 @@ __all__ = [
     "TargetResult",
     "calibrate",
     "evaluate_targets",
+    "first_missed",
     "mid_step_metrics",
     "parameter_covariance",
 ]

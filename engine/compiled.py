@@ -46,7 +46,7 @@ import numpy.typing as npt
 from engine.contact import CONTACT_RAMP
 from engine.model import _Coefficients
 
-__all__: list[str] = []
+__all__ = ["pack", "segments_array", "warm_up"]
 
 FloatArray = npt.NDArray[np.float64]
 

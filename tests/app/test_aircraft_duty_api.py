@@ -136,7 +136,8 @@ def test_per_nozzle_type_grows_each_gap_at_the_duty_k1_k2(client):
     aircraft duty's wear path."""
     _readme_valve(client, "S-1", "B-2", "nfpsv-steel")
     base = _get(client, "/valves/S-1/remaining-life").json()
-    assert base["remaining_flight_cycles"] == 7875  # docs/model.md
+    # from the shipped tables (7875 before the spool feedback spring, CHANGELOG.md)
+    assert base["remaining_flight_cycles"] == 7776
     r = client.put("/aircraft/B-2/duty", json=STEEL_LONG_PARK)
     assert r.status_code == 200, r.text
     _ready(client)

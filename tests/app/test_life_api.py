@@ -144,11 +144,16 @@ def test_worsening_history_equals_engine(client):
     assert got["remaining_flight_cycles_p50"] == math.floor(expected.remaining_p50)
     assert got["remaining_flight_cycles_p05"] == math.floor(expected.remaining_p05)
     # Out-of-order lab results give the same answer.
-    create_valve(client, "BV-X", flight_cycles_at_install=100)
+    # (on an aircraft of its own: on BV-W's, 6400 more cycles at once would be a
+    # utilisation no aircraft flies, a 409)
+    create_valve(
+        client, "BV-X", flight_cycles_at_install=100, aircraft_registration="B-4321"
+    )
     for i, (c, lv) in reversed(list(enumerate(history))):
         r = client.post("/valves/BV-X/oil-samples", json=sample(f"X-{i}", c, lv))
         assert r.status_code == 201, r.text
-    client.patch("/valves/BV-X", json={"flight_cycles": 6500})
+    r = client.patch("/valves/BV-X", json={"flight_cycles": 6500})
+    assert r.status_code == 200, r.text
     again = client.get("/valves/BV-X/remaining-life").json()
     assert again["remaining_flight_cycles"] == got["remaining_flight_cycles"]
     assert again["clearance_um"] == pytest.approx(got["clearance_um"], rel=1e-12)

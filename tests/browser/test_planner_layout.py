@@ -79,7 +79,7 @@ def planner(live_server: LiveServer) -> dict[str, Any]:
         f"/valves/{OFF_WING}/removals",
         {
             "aircraft_flight_cycles": max(counter, 3000),
-            "removed_at": datetime.now(UTC).strftime("%Y-%m-%dT08:00:00Z"),
+            "removed_at": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "reason": "to the shop",
         },
     )

@@ -139,11 +139,12 @@ def test_dynamic_rate_reproduces_table4() -> None:
     assert dynamic_erosion_rate(PAPER_VALVE, 50 * UM, 6, mass_flow_ratio=3) == (
         pytest.approx(3 * rate)
     )
-    # nfpsv-steel has its own torque motor (K_m = 11.4, centring flow force): its
-    # flapper settles at 14.39 um (13.92 here), nearer nozzle 1, so it erodes 3 %
-    # faster on the same curve
+    # nfpsv-steel has its own torque motor (K_m = 11.4, centring flow force) and a
+    # spool feedback spring that holds its flapper nearer centre under the duty:
+    # it erodes about 2 % slower on the same curve (model 0.5.0; 2.8267e-9 before
+    # the spring, CHANGELOG.md)
     steel = dynamic_erosion_rate(STEEL_VALVE)
-    assert steel == pytest.approx(2.8267e-9, rel=1e-4)
+    assert steel == pytest.approx(2.6844e-9, rel=1e-4)
     assert dynamic_erosion_response(STEEL_VALVE).mean_rate == pytest.approx(
         steel, rel=1e-12
     )
