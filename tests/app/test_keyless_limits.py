@@ -122,6 +122,29 @@ def test_slow_keyless_bodies_leave_reads_and_keyed_writes_their_slots():
     asyncio.run(run())
 
 
+def test_requests_whose_body_is_in_are_held_to_the_limit_with_retry_after():
+    async def run() -> None:
+        mw = _middleware()
+        # two reads admitted (no body to wait for) whose application is still
+        # reading: the limit of max_concurrent_requests=2
+        held = [Call(mw, _scope("GET", "/valves/BV-1")) for _ in range(2)]
+        await asyncio.sleep(0)
+        assert mw.in_progress == 2
+        busy = Call(mw, _scope("GET", "/valves/BV-2"))
+        await busy.task
+        assert busy.status == 503
+        headers = dict(busy.sent[0]["headers"])
+        assert headers[b"retry-after"].isdigit()
+        assert "2 requests in progress" in busy.json()["detail"]
+        for c in held:
+            c.feed(b"", more=False)
+        await asyncio.gather(*(c.task for c in held))
+        assert [c.status for c in held] == [200, 200]
+        assert mw.in_progress == 0
+
+    asyncio.run(run())
+
+
 def test_a_keyless_body_is_capped_small_and_a_keyed_one_is_not():
     async def run() -> None:
         mw = _middleware(keyless_max_body_bytes=1000)

@@ -98,12 +98,13 @@ def test_half_sent_body_and_headers_are_dropped_after_their_timeouts(
         )
         bodies.append(body)
     time.sleep(0.3)
-    # Two requests in progress (the limit): a third is a clear 503 at once, the
-    # health probes still answer.
-    busy = httpx.get(server.url + "/valves")
-    assert busy.status_code == 503, busy.text
-    assert busy.headers["retry-after"].isdigit()
-    assert "2 requests in progress" in busy.json()["detail"]
+    # Two clients still sending their bodies (as many as the limit of requests in
+    # progress) hold no slot: only a request whose body is in counts against
+    # max_concurrent_requests (docs/service.md "Running it in production"), so a
+    # read is answered at once, and so are the health probes.
+    read = httpx.get(server.url + "/valves")
+    assert read.status_code == 200, read.text
+    assert read.json()["count"] == 0
     assert httpx.get(server.url + "/health/live").status_code == 200
     assert httpx.get(server.url + "/health").status_code == 200
     body = bodies[0]
