@@ -509,7 +509,13 @@ def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
         )
     _threshold_line(ax, data.threshold_clearance_um)
     if data.threshold_band_um is not None:
-        bottom = min(min(data.history.clearance_um), data.threshold_band_um[0])
+        # the history is empty while no interval is flown (one sample at the
+        # installation): the forecast's start is the lowest drawn clearance then
+        bottom = min(
+            *data.history.clearance_um,
+            *data.median.clearance_um,
+            data.threshold_band_um[0],
+        )
         top = max(data.threshold_band_um[1], data.threshold_clearance_um)
         pad = 0.05 * (top - bottom)
         ax.set_ylim(bottom - pad, top + pad)
