@@ -161,7 +161,9 @@ def test_keyless_uploads_and_clients_that_never_read_hold_no_memory(
         f"answer: RSS {idle:.0f} -> {peak:.0f} MB"
     )
     assert peak - idle < 100, (idle, peak)
-    # A reader that does read gets the whole answer.
+    # A reader that does read gets the whole answer (however long the 40
+    # answers take on a busy machine: no 10 s socket timeout here)
+    readers[0].settimeout(120)
     got = _read_all(readers[0])
     assert got.startswith(b"HTTP/1.1 200 ")
     assert len(got) > size
