@@ -46,12 +46,32 @@ def _failed_valve(client: Any) -> None:
     assert r.status_code == 201, r.text
 
 
+def _reported_failed_valve(client: Any) -> None:
+    """The valve past its point threshold, with its failure report (a removal
+    for a confirmed failure at its latest count): failed under the survival
+    conditioning too."""
+    _failed_valve(client)
+    r = client.post(
+        "/valves/BV-F/removals",
+        json={
+            "aircraft_flight_cycles": 60_000,
+            "removed_at": "2026-08-01T10:00:00Z",
+            "reason": "brake pressure error",
+            "confirmed_failure": True,
+        },
+    )
+    assert r.status_code in (200, 201), r.text
+
+
 def test_failed_valve_failure_count_is_where_the_threshold_was_crossed(client):
     from engine.life import valve_depth_per_cycle
     from engine.parameters import get_preset
 
     _failed_valve(client)
-    one = client.get("/valves/BV-F/remaining-life").json()
+    # unconditioned: past the point threshold, failed where it crossed it
+    one = client.get(
+        "/valves/BV-F/remaining-life", params={"condition_on_survival": "false"}
+    ).json()
     assert one["failed"] is True
     assert one["as_of_flight_cycles"] == 60_000
     # level 6 throughout: the clearance grows by k per cycle from 50 µm
@@ -59,8 +79,16 @@ def test_failed_valve_failure_count_is_where_the_threshold_was_crossed(client):
     crossing = (one["threshold_clearance_um"] - 50.0) / k_um
     assert one["predicted_failure_flight_cycles"] == int(crossing)
     assert one["predicted_failure_flight_cycles"] < 60_000
+    # in service without a failure report it is conditioned on having survived
+    # to 60,000 cycles: not failed, and the fleet row is the valve's own answer
+    working = client.get("/valves/BV-F/remaining-life").json()
+    assert working["failed"] is False
     fleet = client.get("/fleet/remaining-life").json()["data"][0]
-    assert fleet["predicted_failure_flight_cycles"] == int(crossing)
+    assert fleet["failed"] is False
+    assert (
+        fleet["predicted_failure_flight_cycles"]
+        == working["predicted_failure_flight_cycles"]
+    )
 
 
 def test_fleet_command_counts_failed_valves_not_model_errors(
@@ -71,7 +99,7 @@ def test_fleet_command_counts_failed_valves_not_model_errors(
     from app.cli import cli
     from app.core.config import get_settings
 
-    _failed_valve(client)
+    _reported_failed_valve(client)
     create_valve(client, "BV-OK")
     client.post("/valves/BV-OK/oil-samples", json=sample("OK-0", 100, 6))
     monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
