@@ -124,12 +124,16 @@ def db_check() -> None:
     try:
         with db.read() as session:
             findings = [f.line() for f in check_identifiers(session)]
-            findings += [f.line() for f in record_checks.findings(session)]
+            records = [f.line() for f in record_checks.findings(session)]
     finally:
         db.dispose()
+    findings += records
     for line in findings:
         typer.echo(line)
-    typer.echo(f"{len(findings)} finding(s) in {_redact(settings.database_url)}")
+    typer.echo(
+        f"{len(findings)} finding(s) in {_redact(settings.database_url)} "
+        f"({len(records)} record(s) break the records' rules)"
+    )
     if findings:
         raise typer.Exit(1)
 
