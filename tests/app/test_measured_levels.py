@@ -64,9 +64,10 @@ def test_class_reading_by_preset_family(client: Any) -> None:
     ratio_steel = (
         steel["remaining_flight_cycles_p50"] / steel["remaining_flight_cycles"]
     )
-    # both draw their type's threshold distribution (mostly below the nominal,
-    # which pulls the median down); the steel reading adds the median level 7.5
-    # instead of 8: about 2**0.5 = 1.41 times longer
-    assert 0.75 < ratio_paper < 1.0, ratio_paper
+    # both draw their type's acceptance-screened threshold distribution (the
+    # paper's median 61.71 um against eq 24's 61.02 um from 50 um: about
+    # 11.71 / 11.02 = 1.06 times longer); the steel reading adds the median
+    # level 7.5 instead of 8: about 2**0.5 = 1.41 times longer again
+    assert 1.0 < ratio_paper < 1.15, ratio_paper
     assert 1.25 < ratio_steel < 1.8, ratio_steel
     assert ratio_steel / ratio_paper > 1.3
