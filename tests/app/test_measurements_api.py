@@ -508,8 +508,14 @@ def test_a_teardown_past_the_threshold_fails_the_valve_where_it_crossed(client):
     assert rl["failed"] is True
     assert rl["remaining_flight_cycles"] == 0
     assert rl["health"] == 0.0 == cl["health"]
-    # the unit threshold is uncertain (the type's distribution): mostly failed
-    assert rl["basis"]["probability_failed"] > 0.5
+    # the unit threshold is uncertain: the type's acceptance-screened
+    # distribution (a reading flagged inconsistent does not steer it), whose
+    # quartiles bracket the clearance, so failed with a probability between them
+    assert rl["inconsistent_measurements"] == ["TD-X"]
+    q = _get(client, "/valve-types/nfpsv-paper/threshold")["distribution"]
+    q = q["quantiles_um"]
+    assert q["p25"] < rl["clearance_um"] < q["p75"]
+    assert 0.25 < rl["basis"]["probability_failed"] < 0.75
     # crossed before the count of the answer, at the present (posterior) rate
     oil_rate = (th - oil["clearance_um"]) / oil["remaining_flight_cycles"]
     since = (rl["clearance_um"] - th) / (
