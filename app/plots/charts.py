@@ -509,7 +509,9 @@ def _clearance_panel(ax: Axes, data: RemainingLifePlot) -> None:
         )
     _threshold_line(ax, data.threshold_clearance_um)
     if data.threshold_band_um is not None:
-        bottom = min(min(data.history.clearance_um), data.threshold_band_um[0])
+        # a valve on its first day has no history line yet: its forecast starts it
+        drawn = [*data.history.clearance_um, *data.median.clearance_um]
+        bottom = min([*drawn, data.threshold_band_um[0]])
         top = max(data.threshold_band_um[1], data.threshold_clearance_um)
         pad = 0.05 * (top - bottom)
         ax.set_ylim(bottom - pad, top + pad)
