@@ -18,7 +18,7 @@ import pytest
 from app import plots
 from app.plots.data import ClearancePlot, StepResponsePlot, StepTrace
 from app.services.plots import clearance_curve, forecast_path
-from tests.app.factories import assert_envelope, create_valve, sample
+from tests.app.factories import assert_envelope, create_valve, sample, valve
 
 SVG = "{http://www.w3.org/2000/svg}"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -316,7 +316,8 @@ def test_valve_page_without_samples_and_unknown(client: Any) -> None:
 
 
 def test_pages_escape_user_text(client: Any) -> None:
-    evil = "<script>alert(1)</script>"
+    # ids refuse a "/" (it would not survive a URL path): markup without one
+    evil = "<img src=x onerror=alert(1)>"
     odd = "BV-<b>x<&"
     create_valve(client, odd, aircraft_registration=evil)
     from urllib.parse import quote
@@ -331,7 +332,7 @@ def test_pages_escape_user_text(client: Any) -> None:
         assert page.status_code == 200, page.text
         assert evil not in page.text
         assert "<b>x" not in page.text
-        assert "&lt;script&gt;" in page.text
+        assert "&lt;img src=x onerror=alert(1)&gt;" in page.text
     links = _cells(client.get("/ui/fleet").text).links
     target = next(h for h in links if h.startswith("/ui/valves/"))
     assert client.get(target).status_code == 200
@@ -408,11 +409,14 @@ def test_the_service_starts_without_matplotlib() -> None:
 
 
 def test_text_the_font_cannot_draw_is_replaced_not_warned(client: Any) -> None:
-    """Fuzzed ids (CJK, non-characters, C1 controls) render without a warning
-    (pytest turns warnings into errors) and the SVG stays valid XML."""
+    """Fuzzed ids (CJK, a symbol outside the font) render without a warning
+    (pytest turns warnings into errors) and the SVG stays valid XML; ids with
+    non-characters or C1 controls are refused at the door (422)."""
     from urllib.parse import quote
 
-    odd = "BV-\u4e2d\u6587-\ufffe-\u0085-\U0001d11e"
+    for refused in ("BV-\ufffe", "BV-\u0085"):
+        assert client.post("/valves", json=valve(refused)).status_code == 422
+    odd = "BV-\u4e2d\u6587-\U0001d11e"
     create_valve(client, odd)
     r = client.post(
         f"/valves/{quote(odd, safe='')}/oil-samples", json=sample("S-\u4e2d", 10, 6)
