@@ -22,13 +22,14 @@ def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     # per-type pictures are kept process-wide: start from an empty store
     monkeypatch.setattr(plot_service, "_PER_TYPE", type(plot_service._PER_TYPE)(64))
     figures: list[Any] = []
-    real = charts._finish
+    real = charts.to_bytes
 
     def keep(fig: Any, *args: Any, **kwargs: Any) -> bytes:
         figures.append(fig)
         return real(fig, *args, **kwargs)
 
-    monkeypatch.setattr(charts, "_finish", keep)
+    # every chart (the remaining-life picture too) ends in to_bytes
+    monkeypatch.setattr(charts, "to_bytes", keep)
     return figures
 
 
@@ -134,22 +135,27 @@ def test_axis_label_is_flight_cycles_without_a_unit_echo(client, monkeypatch):
 
 def test_failed_fan_has_no_legend_entry_without_a_line(client, monkeypatch):
     figures = _capture_figures(monkeypatch)
-    _failed_valve(client)
+    _reported_failed_valve(client)
     assert client.get("/valves/BV-F/plots/remaining-life").status_code == 200
     (fig,) = figures
-    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
-    for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
-        if hasattr(handle, "get_xdata"):  # a Line2D: a line or a marker shows
-            shows_line = handle.get_linestyle() not in ("None", "", " ")
-            shows_marker = handle.get_marker() not in ("None", "", " ", None)
-            assert shows_line or shows_marker, text.get_text()
-    entries = [t.get_text() for t in legend.get_texts()]
-    assert "median forecast" not in entries
+    # the failure panel and the clearance panel each have their legend
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    assert legends
+    entries = []
+    for legend in legends:
+        for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
+            if hasattr(handle, "get_xdata"):  # a Line2D: a line or a marker shows
+                shows_line = handle.get_linestyle() not in ("None", "", " ")
+                shows_marker = handle.get_marker() not in ("None", "", " ", None)
+                assert shows_line or shows_marker, text.get_text()
+            entries.append(text.get_text())
+    # failed (its failure report): no dashed forecast, the present marked
+    assert "clearance forecast" not in entries
     assert "now: past the threshold" in entries
-    # the drawn median is not a lone point on a dashed style
+    # a drawn forecast is not a lone point on a dashed style
     for ax in fig.axes:
         for line in ax.get_lines():
-            if line.get_label() == "median forecast":
+            if line.get_label() == "clearance forecast":
                 assert len(line.get_xdata()) >= 2
 
 
