@@ -77,12 +77,17 @@ def _ours(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 def test_numbers_and_bands_equal_the_api(
     live_server: LiveServer, browser: Any, planner_fleet: None, artifacts: Any
 ) -> None:
+    # in service without a failure report no valve is failed (each conditioned
+    # on having survived to its count): a week after the latest samples, PV-01's
+    # due date (its p05, early March) has passed and PV-03's (mid-March) has not
+    today = "2026-03-09"
     browser.get(
-        f"{live_server.base_url}/ui/fleet?within_flight_cycles=3000&today={TODAY}"
+        f"{live_server.base_url}/ui/fleet?within_flight_cycles=3000&today={today}"
     )
     shown = _ours(_rows(browser))
-    api = _api(live_server, within_flight_cycles=3000)
+    api = _api(live_server, within_flight_cycles=3000, today=today)
     assert [r["valve_id"] for r in shown] == [r["valve_id"] for r in api]
+    assert not any(r["failed"] for r in api)
     for s, a in zip(shown, api, strict=True):
         for field in (
             "remaining_flight_cycles",
