@@ -22,13 +22,14 @@ def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     # per-type pictures are kept process-wide: start from an empty store
     monkeypatch.setattr(plot_service, "_PER_TYPE", type(plot_service._PER_TYPE)(64))
     figures: list[Any] = []
-    real = charts._finish
+    real = charts.to_bytes
 
     def keep(fig: Any, *args: Any, **kwargs: Any) -> bytes:
         figures.append(fig)
         return real(fig, *args, **kwargs)
 
-    monkeypatch.setattr(charts, "_finish", keep)
+    # every chart (the remaining-life picture too) ends in to_bytes
+    monkeypatch.setattr(charts, "to_bytes", keep)
     return figures
 
 
@@ -46,12 +47,32 @@ def _failed_valve(client: Any) -> None:
     assert r.status_code == 201, r.text
 
 
+def _reported_failed_valve(client: Any) -> None:
+    """The valve past its point threshold, with its failure report (a removal
+    for a confirmed failure at its latest count): failed under the survival
+    conditioning too."""
+    _failed_valve(client)
+    r = client.post(
+        "/valves/BV-F/removals",
+        json={
+            "aircraft_flight_cycles": 60_000,
+            "removed_at": "2026-08-01T10:00:00Z",
+            "reason": "brake pressure error",
+            "confirmed_failure": True,
+        },
+    )
+    assert r.status_code in (200, 201), r.text
+
+
 def test_failed_valve_failure_count_is_where_the_threshold_was_crossed(client):
     from engine.life import valve_depth_per_cycle
     from engine.parameters import get_preset
 
     _failed_valve(client)
-    one = client.get("/valves/BV-F/remaining-life").json()
+    # unconditioned: past the point threshold, failed where it crossed it
+    one = client.get(
+        "/valves/BV-F/remaining-life", params={"condition_on_survival": "false"}
+    ).json()
     assert one["failed"] is True
     assert one["as_of_flight_cycles"] == 60_000
     # level 6 throughout: the clearance grows by k per cycle from 50 µm
@@ -59,8 +80,16 @@ def test_failed_valve_failure_count_is_where_the_threshold_was_crossed(client):
     crossing = (one["threshold_clearance_um"] - 50.0) / k_um
     assert one["predicted_failure_flight_cycles"] == int(crossing)
     assert one["predicted_failure_flight_cycles"] < 60_000
+    # in service without a failure report it is conditioned on having survived
+    # to 60,000 cycles: not failed, and the fleet row is the valve's own answer
+    working = client.get("/valves/BV-F/remaining-life").json()
+    assert working["failed"] is False
     fleet = client.get("/fleet/remaining-life").json()["data"][0]
-    assert fleet["predicted_failure_flight_cycles"] == int(crossing)
+    assert fleet["failed"] is False
+    assert (
+        fleet["predicted_failure_flight_cycles"]
+        == working["predicted_failure_flight_cycles"]
+    )
 
 
 def test_fleet_command_counts_failed_valves_not_model_errors(
@@ -71,7 +100,7 @@ def test_fleet_command_counts_failed_valves_not_model_errors(
     from app.cli import cli
     from app.core.config import get_settings
 
-    _failed_valve(client)
+    _reported_failed_valve(client)
     create_valve(client, "BV-OK")
     client.post("/valves/BV-OK/oil-samples", json=sample("OK-0", 100, 6))
     monkeypatch.setenv("VALVE_LIFE_DATABASE_URL", db_url)
@@ -106,22 +135,27 @@ def test_axis_label_is_flight_cycles_without_a_unit_echo(client, monkeypatch):
 
 def test_failed_fan_has_no_legend_entry_without_a_line(client, monkeypatch):
     figures = _capture_figures(monkeypatch)
-    _failed_valve(client)
+    _reported_failed_valve(client)
     assert client.get("/valves/BV-F/plots/remaining-life").status_code == 200
     (fig,) = figures
-    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
-    for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
-        if hasattr(handle, "get_xdata"):  # a Line2D: a line or a marker shows
-            shows_line = handle.get_linestyle() not in ("None", "", " ")
-            shows_marker = handle.get_marker() not in ("None", "", " ", None)
-            assert shows_line or shows_marker, text.get_text()
-    entries = [t.get_text() for t in legend.get_texts()]
-    assert "median forecast" not in entries
+    # the failure panel and the clearance panel each have their legend
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    assert legends
+    entries = []
+    for legend in legends:
+        for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
+            if hasattr(handle, "get_xdata"):  # a Line2D: a line or a marker shows
+                shows_line = handle.get_linestyle() not in ("None", "", " ")
+                shows_marker = handle.get_marker() not in ("None", "", " ", None)
+                assert shows_line or shows_marker, text.get_text()
+            entries.append(text.get_text())
+    # failed (its failure report): no dashed forecast, the present marked
+    assert "clearance forecast" not in entries
     assert "now: past the threshold" in entries
-    # the drawn median is not a lone point on a dashed style
+    # a drawn forecast is not a lone point on a dashed style
     for ax in fig.axes:
         for line in ax.get_lines():
-            if line.get_label() == "median forecast":
+            if line.get_label() == "clearance forecast":
                 assert len(line.get_xdata()) >= 2
 
 
