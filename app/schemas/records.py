@@ -100,12 +100,18 @@ class CounterImportItem(AircraftCounter):
     registration: Identifier
 
 
+MAX_IMPORT_READINGS = 100_000
+"""Most readings in one counter import."""
+
+
 class CounterImport(BaseModel):
     """A batch of counter readings (a flight-log export), all or nothing."""
 
     model_config = ConfigDict(extra="forbid")
 
-    readings: list[CounterImportItem] = Field(min_length=1, max_length=100_000)
+    readings: list[CounterImportItem] = Field(
+        min_length=1, max_length=MAX_IMPORT_READINGS
+    )
 
 
 class CounterImportResult(BaseModel):

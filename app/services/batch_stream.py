@@ -70,6 +70,9 @@ class CsvRows:
         Most data rows; the next one is a :class:`PayloadTooLarge`.
     what : str
         What a row is, for the messages ("samples", "readings").
+    lf_only : bool
+        Rows end at a line feed (or CR LF) only: a bare carriage return outside
+        quotes is then a malformed row (a 422 naming its line), not a row end.
 
     Attributes
     ----------
@@ -84,13 +87,17 @@ class CsvRows:
     body: IO[bytes]
     max_rows: int
     what: str = "samples"
+    lf_only: bool = False
     header: list[str] = field(init=False)
     header_line: int = field(init=False)
     delimiter: str = field(init=False)
 
     def __post_init__(self) -> None:
         text = io.TextIOWrapper(
-            _Utf8SigReader(self.body), encoding="utf-8", newline="", errors="strict"
+            _Utf8SigReader(self.body),
+            encoding="utf-8",
+            newline="\n" if self.lf_only else "",
+            errors="strict",
         )
         try:
             first = text.readline(MAX_LINE_CHARS)

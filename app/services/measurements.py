@@ -19,23 +19,21 @@ kept; nothing is simulated on the request path.
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import Connection, bindparam, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.core.errors import (
     Forbidden,
-    PayloadTooLarge,
     RecordConflict,
     UnprocessableInput,
     ValveNotFound,
@@ -47,10 +45,9 @@ from app.models import Measurement, OilSample, ShopVisit, Valve
 from app.models.base import utcnow
 from app.schemas.measurement import (
     MeasurementBase,
-    MeasurementBatch,
     MeasurementBatchItem,
 )
-from app.services import audit, records, voids
+from app.services import audit, batch_stream, records, voids
 from app.services.audit import Who
 from app.services.engine_errors import api_fields
 from app.services.state import ServiceState
@@ -239,25 +236,42 @@ def prepare(item: MeasurementBase, valve_id: str, index: int | None) -> Prepared
     )
 
 
-def parse_json_batch(body: bytes, max_items: int) -> list[Prepared]:
-    """Validate a JSON batch body ``{"measurements": [...]}``."""
-    try:
-        batch = MeasurementBatch.model_validate_json(body)
-    except ValidationError as exc:
-        fields = validation_fields(
-            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
-        )
-        raise UnprocessableInput(validation_detail(fields), fields) from None
-    if len(batch.measurements) > max_items:
-        raise _too_many(len(batch.measurements), max_items)
-    return [prepare(m, m.valve_id, i) for i, m in enumerate(batch.measurements)]
+def _stream(body: bytes | IO[bytes]) -> IO[bytes]:
+    return io.BytesIO(body) if isinstance(body, bytes | bytearray) else body
 
 
-def _too_many(n: int, max_items: int) -> PayloadTooLarge:
-    return PayloadTooLarge(
-        f"The batch has {n} measurements; at most {max_items} are accepted in one "
-        "request. Split it."
+def parse_json_batch(body: bytes | IO[bytes], max_items: int) -> list[Prepared]:
+    """Validate a JSON batch body ``{"measurements": [...]}``, read as a stream
+    (:func:`batch_stream.json_items`: the opening first, a 413 at item
+    ``max_items + 1``)."""
+    errors: list[dict[str, Any]] = []
+    out: list[Prepared] = []
+    items = batch_stream.json_items(
+        _stream(body), "measurements", max_items, "measurements"
     )
+    for index, text in items:
+        try:
+            m = _BATCH_ITEM.validate_json(text)
+        except ValidationError as exc:
+            errors.extend(
+                {**e, "loc": ("body", "measurements", index, *e["loc"])}
+                for e in exc.errors()
+            )
+            continue
+        if not errors:
+            out.append(prepare(m, m.valve_id, index))
+    if errors:
+        fields = validation_fields(errors)
+        raise UnprocessableInput(validation_detail(fields), fields) from None
+    if not out:
+        fields = [
+            field_error(["body", "measurements"], "List should have at least 1 item")
+        ]
+        raise UnprocessableInput(validation_detail(fields), fields)
+    return out
+
+
+_BATCH_ITEM: TypeAdapter[MeasurementBatchItem] = TypeAdapter(MeasurementBatchItem)
 
 
 def _number(text: str) -> Any:
@@ -272,33 +286,10 @@ def _number(text: str) -> Any:
     return value if math.isfinite(value) else text
 
 
-def parse_csv_batch(body: bytes, max_items: int) -> list[Prepared]:
-    """Validate a CSV batch: a header of :data:`CSV_COLUMNS` (``sigma``,
-    ``current_ma``, ``supply_pressure_mpa`` optional; ``conditions.current_ma``
-    also accepted), one reading a row; errors name the row (``loc[0]``, from 0)
-    and its CSV line."""
-    try:
-        text = body.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UnprocessableInput(
-            "The CSV body is not UTF-8 text.", [field_error(["body"], "not UTF-8")]
-        ) from None
-    reader = csv.DictReader(io.StringIO(text))
-    rows: list[tuple[int, dict[str, Any]]] = []  # (CSV line, row)
-    try:
-        fieldnames = list(reader.fieldnames or [])
-        for raw in reader:
-            if len(rows) >= max_items:
-                raise _too_many(len(rows) + 1, max_items)
-            rows.append((reader.line_num, raw))
-    except csv.Error as exc:
-        line = reader.line_num + 1  # the record that could not be read
-        raise UnprocessableInput(
-            f"The CSV body is malformed near line {line} ({exc}): a field that "
-            "holds a line break, a carriage return or a quote must be quoted.",
-            [field_error(["body"], str(exc)) | {"line": line}],
-        ) from None
-    header = [(h or "").strip() for h in fieldnames]
+def _check_csv_header(fieldnames: list[str]) -> list[str]:
+    """The header's column names (``conditions.`` dropped), or a 422 naming the
+    unknown and missing columns."""
+    header = [h.strip() for h in fieldnames]
     names = [h.removeprefix("conditions.") for h in header]
     unknown = [h for h, n in zip(header, names, strict=True) if n not in CSV_COLUMNS]
     required = [c for c in CSV_COLUMNS[:8] if c != "sigma" and c not in names]
@@ -312,15 +303,25 @@ def parse_csv_batch(body: bytes, max_items: int) -> list[Prepared]:
         raise UnprocessableInput(
             f"CSV header: {msg}.", [field_error(["body", "header"], msg)]
         )
+    return names
+
+
+def parse_csv_batch(body: bytes | IO[bytes], max_items: int) -> list[Prepared]:
+    """Validate a CSV batch: a header of :data:`CSV_COLUMNS` (``sigma``,
+    ``current_ma``, ``supply_pressure_mpa`` optional; ``conditions.current_ma``
+    also accepted), one reading a row; errors name the row (``loc[0]``, from 0)
+    and its CSV line.
+
+    Read as a stream (:class:`batch_stream.CsvRows`): the header is checked
+    before any row is read, and row ``max_items + 1`` is a 413 at once."""
+    rows = batch_stream.CsvRows(_stream(body), max_items, "measurements", lf_only=True)
+    names = _check_csv_header(rows.header)
     out: list[Prepared] = []
-    for i, (line, raw) in enumerate(rows):
-        row = {
-            n: (v or "").strip()
-            for n, v in zip(names, (raw.get(h) for h in header), strict=True)
-        }
+    for i, (line, cells) in enumerate(rows):
         item: dict[str, Any] = {}
         cond: dict[str, Any] = {}
-        for name, value in row.items():
+        for name, cell in zip(names, cells, strict=False):
+            value = cell.strip()
             if value == "":
                 continue
             parsed = _number(value) if name in (*_FLOATS, "flight_cycles") else value

@@ -12,13 +12,12 @@ memoised answer is recomputed).
 from __future__ import annotations
 
 import bisect
-import csv
 import io
 from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime, timedelta
-from typing import Any
+from typing import IO, Any
 
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
@@ -43,16 +42,18 @@ from app.models import (
 )
 from app.models.base import utcnow
 from app.schemas.records import (
+    MAX_IMPORT_READINGS,
     AircraftCounter,
     AircraftCreate,
     AircraftOilSampleCreate,
     CounterImport,
+    CounterImportItem,
     FluidEventCreate,
     InstallationCreate,
     RemovalCreate,
     ShopVisitCreate,
 )
-from app.services import aircraft_duty, audit, counter_readings
+from app.services import aircraft_duty, audit, batch_stream, counter_readings
 from app.services.audit import Who
 from app.services.counter_readings import CounterRules
 from app.services.supersedes import check_not_itself, check_supersedes
@@ -371,60 +372,73 @@ def patch_aircraft(
 COUNTER_CSV_COLUMNS = ("registration", "flight_cycles", "read_at")
 
 
-def parse_counter_import(body: bytes, content_type: str) -> CounterImport:
-    """A counter import from JSON ``{"readings": [...]}`` or CSV
-    (``registration,flight_cycles[,read_at]``)."""
-    if content_type in ("text/csv", "application/csv"):
-        try:
-            text = body.decode("utf-8-sig")
-            rows = list(csv.reader(io.StringIO(text, newline=""), strict=True))
-        except (UnicodeDecodeError, csv.Error) as exc:
-            raise UnprocessableInput(
-                f"The CSV body is not readable: {exc}.",
-                [field_error(["body"], str(exc))],
-            ) from None
-        rows = [r for r in rows if r and any(c != "" for c in r)]
-        if not rows:
-            raise UnprocessableInput(
-                "The CSV body has no header row.", [field_error(["body"], "empty")]
-            )
-        header = rows[0]
-        bad = [h for h in header if h not in COUNTER_CSV_COLUMNS]
-        if bad or "registration" not in header or "flight_cycles" not in header:
-            msg = f"columns must be {list(COUNTER_CSV_COLUMNS)} (read_at optional)"
-            raise UnprocessableInput(
-                f"CSV header: {msg}", [field_error(["header"], msg)]
-            )
-        items: list[dict[str, Any]] = []
-        for cells in rows[1:]:
-            rec: dict[str, Any] = {}
-            for name, cell in zip(header, cells, strict=False):
-                if cell == "":
-                    continue
-                rec[name] = (
-                    int(cell)
-                    if name == "flight_cycles"
-                    and cell.isascii()
-                    and cell.isdigit()
-                    and len(cell) <= 12
-                    else cell
-                )
-            items.append(rec)
-        data: Any = {"readings": items}
-        try:
-            return CounterImport.model_validate(data)
-        except ValidationError as exc:
-            fields = validation_fields(
-                [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
-            )
-            raise UnprocessableInput(validation_detail(fields), fields) from None
-    try:
-        return CounterImport.model_validate_json(body)
-    except ValidationError as exc:
-        fields = validation_fields(
-            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
+def _counter_cells(header: list[str], cells: list[str]) -> dict[str, Any]:
+    """One CSV row of a counter import as the fields of a reading."""
+    rec: dict[str, Any] = {}
+    for name, cell in zip(header, cells, strict=False):
+        if cell == "":
+            continue
+        rec[name] = (
+            int(cell)
+            if name == "flight_cycles"
+            and cell.isascii()
+            and cell.isdigit()
+            and len(cell) <= 12
+            else cell
         )
+    return rec
+
+
+def _counter_rows(body: IO[bytes]) -> Iterator[tuple[int, Any]]:
+    """The rows of a CSV counter import, header checked before any is read."""
+    rows = batch_stream.CsvRows(body, MAX_IMPORT_READINGS, "readings")
+    header = rows.header
+    bad = [h for h in header if h not in COUNTER_CSV_COLUMNS]
+    if bad or "registration" not in header or "flight_cycles" not in header:
+        msg = f"columns must be {list(COUNTER_CSV_COLUMNS)} (read_at optional)"
+        raise UnprocessableInput(f"CSV header: {msg}", [field_error(["header"], msg)])
+    for index, (_, cells) in enumerate(rows):
+        yield index, _counter_cells(header, cells)
+
+
+def parse_counter_import(body: bytes | IO[bytes], content_type: str) -> CounterImport:
+    """A counter import from JSON ``{"readings": [...]}`` or CSV
+    (``registration,flight_cycles[,read_at]``), read as a stream: the header (or
+    the JSON object's key) is checked before any reading is read, and reading
+    :data:`MAX_IMPORT_READINGS` + 1 is a 413 at once."""
+    stream = io.BytesIO(body) if isinstance(body, bytes | bytearray) else body
+    items: Iterable[tuple[int, Any]]
+    if content_type in ("text/csv", "application/csv"):
+        items = _counter_rows(stream)
+        validate = _IMPORT_ITEM.validate_python
+    else:
+        items = batch_stream.json_items(
+            stream, "readings", MAX_IMPORT_READINGS, "readings"
+        )
+        validate = _IMPORT_ITEM.validate_json
+    errors: list[dict[str, Any]] = []
+    readings: list[CounterImportItem] = []
+    for index, item in items:
+        try:
+            reading = validate(item)
+        except ValidationError as exc:
+            errors.extend(
+                {**e, "loc": ("body", "readings", index, *e["loc"])}
+                for e in exc.errors()
+            )
+            continue
+        if not errors:
+            readings.append(reading)
+    if errors:
+        fields = validation_fields(errors)
         raise UnprocessableInput(validation_detail(fields), fields) from None
+    if not readings:
+        fields = [field_error(["body", "readings"], "List should have at least 1 item")]
+        raise UnprocessableInput(validation_detail(fields), fields)
+    return CounterImport(readings=readings)
+
+
+_IMPORT_ITEM: TypeAdapter[CounterImportItem] = TypeAdapter(CounterImportItem)
 
 
 def _bulk_readings(

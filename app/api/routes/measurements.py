@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from typing import Any
 
 from fastapi import APIRouter, Depends, Path, Request, Response
@@ -10,6 +11,7 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import StateDep, ValveId, require, roles_doc
 from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
+from app.core.limits import body_file
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.measurement import (
@@ -104,7 +106,7 @@ async def add_batch(
     flight_cycles, measured_at, source, current_ma, supply_pressure_mpa``
     (``sigma`` and the conditions may be empty). Stored all or nothing;
     identical re-sends count as ``unchanged``."""
-    body = await request.body()
+    body = body_file(request.scope) or io.BytesIO(await request.body())
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):

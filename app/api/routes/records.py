@@ -3,6 +3,7 @@ fluid events, voids, a valve's history and the audit trail."""
 
 from __future__ import annotations
 
+import io
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
@@ -27,6 +28,7 @@ from app.core.errors import (
     UnsupportedMediaType,
     field_error,
 )
+from app.core.limits import body_file
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.records import (
@@ -206,7 +208,7 @@ _IMPORT_CSV = "registration,flight_cycles,read_at\nB-1234,8200,2026-03-01T00:00:
 async def import_counters(request: Request, state: StateDep, who: RecordsActor) -> Any:
     """JSON ``{"readings": [{"registration", "flight_cycles", "read_at"?}]}`` or
     ``text/csv`` with those columns, as a flight-log export gives them."""
-    body = await request.body()
+    body = body_file(request.scope) or io.BytesIO(await request.body())
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type not in ("text/csv", "application/csv", "application/json", ""):
         raise UnsupportedMediaType(
