@@ -17,6 +17,7 @@ from sqlalchemy import event
 from sqlalchemy.exc import SQLAlchemyError
 
 import app as app_package
+from app.api.deps import PATH_IDS
 from app.api.routes import frequency as frequency_routes
 from app.api.routes import health, life, records, simulations, valve_types, valves
 from app.api.routes import measurements as measurement_routes
@@ -125,7 +126,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=app_package.__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
-        dependencies=[STRICT_QUERY],
+        dependencies=[STRICT_QUERY, PATH_IDS],
     )
     application.state.service = state
     add_exception_handlers(application)

@@ -10,12 +10,14 @@ from typing import Annotated, Any
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.errors import Forbidden, Unauthorized
 from app.core.security import ROLES, authenticate
 from app.schemas.common import ID_PATTERN
+from app.services import path_ids as path_id_service
 from app.services.state import ServiceState
 
 
@@ -169,6 +171,18 @@ ShopActor = Annotated[Actor, Depends(require("shop"))]
 RecordsActor = Annotated[Actor, Depends(require("records"))]
 AdminActor = Annotated[Actor, Depends(require("admin"))]
 VoidActor = Annotated[Actor, Depends(require("lab", "shop"))]
+
+
+async def path_ids(request: Request, state: StateDep) -> None:
+    """Every route's valve id and registration in the path, normalised like
+    body identifiers (:func:`app.services.path_ids.normalise_path_ids`)."""
+    params = request.scope.get("path_params")
+    if params and any(name in params for name in path_id_service.PATH_IDS):
+        await run_in_threadpool(path_id_service.normalise_path_ids, state.db, params)
+
+
+PATH_IDS = Depends(path_ids)
+"""An application dependency: run before any route reads its path parameters."""
 
 
 # Path parameters shared by the routers (one definition, one OpenAPI wording).
