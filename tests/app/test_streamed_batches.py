@@ -4,7 +4,6 @@ limit; a valid batch is stored all or nothing."""
 
 from __future__ import annotations
 
-import io
 import json
 from typing import Any
 
@@ -14,27 +13,10 @@ from app.core.errors import PayloadTooLarge, UnprocessableInput
 from app.schemas.records import MAX_IMPORT_READINGS
 from app.services import measurements, records
 from tests.app.factories import assert_envelope, create_valve
+from tests.app.test_batch_stream import CountingBody
 
 T = "2026-08-05T10:00:00Z"
 M_HEADER = "measurement_id,valve_id,kind,value,flight_cycles,measured_at,source\n"
-
-
-class CountingBody(io.BytesIO):
-    """A body that counts the bytes read from it."""
-
-    def __init__(self, data: bytes) -> None:
-        super().__init__(data)
-        self.bytes_read = 0
-
-    def read(self, n: int | None = -1) -> bytes:
-        out = super().read(n)
-        self.bytes_read += len(out)
-        return out
-
-    def readinto(self, buffer) -> int:  # type: ignore[no-untyped-def]
-        n = super().readinto(buffer)
-        self.bytes_read += n
-        return n
 
 
 def _m_csv(n: int, valve_id: str = "BV-1") -> bytes:
