@@ -152,6 +152,19 @@ class PostgresServer:
             conn.execute(sql)
 
 
+@pytest.fixture(autouse=True)
+def _environment_restored() -> Iterator[None]:
+    """Each test leaves the process environment as it found it: ``valve-life
+    serve`` run in process (CliRunner) exports its settings and the metrics
+    directory for its workers, which would leak into the next test of this
+    worker (e.g. Prometheus multi-process mode)."""
+    before = dict(os.environ)
+    yield
+    if os.environ != before:
+        os.environ.clear()
+        os.environ.update(before)
+
+
 @pytest.fixture(scope="session")
 def postgres_server() -> Iterator[PostgresServer]:
     """The session's PostgreSQL server (FAILS under CI=true if it cannot start)."""
