@@ -21,6 +21,8 @@ PATH_IDS = {"valve_id": Valve.valve_id, "registration": Aircraft.registration}
 
 
 def _stored(db: Database, name: str, raw: str) -> bool:
+    if "\x00" in raw:  # no database stores a NUL in text (PostgreSQL refuses it)
+        return False
     column = PATH_IDS[name]
     with db.read() as session:
         return session.execute(select(column).where(column == raw)).first() is not None
