@@ -1,4 +1,4 @@
-"""Benchmark of the per-aircraft duty (issue 11, item 2): prints figures, asserts
+"""Benchmark of the per-aircraft duty: prints figures, asserts
 nothing.
 
 - the tables of a type under an aircraft's duty, cold (the engine's rate caches

@@ -1,4 +1,4 @@
-"""Synthetic-fleet proof of the measurement assimilation, and its speed (issue 9).
+"""Synthetic-fleet proof of the measurement assimilation, and its speed.
 
 A fleet of nfpsv-paper valves with a known truth that the model does not know:
 

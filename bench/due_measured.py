@@ -1,4 +1,4 @@
-"""The due list with measured valves, in process (prints figures; issue 9 leftovers).
+"""The due list with measured valves, in process (prints figures).
 
 Seeds a fleet through the real HTTP stack in process (FastAPI's TestClient on a
 fresh SQLite file): ``--valves`` valves on ``--aircraft`` aircraft with 3 oil

@@ -1,4 +1,4 @@
-"""Benchmark of the valve dynamics (issue 2): prints figures, asserts nothing.
+"""Benchmark of the valve dynamics: prints figures, asserts nothing.
 
 One 0.4 s simulation of the paper's square wave (60 mA, 0.2 s pulse) at 50 um,
 output on the default grid (4001 points), three arms on the very same right-hand

@@ -1,4 +1,4 @@
-"""Benchmark of the service's fleet refit (issue 9, item 4: <= 1 s for 10,000 valves).
+"""Benchmark of the service's fleet refit (target <= 1 s for 10,000 valves).
 
 A SQLite database (migrated to head) gets 10,000 valves of ``nfpsv-paper`` with
 stored factor evidence (each the likelihood of 3 teardown-like measurements, a

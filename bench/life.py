@@ -1,9 +1,9 @@
-"""Benchmark of the remaining-life engine (issue 3's performance targets).
+"""Benchmark of the remaining-life engine against its speed targets.
 
 Prints
 1. the time of one remaining-life answer with the default Monte Carlo draws
    (512 scrambled Sobol points) for a valve with 1000 oil samples (target
-   <= 1 ms median, issue 10), wall-clock and CPU (``time.process_time``), min
+   <= 1 ms median), wall-clock and CPU (``time.process_time``), min
    and median of 1000 calls, without and with a threshold distribution (the
    service's call), with the machine's load average (the machine is shared:
    the CPU time and the minimum are the steadier figures);

@@ -1,4 +1,4 @@
-"""How long a large measurement batch holds the write transaction (issue 9).
+"""How long a large measurement batch holds the write transaction.
 
 ``POST /measurements/batch`` with ``--measurements`` readings (default 1000: a
 teardown clearance, a dead zone, pressures at 30 and 60 mA and a quiescent flow

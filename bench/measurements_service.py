@@ -1,4 +1,4 @@
-"""Cost of the posterior in the service's answers (issue 9), in process.
+"""Cost of the posterior in the service's answers, in process.
 
 The README valve (levels 6, 7, 8 at 0, 2000, 4000 cycles; counter 5000) on a
 throwaway SQLite database; uncached answers (a fresh ``at_flight_cycles`` on every

@@ -1,6 +1,6 @@
 """Benchmark of the clearance picture at 500, 5,000 and 50,000 samples (prints figures).
 
-Issue 14's target: ``GET /valves/{id}/plots/clearance`` linear in the samples and
+The target: ``GET /valves/{id}/plots/clearance`` linear in the samples and
 at most 0.5 s for 50,000. Two parts:
 
 - **over HTTP**: ``valve-life serve`` (one worker) on a fresh SQLite database

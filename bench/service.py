@@ -13,7 +13,7 @@ connections, alternating the arms in rounds within one run:
   honesty, not a target).
 
 - ``GET /valves/{valve_id}/remaining-life`` of a valve with a full record (5
-  installations on 5 aircraft, 2 overhauls, 1000 samples; issue 12).
+  installations on 5 aircraft, 2 overhauls, 1000 samples).
 
 Then a 10,000-sample JSON batch POST and its identical re-send (timed with a
 plain HTTP client), a counter import of 1,000 aircraft (each with a valve
@@ -21,7 +21,7 @@ installed; JSON, then CSV), the audit trail's cost on a 10,000-sample batch
 (in process: ``samples.ingest`` with and without the audit row), and the
 server's peak RSS over the whole run.
 
-Then the due list (issue 13): 10,000 valves on 2,000 aircraft (3 samples each,
+Then the due list: 10,000 valves on 2,000 aircraft (3 samples each,
 posted over HTTP), ``GET /fleet/due`` at p05 cold (the fleet Monte Carlo), the
 same again (memoised), another query on the memoised forecast, and the CSV.
 Every row is the valve's own remaining-life answer (each valve's posterior
@@ -31,9 +31,9 @@ GET). Targets: <= 1 s memoised, <= 10 s cold. ``--due-only`` runs this part alon
 clearance readings each (one batch) and times the list again, cold (every
 measured valve's own posterior answer) and memoised.
 
-Targets (issue 4): remaining-life >= 0.8x GET valve >= 0.2x /health/live
+Targets: remaining-life >= 0.8x GET valve >= 0.2x /health/live
 throughput; p99 <= 5x p50; batch <= 2 s; re-send no slower; RSS <= 300 MB.
-Issue 12: remaining-life of the recorded valve >= 0.8x GET valve; a counter
+With records: remaining-life of the recorded valve >= 0.8x GET valve; a counter
 import of 1,000 aircraft <= 1 s; the audit trail costs a 10,000-sample batch at
 most 20 % more time.
 

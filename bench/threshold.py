@@ -1,4 +1,4 @@
-"""Benchmark and independent check of the eq 24 threshold distribution (issue 10).
+"""Benchmark and independent check of the eq 24 threshold distribution.
 
 Prints figures, asserts nothing:
 

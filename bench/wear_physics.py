@@ -1,4 +1,4 @@
-"""Benchmark of issue 11's physics: prints figures, asserts nothing.
+"""Benchmark of the two-gap, duty and frequency physics: prints figures only.
 
 - one 0.4 s simulation of the paper's square wave with two different nozzle gaps
   (55 and 51 µm), median over rounds (target <= 5 ms);

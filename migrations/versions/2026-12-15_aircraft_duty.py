@@ -1,4 +1,4 @@
-"""Per-aircraft duty: an aircraft may carry its own duty profile (issue 11).
+"""Per-aircraft duty: an aircraft may carry its own duty profile.
 
 - ``aircraft.duty``: JSON, null for the type's duty (every existing aircraft);
   ``{"segments": [{"name", "current_ma", "time_s"}, ...]}`` when overridden.

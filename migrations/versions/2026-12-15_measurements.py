@@ -1,4 +1,4 @@
-"""Measurements of valves (issue 9): bench, BITE and teardown readings.
+"""Measurements of valves: bench, BITE and teardown readings.
 
 One table, ``measurements``: each reading of a valve at a count of its own
 counter (kind, value and sigma in the kind's unit, source, stated conditions),
