@@ -17,6 +17,7 @@ IMMEDIATE`` and real constraint checks, and nothing leaks between tests.
 
 from __future__ import annotations
 
+import copy
 import glob
 import itertools
 import os
@@ -247,9 +248,33 @@ def empty_db_url(
         server.admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
+@pytest.fixture(scope="session")
+def openapi_document(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The OpenAPI document the app builds, built once per test process.
+
+    It is a function of the code alone (the routes and schemas are module-level;
+    no setting changes it: ``tests/app/test_openapi_document.py`` checks that
+    apps built with different settings give this very document). Building it
+    takes about 0.4 CPU-seconds per app, so ``make_client`` hands each test's app
+    a copy of it instead of building it again at start-up.
+    """
+    from app.core.config import Settings
+    from app.main import create_app
+
+    url = f"sqlite:///{tmp_path_factory.mktemp('openapi') / 'unused.db'}"
+    return create_app(Settings(database_url=url)).openapi()
+
+
 @pytest.fixture
-def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
-    """Build a TestClient on the test's database: ``make_client(api_keys=...)``."""
+def make_client(
+    db_url: str, openapi_document: dict[str, Any]
+) -> Iterator[Callable[..., Any]]:
+    """Build a TestClient on the test's database: ``make_client(api_keys=...)``.
+
+    The app is built afresh for each client (its own engine, caches, metrics and
+    background workers); only its OpenAPI document is the process's shared one
+    (a deep copy, set before start-up, which then does not build it again).
+    """
     from fastapi.testclient import TestClient
 
     from app.core.config import Settings
@@ -259,8 +284,10 @@ def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
 
     def make(raise_server_exceptions: bool = True, **overrides: Any) -> Any:
         settings = Settings(database_url=db_url, **overrides)
+        application = create_app(settings)
+        application.openapi_schema = copy.deepcopy(openapi_document)
         client = TestClient(
-            create_app(settings), raise_server_exceptions=raise_server_exceptions
+            application, raise_server_exceptions=raise_server_exceptions
         )
         client.__enter__()
         clients.append(client)
