@@ -342,6 +342,38 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
             terminalreporter.write_line(line)
 
 
+def _start_rank(module_items: list[pytest.Item]) -> int:
+    """When a test module starts under pytest-xdist: the long ones first.
+
+    ``--dist loadscope --no-loadscope-reorder`` (pyproject's addopts) hands the
+    workers whole modules in collection order, each worker taking the next one as
+    it frees. A long module handed out last keeps one worker busy while the other
+    has nothing left: so the reliability modules (live servers, client processes,
+    a minute or more each; those with a ``slow`` test the very first), then the
+    browser ones, then the other modules with a ``slow`` test, the rest of the
+    service's, and the engine's many short ones last, to fill the end evenly.
+    """
+    path = module_items[0].nodeid.split("::")[0]
+    slow = any(item.get_closest_marker("slow") for item in module_items)
+    if path.startswith("tests/reliability/"):
+        return 0 if slow else 1
+    if path.startswith("tests/browser/"):
+        return 2
+    if slow:
+        return 3
+    return 5 if path.startswith("tests/engine/") else 4
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Order the modules for the workers (``_start_rank``); the tests of a module
+    keep their order, and modules of one rank their collection order."""
+    modules: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        modules.setdefault(item.nodeid.split("::")[0], []).append(item)
+    ordered = sorted(modules.values(), key=_start_rank)
+    items[:] = [item for module in ordered for item in module]
+
+
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Under ``scripts/test-other-kernels``: check, in the controller and in every
     worker, that numpy and OpenBLAS run the requested kernels (``tests/kernels.py``)
