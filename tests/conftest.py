@@ -303,6 +303,26 @@ def make_client(
         service.types.wait_all(timeout=300)
         aircraft_duty.wait(service, timeout=300)
         c.__exit__(None, None, None)
+    _release_apps()
+
+
+def _release_apps() -> None:
+    """Let the finished tests' apps be garbage: FastAPI's callable-classification
+    caches (``lru_cache`` of 4096 entries in ``fastapi.dependencies.models``) hold
+    each app's route closures, hence the whole app (about 16,000 objects and
+    3.5 MB): a worker would keep every app of its few hundred tests and the
+    cyclic GC scan them all, ever slower. Clearing only costs re-classifying a
+    callable on its next call."""
+    from fastapi.dependencies import models
+
+    for name in (
+        "_is_gen_callable_cached",
+        "_is_async_gen_callable_cached",
+        "_is_coroutine_callable_cached",
+    ):
+        cached = getattr(models, name, None)
+        if cached is not None:
+            cached.cache_clear()
 
 
 @pytest.fixture
