@@ -17,6 +17,7 @@ IMMEDIATE`` and real constraint checks, and nothing leaks between tests.
 
 from __future__ import annotations
 
+import copy
 import glob
 import itertools
 import os
@@ -247,9 +248,33 @@ def empty_db_url(
         server.admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
+@pytest.fixture(scope="session")
+def openapi_document(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The OpenAPI document the app builds, built once per test process.
+
+    It is a function of the code alone (the routes and schemas are module-level;
+    no setting changes it: ``tests/app/test_openapi_document.py`` checks that
+    apps built with different settings give this very document). Building it
+    takes about 0.4 CPU-seconds per app, so ``make_client`` hands each test's app
+    a copy of it instead of building it again at start-up.
+    """
+    from app.core.config import Settings
+    from app.main import create_app
+
+    url = f"sqlite:///{tmp_path_factory.mktemp('openapi') / 'unused.db'}"
+    return create_app(Settings(database_url=url)).openapi()
+
+
 @pytest.fixture
-def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
-    """Build a TestClient on the test's database: ``make_client(api_keys=...)``."""
+def make_client(
+    db_url: str, openapi_document: dict[str, Any]
+) -> Iterator[Callable[..., Any]]:
+    """Build a TestClient on the test's database: ``make_client(api_keys=...)``.
+
+    The app is built afresh for each client (its own engine, caches, metrics and
+    background workers); only its OpenAPI document is the process's shared one
+    (a deep copy, set before start-up, which then does not build it again).
+    """
     from fastapi.testclient import TestClient
 
     from app.core.config import Settings
@@ -259,8 +284,10 @@ def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
 
     def make(raise_server_exceptions: bool = True, **overrides: Any) -> Any:
         settings = Settings(database_url=db_url, **overrides)
+        application = create_app(settings)
+        application.openapi_schema = copy.deepcopy(openapi_document)
         client = TestClient(
-            create_app(settings), raise_server_exceptions=raise_server_exceptions
+            application, raise_server_exceptions=raise_server_exceptions
         )
         client.__enter__()
         clients.append(client)
@@ -276,6 +303,26 @@ def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
         service.types.wait_all(timeout=300)
         aircraft_duty.wait(service, timeout=300)
         c.__exit__(None, None, None)
+    _release_apps()
+
+
+def _release_apps() -> None:
+    """Let the finished tests' apps be garbage: FastAPI's callable-classification
+    caches (``lru_cache`` of 4096 entries in ``fastapi.dependencies.models``) hold
+    each app's route closures, hence the whole app (about 16,000 objects and
+    3.5 MB): a worker would keep every app of its few hundred tests and the
+    cyclic GC scan them all, ever slower. Clearing only costs re-classifying a
+    callable on its next call."""
+    from fastapi.dependencies import models
+
+    for name in (
+        "_is_gen_callable_cached",
+        "_is_async_gen_callable_cached",
+        "_is_coroutine_callable_cached",
+    ):
+        cached = getattr(models, name, None)
+        if cached is not None:
+            cached.cache_clear()
 
 
 @pytest.fixture
@@ -313,6 +360,38 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         terminalreporter.section("reliability figures")
         for line in FIGURES:
             terminalreporter.write_line(line)
+
+
+def _start_rank(module_items: list[pytest.Item]) -> int:
+    """When a test module starts under pytest-xdist: the long ones first.
+
+    ``--dist loadscope --no-loadscope-reorder`` (pyproject's addopts) hands the
+    workers whole modules in collection order, each worker taking the next one as
+    it frees. A long module handed out last keeps one worker busy while the other
+    has nothing left: so the reliability modules (live servers, client processes,
+    a minute or more each; those with a ``slow`` test the very first), then the
+    browser ones, then the other modules with a ``slow`` test, the rest of the
+    service's, and the engine's many short ones last, to fill the end evenly.
+    """
+    path = module_items[0].nodeid.split("::")[0]
+    slow = any(item.get_closest_marker("slow") for item in module_items)
+    if path.startswith("tests/reliability/"):
+        return 0 if slow else 1
+    if path.startswith("tests/browser/"):
+        return 2
+    if slow:
+        return 3
+    return 5 if path.startswith("tests/engine/") else 4
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Order the modules for the workers (``_start_rank``); the tests of a module
+    keep their order, and modules of one rank their collection order."""
+    modules: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        modules.setdefault(item.nodeid.split("::")[0], []).append(item)
+    ordered = sorted(modules.values(), key=_start_rank)
+    items[:] = [item for module in ordered for item in module]
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
