@@ -35,9 +35,9 @@ from app.core.limits import (
 )
 from app.core.metrics import Metrics, MetricsMiddleware
 from app.core.request_log import RequestIdMiddleware, install_filter
-from app.services import life as life_service
-from app.services.state import ServiceState
-from app.services.warm import warm_up
+from app.prognosis import life as life_service
+from app.prognosis.warm import warm_up
+from app.records.state import ServiceState
 
 logger = logging.getLogger("valve_life")
 

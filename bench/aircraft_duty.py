@@ -4,7 +4,7 @@ nothing.
 - the tables of a type under an aircraft's duty, cold (the engine's rate caches
   cleared): ``engine.duty.duty_rate_table`` on the type with the aircraft's duty
   and, for a per-nozzle type, the eq 24 threshold on that duty's wear path
-  (``app.services.aircraft_duty.compute``), CPU and wall;
+  (``app.records.aircraft_duty.compute``), CPU and wall;
 - the README's worked example (BV-0042: levels 6, 7, 8 at 0, 2000, 4000 cycles,
   as of 5000, installed at 50 µm) through the HTTP stack on SQLite, on an
   aircraft without and with its own duty, for nfpsv-paper and nfpsv-steel;
@@ -54,7 +54,7 @@ def _clear_caches() -> None:
 
 
 def _tables_cold() -> None:
-    from app.services import aircraft_duty
+    from app.records import aircraft_duty
 
     for name, body in (("nfpsv-paper", PAPER_DUTY), ("nfpsv-steel", STEEL_DUTY)):
         vt = aircraft_duty.duty_type(parameters.get_preset(name), body)
@@ -112,7 +112,7 @@ def _service(repeat: int) -> None:
     from app.core import migrations
     from app.core.config import Settings
     from app.main import create_app
-    from app.services import aircraft_duty
+    from app.records import aircraft_duty
 
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{os.path.join(tmp, 'b.db')}"
@@ -164,7 +164,7 @@ def _service(repeat: int) -> None:
 
 
 def _bent_paths() -> None:
-    from app.services import aircraft_duty
+    from app.records import aircraft_duty
     from engine.units import MICROMETRE
 
     steel = parameters.get_preset("nfpsv-steel")

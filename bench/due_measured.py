@@ -4,7 +4,7 @@ Seeds a fleet through the real HTTP stack in process (FastAPI's TestClient on a
 fresh SQLite file): ``--valves`` valves on ``--aircraft`` aircraft with 3 oil
 samples each, then ``--measured`` of them get ``--readings`` clearance readings
 each in one batch (``bench/service.py``'s fleet and readings). Then, alternated
-``--repeats`` times, the due list (``app.services.due.due_list``) is timed:
+``--repeats`` times, the due list (``app.planning.due.due_list``) is timed:
 
 - cold: every answer memo dropped (the fleet Monte Carlo and every measured
   valve's own answer, its records and readings read and its posterior computed);
@@ -48,7 +48,7 @@ def _service_bench() -> Any:
 
 
 def _drop(lru: Any, which: Any) -> None:
-    """Drop the entries of an ``app.services.state.LRU`` whose key ``which``
+    """Drop the entries of an ``app.records.state.LRU`` whose key ``which``
     selects (with their bytes)."""
     with lru._lock:
         for key in [k for k in lru._data if which(k)]:
@@ -72,7 +72,7 @@ def main() -> int:
     from app.core import migrations
     from app.core.config import Settings
     from app.main import create_app
-    from app.services import due
+    from app.planning import due
 
     tmp = Path(tempfile.mkdtemp(prefix="valve-life-due-"))
     url = f"sqlite:///{tmp / 'due.db'}"
@@ -143,7 +143,7 @@ def _pair_times(state: Any, valve_ids: list[str], repeats: int) -> dict[str, flo
     """Median seconds of ``life.clearance_json`` then ``life.remaining_life_json``
     of each valve at an as-of count of its own not asked before (the second
     finds the posterior the first computed)."""
-    from app.services import life
+    from app.prognosis import life
 
     calls = {
         "clearance": life.clearance_json,

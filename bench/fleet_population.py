@@ -3,7 +3,7 @@
 A SQLite database (migrated to head) gets 10,000 valves of ``nfpsv-paper`` with
 stored factor evidence (each the likelihood of 3 teardown-like measurements, a
 Gaussian of random mean and sd on the engine's grid, as the write path stores
-it), then :func:`app.services.population.refit` (read the type's evidence rows,
+it), then :func:`app.records.population.refit` (read the type's evidence rows,
 fit, store the population; what every measurement write does in its
 transaction) is timed, and the read of the answer memo's revision.
 
@@ -30,7 +30,7 @@ from app.core import migrations
 from app.core.config import Settings
 from app.core.db import Database, make_engine
 from app.models import FactorEvidenceRow, Valve
-from app.services import population
+from app.records import population
 from engine.assimilation import FactorEvidence
 
 

@@ -25,7 +25,7 @@ from fastapi.testclient import TestClient
 from app.core import migrations
 from app.core.config import Settings
 from app.main import create_app
-from app.services import measurements as measurement_service
+from app.prognosis import measurements as measurement_service
 
 T = "2026-08-05T10:00:00Z"
 

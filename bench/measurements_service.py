@@ -23,7 +23,7 @@ from fastapi.testclient import TestClient
 from app.core import migrations
 from app.core.config import Settings
 from app.main import create_app
-from app.services import life
+from app.prognosis import life
 
 T = "2026-08-05T10:00:00Z"
 

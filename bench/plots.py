@@ -98,8 +98,8 @@ def phases(tmp: Path, n: int, repeats: int) -> None:
     from app.core.config import Settings
     from app.main import create_app
     from app.models import Valve
-    from app.services import life
-    from app.services import plots as service
+    from app.pages import valve_plots as service
+    from app.prognosis import life
 
     db = seeded(tmp, f"phases{n}", n)
     app = create_app(Settings(database_url=f"sqlite:///{db}", warm_up=False))

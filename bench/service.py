@@ -285,8 +285,8 @@ def audit_cost(n: int, repeats: int = 3) -> tuple[float, float]:
     sys.path.insert(0, str(ROOT))
     from app.core import migrations
     from app.core.db import Database, make_engine
+    from app.records import audit, samples
     from app.schemas.oil_sample import OilSampleBatch
-    from app.services import audit, samples
 
     original = audit.record
     times: dict[bool, list[float]] = {False: [], True: []}

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.core.config import Settings
-from app.services import frequency, life
+from app.prognosis import frequency, life
 from engine import compiled
 from engine.frequency import DEFAULT_AMPLITUDE
 from engine.parameters import get_preset, with_overrides

@@ -99,7 +99,7 @@ def main() -> None:
 
     from app.core.config import Settings
     from app.main import create_app
-    from app.services import frequency as service
+    from app.prognosis import frequency as service
 
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{tmp}/bench.db"

@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from app.services import life
-from app.services.valve_types import MODEL_VERSION, PRESET_TABLES, parameter_key
+from app.prognosis import life
+from app.records.valve_types import MODEL_VERSION, PRESET_TABLES, parameter_key
 from engine import parameters
 
 TARGET = Path(__file__).resolve().parent.parent / "app" / "data" / PRESET_TABLES

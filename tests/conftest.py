@@ -267,7 +267,7 @@ def make_client(db_url: str) -> Iterator[Callable[..., Any]]:
         return client
 
     yield make
-    from app.services import aircraft_duty
+    from app.records import aircraft_duty
 
     for c in clients:
         # the background computations (types, aircraft duties) end before the

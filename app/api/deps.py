@@ -16,9 +16,9 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.core.errors import Forbidden, Unauthorized
 from app.core.security import ROLES, authenticate
+from app.records import path_ids as path_id_service
+from app.records.state import ServiceState
 from app.schemas.common import ID_PATTERN
-from app.services import path_ids as path_id_service
-from app.services.state import ServiceState
 
 
 async def get_state(request: Request) -> ServiceState:
@@ -175,7 +175,7 @@ VoidActor = Annotated[Actor, Depends(require("lab", "shop"))]
 
 async def path_ids(request: Request, state: StateDep) -> None:
     """Every route's valve id and registration in the path, normalised like
-    body identifiers (:func:`app.services.path_ids.normalise_path_ids`)."""
+    body identifiers (:func:`app.records.path_ids.normalise_path_ids`)."""
     params = request.scope.get("path_params")
     if params and any(name in params for name in path_id_service.PATH_IDS):
         await run_in_threadpool(path_id_service.normalise_path_ids, state.db, params)

@@ -56,9 +56,9 @@ def fleet_command(
     from app.core.config import get_settings
     from app.core.db import Database, make_engine
     from app.core.errors import AppError, NoSamples
-    from app.services import life
-    from app.services import valves as valve_service
-    from app.services.state import ServiceState
+    from app.prognosis import life
+    from app.prognosis import valves as valve_service
+    from app.records.state import ServiceState
 
     if scenario not in ("hold", "schedule"):
         raise typer.BadParameter("scenario must be 'hold' or 'schedule'")

@@ -34,7 +34,7 @@ def _migrate(revision: str = "head") -> None:
     from app.core import migrations
     from app.core.db import Database, make_engine
     from app.core.storage import stray_companions
-    from app.services.valve_types import ensure_presets
+    from app.records.valve_types import ensure_presets
 
     settings = _settings()
     where = _redact(settings.database_url)
@@ -116,8 +116,8 @@ def db_check() -> None:
     """List stored records that break the service's rules (identifiers and the
     records' rules), with what to do (exit status 1 when there are any)."""
     from app.core.db import Database, make_engine
-    from app.services import record_checks
-    from app.services.identifier_check import check_identifiers
+    from app.records import record_checks
+    from app.records.identifier_check import check_identifiers
 
     settings = _settings()
     db = Database(make_engine(settings.database_url))

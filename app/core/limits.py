@@ -341,7 +341,7 @@ def body_file(scope: Scope) -> IO[bytes] | None:
     """The request's whole body as a binary file rewound to its start (spooled by
     :class:`RequestLimitMiddleware`), or None outside it.
 
-    A batch route reads it as a stream (:mod:`app.services.batch_stream`), so a
+    A batch route reads it as a stream (:mod:`app.records.batch_stream`), so a
     16 MiB upload never becomes a 16 MiB string and a list of every row."""
     found: IO[bytes] | None = scope.get(BODY_FILE_KEY)
     if found is not None:

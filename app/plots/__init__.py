@@ -1,6 +1,6 @@
 """Pure rendering of valve-life's pictures: plain data in API units to SVG/PNG.
 
-No database, no engine, no HTTP: :mod:`app.services.plots` gathers the data and
+No database, no engine, no HTTP: :mod:`app.pages.valve_plots` gathers the data and
 calls these. See :mod:`app.plots.render` for the thread-safety and determinism
 rules and :mod:`app.plots.charts` for the charts.
 

@@ -2,7 +2,7 @@
 
 The field names carry their unit, as the API's do (``clearance_um``,
 ``brake_pressure_mpa``, ``flight_cycles``). Nothing here knows the engine or the
-database; :mod:`app.services.plots` fills them.
+database; :mod:`app.pages.valve_plots` fills them.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ Clearance = Annotated[
     float, Field(strict=True, allow_inf_nan=False, ge=0.01, le=1000.0)
 ]
 CurrentMa = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=200.0)]
-# At least 0.1 ms (app.services.simulation.MIN_TIME_S): shorter ones divide by zero.
+# At least 0.1 ms (app.prognosis.simulation.MIN_TIME_S): shorter ones divide by zero.
 PulseWidth = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=1e-4, le=10.0)]
 Duration = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=1e-4, le=10.0)]
 Points = Annotated[int, Field(strict=True, ge=2, le=20_000), WholeNumber]

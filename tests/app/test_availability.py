@@ -63,7 +63,7 @@ def test_the_key_is_checked_before_the_body_is_read(make_client: Any) -> None:
 
 
 def test_answer_cache_is_bounded_in_bytes() -> None:
-    from app.services.state import LRU, approximate_bytes
+    from app.records.state import LRU, approximate_bytes
 
     cache = LRU(10_000, max_bytes=1_000_000)
     for i in range(1000):
@@ -83,7 +83,7 @@ def test_answer_cache_is_bounded_in_bytes() -> None:
 
 
 def test_single_flight_runs_one_computation_per_key() -> None:
-    from app.services.state import SingleFlight
+    from app.records.state import SingleFlight
 
     flights = SingleFlight()
     calls = []
@@ -140,7 +140,7 @@ def test_new_sample_checked_against_its_neighbours(client: Any) -> None:
 def test_clearance_curve_of_a_long_ledger_is_exact_at_every_entry() -> None:
     import numpy as np
 
-    from app.services.plots import MAX_CURVE_INTERVALS, clearance_curve
+    from app.pages.valve_plots import MAX_CURVE_INTERVALS, clearance_curve
 
     n = MAX_CURVE_INTERVALS + 100
     ledger = [
@@ -195,7 +195,7 @@ def test_health_answers_while_every_pooled_connection_is_held(db_url: str) -> No
     from sqlalchemy.exc import TimeoutError as PoolTimeout
 
     from app.core.db import Database, make_engine
-    from app.services import health
+    from app.records import health
 
     db = Database(make_engine(db_url, pool_size=1))
     db.engine.pool._timeout = 0.2  # type: ignore[attr-defined]

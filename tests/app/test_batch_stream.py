@@ -9,9 +9,9 @@ import json
 import pytest
 
 from app.core.errors import PayloadTooLarge, UnprocessableInput
-from app.services import samples
-from app.services.batch_stream import CsvRows, json_items
-from app.services.lab_intake import LabSettings, parse_lab_csv
+from app.records import samples
+from app.records.batch_stream import CsvRows, json_items
+from app.records.lab_intake import LabSettings, parse_lab_csv
 
 HEADER = (
     "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"

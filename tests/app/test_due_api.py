@@ -241,8 +241,8 @@ def test_memoised_due_list_follows_every_change_and_failed_valves_count_back(cli
 def test_sort_and_order(client):
     from typing import get_args
 
+    from app.planning.due import SORT_KEYS
     from app.schemas.due import DueSort
-    from app.services.due import SORT_KEYS
 
     assert set(get_args(DueSort)) == set(SORT_KEYS)
     _fleet(client)

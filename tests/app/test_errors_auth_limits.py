@@ -143,7 +143,7 @@ def test_batch_sample_limit(make_client):
 
 
 def test_internal_error_shows_no_traceback(make_client, monkeypatch):
-    from app.services import valves
+    from app.prognosis import valves
 
     def boom(*_args, **_kwargs):
         raise RuntimeError("secret /srv/app/file.py detail")

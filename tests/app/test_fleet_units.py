@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from app.services import fleet, fleet_plots, population
+from app.pages import fleet_plots
+from app.prognosis import fleet
+from app.records import population
 from engine.assimilation import LOG_FACTOR_GRID, FactorEvidence
 from engine.measurements import MeasurementTable, ObservableTable
 from engine.population import MIN_VALVES

@@ -85,7 +85,7 @@ def test_whole_workflow(client):
 
 
 def test_worsening_history_equals_engine(client):
-    from app.services.valve_types import DISTRIBUTION, parameter_key, shipped_tables
+    from app.records.valve_types import DISTRIBUTION, parameter_key, shipped_tables
     from engine.threshold_distribution import ThresholdDistribution
 
     create_valve(client, "BV-W", flight_cycles_at_install=100)
@@ -374,7 +374,7 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
         == (first.json()["threshold_clearance_um"])
     )
     # Another replica on the same database reads the stored value: no recompute.
-    from app.services import life
+    from app.prognosis import life
 
     def no_compute(_vt):
         raise AssertionError("threshold recomputed")
@@ -449,7 +449,7 @@ def test_flow_gain_override_takes_effect(make_client):
 
 def test_fleet_leaves_out_a_type_the_model_cannot_evaluate(client, monkeypatch):
     from app.core.errors import UnprocessableInput
-    from app.services import life
+    from app.prognosis import life
 
     create_valve(client, "OK")
     _post_batch(client, [sample("OK-0", 0, 6, valve_id="OK")])

@@ -12,7 +12,8 @@ from typing import Any
 import pytest
 
 from app.models import FactorEvidenceRow, Measurement
-from app.services import fleet, population
+from app.prognosis import fleet
+from app.records import population
 from tests.app.factories import sample, valve
 
 T = "2026-08-05T10:00:00Z"

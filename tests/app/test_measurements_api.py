@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
+from app.prognosis import measurements as service
 from app.schemas.measurement import MeasurementKind
-from app.services import measurements as service
 from engine.measurements import DEFAULT_SIGMA, KINDS
 from tests.app.factories import assert_envelope, create_valve, sample
 
@@ -463,7 +463,7 @@ def test_the_posteriors_path_keeps_level_steps_and_cuts_at_the_count() -> None:
     """A step at 1500 (between samples at 1000 and 2000): level 6 held to it, 9
     from it; a hindsight answer at 2500 (a sample at 3000) ends at the path's level
     there."""
-    from app.services.valve_history import History
+    from app.records.valve_history import History
 
     h = History(
         valve=None,

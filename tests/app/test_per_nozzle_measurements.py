@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from app.services import life
-from app.services import measurements as measurement_service
+from app.prognosis import life
+from app.prognosis import measurements as measurement_service
 from engine.measurements import measure_unit
 from engine.parameters import STEEL_VALVE
 from engine.units import MICROMETRE

@@ -16,8 +16,8 @@ from typing import Any
 import pytest
 
 from app import plots
+from app.pages.valve_plots import clearance_curve, forecast_path
 from app.plots.data import ClearancePlot, StepResponsePlot, StepTrace
-from app.services.plots import clearance_curve, forecast_path
 from tests.app.factories import assert_envelope, create_valve, sample, valve
 
 SVG = "{http://www.w3.org/2000/svg}"

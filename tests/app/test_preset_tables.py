@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.services import measurements, valve_types
+from app.prognosis import measurements
+from app.records import valve_types
 from engine import duty, parameters
 from engine import threshold_distribution as td
 from engine.measurements import TABLE_FORMAT, MeasurementTable, measurement_table
@@ -175,7 +176,7 @@ def test_every_preset_ships_its_tables_under_its_current_key() -> None:
 def test_a_new_install_reads_the_shipped_tables_without_computing(
     make_client: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from app.services import life
+    from app.prognosis import life
 
     def no_compute(*_a: Any, **_k: Any) -> Any:
         raise AssertionError("computed although shipped")

@@ -13,7 +13,7 @@ from app.cli import cli
 from app.core.config import get_settings
 from app.core.db import Database, make_engine
 from app.models import CounterReading, Installation, Valve
-from app.services import record_checks
+from app.records import record_checks
 from tests.app.factories import create_valve
 
 

@@ -224,7 +224,7 @@ def test_a_voided_first_installation_reopens_the_placeholder(client):
 def test_type_and_its_audit_row_commit_together(make_client, monkeypatch):
     """A failure after the audit row's insert rolls the type back too; the
     type's creation then writes exactly one audit row."""
-    from app.services import audit
+    from app.records import audit
 
     client = make_client(
         raise_server_exceptions=False,

@@ -14,7 +14,8 @@ from typing import Any
 
 import pytest
 
-from app.services import life, measurements, records, valve_history
+from app.prognosis import life, measurements
+from app.records import records, valve_history
 from tests.app.factories import create_valve, sample
 
 T = "2026-08-05T10:00:00Z"

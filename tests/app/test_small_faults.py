@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     """Keep every figure the charts finish (and still render it)."""
+    from app.pages import valve_plots as plot_service
     from app.plots import charts
-    from app.services import plots as plot_service
 
     # per-type pictures are kept process-wide: start from an empty store
     monkeypatch.setattr(plot_service, "_PER_TYPE", type(plot_service._PER_TYPE)(64))

@@ -10,8 +10,9 @@ from typing import Any
 import pytest
 
 from app.core.errors import PayloadTooLarge, UnprocessableInput
+from app.prognosis import measurements
+from app.records import records
 from app.schemas.records import MAX_IMPORT_READINGS
-from app.services import measurements, records
 from tests.app.factories import assert_envelope, create_valve
 from tests.app.test_batch_stream import CountingBody
 

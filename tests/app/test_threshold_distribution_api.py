@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.services import threshold_distribution as published
-from app.services import valve_types
+from app.prognosis import threshold_distribution as published
+from app.records import valve_types
 from engine.parameters import PAPER_VALVE
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE

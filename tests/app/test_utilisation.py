@@ -1,4 +1,4 @@
-"""app.services.utilisation: cycles per day from (date, counter) readings."""
+"""app.records.utilisation: cycles per day from (date, counter) readings."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from datetime import UTC, date, datetime, timedelta
 
 import pytest
 
-from app.services.utilisation import utilisation
+from app.records.utilisation import utilisation
 
 T0 = datetime(2026, 1, 1, tzinfo=UTC)
 

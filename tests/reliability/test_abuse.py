@@ -660,9 +660,9 @@ def test_non_finite_and_huge_numbers_are_4xx(make_client: Any) -> None:
 def test_internal_error_shows_no_traceback_or_path(
     make_client: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from app.services import valves
+    from app.prognosis import valves
 
-    secret = "boom in /work/main/app/services/valves.py line 42: password=hunter2"
+    secret = "boom in /work/main/app/prognosis/valves.py line 42: password=hunter2"
 
     def explode(*_args: Any, **_kwargs: Any) -> Any:
         raise RuntimeError(secret)

@@ -32,7 +32,7 @@ def test_fuzz_in_process(fresh_db: Any, figures: Any) -> None:
     from app.core.config import Settings
     from app.core.db import Database, make_engine
     from app.main import create_app
-    from app.services.valve_types import ensure_presets
+    from app.records.valve_types import ensure_presets
 
     url = fresh_db("sqlite")
     db = Database(make_engine(url))

@@ -7,9 +7,9 @@ from typing import Any
 from fastapi import APIRouter, Query
 
 from app.api.deps import StateDep, ValveId
+from app.prognosis import frequency
 from app.schemas.errors import error_responses
 from app.schemas.frequency import FrequencyResponsePublic
-from app.services import frequency
 
 router = APIRouter(tags=["life"])
 

@@ -9,9 +9,9 @@ from fastapi.responses import JSONResponse
 
 from app.api.deps import StateDep
 from app.core.errors import envelope
+from app.records import health as health_service
 from app.schemas.errors import ErrorEnvelope
 from app.schemas.health import Health, Live
-from app.services import health as health_service
 
 router = APIRouter(tags=["health"])
 

@@ -8,6 +8,8 @@ from fastapi import APIRouter, Query, Request, Response
 from pydantic import StringConstraints
 
 from app.api.deps import StateDep, ValveId
+from app.planning import due
+from app.prognosis import life, simulation
 from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
 from app.schemas.errors import error_responses
 from app.schemas.life import (
@@ -21,7 +23,6 @@ from app.schemas.life import (
     ServiceLifeRequest,
 )
 from app.schemas.simulation import StepResponsePublic
-from app.services import due, life, simulation
 
 router = APIRouter(tags=["life"])
 AtCycles = Query(

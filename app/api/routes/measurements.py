@@ -12,6 +12,7 @@ from app.api.deps import StateDep, ValveId, require, roles_doc
 from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
 from app.core.limits import body_file
+from app.prognosis import measurements as service
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.measurement import (
@@ -21,7 +22,6 @@ from app.schemas.measurement import (
     MeasurementPublic,
     MeasurementsPublic,
 )
-from app.services import measurements as service
 
 router = APIRouter(tags=["measurements"])
 WRITE_ERRORS = error_responses(401, 403, 404, 409, 413, 422, 503)

@@ -30,14 +30,14 @@ from pydantic import ValidationError
 
 from app.api.deps import StateDep, TypeId, ValveId
 from app.core.errors import UnprocessableInput, validation_detail, validation_fields
+from app.pages import fleet_plots
+from app.pages import valve_plots as service
 from app.plots import MEDIA_TYPES
+from app.prognosis import threshold_distribution as threshold_published
+from app.records.state import ServiceState
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.life import Scenario, ServiceLifeRequest
-from app.services import fleet_plots
-from app.services import plots as service
-from app.services import threshold_distribution as threshold_published
-from app.services.state import ServiceState
 
 router = APIRouter(tags=["plots"])
 

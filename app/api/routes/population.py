@@ -7,9 +7,9 @@ from typing import Any
 from fastapi import APIRouter
 
 from app.api.deps import AdminActor, StateDep, TypeId, roles_doc
+from app.records import population as service
 from app.schemas.errors import error_responses
 from app.schemas.population import ErosionFactorPublic, ErosionFactorSwitch
-from app.services import population as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
 

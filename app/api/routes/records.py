@@ -29,6 +29,10 @@ from app.core.errors import (
     field_error,
 )
 from app.core.limits import body_file
+from app.prognosis import fleet
+from app.records import aircraft_duty, audit, counter_readings, records, timeline, voids
+from app.records.counter_readings import CounterRules
+from app.records.retry import retry_on_lock_conflict
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.records import (
@@ -54,17 +58,6 @@ from app.schemas.records import (
     VoidRequest,
     VoidResult,
 )
-from app.services import (
-    aircraft_duty,
-    audit,
-    counter_readings,
-    fleet,
-    records,
-    timeline,
-    voids,
-)
-from app.services.counter_readings import CounterRules
-from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["records"])
 Registration = Path(
@@ -396,7 +389,7 @@ def _void_route(
     void takes a reason, answers 201 (200 for an identical re-send) and needs
     one of ``roles``; only what differs is given here (``refit``: the record
     informs the fleet, so the void refits its valve's evidence and its type in
-    its own transaction, :func:`app.services.fleet.refresh_after_void`; ``on``:
+    its own transaction, :func:`app.prognosis.fleet.refresh_after_void`; ``on``:
     the router,
     another module's for its own record kind; ``openapi_extra``: default the
     roles; ``errors``: the documented error responses)."""

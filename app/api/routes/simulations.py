@@ -7,6 +7,7 @@ from typing import Any
 from fastapi import APIRouter
 
 from app.api.deps import StateDep
+from app.prognosis import simulation
 from app.schemas.errors import error_responses
 from app.schemas.simulation import (
     PressureCurrentPublic,
@@ -14,7 +15,6 @@ from app.schemas.simulation import (
     StepResponsePublic,
     StepResponseRequest,
 )
-from app.services import simulation
 
 router = APIRouter(prefix="/simulations", tags=["simulations"])
 

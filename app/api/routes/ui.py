@@ -20,9 +20,9 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 import app as app_package
 from app.api.deps import StateDep
 from app.core.errors import AppError, validation_detail, validation_fields
+from app.pages import valve_plots as service
+from app.planning import due
 from app.schemas.common import ID_PATTERN
-from app.services import due
-from app.services import plots as service
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 

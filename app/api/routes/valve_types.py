@@ -7,6 +7,8 @@ from typing import Any
 from fastapi import APIRouter, Response
 
 from app.api.deps import AdminActor, StateDep, TypeId, roles_doc
+from app.prognosis import life
+from app.records import valve_types as service
 from app.schemas.errors import error_responses
 from app.schemas.valve_type import (
     ThresholdPublic,
@@ -14,8 +16,6 @@ from app.schemas.valve_type import (
     ValveTypePublic,
     ValveTypesPublic,
 )
-from app.services import life
-from app.services import valve_types as service
 
 router = APIRouter(prefix="/valve-types", tags=["valve types"])
 

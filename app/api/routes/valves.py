@@ -11,6 +11,11 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import LabActor, RecordsActor, StateDep, ValveId, roles_doc
 from app.core.errors import AppError, UnsupportedMediaType, field_error
 from app.core.limits import body_file
+from app.prognosis import valves as service
+from app.records import lab_intake
+from app.records import samples as sample_service
+from app.records.counter_readings import CounterRules
+from app.records.retry import retry_on_lock_conflict
 from app.schemas.errors import error_responses
 from app.schemas.oil_sample import (
     BatchResult,
@@ -20,11 +25,6 @@ from app.schemas.oil_sample import (
     OilSamplesPublic,
 )
 from app.schemas.valve import ValveCreate, ValvePublic, ValvesPublic, ValveUpdate
-from app.services import lab_intake
-from app.services import samples as sample_service
-from app.services import valves as service
-from app.services.counter_readings import CounterRules
-from app.services.retry import retry_on_lock_conflict
 
 router = APIRouter(tags=["valves"])
 

@@ -43,16 +43,16 @@ from app.core.errors import (
 )
 from app.models import Measurement, OilSample, ShopVisit, Valve
 from app.models.base import utcnow
+from app.prognosis.engine_errors import api_fields
+from app.records import audit, batch_stream, records, voids
+from app.records.audit import Who
+from app.records.state import ServiceState
+from app.records.valve_history import History, ValveRecords
+from app.records.valve_types import parameter_key
 from app.schemas.measurement import (
     MeasurementBase,
     MeasurementBatchItem,
 )
-from app.services import audit, batch_stream, records, voids
-from app.services.audit import Who
-from app.services.engine_errors import api_fields
-from app.services.state import ServiceState
-from app.services.valve_history import History, ValveRecords
-from app.services.valve_types import parameter_key
 from engine import measurements as engine_measurements
 from engine.assimilation import Measurement as EngineMeasurement
 from engine.assimilation import Posterior, Prior, assimilate
@@ -454,8 +454,8 @@ def ingest(
     # fleet learning: each valve's evidence with these readings, computed
     # before the write transaction (no write lock held while the posteriors
     # run); the write stores it with the readings, or recomputes a valve that
-    # changed in between (app.services.fleet imports this module)
-    from app.services import fleet
+    # changed in between (app.prognosis.fleet imports this module)
+    from app.prognosis import fleet
 
     by_valve: dict[str, list[Stored]] = {}
     for p in unique:
@@ -488,7 +488,7 @@ def _store(
     who: Who | None,
     precomputed: dict[str, Any],
 ) -> int:
-    from app.services import fleet
+    from app.prognosis import fleet
 
     with state.db.write() as session, session.begin():
         valves: dict[str, Valve] = {}
@@ -815,7 +815,7 @@ def load(conn: Connection, valve_id: str, extra: Sequence[Stored] = ()) -> list[
 
 def load_many(conn: Connection, valve_ids: Sequence[str]) -> dict[str, list[Stored]]:
     """:func:`load` of many valves: two reads for all of them (in ``IN`` lists
-    of :data:`app.services.records.CHUNK` ids), not two per valve.
+    of :data:`app.records.records.CHUNK` ids), not two per valve.
 
     Parameters
     ----------
@@ -913,9 +913,9 @@ def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str
 
 def prior_for(state: ServiceState, type_id: str) -> Prior:
     """The prior of a valve of the type: the type's fleet population when its
-    switch is on (``source`` ``"fleet"``, :mod:`app.services.population`), else
+    switch is on (``source`` ``"fleet"``, :mod:`app.records.population`), else
     the model's default (one read of the type's population row)."""
-    from app.services import population
+    from app.records import population
 
     with state.db.engine.connect() as conn:
         row = population.population_row(conn, type_id)

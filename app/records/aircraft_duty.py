@@ -36,10 +36,10 @@ from sqlalchemy.orm import Session
 from app.core.errors import TypeNotReady, UnprocessableInput, field_error
 from app.models import AircraftDutyTable, Installation, Valve
 from app.models.base import utcnow
+from app.records import audit
+from app.records.audit import Who
+from app.records.valve_types import parameter_key
 from app.schemas.records import AircraftDuty
-from app.services import audit
-from app.services.audit import Who
-from app.services.valve_types import parameter_key
 from engine import duty as engine_duty
 from engine import parameters
 from engine import threshold as engine_threshold
@@ -168,7 +168,7 @@ def set_duty(
     Raises the revision of the aircraft and of every valve installed on it now
     or before (their answers integrate its duty), audits the change and starts
     the duty tables of its valves' types in the background."""
-    from app.services import records
+    from app.records import records
 
     with state.db.write() as session, session.begin():
         ac = records.load_aircraft(session, registration, lock=True)

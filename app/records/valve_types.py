@@ -47,10 +47,10 @@ from app.core.errors import (
 from app.core.storage import describe
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
+from app.records import audit
+from app.records.audit import Who
+from app.records.retry import retry_on_integrity_error
 from app.schemas.valve_type import ValveTypeCreate
-from app.services import audit
-from app.services.audit import Who
-from app.services.retry import retry_on_integrity_error
 from engine import parameters
 from engine.exceptions import InputRangeError
 from engine.threshold import check_healthy_when_new
@@ -143,7 +143,7 @@ class TypeRegistry:
     db : Database
         Where type rows live and per-type results are persisted.
     evaluate : callable, optional
-        Computes a new type's tables (``app.services.life.evaluate_new_type``);
+        Computes a new type's tables (``app.prognosis.life.evaluate_new_type``);
         raising an :class:`AppError` marks the type ``failed`` with its detail.
     lease_s : float, optional
         How long a computing claim lasts without renewal. [s]

@@ -47,7 +47,7 @@ from sqlalchemy.orm import Session
 from app.core.errors import ValveTypeNotFound
 from app.models import FactorEvidenceRow, TypePopulation, Valve, ValveType
 from app.models.base import utcnow
-from app.services import audit
+from app.records import audit
 from engine.assimilation import LOG_FACTOR_GRID, FactorEvidence, Prior
 from engine.population import MIN_VALVES, Population, fit_population
 

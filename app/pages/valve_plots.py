@@ -44,6 +44,7 @@ from sqlalchemy.orm import Session
 from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import OilSample, Valve
+from app.pages import fleet_plots
 from app.plots.data import (
     BodeCurve,
     Calendar,
@@ -63,20 +64,13 @@ from app.plots.data import (
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.services import (
-    fleet_plots,
-    frequency,
-    life,
-    population,
-    samples,
-    simulation,
-    valve_history,
-)
-from app.services import measurements as measurement_service
-from app.services import valves as valve_service
-from app.services.engine_errors import api_fields
-from app.services.state import LRU, ServiceState
-from app.services.valve_types import parameter_key
+from app.prognosis import frequency, life, simulation
+from app.prognosis import measurements as measurement_service
+from app.prognosis import valves as valve_service
+from app.prognosis.engine_errors import api_fields
+from app.records import population, samples, valve_history
+from app.records.state import LRU, ServiceState
+from app.records.valve_types import parameter_key
 from engine import duty as engine_duty
 from engine import erosion
 from engine.parameters import ValveType
@@ -888,7 +882,7 @@ def _calendar(
 ) -> tuple[Calendar | None, float | None]:
     """The valve's dates at its aircraft's utilisation and today's count, as
     the due list dates it (None, None where the utilisation is not known)."""
-    from app.services import due
+    from app.planning import due
 
     known = due.valve_utilisation(state, valve_id, scenario)
     if known is None:

@@ -35,7 +35,7 @@ from app.core.db import Database
 from app.core.errors import Forbidden, NotFoundRecord, RecordConflict, field_error
 from app.models import FluidEvent, Installation, Measurement, OilSample, ShopVisit
 from app.models.base import utcnow
-from app.services import audit, counter_readings, records
+from app.records import audit, counter_readings, records
 
 
 def _nothing(session: Session, row: Any, who: Any) -> None:

@@ -19,7 +19,7 @@ from app.models import (
     OilSample,
     ShopVisit,
 )
-from app.services.records import _load_valve
+from app.records.records import _load_valve
 
 
 def _entry(

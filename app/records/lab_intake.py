@@ -45,9 +45,9 @@ from app.core.errors import (
     field_error,
     validation_detail,
 )
+from app.records.batch_stream import CsvRows
+from app.records.samples import Prepared, prepare_item
 from app.schemas.oil_sample import OilSampleBatchItem
-from app.services.batch_stream import CsvRows
-from app.services.samples import Prepared, prepare_item
 from engine import contamination
 from engine.exceptions import InputRangeError
 

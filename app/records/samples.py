@@ -37,16 +37,16 @@ from app.core.errors import (
 )
 from app.models import AircraftOilSample, OilSample, Valve
 from app.models.base import utcnow
-from app.schemas.oil_sample import OilSampleBase, OilSampleBatchItem
-from app.services import audit, batch_stream
-from app.services.audit import Who
-from app.services.records import (
+from app.records import audit, batch_stream
+from app.records.audit import Who
+from app.records.records import (
     check_not_future,
     chunks,
     store_aircraft_sample,
     touch_valves,
     void_superseded,
 )
+from app.schemas.oil_sample import OilSampleBase, OilSampleBatchItem
 from engine import contamination
 from engine.exceptions import InputRangeError
 

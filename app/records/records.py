@@ -41,6 +41,10 @@ from app.models import (
     Valve,
 )
 from app.models.base import utcnow
+from app.records import aircraft_duty, audit, batch_stream, counter_readings
+from app.records.audit import Who
+from app.records.counter_readings import CounterRules
+from app.records.supersedes import check_not_itself, check_supersedes
 from app.schemas.records import (
     MAX_IMPORT_READINGS,
     AircraftCounter,
@@ -53,10 +57,6 @@ from app.schemas.records import (
     RemovalCreate,
     ShopVisitCreate,
 )
-from app.services import aircraft_duty, audit, batch_stream, counter_readings
-from app.services.audit import Who
-from app.services.counter_readings import CounterRules
-from app.services.supersedes import check_not_itself, check_supersedes
 
 DEFAULT_RULES = CounterRules()
 """The utilisation limit when the caller has no settings at hand."""
@@ -287,7 +287,7 @@ def reading(
 ) -> str:
     """Store one counter reading: ``"moved"``, ``"stored"`` (out of order, in its
     place) or ``"unchanged"`` (already stored); 409 if it contradicts the
-    aircraft's dated readings (:mod:`app.services.counter_readings`).
+    aircraft's dated readings (:mod:`app.records.counter_readings`).
 
     A reading without ``read_at`` is dated with the service's clock; a future
     date is a 422."""
@@ -680,7 +680,7 @@ def list_installations(session: Session, valve_id: str) -> dict[str, Any]:
 
 
 def _load_valve(session: Session, valve_id: str, lock: bool = False) -> Valve:
-    from app.services.valves import not_found
+    from app.prognosis.valves import not_found
 
     valve = session.get(Valve, valve_id, with_for_update=lock)
     if valve is None:
@@ -1029,7 +1029,7 @@ def add_aircraft_sample(
     rules: CounterRules = DEFAULT_RULES,
 ) -> tuple[dict[str, Any], bool]:
     """``POST /aircraft/{registration}/oil-samples``."""
-    from app.services.samples import classify
+    from app.records.samples import classify
 
     check_not_future(body.sampled_at, "sampled_at", ["sampled_at"])
     counts = (
@@ -1191,7 +1191,7 @@ def store_aircraft_sample(
 
 
 # -------------------------------------------------------------------- voids
-# The void of every record kind is app.services.voids; these are its parts that
+# The void of every record kind is app.records.voids; these are its parts that
 # the sample writes here use too (a correction voids the sample it supersedes).
 def mark_void(row: Any, reason: str, who: Who | None, now: datetime) -> None:
     """Set a record's void fields (kept, excluded from every answer)."""
@@ -1254,7 +1254,7 @@ def void_superseded(
     session: Session, sample_id: str, by: str, who: Who | None, now: datetime
 ) -> None:
     """Void the sample a correction names (404 if unknown, 409 if already voided;
-    the void rules of :mod:`app.services.supersedes`)."""
+    the void rules of :mod:`app.records.supersedes`)."""
     check_not_itself(by, sample_id, ["supersedes"])
     row = find_sample(session, sample_id, lock=True)
     if row is None:
@@ -1383,7 +1383,7 @@ def add_fluid_event(
     db: Database, registration: str, body: FluidEventCreate, who: Who | None
 ) -> tuple[dict[str, Any], bool]:
     """``POST /aircraft/{registration}/fluid-events``."""
-    from app.services.samples import classify
+    from app.records.samples import classify
 
     check_not_future(body.performed_at, "performed_at", ["performed_at"])
     level = None

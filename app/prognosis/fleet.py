@@ -3,7 +3,7 @@
 When a measurement of a valve is written or voided, or a removal is recorded as
 a confirmed failure, :func:`refresh` recomputes that valve's evidence about its
 log erosion-rate factor and refits its type's population in the same write
-transaction (:mod:`app.services.population`), so the fit is never stale and a
+transaction (:mod:`app.records.population`), so the fit is never stale and a
 read never refits.
 
 A valve's evidence is computed per wear stretch (install or the last restart to
@@ -32,9 +32,10 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
 from app.models import Installation, Valve
-from app.services import life, population
-from app.services import measurements as measurement_service
-from app.services.state import ServiceState
+from app.prognosis import life
+from app.prognosis import measurements as measurement_service
+from app.records import population
+from app.records.state import ServiceState
 from engine.assimilation import (
     FAILURE_KIND,
     LOG_FACTOR_GRID,

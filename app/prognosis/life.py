@@ -29,15 +29,15 @@ from app.core.errors import (
     field_error,
 )
 from app.models import Installation, OilSample, TypePopulation, Valve
+from app.prognosis import measurements as measurement_service
+from app.prognosis import threshold_distribution as threshold_published
+from app.prognosis.engine_errors import api_fields
+from app.records import aircraft_duty, valve_history
+from app.records import records as records_service
+from app.records.state import ServiceState
+from app.records.valve_history import History as _History
+from app.records.valve_types import DISTRIBUTION, MODEL_VERSION, parameter_key
 from app.schemas.life import ClearancePublic, RemainingLifePublic
-from app.services import aircraft_duty, valve_history
-from app.services import measurements as measurement_service
-from app.services import records as records_service
-from app.services import threshold_distribution as threshold_published
-from app.services.engine_errors import api_fields
-from app.services.state import ServiceState
-from app.services.valve_history import History as _History
-from app.services.valve_types import DISTRIBUTION, MODEL_VERSION, parameter_key
 from engine import duty, erosion, history, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import forecast as forecast_engine
@@ -461,7 +461,7 @@ def read_valve(conn: Connection, valve_id: str) -> Any:
 
 def read_valves(conn: Connection, valve_ids: list[str]) -> list[Any]:
     """The rows of :func:`read_valve` of many valves in order of id, in one
-    read per :data:`app.services.records.CHUNK` ids (unknown ids left out)."""
+    read per :data:`app.records.records.CHUNK` ids (unknown ids left out)."""
     query = _VALVE_ROWS.where(
         _VALVES.c.valve_id.in_(bindparam("ids", expanding=True))
     ).order_by(_VALVES.c.valve_id)
@@ -1881,7 +1881,7 @@ def fleet(
         )
     # p05/p50/p95 as the due list gives them: the fleet Monte Carlo, or a
     # measured valve's own posterior answer (memoised per fleet state)
-    from app.services import due
+    from app.planning import due
 
     spread = due.ranking_quantiles(state, scenario)
     for e in entries:

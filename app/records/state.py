@@ -13,8 +13,8 @@ from sqlalchemy import bindparam, select
 from app.core.config import Settings
 from app.core.db import Database, ScalarRead
 from app.models import Valve
-from app.services.population import ANSWER_REVISION
-from app.services.valve_types import TypeRegistry
+from app.records.population import ANSWER_REVISION
+from app.records.valve_types import TypeRegistry
 
 _FLOAT_BYTES = sys.getsizeof(0.0)
 
@@ -158,7 +158,7 @@ class ServiceState:
         self.health_limiter: Any = None
         self.render_limiter: Any = None
         self.flights = SingleFlight()
-        # aircraft-duty tables computing in this process (app.services.aircraft_duty)
+        # aircraft-duty tables computing in this process (app.records.aircraft_duty)
         self.duty_jobs: dict[Hashable, threading.Thread] = {}
         self.duty_lock = threading.Lock()
         # set once the start-up warm-up loaded the presets' tables (/health is

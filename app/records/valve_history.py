@@ -46,7 +46,7 @@ from app.models import (
     OilSample,
     ShopVisit,
 )
-from app.services.records import chunks
+from app.records.records import chunks
 
 _SAMPLES = OilSample.__table__
 _INSTALLS = Installation.__table__
@@ -326,7 +326,7 @@ def load(conn: Connection, valve: Any) -> ValveRecords:
 
 def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords]:
     """:func:`load` of many valves at once: one read per table for all of them
-    (in ``IN`` lists of :data:`app.services.records.CHUNK` ids), not one per
+    (in ``IN`` lists of :data:`app.records.records.CHUNK` ids), not one per
     valve; the same records, valve id -> records.
 
     Parameters

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from app.core.errors import UnprocessableInput, field_error
-from app.services.engine_errors import api_fields
-from app.services.state import ServiceState
+from app.prognosis.engine_errors import api_fields
+from app.records.state import ServiceState
 from engine import commands, dynamics, metrics, model, quasi_static
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType

@@ -7,8 +7,8 @@ import threading
 
 from app.core.errors import AppError
 from app.core.storage import describe
-from app.services import frequency, life
-from app.services.state import ServiceState
+from app.prognosis import frequency, life
+from app.records.state import ServiceState
 from engine import compiled, parameters
 
 logger = logging.getLogger("valve_life")

@@ -14,10 +14,10 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.core.errors import UnprocessableInput, field_error
-from app.services import life
-from app.services.engine_errors import api_fields
-from app.services.state import LRU, ServiceState
-from app.services.valve_types import MODEL_VERSION, parameter_key
+from app.prognosis import life
+from app.prognosis.engine_errors import api_fields
+from app.records.state import LRU, ServiceState
+from app.records.valve_types import MODEL_VERSION, parameter_key
 from engine import frequency
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType

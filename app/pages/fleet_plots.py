@@ -34,9 +34,9 @@ from app.core.errors import AppError
 from app.models import FactorEvidenceRow
 from app.plots.data import ErosionFactorPlot, MeasurementPoint, PosteriorBand
 from app.plots.formats import Format
-from app.services import measurements as measurement_service
-from app.services import population
-from app.services.state import ServiceState
+from app.prognosis import measurements as measurement_service
+from app.records import population
+from app.records.state import ServiceState
 from engine.exceptions import InputRangeError
 from engine.measurements import MeasurementTable
 from engine.units import MICROMETRE

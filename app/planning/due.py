@@ -7,7 +7,7 @@ measurements takes that answer's p05/p50/p95 and its posterior's quantile grid,
 so its row is its own ``GET /valves/{id}/remaining-life``), the count at
 failure on the planning basis (p05 by default: plan on the cautious side), the
 date it is reached at the aircraft's utilisation
-(:mod:`app.services.utilisation`; until aircraft carry a counter history, from
+(:mod:`app.records.utilisation`; until aircraft carry a counter history, from
 the dates and counts of the oil samples of the valves on the aircraft), and the
 probability of failure before a date. Rows are grouped by aircraft as work
 packages.
@@ -44,12 +44,13 @@ from app.models import (
     TypePopulation,
     Valve,
 )
+from app.prognosis import life, measurements
+from app.prognosis.engine_errors import api_fields
+from app.prognosis.life import depth_per_cycle, monte_carlo_settings, threshold_m
+from app.records import aircraft_duty, population, valve_history
+from app.records.state import ServiceState
+from app.records.utilisation import Utilisation, utilisation
 from app.schemas.due import DueSort
-from app.services import aircraft_duty, life, measurements, population, valve_history
-from app.services.engine_errors import api_fields
-from app.services.life import depth_per_cycle, monte_carlo_settings, threshold_m
-from app.services.state import ServiceState
-from app.services.utilisation import Utilisation, utilisation
 from engine import fleet as engine_fleet
 from engine.forecast import Forecast
 from engine.units import MICROMETRE

@@ -16,13 +16,14 @@ from app.core.errors import (
 )
 from app.models import Aircraft, OilSample, Valve
 from app.models.base import utcnow
+from app.prognosis import life
+from app.records import audit, records
+from app.records.audit import Who
+from app.records.counter_readings import CounterRules
+from app.records.retry import retry_on_integrity_error
+from app.records.state import ServiceState
+from app.records.valve_types import TypeRegistry
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
-from app.services import audit, life, records
-from app.services.audit import Who
-from app.services.counter_readings import CounterRules
-from app.services.retry import retry_on_integrity_error
-from app.services.state import ServiceState
-from app.services.valve_types import TypeRegistry
 from engine.units import MICROMETRE
 
 PUBLIC_FIELDS = (

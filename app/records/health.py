@@ -9,7 +9,7 @@ from sqlalchemy.exc import SQLAlchemyError
 import app
 from app.core.db import Database, sqlite_file
 from app.core.storage import StorageUnavailable, classify
-from app.services.state import ServiceState
+from app.records.state import ServiceState
 
 logger = logging.getLogger("valve_life")
 

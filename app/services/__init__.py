@@ -1,4 +1,0 @@
-"""Orchestration: load rows, convert API units to SI, call the engine, persist.
-
-This is the only layer of ``app`` that imports :mod:`engine`.
-"""
