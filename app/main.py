@@ -35,7 +35,7 @@ from app.core.limits import (
 )
 from app.core.metrics import Metrics, MetricsMiddleware
 from app.core.request_log import RequestIdMiddleware, install_filter
-from app.prognosis import life as life_service
+from app.prognosis import thresholds
 from app.prognosis.warm import warm_up
 from app.records.state import ServiceState
 
@@ -83,7 +83,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_filter()
     state.types.evaluate = functools.partial(
-        life_service.type_tables,
+        thresholds.type_tables,
         n_calibration=settings.type_calibration_draws,
         n_unit=settings.type_unit_draws,
         n_measurement_units=settings.type_measurement_units,

@@ -13,7 +13,7 @@ each in one batch (``bench/service.py``'s fleet and readings). Then, alternated
 - memoised: nothing dropped.
 
 Then a measured valve's clearance and its remaining life, in that order, at as-of
-counts not asked before (``life.clearance_json``, ``life.remaining_life_json``).
+counts not asked before (``answers.clearance_json``, ``answers.remaining_life_json``).
 
 Usage::
 
@@ -140,14 +140,14 @@ def main() -> int:
 
 
 def _pair_times(state: Any, valve_ids: list[str], repeats: int) -> dict[str, float]:
-    """Median seconds of ``life.clearance_json`` then ``life.remaining_life_json``
+    """Median seconds of ``answers.clearance_json`` then ``answers.remaining_life_json``
     of each valve at an as-of count of its own not asked before (the second
     finds the posterior the first computed)."""
-    from app.prognosis import life
+    from app.prognosis import answers
 
     calls = {
-        "clearance": life.clearance_json,
-        "remaining-life": life.remaining_life_json,
+        "clearance": answers.clearance_json,
+        "remaining-life": answers.remaining_life_json,
     }
     times: dict[str, list[float]] = {name: [] for name in calls}
     for rep in range(repeats):

@@ -23,7 +23,7 @@ from fastapi.testclient import TestClient
 from app.core import migrations
 from app.core.config import Settings
 from app.main import create_app
-from app.prognosis import life
+from app.prognosis import answers, life
 
 T = "2026-08-05T10:00:00Z"
 
@@ -90,8 +90,8 @@ def main() -> None:
             for name, fn, use in (
                 ("remaining life, oil only", life.remaining_life, False),
                 ("remaining life, 7 readings", life.remaining_life, True),
-                ("clearance, oil only", life.clearance, False),
-                ("clearance, 7 readings", life.clearance, True),
+                ("clearance, oil only", answers.clearance, False),
+                ("clearance, 7 readings", answers.clearance, True),
             ):
                 rows.setdefault(name, []).append(timed(fn, use_measurements=use))
         more = [

@@ -99,7 +99,7 @@ def phases(tmp: Path, n: int, repeats: int) -> None:
     from app.main import create_app
     from app.models import Valve
     from app.pages import valve_plots as service
-    from app.prognosis import life
+    from app.prognosis import answers
 
     db = seeded(tmp, f"phases{n}", n)
     app = create_app(Settings(database_url=f"sqlite:///{db}", warm_up=False))
@@ -128,7 +128,7 @@ def phases(tmp: Path, n: int, repeats: int) -> None:
             records = timed("records read", service._read_records, session, "BIG")
             answer = timed(
                 "clearance answer",
-                life.clearance,
+                answers.clearance,
                 state,
                 session,
                 "BIG",

@@ -3,9 +3,9 @@
 What the service computes for a type created by ``POST /valve-types`` before it
 is ``ready``, each part timed on its own, in one fresh process:
 
-- at creation (``life.evaluate_new_type``): the eq 24 threshold, the level-6
+- at creation (``thresholds.evaluate_new_type``): the eq 24 threshold, the level-6
   rate and, for a type on the duty model, the duty table;
-- in the background (``life.type_tables`` with the settings' default draws):
+- in the background (``thresholds.type_tables`` with the settings' default draws):
   the threshold distribution (64 x 16 draws in 2 worker processes) and the
   measurement tables (20 units);
 - on first use (the start-up warm-up builds it for the presets): the 6 mA
@@ -28,7 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.core.config import Settings
-from app.prognosis import frequency, life
+from app.prognosis import frequency, thresholds
 from engine import compiled
 from engine.frequency import DEFAULT_AMPLITUDE
 from engine.parameters import get_preset, with_overrides
@@ -57,10 +57,10 @@ def main() -> None:
     )
     print(f"compiled code loaded in {compiled.warm_up():.2f} s (not counted)")
     parts: list[tuple[str, Callable[[], Any]]] = [
-        ("at creation", lambda: life.evaluate_new_type(vt)),
+        ("at creation", lambda: thresholds.evaluate_new_type(vt)),
         (
             "background tables",
-            lambda: life.type_tables(
+            lambda: thresholds.type_tables(
                 vt,
                 n_calibration=s.type_calibration_draws,
                 n_unit=s.type_unit_draws,

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from app.prognosis import life
+from app.prognosis import thresholds
 from app.records.valve_types import MODEL_VERSION, PRESET_TABLES, parameter_key
 from engine import parameters
 
@@ -36,10 +36,10 @@ TARGET = Path(__file__).resolve().parent.parent / "app" / "data" / PRESET_TABLES
 def build_preset(vt: parameters.ValveType, distribution: bool = True) -> dict[str, Any]:
     """One preset's tables; without its threshold distribution (the slow part,
     ~15 s a preset) when ``distribution`` is False."""
-    derived = life.evaluate_new_type(vt)
+    derived = thresholds.evaluate_new_type(vt)
     if distribution:
-        derived.update(life.type_tables(vt))
-    derived["rate_table"] = life._compute_rate_table(vt)
+        derived.update(thresholds.type_tables(vt))
+    derived["rate_table"] = thresholds._compute_rate_table(vt)
     return derived
 
 

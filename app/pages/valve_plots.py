@@ -45,6 +45,7 @@ from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import OilSample, Valve
 from app.pages import fleet_plots
+from app.planning import ranking
 from app.plots.data import (
     BodeCurve,
     Calendar,
@@ -64,7 +65,7 @@ from app.plots.data import (
     StepTrace,
 )
 from app.plots.formats import NO_SAMPLES, Format
-from app.prognosis import frequency, life, simulation
+from app.prognosis import answers, frequency, inputs, life, simulation, thresholds, wear
 from app.prognosis import measurements as measurement_service
 from app.prognosis import valves as valve_service
 from app.prognosis.engine_errors import api_fields
@@ -311,7 +312,7 @@ def _stretched(path: ForecastPath, as_of: float, remaining: float) -> ForecastPa
 
 def _threshold(state: ServiceState, type_id: str, vt: ValveType) -> dict[str, Any]:
     with api_fields({}):
-        return life.threshold_of(state, type_id, vt)
+        return thresholds.threshold_of(state, type_id, vt)
 
 
 def _error_band_pct(threshold: dict[str, Any]) -> float:
@@ -420,7 +421,7 @@ def _new_and_now(
     clearance beyond the model's range, there is no trace now and a note says why.
     """
     has = _has_samples(session, valve.valve_id)
-    _, now_um, gaps = life.current_gaps(state, session, valve.valve_id)
+    _, now_um, gaps = answers.current_gaps(state, session, valve.valve_id)
     session.close()
     initial = float(valve.initial_clearance_um)
     new = draw(f"new, {initial:.2f} µm", True, initial, None)
@@ -550,7 +551,7 @@ def _sample_series(
 def _read_records(session: Session, valve_id: str) -> valve_history.ValveRecords:
     """The valve's records, read once for the answer and the markers."""
     conn = session.connection()
-    return valve_history.load(conn, life.read_valve(conn, valve_id))
+    return valve_history.load(conn, inputs.read_valve(conn, valve_id))
 
 
 def clearance_image(
@@ -571,7 +572,7 @@ def clearance_image(
         )
         records = _read_records(session, valve_id)
         try:
-            answer = life.clearance(
+            answer = answers.clearance(
                 state, session, valve_id, records=records, ledger_arrays=True
             )
         except NoSamples:  # none yet, or every one voided
@@ -607,7 +608,7 @@ def clearance_image(
         gap_1: NDArray[np.float64] | None = None
         gap_2: NDArray[np.float64] | None = None
         if answer.get("clearance_by_nozzle_um") is not None:
-            depths = life.nozzle_depths(state, valve.valve_type, vt, x0)
+            depths = wear.nozzle_depths(state, valve.valve_type, vt, x0)
             grown = [g - x0 for g in answer["clearance_by_nozzle_um"]]
             if records.duties and min(grown) > 0.0:
                 # on an aircraft with its own duty: the gaps' ratio of the answer
@@ -707,7 +708,7 @@ def _threshold_band(
     """The threshold distribution's p05 and p95 around the answer's threshold
     (its draws shifted by the answer's threshold minus their nominal; without
     stored draws, the Monte Carlo's normal spread). [µm]"""
-    settings, distribution = life.monte_carlo_settings(state, type_id, vt)
+    settings, distribution = thresholds.monte_carlo_settings(state, type_id, vt)
     if distribution is None:
         half = 1.6448536269514722 * settings.threshold_sigma / MICROMETRE
         return threshold_um - half, threshold_um + half
@@ -756,16 +757,18 @@ def remaining_life_image(
                 ),
             )
             return plots.remaining_life(data, fmt)
-        cl = life.clearance(state, session, valve_id)
+        cl = answers.clearance(state, session, valve_id)
         before_answer = cl_before = None
         if "inconsistent_with_history" in rl:  # measurements weigh it
             before_answer = life.remaining_life(
                 state, session, valve_id, scenario=scenario, use_measurements=False
             )
-            cl_before = life.clearance(state, session, valve_id, use_measurements=False)
+            cl_before = answers.clearance(
+                state, session, valve_id, use_measurements=False
+            )
         before = None
         k_um = (
-            life.depth_per_cycle(
+            wear.depth_per_cycle(
                 state, valve.valve_type, vt, float(valve.initial_clearance_um)
             )
             / MICROMETRE
@@ -921,7 +924,7 @@ def _until(path: ForecastPath, until: float) -> ForecastPath:
 def _population_revision(session: Session, valve: Valve) -> int:
     """The valve's type's population revision (pictures drawn with the fleet
     prior or the posterior key on it as well as on the valve's revision)."""
-    row = life.read_valve(session.connection(), valve.valve_id)
+    row = inputs.read_valve(session.connection(), valve.valve_id)
     return int(row.population_revision)
 
 
@@ -1016,7 +1019,7 @@ def service_life_image(
             levels=levels,
             service_life_flight_cycles=int(answer["service_life_flight_cycles"]),
             flights_per_maintenance=float(body.flights_per_maintenance),
-            threshold_clearance_um=life.threshold_m(state, body.valve_type, vt)
+            threshold_clearance_um=wear.threshold_m(state, body.valve_type, vt)
             / MICROMETRE,
         )
         return plots.service_life(data, fmt)
@@ -1056,7 +1059,7 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
     clearance_answer = remaining = None
     detail = None
     try:
-        clearance_answer = life.clearance(state, session, valve_id)
+        clearance_answer = answers.clearance(state, session, valve_id)
         remaining = life.remaining_life(state, session, valve_id)
     except NoSamples as exc:
         detail = exc.detail
@@ -1119,7 +1122,7 @@ def fleet_page(
     state: ServiceState, session: Session, *, scenario: str, limit: int
 ) -> dict[str, Any]:
     """What ``/ui/fleet`` shows: ``GET /fleet/remaining-life``'s ranking."""
-    answer = life.fleet(state, session, scenario=scenario, limit=limit)
+    answer = ranking.fleet(state, session, scenario=scenario, limit=limit)
     return {
         "rows": answer["data"],
         "without": answer.get("valves_without_samples", 0),

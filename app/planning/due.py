@@ -44,9 +44,10 @@ from app.models import (
     TypePopulation,
     Valve,
 )
-from app.prognosis import life, measurements
+from app.prognosis import duty_wear, inputs, life, measurements
 from app.prognosis.engine_errors import api_fields
-from app.prognosis.life import depth_per_cycle, monte_carlo_settings, threshold_m
+from app.prognosis.thresholds import monte_carlo_settings
+from app.prognosis.wear import depth_per_cycle, threshold_m
 from app.records import aircraft_duty, population, valve_history
 from app.records.state import ServiceState
 from app.records.utilisation import Utilisation, utilisation
@@ -283,16 +284,18 @@ def _forecast(state: ServiceState, scenario: str, monte_carlo: bool) -> FleetFor
                 )
             # a valve on an aircraft with its own duty: that duty's rate, the
             # past beyond it in its start clearance, its threshold (as its own
-            # answer, life.aircraft_wear); the members grouped by threshold
+            # answer, duty_wear.aircraft_wear); the members grouped by threshold
             shifts = [0.0] * len(members)
             for j, h in enumerate(views):
                 wear = None
                 if h is not None:
-                    wear = life.aircraft_wear(state, vt, h, ks[j], th, histories[j][4])
+                    wear = duty_wear.aircraft_wear(
+                        state, vt, h, ks[j], th, histories[j][4]
+                    )
                 if wear is not None:
                     ks[j] = wear.depth_per_cycle
                     shifts[j] = wear.threshold_shift_m
-                    x0_on = life.on_duty(h, wear, factor).initial_clearance_um
+                    x0_on = duty_wear.on_duty(h, wear, factor).initial_clearance_um
                     histories[j] = (*histories[j][:3], x0_on, histories[j][4])
             ks = [k * factor for k in ks]
         except AppError as exc:
@@ -441,7 +444,7 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
         chunk = ids[start : start + _READ_CHUNK]
         # one read per table for the valves whose answer is not memoised
         with state.db.engine.connect() as conn:
-            rows = life.read_valves(conn, chunk)
+            rows = inputs.read_valves(conn, chunk)
             known = {}
             for r in rows:
                 keys[r.valve_id] = life.answer_key(r, scenario)

@@ -32,7 +32,7 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
 from app.models import Installation, Valve
-from app.prognosis import life
+from app.prognosis import inputs, wear
 from app.prognosis import measurements as measurement_service
 from app.records import population
 from app.records.state import ServiceState
@@ -124,7 +124,7 @@ def _valve_evidence(
 ) -> tuple[int, FactorEvidence | None, bool, bool]:
     """:func:`valve_evidence` with the valve's revision it was computed at."""
     conn = session.connection()
-    valve = life.read_valve(conn, valve_id)
+    valve = inputs.read_valve(conn, valve_id)
     removals = conn.execute(
         select(
             _INST.c.flight_cycles_at_removal,
@@ -152,11 +152,11 @@ def _valve_evidence(
     revision = int(valve.revision)
     if not readings:
         return revision, None, cause, failed
-    records = life._load_records(conn, valve)
+    records = inputs._load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
     type_initial = vt.pilot.initial_clearance / MICROMETRE
     table = measurement_service.table_of(state, valve.valve_type, vt)
-    th = life.threshold_m(state, valve.valve_type, vt)
+    th = wear.threshold_m(state, valve.valve_type, vt)
     stretches: dict[int, tuple[Any, list[EngineMeasurement]]] = {}
     install = int(valve.flight_cycles_at_install)
     for m in readings:
@@ -168,7 +168,7 @@ def _valve_evidence(
     for h, ms in stretches.values():
         if not h.cycles:
             continue  # no oil known over the stretch: no exposure to scale
-        k = life.depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
+        k = wear.depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
         last = max(float(h.cycles[-1]), *(m.flight_cycles for m in ms))
         # the path as the valve's posterior integrates it (level steps ramped)
         cycles, levels, ids = measurement_service._path_to(h, math.ceil(last))

@@ -14,7 +14,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.core.errors import UnprocessableInput, field_error
-from app.prognosis import life
+from app.prognosis import answers
 from app.prognosis.engine_errors import api_fields
 from app.records.state import LRU, ServiceState
 from app.records.valve_types import MODEL_VERSION, parameter_key
@@ -130,10 +130,10 @@ def valve_frequency_response(
     """``GET /valves/{valve_id}/frequency-response``: now beside new, at one
     tabulated amplitude, with the -3 dB and -90° frequencies at every one."""
     amplitude = check_amplitude_ma(amplitude_ma)
-    valve = life.valve_row(state, session, valve_id)
+    valve = answers.valve_row(state, session, valve_id)
     # both gaps on the wear path from install, or from the last overhaul (at
     # its aircraft's duty when it has its own)
-    vt, now_um, gaps = life.current_gaps(state, session, valve_id)
+    vt, now_um, gaps = answers.current_gaps(state, session, valve_id)
     initial_um = float(valve.initial_clearance_um)
     by_amplitude = []
     for a in frequency.TABULATED_AMPLITUDES:
@@ -177,7 +177,7 @@ def new_only(
 ) -> dict[str, Any]:
     """The answer's shape with the installed clearance as both ``now`` and ``new``
     (for a picture of a valve worn beyond the tabulated range)."""
-    valve = life.valve_row(state, session, valve_id)
+    valve = answers.valve_row(state, session, valve_id)
     vt = state.types.resolve(session, valve.valve_type)
     table = table_of(state, valve.valve_type, vt)
     new = _trace(table, float(valve.initial_clearance_um), "installed")

@@ -16,7 +16,7 @@ from app.core.errors import (
 )
 from app.models import Aircraft, OilSample, Valve
 from app.models.base import utcnow
-from app.prognosis import life
+from app.prognosis import wear
 from app.records import audit, records
 from app.records.audit import Who
 from app.records.counter_readings import CounterRules
@@ -88,7 +88,7 @@ def create(
     elif state is not None:
         # Outside the write transaction: it may compute (and persist) the type's
         # wear table once.
-        life.check_installable(state, body.valve_type, vt, initial)
+        wear.check_installable(state, body.valve_type, vt, initial)
 
     def attempt() -> tuple[dict[str, Any], bool]:
         with db.write() as session, session.begin():

@@ -7,7 +7,7 @@ import threading
 
 from app.core.errors import AppError
 from app.core.storage import describe
-from app.prognosis import frequency, life
+from app.prognosis import frequency, thresholds, wear
 from app.records.state import ServiceState
 from engine import compiled, parameters
 
@@ -29,11 +29,11 @@ def warm_up(state: ServiceState, *, background: bool = True) -> threading.Thread
         for type_id in parameters.PRESETS:
             try:
                 vt = state.types.resolve(None, type_id)
-                life.threshold_of(state, type_id, vt)
-                life.dynamic_rate6(state, type_id, vt)
+                thresholds.threshold_of(state, type_id, vt)
+                wear.dynamic_rate6(state, type_id, vt)
                 # the type tables of per-nozzle erosion, the duty and the
                 # frequency response (a few seconds once, then persisted)
-                life.duty_table(state, type_id, vt)
+                thresholds.duty_table(state, type_id, vt)
                 frequency.table_of(state, type_id, vt)
             except (AppError, Exception) as exc:
                 logger.warning("warm-up of %s failed: %s", type_id, describe(exc))

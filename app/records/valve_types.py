@@ -143,7 +143,7 @@ class TypeRegistry:
     db : Database
         Where type rows live and per-type results are persisted.
     evaluate : callable, optional
-        Computes a new type's tables (``app.prognosis.life.evaluate_new_type``);
+        Computes a new type's tables (``app.prognosis.thresholds.evaluate_new_type``);
         raising an :class:`AppError` marks the type ``failed`` with its detail.
     lease_s : float, optional
         How long a computing claim lasts without renewal. [s]

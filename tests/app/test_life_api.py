@@ -374,12 +374,12 @@ def test_custom_type_and_persisted_threshold(make_client, monkeypatch):
         == (first.json()["threshold_clearance_um"])
     )
     # Another replica on the same database reads the stored value: no recompute.
-    from app.prognosis import life
+    from app.prognosis import thresholds
 
     def no_compute(_vt):
         raise AssertionError("threshold recomputed")
 
-    monkeypatch.setattr(life, "_compute_threshold", no_compute)
+    monkeypatch.setattr(thresholds, "_compute_threshold", no_compute)
     replica = make_client()
     again = replica.get("/valve-types/tight-overlap/threshold")
     assert again.status_code == 200, again.text
@@ -449,18 +449,18 @@ def test_flow_gain_override_takes_effect(make_client):
 
 def test_fleet_leaves_out_a_type_the_model_cannot_evaluate(client, monkeypatch):
     from app.core.errors import UnprocessableInput
-    from app.prognosis import life
+    from app.prognosis import wear
 
     create_valve(client, "OK")
     _post_batch(client, [sample("OK-0", 0, 6, valve_id="OK")])
-    real = life.threshold_m
+    real = wear.threshold_m
 
     def failing(state, type_id, vt):
         if type_id == "nfpsv-steel":
             raise UnprocessableInput("cannot compute")
         return real(state, type_id, vt)
 
-    monkeypatch.setattr(life, "threshold_m", failing)
+    monkeypatch.setattr(wear, "threshold_m", failing)
     create_valve(client, "STEEL", valve_type="nfpsv-steel")
     _post_batch(client, [sample("ST-0", 0, 6, valve_id="STEEL")])
     body = client.get("/fleet/remaining-life").json()

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from app.prognosis import life
 from app.prognosis import measurements as measurement_service
+from app.prognosis import wear
 from engine.measurements import measure_unit
 from engine.parameters import STEEL_VALVE
 from engine.units import MICROMETRE
@@ -65,7 +65,7 @@ def test_a_steel_valve_s_predicted_pressure_is_its_two_gap_simulation(
     node = 56.0
     j = round(float(node * MICROMETRE - table.clearances[0]) / (2 * MICROMETRE))
     assert table.clearances[j] == pytest.approx(node * MICROMETRE, rel=1e-12)
-    gaps = life.clearance_by_nozzle_um(state, "nfpsv-steel", vt, 50.0, node)
+    gaps = wear.clearance_by_nozzle_um(state, "nfpsv-steel", vt, 50.0, node)
     assert gaps is not None
     at_node = float(table.predict(clearance=table.clearances[j], **P60)[0])
     assert at_node == pytest.approx(

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from app.prognosis import life, measurements
+from app.prognosis import inputs, measurements
 from app.records import records, valve_history
 from tests.app.factories import create_valve, sample
 
@@ -217,7 +217,7 @@ def test_bulk_reads_give_each_measured_valve_its_own_answer(
         monkeypatch.setattr(records, "CHUNK", chunk)
         monkeypatch.setattr(valve_history, "WINDOWS", windows)
         with state.db.engine.connect() as conn:
-            rows = life.read_valves(conn, [*ids, "NO-SUCH-VALVE"])
+            rows = inputs.read_valves(conn, [*ids, "NO-SUCH-VALVE"])
             assert [r.valve_id for r in rows] == sorted(ids)
             many = valve_history.load_many(conn, rows)
             assert many == {r.valve_id: valve_history.load(conn, r) for r in rows}

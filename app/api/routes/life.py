@@ -8,8 +8,8 @@ from fastapi import APIRouter, Query, Request, Response
 from pydantic import StringConstraints
 
 from app.api.deps import StateDep, ValveId
-from app.planning import due
-from app.prognosis import life, simulation
+from app.planning import due, ranking
+from app.prognosis import answers, life, simulation
 from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
 from app.schemas.errors import error_responses
 from app.schemas.life import (
@@ -107,7 +107,7 @@ def clearance(
     """Erosion integrated exactly over the samples, with the ledger per interval
     and Monte Carlo quantiles (the posterior's given the valve's measurements,
     when it has any). 409 when the valve has no samples."""
-    data = life.clearance_json(
+    data = answers.clearance_json(
         state,
         valve_id,
         at_flight_cycles=at_flight_cycles,
@@ -141,7 +141,7 @@ def remaining_life(
 ) -> Any:
     """Deterministic answer plus p05/p50/p95 (with measurements and ``hold``: the
     posterior's given them). 409 when the valve has no samples."""
-    data = life.remaining_life_json(
+    data = answers.remaining_life_json(
         state,
         valve_id,
         scenario=scenario,
@@ -175,7 +175,7 @@ def simulated_response(
 ) -> Any:
     """The clearance is the valve's estimate now (its initial one without samples);
     a per-nozzle valve is simulated at both its gaps now."""
-    vt, clearance_um, gaps = life.current_gaps(state, None, valve_id)
+    vt, clearance_um, gaps = answers.current_gaps(state, None, valve_id)
     return simulation.step_response(
         state,
         vt,
@@ -207,7 +207,7 @@ def fleet(
 ) -> Any:
     """Fewest remaining cycles first; valves without samples are counted apart."""
     with state.db.read() as session:
-        return life.fleet(
+        return ranking.fleet(
             state,
             session,
             scenario=scenario,

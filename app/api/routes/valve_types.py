@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Response
 
 from app.api.deps import AdminActor, StateDep, TypeId, roles_doc
-from app.prognosis import life
+from app.prognosis import thresholds
 from app.records import valve_types as service
 from app.schemas.errors import error_responses
 from app.schemas.valve_type import (
@@ -53,7 +53,7 @@ def create_type(
     threshold (``wear.failure_threshold``) is ``ready`` at once. An identical
     re-send is a 200 with the type's current status."""
     row, created = service.create_type(
-        state.db, state.types, body, evaluate=life.evaluate_new_type, who=who
+        state.db, state.types, body, evaluate=thresholds.evaluate_new_type, who=who
     )
     if not created:
         response.status_code = 200
@@ -82,4 +82,4 @@ def get_type(state: StateDep, type_id: str = TypeId) -> Any:
 def threshold(state: StateDep, type_id: str = TypeId) -> Any:
     """Computed once per parameter set (about a second), then cached and stored."""
     with state.db.read() as session:
-        return life.threshold_public(state, session, type_id)
+        return thresholds.threshold_public(state, session, type_id)
