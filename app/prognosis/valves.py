@@ -11,13 +11,12 @@ from app.core.db import Database
 from app.core.errors import (
     UnprocessableInput,
     ValveConflict,
-    ValveNotFound,
     field_error,
 )
 from app.models import Aircraft, OilSample, Valve
 from app.models.base import utcnow
 from app.prognosis import wear
-from app.records import audit, records
+from app.records import aircraft, audit, installations, records
 from app.records.audit import Who
 from app.records.counter_readings import CounterRules
 from app.records.retry import retry_on_integrity_error
@@ -49,18 +48,11 @@ def public(valve: Valve) -> dict[str, Any]:
     return {f: getattr(valve, f) for f in PUBLIC_FIELDS}
 
 
-def not_found(valve_id: str) -> ValveNotFound:
-    """The 404 for an unknown valve."""
-    return ValveNotFound(
-        f"Valve {valve_id!r} does not exist; register it with POST /valves."
-    )
-
-
 def load(session: Session, valve_id: str) -> Valve:
     """The valve row (404 if unknown)."""
     valve = session.get(Valve, valve_id)
     if valve is None:
-        raise not_found(valve_id)
+        raise records.not_found(valve_id)
     return valve
 
 
@@ -154,13 +146,13 @@ def create(
 def _first_installation(session: Session, valve: Valve, body: ValveCreate) -> None:
     reg = body.aircraft_registration
     if reg is None:
-        records.add_placeholder(session, valve)
+        installations.add_placeholder(session, valve)
         return
     ac = session.get(Aircraft, reg, with_for_update=True)
     if ac is None:
-        ac = records.new_aircraft(session, reg, valve.flight_cycles)
+        ac = aircraft.new_aircraft(session, reg, valve.flight_cycles)
     offset = valve.flight_cycles - ac.flight_cycles
-    records.add_installation(
+    installations.add_installation(
         session,
         valve,
         ac,
@@ -185,7 +177,7 @@ def get_fast(db: Database, valve_id: str) -> dict[str, Any]:
     with db.single_read() as conn:
         row = conn.execute(_BY_ID, {"id": valve_id}).first()
     if row is None:
-        raise not_found(valve_id)
+        raise records.not_found(valve_id)
     m = row._mapping
     return {f: m[f] for f in PUBLIC_FIELDS}
 
@@ -198,7 +190,7 @@ def get_json(state: ServiceState, valve_id: str) -> bytes:
     """
     revision = state.valve_revision(valve_id=valve_id)
     if revision is None:
-        raise not_found(valve_id)
+        raise records.not_found(valve_id)
     hit: bytes | None = state.answers.get(("valve-json", valve_id, revision))
     if hit is not None:
         return hit
@@ -261,7 +253,7 @@ def patch(
     with db.write() as session, session.begin():
         valve = session.get(Valve, valve_id, with_for_update=True)
         if valve is None:
-            raise not_found(valve_id)
+            raise records.not_found(valve_id)
         new_count = changes.get("flight_cycles")
         if new_count is not None and new_count < valve.flight_cycles:
             raise ValveConflict(
@@ -321,7 +313,7 @@ def patch(
             offset = (
                 inst.flight_cycles_at_install - inst.aircraft_flight_cycles_at_install
             )
-            records.reading(
+            aircraft.reading(
                 session,
                 ac,
                 changed.pop("flight_cycles") - offset,

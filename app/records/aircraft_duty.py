@@ -36,8 +36,6 @@ from sqlalchemy.orm import Session
 from app.core.errors import TypeNotReady, UnprocessableInput, field_error
 from app.models import AircraftDutyTable, Installation, Valve
 from app.models.base import utcnow
-from app.records import audit
-from app.records.audit import Who
 from app.records.valve_types import parameter_key
 from app.schemas.records import AircraftDuty
 from engine import duty as engine_duty
@@ -50,8 +48,10 @@ from engine.units import MICROMETRE, MILLIAMPERE
 
 logger = logging.getLogger(__name__)
 
+
 MAX_TOTAL_TIME_S = 86_400.0
 """Most pressurised time per flight cycle an aircraft's duty may state (a day). [s]"""
+
 
 RETRY_AFTER_S = 5
 """Retry-After of a valve whose aircraft-duty tables are still computing. [s]"""
@@ -158,54 +158,6 @@ def _dotted(loc: Sequence[str | int]) -> str:
     for part in loc:
         out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
     return out or "body"
-
-
-def set_duty(
-    state: Any, registration: str, body: AircraftDuty | None, who: Who | None
-) -> dict[str, Any]:
-    """``PUT /aircraft/{registration}/duty`` (``body``) and ``DELETE`` (None).
-
-    Raises the revision of the aircraft and of every valve installed on it now
-    or before (their answers integrate its duty), audits the change and starts
-    the duty tables of its valves' types in the background."""
-    from app.records import records
-
-    with state.db.write() as session, session.begin():
-        ac = records.load_aircraft(session, registration, lock=True)
-        new = (
-            None
-            if body is None
-            else stored(body, rated_currents(state, session, registration))
-        )
-        before = ac.duty
-        types = types_on(session, registration)
-        if new != before:
-            now = utcnow()
-            ac.duty = new
-            ac.revision += 1
-            ac.updated_at = now
-            valves = session.scalars(
-                select(Installation.valve_id).where(
-                    Installation.aircraft_registration == registration,
-                    Installation.voided_at.is_(None),
-                )
-            ).all()
-            records.touch_valves(session, valves, now)
-            audit.record(
-                session,
-                who,
-                "aircraft.duty" if new is not None else "aircraft.duty_cleared",
-                "aircraft",
-                registration,
-                changes={"duty": [before, new]},
-            )
-        session.flush()
-        out = records.aircraft_public(session, registration)
-        vts = {t: state.types.resolve(session, t) for t in types}
-    if new is not None:
-        for type_id, vt in vts.items():
-            start(state, type_id, vt, new)
-    return out
 
 
 # -------------------------------------------------------------- the tables

@@ -46,7 +46,8 @@ from app.core.errors import (
     validation_detail,
 )
 from app.records.batch_stream import CsvRows
-from app.records.samples import Prepared, prepare_item
+from app.records.sample_classes import Prepared
+from app.records.samples import prepare_item
 from app.schemas.oil_sample import OilSampleBatchItem
 from engine import contamination
 from engine.exceptions import InputRangeError

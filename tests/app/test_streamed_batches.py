@@ -11,7 +11,7 @@ import pytest
 
 from app.core.errors import PayloadTooLarge, UnprocessableInput
 from app.prognosis import measurements
-from app.records import records
+from app.records import counter_import
 from app.schemas.records import MAX_IMPORT_READINGS
 from tests.app.factories import assert_envelope, create_valve
 from tests.app.test_batch_stream import CountingBody
@@ -66,7 +66,7 @@ def _c_json(n: int) -> bytes:
     "parse",
     [
         measurements.parse_csv_batch,
-        lambda body, _n: records.parse_counter_import(body, "text/csv"),
+        lambda body, _n: counter_import.parse_counter_import(body, "text/csv"),
     ],
 )
 def test_a_16_mib_csv_with_a_wrong_header_is_refused_at_its_header(parse):
@@ -84,7 +84,9 @@ def test_a_16_mib_csv_with_a_wrong_header_is_refused_at_its_header(parse):
     [
         (measurements.parse_json_batch, "measurements"),
         (
-            lambda body, _n: records.parse_counter_import(body, "application/json"),
+            lambda body, _n: counter_import.parse_counter_import(
+                body, "application/json"
+            ),
             "readings",
         ),
     ],
@@ -119,9 +121,9 @@ def test_a_counter_import_over_the_limit_stops_at_the_next_reading(make, content
     over = make(MAX_IMPORT_READINGS + 1)
     body = CountingBody(over + b" " * (4 * 1024 * 1024))  # more behind the limit
     with pytest.raises(PayloadTooLarge, match=f"more than {MAX_IMPORT_READINGS}"):
-        records.parse_counter_import(body, content_type)
+        counter_import.parse_counter_import(body, content_type)
     assert body.bytes_read < len(over) + 256 * 1024
-    batch = records.parse_counter_import(make(3), content_type)
+    batch = counter_import.parse_counter_import(make(3), content_type)
     assert [r.flight_cycles for r in batch.readings] == [100, 101, 102]
 
 
@@ -134,12 +136,12 @@ def test_item_errors_name_the_item_and_field():
     with pytest.raises(UnprocessableInput, match="at least 1"):
         measurements.parse_json_batch(b'{"measurements": []}', 10)
     with pytest.raises(UnprocessableInput) as caught:
-        records.parse_counter_import(
+        counter_import.parse_counter_import(
             b"registration,flight_cycles\nB-1,12x\n", "text/csv"
         )
     assert [f["loc"] for f in caught.value.fields] == [["readings", 0, "flight_cycles"]]
     with pytest.raises(UnprocessableInput, match="at least 1"):
-        records.parse_counter_import(b'{"readings": []}', "application/json")
+        counter_import.parse_counter_import(b'{"readings": []}', "application/json")
 
 
 # ------------------------------------------------------- through the HTTP stack

@@ -30,7 +30,18 @@ from app.core.errors import (
 )
 from app.core.limits import body_file
 from app.prognosis import fleet
-from app.records import aircraft_duty, audit, counter_readings, records, timeline, voids
+from app.records import (
+    aircraft,
+    aircraft_samples,
+    audit,
+    counter_import,
+    counter_readings,
+    installations,
+    records,
+    shop,
+    timeline,
+    voids,
+)
 from app.records.counter_readings import CounterRules
 from app.records.retry import retry_on_lock_conflict
 from app.schemas.common import ID_PATTERN
@@ -86,7 +97,7 @@ def create_aircraft(
 ) -> Any:
     """Its hydraulic systems (default ``["brake"]``) and counter. Needs the
     'records' role; an identical re-send is a no-op (200)."""
-    data, created = records.create_aircraft(state.db, body, who)
+    data, created = aircraft.create_aircraft(state.db, body, who)
     _status(response, created)
     return data
 
@@ -100,7 +111,7 @@ def create_aircraft(
 def get_aircraft(state: StateDep, registration: str = Registration) -> Any:
     """The counter is the aircraft's own ``flight_cycles``."""
     with state.db.read() as session:
-        return records.aircraft_public(session, registration)
+        return aircraft.aircraft_public(session, registration)
 
 
 @router.patch(
@@ -121,7 +132,7 @@ def patch_aircraft(
     its place."""
     rules = CounterRules.of(state.settings)
     return retry_on_lock_conflict(
-        lambda: records.patch_aircraft(state.db, registration, body, who, rules)
+        lambda: aircraft.patch_aircraft(state.db, registration, body, who, rules)
     )
 
 
@@ -159,7 +170,7 @@ def put_aircraft_duty(
     the rated range of the valves' types, times >= 0 s (one > 0), names unique, at
     most 86400 s in all. Needs the 'records' role; the same duty again changes
     nothing."""
-    return aircraft_duty.set_duty(state, registration, body, who)
+    return aircraft.set_duty(state, registration, body, who)
 
 
 @router.delete(
@@ -174,7 +185,7 @@ def delete_aircraft_duty(
 ) -> Any:
     """Its valves erode at their type's duty again (their answers are exactly as
     without an override). Needs the 'records' role."""
-    return aircraft_duty.set_duty(state, registration, None, who)
+    return aircraft.set_duty(state, registration, None, who)
 
 
 _IMPORT_CSV = "registration,flight_cycles,read_at\nB-1234,8200,2026-03-01T00:00:00Z\n"
@@ -209,10 +220,12 @@ async def import_counters(request: Request, state: StateDep, who: RecordsActor) 
             "or text/csv.",
             [field_error(["header", "content-type"], "unsupported")],
         )
-    batch = await run_in_threadpool(records.parse_counter_import, body, content_type)
+    batch = await run_in_threadpool(
+        counter_import.parse_counter_import, body, content_type
+    )
     return await run_in_threadpool(
         retry_on_lock_conflict,
-        lambda: records.import_counters(
+        lambda: counter_import.import_counters(
             state.db, batch, who, CounterRules.of(state.settings)
         ),
     )
@@ -235,7 +248,7 @@ def add_aircraft_sample(
 ) -> Any:
     """Post it once: every valve installed on that system at that count uses it.
     Needs the 'lab' role."""
-    data, created = records.add_aircraft_sample(
+    data, created = aircraft_samples.add_aircraft_sample(
         state.db, registration, body, who, CounterRules.of(state.settings)
     )
     _status(response, created)
@@ -258,7 +271,7 @@ def add_fluid_event(
     registration: str = Registration,
 ) -> Any:
     """Stored with its class after (if given). Needs the 'records' role."""
-    data, created = records.add_fluid_event(state.db, registration, body, who)
+    data, created = shop.add_fluid_event(state.db, registration, body, who)
     _status(response, created)
     return data
 
@@ -283,7 +296,7 @@ def install(
     aircraft's from here. A placeholder installation ends here. Needs 'records'."""
     rules = CounterRules.of(state.settings)
     data, created = retry_on_lock_conflict(
-        lambda: records.install(state.db, valve_id, body, who, rules)
+        lambda: installations.install(state.db, valve_id, body, who, rules)
     )
     _status(response, created)
     return data
@@ -308,7 +321,7 @@ def removal(
     'records'."""
     rules = CounterRules.of(state.settings)
     data, created = retry_on_lock_conflict(
-        lambda: records.remove(state.db, valve_id, body, who, rules)
+        lambda: installations.remove(state.db, valve_id, body, who, rules)
     )
     if created and (body.for_cause or body.confirmed_failure):
         fleet.refresh_committed(state, [valve_id])  # the type's fit follows
@@ -325,7 +338,7 @@ def removal(
 def list_installations(state: StateDep, valve_id: str = ValveId) -> Any:
     """In order of the valve's counter."""
     with state.db.read() as session:
-        return records.list_installations(session, valve_id)
+        return installations.list_installations(session, valve_id)
 
 
 @router.post(
@@ -346,7 +359,7 @@ def add_shop_visit(
     """An overhaul restarts the wear state from ``clearance_after_um``; a new
     pilot stage from it or the type's initial clearance; an inspection keeps it.
     Needs the 'shop' role."""
-    data, created = records.add_shop_visit(state.db, valve_id, body, who)
+    data, created = shop.add_shop_visit(state.db, valve_id, body, who)
     if created and body.clearance_found_um is not None:
         fleet.refresh_committed(state, [valve_id])  # an as-found teardown
     _status(response, created)
