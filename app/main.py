@@ -27,7 +27,7 @@ from app.api.routes import ui as ui_routes
 from app.api.strict_query import STRICT_QUERY
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
-from app.core.errors import add_exception_handlers, add_storage_fault_handler
+from app.core.errors import add_exception_handlers
 from app.core.limits import (
     ChunkedResponseMiddleware,
     RequestLimitMiddleware,
@@ -35,6 +35,7 @@ from app.core.limits import (
 )
 from app.core.metrics import Metrics, MetricsMiddleware
 from app.core.request_log import RequestIdMiddleware, install_filter
+from app.core.storage import add_storage_fault_handler
 from app.prognosis import thresholds
 from app.prognosis.warm import warm_up
 from app.records.state import ServiceState

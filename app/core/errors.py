@@ -268,50 +268,10 @@ def add_exception_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        return _unexpected_response(request, exc)
+        return unexpected_response(request, exc)
 
 
-def add_storage_fault_handler(app: FastAPI, retry_after_s: int) -> None:
-    """Turn storage faults into a 503 with ``Retry-After`` and one log line.
-
-    A database error that :func:`app.core.storage.classify` names (locked, busy,
-    read-only, disk full, I/O error, unreachable, deleted file) is the storage's
-    fault: one warning line (no traceback), and the client is told to retry.
-    Anything else stays an unexpected error (500, traceback logged once).
-    """
-    from sqlalchemy.exc import DBAPIError
-
-    from app.core.storage import StorageUnavailable, classify, describe
-
-    def fault_response(request: Request, exc: Exception) -> JSONResponse:
-        what = classify(exc)
-        if what is None:
-            return _unexpected_response(request, exc)
-        if not isinstance(exc, StorageUnavailable):
-            logger.warning(
-                "storage fault on %s %s: %s (%s); answered 503",
-                request.method,
-                request.url.path,
-                what,
-                describe(exc),
-            )
-        detail = (
-            exc.detail
-            if isinstance(exc, StorageUnavailable)
-            else f"The database cannot serve this request now: {what}. Nothing "
-            "was changed by it; retry shortly."
-        )
-        return JSONResponse(
-            envelope("StorageUnavailable", detail),
-            status_code=503,
-            headers={"Retry-After": str(retry_after_s)},
-        )
-
-    app.add_exception_handler(DBAPIError, fault_response)
-    app.add_exception_handler(StorageUnavailable, fault_response)
-
-
-def _unexpected_response(request: Request, exc: Exception) -> JSONResponse:
+def unexpected_response(request: Request, exc: Exception) -> JSONResponse:
     logger.error(
         "unhandled error on %s %s", request.method, request.url.path, exc_info=exc
     )

@@ -16,7 +16,11 @@ import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
-from app.core.errors import AppError
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DBAPIError
+
+from app.core.errors import AppError, envelope, logger, unexpected_response
 
 RETRY_AFTER_S = 2
 
@@ -296,3 +300,40 @@ def describe(exc: BaseException) -> str:
     orig: Any = getattr(exc, "orig", None) or exc
     text = " ".join(str(orig).split())
     return f"{type(orig).__name__}: {text[:200]}"
+
+
+def add_storage_fault_handler(app: FastAPI, retry_after_s: int) -> None:
+    """Turn storage faults into a 503 with ``Retry-After`` and one log line.
+
+    A database error that :func:`app.core.storage.classify` names (locked, busy,
+    read-only, disk full, I/O error, unreachable, deleted file) is the storage's
+    fault: one warning line (no traceback), and the client is told to retry.
+    Anything else stays an unexpected error (500, traceback logged once).
+    """
+
+    def fault_response(request: Request, exc: Exception) -> JSONResponse:
+        what = classify(exc)
+        if what is None:
+            return unexpected_response(request, exc)
+        if not isinstance(exc, StorageUnavailable):
+            logger.warning(
+                "storage fault on %s %s: %s (%s); answered 503",
+                request.method,
+                request.url.path,
+                what,
+                describe(exc),
+            )
+        detail = (
+            exc.detail
+            if isinstance(exc, StorageUnavailable)
+            else f"The database cannot serve this request now: {what}. Nothing "
+            "was changed by it; retry shortly."
+        )
+        return JSONResponse(
+            envelope("StorageUnavailable", detail),
+            status_code=503,
+            headers={"Retry-After": str(retry_after_s)},
+        )
+
+    app.add_exception_handler(DBAPIError, fault_response)
+    app.add_exception_handler(StorageUnavailable, fault_response)

@@ -34,8 +34,8 @@ from app.core.errors import AppError
 from app.models import FactorEvidenceRow
 from app.plots.data import ErosionFactorPlot, MeasurementPoint, PosteriorBand
 from app.plots.formats import Format
-from app.prognosis import measurements as measurement_service
-from app.records import population
+from app.prognosis import measurement_table
+from app.records import measurement_rows, population
 from app.records.state import ServiceState
 from engine.exceptions import InputRangeError
 from engine.measurements import MeasurementTable
@@ -203,7 +203,7 @@ def measurement_points(
 ) -> list[MeasurementPoint]:
     """The valve's measurements (not voided) in the drawn stretch ``span``,
     mapped to clearance, flagged as the answer flags them."""
-    listed = measurement_service.list_for_valve(session, valve_id)["data"]
+    listed = measurement_rows.list_for_valve(session, valve_id)["data"]
     rows = [
         m
         for m in listed
@@ -214,7 +214,7 @@ def measurement_points(
     table = None
     if any(m["kind"] != "clearance_um" for m in rows):
         try:
-            table = measurement_service.table_of(state, type_id, vt)
+            table = measurement_table.table_of(state, type_id, vt)
         except AppError:
             table = None  # no tables for this type: only teardowns are drawn
     flagged = set(answer.get("inconsistent_measurements") or ())

@@ -45,7 +45,7 @@ from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import OilSample, Valve
 from app.pages import fleet_plots
-from app.planning import ranking
+from app.planning import due, ranking
 from app.plots.data import (
     BodeCurve,
     Calendar,
@@ -66,10 +66,9 @@ from app.plots.data import (
 )
 from app.plots.formats import NO_SAMPLES, Format
 from app.prognosis import answers, frequency, inputs, life, simulation, thresholds, wear
-from app.prognosis import measurements as measurement_service
 from app.prognosis import valves as valve_service
 from app.prognosis.engine_errors import api_fields
-from app.records import population, samples, valve_history
+from app.records import measurement_rows, population, samples, valve_history
 from app.records.state import LRU, ServiceState
 from app.records.valve_types import parameter_key
 from engine import duty as engine_duty
@@ -885,8 +884,6 @@ def _calendar(
 ) -> tuple[Calendar | None, float | None]:
     """The valve's dates at its aircraft's utilisation and today's count, as
     the due list dates it (None, None where the utilisation is not known)."""
-    from app.planning import due
-
     known = due.valve_utilisation(state, valve_id, scenario)
     if known is None:
         return None, None
@@ -1084,7 +1081,7 @@ def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str
         dynamics_detail = exc.detail
     measured = [
         m
-        for m in measurement_service.list_for_valve(session, valve_id)["data"]
+        for m in measurement_rows.list_for_valve(session, valve_id)["data"]
         if not m.get("voided")
     ]
     inconsistent = list((remaining or {}).get("inconsistent_measurements") or [])

@@ -44,11 +44,11 @@ from app.models import (
     TypePopulation,
     Valve,
 )
-from app.prognosis import duty_wear, inputs, life, measurements
+from app.prognosis import duty_wear, inputs, life
 from app.prognosis.engine_errors import api_fields
 from app.prognosis.thresholds import monte_carlo_settings
 from app.prognosis.wear import depth_per_cycle, threshold_m
-from app.records import aircraft_duty, population, valve_history
+from app.records import aircraft_duty, measurement_rows, population, valve_history
 from app.records.state import ServiceState
 from app.records.utilisation import Utilisation, utilisation
 from app.schemas.due import DueSort
@@ -454,7 +454,7 @@ def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
                 known[r.valve_id] = carried or life.memoised_entry(state, r, scenario)
             todo = [r for r in rows if known[r.valve_id] is None]
             records = valve_history.load_many(conn, todo)
-            readings = measurements.load_many(conn, [r.valve_id for r in todo])
+            readings = measurement_rows.load_many(conn, [r.valve_id for r in todo])
         for row in rows:
             vid = row.valve_id
             entry = known[vid]

@@ -9,9 +9,8 @@ from typing import Any
 
 from sqlalchemy import Connection
 
-from app.prognosis import inputs, thresholds, wear
-from app.prognosis import measurements as measurement_service
-from app.records import aircraft_duty, valve_history
+from app.prognosis import inputs, measurement_posterior, thresholds, wear
+from app.records import aircraft_duty, measurement_rows, valve_history
 from app.records.state import ServiceState
 from app.records.valve_history import History as _History
 from engine import threshold as engine_threshold
@@ -22,7 +21,7 @@ from engine.units import MICROMETRE
 
 
 def _measured_point(
-    post: measurement_service.ValvePosterior,
+    post: measurement_posterior.ValvePosterior,
     as_of: int,
     th: float,
     k_type: float,
@@ -80,7 +79,7 @@ def _health(
     return _own_health(clearance, h_own, th)
 
 
-_Known = tuple[measurement_service.ValvePosterior | None]
+_Known = tuple[measurement_posterior.ValvePosterior | None]
 """A memoised posterior, boxed (None is an answer too: no reading in range)."""
 
 
@@ -90,7 +89,7 @@ class _Evidence:
     the posterior memoised under it (``known``) or the valve's readings."""
 
     key: tuple[Any, ...]
-    readings: list[measurement_service.Stored]
+    readings: list[measurement_rows.Stored]
     known: _Known | None = None
 
 
@@ -102,7 +101,7 @@ def _evidence(
     as_known: bool,
     scenario: str,
     use_measurements: bool,
-    readings: list[measurement_service.Stored] | None = None,
+    readings: list[measurement_rows.Stored] | None = None,
     condition: bool = True,
 ) -> _Evidence:
     """The valve's posterior memoised for this answer, or its readings to
@@ -130,7 +129,7 @@ def _evidence(
         return _Evidence(key, [], known)
     if readings is None:
         assert conn is not None
-        readings = measurement_service.load(conn, valve.valve_id)
+        readings = measurement_rows.load(conn, valve.valve_id)
     return _Evidence(key, readings)
 
 
@@ -147,7 +146,7 @@ def _posterior(
     scenario: str = "hold",
     threshold_shift: float = 0.0,
     survived_to: int | None = None,
-) -> measurement_service.ValvePosterior | None:
+) -> measurement_posterior.ValvePosterior | None:
     """The valve's posterior given its measurements (None without any in range
     in the answer's stretch: the oil-only answer stands), memoised under
     ``evidence.key`` (concurrent callers share one computation). ``valve``: the
@@ -158,7 +157,7 @@ def _posterior(
     if not evidence.readings:
         return None  # no reading: nothing to memoise
 
-    def compute() -> measurement_service.ValvePosterior | None:
+    def compute() -> measurement_posterior.ValvePosterior | None:
         post = _assimilated(
             state,
             vt,
@@ -176,7 +175,7 @@ def _posterior(
         state.answers.put(evidence.key, (post,))
         return post
 
-    post: measurement_service.ValvePosterior | None = state.flights.run(
+    post: measurement_posterior.ValvePosterior | None = state.flights.run(
         evidence.key, compute
     )
     return post
@@ -187,7 +186,7 @@ def _assimilated(
     vt: ValveType,
     h: _History,
     records: valve_history.ValveRecords,
-    readings: list[measurement_service.Stored],
+    readings: list[measurement_rows.Stored],
     as_of: int,
     th: float,
     k: float,
@@ -195,7 +194,7 @@ def _assimilated(
     scenario: str,
     threshold_shift: float,
     survived_to: int | None = None,
-) -> measurement_service.ValvePosterior | None:
+) -> measurement_posterior.ValvePosterior | None:
     """The posterior of :func:`_posterior`, computed."""
     _settings, distribution = thresholds.monte_carlo_settings(
         state, h.valve.valve_type, vt
@@ -212,7 +211,7 @@ def _assimilated(
             source="fleet",
         )
     )
-    return measurement_service.posterior(
+    return measurement_posterior.posterior(
         state,
         vt,
         h,

@@ -32,9 +32,8 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
 from app.models import Installation, Valve
-from app.prognosis import inputs, wear
-from app.prognosis import measurements as measurement_service
-from app.records import population
+from app.prognosis import inputs, measurement_posterior, measurement_table, wear
+from app.records import measurement_rows, population
 from app.records.state import ServiceState
 from engine.assimilation import (
     FAILURE_KIND,
@@ -101,7 +100,7 @@ def valve_evidence(
     state: ServiceState,
     session: Session,
     valve_id: str,
-    extra: Sequence[measurement_service.Stored] = (),
+    extra: Sequence[measurement_rows.Stored] = (),
 ) -> tuple[FactorEvidence | None, bool, bool]:
     """A valve's evidence and whether it was removed for cause / confirmed failed.
 
@@ -120,7 +119,7 @@ def _valve_evidence(
     state: ServiceState,
     session: Session,
     valve_id: str,
-    extra: Sequence[measurement_service.Stored] = (),
+    extra: Sequence[measurement_rows.Stored] = (),
 ) -> tuple[int, FactorEvidence | None, bool, bool]:
     """:func:`valve_evidence` with the valve's revision it was computed at."""
     conn = session.connection()
@@ -137,7 +136,7 @@ def _valve_evidence(
     cause = any(bool(r.removed_for_cause) for r in removals)
     failed = any(bool(r.confirmed_failure) for r in removals)
     # its measurements and its shop visits' as-found clearances, none voided
-    stored = measurement_service.load(conn, valve_id, extra)
+    stored = measurement_rows.load(conn, valve_id, extra)
     readings = [_engine_measurement(r) for r in stored if r.in_model_range]
     readings += [
         EngineMeasurement(
@@ -155,7 +154,7 @@ def _valve_evidence(
     records = inputs._load_records(conn, valve)
     vt = state.types.resolve(session, valve.valve_type)
     type_initial = vt.pilot.initial_clearance / MICROMETRE
-    table = measurement_service.table_of(state, valve.valve_type, vt)
+    table = measurement_table.table_of(state, valve.valve_type, vt)
     th = wear.threshold_m(state, valve.valve_type, vt)
     stretches: dict[int, tuple[Any, list[EngineMeasurement]]] = {}
     install = int(valve.flight_cycles_at_install)
@@ -171,7 +170,7 @@ def _valve_evidence(
         k = wear.depth_per_cycle(state, valve.valve_type, vt, h.initial_clearance_um)
         last = max(float(h.cycles[-1]), *(m.flight_cycles for m in ms))
         # the path as the valve's posterior integrates it (level steps ramped)
-        cycles, levels, ids = measurement_service._path_to(h, math.ceil(last))
+        cycles, levels, ids = measurement_posterior._path_to(h, math.ceil(last))
         try:
             post = assimilate(
                 vt,
@@ -208,7 +207,7 @@ class Precomputed:
 
 
 def precompute(
-    state: ServiceState, new: dict[str, list[measurement_service.Stored]]
+    state: ServiceState, new: dict[str, list[measurement_rows.Stored]]
 ) -> dict[str, Precomputed]:
     """The evidence each valve of a batch will have once the batch is stored,
     computed before its write transaction (no write lock held), one short

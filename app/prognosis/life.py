@@ -24,10 +24,9 @@ from app.core.errors import (
 )
 from app.prognosis import duty_wear, inputs, thresholds
 from app.prognosis import evidence as evidence_service
-from app.prognosis import measurements as measurement_service
 from app.prognosis import wear as wear_service
 from app.prognosis.engine_errors import api_fields
-from app.records import aircraft_duty, valve_history
+from app.records import aircraft_duty, measurement_rows, valve_history
 from app.records.state import ServiceState
 from app.records.valve_history import History as _History
 from app.records.valve_types import MODEL_VERSION
@@ -263,7 +262,7 @@ def remaining_life_entry(
     as_known: bool = False,
     use_measurements: bool = True,
     records: valve_history.ValveRecords | None = None,
-    readings: list[measurement_service.Stored] | None = None,
+    readings: list[measurement_rows.Stored] | None = None,
     condition_on_survival: bool = True,
 ) -> tuple[dict[str, Any], tuple[float, ...] | None]:
     """:func:`remaining_life` and, when measurements weigh it, the posterior's

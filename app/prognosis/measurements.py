@@ -26,11 +26,9 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import IO, Any
 
-import numpy as np
 from pydantic import TypeAdapter, ValidationError
-from sqlalchemy import Connection, bindparam, func, insert, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
 
 from app.core.errors import (
     Forbidden,
@@ -41,32 +39,18 @@ from app.core.errors import (
     validation_detail,
     validation_fields,
 )
-from app.models import Measurement, OilSample, ShopVisit, Valve
+from app.models import Measurement, OilSample, Valve
 from app.models.base import utcnow
-from app.prognosis.engine_errors import api_fields
-from app.records import audit, batch_stream, records, voids
+from app.prognosis import fleet, measurement_table
+from app.records import audit, batch_stream, measurement_rows, records
 from app.records.audit import Who
 from app.records.state import ServiceState
-from app.records.valve_history import History, ValveRecords
-from app.records.valve_types import parameter_key
 from app.schemas.measurement import (
     MeasurementBase,
     MeasurementBatchItem,
 )
-from engine import measurements as engine_measurements
-from engine.assimilation import Measurement as EngineMeasurement
-from engine.assimilation import Posterior, Prior, assimilate
-from engine.exceptions import InputRangeError, IntegrationError
-from engine.forecast import HOLD, Forecast
+from engine.exceptions import InputRangeError
 from engine.measurements import DEFAULT_SIGMA, KINDS, MeasurementTable
-from engine.parameters import ValveType
-from engine.threshold_distribution import ThresholdDistribution
-from engine.units import MICROMETRE
-
-TABLE = "measurement_table"
-"""Name of the stored measurement table among a type's derived results."""
-TABLE_UNITS = 20
-"""Perturbed units of a type's measurement table (the engine's default)."""
 
 CONDITIONS: dict[str, tuple[str, ...]] = {
     "clearance_um": (),
@@ -77,10 +61,11 @@ CONDITIONS: dict[str, tuple[str, ...]] = {
     "fall_time_ms": ("current_ma",),
 }
 """The conditions each kind takes (any other given condition is a 422)."""
+
+
 assert set(CONDITIONS) == set(KINDS)
 
-AS_FOUND = " (as found)"
-"""Suffix of the id of a shop visit's as-found clearance reading."""
+
 CSV_COLUMNS = (
     "measurement_id",
     "valve_id",
@@ -93,39 +78,9 @@ CSV_COLUMNS = (
     "current_ma",
     "supply_pressure_mpa",
 )
+
+
 _FLOATS = ("value", "sigma", "current_ma", "supply_pressure_mpa")
-
-
-# ------------------------------------------------------------------ the tables
-def compute_table(vt: ValveType, n_unit: int = TABLE_UNITS) -> dict[str, Any]:
-    """A type's measurement models as stored (``MeasurementTable.to_dict``), or
-    a 422 naming why not (the type is then ``failed`` with the reason)."""
-    try:
-        return engine_measurements.measurement_table(vt, n_unit=n_unit).to_dict()
-    except (InputRangeError, IntegrationError, ArithmeticError, ValueError) as exc:
-        raise UnprocessableInput(
-            f"the measurement tables of valve type {vt.name!r} cannot be "
-            f"computed: {exc}",
-            [field_error(["type_id"], "measurement tables not computable")],
-        ) from None
-
-
-def table_of(state: ServiceState, type_id: str, vt: ValveType) -> MeasurementTable:
-    """The type's measurement table, parsed once and kept.
-
-    From memory, the shipped presets' file, or the type's row; a type without
-    one (a type with a fixed threshold, or one created before revision 0005)
-    gets it computed once here and persisted with the type.
-    """
-    key = ("measurement-table", parameter_key(vt))
-    hit: MeasurementTable | None = state.answers.get(key)
-    if hit is not None:
-        return hit
-    units = state.settings.type_measurement_units
-    data = state.types.derived(type_id, vt, TABLE, lambda v: compute_table(v, units))
-    table = MeasurementTable.from_dict(data)
-    state.answers.put(key, table)
-    return table
 
 
 # ------------------------------------------------------------------ validation
@@ -160,9 +115,9 @@ class Prepared:
             self.supply_pressure_mpa,
         )
 
-    def stored(self) -> Stored:
+    def stored(self) -> measurement_rows.Stored:
         """The reading as the posterior and the evidence use it."""
-        return Stored(
+        return measurement_rows.Stored(
             self.measurement_id,
             self.kind,
             float(self.value),
@@ -450,14 +405,12 @@ def ingest(
         if found is None:
             raise _unknown_valve(p)
         vt = state.types.resolve(None, found)
-        _check_against_table(p, table_of(state, found, vt))
+        _check_against_table(p, measurement_table.table_of(state, found, vt))
     # fleet learning: each valve's evidence with these readings, computed
     # before the write transaction (no write lock held while the posteriors
     # run); the write stores it with the readings, or recomputes a valve that
     # changed in between (app.prognosis.fleet imports this module)
-    from app.prognosis import fleet
-
-    by_valve: dict[str, list[Stored]] = {}
+    by_valve: dict[str, list[measurement_rows.Stored]] = {}
     for p in unique:
         by_valve.setdefault(p.valve_id, []).append(p.stored())
     ready = fleet.precompute(state, by_valve)
@@ -488,8 +441,6 @@ def _store(
     who: Who | None,
     precomputed: dict[str, Any],
 ) -> int:
-    from app.prognosis import fleet
-
     with state.db.write() as session, session.begin():
         valves: dict[str, Valve] = {}
         ids = sorted({p.valve_id for p in items})
@@ -618,404 +569,3 @@ def _store(
         # readings: no crash can leave a reading without its evidence
         fleet.refresh(state, session, touched, ready)
         return len(new)
-
-
-def _void_allow(session: Session, row: Measurement, who: Any) -> None:
-    if who is not None and not who.allows("shop") and row.created_by != who.name:
-        raise Forbidden(
-            f"Key {who.name!r} may void only the measurements it posted; "
-            f"voiding measurement {row.measurement_id!r} needs the 'shop' role "
-            "(or 'admin')."
-        )
-
-
-VOID = voids.VoidKind(
-    "measurement",
-    "Measurement",
-    lambda session, mid: session.get(Measurement, mid, with_for_update=True),
-    allow=_void_allow,
-)
-"""A valve's measurement ('shop' voids any; a 'records' key the BITE readings
-it posted)."""
-
-
-# ---------------------------------------------------------------------- reading
-def public(m: Measurement) -> dict[str, Any]:
-    """The API view of a stored measurement."""
-    return {
-        "measurement_id": m.measurement_id,
-        "valve_id": m.valve_id,
-        "kind": m.kind,
-        "value": m.value,
-        "sigma": m.sigma,
-        "flight_cycles": m.flight_cycles,
-        "measured_at": m.measured_at,
-        "source": m.source,
-        "conditions": {
-            "current_ma": m.current_ma,
-            "supply_pressure_mpa": m.supply_pressure_mpa,
-        },
-        "in_model_range": m.in_model_range,
-        "record": "measurement",
-        "voided": m.voided_at is not None,
-        "void_reason": m.void_reason,
-        "created_at": m.created_at,
-    }
-
-
-def _as_found_public(v: ShopVisit) -> dict[str, Any]:
-    assert v.clearance_found_um is not None
-    return {
-        "measurement_id": v.visit_id + AS_FOUND,
-        "valve_id": v.valve_id,
-        "kind": "clearance_um",
-        "value": v.clearance_found_um,
-        "sigma": DEFAULT_SIGMA["clearance_um"],
-        "flight_cycles": v.flight_cycles,
-        "measured_at": v.performed_at,
-        "source": "inspection",
-        "conditions": {"current_ma": None, "supply_pressure_mpa": None},
-        "in_model_range": True,
-        "record": "shop_visit",
-        "voided": v.voided_at is not None,
-        "void_reason": v.void_reason,
-        "created_at": v.created_at,
-    }
-
-
-def list_for_valve(session: Session, valve_id: str) -> dict[str, Any]:
-    """``GET /valves/{valve_id}/measurements``: its measurements and its shop
-    visits' as-found clearances, by flight cycles then date."""
-    if session.get(Valve, valve_id) is None:
-        raise ValveNotFound(
-            f"Valve {valve_id!r} does not exist; register it with POST /valves."
-        )
-    rows = [
-        public(m)
-        for m in session.scalars(
-            select(Measurement).where(Measurement.valve_id == valve_id)
-        )
-    ]
-    rows += [
-        _as_found_public(v)
-        for v in session.scalars(
-            select(ShopVisit).where(
-                ShopVisit.valve_id == valve_id,
-                ShopVisit.clearance_found_um.is_not(None),
-            )
-        )
-    ]
-    rows.sort(key=lambda r: (r["flight_cycles"], r["measured_at"], r["measurement_id"]))
-    return {"valve_id": valve_id, "data": rows, "count": len(rows)}
-
-
-# -------------------------------------------------------------------- posterior
-_M = Measurement.__table__
-_V = ShopVisit.__table__
-
-
-def _own_query(valve: Any) -> Any:
-    return (
-        select(
-            _M.c.measurement_id,
-            _M.c.kind,
-            _M.c.value,
-            _M.c.sigma,
-            _M.c.flight_cycles,
-            _M.c.current_ma,
-            _M.c.supply_pressure_mpa,
-            _M.c.in_model_range,
-            _M.c.valve_id,
-        )
-        .where(valve, _M.c.voided_at.is_(None))
-        .order_by(_M.c.valve_id, _M.c.flight_cycles, _M.c.measurement_id)
-    )
-
-
-def _as_found_query(valve: Any) -> Any:
-    return (
-        select(
-            _V.c.visit_id,
-            _V.c.clearance_found_um,
-            _V.c.flight_cycles,
-            _V.c.valve_id,
-        )
-        .where(
-            valve,
-            _V.c.voided_at.is_(None),
-            _V.c.clearance_found_um.is_not(None),
-        )
-        .order_by(_V.c.valve_id, _V.c.flight_cycles, _V.c.visit_id)
-    )
-
-
-_OWN = _own_query(_M.c.valve_id == bindparam("valve_id"))
-_AS_FOUND = _as_found_query(_V.c.valve_id == bindparam("valve_id"))
-_MANY = bindparam("valve_ids", expanding=True)
-_OWN_MANY = _own_query(_M.c.valve_id.in_(_MANY))
-_AS_FOUND_MANY = _as_found_query(_V.c.valve_id.in_(_MANY))
-
-
-@dataclass(frozen=True, slots=True)
-class Stored:
-    """A valve's reading as the posterior uses it."""
-
-    measurement_id: str
-    kind: str
-    value: float
-    sigma: float
-    flight_cycles: int
-    current_ma: float | None
-    supply_pressure_mpa: float | None
-    in_model_range: bool
-
-
-def _stored(r: Any) -> Stored:
-    """A measurement row as the posterior uses it."""
-    return Stored(
-        r.measurement_id,
-        r.kind,
-        float(r.value),
-        float(r.sigma),
-        int(r.flight_cycles),
-        r.current_ma,
-        r.supply_pressure_mpa,
-        bool(r.in_model_range),
-    )
-
-
-def _as_found(r: Any) -> Stored:
-    """A shop visit's as-found clearance as a teardown reading."""
-    return Stored(
-        r.visit_id + AS_FOUND,
-        "clearance_um",
-        float(r.clearance_found_um),
-        DEFAULT_SIGMA["clearance_um"],
-        int(r.flight_cycles),
-        None,
-        None,
-        True,
-    )
-
-
-def load(conn: Connection, valve_id: str, extra: Sequence[Stored] = ()) -> list[Stored]:
-    """A valve's readings that weigh its answers: its measurements and its shop
-    visits' as-found clearances, none voided (two indexed reads).
-
-    ``extra``: measurements not stored yet (a batch's, before its write), in
-    the order they will have once stored (a stored id wins)."""
-    out = [_stored(r) for r in conn.execute(_OWN, {"valve_id": valve_id})]
-    if extra:
-        known = {r.measurement_id for r in out}
-        out += [r for r in extra if r.measurement_id not in known]
-        out.sort(key=lambda r: (r.flight_cycles, r.measurement_id))
-    out += [_as_found(r) for r in conn.execute(_AS_FOUND, {"valve_id": valve_id})]
-    return out
-
-
-def load_many(conn: Connection, valve_ids: Sequence[str]) -> dict[str, list[Stored]]:
-    """:func:`load` of many valves: two reads for all of them (in ``IN`` lists
-    of :data:`app.records.records.CHUNK` ids), not two per valve.
-
-    Parameters
-    ----------
-    conn : Connection
-        The connection to read through (one snapshot for all the valves).
-    valve_ids : sequence of str
-        The valves.
-
-    Returns
-    -------
-    dict of str to list of Stored
-        Every valve's readings in :func:`load`'s order (empty for a valve
-        without any), by valve id.
-    """
-    out: dict[str, list[Stored]] = {v: [] for v in valve_ids}
-    ids = sorted(out)
-    for query, row in ((_OWN_MANY, _stored), (_AS_FOUND_MANY, _as_found)):
-        for chunk in records.chunks(ids):
-            for r in conn.execute(query, {"valve_ids": list(chunk)}):
-                out[r.valve_id].append(row(r))
-    return out
-
-
-def _in_stretch(
-    readings: Sequence[Stored], valve_records: ValveRecords, as_of: int
-) -> list[Stored]:
-    """The readings of the wear stretch an answer at ``as_of`` integrates: after
-    the last restart at or before it (an overhaul's as-found clearance belongs to
-    the wear before it), up to the as-of count."""
-    start = int(valve_records.valve.flight_cycles_at_install)
-    restarted = False
-    for r in valve_records.restarts:
-        if r.flight_cycles <= as_of:
-            start, restarted = r.flight_cycles, True
-    return [
-        m
-        for m in readings
-        if (m.flight_cycles > start if restarted else m.flight_cycles >= start)
-        and m.flight_cycles <= as_of
-    ]
-
-
-STEP_WIDTH = 0.5
-"""Cycles over which a level step is ramped in the posterior's path. [flight cycles]"""
-
-
-def _with_steps(h: History) -> tuple[list[float], list[float], list[str]]:
-    """The samples with each level step (a fluid event, a move) as the history
-    integrates it: the level before holds to the step, the next sample's level
-    from it. The assimilation interpolates between samples, so the step becomes
-    two path points (the level before at ``step - 0.5``, the level after at the
-    step), unless a sample (an event's class after) is at the step already."""
-    cycles = [float(c) for c in h.cycles]
-    levels = list(h.levels)
-    ids = list(h.ids)
-    for step in sorted(h.level_steps):
-        s = float(step)
-        j = int(np.searchsorted(cycles, s))  # first sample at or after the step
-        if j == 0 or j >= len(cycles):
-            continue  # before the first sample or after the last: held anyway
-        before, after = levels[j - 1], levels[j]
-        if s - STEP_WIDTH <= cycles[j - 1]:
-            continue
-        add = [(s - STEP_WIDTH, before, f"{ids[j - 1]} (held to {step})")]
-        if cycles[j] != s:
-            add.append((s, after, f"{ids[j]} (held back to {step})"))
-        for k, (c, lv, name) in enumerate(add):
-            cycles.insert(j + k, c)
-            levels.insert(j + k, lv)
-            ids.insert(j + k, name)
-    return cycles, levels, ids
-
-
-def _path_to(h: History, as_of: int) -> tuple[list[float], list[float], list[str]]:
-    """The samples up to ``as_of`` (level steps as :func:`_with_steps`); a later
-    sample (hindsight) is replaced by the path's level at ``as_of`` (linear
-    between samples, as the history's)."""
-    cycles, levels, ids = _with_steps(h)
-    if not cycles or cycles[-1] <= as_of:
-        return cycles, levels, ids
-    keep = [i for i, c in enumerate(cycles) if c <= as_of]
-    if not keep:
-        return [float(as_of)], [levels[0]], [ids[0]]
-    j = keep[-1]
-    out_c = cycles[: j + 1]
-    out_l = levels[: j + 1]
-    out_i = ids[: j + 1]
-    if out_c[-1] < as_of:
-        level = float(np.interp(as_of, cycles, levels))
-        out_c.append(float(as_of))
-        out_l.append(level)
-        out_i.append(f"{ids[j + 1]} (level at {as_of})")
-    return out_c, out_l, out_i
-
-
-def prior_for(state: ServiceState, type_id: str) -> Prior:
-    """The prior of a valve of the type: the type's fleet population when its
-    switch is on (``source`` ``"fleet"``, :mod:`app.records.population`), else
-    the model's default (one read of the type's population row)."""
-    from app.records import population
-
-    with state.db.engine.connect() as conn:
-        row = population.population_row(conn, type_id)
-    return population.apply_prior(Prior(), row)
-
-
-@dataclass(frozen=True, slots=True)
-class ValvePosterior:
-    """A valve's posterior and what its answers say about it."""
-
-    posterior: Posterior
-    inconsistent: list[str]
-    out_of_range: list[str]
-
-    def basis(self) -> dict[str, Any]:
-        """The ``basis`` fields an answer adds."""
-        p = self.posterior
-        return {
-            "measurements": p.measurements_used,
-            "erosion_factor": {
-                "p05": p.erosion_factor_p05,
-                "p50": p.erosion_factor_p50,
-                "p95": p.erosion_factor_p95,
-            },
-            "prior": p.prior.source,
-            "effective_sample_size": p.ess,
-            "probability_failed": p.probability_failed_unconditioned,
-            "measurements_out_of_model_range": self.out_of_range,
-            "posterior_out_of_model_range": p.out_of_model_range,
-        }
-
-    def flags(self) -> dict[str, Any]:
-        """The top-level consistency fields."""
-        return {
-            "inconsistent_with_history": self.posterior.inconsistent_with_history,
-            "inconsistent_measurements": self.inconsistent,
-        }
-
-
-def posterior(
-    state: ServiceState,
-    vt: ValveType,
-    h: History,
-    valve_records: ValveRecords,
-    readings: Sequence[Stored],
-    as_of: int,
-    threshold: float | np.ndarray | ThresholdDistribution,
-    depth_per_cycle: float,
-    prior: Prior | None = None,
-    forecast: Forecast = HOLD,
-    survived_to: int | None = None,
-) -> ValvePosterior | None:
-    """The valve's posterior at ``as_of`` given its readings, or None when no
-    reading of its stretch is within its model's range (the oil-only answer
-    then stands unchanged).
-
-    ``threshold``: the type's threshold, or its distribution (its draws
-    with their units' deviations: the oil-only answer's prior) [m];
-    ``depth_per_cycle``: the valve's k at level 6 [m]; ``prior``: the factor's
-    prior (default: the model's, :func:`prior_for`); ``forecast``: the
-    scenario (``hold`` or ``schedule``); ``survived_to``: the count the valve
-    is known to have survived to (None: not conditioned).
-    """
-    chosen = _in_stretch(readings, valve_records, as_of)
-    if not any(m.in_model_range for m in chosen):
-        return None
-    type_id = h.valve.valve_type
-    table = table_of(state, type_id, vt)
-    cycles, levels, ids = _path_to(h, as_of)
-    ms = [
-        EngineMeasurement(
-            kind=m.kind,
-            value=m.value,
-            flight_cycles=float(m.flight_cycles),
-            sigma=m.sigma,
-            current_ma=m.current_ma,
-            supply_pressure_mpa=m.supply_pressure_mpa,
-            measurement_id=m.measurement_id,
-        )
-        for m in chosen
-    ]
-    with api_fields({"as_of_cycles": "at_flight_cycles"}, ("query",)):
-        post = assimilate(
-            vt,
-            np.asarray(cycles, dtype=np.float64),
-            np.asarray(levels, dtype=np.float64),
-            ms,
-            install_cycles=float(h.install_cycles),
-            initial_clearance=h.initial_clearance_um * MICROMETRE,
-            as_of_cycles=float(as_of),
-            threshold=threshold,
-            depth_per_cycle=depth_per_cycle,
-            table=table,
-            prior=prior_for(state, type_id) if prior is None else prior,
-            sample_ids=ids,
-            forecast=forecast,
-            survived_to_cycles=None if survived_to is None else float(survived_to),
-        )
-    inconsistent = [
-        c.measurement_id or "" for c in post.checks if c.inconsistent and c.used
-    ]
-    out_of_range = [c.measurement_id or "" for c in post.checks if not c.in_range]
-    return ValvePosterior(post, inconsistent, out_of_range)

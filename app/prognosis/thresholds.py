@@ -18,7 +18,7 @@ from app.core.errors import (
     UnprocessableInput,
     field_error,
 )
-from app.prognosis import measurements as measurement_service
+from app.prognosis import measurement_table
 from app.prognosis import threshold_distribution as threshold_published
 from app.prognosis.engine_errors import api_fields
 from app.records.state import ServiceState
@@ -90,7 +90,7 @@ def type_tables(
     vt: ValveType,
     n_calibration: int = engine_td.DEFAULT_N_CALIBRATION,
     n_unit: int = engine_td.DEFAULT_N_UNIT,
-    n_measurement_units: int | None = measurement_service.TABLE_UNITS,
+    n_measurement_units: int | None = measurement_table.TABLE_UNITS,
 ) -> dict[str, Any]:
     """The slow per-type tables of a new type: the eq 24 threshold distribution
     (``n_calibration x n_unit`` draws, tens of seconds) and the measurement
@@ -114,7 +114,7 @@ def type_tables(
         ) from None
     out = {DISTRIBUTION: dist.to_dict()}
     if n_measurement_units is not None and vt.wear.failure_threshold is None:
-        out[measurement_service.TABLE] = measurement_service.compute_table(
+        out[measurement_table.TABLE] = measurement_table.compute_table(
             vt, n_measurement_units
         )
     return out

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from app.prognosis import measurement_posterior
 from app.prognosis import measurements as service
 from app.schemas.measurement import MeasurementKind
 from engine.measurements import DEFAULT_SIGMA, KINDS
@@ -475,14 +476,21 @@ def test_the_posteriors_path_keeps_level_steps_and_cuts_at_the_count() -> None:
         latest=3000,
         level_steps=[1500],
     )
-    c, lv, ids = service._path_to(h, 2500)
+    c, lv, ids = measurement_posterior._path_to(h, 2500)
     assert c == [0.0, 1000.0, 1499.5, 1500.0, 2000.0, 2500.0]
     assert lv == [6.0, 6.0, 6.0, 9.0, 9.0, 8.0]
     assert ids[2:4] == ["b (held to 1500)", "c (held back to 1500)"]
     assert ids[-1] == "d (level at 2500)"
     # the whole path, and no step past the last sample
     h.level_steps = [1500, 3500]
-    assert service._path_to(h, 3000)[0] == [0.0, 1000.0, 1499.5, 1500.0, 2000.0, 3000.0]
+    assert measurement_posterior._path_to(h, 3000)[0] == [
+        0.0,
+        1000.0,
+        1499.5,
+        1500.0,
+        2000.0,
+        3000.0,
+    ]
 
 
 def test_a_teardown_past_the_threshold_fails_the_valve_where_it_crossed(client):

@@ -9,8 +9,7 @@ from typing import Any
 
 import pytest
 
-from app.prognosis import measurements as measurement_service
-from app.prognosis import wear
+from app.prognosis import measurement_table, wear
 from engine.measurements import measure_unit
 from engine.parameters import STEEL_VALVE
 from engine.units import MICROMETRE
@@ -53,7 +52,7 @@ def test_a_steel_valve_s_predicted_pressure_is_its_two_gap_simulation(
     assert g1 - g2 > 1.0  # the gaps have parted
     state = client.app.state.service
     vt = state.types.resolve(None, "nfpsv-steel")
-    table = measurement_service.table_of(state, "nfpsv-steel", vt)
+    table = measurement_table.table_of(state, "nfpsv-steel", vt)
     predicted = float(table.predict(clearance=mean * MICROMETRE, **P60)[0])
     direct = _p60((g1 * MICROMETRE, g2 * MICROMETRE))
     equal = _p60(mean * MICROMETRE)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.prognosis import measurements
+from app.prognosis import measurement_table as table_service
 from app.records import valve_types
 from engine import duty, parameters
 from engine import threshold_distribution as td
@@ -104,7 +104,7 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
         assert entry["key"] == valve_types.parameter_key(vt), name
         stored = dict(entry["derived"])
         dist = ThresholdDistribution.from_dict(stored.pop(valve_types.DISTRIBUTION))
-        table = MeasurementTable.from_dict(stored.pop(measurements.TABLE))
+        table = MeasurementTable.from_dict(stored.pop(table_service.TABLE))
         derived = gen.build_preset(vt, distribution=False)
         _same(derived, stored, name)
         n_cal, n_unit = td.DEFAULT_N_CALIBRATION, td.DEFAULT_N_UNIT
@@ -132,7 +132,7 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
             names = dist.governing[found[0] * n_unit : (found[0] + 1) * n_unit]
             # two draws within the search's accuracy may swap places in the sort
             assert Counter(names) == Counter(g[1] for g in got), f"{name}: row {i}"
-        assert table.n_unit == measurements.TABLE_UNITS
+        assert table.n_unit == table_service.TABLE_UNITS
         assert table.format == TABLE_FORMAT
         two = measurement_table(vt, n_unit=2)
         np.testing.assert_allclose(two.clearances, table.clearances, rtol=1e-12)
@@ -162,7 +162,7 @@ def test_every_preset_ships_its_tables_under_its_current_key() -> None:
             "rate6",
             "rate_table",
             valve_types.DISTRIBUTION,
-            measurements.TABLE,
+            table_service.TABLE,
         }
         if duty.uses_duty_model(vt):  # per-nozzle erosion or a duty of segments
             expected.add("duty_table")
@@ -176,14 +176,14 @@ def test_every_preset_ships_its_tables_under_its_current_key() -> None:
 def test_a_new_install_reads_the_shipped_tables_without_computing(
     make_client: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from app.prognosis import life
+    from app.prognosis import thresholds
 
     def no_compute(*_a: Any, **_k: Any) -> Any:
         raise AssertionError("computed although shipped")
 
     for name in ("_compute_threshold", "_compute_rate6", "_compute_rate_table"):
-        monkeypatch.setattr(life, name, no_compute)
-    monkeypatch.setattr(measurements, "compute_table", no_compute)
+        monkeypatch.setattr(thresholds, name, no_compute)
+    monkeypatch.setattr(table_service, "compute_table", no_compute)
     client = make_client()
     for preset in parameters.PRESETS:
         th = client.get(f"/valve-types/{preset}/threshold")

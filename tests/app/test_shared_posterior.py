@@ -14,8 +14,8 @@ from typing import Any
 
 import pytest
 
-from app.prognosis import inputs, measurements
-from app.records import records, valve_history
+from app.prognosis import inputs, measurement_posterior, measurements
+from app.records import measurement_rows, records, valve_history
 from tests.app.factories import create_valve, sample
 
 T = "2026-08-05T10:00:00Z"
@@ -65,7 +65,7 @@ def assimilations(monkeypatch: pytest.MonkeyPatch) -> list[int]:
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(measurements, "assimilate", counted)
+    monkeypatch.setattr(measurement_posterior, "assimilate", counted)
     return calls
 
 
@@ -224,8 +224,8 @@ def test_bulk_reads_give_each_measured_valve_its_own_answer(
             assert "SYS-B" in many["M-B"].ids  # its system's sample
             assert many["M-B"].level_steps == [3500]  # the flush
             assert len(many["M-C"].restarts) == 1
-            readings = measurements.load_many(conn, ids)
-            assert readings == {v: measurements.load(conn, v) for v in ids}
+            readings = measurement_rows.load_many(conn, ids)
+            assert readings == {v: measurement_rows.load(conn, v) for v in ids}
             found = [m.measurement_id for m in readings["M-C"]]
             assert found == ["C-1", "SV-C (as found)"]
             assert readings["U-1"] == []

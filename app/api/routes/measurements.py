@@ -13,6 +13,7 @@ from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
 from app.core.limits import body_file
 from app.prognosis import measurements as service
+from app.records import measurement_rows
 from app.schemas.common import ID_PATTERN
 from app.schemas.errors import error_responses
 from app.schemas.measurement import (
@@ -56,7 +57,7 @@ def add_measurement(
     if not created:
         response.status_code = 200
     with state.db.read() as session:
-        listed = service.list_for_valve(session, valve_id)
+        listed = measurement_rows.list_for_valve(session, valve_id)
     return next(m for m in listed["data"] if m["measurement_id"] == body.measurement_id)
 
 
@@ -70,7 +71,7 @@ def list_measurements(state: StateDep, valve_id: str = ValveId) -> Any:
     """Its measurements (voided ones with their reason) and its shop visits'
     as-found clearances (``record: shop_visit``)."""
     with state.db.read() as session:
-        return service.list_for_valve(session, valve_id)
+        return measurement_rows.list_for_valve(session, valve_id)
 
 
 _CSV_EXAMPLE = (
@@ -128,7 +129,7 @@ async def add_batch(
 
 _void_route(
     "/measurements/{measurement_id}/void",
-    service.VOID,
+    measurement_rows.VOID,
     Path(
         alias="measurement_id",
         min_length=1,
