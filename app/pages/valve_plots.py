@@ -45,7 +45,7 @@ from app import plots
 from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
 from app.models import OilSample, Valve
 from app.pages import fleet_plots
-from app.planning import due, ranking
+from app.planning import forecast, ranking
 from app.plots.data import (
     BodeCurve,
     Calendar,
@@ -884,7 +884,7 @@ def _calendar(
 ) -> tuple[Calendar | None, float | None]:
     """The valve's dates at its aircraft's utilisation and today's count, as
     the due list dates it (None, None where the utilisation is not known)."""
-    known = due.valve_utilisation(state, valve_id, scenario)
+    known = forecast.valve_utilisation(state, valve_id, scenario)
     if known is None:
         return None, None
     u, offset = known

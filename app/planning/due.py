@@ -20,493 +20,20 @@ dates are applied to the memoised forecast.
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
 import math
 import typing
-from dataclasses import dataclass
 from datetime import date, datetime
 from typing import Any, Literal
 
 import numpy as np
-import pydantic_core
-from sqlalchemy import false, func, select
+from sqlalchemy import select
 
-from app.core.csv_guard import guard_text
-from app.core.errors import AppError, NoSamples
-from app.models import (
-    CounterReading,
-    Installation,
-    Measurement,
-    OilSample,
-    ShopVisit,
-    TypePopulation,
-    Valve,
-)
-from app.prognosis import duty_wear, inputs, life
-from app.prognosis.engine_errors import api_fields
-from app.prognosis.thresholds import monte_carlo_settings
-from app.prognosis.wear import depth_per_cycle, threshold_m
-from app.records import aircraft_duty, measurement_rows, population, valve_history
+from app.planning import forecast
 from app.records.state import ServiceState
-from app.records.utilisation import Utilisation, utilisation
+from app.records.utilisation import Utilisation
 from app.schemas.due import DueSort
-from engine import fleet as engine_fleet
-from engine.forecast import Forecast
-from engine.units import MICROMETRE
 
 Basis = Literal["p05", "p50", "deterministic"]
-_INT_CAP = 2_000_000_000
-_POPULATIONS = TypePopulation.__table__
-_VALVES = Valve.__table__
-_SAMPLES = OilSample.__table__
-_READINGS = CounterReading.__table__
-_INSTALLS = Installation.__table__
-_MEASUREMENTS = Measurement.__table__
-_VISITS = ShopVisit.__table__
-
-
-def _whole(value: float) -> int:
-    if not math.isfinite(value):
-        return _INT_CAP
-    return int(min(max(math.floor(value), 0), _INT_CAP))
-
-
-@dataclass(slots=True)
-class _TypeForecast:
-    type_id: str
-    index: list[int]  # positions in the fleet's valve list
-    dist: engine_fleet.FleetLifeDistribution
-    threshold_um: float
-
-
-@dataclass(slots=True)
-class FleetForecast:
-    """The memoised forecast of the whole fleet for one scenario."""
-
-    valves: list[Any]
-    groups: list[_TypeForecast]
-    utilisation: dict[str, Utilisation | None]
-    without_samples: int
-    not_evaluated: list[dict[str, Any]]
-    as_of: dict[str, int]
-    counter_offset: dict[str, int]
-    """Per valve: its count minus its aircraft's, where the aircraft's dated
-    counter readings give the utilisation (in aircraft counts); else absent."""
-    off_wing: frozenset[str] = frozenset()
-    """Valves removed from their last aircraft and not installed on another."""
-
-
-def fleet_key(state: ServiceState) -> tuple[int, int, int]:
-    """``(valves, sum of revisions, sum of population revisions)``: changes
-    whenever any valve or sample does, or a type's fleet prior."""
-    with state.db.engine.connect() as conn:
-        row = conn.execute(
-            select(func.count(), func.coalesce(func.sum(_VALVES.c.revision), 0))
-        ).one()
-        pops = conn.execute(
-            select(func.coalesce(func.sum(_POPULATIONS.c.revision), 0))
-        ).scalar_one()
-    return int(row[0]), int(row[1]), int(pops)
-
-
-def _aircraft_key(valve: Any) -> str:
-    reg = valve.aircraft_registration
-    return reg if reg else f"valve {valve.valve_id}"
-
-
-def _forecast(state: ServiceState, scenario: str, monte_carlo: bool) -> FleetForecast:
-    """The fleet's valves, utilisation and (``monte_carlo``) the vectorised
-    fleet Monte Carlo per valve type."""
-    with state.db.engine.connect() as conn:
-        valves = conn.execute(
-            select(
-                _VALVES.c.valve_id,
-                _VALVES.c.valve_type,
-                _VALVES.c.part_number,
-                _VALVES.c.serial_number,
-                _VALVES.c.aircraft_registration,
-                _VALVES.c.position,
-                _VALVES.c.flight_cycles_at_install,
-                _VALVES.c.initial_clearance_um,
-                _VALVES.c.flight_cycles,
-            ).order_by(_VALVES.c.valve_id)
-        ).all()
-        rows = conn.execute(
-            select(
-                _SAMPLES.c.valve_id,
-                _SAMPLES.c.flight_cycles,
-                _SAMPLES.c.level,
-                _SAMPLES.c.sampled_at,
-            )
-            .where(_SAMPLES.c.voided_at.is_(None))
-            .order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles)
-        ).all()
-        counters = conn.execute(
-            select(
-                _READINGS.c.registration, _READINGS.c.flight_cycles, _READINGS.c.read_at
-            ).where(
-                _READINGS.c.read_at.is_not(None),
-                _READINGS.c.read_at_estimated.is_(false()),
-                _READINGS.c.voided_at.is_(None),
-            )
-        ).all()
-        open_installs = {
-            r.valve_id: int(r.flight_cycles_at_install)
-            - int(r.aircraft_flight_cycles_at_install)
-            for r in conn.execute(
-                select(
-                    _INSTALLS.c.valve_id,
-                    _INSTALLS.c.flight_cycles_at_install,
-                    _INSTALLS.c.aircraft_flight_cycles_at_install,
-                ).where(
-                    _INSTALLS.c.aircraft_registration.is_not(None),
-                    _INSTALLS.c.aircraft_flight_cycles_at_removal.is_(None),
-                    _INSTALLS.c.voided_at.is_(None),
-                )
-            )
-        }
-        on_aircraft = set(
-            conn.execute(
-                select(_INSTALLS.c.valve_id).where(
-                    _INSTALLS.c.aircraft_registration.is_not(None),
-                    _INSTALLS.c.voided_at.is_(None),
-                )
-            ).scalars()
-        )
-        # Valves whose path has more than their own samples (their systems'
-        # samples, fluid events, overhauls): their history as the records give it.
-        special = valve_history.with_records(conn)
-        paths = valve_history.load_many(
-            conn, [v for v in valves if v.valve_id in special]
-        )
-    by_valve: dict[str, list[Any]] = {}
-    for r in rows:
-        by_valve.setdefault(r.valve_id, []).append(r)
-    # Utilisation: an aircraft's dated counter readings, else (aircraft without
-    # them, valves without an aircraft) the dates and counts of the oil samples.
-    by_aircraft: dict[str, list[tuple[datetime, int]]] = {}
-    for r in counters:
-        by_aircraft.setdefault(r.registration, []).append(
-            (r.read_at, int(r.flight_cycles))
-        )
-    util: dict[str, Utilisation | None] = {
-        reg: utilisation(points, source="flight-cycle counter")
-        for reg, points in by_aircraft.items()
-    }
-    util = {k: u for k, u in util.items() if u is not None}
-    counter_offset = {
-        v.valve_id: open_installs[v.valve_id]
-        for v in valves
-        if v.valve_id in open_installs and _aircraft_key(v) in util
-    }
-    readings: dict[str, list[tuple[datetime, int]]] = {}
-    for v in valves:
-        if _aircraft_key(v) in util:
-            continue
-        for r in by_valve.get(v.valve_id, ()):
-            readings.setdefault(_aircraft_key(v), []).append(
-                (r.sampled_at, r.flight_cycles)
-            )
-    util |= {
-        key: utilisation(points, source="oil samples")
-        for key, points in readings.items()
-    }
-    off_wing = frozenset(
-        v.valve_id
-        for v in valves
-        if v.valve_id in on_aircraft and v.valve_id not in open_installs
-    )
-    groups: dict[str, list[int]] = {}
-    without = 0
-    for i, v in enumerate(valves):
-        path = paths.get(v.valve_id)
-        if v.valve_id in by_valve or (path is not None and path.cycles):
-            groups.setdefault(v.valve_type, []).append(i)
-        else:
-            without += 1
-    out: list[_TypeForecast] = []
-    not_evaluated: list[dict[str, Any]] = []
-    as_of: dict[str, int] = {}
-    with state.db.engine.connect() as conn:
-        pops = {r.type_id: r for r in conn.execute(select(_POPULATIONS))}
-    for type_id, index in groups.items() if monte_carlo else ():
-        members = [valves[i] for i in index]
-        try:
-            vt = state.types.resolve(None, type_id)
-            th = threshold_m(state, type_id, vt)
-            settings, distribution = monte_carlo_settings(state, type_id, vt)
-            type_x0 = vt.pilot.initial_clearance / MICROMETRE
-            # (cycles, levels, install count, initial clearance, latest count)
-            histories = []
-            views: list[Any] = []  # a records path's view, for its aircraft duty
-            for v in members:
-                path = paths.get(v.valve_id)
-                if path is not None:
-                    h = path.view(None, type_x0)
-                    views.append(h)
-                    histories.append(
-                        (
-                            [float(c) for c in h.cycles],
-                            [float(lv) for lv in h.levels],
-                            float(h.install_cycles),
-                            float(h.initial_clearance_um),
-                            int(h.latest_counter),
-                        )
-                    )
-                    continue
-                views.append(None)
-                own = by_valve[v.valve_id]
-                histories.append(
-                    (
-                        [float(r.flight_cycles) for r in own],
-                        [float(r.level) for r in own],
-                        float(v.flight_cycles_at_install),
-                        float(v.initial_clearance_um),
-                        int(max(v.flight_cycles, own[-1].flight_cycles)),
-                    )
-                )
-            # one rate per installed clearance (most valves share the type's)
-            k_of = {
-                x0: depth_per_cycle(state, type_id, vt, x0)
-                for x0 in {h[3] for h in histories}
-            }
-            ks = [k_of[h[3]] for h in histories]
-            # the type's fleet prior, when on (as in each valve's answer
-            # without measurements): depth per cycle x median, its log-sigma
-            pop = pops.get(type_id)
-            factor = 1.0
-            if population.is_enabled(pop):
-                factor = float(pop.median)
-                settings = dataclasses.replace(
-                    settings, erosion_sigma_ln=float(pop.log_sigma)
-                )
-            # a valve on an aircraft with its own duty: that duty's rate, the
-            # past beyond it in its start clearance, its threshold (as its own
-            # answer, duty_wear.aircraft_wear); the members grouped by threshold
-            shifts = [0.0] * len(members)
-            for j, h in enumerate(views):
-                wear = None
-                if h is not None:
-                    wear = duty_wear.aircraft_wear(
-                        state, vt, h, ks[j], th, histories[j][4]
-                    )
-                if wear is not None:
-                    ks[j] = wear.depth_per_cycle
-                    shifts[j] = wear.threshold_shift_m
-                    x0_on = duty_wear.on_duty(h, wear, factor).initial_clearance_um
-                    histories[j] = (*histories[j][:3], x0_on, histories[j][4])
-            ks = [k * factor for k in ks]
-        except AppError as exc:
-            not_evaluated.append(
-                {"valve_type": type_id, "valves": len(members), "detail": exc.detail}
-            )
-            continue
-        for shift in sorted(set(shifts)):
-            part = [j for j, sh in enumerate(shifts) if sh == shift]
-            out.append(
-                _type_forecast(
-                    state,
-                    type_id,
-                    vt,
-                    [index[j] for j in part],
-                    [members[j] for j in part],
-                    [histories[j] for j in part],
-                    [ks[j] for j in part],
-                    th + shift,
-                    settings,
-                    aircraft_duty.shifted(distribution, shift),
-                    scenario,
-                    as_of,
-                )
-            )
-    return FleetForecast(
-        list(valves), out, util, without, not_evaluated, as_of, counter_offset, off_wing
-    )
-
-
-def _type_forecast(
-    state: ServiceState,
-    type_id: str,
-    vt: Any,
-    index: list[int],
-    members: list[Any],
-    histories: list[tuple[list[float], list[float], float, float, int]],
-    ks: list[float],
-    th: float,
-    settings: Any,
-    distribution: Any,
-    scenario: str,
-    as_of: dict[str, int],
-) -> _TypeForecast:
-    """The fleet Monte Carlo of valves of one type sharing a threshold (the
-    type's, or a per-nozzle type's on an aircraft duty's wear path): the
-    probability of failure before a date of valves whose own answer carries no
-    quantile grid."""
-    cycles: list[float] = []
-    levels: list[float] = []
-    offsets = [0]
-    counts = []
-    for v, (c, lv, _, _, now) in zip(members, histories, strict=True):
-        cycles.extend(c)
-        levels.extend(lv)
-        offsets.append(len(cycles))
-        counts.append(float(now))
-        as_of[v.valve_id] = now
-    with api_fields({}):
-        dist = engine_fleet.fleet_life_distribution(
-            vt,
-            np.asarray(cycles),
-            np.asarray(levels),
-            np.asarray(offsets),
-            install_cycles=np.asarray([h[2] for h in histories]),
-            initial_clearance=np.asarray([h[3] * MICROMETRE for h in histories]),
-            as_of_cycles=np.asarray(counts),
-            forecast=Forecast(scenario=scenario),  # type: ignore[arg-type]
-            threshold=th,
-            depth_per_cycle=np.asarray(ks),
-            valve_ids=[v.valve_id for v in members],
-            uncertainty=dataclasses.replace(settings, draws=engine_fleet.FLEET_DRAWS),
-            threshold_distribution=distribution,
-        )
-    return _TypeForecast(type_id, index, dist, th / MICROMETRE)
-
-
-def fleet_forecast(
-    state: ServiceState, scenario: str, monte_carlo: bool = False
-) -> FleetForecast:
-    """The fleet's valves and utilisation (``monte_carlo``: with the fleet
-    Monte Carlo per type), memoised per fleet state and scenario."""
-    key = ("fleet-forecast", *fleet_key(state), scenario, monte_carlo)
-    hit: FleetForecast | None = state.answers.get(key)
-    if hit is None:
-        hit = _forecast(state, scenario, monte_carlo)
-        state.answers.put(key, hit)
-    return hit
-
-
-def valve_utilisation(
-    state: ServiceState, valve_id: str, scenario: str = "hold"
-) -> tuple[Utilisation, int] | None:
-    """The utilisation the due list dates a valve by and the valve's count
-    minus its aircraft's counter (0 where the dates come from oil samples),
-    or None where it is not known."""
-    fc = fleet_forecast(state, scenario)
-    for v in fc.valves:
-        if v.valve_id == valve_id:
-            u = fc.utilisation.get(_aircraft_key(v))
-            if u is None or not u.cycles_per_day > 0:
-                return None
-            return u, fc.counter_offset.get(valve_id, 0)
-    return None
-
-
-@dataclass(frozen=True, slots=True)
-class OwnAnswers:
-    """Every valve's own remaining-life answer (``GET
-    /valves/{id}/remaining-life`` at its latest count), as the due list and the
-    ranking read them."""
-
-    entries: dict[str, tuple[dict[str, Any], tuple[float, ...] | None]]
-    """Valve id -> its answer and, when it has one, its posterior's quantile
-    grid of remaining cycles (levels 0, 0.01, ..., 1)."""
-    without_samples: frozenset[str]
-    failures: dict[str, str]
-    """Valve id -> why its own answer could not be given."""
-    keys: dict[str, tuple[Any, ...]] = dataclasses.field(default_factory=dict)
-    """Valve id -> the memo key of its answer (its revisions): an entry whose
-    key is unchanged is carried into the next fleet state as it is."""
-
-
-_READ_CHUNK = 2000
-"""Valves whose records are read together when their answers are computed."""
-
-
-def own_answers(state: ServiceState, scenario: str) -> OwnAnswers:
-    """Each valve's own remaining-life answer, memoised per fleet state and
-    scenario; the answers themselves are memoised per valve revision and shared
-    with the valve's own ``GET``, so a change to one valve recomputes only that
-    valve's answer (and, where a type's fleet prior changes, that type's)."""
-    key = ("fleet-own-answers", *fleet_key(state), scenario)
-    hit: OwnAnswers | None = state.answers.get(key)
-    if hit is not None:
-        return hit
-    last: OwnAnswers | None = state.answers.get(("fleet-own-answers", scenario))
-    entries: dict[str, tuple[dict[str, Any], tuple[float, ...] | None]] = {}
-    keys: dict[str, tuple[Any, ...]] = {}
-    without: set[str] = set()
-    failures: dict[str, str] = {}
-    transient = False
-    with state.db.engine.connect() as conn:
-        ids = list(conn.execute(select(_VALVES.c.valve_id)).scalars())
-    for start in range(0, len(ids), _READ_CHUNK):
-        chunk = ids[start : start + _READ_CHUNK]
-        # one read per table for the valves whose answer is not memoised
-        with state.db.engine.connect() as conn:
-            rows = inputs.read_valves(conn, chunk)
-            known = {}
-            for r in rows:
-                keys[r.valve_id] = life.answer_key(r, scenario)
-                carried = None
-                if last is not None and last.keys.get(r.valve_id) == keys[r.valve_id]:
-                    carried = last.entries.get(r.valve_id)
-                known[r.valve_id] = carried or life.memoised_entry(state, r, scenario)
-            todo = [r for r in rows if known[r.valve_id] is None]
-            records = valve_history.load_many(conn, todo)
-            readings = measurement_rows.load_many(conn, [r.valve_id for r in todo])
-        for row in rows:
-            vid = row.valve_id
-            entry = known[vid]
-            if entry is None:
-                try:
-                    entry = life.remaining_life_entry(
-                        state,
-                        None,
-                        vid,
-                        scenario=scenario,
-                        records=records[vid],
-                        readings=readings[vid],
-                    )
-                except NoSamples:
-                    without.add(vid)
-                    continue
-                except AppError as exc:
-                    failures[vid] = exc.detail
-                    transient = transient or exc.status_code == 503
-                    continue
-            entries[vid] = entry
-    hit = OwnAnswers(entries, frozenset(without), failures, keys)
-    if not transient:  # a type still computing its tables: ask again next time
-        state.answers.put(key, hit)
-    state.answers.put(("fleet-own-answers", scenario), hit)
-    return hit
-
-
-def ranking_quantiles(state: ServiceState, scenario: str) -> dict[str, dict[str, Any]]:
-    """Per valve: remaining cycles p05/p50/p95, the measurements weighing them
-    and its ``headline`` (clearance, deterministic remaining cycles, failure
-    count, failed), all from its own remaining-life answer as the due list's
-    rows give them (``GET /fleet/remaining-life`` adds them)."""
-    out: dict[str, dict[str, Any]] = {}
-    for vid, (answer, _) in own_answers(state, scenario).entries.items():
-        out[vid] = {
-            "p05": int(answer["remaining_flight_cycles_p05"]),
-            "p50": int(answer["remaining_flight_cycles_p50"]),
-            "p95": int(answer["remaining_flight_cycles_p95"]),
-            "measurements": int(answer["basis"].get("measurements", 0)),
-            "headline": {k: answer[k] for k in HEADLINE},
-        }
-    return out
-
-
-HEADLINE = (
-    "clearance_um",
-    "remaining_flight_cycles",
-    "predicted_failure_flight_cycles",
-    "failed",
-)
-"""The deterministic fields of a valve's ranking entry taken from its answer."""
 
 
 def _util_public(u: Utilisation | None) -> dict[str, Any] | None:
@@ -543,17 +70,17 @@ def _grid_probability(grid: tuple[float, ...], failed: float, cycles: float) -> 
 
 
 def _fleet_probabilities(
-    state: ServiceState, scenario: str, fc: FleetForecast, before: date
+    state: ServiceState, scenario: str, fc: forecast.FleetForecast, before: date
 ) -> dict[str, float]:
     """P(failure before ``before``) per valve from the fleet Monte Carlo, for
     the valves whose own answer carries no quantile grid."""
-    mc = fleet_forecast(state, scenario, monte_carlo=True)
+    mc = forecast.fleet_forecast(state, scenario, monte_carlo=True)
     out: dict[str, float] = {}
     for g in mc.groups:
         horizon = np.full(len(g.index), np.nan)
         for j, i in enumerate(g.index):
             v = mc.valves[i]
-            u = mc.utilisation.get(_aircraft_key(v))
+            u = mc.utilisation.get(forecast._aircraft_key(v))
             if u is not None:
                 off = mc.counter_offset.get(v.valve_id, 0)
                 horizon[j] = u.cycles_at(before) + off - mc.as_of[v.valve_id]
@@ -603,13 +130,15 @@ def _known_filters(state: ServiceState) -> tuple[set[str], set[str]]:
         regs |= {
             r
             for r in conn.execute(
-                select(_VALVES.c.aircraft_registration).distinct()
+                select(forecast._VALVES.c.aircraft_registration).distinct()
             ).scalars()
             if r
         }
         types = set(
             conn.execute(select(ValveType.__table__.c.type_id)).scalars()
-        ) | set(conn.execute(select(_VALVES.c.valve_type).distinct()).scalars())
+        ) | set(
+            conn.execute(select(forecast._VALVES.c.valve_type).distinct()).scalars()
+        )
     return regs, types
 
 
@@ -685,8 +214,8 @@ def due_list(
     want_type = _matcher("valve_type", _as_list(valve_type), types, False)
     positions = _as_list(position)
     want_pos = None if positions is None else {p.casefold() for p in positions}
-    fc = fleet_forecast(state, scenario)
-    own = own_answers(state, scenario)
+    fc = forecast.fleet_forecast(state, scenario)
+    own = forecast.own_answers(state, scenario)
     if only_due is None:
         only_due = within_flight_cycles is not None or before is not None
     fleet_p: dict[str, float] | None = None
@@ -732,8 +261,8 @@ def due_list(
         if failed:
             failure_at = int(answer["predicted_failure_flight_cycles"])
         else:
-            failure_at = min(as_of + planning, _INT_CAP)
-        u = fc.utilisation.get(_aircraft_key(v))
+            failure_at = min(as_of + planning, forecast._INT_CAP)
+        u = fc.utilisation.get(forecast._aircraft_key(v))
         off = fc.counter_offset.get(vid, 0)
         due_date = u.date_at(failure_at - off) if u is not None else None
         prob = None
@@ -838,6 +367,8 @@ PLANNED = (
 
 SORT_KEYS: tuple[str, ...] = typing.get_args(DueSort)
 """Row fields the due list can be sorted by."""
+
+
 _BAND_ORDER = {"overdue": 0, "due": 1, "later": 2, "off-wing": 3}
 
 
@@ -906,275 +437,3 @@ def _work_packages(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             str(p["aircraft_registration"]),
         ),
     )
-
-
-def due_body(state: ServiceState, fmt: Literal["json", "csv"], **params: Any) -> bytes:
-    """The due list as JSON or CSV bytes, memoised per fleet state and query.
-
-    ``params``: those of :func:`due_list`. The JSON is the answer as built
-    (``app.schemas.due.DuePublic`` documents it; the tests check every answer
-    against it): validating 10,000 rows would double the cold time.
-    """
-    if params.get("today") is None:  # the memo key carries the date
-        from datetime import UTC
-
-        params["today"] = datetime.now(UTC).date()
-    key = ("fleet-due", *fleet_key(state), fmt, tuple(sorted(params.items())))
-    hit: bytes | None = state.answers.get(key)
-    if hit is not None:
-        return hit
-    answer = due_list(state, **params)
-    if fmt == "csv":
-        body = due_csv(answer).encode()
-    else:
-        body = pydantic_core.to_json(answer)
-    if not answer["types_not_evaluated"]:  # else a type may be ready next time
-        state.answers.put(key, body)
-    return body
-
-
-# ----------------------------------------------------------------------- CSV
-CSV_COLUMNS = (
-    "valve_id",
-    "part_number",
-    "serial_number",
-    "aircraft_registration",
-    "position",
-    "valve_type",
-    "band",
-    "off_wing",
-    "failed",
-    "as_of_flight_cycles",
-    "due_date_{basis}",
-    "days_to_due_{basis}",
-    "planning_remaining_flight_cycles_{basis}",
-    "predicted_failure_flight_cycles_{basis}",
-    "remaining_flight_cycles_deterministic",
-    "remaining_flight_cycles_p05",
-    "remaining_flight_cycles_p50",
-    "remaining_flight_cycles_p95",
-    "probability_failure_before",
-    "measurements",
-    "cycles_per_day",
-    "utilisation_window_start",
-    "utilisation_window_end",
-    "utilisation_source",
-    "clearance_um",
-    "clearance_basis",
-    "threshold_clearance_um",
-)
-"""The CSV's columns; ``{basis}`` is the answer's planning basis (the header
-names it, e.g. ``due_date_p05``)."""
-CSV_DIGITS = {"clearance_um": 3, "threshold_clearance_um": 3, "cycles_per_day": 4}
-"""Decimals of the CSV's non-integer numbers: µm to the nanometre, the
-utilisation as the JSON gives it (cycles are whole, probabilities 4 significant
-digits already)."""
-
-
-def safe_cell(value: Any) -> Any:
-    """A CSV cell a spreadsheet will not run as a formula.
-
-    Text that would start a formula gets an apostrophe before it
-    (:func:`app.core.csv_guard.guard_text`: also after leading spaces and
-    after ``;``, OWASP's advice for CSV injection); numbers stay
-    numbers, booleans are ``true``/``false``, None is an empty cell.
-    """
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return value
-    if isinstance(value, datetime):
-        return value.isoformat().replace("+00:00", "Z")
-    if isinstance(value, date):
-        return value.isoformat()
-    return guard_text(str(value))
-
-
-def due_csv(answer: dict[str, Any]) -> str:
-    """The due list's rows as CSV (one valve a row, ``CSV_COLUMNS``; the
-    planning columns' headers name the basis)."""
-    basis = answer["basis"]
-    header = [c.format(basis=basis) for c in CSV_COLUMNS]
-    fields = [c.replace("_{basis}", "") for c in CSV_COLUMNS]
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\r\n")
-    writer.writerow(header)
-    for r in answer["data"]:
-        u = r["utilisation"] or {}
-        flat = {
-            **r,
-            "utilisation_window_start": u.get("window_start"),
-            "utilisation_window_end": u.get("window_end"),
-            "utilisation_source": u.get("source"),
-        }
-        for name, digits in CSV_DIGITS.items():
-            if flat[name] is not None:
-                flat[name] = round(float(flat[name]), digits)
-        writer.writerow([safe_cell(flat[c]) for c in fields])
-    return out.getvalue()
-
-
-# ------------------------------------------------------------- the fleet page
-PAGE_COLUMNS = (
-    ("band", "Band", False),
-    ("due_date", "Due date ({basis})", False),
-    ("valve_id", "Valve", False),
-    ("aircraft_registration", "Aircraft / position", False),
-    ("remaining_flight_cycles_p05", "p05 [flight cycles]", True),
-    ("remaining_flight_cycles_p50", "p50 [flight cycles]", True),
-)
-"""The fleet page's columns: (row field, heading, numeric); the rest of a row is
-in its details."""
-DETAIL_FIELDS = (
-    ("valve_type", "Type", None),
-    ("part_number", "Part number", None),
-    ("serial_number", "Serial number", None),
-    ("position", "Position", None),
-    ("as_of_flight_cycles", "As of [flight cycles]", 0),
-    ("clearance_um", "Clearance ({clearance_basis}) [µm]", 3),
-    ("threshold_clearance_um", "Threshold [µm]", 3),
-    (
-        "remaining_flight_cycles",
-        "Remaining (deterministic) [flight cycles]",
-        0,
-    ),
-    ("remaining_flight_cycles_p95", "p95 [flight cycles]", 0),
-    ("planning_remaining_flight_cycles", "Remaining ({basis}) [flight cycles]", 0),
-    ("predicted_failure_flight_cycles", "Failure at ({basis}) [flight cycles]", 0),
-    ("days_to_due", "Days to due ({basis}) [days]", 0),
-    ("probability_failure_before", "P(failure before {before}) [1]", 4),
-    ("cycles_per_day", "Utilisation [flight cycles/day]", 1),
-    ("measurements", "Measurements", 0),
-)
-"""A row's details on the fleet page: (row field, label, decimals or None for
-text); labels name the basis of each quantity."""
-
-
-def _page_error(name: str, value: str, allowed: str) -> AppError:
-    from app.core.errors import UnprocessableInput, field_error
-
-    msg = f"{value!r} is not allowed: {allowed}"
-    return UnprocessableInput(f"{name}: {msg}", [field_error(["query", name], msg)])
-
-
-def _page_date(name: str, value: str) -> date | None:
-    text = value.strip()
-    if not text:
-        return None
-    try:
-        if len(text) != 10:
-            raise ValueError(text)
-        return date.fromisoformat(text)
-    except ValueError:
-        raise _page_error(name, text, "a date YYYY-MM-DD") from None
-
-
-def _page_count(name: str, value: str, unit: str) -> int | None:
-    text = value.strip()
-    if not text:
-        return None
-    if not (text.isdigit() and int(text) <= _INT_CAP):
-        raise _page_error(name, text, f"a whole number of {unit} >= 0")
-    return int(text)
-
-
-def fleet_page(
-    state: ServiceState,
-    *,
-    scenario: str = "hold",
-    basis: str = "p05",
-    within_flight_cycles: str = "",
-    before: str = "",
-    within_days: str = "",
-    today: str = "",
-    aircraft_registration: str = "",
-    position: str = "",
-    valve_type: str = "",
-    include_off_wing: str = "",
-    sort: str = "planning_remaining_flight_cycles",
-    order: str = "asc",
-) -> dict[str, Any]:
-    """What ``/ui/fleet`` shows: the due list with every valve (bands overdue,
-    due, later; off-wing on request), its filters, sort links and the export of
-    exactly the rows shown. Text inputs as a form sends them (empty: not set); a
-    bad value is a 422 naming it."""
-    if scenario not in ("hold", "schedule"):
-        raise _page_error("scenario", scenario, "hold or schedule")
-    if basis not in ("p05", "p50", "deterministic"):
-        raise _page_error("basis", basis, "p05, p50 or deterministic")
-    if sort not in SORT_KEYS:
-        raise _page_error("sort", sort, "a column of the table")
-    if order not in ("asc", "desc"):
-        raise _page_error("order", order, "asc or desc")
-    if include_off_wing not in ("", "true", "false"):
-        raise _page_error("include_off_wing", include_off_wing, "true or false")
-    days = _page_count("within_days", within_days, "days")
-    if days is not None and days > 36_500:
-        raise _page_error("within_days", within_days, "at most 36500 days")
-    query: dict[str, Any] = {
-        "scenario": scenario,
-        "basis": basis,
-        "within_flight_cycles": _page_count(
-            "within_flight_cycles", within_flight_cycles, "flight cycles"
-        ),
-        "before": _page_date("before", before),
-        "within_days": days,
-        "today": _page_date("today", today),
-        "aircraft_registration": aircraft_registration or None,
-        "position": position or None,
-        "valve_type": valve_type or None,
-        "include_off_wing": include_off_wing == "true",
-    }
-    answer = due_list(
-        state,
-        **query,
-        only_due=False,
-        sort=sort,
-        order=order,  # type: ignore[arg-type]
-    )
-    fc = fleet_forecast(state, scenario)
-    own = own_answers(state, scenario)
-    with_samples = [v for v in fc.valves if v.valve_id in own.entries]
-    options = {
-        "aircraft_registration": sorted(
-            {v.aircraft_registration for v in with_samples if v.aircraft_registration}
-        ),
-        "position": sorted({v.position for v in with_samples if v.position}),
-        "valve_type": sorted({v.valve_type for v in with_samples}),
-    }
-    shown = {
-        k: (v.isoformat() if isinstance(v, date) else "true" if v is True else v)
-        for k, v in query.items()
-        if v is not None and v is not False
-    }
-    sort_links = {}
-    for field, _, _ in PAGE_COLUMNS:
-        flip = "desc" if (field == sort and order == "asc") else "asc"
-        sort_links[field] = {**shown, "sort": field, "order": flip}
-    export = {**shown, "sort": sort, "order": order, "include_later": "true"}
-    if "today" not in export:
-        export["today"] = answer["today"].isoformat()
-    bands = {b: sum(1 for r in answer["data"] if r["band"] == b) for b in _BAND_ORDER}
-    heads = {"basis": basis, "before": answer["before"] or "the date asked"}
-    return {
-        "rows": answer["data"],
-        "packages": answer["work_packages"],
-        "columns": [(f, h.format(**heads), n) for f, h, n in PAGE_COLUMNS],
-        "details": DETAIL_FIELDS,
-        "heads": heads,
-        "bands": bands,
-        "today": answer["today"],
-        "before": answer["before"],
-        "without": answer["valves_without_samples"],
-        "off_wing": answer["valves_off_wing"],
-        "not_evaluated": answer["types_not_evaluated"],
-        "query": query,
-        "sort": sort,
-        "order": order,
-        "sort_links": sort_links,
-        "export_query": {**export, "format": "csv"},
-        "export_json_query": export,
-        "options": options,
-    }

@@ -15,7 +15,7 @@ from app.core.errors import (
     NoSamples,
 )
 from app.models import OilSample, Valve
-from app.planning import due
+from app.planning import forecast
 from app.prognosis import inputs as inputs_service
 from app.prognosis import life as life_service
 from app.prognosis import wear
@@ -211,7 +211,7 @@ def fleet(
         )
     # p05/p50/p95 as the due list gives them: the fleet Monte Carlo, or a
     # measured valve's own posterior answer (memoised per fleet state)
-    spread = due.ranking_quantiles(state, scenario)
+    spread = forecast.ranking_quantiles(state, scenario)
     for e in entries:
         q = spread.get(e["valve_id"])
         if q is not None and q["headline"] is not None:

@@ -8,7 +8,8 @@ from fastapi import APIRouter, Query, Request, Response
 from pydantic import StringConstraints
 
 from app.api.deps import StateDep, ValveId
-from app.planning import due, ranking
+from app.pages import due_pages
+from app.planning import ranking
 from app.prognosis import answers, life, simulation
 from app.schemas.due import Basis, DuePublic, DueSort, IsoDate
 from app.schemas.errors import error_responses
@@ -306,7 +307,7 @@ def fleet_due(
     wants_csv = format == "csv" or (
         format is None and "text/csv" in request.headers.get("accept", "")
     )
-    body = due.due_body(
+    body = due_pages.due_body(
         state,
         "csv" if wants_csv else "json",
         within_flight_cycles=within_flight_cycles,

@@ -20,8 +20,8 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 import app as app_package
 from app.api.deps import StateDep
 from app.core.errors import AppError, validation_detail, validation_fields
+from app.pages import due_pages
 from app.pages import valve_plots as service
-from app.planning import due
 from app.schemas.common import ID_PATTERN
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
@@ -136,7 +136,7 @@ def fleet(
     bands overdue / due / later (off-wing on request), date and cycle windows,
     filters, sort, export."""
     try:
-        page = due.fleet_page(
+        page = due_pages.fleet_page(
             state,
             scenario=scenario,
             basis=basis,
