@@ -1,399 +1,37 @@
-"""Pictures: gather each plot's data from the services, render it with :mod:`app.plots`.
-
-Every number drawn is one the JSON API also answers: the clearance and ledger of
-``GET /valves/{valve_id}/clearance``, the quantiles of ``.../remaining-life``, the
-simulations of ``.../simulated-response`` and ``POST /simulations/*``, the
-calculator of ``POST /service-life``. This module only adds the arithmetic that
-turns those answers into curves:
-
-- the clearance *between* ledger entries, from the ledger's own erosion: with the
-  level linear in cycles over an interval of ``N`` cycles from level ``a`` to
-  ``b``, the erosion after ``n`` cycles is ``E * n*phi(a, l(n)) / (N*phi(a, b))``
-  with ``phi(a, b) = (2^b - 2^a)/((b - a) ln 2)`` (model.md sec 7), so the curve
-  passes exactly through every ledger point;
-- the forecast path: the clearance grows by ``k 2^(l-6)`` per cycle at the
-  scenario's level ``l`` (``hold``: the last level; ``schedule``: one level worse
-  every ``M n_i`` cycles from the last sample, as the engine's scenario), ``k``
-  the type's depth per cycle at level 6. The deterministic path reaches the
-  threshold at the API's ``predicted_failure_flight_cycles``. The fan's edges and
-  median are that path stretched in cycles so that it reaches the threshold at
-  the p05, p50 and p95 remaining life, the band's edges starting from today's
-  clearance p95 and p05: an illustration of the reported quantiles, not
-  individual Monte Carlo draws.
-
-Caches: what depends only on a valve type and a clearance (the new valve's pulse
-response and static curve, the erosion-rate curve) is kept per parameter set;
-a rendered valve plot is kept per ``(valve_id, revision)``, which grows with every
-change to the valve or its samples, so a cached picture is never stale.
+"""A valve's pictures: gather each plot's data from the answers, render it with
+:mod:`app.plots` (the step and pressure-current responses, the clearance, the
+frequency response), cached per valve revision (:mod:`app.pages.plot_cache`).
 """
 
 from __future__ import annotations
 
 import math
-import threading
-import weakref
-from collections.abc import Callable, Hashable, Sequence
-from typing import Any, TypeVar
-from urllib.parse import quote
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app import plots
-from app.core.errors import AppError, NoSamples, UnprocessableInput, field_error
-from app.models import OilSample, Valve
-from app.pages import fleet_plots
-from app.planning import forecast, ranking
+from app.core.errors import NoSamples, UnprocessableInput
+from app.models import Valve
+from app.pages import curves, fleet_plots, plot_cache
 from app.plots.data import (
     BodeCurve,
-    Calendar,
     ClearancePlot,
-    ErosionRatePlot,
-    FailureCdf,
-    FanBefore,
-    ForecastPath,
     FrequencyResponsePlot,
     PressureCurrentPlot,
-    PressureCurve,
-    RemainingLifePlot,
     SampleSeries,
-    ServiceLifeLevel,
-    ServiceLifePlot,
     StepResponsePlot,
-    StepTrace,
 )
-from app.plots.formats import NO_SAMPLES, Format
-from app.prognosis import answers, frequency, inputs, life, simulation, thresholds, wear
+from app.plots.formats import Format
+from app.prognosis import answers, frequency, inputs, wear
 from app.prognosis import valves as valve_service
-from app.prognosis.engine_errors import api_fields
-from app.records import measurement_rows, population, samples, valve_history
-from app.records.state import LRU, ServiceState
-from app.records.valve_types import parameter_key
+from app.records import valve_history
+from app.records.state import ServiceState
 from engine import duty as engine_duty
-from engine import erosion
-from engine.parameters import ValveType
-from engine.units import MEGAPASCAL, MICROMETRE
-
-_T = TypeVar("_T")
-
-PULSE_CURRENT_MA = 60.0
-"""The paper's test pulse (sec 3.2). [mA]"""
-PULSE_WIDTH_S = 0.2
-"""[s]"""
-PULSE_DURATION_S = 0.4
-"""[s]"""
-PULSE_POINTS = 401
-SWEEP_MAX_MA = 60.0
-"""Top of the quasi-static sweep. [mA]"""
-SWEEP_POINTS = 121
-EROSION_DISTANCES_UM = tuple(float(d) for d in np.linspace(10.0, 90.0, 161))
-"""Fig 11's range of nozzle-flapper distance. [µm]"""
-EROSION_LEVELS = (6.0, 7.0, 8.0, 9.0)
-"""Table 4's levels. [1]"""
-SCHEDULE_FLIGHTS_PER_MAINTENANCE = 500
-SCHEDULE_MAINTENANCES_PER_LEVEL = 10
-MAX_LEVEL = 12.0
-CURVE_POINTS_PER_INTERVAL = 24
-MAX_CURVE_INTERVALS = 400
-
-
-class _Caches:
-    def __init__(self, max_bytes: int) -> None:
-        self.images = LRU(256, max_bytes)
-
-
-_CACHES: weakref.WeakKeyDictionary[ServiceState, _Caches] = weakref.WeakKeyDictionary()
-_CACHES_LOCK = threading.Lock()
-_PER_TYPE = LRU(512)
-"""Process-wide: keys start with :func:`parameter_key` of the type (which covers
-the model version), so an entry is valid for any application and database."""
-
-
-def _caches(state: ServiceState) -> _Caches:
-    with _CACHES_LOCK:
-        c = _CACHES.get(state)
-        if c is None:
-            c = _CACHES[state] = _Caches(state.settings.result_cache_bytes)
-        return c
-
-
-def _per_type(key: Hashable, compute: Callable[[], Any]) -> Any:
-    """A value computed once per key (a parameter set and its inputs)."""
-    hit = _PER_TYPE.get(key)
-    if hit is not None:
-        return hit
-    value = compute()
-    _PER_TYPE.put(key, value)
-    return value
-
-
-def _cached_image(
-    state: ServiceState, key: Hashable, render: Callable[[], bytes]
-) -> bytes:
-    c = _caches(state)
-    hit = c.images.get(key)
-    if hit is not None:
-        return bytes(hit)
-
-    def render_and_store() -> bytes:
-        image = render()
-        c.images.put(key, image)
-        return image
-
-    # Concurrent requests for the same picture and revision share one render.
-    image: bytes = state.flights.run(("image", key), render_and_store)
-    return image
-
-
-# ------------------------------------------------------------------- helpers
-def _subject(valve: Valve) -> str:
-    return f"valve {valve.valve_id} ({valve.valve_type})"
-
-
-def _has_samples(session: Session, valve_id: str) -> bool:
-    """Whether the valve has an oil sample that is not voided."""
-    table = OilSample.__table__
-    query = (
-        select(table.c.sample_id)
-        .where(table.c.valve_id == valve_id, table.c.voided_at.is_(None))
-        .limit(1)
-    )
-    return session.execute(query).first() is not None
-
-
-def _phi(a: float, b: float) -> float:
-    """Mean of ``2^(l-6)`` for ``l`` linear from ``a`` to ``b``."""
-    if abs(b - a) < 1e-12:
-        return float(2.0 ** (a - 6.0))
-    return float((2.0 ** (b - 6.0) - 2.0 ** (a - 6.0)) / ((b - a) * math.log(2.0)))
-
-
-def clearance_curve(
-    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
-) -> tuple[list[float], list[float]]:
-    """The clearance between the ledger's entries, exact at every entry.
-
-    Parameters
-    ----------
-    initial_clearance_um : float
-        Clearance at install. [µm]
-    ledger : sequence of dict
-        The ``ledger`` of ``GET /valves/{valve_id}/clearance``.
-
-    Returns
-    -------
-    tuple of list
-        Flight cycles [flight cycles] and clearance [µm].
-    """
-    if not ledger:
-        return [], []
-    if len(ledger) > MAX_CURVE_INTERVALS:
-        return _clearance_at_entries(initial_clearance_um, ledger)
-    xs = [float(ledger[0]["from_flight_cycles"])]
-    ys = [float(initial_clearance_um)]
-    c = float(initial_clearance_um)
-    per = CURVE_POINTS_PER_INTERVAL
-    for row in ledger:
-        x0, x1 = float(row["from_flight_cycles"]), float(row["to_flight_cycles"])
-        a, b = float(row["level_start"]), float(row["level_end"])
-        e = float(row["erosion_um"])
-        n_total = x1 - x0
-        if n_total <= 0.0:
-            c += e
-            xs.append(x1)
-            ys.append(c)
-            continue
-        whole = n_total * _phi(a, b)
-        steps = per if abs(b - a) > 1e-12 else 1
-        for j in range(1, steps + 1):
-            n = n_total * j / steps
-            part = n * _phi(a, a + (b - a) * n / n_total)
-            xs.append(x0 + n)
-            ys.append(c + (e * part / whole if whole > 0 else 0.0))
-        c += e
-        ys[-1] = c
-    return xs, ys
-
-
-def _clearance_at_entries(
-    initial_clearance_um: float, ledger: Sequence[dict[str, Any]]
-) -> tuple[list[float], list[float]]:
-    """A long ledger: the clearance at each entry's end, as arrays (linear time)."""
-    ends = np.fromiter(
-        (float(r["to_flight_cycles"]) for r in ledger), np.float64, len(ledger)
-    )
-    erosion = np.fromiter(
-        (float(r["erosion_um"]) for r in ledger), np.float64, len(ledger)
-    )
-    xs = np.concatenate(([float(ledger[0]["from_flight_cycles"])], ends))
-    ys = float(initial_clearance_um) + np.concatenate(([0.0], np.cumsum(erosion)))
-    return xs.tolist(), ys.tolist()
-
-
-def _scenario_rate_segments(
-    scenario: str, as_of: float, last_sample: float, last_level: float
-) -> list[tuple[float, float, float]]:
-    """``(start, end, level)`` of the forecast from ``as_of`` (last one open)."""
-    if scenario == "hold":
-        return [(as_of, math.inf, last_level)]
-    period = float(SCHEDULE_FLIGHTS_PER_MAINTENANCE * SCHEDULE_MAINTENANCES_PER_LEVEL)
-    out = []
-    steps = max(0, math.ceil(MAX_LEVEL - last_level))
-    for j in range(steps + 1):
-        start = last_sample + j * period
-        end = start + period if j < steps else math.inf
-        level = min(last_level + j, max(MAX_LEVEL, last_level))
-        if end <= as_of:
-            continue
-        out.append((max(start, as_of), end, level))
-    return out
-
-
-def forecast_path(
-    *,
-    scenario: str,
-    as_of: float,
-    clearance_um: float,
-    threshold_um: float,
-    last_sample: float,
-    last_level: float,
-    depth_per_cycle_um: float,
-) -> ForecastPath:
-    """The deterministic forecast from ``as_of`` until the clearance reaches the
-    threshold (model.md sec 7, no clearance feedback).
-
-    Parameters
-    ----------
-    scenario : {"hold", "schedule"}
-        Forecast scenario.
-    as_of : float
-        Count the forecast starts from. [flight cycles]
-    clearance_um, threshold_um : float
-        Clearance now and the threshold. [µm]
-    last_sample : float
-        Count of the last oil sample. [flight cycles]
-    last_level : float
-        Its level. [1]
-    depth_per_cycle_um : float
-        Depth per cycle at level 6. [µm per flight cycle]
-    """
-    xs, ys = [as_of], [clearance_um]
-    c = clearance_um
-    for start, end, level in _scenario_rate_segments(
-        scenario, as_of, last_sample, last_level
-    ):
-        rate = depth_per_cycle_um * 2.0 ** (level - 6.0)
-        if rate <= 0.0:
-            break
-        reach = start + (threshold_um - c) / rate
-        if reach <= end:
-            xs.append(reach)
-            ys.append(threshold_um)
-            break
-        c += rate * (end - start)
-        xs.append(end)
-        ys.append(c)
-    return ForecastPath(xs, ys)
-
-
-def _stretched(path: ForecastPath, as_of: float, remaining: float) -> ForecastPath:
-    """``path`` stretched in cycles so that it ends ``remaining`` after ``as_of``."""
-    span = path.flight_cycles[-1] - as_of
-    if span <= 0.0 or not math.isfinite(remaining):
-        return path
-    f = remaining / span
-    return ForecastPath(
-        [as_of + (x - as_of) * f for x in path.flight_cycles], list(path.clearance_um)
-    )
-
-
-def _threshold(state: ServiceState, type_id: str, vt: ValveType) -> dict[str, Any]:
-    with api_fields({}):
-        return thresholds.threshold_of(state, type_id, vt)
-
-
-def _error_band_pct(threshold: dict[str, Any]) -> float:
-    limit = threshold.get("criteria", {}).get("steady_state_error", {}).get("limit")
-    return 20.0 if limit is None else float(limit) * 100.0
-
-
-# ---------------------------------------------------------------- simulations
-def _step(
-    state: ServiceState,
-    vt: ValveType,
-    clearance_um: float,
-    gaps_um: list[float] | None = None,
-) -> dict[str, Any]:
-    result: dict[str, Any] = simulation.step_response(
-        state,
-        vt,
-        clearance_um=clearance_um,
-        current_ma=PULSE_CURRENT_MA,
-        pulse_width_s=PULSE_WIDTH_S,
-        duration_s=PULSE_DURATION_S,
-        points=PULSE_POINTS,
-        gaps_um=gaps_um,
-    )
-    return result
-
-
-def _static(
-    state: ServiceState,
-    vt: ValveType,
-    clearance_um: float,
-    gaps_um: list[float] | None = None,
-) -> dict[str, Any]:
-    result: dict[str, Any] = simulation.pressure_current(
-        state,
-        vt,
-        clearance_um=clearance_um,
-        max_current_ma=SWEEP_MAX_MA,
-        points=SWEEP_POINTS,
-        gaps_um=gaps_um,
-    )
-    return result
-
-
-def _new_step(
-    state: ServiceState, vt: ValveType, clearance_um: float
-) -> dict[str, Any]:
-    key = ("new-step", parameter_key(vt), clearance_um)
-    result: dict[str, Any] = _per_type(key, lambda: _step(state, vt, clearance_um))
-    return result
-
-
-def _new_static(
-    state: ServiceState, vt: ValveType, clearance_um: float
-) -> dict[str, Any]:
-    key = ("new-static", parameter_key(vt), clearance_um)
-    result: dict[str, Any] = _per_type(key, lambda: _static(state, vt, clearance_um))
-    return result
-
-
-def _trace(label: str, sim: dict[str, Any]) -> StepTrace:
-    return StepTrace(
-        label=label,
-        clearance_um=float(sim["clearance_um"]),
-        t_s=sim["t_s"],
-        brake_pressure_mpa=sim["brake_pressure_mpa"],
-        flapper_offset_um=sim["flapper_offset_um"],
-        final_pressure_mpa=sim["metrics"]["final_pressure_mpa"],
-    )
-
-
-def _curve(label: str, sc: dict[str, Any]) -> PressureCurve:
-    return PressureCurve(
-        label=label,
-        clearance_um=float(sc["clearance_um"]),
-        current_ma=sc["current_ma"],
-        rising_mpa=sc["brake_pressure_rising_mpa"],
-        falling_mpa=sc["brake_pressure_falling_mpa"],
-        dead_zone_ma=sc["dead_zone_ma"],
-        hysteresis_pct=sc["hysteresis_pct"],
-    )
-
+from engine.units import MEGAPASCAL
 
 _NO_SAMPLES_NOTE = (
     "No oil samples yet: shown at its installed clearance (no wear known)"
@@ -410,8 +48,8 @@ def _new_and_now(
     state: ServiceState,
     session: Session,
     valve: Valve,
-    draw: Callable[[str, bool, float, list[float] | None], _T],
-) -> tuple[_T, _T | None, str | None]:
+    draw: Callable[[str, bool, float, list[float] | None], plot_cache._T],
+) -> tuple[plot_cache._T, plot_cache._T | None, str | None]:
     """The new valve's trace and, when the valve has samples, its trace now.
 
     ``draw(label, is_new, clearance_um, gaps_um)`` computes one trace (``gaps_um``:
@@ -419,7 +57,7 @@ def _new_and_now(
     once the reads are done (the simulations need none). Without samples, or at a
     clearance beyond the model's range, there is no trace now and a note says why.
     """
-    has = _has_samples(session, valve.valve_id)
+    has = plot_cache._has_samples(session, valve.valve_id)
     _, now_um, gaps = answers.current_gaps(state, session, valve.valve_id)
     session.close()
     initial = float(valve.initial_clearance_um)
@@ -435,10 +73,6 @@ def _new_and_now(
         return new, None, _beyond_model(now_um, exc)
 
 
-def _render_key(kind: str, valve: Valve, fmt: str, *extra: Hashable) -> Hashable:
-    return ("valve", kind, valve.valve_id, valve.revision, fmt, *extra)
-
-
 # ------------------------------------------------------------------ the plots
 def step_response_image(
     state: ServiceState, session: Session, valve_id: str, fmt: Format
@@ -448,29 +82,33 @@ def step_response_image(
 
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
-        threshold = _threshold(state, valve.valve_type, vt)
+        threshold = curves._threshold(state, valve.valve_type, vt)
         new, now, note = _new_and_now(
             state,
             session,
             valve,
-            lambda label, is_new, um, gaps: _trace(
+            lambda label, is_new, um, gaps: curves._trace(
                 label,
-                _new_step(state, vt, um) if is_new else _step(state, vt, um, gaps),
+                curves._new_step(state, vt, um)
+                if is_new
+                else curves._step(state, vt, um, gaps),
             ),
         )
         data = StepResponsePlot(
-            subject=_subject(valve),
+            subject=plot_cache._subject(valve),
             now=now,
             new=new,
             desired_pressure_mpa=vt.supply.rated_pressure / MEGAPASCAL,
-            error_band_pct=_error_band_pct(threshold),
-            pulse_width_s=PULSE_WIDTH_S,
-            current_ma=PULSE_CURRENT_MA,
+            error_band_pct=curves._error_band_pct(threshold),
+            pulse_width_s=curves.PULSE_WIDTH_S,
+            current_ma=curves.PULSE_CURRENT_MA,
             note=note,
         )
         return plots.step_response(data, fmt)
 
-    return _cached_image(state, _render_key("step", valve, fmt), render)
+    return plot_cache._cached_image(
+        state, plot_cache._render_key("step", valve, fmt), render
+    )
 
 
 def pressure_current_image(
@@ -485,20 +123,24 @@ def pressure_current_image(
             state,
             session,
             valve,
-            lambda label, is_new, um, gaps: _curve(
+            lambda label, is_new, um, gaps: curves._curve(
                 label,
-                _new_static(state, vt, um) if is_new else _static(state, vt, um, gaps),
+                curves._new_static(state, vt, um)
+                if is_new
+                else curves._static(state, vt, um, gaps),
             ),
         )
         data = PressureCurrentPlot(
-            subject=_subject(valve),
+            subject=plot_cache._subject(valve),
             curve=curve,
             reference=ref,
             note=note,
         )
         return plots.pressure_current(data, fmt)
 
-    return _cached_image(state, _render_key("static", valve, fmt), render)
+    return plot_cache._cached_image(
+        state, plot_cache._render_key("static", valve, fmt), render
+    )
 
 
 def _curve_arrays(
@@ -510,13 +152,13 @@ def _curve_arrays(
     n = int(ends.size)
     if n == 0:
         return np.empty(0), np.empty(0)
-    if n <= MAX_CURVE_INTERVALS:
+    if n <= curves.MAX_CURVE_INTERVALS:
         names = tuple(ledger)
         rows = [
             dict(zip(names, values, strict=True))
             for values in zip(*(ledger[k].tolist() for k in names), strict=True)
         ]
-        xs, ys = clearance_curve(initial_clearance_um, rows)
+        xs, ys = curves.clearance_curve(initial_clearance_um, rows)
         return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
     xs = np.empty(n + 1)
     xs[0] = ledger["from_flight_cycles"][0]
@@ -567,7 +209,7 @@ def clearance_image(
     def render() -> bytes:
         vt = state.types.resolve(session, valve.valve_type)
         threshold_um = float(
-            _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
+            curves._threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
         )
         records = _read_records(session, valve_id)
         try:
@@ -577,7 +219,7 @@ def clearance_image(
         except NoSamples:  # none yet, or every one voided
             session.close()
             data = ClearancePlot(
-                subject=_subject(valve),
+                subject=plot_cache._subject(valve),
                 flight_cycles=[],
                 clearance_um=[],
                 samples=[],
@@ -615,7 +257,7 @@ def clearance_image(
             if depths is not None:
                 gap_1, gap_2 = engine_duty.nozzle_gaps(ys, x0, depths)
         data = ClearancePlot(
-            subject=_subject(valve),
+            subject=plot_cache._subject(valve),
             flight_cycles=xs,
             clearance_um=ys,
             samples=points,
@@ -631,8 +273,10 @@ def clearance_image(
         )
         return plots.clearance(data, fmt)
 
-    key = _render_key("clearance", valve, fmt, _population_revision(session, valve))
-    return _cached_image(state, key, render)
+    key = plot_cache._render_key(
+        "clearance", valve, fmt, plot_cache._population_revision(session, valve)
+    )
+    return plot_cache._cached_image(state, key, render)
 
 
 def _bode(label: str, trace: dict[str, Any]) -> BodeCurve:
@@ -653,7 +297,7 @@ def frequency_response_image(
     valve = valve_service.load(session, valve_id)
 
     def render() -> bytes:
-        has = _has_samples(session, valve_id)
+        has = plot_cache._has_samples(session, valve_id)
         note = None if has else _NO_SAMPLES_NOTE
         try:
             answer = frequency.valve_frequency_response(state, session, valve_id)
@@ -666,7 +310,7 @@ def frequency_response_image(
         new = answer["new"]
         now = answer["now"]
         data = FrequencyResponsePlot(
-            subject=_subject(valve),
+            subject=plot_cache._subject(valve),
             frequencies_hz=answer["frequencies_hz"],
             now=_bode(f"now, {now['clearance_um']:.2f} µm", now) if has else None,
             new=_bode(f"new, {new['clearance_um']:.2f} µm", new),
@@ -676,453 +320,6 @@ def frequency_response_image(
         )
         return plots.frequency_response(data, fmt)
 
-    return _cached_image(state, _render_key("frequency", valve, fmt), render)
-
-
-def _failure_cdf(answer: dict[str, Any], grid: tuple[float, ...] | None) -> FailureCdf:
-    """The answer's probability of failure against the remaining cycles: its
-    posterior's quantile grid when it has one, else a line through its
-    probability already failed and its p05, p50 and p95."""
-    if grid is not None:
-        q = np.maximum.accumulate(np.maximum(np.asarray(grid, dtype=np.float64), 0.0))
-        levels = np.linspace(0.0, 1.0, q.size)
-        keep = np.isfinite(q)
-        return FailureCdf(
-            [float(v) for v in q[keep]],
-            [float(v) for v in levels[keep]],
-            "posterior grid",
-        )
-    p05, p50, p95 = (
-        float(answer[f"remaining_flight_cycles_{n}"]) for n in ("p05", "p50", "p95")
+    return plot_cache._cached_image(
+        state, plot_cache._render_key("frequency", valve, fmt), render
     )
-    failed = float(answer["basis"].get("probability_failed", 0.0) or 0.0)
-    xs = [0.0, p05, p50, p95, p95 + (p95 - p50)]
-    ps = [min(failed, 0.05), 0.05, 0.5, 0.95, 1.0]
-    return FailureCdf(xs, ps, "quantiles")
-
-
-def _threshold_band(
-    state: ServiceState, type_id: str, vt: ValveType, threshold_um: float
-) -> tuple[float, float]:
-    """The threshold distribution's p05 and p95 around the answer's threshold
-    (its draws shifted by the answer's threshold minus their nominal; without
-    stored draws, the Monte Carlo's normal spread). [µm]"""
-    settings, distribution = thresholds.monte_carlo_settings(state, type_id, vt)
-    if distribution is None:
-        half = 1.6448536269514722 * settings.threshold_sigma / MICROMETRE
-        return threshold_um - half, threshold_um + half
-    draws = np.asarray(distribution.draws, dtype=np.float64).ravel() / MICROMETRE
-    shift = threshold_um - float(distribution.nominal) / MICROMETRE
-    lo, hi = np.quantile(draws, [0.05, 0.95])
-    return float(lo + shift), float(hi + shift)
-
-
-def remaining_life_image(
-    state: ServiceState,
-    session: Session,
-    valve_id: str,
-    fmt: Format,
-    scenario: str = "hold",
-) -> bytes:
-    """The remaining-life picture: the probability of failure against the
-    count (and dates), p05/p50/p95 and deterministic marked, today marked;
-    below it the clearance forecast band against the threshold's distribution,
-    which at the as-of count is the answer's clearance p05-p95."""
-    valve = valve_service.load(session, valve_id)
-
-    def render() -> bytes:
-        vt = state.types.resolve(session, valve.valve_type)
-        subject = _subject(valve)
-        try:
-            rl, grid = life.remaining_life_entry(
-                state, session, valve_id, scenario=scenario
-            )
-        except NoSamples as exc:
-            session.close()
-            threshold_um = float(
-                _threshold(state, valve.valve_type, vt)["threshold_clearance_um"]
-            )
-            data = RemainingLifePlot(
-                subject=subject,
-                scenario=scenario,
-                history=None,
-                median=None,
-                early=None,
-                late=None,
-                threshold_clearance_um=threshold_um,
-                message=(
-                    f"{NO_SAMPLES} for {subject}, so there is nothing to "
-                    f"forecast. {exc.detail}"
-                ),
-            )
-            return plots.remaining_life(data, fmt)
-        cl = answers.clearance(state, session, valve_id)
-        before_answer = cl_before = None
-        if "inconsistent_with_history" in rl:  # measurements weigh it
-            before_answer = life.remaining_life(
-                state, session, valve_id, scenario=scenario, use_measurements=False
-            )
-            cl_before = answers.clearance(
-                state, session, valve_id, use_measurements=False
-            )
-        before = None
-        k_um = (
-            wear.depth_per_cycle(
-                state, valve.valve_type, vt, float(valve.initial_clearance_um)
-            )
-            / MICROMETRE
-        )
-        session.close()
-        xs, ys = clearance_curve(cl["initial_clearance_um"], cl["ledger"])
-        as_of = float(rl["as_of_flight_cycles"])
-        th = float(rl["threshold_clearance_um"])
-        band_um = _threshold_band(state, valve.valve_type, vt, th)
-        history = ForecastPath(xs, ys)
-        failed = bool(rl.get("failed", False))
-        x0 = float(cl["initial_clearance_um"])
-        now_um = float(rl["clearance_um"])
-
-        def path(start_um: float, remaining: float, factor: float = 1.0) -> Any:
-            det = forecast_path(
-                scenario=scenario,
-                as_of=as_of,
-                clearance_um=min(start_um, th),
-                threshold_um=th,
-                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
-                last_level=float(rl["basis"]["last_level"]),
-                depth_per_cycle_um=k_um * factor,
-            )
-            return _stretched(det, as_of, remaining)
-
-        def edge(start_um: float, until: float) -> ForecastPath:
-            # a clearance quantile eroding at the factor its wear so far implies
-            worn = now_um - x0
-            factor = (start_um - x0) / worn if worn > 0 else 1.0
-            det = forecast_path(
-                scenario=scenario,
-                as_of=as_of,
-                clearance_um=start_um,
-                # beyond the picture's top: the edge runs to the horizon
-                threshold_um=max(band_um[1], start_um) + 4.0 * (band_um[1] - x0),
-                last_sample=float(rl["basis"]["last_sample_flight_cycles"]),
-                last_level=float(rl["basis"]["last_level"]),
-                depth_per_cycle_um=k_um * max(factor, 0.0),
-            )
-            return _until(det, until)
-
-        median = clearance_band = None
-        horizon = as_of + 1.15 * max(float(rl["remaining_flight_cycles_p95"]), 1.0)
-        if not failed:
-            median = path(now_um, float(rl["remaining_flight_cycles"]))
-            clearance_band = (
-                edge(float(cl["clearance_p05_um"]), horizon),
-                edge(float(cl["clearance_p95_um"]), horizon),
-            )
-        else:
-            median = ForecastPath([as_of], [now_um])
-        if before_answer is not None and not failed:
-            before = FanBefore(
-                median=path(
-                    float(before_answer["clearance_um"]),
-                    float(before_answer["remaining_flight_cycles_p50"]),
-                ),
-                early=path(
-                    float(cl_before["clearance_p95_um"]),
-                    float(before_answer["remaining_flight_cycles_p05"]),
-                ),
-                late=path(
-                    float(cl_before["clearance_p05_um"]),
-                    float(before_answer["remaining_flight_cycles_p95"]),
-                ),
-                remaining_p05=float(before_answer["remaining_flight_cycles_p05"]),
-                remaining_p50=float(before_answer["remaining_flight_cycles_p50"]),
-                remaining_p95=float(before_answer["remaining_flight_cycles_p95"]),
-            )
-        calendar, today = _calendar(state, valve_id, scenario)
-        data = RemainingLifePlot(
-            subject=subject,
-            scenario=scenario,
-            history=history,
-            median=median,
-            early=None,
-            late=None,
-            threshold_clearance_um=th,
-            as_of_flight_cycles=as_of,
-            remaining_flight_cycles=int(rl["remaining_flight_cycles"]),
-            remaining_p05=float(rl["remaining_flight_cycles_p05"]),
-            remaining_p50=float(rl["remaining_flight_cycles_p50"]),
-            remaining_p95=float(rl["remaining_flight_cycles_p95"]),
-            failed=failed,
-            before=before,
-            failure_cdf=_failure_cdf(rl, grid),
-            clearance_band=clearance_band,
-            threshold_band_um=band_um,
-            today_flight_cycles=today,
-            calendar=calendar,
-        )
-        return plots.remaining_life(data, fmt)
-
-    key = _render_key(
-        "life",
-        valve,
-        fmt,
-        scenario,
-        _population_revision(session, valve),
-        _today().isoformat(),
-    )
-    return _cached_image(state, key, render)
-
-
-def _today() -> Any:
-    from datetime import UTC, datetime
-
-    return datetime.now(UTC).date()
-
-
-def _calendar(
-    state: ServiceState, valve_id: str, scenario: str
-) -> tuple[Calendar | None, float | None]:
-    """The valve's dates at its aircraft's utilisation and today's count, as
-    the due list dates it (None, None where the utilisation is not known)."""
-    known = forecast.valve_utilisation(state, valve_id, scenario)
-    if known is None:
-        return None, None
-    u, offset = known
-    anchor = (
-        u.window_end.date().toordinal()
-        + (
-            u.window_end
-            - u.window_end.replace(hour=0, minute=0, second=0, microsecond=0)
-        ).total_seconds()
-        / 86400.0
-    )
-    cal = Calendar(
-        float(anchor), float(u.anchor_flight_cycles + offset), u.cycles_per_day
-    )
-    return cal, float(u.cycles_at(_today()) + offset)
-
-
-def _until(path: ForecastPath, until: float) -> ForecastPath:
-    """``path`` cut at the count ``until`` (or ending where it ends)."""
-    xs, ys = list(path.flight_cycles), list(path.clearance_um)
-    out_x, out_y = [xs[0]], [ys[0]]
-    for i in range(1, len(xs)):
-        xa, ya, xb, yb = xs[i - 1], ys[i - 1], xs[i], ys[i]
-        if xb >= until:
-            t = (until - xa) / (xb - xa) if xb > xa else 0.0
-            out_x.append(until)
-            out_y.append(ya + t * (yb - ya))
-            break
-        out_x.append(xb)
-        out_y.append(yb)
-    return ForecastPath(out_x, out_y)
-
-
-def _population_revision(session: Session, valve: Valve) -> int:
-    """The valve's type's population revision (pictures drawn with the fleet
-    prior or the posterior key on it as well as on the valve's revision)."""
-    row = inputs.read_valve(session.connection(), valve.valve_id)
-    return int(row.population_revision)
-
-
-def erosion_rate_image(
-    state: ServiceState, session: Session, type_id: str, fmt: Format
-) -> bytes:
-    """Erosion rate against nozzle-flapper distance for a valve type (Fig 11)."""
-    vt = state.types.resolve(session, type_id)
-    session.close()
-
-    def render() -> bytes:
-        threshold_um: float | None
-        try:
-            threshold_um = float(
-                _threshold(state, type_id, vt)["threshold_clearance_um"]
-            )
-        except AppError:
-            threshold_um = None  # a type whose threshold cannot be computed
-        d = np.asarray(EROSION_DISTANCES_UM) * MICROMETRE
-        with api_fields({}):
-            curve = erosion.erosion_curve(vt)
-            rates = {
-                lv: [float(r) for r in erosion.erosion_rate(vt, d, lv)]
-                for lv in EROSION_LEVELS
-            }
-        lo, hi = EROSION_DISTANCES_UM[0], EROSION_DISTANCES_UM[-1]
-        anchors = [
-            a / MICROMETRE for a in curve.distances if lo <= a / MICROMETRE <= hi
-        ]
-        data = ErosionRatePlot(
-            subject=f"valve type {type_id} ({curve.source} curve)",
-            distance_um=EROSION_DISTANCES_UM,
-            rates_by_level=rates,
-            initial_clearance_um=vt.pilot.initial_clearance / MICROMETRE,
-            threshold_clearance_um=threshold_um,
-            anchors_um=anchors,
-        )
-        return plots.erosion_rate(data, fmt)
-
-    key = ("type", "erosion", type_id, parameter_key(vt), fmt)
-    result: bytes = _per_type(key, render)
-    return result
-
-
-def service_life_image(
-    state: ServiceState, session: Session, body: Any, fmt: Format
-) -> bytes:
-    """The paper's Table 4 (or the same calculator with other inputs) as a chart.
-
-    ``body`` is a :class:`app.schemas.life.ServiceLifeRequest`.
-    """
-    vt = state.types.resolve(session, body.valve_type)
-    key = (
-        "type",
-        "service-life",
-        body.valve_type,
-        parameter_key(vt),
-        body.start_level,
-        body.flights_per_maintenance,
-        body.maintenances_per_level,
-        body.erosion_allowance_um,
-        fmt,
-    )
-
-    def render() -> bytes:
-        answer = life.service_life(state, session, body)
-        levels = [
-            ServiceLifeLevel(
-                level=float(r["level"]),
-                flight_cycles=float(r["flight_cycles"]),
-                erosion_um=float(r["erosion_um"]),
-                single_level_life_flight_cycles=float(
-                    r["single_level_life_flight_cycles"]
-                ),
-            )
-            for r in answer["levels"]
-            if r["flight_cycles"] > 0
-        ]
-        if not levels:
-            raise UnprocessableInput(
-                "The calculator spent no flight cycles at any level for these inputs.",
-                [field_error(["query"], "nothing to plot")],
-            )
-        data = ServiceLifePlot(
-            subject=(
-                f"valve type {body.valve_type}, start level {body.start_level}, "
-                f"M = {body.flights_per_maintenance}, "
-                f"n_i = {body.maintenances_per_level}"
-            ),
-            initial_clearance_um=vt.pilot.initial_clearance / MICROMETRE,
-            erosion_allowance_um=float(answer["erosion_allowance_um"]),
-            levels=levels,
-            service_life_flight_cycles=int(answer["service_life_flight_cycles"]),
-            flights_per_maintenance=float(body.flights_per_maintenance),
-            threshold_clearance_um=wear.threshold_m(state, body.valve_type, vt)
-            / MICROMETRE,
-        )
-        return plots.service_life(data, fmt)
-
-    result: bytes = _per_type(key, render)
-    return result
-
-
-# ------------------------------------------------------------------- the pages
-LATEST_SAMPLES = 10
-VALVE_PLOTS = (
-    ("step-response", "Pulse response now vs new", 800),
-    ("pressure-current", "Pressure-current curve", 600),
-    ("clearance", "Clearance history", 600),
-    ("remaining-life", "Remaining-life forecast", 800),
-    ("frequency-response", "Frequency response now vs new", 800),
-)
-
-
-def valve_page(state: ServiceState, session: Session, valve_id: str) -> dict[str, Any]:
-    """What ``/ui/valves/{valve_id}`` shows, each number as the JSON API gives it.
-
-    Returns the valve (``GET /valves/{valve_id}``), its latest samples, its
-    clearance and remaining life (``GET .../clearance`` and ``.../remaining-life``;
-    None without samples, with the 409's detail instead) and the plot URLs.
-    """
-    valve = valve_service.get(session, valve_id)
-    listed = samples.list_samples(session, valve_id, limit=1, offset=0)
-    count = int(listed["count"])
-    latest: list[dict[str, Any]] = []
-    if count:
-        offset = max(0, count - LATEST_SAMPLES)
-        latest = samples.list_samples(
-            session, valve_id, limit=LATEST_SAMPLES, offset=offset
-        )["data"]
-        latest.reverse()
-    clearance_answer = remaining = None
-    detail = None
-    try:
-        clearance_answer = answers.clearance(state, session, valve_id)
-        remaining = life.remaining_life(state, session, valve_id)
-    except NoSamples as exc:
-        detail = exc.detail
-    vt = state.types.resolve(session, valve["valve_type"])
-    duty_page = {
-        "erosion": vt.wear.erosion,
-        "segments": [
-            {
-                "name": seg.name,
-                "current_ma": seg.current * 1e3,
-                "duration_s": seg.duration,
-            }
-            for seg in engine_duty.duty_profile(vt).segments
-        ],
-        "total_s": engine_duty.duty_profile(vt).total_time,
-    }
-    dynamics: dict[str, Any] | None = None
-    dynamics_detail = None
-    try:
-        dynamics = frequency.valve_frequency_response(state, session, valve_id)
-    except AppError as exc:
-        dynamics_detail = exc.detail
-    measured = [
-        m
-        for m in measurement_rows.list_for_valve(session, valve_id)["data"]
-        if not m.get("voided")
-    ]
-    inconsistent = list((remaining or {}).get("inconsistent_measurements") or [])
-    prior_answer = population.population_public(session, valve["valve_type"])
-    session.close()
-    base = f"/valves/{quote(valve_id, safe='')}/plots"
-    plot_list = [
-        {
-            "src": f"{base}/{kind}",
-            "png": f"{base}/{kind}?format=png",
-            "alt": f"{caption} of valve {valve_id}",
-            "caption": caption,
-            "height": height,
-        }
-        for kind, caption, height in VALVE_PLOTS
-    ]
-    return {
-        "valve": valve,
-        "samples": latest,
-        "sample_count": count,
-        "clearance": clearance_answer,
-        "life": remaining,
-        "no_samples_detail": detail,
-        "plots": plot_list,
-        "duty": duty_page,
-        "dynamics": dynamics,
-        "dynamics_detail": dynamics_detail,
-        "measurements": measured,
-        "inconsistent": inconsistent,
-        "fleet_prior": prior_answer,
-    }
-
-
-def fleet_page(
-    state: ServiceState, session: Session, *, scenario: str, limit: int
-) -> dict[str, Any]:
-    """What ``/ui/fleet`` shows: ``GET /fleet/remaining-life``'s ranking."""
-    answer = ranking.fleet(state, session, scenario=scenario, limit=limit)
-    return {
-        "rows": answer["data"],
-        "without": answer.get("valves_without_samples", 0),
-        "scenario": scenario,
-        "limit": limit,
-    }

@@ -140,7 +140,7 @@ def test_new_sample_checked_against_its_neighbours(client: Any) -> None:
 def test_clearance_curve_of_a_long_ledger_is_exact_at_every_entry() -> None:
     import numpy as np
 
-    from app.pages.valve_plots import MAX_CURVE_INTERVALS, clearance_curve
+    from app.pages.curves import MAX_CURVE_INTERVALS, clearance_curve
 
     n = MAX_CURVE_INTERVALS + 100
     ledger = [

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from app import plots
-from app.pages.valve_plots import clearance_curve, forecast_path
+from app.pages.curves import clearance_curve, forecast_path
 from app.plots.data import ClearancePlot, StepResponsePlot, StepTrace
 from tests.app.factories import assert_envelope, create_valve, sample, valve
 

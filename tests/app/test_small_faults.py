@@ -16,11 +16,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     """Keep every figure the charts finish (and still render it)."""
-    from app.pages import valve_plots as plot_service
+    from app.pages import plot_cache
     from app.plots import charts
 
     # per-type pictures are kept process-wide: start from an empty store
-    monkeypatch.setattr(plot_service, "_PER_TYPE", type(plot_service._PER_TYPE)(64))
+    monkeypatch.setattr(plot_cache, "_PER_TYPE", type(plot_cache._PER_TYPE)(64))
     figures: list[Any] = []
     real = charts.to_bytes
 

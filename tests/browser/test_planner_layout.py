@@ -450,12 +450,10 @@ def test_remaining_life_picture_marks_the_answer(
     assert "clearance p05-p95" in texts
     assert any(t.startswith("threshold p05-p95 ") for t in texts)
     # the picture's data: the band opens at the answer's clearance p05-p95
-    from app.pages import (
-        valve_plots as plots,  # the same arithmetic, checked on its own
-    )
+    from app.pages import life_plots
 
     assert cl["clearance_p05_um"] < own["clearance_um"] < cl["clearance_p95_um"]
-    assert plots.remaining_life_image is not None
+    assert life_plots.remaining_life_image is not None
 
 
 def test_redoc_renders_without_warnings(live_server: LiveServer, browser: Any) -> None:

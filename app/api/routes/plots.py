@@ -30,7 +30,7 @@ from pydantic import ValidationError
 
 from app.api.deps import StateDep, TypeId, ValveId
 from app.core.errors import UnprocessableInput, validation_detail, validation_fields
-from app.pages import fleet_plots
+from app.pages import fleet_plots, life_plots
 from app.pages import valve_plots as service
 from app.plots import MEDIA_TYPES
 from app.prognosis import threshold_distribution as threshold_published
@@ -184,7 +184,9 @@ async def remaining_life(
     and a band whose edges reach the threshold at the p05 and p95 remaining life
     of ``GET /valves/{valve_id}/remaining-life`` (the deterministic path under the
     scenario, stretched in cycles to each quantile)."""
-    image = await _render(state, service.remaining_life_image, valve_id, fmt, scenario)
+    image = await _render(
+        state, life_plots.remaining_life_image, valve_id, fmt, scenario
+    )
     return _image(image, fmt)
 
 
@@ -201,7 +203,7 @@ async def erosion_rate(
 ) -> Response:
     """Erosion rate [kg/(m²·s)] on a log scale against distance [µm], 10-90 µm, at
     levels 6-9, with the type's initial clearance and threshold (Fig 11)."""
-    image = await _render(state, service.erosion_rate_image, type_id, fmt)
+    image = await _render(state, life_plots.erosion_rate_image, type_id, fmt)
     return _image(image, fmt)
 
 
@@ -286,5 +288,5 @@ async def service_life(
             [{**e, "loc": ("query", *e["loc"])} for e in exc.errors()]
         )
         raise UnprocessableInput(validation_detail(fields), fields) from None
-    image = await _render(state, service.service_life_image, body, fmt)
+    image = await _render(state, life_plots.service_life_image, body, fmt)
     return _image(image, fmt)

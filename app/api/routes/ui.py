@@ -20,8 +20,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 import app as app_package
 from app.api.deps import StateDep
 from app.core.errors import AppError, validation_detail, validation_fields
-from app.pages import due_pages
-from app.pages import valve_plots as service
+from app.pages import due_pages, site
 from app.schemas.common import ID_PATTERN
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
@@ -164,7 +163,7 @@ def valve(
     """One valve: identity, latest samples, clearance and remaining life, plots."""
     try:
         with state.db.read() as session:
-            page = service.valve_page(state, session, valve_id)
+            page = site.valve_page(state, session, valve_id)
     except AppError as exc:
         return _error_page(exc)
     return _page("valve.html", **page)
