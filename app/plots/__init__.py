@@ -2,7 +2,8 @@
 
 No database, no engine, no HTTP: :mod:`app.pages.valve_plots` gathers the data and
 calls these. See :mod:`app.plots.render` for the thread-safety and determinism
-rules and :mod:`app.plots.charts` for the charts.
+rules and :mod:`app.plots.charts` and :mod:`app.plots.life_charts` for the
+charts.
 
 matplotlib is imported on the first render, not with the service (it costs
 about 0.5 s and 30 MB that a process serving no picture need not pay): the chart
@@ -18,26 +19,22 @@ from app.plots.formats import FORMATS, MEDIA_TYPES, NO_SAMPLES, Format
 if TYPE_CHECKING:
     from app.plots.charts import (
         clearance,
-        erosion_rate,
         frequency_response,
         pressure_current,
-        remaining_life,
-        service_life,
         step_response,
     )
+    from app.plots.life_charts import erosion_rate, remaining_life, service_life
     from app.plots.measurements import erosion_factor
 
 _CHARTS = frozenset(
     {
         "clearance",
-        "erosion_rate",
         "frequency_response",
         "pressure_current",
-        "remaining_life",
-        "service_life",
         "step_response",
     }
 )
+_LIFE_CHARTS = frozenset({"erosion_rate", "remaining_life", "service_life"})
 _MEASUREMENT_CHARTS = frozenset({"erosion_factor"})
 
 __all__ = [
@@ -61,6 +58,10 @@ def __getattr__(name: str) -> Any:
         from app.plots import charts
 
         return getattr(charts, name)
+    if name in _LIFE_CHARTS:
+        from app.plots import life_charts
+
+        return getattr(life_charts, name)
     if name in _MEASUREMENT_CHARTS:
         from app.plots import measurements
 

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     """Keep every figure the charts finish (and still render it)."""
     from app.pages import plot_cache
-    from app.plots import charts
+    from app.plots import charts, life_charts
 
     # per-type pictures are kept process-wide: start from an empty store
     monkeypatch.setattr(plot_cache, "_PER_TYPE", type(plot_cache._PER_TYPE)(64))
@@ -29,7 +29,8 @@ def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
         return real(fig, *args, **kwargs)
 
     # every chart (the remaining-life picture too) ends in to_bytes
-    monkeypatch.setattr(charts, "to_bytes", keep)
+    for module in (charts, life_charts):
+        monkeypatch.setattr(module, "to_bytes", keep)
     return figures
 
 
