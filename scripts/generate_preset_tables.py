@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from app.prognosis import thresholds
-from app.records.valve_types import MODEL_VERSION, PRESET_TABLES, parameter_key
+from app.records.type_registry import MODEL_VERSION, PRESET_TABLES, parameter_key
 from engine import parameters
 
 TARGET = Path(__file__).resolve().parent.parent / "app" / "data" / PRESET_TABLES

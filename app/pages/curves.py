@@ -40,7 +40,7 @@ from app.plots.data import (
 from app.prognosis import simulation, thresholds
 from app.prognosis.engine_errors import api_fields
 from app.records.state import ServiceState
-from app.records.valve_types import parameter_key
+from app.records.type_registry import parameter_key
 from engine.parameters import ValveType
 
 PULSE_CURRENT_MA = 60.0

@@ -29,7 +29,7 @@ from app.prognosis import answers, life, thresholds, wear
 from app.prognosis import valves as valve_service
 from app.prognosis.engine_errors import api_fields
 from app.records.state import ServiceState
-from app.records.valve_types import parameter_key
+from app.records.type_registry import parameter_key
 from engine import erosion
 from engine.parameters import ValveType
 from engine.units import MICROMETRE

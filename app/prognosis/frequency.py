@@ -17,7 +17,7 @@ from app.core.errors import UnprocessableInput, field_error
 from app.prognosis import answers
 from app.prognosis.engine_errors import api_fields
 from app.records.state import LRU, ServiceState
-from app.records.valve_types import MODEL_VERSION, parameter_key
+from app.records.type_registry import MODEL_VERSION, parameter_key
 from engine import frequency
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.parameters import ValveType

@@ -28,8 +28,8 @@ from app.prognosis import wear as wear_service
 from app.prognosis.engine_errors import api_fields
 from app.records import aircraft_duty, measurement_rows, valve_history
 from app.records.state import ServiceState
+from app.records.type_registry import MODEL_VERSION
 from app.records.valve_history import History as _History
-from app.records.valve_types import MODEL_VERSION
 from engine import duty, erosion, life, uncertainty
 from engine import fleet as engine_fleet
 from engine import forecast as forecast_engine

@@ -11,7 +11,7 @@ from app.core.errors import (
     field_error,
 )
 from app.records.state import ServiceState
-from app.records.valve_types import parameter_key
+from app.records.type_registry import parameter_key
 from engine import measurements as engine_measurements
 from engine.exceptions import InputRangeError, IntegrationError
 from engine.measurements import MeasurementTable

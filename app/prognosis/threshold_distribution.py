@@ -3,7 +3,7 @@
 ``GET /valve-types/{type_id}/threshold`` carries ``distribution`` (quantiles
 p01-p99, mean, sd, governing shares, the type's acceptance test and its yield);
 ``GET /valve-types/{type_id}/plots/threshold`` draws it. The distribution is the
-type's stored one (:meth:`app.records.valve_types.TypeRegistry.distribution`):
+type's stored one (:meth:`app.records.type_registry.TypeRegistry.distribution`):
 eq 24 over calibration and the units that pass the acceptance test
 (``engine.threshold_distribution``).
 """
@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from app.plots.formats import Format
 from app.records.state import ServiceState
-from app.records.valve_types import parameter_key
+from app.records.type_registry import parameter_key
 from engine.acceptance import acceptance_limits
 from engine.parameters import ValveType
 from engine.threshold_distribution import ThresholdDistribution

@@ -22,7 +22,7 @@ from app.prognosis import measurement_table
 from app.prognosis import threshold_distribution as threshold_published
 from app.prognosis.engine_errors import api_fields
 from app.records.state import ServiceState
-from app.records.valve_types import DISTRIBUTION, parameter_key
+from app.records.type_registry import DISTRIBUTION, parameter_key
 from engine import duty, erosion, uncertainty
 from engine import threshold as engine_threshold
 from engine import threshold_distribution as engine_td

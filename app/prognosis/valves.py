@@ -21,7 +21,7 @@ from app.records.audit import Who
 from app.records.counter_readings import CounterRules
 from app.records.retry import retry_on_integrity_error
 from app.records.state import ServiceState
-from app.records.valve_types import TypeRegistry
+from app.records.type_registry import TypeRegistry
 from app.schemas.valve import ValveCreate, ValvePublic, ValveUpdate
 from engine.units import MICROMETRE
 

@@ -36,7 +36,7 @@ from sqlalchemy.orm import Session
 from app.core.errors import TypeNotReady, UnprocessableInput, field_error
 from app.models import AircraftDutyTable, Installation, Valve
 from app.models.base import utcnow
-from app.records.valve_types import parameter_key
+from app.records.type_registry import parameter_key
 from app.schemas.records import AircraftDuty
 from engine import duty as engine_duty
 from engine import parameters

@@ -14,7 +14,7 @@ from app.core.config import Settings
 from app.core.db import Database, ScalarRead
 from app.models import Valve
 from app.records.population import ANSWER_REVISION
-from app.records.valve_types import TypeRegistry
+from app.records.type_registry import TypeRegistry
 
 _FLOAT_BYTES = sys.getsizeof(0.0)
 

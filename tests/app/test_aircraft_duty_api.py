@@ -368,7 +368,7 @@ def test_a_duty_the_model_cannot_evaluate_is_a_422_naming_the_aircraft(client):
     is a 422 for that type's valves on the aircraft, not a 500 or a 503 loop."""
     from app.models import AircraftDutyTable
     from app.models.base import utcnow
-    from app.records.valve_types import parameter_key
+    from app.records.type_registry import parameter_key
 
     odd = {"segments": [{"name": "odd", "current_ma": 42, "time_s": 17}]}
     r = client.post(

@@ -85,7 +85,7 @@ def test_whole_workflow(client):
 
 
 def test_worsening_history_equals_engine(client):
-    from app.records.valve_types import DISTRIBUTION, parameter_key, shipped_tables
+    from app.records.type_registry import DISTRIBUTION, parameter_key, shipped_tables
     from engine.threshold_distribution import ThresholdDistribution
 
     create_valve(client, "BV-W", flight_cycles_at_install=100)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from app.prognosis import measurement_table as table_service
-from app.records import valve_types
+from app.records import type_registry
 from engine import duty, parameters
 from engine import threshold_distribution as td
 from engine.measurements import TABLE_FORMAT, MeasurementTable, measurement_table
@@ -94,16 +94,16 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
     # ``scripts/generate_preset_tables.py --check``.
     gen = _generator()
     shipped = json.loads(gen.TARGET.read_text(encoding="utf-8"))
-    assert shipped["model_version"] == valve_types.MODEL_VERSION, (
+    assert shipped["model_version"] == type_registry.MODEL_VERSION, (
         "the model version changed: run scripts/generate_preset_tables.py"
     )
     assert shipped["format"] == "valve-life preset tables 1"
     assert sorted(shipped["presets"]) == sorted(parameters.PRESETS)
     for name, vt in sorted(parameters.PRESETS.items()):
         entry = shipped["presets"][name]
-        assert entry["key"] == valve_types.parameter_key(vt), name
+        assert entry["key"] == type_registry.parameter_key(vt), name
         stored = dict(entry["derived"])
-        dist = ThresholdDistribution.from_dict(stored.pop(valve_types.DISTRIBUTION))
+        dist = ThresholdDistribution.from_dict(stored.pop(type_registry.DISTRIBUTION))
         table = MeasurementTable.from_dict(stored.pop(table_service.TABLE))
         derived = gen.build_preset(vt, distribution=False)
         _same(derived, stored, name)
@@ -154,20 +154,20 @@ def test_regenerating_the_preset_tables_gives_the_shipped_file() -> None:
 
 
 def test_every_preset_ships_its_tables_under_its_current_key() -> None:
-    tables = valve_types.shipped_tables()
+    tables = type_registry.shipped_tables()
     for vt in parameters.PRESETS.values():
-        derived = tables[valve_types.parameter_key(vt)]
+        derived = tables[type_registry.parameter_key(vt)]
         expected = {
             "threshold",
             "rate6",
             "rate_table",
-            valve_types.DISTRIBUTION,
+            type_registry.DISTRIBUTION,
             table_service.TABLE,
         }
         if duty.uses_duty_model(vt):  # per-nozzle erosion or a duty of segments
             expected.add("duty_table")
         assert set(derived) == expected
-    paper = tables[valve_types.parameter_key(parameters.PAPER_VALVE)]
+    paper = tables[type_registry.parameter_key(parameters.PAPER_VALVE)]
     assert paper["threshold"]["threshold_clearance_um"] == pytest.approx(
         61.02, abs=0.01
     )

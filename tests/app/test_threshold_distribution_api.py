@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.prognosis import threshold_distribution as published
-from app.records import valve_types
+from app.records import type_registry
 from engine.parameters import PAPER_VALVE
 from engine.threshold_distribution import ThresholdDistribution
 from engine.units import MICROMETRE
@@ -21,9 +21,9 @@ T = "2026-08-05T10:00:00Z"
 
 
 def _shipped(name: str) -> ThresholdDistribution:
-    entry = valve_types.shipped_tables()[valve_types.parameter_key(PAPER_VALVE)]
+    entry = type_registry.shipped_tables()[type_registry.parameter_key(PAPER_VALVE)]
     assert name == PAPER_VALVE.name
-    return ThresholdDistribution.from_dict(entry[valve_types.DISTRIBUTION])
+    return ThresholdDistribution.from_dict(entry[type_registry.DISTRIBUTION])
 
 
 @pytest.mark.parametrize("backend", ["sqlite"])
