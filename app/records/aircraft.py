@@ -73,7 +73,7 @@ def set_duty(
             audit.record(
                 session,
                 who,
-                "duty" if new is not None else "duty_cleared",
+                "aircraft.duty" if new is not None else "aircraft.duty_cleared",
                 "aircraft",
                 registration,
                 changes={"duty": [before, new]},

@@ -59,7 +59,7 @@ def assimilations(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Counts the posterior computations (``engine.assimilation.assimilate``
     as the service calls it): one entry per call."""
     calls: list[int] = []
-    real = measurements.assimilate
+    real = measurement_posterior.assimilate
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         calls.append(1)
