@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from app.prognosis import inputs, measurement_posterior, measurements
+from app.prognosis import inputs, measurement_posterior
 from app.records import measurement_rows, records, valve_history
 from tests.app.factories import create_valve, sample
 
