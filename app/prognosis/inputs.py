@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, Protocol
 
 from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.orm import Session
@@ -24,6 +24,7 @@ from app.records import records as records_service
 from app.records import valve_history
 from app.records.state import ServiceState
 from app.records.valve_history import History as _History
+from app.records.valve_history import ValveRow
 from engine.parameters import ValveType
 from engine.population import MIN_VALVES
 from engine.units import MICROMETRE
@@ -67,6 +68,26 @@ _VALVE_ROWS = select(
 _VALVE_BY_ID = _VALVE_ROWS.where(_VALVES.c.valve_id == bindparam("valve_id"))
 
 
+class AnswerRow(ValveRow, Protocol):
+    """The row of :func:`read_valve`: the valve's columns, its first confirmed
+    failure report and its type population's columns (fleet learning; all None
+    but the revision, 0, when the type has no population row: read the others
+    only when ``population_median`` is set)."""
+
+    @property
+    def failure_report_flight_cycles(self) -> int | None: ...
+    @property
+    def population_revision(self) -> int: ...
+    @property
+    def population_enabled(self) -> bool | None: ...
+    @property
+    def population_valves(self) -> int: ...
+    @property
+    def population_median(self) -> float | None: ...
+    @property
+    def population_log_sigma(self) -> float: ...
+
+
 @contextmanager
 def _connection(state: ServiceState, session: Session | None) -> Iterator[Connection]:
     if session is not None:
@@ -76,7 +97,7 @@ def _connection(state: ServiceState, session: Session | None) -> Iterator[Connec
         yield conn
 
 
-def _revisions(valve: Any) -> tuple[int, int]:
+def _revisions(valve: AnswerRow) -> tuple[int, int]:
     """The memo key's revisions: the valve's and its type's population's."""
     return int(valve.revision), int(valve.population_revision)
 
@@ -86,7 +107,7 @@ def fleet_factor_of(pop: Any) -> tuple[float, float] | None:
     return _switched(pop.enabled, pop.valves, pop.median, pop.log_sigma)
 
 
-def fleet_factor(valve: Any) -> tuple[float, float] | None:
+def fleet_factor(valve: AnswerRow) -> tuple[float, float] | None:
     """The type's fleet prior of the erosion-rate factor, ``(median, log_sigma)``,
     when its switch is on (the row of :func:`read_valve`); else None.
 
@@ -113,7 +134,7 @@ def _switched(
     return (float(median), float(log_sigma)) if enabled else None
 
 
-def read_valve(conn: Connection, valve_id: str) -> Any:
+def read_valve(conn: Connection, valve_id: str) -> AnswerRow:
     """The valve row (primary-key read through Core; 404 if unknown)."""
     row = conn.execute(_VALVE_BY_ID, {"valve_id": valve_id}).first()
     if row is None:
@@ -123,7 +144,7 @@ def read_valve(conn: Connection, valve_id: str) -> Any:
     return row
 
 
-def read_valves(conn: Connection, valve_ids: list[str]) -> list[Any]:
+def read_valves(conn: Connection, valve_ids: list[str]) -> list[AnswerRow]:
     """The rows of :func:`read_valve` of many valves in order of id, in one
     read per :data:`app.records.records.CHUNK` ids (unknown ids left out)."""
     query = _VALVE_ROWS.where(
@@ -136,7 +157,7 @@ def read_valves(conn: Connection, valve_ids: list[str]) -> list[Any]:
     ]
 
 
-def _load_records(conn: Connection, valve: Any) -> valve_history.ValveRecords:
+def _load_records(conn: Connection, valve: ValveRow) -> valve_history.ValveRecords:
     """The valve's samples (own and its systems'), installations and restarts."""
     return valve_history.load(conn, valve)
 

@@ -24,171 +24,19 @@ from bisect import bisect_left, bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any
+from typing import Any, Protocol
 
 from sqlalchemy import (
     Connection,
-    Select,
-    String,
     and_,
     bindparam,
     or_,
     select,
-    type_coerce,
     union,
 )
 
-from app.models import (
-    Aircraft,
-    AircraftOilSample,
-    FluidEvent,
-    Installation,
-    OilSample,
-    ShopVisit,
-)
+from app.records import history_queries
 from app.records.records import chunks
-
-_SAMPLES = OilSample.__table__
-_INSTALLS = Installation.__table__
-_VISITS = ShopVisit.__table__
-_SYSTEM = AircraftOilSample.__table__
-_EVENTS = FluidEvent.__table__
-_AIRCRAFT = Aircraft.__table__
-
-_COUNTS = _SAMPLES.c.particle_counts_per_100ml
-_ONE = bindparam("valve_id")
-_MANY = bindparam("valve_ids", expanding=True)
-
-
-def _own(valve: Any) -> Select[Any]:
-    return (
-        select(
-            _SAMPLES.c.flight_cycles,
-            _SAMPLES.c.level,
-            _SAMPLES.c.sample_id,
-            # Only whether there are counts (:func:`_has_counts`), so the JSON is
-            # not decoded: that cost 1 µs a sample (50 ms at 50,000).
-            type_coerce(_COUNTS, String).label("particle_counts_per_100ml"),
-            _SAMPLES.c.valve_id,
-        )
-        .where(valve, _SAMPLES.c.voided_at.is_(None))
-        .order_by(_SAMPLES.c.valve_id, _SAMPLES.c.flight_cycles, _SAMPLES.c.sample_id)
-    )
-
-
-def _real_installs(valve: Any) -> Select[Any]:
-    return (
-        select(
-            _INSTALLS.c.aircraft_registration,
-            _INSTALLS.c.system,
-            _INSTALLS.c.aircraft_flight_cycles_at_install,
-            _INSTALLS.c.aircraft_flight_cycles_at_removal,
-            _INSTALLS.c.flight_cycles_at_install,
-            _INSTALLS.c.valve_id,
-        )
-        .where(
-            valve,
-            _INSTALLS.c.aircraft_registration.is_not(None),
-            _INSTALLS.c.voided_at.is_(None),
-        )
-        .order_by(
-            _INSTALLS.c.valve_id, _INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id
-        )
-    )
-
-
-def _duties(valve: Any) -> Select[Any]:
-    # Every installation's start and its aircraft's own duty (null: the type's),
-    # for the valves of aircraft with a duty of their own.
-    return (
-        select(
-            _INSTALLS.c.flight_cycles_at_install,
-            _INSTALLS.c.aircraft_registration,
-            _AIRCRAFT.c.duty,
-            _INSTALLS.c.valve_id,
-        )
-        .select_from(
-            _INSTALLS.outerjoin(
-                _AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration
-            )
-        )
-        .where(valve, _INSTALLS.c.voided_at.is_(None))
-        .order_by(
-            _INSTALLS.c.valve_id, _INSTALLS.c.flight_cycles_at_install, _INSTALLS.c.id
-        )
-    )
-
-
-def _restarts(valve: Any) -> Select[Any]:
-    return (
-        select(
-            _VISITS.c.flight_cycles,
-            _VISITS.c.clearance_after_um,
-            _VISITS.c.visit_id,
-            _VISITS.c.work,
-            _VISITS.c.valve_id,
-        )
-        .where(
-            valve,
-            _VISITS.c.voided_at.is_(None),
-            _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
-        )
-        .order_by(_VISITS.c.valve_id, _VISITS.c.flight_cycles, _VISITS.c.performed_at)
-    )
-
-
-# One valve's rows (``{"valve_id": ...}``) and many valves' (``{"valve_ids":
-# [...]}``, :func:`load_many`), each ordered by valve, then as the path needs.
-OWN = _own(_SAMPLES.c.valve_id == _ONE)
-REAL_INSTALLS = _real_installs(_INSTALLS.c.valve_id == _ONE)
-DUTIES = _duties(_INSTALLS.c.valve_id == _ONE)
-RESTARTS = _restarts(_VISITS.c.valve_id == _ONE)
-_BULK = (
-    ("own", _own(_SAMPLES.c.valve_id.in_(_MANY))),
-    ("installs", _real_installs(_INSTALLS.c.valve_id.in_(_MANY))),
-    ("duties", _duties(_INSTALLS.c.valve_id.in_(_MANY))),
-    ("restarts", _restarts(_VISITS.c.valve_id.in_(_MANY))),
-)
-# The samples and fluid events of aircraft systems, in one order whichever
-# valves ask (at one valve count, the later row wins).
-_SYSTEM_ROWS = select(
-    _SYSTEM.c.registration,
-    _SYSTEM.c.system,
-    _SYSTEM.c.aircraft_flight_cycles,
-    _SYSTEM.c.level,
-    _SYSTEM.c.sample_id,
-    _SYSTEM.c.particle_counts_per_100ml,
-    _SYSTEM.c.sampled_at,
-).order_by(
-    _SYSTEM.c.registration,
-    _SYSTEM.c.system,
-    _SYSTEM.c.aircraft_flight_cycles,
-    _SYSTEM.c.sample_id,
-)
-_EVENT_ROWS = select(
-    _EVENTS.c.registration,
-    _EVENTS.c.system,
-    _EVENTS.c.aircraft_flight_cycles,
-    _EVENTS.c.level_after,
-    _EVENTS.c.event_id,
-    _EVENTS.c.performed_at,
-).order_by(
-    _EVENTS.c.registration,
-    _EVENTS.c.system,
-    _EVENTS.c.aircraft_flight_cycles,
-    _EVENTS.c.event_id,
-)
-
-
-_RECORDED_SYSTEMS = union(
-    select(_SYSTEM.c.registration, _SYSTEM.c.system).where(
-        _SYSTEM.c.voided_at.is_(None)
-    ),
-    select(_EVENTS.c.registration, _EVENTS.c.system).where(
-        _EVENTS.c.voided_at.is_(None)
-    ),
-)
-"""The aircraft systems with samples or fluid events (not voided)."""
 
 
 def _has_counts(value: Any) -> bool:
@@ -197,6 +45,25 @@ def _has_counts(value: Any) -> bool:
     if isinstance(value, str):
         return value not in ("null", "{}", "")
     return bool(value)
+
+
+class ValveRow(Protocol):
+    """A valve's row as a story reads it: an ORM :class:`app.models.Valve` or a
+    Core row of the ``valves`` table (with more columns, for an answer:
+    :class:`app.prognosis.inputs.AnswerRow`)."""
+
+    @property
+    def valve_id(self) -> str: ...
+    @property
+    def valve_type(self) -> str: ...
+    @property
+    def flight_cycles_at_install(self) -> int: ...
+    @property
+    def initial_clearance_um(self) -> float: ...
+    @property
+    def flight_cycles(self) -> int: ...
+    @property
+    def revision(self) -> int: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,7 +80,7 @@ class History:
     """What the engine needs for one answer: the valve row, the stretch's start
     and initial clearance, and its samples in the valve's counter."""
 
-    valve: Any
+    valve: ValveRow
     cycles: list[int]
     levels: list[float]
     ids: list[str]
@@ -237,7 +104,7 @@ class History:
 class ValveRecords:
     """All of a valve's path records, read once (samples in order of cycles)."""
 
-    valve: Any
+    valve: ValveRow
     cycles: list[int]
     levels: list[float]
     ids: list[str]
@@ -306,25 +173,25 @@ class ValveRecords:
         )
 
 
-def load(conn: Connection, valve: Any) -> ValveRecords:
+def load(conn: Connection, valve: ValveRow) -> ValveRecords:
     """Read a valve's samples, its systems' samples while installed and its
     restarts (one indexed range read each)."""
     vid = {"valve_id": valve.valve_id}
-    installs = conn.execute(REAL_INSTALLS, vid).all()
+    installs = conn.execute(history_queries.REAL_INSTALLS, vid).all()
     systems, events = _system_records(conn, installs)
     return _assemble(
         valve,
         installs,
-        conn.execute(OWN, vid).all(),
-        conn.execute(RESTARTS, vid).all(),
-        conn.execute(DUTIES, vid).all(),
+        conn.execute(history_queries.OWN, vid).all(),
+        conn.execute(history_queries.RESTARTS, vid).all(),
+        conn.execute(history_queries.DUTIES, vid).all(),
         systems,
         events,
         _own_dates(conn, valve.valve_id),
     )
 
 
-def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords]:
+def load_many(conn: Connection, valves: Sequence[ValveRow]) -> dict[str, ValveRecords]:
     """:func:`load` of many valves at once: one read per table for all of them
     (in ``IN`` lists of :data:`app.records.records.CHUNK` ids), not one per
     valve; the same records, valve id -> records.
@@ -341,17 +208,21 @@ def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords
     dict of str to ValveRecords
         Every valve's records, by valve id.
     """
-    rows: dict[str, dict[str, list[Any]]] = {name: {} for name, _ in _BULK}
+    rows: dict[str, dict[str, list[Any]]] = {
+        name: {} for name, _ in history_queries._BULK
+    }
     ids = sorted({v.valve_id for v in valves})
     for chunk in chunks(ids):
-        for name, query in _BULK:
+        for name, query in history_queries._BULK:
             for r in conn.execute(query, {"valve_ids": list(chunk)}):
                 rows[name].setdefault(r.valve_id, []).append(r)
     installs = rows["installs"]
     on_systems = [i for v in installs.values() for i in v]
     if on_systems:
         # only the installations on systems with records need their windows read
-        recorded = {(r[0], r[1]) for r in conn.execute(_RECORDED_SYSTEMS)}
+        recorded = {
+            (r[0], r[1]) for r in conn.execute(history_queries._RECORDED_SYSTEMS)
+        }
         on_systems = [
             i for i in on_systems if (i.aircraft_registration, i.system) in recorded
         ]
@@ -372,10 +243,14 @@ def load_many(conn: Connection, valves: Sequence[Any]) -> dict[str, ValveRecords
 
 
 _Pair = tuple[str, str]
-_OWN_DATES = select(_SAMPLES.c.flight_cycles, _SAMPLES.c.sampled_at).where(
-    _SAMPLES.c.valve_id == bindparam("valve_id"),
-    _SAMPLES.c.voided_at.is_(None),
-    _SAMPLES.c.flight_cycles.in_(bindparam("counts", expanding=True)),
+
+
+_OWN_DATES = select(
+    history_queries._SAMPLES.c.flight_cycles, history_queries._SAMPLES.c.sampled_at
+).where(
+    history_queries._SAMPLES.c.valve_id == bindparam("valve_id"),
+    history_queries._SAMPLES.c.voided_at.is_(None),
+    history_queries._SAMPLES.c.flight_cycles.in_(bindparam("counts", expanding=True)),
 )
 
 
@@ -403,8 +278,18 @@ def _system_records(
     for start in range(0, len(installs), WINDOWS):
         part = installs[start : start + WINDOWS]
         for table, query, key, out in (
-            (_SYSTEM, _SYSTEM_ROWS, "sample_id", found[0]),
-            (_EVENTS, _EVENT_ROWS, "event_id", found[1]),
+            (
+                history_queries._SYSTEM,
+                history_queries._SYSTEM_ROWS,
+                "sample_id",
+                found[0],
+            ),
+            (
+                history_queries._EVENTS,
+                history_queries._EVENT_ROWS,
+                "event_id",
+                found[1],
+            ),
         ):
             windows = [_window(table, inst) for inst in part]
             where = (table.c.voided_at.is_(None), or_(*windows))
@@ -570,33 +455,41 @@ def with_records(session: Any) -> set[str]:
     (now or before) on a system with samples or fluid events, or on an aircraft
     with its own duty, or restarted."""
     systems = (
-        select(_SYSTEM.c.registration, _SYSTEM.c.system)
-        .where(_SYSTEM.c.voided_at.is_(None))
+        select(history_queries._SYSTEM.c.registration, history_queries._SYSTEM.c.system)
+        .where(history_queries._SYSTEM.c.voided_at.is_(None))
         .union(
-            select(_EVENTS.c.registration, _EVENTS.c.system).where(
-                _EVENTS.c.voided_at.is_(None)
-            )
+            select(
+                history_queries._EVENTS.c.registration, history_queries._EVENTS.c.system
+            ).where(history_queries._EVENTS.c.voided_at.is_(None))
         )
         .subquery()
     )
     on_systems = (
-        select(_INSTALLS.c.valve_id)
+        select(history_queries._INSTALLS.c.valve_id)
         .join(
             systems,
             and_(
-                _INSTALLS.c.aircraft_registration == systems.c.registration,
-                _INSTALLS.c.system == systems.c.system,
+                history_queries._INSTALLS.c.aircraft_registration
+                == systems.c.registration,
+                history_queries._INSTALLS.c.system == systems.c.system,
             ),
         )
-        .where(_INSTALLS.c.voided_at.is_(None))
+        .where(history_queries._INSTALLS.c.voided_at.is_(None))
     )
-    restarted = select(_VISITS.c.valve_id).where(
-        _VISITS.c.voided_at.is_(None),
-        _VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
+    restarted = select(history_queries._VISITS.c.valve_id).where(
+        history_queries._VISITS.c.voided_at.is_(None),
+        history_queries._VISITS.c.work.in_(("overhaul", "pilot_stage_replaced")),
     )
     on_duty = (
-        select(_INSTALLS.c.valve_id)
-        .join(_AIRCRAFT, _AIRCRAFT.c.registration == _INSTALLS.c.aircraft_registration)
-        .where(_INSTALLS.c.voided_at.is_(None), _AIRCRAFT.c.duty.is_not(None))
+        select(history_queries._INSTALLS.c.valve_id)
+        .join(
+            history_queries._AIRCRAFT,
+            history_queries._AIRCRAFT.c.registration
+            == history_queries._INSTALLS.c.aircraft_registration,
+        )
+        .where(
+            history_queries._INSTALLS.c.voided_at.is_(None),
+            history_queries._AIRCRAFT.c.duty.is_not(None),
+        )
     )
     return {r[0] for r in session.execute(union(on_systems, restarted, on_duty))}
