@@ -28,7 +28,7 @@ from urllib.parse import quote
 from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.storage import RECYCLE, SqliteFile, sqlite_code
+from app.core.storage import RECYCLE, SqliteFile, StorageUnavailable, sqlite_code
 
 logger = logging.getLogger("valve_life")
 
@@ -347,8 +347,6 @@ class SchemaWatch:
 
     def check(self) -> None:
         """Before a write's COMMIT: raise when the schema moved."""
-        from app.core.storage import StorageUnavailable
-
         if not self.known or time.monotonic() - self._checked >= SCHEMA_CHECK_S:
             connection = self._connect()
             try:

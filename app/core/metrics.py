@@ -40,6 +40,8 @@ from prometheus_client.core import GaugeMetricFamily
 from prometheus_client.registry import Collector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.core.storage import classify
+
 MULTIPROC_ENV = "PROMETHEUS_MULTIPROC_DIR"
 METRICS_PATH = "/metrics"
 BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
@@ -101,8 +103,6 @@ class Metrics:
 
     def database_error(self, exc: BaseException) -> None:
         """Count one database error by its kind."""
-        from app.core.storage import classify
-
         kind = classify(exc) or "other"
         self.database_errors.labels(kind=kind).inc()
 

@@ -13,7 +13,7 @@ from typing import Any, Literal
 import pydantic_core
 
 from app.core.csv_guard import guard_text
-from app.core.errors import AppError
+from app.core.errors import AppError, UnprocessableInput, field_error
 from app.planning import due, forecast
 from app.records.state import ServiceState
 
@@ -167,8 +167,6 @@ text); labels name the basis of each quantity."""
 
 
 def _page_error(name: str, value: str, allowed: str) -> AppError:
-    from app.core.errors import UnprocessableInput, field_error
-
     msg = f"{value!r} is not allowed: {allowed}"
     return UnprocessableInput(f"{name}: {msg}", [field_error(["query", name], msg)])
 

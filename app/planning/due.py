@@ -28,6 +28,13 @@ from typing import Any, Literal
 import numpy as np
 from sqlalchemy import select
 
+from app.core.errors import (
+    NotFoundRecord,
+    UnprocessableInput,
+    ValveTypeNotFound,
+    field_error,
+)
+from app.models import Aircraft, ValveType
 from app.planning import forecast
 from app.records.state import ServiceState
 from app.records.utilisation import Utilisation
@@ -107,8 +114,6 @@ def _matcher(
     have = {norm(k) for k in known}
     unknown = [w for w in wanted if norm(w) not in have]
     if unknown:
-        from app.core.errors import NotFoundRecord, ValveTypeNotFound, field_error
-
         what = {"aircraft_registration": "aircraft", "valve_type": "valve type"}[name]
         names = ", ".join(repr(w) for w in unknown)
         kind = ValveTypeNotFound if name == "valve_type" else NotFoundRecord
@@ -123,8 +128,6 @@ def _matcher(
 
 def _known_filters(state: ServiceState) -> tuple[set[str], set[str]]:
     """Aircraft registrations and valve types a filter may name."""
-    from app.models import Aircraft, ValveType
-
     with state.db.engine.connect() as conn:
         regs = set(conn.execute(select(Aircraft.__table__.c.registration)).scalars())
         regs |= {
@@ -200,8 +203,6 @@ def due_list(
         today = datetime.now(UTC).date()
     if within_days is not None:
         if before is not None:
-            from app.core.errors import UnprocessableInput, field_error
-
             msg = "give before or within_days, not both"
             raise UnprocessableInput(
                 f"within_days: {msg}", [field_error(["query", "within_days"], msg)]
