@@ -2,7 +2,8 @@
 
 Inside :mod:`engine` every quantity is SI. Values that cross a boundary (HTTP, the
 database, CSV, plots) carry their unit in their name, and are converted with these
-factors at exactly one place (``app/services``)::
+factors at exactly one place (the service packages of ``app``: records,
+prognosis, planning, pages)::
 
     clearance = body.clearance_um * MICROMETRE
     body.brake_pressure_mpa = pressure / MEGAPASCAL
