@@ -12,10 +12,12 @@ the dates and counts of the oil samples of the valves on the aircraft), and the
 probability of failure before a date. Rows are grouped by aircraft as work
 packages.
 
-The fleet's forecast is computed once per fleet state and scenario: the key is
-the number of valves and the sum of their revisions (every change to a valve or
-its samples raises its revision), read in one aggregate query; filters, basis and
-dates are applied to the memoised forecast.
+The fleet's forecast (:mod:`app.planning.forecast`) is computed once per fleet
+state and scenario: the key is the number of valves and the sum of their
+revisions (every change to a valve or its samples raises its revision), read in
+one aggregate query; filters, basis and dates are applied to the memoised
+forecast. Its JSON and CSV bodies and the fleet page are
+:mod:`app.pages.due_pages`.
 """
 
 from __future__ import annotations

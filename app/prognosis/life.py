@@ -1,12 +1,18 @@
-"""Threshold, clearance, remaining life, fleet ranking, service life, erosion rate.
+"""A valve's remaining life and its spread, the service-life calculator, the
+erosion rate.
 
 Per valve type, everything that depends only on the parameter set (the eq 24
-threshold, the dynamic erosion rate per level) comes from the type registry,
-which computes it once and persists it. Per request, a valve's answer needs the
-valve row and its samples (one indexed range read) and closed-form arithmetic;
+threshold, the dynamic erosion rate per level, :mod:`app.prognosis.thresholds`)
+comes from the type registry, which computes it once and persists it. Per
+request, a valve's answer needs the valve row and its samples (one indexed range
+read) and closed-form arithmetic;
 answers are memoised per ``(valve_id, revision)``, and the revision grows with
 every change to the valve or its samples, so a memoised answer is never stale,
-whichever replica wrote the change.
+whichever replica wrote the change. A valve's inputs are read by
+:mod:`app.prognosis.inputs`, its wear geometry is :mod:`app.prognosis.wear`
+(:mod:`app.prognosis.duty_wear` on an aircraft's own duty), a measured valve's
+evidence :mod:`app.prognosis.evidence`; the answers as the API gives them are
+:mod:`app.prognosis.answers`.
 """
 
 from __future__ import annotations

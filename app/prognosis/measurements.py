@@ -1,4 +1,4 @@
-"""Measurements of valves: storage, validation and the posterior.
+"""Measurements of valves: parsing, validation and storage, single and batch.
 
 A measurement is a bench, BITE or teardown reading of a valve at a count of its
 own counter (docs/service.md, "Measurements"). Writes follow the oil samples'
@@ -11,10 +11,14 @@ give is stored and flagged (``in_model_range``), never refused, and does not
 weigh the posterior. A shop visit's as-found clearance counts as a teardown
 ``clearance_um`` reading of source ``inspection``.
 
-:func:`posterior` gives a valve's answer given its measurements
-(:func:`engine.assimilation.assimilate`, with the type's measurement table and
-its threshold distribution's draws): the table is parsed once per type and
-kept; nothing is simulated on the request path.
+A write refreshes the fleet's learning of the valves' types
+(:mod:`app.prognosis.fleet`). The stored rows are read by
+:mod:`app.records.measurement_rows`; a valve's answer given its measurements is
+:func:`app.prognosis.measurement_posterior.posterior`
+(:func:`engine.assimilation.assimilate`, with the type's measurement table of
+:mod:`app.prognosis.measurement_table` and its threshold distribution's draws):
+the table is parsed once per type and kept; nothing is simulated on the request
+path.
 """
 
 from __future__ import annotations
