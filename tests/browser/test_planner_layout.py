@@ -450,7 +450,7 @@ def test_remaining_life_picture_marks_the_answer(
     assert "clearance p05-p95" in texts
     assert any(t.startswith("threshold p05-p95 ") for t in texts)
     # the picture's data: the band opens at the answer's clearance p05-p95
-    from app.pages import life_plots
+    from app.pages import life_plots  # the same arithmetic, checked on its own
 
     assert cl["clearance_p05_um"] < own["clearance_um"] < cl["clearance_p95_um"]
     assert life_plots.remaining_life_image is not None
