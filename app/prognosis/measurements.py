@@ -413,7 +413,7 @@ def ingest(
     # fleet learning: each valve's evidence with these readings, computed
     # before the write transaction (no write lock held while the posteriors
     # run); the write stores it with the readings, or recomputes a valve that
-    # changed in between (app.prognosis.fleet imports this module)
+    # changed in between (app.prognosis.fleet)
     by_valve: dict[str, list[measurement_rows.Stored]] = {}
     for p in unique:
         by_valve.setdefault(p.valve_id, []).append(p.stored())
