@@ -27,7 +27,7 @@ from app.api.routes import ui as ui_routes
 from app.api.strict_query import STRICT_QUERY
 from app.core.config import Settings, get_settings
 from app.core.db import Database, make_engine
-from app.core.errors import add_exception_handlers, add_storage_fault_handler
+from app.core.errors import add_exception_handlers
 from app.core.limits import (
     ChunkedResponseMiddleware,
     RequestLimitMiddleware,
@@ -35,9 +35,10 @@ from app.core.limits import (
 )
 from app.core.metrics import Metrics, MetricsMiddleware
 from app.core.request_log import RequestIdMiddleware, install_filter
-from app.services import life as life_service
-from app.services.state import ServiceState
-from app.services.warm import warm_up
+from app.core.storage import add_storage_fault_handler
+from app.prognosis import thresholds
+from app.prognosis.warm import warm_up
+from app.records.state import ServiceState
 
 logger = logging.getLogger("valve_life")
 
@@ -83,7 +84,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_filter()
     state.types.evaluate = functools.partial(
-        life_service.type_tables,
+        thresholds.type_tables,
         n_calibration=settings.type_calibration_draws,
         n_unit=settings.type_unit_draws,
         n_measurement_units=settings.type_measurement_units,

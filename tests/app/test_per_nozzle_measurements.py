@@ -9,8 +9,7 @@ from typing import Any
 
 import pytest
 
-from app.services import life
-from app.services import measurements as measurement_service
+from app.prognosis import measurement_table, wear
 from engine.measurements import measure_unit
 from engine.parameters import STEEL_VALVE
 from engine.units import MICROMETRE
@@ -53,7 +52,7 @@ def test_a_steel_valve_s_predicted_pressure_is_its_two_gap_simulation(
     assert g1 - g2 > 1.0  # the gaps have parted
     state = client.app.state.service
     vt = state.types.resolve(None, "nfpsv-steel")
-    table = measurement_service.table_of(state, "nfpsv-steel", vt)
+    table = measurement_table.table_of(state, "nfpsv-steel", vt)
     predicted = float(table.predict(clearance=mean * MICROMETRE, **P60)[0])
     direct = _p60((g1 * MICROMETRE, g2 * MICROMETRE))
     equal = _p60(mean * MICROMETRE)
@@ -65,7 +64,7 @@ def test_a_steel_valve_s_predicted_pressure_is_its_two_gap_simulation(
     node = 56.0
     j = round(float(node * MICROMETRE - table.clearances[0]) / (2 * MICROMETRE))
     assert table.clearances[j] == pytest.approx(node * MICROMETRE, rel=1e-12)
-    gaps = life.clearance_by_nozzle_um(state, "nfpsv-steel", vt, 50.0, node)
+    gaps = wear.clearance_by_nozzle_um(state, "nfpsv-steel", vt, 50.0, node)
     assert gaps is not None
     at_node = float(table.predict(clearance=table.clearances[j], **P60)[0])
     assert at_node == pytest.approx(

@@ -14,7 +14,8 @@ from typing import Any
 
 import pytest
 
-from app.services import life, measurements, records, valve_history
+from app.prognosis import inputs, measurement_posterior
+from app.records import measurement_rows, records, valve_history
 from tests.app.factories import create_valve, sample
 
 T = "2026-08-05T10:00:00Z"
@@ -58,13 +59,13 @@ def assimilations(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Counts the posterior computations (``engine.assimilation.assimilate``
     as the service calls it): one entry per call."""
     calls: list[int] = []
-    real = measurements.assimilate
+    real = measurement_posterior.assimilate
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(measurements, "assimilate", counted)
+    monkeypatch.setattr(measurement_posterior, "assimilate", counted)
     return calls
 
 
@@ -216,15 +217,15 @@ def test_bulk_reads_give_each_measured_valve_its_own_answer(
         monkeypatch.setattr(records, "CHUNK", chunk)
         monkeypatch.setattr(valve_history, "WINDOWS", windows)
         with state.db.engine.connect() as conn:
-            rows = life.read_valves(conn, [*ids, "NO-SUCH-VALVE"])
+            rows = inputs.read_valves(conn, [*ids, "NO-SUCH-VALVE"])
             assert [r.valve_id for r in rows] == sorted(ids)
             many = valve_history.load_many(conn, rows)
             assert many == {r.valve_id: valve_history.load(conn, r) for r in rows}
             assert "SYS-B" in many["M-B"].ids  # its system's sample
             assert many["M-B"].level_steps == [3500]  # the flush
             assert len(many["M-C"].restarts) == 1
-            readings = measurements.load_many(conn, ids)
-            assert readings == {v: measurements.load(conn, v) for v in ids}
+            readings = measurement_rows.load_many(conn, ids)
+            assert readings == {v: measurement_rows.load(conn, v) for v in ids}
             found = [m.measurement_id for m in readings["M-C"]]
             assert found == ["C-1", "SV-C (as found)"]
             assert readings["U-1"] == []

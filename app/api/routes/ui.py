@@ -20,9 +20,8 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 import app as app_package
 from app.api.deps import StateDep
 from app.core.errors import AppError, validation_detail, validation_fields
+from app.pages import due_pages, site
 from app.schemas.common import ID_PATTERN
-from app.services import due
-from app.services import plots as service
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
@@ -136,7 +135,7 @@ def fleet(
     bands overdue / due / later (off-wing on request), date and cycle windows,
     filters, sort, export."""
     try:
-        page = due.fleet_page(
+        page = due_pages.fleet_page(
             state,
             scenario=scenario,
             basis=basis,
@@ -164,7 +163,7 @@ def valve(
     """One valve: identity, latest samples, clearance and remaining life, plots."""
     try:
         with state.db.read() as session:
-            page = service.valve_page(state, session, valve_id)
+            page = site.valve_page(state, session, valve_id)
     except AppError as exc:
         return _error_page(exc)
     return _page("valve.html", **page)
