@@ -19,9 +19,10 @@ red-team probes of issue 14, printing one table: the figure the red team measure
 
 Issue 24's probes (``keyless``, ``lab``, ``wal``): 64 keyless 1-byte bodies while
 reads and keyed writes run (their status and p99), 60 keyless 16 MiB bodies and 4
-parallel 16 MiB lab files (RSS), a 200k-row lab file, the ``-wal`` deleted under
-write load then kill -9 (acknowledged writes lost, per run), and the ``--create``
-restart on a deleted file.
+parallel 16 MiB lab files, of ``a,b`` rows and with a valid header and rows past
+the row limit (RSS idle, peak and after), a 200k-row lab file, the ``-wal``
+deleted under write load then kill -9 (acknowledged writes lost, per run), and the
+``--create`` restart on a deleted file.
 
 Usage::
 
@@ -590,42 +591,65 @@ def probe_lab(tmp: Path) -> None:
         ab = b"a,b\n" + b"1,2\n" * (4 * 1024 * 1024 - 1)
         idle = server.rss()
         peak = idle
-        results: list[tuple[int, float]] = []
+        results: list[tuple[int | str, float]] = []
 
         def post(body: bytes) -> None:
             t = time.perf_counter()
-            r = httpx.post(
-                server.url + "/oil-samples/batch",
-                content=body,
-                headers={**AUTH, "Content-Type": "text/csv"},
-                timeout=300,
-            )
-            results.append((r.status_code, time.perf_counter() - t))
+            try:
+                r = httpx.post(
+                    server.url + "/oil-samples/batch",
+                    content=body,
+                    headers={**AUTH, "Content-Type": "text/csv"},
+                    timeout=300,
+                )
+                status: int | str = r.status_code
+            except httpx.HTTPError as exc:  # answered and closed while sending
+                status = type(exc).__name__
+            results.append((status, time.perf_counter() - t))
 
-        threads = [threading.Thread(target=post, args=(ab,)) for _ in range(4)]
-        for t in threads:
-            t.start()
-        while any(t.is_alive() for t in threads):
-            peak = max(peak, server.rss())
-            time.sleep(0.05)
+        def parallel(body: bytes, n: int) -> tuple[float, float, float]:
+            """RSS idle, peak while ``n`` clients post ``body``, and after. [MB]"""
+            results.clear()
+            idle = peak = server.rss()
+            threads = [threading.Thread(target=post, args=(body,)) for _ in range(n)]
+            for t in threads:
+                t.start()
+            while any(t.is_alive() for t in threads):
+                peak = max(peak, server.rss())
+                time.sleep(0.05)
+            time.sleep(1)
+            return idle, peak, server.rss()
+
+        def answers() -> str:
+            took = max(d for _, d in results)
+            return f"{[s for s, _ in results]} in <= {took:.1f} s"
+
+        idle, peak, after = parallel(ab, 4)
         row(
             "4 parallel 16 MiB lab files of a,b rows",
             "RSS 573 -> 5,032 MB (2,382 kept); /health 4.7 s",
-            f"{[s for s, _ in results]} in <= {max(d for _, d in results):.1f} s; "
-            f"RSS {idle:.0f} -> peak {peak:.0f} -> {server.rss():.0f} MB",
+            f"{answers()}; RSS {idle:.0f} -> peak {peak:.0f} -> {after:.0f} MB",
         )
-        rows = "".join(
-            f"L1,L-{i},2025-01-01T00:00:00Z,{i},GJB420B,6\n" for i in range(200_000)
+        # a valid header, then rows past the row limit: refused while streaming
+        line = "L1,L-{0},2025-01-01T00:00:00Z,{0},GJB420B,6\n"
+        valid = bytearray(header.encode())
+        i = 0
+        while len(valid) < 16 * MB:
+            valid += line.format(i).encode()
+            i += 1
+        idle, peak, after = parallel(bytes(valid[: 16 * MB]), 4)
+        row(
+            f"4 parallel 16 MiB lab files, valid header ({i:,} rows)",
+            "(not probed; one 200k-row file: 413 after 4.2 s, +98 MB)",
+            f"{answers()}; RSS {idle:.0f} -> peak {peak:.0f} -> {after:.0f} MB",
         )
-        body = (header + rows).encode()
-        idle = server.rss()
-        results.clear()
-        post(body)
+        rows = "".join(line.format(i) for i in range(200_000))
+        idle, peak, after = parallel((header + rows).encode(), 1)
         row(
             "a 200k-row lab file",
             "413 after 4.2 s, +98 MB",
-            f"{results[0][0]} after {results[0][1]:.1f} s, RSS {idle:.0f} -> "
-            f"{server.rss():.0f} MB",
+            f"{results[0][0]} after {results[0][1]:.1f} s, RSS {idle:.0f} -> peak "
+            f"{peak:.0f} -> {after:.0f} MB",
         )
     finally:
         server.stop()
@@ -717,6 +741,10 @@ def probe_newer(tmp: Path) -> None:
     )
 
 
+def _load() -> str:
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reads", type=int, default=1000)
@@ -729,6 +757,7 @@ def main() -> int:
     )
     args = parser.parse_args()
     only = set(args.only.split(","))
+    print(f"load at start {_load()}", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="valve-life-hostile-"))
     try:
         if "keyless" in only:
@@ -753,6 +782,7 @@ def main() -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     width = max(len(w) for w, _, _ in ROWS)
     print()
+    print(f"$ {' '.join(sys.argv)}  (load {_load()})")
     print(f"{'probe':<{width}} | before (red team) | after (now)")
     for what, before, after in ROWS:
         print(f"{what:<{width}} | {before} | {after}")
