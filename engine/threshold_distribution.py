@@ -77,6 +77,7 @@ __all__ = [
     "DEFAULT_N_UNIT",
     "DEFAULT_PROCESSES",
     "DEFAULT_SEED",
+    "Progress",
     "ScreenedUnits",
     "ThresholdDistribution",
     "draw_valves",
@@ -119,6 +120,7 @@ _PARALLEL_FROM = 256  # draws; fewer run in the calling process
 _CHUNK = 16  # draws a worker takes at a time
 _POINTS = 401  # 0.5 ms output spacing of the 0.2 s pulse
 _RTOL = 1e-4
+_SCREENING, _DRAWS = "acceptance_screening", "threshold_draws"  # progress stages
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -754,11 +756,29 @@ class ScreenedUnits:
     screened: int
 
 
-def _map(fn: Callable[[Any], Any], items: list[Any], pool: Any) -> list[Any]:
-    """``map`` in draw order, in a process pool when one is given."""
+Progress = Callable[[str, int, int], None]
+"""A progress report: ``(stage, done, total)``, the stage ``"acceptance_screening"``
+(candidate units screened of those to screen so far) or ``"threshold_draws"``."""
+
+
+def _map(
+    fn: Callable[[Any], Any],
+    items: list[Any],
+    pool: Any,
+    progress: Callable[[int], None] | None = None,
+) -> list[Any]:
+    """``map`` in draw order, in a process pool when one is given; ``progress``
+    gets the count done after every ``_CHUNK`` items and at the end."""
     if pool is None or len(items) < _PARALLEL_FROM // 2:
-        return [fn(v) for v in items]
-    return list(pool.map(fn, items, chunksize=_CHUNK))
+        results = map(fn, items)
+    else:
+        results = pool.map(fn, items, chunksize=_CHUNK)
+    out = []
+    for value in results:
+        out.append(value)
+        if progress is not None and (len(out) % _CHUNK == 0 or len(out) == len(items)):
+            progress(len(out))
+    return out
 
 
 def screened_valves(
@@ -769,6 +789,7 @@ def screened_valves(
     *,
     rows: tuple[int, ...] | None = None,
     pool: Any = None,
+    progress: Progress | None = None,
 ) -> ScreenedUnits:
     """Draw the units of the threshold distribution that pass the acceptance test.
 
@@ -785,6 +806,9 @@ def screened_valves(
         depend on which others are drawn).
     pool : Executor or None, optional
         A process pool for the screening (None: in this process).
+    progress : callable or None, optional
+        Called ``("acceptance_screening", done, total)`` as candidates are
+        screened (``total`` grows when a round is added for rows still short).
 
     Returns
     -------
@@ -826,12 +850,20 @@ def screened_valves(
         )
     limits = acceptance_limits(valve)
     passed: dict[int, list[int]] = {i: [] for i in which}
+    done = [0]  # candidates screened before this batch
 
     def run(batch: list[tuple[int, int]]) -> None:
         jobs = [(_unit(cals[i], names, factors[k]), limits) for i, k in batch]
-        for (i, k), ok in zip(batch, _map(screen, jobs, pool), strict=True):
+        base, total = done[0], done[0] + len(batch)
+        tick = (
+            None
+            if progress is None
+            else lambda n: progress(_SCREENING, base + n, total)
+        )
+        for (i, k), ok in zip(batch, _map(screen, jobs, pool, tick), strict=True):
             if ok:
                 passed[i].append(k)
+        done[0] = total
 
     first = [(i, point(i, r, j)) for i in which for r in range(2) for j in range(n_u)]
     run(first)
@@ -867,6 +899,7 @@ def threshold_distribution(
     n_unit: int = DEFAULT_N_UNIT,
     seed: int = DEFAULT_SEED,
     processes: int = DEFAULT_PROCESSES,
+    progress: Progress | None = None,
 ) -> ThresholdDistribution:
     """Compute a type's eq 24 threshold distribution (model.md section 7).
 
@@ -884,6 +917,9 @@ def threshold_distribution(
         Worker processes sharing the draws' searches, 1-64 (default 2; one
         process below 256 draws, where starting workers costs more than it
         saves). The result does not depend on it.
+    progress : callable or None, optional
+        Called ``(stage, done, total)`` as the work advances (:data:`Progress`):
+        the acceptance screening's candidates, then the threshold draws.
 
     Returns
     -------
@@ -922,13 +958,15 @@ def threshold_distribution(
         # keeps it)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-            units = screened_valves(valve, n_cal, n_u, seed, pool=pool)
+            units = screened_valves(
+                valve, n_cal, n_u, seed, pool=pool, progress=progress
+            )
             flat = [v for row in units.rows for v in row]
-            found = _map(fast_threshold, flat, pool)
+            found = _map(fast_threshold, flat, pool, _draws(progress, len(flat)))
     else:
-        units = screened_valves(valve, n_cal, n_u, seed)
+        units = screened_valves(valve, n_cal, n_u, seed, progress=progress)
         flat = [v for row in units.rows for v in row]
-        found = [fast_threshold(v) for v in flat]
+        found = _map(fast_threshold, flat, None, _draws(progress, len(flat)))
     n_kept = len(units.kept)
     values = np.empty((n_kept, n_u))
     devs = np.empty((n_kept, n_u, len(valve.tolerances.parameters)))
@@ -952,3 +990,11 @@ def threshold_distribution(
         units.screened,
         n_cal - n_kept,
     )
+
+
+def _draws(progress: Progress | None, total: int) -> Callable[[int], None] | None:
+    """The threshold draws' report to ``progress`` (None without one)."""
+    if progress is None:
+        return None
+    progress(_DRAWS, 0, total)
+    return lambda done: progress(_DRAWS, done, total)
