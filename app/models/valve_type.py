@@ -24,6 +24,8 @@ class ValveType(Base):
     the background, then ``ready`` or ``failed`` (``status_reason`` says why);
     ``lease_until`` is when the replica computing it must have renewed its claim,
     after which another replica (or a restart) takes the computation over.
+    ``progress`` is the computing replica's last report
+    (:mod:`app.services.type_progress`), null when none.
     """
 
     __tablename__ = "valve_types"
@@ -42,4 +44,5 @@ class ValveType(Base):
     )
     status_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    progress: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

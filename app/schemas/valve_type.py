@@ -37,6 +37,46 @@ class ValveTypeCreate(BaseModel):
     )
 
 
+class TypeProgressPublic(BaseModel):
+    """How far a computing type's tables are (the computing replica's last report)."""
+
+    stage: Literal[
+        "starting", "acceptance_screening", "threshold_draws", "measurement_tables"
+    ] = Field(
+        description=(
+            "The step running now, in this order: 'starting' (nothing reported yet: "
+            "just created, or taken over after the replica computing it stopped, "
+            "which starts the computation again), 'acceptance_screening' (candidate "
+            "units through the type's acceptance test; only a type that has one), "
+            "'threshold_draws' (the eq 24 threshold of each draw of the threshold "
+            "distribution: the longest step), 'measurement_tables' (the models of "
+            "the measurements)."
+        )
+    )
+    done: int | None = Field(
+        description=(
+            "Items of the stage done: units screened or threshold draws computed "
+            "(null where the stage is not counted). [1]"
+        )
+    )
+    total: int | None = Field(
+        description=(
+            "Items of the stage (null where not counted; while screening, the units "
+            "to screen known so far: a round is added for calibration draws still "
+            "short of accepted units). [1]"
+        )
+    )
+    fraction: float | None = Field(
+        description="done / total: the share of the stage done (null: not counted). [1]"
+    )
+    updated_at: datetime | None = Field(
+        description=(
+            "When the computing replica last reported (at most one report a second "
+            "is stored; null for 'starting')."
+        )
+    )
+
+
 class ValveTypePublic(BaseModel):
     """A valve type."""
 
@@ -68,6 +108,12 @@ class ValveTypePublic(BaseModel):
     )
     status_reason: str | None = Field(
         default=None, description="Why the type failed (null unless 'failed')."
+    )
+    progress: TypeProgressPublic | None = Field(
+        default=None,
+        description=(
+            "How far the tables are while the type is 'computing' (null otherwise)."
+        ),
     )
     created_at: datetime
 

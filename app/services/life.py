@@ -30,7 +30,7 @@ from app.core.errors import (
 )
 from app.models import Installation, OilSample, TypePopulation, Valve
 from app.schemas.life import ClearancePublic, RemainingLifePublic
-from app.services import aircraft_duty, valve_history
+from app.services import aircraft_duty, type_progress, valve_history
 from app.services import measurements as measurement_service
 from app.services import records as records_service
 from app.services import threshold_distribution as threshold_published
@@ -111,11 +111,13 @@ def type_tables(
     n_calibration: int = engine_td.DEFAULT_N_CALIBRATION,
     n_unit: int = engine_td.DEFAULT_N_UNIT,
     n_measurement_units: int | None = measurement_service.TABLE_UNITS,
+    progress: type_progress.Report | None = None,
 ) -> dict[str, Any]:
     """The slow per-type tables of a new type: the eq 24 threshold distribution
     (``n_calibration x n_unit`` draws, tens of seconds) and the measurement
     models (``engine.measurements.measurement_table`` with
     ``n_measurement_units`` units; None: left out), or a 422 naming why not.
+    ``progress`` gets the engine's reports, then ``measurement_tables``.
 
     Computed in the background after ``POST /valve-types`` (a failure marks the
     type ``failed`` with the detail) and by ``scripts/generate_preset_tables.py``
@@ -124,7 +126,7 @@ def type_tables(
     """
     try:
         dist = engine_td.threshold_distribution(
-            vt, n_calibration=n_calibration, n_unit=n_unit
+            vt, n_calibration=n_calibration, n_unit=n_unit, progress=progress
         )
     except (InputRangeError, IntegrationError, ArithmeticError, ValueError) as exc:
         raise UnprocessableInput(
@@ -134,6 +136,8 @@ def type_tables(
         ) from None
     out = {DISTRIBUTION: dist.to_dict()}
     if n_measurement_units is not None and vt.wear.failure_threshold is None:
+        if progress is not None:
+            progress(type_progress.MEASUREMENT_TABLES, None, None)
         out[measurement_service.TABLE] = measurement_service.compute_table(
             vt, n_measurement_units
         )

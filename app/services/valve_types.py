@@ -27,7 +27,7 @@ import threading
 from collections.abc import Callable, Mapping
 from datetime import timedelta
 from importlib import resources
-from typing import Any
+from typing import Any, Protocol
 
 from sqlalchemy import or_, select, update
 from sqlalchemy.exc import SQLAlchemyError
@@ -48,7 +48,7 @@ from app.core.storage import describe
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
 from app.schemas.valve_type import ValveTypeCreate
-from app.services import audit
+from app.services import audit, type_progress
 from app.services.audit import Who
 from app.services.retry import retry_on_integrity_error
 from engine import parameters
@@ -132,7 +132,12 @@ def shipped_tables() -> Mapping[str, Mapping[str, Any]]:
     return {entry["key"]: entry["derived"] for entry in data["presets"].values()}
 
 
-Evaluate = Callable[[parameters.ValveType], dict[str, Any]]
+class Evaluate(Protocol):
+    """Computes a type's slow tables, reporting its progress to ``progress``."""
+
+    def __call__(
+        self, vt: parameters.ValveType, *, progress: type_progress.Report | None = None
+    ) -> dict[str, Any]: ...
 
 
 class TypeRegistry:
@@ -351,7 +356,10 @@ class TypeRegistry:
                             ValveTypeRow.lease_until < now,
                         ),
                     )
-                    .values(lease_until=now + timedelta(seconds=self.lease_s))
+                    .values(
+                        lease_until=now + timedelta(seconds=self.lease_s),
+                        progress=None,  # a taken-over computation starts again
+                    )
                 ).rowcount
         except SQLAlchemyError as exc:
             logger.warning("could not claim valve type %s: %s", type_id, exc)
@@ -413,7 +421,8 @@ class TypeRegistry:
             key = parameter_key(vt)
             if self.evaluate is None:
                 raise InternalServerError("no evaluator configured")
-            derived = self.evaluate(vt)
+            report = type_progress.ProgressWriter(self.db, type_id)
+            derived = self.evaluate(vt, progress=report)
             status, reason = "ready", None
         except AppError as exc:
             reason = exc.detail
@@ -429,6 +438,7 @@ class TypeRegistry:
                     row.status = status
                     row.status_reason = reason
                     row.lease_until = None
+                    row.progress = None
                     if derived is not None and key is not None:
                         kept = dict(row.derived or {}) if row.derived_key == key else {}
                         row.derived = {**kept, **derived}
@@ -669,6 +679,7 @@ def public(
         else threshold["threshold_clearance_um"],
         "status": row.status,
         "status_reason": row.status_reason,
+        "progress": type_progress.public(row),
         "created_at": row.created_at,
     }
 
