@@ -129,3 +129,53 @@ def test_kill_while_computing_is_recovered_after_restart(
         th = http.get("/valve-types/tight-overlap/threshold")
         assert th.status_code == 200, th.text
     assert "Traceback" not in server.log_text()
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_computing_type_shows_its_progress_then_ready(
+    backend: str, fresh_db: Any, live_server: Any
+) -> None:
+    # 8 x 4 draws after an acceptance screening (nfpsv-paper's test): seconds;
+    # the default lease (30 s), so no report is read as a dead replica's
+    env = {k: v for k, v in ENV.items() if k != "VALVE_LIFE_TYPE_LEASE_S"}
+    server = live_server(
+        fresh_db(backend), env={**env, "VALVE_LIFE_TYPE_CALIBRATION_DRAWS": "8"}
+    )
+    stages = ["starting", "acceptance_screening", "threshold_draws"]
+    stages.append("measurement_tables")
+    with httpx.Client(base_url=server.url, headers=AUTH, timeout=60) as http:
+        r = http.post("/valve-types", json=BODY)
+        assert r.status_code == 202, r.text
+        assert r.json()["progress"] == {
+            "stage": "starting",
+            "done": None,
+            "total": None,
+            "fraction": None,
+            "updated_at": None,
+        }
+        seen: list[dict[str, Any]] = []
+        end = time.monotonic() + 240
+        while time.monotonic() < end:
+            body = _status(http, "tight-overlap")
+            if body["status"] != "computing":
+                break
+            seen.append(body["progress"])
+            time.sleep(0.05)
+        assert body["status"] == "ready", body
+        assert body["progress"] is None
+        dist = http.get("/valve-types/tight-overlap/threshold").json()["distribution"]
+    order = [stages.index(p["stage"]) for p in seen]
+    assert order == sorted(order)  # the stages in order, never back
+    for p in seen:
+        if p["done"] is not None:
+            assert 0 <= p["done"] <= p["total"]
+            assert p["fraction"] == pytest.approx(p["done"] / p["total"])
+        if p["stage"] != "starting":
+            assert p["updated_at"] is not None
+    stamps = [p["updated_at"] for p in seen if p["updated_at"] is not None]
+    assert stamps == sorted(stamps)
+    # the draws were seen counting, towards the table's own number of draws
+    draws = [p for p in seen if p["stage"] == "threshold_draws"]
+    assert draws, seen
+    assert {p["total"] for p in draws} == {dist["draws"]}
+    assert [p["done"] for p in draws] == sorted(p["done"] for p in draws)
