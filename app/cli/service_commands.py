@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+from typing import Any
 
 import typer
 
@@ -367,46 +368,53 @@ def serve(
         f"valve-life on http://{host}:{port} (docs /docs), database "
         f"{_redact(settings.database_url)}, {workers} worker(s)"
     )
+    from app.core import worker_supervisor
     from app.core.request_log import log_config
 
-    if workers > 1:
-        _share_metrics()
-    uvicorn.run(
-        "app.main:create_app",
-        factory=True,
-        host=host,
-        port=port,
-        workers=workers,
+    server: dict[str, Any] = {
+        "app": "app.main:create_app",
+        "factory": True,
+        "host": host,
+        "port": port,
+        "workers": workers,
         # the access line is the service's own (request id, secrets redacted)
-        access_log=False,
-        log_config=log_config(settings.request_log_format),
-        log_level="info",
-        timeout_graceful_shutdown=10,
+        "access_log": False,
+        "log_config": log_config(settings.request_log_format),
+        "log_level": "info",
+        "timeout_graceful_shutdown": 10,
         # h11, not httptools: h11 bounds the request line plus headers.
-        http="app.core.protocol:BoundedH11Protocol",
-        h11_max_incomplete_event_size=settings.max_header_bytes,
-        timeout_keep_alive=settings.keep_alive_timeout_s,
-        limit_concurrency=settings.max_connections,
+        "http": "app.core.protocol:BoundedH11Protocol",
+        "h11_max_incomplete_event_size": settings.max_header_bytes,
+        "timeout_keep_alive": settings.keep_alive_timeout_s,
+        "limit_concurrency": settings.max_connections,
         # uvicorn's default of 5 s restarts a worker that is still importing
         # numpy/scipy on a loaded host, again and again: the service never starts.
-        timeout_worker_healthcheck=worker_healthcheck_timeout,
-    )
+        "timeout_worker_healthcheck": worker_healthcheck_timeout,
+    }
+    directory = _share_metrics(workers)
+    if directory is not None and workers > 1:
+        # uvicorn's supervisor, marking each gone worker's metric files dead
+        worker_supervisor.run(directory, **server)
+    else:
+        uvicorn.run(**server)
 
 
-def _share_metrics() -> None:
-    """Give the worker processes one empty metrics directory (Prometheus
-    multi-process mode), unless PROMETHEUS_MULTIPROC_DIR names one already."""
-    import shutil
+def _share_metrics(workers: int) -> str | None:
+    """The workers' metrics directory (Prometheus multi-process mode), emptied:
+    PROMETHEUS_MULTIPROC_DIR if set, else a new one for several workers (None
+    for one worker without it: its metrics stay in its memory)."""
     import tempfile
 
+    from app.core import worker_supervisor
     from app.core.metrics import MULTIPROC_ENV
 
     directory = os.environ.get(MULTIPROC_ENV)
     if directory:
-        shutil.rmtree(directory, ignore_errors=True)
-        os.makedirs(directory, exist_ok=True)
-    else:
-        os.environ[MULTIPROC_ENV] = tempfile.mkdtemp(prefix="valve-life-metrics-")
+        worker_supervisor.clean(directory)
+    elif workers > 1:
+        directory = tempfile.mkdtemp(prefix="valve-life-metrics-")
+        os.environ[MULTIPROC_ENV] = directory
+    return directory or None
 
 
 def register(cli: typer.Typer) -> None:

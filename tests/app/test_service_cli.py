@@ -40,16 +40,26 @@ def test_serve_refuses_open_public_bind(env):
 
 
 def test_serve_says_it_runs_open(env, monkeypatch):
+    import os
+
     import uvicorn
+
+    from app.core import worker_supervisor
 
     calls = []
     monkeypatch.setattr(uvicorn, "run", lambda *a, **k: calls.append(k))
+    # several workers: under the supervisor that marks gone workers' metrics dead
+    monkeypatch.setattr(
+        worker_supervisor, "run", lambda d, **k: calls.append({**k, "metrics": d})
+    )
     r = CliRunner().invoke(
         cli, ["serve", "--port", "8999", "--workers", "2", "--create"]
     )
     assert r.exit_code == 0, r.output
     assert "runs OPEN" in r.output
     assert calls[0]["workers"] == 2
+    assert calls[0]["metrics"] == os.environ["PROMETHEUS_MULTIPROC_DIR"]
+    assert os.listdir(calls[0]["metrics"]) == []
     assert calls[0]["host"] == "127.0.0.1"
     assert calls[0]["factory"] is True
     # workers get a minute to start: uvicorn's 5 s restarts them forever on a busy host
