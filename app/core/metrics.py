@@ -19,6 +19,8 @@ Several worker processes (``valve-life serve --workers N``) share one
 any worker answers for all of them (prometheus-client's multi-process mode: the
 counters and histograms summed, the in-progress gauge summed over live
 processes; the scraped gauges are the answering worker's, labelled by ``pid``).
+A worker that exits has its files marked dead by the supervisor
+(:mod:`app.core.worker_supervisor`), so the in-progress gauge stops counting it.
 """
 
 from __future__ import annotations
