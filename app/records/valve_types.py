@@ -21,7 +21,7 @@ from app.core.errors import (
 )
 from app.models import ValveType as ValveTypeRow
 from app.models.base import utcnow
-from app.records import audit, type_registry
+from app.records import audit, type_progress, type_registry
 from app.records.audit import Who
 from app.records.retry import retry_on_integrity_error
 from app.schemas.valve_type import ValveTypeCreate
@@ -234,6 +234,7 @@ def public(
         else threshold["threshold_clearance_um"],
         "status": row.status,
         "status_reason": row.status_reason,
+        "progress": type_progress.public(row),
         "created_at": row.created_at,
     }
 
