@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import uuid
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -28,6 +28,20 @@ async def get_state(request: Request) -> ServiceState:
 
 
 StateDep = Annotated[ServiceState, Depends(get_state)]
+
+
+T = TypeVar("T")
+
+
+async def run_batch(state: ServiceState, read_and_store: Callable[[], T]) -> T:
+    """``read_and_store()`` in the thread pool, holding one of the worker's batch
+    slots (:meth:`ServiceState.batch_slot`) while the batch is parsed and stored."""
+
+    def held() -> T:
+        with state.batch_slot():
+            return read_and_store()
+
+    return await run_in_threadpool(held)
 
 
 async def get_settings_dep(state: StateDep) -> Settings:

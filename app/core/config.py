@@ -47,6 +47,23 @@ class Settings(BaseSettings):
     max_batch_samples: int = Field(
         default=50_000, gt=0, description="Most oil samples in one batch. [1]"
     )
+    max_concurrent_batches: int = Field(
+        default=2,
+        ge=1,
+        le=64,
+        description=(
+            "Batches (oil samples, lab files, measurements, counter imports) read "
+            "and stored at once per worker; another waits for a slot up to "
+            "batch_wait_s, then answers 503. Bounds the memory that several large "
+            "files hold at once (a 50,000-row batch holds about 50 MB). [1]"
+        ),
+    )
+    batch_wait_s: float = Field(
+        default=30.0,
+        gt=0,
+        le=600,
+        description="How long a batch waits for a free batch slot. [s]",
+    )
     sqlite_busy_timeout_ms: int = Field(
         default=5_000,
         ge=0,

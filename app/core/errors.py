@@ -142,6 +142,17 @@ class TypeNotReady(AppError):
         self.headers = {"Retry-After": str(retry_after_s)}
 
 
+class BatchesBusy(AppError):
+    """Every batch slot of this worker stayed taken for the configured wait (503,
+    ``Retry-After``): the batch was not read; send it again."""
+
+    status_code = 503
+
+    def __init__(self, detail: str, retry_after_s: int) -> None:
+        super().__init__(detail)
+        self.headers = {"Retry-After": str(retry_after_s)}
+
+
 class InternalServerError(AppError):
     """An unexpected failure (500); the details are in the server log."""
 

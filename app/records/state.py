@@ -5,13 +5,15 @@ from __future__ import annotations
 import sys
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from sqlalchemy import bindparam, select
 
 from app.core.config import Settings
 from app.core.db import Database, ScalarRead
+from app.core.errors import BatchesBusy
 from app.models import Valve
 from app.records.population import ANSWER_REVISION
 from app.records.type_registry import TypeRegistry
@@ -161,9 +163,34 @@ class ServiceState:
         # aircraft-duty tables computing in this process (app.records.aircraft_duty)
         self.duty_jobs: dict[Hashable, threading.Thread] = {}
         self.duty_lock = threading.Lock()
+        # batches read and stored at once (their parsed rows are what a request
+        # holds in memory): see batch_slot
+        self._batch_slots = threading.BoundedSemaphore(settings.max_concurrent_batches)
         # set once the start-up warm-up loaded the presets' tables (/health is
         # 503 "warming" until then)
         self.warm = threading.Event()
+
+    @contextmanager
+    def batch_slot(self) -> Iterator[None]:
+        """Hold one of the worker's batch slots while a batch is read and stored.
+
+        Raises
+        ------
+        BatchesBusy
+            If none frees within ``settings.batch_wait_s`` (503, ``Retry-After``).
+        """
+        s = self.settings
+        if not self._batch_slots.acquire(timeout=s.batch_wait_s):
+            raise BatchesBusy(
+                f"this worker is reading {s.max_concurrent_batches} other batches "
+                f"and none finished within {s.batch_wait_s:g} s; the batch was not "
+                "read: send it again shortly.",
+                s.retry_after_s,
+            )
+        try:
+            yield
+        finally:
+            self._batch_slots.release()
 
     def gauges(self) -> dict[tuple[str, str], float]:
         """The scraped metrics of this process (app.core.metrics)."""

@@ -235,3 +235,49 @@ def test_counter_imports_stream_through_the_route(make_client: Any) -> None:
     )
     assert r.json() == {"aircraft": 0, "readings": 0, "unchanged": 3}
     assert c.get("/aircraft/B-2").json()["flight_cycles"] == 102
+
+
+def test_a_batch_waits_for_a_slot_and_is_refused_503_when_none_frees(
+    make_client: Any,
+) -> None:
+    """With every batch slot of the worker taken, a batch of each kind waits
+    batch_wait_s and is refused 503 with Retry-After, nothing stored; once a slot
+    is free the same bodies are stored."""
+    c = make_client(max_concurrent_batches=1, batch_wait_s=0.2, retry_after_s=7)
+    create_valve(c, "BV-1", flight_cycles=5000)
+    state = c.app.state.service
+    sample = {
+        "valve_id": "BV-1",
+        "sample_id": "S-1",
+        "sampled_at": T,
+        "flight_cycles": 4100,
+        "contamination_standard": "GJB420B",
+        "contamination_class": "7",
+    }
+    lab_csv = (
+        "valve_id,sample_id,sampled_at,flight_cycles,contamination_standard,"
+        f"contamination_class\nBV-1,S-2,{T},4200,GJB420B,8\n"
+    )
+    posts = [
+        ("/oil-samples/batch", {"json": {"samples": [sample]}}),
+        (
+            "/oil-samples/batch",
+            {"content": lab_csv, "headers": {"content-type": "text/csv"}},
+        ),
+        (
+            "/measurements/batch",
+            {"content": _m_csv(2), "headers": {"content-type": "text/csv"}},
+        ),
+    ]
+    with state.batch_slot():
+        for path, kwargs in posts:
+            r = c.post(path, **kwargs)
+            body = assert_envelope(r, 503, "BatchesBusy")
+            assert r.headers["retry-after"] == "7"
+            assert "send it again" in body["detail"]
+    assert c.get("/valves/BV-1/oil-samples").json()["count"] == 0
+    assert c.get("/valves/BV-1/measurements").json()["count"] == 0
+    for path, kwargs in posts:
+        assert c.post(path, **kwargs).status_code == 201
+    assert c.get("/valves/BV-1/oil-samples").json()["count"] == 2
+    assert c.get("/valves/BV-1/measurements").json()["count"] == 2

@@ -6,9 +6,8 @@ import io
 from typing import Any
 
 from fastapi import APIRouter, Depends, Path, Request, Response
-from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import StateDep, ValveId, require, roles_doc
+from app.api.deps import StateDep, ValveId, require, roles_doc, run_batch
 from app.api.routes.records import _void_route
 from app.core.errors import UnsupportedMediaType, field_error
 from app.core.limits import body_file
@@ -120,9 +119,8 @@ async def add_batch(
             "or text/csv.",
             [field_error(["header", "content-type"], "unsupported")],
         )
-    items = await run_in_threadpool(parse, body, limit)
-    created, unchanged, flagged = await run_in_threadpool(
-        service.ingest, state, items, who
+    created, unchanged, flagged = await run_batch(
+        state, lambda: service.ingest(state, parse(body, limit), who)
     )
     return {"created": created, "unchanged": unchanged, "out_of_model_range": flagged}
 

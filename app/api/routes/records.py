@@ -8,7 +8,6 @@ from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
-from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import (
     Actor,
@@ -21,6 +20,7 @@ from app.api.deps import (
     actor_of,
     require,
     roles_doc,
+    run_batch,
 )
 from app.core.errors import (
     Forbidden,
@@ -220,15 +220,15 @@ async def import_counters(request: Request, state: StateDep, who: RecordsActor) 
             "or text/csv.",
             [field_error(["header", "content-type"], "unsupported")],
         )
-    batch = await run_in_threadpool(
-        counter_import.parse_counter_import, body, content_type
-    )
-    return await run_in_threadpool(
-        retry_on_lock_conflict,
-        lambda: counter_import.import_counters(
-            state.db, batch, who, CounterRules.of(state.settings)
-        ),
-    )
+    rules = CounterRules.of(state.settings)
+
+    def read_and_store() -> Any:
+        batch = counter_import.parse_counter_import(body, content_type)
+        return retry_on_lock_conflict(
+            lambda: counter_import.import_counters(state.db, batch, who, rules)
+        )
+
+    return await run_batch(state, read_and_store)
 
 
 @router.post(

@@ -6,9 +6,15 @@ import io
 from typing import IO, Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
-from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import LabActor, RecordsActor, StateDep, ValveId, roles_doc
+from app.api.deps import (
+    LabActor,
+    RecordsActor,
+    StateDep,
+    ValveId,
+    roles_doc,
+    run_batch,
+)
 from app.core.errors import AppError, UnsupportedMediaType, field_error
 from app.core.limits import body_file
 from app.prognosis import valves as service
@@ -226,8 +232,8 @@ async def add_batch(
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     limit = state.settings.max_batch_samples
     if content_type in ("text/csv", "application/csv"):
-        return await run_in_threadpool(
-            _add_lab_file, state, body, who, date_order, timezone
+        return await run_batch(
+            state, lambda: _add_lab_file(state, body, who, date_order, timezone)
         )
     if content_type in ("application/json", "") or content_type.endswith("+json"):
         parse = sample_service.parse_json_batch
@@ -237,9 +243,8 @@ async def add_batch(
             "or text/csv.",
             [field_error(["header", "content-type"], "unsupported")],
         )
-    items = await run_in_threadpool(parse, body, limit)
-    created, unchanged = await run_in_threadpool(
-        sample_service.ingest, state.db, items, who
+    created, unchanged = await run_batch(
+        state, lambda: sample_service.ingest(state.db, parse(body, limit), who)
     )
     return {"created": created, "unchanged": unchanged}
 
