@@ -203,31 +203,15 @@ def parse_json_batch(body: bytes | IO[bytes], max_items: int) -> list[Prepared]:
     """Validate a JSON batch body ``{"measurements": [...]}``, read as a stream
     (:func:`batch_stream.json_items`: the opening first, a 413 at item
     ``max_items + 1``)."""
-    errors: list[dict[str, Any]] = []
-    out: list[Prepared] = []
     items = batch_stream.json_items(
         _stream(body), "measurements", max_items, "measurements"
     )
-    for index, text in items:
-        try:
-            m = _BATCH_ITEM.validate_json(text)
-        except ValidationError as exc:
-            errors.extend(
-                {**e, "loc": ("body", "measurements", index, *e["loc"])}
-                for e in exc.errors()
-            )
-            continue
-        if not errors:
-            out.append(prepare(m, m.valve_id, index))
-    if errors:
-        fields = validation_fields(errors)
-        raise UnprocessableInput(validation_detail(fields), fields) from None
-    if not out:
-        fields = [
-            field_error(["body", "measurements"], "List should have at least 1 item")
-        ]
-        raise UnprocessableInput(validation_detail(fields), fields)
-    return out
+    return batch_stream.validated_items(
+        items,
+        "measurements",
+        _BATCH_ITEM.validate_json,
+        lambda m, index: prepare(m, m.valve_id, index),
+    )
 
 
 _BATCH_ITEM: TypeAdapter[MeasurementBatchItem] = TypeAdapter(MeasurementBatchItem)

@@ -22,11 +22,19 @@ import codecs
 import csv
 import io
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import IO
+from typing import IO, Any, TypeVar
 
-from app.core.errors import PayloadTooLarge, UnprocessableInput, field_error
+from pydantic import ValidationError
+
+from app.core.errors import (
+    PayloadTooLarge,
+    UnprocessableInput,
+    field_error,
+    validation_detail,
+    validation_fields,
+)
 
 READ_BYTES = 64 * 1024
 """Bytes read from the body at a time."""
@@ -333,3 +341,60 @@ def json_items(
     cur.expect("}", "'}'", ["body"])
     if cur.peek() != "":
         raise _json_error("text after the JSON object", ["body"])
+
+
+V = TypeVar("V")
+P = TypeVar("P")
+
+
+def validated_items(
+    items: Iterable[tuple[int, Any]],
+    key: str,
+    validate: Callable[[Any], V],
+    prepare: Callable[[V, int], P],
+) -> list[P]:
+    """Validate a batch's items one by one as they are read, all or nothing.
+
+    Parameters
+    ----------
+    items : iterable of (int, object)
+        ``(index, item)`` as the stream gives them (:func:`json_items`, or CSV
+        rows as dicts).
+    key : str
+        The batch's list key (``samples``, ``measurements``, ``readings``): the
+        errors' ``loc`` is ``body.<key>.<index>.<field>``.
+    validate : callable
+        One item's validation (a pydantic ``TypeAdapter`` method).
+    prepare : callable
+        ``prepare(valid_item, index)``: what the caller keeps of a valid item;
+        not called once an error is seen (the batch is refused anyway).
+
+    Returns
+    -------
+    list
+        The prepared items, in order.
+
+    Raises
+    ------
+    UnprocessableInput
+        Naming every invalid item's fields (422), or an empty batch.
+    """
+    errors: list[dict[str, Any]] = []
+    out: list[P] = []
+    for index, item in items:
+        try:
+            valid = validate(item)
+        except ValidationError as exc:
+            errors.extend(
+                {**e, "loc": ("body", key, index, *e["loc"])} for e in exc.errors()
+            )
+            continue
+        if not errors:
+            out.append(prepare(valid, index))
+    if errors:
+        fields = validation_fields(errors)
+        raise UnprocessableInput(validation_detail(fields), fields) from None
+    if not out:
+        fields = [field_error(["body", key], "List should have at least 1 item")]
+        raise UnprocessableInput(validation_detail(fields), fields)
+    return out

@@ -10,7 +10,7 @@ from collections.abc import Iterable, Iterator
 from datetime import datetime
 from typing import IO, Any
 
-from pydantic import TypeAdapter, ValidationError
+from pydantic import TypeAdapter
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
@@ -20,8 +20,6 @@ from app.core.errors import (
     RecordConflict,
     UnprocessableInput,
     field_error,
-    validation_detail,
-    validation_fields,
 )
 from app.models import (
     Aircraft,
@@ -86,25 +84,9 @@ def parse_counter_import(body: bytes | IO[bytes], content_type: str) -> CounterI
             stream, "readings", MAX_IMPORT_READINGS, "readings"
         )
         validate = _IMPORT_ITEM.validate_json
-    errors: list[dict[str, Any]] = []
-    readings: list[CounterImportItem] = []
-    for index, item in items:
-        try:
-            reading = validate(item)
-        except ValidationError as exc:
-            errors.extend(
-                {**e, "loc": ("body", "readings", index, *e["loc"])}
-                for e in exc.errors()
-            )
-            continue
-        if not errors:
-            readings.append(reading)
-    if errors:
-        fields = validation_fields(errors)
-        raise UnprocessableInput(validation_detail(fields), fields) from None
-    if not readings:
-        fields = [field_error(["body", "readings"], "List should have at least 1 item")]
-        raise UnprocessableInput(validation_detail(fields), fields)
+    readings = batch_stream.validated_items(
+        items, "readings", validate, lambda reading, _index: reading
+    )
     return CounterImport(readings=readings)
 
 

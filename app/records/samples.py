@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import IO, Any
 
-from pydantic import TypeAdapter, ValidationError
+from pydantic import TypeAdapter
 from sqlalchemy import insert, select
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
@@ -28,11 +28,8 @@ from sqlalchemy.orm import Session
 from app.core.db import Database
 from app.core.errors import (
     SampleConflict,
-    UnprocessableInput,
     ValveNotFound,
     field_error,
-    validation_detail,
-    validation_fields,
 )
 from app.models import OilSample, Valve
 from app.models.base import utcnow
@@ -159,26 +156,12 @@ def parse_json_batch(
     """Validate a JSON batch body, read as a stream (:func:`batch_stream.json_items`:
     the opening first, a 413 at item ``max_samples + 1``)."""
     stream = io.BytesIO(body) if isinstance(body, bytes | bytearray) else body
-    errors: list[dict[str, Any]] = []
-    prepared: list[sample_classes.Prepared] = []
-    for index, text in batch_stream.json_items(stream, "samples", max_samples):
-        try:
-            item = _BATCH_ITEM.validate_json(text)
-        except ValidationError as exc:
-            errors.extend(
-                {**e, "loc": ("body", "samples", index, *e["loc"])}
-                for e in exc.errors()
-            )
-            continue
-        if not errors:
-            prepared.append(prepare_item(item, index))
-    if errors:
-        fields = validation_fields(errors)
-        raise UnprocessableInput(validation_detail(fields), fields) from None
-    if not prepared:
-        fields = [field_error(["body", "samples"], "List should have at least 1 item")]
-        raise UnprocessableInput(validation_detail(fields), fields)
-    return prepared
+    return batch_stream.validated_items(
+        batch_stream.json_items(stream, "samples", max_samples),
+        "samples",
+        _BATCH_ITEM.validate_json,
+        prepare_item,
+    )
 
 
 _BATCH_ITEM: TypeAdapter[OilSampleBatchItem] = TypeAdapter(OilSampleBatchItem)
