@@ -20,6 +20,7 @@ import numpy.typing as npt
 from scipy.special import ndtr, ndtri
 from scipy.stats import qmc
 
+from engine.conditioned import conditioned_answer
 from engine.exceptions import InputRangeError
 from engine.forecast import (
     HOLD,
@@ -609,6 +610,22 @@ def _log(x: FloatArray) -> FloatArray:
     return out
 
 
+def _conditioned_probs(levels: FloatArray) -> FloatArray:
+    """Probabilities of the weighted order statistics the conditioned CDFs are
+    evaluated at: both ends and :data:`_AROUND_CONDITIONED` around each level."""
+    probs: FloatArray = np.clip(
+        np.concatenate(
+            (
+                [0.0, 1.0],
+                (levels[:, None] + np.asarray(_AROUND_CONDITIONED)).ravel(),
+            )
+        ),
+        0.0,
+        1.0,
+    )
+    return probs
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class _Sample:
     """The draws of one answer, and their quantiles by conditional Monte Carlo.
@@ -829,16 +846,7 @@ class _Sample:
                 for row in (self.x, self.left, self.health)
             )
         norm = total / keep.size
-        probs = np.clip(
-            np.concatenate(
-                (
-                    [0.0, 1.0],
-                    (levels[:, None] + np.asarray(_AROUND_CONDITIONED)).ravel(),
-                )
-            ),
-            0.0,
-            1.0,
-        )
+        probs = _conditioned_probs(levels)
         log_e = _log(self.exposure)
         out = []
         for row, cdf in zip(
@@ -848,6 +856,65 @@ class _Sample:
             p = np.maximum.accumulate(np.minimum(cdf(grid, log_e) / norm, 1.0))
             out.append(np.interp(levels, p, grid))
         return out[0], out[1], out[2]
+
+    def compiled_conditioned(
+        self, levels: FloatArray
+    ) -> tuple[tuple[FloatArray, ...], float, float] | None:
+        """:meth:`conditioned_quantiles`, :meth:`conditioned_probability_failed`
+        and :meth:`probability_failed` in one compiled call
+        (:func:`engine.conditioned.conditioned_answer`) for the answer it
+        mirrors: conditioned on survival, paper mode, the future one open-ended
+        segment; else (or when no draw survives) None."""
+        length = self.future_length
+        k = self.wear.depth_per_cycle
+        if (
+            self.survival_exposure is None
+            or self.sigma == 0.0
+            or k is None
+            or length.size != 1
+            or math.isfinite(float(length[0]))
+        ):
+            return None
+        d = self.x.size
+        per_draw = [
+            np.ascontiguousarray(a, dtype=np.float64)
+            for a in (
+                self.x,
+                self.left,
+                self.health,
+                self.exposure,
+                self.survival_exposure,
+                self.failure_exposure,
+                self.threshold,
+                np.exp2(np.subtract(self.future_a[0], 6.0)),
+            )
+        ]
+        if any(a.shape != (d,) for a in per_draw):
+            return None
+        x, left, health, expo, expo_s, expo_f, th, rate = per_draw
+        res = conditioned_answer(
+            x,
+            left,
+            health,
+            expo,
+            expo_s,
+            expo_f,
+            th,
+            rate,
+            x0=self.x0,
+            depth_per_cycle=k,
+            sigma=self.sigma,
+            levels=np.ascontiguousarray(levels, dtype=np.float64),
+            probs=_conditioned_probs(levels),
+            table=_CDF_TABLE,
+            diff=_CDF_DIFF,
+            lo=_CDF_LO,
+            step=_CDF_STEP,
+        )
+        if res is None:
+            return None
+        q, failed, unconditioned = res
+        return (q[0], q[1], q[2]), failed, unconditioned
 
     def conditioned_probability_failed(self) -> float:
         """P(threshold reached by the as-of count | survived to the survival
@@ -991,11 +1058,15 @@ def remaining_life_distribution(
         level_steps,
         survived_to_cycles,
     )
-    unconditioned = s.probability_failed()
-    if s.survival_exposure is None:
+    compiled = s.compiled_conditioned(_LEVELS)
+    if compiled is not None:
+        (cq, rq, hq), failed, unconditioned = compiled
+    elif s.survival_exposure is None:
+        unconditioned = s.probability_failed()
         cq, rq, hq = s.quantiles(_LEVELS)
         failed = unconditioned
     else:
+        unconditioned = s.probability_failed()
         cq, rq, hq = s.conditioned_quantiles(_LEVELS)
         failed = s.conditioned_probability_failed()
     return LifeDistribution(
