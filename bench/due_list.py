@@ -19,6 +19,7 @@ from fastapi.testclient import TestClient
 from app.core import migrations
 from app.core.config import Settings
 from app.main import create_app
+from engine import compiled
 
 N = int(sys.argv[1])
 A = N // 5
@@ -60,6 +61,9 @@ print(
     f"seeded {N} valves, {len(samples)} samples in {time.perf_counter() - t:.0f} s",
     flush=True,
 )
+# as ``valve-life serve`` does at start: the compiled kernels loaded from
+# numba's disk cache, so no request loads them
+print(f"compiled kernels loaded in {compiled.warm_up():.2f} s", flush=True)
 
 
 def timed(label, **params):

@@ -22,14 +22,16 @@ installed; JSON, then CSV), the audit trail's cost on a 10,000-sample batch
 server's peak RSS over the whole run.
 
 Then the due list (issue 13): 10,000 valves on 2,000 aircraft (3 samples each,
-posted over HTTP), ``GET /fleet/due`` at p05 cold (the fleet Monte Carlo), the
-same again (memoised), another query on the memoised forecast, and the CSV.
-Every row is the valve's own remaining-life answer (each valve's posterior
-or oil-only Monte Carlo, memoised per valve revision and shared with its own
-GET). Targets: <= 1 s memoised, <= 10 s cold. ``--due-only`` runs this part alone;
-``--due-measured 300 --due-readings 3-7`` then gives 300 of the valves 3 to 7
-clearance readings each (one batch) and times the list again, cold (every
-measured valve's own posterior answer) and memoised.
+posted over HTTP; the fleet of ``bench/due_list.py``, which times the same list
+in process), ``GET /fleet/due`` at p05 cold (every valve's own remaining-life
+answer), the same again (memoised), another query on the memoised answers, the
+CSV and a ``before`` query (its oil-only probabilities from the fleet Monte
+Carlo). Every row is the valve's own remaining-life answer (each valve's
+posterior or oil-only Monte Carlo, memoised per valve revision and shared with
+its own GET). Targets: <= 1 s memoised, <= 10 s cold. ``--due-only`` runs this
+part alone; ``--due-measured 300 --due-readings 3-7`` then gives 300 of the
+valves 3 to 7 clearance readings each (one batch) and times the list again, cold
+(every measured valve's own posterior answer) and memoised.
 
 Targets (issue 4): remaining-life >= 0.8x GET valve >= 0.2x /health/live
 throughput; p99 <= 5x p50; batch <= 2 s; re-send no slower; RSS <= 300 MB.
@@ -426,9 +428,10 @@ def due_list_bench(
     for i in range(n_valves):
         a = i % n_aircraft
         for j, c in enumerate((0, 1500 + a % 500, 3000 + a % 900)):
-            samples.append(
-                sample(f"FS-{i:05d}-{j}", f"FV-{i:05d}", c, 6 + (i + j) % 4, c // 4)
-            )
+            item = sample(f"FS-{i:05d}-{j}", f"FV-{i:05d}", c, 6 + (i + j) % 4, 0)
+            # dated as bench/due_list.py dates them (the same fleet)
+            item["sampled_at"] = f"2026-{1 + j * 4:02d}-{1 + a % 27:02d}T00:00:00Z"
+            samples.append(item)
     for start in range(0, len(samples), 10_000):
         status, body = request(
             "POST",
@@ -451,13 +454,18 @@ def due_list_bench(
     due_rows = json.loads(body2)["count"]
     status, csv_body, csv_first = fetch(f"{base}/fleet/due?format=csv")
     status, _, csv_warm = fetch(url, accept="text/csv")
+    status, _, before = fetch(f"{base}/fleet/due?before=2027-03-31")
+    assert status == 200
     print(
         f"  GET /fleet/due (p05, all {rows} rows, {len(body) / 1e6:.1f} MB JSON): "
-        f"cold {cold:.2f} s, memoised {warm * 1e3:.0f} ms\n"
-        f"  within_flight_cycles=2000 ({due_rows} rows) on the memoised forecast: "
+        f"cold {cold:.2f} s (every valve's own answer), memoised "
+        f"{warm * 1e3:.0f} ms\n"
+        f"  within_flight_cycles=2000 ({due_rows} rows) on the memoised answers: "
         f"{other * 1e3:.0f} ms\n"
         f"  CSV ({len(csv_body) / 1e6:.1f} MB): first {csv_first * 1e3:.0f} ms, "
-        f"memoised {csv_warm * 1e3:.0f} ms"
+        f"memoised {csv_warm * 1e3:.0f} ms\n"
+        f"  before=2027-03-31 (the fleet Monte Carlo for the oil-only "
+        f"probabilities): {before:.2f} s"
     )
     checks = [
         (f"due list cold {cold:.2f} s <= 10 s", cold <= 10.0),

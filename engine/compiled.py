@@ -857,6 +857,7 @@ def warm_up() -> float:
     """
     import time
 
+    from engine import conditioned
     from engine.integrators import _SCALE
     from engine.model import _coefficients, _initial
     from engine.parameters import PAPER_VALVE
@@ -888,4 +889,5 @@ def warm_up() -> float:
     k = fold(c)
     rhs(y0, 0.0, 0.06, 0.0, 0.0, k, np.empty(7))
     jac(y0, k, np.empty((7, 7)))
+    conditioned.warm_up()
     return time.perf_counter() - t0

@@ -366,3 +366,31 @@ def conditioned_answer(
     if not total > 0.0:
         return None
     return out, failed, unconditioned
+
+
+def warm_up() -> None:
+    """Load (or compile once and cache on disk) the kernel: one answer of
+    eight draws (:func:`engine.compiled.warm_up` calls it at service start)."""
+    from engine.uncertainty import _CDF_DIFF, _CDF_LO, _CDF_STEP, _CDF_TABLE
+
+    draws = np.linspace(1.0, 2.0, 8)
+    levels = np.array([0.05, 0.5, 0.95])
+    conditioned_answer(
+        50e-6 + 1e-6 * draws,
+        draws,
+        draws / 4.0,
+        draws,
+        draws,
+        4.0 * draws,
+        61e-6 + 0.0 * draws,
+        draws,
+        x0=50e-6,
+        depth_per_cycle=1e-9,
+        sigma=0.35,
+        levels=levels,
+        probs=np.linspace(0.0, 1.0, 9),
+        table=_CDF_TABLE,
+        diff=_CDF_DIFF,
+        lo=_CDF_LO,
+        step=_CDF_STEP,
+    )

@@ -19,18 +19,21 @@ from app.services.valve_types import TypeRegistry
 _FLOAT_BYTES = sys.getsizeof(0.0)
 
 
+_LEAVES = frozenset({int, float, bool, type(None), str, bytes})
+"""Types whose size is their own (a dict's or answer's most common entries)."""
+
+
 def approximate_bytes(value: Any, depth: int = 0) -> int:
     """Memory a cached value holds, roughly (exact for ``bytes``). [bytes]"""
-    if isinstance(value, bytes | bytearray | str):
+    if type(value) in _LEAVES or isinstance(value, bytes | bytearray | str):
         return sys.getsizeof(value)
     size = sys.getsizeof(value)
     if depth > 6:
         return size
     if isinstance(value, dict):
-        return size + sum(
-            approximate_bytes(k, depth + 1) + approximate_bytes(v, depth + 1)
-            for k, v in value.items()
-        )
+        for k, v in value.items():
+            size += approximate_bytes(k, depth + 1) + approximate_bytes(v, depth + 1)
+        return size
     if isinstance(value, list | tuple) and value and type(value[0]) is float:
         # a series of numbers (a simulated response): a float's size each
         return size + len(value) * _FLOAT_BYTES
