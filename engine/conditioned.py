@@ -78,49 +78,75 @@ def _grid(row: FloatArray, keep: FloatArray, probs: FloatArray) -> FloatArray:
     return out[:m]
 
 
+_LOG_E, _LOG_GF, _BOUND, _GONE, _SPAN, _EXPOSURE, _RATE = range(7)
+"""Rows of the per-draw terms the CDFs share (:func:`_kernel` fills them)."""
+
+
 @_jit
 def _joint(
     r: int,
     q: float,
-    log_e: FloatArray,
-    log_gf: FloatArray,
-    bound: FloatArray,
-    gone: FloatArray,
-    span: FloatArray,
-    exposure: FloatArray,
-    future_rate: FloatArray,
+    pre: FloatArray,
     x0: float,
     k: float,
     scale: float,
     shift: float,
     table: FloatArray,
     diff: FloatArray,
-    n_table: float,
 ) -> float:
     """The draws' mean of P(answer ``r`` <= ``q`` and survival): ``r`` 0
-    clearance, 1 remaining cycles, 2 health (``_Sample._joint_cdfs``)."""
-    d = log_e.size
+    clearance, 1 remaining cycles, 2 health (``_Sample._joint_cdfs``); ``pre``
+    the per-draw terms (rows ``_LOG_E`` ...)."""
+    d = pre.shape[1]
+    n_table = float(table.size - 2)
+    log_e, log_gf, gone = pre[_LOG_E], pre[_LOG_GF], pre[_GONE]
     s = 0.0
     if r == 0:
         log_g = _log((q - x0) / k)
+        bound = pre[_BOUND]
         for i in range(d):
             t = min(log_g - log_e[i], bound[i])
             s += 1.0 - _phi(-shift - t * scale, table, diff, n_table)
     elif r == 1:
         qq = max(q, 0.0)
+        rate, exposure = pre[_RATE], pre[_EXPOSURE]
         for i in range(d):
-            have = _log(future_rate[i] * qq + exposure[i])
+            have = _log(rate[i] * qq + exposure[i])
             v = _phi((have * scale - shift) - log_gf[i] * scale, table, diff, n_table)
             s += max(v - gone[i], 0.0)
     else:
         # the exposure to health q is (th - x0)(1 - q)/k: its logarithm the sum
-        # of a per-grid-point and a per-draw (``span``) term
+        # of a per-grid-point and a per-draw (``_SPAN``) term
         log_q = _log(1.0 - min(max(q, 0.0), 1.0))
+        span = pre[_SPAN]
         for i in range(d):
             log_g = log_q + span[i]
             v = _phi((log_e[i] * scale - shift) - log_g * scale, table, diff, n_table)
             s += max(v - gone[i], 0.0)
     return s / d
+
+
+@_jit
+def _cdf_at(
+    p: FloatArray,
+    j: int,
+    r: int,
+    grid: FloatArray,
+    norm: float,
+    pre: FloatArray,
+    x0: float,
+    k: float,
+    scale: float,
+    shift: float,
+    table: FloatArray,
+    diff: FloatArray,
+) -> float:
+    """The conditioned CDF of answer ``r`` at grid point ``j``: ``p[j]``,
+    evaluated (and kept there) the first time it is asked for."""
+    if np.isnan(p[j]):
+        joint = _joint(r, grid[j], pre, x0, k, scale, shift, table, diff)
+        p[j] = min(joint / norm, 1.0)
+    return float(p[j])
 
 
 @_jit
@@ -142,7 +168,6 @@ def _kernel(
     diff: FloatArray,
     lo: float,
     step: float,
-    n_table: float,
     out: FloatArray,
 ) -> tuple[float, float, float]:
     """Fill ``out`` (3 x levels: clearance, remaining, health) and give
@@ -155,31 +180,31 @@ def _kernel(
     the level itself, stepping outward, each CDF evaluated once at most (the
     numpy path evaluates the whole grid; the answer is the same)."""
     d = x.size
+    n_table = float(table.size - 2)
     scale = 1.0 / (sigma * step)
     shift = lo / step
-    log_e = np.empty(d)
-    log_gf = np.empty(d)
-    bound = np.empty(d)
-    gone = np.empty(d)
+    pre = np.empty((7, d))
     keep = np.empty(d)
-    span = np.empty(d)
     total = 0.0
     now_sum = 0.0
     joint_sum = 0.0
     for i in range(d):
-        log_e[i] = _log(exposure[i])
-        log_gf[i] = _log(failure_exposure[i])
+        log_e = _log(exposure[i])
+        log_gf = _log(failure_exposure[i])
         log_s = _log(survival_exposure[i])
-        bound[i] = log_gf[i] - log_s
-        span[i] = _log(threshold[i] - x0) - math.log(k)
-        gone[i] = _phi(
-            (log_s * scale - shift) - log_gf[i] * scale, table, diff, n_table
-        )
-        keep[i] = 1.0 - gone[i]
+        gone = _phi((log_s * scale - shift) - log_gf * scale, table, diff, n_table)
+        pre[_LOG_E, i] = log_e
+        pre[_LOG_GF, i] = log_gf
+        pre[_BOUND, i] = log_gf - log_s
+        pre[_GONE, i] = gone
+        pre[_SPAN, i] = _log(threshold[i] - x0) - math.log(k)
+        pre[_EXPOSURE, i] = exposure[i]
+        pre[_RATE, i] = future_rate[i]
+        keep[i] = 1.0 - gone
         total += keep[i]
-        now = _phi((log_e[i] * scale - shift) - log_gf[i] * scale, table, diff, n_table)
+        now = _phi((log_e * scale - shift) - log_gf * scale, table, diff, n_table)
         now_sum += now
-        joint_sum += max(now - gone[i], 0.0)
+        joint_sum += max(now - gone, 0.0)
     if total <= 0.0:
         return total, 1.0, now_sum / d
     norm = total / d
@@ -192,84 +217,25 @@ def _kernel(
         for li in range(levels.size):
             level = levels[li]
             a = min(np.searchsorted(grid, at_level[min(li, at_level.size - 1)]), m - 1)
-            if np.isnan(p[a]):
-                p[a] = min(
-                    _joint(
-                        r,
-                        grid[a],
-                        log_e,
-                        log_gf,
-                        bound,
-                        gone,
-                        span,
-                        exposure,
-                        future_rate,
-                        x0,
-                        k,
-                        scale,
-                        shift,
-                        table,
-                        diff,
-                        n_table,
+            # a: the last grid point whose CDF is at most the level (-1: none)
+            if (
+                _cdf_at(p, a, r, grid, norm, pre, x0, k, scale, shift, table, diff)
+                <= level
+            ):
+                while a + 1 < m and (
+                    _cdf_at(
+                        p, a + 1, r, grid, norm, pre, x0, k, scale, shift, table, diff
                     )
-                    / norm,
-                    1.0,
-                )
-            # the last grid point whose CDF is at most the level (a = -1: none)
-            if p[a] <= level:
-                while a + 1 < m:
-                    if np.isnan(p[a + 1]):
-                        p[a + 1] = min(
-                            _joint(
-                                r,
-                                grid[a + 1],
-                                log_e,
-                                log_gf,
-                                bound,
-                                gone,
-                                span,
-                                exposure,
-                                future_rate,
-                                x0,
-                                k,
-                                scale,
-                                shift,
-                                table,
-                                diff,
-                                n_table,
-                            )
-                            / norm,
-                            1.0,
-                        )
-                    if p[a + 1] > level:
-                        break
+                    <= level
+                ):
                     a += 1
             else:
-                while a >= 0 and p[a] > level:
+                a -= 1
+                while a >= 0 and (
+                    _cdf_at(p, a, r, grid, norm, pre, x0, k, scale, shift, table, diff)
+                    > level
+                ):
                     a -= 1
-                    if a >= 0 and np.isnan(p[a]):
-                        p[a] = min(
-                            _joint(
-                                r,
-                                grid[a],
-                                log_e,
-                                log_gf,
-                                bound,
-                                gone,
-                                span,
-                                exposure,
-                                future_rate,
-                                x0,
-                                k,
-                                scale,
-                                shift,
-                                table,
-                                diff,
-                                n_table,
-                            )
-                            / norm,
-                            1.0,
-                        )
             if a < 0:
                 out[r, li] = grid[0]
             elif a == m - 1:
@@ -360,7 +326,6 @@ def conditioned_answer(
         diff,
         float(lo),
         float(step),
-        float(table.size - 2),
         out,
     )
     if not total > 0.0:
