@@ -61,21 +61,25 @@ def _log(x: float) -> float:
 
 
 @_jit
-def _grid(row: FloatArray, keep: FloatArray, probs: FloatArray) -> FloatArray:
+def _grid(
+    row: FloatArray, keep: FloatArray, probs: FloatArray, levels: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Sorted unique weighted quantiles of ``row`` (weights ``keep``) at
-    ``probs`` (:func:`engine.uncertainty._weighted_quantile`, mid-point rule)."""
+    ``probs`` (:func:`engine.uncertainty._weighted_quantile`, mid-point rule),
+    and those at ``levels`` (where the search for each level starts)."""
     order = np.argsort(row)
     w = keep[order]
     cw = np.cumsum(w) - 0.5 * w
     cw /= cw[-1] + 0.5 * w[-1]
-    q = np.sort(np.interp(probs, cw, row[order]))
+    ordered = row[order]
+    q = np.sort(np.interp(probs, cw, ordered))
     out = np.empty(q.size)
     m = 0
     for j in range(q.size):
         if m == 0 or q[j] != out[m - 1]:
             out[m] = q[j]
             m += 1
-    return out[:m]
+    return out[:m], np.interp(levels, cw, ordered)
 
 
 _LOG_E, _LOG_GF, _BOUND, _GONE, _SPAN, _EXPOSURE, _RATE = range(7)
@@ -123,7 +127,7 @@ def _joint(
             log_g = log_q + span[i]
             v = _phi((log_e[i] * scale - shift) - log_g * scale, table, diff, n_table)
             s += max(v - gone[i], 0.0)
-    return s / d
+    return float(s / d)
 
 
 @_jit
@@ -210,13 +214,12 @@ def _kernel(
     norm = total / d
     for r in range(3):
         row = x if r == 0 else (left if r == 1 else health)
-        grid = _grid(row, keep, probs)
+        grid, at_level = _grid(row, keep, probs, levels)
         m = grid.size
         p = np.full(m, np.nan)
-        at_level = _grid(row, keep, levels)
         for li in range(levels.size):
             level = levels[li]
-            a = min(np.searchsorted(grid, at_level[min(li, at_level.size - 1)]), m - 1)
+            a = min(np.searchsorted(grid, at_level[li]), m - 1)
             # a: the last grid point whose CDF is at most the level (-1: none)
             if (
                 _cdf_at(p, a, r, grid, norm, pre, x0, k, scale, shift, table, diff)
