@@ -495,6 +495,315 @@ def jac(y: FloatArray, k: FloatArray, out: FloatArray) -> None:  # pragma: no co
         out[6, 6] = 0.0
 
 
+# packed coefficients (pack) read by rest_angle
+_C_R, _C_AREA, _C_X1, _C_X2, _C_PER, _C_FIX, _C_NET, _C_AV = (
+    _FIELDS.index(f)
+    for f in (
+        "flapper_length",
+        "nozzle_area",
+        "clearance",
+        "clearance_2",
+        "perimeter",
+        "fixed",
+        "net_stiffness",
+        "control_area",
+    )
+)
+_C_SPRING, _C_PRELOAD, _C_SP, _C_SN, _C_SK, _C_PH, _C_PR = (
+    _FIELDS.index(f)
+    for f in ("spring", "preload", "stop_pos", "stop_neg", "stop_k", "supply", "ret")
+)
+_C_CK, _C_LINEAR, _C_KQP, _C_KCP, _C_KW, _C_KT, _C_AF = (
+    _FIELDS.index(f)
+    for f in (
+        "contact_k",
+        "linear",
+        "kqp",
+        "kcp",
+        "spool_feedback",
+        "torque_constant",
+        "feedback_area",
+    )
+)
+
+
+@_jit
+def _blocked_difference(theta: float, c: FloatArray) -> float:  # pragma: no cover
+    """Blocked-load :math:`P_1 - P_2` at flapper angle ``theta`` (eq 20), the
+    mirror of :func:`engine.model._blocked_difference`."""
+    if c[_C_LINEAR] != 0.0:
+        return float(c[_C_KQP] / c[_C_KCP] * c[_C_R] * theta)
+    xd = c[_C_R] * theta
+    cj2 = c[_C_FIX] * c[_C_FIX]
+    c1 = (c[_C_PER] * max(c[_C_X1] - xd, 0.0)) ** 2
+    c2 = (c[_C_PER] * max(c[_C_X2] + xd, 0.0)) ** 2
+    return float((c[_C_PH] - c[_C_PR]) * (cj2 / (cj2 + c1) - cj2 / (cj2 + c2)))
+
+
+@_jit
+def _armature_rest(xv: float, c: FloatArray) -> float:  # pragma: no cover
+    """Flapper angle balancing the armature at zero current and spool ``xv``."""
+    r = c[_C_R]
+    lim = 4.0 * max(c[_C_X1], c[_C_X2]) / r
+    lo, hi = -lim, lim
+    for _ in range(60):
+        th = 0.5 * (lo + hi)
+        tq = -c[_C_KW] * xv - c[_C_NET] * th
+        tq -= r * c[_C_AREA] * _blocked_difference(th, c)
+        xd = r * th
+        tq -= r * c[_C_CK] * (max(xd - c[_C_X1], 0.0))
+        tq += r * c[_C_CK] * (max(-xd - c[_C_X2], 0.0))
+        if tq > 0.0:
+            lo = th
+        else:
+            hi = th
+    return float(0.5 * (lo + hi))
+
+
+@_jit
+def rest_angle(c: FloatArray) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Flapper angle and spool position at rest with a spool feedback spring.
+
+    The nested bisection of :func:`engine.model._wired_rest_angle` (the
+    reference), the same operations in the same order.
+
+    Parameters
+    ----------
+    c : ndarray, shape (N_COEFFICIENTS,)
+        Packed coefficients (:func:`pack`).
+
+    Returns
+    -------
+    tuple of float
+        Flapper angle [rad] and spool position [m].
+    """
+    sn, sp, sk, k = c[_C_SN], c[_C_SP], c[_C_SK], c[_C_SPRING]
+    lo, hi = -sn - 1e-5, sp + 1e-5
+    for _ in range(60):
+        xv = 0.5 * (lo + hi)
+        net = c[_C_AV] * _blocked_difference(_armature_rest(xv, c), c) - c[_C_PRELOAD]
+        rest = net / k
+        if rest < -sn:
+            rest = (net - sk * sn) / (k + sk)
+        elif rest > sp:
+            rest = (net + sk * sp) / (k + sk)
+        if rest > xv:
+            lo = xv
+        else:
+            hi = xv
+    xv = 0.5 * (lo + hi)
+    return _armature_rest(xv, c), xv
+
+
+@_jit
+def _armature_torque(
+    th: float, drive: float, c: FloatArray
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Armature torque at rest at angle ``th`` and its slope d/d theta."""
+    r = c[_C_R]
+    ck = c[_C_CK]
+    x1 = c[_C_X1]
+    x2 = c[_C_X2]
+    ra = r * c[_C_AREA]
+    xd = r * th
+    contact = -ck * max(xd - x1, 0.0)
+    contact += ck * max(-xd - x2, 0.0)
+    slope = -c[_C_NET]
+    if xd - x1 > 0.0:
+        slope -= r * r * ck
+    if -xd - x2 > 0.0:
+        slope -= r * r * ck
+    if c[_C_LINEAR] != 0.0:
+        slope -= ra * (c[_C_KQP] / c[_C_KCP] * r)
+    else:
+        cj2 = c[_C_FIX] * c[_C_FIX]
+        per2 = c[_C_PER] * c[_C_PER]
+        g1 = max(x1 - xd, 0.0)
+        g2 = max(x2 + xd, 0.0)
+        d1 = cj2 + per2 * g1 * g1
+        d2 = cj2 + per2 * g2 * g2
+        dpp = (c[_C_PH] - c[_C_PR]) * cj2 * 2.0 * per2 * r
+        slope -= ra * dpp * (g1 / (d1 * d1) + g2 / (d2 * d2))
+    tq = drive - c[_C_NET] * th - ra * _blocked_difference(th, c) + r * contact
+    return tq, slope
+
+
+@_jit
+def _torque_root(
+    drive: float, c: FloatArray, start: float, limit: float
+) -> float:  # pragma: no cover - compiled
+    """Root of :func:`_armature_torque` in ``[-limit, limit]`` from ``start``.
+
+    Newton steps on the analytic slope kept inside the bracket that the signs
+    seen shrink (a halving where a step would leave it), until a step moves the
+    angle by no more than its last bits; after 30 steps, halvings to the
+    bracket's resolution.
+    """
+    tiny = 1e-18 * limit  # the 60-halving resolution, 2 limit / 2**60
+    lo, hi = -limit, limit
+    th = start
+    for _ in range(30):
+        tq, slope = _armature_torque(th, drive, c)
+        if tq > 0.0:
+            lo = th
+        elif tq < 0.0:
+            hi = th
+        else:
+            return th
+        new = th - tq / slope if slope < 0.0 else 0.5 * (lo + hi)
+        if not lo < new < hi:
+            new = 0.5 * (lo + hi)
+        done = abs(new - th) <= 4e-16 * abs(new) + tiny
+        th = new
+        if done or hi - lo <= tiny:
+            return th
+    for _ in range(60):
+        th = 0.5 * (lo + hi)
+        if _armature_torque(th, drive, c)[0] > 0.0:
+            lo = th
+        else:
+            hi = th
+    return 0.5 * (lo + hi)
+
+
+@_jit
+def equilibrium_angle(
+    currents: FloatArray, c: FloatArray
+) -> FloatArray:  # pragma: no cover - compiled
+    """Flapper angle where the armature torques balance at each current.
+
+    The root of :func:`engine.quasi_static._equilibrium_angle_reference` (the
+    reference, a 60-step bisection on ``[-limit, limit]``) on
+    :math:`K_t i - K_{net}\\theta - r A_p P_p(\\theta) + T_c(\\theta) = 0`
+    (eqs 1-4, :math:`\\omega = 0`, no spool feedback torque), per current, by
+    safeguarded Newton steps (:func:`_torque_root`) from the previous current's
+    angle (a sweep's neighbours are close: two or three steps) or, for the
+    first, from the reference's first midpoint; equal to the reference to
+    round-off.
+
+    Parameters
+    ----------
+    currents : ndarray
+        Coil currents. [A]
+    c : ndarray, shape (N_COEFFICIENTS,)
+        Packed coefficients (:func:`pack`).
+
+    Returns
+    -------
+    ndarray
+        Flapper angles, the shape of ``currents``. [rad]
+    """
+    limit = 4.0 * max(c[_C_X1], c[_C_X2]) / c[_C_R]
+    out = np.empty_like(currents)
+    th = 0.0
+    for j in range(currents.shape[0]):
+        th = _torque_root(c[_C_KT] * currents[j], c, th, limit)
+        out[j] = th
+    return out
+
+
+@_jit
+def _interp(x: float, xp: FloatArray, fp: FloatArray) -> float:  # pragma: no cover
+    """``numpy.interp(x, xp, fp)`` for one ``x``: numpy's formula and ends."""
+    n = xp.shape[0]
+    if x < xp[0]:
+        return float(fp[0])
+    if x >= xp[n - 1]:
+        return float(fp[n - 1])
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    if xp[lo] == x:
+        return float(fp[lo])
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    out = slope * (x - xp[lo]) + fp[lo]
+    if math.isnan(out):
+        out = slope * (x - xp[lo + 1]) + fp[lo + 1]
+        if math.isnan(out) and fp[lo] == fp[lo + 1]:
+            out = fp[lo]
+    return float(out)
+
+
+@_jit
+def wired_branch(
+    order: npt.NDArray[np.int64],
+    start: float,
+    cur: FloatArray,
+    w: float,
+    up_edge: FloatArray,
+    down_edge: FloatArray,
+    table_i: FloatArray,
+    table_d: FloatArray,
+    c: FloatArray,
+) -> tuple[FloatArray, FloatArray]:  # pragma: no cover - compiled
+    """One branch of the quasi-static sweep with a spool feedback spring.
+
+    The mirror of :func:`engine.quasi_static._wired_branch_reference` (the
+    reference; same operations in the same order, ``numpy.interp``'s formula):
+    the cavity pressure held between the edges along ``order``, then at each
+    current the spool balance by 50 halvings on the drive table.
+
+    Parameters
+    ----------
+    order : ndarray of int64
+        Indices of ``cur`` in sweep order.
+    start : float
+        Cavity pressure before the first current. [Pa]
+    cur : ndarray
+        Coil currents. [A]
+    w : float
+        Spring torque per spool travel over the torque constant. [A m⁻¹]
+    up_edge, down_edge : ndarray
+        Cavity pressures at which the supply and return edges close, per
+        current. [Pa]
+    table_i, table_d : ndarray
+        Effective currents and the spool drive there (increasing currents).
+        [A, N]
+    c : ndarray, shape (N_COEFFICIENTS,)
+        Packed coefficients (:func:`pack`).
+
+    Returns
+    -------
+    tuple of ndarray
+        Cavity pressure [Pa] and spool position [m] per current.
+    """
+    n = cur.shape[0]
+    supply, ret = c[_C_PH], c[_C_PR]
+    sn, sp, sk, k, af = c[_C_SN], c[_C_SP], c[_C_SK], c[_C_SPRING], c[_C_AF]
+    pbs = np.empty(n)
+    pb = start
+    for q in range(order.shape[0]):
+        j = order[q]
+        if pb < up_edge[j]:
+            pb = min(up_edge[j], supply)
+        elif pb > down_edge[j]:
+            pb = max(down_edge[j], ret)
+        pbs[j] = pb
+    xvs = np.empty(n)
+    for j in range(n):
+        lo = -sn - 1e-5
+        hi = sp + 1e-5
+        load = af * (pbs[j] - ret)
+        for _ in range(50):
+            xv = 0.5 * (lo + hi)
+            net = _interp(cur[j] - w * xv, table_i, table_d) - load
+            bal = net / k
+            if bal > sp:
+                bal = (net + sk * sp) / (k + sk)
+            if bal < -sn:
+                bal = (net - sk * sn) / (k + sk)
+            if bal > xv:
+                lo = xv
+            else:
+                hi = xv
+        xvs[j] = 0.5 * (lo + hi)
+    return pbs, xvs
+
+
 @_jit
 def _lu(a: FloatArray, piv: npt.NDArray[np.int64]) -> bool:  # pragma: no cover
     """LU factorisation with partial pivoting in place; False if singular."""
@@ -888,4 +1197,8 @@ def warm_up() -> float:
     k = fold(c)
     rhs(y0, 0.0, 0.06, 0.0, 0.0, k, np.empty(7))
     jac(y0, k, np.empty((7, 7)))
+    rest_angle(c)
+    cur = np.array([0.0, 0.06])
+    equilibrium_angle(cur, c)
+    wired_branch(np.arange(2), 0.0, cur, 0.1, cur, cur, cur, cur, c)
     return time.perf_counter() - t0

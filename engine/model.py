@@ -597,7 +597,12 @@ def _wired_rest_angle(m: _Coefficients) -> tuple[float, float]:
 
 @functools.lru_cache(maxsize=128)
 def _initial_cached(m: _Coefficients) -> tuple[float, ...]:
-    th, xv = _wired_rest_angle(m)
+    # the compiled mirror of _wired_rest_angle (the reference; equal to
+    # round-off), a hundredth of its cost (imported here: engine.compiled
+    # imports this module)
+    from engine import compiled
+
+    th, xv = compiled.rest_angle(compiled.pack(m))
     xd = m.flapper_length * th
     if m.linear:
         pp = _blocked_difference(th, m)

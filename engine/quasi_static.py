@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from engine import compiled
 from engine.commands import _finite
 from engine.exceptions import InputRangeError
 from engine.model import (
@@ -70,6 +71,16 @@ def _nozzle_pressures(
 
 
 def _equilibrium_angle(currents: FloatArray, m: _Coefficients) -> FloatArray:
+    """Flapper angle where the armature torques balance (eqs 1-4, omega = 0).
+
+    The compiled mirror (:func:`engine.compiled.equilibrium_angle`) of
+    :func:`_equilibrium_angle_reference`, equal to round-off.
+    """
+    cur = np.ascontiguousarray(currents, dtype=np.float64)
+    return compiled.equilibrium_angle(cur.ravel(), compiled.pack(m)).reshape(cur.shape)
+
+
+def _equilibrium_angle_reference(currents: FloatArray, m: _Coefficients) -> FloatArray:
     """Flapper angle where the armature torques balance (eqs 1-4, omega = 0).
 
     Vectorised bisection on the monotone torque balance
@@ -178,7 +189,12 @@ class StaticCharacteristic:
 
 
 def _wired_sweep(
-    cur: FloatArray, m: _Coefficients, pb0: float, falling: bool
+    cur: FloatArray,
+    m: _Coefficients,
+    pb0: float,
+    falling: bool,
+    *,
+    reference: bool = False,
 ) -> tuple[FloatArray, ...]:
     r"""Quasi-static sweep with a spool feedback spring (torque :math:`-K_w x_v`).
 
@@ -190,59 +206,112 @@ def _wired_sweep(
     :math:`P_b^{\downarrow}(i) = P_r + (D(i + K_w x_0/K_t) + k x_0)/A_f`, with the
     spool drive :math:`D = A_v P_p - F_0`; between them the cavity holds its
     pressure. Spool position and flapper angle then solve the spool balance by
-    bisection on a fine table of :math:`D`.
+    bisection on a fine table of :math:`D`. ``reference``: the numpy reference
+    of each compiled step (the tests hold the two equal).
     """
+    angle = _equilibrium_angle_reference if reference else _equilibrium_angle
+    branch = _wired_branch_reference if reference else _wired_branch
     w = m.spool_feedback / m.torque_constant
     x0, k, af = m.overlap, m.spring, m.feedback_area
 
     def drive(i_eff: FloatArray) -> FloatArray:
-        th = _equilibrium_angle(i_eff, m)
+        th = angle(i_eff, m)
         return np.asarray(
             m.control_area * _pilot_pressure_difference(th, m) - m.preload, dtype=float
         )
 
-    up_edge = m.ret + (drive(cur - w * x0) - k * x0) / af
-    down_edge = m.ret + (drive(cur + w * x0) + k * x0) / af
+    edges = (
+        m.ret + (drive(cur - w * x0) - k * x0) / af,
+        m.ret + (drive(cur + w * x0) + k * x0) / af,
+    )
     span = w * (max(m.stop_pos, m.stop_neg) + 1e-5)
     table_i = np.linspace(float(cur[0]) - span, float(cur[-1]) + span, 4001)
-    table_d = drive(table_i)
-
-    def branch(order: FloatArray, start: float) -> tuple[FloatArray, FloatArray]:
-        pbs = np.empty(order.size)
-        pb = start
-        for n in order.astype(int).tolist():
-            if pb < up_edge[n]:
-                pb = min(float(up_edge[n]), m.supply)
-            elif pb > down_edge[n]:
-                pb = max(float(down_edge[n]), m.ret)
-            pbs[n] = pb
-        lo = np.full(cur.shape, -m.stop_neg - 1e-5)
-        hi = np.full(cur.shape, m.stop_pos + 1e-5)
-        for _ in range(50):
-            xv = 0.5 * (lo + hi)
-            net = np.interp(cur - w * xv, table_i, table_d) - af * (pbs - m.ret)
-            bal = net / m.spring
-            bal = np.where(
-                bal > m.stop_pos, (net + m.stop_k * m.stop_pos) / (k + m.stop_k), bal
-            )
-            bal = np.where(
-                bal < -m.stop_neg, (net - m.stop_k * m.stop_neg) / (k + m.stop_k), bal
-            )
-            ahead = bal > xv
-            lo = np.where(ahead, xv, lo)
-            hi = np.where(ahead, hi, xv)
-        return pbs, 0.5 * (lo + hi)
-
-    idx = np.arange(cur.size, dtype=float)
-    up, xv_up = branch(idx, pb0)
+    table = (table_i, drive(table_i))
+    idx = np.arange(cur.size, dtype=np.int64)
+    up, xv_up = branch(idx, pb0, cur, w, edges, table, m)
     if falling:
-        down, xv_down = branch(idx[::-1].copy(), float(up[-1]))
+        down, xv_down = branch(idx[::-1].copy(), float(up[-1]), cur, w, edges, table, m)
     else:
         down = np.full_like(up, math.nan)
         xv_down = np.full_like(up, math.nan)
-    th_up = _equilibrium_angle(cur - w * xv_up, m)
-    th_down = _equilibrium_angle(cur - w * np.nan_to_num(xv_down), m)
+    th_up = angle(cur - w * xv_up, m)
+    th_down = angle(cur - w * xv_down, m) if falling else xv_down
     return up, down, xv_up, xv_down, th_up, th_down
+
+
+def _wired_branch(
+    order: npt.NDArray[np.int64],
+    start: float,
+    cur: FloatArray,
+    w: float,
+    edges: tuple[FloatArray, FloatArray],
+    table: tuple[FloatArray, FloatArray],
+    m: _Coefficients,
+) -> tuple[FloatArray, FloatArray]:
+    """One branch of :func:`_wired_sweep`: the compiled mirror
+    (:func:`engine.compiled.wired_branch`) of :func:`_wired_branch_reference`,
+    equal to round-off."""
+    pbs, xvs = compiled.wired_branch(
+        np.ascontiguousarray(order, dtype=np.int64),
+        float(start),
+        cur,
+        float(w),
+        edges[0],
+        edges[1],
+        table[0],
+        table[1],
+        compiled.pack(m),
+    )
+    return np.asarray(pbs, dtype=float), np.asarray(xvs, dtype=float)
+
+
+def _wired_branch_reference(
+    order: npt.NDArray[np.int64],
+    start: float,
+    cur: FloatArray,
+    w: float,
+    edges: tuple[FloatArray, FloatArray],
+    table: tuple[FloatArray, FloatArray],
+    m: _Coefficients,
+) -> tuple[FloatArray, FloatArray]:
+    """One branch of :func:`_wired_sweep` (the reference).
+
+    Along ``order`` the cavity pressure stays between the edges' pressures
+    ``edges = (up, down)`` (clipped to the supply and return); then at each
+    current the spool balance
+    :math:`D(i - w x_v) - A_f (P_b - P_r) = k x_v` (with the stops) by 50
+    halvings, the drive :math:`D` interpolated in ``table`` (currents, drives).
+    Returns the cavity pressures and the spool positions.
+    """
+    up_edge, down_edge = edges
+    table_i, table_d = table
+    k = m.spring
+    pbs = np.empty(order.size)
+    pb = start
+    for n in order.astype(int).tolist():
+        if pb < up_edge[n]:
+            pb = min(float(up_edge[n]), m.supply)
+        elif pb > down_edge[n]:
+            pb = max(float(down_edge[n]), m.ret)
+        pbs[n] = pb
+    lo = np.full(cur.shape, -m.stop_neg - 1e-5)
+    hi = np.full(cur.shape, m.stop_pos + 1e-5)
+    for _ in range(50):
+        xv = 0.5 * (lo + hi)
+        net = np.interp(cur - w * xv, table_i, table_d) - m.feedback_area * (
+            pbs - m.ret
+        )
+        bal = net / m.spring
+        bal = np.where(
+            bal > m.stop_pos, (net + m.stop_k * m.stop_pos) / (k + m.stop_k), bal
+        )
+        bal = np.where(
+            bal < -m.stop_neg, (net - m.stop_k * m.stop_neg) / (k + m.stop_k), bal
+        )
+        ahead = bal > xv
+        lo = np.where(ahead, xv, lo)
+        hi = np.where(ahead, hi, xv)
+    return pbs, np.asarray(0.5 * (lo + hi), dtype=float)
 
 
 def _check_currents(currents: npt.ArrayLike) -> FloatArray:

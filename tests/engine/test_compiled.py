@@ -84,6 +84,71 @@ def test_compiled_rhs_and_jacobian_mirror_the_reference(name, model, gaps) -> No
             assert np.all(np.abs(j - ref_j) <= ROUNDING * scale)
 
 
+def _units(valve, n: int, seed: int):
+    """``n`` units of a type: its toleranced parameters each within ±15 %."""
+    rng = np.random.default_rng(seed)
+    names = ("torque_motor.spool_feedback_stiffness", *valve.tolerances.parameters)
+    out = [valve]
+    for _ in range(n - 1):
+        factors = 1.0 + 0.15 * (2.0 * rng.random(len(names)) - 1.0)
+        values = {p: _value(valve, p) * f for p, f in zip(names, factors, strict=True)}
+        out.append(with_overrides(valve, values))
+    return out
+
+
+def _value(valve, dotted: str) -> float:
+    component, attr = dotted.split(".")
+    return float(getattr(getattr(valve, component), attr))
+
+
+@pytest.mark.parametrize(("name", "model", "gaps"), VARIANTS)
+def test_compiled_rest_state_mirrors_the_reference(name, model, gaps) -> None:
+    # the nested bisection of the rest with a spool feedback spring: the same
+    # steps (a square differing in its last bit, libm's pow against a product,
+    # may move a halving's side at the root)
+    for valve in _units(PRESETS[name], 6, VARIANTS.index((name, model, gaps))):
+        m = mo._coefficients(valve, _gaps(valve, gaps), model)
+        th, xv = mo._wired_rest_angle(m)
+        got_th, got_xv = compiled.rest_angle(compiled.pack(m))
+        assert got_th == pytest.approx(th, rel=ROUNDING, abs=1e-15)
+        assert got_xv == pytest.approx(xv, rel=ROUNDING, abs=1e-18)
+        # the rest state uses it with a spring (without one the flapper is centred)
+        assert mo._initial(m)[0] == (got_th if m.spool_feedback else 0.0)
+
+
+@pytest.mark.parametrize(("name", "model", "gaps"), VARIANTS)
+def test_compiled_equilibrium_angle_mirrors_the_reference(name, model, gaps) -> None:
+    # bisection then Newton steps against the reference's 60 halvings: the same
+    # root to its last bits, through contact (beyond +-120 mA) and at 0 mA
+    from engine import quasi_static as qs
+
+    currents = np.concatenate([np.linspace(-0.2, 0.2, 801), [0.0, 0.06]])
+    for valve in _units(PRESETS[name], 4, VARIANTS.index((name, model, gaps))):
+        m = mo._coefficients(valve, _gaps(valve, gaps), model)
+        ref = qs._equilibrium_angle_reference(currents, m)
+        got = qs._equilibrium_angle(currents, m)
+        assert np.all(np.abs(got - ref) <= ROUNDING * np.abs(ref).max())
+        assert got[-2] == pytest.approx(ref[-2], abs=ROUNDING * abs(ref[-1]))
+
+
+@pytest.mark.parametrize(("model", "gaps"), [v[1:] for v in VARIANTS[:4]])
+def test_compiled_wired_sweep_mirrors_the_reference(model, gaps) -> None:
+    # the quasi-static sweep with a spool feedback spring: the compiled angles
+    # and branches against the numpy reference, both branches, past the rated
+    # current (the cavity at the supply) and back
+    from engine import quasi_static as qs
+
+    steel = PRESETS["nfpsv-steel"]
+    currents = np.linspace(0.0, 0.09, 241)
+    for valve in _units(steel, 4, VARIANTS.index(("nfpsv-steel", model, gaps))):
+        m = mo._coefficients(valve, _gaps(valve, gaps), model)
+        pb0 = mo._initial(m)[6]
+        ref = qs._wired_sweep(currents, m, pb0, True, reference=True)
+        got = qs._wired_sweep(currents, m, pb0, True)
+        for a, b in zip(got, ref, strict=True):
+            assert np.all(np.abs(a - b) <= ROUNDING * np.abs(b).max())
+
+
 def _err(res, ref) -> np.ndarray:
     """Largest deviation of each state, relative to its range in the reference."""
     span = np.ptp(ref.states, axis=0) + ig._SCALE * 1e-9
