@@ -36,6 +36,7 @@ References
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar, cast
 
@@ -104,6 +105,8 @@ _FIELDS = (
 
 N_COEFFICIENTS = len(_FIELDS) + 1
 
+_PACKED = operator.attrgetter(*_FIELDS)
+
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
@@ -131,11 +134,7 @@ def pack(m: _Coefficients) -> FloatArray:
         The fields of :data:`_FIELDS` (``linear`` as 0 or 1), then the contact
         ramp :data:`engine.contact.CONTACT_RAMP`. [SI]
     """
-    out = np.empty(N_COEFFICIENTS)
-    for k, name in enumerate(_FIELDS):
-        out[k] = float(getattr(m, name))
-    out[-1] = CONTACT_RAMP
-    return out
+    return np.array((*_PACKED(m), CONTACT_RAMP), dtype=np.float64)
 
 
 def segments_array(pieces: Sequence[tuple[float, float, float, float]]) -> FloatArray:
