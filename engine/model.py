@@ -563,7 +563,8 @@ def _wired_rest_angle(m: _Coefficients) -> tuple[float, float]:
     Nested bisection: for a spool position :math:`x_v` the armature balance
     :math:`K_{net}\theta + r A_p P_p(\theta) = -K_w x_v` (zero current) fixes
     :math:`\theta`; the spool balance :math:`A_v P_p - F_0 - k x_v + F_{stop} = 0`
-    then fixes :math:`x_v` (both monotone).
+    then fixes :math:`x_v` (both monotone). The reference of its compiled
+    mirror :func:`engine.compiled.rest_angle`, which the rest state uses.
     """
     r = m.flapper_length
     lim = 4.0 * max(m.clearance, m.clearance_2) / r

@@ -84,7 +84,9 @@ def _equilibrium_angle_reference(currents: FloatArray, m: _Coefficients) -> Floa
     """Flapper angle where the armature torques balance (eqs 1-4, omega = 0).
 
     Vectorised bisection on the monotone torque balance
-    :math:`K_t i - K_{net}\\theta - r A_p P_p(\\theta) + T_c(\\theta) = 0`.
+    :math:`K_t i - K_{net}\\theta - r A_p P_p(\\theta) + T_c(\\theta) = 0`
+    (60 halvings of ``[-limit, limit]``): the reference of
+    :func:`_equilibrium_angle`.
     """
     r = m.flapper_length
     limit = 4.0 * max(m.clearance, m.clearance_2) / r
