@@ -27,7 +27,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["conditioned_answer"]
+__all__ = ["conditioned_answer", "warm_up"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -270,7 +270,9 @@ def conditioned_answer(
     lo: float,
     step: float,
 ) -> tuple[FloatArray, float, float] | None:
-    """Quantiles of clearance, remaining cycles and health given survival, and
+    """Compute the survival-conditioned quantiles and failed probabilities.
+
+    The quantiles of clearance, remaining cycles and health given survival, and
     the conditioned and unconditioned probability of having failed.
 
     Parameters
@@ -337,8 +339,11 @@ def conditioned_answer(
 
 
 def warm_up() -> None:
-    """Load (or compile once and cache on disk) the kernel: one answer of
-    eight draws (:func:`engine.compiled.warm_up` calls it at service start)."""
+    """Load the kernel, or compile it once and cache it on disk.
+
+    One answer of eight draws; :func:`engine.compiled.warm_up` calls it at
+    service start.
+    """
     from engine.uncertainty import _CDF_DIFF, _CDF_LO, _CDF_STEP, _CDF_TABLE
 
     draws = np.linspace(1.0, 2.0, 8)

@@ -757,8 +757,11 @@ class ScreenedUnits:
 
 
 Progress = Callable[[str, int, int], None]
-"""A progress report: ``(stage, done, total)``, the stage ``"acceptance_screening"``
-(candidate units screened of those to screen so far) or ``"threshold_draws"``."""
+"""A progress report ``(stage, done, total)``.
+
+The stage is ``"acceptance_screening"`` (candidate units screened of those to
+screen so far) or ``"threshold_draws"``.
+"""
 
 
 def _map(
