@@ -1,8 +1,8 @@
 """The red team's hostile-client and failing-storage figures, before and after.
 
 Starts ``valve-life serve`` (one worker) on fresh SQLite databases and repeats the
-red-team probes of issue 14, printing one table: the figure the red team measured
-("before", from the issue) and the figure measured now ("after").
+red team's probes, printing one table: the figure the red team measured
+("before", from its report) and the figure measured now ("after").
 
 - one connection sending endless request headers (server RSS);
 - connections that send nothing (are they closed?);
@@ -17,7 +17,7 @@ red-team probes of issue 14, printing one table: the figure the red team measure
 - read-only and full disk (on an ext4 loop mount: needs root);
 - a database newer than the code (lines printed, exit status).
 
-Issue 24's probes (``keyless``, ``lab``, ``wal``): 64 keyless 1-byte bodies while
+The production probes (``keyless``, ``lab``, ``wal``): 64 keyless 1-byte bodies while
 reads and keyed writes run (their status and p99), 60 keyless 16 MiB bodies and 4
 parallel 16 MiB lab files, of ``a,b`` rows and with a valid header and rows past
 the row limit (RSS idle, peak and after), a 200k-row lab file, the ``-wal``

@@ -11,7 +11,7 @@ is ``ready``, each part timed on its own, in one fresh process:
 - on first use (the start-up warm-up builds it for the presets): the 6 mA
   frequency-response table.
 
-Targets (issue 24): at most 60 s wall on 2 free cores, 120 s with spool
+Targets: at most 60 s wall on 2 free cores, 120 s with spool
 friction (``--friction 3``: a 3 N Coulomb force on the spool). The load average
 is printed before and after: on a shared machine the wall time grows with it.
 

@@ -1,5 +1,5 @@
-"""A per-nozzle type's measurement models are on its two-gap wear path (issue 9,
-service gaps): ``nfpsv-steel``'s predicted brake pressure at 60 mA for a valve is
+"""A per-nozzle type's measurement models are on its two-gap wear path (the
+service's gaps): ``nfpsv-steel``'s predicted brake pressure at 60 mA for a valve is
 the direct simulation at that valve's two gaps (those its clearance answer
 reports), not at equal gaps. Through real HTTP on SQLite and PostgreSQL."""
 

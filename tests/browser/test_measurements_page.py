@@ -1,5 +1,5 @@
-"""The valve page lists a valve's measurements with their consistency flag
-(issue 9), in headless Chromium against a live server."""
+"""The valve page lists a valve's measurements with their consistency flag,
+in headless Chromium against a live server."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Paper tests on the nfpsv-paper preset: Table 2, Fig 12, eq 24 (61 um), properties.
 
-Tolerances are the acceptance criteria of issue 2; the paper's own model is
-within 10 % of its experiment.
+Tolerances are the paper reproduction's acceptance criteria (docs/model.md 2.9);
+the paper's own model is within 10 % of its experiment.
 """
 
 import math

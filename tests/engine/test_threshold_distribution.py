@@ -160,7 +160,7 @@ MISSED_BY_THE_OLD_SCAN = (73, 169, 753, 1582)
 
 
 def test_direct_simulation_agrees_draw_by_draw():
-    # issue 10's direct check in small (the full one, 2048 draws with quantiles
+    # the direct check in small (the full one, 2048 draws with quantiles
     # within 0.5 um, is bench/threshold.py): the point search (0.25 um
     # regulation-time scan, bisection to 0.05 um) against the fast search of the
     # distribution, draw by draw, on 16 draws of the distribution (2 x 8, the

@@ -1,6 +1,6 @@
 """Two nozzle gaps, per-nozzle erosion, duty profiles and the frequency response.
 
-Figures checked against the independent audit quoted in issue 11: at 60 mA the
+Figures checked against the independent audit of the two-gap model: at 60 mA the
 approached face erodes 5.7x faster than the far one; the level-6 dynamic rate is
 1.97e-9 at 30 mA and 1.35e-9 at 0 mA against Table 4's 2.745e-9 at 60 mA.
 """
