@@ -32,13 +32,24 @@ def test_fuzz_in_process(fresh_db: Any, figures: Any) -> None:
     from app.core.config import Settings
     from app.core.db import Database, make_engine
     from app.main import create_app
+    from app.prognosis import frequency as prognosis_frequency
     from app.records.valve_types import ensure_presets
+    from engine import frequency as engine_frequency
+    from engine import parameters
 
     url = fresh_db("sqlite")
     db = Database(make_engine(url))
     ensure_presets(db)
     db.dispose()
     app = create_app(Settings(database_url=url, api_keys=(AUTH["Authorization"][7:],)))
+    # The first frequency response of a type at an amplitude computes the type's
+    # table (1-5 s, then persisted); on a loaded 2-core runner that can pass the
+    # fuzzer's 10 s read timeout, which is not what this test looks for: the
+    # presets' tables are computed before the fuzzing starts.
+    state = app.state.service
+    for name, vt in parameters.PRESETS.items():
+        for amplitude in engine_frequency.TABULATED_AMPLITUDES:
+            prognosis_frequency.table_of(state, name, vt, amplitude)
     schema = schemathesis.openapi.from_asgi(
         "/openapi.json", app, config=fuzzing.config(AUTH, 25, 40)
     )
