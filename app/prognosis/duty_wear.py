@@ -1,17 +1,19 @@
 """Wear on an aircraft's own duty: the gaps of a valve integrated over the
-duty of the aircraft it is installed on.
+duty of the aircraft it is installed on, and a valve's engine inputs on that
+duty with its type's fleet prior (:func:`valve_inputs`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from app.prognosis import inputs
 from app.prognosis import wear as wear_service
 from app.prognosis.engine_errors import api_fields
-from app.records import aircraft_duty
+from app.records import aircraft_duty, valve_history
 from app.records.state import ServiceState
 from app.records.valve_history import History as _History
 from engine import history
@@ -134,3 +136,67 @@ def _gaps_on_duty(
     if vt.wear.erosion != "per_nozzle":
         return None
     return wear.gaps_um(h.initial_clearance_um, clearance_um, factor)
+
+
+class ValveInputs(NamedTuple):
+    """A valve's engine inputs at its as-of count (:func:`valve_inputs`)."""
+
+    history: _History
+    """What the engine reads: on the aircraft's duty, the fleet factor applied."""
+    own_history: _History
+    """The valve's own view of its records."""
+    valve_type: ValveType
+    threshold_m: float
+    """The threshold clearance (the aircraft's duty's where it has one). [m]"""
+    depth_per_cycle: float
+    """Erosion depth per flight cycle at level 6, the fleet median applied. [m]"""
+    type_depth_per_cycle: float
+    """The same before the fleet median (the posterior's prior carries it). [m]"""
+    as_of: int
+    wear: aircraft_duty.ValveWear | None
+    """The wear on the aircraft's own duty (None: the type's duty)."""
+    threshold_shift_m: float
+    fleet_prior: tuple[float, float] | None
+    """The type's fleet prior of the erosion factor, ``(median, log_sigma)``."""
+    fleet_factor: float
+    """Its median, 1 without one."""
+
+
+def valve_inputs(
+    state: ServiceState,
+    records: valve_history.ValveRecords,
+    valve: Any,
+    at_flight_cycles: int | None,
+    as_known: bool,
+) -> ValveInputs:
+    """A valve's engine inputs at ``at_flight_cycles`` (None: its latest count):
+    its records' view, the type's threshold and rate, the aircraft's own duty
+    and the type's fleet prior (``valve``: the row of :func:`inputs.read_valve`);
+    a 422 without samples. Shared by the remaining-life and clearance answers."""
+    h = inputs._view(state, records, at_flight_cycles, as_known)
+    if not h.cycles:
+        raise inputs._need_samples(valve.valve_id)
+    vt, th, k = inputs._engine_inputs(state, h)
+    as_of = inputs._as_of(h, at_flight_cycles)
+    wear = aircraft_wear(state, vt, h, k, th, as_of)
+    if wear is not None:  # the aircraft's own duty
+        k, th = wear.depth_per_cycle, wear.threshold_m
+    shift = 0.0 if wear is None else wear.threshold_shift_m
+    k_type = k  # the posterior's prior carries the fleet median itself
+    fleet_prior = inputs.fleet_factor(valve)
+    factor = 1.0 if fleet_prior is None else fleet_prior[0]
+    if fleet_prior is not None:
+        k *= fleet_prior[0]
+    return ValveInputs(
+        on_duty(h, wear, factor),
+        h,
+        vt,
+        th,
+        k,
+        k_type,
+        as_of,
+        wear,
+        shift,
+        fleet_prior,
+        factor,
+    )

@@ -388,21 +388,9 @@ def _remaining_life_of(
     memoised under ``key``."""
     valve = records.valve
     valve_id = valve.valve_id
-    h = inputs._view(state, records, at_flight_cycles, as_known)
-    if not h.cycles:
-        raise inputs._need_samples(valve_id)
-    vt, th, k = inputs._engine_inputs(state, h)
-    as_of = inputs._as_of(h, at_flight_cycles)
-    wear = duty_wear.aircraft_wear(state, vt, h, k, th, as_of)
-    if wear is not None:  # the aircraft's own duty
-        k, th = wear.depth_per_cycle, wear.threshold_m
-    shift = 0.0 if wear is None else wear.threshold_shift_m
-    k_type = k  # the posterior's prior carries the fleet median itself
-    fleet_prior = inputs.fleet_factor(valve)
-    factor = 1.0 if fleet_prior is None else fleet_prior[0]
-    if fleet_prior is not None:
-        k *= fleet_prior[0]
-    h_own, h = h, duty_wear.on_duty(h, wear, factor)
+    (h, h_own, vt, th, k, k_type, as_of, wear, shift, fleet_prior, factor) = (
+        duty_wear.valve_inputs(state, records, valve, at_flight_cycles, as_known)
+    )
     surv = survival_of(state, records, h, as_of, condition_on_survival)
     post = evidence_service._posterior(
         state,
